@@ -1,0 +1,340 @@
+//! The teleop command and the controllers that turn it into joint motor targets.
+//!
+//! [`ArmController`] is a resolved-rate end-effector controller: the commanded twist moves a
+//! desired tool pose, and damped least squares on the multibody Jacobian (evaluated at the
+//! joint *targets*, so gravity sag does not feed back into the command) turns the pose error
+//! into joint targets, with a nullspace pull towards a home posture and the joints' position
+//! and velocity limits respected.
+
+use rapier3d::prelude::nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::robot::Robot;
+use crate::world::World;
+
+/// The frame a twist command is expressed in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandFrame {
+    /// The robot's root link (the arm's base or the mobile base): "forward" stays forward.
+    #[default]
+    Base,
+    /// The world frame.
+    World,
+    /// The tool centre point frame: rotations turn about the tool.
+    Tool,
+}
+
+/// What the gripper should do this control step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GripperCommand {
+    /// Keep the current target.
+    #[default]
+    Hold,
+    /// Open fully.
+    Open,
+    /// Close with the grasp force limit until the fingers stop.
+    Close,
+    /// Go to this opening width in metres.
+    Width(f32),
+}
+
+/// One control period's command from an operator or a policy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TeleopCommand {
+    /// Tool-centre-point linear velocity (m/s) in `frame`.
+    pub linear: [f32; 3],
+    /// Tool angular velocity (rad/s) in `frame`.
+    pub angular: [f32; 3],
+    pub frame: CommandFrame,
+    pub gripper: GripperCommand,
+    /// Base forward speed (m/s) and yaw rate (rad/s); ignored by fixed robots.
+    pub base: [f32; 2],
+    /// Jog one arm joint (index among the arm joints) at this velocity (rad/s) instead of
+    /// following the twist.
+    pub joint_jog: Option<(usize, f32)>,
+}
+
+impl TeleopCommand {
+    /// A command that moves nothing and keeps the gripper as it is.
+    pub fn idle() -> Self {
+        Self::default()
+    }
+
+    /// The command as a flat action vector: `[vx, vy, vz, wx, wy, wz, gripper, v, ω]`, where
+    /// gripper is the width target in metres, or -1 for hold (the layout of `action[]` in
+    /// episode files).
+    pub fn to_action(&self, gripper_width_target: f32) -> [f32; 9] {
+        let [vx, vy, vz] = self.linear;
+        let [wx, wy, wz] = self.angular;
+        let [v, w] = self.base;
+        [vx, vy, vz, wx, wy, wz, gripper_width_target, v, w]
+    }
+
+    /// Whether any part of the command asks for motion.
+    pub fn is_moving(&self) -> bool {
+        self.linear.iter().chain(&self.angular).chain(&self.base).any(|v| v.abs() > 1e-6)
+            || self.joint_jog.is_some()
+            || self.gripper != GripperCommand::Hold
+    }
+}
+
+/// Tuning of the end-effector controller.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IkParams {
+    /// Largest tool translation one control step may command (m); a protocol parameter.
+    pub max_translation_per_step: f32,
+    /// Largest tool rotation one control step may command (rad).
+    pub max_rotation_per_step: f32,
+    /// Damping added everywhere (keeps the solve well posed).
+    pub min_damping: f32,
+    /// Damping reached at a singularity.
+    pub max_damping: f32,
+    /// Manipulability below which damping rises towards `max_damping`.
+    pub manipulability_threshold: f32,
+    /// Gain of the nullspace pull towards the home posture (1/s).
+    pub nullspace_gain: f32,
+    /// Joint targets stay this far inside the position limits (rad or m).
+    pub limit_margin: f32,
+}
+
+impl Default for IkParams {
+    fn default() -> Self {
+        Self {
+            max_translation_per_step: 0.05,
+            max_rotation_per_step: 0.5,
+            min_damping: 1e-3,
+            max_damping: 0.08,
+            manipulability_threshold: 0.02,
+            nullspace_gain: 1.0,
+            limit_margin: 0.02,
+        }
+    }
+}
+
+/// Turns twist commands and joint jogs into arm joint targets.
+#[derive(Clone, Debug)]
+pub struct ArmController {
+    /// Arm joints (indices into [`Robot::joints`]) from the root to the tool.
+    pub arm_joints: Vec<usize>,
+    /// The link carrying the tool centre point.
+    pub tcp_link: usize,
+    pub params: IkParams,
+    /// Home posture of the arm joints (the nullspace target).
+    pub home: Vec<f32>,
+    /// Current joint targets of the arm joints.
+    targets: Vec<f32>,
+    /// Desired tool pose (world frame).
+    desired: Pose,
+}
+
+impl ArmController {
+    /// A controller for the movable, non-mimic joints on the chain from the root to `tcp_link`,
+    /// starting at the robot's current joint positions. `home` has one entry per robot joint
+    /// ([`Robot::joints`] order); the arm joints' entries are the nullspace target.
+    pub fn new(world: &World, robot: &Robot, tcp_link: usize, home: &[f32], params: IkParams) -> Self {
+        let chain = robot.description.chain_to(tcp_link);
+        let arm_joints: Vec<usize> = robot
+            .joints()
+            .iter()
+            .enumerate()
+            .filter(|(_, j)| !j.is_mimic && chain.contains(&robot.description.joints[j.description_index].child))
+            .map(|(i, _)| i)
+            .collect();
+        let q = robot.joint_positions(world);
+        let targets: Vec<f32> = arm_joints.iter().map(|&i| q[i]).collect();
+        let home = arm_joints.iter().map(|&i| home.get(i).copied().unwrap_or(q[i])).collect();
+        let mut controller = Self { arm_joints, tcp_link, params, home, targets, desired: Pose::IDENTITY };
+        controller.desired = controller.target_tool_pose(world, robot);
+        controller
+    }
+
+    /// The arm joints' current targets.
+    pub fn targets(&self) -> &[f32] {
+        &self.targets
+    }
+
+    /// The desired tool pose the controller is steering to.
+    pub fn desired_tool_pose(&self) -> Pose {
+        self.desired
+    }
+
+    /// Tool pose the joint targets put the tool at (forward kinematics of the targets).
+    pub fn target_tool_pose(&self, world: &World, robot: &Robot) -> Pose {
+        let q = self.full_targets(world, robot);
+        robot
+            .jacobian_at(world, self.tcp_link, Pose::IDENTITY, &q, &self.arm_joints)
+            .map(|(pose, _)| pose)
+            .unwrap_or_else(|| robot.link_pose(world, self.tcp_link))
+    }
+
+    fn full_targets(&self, world: &World, robot: &Robot) -> Vec<f32> {
+        let mut q = robot.joint_positions(world);
+        for (&joint, &target) in self.arm_joints.iter().zip(&self.targets) {
+            q[joint] = target;
+        }
+        q
+    }
+
+    /// Applies one control period (`dt` seconds) of `command` and sets the joint motors.
+    pub fn apply(&mut self, world: &mut World, robot: &Robot, command: &TeleopCommand, dt: f32) {
+        let previous = self.targets.clone();
+        if let Some((joint, velocity)) = command.joint_jog {
+            if let Some(&index) = self.arm_joints.get(joint) {
+                let spec = &robot.joints()[index];
+                let step = (velocity.clamp(-spec.max_velocity, spec.max_velocity)) * dt;
+                self.targets[joint] = self.clamp_to_limits(robot, joint, self.targets[joint] + step);
+            }
+            self.desired = self.target_tool_pose(world, robot);
+        } else {
+            self.move_desired(world, robot, command, dt);
+            self.solve(world, robot, dt);
+        }
+        for (k, &index) in self.arm_joints.iter().enumerate() {
+            let velocity = (self.targets[k] - previous[k]) / dt;
+            robot.set_joint_target(world, index, self.targets[k], velocity);
+        }
+    }
+
+    /// Moves the desired pose by the commanded twist, clamped per step.
+    fn move_desired(&mut self, world: &World, robot: &Robot, command: &TeleopCommand, dt: f32) {
+        let frame_rotation = match command.frame {
+            CommandFrame::World => Rotation::IDENTITY,
+            CommandFrame::Base => robot.link_pose(world, 0).rotation,
+            CommandFrame::Tool => self.desired.rotation,
+        };
+        let finite = |v: [f32; 3]| {
+            let v = Vector::from(v);
+            if v.is_finite() { v } else { Vector::ZERO }
+        };
+        let translation = (frame_rotation * finite(command.linear) * dt).clamp_length_max(self.params.max_translation_per_step);
+        let rotation = (frame_rotation * finite(command.angular) * dt).clamp_length_max(self.params.max_rotation_per_step);
+        self.desired.translation += translation;
+        self.desired.rotation = (Rotation::from_scaled_axis(rotation) * self.desired.rotation).normalize();
+    }
+
+    /// Damped-least-squares steps from the current targets towards the desired pose.
+    fn solve(&mut self, world: &World, robot: &Robot, dt: f32) {
+        const ITERATIONS: usize = 3;
+        let n = self.arm_joints.len();
+        let mut q_full = self.full_targets(world, robot);
+        let start = self.targets.clone();
+        for _ in 0..ITERATIONS {
+            let Some((pose, j)) = robot.jacobian_at(world, self.tcp_link, Pose::IDENTITY, &q_full, &self.arm_joints) else {
+                return;
+            };
+            let e_lin = self.desired.translation - pose.translation;
+            let e_ang = (self.desired.rotation * pose.rotation.inverse()).to_scaled_axis();
+            let error = Vector6::new(e_lin.x, e_lin.y, e_lin.z, e_ang.x, e_ang.y, e_ang.z);
+            if error.norm() < 1e-5 {
+                break;
+            }
+            let jjt = &j * j.transpose();
+            let manipulability = jjt.determinant().max(0.0).sqrt();
+            let p = &self.params;
+            let singular = if manipulability < p.manipulability_threshold {
+                1.0 - manipulability / p.manipulability_threshold
+            } else {
+                0.0
+            };
+            let lambda2 = p.min_damping.powi(2) + (p.max_damping * singular).powi(2);
+            let Some(chol) = (jjt + Matrix6::identity() * lambda2).cholesky() else { return };
+            // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹
+            let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| {
+                let mut e = Vector6::zeros();
+                e[c] = 1.0;
+                (j.transpose() * chol.solve(&e))[r]
+            });
+            let mut dq = &pinv * DVector::from_column_slice(error.as_slice());
+            let posture = DVector::from_fn(n, |k, _| {
+                self.home.get(k).map(|h| h - self.targets[k]).unwrap_or(0.0) * p.nullspace_gain * dt
+            });
+            let jd = DMatrix::from_fn(6, n, |r, c| j[(r, c)]);
+            let nullspace = DMatrix::<f32>::identity(n, n) - &pinv * jd;
+            dq += nullspace * posture;
+            for k in 0..n {
+                let spec = &robot.joints()[self.arm_joints[k]];
+                let max_step = spec.max_velocity * dt;
+                let proposed = self.targets[k] + dq[k];
+                let limited = proposed.clamp(start[k] - max_step, start[k] + max_step);
+                self.targets[k] = self.clamp_to_limits(robot, k, limited);
+                q_full[self.arm_joints[k]] = self.targets[k];
+            }
+        }
+        // Anti-windup: never let the desired pose run away from what the arm can reach.
+        let achieved = self.target_tool_pose(world, robot);
+        let lag = self.desired.translation - achieved.translation;
+        self.desired.translation = achieved.translation + lag.clamp_length_max(self.params.max_translation_per_step);
+        let lag_rot = (self.desired.rotation * achieved.rotation.inverse()).to_scaled_axis();
+        self.desired.rotation =
+            (Rotation::from_scaled_axis(lag_rot.clamp_length_max(self.params.max_rotation_per_step)) * achieved.rotation).normalize();
+    }
+
+    fn clamp_to_limits(&self, robot: &Robot, k: usize, value: f32) -> f32 {
+        let [lo, hi] = robot.joints()[self.arm_joints[k]].limits;
+        let m = self.params.limit_margin;
+        if lo.is_finite() && hi.is_finite() { value.clamp(lo + m, hi - m) } else { value }
+    }
+}
+
+/// A parallel gripper driven through one (driver) finger joint; the other follows by mimic.
+#[derive(Clone, Debug)]
+pub struct GripperController {
+    /// The driver finger joint (index into [`Robot::joints`]).
+    pub driver: usize,
+    /// Every finger joint, driver included (their positions sum to the opening width).
+    pub fingers: Vec<usize>,
+    /// Fully open width (m).
+    pub max_width: f32,
+    /// Force limit of the closing motor (N).
+    pub grasp_force: f32,
+    width_target: f32,
+}
+
+impl GripperController {
+    /// Default grasp force limit (N), well within a Panda hand's 70 N continuous force.
+    pub const DEFAULT_GRASP_FORCE: f32 = 20.0;
+
+    /// A gripper on `driver` and the joints that mimic it, starting open.
+    pub fn new(robot: &Robot, driver: usize) -> Self {
+        let driver_description = robot.joints()[driver].description_index;
+        let fingers: Vec<usize> = robot
+            .joints()
+            .iter()
+            .enumerate()
+            .filter(|(i, j)| {
+                *i == driver || robot.description.joints[j.description_index].mimic.is_some_and(|(t, _, _)| t == driver_description)
+            })
+            .map(|(i, _)| i)
+            .collect();
+        let max_width = fingers.iter().map(|&f| robot.joints()[f].limits[1]).sum();
+        Self { driver, fingers, max_width, grasp_force: Self::DEFAULT_GRASP_FORCE, width_target: max_width }
+    }
+
+    /// The commanded opening width (m).
+    pub fn width_target(&self) -> f32 {
+        self.width_target
+    }
+
+    /// The measured opening width (m).
+    pub fn width(&self, world: &World, robot: &Robot) -> f32 {
+        let q = robot.joint_positions(world);
+        self.fingers.iter().map(|&f| q[f]).sum()
+    }
+
+    /// Applies a gripper command and sets the finger motor.
+    pub fn apply(&mut self, world: &mut World, robot: &Robot, command: GripperCommand) {
+        self.width_target = match command {
+            GripperCommand::Hold => self.width_target,
+            GripperCommand::Open => self.max_width,
+            GripperCommand::Close => 0.0,
+            GripperCommand::Width(w) if w.is_finite() => w.clamp(0.0, self.max_width),
+            GripperCommand::Width(_) => self.width_target,
+        };
+        let per_finger = self.width_target / self.fingers.len() as f32;
+        robot.set_joint_target(world, self.driver, per_finger, 0.0);
+        robot.set_joint_max_force(world, self.driver, self.grasp_force);
+    }
+}

@@ -1,0 +1,579 @@
+//! Robot descriptions read from URDF files.
+//!
+//! A [`RobotDescription`] is the validated, physics-engine-independent form of a URDF: links
+//! with their inertia and geometry (meshes already loaded), joints with their kinematics, and
+//! the links sorted so that every parent comes before its children. Everything that can be
+//! wrong with an outside file is checked here, and every problem is an [`UrdfError`] that
+//! names the file and the element; nothing is skipped silently.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rapier3d::math::{Pose, Rotation, Vector};
+
+use crate::mesh::{self, TriangleMesh};
+
+/// Everything that can be wrong with a URDF file, each naming the file and the element.
+#[derive(Debug, thiserror::Error)]
+pub enum UrdfError {
+    /// The file could not be read at all.
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The XML is broken or does not follow the URDF schema.
+    #[error("{file}: not a valid URDF: {message}")]
+    Parse { file: PathBuf, message: String },
+    /// A joint type that this simulator cannot build inside a kinematic tree.
+    #[error(
+        "{file}: joint `{joint}` has type `{kind}`, which is not supported (use revolute, continuous, prismatic or fixed)"
+    )]
+    UnsupportedJoint {
+        file: PathBuf,
+        joint: String,
+        kind: String,
+    },
+    /// A joint names a parent or child link that does not exist.
+    #[error("{file}: joint `{joint}` refers to link `{link}`, which is not defined")]
+    UnknownLink {
+        file: PathBuf,
+        joint: String,
+        link: String,
+    },
+    /// Two links or two joints share a name.
+    #[error("{file}: {element} `{name}` is defined twice")]
+    DuplicateName {
+        file: PathBuf,
+        element: &'static str,
+        name: String,
+    },
+    /// The joints do not form a tree (a link with two parents, or a cycle).
+    #[error("{file}: kinematic loop: {detail}")]
+    Loop { file: PathBuf, detail: String },
+    /// A mimic joint refers to a joint that does not exist or is not movable.
+    #[error("{file}: joint `{joint}` mimics `{target}`, which is not a movable joint")]
+    BadMimic {
+        file: PathBuf,
+        joint: String,
+        target: String,
+    },
+    /// A number that must be finite and positive (or an axis that must be non-zero) is not.
+    #[error("{file}: {element}: {problem}")]
+    InvalidValue {
+        file: PathBuf,
+        element: String,
+        problem: String,
+    },
+    /// A mesh file referenced by a link is missing.
+    #[error("{file}: link `{link}` uses mesh `{uri}`, which was not found (looked for {looked_for})")]
+    MeshNotFound {
+        file: PathBuf,
+        link: String,
+        uri: String,
+        looked_for: String,
+    },
+    /// A mesh file exists but could not be loaded.
+    #[error("{file}: link `{link}`: mesh {mesh}: {message}")]
+    MeshLoad {
+        file: PathBuf,
+        link: String,
+        mesh: PathBuf,
+        message: String,
+    },
+}
+
+/// A validated robot: links in parent-before-child order and the joints between them.
+#[derive(Clone, Debug)]
+pub struct RobotDescription {
+    /// The robot's name from the `<robot>` element.
+    pub name: String,
+    /// Where the description came from (shown in errors and recorded in episodes).
+    pub source: PathBuf,
+    /// The URDF text as read, for `/robot_description` in episode files.
+    pub urdf_text: String,
+    /// Links; index 0 is the root, and every link's parent joint comes before it.
+    pub links: Vec<LinkDescription>,
+    /// Joints; `joints[i]` has `child == i + 1` (one parent joint per non-root link).
+    pub joints: Vec<JointDescription>,
+}
+
+/// One rigid link of a robot.
+#[derive(Clone, Debug)]
+pub struct LinkDescription {
+    pub name: String,
+    /// Mass properties; `None` when the URDF gives no (or a zero) mass.
+    pub inertial: Option<Inertial>,
+    /// Shapes to draw.
+    pub visuals: Vec<GeometryInstance>,
+    /// Shapes that collide.
+    pub collisions: Vec<GeometryInstance>,
+}
+
+/// Mass, centre of mass and inertia tensor of a link, in the link frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Inertial {
+    /// Frame of the centre of mass (the inertia tensor is expressed in it).
+    pub origin: Pose,
+    /// Mass in kilograms.
+    pub mass: f32,
+    /// Inertia tensor rows, kg·m², about the centre of mass in `origin`'s axes.
+    pub inertia: [[f32; 3]; 3],
+}
+
+/// A shape placed in a link's frame, with the colour to draw it in.
+#[derive(Clone, Debug)]
+pub struct GeometryInstance {
+    pub origin: Pose,
+    pub shape: Shape,
+    /// RGBA in 0..1 (visuals only; collisions carry a neutral grey).
+    pub rgba: [f32; 4],
+}
+
+/// Geometry in the link frame. Cylinders and capsules are along their local z axis, as in URDF.
+#[derive(Clone, Debug)]
+pub enum Shape {
+    Box { half_extents: Vector },
+    Cylinder { radius: f32, length: f32 },
+    Capsule { radius: f32, length: f32 },
+    Sphere { radius: f32 },
+    /// A triangle mesh, already loaded and scaled.
+    Mesh { path: PathBuf, mesh: Arc<TriangleMesh> },
+}
+
+/// How a joint moves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum JointKind {
+    /// Rotation about `axis`; `limits` in radians (`None` for continuous joints).
+    Revolute { axis: Vector, limits: Option<[f32; 2]> },
+    /// Translation along `axis`; limits in metres.
+    Prismatic { axis: Vector, limits: [f32; 2] },
+    /// No relative motion.
+    Fixed,
+}
+
+/// A joint between a parent and a child link.
+#[derive(Clone, Debug)]
+pub struct JointDescription {
+    pub name: String,
+    pub kind: JointKind,
+    /// Index of the parent link in [`RobotDescription::links`].
+    pub parent: usize,
+    /// Index of the child link in [`RobotDescription::links`].
+    pub child: usize,
+    /// Child frame in the parent frame at zero joint position.
+    pub origin: Pose,
+    /// Maximum effort (N·m or N); infinite when the URDF gives none.
+    pub effort: f32,
+    /// Maximum speed (rad/s or m/s); infinite when the URDF gives none.
+    pub velocity: f32,
+    /// Viscous damping from `<dynamics>`.
+    pub damping: f32,
+    /// `Some((joint index, multiplier, offset))` if this joint mimics another.
+    pub mimic: Option<(usize, f32, f32)>,
+}
+
+impl JointDescription {
+    /// Whether the joint has a degree of freedom.
+    pub fn is_movable(&self) -> bool {
+        !matches!(self.kind, JointKind::Fixed)
+    }
+}
+
+impl RobotDescription {
+    /// Reads and validates a URDF file; meshes are resolved relative to it (see [`resolve_uri`]).
+    pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
+        let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_str_at(&text, path)
+    }
+
+    /// Parses URDF text as if it had been read from `path` (used for mesh resolution and errors).
+    pub fn from_str_at(text: &str, path: &Path) -> Result<Self, UrdfError> {
+        let file = path.to_path_buf();
+        let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        Builder { file, dir: path.parent().unwrap_or(Path::new(".")).to_path_buf() }
+            .build(robot, text)
+    }
+
+    /// Index of the link called `name`.
+    pub fn link_index(&self, name: &str) -> Option<usize> {
+        self.links.iter().position(|l| l.name == name)
+    }
+
+    /// Index of the joint called `name`.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// The parent joint of link `link` (none for the root).
+    pub fn parent_joint(&self, link: usize) -> Option<&JointDescription> {
+        link.checked_sub(1).map(|i| &self.joints[i])
+    }
+
+    /// Link indices from the root to `link`, inclusive.
+    pub fn chain_to(&self, link: usize) -> Vec<usize> {
+        let mut chain = vec![link];
+        let mut current = link;
+        while let Some(joint) = self.parent_joint(current) {
+            current = joint.parent;
+            chain.push(current);
+        }
+        chain.reverse();
+        chain
+    }
+}
+
+struct Builder {
+    file: PathBuf,
+    dir: PathBuf,
+}
+
+impl Builder {
+    fn build(&self, robot: urdf_rs::Robot, text: &str) -> Result<RobotDescription, UrdfError> {
+        let file = &self.file;
+        let mut by_name: HashMap<&str, usize> = HashMap::new();
+        for (i, link) in robot.links.iter().enumerate() {
+            if by_name.insert(&link.name, i).is_some() {
+                return Err(UrdfError::DuplicateName {
+                    file: file.clone(),
+                    element: "link",
+                    name: link.name.clone(),
+                });
+            }
+        }
+        if robot.links.is_empty() {
+            return Err(UrdfError::Parse { file: file.clone(), message: "no <link> elements".into() });
+        }
+
+        // Parent joint of each URDF link, checking names and the tree property.
+        let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
+        let mut joint_names: HashMap<&str, usize> = HashMap::new();
+        for (j, joint) in robot.joints.iter().enumerate() {
+            if joint_names.insert(&joint.name, j).is_some() {
+                return Err(UrdfError::DuplicateName {
+                    file: file.clone(),
+                    element: "joint",
+                    name: joint.name.clone(),
+                });
+            }
+            let lookup = |link: &str| {
+                by_name.get(link).copied().ok_or_else(|| UrdfError::UnknownLink {
+                    file: file.clone(),
+                    joint: joint.name.clone(),
+                    link: link.to_string(),
+                })
+            };
+            let _ = lookup(&joint.parent.link)?;
+            let child = lookup(&joint.child.link)?;
+            if let Some(other) = parent_joint[child] {
+                return Err(UrdfError::Loop {
+                    file: file.clone(),
+                    detail: format!(
+                        "link `{}` is the child of both `{}` and `{}`",
+                        joint.child.link, robot.joints[other].name, joint.name
+                    ),
+                });
+            }
+            parent_joint[child] = Some(j);
+        }
+        let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
+        let root = match roots.as_slice() {
+            [root] => *root,
+            [] => {
+                return Err(UrdfError::Loop {
+                    file: file.clone(),
+                    detail: "every link has a parent, so the joints form a cycle".into(),
+                });
+            }
+            many => {
+                return Err(UrdfError::Loop {
+                    file: file.clone(),
+                    detail: format!(
+                        "the links do not form one tree: {} links have no parent ({})",
+                        many.len(),
+                        many.iter().map(|&i| robot.links[i].name.as_str()).collect::<Vec<_>>().join(", ")
+                    ),
+                });
+            }
+        };
+
+        // Breadth-first order from the root; anything not reached sits on a cycle.
+        let mut order = vec![root];
+        let mut new_index = vec![usize::MAX; robot.links.len()];
+        new_index[root] = 0;
+        let mut head = 0;
+        while head < order.len() {
+            let parent_name = robot.links[order[head]].name.as_str();
+            for joint in robot.joints.iter().filter(|j| j.parent.link == parent_name) {
+                let child = by_name[joint.child.link.as_str()];
+                if new_index[child] == usize::MAX {
+                    new_index[child] = order.len();
+                    order.push(child);
+                }
+            }
+            head += 1;
+        }
+        if order.len() != robot.links.len() {
+            let stuck: Vec<&str> = (0..robot.links.len())
+                .filter(|&i| new_index[i] == usize::MAX)
+                .map(|i| robot.links[i].name.as_str())
+                .collect();
+            return Err(UrdfError::Loop {
+                file: file.clone(),
+                detail: format!("links {} form a cycle unreachable from root `{}`", stuck.join(", "), robot.links[root].name),
+            });
+        }
+
+        let materials: HashMap<&str, [f32; 4]> = robot
+            .materials
+            .iter()
+            .filter_map(|m| m.color.as_ref().map(|c| (m.name.as_str(), rgba(c.rgba.0))))
+            .collect();
+
+        let mut links = Vec::with_capacity(order.len());
+        for &old in &order {
+            links.push(self.link(&robot.links[old], &materials)?);
+        }
+
+        let mut joints = Vec::with_capacity(order.len() - 1);
+        let mut joint_index_of_urdf = vec![usize::MAX; robot.joints.len()];
+        for (new_child, &old) in order.iter().enumerate().skip(1) {
+            let Some(j) = parent_joint[old] else { continue };
+            joint_index_of_urdf[j] = joints.len();
+            let joint = &robot.joints[j];
+            joints.push(self.joint(joint, new_index[by_name[joint.parent.link.as_str()]], new_child)?);
+        }
+        for (j, joint) in robot.joints.iter().enumerate() {
+            let Some(mimic) = &joint.mimic else { continue };
+            let target = joint_names
+                .get(mimic.joint.as_str())
+                .map(|&t| joint_index_of_urdf[t])
+                .filter(|&t| joints[t].is_movable() && joint_index_of_urdf[j] != t);
+            let Some(target) = target else {
+                return Err(UrdfError::BadMimic {
+                    file: file.clone(),
+                    joint: joint.name.clone(),
+                    target: mimic.joint.clone(),
+                });
+            };
+            joints[joint_index_of_urdf[j]].mimic = Some((
+                target,
+                mimic.multiplier.unwrap_or(1.0) as f32,
+                mimic.offset.unwrap_or(0.0) as f32,
+            ));
+        }
+
+        Ok(RobotDescription {
+            name: robot.name,
+            source: file.clone(),
+            urdf_text: text.to_string(),
+            links,
+            joints,
+        })
+    }
+
+    fn link(&self, link: &urdf_rs::Link, materials: &HashMap<&str, [f32; 4]>) -> Result<LinkDescription, UrdfError> {
+        let inertial = if link.inertial.mass.value > 0.0 {
+            let i = &link.inertial.inertia;
+            let inertial = Inertial {
+                origin: pose(&link.inertial.origin),
+                mass: link.inertial.mass.value as f32,
+                inertia: [
+                    [i.ixx as f32, i.ixy as f32, i.ixz as f32],
+                    [i.ixy as f32, i.iyy as f32, i.iyz as f32],
+                    [i.ixz as f32, i.iyz as f32, i.izz as f32],
+                ],
+            };
+            if !inertial.mass.is_finite() || inertial.inertia.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(self.invalid(format!("link `{}` <inertial>", link.name), "mass and inertia must be finite"));
+            }
+            Some(inertial)
+        } else {
+            None
+        };
+        let mut visuals = Vec::new();
+        for visual in &link.visual {
+            let colour = visual
+                .material
+                .as_ref()
+                .and_then(|m| m.color.as_ref().map(|c| rgba(c.rgba.0)).or_else(|| materials.get(m.name.as_str()).copied()))
+                .unwrap_or([0.7, 0.7, 0.72, 1.0]);
+            visuals.push(GeometryInstance {
+                origin: pose(&visual.origin),
+                shape: self.shape(&link.name, &visual.geometry)?,
+                rgba: colour,
+            });
+        }
+        let mut collisions = Vec::new();
+        for collision in &link.collision {
+            collisions.push(GeometryInstance {
+                origin: pose(&collision.origin),
+                shape: self.shape(&link.name, &collision.geometry)?,
+                rgba: [0.5, 0.5, 0.5, 1.0],
+            });
+        }
+        Ok(LinkDescription { name: link.name.clone(), inertial, visuals, collisions })
+    }
+
+    fn shape(&self, link: &str, geometry: &urdf_rs::Geometry) -> Result<Shape, UrdfError> {
+        let positive = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(v as f32)
+            } else {
+                Err(self.invalid(format!("link `{link}` geometry"), &format!("{what} must be positive, got {v}")))
+            }
+        };
+        Ok(match geometry {
+            urdf_rs::Geometry::Box { size } => Shape::Box {
+                half_extents: Vector::new(
+                    positive("box size x", size.0[0])? / 2.0,
+                    positive("box size y", size.0[1])? / 2.0,
+                    positive("box size z", size.0[2])? / 2.0,
+                ),
+            },
+            urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+                radius: positive("cylinder radius", *radius)?,
+                length: positive("cylinder length", *length)?,
+            },
+            urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
+                radius: positive("capsule radius", *radius)?,
+                length: positive("capsule length", *length)?,
+            },
+            urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: positive("sphere radius", *radius)? },
+            urdf_rs::Geometry::Mesh { filename, scale } => {
+                let candidates = resolve_uri(filename, &self.dir);
+                let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
+                    return Err(UrdfError::MeshNotFound {
+                        file: self.file.clone(),
+                        link: link.to_string(),
+                        uri: filename.clone(),
+                        looked_for: if candidates.is_empty() {
+                            "nowhere: no package path knows this package".to_string()
+                        } else {
+                            candidates.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+                        },
+                    });
+                };
+                let scale = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
+                let scale = Vector::new(scale[0] as f32, scale[1] as f32, scale[2] as f32);
+                let mesh = mesh::load(&path, scale).map_err(|message| UrdfError::MeshLoad {
+                    file: self.file.clone(),
+                    link: link.to_string(),
+                    mesh: path.clone(),
+                    message,
+                })?;
+                Shape::Mesh { path, mesh: Arc::new(mesh) }
+            }
+        })
+    }
+
+    fn joint(&self, joint: &urdf_rs::Joint, parent: usize, child: usize) -> Result<JointDescription, UrdfError> {
+        use urdf_rs::JointType;
+        let element = || format!("joint `{}`", joint.name);
+        let axis = || {
+            let a = joint.axis.xyz.0;
+            let v = Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
+            let n = v.length();
+            if n.is_finite() && n > 1e-6 {
+                Ok(v / n)
+            } else {
+                Err(self.invalid(element(), "axis must be a non-zero vector"))
+            }
+        };
+        let limits = || {
+            let (lo, hi) = (joint.limit.lower as f32, joint.limit.upper as f32);
+            if lo.is_nan() || hi.is_nan() || lo > hi {
+                Err(self.invalid(element(), &format!("limit lower {lo} must not exceed upper {hi}")))
+            } else {
+                Ok([lo, hi])
+            }
+        };
+        let kind = match joint.joint_type {
+            JointType::Revolute => JointKind::Revolute { axis: axis()?, limits: Some(limits()?) },
+            JointType::Continuous => JointKind::Revolute { axis: axis()?, limits: None },
+            JointType::Prismatic => JointKind::Prismatic { axis: axis()?, limits: limits()? },
+            JointType::Fixed => JointKind::Fixed,
+            JointType::Floating | JointType::Planar | JointType::Spherical => {
+                return Err(UrdfError::UnsupportedJoint {
+                    file: self.file.clone(),
+                    joint: joint.name.clone(),
+                    kind: format!("{:?}", joint.joint_type).to_lowercase(),
+                });
+            }
+        };
+        let positive_or_inf = |v: f64| if v.is_finite() && v > 0.0 { v as f32 } else { f32::INFINITY };
+        Ok(JointDescription {
+            name: joint.name.clone(),
+            kind,
+            parent,
+            child,
+            origin: pose(&joint.origin),
+            effort: positive_or_inf(joint.limit.effort),
+            velocity: positive_or_inf(joint.limit.velocity),
+            damping: joint.dynamics.as_ref().map(|d| d.damping as f32).unwrap_or(0.0),
+            mimic: None,
+        })
+    }
+
+    fn invalid(&self, element: String, problem: &str) -> UrdfError {
+        UrdfError::InvalidValue { file: self.file.clone(), element, problem: problem.to_string() }
+    }
+}
+
+/// Candidate files for a mesh URI, in the order they are tried.
+///
+/// `package://NAME/REST` is looked up in every directory of `ROS_PACKAGE_PATH`, under
+/// `share/` of every `AMENT_PREFIX_PATH` entry, and in the URDF's own ancestors (a directory
+/// called `NAME`, or one containing `NAME/`), which covers a package checked out anywhere.
+/// `file://` paths are absolute; anything else is relative to the URDF's directory.
+pub fn resolve_uri(uri: &str, urdf_dir: &Path) -> Vec<PathBuf> {
+    if let Some(rest) = uri.strip_prefix("package://") {
+        let (package, relative) = rest.split_once('/').unwrap_or((rest, ""));
+        let mut roots: Vec<PathBuf> = Vec::new();
+        for var in ["ROS_PACKAGE_PATH"] {
+            if let Some(paths) = std::env::var_os(var) {
+                roots.extend(std::env::split_paths(&paths).map(|p| p.join(package)));
+            }
+        }
+        if let Some(paths) = std::env::var_os("AMENT_PREFIX_PATH") {
+            roots.extend(std::env::split_paths(&paths).map(|p| p.join("share").join(package)));
+        }
+        let absolute = urdf_dir.canonicalize().unwrap_or_else(|_| urdf_dir.to_path_buf());
+        for ancestor in absolute.ancestors() {
+            if ancestor.file_name().is_some_and(|n| n == package) {
+                roots.push(ancestor.to_path_buf());
+            }
+            roots.push(ancestor.join(package));
+        }
+        roots.into_iter().map(|r| r.join(relative)).collect()
+    } else if let Some(path) = uri.strip_prefix("file://") {
+        vec![PathBuf::from(path)]
+    } else {
+        let path = Path::new(uri);
+        vec![if path.is_absolute() { path.to_path_buf() } else { urdf_dir.join(path) }]
+    }
+}
+
+fn rgba(c: [f64; 4]) -> [f32; 4] {
+    c.map(|v| v.clamp(0.0, 1.0) as f32)
+}
+
+/// URDF origin (xyz, fixed-axis roll-pitch-yaw) to a pose.
+fn pose(origin: &urdf_rs::Pose) -> Pose {
+    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
+    let [roll, pitch, yaw] = origin.rpy.0.map(|v| v as f32);
+    Pose::from_parts(Vector::new(x, y, z), rpy(roll, pitch, yaw))
+}
+
+/// URDF's roll-pitch-yaw: R = Rz(yaw) · Ry(pitch) · Rx(roll).
+pub fn rpy(roll: f32, pitch: f32, yaw: f32) -> Rotation {
+    Rotation::from_rotation_z(yaw) * Rotation::from_rotation_y(pitch) * Rotation::from_rotation_x(roll)
+}

@@ -1,0 +1,322 @@
+//! The simulation as every front end drives it: a task, its robot and controllers, stepped
+//! at a fixed control rate with a fixed number of physics steps per control step.
+
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rapier3d::prelude::*;
+
+use crate::assets::RobotSetup;
+use crate::control::{ArmController, GripperController, IkParams, TeleopCommand};
+use crate::description::{RobotDescription, UrdfError};
+use crate::robot::{BuildError, Robot};
+use crate::task::{CameraSpec, PrivilegedState, RobotView, Task, TaskKind, TaskStatus};
+use crate::world::{DEFAULT_PHYSICS_DT, World, WorldSnapshot};
+
+/// Default control rate (Hz).
+pub const DEFAULT_CONTROL_HZ: u32 = 20;
+
+/// How to build an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvConfig {
+    pub task: TaskKind,
+    /// Seed of the randomised reset.
+    pub seed: u64,
+    /// Physics step (s).
+    pub physics_dt: f32,
+    /// Control rate (Hz, 10-50); the control period must be a whole number of physics steps.
+    pub control_hz: u32,
+    /// Step limit (control steps); `None` for the task's default scaled to the control rate.
+    pub max_steps: Option<u32>,
+    pub ik: IkParams,
+}
+
+impl EnvConfig {
+    /// Defaults for a task: 2 ms physics, 20 Hz control.
+    pub fn new(task: TaskKind, seed: u64) -> Self {
+        Self { task, seed, physics_dt: DEFAULT_PHYSICS_DT, control_hz: DEFAULT_CONTROL_HZ, max_steps: None, ik: IkParams::default() }
+    }
+}
+
+/// Why an environment could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Urdf(#[from] UrdfError),
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    #[error("{file}: robot setup names link or joint `{name}`, which the URDF does not have")]
+    Setup { file: std::path::PathBuf, name: String },
+    #[error("control rate {hz} Hz is not a whole number of {dt} s physics steps (or is outside 1-500 Hz)")]
+    Rates { hz: u32, dt: f32 },
+}
+
+/// What the robot senses, recorded as `obs_state` (the privileged object state is separate).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// Positions of the movable joints (rad or m), in URDF order.
+    pub joint_positions: Vec<f32>,
+    pub joint_velocities: Vec<f32>,
+    /// Tool centre point in the world.
+    pub tcp: Pose,
+    /// Gripper opening (m), 0 without a gripper.
+    pub gripper_width: f32,
+    /// Base pose on the floor (x, y, yaw) for mobile robots.
+    pub base_pose: Option<[f32; 3]>,
+    /// Base forward speed and yaw rate for mobile robots.
+    pub base_velocity: Option<[f32; 2]>,
+}
+
+impl Observation {
+    /// Flattened: joint positions, joint velocities, TCP position (xyz) and quaternion
+    /// (x, y, z, w), gripper width, and for mobile robots base (x, y, yaw, v, ω).
+    pub fn to_vector(&self) -> Vec<f32> {
+        let mut v = Vec::with_capacity(2 * self.joint_positions.len() + 13);
+        v.extend(&self.joint_positions);
+        v.extend(&self.joint_velocities);
+        v.extend(self.tcp.translation.to_array());
+        v.extend(self.tcp.rotation.to_array());
+        v.push(self.gripper_width);
+        if let (Some(p), Some(vel)) = (self.base_pose, self.base_velocity) {
+            v.extend(p);
+            v.extend(vel);
+        }
+        v
+    }
+}
+
+/// Everything needed to continue an environment from an earlier moment.
+#[derive(Clone)]
+pub struct EnvSnapshot {
+    world: WorldSnapshot,
+    task: Task,
+    arm: ArmController,
+    gripper: Option<GripperController>,
+    step: u32,
+}
+
+/// A running task: world, robot, controllers and predicate state.
+pub struct Env {
+    config: EnvConfig,
+    description: Arc<RobotDescription>,
+    setup: RobotSetup,
+    world: World,
+    robot: Robot,
+    task: Task,
+    arm: ArmController,
+    gripper: Option<GripperController>,
+    tcp_link: usize,
+    finger_colliders: Vec<ColliderHandle>,
+    substeps: u32,
+    step: u32,
+}
+
+impl Env {
+    /// Builds the task's built-in robot and scene from `config.seed`.
+    pub fn new(config: EnvConfig) -> Result<Self, EnvError> {
+        let robot = config.task.robot();
+        let description = Arc::new(RobotDescription::from_file(&robot.urdf_path())?);
+        Self::with_robot(config, description, robot.setup())
+    }
+
+    /// Builds a task around a given robot description and setup.
+    pub fn with_robot(config: EnvConfig, description: Arc<RobotDescription>, setup: RobotSetup) -> Result<Self, EnvError> {
+        let period = 1.0 / config.control_hz.max(1) as f32;
+        let substeps = (period / config.physics_dt).round() as u32;
+        if !(1..=500).contains(&config.control_hz) || substeps == 0 || (substeps as f32 * config.physics_dt - period).abs() > 1e-6 {
+            return Err(EnvError::Rates { hz: config.control_hz, dt: config.physics_dt });
+        }
+        let missing = |name: &str| EnvError::Setup { file: description.source.clone(), name: name.to_string() };
+        let tcp_link = description.link_index(&setup.tcp_link).ok_or_else(|| missing(&setup.tcp_link))?;
+        for (joint, _) in &setup.home {
+            description.joint_index(joint).ok_or_else(|| missing(joint))?;
+        }
+        if let Some(g) = &setup.gripper_joint {
+            description.joint_index(g).ok_or_else(|| missing(g))?;
+        }
+        for (_, link) in &setup.cameras {
+            description.link_index(link).ok_or_else(|| missing(link))?;
+        }
+        let (world, robot, task, arm, gripper, finger_colliders) = Self::build_scene(&config, &description, &setup, tcp_link)?;
+        Ok(Self { config, description, setup, world, robot, task, arm, gripper, tcp_link, finger_colliders, substeps, step: 0 })
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn build_scene(
+        config: &EnvConfig,
+        description: &Arc<RobotDescription>,
+        setup: &RobotSetup,
+        tcp_link: usize,
+    ) -> Result<(World, Robot, Task, ArmController, Option<GripperController>, Vec<ColliderHandle>), EnvError> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+        let mut world = World::new(config.physics_dt);
+        let (mut task, mount) = Task::build(config.task, &mut world, &mut rng);
+        let robot = Robot::build(&mut world, description.clone(), mount)?;
+        // Home posture for the arm; every other joint at zero, the gripper open.
+        let mut q = vec![0.0; robot.joints().len()];
+        for (name, value) in &setup.home {
+            if let Some(i) = robot.joint_index(name) {
+                q[i] = *value;
+            }
+        }
+        let gripper_driver = setup.gripper_joint.as_deref().and_then(|g| robot.joint_index(g));
+        if let Some(driver) = gripper_driver {
+            q[driver] = robot.joints()[driver].limits[1];
+        }
+        robot.set_posture(&mut world, &q);
+        let arm = ArmController::new(&world, &robot, tcp_link, &q, config.ik);
+        let gripper = gripper_driver.map(|d| GripperController::new(&robot, d));
+        let finger_colliders = gripper
+            .as_ref()
+            .map(|g| {
+                g.fingers
+                    .iter()
+                    .flat_map(|&f| robot.link_colliders(robot.description.joints[robot.joints()[f].description_index].child).to_vec())
+                    .collect()
+            })
+            .unwrap_or_default();
+        task.attach_robot(&world, &robot);
+        Ok((world, robot, task, arm, gripper, finger_colliders))
+    }
+
+    /// Starts over from `seed` (same robot, same task).
+    pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        self.config.seed = seed;
+        let (world, robot, task, arm, gripper, fingers) = Self::build_scene(&self.config, &self.description, &self.setup, self.tcp_link)?;
+        (self.world, self.robot, self.task, self.arm, self.gripper, self.finger_colliders) = (world, robot, task, arm, gripper, fingers);
+        self.step = 0;
+        Ok(())
+    }
+
+    /// Applies `command` for one control period and evaluates the task.
+    pub fn step(&mut self, command: &TeleopCommand) -> TaskStatus {
+        let dt = self.control_period();
+        self.arm.apply(&mut self.world, &self.robot, command, dt);
+        if let Some(gripper) = &mut self.gripper {
+            gripper.apply(&mut self.world, &self.robot, command.gripper);
+        }
+        let [v, omega] = command.base;
+        let finite = |x: f32| if x.is_finite() { x } else { 0.0 };
+        self.robot.drive_base(&mut self.world, finite(v), finite(omega));
+        for _ in 0..self.substeps {
+            self.world.step();
+        }
+        self.step += 1;
+        let view = RobotView {
+            robot: &self.robot,
+            tcp: self.tcp_pose(),
+            gripper_width: self.gripper_width(),
+            gripper_target: self.gripper.as_ref().map(|g| g.width_target()).unwrap_or(0.0),
+            finger_colliders: &self.finger_colliders,
+        };
+        self.task.evaluate(&mut self.world, &view)
+    }
+
+    /// The configuration (seed included).
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    /// Control period (s).
+    pub fn control_period(&self) -> f32 {
+        self.substeps as f32 * self.config.physics_dt
+    }
+
+    /// Control steps taken since the reset.
+    pub fn step_index(&self) -> u32 {
+        self.step
+    }
+
+    /// Simulated time since the reset (s).
+    pub fn time(&self) -> f64 {
+        self.world.time()
+    }
+
+    /// The step limit.
+    pub fn max_steps(&self) -> u32 {
+        self.config.max_steps.unwrap_or_else(|| self.task.default_max_steps() * self.config.control_hz / DEFAULT_CONTROL_HZ)
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    pub fn arm(&self) -> &ArmController {
+        &self.arm
+    }
+
+    pub fn gripper(&self) -> Option<&GripperController> {
+        self.gripper.as_ref()
+    }
+
+    pub fn description(&self) -> &Arc<RobotDescription> {
+        &self.description
+    }
+
+    /// The tool centre point's world pose (measured).
+    pub fn tcp_pose(&self) -> Pose {
+        self.robot.link_pose(&self.world, self.tcp_link)
+    }
+
+    /// Measured gripper opening (m).
+    pub fn gripper_width(&self) -> f32 {
+        self.gripper.as_ref().map(|g| g.width(&self.world, &self.robot)).unwrap_or(0.0)
+    }
+
+    /// What the robot senses.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            joint_positions: self.robot.joint_positions(&self.world),
+            joint_velocities: self.robot.joint_velocities(&self.world),
+            tcp: self.tcp_pose(),
+            gripper_width: self.gripper_width(),
+            base_pose: self.robot.base_pose_2d(&self.world),
+            base_velocity: self.robot.base_velocity(&self.world),
+        }
+    }
+
+    /// Object poses and task scalars (for experts and labels only).
+    pub fn privileged_state(&self) -> PrivilegedState {
+        self.task.privileged_state(&self.world)
+    }
+
+    /// Every camera: the scene's and the robot-mounted ones at their current pose.
+    pub fn cameras(&self) -> Vec<CameraSpec> {
+        let (width, height) = CameraSpec::DEFAULT_SIZE;
+        let mut cameras = self.task.scene_cameras();
+        for (name, link) in &self.setup.cameras {
+            if let Some(index) = self.description.link_index(link) {
+                cameras.push(CameraSpec { name: name.clone(), pose: self.robot.link_pose(&self.world, index), fov_y: 1.0, width, height });
+            }
+        }
+        cameras
+    }
+
+    /// Copies the whole state.
+    pub fn snapshot(&self) -> EnvSnapshot {
+        EnvSnapshot {
+            world: self.world.snapshot(),
+            task: self.task.clone(),
+            arm: self.arm.clone(),
+            gripper: self.gripper.clone(),
+            step: self.step,
+        }
+    }
+
+    /// Returns to a snapshot taken from this environment.
+    pub fn restore(&mut self, snapshot: &EnvSnapshot) {
+        self.world.restore(&snapshot.world);
+        self.task = snapshot.task.clone();
+        self.arm = snapshot.arm.clone();
+        self.gripper = snapshot.gripper.clone();
+        self.step = snapshot.step;
+    }
+}

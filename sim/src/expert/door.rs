@@ -1,0 +1,215 @@
+//! The `door` expert: drive in front of the handle, press the lever down with the closed
+//! gripper, push the unlatched door ajar, pull the arm back, and drive through, pushing the
+//! door open with the arm. Injected failures: `missed_handle` (presses beside the lever),
+//! `latch_not_released` (pushes the door without turning the handle), `collision_with_frame`
+//! (drives through too close to the post), `timeout` (waits in front of the door).
+
+use rapier3d::prelude::*;
+
+use super::{ExpertAction, ExpertConfig, NoiseSource, towards, turn_towards};
+use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
+use crate::env::Env;
+use crate::task::FailureReason;
+use crate::task::door::{Door, LATCH_RELEASE, OPENING_HALF};
+
+/// Where the base stops in front of the door (x of its centre).
+const STANCE_X: f32 = -0.78;
+/// The lateral line the base drives through on; the unsafe one hugs the post.
+const THROUGH_Y: f32 = 0.30;
+const UNSAFE_Y: f32 = OPENING_HALF - 0.1;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Drive,
+    Reach,
+    Press,
+    Push,
+    Retract,
+    Through,
+    /// After a failed attempt: back off and start the attempt again.
+    BackOff,
+    Wait,
+    Done,
+}
+
+/// The scripted `door` expert.
+#[derive(Clone, Debug)]
+pub struct DoorExpert {
+    config: ExpertConfig,
+    noise: NoiseSource,
+    phase: Phase,
+    phase_steps: u32,
+    attempt: u32,
+    /// Tool pose relative to the base at the home posture, to return to.
+    home_in_base: Pose,
+    failed: bool,
+}
+
+impl DoorExpert {
+    pub(super) fn new(env: &Env, config: ExpertConfig, noise: NoiseSource) -> Self {
+        let base = base_pose(env);
+        Self {
+            config,
+            noise,
+            phase: Phase::Drive,
+            phase_steps: 0,
+            attempt: 0,
+            home_in_base: base.inverse() * env.tcp_pose(),
+            failed: false,
+        }
+    }
+
+    fn injecting(&self, failure: FailureReason) -> bool {
+        self.attempt == 0 && self.config.inject == Some(failure)
+    }
+
+    fn set(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.phase_steps = 0;
+    }
+
+    /// The next command for the `door` task.
+    pub fn act(&mut self, env: &Env, task: &Door) -> ExpertAction {
+        self.phase_steps += 1;
+        let world = env.world();
+        let [bx, by, byaw] = env.robot().base_pose_2d(world).unwrap_or([0.0; 3]);
+        let base = base_pose(env);
+        let tcp = env.tcp_pose();
+        let tip = task.lever_tip(world);
+        let handle = task.handle_angle(world);
+        let door_angle = task.door_angle(world);
+        let down = Rotation::from_rotation_x(std::f32::consts::PI);
+        let home = base * self.home_in_base;
+        let mut tool_target = home.translation;
+        let mut tool_rotation = home.rotation;
+        let mut drive = [0.0, 0.0];
+        let lever_y = tip.y + 0.02;
+
+        match self.phase {
+            Phase::Drive => {
+                drive = go_to(bx, by, byaw, STANCE_X, lever_y);
+                if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03 {
+                    self.set(if self.config.inject == Some(FailureReason::Timeout) { Phase::Wait } else { Phase::Reach });
+                }
+            }
+            Phase::Reach => {
+                let y = if self.injecting(FailureReason::MissedHandle) { tip.y - 0.07 } else { lever_y };
+                let x = if self.injecting(FailureReason::LatchNotReleased) { -0.07 } else { tip.x };
+                tool_target = Vector::new(x, y, task.lever_pivot.z + 0.07);
+                tool_rotation = down;
+                if (tcp.translation - tool_target).length() < 0.015 && self.phase_steps > 5 {
+                    self.set(if self.injecting(FailureReason::LatchNotReleased) { Phase::Push } else { Phase::Press });
+                }
+            }
+            Phase::Press => {
+                let y = if self.injecting(FailureReason::MissedHandle) { tip.y - 0.07 } else { lever_y };
+                tool_target = Vector::new(tip.x, y, task.lever_pivot.z - 0.05);
+                tool_rotation = down;
+                if handle > LATCH_RELEASE + 0.08 {
+                    self.set(Phase::Push);
+                } else if self.phase_steps > 40 || (self.injecting(FailureReason::MissedHandle) && tcp.translation.z < task.lever_pivot.z - 0.04) {
+                    self.fail_attempt();
+                }
+            }
+            Phase::Push => {
+                let low = if self.injecting(FailureReason::LatchNotReleased) { task.lever_pivot.z - 0.15 } else { task.lever_pivot.z - 0.05 };
+                tool_target = Vector::new(0.12, lever_y, low);
+                tool_rotation = down;
+                if door_angle > 0.15 {
+                    self.set(Phase::Retract);
+                } else if self.phase_steps > 50 {
+                    self.fail_attempt();
+                }
+            }
+            Phase::Retract => {
+                if (tcp.translation - home.translation).length() < 0.03 || self.phase_steps > 60 {
+                    self.set(Phase::Through);
+                }
+                drive = [-0.05, 0.0];
+            }
+            Phase::Through => {
+                let line = if self.injecting(FailureReason::CollisionWithFrame) { UNSAFE_Y } else { THROUGH_Y };
+                let heading = (-(by - line) * 2.0).clamp(-0.3, 0.3);
+                drive = [0.3, ((heading - byaw) * 3.0).clamp(-0.6, 0.6)];
+                if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.45 {
+                    drive = [0.3, 0.0];
+                }
+                if bx > 0.8 {
+                    self.set(Phase::Done);
+                }
+                if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.3 && (self.phase_steps > 20 && env.robot().base_velocity(world).is_some_and(|[v, _]| v.abs() < 0.05)) {
+                    self.fail_attempt();
+                }
+            }
+            Phase::BackOff => {
+                let done_backing = bx < -0.75 || self.phase_steps > 60;
+                drive = if bx > -0.75 { [-0.25, 0.0] } else { [0.0, 0.0] };
+                if done_backing && (tcp.translation - home.translation).length() < 0.04 {
+                    let next = if door_angle > 0.15 { Phase::Through } else { Phase::Drive };
+                    self.set(next);
+                }
+            }
+            Phase::Wait => {}
+            Phase::Done => {
+                return ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "done" };
+            }
+        }
+        let linear = self.noise.perturb(towards(tcp.translation, tool_target, 5.0, 0.3));
+        let angular = turn_towards(tcp.rotation, tool_rotation, 4.0, 1.5);
+        let command = TeleopCommand {
+            linear: linear.to_array(),
+            angular: angular.to_array(),
+            frame: CommandFrame::World,
+            gripper: GripperCommand::Close,
+            base: drive,
+            joint_jog: None,
+        };
+        ExpertAction { command, terminate: self.failed && !self.config.recover, phase: self.phase_name() }
+    }
+
+    fn fail_attempt(&mut self) {
+        self.failed = true;
+        self.attempt += 1;
+        self.set(if self.config.recover { Phase::BackOff } else { Phase::Done });
+    }
+
+    fn phase_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Drive => "drive",
+            Phase::Reach => "reach",
+            Phase::Press => "press",
+            Phase::Push => "push",
+            Phase::Retract => "retract",
+            Phase::Through => "through",
+            Phase::BackOff => "back_off",
+            Phase::Wait => "wait",
+            Phase::Done => "done",
+        }
+    }
+}
+
+/// The base's pose in the world (identity for fixed robots).
+fn base_pose(env: &Env) -> Pose {
+    env.robot().link_pose(env.world(), 0)
+}
+
+/// Unicycle go-to-point: turn towards the goal, drive, then face +x.
+fn go_to(x: f32, y: f32, yaw: f32, gx: f32, gy: f32) -> [f32; 2] {
+    let (dx, dy) = (gx - x, gy - y);
+    let distance = (dx * dx + dy * dy).sqrt();
+    if distance > 0.02 {
+        let bearing = dy.atan2(dx);
+        let error = wrap(bearing - yaw);
+        let reverse = error.abs() > std::f32::consts::FRAC_PI_2;
+        let heading_error = if reverse { wrap(error + std::f32::consts::PI) } else { error };
+        let v = (distance * 1.5).min(0.4) * heading_error.cos().max(0.0) * if reverse { -1.0 } else { 1.0 };
+        [v, (heading_error * 2.5).clamp(-0.8, 0.8)]
+    } else {
+        [0.0, (-yaw * 2.5).clamp(-0.8, 0.8)]
+    }
+}
+
+fn wrap(angle: f32) -> f32 {
+    let two_pi = std::f32::consts::TAU;
+    (angle + std::f32::consts::PI).rem_euclid(two_pi) - std::f32::consts::PI
+}

@@ -1,0 +1,222 @@
+//! The `lift` expert: approach above the cube with the fingers across two faces, descend,
+//! close, lift. Injected failures: `missed_grasp` (closes 2-4 cm beside the cube and lifts),
+//! `dropped` (opens the gripper once the cube is 8 cm up), `knocked_off_table` (pushes the
+//! cube off the table's side), `timeout` (hovers without grasping). With `recover`, the
+//! expert re-opens, backs off, re-approaches and succeeds after a recoverable failure.
+
+use rapier3d::prelude::*;
+
+use super::{ExpertAction, ExpertConfig, NoiseSource, towards, turn_towards};
+use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
+use crate::env::Env;
+use crate::task::FailureReason;
+use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
+
+const SPEED: f32 = 0.3;
+const GAIN: f32 = 5.0;
+const HOVER: f32 = 0.10;
+const LIFT: f32 = 0.16;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Approach,
+    Descend,
+    Close,
+    Lift,
+    /// After a failed attempt: open and rise before trying again.
+    Release,
+    /// `knocked_off_table`: beside the cube, low, then push it off the side.
+    PushStart,
+    Push,
+    /// `timeout`: hover and never grasp.
+    Dither,
+    /// Failed without recovery, or succeeded: hold still.
+    Done,
+}
+
+/// The scripted `lift` expert.
+#[derive(Clone, Debug)]
+pub struct LiftExpert {
+    config: ExpertConfig,
+    noise: NoiseSource,
+    phase: Phase,
+    phase_steps: u32,
+    /// Attempt number (0 is the one that may carry the injected failure).
+    attempt: u32,
+    /// Grasp offset from the cube centre along the tool's x axis for the missed grasp (m).
+    miss_offset: f32,
+    /// Grasp point and yaw chosen at the start of the descent.
+    grasp: Option<(Vector, f32)>,
+    failed: bool,
+}
+
+impl LiftExpert {
+    pub(super) fn new(config: ExpertConfig, mut noise: NoiseSource) -> Self {
+        // Finger centre 2-4 cm beyond the cube's face (fingers are 2 cm wide).
+        let miss_offset = CUBE_HALF + 0.01 + noise.uniform(0.02, 0.04);
+        let phase = match config.inject {
+            Some(FailureReason::KnockedOffTable) => Phase::PushStart,
+            Some(FailureReason::Timeout) => Phase::Dither,
+            _ => Phase::Approach,
+        };
+        Self { config, noise, phase, phase_steps: 0, attempt: 0, miss_offset, grasp: None, failed: false }
+    }
+
+    /// How far (m) the injected missed grasp lands from the cube's centre.
+    pub fn near_miss_offset(&self) -> f32 {
+        self.miss_offset
+    }
+
+    fn injecting(&self, failure: FailureReason) -> bool {
+        self.attempt == 0 && self.config.inject == Some(failure)
+    }
+
+    fn set(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.phase_steps = 0;
+    }
+
+    /// The next command for the `lift` task.
+    pub fn act(&mut self, env: &Env, task: &Lift) -> ExpertAction {
+        let tcp = env.tcp_pose();
+        let cube = task.cube_pose(env.world());
+        let cube_height = cube.translation.z - CUBE_HALF;
+        // Grasp yaw: the cube yaw plus a multiple of 90° closest to the tool's current yaw.
+        let tool_yaw = crate::robot::yaw_of(tcp.rotation);
+        let cube_yaw = crate::robot::yaw_of(cube.rotation);
+        let quarter = std::f32::consts::FRAC_PI_2;
+        let k = ((tool_yaw - cube_yaw) / quarter).round();
+        let yaw = cube_yaw + k * quarter;
+        let down = |yaw: f32| Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI);
+        let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
+
+        let mut gripper = GripperCommand::Hold;
+        let mut target = tcp.translation;
+        let mut target_yaw = yaw;
+        self.phase_steps += 1;
+        match self.phase {
+            Phase::Approach => {
+                gripper = GripperCommand::Open;
+                let offset = if self.injecting(FailureReason::MissedGrasp) {
+                    Rotation::from_rotation_z(yaw) * Vector::X * self.miss_offset
+                } else {
+                    Vector::ZERO
+                };
+                target = above(cube.translation.z + HOVER) + offset;
+                let close = (tcp.translation - target).length() < 0.012;
+                let aligned = (down(yaw) * tcp.rotation.inverse()).to_scaled_axis().length() < 0.05;
+                if close && aligned && self.phase_steps > 3 {
+                    self.grasp = Some((above(cube.translation.z) + offset, yaw));
+                    self.set(Phase::Descend);
+                }
+            }
+            Phase::Descend => {
+                let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
+                target = point + Vector::Z * 0.005;
+                target_yaw = grasp_yaw;
+                if (tcp.translation - target).length() < 0.006 || self.phase_steps > 40 {
+                    self.set(Phase::Close);
+                }
+            }
+            Phase::Close => {
+                gripper = GripperCommand::Close;
+                target = self.grasp.map(|(p, _)| p + Vector::Z * 0.005).unwrap_or(target);
+                target_yaw = self.grasp.map(|(_, y)| y).unwrap_or(yaw);
+                if self.phase_steps > 8 {
+                    self.set(Phase::Lift);
+                }
+            }
+            Phase::Lift => {
+                gripper = GripperCommand::Close;
+                let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
+                target_yaw = grasp_yaw;
+                let lift_to = if self.injecting(FailureReason::Dropped) { 0.08 } else { LIFT };
+                target = Vector::new(point.x, point.y, CUBE_HALF + lift_to);
+                let up = tcp.translation.z > CUBE_HALF + lift_to - 0.01;
+                if self.injecting(FailureReason::Dropped) && up {
+                    self.fail_attempt();
+                } else if up && cube_height < 0.02 {
+                    // Lifted and the cube stayed behind: a missed grasp.
+                    self.fail_attempt();
+                }
+            }
+            Phase::Release => {
+                gripper = GripperCommand::Open;
+                target = Vector::new(tcp.translation.x, tcp.translation.y, (cube.translation.z + HOVER).max(tcp.translation.z));
+                target_yaw = tool_yaw;
+                let settled = cube_height < 0.01 && env.world().bodies.get(task.cube).is_some_and(|b| b.linvel().length() < 0.02);
+                if self.phase_steps > 12 && settled {
+                    self.set(Phase::Approach);
+                }
+            }
+            Phase::PushStart => {
+                gripper = GripperCommand::Close;
+                let side = if cube.translation.y >= 0.0 { 1.0 } else { -1.0 };
+                let start = Vector::new(cube.translation.x, cube.translation.y - side * 0.09, CUBE_HALF);
+                target = if (tcp.translation.truncate() - start.truncate()).length() > 0.02 {
+                    start + Vector::Z * 0.1
+                } else {
+                    start
+                };
+                target_yaw = 0.0;
+                if (tcp.translation - start).length() < 0.01 {
+                    self.set(Phase::Push);
+                }
+            }
+            Phase::Push => {
+                gripper = GripperCommand::Close;
+                let side = if cube.translation.y >= 0.0 { 1.0 } else { -1.0 };
+                target = Vector::new(cube.translation.x, side * (TABLE_Y[1] + 0.15), CUBE_HALF);
+                target_yaw = 0.0;
+            }
+            Phase::Dither => {
+                gripper = GripperCommand::Open;
+                let t = self.phase_steps as f32 * env.control_period();
+                target = above(cube.translation.z + HOVER + 0.05) + Vector::new(0.04 * t.sin(), 0.04 * t.cos(), 0.0);
+            }
+            Phase::Done => {
+                return ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "done" };
+            }
+        }
+        if self.phase == Phase::Lift && cube_height >= 0.12 {
+            // Holding the cube high: the success predicate will fire; stay still.
+            target = tcp.translation;
+        }
+        let linear = self.noise.perturb(towards(tcp.translation, target, GAIN, SPEED));
+        let angular = turn_towards(tcp.rotation, down(target_yaw), 4.0, 1.5);
+        let command = TeleopCommand {
+            linear: linear.to_array(),
+            angular: angular.to_array(),
+            frame: CommandFrame::World,
+            gripper,
+            ..TeleopCommand::default()
+        };
+        ExpertAction { command, terminate: self.failed && !self.config.recover, phase: self.phase_name() }
+    }
+
+    /// The current attempt failed: recover (next attempt) or stop.
+    fn fail_attempt(&mut self) {
+        self.failed = true;
+        self.attempt += 1;
+        self.grasp = None;
+        if self.config.recover {
+            self.set(Phase::Release);
+        } else {
+            self.set(Phase::Done);
+        }
+    }
+
+    fn phase_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Approach => "approach",
+            Phase::Descend => "descend",
+            Phase::Close => "close",
+            Phase::Lift => "lift",
+            Phase::Release => "release",
+            Phase::PushStart => "push_start",
+            Phase::Push => "push",
+            Phase::Dither => "hover",
+            Phase::Done => "done",
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! Scripted experts: controllers with privileged state that complete a task, optionally with
+//! noise on their commands and with a named failure injected on request (and then, if asked,
+//! a recovery). They are the default operator of headless runs and the default policy of
+//! DAgger sessions.
+
+pub mod door;
+pub mod lift;
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use rapier3d::prelude::*;
+
+use crate::control::TeleopCommand;
+use crate::env::Env;
+use crate::task::{FailureReason, Task, TaskKind};
+
+/// How the expert should behave.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExpertConfig {
+    /// Standard deviation of Gaussian noise added to the linear velocity command (m/s).
+    pub noise: f32,
+    /// A failure to produce on the first attempt.
+    pub inject: Option<FailureReason>,
+    /// After the injected failure, recover and complete the task.
+    pub recover: bool,
+    /// Seed of the noise and of the failure's details.
+    pub seed: u64,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        Self { noise: 0.0, inject: None, recover: true, seed: 0 }
+    }
+}
+
+/// The expert's output for one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExpertAction {
+    pub command: TeleopCommand,
+    /// The expert considers the episode over (done, or failed without recovery).
+    pub terminate: bool,
+    /// What the expert is doing, for logs and the step printout.
+    pub phase: &'static str,
+}
+
+/// Why an expert cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ExpertError {
+    #[error("the {task} expert cannot inject `{failure}` (it can inject: {known})")]
+    UnknownFailure { task: &'static str, failure: &'static str, known: String },
+}
+
+/// A scripted expert for one of the built-in tasks.
+#[derive(Clone, Debug)]
+pub enum Expert {
+    Lift(lift::LiftExpert),
+    Door(door::DoorExpert),
+}
+
+impl Expert {
+    /// The expert for the environment's task.
+    pub fn new(env: &Env, config: ExpertConfig) -> Result<Self, ExpertError> {
+        let kind = env.task().kind();
+        if let Some(failure) = config.inject {
+            let supported = failure == FailureReason::Timeout || kind.failure_modes().contains(&failure);
+            if !supported {
+                let mut known: Vec<&str> = kind.failure_modes().iter().map(|f| f.name()).collect();
+                known.push(FailureReason::Timeout.name());
+                return Err(ExpertError::UnknownFailure { task: kind.name(), failure: failure.name(), known: known.join(", ") });
+            }
+        }
+        let noise = NoiseSource::new(config);
+        Ok(match kind {
+            TaskKind::Lift => Expert::Lift(lift::LiftExpert::new(config, noise)),
+            TaskKind::Door => Expert::Door(door::DoorExpert::new(env, config, noise)),
+        })
+    }
+
+    /// The next command.
+    pub fn act(&mut self, env: &Env) -> ExpertAction {
+        match (self, env.task()) {
+            (Expert::Lift(expert), Task::Lift(task)) => expert.act(env, task),
+            (Expert::Door(expert), Task::Door(task)) => expert.act(env, task),
+            _ => ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "wrong task" },
+        }
+    }
+}
+
+/// Seeded Gaussian noise for the linear command, and other seeded draws.
+#[derive(Clone, Debug)]
+pub struct NoiseSource {
+    rng: rand_chacha::ChaCha8Rng,
+    /// `None` when the configured noise is zero (or not a valid standard deviation).
+    normal: Option<Normal<f32>>,
+}
+
+impl NoiseSource {
+    fn new(config: ExpertConfig) -> Self {
+        let normal = (config.noise > 0.0).then(|| Normal::new(0.0, config.noise).ok()).flatten();
+        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED_E8E7), normal }
+    }
+
+    /// Adds noise to a linear velocity.
+    pub fn perturb(&mut self, v: Vector) -> Vector {
+        let Some(normal) = self.normal else { return v };
+        v + Vector::new(normal.sample(&mut self.rng), normal.sample(&mut self.rng), normal.sample(&mut self.rng))
+    }
+
+    /// A uniform draw in `[lo, hi]`.
+    pub fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        crate::task::uniform(&mut self.rng, lo, hi)
+    }
+}
+
+/// Proportional velocity towards a target position, capped in speed.
+pub(crate) fn towards(from: Vector, to: Vector, gain: f32, max_speed: f32) -> Vector {
+    ((to - from) * gain).clamp_length_max(max_speed)
+}
+
+/// Proportional angular velocity (rad/s) from `current` to `target`, capped.
+pub(crate) fn turn_towards(current: Rotation, target: Rotation, gain: f32, max_rate: f32) -> Vector {
+    ((target * current.inverse()).to_scaled_axis() * gain).clamp_length_max(max_rate)
+}

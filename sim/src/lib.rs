@@ -1,0 +1,21 @@
+//! Tandem's simulation core.
+//!
+//! - [`description`]: robots read from URDF and validated ([`mesh`] loads their meshes);
+//! - [`world`]: the rapier world, stepped at a fixed physics rate, with snapshots;
+//! - [`robot`]: a description built into the world as a multibody with joint motors;
+//! - [`control`]: the teleop command and the controllers that turn it into joint targets;
+//! - [`task`]: scenes with success and failure predicates, and their scripted [`expert`]s;
+//! - [`env`]: all of it stepped at the control rate, the API every front end drives.
+//!
+//! Nothing here knows about windows, devices or files other than its assets.
+
+pub mod assets;
+pub mod control;
+pub mod description;
+pub mod env;
+pub mod expert;
+pub mod mesh;
+pub mod robot;
+pub mod rollout;
+pub mod task;
+pub mod world;

@@ -1,0 +1,154 @@
+//! `lift`: the arm at a table picks up a cube.
+//!
+//! Scene (world frame, z up): a table whose top is the plane z = 0 around the arm's base at the
+//! origin, spanning x ∈ [-0.25, 0.85], y ∈ [-0.4, 0.4]. The 5 cm cube starts at
+//! x ∈ [0.45, 0.60], y ∈ [-0.15, 0.15], yaw ∈ [-45°, 45°] (uniform, from the seed).
+//!
+//! Success: the cube's bottom is ≥ 10 cm above the table for 10 consecutive control steps.
+//! Failures: `missed_grasp` (gripper closed on nothing and lifted while the cube stays on the
+//! table), `dropped` (the cube was lifted ≥ 3 cm in the gripper, then left it and fell),
+//! `knocked_off_table` (the cube fell off the table; terminal).
+
+use rapier3d::prelude::*;
+
+use super::{CameraSpec, PrivilegedState, RobotView, TaskStatus, uniform};
+use crate::robot::RootMount;
+use crate::task::FailureReason;
+use crate::world::World;
+
+/// Half the cube's edge (m).
+pub const CUBE_HALF: f32 = 0.025;
+/// Lift height that counts as success (m, cube bottom above the table).
+pub const SUCCESS_HEIGHT: f32 = 0.10;
+/// Consecutive control steps the success height must hold.
+pub const SUCCESS_STEPS: u32 = 10;
+/// Table extent (x range, y range) and top height.
+pub const TABLE_X: [f32; 2] = [-0.25, 0.85];
+pub const TABLE_Y: [f32; 2] = [-0.4, 0.4];
+/// Cube start ranges: x, y (m) and yaw (rad).
+pub const CUBE_X: [f32; 2] = [0.45, 0.60];
+pub const CUBE_Y: [f32; 2] = [-0.15, 0.15];
+pub const CUBE_YAW: [f32; 2] = [-std::f32::consts::FRAC_PI_4, std::f32::consts::FRAC_PI_4];
+
+/// The lift scene and its predicate state.
+#[derive(Clone, Debug)]
+pub struct Lift {
+    pub cube: RigidBodyHandle,
+    pub cube_collider: ColliderHandle,
+    pub table_collider: ColliderHandle,
+    /// Consecutive steps at the success height.
+    lifted_steps: u32,
+    /// A missed grasp was reported since the gripper last opened.
+    missed_reported: bool,
+    /// The cube has been lifted in the gripper and not dropped since.
+    lifted_in_gripper: bool,
+    knocked_off_reported: bool,
+}
+
+impl Lift {
+    /// Builds the table and a cube at a random pose; the arm is bolted at the origin.
+    pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
+        let half = Vector::new((TABLE_X[1] - TABLE_X[0]) / 2.0, (TABLE_Y[1] - TABLE_Y[0]) / 2.0, 0.4);
+        let centre = Vector::new((TABLE_X[0] + TABLE_X[1]) / 2.0, (TABLE_Y[0] + TABLE_Y[1]) / 2.0, -half.z);
+        let (_, table_collider) =
+            world.add_fixed(Pose::from_translation(centre), ColliderBuilder::cuboid(half.x, half.y, half.z).friction(0.8));
+        let x = uniform(rng, CUBE_X[0], CUBE_X[1]);
+        let y = uniform(rng, CUBE_Y[0], CUBE_Y[1]);
+        let yaw = uniform(rng, CUBE_YAW[0], CUBE_YAW[1]);
+        let cube = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(Vector::new(x, y, CUBE_HALF), Rotation::from_rotation_z(yaw)))
+                .can_sleep(false),
+        );
+        let cube_collider = world.colliders.insert_with_parent(
+            // 0.1 kg, a wooden block
+            ColliderBuilder::cuboid(CUBE_HALF, CUBE_HALF, CUBE_HALF).mass(0.1).friction(1.0),
+            cube,
+            &mut world.bodies,
+        );
+        let task = Lift {
+            cube,
+            cube_collider,
+            table_collider,
+            lifted_steps: 0,
+            missed_reported: false,
+            lifted_in_gripper: false,
+            knocked_off_reported: false,
+        };
+        (task, RootMount::Fixed(Pose::IDENTITY))
+    }
+
+    /// The cube's pose.
+    pub fn cube_pose(&self, world: &World) -> Pose {
+        world.bodies.get(self.cube).map(|b| *b.position()).unwrap_or(Pose::IDENTITY)
+    }
+
+    /// Height of the cube's bottom above the table (for an upright cube).
+    pub fn cube_height(&self, world: &World) -> f32 {
+        self.cube_pose(world).translation.z - CUBE_HALF
+    }
+
+    /// Whether every finger touches the cube.
+    pub fn grasped(&self, world: &World, view: &RobotView) -> bool {
+        !view.finger_colliders.is_empty() && view.finger_colliders.iter().all(|&f| world.touching(f, self.cube_collider))
+    }
+
+    pub(super) fn evaluate(&mut self, world: &mut World, view: &RobotView) -> TaskStatus {
+        let cube = self.cube_pose(world).translation;
+        let height = cube.z - CUBE_HALF;
+        let grasped = self.grasped(world, view);
+        self.lifted_steps = if height >= SUCCESS_HEIGHT { self.lifted_steps + 1 } else { 0 };
+        let mut status = TaskStatus { success: self.lifted_steps >= SUCCESS_STEPS, failure: None };
+
+        let off_table = cube.z < -0.05 || cube.x < TABLE_X[0] || cube.x > TABLE_X[1] || cube.y < TABLE_Y[0] || cube.y > TABLE_Y[1];
+        if off_table && !self.knocked_off_reported {
+            self.knocked_off_reported = true;
+            status.failure = Some(FailureReason::KnockedOffTable);
+            return status;
+        }
+        // Missed grasp: the gripper closed on nothing and rose while the cube stayed down.
+        // Reported once per closing of the gripper.
+        if view.gripper_target > 2.0 * CUBE_HALF + 0.005 {
+            self.missed_reported = false;
+        }
+        let closing = view.gripper_target < 2.0 * CUBE_HALF;
+        let closed_on_nothing = closing && view.gripper_width < 2.0 * CUBE_HALF - 0.015;
+        let tcp_raised = view.tcp.translation.z > 2.0 * CUBE_HALF + 0.05;
+        if closed_on_nothing && tcp_raised && height < 0.02 && !self.missed_reported {
+            self.missed_reported = true;
+            status.failure = Some(FailureReason::MissedGrasp);
+        }
+        // Dropped: lifted in the gripper, then out of it and away from the tool.
+        if grasped && height >= 0.03 {
+            self.lifted_in_gripper = true;
+        }
+        if self.lifted_in_gripper && !grasped && (cube - view.tcp.translation).length() > 0.06 {
+            self.lifted_in_gripper = false;
+            status.failure = status.failure.or(Some(FailureReason::Dropped));
+        }
+        status
+    }
+
+    pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {
+        PrivilegedState {
+            objects: vec![("cube".to_string(), self.cube_pose(world))],
+            values: vec![("cube_height".to_string(), self.cube_height(world))],
+        }
+    }
+
+    /// An overhead camera in front of the table, looking down at the workspace.
+    pub(super) fn scene_cameras(&self) -> Vec<CameraSpec> {
+        let (width, height) = CameraSpec::DEFAULT_SIZE;
+        let eye = Vector::new(1.25, 0.0, 0.9);
+        let target = Vector::new(0.45, 0.0, 0.05);
+        vec![CameraSpec { name: "overhead".to_string(), pose: optical_look_at(eye, target), fov_y: 0.9, width, height }]
+    }
+}
+
+/// Optical frame (z forward, x right, y down) at `eye` looking at `target`, world z up.
+pub fn optical_look_at(eye: Vector, target: Vector) -> Pose {
+    let z = (target - eye).normalize();
+    let x = z.cross(Vector::Z).normalize();
+    let y = z.cross(x);
+    Pose::from_parts(eye, Rotation::from_mat3(&Matrix::from_cols(x, y, z)))
+}

@@ -1,0 +1,257 @@
+//! Tasks: a scene around the robot, a seeded reset, success and failure predicates evaluated
+//! every control step, privileged object state, cameras and an instruction.
+
+pub mod door;
+pub mod lift;
+
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::assets::BuiltinRobot;
+use crate::robot::{Robot, RootMount};
+use crate::world::World;
+
+/// The built-in tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskKind {
+    /// Pick a cube up from a table with the arm.
+    Lift,
+    /// Open a latched door with the mobile manipulator and drive through.
+    Door,
+}
+
+impl TaskKind {
+    /// Every built-in task.
+    pub const ALL: [TaskKind; 2] = [TaskKind::Lift, TaskKind::Door];
+
+    /// The name used on the command line and in episode files.
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::Lift => "lift",
+            TaskKind::Door => "door",
+        }
+    }
+
+    /// Parses a task name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// The robot the task is built for.
+    pub fn robot(self) -> BuiltinRobot {
+        match self {
+            TaskKind::Lift => BuiltinRobot::Arm7,
+            TaskKind::Door => BuiltinRobot::MobileArm,
+        }
+    }
+
+    /// The failures the task detects (besides `timeout`, which every task has).
+    pub fn failure_modes(self) -> &'static [FailureReason] {
+        match self {
+            TaskKind::Lift => &[FailureReason::MissedGrasp, FailureReason::Dropped, FailureReason::KnockedOffTable],
+            TaskKind::Door => &[FailureReason::MissedHandle, FailureReason::LatchNotReleased, FailureReason::CollisionWithFrame],
+        }
+    }
+}
+
+/// Why an attempt failed: the failure taxonomy of both tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureReason {
+    /// `lift`: the gripper closed and lifted without the cube.
+    MissedGrasp,
+    /// `lift`: the cube was lifted, then fell out of the gripper.
+    Dropped,
+    /// `lift`: the cube left the table.
+    KnockedOffTable,
+    /// `door`: the gripper pressed down where the handle is not.
+    MissedHandle,
+    /// `door`: the door was pushed while still latched.
+    LatchNotReleased,
+    /// `door`: the arm or the base hit the door frame.
+    CollisionWithFrame,
+    /// Any task: the step limit was reached.
+    Timeout,
+}
+
+impl FailureReason {
+    /// Every failure reason.
+    pub const ALL: [FailureReason; 7] = [
+        FailureReason::MissedGrasp,
+        FailureReason::Dropped,
+        FailureReason::KnockedOffTable,
+        FailureReason::MissedHandle,
+        FailureReason::LatchNotReleased,
+        FailureReason::CollisionWithFrame,
+        FailureReason::Timeout,
+    ];
+
+    /// The name written in episode files and shown to operators.
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureReason::MissedGrasp => "missed_grasp",
+            FailureReason::Dropped => "dropped",
+            FailureReason::KnockedOffTable => "knocked_off_table",
+            FailureReason::MissedHandle => "missed_handle",
+            FailureReason::LatchNotReleased => "latch_not_released",
+            FailureReason::CollisionWithFrame => "collision_with_frame",
+            FailureReason::Timeout => "timeout",
+        }
+    }
+
+    /// Parses a failure name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|f| f.name() == name)
+    }
+
+    /// Whether the episode cannot go on after this failure (the object is gone, the robot
+    /// crashed); other failures can be recovered from inside the episode.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, FailureReason::KnockedOffTable | FailureReason::Timeout)
+    }
+}
+
+/// What the predicates say after one control step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TaskStatus {
+    /// The success predicate holds (for as long as the task requires).
+    pub success: bool,
+    /// A failure detected at this step (each failure event is reported once).
+    pub failure: Option<FailureReason>,
+}
+
+/// A camera of the task: a pinhole looking along its frame's +z (x right, y down).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraSpec {
+    pub name: String,
+    /// Optical frame in the world.
+    pub pose: Pose,
+    /// Vertical field of view (rad).
+    pub fov_y: f32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl CameraSpec {
+    /// Default image size (DESIGN §4: 640×360 RGB).
+    pub const DEFAULT_SIZE: (u32, u32) = (640, 360);
+
+    /// Focal length in pixels (square pixels, principal point at the centre).
+    pub fn focal_px(&self) -> f32 {
+        self.height as f32 / 2.0 / (self.fov_y / 2.0).tan()
+    }
+}
+
+/// Named object poses and task scalars that only the expert and the labels may use.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PrivilegedState {
+    pub objects: Vec<(String, Pose)>,
+    /// Task-specific scalars, e.g. the door's opening angle.
+    pub values: Vec<(String, f32)>,
+}
+
+impl PrivilegedState {
+    /// A named scalar.
+    pub fn value(&self, name: &str) -> Option<f32> {
+        self.values.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+
+    /// A named object pose.
+    pub fn object(&self, name: &str) -> Option<Pose> {
+        self.objects.iter().find(|(n, _)| n == name).map(|(_, p)| *p)
+    }
+}
+
+/// A built task scene, with the state its predicates carry from step to step.
+#[derive(Clone, Debug)]
+pub enum Task {
+    Lift(lift::Lift),
+    Door(door::Door),
+}
+
+/// What a task needs from the robot and its controllers to evaluate its predicates.
+pub struct RobotView<'a> {
+    pub robot: &'a Robot,
+    pub tcp: Pose,
+    pub gripper_width: f32,
+    pub gripper_target: f32,
+    /// Colliders of the fingers (for grasp detection).
+    pub finger_colliders: &'a [ColliderHandle],
+}
+
+impl Task {
+    /// Builds the task's scene into `world` from `rng`, and says where the robot goes.
+    pub fn build(kind: TaskKind, world: &mut World, rng: &mut impl rand::Rng) -> (Task, RootMount) {
+        match kind {
+            TaskKind::Lift => {
+                let (task, mount) = lift::Lift::build(world, rng);
+                (Task::Lift(task), mount)
+            }
+            TaskKind::Door => {
+                let (task, mount) = door::Door::build(world, rng);
+                (Task::Door(task), mount)
+            }
+        }
+    }
+
+    /// Which task this is.
+    pub fn kind(&self) -> TaskKind {
+        match self {
+            Task::Lift(_) => TaskKind::Lift,
+            Task::Door(_) => TaskKind::Door,
+        }
+    }
+
+    /// The language instruction given to operators and recorded with episodes.
+    pub fn instruction(&self) -> &'static str {
+        match self {
+            Task::Lift(_) => "pick up the cube and lift it",
+            Task::Door(_) => "open the door and drive through it",
+        }
+    }
+
+    /// Called once after the robot is built (so the task can find its colliders).
+    pub fn attach_robot(&mut self, world: &World, robot: &Robot) {
+        if let Task::Door(door) = self {
+            door.attach_robot(world, robot);
+        }
+    }
+
+    /// Evaluates the predicates after a control step.
+    pub fn evaluate(&mut self, world: &mut World, view: &RobotView) -> TaskStatus {
+        match self {
+            Task::Lift(task) => task.evaluate(world, view),
+            Task::Door(task) => task.evaluate(world, view),
+        }
+    }
+
+    /// Object poses and task scalars.
+    pub fn privileged_state(&self, world: &World) -> PrivilegedState {
+        match self {
+            Task::Lift(task) => task.privileged_state(world),
+            Task::Door(task) => task.privileged_state(world),
+        }
+    }
+
+    /// Fixed cameras of the scene (robot-mounted cameras come from the robot setup).
+    pub fn scene_cameras(&self) -> Vec<CameraSpec> {
+        match self {
+            Task::Lift(task) => task.scene_cameras(),
+            Task::Door(_) => vec![],
+        }
+    }
+
+    /// Default step limit at the default 20 Hz control rate.
+    pub fn default_max_steps(&self) -> u32 {
+        match self {
+            Task::Lift(_) => 400,
+            Task::Door(_) => 900,
+        }
+    }
+}
+
+/// Samples uniformly from `[lo, hi]`.
+pub(crate) fn uniform(rng: &mut impl rand::Rng, lo: f32, hi: f32) -> f32 {
+    lo + (hi - lo) * rng.random::<f32>()
+}

@@ -1,0 +1,152 @@
+//! The physics world: rapier's sets stepped at a fixed time step, and snapshots of all of it.
+
+use rapier3d::prelude::*;
+
+/// Default physics step: 2 ms (500 Hz).
+pub const DEFAULT_PHYSICS_DT: f32 = 0.002;
+
+/// Natural frequency of contact constraints between moving bodies (Hz).
+const CONTACT_FREQUENCY_HZ: f32 = 120.0;
+
+/// Every rapier set of one simulated scene, plus the pipeline that steps them.
+///
+/// The world is Z-up (gravity along -z), metres, kilograms, seconds.
+pub struct World {
+    pub gravity: Vector,
+    pub params: IntegrationParameters,
+    pub islands: IslandManager,
+    pub broad_phase: BroadPhaseBvh,
+    pub narrow_phase: NarrowPhase,
+    pub bodies: RigidBodySet,
+    pub colliders: ColliderSet,
+    pub impulse_joints: ImpulseJointSet,
+    pub multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    pipeline: PhysicsPipeline,
+    /// Physics steps taken since the world was built.
+    pub steps: u64,
+}
+
+/// A copy of the whole physical state, for rewinding, branching and replay checks.
+///
+/// Restoring a snapshot and applying the same commands reproduces the same trajectory bit for
+/// bit: every piece of state the solver reads (contact caches, warm-start impulses, islands) is
+/// part of the copy.
+#[derive(Clone)]
+pub struct WorldSnapshot {
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    steps: u64,
+}
+
+impl World {
+    /// An empty world with gravity along -z and the given physics step.
+    pub fn new(dt: f32) -> Self {
+        // Stiffer contacts than rapier's 30 Hz default: a gripper squeezing a 0.1 kg cube at
+        // tens of newtons would otherwise sink about a centimetre into it.
+        let params = IntegrationParameters {
+            dt,
+            contact_softness: SpringCoefficients::new(CONTACT_FREQUENCY_HZ, 10.0),
+            ..IntegrationParameters::default()
+        };
+        Self {
+            gravity: Vector::new(0.0, 0.0, -9.81),
+            params,
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            pipeline: PhysicsPipeline::new(),
+            steps: 0,
+        }
+    }
+
+    /// The physics time step in seconds.
+    pub fn dt(&self) -> f32 {
+        self.params.dt
+    }
+
+    /// Simulated time in seconds.
+    pub fn time(&self) -> f64 {
+        self.steps as f64 * self.params.dt as f64
+    }
+
+    /// Advances the world by one physics step.
+    pub fn step(&mut self) {
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        self.steps += 1;
+    }
+
+    /// Inserts a fixed body with one collider (tables, walls, door frames).
+    pub fn add_fixed(&mut self, pose: Pose, collider: ColliderBuilder) -> (RigidBodyHandle, ColliderHandle) {
+        let body = self.bodies.insert(RigidBodyBuilder::fixed().pose(pose));
+        let collider = self.colliders.insert_with_parent(collider, body, &mut self.bodies);
+        (body, collider)
+    }
+
+    /// Whether two colliders are in contact after the last step.
+    pub fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
+        self.narrow_phase.contact_pair(a, b).is_some_and(|pair| pair.has_any_active_contact())
+    }
+
+    /// Copies the whole physical state.
+    pub fn snapshot(&self) -> WorldSnapshot {
+        WorldSnapshot {
+            islands: self.islands.clone(),
+            broad_phase: self.broad_phase.clone(),
+            narrow_phase: self.narrow_phase.clone(),
+            bodies: self.bodies.clone(),
+            colliders: self.colliders.clone(),
+            impulse_joints: self.impulse_joints.clone(),
+            multibody_joints: self.multibody_joints.clone(),
+            soft_bodies: self.soft_bodies.clone(),
+            ccd: self.ccd.clone(),
+            steps: self.steps,
+        }
+    }
+
+    /// Puts the world back in a snapshot's state.
+    pub fn restore(&mut self, snapshot: &WorldSnapshot) {
+        let s = snapshot.clone();
+        self.islands = s.islands;
+        self.broad_phase = s.broad_phase;
+        self.narrow_phase = s.narrow_phase;
+        self.bodies = s.bodies;
+        self.colliders = s.colliders;
+        self.impulse_joints = s.impulse_joints;
+        self.multibody_joints = s.multibody_joints;
+        self.soft_bodies = s.soft_bodies;
+        self.ccd = s.ccd;
+        self.steps = s.steps;
+        // The pipeline's buffers are scratch space, but start from fresh ones so no state of
+        // the abandoned branch can leak into the restored one.
+        self.pipeline = PhysicsPipeline::new();
+    }
+}
