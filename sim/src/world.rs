@@ -116,6 +116,11 @@ impl World {
         self.narrow_phase.contact_pair(a, b).is_some_and(|pair| pair.has_any_active_contact())
     }
 
+    /// Magnitude of the contact force between two colliders over the last step (N).
+    pub fn contact_force(&self, a: ColliderHandle, b: ColliderHandle) -> f32 {
+        self.narrow_phase.contact_pair(a, b).map(|pair| pair.total_impulse_magnitude() / self.params.dt).unwrap_or(0.0)
+    }
+
     /// Copies the whole physical state.
     pub fn snapshot(&self) -> WorldSnapshot {
         WorldSnapshot {

@@ -13,9 +13,9 @@ use crate::task::FailureReason;
 use crate::task::door::{Door, LATCH_RELEASE, OPENING_HALF};
 
 /// Where the base stops in front of the door (x of its centre).
-const STANCE_X: f32 = -0.78;
+const STANCE_X: f32 = -0.65;
 /// The lateral line the base drives through on; the unsafe one hugs the post.
-const THROUGH_Y: f32 = 0.30;
+const THROUGH_Y: f32 = 0.18;
 const UNSAFE_Y: f32 = OPENING_HALF - 0.1;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,6 +42,8 @@ pub struct DoorExpert {
     attempt: u32,
     /// Tool pose relative to the base at the home posture, to return to.
     home_in_base: Pose,
+    /// Tool pose relative to the base held while driving through.
+    tool_in_base: Option<Pose>,
     failed: bool,
 }
 
@@ -55,6 +57,7 @@ impl DoorExpert {
             phase_steps: 0,
             attempt: 0,
             home_in_base: base.inverse() * env.tcp_pose(),
+            tool_in_base: None,
             failed: false,
         }
     }
@@ -103,7 +106,7 @@ impl DoorExpert {
             }
             Phase::Press => {
                 let y = if self.injecting(FailureReason::MissedHandle) { tip.y - 0.07 } else { lever_y };
-                tool_target = Vector::new(tip.x, y, task.lever_pivot.z - 0.05);
+                tool_target = Vector::new(tip.x - 0.01, y, task.lever_pivot.z - 0.05);
                 tool_rotation = down;
                 if handle > LATCH_RELEASE + 0.08 {
                     self.set(Phase::Push);
@@ -115,26 +118,35 @@ impl DoorExpert {
                 let low = if self.injecting(FailureReason::LatchNotReleased) { task.lever_pivot.z - 0.15 } else { task.lever_pivot.z - 0.05 };
                 tool_target = Vector::new(0.12, lever_y, low);
                 tool_rotation = down;
-                if door_angle > 0.15 {
+                if door_angle > 0.25 {
                     self.set(Phase::Retract);
                 } else if self.phase_steps > 50 {
                     self.fail_attempt();
                 }
             }
             Phase::Retract => {
-                if (tcp.translation - home.translation).length() < 0.03 || self.phase_steps > 60 {
+                // Lift off the lever (pulling back would hook it and pull the door shut), then
+                // keep the arm where it is relative to the base: it pushes the door open
+                // while the base drives through.
+                tool_target = Vector::new(tcp.translation.x, tcp.translation.y, task.lever_pivot.z + 0.08);
+                tool_rotation = down;
+                if self.phase_steps > 8 {
+                    self.tool_in_base = Some(base.inverse() * Pose::from_parts(tool_target, down));
                     self.set(Phase::Through);
                 }
-                drive = [-0.05, 0.0];
             }
             Phase::Through => {
+                if let Some(tool) = self.tool_in_base {
+                    let tool = base * tool;
+                    (tool_target, tool_rotation) = (tool.translation, tool.rotation);
+                }
                 let line = if self.injecting(FailureReason::CollisionWithFrame) { UNSAFE_Y } else { THROUGH_Y };
                 let heading = (-(by - line) * 2.0).clamp(-0.3, 0.3);
                 drive = [0.3, ((heading - byaw) * 3.0).clamp(-0.6, 0.6)];
                 if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.45 {
                     drive = [0.3, 0.0];
                 }
-                if bx > 0.8 {
+                if bx > 1.2 {
                     self.set(Phase::Done);
                 }
                 if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.3 && (self.phase_steps > 20 && env.robot().base_velocity(world).is_some_and(|[v, _]| v.abs() < 0.05)) {

@@ -4,14 +4,14 @@
 //! Scene (world frame, z up): a wall in the plane x = 0 with a 1.1 m opening (y ∈ [-0.55,
 //! 0.55]) in a frame of two posts and a lintel. The door hangs on a hinge at y = -0.55 and
 //! opens away from the robot (+x). A lever handle on the robot's side, 12 cm from the free
-//! edge, at a height drawn from [0.95, 1.05] m, points towards the hinge; pressing its tip down
+//! edge, at a height drawn from [0.85, 0.95] m, points towards the hinge; pressing its tip down
 //! past [`LATCH_RELEASE`] releases the latch (until then the hinge cannot move), and a spring
 //! returns it. The latch re-engages when the door is closed and the handle up again. The base
 //! starts at x ∈ [-1.7, -1.5], y ∈ [0.15, 0.45], heading ∈ [-0.2, 0.2] rad.
 //!
 //! Success: the door has been open past 60° and the base's centre is 0.6 m past the wall.
 //! Failures: `missed_handle` (pressed down beside the lever), `latch_not_released` (pushed
-//! the door for 0.25 s while latched), `collision_with_frame` (arm or base touches the frame or
+//! the door with more than 15 N for 0.25 s while latched), `collision_with_frame` (arm or base touches the frame or
 //! wall).
 
 use rapier3d::prelude::*;
@@ -34,6 +34,8 @@ pub const THROUGH_X: f32 = 0.6;
 /// Lever length from pivot to tip (m) and pivot distance from the free edge.
 pub const LEVER_LENGTH: f32 = 0.12;
 pub const LEVER_FROM_EDGE: f32 = 0.12;
+/// Contact force on the latched door that counts as pushing it (N).
+const PUSH_FORCE: f32 = 15.0;
 /// Largest opening of the unlatched hinge (rad).
 const HINGE_MAX: f32 = 1.9;
 
@@ -108,13 +110,13 @@ impl Door {
         let hinge = world.impulse_joints.insert(frame_body, door, hinge_joint, true);
 
         // Lever on the robot's face, pivoting about x, pointing at the hinge (-y).
-        let height = uniform(rng, 0.95, 1.05);
+        let height = uniform(rng, 0.85, 0.95);
         let lever_pivot = Vector::new(-DOOR_THICKNESS / 2.0 - 0.05, OPENING_HALF - LEVER_FROM_EDGE, height);
         let lever = world.bodies.insert(RigidBodyBuilder::dynamic().pose(Pose::from_translation(lever_pivot)).can_sleep(false));
         let lever_collider = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(0.012, LEVER_LENGTH / 2.0, 0.012)
                 .translation(Vector::new(0.0, -LEVER_LENGTH / 2.0, 0.0))
-                .mass(0.3)
+                .mass(0.1)
                 .friction(0.9),
             lever,
             &mut world.bodies,
@@ -123,7 +125,8 @@ impl Door {
             .local_anchor1(lever_pivot - hinge_point)
             .local_anchor2(Vector::ZERO)
             .limits([0.0, 0.8])
-            .motor_position(0.0, 3.0, 0.2)
+            .motor_model(MotorModel::ForceBased)
+            .motor_position(0.0, 5.0, 0.3)
             .contacts_enabled(false);
         world.impulse_joints.insert(door, lever, lever_joint, true);
 
@@ -215,13 +218,15 @@ impl Door {
             self.press_reported = false;
         }
         let touches_lever = self.robot_touches(world, &[self.lever_collider]);
-        if near_face && tcp.z < self.lever_pivot.z - 0.03 && handle < 0.1 && !touches_lever && !self.press_reported {
+        let closed = self.latched && door_angle < 0.05;
+        if closed && near_face && tcp.z < self.lever_pivot.z - 0.03 && handle < 0.1 && !touches_lever && !self.press_reported {
             self.press_reported = true;
             status.failure = status.failure.or(Some(FailureReason::MissedHandle));
         }
 
-        // Pushing the latched door.
-        let pushing = self.latched && self.robot_touches(world, &[self.door_collider]);
+        // Pushing the latched door (more than a touch).
+        let push_force: f32 = self.robot_colliders.iter().map(|&r| world.contact_force(r, self.door_collider)).sum();
+        let pushing = self.latched && push_force > PUSH_FORCE;
         self.pushing_latched_steps = if pushing { self.pushing_latched_steps + 1 } else { 0 };
         if !self.latched {
             self.latch_push_reported = false;
