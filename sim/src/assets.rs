@@ -62,12 +62,18 @@ impl BuiltinRobot {
 
     /// Path of the robot's URDF.
     pub fn urdf_path(self) -> PathBuf {
-        assets_dir().join("robots").join(format!("{}.urdf", self.name()))
+        assets_dir()
+            .join("robots")
+            .join(format!("{}.urdf", self.name()))
     }
 
     /// Tool, gripper, home posture and cameras.
     pub fn setup(self) -> RobotSetup {
-        let home = ARM7_HOME.iter().enumerate().map(|(i, &q)| (format!("joint{}", i + 1), q)).collect();
+        let home = ARM7_HOME
+            .iter()
+            .enumerate()
+            .map(|(i, &q)| (format!("joint{}", i + 1), q))
+            .collect();
         let mut cameras = vec![("wrist".to_string(), "wrist_camera".to_string())];
         if self == BuiltinRobot::MobileArm {
             cameras.push(("head".to_string(), "head_camera".to_string()));

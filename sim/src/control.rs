@@ -75,7 +75,11 @@ impl TeleopCommand {
 
     /// Whether any part of the command asks for motion.
     pub fn is_moving(&self) -> bool {
-        self.linear.iter().chain(&self.angular).chain(&self.base).any(|v| v.abs() > 1e-6)
+        self.linear
+            .iter()
+            .chain(&self.angular)
+            .chain(&self.base)
+            .any(|v| v.abs() > 1e-6)
             || self.joint_jog.is_some()
             || self.gripper != GripperCommand::Hold
     }
@@ -134,19 +138,37 @@ impl ArmController {
     /// A controller for the movable, non-mimic joints on the chain from the root to `tcp_link`,
     /// starting at the robot's current joint positions. `home` has one entry per robot joint
     /// ([`Robot::joints`] order); the arm joints' entries are the nullspace target.
-    pub fn new(world: &World, robot: &Robot, tcp_link: usize, home: &[f32], params: IkParams) -> Self {
+    pub fn new(
+        world: &World,
+        robot: &Robot,
+        tcp_link: usize,
+        home: &[f32],
+        params: IkParams,
+    ) -> Self {
         let chain = robot.description.chain_to(tcp_link);
         let arm_joints: Vec<usize> = robot
             .joints()
             .iter()
             .enumerate()
-            .filter(|(_, j)| !j.is_mimic && chain.contains(&robot.description.joints[j.description_index].child))
+            .filter(|(_, j)| {
+                !j.is_mimic && chain.contains(&robot.description.joints[j.description_index].child)
+            })
             .map(|(i, _)| i)
             .collect();
         let q = robot.joint_positions(world);
         let targets: Vec<f32> = arm_joints.iter().map(|&i| q[i]).collect();
-        let home = arm_joints.iter().map(|&i| home.get(i).copied().unwrap_or(q[i])).collect();
-        let mut controller = Self { arm_joints, tcp_link, params, home, targets, desired: Pose::IDENTITY };
+        let home = arm_joints
+            .iter()
+            .map(|&i| home.get(i).copied().unwrap_or(q[i]))
+            .collect();
+        let mut controller = Self {
+            arm_joints,
+            tcp_link,
+            params,
+            home,
+            targets,
+            desired: Pose::IDENTITY,
+        };
         controller.desired = controller.target_tool_pose(world, robot);
         controller
     }
@@ -185,7 +207,8 @@ impl ArmController {
             if let Some(&index) = self.arm_joints.get(joint) {
                 let spec = &robot.joints()[index];
                 let step = (velocity.clamp(-spec.max_velocity, spec.max_velocity)) * dt;
-                self.targets[joint] = self.clamp_to_limits(robot, joint, self.targets[joint] + step);
+                self.targets[joint] =
+                    self.clamp_to_limits(robot, joint, self.targets[joint] + step);
             }
             self.desired = self.target_tool_pose(world, robot);
         } else {
@@ -209,10 +232,13 @@ impl ArmController {
             let v = Vector::from(v);
             if v.is_finite() { v } else { Vector::ZERO }
         };
-        let translation = (frame_rotation * finite(command.linear) * dt).clamp_length_max(self.params.max_translation_per_step);
-        let rotation = (frame_rotation * finite(command.angular) * dt).clamp_length_max(self.params.max_rotation_per_step);
+        let translation = (frame_rotation * finite(command.linear) * dt)
+            .clamp_length_max(self.params.max_translation_per_step);
+        let rotation = (frame_rotation * finite(command.angular) * dt)
+            .clamp_length_max(self.params.max_rotation_per_step);
         self.desired.translation += translation;
-        self.desired.rotation = (Rotation::from_scaled_axis(rotation) * self.desired.rotation).normalize();
+        self.desired.rotation =
+            (Rotation::from_scaled_axis(rotation) * self.desired.rotation).normalize();
     }
 
     /// Damped-least-squares steps from the current targets towards the desired pose.
@@ -222,7 +248,13 @@ impl ArmController {
         let mut q_full = self.full_targets(world, robot);
         let start = self.targets.clone();
         for _ in 0..ITERATIONS {
-            let Some((pose, j)) = robot.jacobian_at(world, self.tcp_link, Pose::IDENTITY, &q_full, &self.arm_joints) else {
+            let Some((pose, j)) = robot.jacobian_at(
+                world,
+                self.tcp_link,
+                Pose::IDENTITY,
+                &q_full,
+                &self.arm_joints,
+            ) else {
                 return;
             };
             let e_lin = self.desired.translation - pose.translation;
@@ -240,7 +272,9 @@ impl ArmController {
                 0.0
             };
             let lambda2 = p.min_damping.powi(2) + (p.max_damping * singular).powi(2);
-            let Some(chol) = (jjt + Matrix6::identity() * lambda2).cholesky() else { return };
+            let Some(chol) = (jjt + Matrix6::identity() * lambda2).cholesky() else {
+                return;
+            };
             // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹
             let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| {
                 let mut e = Vector6::zeros();
@@ -266,16 +300,23 @@ impl ArmController {
         // Anti-windup: never let the desired pose run away from what the arm can reach.
         let achieved = self.target_tool_pose(world, robot);
         let lag = self.desired.translation - achieved.translation;
-        self.desired.translation = achieved.translation + lag.clamp_length_max(self.params.max_translation_per_step);
+        self.desired.translation =
+            achieved.translation + lag.clamp_length_max(self.params.max_translation_per_step);
         let lag_rot = (self.desired.rotation * achieved.rotation.inverse()).to_scaled_axis();
-        self.desired.rotation =
-            (Rotation::from_scaled_axis(lag_rot.clamp_length_max(self.params.max_rotation_per_step)) * achieved.rotation).normalize();
+        self.desired.rotation = (Rotation::from_scaled_axis(
+            lag_rot.clamp_length_max(self.params.max_rotation_per_step),
+        ) * achieved.rotation)
+            .normalize();
     }
 
     fn clamp_to_limits(&self, robot: &Robot, k: usize, value: f32) -> f32 {
         let [lo, hi] = robot.joints()[self.arm_joints[k]].limits;
         let m = self.params.limit_margin;
-        if lo.is_finite() && hi.is_finite() { value.clamp(lo + m, hi - m) } else { value }
+        if lo.is_finite() && hi.is_finite() {
+            value.clamp(lo + m, hi - m)
+        } else {
+            value
+        }
     }
 }
 
@@ -305,12 +346,21 @@ impl GripperController {
             .iter()
             .enumerate()
             .filter(|(i, j)| {
-                *i == driver || robot.description.joints[j.description_index].mimic.is_some_and(|(t, _, _)| t == driver_description)
+                *i == driver
+                    || robot.description.joints[j.description_index]
+                        .mimic
+                        .is_some_and(|(t, _, _)| t == driver_description)
             })
             .map(|(i, _)| i)
             .collect();
         let max_width = fingers.iter().map(|&f| robot.joints()[f].limits[1]).sum();
-        Self { driver, fingers, max_width, grasp_force: Self::DEFAULT_GRASP_FORCE, width_target: max_width }
+        Self {
+            driver,
+            fingers,
+            max_width,
+            grasp_force: Self::DEFAULT_GRASP_FORCE,
+            width_target: max_width,
+        }
     }
 
     /// The commanded opening width (m).

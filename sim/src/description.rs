@@ -68,7 +68,9 @@ pub enum UrdfError {
         problem: String,
     },
     /// A mesh file referenced by a link is missing.
-    #[error("{file}: link `{link}` uses mesh `{uri}`, which was not found (looked for {looked_for})")]
+    #[error(
+        "{file}: link `{link}` uses mesh `{uri}`, which was not found (looked for {looked_for})"
+    )]
     MeshNotFound {
         file: PathBuf,
         link: String,
@@ -135,19 +137,35 @@ pub struct GeometryInstance {
 /// Geometry in the link frame. Cylinders and capsules are along their local z axis, as in URDF.
 #[derive(Clone, Debug)]
 pub enum Shape {
-    Box { half_extents: Vector },
-    Cylinder { radius: f32, length: f32 },
-    Capsule { radius: f32, length: f32 },
-    Sphere { radius: f32 },
+    Box {
+        half_extents: Vector,
+    },
+    Cylinder {
+        radius: f32,
+        length: f32,
+    },
+    Capsule {
+        radius: f32,
+        length: f32,
+    },
+    Sphere {
+        radius: f32,
+    },
     /// A triangle mesh, already loaded and scaled.
-    Mesh { path: PathBuf, mesh: Arc<TriangleMesh> },
+    Mesh {
+        path: PathBuf,
+        mesh: Arc<TriangleMesh>,
+    },
 }
 
 /// How a joint moves.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum JointKind {
     /// Rotation about `axis`; `limits` in radians (`None` for continuous joints).
-    Revolute { axis: Vector, limits: Option<[f32; 2]> },
+    Revolute {
+        axis: Vector,
+        limits: Option<[f32; 2]>,
+    },
     /// Translation along `axis`; limits in metres.
     Prismatic { axis: Vector, limits: [f32; 2] },
     /// No relative motion.
@@ -199,8 +217,11 @@ impl RobotDescription {
             file: file.clone(),
             message: e.to_string(),
         })?;
-        Builder { file, dir: path.parent().unwrap_or(Path::new(".")).to_path_buf() }
-            .build(robot, text)
+        Builder {
+            file,
+            dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+        }
+        .build(robot, text)
     }
 
     /// Index of the link called `name`.
@@ -250,7 +271,10 @@ impl Builder {
             }
         }
         if robot.links.is_empty() {
-            return Err(UrdfError::Parse { file: file.clone(), message: "no <link> elements".into() });
+            return Err(UrdfError::Parse {
+                file: file.clone(),
+                message: "no <link> elements".into(),
+            });
         }
 
         // Parent joint of each URDF link, checking names and the tree property.
@@ -265,11 +289,14 @@ impl Builder {
                 });
             }
             let lookup = |link: &str| {
-                by_name.get(link).copied().ok_or_else(|| UrdfError::UnknownLink {
-                    file: file.clone(),
-                    joint: joint.name.clone(),
-                    link: link.to_string(),
-                })
+                by_name
+                    .get(link)
+                    .copied()
+                    .ok_or_else(|| UrdfError::UnknownLink {
+                        file: file.clone(),
+                        joint: joint.name.clone(),
+                        link: link.to_string(),
+                    })
             };
             let _ = lookup(&joint.parent.link)?;
             let child = lookup(&joint.child.link)?;
@@ -284,7 +311,9 @@ impl Builder {
             }
             parent_joint[child] = Some(j);
         }
-        let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
+        let roots: Vec<usize> = (0..robot.links.len())
+            .filter(|&i| parent_joint[i].is_none())
+            .collect();
         let root = match roots.as_slice() {
             [root] => *root,
             [] => {
@@ -299,7 +328,10 @@ impl Builder {
                     detail: format!(
                         "the links do not form one tree: {} links have no parent ({})",
                         many.len(),
-                        many.iter().map(|&i| robot.links[i].name.as_str()).collect::<Vec<_>>().join(", ")
+                        many.iter()
+                            .map(|&i| robot.links[i].name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                 });
             }
@@ -328,7 +360,11 @@ impl Builder {
                 .collect();
             return Err(UrdfError::Loop {
                 file: file.clone(),
-                detail: format!("links {} form a cycle unreachable from root `{}`", stuck.join(", "), robot.links[root].name),
+                detail: format!(
+                    "links {} form a cycle unreachable from root `{}`",
+                    stuck.join(", "),
+                    robot.links[root].name
+                ),
             });
         }
 
@@ -349,7 +385,11 @@ impl Builder {
             let Some(j) = parent_joint[old] else { continue };
             joint_index_of_urdf[j] = joints.len();
             let joint = &robot.joints[j];
-            joints.push(self.joint(joint, new_index[by_name[joint.parent.link.as_str()]], new_child)?);
+            joints.push(self.joint(
+                joint,
+                new_index[by_name[joint.parent.link.as_str()]],
+                new_child,
+            )?);
         }
         for (j, joint) in robot.joints.iter().enumerate() {
             let Some(mimic) = &joint.mimic else { continue };
@@ -380,7 +420,11 @@ impl Builder {
         })
     }
 
-    fn link(&self, link: &urdf_rs::Link, materials: &HashMap<&str, [f32; 4]>) -> Result<LinkDescription, UrdfError> {
+    fn link(
+        &self,
+        link: &urdf_rs::Link,
+        materials: &HashMap<&str, [f32; 4]>,
+    ) -> Result<LinkDescription, UrdfError> {
         let inertial = if link.inertial.mass.value > 0.0 {
             let i = &link.inertial.inertia;
             let inertial = Inertial {
@@ -392,8 +436,13 @@ impl Builder {
                     [i.ixz as f32, i.iyz as f32, i.izz as f32],
                 ],
             };
-            if !inertial.mass.is_finite() || inertial.inertia.iter().flatten().any(|v| !v.is_finite()) {
-                return Err(self.invalid(format!("link `{}` <inertial>", link.name), "mass and inertia must be finite"));
+            if !inertial.mass.is_finite()
+                || inertial.inertia.iter().flatten().any(|v| !v.is_finite())
+            {
+                return Err(self.invalid(
+                    format!("link `{}` <inertial>", link.name),
+                    "mass and inertia must be finite",
+                ));
             }
             Some(inertial)
         } else {
@@ -404,7 +453,12 @@ impl Builder {
             let colour = visual
                 .material
                 .as_ref()
-                .and_then(|m| m.color.as_ref().map(|c| rgba(c.rgba.0)).or_else(|| materials.get(m.name.as_str()).copied()))
+                .and_then(|m| {
+                    m.color
+                        .as_ref()
+                        .map(|c| rgba(c.rgba.0))
+                        .or_else(|| materials.get(m.name.as_str()).copied())
+                })
                 .unwrap_or([0.7, 0.7, 0.72, 1.0]);
             visuals.push(GeometryInstance {
                 origin: pose(&visual.origin),
@@ -420,7 +474,12 @@ impl Builder {
                 rgba: [0.5, 0.5, 0.5, 1.0],
             });
         }
-        Ok(LinkDescription { name: link.name.clone(), inertial, visuals, collisions })
+        Ok(LinkDescription {
+            name: link.name.clone(),
+            inertial,
+            visuals,
+            collisions,
+        })
     }
 
     fn shape(&self, link: &str, geometry: &urdf_rs::Geometry) -> Result<Shape, UrdfError> {
@@ -428,7 +487,10 @@ impl Builder {
             if v.is_finite() && v > 0.0 {
                 Ok(v as f32)
             } else {
-                Err(self.invalid(format!("link `{link}` geometry"), &format!("{what} must be positive, got {v}")))
+                Err(self.invalid(
+                    format!("link `{link}` geometry"),
+                    &format!("{what} must be positive, got {v}"),
+                ))
             }
         };
         Ok(match geometry {
@@ -447,7 +509,9 @@ impl Builder {
                 radius: positive("capsule radius", *radius)?,
                 length: positive("capsule length", *length)?,
             },
-            urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: positive("sphere radius", *radius)? },
+            urdf_rs::Geometry::Sphere { radius } => Shape::Sphere {
+                radius: positive("sphere radius", *radius)?,
+            },
             urdf_rs::Geometry::Mesh { filename, scale } => {
                 let candidates = resolve_uri(filename, &self.dir);
                 let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
@@ -458,7 +522,11 @@ impl Builder {
                         looked_for: if candidates.is_empty() {
                             "nowhere: no package path knows this package".to_string()
                         } else {
-                            candidates.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+                            candidates
+                                .iter()
+                                .map(|p| p.display().to_string())
+                                .collect::<Vec<_>>()
+                                .join(", ")
                         },
                     });
                 };
@@ -470,12 +538,20 @@ impl Builder {
                     mesh: path.clone(),
                     message,
                 })?;
-                Shape::Mesh { path, mesh: Arc::new(mesh) }
+                Shape::Mesh {
+                    path,
+                    mesh: Arc::new(mesh),
+                }
             }
         })
     }
 
-    fn joint(&self, joint: &urdf_rs::Joint, parent: usize, child: usize) -> Result<JointDescription, UrdfError> {
+    fn joint(
+        &self,
+        joint: &urdf_rs::Joint,
+        parent: usize,
+        child: usize,
+    ) -> Result<JointDescription, UrdfError> {
         use urdf_rs::JointType;
         let element = || format!("joint `{}`", joint.name);
         let axis = || {
@@ -491,15 +567,27 @@ impl Builder {
         let limits = || {
             let (lo, hi) = (joint.limit.lower as f32, joint.limit.upper as f32);
             if lo.is_nan() || hi.is_nan() || lo > hi {
-                Err(self.invalid(element(), &format!("limit lower {lo} must not exceed upper {hi}")))
+                Err(self.invalid(
+                    element(),
+                    &format!("limit lower {lo} must not exceed upper {hi}"),
+                ))
             } else {
                 Ok([lo, hi])
             }
         };
         let kind = match joint.joint_type {
-            JointType::Revolute => JointKind::Revolute { axis: axis()?, limits: Some(limits()?) },
-            JointType::Continuous => JointKind::Revolute { axis: axis()?, limits: None },
-            JointType::Prismatic => JointKind::Prismatic { axis: axis()?, limits: limits()? },
+            JointType::Revolute => JointKind::Revolute {
+                axis: axis()?,
+                limits: Some(limits()?),
+            },
+            JointType::Continuous => JointKind::Revolute {
+                axis: axis()?,
+                limits: None,
+            },
+            JointType::Prismatic => JointKind::Prismatic {
+                axis: axis()?,
+                limits: limits()?,
+            },
             JointType::Fixed => JointKind::Fixed,
             JointType::Floating | JointType::Planar | JointType::Spherical => {
                 return Err(UrdfError::UnsupportedJoint {
@@ -509,7 +597,13 @@ impl Builder {
                 });
             }
         };
-        let positive_or_inf = |v: f64| if v.is_finite() && v > 0.0 { v as f32 } else { f32::INFINITY };
+        let positive_or_inf = |v: f64| {
+            if v.is_finite() && v > 0.0 {
+                v as f32
+            } else {
+                f32::INFINITY
+            }
+        };
         Ok(JointDescription {
             name: joint.name.clone(),
             kind,
@@ -518,13 +612,21 @@ impl Builder {
             origin: pose(&joint.origin),
             effort: positive_or_inf(joint.limit.effort),
             velocity: positive_or_inf(joint.limit.velocity),
-            damping: joint.dynamics.as_ref().map(|d| d.damping as f32).unwrap_or(0.0),
+            damping: joint
+                .dynamics
+                .as_ref()
+                .map(|d| d.damping as f32)
+                .unwrap_or(0.0),
             mimic: None,
         })
     }
 
     fn invalid(&self, element: String, problem: &str) -> UrdfError {
-        UrdfError::InvalidValue { file: self.file.clone(), element, problem: problem.to_string() }
+        UrdfError::InvalidValue {
+            file: self.file.clone(),
+            element,
+            problem: problem.to_string(),
+        }
     }
 }
 
@@ -546,7 +648,9 @@ pub fn resolve_uri(uri: &str, urdf_dir: &Path) -> Vec<PathBuf> {
         if let Some(paths) = std::env::var_os("AMENT_PREFIX_PATH") {
             roots.extend(std::env::split_paths(&paths).map(|p| p.join("share").join(package)));
         }
-        let absolute = urdf_dir.canonicalize().unwrap_or_else(|_| urdf_dir.to_path_buf());
+        let absolute = urdf_dir
+            .canonicalize()
+            .unwrap_or_else(|_| urdf_dir.to_path_buf());
         for ancestor in absolute.ancestors() {
             if ancestor.file_name().is_some_and(|n| n == package) {
                 roots.push(ancestor.to_path_buf());
@@ -558,7 +662,11 @@ pub fn resolve_uri(uri: &str, urdf_dir: &Path) -> Vec<PathBuf> {
         vec![PathBuf::from(path)]
     } else {
         let path = Path::new(uri);
-        vec![if path.is_absolute() { path.to_path_buf() } else { urdf_dir.join(path) }]
+        vec![if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            urdf_dir.join(path)
+        }]
     }
 }
 
@@ -575,5 +683,7 @@ fn pose(origin: &urdf_rs::Pose) -> Pose {
 
 /// URDF's roll-pitch-yaw: R = Rz(yaw) · Ry(pitch) · Rx(roll).
 pub fn rpy(roll: f32, pitch: f32, yaw: f32) -> Rotation {
-    Rotation::from_rotation_z(yaw) * Rotation::from_rotation_y(pitch) * Rotation::from_rotation_x(roll)
+    Rotation::from_rotation_z(yaw)
+        * Rotation::from_rotation_y(pitch)
+        * Rotation::from_rotation_x(roll)
 }

@@ -34,7 +34,14 @@ pub struct EnvConfig {
 impl EnvConfig {
     /// Defaults for a task: 2 ms physics, 20 Hz control.
     pub fn new(task: TaskKind, seed: u64) -> Self {
-        Self { task, seed, physics_dt: DEFAULT_PHYSICS_DT, control_hz: DEFAULT_CONTROL_HZ, max_steps: None, ik: IkParams::default() }
+        Self {
+            task,
+            seed,
+            physics_dt: DEFAULT_PHYSICS_DT,
+            control_hz: DEFAULT_CONTROL_HZ,
+            max_steps: None,
+            ik: IkParams::default(),
+        }
     }
 }
 
@@ -46,8 +53,13 @@ pub enum EnvError {
     #[error(transparent)]
     Build(#[from] BuildError),
     #[error("{file}: robot setup names link or joint `{name}`, which the URDF does not have")]
-    Setup { file: std::path::PathBuf, name: String },
-    #[error("control rate {hz} Hz is not a whole number of {dt} s physics steps (or is outside 1-500 Hz)")]
+    Setup {
+        file: std::path::PathBuf,
+        name: String,
+    },
+    #[error(
+        "control rate {hz} Hz is not a whole number of {dt} s physics steps (or is outside 1-500 Hz)"
+    )]
     Rates { hz: u32, dt: f32 },
 }
 
@@ -120,16 +132,33 @@ impl Env {
     }
 
     /// Builds a task around a given robot description and setup.
-    pub fn with_robot(config: EnvConfig, description: Arc<RobotDescription>, setup: RobotSetup) -> Result<Self, EnvError> {
+    pub fn with_robot(
+        config: EnvConfig,
+        description: Arc<RobotDescription>,
+        setup: RobotSetup,
+    ) -> Result<Self, EnvError> {
         let period = 1.0 / config.control_hz.max(1) as f32;
         let substeps = (period / config.physics_dt).round() as u32;
-        if !(1..=500).contains(&config.control_hz) || substeps == 0 || (substeps as f32 * config.physics_dt - period).abs() > 1e-6 {
-            return Err(EnvError::Rates { hz: config.control_hz, dt: config.physics_dt });
+        if !(1..=500).contains(&config.control_hz)
+            || substeps == 0
+            || (substeps as f32 * config.physics_dt - period).abs() > 1e-6
+        {
+            return Err(EnvError::Rates {
+                hz: config.control_hz,
+                dt: config.physics_dt,
+            });
         }
-        let missing = |name: &str| EnvError::Setup { file: description.source.clone(), name: name.to_string() };
-        let tcp_link = description.link_index(&setup.tcp_link).ok_or_else(|| missing(&setup.tcp_link))?;
+        let missing = |name: &str| EnvError::Setup {
+            file: description.source.clone(),
+            name: name.to_string(),
+        };
+        let tcp_link = description
+            .link_index(&setup.tcp_link)
+            .ok_or_else(|| missing(&setup.tcp_link))?;
         for (joint, _) in &setup.home {
-            description.joint_index(joint).ok_or_else(|| missing(joint))?;
+            description
+                .joint_index(joint)
+                .ok_or_else(|| missing(joint))?;
         }
         if let Some(g) = &setup.gripper_joint {
             description.joint_index(g).ok_or_else(|| missing(g))?;
@@ -137,8 +166,22 @@ impl Env {
         for (_, link) in &setup.cameras {
             description.link_index(link).ok_or_else(|| missing(link))?;
         }
-        let (world, robot, task, arm, gripper, finger_colliders) = Self::build_scene(&config, &description, &setup, tcp_link)?;
-        Ok(Self { config, description, setup, world, robot, task, arm, gripper, tcp_link, finger_colliders, substeps, step: 0 })
+        let (world, robot, task, arm, gripper, finger_colliders) =
+            Self::build_scene(&config, &description, &setup, tcp_link)?;
+        Ok(Self {
+            config,
+            description,
+            setup,
+            world,
+            robot,
+            task,
+            arm,
+            gripper,
+            tcp_link,
+            finger_colliders,
+            substeps,
+            step: 0,
+        })
     }
 
     #[allow(clippy::type_complexity)]
@@ -147,7 +190,17 @@ impl Env {
         description: &Arc<RobotDescription>,
         setup: &RobotSetup,
         tcp_link: usize,
-    ) -> Result<(World, Robot, Task, ArmController, Option<GripperController>, Vec<ColliderHandle>), EnvError> {
+    ) -> Result<
+        (
+            World,
+            Robot,
+            Task,
+            ArmController,
+            Option<GripperController>,
+            Vec<ColliderHandle>,
+        ),
+        EnvError,
+    > {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
         let mut world = World::new(config.physics_dt);
         let (mut task, mount) = Task::build(config.task, &mut world, &mut rng);
@@ -159,7 +212,10 @@ impl Env {
                 q[i] = *value;
             }
         }
-        let gripper_driver = setup.gripper_joint.as_deref().and_then(|g| robot.joint_index(g));
+        let gripper_driver = setup
+            .gripper_joint
+            .as_deref()
+            .and_then(|g| robot.joint_index(g));
         if let Some(driver) = gripper_driver {
             q[driver] = robot.joints()[driver].limits[1];
         }
@@ -171,7 +227,13 @@ impl Env {
             .map(|g| {
                 g.fingers
                     .iter()
-                    .flat_map(|&f| robot.link_colliders(robot.description.joints[robot.joints()[f].description_index].child).to_vec())
+                    .flat_map(|&f| {
+                        robot
+                            .link_colliders(
+                                robot.description.joints[robot.joints()[f].description_index].child,
+                            )
+                            .to_vec()
+                    })
                     .collect()
             })
             .unwrap_or_default();
@@ -182,8 +244,16 @@ impl Env {
     /// Starts over from `seed` (same robot, same task).
     pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
         self.config.seed = seed;
-        let (world, robot, task, arm, gripper, fingers) = Self::build_scene(&self.config, &self.description, &self.setup, self.tcp_link)?;
-        (self.world, self.robot, self.task, self.arm, self.gripper, self.finger_colliders) = (world, robot, task, arm, gripper, fingers);
+        let (world, robot, task, arm, gripper, fingers) =
+            Self::build_scene(&self.config, &self.description, &self.setup, self.tcp_link)?;
+        (
+            self.world,
+            self.robot,
+            self.task,
+            self.arm,
+            self.gripper,
+            self.finger_colliders,
+        ) = (world, robot, task, arm, gripper, fingers);
         self.step = 0;
         Ok(())
     }
@@ -197,7 +267,8 @@ impl Env {
         }
         let [v, omega] = command.base;
         let finite = |x: f32| if x.is_finite() { x } else { 0.0 };
-        self.robot.drive_base(&mut self.world, finite(v), finite(omega));
+        self.robot
+            .drive_base(&mut self.world, finite(v), finite(omega));
         for _ in 0..self.substeps {
             self.world.step();
         }
@@ -206,7 +277,11 @@ impl Env {
             robot: &self.robot,
             tcp: self.tcp_pose(),
             gripper_width: self.gripper_width(),
-            gripper_target: self.gripper.as_ref().map(|g| g.width_target()).unwrap_or(0.0),
+            gripper_target: self
+                .gripper
+                .as_ref()
+                .map(|g| g.width_target())
+                .unwrap_or(0.0),
             finger_colliders: &self.finger_colliders,
         };
         self.task.evaluate(&mut self.world, &view)
@@ -234,11 +309,18 @@ impl Env {
 
     /// The step limit.
     pub fn max_steps(&self) -> u32 {
-        self.config.max_steps.unwrap_or_else(|| self.task.default_max_steps() * self.config.control_hz / DEFAULT_CONTROL_HZ)
+        self.config.max_steps.unwrap_or_else(|| {
+            self.task.default_max_steps() * self.config.control_hz / DEFAULT_CONTROL_HZ
+        })
     }
 
     pub fn world(&self) -> &World {
         &self.world
+    }
+
+    /// The world, for tools and tests that drive the motors below the controllers.
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
     }
 
     pub fn robot(&self) -> &Robot {
@@ -268,7 +350,10 @@ impl Env {
 
     /// Measured gripper opening (m).
     pub fn gripper_width(&self) -> f32 {
-        self.gripper.as_ref().map(|g| g.width(&self.world, &self.robot)).unwrap_or(0.0)
+        self.gripper
+            .as_ref()
+            .map(|g| g.width(&self.world, &self.robot))
+            .unwrap_or(0.0)
     }
 
     /// What the robot senses.
@@ -294,7 +379,13 @@ impl Env {
         let mut cameras = self.task.scene_cameras();
         for (name, link) in &self.setup.cameras {
             if let Some(index) = self.description.link_index(link) {
-                cameras.push(CameraSpec { name: name.clone(), pose: self.robot.link_pose(&self.world, index), fov_y: 1.0, width, height });
+                cameras.push(CameraSpec {
+                    name: name.clone(),
+                    pose: self.robot.link_pose(&self.world, index),
+                    fov_y: 1.0,
+                    width,
+                    height,
+                });
             }
         }
         cameras

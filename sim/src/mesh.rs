@@ -16,7 +16,9 @@ pub struct TriangleMesh {
 /// The error is a message for [`crate::description::UrdfError::MeshLoad`], which adds the
 /// file names. An empty mesh, out-of-range indices or non-finite vertices are errors.
 pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
-    let scene = mesh_loader::Loader::default().load(path).map_err(|e| e.to_string())?;
+    let scene = mesh_loader::Loader::default()
+        .load(path)
+        .map_err(|e| e.to_string())?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     for mesh in scene.meshes {
@@ -24,7 +26,10 @@ pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
         let count = mesh.vertices.len() as u32;
         for face in &mesh.faces {
             if face.iter().any(|&i| i >= count) {
-                return Err(format!("mesh `{}` has a face with an index past its {count} vertices", mesh.name));
+                return Err(format!(
+                    "mesh `{}` has a face with an index past its {count} vertices",
+                    mesh.name
+                ));
             }
             triangles.push(face.map(|i| i + base));
         }
@@ -39,5 +44,8 @@ pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
     if triangles.is_empty() {
         return Err("the file contains no triangles".to_string());
     }
-    Ok(TriangleMesh { vertices, triangles })
+    Ok(TriangleMesh {
+        vertices,
+        triangles,
+    })
 }

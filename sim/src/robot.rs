@@ -89,7 +89,11 @@ impl Robot {
     /// Builds `description` into `world`, attached as `mount` says, with joints at zero.
     ///
     /// Fails only when a collision mesh is degenerate (no volume to collide with).
-    pub fn build(world: &mut World, description: Arc<RobotDescription>, mount: RootMount) -> Result<Self, BuildError> {
+    pub fn build(
+        world: &mut World,
+        description: Arc<RobotDescription>,
+        mount: RootMount,
+    ) -> Result<Self, BuildError> {
         let d = &description;
         // Group links joined by fixed joints into one rigid body.
         let mut placements: Vec<LinkPlacement> = Vec::with_capacity(d.links.len());
@@ -97,7 +101,10 @@ impl Robot {
         for (i, link) in d.links.iter().enumerate() {
             let merged_into = d.parent_joint(i).filter(|j| !j.is_movable()).map(|j| {
                 let parent = placements[j.parent];
-                LinkPlacement { body: parent.body, in_body: parent.in_body * j.origin }
+                LinkPlacement {
+                    body: parent.body,
+                    in_body: parent.in_body * j.origin,
+                }
             });
             let placement = merged_into.unwrap_or_else(|| {
                 let is_root = i == 0;
@@ -110,7 +117,10 @@ impl Robot {
                 };
                 let body = world.bodies.insert(builder.can_sleep(false));
                 body_mass.push((body, MassProperties::default()));
-                LinkPlacement { body, in_body: Pose::IDENTITY }
+                LinkPlacement {
+                    body,
+                    in_body: Pose::IDENTITY,
+                }
             });
             if let Some(inertial) = &link.inertial {
                 let m = inertial.inertia;
@@ -119,8 +129,9 @@ impl Robot {
                     Vector::new(m[0][1], m[1][1], m[2][1]),
                     Vector::new(m[0][2], m[1][2], m[2][2]),
                 );
-                let props = MassProperties::with_inertia_matrix(Vector::ZERO, inertial.mass, tensor)
-                    .transform_by(&(placement.in_body * inertial.origin));
+                let props =
+                    MassProperties::with_inertia_matrix(Vector::ZERO, inertial.mass, tensor)
+                        .transform_by(&(placement.in_body * inertial.origin));
                 if let Some(entry) = body_mass.iter_mut().find(|(b, _)| *b == placement.body) {
                     entry.1 += props;
                 }
@@ -131,7 +142,11 @@ impl Robot {
             let props = if props.mass() > 0.0 {
                 props
             } else {
-                MassProperties::new(Vector::ZERO, PLACEHOLDER_MASS, Vector::splat(PLACEHOLDER_MASS * 1e-3))
+                MassProperties::new(
+                    Vector::ZERO,
+                    PLACEHOLDER_MASS,
+                    Vector::splat(PLACEHOLDER_MASS * 1e-3),
+                )
             };
             if let Some(rb) = world.bodies.get_mut(body) {
                 rb.set_additional_mass_properties(props, false);
@@ -143,15 +158,20 @@ impl Robot {
         for (link, placement) in d.links.iter().zip(&placements) {
             let mut handles = Vec::new();
             for geometry in &link.collisions {
-                let (shape, local) = collision_shape(&geometry.shape).ok_or_else(|| BuildError::DegenerateMesh {
-                    file: d.source.clone(),
-                    link: link.name.clone(),
-                })?;
+                let (shape, local) =
+                    collision_shape(&geometry.shape).ok_or_else(|| BuildError::DegenerateMesh {
+                        file: d.source.clone(),
+                        link: link.name.clone(),
+                    })?;
                 let collider = ColliderBuilder::new(shape)
                     .position(placement.in_body * geometry.origin * local)
                     .density(0.0)
                     .friction(1.0);
-                handles.push(world.colliders.insert_with_parent(collider, placement.body, &mut world.bodies));
+                handles.push(world.colliders.insert_with_parent(
+                    collider,
+                    placement.body,
+                    &mut world.bodies,
+                ));
             }
             link_colliders.push(handles);
         }
@@ -160,15 +180,19 @@ impl Robot {
         let root_body = placements[0].body;
         if let RootMount::DifferentialDrive(pose) = mount {
             let anchor = world.bodies.insert(RigidBodyBuilder::fixed());
-            let planar = GenericJointBuilder::new(JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y)
-                .local_frame1(pose)
-                .local_frame2(Pose::IDENTITY)
-                .contacts_enabled(false)
-                .motor_model(JointAxis::LinX, MotorModel::ForceBased)
-                .motor_model(JointAxis::LinY, MotorModel::ForceBased)
-                .motor_model(JointAxis::AngZ, MotorModel::ForceBased)
-                .build();
-            world.multibody_joints.insert(anchor, root_body, planar, true);
+            let planar = GenericJointBuilder::new(
+                JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y,
+            )
+            .local_frame1(pose)
+            .local_frame2(Pose::IDENTITY)
+            .contacts_enabled(false)
+            .motor_model(JointAxis::LinX, MotorModel::ForceBased)
+            .motor_model(JointAxis::LinY, MotorModel::ForceBased)
+            .motor_model(JointAxis::AngZ, MotorModel::ForceBased)
+            .build();
+            world
+                .multibody_joints
+                .insert(anchor, root_body, planar, true);
         }
 
         // Movable joints as multibody joints with position motors.
@@ -183,14 +207,21 @@ impl Robot {
                     JointAxesMask::LOCKED_REVOLUTE_AXES,
                     limits.unwrap_or([f32::NEG_INFINITY, f32::INFINITY]),
                 ),
-                JointKind::Prismatic { axis, limits } => {
-                    (axis, JointAxis::LinX, JointAxesMask::LOCKED_PRISMATIC_AXES, limits)
-                }
+                JointKind::Prismatic { axis, limits } => (
+                    axis,
+                    JointAxis::LinX,
+                    JointAxesMask::LOCKED_PRISMATIC_AXES,
+                    limits,
+                ),
             };
             let parent = placements[joint.parent];
             let child = placements[joint.child];
             let axis_frame = Pose::from_rotation(Rotation::from_rotation_arc(Vector::X, axis_vec));
-            let stiffness = if joint.effort.is_finite() { STIFFNESS_PER_EFFORT * joint.effort } else { DEFAULT_STIFFNESS };
+            let stiffness = if joint.effort.is_finite() {
+                STIFFNESS_PER_EFFORT * joint.effort
+            } else {
+                DEFAULT_STIFFNESS
+            };
             let damping = DAMPING_PER_STIFFNESS * stiffness;
             let mut builder = GenericJointBuilder::new(locked)
                 .local_frame1(parent.in_body * joint.origin * axis_frame)
@@ -205,7 +236,9 @@ impl Robot {
                     .motor_position(free_axis, 0.0, stiffness, damping)
                     .motor_max_force(free_axis, joint.effort);
             }
-            world.multibody_joints.insert(parent.body, child.body, builder.build(), true);
+            world
+                .multibody_joints
+                .insert(parent.body, child.body, builder.build(), true);
             inserted_any = true;
             joints.push(RobotJoint {
                 name: joint.name.clone(),
@@ -240,11 +273,18 @@ impl Robot {
     /// Reads link ids and dof indices back from rapier, adds mimic couplings, armature and
     /// damping, and turns self-collision off (adjacent links overlap at the joints).
     fn finish_multibody(&mut self, world: &mut World) {
-        let Some(key) = self.multibody_key else { return };
-        let link_of = |world: &World, body: RigidBodyHandle| world.multibody_joints.rigid_body_link(body).copied();
-        let Some(root_link) = link_of(world, key) else { return };
+        let Some(key) = self.multibody_key else {
+            return;
+        };
+        let link_of = |world: &World, body: RigidBodyHandle| {
+            world.multibody_joints.rigid_body_link(body).copied()
+        };
+        let Some(root_link) = link_of(world, key) else {
+            return;
+        };
         for joint in &mut self.joints {
-            let child = self.placements[self.description.joints[joint.description_index].child].body;
+            let child =
+                self.placements[self.description.joints[joint.description_index].child].body;
             if let Some(link) = link_of(world, child) {
                 joint.link_id = link.id;
             }
@@ -252,8 +292,14 @@ impl Robot {
         let base_link = matches!(self.mount, RootMount::DifferentialDrive(_))
             .then(|| link_of(world, self.root_body))
             .flatten();
-        let World { multibody_joints, bodies, .. } = world;
-        let Some(multibody) = multibody_joints.get_multibody_mut(root_link.multibody) else { return };
+        let World {
+            multibody_joints,
+            bodies,
+            ..
+        } = world;
+        let Some(multibody) = multibody_joints.get_multibody_mut(root_link.multibody) else {
+            return;
+        };
         // Settles the root's degrees of freedom (a fixed root has none), so that the
         // generalized indices read below are final.
         multibody.forward_kinematics(bodies, true);
@@ -277,7 +323,10 @@ impl Robot {
                 multibody.armature_mut()[joint.dof] = ARMATURE;
             }
             if let Some((target, multiplier, offset)) = description.mimic {
-                let Some(driver) = self.joints.iter().find(|j| j.description_index == target) else { continue };
+                let Some(driver) = self.joints.iter().find(|j| j.description_index == target)
+                else {
+                    continue;
+                };
                 multibody.add_dof_coupling(MultibodyDofCoupling {
                     link1: driver.link_id,
                     dof1: 0,
@@ -303,27 +352,39 @@ impl Robot {
     }
 
     fn multibody<'w>(&self, world: &'w World) -> Option<&'w Multibody> {
-        let link = world.multibody_joints.rigid_body_link(self.multibody_key?)?;
+        let link = world
+            .multibody_joints
+            .rigid_body_link(self.multibody_key?)?;
         world.multibody_joints.get_multibody(link.multibody)
     }
 
     fn multibody_mut<'w>(&self, world: &'w mut World) -> Option<&'w mut Multibody> {
-        let link = *world.multibody_joints.rigid_body_link(self.multibody_key?)?;
+        let link = *world
+            .multibody_joints
+            .rigid_body_link(self.multibody_key?)?;
         world.multibody_joints.get_multibody_mut(link.multibody)
     }
 
     /// Position of every movable joint (rad or m), in [`Self::joints`] order.
     pub fn joint_positions(&self, world: &World) -> Vec<f32> {
-        let Some(mb) = self.multibody(world) else { return vec![] };
+        let Some(mb) = self.multibody(world) else {
+            return vec![];
+        };
         self.joints
             .iter()
-            .map(|j| mb.link(j.link_id).map(|l| l.joint().coords()[j.axis as usize]).unwrap_or(0.0))
+            .map(|j| {
+                mb.link(j.link_id)
+                    .map(|l| l.joint().coords()[j.axis as usize])
+                    .unwrap_or(0.0)
+            })
             .collect()
     }
 
     /// Velocity of every movable joint (rad/s or m/s), in [`Self::joints`] order.
     pub fn joint_velocities(&self, world: &World) -> Vec<f32> {
-        let Some(mb) = self.multibody(world) else { return vec![] };
+        let Some(mb) = self.multibody(world) else {
+            return vec![];
+        };
         let v = mb.generalized_velocity();
         self.joints.iter().map(|j| v[j.dof]).collect()
     }
@@ -335,15 +396,23 @@ impl Robot {
             return;
         }
         let (stiffness, damping) = (joint.stiffness, joint.damping);
-        if let Some(link) = self.multibody_mut(world).and_then(|mb| mb.link_mut(joint.link_id)) {
-            link.joint.data.set_motor(joint.axis, position, velocity, stiffness, damping);
+        if let Some(link) = self
+            .multibody_mut(world)
+            .and_then(|mb| mb.link_mut(joint.link_id))
+        {
+            link.joint
+                .data
+                .set_motor(joint.axis, position, velocity, stiffness, damping);
         }
     }
 
     /// Limits the force of joint `index`'s motor (N or N·m), e.g. for a gripper's grasp force.
     pub fn set_joint_max_force(&self, world: &mut World, index: usize, force: f32) {
         let joint = &self.joints[index];
-        if let Some(link) = self.multibody_mut(world).and_then(|mb| mb.link_mut(joint.link_id)) {
+        if let Some(link) = self
+            .multibody_mut(world)
+            .and_then(|mb| mb.link_mut(joint.link_id))
+        {
             link.joint.data.set_motor_max_force(joint.axis, force);
         }
     }
@@ -353,9 +422,20 @@ impl Robot {
     pub fn set_posture(&self, world: &mut World, q: &[f32]) {
         let current = self.joint_positions(world);
         let joints = self.joints.clone();
-        let World { multibody_joints, bodies, .. } = world;
-        let Some(link) = self.multibody_key.and_then(|k| multibody_joints.rigid_body_link(k).copied()) else { return };
-        let Some(mb) = multibody_joints.get_multibody_mut(link.multibody) else { return };
+        let World {
+            multibody_joints,
+            bodies,
+            ..
+        } = world;
+        let Some(link) = self
+            .multibody_key
+            .and_then(|k| multibody_joints.rigid_body_link(k).copied())
+        else {
+            return;
+        };
+        let Some(mb) = multibody_joints.get_multibody_mut(link.multibody) else {
+            return;
+        };
         let mut displacement = vec![0.0; mb.ndofs()];
         for (i, joint) in joints.iter().enumerate() {
             if let (Some(target), Some(now)) = (q.get(i), current.get(i)) {
@@ -369,7 +449,13 @@ impl Robot {
         for (i, joint) in joints.iter().enumerate() {
             if let (Some(&target), Some(link)) = (q.get(i), mb.link_mut(joint.link_id)) {
                 if !joint.is_mimic {
-                    link.joint.data.set_motor(joint.axis, target, 0.0, joint.stiffness, joint.damping);
+                    link.joint.data.set_motor(
+                        joint.axis,
+                        target,
+                        0.0,
+                        joint.stiffness,
+                        joint.damping,
+                    );
                 }
             }
         }
@@ -378,7 +464,11 @@ impl Robot {
     /// World pose of a URDF link.
     pub fn link_pose(&self, world: &World, link: usize) -> Pose {
         let p = self.placements[link];
-        world.bodies.get(p.body).map(|b| *b.position() * p.in_body).unwrap_or(Pose::IDENTITY)
+        world
+            .bodies
+            .get(p.body)
+            .map(|b| *b.position() * p.in_body)
+            .unwrap_or(Pose::IDENTITY)
     }
 
     /// Colliders of a URDF link.
@@ -414,7 +504,12 @@ impl Robot {
             displacement[joint.dof] = q.get(i).copied().unwrap_or(current[i]) - current[i];
         }
         let mut full = rapier3d::math::Jacobian::<f32>::zeros(mb.ndofs());
-        let body_pose = mb.forward_kinematics_single_link(&world.bodies, link_id, Some(&displacement), Some(&mut full));
+        let body_pose = mb.forward_kinematics_single_link(
+            &world.bodies,
+            link_id,
+            Some(&displacement),
+            Some(&mut full),
+        );
         let frame = body_pose * self.placements[link].in_body * point_in_link;
         let com = body_pose * world.bodies.get(body)?.local_center_of_mass();
         let r = frame.translation - com;
@@ -436,10 +531,16 @@ impl Robot {
         self.base_dofs?;
         let mb = self.multibody(world)?;
         let coords = mb.link(self.base_link_id)?.joint().coords();
-        let RootMount::DifferentialDrive(start) = self.mount else { return None };
+        let RootMount::DifferentialDrive(start) = self.mount else {
+            return None;
+        };
         let start_yaw = yaw_of(start.rotation);
         let offset = start.rotation * Vector::new(coords[0], coords[1], 0.0);
-        Some([start.translation.x + offset.x, start.translation.y + offset.y, start_yaw + coords[5]])
+        Some([
+            start.translation.x + offset.x,
+            start.translation.y + offset.y,
+            start_yaw + coords[5],
+        ])
     }
 
     /// Base velocity (forward speed along its heading, yaw rate) for a differential-drive robot.
@@ -447,7 +548,9 @@ impl Robot {
         let [dx, dy, dyaw] = self.base_dofs?;
         let v = self.multibody(world)?.generalized_velocity();
         let [_, _, yaw] = self.base_pose_2d(world)?;
-        let RootMount::DifferentialDrive(start) = self.mount else { return None };
+        let RootMount::DifferentialDrive(start) = self.mount else {
+            return None;
+        };
         let world_v = start.rotation * Vector::new(v[dx], v[dy], 0.0);
         Some([world_v.x * yaw.cos() + world_v.y * yaw.sin(), v[dyaw]])
     }
@@ -456,15 +559,28 @@ impl Robot {
     /// joint's velocity motors get the unicycle velocities, so the base cannot slide sideways
     /// faster than the contacts push it.
     pub fn drive_base(&self, world: &mut World, v: f32, omega: f32) {
-        let Some([_, _, yaw]) = self.base_pose_2d(world) else { return };
-        let RootMount::DifferentialDrive(start) = self.mount else { return };
+        let Some([_, _, yaw]) = self.base_pose_2d(world) else {
+            return;
+        };
+        let RootMount::DifferentialDrive(start) = self.mount else {
+            return;
+        };
         // Velocity in the world, then in the planar joint's frame (the start pose).
         let world_v = Vector::new(v * yaw.cos(), v * yaw.sin(), 0.0);
         let local = start.rotation.inverse() * world_v;
         let base_link_id = self.base_link_id;
-        if let Some(link) = self.multibody_mut(world).and_then(|mb| mb.link_mut(base_link_id)) {
-            for (axis, target) in [(JointAxis::LinX, local.x), (JointAxis::LinY, local.y), (JointAxis::AngZ, omega)] {
-                link.joint.data.set_motor_velocity(axis, target, BASE_DRIVE_GAIN);
+        if let Some(link) = self
+            .multibody_mut(world)
+            .and_then(|mb| mb.link_mut(base_link_id))
+        {
+            for (axis, target) in [
+                (JointAxis::LinX, local.x),
+                (JointAxis::LinY, local.y),
+                (JointAxis::AngZ, omega),
+            ] {
+                link.joint
+                    .data
+                    .set_motor_velocity(axis, target, BASE_DRIVE_GAIN);
                 link.joint.data.set_motor_max_force(axis, BASE_DRIVE_FORCE);
             }
         }
@@ -472,7 +588,9 @@ impl Robot {
 
     /// Generalized velocities of the whole multibody (for NaN checks and diagnostics).
     pub fn generalized_velocity(&self, world: &World) -> DVector<f32> {
-        self.multibody(world).map(|mb| mb.generalized_velocity().into_owned()).unwrap_or_else(|| DVector::zeros(0))
+        self.multibody(world)
+            .map(|mb| mb.generalized_velocity().into_owned())
+            .unwrap_or_else(|| DVector::zeros(0))
     }
 }
 
@@ -488,9 +606,17 @@ pub fn yaw_of(rotation: Rotation) -> f32 {
 fn collision_shape(shape: &Shape) -> Option<(SharedShape, Pose)> {
     let y_to_z = Pose::from_rotation(Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2));
     Some(match shape {
-        Shape::Box { half_extents } => (SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z), Pose::IDENTITY),
-        Shape::Cylinder { radius, length } => (SharedShape::cylinder(length / 2.0, *radius), y_to_z),
-        Shape::Capsule { radius, length } => (SharedShape::capsule_z(length / 2.0, *radius), Pose::IDENTITY),
+        Shape::Box { half_extents } => (
+            SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z),
+            Pose::IDENTITY,
+        ),
+        Shape::Cylinder { radius, length } => {
+            (SharedShape::cylinder(length / 2.0, *radius), y_to_z)
+        }
+        Shape::Capsule { radius, length } => (
+            SharedShape::capsule_z(length / 2.0, *radius),
+            Pose::IDENTITY,
+        ),
         Shape::Sphere { radius } => (SharedShape::ball(*radius), Pose::IDENTITY),
         Shape::Mesh { mesh, .. } => (SharedShape::convex_hull(&mesh.vertices)?, Pose::IDENTITY),
     })
@@ -499,6 +625,11 @@ fn collision_shape(shape: &Shape) -> Option<(SharedShape, Pose)> {
 /// A description that parsed but cannot be simulated.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
-    #[error("{file}: link `{link}`: a collision mesh is flat or degenerate, so it has no convex hull to collide with")]
-    DegenerateMesh { file: std::path::PathBuf, link: String },
+    #[error(
+        "{file}: link `{link}`: a collision mesh is flat or degenerate, so it has no convex hull to collide with"
+    )]
+    DegenerateMesh {
+        file: std::path::PathBuf,
+        link: String,
+    },
 }

@@ -38,7 +38,11 @@ pub struct StepReport<'a> {
 
 /// Steps `env` with `expert` until success, a terminal failure, the expert's stop or the
 /// step limit; `on_step` sees every step.
-pub fn run_expert(env: &mut Env, expert: &mut Expert, mut on_step: impl FnMut(&StepReport)) -> EpisodeSummary {
+pub fn run_expert(
+    env: &mut Env,
+    expert: &mut Expert,
+    mut on_step: impl FnMut(&StepReport),
+) -> EpisodeSummary {
     let mut failures = Vec::new();
     let max = env.max_steps();
     loop {
@@ -48,20 +52,35 @@ pub fn run_expert(env: &mut Env, expert: &mut Expert, mut on_step: impl FnMut(&S
         if let Some(failure) = status.failure {
             failures.push((step, failure));
         }
-        on_step(&StepReport { step, command: &action.command, action: &action, status, env });
+        on_step(&StepReport {
+            step,
+            command: &action.command,
+            action: &action,
+            status,
+            env,
+        });
         let ending = if status.success {
             Some(Ending::Success)
         } else if let Some(f) = status.failure.filter(|f| f.is_terminal()) {
             Some(Ending::Failure(f))
         } else if action.terminate {
-            Some(failures.first().map(|&(_, f)| Ending::Failure(f)).unwrap_or(Ending::Timeout))
+            Some(
+                failures
+                    .first()
+                    .map(|&(_, f)| Ending::Failure(f))
+                    .unwrap_or(Ending::Timeout),
+            )
         } else if step >= max {
             Some(Ending::Timeout)
         } else {
             None
         };
         if let Some(ending) = ending {
-            return EpisodeSummary { ending, steps: step, failures };
+            return EpisodeSummary {
+                ending,
+                steps: step,
+                failures,
+            };
         }
     }
 }

@@ -105,20 +105,31 @@ impl World {
     }
 
     /// Inserts a fixed body with one collider (tables, walls, door frames).
-    pub fn add_fixed(&mut self, pose: Pose, collider: ColliderBuilder) -> (RigidBodyHandle, ColliderHandle) {
+    pub fn add_fixed(
+        &mut self,
+        pose: Pose,
+        collider: ColliderBuilder,
+    ) -> (RigidBodyHandle, ColliderHandle) {
         let body = self.bodies.insert(RigidBodyBuilder::fixed().pose(pose));
-        let collider = self.colliders.insert_with_parent(collider, body, &mut self.bodies);
+        let collider = self
+            .colliders
+            .insert_with_parent(collider, body, &mut self.bodies);
         (body, collider)
     }
 
     /// Whether two colliders are in contact after the last step.
     pub fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.narrow_phase.contact_pair(a, b).is_some_and(|pair| pair.has_any_active_contact())
+        self.narrow_phase
+            .contact_pair(a, b)
+            .is_some_and(|pair| pair.has_any_active_contact())
     }
 
     /// Magnitude of the contact force between two colliders over the last step (N).
     pub fn contact_force(&self, a: ColliderHandle, b: ColliderHandle) -> f32 {
-        self.narrow_phase.contact_pair(a, b).map(|pair| pair.total_impulse_magnitude() / self.params.dt).unwrap_or(0.0)
+        self.narrow_phase
+            .contact_pair(a, b)
+            .map(|pair| pair.total_impulse_magnitude() / self.params.dt)
+            .unwrap_or(0.0)
     }
 
     /// Copies the whole physical state.

@@ -33,22 +33,45 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 }
 
 fn bench_sim(episodes: u64) -> anyhow::Result<()> {
-    println!("machine: {} · {} cores · build: {}", cpu_model(), std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), build_profile());
-    println!("{:<6} {:>9} {:>12} {:>14} {:>12}", "task", "episodes", "steps", "steps/s", "× real time");
+    println!(
+        "machine: {} · {} cores · build: {}",
+        cpu_model(),
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        build_profile()
+    );
+    println!(
+        "{:<6} {:>9} {:>12} {:>14} {:>12}",
+        "task", "episodes", "steps", "steps/s", "× real time"
+    );
     for task in TaskKind::ALL {
         let mut steps = 0u64;
         let mut simulated = 0.0;
         let mut elapsed = 0.0;
         for seed in 0..episodes {
             let mut env = Env::new(EnvConfig::new(task, seed))?;
-            let mut expert = Expert::new(&env, ExpertConfig { seed, ..ExpertConfig::default() })?;
+            let mut expert = Expert::new(
+                &env,
+                ExpertConfig {
+                    seed,
+                    ..ExpertConfig::default()
+                },
+            )?;
             let start = Instant::now();
             let summary = run_expert(&mut env, &mut expert, |_| {});
             elapsed += start.elapsed().as_secs_f64();
             steps += summary.steps as u64;
             simulated += env.time();
         }
-        println!("{:<6} {:>9} {:>12} {:>14.0} {:>12.1}", task.name(), episodes, steps, steps as f64 / elapsed, simulated / elapsed);
+        println!(
+            "{:<6} {:>9} {:>12} {:>14.0} {:>12.1}",
+            task.name(),
+            episodes,
+            steps,
+            steps as f64 / elapsed,
+            simulated / elapsed
+        );
     }
     Ok(())
 }
@@ -57,11 +80,20 @@ fn bench_sim(episodes: u64) -> anyhow::Result<()> {
 pub(super) fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|info| info.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .and_then(|info| {
+            info.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
         .unwrap_or_else(|| std::env::consts::ARCH.to_string())
 }
 
 /// "release" or "debug" (with opt-level), as this binary was built.
 pub(super) fn build_profile() -> &'static str {
-    if cfg!(debug_assertions) { "dev profile (deps opt-level 2, ours 1)" } else { "release" }
+    if cfg!(debug_assertions) {
+        "dev profile (deps opt-level 2, ours 1)"
+    } else {
+        "release"
+    }
 }

@@ -52,13 +52,21 @@ pub(super) fn parse_failure(name: &str) -> Result<FailureReason, String> {
 fn parse_noise(text: &str) -> Result<f32, String> {
     match text.parse::<f32>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("noise must be a non-negative number of m/s, got `{text}`")),
+        _ => Err(format!(
+            "noise must be a non-negative number of m/s, got `{text}`"
+        )),
     }
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let mut env = Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
-    let config = ExpertConfig { noise: args.noise, inject: args.inject, recover: !args.no_recover, seed: args.seed };
+    let mut env =
+        Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
+    let config = ExpertConfig {
+        noise: args.noise,
+        inject: args.inject,
+        recover: !args.no_recover,
+        seed: args.seed,
+    };
     let mut expert = Expert::new(&env, config)?;
     println!(
         "task {} · robot {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
@@ -72,7 +80,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let every = args.every.max(1);
     let summary = run_expert(&mut env, &mut expert, |report| {
-        let failure = report.status.failure.map(|f| format!("  FAILURE {}", f.name())).unwrap_or_default();
+        let failure = report
+            .status
+            .failure
+            .map(|f| format!("  FAILURE {}", f.name()))
+            .unwrap_or_default();
         if report.step % every == 0 || report.status.failure.is_some() || report.status.success {
             let env = report.env;
             let t = env.time();
@@ -82,7 +94,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     "handle {:5.2} rad · door {:5.1}° · base x {:6.2} m{}",
                     task.handle_angle(env.world()),
                     task.door_angle(env.world()).to_degrees(),
-                    env.robot().base_pose_2d(env.world()).map(|p| p[0]).unwrap_or(0.0),
+                    env.robot()
+                        .base_pose_2d(env.world())
+                        .map(|p| p[0])
+                        .unwrap_or(0.0),
                     if task.is_latched() { " · latched" } else { "" }
                 ),
             };
@@ -105,12 +120,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         Ending::Failure(f) => format!("failure ({})", f.name()),
         Ending::Timeout => "timeout".to_string(),
     };
-    let detected: Vec<String> = summary.failures.iter().map(|(s, f)| format!("{} at step {s}", f.name())).collect();
+    let detected: Vec<String> = summary
+        .failures
+        .iter()
+        .map(|(s, f)| format!("{} at step {s}", f.name()))
+        .collect();
     println!(
         "outcome: {outcome} after {} steps ({:.1} s simulated){}",
         summary.steps,
         env.time(),
-        if detected.is_empty() { String::new() } else { format!("; detected: {}", detected.join(", ")) }
+        if detected.is_empty() {
+            String::new()
+        } else {
+            format!("; detected: {}", detected.join(", "))
+        }
     );
     Ok(())
 }

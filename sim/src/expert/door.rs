@@ -44,7 +44,6 @@ pub struct DoorExpert {
     home_in_base: Pose,
     /// Tool pose relative to the base held while driving through.
     tool_in_base: Option<Pose>,
-    failed: bool,
 }
 
 impl DoorExpert {
@@ -58,7 +57,6 @@ impl DoorExpert {
             attempt: 0,
             home_in_base: base.inverse() * env.tcp_pose(),
             tool_in_base: None,
-            failed: false,
         }
     }
 
@@ -91,31 +89,59 @@ impl DoorExpert {
         match self.phase {
             Phase::Drive => {
                 drive = go_to(bx, by, byaw, STANCE_X, lever_y);
-                if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03 {
-                    self.set(if self.config.inject == Some(FailureReason::Timeout) { Phase::Wait } else { Phase::Reach });
+                if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03
+                {
+                    self.set(if self.config.inject == Some(FailureReason::Timeout) {
+                        Phase::Wait
+                    } else {
+                        Phase::Reach
+                    });
                 }
             }
             Phase::Reach => {
-                let y = if self.injecting(FailureReason::MissedHandle) { tip.y - 0.07 } else { lever_y };
-                let x = if self.injecting(FailureReason::LatchNotReleased) { -0.07 } else { tip.x };
+                let y = if self.injecting(FailureReason::MissedHandle) {
+                    tip.y - 0.13
+                } else {
+                    lever_y
+                };
+                let x = if self.injecting(FailureReason::LatchNotReleased) {
+                    -0.07
+                } else {
+                    tip.x
+                };
                 tool_target = Vector::new(x, y, task.lever_pivot.z + 0.07);
                 tool_rotation = down;
                 if (tcp.translation - tool_target).length() < 0.015 && self.phase_steps > 5 {
-                    self.set(if self.injecting(FailureReason::LatchNotReleased) { Phase::Push } else { Phase::Press });
+                    self.set(if self.injecting(FailureReason::LatchNotReleased) {
+                        Phase::Push
+                    } else {
+                        Phase::Press
+                    });
                 }
             }
             Phase::Press => {
-                let y = if self.injecting(FailureReason::MissedHandle) { tip.y - 0.07 } else { lever_y };
+                let y = if self.injecting(FailureReason::MissedHandle) {
+                    tip.y - 0.13
+                } else {
+                    lever_y
+                };
                 tool_target = Vector::new(tip.x - 0.01, y, task.lever_pivot.z - 0.05);
                 tool_rotation = down;
                 if handle > LATCH_RELEASE + 0.08 {
                     self.set(Phase::Push);
-                } else if self.phase_steps > 40 || (self.injecting(FailureReason::MissedHandle) && tcp.translation.z < task.lever_pivot.z - 0.04) {
+                } else if self.phase_steps > 40
+                    || (self.injecting(FailureReason::MissedHandle)
+                        && tcp.translation.z < task.lever_pivot.z - 0.035)
+                {
                     self.fail_attempt();
                 }
             }
             Phase::Push => {
-                let low = if self.injecting(FailureReason::LatchNotReleased) { task.lever_pivot.z - 0.15 } else { task.lever_pivot.z - 0.05 };
+                let low = if self.injecting(FailureReason::LatchNotReleased) {
+                    task.lever_pivot.z - 0.15
+                } else {
+                    task.lever_pivot.z - 0.05
+                };
                 tool_target = Vector::new(0.12, lever_y, low);
                 tool_rotation = down;
                 if door_angle > 0.25 {
@@ -128,7 +154,11 @@ impl DoorExpert {
                 // Lift off the lever (pulling back would hook it and pull the door shut), then
                 // keep the arm where it is relative to the base: it pushes the door open
                 // while the base drives through.
-                tool_target = Vector::new(tcp.translation.x, tcp.translation.y, task.lever_pivot.z + 0.08);
+                tool_target = Vector::new(
+                    tcp.translation.x,
+                    tcp.translation.y,
+                    task.lever_pivot.z + 0.08,
+                );
                 tool_rotation = down;
                 if self.phase_steps > 8 {
                     self.tool_in_base = Some(base.inverse() * Pose::from_parts(tool_target, down));
@@ -140,7 +170,11 @@ impl DoorExpert {
                     let tool = base * tool;
                     (tool_target, tool_rotation) = (tool.translation, tool.rotation);
                 }
-                let line = if self.injecting(FailureReason::CollisionWithFrame) { UNSAFE_Y } else { THROUGH_Y };
+                let line = if self.injecting(FailureReason::CollisionWithFrame) {
+                    UNSAFE_Y
+                } else {
+                    THROUGH_Y
+                };
                 let heading = (-(by - line) * 2.0).clamp(-0.3, 0.3);
                 drive = [0.3, ((heading - byaw) * 3.0).clamp(-0.6, 0.6)];
                 if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.45 {
@@ -149,7 +183,14 @@ impl DoorExpert {
                 if bx > 1.2 {
                     self.set(Phase::Done);
                 }
-                if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.3 && (self.phase_steps > 20 && env.robot().base_velocity(world).is_some_and(|[v, _]| v.abs() < 0.05)) {
+                if self.injecting(FailureReason::CollisionWithFrame)
+                    && bx > -0.3
+                    && (self.phase_steps > 20
+                        && env
+                            .robot()
+                            .base_velocity(world)
+                            .is_some_and(|[v, _]| v.abs() < 0.05))
+                {
                     self.fail_attempt();
                 }
             }
@@ -157,16 +198,28 @@ impl DoorExpert {
                 let done_backing = bx < -0.75 || self.phase_steps > 60;
                 drive = if bx > -0.75 { [-0.25, 0.0] } else { [0.0, 0.0] };
                 if done_backing && (tcp.translation - home.translation).length() < 0.04 {
-                    let next = if door_angle > 0.15 { Phase::Through } else { Phase::Drive };
+                    let next = if !self.config.recover {
+                        Phase::Done
+                    } else if door_angle > 0.15 {
+                        Phase::Through
+                    } else {
+                        Phase::Drive
+                    };
                     self.set(next);
                 }
             }
             Phase::Wait => {}
             Phase::Done => {
-                return ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "done" };
+                return ExpertAction {
+                    command: TeleopCommand::idle(),
+                    terminate: true,
+                    phase: "done",
+                };
             }
         }
-        let linear = self.noise.perturb(towards(tcp.translation, tool_target, 5.0, 0.3));
+        let linear = self
+            .noise
+            .perturb(towards(tcp.translation, tool_target, 5.0, 0.3));
         let angular = turn_towards(tcp.rotation, tool_rotation, 4.0, 1.5);
         let command = TeleopCommand {
             linear: linear.to_array(),
@@ -176,13 +229,17 @@ impl DoorExpert {
             base: drive,
             joint_jog: None,
         };
-        ExpertAction { command, terminate: self.failed && !self.config.recover, phase: self.phase_name() }
+        ExpertAction {
+            command,
+            terminate: false,
+            phase: self.phase_name(),
+        }
     }
 
+    /// The current attempt failed: back off, then try again (or stop, without recovery).
     fn fail_attempt(&mut self) {
-        self.failed = true;
         self.attempt += 1;
-        self.set(if self.config.recover { Phase::BackOff } else { Phase::Done });
+        self.set(Phase::BackOff);
     }
 
     fn phase_name(&self) -> &'static str {
@@ -213,8 +270,14 @@ fn go_to(x: f32, y: f32, yaw: f32, gx: f32, gy: f32) -> [f32; 2] {
         let bearing = dy.atan2(dx);
         let error = wrap(bearing - yaw);
         let reverse = error.abs() > std::f32::consts::FRAC_PI_2;
-        let heading_error = if reverse { wrap(error + std::f32::consts::PI) } else { error };
-        let v = (distance * 1.5).min(0.4) * heading_error.cos().max(0.0) * if reverse { -1.0 } else { 1.0 };
+        let heading_error = if reverse {
+            wrap(error + std::f32::consts::PI)
+        } else {
+            error
+        };
+        let v = (distance * 1.5).min(0.4)
+            * heading_error.cos().max(0.0)
+            * if reverse { -1.0 } else { 1.0 };
         [v, (heading_error * 2.5).clamp(-0.8, 0.8)]
     } else {
         [0.0, (-yaw * 2.5).clamp(-0.8, 0.8)]

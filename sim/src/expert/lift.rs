@@ -30,7 +30,7 @@ enum Phase {
     Push,
     /// `timeout`: hover and never grasp.
     Dither,
-    /// Failed without recovery, or succeeded: hold still.
+    /// Failed without recovery: stop.
     Done,
 }
 
@@ -47,7 +47,6 @@ pub struct LiftExpert {
     miss_offset: f32,
     /// Grasp point and yaw chosen at the start of the descent.
     grasp: Option<(Vector, f32)>,
-    failed: bool,
 }
 
 impl LiftExpert {
@@ -59,7 +58,15 @@ impl LiftExpert {
             Some(FailureReason::Timeout) => Phase::Dither,
             _ => Phase::Approach,
         };
-        Self { config, noise, phase, phase_steps: 0, attempt: 0, miss_offset, grasp: None, failed: false }
+        Self {
+            config,
+            noise,
+            phase,
+            phase_steps: 0,
+            attempt: 0,
+            miss_offset,
+            grasp: None,
+        }
     }
 
     /// How far (m) the injected missed grasp lands from the cube's centre.
@@ -87,7 +94,9 @@ impl LiftExpert {
         let quarter = std::f32::consts::FRAC_PI_2;
         let k = ((tool_yaw - cube_yaw) / quarter).round();
         let yaw = cube_yaw + k * quarter;
-        let down = |yaw: f32| Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI);
+        let down = |yaw: f32| {
+            Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
+        };
         let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
 
         let mut gripper = GripperCommand::Hold;
@@ -104,7 +113,10 @@ impl LiftExpert {
                 };
                 target = above(cube.translation.z + HOVER) + offset;
                 let close = (tcp.translation - target).length() < 0.012;
-                let aligned = (down(yaw) * tcp.rotation.inverse()).to_scaled_axis().length() < 0.05;
+                let aligned = (down(yaw) * tcp.rotation.inverse())
+                    .to_scaled_axis()
+                    .length()
+                    < 0.05;
                 if close && aligned && self.phase_steps > 3 {
                     self.grasp = Some((above(cube.translation.z) + offset, yaw));
                     self.set(Phase::Descend);
@@ -120,7 +132,10 @@ impl LiftExpert {
             }
             Phase::Close => {
                 gripper = GripperCommand::Close;
-                target = self.grasp.map(|(p, _)| p + Vector::Z * 0.005).unwrap_or(target);
+                target = self
+                    .grasp
+                    .map(|(p, _)| p + Vector::Z * 0.005)
+                    .unwrap_or(target);
                 target_yaw = self.grasp.map(|(_, y)| y).unwrap_or(yaw);
                 if self.phase_steps > 8 {
                     self.set(Phase::Lift);
@@ -130,7 +145,11 @@ impl LiftExpert {
                 gripper = GripperCommand::Close;
                 let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
                 target_yaw = grasp_yaw;
-                let lift_to = if self.injecting(FailureReason::Dropped) { 0.08 } else { LIFT };
+                let lift_to = if self.injecting(FailureReason::Dropped) {
+                    0.08
+                } else {
+                    LIFT
+                };
                 target = Vector::new(point.x, point.y, CUBE_HALF + lift_to);
                 let up = tcp.translation.z > CUBE_HALF + lift_to - 0.01;
                 if self.injecting(FailureReason::Dropped) && up {
@@ -142,17 +161,34 @@ impl LiftExpert {
             }
             Phase::Release => {
                 gripper = GripperCommand::Open;
-                target = Vector::new(tcp.translation.x, tcp.translation.y, (cube.translation.z + HOVER).max(tcp.translation.z));
+                target = Vector::new(
+                    tcp.translation.x,
+                    tcp.translation.y,
+                    (cube.translation.z + HOVER).max(tcp.translation.z),
+                );
                 target_yaw = tool_yaw;
-                let settled = cube_height < 0.01 && env.world().bodies.get(task.cube).is_some_and(|b| b.linvel().length() < 0.02);
+                let settled = cube_height < 0.01
+                    && env
+                        .world()
+                        .bodies
+                        .get(task.cube)
+                        .is_some_and(|b| b.linvel().length() < 0.02);
                 if self.phase_steps > 12 && settled {
-                    self.set(Phase::Approach);
+                    self.set(if self.config.recover {
+                        Phase::Approach
+                    } else {
+                        Phase::Done
+                    });
                 }
             }
             Phase::PushStart => {
                 gripper = GripperCommand::Close;
                 let side = if cube.translation.y >= 0.0 { 1.0 } else { -1.0 };
-                let start = Vector::new(cube.translation.x, cube.translation.y - side * 0.09, CUBE_HALF);
+                let start = Vector::new(
+                    cube.translation.x,
+                    cube.translation.y - side * 0.09,
+                    CUBE_HALF,
+                );
                 target = if (tcp.translation.truncate() - start.truncate()).length() > 0.02 {
                     start + Vector::Z * 0.1
                 } else {
@@ -172,17 +208,24 @@ impl LiftExpert {
             Phase::Dither => {
                 gripper = GripperCommand::Open;
                 let t = self.phase_steps as f32 * env.control_period();
-                target = above(cube.translation.z + HOVER + 0.05) + Vector::new(0.04 * t.sin(), 0.04 * t.cos(), 0.0);
+                target = above(cube.translation.z + HOVER + 0.05)
+                    + Vector::new(0.04 * t.sin(), 0.04 * t.cos(), 0.0);
             }
             Phase::Done => {
-                return ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "done" };
+                return ExpertAction {
+                    command: TeleopCommand::idle(),
+                    terminate: true,
+                    phase: "done",
+                };
             }
         }
         if self.phase == Phase::Lift && cube_height >= 0.12 {
             // Holding the cube high: the success predicate will fire; stay still.
             target = tcp.translation;
         }
-        let linear = self.noise.perturb(towards(tcp.translation, target, GAIN, SPEED));
+        let linear = self
+            .noise
+            .perturb(towards(tcp.translation, target, GAIN, SPEED));
         let angular = turn_towards(tcp.rotation, down(target_yaw), 4.0, 1.5);
         let command = TeleopCommand {
             linear: linear.to_array(),
@@ -191,19 +234,19 @@ impl LiftExpert {
             gripper,
             ..TeleopCommand::default()
         };
-        ExpertAction { command, terminate: self.failed && !self.config.recover, phase: self.phase_name() }
+        ExpertAction {
+            command,
+            terminate: false,
+            phase: self.phase_name(),
+        }
     }
 
-    /// The current attempt failed: recover (next attempt) or stop.
+    /// The current attempt failed: open and back off, then try again (or stop, without
+    /// recovery; the failure has played out either way).
     fn fail_attempt(&mut self) {
-        self.failed = true;
         self.attempt += 1;
         self.grasp = None;
-        if self.config.recover {
-            self.set(Phase::Release);
-        } else {
-            self.set(Phase::Done);
-        }
+        self.set(Phase::Release);
     }
 
     fn phase_name(&self) -> &'static str {

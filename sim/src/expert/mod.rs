@@ -29,7 +29,12 @@ pub struct ExpertConfig {
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        Self { noise: 0.0, inject: None, recover: true, seed: 0 }
+        Self {
+            noise: 0.0,
+            inject: None,
+            recover: true,
+            seed: 0,
+        }
     }
 }
 
@@ -47,7 +52,11 @@ pub struct ExpertAction {
 #[derive(Debug, thiserror::Error)]
 pub enum ExpertError {
     #[error("the {task} expert cannot inject `{failure}` (it can inject: {known})")]
-    UnknownFailure { task: &'static str, failure: &'static str, known: String },
+    UnknownFailure {
+        task: &'static str,
+        failure: &'static str,
+        known: String,
+    },
 }
 
 /// A scripted expert for one of the built-in tasks.
@@ -62,11 +71,16 @@ impl Expert {
     pub fn new(env: &Env, config: ExpertConfig) -> Result<Self, ExpertError> {
         let kind = env.task().kind();
         if let Some(failure) = config.inject {
-            let supported = failure == FailureReason::Timeout || kind.failure_modes().contains(&failure);
+            let supported =
+                failure == FailureReason::Timeout || kind.failure_modes().contains(&failure);
             if !supported {
                 let mut known: Vec<&str> = kind.failure_modes().iter().map(|f| f.name()).collect();
                 known.push(FailureReason::Timeout.name());
-                return Err(ExpertError::UnknownFailure { task: kind.name(), failure: failure.name(), known: known.join(", ") });
+                return Err(ExpertError::UnknownFailure {
+                    task: kind.name(),
+                    failure: failure.name(),
+                    known: known.join(", "),
+                });
             }
         }
         let noise = NoiseSource::new(config);
@@ -81,7 +95,11 @@ impl Expert {
         match (self, env.task()) {
             (Expert::Lift(expert), Task::Lift(task)) => expert.act(env, task),
             (Expert::Door(expert), Task::Door(task)) => expert.act(env, task),
-            _ => ExpertAction { command: TeleopCommand::idle(), terminate: true, phase: "wrong task" },
+            _ => ExpertAction {
+                command: TeleopCommand::idle(),
+                terminate: true,
+                phase: "wrong task",
+            },
         }
     }
 }
@@ -96,14 +114,23 @@ pub struct NoiseSource {
 
 impl NoiseSource {
     fn new(config: ExpertConfig) -> Self {
-        let normal = (config.noise > 0.0).then(|| Normal::new(0.0, config.noise).ok()).flatten();
-        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED_E8E7), normal }
+        let normal = (config.noise > 0.0)
+            .then(|| Normal::new(0.0, config.noise).ok())
+            .flatten();
+        Self {
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED_E8E7),
+            normal,
+        }
     }
 
     /// Adds noise to a linear velocity.
     pub fn perturb(&mut self, v: Vector) -> Vector {
         let Some(normal) = self.normal else { return v };
-        v + Vector::new(normal.sample(&mut self.rng), normal.sample(&mut self.rng), normal.sample(&mut self.rng))
+        v + Vector::new(
+            normal.sample(&mut self.rng),
+            normal.sample(&mut self.rng),
+            normal.sample(&mut self.rng),
+        )
     }
 
     /// A uniform draw in `[lo, hi]`.
@@ -118,6 +145,11 @@ pub(crate) fn towards(from: Vector, to: Vector, gain: f32, max_speed: f32) -> Ve
 }
 
 /// Proportional angular velocity (rad/s) from `current` to `target`, capped.
-pub(crate) fn turn_towards(current: Rotation, target: Rotation, gain: f32, max_rate: f32) -> Vector {
+pub(crate) fn turn_towards(
+    current: Rotation,
+    target: Rotation,
+    gain: f32,
+    max_rate: f32,
+) -> Vector {
     ((target * current.inverse()).to_scaled_axis() * gain).clamp_length_max(max_rate)
 }

@@ -64,7 +64,10 @@ pub struct Door {
 impl Door {
     /// Builds wall, frame, door and lever; the base starts on the floor in front of it.
     pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
-        world.add_fixed(Pose::from_translation(Vector::new(0.0, 0.0, -0.05)), ColliderBuilder::cuboid(5.0, 5.0, 0.05));
+        world.add_fixed(
+            Pose::from_translation(Vector::new(0.0, 0.0, -0.05)),
+            ColliderBuilder::cuboid(5.0, 5.0, 0.05),
+        );
         let mut frame_colliders = Vec::new();
         let post_half = Vector::new(0.06, 0.05, 1.05);
         for y in [-(OPENING_HALF + post_half.y), OPENING_HALF + post_half.y] {
@@ -81,7 +84,11 @@ impl Door {
         frame_colliders.push(lintel);
         for sign in [-1.0, 1.0] {
             let (_, wall) = world.add_fixed(
-                Pose::from_translation(Vector::new(0.0, sign * (OPENING_HALF + 2.0 * post_half.y + 1.0), 1.1)),
+                Pose::from_translation(Vector::new(
+                    0.0,
+                    sign * (OPENING_HALF + 2.0 * post_half.y + 1.0),
+                    1.1,
+                )),
                 ColliderBuilder::cuboid(0.05, 1.0, 1.1),
             );
             frame_colliders.push(wall);
@@ -90,7 +97,11 @@ impl Door {
         // Door panel: body origin on the hinge axis, at the floor.
         let width = 2.0 * OPENING_HALF - 0.02;
         let hinge_point = Vector::new(0.0, -OPENING_HALF + 0.005, 0.0);
-        let door = world.bodies.insert(RigidBodyBuilder::dynamic().pose(Pose::from_translation(hinge_point)).can_sleep(false));
+        let door = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_translation(hinge_point))
+                .can_sleep(false),
+        );
         let door_collider = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(DOOR_THICKNESS / 2.0, width / 2.0, 0.97)
                 .translation(Vector::new(0.0, width / 2.0, 1.0))
@@ -107,12 +118,22 @@ impl Door {
             .motor_max_force(3.0)
             .contacts_enabled(false);
         let frame_body = world.bodies.insert(RigidBodyBuilder::fixed());
-        let hinge = world.impulse_joints.insert(frame_body, door, hinge_joint, true);
+        let hinge = world
+            .impulse_joints
+            .insert(frame_body, door, hinge_joint, true);
 
         // Lever on the robot's face, pivoting about x, pointing at the hinge (-y).
         let height = uniform(rng, 0.85, 0.95);
-        let lever_pivot = Vector::new(-DOOR_THICKNESS / 2.0 - 0.05, OPENING_HALF - LEVER_FROM_EDGE, height);
-        let lever = world.bodies.insert(RigidBodyBuilder::dynamic().pose(Pose::from_translation(lever_pivot)).can_sleep(false));
+        let lever_pivot = Vector::new(
+            -DOOR_THICKNESS / 2.0 - 0.05,
+            OPENING_HALF - LEVER_FROM_EDGE,
+            height,
+        );
+        let lever = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_translation(lever_pivot))
+                .can_sleep(false),
+        );
         let lever_collider = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(0.012, LEVER_LENGTH / 2.0, 0.012)
                 .translation(Vector::new(0.0, -LEVER_LENGTH / 2.0, 0.0))
@@ -159,12 +180,19 @@ impl Door {
 
     /// Door opening angle (rad, positive away from the robot).
     pub fn door_angle(&self, world: &World) -> f32 {
-        world.bodies.get(self.door).map(|b| -yaw_of(b.position().rotation)).unwrap_or(0.0)
+        world
+            .bodies
+            .get(self.door)
+            .map(|b| -yaw_of(b.position().rotation))
+            .unwrap_or(0.0)
     }
 
     /// Handle angle (rad, positive pressed down).
     pub fn handle_angle(&self, world: &World) -> f32 {
-        let (Some(door), Some(lever)) = (world.bodies.get(self.door), world.bodies.get(self.lever)) else { return 0.0 };
+        let (Some(door), Some(lever)) = (world.bodies.get(self.door), world.bodies.get(self.lever))
+        else {
+            return 0.0;
+        };
         let relative = door.position().rotation.inverse() * lever.position().rotation;
         let tip = relative * -Vector::Y;
         (-tip.z).atan2(-tip.y)
@@ -172,7 +200,11 @@ impl Door {
 
     /// World position of the lever's tip.
     pub fn lever_tip(&self, world: &World) -> Vector {
-        world.bodies.get(self.lever).map(|b| b.position().transform_point(-Vector::Y * LEVER_LENGTH)).unwrap_or(self.lever_pivot)
+        world
+            .bodies
+            .get(self.lever)
+            .map(|b| b.position().transform_point(-Vector::Y * LEVER_LENGTH))
+            .unwrap_or(self.lever_pivot)
     }
 
     /// Whether the latch holds the door closed.
@@ -181,7 +213,9 @@ impl Door {
     }
 
     fn robot_touches(&self, world: &World, others: &[ColliderHandle]) -> bool {
-        self.robot_colliders.iter().any(|&r| others.iter().any(|&o| world.touching(r, o)))
+        self.robot_colliders
+            .iter()
+            .any(|&r| others.iter().any(|&o| world.touching(r, o)))
     }
 
     pub(super) fn evaluate(&mut self, world: &mut World, view: &RobotView) -> TaskStatus {
@@ -190,16 +224,30 @@ impl Door {
         self.max_door_angle = self.max_door_angle.max(door_angle);
 
         // The latch: released by the handle, re-engaged when closed with the handle up.
-        let should_latch = if self.latched { handle < LATCH_RELEASE } else { door_angle < 0.02 && handle < LATCH_RELEASE };
+        let should_latch = if self.latched {
+            handle < LATCH_RELEASE
+        } else {
+            door_angle < 0.02 && handle < LATCH_RELEASE
+        };
         if should_latch != self.latched {
             self.latched = should_latch;
             if let Some(joint) = world.impulse_joints.get_mut(self.hinge, true) {
-                joint.data.set_limits(JointAxis::AngX, [0.0, if self.latched { 0.0 } else { HINGE_MAX }]);
+                joint.data.set_limits(
+                    JointAxis::AngX,
+                    [0.0, if self.latched { 0.0 } else { HINGE_MAX }],
+                );
             }
         }
 
-        let base_x = view.robot.base_pose_2d(world).map(|[x, _, _]| x).unwrap_or(f32::NEG_INFINITY);
-        let mut status = TaskStatus { success: self.max_door_angle >= OPEN_ANGLE && base_x >= THROUGH_X, failure: None };
+        let base_x = view
+            .robot
+            .base_pose_2d(world)
+            .map(|[x, _, _]| x)
+            .unwrap_or(f32::NEG_INFINITY);
+        let mut status = TaskStatus {
+            success: self.max_door_angle >= OPEN_ANGLE && base_x >= THROUGH_X,
+            failure: None,
+        };
 
         // Frame contact: reported when it starts.
         let frame = self.frame_colliders.clone();
@@ -213,21 +261,37 @@ impl Door {
         // the door face and to the lever, while the handle did not turn.
         let tip = self.lever_tip(world);
         let tcp = view.tcp.translation;
-        let near_face = tcp.x > tip.x - 0.08 && tcp.x < 0.0 && (tcp.y - (tip.y + LEVER_LENGTH / 2.0)).abs() < 0.25;
+        let near_face = tcp.x > tip.x - 0.08
+            && tcp.x < 0.0
+            && (tcp.y - (tip.y + LEVER_LENGTH / 2.0)).abs() < 0.25;
         if tcp.z > self.lever_pivot.z + 0.06 {
             self.press_reported = false;
         }
         let touches_lever = self.robot_touches(world, &[self.lever_collider]);
         let closed = self.latched && door_angle < 0.05;
-        if closed && near_face && tcp.z < self.lever_pivot.z - 0.03 && handle < 0.1 && !touches_lever && !self.press_reported {
+        if closed
+            && near_face
+            && tcp.z < self.lever_pivot.z - 0.03
+            && handle < 0.1
+            && !touches_lever
+            && !self.press_reported
+        {
             self.press_reported = true;
             status.failure = status.failure.or(Some(FailureReason::MissedHandle));
         }
 
         // Pushing the latched door (more than a touch).
-        let push_force: f32 = self.robot_colliders.iter().map(|&r| world.contact_force(r, self.door_collider)).sum();
+        let push_force: f32 = self
+            .robot_colliders
+            .iter()
+            .map(|&r| world.contact_force(r, self.door_collider))
+            .sum();
         let pushing = self.latched && push_force > PUSH_FORCE;
-        self.pushing_latched_steps = if pushing { self.pushing_latched_steps + 1 } else { 0 };
+        self.pushing_latched_steps = if pushing {
+            self.pushing_latched_steps + 1
+        } else {
+            0
+        };
         if !self.latched {
             self.latch_push_reported = false;
         }
@@ -239,9 +303,18 @@ impl Door {
     }
 
     pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {
-        let pose = |b: RigidBodyHandle| world.bodies.get(b).map(|b| *b.position()).unwrap_or(Pose::IDENTITY);
+        let pose = |b: RigidBodyHandle| {
+            world
+                .bodies
+                .get(b)
+                .map(|b| *b.position())
+                .unwrap_or(Pose::IDENTITY)
+        };
         PrivilegedState {
-            objects: vec![("door".to_string(), pose(self.door)), ("lever".to_string(), pose(self.lever))],
+            objects: vec![
+                ("door".to_string(), pose(self.door)),
+                ("lever".to_string(), pose(self.lever)),
+            ],
             values: vec![
                 ("door_angle".to_string(), self.door_angle(world)),
                 ("handle_angle".to_string(), self.handle_angle(world)),

@@ -5,8 +5,8 @@
 //! x ∈ [0.45, 0.60], y ∈ [-0.15, 0.15], yaw ∈ [-45°, 45°] (uniform, from the seed).
 //!
 //! Success: the cube's bottom is ≥ 10 cm above the table for 10 consecutive control steps.
-//! Failures: `missed_grasp` (gripper closed on nothing and lifted while the cube stays on the
-//! table), `dropped` (the cube was lifted ≥ 3 cm in the gripper, then left it and fell),
+//! Failures: `missed_grasp` (gripper closed on nothing at the cube's height and lifted while
+//! the cube stays on the table), `dropped` (the cube was lifted ≥ 3 cm in the gripper, then left it and fell),
 //! `knocked_off_table` (the cube fell off the table; terminal).
 
 use rapier3d::prelude::*;
@@ -40,6 +40,8 @@ pub struct Lift {
     lifted_steps: u32,
     /// A missed grasp was reported since the gripper last opened.
     missed_reported: bool,
+    /// The gripper closed at the cube's height since it last opened.
+    closed_low: bool,
     /// The cube has been lifted in the gripper and not dropped since.
     lifted_in_gripper: bool,
     knocked_off_reported: bool,
@@ -48,21 +50,36 @@ pub struct Lift {
 impl Lift {
     /// Builds the table and a cube at a random pose; the arm is bolted at the origin.
     pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
-        let half = Vector::new((TABLE_X[1] - TABLE_X[0]) / 2.0, (TABLE_Y[1] - TABLE_Y[0]) / 2.0, 0.4);
-        let centre = Vector::new((TABLE_X[0] + TABLE_X[1]) / 2.0, (TABLE_Y[0] + TABLE_Y[1]) / 2.0, -half.z);
-        let (_, table_collider) =
-            world.add_fixed(Pose::from_translation(centre), ColliderBuilder::cuboid(half.x, half.y, half.z).friction(0.8));
+        let half = Vector::new(
+            (TABLE_X[1] - TABLE_X[0]) / 2.0,
+            (TABLE_Y[1] - TABLE_Y[0]) / 2.0,
+            0.4,
+        );
+        let centre = Vector::new(
+            (TABLE_X[0] + TABLE_X[1]) / 2.0,
+            (TABLE_Y[0] + TABLE_Y[1]) / 2.0,
+            -half.z,
+        );
+        let (_, table_collider) = world.add_fixed(
+            Pose::from_translation(centre),
+            ColliderBuilder::cuboid(half.x, half.y, half.z).friction(0.8),
+        );
         let x = uniform(rng, CUBE_X[0], CUBE_X[1]);
         let y = uniform(rng, CUBE_Y[0], CUBE_Y[1]);
         let yaw = uniform(rng, CUBE_YAW[0], CUBE_YAW[1]);
         let cube = world.bodies.insert(
             RigidBodyBuilder::dynamic()
-                .pose(Pose::from_parts(Vector::new(x, y, CUBE_HALF), Rotation::from_rotation_z(yaw)))
+                .pose(Pose::from_parts(
+                    Vector::new(x, y, CUBE_HALF),
+                    Rotation::from_rotation_z(yaw),
+                ))
                 .can_sleep(false),
         );
         let cube_collider = world.colliders.insert_with_parent(
             // 0.1 kg, a wooden block
-            ColliderBuilder::cuboid(CUBE_HALF, CUBE_HALF, CUBE_HALF).mass(0.1).friction(1.0),
+            ColliderBuilder::cuboid(CUBE_HALF, CUBE_HALF, CUBE_HALF)
+                .mass(0.1)
+                .friction(1.0),
             cube,
             &mut world.bodies,
         );
@@ -72,6 +89,7 @@ impl Lift {
             table_collider,
             lifted_steps: 0,
             missed_reported: false,
+            closed_low: false,
             lifted_in_gripper: false,
             knocked_off_reported: false,
         };
@@ -80,7 +98,11 @@ impl Lift {
 
     /// The cube's pose.
     pub fn cube_pose(&self, world: &World) -> Pose {
-        world.bodies.get(self.cube).map(|b| *b.position()).unwrap_or(Pose::IDENTITY)
+        world
+            .bodies
+            .get(self.cube)
+            .map(|b| *b.position())
+            .unwrap_or(Pose::IDENTITY)
     }
 
     /// Height of the cube's bottom above the table (for an upright cube).
@@ -90,17 +112,32 @@ impl Lift {
 
     /// Whether every finger touches the cube.
     pub fn grasped(&self, world: &World, view: &RobotView) -> bool {
-        !view.finger_colliders.is_empty() && view.finger_colliders.iter().all(|&f| world.touching(f, self.cube_collider))
+        !view.finger_colliders.is_empty()
+            && view
+                .finger_colliders
+                .iter()
+                .all(|&f| world.touching(f, self.cube_collider))
     }
 
     pub(super) fn evaluate(&mut self, world: &mut World, view: &RobotView) -> TaskStatus {
         let cube = self.cube_pose(world).translation;
         let height = cube.z - CUBE_HALF;
         let grasped = self.grasped(world, view);
-        self.lifted_steps = if height >= SUCCESS_HEIGHT { self.lifted_steps + 1 } else { 0 };
-        let mut status = TaskStatus { success: self.lifted_steps >= SUCCESS_STEPS, failure: None };
+        self.lifted_steps = if height >= SUCCESS_HEIGHT {
+            self.lifted_steps + 1
+        } else {
+            0
+        };
+        let mut status = TaskStatus {
+            success: self.lifted_steps >= SUCCESS_STEPS,
+            failure: None,
+        };
 
-        let off_table = cube.z < -0.05 || cube.x < TABLE_X[0] || cube.x > TABLE_X[1] || cube.y < TABLE_Y[0] || cube.y > TABLE_Y[1];
+        let off_table = cube.z < -0.05
+            || cube.x < TABLE_X[0]
+            || cube.x > TABLE_X[1]
+            || cube.y < TABLE_Y[0]
+            || cube.y > TABLE_Y[1];
         if off_table && !self.knocked_off_reported {
             self.knocked_off_reported = true;
             status.failure = Some(FailureReason::KnockedOffTable);
@@ -110,11 +147,21 @@ impl Lift {
         // Reported once per closing of the gripper.
         if view.gripper_target > 2.0 * CUBE_HALF + 0.005 {
             self.missed_reported = false;
+            self.closed_low = false;
         }
         let closing = view.gripper_target < 2.0 * CUBE_HALF;
+        // Only a gripper that closed down at the cube's height was a grasp attempt.
+        if closing && view.tcp.translation.z < 2.0 * CUBE_HALF + 0.02 {
+            self.closed_low = true;
+        }
         let closed_on_nothing = closing && view.gripper_width < 2.0 * CUBE_HALF - 0.015;
         let tcp_raised = view.tcp.translation.z > 2.0 * CUBE_HALF + 0.05;
-        if closed_on_nothing && tcp_raised && height < 0.02 && !self.missed_reported {
+        if self.closed_low
+            && closed_on_nothing
+            && tcp_raised
+            && height < 0.02
+            && !self.missed_reported
+        {
             self.missed_reported = true;
             status.failure = Some(FailureReason::MissedGrasp);
         }
@@ -141,7 +188,13 @@ impl Lift {
         let (width, height) = CameraSpec::DEFAULT_SIZE;
         let eye = Vector::new(1.25, 0.0, 0.9);
         let target = Vector::new(0.45, 0.0, 0.05);
-        vec![CameraSpec { name: "overhead".to_string(), pose: optical_look_at(eye, target), fov_y: 0.9, width, height }]
+        vec![CameraSpec {
+            name: "overhead".to_string(),
+            pose: optical_look_at(eye, target),
+            fov_y: 0.9,
+            width,
+            height,
+        }]
     }
 }
 

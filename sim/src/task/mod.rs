@@ -49,8 +49,16 @@ impl TaskKind {
     /// The failures the task detects (besides `timeout`, which every task has).
     pub fn failure_modes(self) -> &'static [FailureReason] {
         match self {
-            TaskKind::Lift => &[FailureReason::MissedGrasp, FailureReason::Dropped, FailureReason::KnockedOffTable],
-            TaskKind::Door => &[FailureReason::MissedHandle, FailureReason::LatchNotReleased, FailureReason::CollisionWithFrame],
+            TaskKind::Lift => &[
+                FailureReason::MissedGrasp,
+                FailureReason::Dropped,
+                FailureReason::KnockedOffTable,
+            ],
+            TaskKind::Door => &[
+                FailureReason::MissedHandle,
+                FailureReason::LatchNotReleased,
+                FailureReason::CollisionWithFrame,
+            ],
         }
     }
 }
@@ -108,7 +116,10 @@ impl FailureReason {
     /// Whether the episode cannot go on after this failure (the object is gone, the robot
     /// crashed); other failures can be recovered from inside the episode.
     pub fn is_terminal(self) -> bool {
-        matches!(self, FailureReason::KnockedOffTable | FailureReason::Timeout)
+        matches!(
+            self,
+            FailureReason::KnockedOffTable | FailureReason::Timeout
+        )
     }
 }
 
@@ -159,7 +170,10 @@ impl PrivilegedState {
 
     /// A named object pose.
     pub fn object(&self, name: &str) -> Option<Pose> {
-        self.objects.iter().find(|(n, _)| n == name).map(|(_, p)| *p)
+        self.objects
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, p)| *p)
     }
 }
 

@@ -1,0 +1,41 @@
+//! Helpers shared by the simulation tests.
+#![allow(dead_code)]
+
+use tandem_sim::control::{CommandFrame, TeleopCommand};
+use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::expert::{Expert, ExpertConfig};
+use tandem_sim::rollout::{EpisodeSummary, run_expert};
+use tandem_sim::task::{FailureReason, TaskKind};
+
+pub fn env(task: TaskKind, seed: u64) -> Env {
+    Env::new(EnvConfig::new(task, seed)).expect("built-in task builds")
+}
+
+pub fn run(
+    task: TaskKind,
+    seed: u64,
+    inject: Option<FailureReason>,
+    recover: bool,
+) -> EpisodeSummary {
+    let mut env = env(task, seed);
+    let mut expert = Expert::new(
+        &env,
+        ExpertConfig {
+            inject,
+            recover,
+            seed,
+            ..ExpertConfig::default()
+        },
+    )
+    .expect("expert");
+    run_expert(&mut env, &mut expert, |_| {})
+}
+
+pub fn twist(linear: [f32; 3], angular: [f32; 3], frame: CommandFrame) -> TeleopCommand {
+    TeleopCommand {
+        linear,
+        angular,
+        frame,
+        ..TeleopCommand::default()
+    }
+}

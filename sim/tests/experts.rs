@@ -1,0 +1,111 @@
+//! Expert success rates, failure detection under the right name, and recovery.
+
+mod common;
+
+use tandem_sim::rollout::Ending;
+use tandem_sim::task::{FailureReason, TaskKind};
+
+fn success_rate(task: TaskKind, seeds: u64) -> f64 {
+    let successes = (0..seeds)
+        .filter(|&s| common::run(task, s, None, true).ending == Ending::Success)
+        .count();
+    successes as f64 / seeds as f64
+}
+
+#[test]
+fn lift_expert_succeeds_on_95_percent_of_50_seeds() {
+    let rate = success_rate(TaskKind::Lift, 50);
+    assert!(rate >= 0.95, "lift success rate {rate}");
+}
+
+#[test]
+fn door_expert_succeeds_on_90_percent_of_50_seeds() {
+    let rate = success_rate(TaskKind::Door, 50);
+    assert!(rate >= 0.90, "door success rate {rate}");
+}
+
+/// Injects `failure` without recovery on `seeds` seeds; the first detected failure must be it.
+fn detection_rate(task: TaskKind, failure: FailureReason, seeds: u64) -> f64 {
+    let detected = (0..seeds)
+        .filter(|&s| {
+            let summary = common::run(task, 100 + s, Some(failure), false);
+            let first = summary
+                .failures
+                .first()
+                .map(|&(_, f)| f)
+                .unwrap_or(FailureReason::Timeout);
+            let ended_right = match failure {
+                FailureReason::Timeout => summary.ending == Ending::Timeout,
+                _ => summary.ending == Ending::Failure(failure),
+            };
+            ended_right && (failure == FailureReason::Timeout || first == failure)
+        })
+        .count();
+    detected as f64 / seeds as f64
+}
+
+#[test]
+fn every_injected_lift_failure_is_detected_under_its_own_name() {
+    for failure in [
+        FailureReason::MissedGrasp,
+        FailureReason::Dropped,
+        FailureReason::KnockedOffTable,
+        FailureReason::Timeout,
+    ] {
+        let rate = detection_rate(TaskKind::Lift, failure, 10);
+        assert!(
+            rate >= 0.9,
+            "{} detected in {rate} of episodes",
+            failure.name()
+        );
+    }
+}
+
+#[test]
+fn every_injected_door_failure_is_detected_under_its_own_name() {
+    for failure in [
+        FailureReason::MissedHandle,
+        FailureReason::LatchNotReleased,
+        FailureReason::CollisionWithFrame,
+    ] {
+        let rate = detection_rate(TaskKind::Door, failure, 10);
+        assert!(
+            rate >= 0.9,
+            "{} detected in {rate} of episodes",
+            failure.name()
+        );
+    }
+}
+
+#[test]
+fn recovery_after_a_missed_grasp_succeeds() {
+    let seeds = 20;
+    let recovered = (0..seeds)
+        .filter(|&s| {
+            let summary = common::run(
+                TaskKind::Lift,
+                200 + s,
+                Some(FailureReason::MissedGrasp),
+                true,
+            );
+            summary.ending == Ending::Success
+                && summary.failures.first().map(|&(_, f)| f) == Some(FailureReason::MissedGrasp)
+        })
+        .count();
+    assert!(
+        recovered as f64 / seeds as f64 >= 0.9,
+        "recovered in {recovered} of {seeds}"
+    );
+}
+
+#[test]
+fn an_unknown_failure_for_the_task_is_an_error() {
+    let env = common::env(TaskKind::Lift, 0);
+    let config = tandem_sim::expert::ExpertConfig {
+        inject: Some(FailureReason::MissedHandle),
+        ..Default::default()
+    };
+    let error =
+        tandem_sim::expert::Expert::new(&env, config).expect_err("lift cannot miss a handle");
+    assert!(error.to_string().contains("missed_handle"), "{error}");
+}

@@ -1,0 +1,165 @@
+//! Loading URDFs: built-in robots, meshes in three formats, and a clear error per bad file.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tandem_sim::assets::BuiltinRobot;
+use tandem_sim::description::{RobotDescription, Shape, UrdfError};
+use tandem_sim::robot::{Robot, RootMount};
+use tandem_sim::world::World;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn load_error(name: &str) -> UrdfError {
+    RobotDescription::from_file(&fixture(name)).expect_err("the fixture is malformed")
+}
+
+#[test]
+fn built_in_robots_load_with_panda_kinematics() {
+    let arm = RobotDescription::from_file(&BuiltinRobot::Arm7.urdf_path()).expect("arm7 loads");
+    let movable: Vec<&str> = arm
+        .joints
+        .iter()
+        .filter(|j| j.is_movable())
+        .map(|j| j.name.as_str())
+        .collect();
+    assert_eq!(
+        movable,
+        [
+            "joint1",
+            "joint2",
+            "joint3",
+            "joint4",
+            "joint5",
+            "joint6",
+            "joint7",
+            "finger_joint1",
+            "finger_joint2"
+        ]
+    );
+    let j4 = &arm.joints[arm.joint_index("joint4").unwrap()];
+    assert!(
+        matches!(j4.kind, tandem_sim::description::JointKind::Revolute { limits: Some([lo, hi]), .. } if (lo + 3.0718).abs() < 1e-4 && (hi + 0.0698).abs() < 1e-4)
+    );
+    assert!(
+        arm.joints[arm.joint_index("finger_joint2").unwrap()]
+            .mimic
+            .is_some()
+    );
+    let mobile = RobotDescription::from_file(&BuiltinRobot::MobileArm.urdf_path())
+        .expect("mobile_arm loads");
+    assert!(mobile.link_index("head_camera").is_some() && mobile.link_index("tcp").is_some());
+}
+
+#[test]
+fn stl_obj_and_dae_meshes_load_through_package_and_relative_paths() {
+    let path = fixture("meshes/demo_pkg/urdf/meshes.urdf");
+    let robot = RobotDescription::from_file(&path).expect("loads");
+    let meshes: Vec<(String, usize, f32)> = robot
+        .links
+        .iter()
+        .flat_map(|l| l.visuals.iter().chain(&l.collisions))
+        .filter_map(|g| match &g.shape {
+            Shape::Mesh { path, mesh } => Some((
+                path.extension().unwrap().to_string_lossy().to_string(),
+                mesh.triangles.len(),
+                mesh.vertices.iter().map(|v| v.z).fold(0.0, f32::max),
+            )),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(meshes.len(), 3);
+    for (ext, triangles, top) in &meshes {
+        assert_eq!(*triangles, 12, "{ext}");
+        let expected = match ext.as_str() {
+            "stl" => 0.1,
+            "obj" => 0.3,
+            _ => 0.05,
+        };
+        assert!(
+            (top - expected).abs() < 1e-5,
+            "{ext}: top at {top}, scale says {expected}"
+        );
+    }
+    // And it simulates: a floating mesh robot falls under gravity.
+    let mut world = World::new(0.002);
+    let robot = Robot::build(
+        &mut world,
+        Arc::new(robot),
+        RootMount::Floating(rapier3d::prelude::Pose::IDENTITY),
+    )
+    .expect("builds");
+    for _ in 0..100 {
+        world.step();
+    }
+    assert!(robot.link_pose(&world, 0).translation.z < -0.01);
+}
+
+#[test]
+fn broken_xml_names_the_file() {
+    let error = load_error("broken_xml.urdf");
+    assert!(matches!(error, UrdfError::Parse { .. }), "{error:?}");
+    assert!(error.to_string().contains("broken_xml.urdf"), "{error}");
+}
+
+#[test]
+fn missing_mesh_names_the_link_and_the_uri() {
+    let error = load_error("missing_mesh.urdf");
+    assert!(matches!(error, UrdfError::MeshNotFound { .. }), "{error:?}");
+    let message = error.to_string();
+    assert!(
+        message.contains("missing_mesh.urdf")
+            && message.contains("`base`")
+            && message.contains("not_there.stl"),
+        "{message}"
+    );
+}
+
+#[test]
+fn unknown_joint_type_is_a_parse_error_naming_the_type() {
+    let error = load_error("unknown_joint.urdf");
+    let message = error.to_string();
+    assert!(
+        matches!(error, UrdfError::Parse { .. }) && message.contains("ball"),
+        "{message}"
+    );
+}
+
+#[test]
+fn unsupported_joint_type_names_the_joint() {
+    let error = load_error("unsupported_joint.urdf");
+    assert!(
+        matches!(&error, UrdfError::UnsupportedJoint { joint, kind, .. } if joint == "table_joint" && kind == "planar"),
+        "{error:?}"
+    );
+}
+
+#[test]
+fn a_link_with_two_parents_is_a_loop() {
+    let error = load_error("loop.urdf");
+    let message = error.to_string();
+    assert!(
+        matches!(error, UrdfError::Loop { .. }) && message.contains("`tip`"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_cycle_without_root_is_a_loop() {
+    let error = load_error("cycle.urdf");
+    assert!(matches!(error, UrdfError::Loop { .. }), "{error:?}");
+}
+
+#[test]
+fn unreadable_file_is_a_read_error() {
+    let error = load_error("does_not_exist.urdf");
+    assert!(
+        matches!(error, UrdfError::Read { .. })
+            && error.to_string().contains("does_not_exist.urdf"),
+        "{error}"
+    );
+}
