@@ -8,6 +8,10 @@ pub const DEFAULT_PHYSICS_DT: f32 = 0.002;
 /// Natural frequency of contact constraints between moving bodies (Hz).
 const CONTACT_FREQUENCY_HZ: f32 = 120.0;
 
+/// Solver iterations per physics step (rapier defaults to 4). At 500 Hz two are enough for
+/// the grasp and door tests and halve the cost of a step.
+const SOLVER_ITERATIONS: usize = 2;
+
 /// Every rapier set of one simulated scene, plus the pipeline that steps them.
 ///
 /// The world is Z-up (gravity along -z), metres, kilograms, seconds.
@@ -55,6 +59,7 @@ impl World {
         let params = IntegrationParameters {
             dt,
             contact_softness: SpringCoefficients::new(CONTACT_FREQUENCY_HZ, 10.0),
+            num_solver_iterations: SOLVER_ITERATIONS,
             ..IntegrationParameters::default()
         };
         Self {
