@@ -6,7 +6,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{ExpertAction, ExpertConfig, NoiseSource, towards, turn_towards};
+use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
 use crate::env::Env;
 use crate::task::FailureReason;
@@ -37,9 +37,7 @@ enum Phase {
 pub struct DoorExpert {
     config: ExpertConfig,
     noise: NoiseSource,
-    phase: Phase,
-    phase_steps: u32,
-    attempt: u32,
+    script: Script<Phase>,
     /// Tool pose relative to the base at the home posture, to return to.
     home_in_base: Pose,
     /// Tool pose relative to the base held while driving through.
@@ -52,26 +50,15 @@ impl DoorExpert {
         Self {
             config,
             noise,
-            phase: Phase::Drive,
-            phase_steps: 0,
-            attempt: 0,
+            script: Script::new(Phase::Drive, config.inject),
             home_in_base: base.inverse() * env.tcp_pose(),
             tool_in_base: None,
         }
     }
 
-    fn injecting(&self, failure: FailureReason) -> bool {
-        self.attempt == 0 && self.config.inject == Some(failure)
-    }
-
-    fn set(&mut self, phase: Phase) {
-        self.phase = phase;
-        self.phase_steps = 0;
-    }
-
     /// The next command for the `door` task.
     pub fn act(&mut self, env: &Env, task: &Door) -> ExpertAction {
-        self.phase_steps += 1;
+        self.script.tick();
         let world = env.world();
         let [bx, by, byaw] = env.robot().base_pose_2d(world).unwrap_or([0.0; 3]);
         let base = base_pose(env);
@@ -86,41 +73,43 @@ impl DoorExpert {
         let mut drive = [0.0, 0.0];
         let lever_y = tip.y + 0.02;
 
-        match self.phase {
+        match self.script.phase {
             Phase::Drive => {
                 drive = go_to(bx, by, byaw, STANCE_X, lever_y);
                 if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03
                 {
-                    self.set(if self.config.inject == Some(FailureReason::Timeout) {
-                        Phase::Wait
-                    } else {
-                        Phase::Reach
-                    });
+                    self.script
+                        .set(if self.config.inject == Some(FailureReason::Timeout) {
+                            Phase::Wait
+                        } else {
+                            Phase::Reach
+                        });
                 }
             }
             Phase::Reach => {
-                let y = if self.injecting(FailureReason::MissedHandle) {
+                let y = if self.script.injecting(FailureReason::MissedHandle) {
                     tip.y - 0.13
                 } else {
                     lever_y
                 };
-                let x = if self.injecting(FailureReason::LatchNotReleased) {
+                let x = if self.script.injecting(FailureReason::LatchNotReleased) {
                     -0.07
                 } else {
                     tip.x
                 };
                 tool_target = Vector::new(x, y, task.lever_pivot.z + 0.07);
                 tool_rotation = down;
-                if (tcp.translation - tool_target).length() < 0.015 && self.phase_steps > 5 {
-                    self.set(if self.injecting(FailureReason::LatchNotReleased) {
-                        Phase::Push
-                    } else {
-                        Phase::Press
-                    });
+                if (tcp.translation - tool_target).length() < 0.015 && self.script.steps > 5 {
+                    self.script
+                        .set(if self.script.injecting(FailureReason::LatchNotReleased) {
+                            Phase::Push
+                        } else {
+                            Phase::Press
+                        });
                 }
             }
             Phase::Press => {
-                let y = if self.injecting(FailureReason::MissedHandle) {
+                let y = if self.script.injecting(FailureReason::MissedHandle) {
                     tip.y - 0.13
                 } else {
                     lever_y
@@ -128,16 +117,16 @@ impl DoorExpert {
                 tool_target = Vector::new(tip.x - 0.01, y, task.lever_pivot.z - 0.05);
                 tool_rotation = down;
                 if handle > LATCH_RELEASE + 0.08 {
-                    self.set(Phase::Push);
-                } else if self.phase_steps > 40
-                    || (self.injecting(FailureReason::MissedHandle)
+                    self.script.set(Phase::Push);
+                } else if self.script.steps > 40
+                    || (self.script.injecting(FailureReason::MissedHandle)
                         && tcp.translation.z < task.lever_pivot.z - 0.035)
                 {
-                    self.fail_attempt();
+                    self.script.fail_attempt(Phase::BackOff);
                 }
             }
             Phase::Push => {
-                let low = if self.injecting(FailureReason::LatchNotReleased) {
+                let low = if self.script.injecting(FailureReason::LatchNotReleased) {
                     task.lever_pivot.z - 0.15
                 } else {
                     task.lever_pivot.z - 0.05
@@ -145,9 +134,9 @@ impl DoorExpert {
                 tool_target = Vector::new(0.12, lever_y, low);
                 tool_rotation = down;
                 if door_angle > 0.25 {
-                    self.set(Phase::Retract);
-                } else if self.phase_steps > 50 {
-                    self.fail_attempt();
+                    self.script.set(Phase::Retract);
+                } else if self.script.steps > 50 {
+                    self.script.fail_attempt(Phase::BackOff);
                 }
             }
             Phase::Retract => {
@@ -160,9 +149,9 @@ impl DoorExpert {
                     task.lever_pivot.z + 0.08,
                 );
                 tool_rotation = down;
-                if self.phase_steps > 8 {
+                if self.script.steps > 8 {
                     self.tool_in_base = Some(base.inverse() * Pose::from_parts(tool_target, down));
-                    self.set(Phase::Through);
+                    self.script.set(Phase::Through);
                 }
             }
             Phase::Through => {
@@ -170,32 +159,32 @@ impl DoorExpert {
                     let tool = base * tool;
                     (tool_target, tool_rotation) = (tool.translation, tool.rotation);
                 }
-                let line = if self.injecting(FailureReason::CollisionWithFrame) {
+                let line = if self.script.injecting(FailureReason::CollisionWithFrame) {
                     UNSAFE_Y
                 } else {
                     THROUGH_Y
                 };
                 let heading = (-(by - line) * 2.0).clamp(-0.3, 0.3);
                 drive = [0.3, ((heading - byaw) * 3.0).clamp(-0.6, 0.6)];
-                if self.injecting(FailureReason::CollisionWithFrame) && bx > -0.45 {
+                if self.script.injecting(FailureReason::CollisionWithFrame) && bx > -0.45 {
                     drive = [0.3, 0.0];
                 }
                 if bx > 1.2 {
-                    self.set(Phase::Done);
+                    self.script.set(Phase::Done);
                 }
-                if self.injecting(FailureReason::CollisionWithFrame)
+                if self.script.injecting(FailureReason::CollisionWithFrame)
                     && bx > -0.3
-                    && (self.phase_steps > 20
+                    && (self.script.steps > 20
                         && env
                             .robot()
                             .base_velocity(world)
                             .is_some_and(|[v, _]| v.abs() < 0.05))
                 {
-                    self.fail_attempt();
+                    self.script.fail_attempt(Phase::BackOff);
                 }
             }
             Phase::BackOff => {
-                let done_backing = bx < -0.75 || self.phase_steps > 60;
+                let done_backing = bx < -0.75 || self.script.steps > 60;
                 drive = if bx > -0.75 { [-0.25, 0.0] } else { [0.0, 0.0] };
                 if done_backing && (tcp.translation - home.translation).length() < 0.04 {
                     let next = if !self.config.recover {
@@ -205,7 +194,7 @@ impl DoorExpert {
                     } else {
                         Phase::Drive
                     };
-                    self.set(next);
+                    self.script.set(next);
                 }
             }
             Phase::Wait => {}
@@ -236,14 +225,8 @@ impl DoorExpert {
         }
     }
 
-    /// The current attempt failed: back off, then try again (or stop, without recovery).
-    fn fail_attempt(&mut self) {
-        self.attempt += 1;
-        self.set(Phase::BackOff);
-    }
-
     fn phase_name(&self) -> &'static str {
-        match self.phase {
+        match self.script.phase {
             Phase::Drive => "drive",
             Phase::Reach => "reach",
             Phase::Press => "press",

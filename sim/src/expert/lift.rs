@@ -6,7 +6,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{ExpertAction, ExpertConfig, NoiseSource, towards, turn_towards};
+use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
 use crate::env::Env;
 use crate::task::FailureReason;
@@ -39,10 +39,7 @@ enum Phase {
 pub struct LiftExpert {
     config: ExpertConfig,
     noise: NoiseSource,
-    phase: Phase,
-    phase_steps: u32,
-    /// Attempt number (0 is the one that may carry the injected failure).
-    attempt: u32,
+    script: Script<Phase>,
     /// Grasp offset from the cube centre along the tool's x axis for the missed grasp (m).
     miss_offset: f32,
     /// Grasp point and yaw chosen at the start of the descent.
@@ -61,9 +58,7 @@ impl LiftExpert {
         Self {
             config,
             noise,
-            phase,
-            phase_steps: 0,
-            attempt: 0,
+            script: Script::new(phase, config.inject),
             miss_offset,
             grasp: None,
         }
@@ -72,15 +67,6 @@ impl LiftExpert {
     /// How far (m) the injected missed grasp lands from the cube's centre.
     pub fn near_miss_offset(&self) -> f32 {
         self.miss_offset
-    }
-
-    fn injecting(&self, failure: FailureReason) -> bool {
-        self.attempt == 0 && self.config.inject == Some(failure)
-    }
-
-    fn set(&mut self, phase: Phase) {
-        self.phase = phase;
-        self.phase_steps = 0;
     }
 
     /// The next command for the `lift` task.
@@ -102,11 +88,11 @@ impl LiftExpert {
         let mut gripper = GripperCommand::Hold;
         let mut target = tcp.translation;
         let mut target_yaw = yaw;
-        self.phase_steps += 1;
-        match self.phase {
+        self.script.tick();
+        match self.script.phase {
             Phase::Approach => {
                 gripper = GripperCommand::Open;
-                let offset = if self.injecting(FailureReason::MissedGrasp) {
+                let offset = if self.script.injecting(FailureReason::MissedGrasp) {
                     Rotation::from_rotation_z(yaw) * Vector::X * self.miss_offset
                 } else {
                     Vector::ZERO
@@ -117,17 +103,17 @@ impl LiftExpert {
                     .to_scaled_axis()
                     .length()
                     < 0.05;
-                if close && aligned && self.phase_steps > 3 {
+                if close && aligned && self.script.steps > 3 {
                     self.grasp = Some((above(cube.translation.z) + offset, yaw));
-                    self.set(Phase::Descend);
+                    self.script.set(Phase::Descend);
                 }
             }
             Phase::Descend => {
                 let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
                 target = point + Vector::Z * 0.005;
                 target_yaw = grasp_yaw;
-                if (tcp.translation - target).length() < 0.006 || self.phase_steps > 40 {
-                    self.set(Phase::Close);
+                if (tcp.translation - target).length() < 0.006 || self.script.steps > 40 {
+                    self.script.set(Phase::Close);
                 }
             }
             Phase::Close => {
@@ -137,22 +123,22 @@ impl LiftExpert {
                     .map(|(p, _)| p + Vector::Z * 0.005)
                     .unwrap_or(target);
                 target_yaw = self.grasp.map(|(_, y)| y).unwrap_or(yaw);
-                if self.phase_steps > 8 {
-                    self.set(Phase::Lift);
+                if self.script.steps > 8 {
+                    self.script.set(Phase::Lift);
                 }
             }
             Phase::Lift => {
                 gripper = GripperCommand::Close;
                 let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
                 target_yaw = grasp_yaw;
-                let lift_to = if self.injecting(FailureReason::Dropped) {
+                let lift_to = if self.script.injecting(FailureReason::Dropped) {
                     0.08
                 } else {
                     LIFT
                 };
                 target = Vector::new(point.x, point.y, CUBE_HALF + lift_to);
                 let up = tcp.translation.z > CUBE_HALF + lift_to - 0.01;
-                if self.injecting(FailureReason::Dropped) && up {
+                if self.script.injecting(FailureReason::Dropped) && up {
                     self.fail_attempt();
                 } else if up && cube_height < 0.02 {
                     // Lifted and the cube stayed behind: a missed grasp.
@@ -173,8 +159,8 @@ impl LiftExpert {
                         .bodies
                         .get(task.cube)
                         .is_some_and(|b| b.linvel().length() < 0.02);
-                if self.phase_steps > 12 && settled {
-                    self.set(if self.config.recover {
+                if self.script.steps > 12 && settled {
+                    self.script.set(if self.config.recover {
                         Phase::Approach
                     } else {
                         Phase::Done
@@ -196,7 +182,7 @@ impl LiftExpert {
                 };
                 target_yaw = 0.0;
                 if (tcp.translation - start).length() < 0.01 {
-                    self.set(Phase::Push);
+                    self.script.set(Phase::Push);
                 }
             }
             Phase::Push => {
@@ -207,7 +193,7 @@ impl LiftExpert {
             }
             Phase::Dither => {
                 gripper = GripperCommand::Open;
-                let t = self.phase_steps as f32 * env.control_period();
+                let t = self.script.steps as f32 * env.control_period();
                 target = above(cube.translation.z + HOVER + 0.05)
                     + Vector::new(0.04 * t.sin(), 0.04 * t.cos(), 0.0);
             }
@@ -219,7 +205,7 @@ impl LiftExpert {
                 };
             }
         }
-        if self.phase == Phase::Lift && cube_height >= 0.12 {
+        if self.script.phase == Phase::Lift && cube_height >= 0.12 {
             // Holding the cube high: the success predicate will fire; stay still.
             target = tcp.translation;
         }
@@ -244,13 +230,12 @@ impl LiftExpert {
     /// The current attempt failed: open and back off, then try again (or stop, without
     /// recovery; the failure has played out either way).
     fn fail_attempt(&mut self) {
-        self.attempt += 1;
         self.grasp = None;
-        self.set(Phase::Release);
+        self.script.fail_attempt(Phase::Release);
     }
 
     fn phase_name(&self) -> &'static str {
-        match self.phase {
+        match self.script.phase {
             Phase::Approach => "approach",
             Phase::Descend => "descend",
             Phase::Close => "close",

@@ -139,6 +139,49 @@ impl NoiseSource {
     }
 }
 
+/// Phase bookkeeping shared by the experts: the current phase, how many steps it has lasted,
+/// and the attempt number (attempt 0 is the one that carries an injected failure).
+#[derive(Clone, Debug)]
+pub(crate) struct Script<P> {
+    pub phase: P,
+    pub steps: u32,
+    pub attempt: u32,
+    inject: Option<FailureReason>,
+}
+
+impl<P: Copy> Script<P> {
+    fn new(phase: P, inject: Option<FailureReason>) -> Self {
+        Self {
+            phase,
+            steps: 0,
+            attempt: 0,
+            inject,
+        }
+    }
+
+    /// Moves to `phase`, restarting its step count.
+    fn set(&mut self, phase: P) {
+        self.phase = phase;
+        self.steps = 0;
+    }
+
+    /// Counts one more step in the current phase.
+    fn tick(&mut self) {
+        self.steps += 1;
+    }
+
+    /// Whether this attempt should produce `failure`.
+    fn injecting(&self, failure: FailureReason) -> bool {
+        self.attempt == 0 && self.inject == Some(failure)
+    }
+
+    /// The attempt failed: count it and move to `phase` (backing off).
+    fn fail_attempt(&mut self, phase: P) {
+        self.attempt += 1;
+        self.set(phase);
+    }
+}
+
 /// Proportional velocity towards a target position, capped in speed.
 pub(crate) fn towards(from: Vector, to: Vector, gain: f32, max_speed: f32) -> Vector {
     ((to - from) * gain).clamp_length_max(max_speed)
