@@ -446,17 +446,11 @@ impl Robot {
         mb.generalized_velocity_mut().fill(0.0);
         mb.forward_kinematics(bodies, true);
         mb.update_rigid_bodies(bodies, true);
-        for (i, joint) in joints.iter().enumerate() {
+        for (i, joint) in joints.iter().enumerate().filter(|(_, j)| !j.is_mimic) {
             if let (Some(&target), Some(link)) = (q.get(i), mb.link_mut(joint.link_id)) {
-                if !joint.is_mimic {
-                    link.joint.data.set_motor(
-                        joint.axis,
-                        target,
-                        0.0,
-                        joint.stiffness,
-                        joint.damping,
-                    );
-                }
+                link.joint
+                    .data
+                    .set_motor(joint.axis, target, 0.0, joint.stiffness, joint.damping);
             }
         }
     }
