@@ -275,12 +275,9 @@ impl ArmController {
             let Some(chol) = (jjt + Matrix6::identity() * lambda2).cholesky() else {
                 return;
             };
-            // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹
-            let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| {
-                let mut e = Vector6::zeros();
-                e[c] = 1.0;
-                (j.transpose() * chol.solve(&e))[r]
-            });
+            // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, from one 6×6 inverse.
+            let jt_inv = j.transpose() * chol.inverse();
+            let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| jt_inv[(r, c)]);
             let mut dq = &pinv * DVector::from_column_slice(error.as_slice());
             let posture = DVector::from_fn(n, |k, _| {
                 self.home.get(k).map(|h| h - self.targets[k]).unwrap_or(0.0) * p.nullspace_gain * dt
