@@ -19,3 +19,7 @@ pub mod robot;
 pub mod rollout;
 pub mod task;
 pub mod world;
+
+/// Rigid transforms as the simulation uses them (rapier's glam-based `Pose`), so front ends
+/// can name the type without depending on rapier.
+pub use rapier3d::math::Pose;

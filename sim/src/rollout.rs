@@ -33,6 +33,8 @@ pub struct StepReport<'a> {
     pub command: &'a TeleopCommand,
     pub action: &'a ExpertAction,
     pub status: TaskStatus,
+    /// How the episode ends, when this is its last step.
+    pub ending: Option<Ending>,
     pub env: &'a Env,
 }
 
@@ -52,13 +54,6 @@ pub fn run_expert(
         if let Some(failure) = status.failure {
             failures.push((step, failure));
         }
-        on_step(&StepReport {
-            step,
-            command: &action.command,
-            action: &action,
-            status,
-            env,
-        });
         let ending = if status.success {
             Some(Ending::Success)
         } else if let Some(f) = status.failure.filter(|f| f.is_terminal()) {
@@ -75,6 +70,14 @@ pub fn run_expert(
         } else {
             None
         };
+        on_step(&StepReport {
+            step,
+            command: &action.command,
+            action: &action,
+            status,
+            ending,
+            env,
+        });
         if let Some(ending) = ending {
             return EpisodeSummary {
                 ending,

@@ -1,0 +1,135 @@
+"""Read a Tandem episode file the way a trainer would: metadata, labels, steps, rewards,
+interventions and one camera as numpy arrays, with CRC validation on.
+
+Needs only the PyPI packages `mcap`, `mcap-protobuf-support` and `numpy`:
+
+    pip install mcap mcap-protobuf-support numpy
+    python3 examples/python/read_episode.py datasets/demo/lift-00000-....mcap
+
+With `--report report.json` (written by `tandem record --report`), it also checks that what
+it read matches what the recorder says it wrote, and exits non-zero if not.
+"""
+
+import argparse
+import json
+import sys
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+
+def read_episode(path, camera=None):
+    """Returns a dict of numpy arrays and metadata for one episode."""
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        metadata = {}
+        revisions = []
+        for record in reader.iter_metadata():
+            if record.name == "label_revision":
+                revisions.append(dict(record.metadata))
+            else:
+                metadata[record.name] = dict(record.metadata)
+        episode = metadata["episode"]
+        outcome = metadata["outcome"]
+        cameras = json.loads(episode["cameras"])
+        camera = camera or (cameras[0] if cameras else None)
+
+        steps = []
+        for _, _, message in reader.iter_messages(topics=["/episode/step"]):
+            steps.append(json.loads(message.data))
+        images, image_steps = [], []
+        if camera is not None:
+            topic = f"/camera/{camera}/image"
+            for _, _, message, image in reader.iter_decoded_messages(topics=[topic]):
+                assert image.encoding == "rgb8", image.encoding
+                pixels = np.frombuffer(image.data, dtype=np.uint8)
+                pixels = pixels.reshape(image.height, image.step)[:, : image.width * 3]
+                images.append(pixels.reshape(image.height, image.width, 3))
+                image_steps.append(message.sequence)
+        urdf = [a.data.decode() for a in reader.iter_attachments() if a.media_type == "application/xml"]
+
+    return {
+        "episode": episode,
+        "outcome": outcome,
+        "revisions": revisions,
+        "step": np.array([s["step"] for s in steps], dtype=np.int64),
+        "t": np.array([s["t"] for s in steps], dtype=np.float64),
+        "obs_state": np.array([s["obs_state"] for s in steps], dtype=np.float32),
+        "action": np.array([s["action"] for s in steps], dtype=np.float32),
+        "reward": np.array([s["reward"] for s in steps], dtype=np.float32),
+        "intervention": np.array([s["intervention"] for s in steps], dtype=bool),
+        "done": np.array([s["done"] for s in steps], dtype=bool),
+        "phase": [s["phase"] for s in steps],
+        "camera": camera,
+        "images": np.stack(images) if images else np.zeros((0, 0, 0, 3), dtype=np.uint8),
+        "image_steps": np.array(image_steps, dtype=np.int64),
+        "urdf": urdf[0] if urdf else None,
+    }
+
+
+def check_against_report(path, data, report):
+    """Compares what was read with the recorder's report; returns a list of mismatches."""
+    entry = next((e for e in report if e["path"].endswith(path.split("/")[-1])), None)
+    if entry is None:
+        return [f"{path} is not in the report"]
+    problems = []
+    outcome = data["outcome"]
+    n = len(data["step"])
+    interventions = int(np.sum(data["intervention"][1:] & ~data["intervention"][:-1])) + int(
+        n > 0 and data["intervention"][0]
+    )
+
+    def expect(what, got, want):
+        if got != want:
+            problems.append(f"{what}: read {got!r}, the recorder reported {want!r}")
+
+    expect("steps", n, entry["num_steps"])
+    expect("outcome num_steps", int(outcome["num_steps"]), entry["num_steps"])
+    expect("termination", outcome["termination"], entry["termination"])
+    expect("success", outcome["success"] == "true", entry["success"])
+    expect("failure_reason", outcome["failure_reason"], entry["failure_reason"])
+    expect("interventions", interventions, entry["num_interventions"])
+    if not np.isclose(float(np.sum(data["reward"], dtype=np.float64)), entry["total_reward"]):
+        problems.append(f"total reward {np.sum(data['reward'])} != {entry['total_reward']}")
+    expect("steps in order", data["step"].tolist(), list(range(n)))
+    expect("last step done", bool(data["done"][-1]) if n else None, True)
+    if n and not np.array_equal(data["obs_state"][-1], np.array(entry["final_obs_state"], dtype=np.float32)):
+        problems.append("the last obs_state differs from the recorder's")
+    if entry["cameras"]:
+        expect("images", len(data["images"]), entry["images_per_camera"])
+        if len(data["images"]):
+            expect("image shape", data["images"].shape[1:], (360, 640, 3))
+            if int(data["images"].std()) == 0:
+                problems.append("the images are blank")
+    if data["urdf"] is None or "<robot" not in data["urdf"]:
+        problems.append("no URDF attachment")
+    return problems
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="+")
+    parser.add_argument("--camera", help="camera to read (default: the first recorded)")
+    parser.add_argument("--report", help="tandem record --report file to check against")
+    args = parser.parse_args()
+    report = json.load(open(args.report)) if args.report else None
+    failed = False
+    for path in args.files:
+        data = read_episode(path, args.camera)
+        print(
+            f"{path}: task {data['episode']['task']}, {len(data['step'])} steps, "
+            f"{data['outcome']['termination']}, reward {data['reward'].sum():g}, "
+            f"obs_state {data['obs_state'].shape}, action {data['action'].shape}, "
+            f"camera {data['camera']} images {data['images'].shape}"
+        )
+        if report is not None:
+            problems = check_against_report(path, data, report)
+            for p in problems:
+                print(f"  MISMATCH {p}")
+            failed |= bool(problems)
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()

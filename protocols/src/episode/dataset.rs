@@ -1,0 +1,194 @@
+//! A dataset folder: its episodes listed from their summaries and metadata only (fast enough
+//! for 10,000 episodes), and its own description file.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::reader::{EpisodeFile, ReadError};
+use super::schema::{Termination, topic};
+use super::writer::{EPISODE_EXTENSION, PART_EXTENSION, WriteError};
+
+/// Name of the dataset description in its folder.
+pub const DESCRIPTION_FILE: &str = "dataset.json";
+
+/// What a dataset is for (`dataset.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatasetDescription {
+    pub name: String,
+    pub task: String,
+    pub protocol: String,
+    /// DAgger round of the newest episodes (0 for plain demos).
+    #[serde(default)]
+    pub round: u32,
+    #[serde(default)]
+    pub notes: String,
+}
+
+impl DatasetDescription {
+    /// Reads `dir/dataset.json`, if there is one.
+    pub fn read(dir: &Path) -> Result<Option<Self>, String> {
+        let path = dir.join(DESCRIPTION_FILE);
+        match fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| format!("{}: {e}", path.display())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(format!("{}: {e}", path.display())),
+        }
+    }
+
+    /// Writes `dir/dataset.json` (atomically: temporary file, then rename).
+    pub fn write(&self, dir: &Path) -> Result<(), WriteError> {
+        let path = dir.join(DESCRIPTION_FILE);
+        let temp = dir.join(format!("{DESCRIPTION_FILE}.tmp"));
+        let io = |action| {
+            let path = path.clone();
+            move |source| WriteError::Io {
+                path,
+                action,
+                source,
+            }
+        };
+        let text = serde_json::to_string_pretty(self).expect("a description always serialises");
+        fs::write(&temp, text).map_err(io("writing the dataset description"))?;
+        fs::rename(&temp, &path).map_err(io("renaming the dataset description into place"))
+    }
+}
+
+/// One row of a listing.
+#[derive(Clone, Debug)]
+pub struct EpisodeRow {
+    pub episode_id: String,
+    pub task: String,
+    pub protocol: String,
+    pub operator: String,
+    pub success: bool,
+    pub termination: Termination,
+    pub failure_reason: String,
+    pub steps: u32,
+    /// Simulation time covered (s).
+    pub duration_s: f64,
+    pub interventions: u32,
+    pub size_bytes: u64,
+    pub labeler: String,
+    /// Label revisions before the current one.
+    pub relabels: usize,
+    /// Camera images stored (all cameras).
+    pub images: u64,
+}
+
+impl EpisodeRow {
+    fn from_file(file: &EpisodeFile) -> Self {
+        let images = file
+            .topics()
+            .iter()
+            .filter(|t| t.topic.starts_with("/camera/") && t.topic.ends_with("/image"))
+            .map(|t| t.messages)
+            .sum();
+        let hz = file.info.control_hz.max(1) as f64;
+        let steps = file.message_count(topic::STEP) as u32;
+        Self {
+            episode_id: file.info.episode_id.clone(),
+            task: file.info.task.clone(),
+            protocol: file.info.protocol.clone(),
+            operator: file.info.operator.clone(),
+            success: file.outcome.success,
+            termination: file.outcome.termination,
+            failure_reason: file.outcome.failure_reason.clone(),
+            steps,
+            duration_s: steps as f64 / hz,
+            interventions: file.outcome.num_interventions,
+            size_bytes: file.size,
+            labeler: file.outcome.labeler.clone(),
+            relabels: file.revisions.len(),
+            images,
+        }
+    }
+}
+
+/// A file of the folder that is not a readable episode.
+#[derive(Debug)]
+pub enum ListingProblem {
+    /// A finished file that cannot be read.
+    Unreadable(ReadError),
+    /// A recording left unfinished (recover it).
+    Unfinished(PathBuf),
+}
+
+/// Every episode of a folder, sorted by file name; problems are rows of their own.
+#[derive(Debug, Default)]
+pub struct Listing {
+    pub rows: Vec<(PathBuf, Result<EpisodeRow, ListingProblem>)>,
+}
+
+impl Listing {
+    /// Reads `dir`: each `.mcap` through its summary and metadata; `.part` files are listed as
+    /// unfinished.
+    pub fn read(dir: &Path) -> Result<Self, WriteError> {
+        let entries = fs::read_dir(dir).map_err(|source| WriteError::Io {
+            path: dir.to_path_buf(),
+            action: "listing the folder",
+            source,
+        })?;
+        let mut paths: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+                name.ends_with(&format!(".{EPISODE_EXTENSION}"))
+                    || name.ends_with(&format!(".{PART_EXTENSION}"))
+            })
+            .collect();
+        paths.sort();
+        let rows = paths
+            .into_iter()
+            .map(|path| {
+                let is_part = path.extension().is_some_and(|e| e == "part");
+                let row = if is_part {
+                    Err(ListingProblem::Unfinished(path.clone()))
+                } else {
+                    EpisodeFile::open(&path)
+                        .map(|f| EpisodeRow::from_file(&f))
+                        .map_err(ListingProblem::Unreadable)
+                };
+                (path, row)
+            })
+            .collect();
+        Ok(Self { rows })
+    }
+
+    /// The readable episodes.
+    pub fn episodes(&self) -> impl Iterator<Item = &EpisodeRow> {
+        self.rows.iter().filter_map(|(_, r)| r.as_ref().ok())
+    }
+
+    /// Totals over the readable episodes.
+    pub fn totals(&self) -> ListingTotals {
+        let mut t = ListingTotals::default();
+        for row in self.episodes() {
+            t.episodes += 1;
+            t.successes += row.success as usize;
+            t.steps += row.steps as u64;
+            t.duration_s += row.duration_s;
+            t.interventions += row.interventions as u64;
+            t.size_bytes += row.size_bytes;
+        }
+        t.problems = self.rows.len() - t.episodes;
+        t
+    }
+}
+
+/// Sums over a listing.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ListingTotals {
+    pub episodes: usize,
+    pub successes: usize,
+    pub steps: u64,
+    pub duration_s: f64,
+    pub interventions: u64,
+    pub size_bytes: u64,
+    /// Rows that are errors or unfinished recordings.
+    pub problems: usize,
+}

@@ -1,0 +1,439 @@
+//! Reading finished episode files through their summary and indexes: metadata and labels
+//! without touching the data, steps in order, and the image nearest a time by seeking to the
+//! one chunk that holds it.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{self, Read, Seek, SeekFrom};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use foxglove::messages::RawImage;
+use mcap::sans_io::{
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
+    SummaryReaderOptions, indexed_reader::ReadOrder,
+};
+use prost::Message as _;
+use serde::de::DeserializeOwned;
+
+use super::schema::{
+    EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, Step, record, topic,
+};
+use super::writer::{ImageKind, RobotFile, sim_time_ns};
+
+/// Largest record the reader will load (a corrupt length must not exhaust memory).
+pub(crate) const RECORD_LIMIT: usize = 1 << 30;
+
+/// What is wrong with an episode file.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadProblem {
+    #[error("{0}")]
+    Io(#[from] io::Error),
+    #[error("not a valid MCAP file: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error(
+        "no summary section (the recording was not finished; `tandem episode recover` repairs it)"
+    )]
+    NoSummary,
+    #[error("no `{0}` metadata record")]
+    MissingRecord(&'static str),
+    #[error("{0}")]
+    Metadata(#[from] MetadataError),
+    #[error("the index points outside the file")]
+    BadIndex,
+    #[error("message {sequence} on {topic} does not decode: {message}")]
+    Message {
+        topic: String,
+        sequence: u32,
+        message: String,
+    },
+}
+
+/// An episode file that cannot be read, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {problem}", path.display())]
+pub struct ReadError {
+    pub path: PathBuf,
+    #[source]
+    pub problem: ReadProblem,
+}
+
+/// Messages on one topic.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub schema: String,
+    pub encoding: String,
+    pub messages: u64,
+}
+
+/// An image read back from an episode.
+#[derive(Clone, Debug)]
+pub struct StoredImage {
+    /// Simulation time (s).
+    pub t: f64,
+    /// The control step it belongs to.
+    pub step: u32,
+    pub image: RawImage,
+}
+
+/// An opened episode: its summary, metadata and labels (the data is read on demand).
+#[derive(Clone, Debug)]
+pub struct EpisodeFile {
+    path: PathBuf,
+    /// Size of the file (bytes).
+    pub size: u64,
+    summary: mcap::Summary,
+    pub info: EpisodeInfo,
+    /// The current label.
+    pub outcome: Outcome,
+    /// Earlier labels, oldest first.
+    pub revisions: Vec<Outcome>,
+}
+
+impl EpisodeFile {
+    /// Reads the summary and the metadata records only.
+    pub fn open(path: &Path) -> Result<Self, ReadError> {
+        let err = |problem: ReadProblem| ReadError {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let mut file = File::open(path).map_err(|e| err(e.into()))?;
+        let size = file.metadata().map_err(|e| err(e.into()))?.len();
+        let summary = read_summary(&mut file, size)
+            .map_err(err)?
+            .ok_or_else(|| err(ReadProblem::NoSummary))?;
+        let mut info = None;
+        let mut outcome = None;
+        let mut revisions = Vec::new();
+        for index in &summary.metadata_indexes {
+            let wanted = [record::EPISODE, record::OUTCOME, record::LABEL_REVISION];
+            if !wanted.contains(&index.name.as_str()) {
+                continue;
+            }
+            let metadata = read_metadata(&mut file, size, index).map_err(err)?;
+            match index.name.as_str() {
+                record::EPISODE => {
+                    info = Some(EpisodeInfo::from_metadata(&metadata).map_err(|e| err(e.into()))?)
+                }
+                record::OUTCOME => {
+                    outcome = Some(
+                        Outcome::from_metadata(record::OUTCOME, &metadata)
+                            .map_err(|e| err(e.into()))?,
+                    )
+                }
+                _ => revisions.push(
+                    Outcome::from_metadata(record::LABEL_REVISION, &metadata)
+                        .map_err(|e| err(e.into()))?,
+                ),
+            }
+        }
+        revisions.sort_by_key(|r| r.revision);
+        Ok(Self {
+            path: path.to_path_buf(),
+            size,
+            summary,
+            info: info.ok_or_else(|| err(ReadProblem::MissingRecord(record::EPISODE)))?,
+            outcome: outcome.ok_or_else(|| err(ReadProblem::MissingRecord(record::OUTCOME)))?,
+            revisions,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The MCAP summary (channels, schemas, statistics, indexes).
+    pub fn summary(&self) -> &mcap::Summary {
+        &self.summary
+    }
+
+    /// Every topic with its schema and message count, sorted by topic.
+    pub fn topics(&self) -> Vec<TopicInfo> {
+        let counts = self
+            .summary
+            .stats
+            .as_ref()
+            .map(|s| s.channel_message_counts.clone())
+            .unwrap_or_default();
+        let mut topics: Vec<TopicInfo> = self
+            .summary
+            .channels
+            .values()
+            .map(|c| TopicInfo {
+                topic: c.topic.clone(),
+                schema: c
+                    .schema
+                    .as_ref()
+                    .map(|s| s.name.clone())
+                    .unwrap_or_default(),
+                encoding: c.message_encoding.clone(),
+                messages: counts.get(&c.id).copied().unwrap_or(0),
+            })
+            .collect();
+        topics.sort_by(|a, b| a.topic.cmp(&b.topic));
+        topics
+    }
+
+    /// First and last message log time (ns since the Unix epoch).
+    pub fn time_range(&self) -> Option<(u64, u64)> {
+        self.summary
+            .stats
+            .as_ref()
+            .filter(|s| s.message_count > 0)
+            .map(|s| (s.message_start_time, s.message_end_time))
+    }
+
+    /// Messages on a topic, from the summary.
+    pub fn message_count(&self, topic: &str) -> u64 {
+        self.topics()
+            .into_iter()
+            .find(|t| t.topic == topic)
+            .map(|t| t.messages)
+            .unwrap_or(0)
+    }
+
+    /// The URDF attachment.
+    pub fn robot_file(&self) -> Result<Option<RobotFile>, ReadError> {
+        let Some(index) = self
+            .summary
+            .attachment_indexes
+            .iter()
+            .find(|a| a.media_type == super::schema::URDF_MEDIA_TYPE)
+        else {
+            return Ok(None);
+        };
+        let mut file = self.reopen()?;
+        let bytes = read_range(&mut file, self.size, index.offset, index.length)
+            .map_err(|p| self.err(p))?;
+        let local = mcap::records::AttachmentIndex {
+            offset: 0,
+            ..index.clone()
+        };
+        let attachment = mcap::read::attachment(&bytes, &local).map_err(|e| self.err(e.into()))?;
+        let text = String::from_utf8(attachment.data.into_owned()).map_err(|_| {
+            self.err(ReadProblem::Message {
+                topic: format!("attachment {}", attachment.name),
+                sequence: 0,
+                message: "the URDF is not UTF-8".into(),
+            })
+        })?;
+        Ok(Some(RobotFile {
+            name: attachment.name,
+            text,
+        }))
+    }
+
+    /// Every step, in order.
+    pub fn steps(&self) -> Result<Vec<Step>, ReadError> {
+        self.json_messages(topic::STEP)
+    }
+
+    /// Every event, in order.
+    pub fn events(&self) -> Result<Vec<Event>, ReadError> {
+        self.json_messages(topic::EVENTS)
+    }
+
+    /// Every monitor sample, in order.
+    pub fn monitor(&self) -> Result<Vec<MonitorSample>, ReadError> {
+        self.json_messages(topic::MONITOR)
+    }
+
+    /// Every message of a JSON topic, decoded, in log-time order.
+    pub fn json_messages<T: DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>, ReadError> {
+        let mut out = Vec::new();
+        self.visit(
+            IndexedReaderOptions::new().include_topics([topic]),
+            |header, data| {
+                let value = serde_json::from_slice(data).map_err(|e| ReadProblem::Message {
+                    topic: topic.to_string(),
+                    sequence: header.sequence,
+                    message: e.to_string(),
+                })?;
+                out.push(value);
+                Ok(ControlFlow::Continue(()))
+            },
+        )?;
+        Ok(out)
+    }
+
+    /// Every message of a protobuf topic, decoded, with its log time, in log-time order.
+    pub fn protobuf_messages<T: prost::Message + Default>(
+        &self,
+        topic: &str,
+    ) -> Result<Vec<(u64, T)>, ReadError> {
+        let mut out = Vec::new();
+        self.visit(
+            IndexedReaderOptions::new().include_topics([topic]),
+            |header, data| {
+                let value = T::decode(data).map_err(|e| ReadProblem::Message {
+                    topic: topic.to_string(),
+                    sequence: header.sequence,
+                    message: e.to_string(),
+                })?;
+                out.push((header.log_time, value));
+                Ok(ControlFlow::Continue(()))
+            },
+        )?;
+        Ok(out)
+    }
+
+    /// The image of `camera` closest in time to `t` (s of simulation time), found through the
+    /// chunk index: only the chunks around `t` are read.
+    pub fn image_near(
+        &self,
+        camera: &str,
+        kind: ImageKind,
+        t: f64,
+    ) -> Result<Option<StoredImage>, ReadError> {
+        let topic = match kind {
+            ImageKind::Color => topic::camera_image(camera),
+            ImageKind::Depth => topic::camera_depth(camera),
+        };
+        let target = self.info.start_time_ns + sim_time_ns(t);
+        let after = self.first_message(
+            IndexedReaderOptions::new()
+                .include_topics([topic.as_str()])
+                .starting_at(target),
+        )?;
+        let before = self.first_message(
+            IndexedReaderOptions::new()
+                .include_topics([topic.as_str()])
+                .ending_before(target)
+                .with_order(ReadOrder::ReverseLogTime),
+        )?;
+        let nearest = match (before, after) {
+            (Some(b), Some(a)) => Some(if target - b.0.log_time <= a.0.log_time - target {
+                b
+            } else {
+                a
+            }),
+            (b, a) => b.or(a),
+        };
+        let Some((header, data)) = nearest else {
+            return Ok(None);
+        };
+        let image = RawImage::decode(data.as_slice()).map_err(|e| {
+            self.err(ReadProblem::Message {
+                topic: topic.clone(),
+                sequence: header.sequence,
+                message: e.to_string(),
+            })
+        })?;
+        Ok(Some(StoredImage {
+            t: header.log_time.saturating_sub(self.info.start_time_ns) as f64 * 1e-9,
+            step: header.sequence,
+            image,
+        }))
+    }
+
+    fn first_message(
+        &self,
+        options: IndexedReaderOptions,
+    ) -> Result<Option<(mcap::records::MessageHeader, Vec<u8>)>, ReadError> {
+        let mut found = None;
+        self.visit(options, |header, data| {
+            found = Some((*header, data.to_vec()));
+            Ok(ControlFlow::Break(()))
+        })?;
+        Ok(found)
+    }
+
+    /// Runs `f` on the selected messages, reading only the chunks the index says hold them.
+    fn visit(
+        &self,
+        mut options: IndexedReaderOptions,
+        mut f: impl FnMut(&mcap::records::MessageHeader, &[u8]) -> Result<ControlFlow<()>, ReadProblem>,
+    ) -> Result<(), ReadError> {
+        options.record_length_limit = Some(RECORD_LIMIT);
+        let mut file = self.reopen()?;
+        let mut reader = IndexedReader::new_with_options(&self.summary, options)
+            .map_err(|e| self.err(e.into()))?;
+        loop {
+            let request = match reader.next_event() {
+                None => return Ok(()),
+                Some(Err(e)) => return Err(self.err(e.into())),
+                Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => (offset, length),
+                Some(Ok(IndexedReadEvent::Message { header, data })) => {
+                    match f(&header, data).map_err(|p| self.err(p))? {
+                        ControlFlow::Continue(()) => continue,
+                        ControlFlow::Break(()) => return Ok(()),
+                    }
+                }
+            };
+            let (offset, length) = request;
+            let buffer =
+                read_range(&mut file, self.size, offset, length as u64).map_err(|p| self.err(p))?;
+            reader
+                .insert_chunk_record_data(offset, &buffer)
+                .map_err(|e| self.err(e.into()))?;
+        }
+    }
+
+    fn reopen(&self) -> Result<File, ReadError> {
+        File::open(&self.path).map_err(|e| self.err(e.into()))
+    }
+
+    fn err(&self, problem: ReadProblem) -> ReadError {
+        ReadError {
+            path: self.path.clone(),
+            problem,
+        }
+    }
+}
+
+/// Reads the summary section, if the file has one.
+pub(crate) fn read_summary(
+    file: &mut File,
+    size: u64,
+) -> Result<Option<mcap::Summary>, ReadProblem> {
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(size)
+            .with_record_length_limit(RECORD_LIMIT),
+    );
+    while let Some(event) = reader.next_event() {
+        match event? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = file.read(reader.insert(n))?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to)?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+fn read_metadata(
+    file: &mut File,
+    size: u64,
+    index: &mcap::records::MetadataIndex,
+) -> Result<BTreeMap<String, String>, ReadProblem> {
+    let bytes = read_range(file, size, index.offset, index.length)?;
+    let local = mcap::records::MetadataIndex {
+        offset: 0,
+        ..index.clone()
+    };
+    Ok(mcap::read::metadata(&bytes, &local)?.metadata)
+}
+
+/// Reads `length` bytes at `offset`, refusing ranges outside the file.
+fn read_range(
+    file: &mut File,
+    size: u64,
+    offset: u64,
+    length: u64,
+) -> Result<Vec<u8>, ReadProblem> {
+    let end = offset.checked_add(length).ok_or(ReadProblem::BadIndex)?;
+    if end > size || length > RECORD_LIMIT as u64 {
+        return Err(ReadProblem::BadIndex);
+    }
+    let mut buffer = vec![0; length as usize];
+    file.seek(SeekFrom::Start(offset))?;
+    file.read_exact(&mut buffer)?;
+    Ok(buffer)
+}

@@ -1,0 +1,304 @@
+//! The recorder: an [`EpisodeWriter`] on its own thread behind a bounded queue, so the control
+//! loop never waits on the disk.
+//!
+//! When the queue is full the sender waits for room rather than dropping anything, counts the
+//! wait and records a `backpressure` event, so a slow disk is visible in the file and in
+//! [`RecorderStats`]. A write error stops the recording: later sends and `finish` return it,
+//! and the `.part` written so far stays on disk for recovery.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use super::schema::{EpisodeInfo, Event, EventKind};
+use super::writer::{
+    EpisodeMessage, EpisodeWriter, FinishedEpisode, Label, RobotFile, WriteConfig, WriteError,
+};
+
+/// Why a recording failed.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum RecordError {
+    /// The writer failed; the message names the file and the cause.
+    #[error("recording stopped: {message}")]
+    Stopped { path: PathBuf, message: String },
+}
+
+impl RecordError {
+    fn from_write(error: &WriteError) -> Self {
+        Self::Stopped {
+            path: error.path().to_path_buf(),
+            message: error.to_string(),
+        }
+    }
+}
+
+/// Live figures of a recording, for the HUD and the benchmark.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RecorderStats {
+    /// Messages handed to the recorder.
+    pub sent: u64,
+    /// Messages written to the file.
+    pub written: u64,
+    /// Times the queue was full and the sender had to wait.
+    pub backpressure_events: u64,
+    /// Total time senders waited on a full queue (µs).
+    pub backpressure_wait_us: u64,
+}
+
+#[derive(Default)]
+struct Counters {
+    sent: AtomicU64,
+    written: AtomicU64,
+    backpressure_events: AtomicU64,
+    backpressure_wait_us: AtomicU64,
+}
+
+enum Command {
+    Write(EpisodeMessage),
+    Finish(Label),
+    Discard,
+}
+
+enum Done {
+    Finished(FinishedEpisode),
+    Discarded,
+}
+
+/// Records one episode on a writer thread.
+pub struct Recorder {
+    sender: Option<SyncSender<Command>>,
+    thread: Option<JoinHandle<Result<Done, WriteError>>>,
+    counters: Arc<Counters>,
+    failure: Arc<Mutex<Option<RecordError>>>,
+    part_path: PathBuf,
+    last_step: u32,
+    last_t: f64,
+}
+
+impl Recorder {
+    /// Creates the part file (errors such as an existing episode or an unwritable folder are
+    /// returned here) and starts the writer thread.
+    pub fn start(
+        dir: &Path,
+        info: &EpisodeInfo,
+        robot: Option<&RobotFile>,
+        config: &WriteConfig,
+    ) -> Result<Self, WriteError> {
+        let writer = EpisodeWriter::create(dir, info, robot, config)?;
+        let part_path = writer.part_path().to_path_buf();
+        let (sender, receiver) = mpsc::sync_channel(config.queue_capacity.max(1));
+        let counters = Arc::new(Counters::default());
+        let failure = Arc::new(Mutex::new(None));
+        let thread = {
+            let counters = counters.clone();
+            let failure = failure.clone();
+            let interval = config.sync_interval;
+            std::thread::Builder::new()
+                .name("episode-writer".into())
+                .spawn(move || write_loop(writer, receiver, interval, &counters, &failure))
+                .map_err(|source| WriteError::Io {
+                    path: part_path.clone(),
+                    action: "starting the writer thread",
+                    source,
+                })?
+        };
+        Ok(Self {
+            sender: Some(sender),
+            thread: Some(thread),
+            counters,
+            failure,
+            part_path,
+            last_step: 0,
+            last_t: 0.0,
+        })
+    }
+
+    /// The file being written.
+    pub fn part_path(&self) -> &Path {
+        &self.part_path
+    }
+
+    /// Queues one message. Never drops: on a full queue it waits and records the wait.
+    pub fn send(&mut self, message: EpisodeMessage) -> Result<(), RecordError> {
+        if let EpisodeMessage::Step(frame) = &message {
+            self.last_step = frame.step.step;
+            self.last_t = frame.step.t;
+        }
+        self.counters.sent.fetch_add(1, Ordering::Relaxed);
+        let waited = self.push(Command::Write(message))?;
+        if let Some(wait) = waited {
+            let event = Event {
+                step: self.last_step,
+                t: self.last_t,
+                kind: EventKind::Backpressure,
+                phase: None,
+                message: format!(
+                    "recorder queue full: the control loop waited {:.1} ms",
+                    wait.as_secs_f64() * 1e3
+                ),
+            };
+            self.counters.sent.fetch_add(1, Ordering::Relaxed);
+            self.push(Command::Write(EpisodeMessage::Event(event)))?;
+        }
+        Ok(())
+    }
+
+    /// Sends a command; returns how long it waited when the queue was full.
+    fn push(&mut self, command: Command) -> Result<Option<std::time::Duration>, RecordError> {
+        let Some(sender) = &self.sender else {
+            return Err(self.stopped());
+        };
+        match sender.try_send(command) {
+            Ok(()) => Ok(None),
+            Err(TrySendError::Full(command)) => {
+                let started = Instant::now();
+                sender.send(command).map_err(|_| self.stopped())?;
+                let wait = started.elapsed();
+                self.counters
+                    .backpressure_events
+                    .fetch_add(1, Ordering::Relaxed);
+                self.counters
+                    .backpressure_wait_us
+                    .fetch_add(wait.as_micros() as u64, Ordering::Relaxed);
+                Ok(Some(wait))
+            }
+            Err(TrySendError::Disconnected(_)) => Err(self.stopped()),
+        }
+    }
+
+    fn stopped(&self) -> RecordError {
+        self.failure
+            .lock()
+            .ok()
+            .and_then(|f| f.clone())
+            .unwrap_or_else(|| RecordError::Stopped {
+                path: self.part_path.clone(),
+                message: format!("{}: the writer thread ended", self.part_path.display()),
+            })
+    }
+
+    /// The error that stopped the recording, if any (for the HUD between sends).
+    pub fn error(&self) -> Option<RecordError> {
+        self.failure.lock().ok().and_then(|f| f.clone())
+    }
+
+    /// Live figures.
+    pub fn stats(&self) -> RecorderStats {
+        let c = &self.counters;
+        RecorderStats {
+            sent: c.sent.load(Ordering::Relaxed),
+            written: c.written.load(Ordering::Relaxed),
+            backpressure_events: c.backpressure_events.load(Ordering::Relaxed),
+            backpressure_wait_us: c.backpressure_wait_us.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Writes everything queued, the outcome and the summary, and renames the file into place.
+    pub fn finish(mut self, label: Label) -> Result<FinishedEpisode, RecordError> {
+        match self.close(Command::Finish(label))? {
+            Done::Finished(episode) => Ok(episode),
+            Done::Discarded => Err(self.stopped()),
+        }
+    }
+
+    /// Drops the episode: the part file is removed.
+    pub fn discard(mut self) -> Result<(), RecordError> {
+        self.close(Command::Discard).map(|_| ())
+    }
+
+    fn close(&mut self, command: Command) -> Result<Done, RecordError> {
+        let sent = self.push(command);
+        self.sender = None;
+        let joined = self.thread.take().map(|t| t.join());
+        sent?;
+        match joined {
+            Some(Ok(Ok(done))) => Ok(done),
+            Some(Ok(Err(error))) => Err(RecordError::from_write(&error)),
+            Some(Err(_)) | None => Err(self.stopped()),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without `finish` (a panic in the session, say) stops writing and
+    /// leaves its part file for recovery.
+    fn drop(&mut self) {
+        self.sender = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+fn write_loop(
+    mut writer: EpisodeWriter,
+    receiver: Receiver<Command>,
+    interval: std::time::Duration,
+    counters: &Counters,
+    failure: &Mutex<Option<RecordError>>,
+) -> Result<Done, WriteError> {
+    let fail = |writer: EpisodeWriter, error: WriteError| {
+        tracing::error!("{error}");
+        if let Ok(mut slot) = failure.lock() {
+            *slot = Some(RecordError::from_write(&error));
+        }
+        writer.abandon();
+        Err(error)
+    };
+    let mut last_sync = Instant::now();
+    let mut dirty = false;
+    loop {
+        let command = match receiver.recv_timeout(interval) {
+            Ok(command) => command,
+            Err(RecvTimeoutError::Timeout) => {
+                if dirty {
+                    if let Err(e) = writer.sync() {
+                        return fail(writer, e);
+                    }
+                    dirty = false;
+                    last_sync = Instant::now();
+                }
+                continue;
+            }
+            // The recorder was dropped without finishing: keep the part for recovery.
+            Err(RecvTimeoutError::Disconnected) => {
+                let result = writer.sync();
+                writer.abandon();
+                return result.map(|()| Done::Discarded);
+            }
+        };
+        match command {
+            Command::Write(message) => {
+                let is_event = matches!(message, EpisodeMessage::Event(_));
+                if let Err(e) = writer.write(&message) {
+                    return fail(writer, e);
+                }
+                counters.written.fetch_add(1, Ordering::Relaxed);
+                dirty = true;
+                if is_event || last_sync.elapsed() >= interval {
+                    if let Err(e) = writer.sync() {
+                        return fail(writer, e);
+                    }
+                    dirty = false;
+                    last_sync = Instant::now();
+                }
+            }
+            Command::Finish(label) => {
+                return match writer.finish(&label) {
+                    Ok(episode) => Ok(Done::Finished(episode)),
+                    Err(e) => {
+                        tracing::error!("{e}");
+                        if let Ok(mut slot) = failure.lock() {
+                            *slot = Some(RecordError::from_write(&e));
+                        }
+                        Err(e)
+                    }
+                };
+            }
+            Command::Discard => return writer.discard().map(|()| Done::Discarded),
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! Relabelling a finished episode: a new `outcome`, with the previous one kept as a
+//! `label_revision`. The file is rewritten next to itself, synced and renamed over the old
+//! one, so a crash at any moment leaves either the old or the new file whole.
+
+use std::fs;
+use std::path::Path;
+
+use mcap::records::Metadata;
+
+use super::reader::{EpisodeFile, ReadError};
+use super::rewrite::{self, CopyError, Tolerance};
+use super::schema::{Outcome, Termination, record};
+use super::writer::{WriteError, sync_parent};
+
+/// Extension of the temporary file a relabel writes.
+pub(crate) const RELABEL_EXTENSION: &str = "mcap.relabel";
+
+/// The fields a relabel may change; `None` keeps the current value.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelEdit {
+    pub success: Option<bool>,
+    pub termination: Option<Termination>,
+    /// `Some("")` clears the failure reason.
+    pub failure_reason: Option<String>,
+    /// Who made the change (required).
+    pub labeler: String,
+}
+
+/// Why a relabel failed (the file is unchanged).
+#[derive(Debug, thiserror::Error)]
+pub enum RelabelError {
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    #[error(transparent)]
+    Copy(#[from] CopyError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error("a relabel needs the labeler's name")]
+    NoLabeler,
+}
+
+/// Applies `edit` to the episode at `path` and returns the new outcome.
+pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
+    if edit.labeler.trim().is_empty() {
+        return Err(RelabelError::NoLabeler);
+    }
+    let episode = EpisodeFile::open(path)?;
+    let current = episode.outcome.clone();
+    let next = Outcome {
+        success: edit.success.unwrap_or(current.success),
+        termination: edit.termination.unwrap_or(current.termination),
+        failure_reason: edit
+            .failure_reason
+            .clone()
+            .unwrap_or_else(|| current.failure_reason.clone()),
+        labeler: edit.labeler.clone(),
+        revision: current.revision + 1,
+        ..current.clone()
+    };
+    let mut labels: Vec<Metadata> = episode
+        .revisions
+        .iter()
+        .chain(std::iter::once(&current))
+        .map(|old| Metadata {
+            name: record::LABEL_REVISION.into(),
+            metadata: old.to_metadata(),
+        })
+        .collect();
+    labels.push(Metadata {
+        name: record::OUTCOME.into(),
+        metadata: next.to_metadata(),
+    });
+    let temp = path.with_extension(RELABEL_EXTENSION);
+    let written = rewrite::copy(path, &temp, Tolerance::Strict)
+        .map_err(RelabelError::from)
+        .and_then(|copy| copy.finish(&labels).map_err(RelabelError::from));
+    if let Err(e) = written {
+        let _ = fs::remove_file(&temp);
+        return Err(e);
+    }
+    fs::rename(&temp, path).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        action: "replacing the episode with the relabelled copy",
+        source,
+    })?;
+    sync_parent(path)?;
+    Ok(next)
+}

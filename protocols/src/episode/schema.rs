@@ -1,0 +1,452 @@
+//! The episode file's contract: topic names, the JSON message types and their JSON schemas,
+//! and the `episode` / `outcome` / `label_revision` metadata records.
+//!
+//! Every field is described in `docs/episode-format.md`; change both together and bump
+//! [`SCHEMA_VERSION`] when a reader would have to change.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Version of this contract, written into the `episode` metadata record.
+pub const SCHEMA_VERSION: &str = "1";
+
+/// Topic names (DESIGN §4).
+pub mod topic {
+    /// One [`Step`](super::Step) per control step (json).
+    pub const STEP: &str = "/episode/step";
+    /// `foxglove.JointStates` per control step.
+    pub const JOINT_STATES: &str = "/joint_states";
+    /// `foxglove.FrameTransforms` per control step: every link and camera frame.
+    pub const TF: &str = "/tf";
+    /// `foxglove.PoseInFrame` of the tool centre point per control step.
+    pub const EE_POSE: &str = "/ee_pose";
+    /// [`Event`](super::Event)s: phase changes, takeovers, hand-backs, help requests, alarms.
+    pub const EVENTS: &str = "/episode/events";
+    /// [`RobotDescription`](super::RobotDescription), once.
+    pub const ROBOT_DESCRIPTION: &str = "/robot_description";
+    /// [`MonitorSample`](super::MonitorSample)s, per step when a monitor ran.
+    pub const MONITOR: &str = "/monitor";
+
+    /// `foxglove.RawImage` rgb8 of one camera.
+    pub fn camera_image(camera: &str) -> String {
+        format!("/camera/{camera}/image")
+    }
+
+    /// `foxglove.RawImage` 32FC1 depth in metres of one camera.
+    pub fn camera_depth(camera: &str) -> String {
+        format!("/camera/{camera}/depth")
+    }
+
+    /// `foxglove.CameraCalibration` of one camera.
+    pub fn camera_calibration(camera: &str) -> String {
+        format!("/camera/{camera}/calibration")
+    }
+}
+
+/// Names of the metadata records.
+pub mod record {
+    /// The first record: who, what and how ([`EpisodeInfo`](super::EpisodeInfo)).
+    pub const EPISODE: &str = "episode";
+    /// The last record: the current label ([`Outcome`](super::Outcome)).
+    pub const OUTCOME: &str = "outcome";
+    /// A label that was replaced by a relabel, kept with its revision number.
+    pub const LABEL_REVISION: &str = "label_revision";
+}
+
+/// Media type of the URDF attachment.
+pub const URDF_MEDIA_TYPE: &str = "application/xml";
+
+/// Who produced the executed action of a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionSource {
+    /// The operator's command was executed.
+    Human,
+    /// The policy's (or scripted expert's) command was executed.
+    Policy,
+    /// Nothing drove the robot (paused, waiting for help).
+    Idle,
+}
+
+/// One control step on `/episode/step`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Step {
+    /// Control step index from 0; also the MCAP `sequence`.
+    pub step: u32,
+    /// Simulation time at the end of the step (s since the episode start).
+    pub t: f64,
+    /// The observation after the step (`tandem_sim::env::Observation::to_vector` layout).
+    pub obs_state: Vec<f32>,
+    /// The executed action `[vx, vy, vz, wx, wy, wz, gripper, v, ω]`.
+    pub action: Vec<f32>,
+    /// Who produced `action`.
+    pub action_source: ActionSource,
+    /// The policy's proposal, when a policy ran (whether or not it was executed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_action: Option<Vec<f32>>,
+    /// The human's command, when the human gave one (executed or recorded as a label).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub human_action: Option<Vec<f32>>,
+    /// Reward of this transition under the episode's protocol.
+    pub reward: f32,
+    /// Protocol phase (e.g. `demo`, or `fail` / `recover` / `succeed` for VBT), or the
+    /// expert's sub-task when a scripted expert drives.
+    pub phase: String,
+    /// h_t: the human drove this step.
+    pub intervention: bool,
+    /// The last step of the episode.
+    pub done: bool,
+}
+
+/// What an [`Event`] marks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The protocol phase changed (`phase` holds the new one).
+    PhaseChange,
+    /// The human took over from the policy.
+    Takeover,
+    /// The human handed control back.
+    HandBack,
+    /// The robot asked for help.
+    HelpRequest,
+    /// A monitor alarm fired.
+    Alarm,
+    /// The task detected a failure (`message` holds its name).
+    Failure,
+    /// The recorder's queue was full and the control loop had to wait.
+    Backpressure,
+}
+
+/// One entry of `/episode/events`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Event {
+    /// Control step at which it happened.
+    pub step: u32,
+    /// Simulation time (s since the episode start).
+    pub t: f64,
+    pub kind: EventKind,
+    /// The phase after the event.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase: Option<String>,
+    /// Human-readable detail (a failure name, the wait of a backpressure event, ...).
+    #[serde(default)]
+    pub message: String,
+}
+
+/// One entry of `/monitor`: what a runtime monitor said about a step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct MonitorSample {
+    pub step: u32,
+    /// Simulation time (s since the episode start).
+    pub t: f64,
+    /// Estimated value V(s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<f64>,
+    /// Estimated probability of failure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure_probability: Option<f64>,
+    /// Novelty of the state (distance to the expert data).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub novelty: Option<f64>,
+    /// The ask-for-help rule fired at this step.
+    pub alarm: bool,
+}
+
+/// `/robot_description`: the URDF text, as Foxglove's URDF panel expects it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RobotDescription {
+    pub data: String,
+}
+
+/// The JSON schema (draft 2020-12, as JSON text) of one of the JSON message types.
+pub fn json_schema<T: JsonSchema>() -> Vec<u8> {
+    serde_json::to_vec(&schemars::schema_for!(T)).expect("a JSON schema always serialises")
+}
+
+/// A metadata record that does not say what the contract requires.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MetadataError {
+    #[error("the `{record}` record has no `{key}`")]
+    Missing {
+        record: &'static str,
+        key: &'static str,
+    },
+    #[error("the `{record}` record's `{key}` is `{value}`, which is not {expected}")]
+    Invalid {
+        record: &'static str,
+        key: &'static str,
+        value: String,
+        expected: &'static str,
+    },
+}
+
+/// Typed access to a metadata record's string map, with errors that name the key.
+struct Fields<'a> {
+    record: &'static str,
+    map: &'a BTreeMap<String, String>,
+}
+
+impl<'a> Fields<'a> {
+    fn text(&self, key: &'static str) -> Result<String, MetadataError> {
+        self.map.get(key).cloned().ok_or(MetadataError::Missing {
+            record: self.record,
+            key,
+        })
+    }
+
+    fn parse<T: FromStr>(
+        &self,
+        key: &'static str,
+        expected: &'static str,
+    ) -> Result<T, MetadataError> {
+        let value = self.text(key)?;
+        value.parse().map_err(|_| MetadataError::Invalid {
+            record: self.record,
+            key,
+            value,
+            expected,
+        })
+    }
+
+    fn json<T: for<'de> Deserialize<'de>>(
+        &self,
+        key: &'static str,
+        expected: &'static str,
+    ) -> Result<T, MetadataError> {
+        let value = self.text(key)?;
+        serde_json::from_str(&value).map_err(|_| MetadataError::Invalid {
+            record: self.record,
+            key,
+            value,
+            expected,
+        })
+    }
+}
+
+/// The `episode` metadata record: written first, never changed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeInfo {
+    /// Unique id; the file is `<episode_id>.mcap`.
+    pub episode_id: String,
+    /// Name of the dataset (folder) the episode belongs to.
+    pub dataset: String,
+    /// Task name (`lift`, `door`).
+    pub task: String,
+    /// Robot name from the URDF.
+    pub robot: String,
+    /// Protocol name (`demo`, `vbt`, `hg_dagger`, ...).
+    pub protocol: String,
+    /// The protocol's parameters (JSON object of strings in the file).
+    pub protocol_params: BTreeMap<String, String>,
+    /// Who drove: `expert`, `keyboard`, `gamepad`, `spacemouse`, or an operator's name.
+    pub operator: String,
+    /// Seed of the task's randomised reset.
+    pub seed: u64,
+    /// Control rate (Hz).
+    pub control_hz: u32,
+    /// Names of the recorded cameras (JSON array in the file).
+    pub cameras: Vec<String>,
+    /// The task's language instruction.
+    pub instruction: String,
+    /// Wall-clock time of the episode start (ns since the Unix epoch); message log times are
+    /// this plus simulation time.
+    pub start_time_ns: u64,
+    /// Version of the app that recorded it.
+    pub app_version: String,
+}
+
+impl EpisodeInfo {
+    /// The record's string map (with `schema_version`).
+    pub fn to_metadata(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("schema_version".into(), SCHEMA_VERSION.into());
+        m.insert("episode_id".into(), self.episode_id.clone());
+        m.insert("dataset".into(), self.dataset.clone());
+        m.insert("task".into(), self.task.clone());
+        m.insert("robot".into(), self.robot.clone());
+        m.insert("protocol".into(), self.protocol.clone());
+        m.insert(
+            "protocol_params".into(),
+            serde_json::to_string(&self.protocol_params).expect("a string map always serialises"),
+        );
+        m.insert("operator".into(), self.operator.clone());
+        m.insert("seed".into(), self.seed.to_string());
+        m.insert("control_hz".into(), self.control_hz.to_string());
+        m.insert(
+            "cameras".into(),
+            serde_json::to_string(&self.cameras).expect("a string list always serialises"),
+        );
+        m.insert("instruction".into(), self.instruction.clone());
+        m.insert("start_time_ns".into(), self.start_time_ns.to_string());
+        m.insert("app_version".into(), self.app_version.clone());
+        m
+    }
+
+    /// Reads the record back.
+    pub fn from_metadata(map: &BTreeMap<String, String>) -> Result<Self, MetadataError> {
+        let f = Fields {
+            record: record::EPISODE,
+            map,
+        };
+        let version = f.text("schema_version")?;
+        if version != SCHEMA_VERSION {
+            return Err(MetadataError::Invalid {
+                record: record::EPISODE,
+                key: "schema_version",
+                value: version,
+                expected: "a version this build reads (1)",
+            });
+        }
+        Ok(Self {
+            episode_id: f.text("episode_id")?,
+            dataset: f.text("dataset")?,
+            task: f.text("task")?,
+            robot: f.text("robot")?,
+            protocol: f.text("protocol")?,
+            protocol_params: f.json("protocol_params", "a JSON object of strings")?,
+            operator: f.text("operator")?,
+            seed: f.parse("seed", "an unsigned integer")?,
+            control_hz: f.parse("control_hz", "an unsigned integer")?,
+            cameras: f.json("cameras", "a JSON array of strings")?,
+            instruction: f.text("instruction")?,
+            start_time_ns: f.parse("start_time_ns", "an unsigned integer")?,
+            app_version: f.text("app_version")?,
+        })
+    }
+}
+
+/// How an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    Success,
+    Failure,
+    Timeout,
+    /// The operator stopped it.
+    Abort,
+    /// The recording stopped without finishing (crash, kill, write error); recovered.
+    Interrupted,
+}
+
+impl Termination {
+    /// Every termination, in the order documented.
+    pub const ALL: [Termination; 5] = [
+        Self::Success,
+        Self::Failure,
+        Self::Timeout,
+        Self::Abort,
+        Self::Interrupted,
+    ];
+
+    /// The name written in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Success => "success",
+            Self::Failure => "failure",
+            Self::Timeout => "timeout",
+            Self::Abort => "abort",
+            Self::Interrupted => "interrupted",
+        }
+    }
+}
+
+impl fmt::Display for Termination {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Termination {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == s)
+            .ok_or_else(|| {
+                let known: Vec<_> = Self::ALL.iter().map(|t| t.name()).collect();
+                format!("unknown termination `{s}` (known: {})", known.join(", "))
+            })
+    }
+}
+
+/// The label of an episode: the `outcome` record (current) or a `label_revision` (replaced).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    pub success: bool,
+    pub termination: Termination,
+    /// The task's failure name (`missed_grasp`, ...), empty when none.
+    pub failure_reason: String,
+    /// Steps on `/episode/step`.
+    pub num_steps: u32,
+    /// Takeovers: rising edges of `intervention` over the steps.
+    pub num_interventions: u32,
+    /// Sum of the steps' rewards.
+    pub total_reward: f64,
+    /// Who set this label: `task` (the predicate), `recovery`, or an operator's name.
+    pub labeler: String,
+    /// 1 for the label written at record time; each relabel adds one.
+    pub revision: u32,
+}
+
+impl Outcome {
+    /// The record's string map.
+    pub fn to_metadata(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("success".into(), self.success.to_string());
+        m.insert("termination".into(), self.termination.name().into());
+        m.insert("failure_reason".into(), self.failure_reason.clone());
+        m.insert("num_steps".into(), self.num_steps.to_string());
+        m.insert(
+            "num_interventions".into(),
+            self.num_interventions.to_string(),
+        );
+        m.insert("total_reward".into(), self.total_reward.to_string());
+        m.insert("labeler".into(), self.labeler.clone());
+        m.insert("revision".into(), self.revision.to_string());
+        m
+    }
+
+    /// Reads an `outcome` or `label_revision` record back.
+    pub fn from_metadata(
+        record: &'static str,
+        map: &BTreeMap<String, String>,
+    ) -> Result<Self, MetadataError> {
+        let f = Fields { record, map };
+        Ok(Self {
+            success: f.parse("success", "true or false")?,
+            termination: f.parse("termination", "a known termination")?,
+            failure_reason: f.text("failure_reason")?,
+            num_steps: f.parse("num_steps", "an unsigned integer")?,
+            num_interventions: f.parse("num_interventions", "an unsigned integer")?,
+            total_reward: f.parse("total_reward", "a number")?,
+            labeler: f.text("labeler")?,
+            revision: f.parse("revision", "an unsigned integer")?,
+        })
+    }
+}
+
+/// Running totals over the steps of an episode, for its [`Outcome`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTotals {
+    pub num_steps: u32,
+    pub num_interventions: u32,
+    pub total_reward: f64,
+    last_intervention: bool,
+}
+
+impl StepTotals {
+    /// Counts one more step.
+    pub fn add(&mut self, step: &Step) {
+        self.num_steps += 1;
+        self.total_reward += f64::from(step.reward);
+        if step.intervention && !self.last_intervention {
+            self.num_interventions += 1;
+        }
+        self.last_intervention = step.intervention;
+    }
+}

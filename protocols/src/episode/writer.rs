@@ -1,0 +1,661 @@
+//! Writing one episode file: `<id>.mcap.part`, synced as it grows, renamed to `<id>.mcap`
+//! when finished.
+//!
+//! [`EpisodeWriter`] does the encoding and the file handling on the calling thread; the
+//! [`Recorder`](super::Recorder) runs it on a thread of its own so the control loop never
+//! waits on the disk.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use foxglove::Encode;
+use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
+use serde::Serialize;
+
+use super::schema::{
+    EpisodeInfo, Event, MonitorSample, Outcome, RobotDescription, Step, StepTotals, Termination,
+    URDF_MEDIA_TYPE, json_schema, record, topic,
+};
+
+/// Extension of an episode being written.
+pub const PART_EXTENSION: &str = "mcap.part";
+/// Extension of a finished episode.
+pub const EPISODE_EXTENSION: &str = "mcap";
+
+/// Chunk compression of an episode file.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ChunkCompression {
+    /// lz4 frame: fast enough for two cameras on one core (the default).
+    #[default]
+    Lz4,
+    /// zstd level 1: smaller files, more CPU.
+    Zstd,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl ChunkCompression {
+    /// Every choice, in the order documented.
+    pub const ALL: [ChunkCompression; 3] = [Self::Lz4, Self::Zstd, Self::None];
+
+    /// The name used on the command line and in the benchmark table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lz4 => "lz4",
+            Self::Zstd => "zstd-1",
+            Self::None => "none",
+        }
+    }
+
+    fn mcap(self) -> Option<mcap::Compression> {
+        match self {
+            Self::Lz4 => Some(mcap::Compression::Lz4),
+            Self::Zstd => Some(mcap::Compression::Zstd),
+            Self::None => None,
+        }
+    }
+}
+
+impl FromStr for ChunkCompression {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lz4" => Ok(Self::Lz4),
+            "zstd" | "zstd-1" => Ok(Self::Zstd),
+            "none" => Ok(Self::None),
+            _ => Err(format!(
+                "unknown compression `{s}` (known: lz4, zstd, none)"
+            )),
+        }
+    }
+}
+
+/// How an episode file is written.
+#[derive(Clone, Debug)]
+pub struct WriteConfig {
+    pub compression: ChunkCompression,
+    /// Uncompressed bytes after which a chunk is closed.
+    pub chunk_size: u64,
+    /// Longest time between two `fsync`s while recording (events sync at once).
+    pub sync_interval: std::time::Duration,
+    /// Messages the recorder's queue holds before the control loop has to wait.
+    pub queue_capacity: usize,
+}
+
+impl Default for WriteConfig {
+    fn default() -> Self {
+        Self {
+            compression: ChunkCompression::Lz4,
+            chunk_size: 4 << 20,
+            sync_interval: std::time::Duration::from_secs(1),
+            queue_capacity: 256,
+        }
+    }
+}
+
+/// The robot's URDF, recorded as an attachment and on `/robot_description`.
+#[derive(Clone, Debug)]
+pub struct RobotFile {
+    /// Attachment name, e.g. `arm7.urdf`.
+    pub name: String,
+    pub text: String,
+}
+
+/// The state topics of one control step, recorded together.
+#[derive(Clone, Debug)]
+pub struct StepFrame {
+    pub step: Step,
+    /// `/joint_states` (timestamp set by the writer).
+    pub joints: JointStates,
+    /// `/tf` (timestamps set by the writer).
+    pub transforms: FrameTransforms,
+    /// `/ee_pose` (timestamp set by the writer).
+    pub ee_pose: PoseInFrame,
+}
+
+/// Which image topic of a camera.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageKind {
+    /// `rgb8` on `/camera/<name>/image`.
+    Color,
+    /// `32FC1` metres on `/camera/<name>/depth`.
+    Depth,
+}
+
+/// One camera frame, from the renderer or any other source.
+#[derive(Clone, Debug)]
+pub struct CameraFrame {
+    pub camera: String,
+    pub kind: ImageKind,
+    /// Control step the frame belongs to (the MCAP `sequence`).
+    pub step: u32,
+    /// Simulation time (s).
+    pub t: f64,
+    /// The image (timestamp set by the writer).
+    pub image: RawImage,
+}
+
+/// A camera's intrinsics, recorded once and again when they change.
+#[derive(Clone, Debug)]
+pub struct CalibrationFrame {
+    pub camera: String,
+    pub step: u32,
+    pub t: f64,
+    pub calibration: CameraCalibration,
+}
+
+/// Anything the recorder writes during an episode.
+#[derive(Clone, Debug)]
+pub enum EpisodeMessage {
+    Step(Box<StepFrame>),
+    Image(Box<CameraFrame>),
+    Calibration(Box<CalibrationFrame>),
+    Event(Event),
+    Monitor(MonitorSample),
+}
+
+/// The operator's or the task's verdict, turned into the [`Outcome`] when the file is finished.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Label {
+    pub success: bool,
+    pub termination: Termination,
+    /// Empty when none.
+    pub failure_reason: String,
+    pub labeler: String,
+}
+
+impl Label {
+    /// The outcome of an episode with these step totals.
+    pub fn outcome(&self, totals: &StepTotals, revision: u32) -> Outcome {
+        Outcome {
+            success: self.success,
+            termination: self.termination,
+            failure_reason: self.failure_reason.clone(),
+            num_steps: totals.num_steps,
+            num_interventions: totals.num_interventions,
+            total_reward: totals.total_reward,
+            labeler: self.labeler.clone(),
+            revision,
+        }
+    }
+}
+
+/// A recording that could not be written. The `.part` written so far stays on disk and can be
+/// recovered; no other file is touched.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{}: {action}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        action: &'static str,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{}: {action}: {source}", path.display())]
+    Mcap {
+        path: PathBuf,
+        action: &'static str,
+        #[source]
+        source: mcap::McapError,
+    },
+    #[error("{}: already exists; an episode is never overwritten", path.display())]
+    Exists { path: PathBuf },
+    #[error("{}: cannot encode a {topic} message: {message}", path.display())]
+    Encode {
+        path: PathBuf,
+        topic: String,
+        message: String,
+    },
+}
+
+impl WriteError {
+    /// The file the error is about.
+    pub fn path(&self) -> &Path {
+        match self {
+            Self::Io { path, .. }
+            | Self::Mcap { path, .. }
+            | Self::Exists { path }
+            | Self::Encode { path, .. } => path,
+        }
+    }
+}
+
+/// A finished episode on disk.
+#[derive(Clone, Debug)]
+pub struct FinishedEpisode {
+    pub path: PathBuf,
+    pub outcome: Outcome,
+    /// Size of the file.
+    pub file_bytes: u64,
+    /// Encoded message bytes before compression.
+    pub payload_bytes: u64,
+    pub messages: u64,
+}
+
+/// Writes one episode file on the calling thread.
+pub struct EpisodeWriter {
+    part_path: PathBuf,
+    final_path: PathBuf,
+    mcap: mcap::Writer<BufWriter<File>>,
+    /// A second handle on the part file, for `fsync`.
+    sync_handle: File,
+    channels: HashMap<String, u16>,
+    start_time_ns: u64,
+    totals: StepTotals,
+    payload_bytes: u64,
+    messages: u64,
+    buffer: Vec<u8>,
+}
+
+impl EpisodeWriter {
+    /// Creates `<dir>/<episode_id>.mcap.part` and writes the `episode` record, the URDF
+    /// attachment and `/robot_description`. Refuses to replace an existing episode.
+    pub fn create(
+        dir: &Path,
+        info: &EpisodeInfo,
+        robot: Option<&RobotFile>,
+        config: &WriteConfig,
+    ) -> Result<Self, WriteError> {
+        let final_path = dir.join(format!("{}.{EPISODE_EXTENSION}", info.episode_id));
+        let part_path = dir.join(format!("{}.{PART_EXTENSION}", info.episode_id));
+        if final_path.exists() {
+            return Err(WriteError::Exists { path: final_path });
+        }
+        let io_err = |action| {
+            let path = part_path.clone();
+            move |source| WriteError::Io {
+                path,
+                action,
+                source,
+            }
+        };
+        fs::create_dir_all(dir).map_err(|source| WriteError::Io {
+            path: dir.to_path_buf(),
+            action: "creating the dataset folder",
+            source,
+        })?;
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&part_path)
+            .map_err(|e| {
+                if e.kind() == io::ErrorKind::AlreadyExists {
+                    WriteError::Exists {
+                        path: part_path.clone(),
+                    }
+                } else {
+                    io_err("creating the file")(e)
+                }
+            })?;
+        let sync_handle = file.try_clone().map_err(io_err("opening a sync handle"))?;
+        let mcap = mcap_options(config)
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| WriteError::Mcap {
+                path: part_path.clone(),
+                action: "writing the header",
+                source,
+            })?;
+        let mut writer = Self {
+            part_path,
+            final_path,
+            mcap,
+            sync_handle,
+            channels: HashMap::new(),
+            start_time_ns: info.start_time_ns,
+            totals: StepTotals::default(),
+            payload_bytes: 0,
+            messages: 0,
+            buffer: Vec::new(),
+        };
+        writer.write_metadata(record::EPISODE, info.to_metadata())?;
+        if let Some(robot) = robot {
+            writer
+                .mcap
+                .attach(&mcap::Attachment {
+                    log_time: info.start_time_ns,
+                    create_time: info.start_time_ns,
+                    name: robot.name.clone(),
+                    media_type: URDF_MEDIA_TYPE.into(),
+                    data: robot.text.as_bytes().into(),
+                })
+                .map_err(writer.mcap_err("writing the URDF attachment"))?;
+            let description = RobotDescription {
+                data: robot.text.clone(),
+            };
+            writer.write_json(topic::ROBOT_DESCRIPTION, 0, 0.0, &description)?;
+        }
+        writer.sync()?;
+        Ok(writer)
+    }
+
+    /// Where the episode is being written.
+    pub fn part_path(&self) -> &Path {
+        &self.part_path
+    }
+
+    /// Totals of the steps written so far.
+    pub fn totals(&self) -> &StepTotals {
+        &self.totals
+    }
+
+    /// Writes one message.
+    pub fn write(&mut self, message: &EpisodeMessage) -> Result<(), WriteError> {
+        match message {
+            EpisodeMessage::Step(frame) => self.write_step(frame),
+            EpisodeMessage::Image(frame) => {
+                let topic = match frame.kind {
+                    ImageKind::Color => topic::camera_image(&frame.camera),
+                    ImageKind::Depth => topic::camera_depth(&frame.camera),
+                };
+                let mut image = frame.image.clone();
+                image.timestamp = Some(self.timestamp(frame.t));
+                self.write_protobuf(&topic, frame.step, frame.t, &image)
+            }
+            EpisodeMessage::Calibration(frame) => {
+                let mut calibration = frame.calibration.clone();
+                calibration.timestamp = Some(self.timestamp(frame.t));
+                let topic = topic::camera_calibration(&frame.camera);
+                self.write_protobuf(&topic, frame.step, frame.t, &calibration)
+            }
+            EpisodeMessage::Event(event) => {
+                self.write_json(topic::EVENTS, event.step, event.t, event)
+            }
+            EpisodeMessage::Monitor(sample) => {
+                self.write_json(topic::MONITOR, sample.step, sample.t, sample)
+            }
+        }
+    }
+
+    fn write_step(&mut self, frame: &StepFrame) -> Result<(), WriteError> {
+        let (step, t) = (frame.step.step, frame.step.t);
+        self.write_json(topic::STEP, step, t, &frame.step)?;
+        self.totals.add(&frame.step);
+        let stamp = self.timestamp(t);
+        let mut joints = frame.joints.clone();
+        joints.timestamp = Some(stamp);
+        self.write_protobuf(topic::JOINT_STATES, step, t, &joints)?;
+        let mut transforms = frame.transforms.clone();
+        for tf in &mut transforms.transforms {
+            tf.timestamp = Some(stamp);
+        }
+        self.write_protobuf(topic::TF, step, t, &transforms)?;
+        let mut pose = frame.ee_pose.clone();
+        pose.timestamp = Some(stamp);
+        self.write_protobuf(topic::EE_POSE, step, t, &pose)
+    }
+
+    /// Ends the open chunk, hands everything to the kernel and `fsync`s it.
+    pub fn sync(&mut self) -> Result<(), WriteError> {
+        self.mcap.flush().map_err(self.mcap_err("flushing"))?;
+        self.sync_handle
+            .sync_data()
+            .map_err(|source| WriteError::Io {
+                path: self.part_path.clone(),
+                action: "syncing to disk",
+                source,
+            })
+    }
+
+    /// Writes the `outcome` record and the summary, syncs, and renames the file to
+    /// `<id>.mcap`.
+    pub fn finish(mut self, label: &Label) -> Result<FinishedEpisode, WriteError> {
+        let outcome = label.outcome(&self.totals, 1);
+        self.write_metadata(record::OUTCOME, outcome.to_metadata())?;
+        self.mcap
+            .finish()
+            .map_err(self.mcap_err("writing the summary"))?;
+        let io_err = |path: &Path, action| {
+            let path = path.to_path_buf();
+            move |source| WriteError::Io {
+                path,
+                action,
+                source,
+            }
+        };
+        let Self {
+            mcap,
+            sync_handle,
+            part_path,
+            final_path,
+            payload_bytes,
+            messages,
+            ..
+        } = self;
+        mcap.into_inner()
+            .into_inner()
+            .map_err(|e| io_err(&part_path, "writing")(e.into_error()))?;
+        sync_handle
+            .sync_all()
+            .map_err(io_err(&part_path, "syncing to disk"))?;
+        let file_bytes = sync_handle
+            .metadata()
+            .map_err(io_err(&part_path, "reading the size"))?
+            .len();
+        publish(&part_path, &final_path)?;
+        Ok(FinishedEpisode {
+            path: final_path,
+            outcome,
+            file_bytes,
+            payload_bytes,
+            messages,
+        })
+    }
+
+    /// Stops writing after an error: what reached the file stays for recovery.
+    pub fn abandon(self) {
+        let file = self.mcap.into_inner();
+        drop(file);
+        let _ = self.sync_handle.sync_data();
+    }
+
+    /// Removes the part file (the operator discarded the episode).
+    pub fn discard(self) -> Result<(), WriteError> {
+        let path = self.part_path.clone();
+        self.abandon();
+        fs::remove_file(&path).map_err(|source| WriteError::Io {
+            path,
+            action: "removing the discarded episode",
+            source,
+        })
+    }
+
+    fn timestamp(&self, t: f64) -> foxglove::messages::Timestamp {
+        let ns = self.log_time(t);
+        foxglove::messages::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+    }
+
+    fn log_time(&self, t: f64) -> u64 {
+        self.start_time_ns + sim_time_ns(t)
+    }
+
+    fn mcap_err(&self, action: &'static str) -> impl FnOnce(mcap::McapError) -> WriteError + use<> {
+        let path = self.part_path.clone();
+        move |source| WriteError::Mcap {
+            path,
+            action,
+            source,
+        }
+    }
+
+    fn write_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), WriteError> {
+        self.mcap
+            .write_metadata(&mcap::records::Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .map_err(self.mcap_err("writing a metadata record"))
+    }
+
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema: (&str, &str, &[u8]),
+        encoding: &str,
+    ) -> Result<u16, WriteError> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let (name, schema_encoding, data) = schema;
+        let schema_id = self
+            .mcap
+            .add_schema(name, schema_encoding, data)
+            .map_err(self.mcap_err("writing a schema"))?;
+        let id = self
+            .mcap
+            .add_channel(schema_id, topic, encoding, &BTreeMap::new())
+            .map_err(self.mcap_err("writing a channel"))?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn write_json<T: Serialize + schemars::JsonSchema>(
+        &mut self,
+        topic: &str,
+        sequence: u32,
+        t: f64,
+        value: &T,
+    ) -> Result<(), WriteError> {
+        if !self.channels.contains_key(topic) {
+            let name = json_schema_name::<T>();
+            let schema = json_schema::<T>();
+            self.channel(topic, (&name, "jsonschema", &schema), "json")?;
+        }
+        let mut buffer = std::mem::take(&mut self.buffer);
+        buffer.clear();
+        let encoded = serde_json::to_writer(&mut buffer, value).map_err(|e| WriteError::Encode {
+            path: self.part_path.clone(),
+            topic: topic.to_string(),
+            message: e.to_string(),
+        });
+        let result = encoded.and_then(|()| self.write_raw(topic, sequence, t, &buffer));
+        self.buffer = buffer;
+        result
+    }
+
+    fn write_protobuf<T: Encode>(
+        &mut self,
+        topic: &str,
+        sequence: u32,
+        t: f64,
+        value: &T,
+    ) -> Result<(), WriteError> {
+        if !self.channels.contains_key(topic) {
+            let Some(schema) = T::get_schema() else {
+                return Err(WriteError::Encode {
+                    path: self.part_path.clone(),
+                    topic: topic.to_string(),
+                    message: "the message type has no schema".into(),
+                });
+            };
+            let encoding = T::get_message_encoding();
+            self.channel(
+                topic,
+                (&schema.name, &schema.encoding, &schema.data),
+                &encoding,
+            )?;
+        }
+        let mut buffer = std::mem::take(&mut self.buffer);
+        buffer.clear();
+        if let Some(len) = value.encoded_len() {
+            buffer.reserve(len);
+        }
+        let encoded = value.encode(&mut buffer).map_err(|e| WriteError::Encode {
+            path: self.part_path.clone(),
+            topic: topic.to_string(),
+            message: e.to_string(),
+        });
+        let result = encoded.and_then(|()| self.write_raw(topic, sequence, t, &buffer));
+        self.buffer = buffer;
+        result
+    }
+
+    fn write_raw(
+        &mut self,
+        topic: &str,
+        sequence: u32,
+        t: f64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        let channel_id = self.channels[topic];
+        let time = self.log_time(t);
+        self.mcap
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence,
+                    log_time: time,
+                    publish_time: time,
+                },
+                data,
+            )
+            .map_err(self.mcap_err("writing a message"))?;
+        self.payload_bytes += data.len() as u64;
+        self.messages += 1;
+        Ok(())
+    }
+}
+
+/// MCAP writer options of every episode file Tandem writes.
+pub(crate) fn mcap_options(config: &WriteConfig) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(config.compression.mcap())
+        .compression_level(1)
+        .chunk_size(Some(config.chunk_size))
+        // Whole chunks are built in memory and written at once: a crash leaves either a
+        // complete chunk or a cut-off tail that recovery drops.
+        .disable_seeking(true)
+        .profile("")
+        .library(concat!("tandem/", env!("CARGO_PKG_VERSION")))
+}
+
+/// Simulation time in whole nanoseconds (negative or non-finite times count as 0).
+pub fn sim_time_ns(t: f64) -> u64 {
+    if t.is_finite() && t > 0.0 {
+        (t * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+/// Schema name of a JSON message type: `tandem.<Type>`.
+fn json_schema_name<T: schemars::JsonSchema>() -> String {
+    format!("tandem.{}", T::schema_name())
+}
+
+/// Moves a synced file to its final name without replacing anything, then syncs the folder
+/// so the rename itself survives a power cut.
+pub(crate) fn publish(from: &Path, to: &Path) -> Result<(), WriteError> {
+    if to.exists() {
+        return Err(WriteError::Exists {
+            path: to.to_path_buf(),
+        });
+    }
+    fs::rename(from, to).map_err(|source| WriteError::Io {
+        path: to.to_path_buf(),
+        action: "renaming the finished file into place",
+        source,
+    })?;
+    sync_parent(to)
+}
+
+/// `fsync`s the folder holding `path`.
+pub(crate) fn sync_parent(path: &Path) -> Result<(), WriteError> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|source| WriteError::Io {
+            path: dir.to_path_buf(),
+            action: "syncing the folder",
+            source,
+        })
+}
