@@ -243,18 +243,15 @@ impl EpisodeFile {
     /// Every message of a JSON topic, decoded, in log-time order.
     pub fn json_messages<T: DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>, ReadError> {
         let mut out = Vec::new();
-        self.visit(
-            IndexedReaderOptions::new().include_topics([topic]),
-            |header, data| {
-                let value = serde_json::from_slice(data).map_err(|e| ReadProblem::Message {
-                    topic: topic.to_string(),
-                    sequence: header.sequence,
-                    message: e.to_string(),
-                })?;
-                out.push(value);
-                Ok(ControlFlow::Continue(()))
-            },
-        )?;
+        self.visit(IndexedReaderOptions::new(), topic, |header, data| {
+            let value = serde_json::from_slice(data).map_err(|e| ReadProblem::Message {
+                topic: topic.to_string(),
+                sequence: header.sequence,
+                message: e.to_string(),
+            })?;
+            out.push(value);
+            Ok(ControlFlow::Continue(()))
+        })?;
         Ok(out)
     }
 
@@ -264,18 +261,15 @@ impl EpisodeFile {
         topic: &str,
     ) -> Result<Vec<(u64, T)>, ReadError> {
         let mut out = Vec::new();
-        self.visit(
-            IndexedReaderOptions::new().include_topics([topic]),
-            |header, data| {
-                let value = T::decode(data).map_err(|e| ReadProblem::Message {
-                    topic: topic.to_string(),
-                    sequence: header.sequence,
-                    message: e.to_string(),
-                })?;
-                out.push((header.log_time, value));
-                Ok(ControlFlow::Continue(()))
-            },
-        )?;
+        self.visit(IndexedReaderOptions::new(), topic, |header, data| {
+            let value = T::decode(data).map_err(|e| ReadProblem::Message {
+                topic: topic.to_string(),
+                sequence: header.sequence,
+                message: e.to_string(),
+            })?;
+            out.push((header.log_time, value));
+            Ok(ControlFlow::Continue(()))
+        })?;
         Ok(out)
     }
 
@@ -292,16 +286,12 @@ impl EpisodeFile {
             ImageKind::Depth => topic::camera_depth(camera),
         };
         let target = self.info.start_time_ns + sim_time_ns(t);
-        let after = self.first_message(
-            IndexedReaderOptions::new()
-                .include_topics([topic.as_str()])
-                .starting_at(target),
-        )?;
+        let after = self.first_message(IndexedReaderOptions::new().starting_at(target), &topic)?;
         let before = self.first_message(
             IndexedReaderOptions::new()
-                .include_topics([topic.as_str()])
                 .ending_before(target)
                 .with_order(ReadOrder::ReverseLogTime),
+            &topic,
         )?;
         let nearest = match (before, after) {
             (Some(b), Some(a)) => Some(if target - b.0.log_time <= a.0.log_time - target {
@@ -331,9 +321,10 @@ impl EpisodeFile {
     fn first_message(
         &self,
         options: IndexedReaderOptions,
+        topic: &str,
     ) -> Result<Option<(mcap::records::MessageHeader, Vec<u8>)>, ReadError> {
         let mut found = None;
-        self.visit(options, |header, data| {
+        self.visit(options, topic, |header, data| {
             found = Some((*header, data.to_vec()));
             Ok(ControlFlow::Break(()))
         })?;
@@ -344,9 +335,15 @@ impl EpisodeFile {
     fn visit(
         &self,
         mut options: IndexedReaderOptions,
+        topic: &str,
         mut f: impl FnMut(&mcap::records::MessageHeader, &[u8]) -> Result<ControlFlow<()>, ReadProblem>,
     ) -> Result<(), ReadError> {
+        // The index reader reads every topic when none of the requested ones exists.
+        if !self.summary.channels.values().any(|c| c.topic == topic) {
+            return Ok(());
+        }
         options.record_length_limit = Some(RECORD_LIMIT);
+        options = options.include_topics([topic]);
         let mut file = self.reopen()?;
         let mut reader = IndexedReader::new_with_options(&self.summary, options)
             .map_err(|e| self.err(e.into()))?;

@@ -42,7 +42,8 @@ pub struct RecorderStats {
     pub sent: u64,
     /// Messages written to the file.
     pub written: u64,
-    /// Times the queue was full and the sender had to wait.
+    /// Messages that found the queue full, so the sender had to wait (each one is a
+    /// `backpressure` event in the file).
     pub backpressure_events: u64,
     /// Total time senders waited on a full queue (µs).
     pub backpressure_wait_us: u64,
@@ -130,6 +131,9 @@ impl Recorder {
         self.counters.sent.fetch_add(1, Ordering::Relaxed);
         let waited = self.push(Command::Write(message))?;
         if let Some(wait) = waited {
+            self.counters
+                .backpressure_events
+                .fetch_add(1, Ordering::Relaxed);
             let event = Event {
                 step: self.last_step,
                 t: self.last_t,
@@ -157,9 +161,6 @@ impl Recorder {
                 let started = Instant::now();
                 sender.send(command).map_err(|_| self.stopped())?;
                 let wait = started.elapsed();
-                self.counters
-                    .backpressure_events
-                    .fetch_add(1, Ordering::Relaxed);
                 self.counters
                     .backpressure_wait_us
                     .fetch_add(wait.as_micros() as u64, Ordering::Relaxed);
