@@ -128,7 +128,12 @@ pub fn record_expert_episode(
                 kind: ImageKind::Color,
                 step,
                 t,
-                image: test_pattern::image(camera, env.tcp_pose().translation.to_array(), step),
+                image: test_pattern::image(
+                    camera,
+                    env.tcp_pose().translation.to_array(),
+                    step,
+                    test_pattern::RENDER_NOISE,
+                ),
             })));
         }
         for message in messages {

@@ -1,5 +1,5 @@
 //! Synthetic camera frames that look like a render (lit gradients, a floor checker seen in
-//! perspective, a moving object, dither noise), so pipelines, consumers and the recorder
+//! perspective, a moving object, optional sensor noise), so pipelines, consumers and the recorder
 //! benchmark can be exercised before — or without — the renderer. Frames carrying this
 //! pattern are labelled by their source in the recording command; they are never passed off
 //! as rendered images.
@@ -7,8 +7,14 @@
 use foxglove::messages::RawImage;
 use tandem_sim::task::CameraSpec;
 
-/// An `rgb8` frame of `camera` (top row first), varying with the TCP position and the step.
-pub fn image(camera: &CameraSpec, tcp: [f32; 3], step: u32) -> RawImage {
+/// Sensor noise of a rasterised frame: none (a clean GPU render).
+pub const RENDER_NOISE: u8 = 0;
+/// Sensor noise of a camera-like frame: ±3 levels per channel.
+pub const CAMERA_NOISE: u8 = 3;
+
+/// An `rgb8` frame of `camera` (top row first), varying with the TCP position and the step,
+/// with uniform noise of ±`noise` levels per channel.
+pub fn image(camera: &CameraSpec, tcp: [f32; 3], step: u32, noise: u8) -> RawImage {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut data = vec![0u8; w * h * 3];
     let horizon = h as f32 * 0.45;
@@ -16,7 +22,7 @@ pub fn image(camera: &CameraSpec, tcp: [f32; 3], step: u32) -> RawImage {
     let ox = w as f32 * (0.5 + tcp[1].clamp(-1.0, 1.0) * 0.4);
     let oy = h as f32 * (0.7 - tcp[2].clamp(-1.0, 1.0) * 0.4);
     let radius = h as f32 * 0.08;
-    let mut noise = step.wrapping_mul(0x9e37_79b9) | 1;
+    let mut state = step.wrapping_mul(0x9e37_79b9) | 1;
     for (y, row) in data.chunks_exact_mut(w * 3).enumerate() {
         let yf = y as f32;
         for (x, px) in row.chunks_exact_mut(3).enumerate() {
@@ -41,11 +47,11 @@ pub fn image(camera: &CameraSpec, tcp: [f32; 3], step: u32) -> RawImage {
                 let shade = 1.0 - r2 / (radius * radius) * 0.6;
                 rgb = [220.0 * shade, 40.0 * shade, 30.0 * shade];
             }
-            // xorshift dither, ±3 levels, like a render's anti-aliasing and texture noise.
-            noise ^= noise << 13;
-            noise ^= noise >> 17;
-            noise ^= noise << 5;
-            let d = (noise % 7) as f32 - 3.0;
+            // xorshift noise, ±`noise` levels.
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            let d = (state % (2 * noise as u32 + 1)) as f32 - noise as f32;
             for (out, value) in px.iter_mut().zip(rgb) {
                 *out = (value + d).clamp(0.0, 255.0) as u8;
             }

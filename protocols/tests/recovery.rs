@@ -247,7 +247,7 @@ fn a_full_queue_makes_the_sender_wait_and_is_recorded() {
         recorder
             .send(EpisodeMessage::Step(Box::new(common::step_frame(i, n))))
             .expect("send");
-        let image = tandem_protocols::test_pattern::image(&camera, [0.1, 0.0, 0.2], i);
+        let image = tandem_protocols::test_pattern::image(&camera, [0.1, 0.0, 0.2], i, 3);
         recorder
             .send(EpisodeMessage::Image(Box::new(
                 tandem_protocols::episode::CameraFrame {

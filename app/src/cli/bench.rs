@@ -24,11 +24,29 @@ enum BenchTarget {
         #[arg(long, default_value_t = 5)]
         episodes: u64,
     },
+    /// Episode writer throughput (two 640×360 rgb8 cameras at 20 Hz plus state) for lz4,
+    /// zstd-1 and no compression; finish time; size against payload; dataset listing time.
+    Record {
+        /// Control steps per episode (20 Hz).
+        #[arg(long, default_value_t = 400)]
+        steps: u32,
+        /// Episodes in the listing benchmark's folder.
+        #[arg(long, default_value_t = 10_000)]
+        listing: usize,
+        /// Where to write the scratch files (a real disk, not tmpfs, for honest figures).
+        #[arg(long, default_value = ".")]
+        dir: std::path::PathBuf,
+    },
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchTarget::Sim { episodes } => bench_sim(episodes),
+        BenchTarget::Record {
+            steps,
+            listing,
+            dir,
+        } => super::bench_record::run(steps, listing, &dir),
     }
 }
 

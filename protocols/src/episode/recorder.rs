@@ -242,7 +242,7 @@ fn write_loop(
     failure: &Mutex<Option<RecordError>>,
 ) -> Result<Done, WriteError> {
     let fail = |writer: EpisodeWriter, error: WriteError| {
-        tracing::error!("{error}");
+        tracing::debug!("{error}");
         if let Ok(mut slot) = failure.lock() {
             *slot = Some(RecordError::from_write(&error));
         }
@@ -274,7 +274,7 @@ fn write_loop(
         match command {
             Command::Write(message) => {
                 let is_event = matches!(message, EpisodeMessage::Event(_));
-                if let Err(e) = writer.write(&message) {
+                if let Err(e) = writer.write(message) {
                     return fail(writer, e);
                 }
                 counters.written.fetch_add(1, Ordering::Relaxed);
@@ -291,7 +291,7 @@ fn write_loop(
                 return match writer.finish(&label) {
                     Ok(episode) => Ok(Done::Finished(episode)),
                     Err(e) => {
-                        tracing::error!("{e}");
+                        tracing::debug!("{e}");
                         if let Ok(mut slot) = failure.lock() {
                             *slot = Some(RecordError::from_write(&e));
                         }

@@ -84,11 +84,11 @@ pub(crate) fn copy(
     let mut topics: BTreeMap<u16, String> = BTreeMap::new();
     let mcap_err = |action: &'static str| {
         move |source| {
-            CopyError::Write(WriteError::Mcap {
-                path: temp_path.to_path_buf(),
+            CopyError::Write(WriteError::from_mcap(
+                temp_path.to_path_buf(),
                 action,
                 source,
-            })
+            ))
         }
     };
     let mut pending: Vec<u8> = Vec::new();
@@ -244,11 +244,7 @@ impl Copy {
         let path = self.temp_path.clone();
         let mcap_err = |action: &'static str| {
             let path = path.clone();
-            move |source| WriteError::Mcap {
-                path,
-                action,
-                source,
-            }
+            move |source| WriteError::from_mcap(path, action, source)
         };
         for label in labels {
             self.writer

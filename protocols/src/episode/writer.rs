@@ -212,6 +212,23 @@ pub enum WriteError {
 }
 
 impl WriteError {
+    /// An MCAP error about `path`; an I/O error underneath (disk full, file too large) is
+    /// reported as such, with the operating system's message.
+    pub(crate) fn from_mcap(path: PathBuf, action: &'static str, error: mcap::McapError) -> Self {
+        match error {
+            mcap::McapError::Io(source) => Self::Io {
+                path,
+                action,
+                source,
+            },
+            source => Self::Mcap {
+                path,
+                action,
+                source,
+            },
+        }
+    }
+
     /// The file the error is about.
     pub fn path(&self) -> &Path {
         match self {
@@ -293,11 +310,7 @@ impl EpisodeWriter {
         let sync_handle = file.try_clone().map_err(io_err("opening a sync handle"))?;
         let mcap = mcap_options(config)
             .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|source| WriteError::Mcap {
-                path: part_path.clone(),
-                action: "writing the header",
-                source,
-            })?;
+            .map_err(|e| WriteError::from_mcap(part_path.clone(), "writing the header", e))?;
         let mut writer = Self {
             part_path,
             final_path,
@@ -341,48 +354,57 @@ impl EpisodeWriter {
         &self.totals
     }
 
-    /// Writes one message.
-    pub fn write(&mut self, message: &EpisodeMessage) -> Result<(), WriteError> {
+    /// Writes one message (taken by value: images are stamped in place, not copied).
+    pub fn write(&mut self, message: EpisodeMessage) -> Result<(), WriteError> {
         match message {
-            EpisodeMessage::Step(frame) => self.write_step(frame),
+            EpisodeMessage::Step(frame) => self.write_step(*frame),
             EpisodeMessage::Image(frame) => {
-                let topic = match frame.kind {
-                    ImageKind::Color => topic::camera_image(&frame.camera),
-                    ImageKind::Depth => topic::camera_depth(&frame.camera),
+                let CameraFrame {
+                    camera,
+                    kind,
+                    step,
+                    t,
+                    mut image,
+                } = *frame;
+                let topic = match kind {
+                    ImageKind::Color => topic::camera_image(&camera),
+                    ImageKind::Depth => topic::camera_depth(&camera),
                 };
-                let mut image = frame.image.clone();
-                image.timestamp = Some(self.timestamp(frame.t));
-                self.write_protobuf(&topic, frame.step, frame.t, &image)
+                image.timestamp = Some(self.timestamp(t));
+                self.write_protobuf(&topic, step, t, &image)
             }
             EpisodeMessage::Calibration(frame) => {
-                let mut calibration = frame.calibration.clone();
+                let mut calibration = frame.calibration;
                 calibration.timestamp = Some(self.timestamp(frame.t));
                 let topic = topic::camera_calibration(&frame.camera);
                 self.write_protobuf(&topic, frame.step, frame.t, &calibration)
             }
             EpisodeMessage::Event(event) => {
-                self.write_json(topic::EVENTS, event.step, event.t, event)
+                self.write_json(topic::EVENTS, event.step, event.t, &event)
             }
             EpisodeMessage::Monitor(sample) => {
-                self.write_json(topic::MONITOR, sample.step, sample.t, sample)
+                self.write_json(topic::MONITOR, sample.step, sample.t, &sample)
             }
         }
     }
 
-    fn write_step(&mut self, frame: &StepFrame) -> Result<(), WriteError> {
-        let (step, t) = (frame.step.step, frame.step.t);
-        self.write_json(topic::STEP, step, t, &frame.step)?;
-        self.totals.add(&frame.step);
+    fn write_step(&mut self, frame: StepFrame) -> Result<(), WriteError> {
+        let StepFrame {
+            step: record,
+            mut joints,
+            mut transforms,
+            ee_pose: mut pose,
+        } = frame;
+        let (step, t) = (record.step, record.t);
+        self.write_json(topic::STEP, step, t, &record)?;
+        self.totals.add(&record);
         let stamp = self.timestamp(t);
-        let mut joints = frame.joints.clone();
         joints.timestamp = Some(stamp);
         self.write_protobuf(topic::JOINT_STATES, step, t, &joints)?;
-        let mut transforms = frame.transforms.clone();
         for tf in &mut transforms.transforms {
             tf.timestamp = Some(stamp);
         }
         self.write_protobuf(topic::TF, step, t, &transforms)?;
-        let mut pose = frame.ee_pose.clone();
         pose.timestamp = Some(stamp);
         self.write_protobuf(topic::EE_POSE, step, t, &pose)
     }
@@ -473,11 +495,7 @@ impl EpisodeWriter {
 
     fn mcap_err(&self, action: &'static str) -> impl FnOnce(mcap::McapError) -> WriteError + use<> {
         let path = self.part_path.clone();
-        move |source| WriteError::Mcap {
-            path,
-            action,
-            source,
-        }
+        move |source| WriteError::from_mcap(path, action, source)
     }
 
     fn write_metadata(

@@ -238,7 +238,7 @@ pub fn label() -> Label {
 pub fn write_episode(dir: &Path, id: &str, n: u32, config: &WriteConfig) -> FinishedEpisode {
     let mut writer = EpisodeWriter::create(dir, &info(id), Some(&robot()), config).expect("create");
     for m in messages(n) {
-        writer.write(&m).expect("write");
+        writer.write(m).expect("write");
     }
     writer.finish(&label()).expect("finish")
 }
@@ -254,7 +254,7 @@ pub fn write_part(dir: &Path, id: &str, n: u32, sync_every: u32) -> PathBuf {
         EpisodeWriter::create(dir, &info(id), Some(&robot()), &config).expect("create");
     for m in messages(n) {
         let is_step_boundary = matches!(&m, EpisodeMessage::Monitor(s) if s.step % sync_every == 0);
-        writer.write(&m).expect("write");
+        writer.write(m).expect("write");
         if is_step_boundary {
             writer.sync().expect("sync");
         }

@@ -1,0 +1,243 @@
+//! The recorder as a user meets it: `tandem record` killed at random moments, stopped by a
+//! file-size limit, and `tandem episode relabel` killed mid-way. Nothing older than 1.5 s
+//! before a kill is lost, and every file comes back whole.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use rand::{Rng, SeedableRng};
+use tandem_protocols::episode::{EpisodeFile, Step, Termination, recover_folder};
+
+const SEED: u64 = 3;
+
+fn tandem() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tandem"))
+}
+
+fn episodes_in(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("ls")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+}
+
+/// The steps of an uninterrupted recording of `seed`.
+fn reference(seed: u64) -> Vec<Step> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let status = tandem()
+        .args([
+            "record",
+            "--episodes",
+            "1",
+            "--seed",
+            &seed.to_string(),
+            "--out",
+        ])
+        .arg(dir.path())
+        .stdout(Stdio::null())
+        .status()
+        .expect("run tandem record");
+    assert!(status.success());
+    let files = episodes_in(dir.path());
+    EpisodeFile::open(&files[0])
+        .expect("open")
+        .steps()
+        .expect("steps")
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+#[test]
+fn a_recording_killed_at_random_moments_loses_at_most_the_last_second() {
+    let references = [reference(SEED), reference(SEED + 1)];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let trials = 20;
+    let mut interrupted = 0;
+    for trial in 0..trials {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut child = tandem()
+            .args([
+                "record",
+                "--episodes",
+                "2",
+                "--speed",
+                "1",
+                "--seed",
+                &SEED.to_string(),
+            ])
+            .arg("--out")
+            .arg(dir.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn tandem record");
+        let delay = Duration::from_millis(rng.random_range(200..4500));
+        std::thread::sleep(delay);
+        let killed_at = now_ns();
+        // SIGKILL: no chance to flush anything.
+        child.kill().expect("kill");
+        child.wait().expect("wait");
+
+        for result in recover_folder(dir.path()).expect("recover") {
+            let recovery = result.unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+            interrupted += 1;
+            assert_eq!(recovery.outcome.termination, Termination::Interrupted);
+        }
+        for path in episodes_in(dir.path()) {
+            let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+            let reference = &references[(file.info.seed - SEED) as usize];
+            let steps = file.steps().expect("steps");
+            assert_eq!(
+                steps[..],
+                reference[..steps.len()],
+                "trial {trial}: identical steps"
+            );
+            assert_eq!(file.outcome.num_steps as usize, steps.len());
+            if file.outcome.termination == Termination::Interrupted {
+                // Every step whose time came 1.5 s or more before the kill is there.
+                let deadline = killed_at.saturating_sub(1_500_000_000);
+                let due = reference
+                    .iter()
+                    .filter(|s| file.info.start_time_ns + (s.t * 1e9) as u64 <= deadline)
+                    .count();
+                assert!(
+                    steps.len() >= due,
+                    "trial {trial} (kill after {delay:?}): {} steps recovered, {due} were due",
+                    steps.len()
+                );
+            } else {
+                assert_eq!(
+                    steps.len(),
+                    reference.len(),
+                    "a finished episode is complete"
+                );
+            }
+        }
+    }
+    assert!(
+        interrupted >= trials / 2,
+        "most kills hit a recording ({interrupted})"
+    );
+}
+
+#[test]
+fn a_file_size_limit_stops_the_recording_with_an_error_and_the_part_recovers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let output = Command::new("prlimit")
+        .arg("--fsize=3000000")
+        .arg(env!("CARGO_BIN_EXE_tandem"))
+        .args([
+            "record",
+            "--episodes",
+            "2",
+            "--cameras",
+            "test-pattern",
+            "--seed",
+        ])
+        .arg(SEED.to_string())
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("run prlimit (util-linux)");
+    assert!(!output.status.success(), "the recording must fail");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains(".mcap.part"),
+        "the error names the file: {stderr}"
+    );
+    assert!(stderr.contains("File too large"), "and the cause: {stderr}");
+    let results = recover_folder(dir.path()).expect("recover");
+    assert_eq!(results.len(), 1, "one part left");
+    let recovery = results.into_iter().next().expect("one").expect("recovers");
+    let file = EpisodeFile::open(&recovery.path).expect("open");
+    let steps = file.steps().expect("steps");
+    assert!(
+        !steps.is_empty(),
+        "what was written before the limit is kept"
+    );
+    let reference = reference(SEED);
+    assert_eq!(steps[..], reference[..steps.len()]);
+    assert!(file.message_count("/camera/overhead/image") > 0);
+}
+
+#[test]
+fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let status = tandem()
+        .args([
+            "record",
+            "--episodes",
+            "1",
+            "--cameras",
+            "test-pattern",
+            "--out",
+        ])
+        .arg(dir.path())
+        .stdout(Stdio::null())
+        .status()
+        .expect("record");
+    assert!(status.success());
+    let path = episodes_in(dir.path()).remove(0);
+    let original = EpisodeFile::open(&path).expect("open");
+    let steps = original.steps().expect("steps");
+    // How long an uninterrupted relabel takes, to spread the kills over it.
+    let copy = dir.path().join("timing.mcap");
+    std::fs::copy(&path, &copy).expect("copy");
+    let started = Instant::now();
+    let status = tandem()
+        .args(["episode", "relabel"])
+        .arg(&copy)
+        .args([
+            "--outcome",
+            "failure",
+            "--reason",
+            "dropped",
+            "--labeler",
+            "timing",
+        ])
+        .stdout(Stdio::null())
+        .status()
+        .expect("relabel");
+    assert!(status.success());
+    let full = started.elapsed().as_millis() as u64 + 1;
+    std::fs::remove_file(&copy).expect("rm");
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut seen = [false; 2];
+    for trial in 0..12 {
+        let mut child = tandem()
+            .args(["episode", "relabel"])
+            .arg(&path)
+            .args(["--outcome", "failure", "--reason", "dropped", "--labeler"])
+            .arg(format!("trial{trial}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn relabel");
+        std::thread::sleep(Duration::from_millis(rng.random_range(0..full)));
+        let _ = child.kill();
+        child.wait().expect("wait");
+        let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+        assert_eq!(
+            file.steps().expect("steps"),
+            steps,
+            "trial {trial}: all data"
+        );
+        let changed = file.outcome.labeler == format!("trial{trial}");
+        seen[changed as usize] = true;
+        assert_eq!(file.revisions.len() as u32 + 1, file.outcome.revision);
+        // Temporary files of killed relabels are cleaned up on the next start.
+        recover_folder(dir.path()).expect("clean");
+        assert_eq!(episodes_in(dir.path()), vec![path.clone()]);
+    }
+    assert!(seen[0] || seen[1]);
+}
