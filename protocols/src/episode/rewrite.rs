@@ -91,19 +91,21 @@ pub(crate) fn copy(
             ))
         }
     };
+    // A damaged record ends a tolerant copy (its description is kept) and fails a strict one.
+    let damaged = |e: mcap::McapError| match tolerance {
+        Tolerance::StopAtDamage => Ok(e.to_string()),
+        Tolerance::Strict => Err(CopyError::Source {
+            path: source.to_path_buf(),
+            message: e.to_string(),
+        }),
+    };
     let mut pending: Vec<u8> = Vec::new();
     loop {
         let event = match reader.next_event() {
             None => break,
             Some(Ok(event)) => event,
             Some(Err(e)) => {
-                if tolerance == Tolerance::Strict {
-                    return Err(CopyError::Source {
-                        path: source.to_path_buf(),
-                        message: e.to_string(),
-                    });
-                }
-                out.damage = Some(e.to_string());
+                out.damage = Some(damaged(e)?);
                 break;
             }
         };
@@ -120,13 +122,7 @@ pub(crate) fn copy(
         let record = match mcap::parse_record(opcode, &pending) {
             Ok(record) => record,
             Err(e) => {
-                if tolerance == Tolerance::Strict {
-                    return Err(CopyError::Source {
-                        path: source.to_path_buf(),
-                        message: e.to_string(),
-                    });
-                }
-                out.damage = Some(e.to_string());
+                out.damage = Some(damaged(e)?);
                 break;
             }
         };

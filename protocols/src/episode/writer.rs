@@ -545,16 +545,9 @@ impl EpisodeWriter {
             let schema = json_schema::<T>();
             self.channel(topic, (&name, "jsonschema", &schema), "json")?;
         }
-        let mut buffer = std::mem::take(&mut self.buffer);
-        buffer.clear();
-        let encoded = serde_json::to_writer(&mut buffer, value).map_err(|e| WriteError::Encode {
-            path: self.part_path.clone(),
-            topic: topic.to_string(),
-            message: e.to_string(),
-        });
-        let result = encoded.and_then(|()| self.write_raw(topic, sequence, t, &buffer));
-        self.buffer = buffer;
-        result
+        self.write_encoded(topic, sequence, t, |buffer| {
+            serde_json::to_writer(buffer, value).map_err(|e| e.to_string())
+        })
     }
 
     fn write_protobuf<T: Encode>(
@@ -579,15 +572,28 @@ impl EpisodeWriter {
                 &encoding,
             )?;
         }
+        self.write_encoded(topic, sequence, t, |buffer| {
+            if let Some(len) = value.encoded_len() {
+                buffer.reserve(len);
+            }
+            value.encode(buffer).map_err(|e| e.to_string())
+        })
+    }
+
+    /// Encodes a message into the reusable buffer and writes it.
+    fn write_encoded(
+        &mut self,
+        topic: &str,
+        sequence: u32,
+        t: f64,
+        encode: impl FnOnce(&mut Vec<u8>) -> Result<(), String>,
+    ) -> Result<(), WriteError> {
         let mut buffer = std::mem::take(&mut self.buffer);
         buffer.clear();
-        if let Some(len) = value.encoded_len() {
-            buffer.reserve(len);
-        }
-        let encoded = value.encode(&mut buffer).map_err(|e| WriteError::Encode {
+        let encoded = encode(&mut buffer).map_err(|message| WriteError::Encode {
             path: self.part_path.clone(),
             topic: topic.to_string(),
-            message: e.to_string(),
+            message,
         });
         let result = encoded.and_then(|()| self.write_raw(topic, sequence, t, &buffer));
         self.buffer = buffer;
