@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::Metadata;
 
 use super::rewrite::{self, CopyError, Tolerance};
-use super::schema::{Outcome, Termination, record};
+use super::schema::{EpisodeInfo, MetadataError, Outcome, Termination, record};
 use super::writer::{EPISODE_EXTENSION, Label, PART_EXTENSION, WriteError, publish, sync_parent};
 
 /// Extension of the file a recovery writes before renaming it into place.
@@ -41,6 +41,11 @@ pub enum RecoverError {
     BothExist { part: PathBuf, finished: PathBuf },
     #[error("{}: holds no `episode` record, so there is nothing to recover", path.display())]
     NoEpisode { path: PathBuf },
+    #[error("{}: its `episode` record is unusable: {problem}", path.display())]
+    BadEpisode {
+        path: PathBuf,
+        problem: MetadataError,
+    },
     #[error(transparent)]
     Copy(#[from] CopyError),
     #[error(transparent)]
@@ -111,9 +116,15 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
 
 fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), RecoverError> {
     let copy = rewrite::copy(part, temp, Tolerance::StopAtDamage)?;
-    if !copy.has_episode_record {
+    let Some(episode) = &copy.episode_record else {
         return Err(RecoverError::NoEpisode {
             path: part.to_path_buf(),
+        });
+    };
+    if let Err(problem) = EpisodeInfo::from_metadata(episode) {
+        return Err(RecoverError::BadEpisode {
+            path: part.to_path_buf(),
+            problem,
         });
     }
     // A part that was finished but never renamed already has a label: keep it as a revision.

@@ -36,8 +36,8 @@ pub(crate) struct Copy {
     pub sync_handle: File,
     /// Label records of the source, in file order.
     pub labels: Vec<Metadata>,
-    /// Whether the source had an `episode` record.
-    pub has_episode_record: bool,
+    /// The source's `episode` record, if it had one.
+    pub episode_record: Option<BTreeMap<String, String>>,
     pub totals: StepTotals,
     pub messages: u64,
     /// Why the copy stopped before the end of the data section, if it did.
@@ -185,7 +185,9 @@ pub(crate) fn copy(
                 if m.name == record::OUTCOME || m.name == record::LABEL_REVISION {
                     out.labels.push(m);
                 } else {
-                    out.has_episode_record |= m.name == record::EPISODE;
+                    if m.name == record::EPISODE {
+                        out.episode_record = Some(m.metadata.clone());
+                    }
                     w.write_metadata(&m)
                         .map_err(mcap_err("writing a metadata record"))?;
                 }
@@ -218,7 +220,7 @@ pub(crate) fn copy(
         temp_path: temp_path.to_path_buf(),
         sync_handle,
         labels: out.labels,
-        has_episode_record: out.has_episode_record,
+        episode_record: out.episode_record,
         totals: out.totals,
         messages: out.messages,
         damage: out.damage,
@@ -228,7 +230,7 @@ pub(crate) fn copy(
 #[derive(Default)]
 struct Copied {
     labels: Vec<Metadata>,
-    has_episode_record: bool,
+    episode_record: Option<BTreeMap<String, String>>,
     totals: StepTotals,
     messages: u64,
     damage: Option<String>,
