@@ -291,11 +291,21 @@ fn a_part_with_a_broken_episode_record_is_refused_and_kept() {
     let part = common::write_part(dir.path(), "ep", 10, 2);
     let mut bytes = fs::read(&part).expect("read");
     let key = b"app_version";
-    let at = bytes.windows(key.len()).position(|w| w == key).expect("the key is in the file");
+    let at = bytes
+        .windows(key.len())
+        .position(|w| w == key)
+        .expect("the key is in the file");
     bytes[at + key.len() - 1] = b'X';
     fs::write(&part, &bytes).expect("write");
     let error = recover(&part).expect_err("refused").to_string();
-    assert!(error.contains("ep.mcap.part") && error.contains("app_version"), "{error}");
-    assert_eq!(fs::read(&part).expect("read"), bytes, "the part is left as it was");
+    assert!(
+        error.contains("ep.mcap.part") && error.contains("app_version"),
+        "{error}"
+    );
+    assert_eq!(
+        fs::read(&part).expect("read"),
+        bytes,
+        "the part is left as it was"
+    );
     assert!(!dir.path().join("ep.mcap").exists());
 }

@@ -33,6 +33,9 @@ enum BenchTarget {
         /// Episodes in the listing benchmark's folder.
         #[arg(long, default_value_t = 10_000)]
         listing: usize,
+        /// Seconds of a run paced at 20 Hz like a live session (0 = skip; DESIGN asks 600).
+        #[arg(long, default_value_t = 0)]
+        live: u32,
         /// Where to write the scratch files (a real disk, not tmpfs, for honest figures).
         #[arg(long, default_value = ".")]
         dir: std::path::PathBuf,
@@ -45,8 +48,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         BenchTarget::Record {
             steps,
             listing,
+            live,
             dir,
-        } => super::bench_record::run(steps, listing, &dir),
+        } => super::bench_record::run(super::bench_record::RecordBench {
+            steps,
+            listing,
+            live_seconds: live,
+            dir: &dir,
+        }),
     }
 }
 

@@ -1,49 +1,68 @@
 //! `tandem bench record`: the episode writer's throughput with two 640×360 rgb8 cameras at
-//! 20 Hz plus state, for each chunk compression; the time to finish an episode; the file size
-//! against the payload; and the time to list a 10,000-episode folder.
+//! 20 Hz plus state, for each chunk compression and two kinds of frames; the time to finish an
+//! episode and to open it and seek to an image; the file size against the payload; a paced
+//! live run counting waits and late steps; and the time to list a 10,000-episode folder.
 
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use foxglove::messages::RawImage;
 use tandem_protocols::capture::{self, StepInput};
 use tandem_protocols::episode::{
-    ActionSource, CameraFrame, ChunkCompression, EpisodeInfo, EpisodeMessage, EpisodeWriter,
-    ImageKind, Label, Listing, Recorder, Termination, WriteConfig,
+    ActionSource, CameraFrame, ChunkCompression, EpisodeFile, EpisodeInfo, EpisodeMessage,
+    EpisodeWriter, FinishedEpisode, ImageKind, Label, Listing, Recorder, StepFrame, Termination,
+    WriteConfig,
 };
 use tandem_protocols::test_pattern;
 use tandem_sim::env::{Env, EnvConfig};
-use tandem_sim::task::TaskKind;
+use tandem_sim::task::{CameraSpec, TaskKind};
 
 /// Distinct frames per camera cycled through (generating them is not what is measured).
 const FRAMES: usize = 40;
+/// Control period of the recorded stream (20 Hz).
+const PERIOD_S: f64 = 0.05;
 
-pub fn run(steps: u32, listing_episodes: usize, dir: &Path) -> anyhow::Result<()> {
+/// What `tandem bench record` measures.
+pub struct RecordBench<'a> {
+    /// Steps per throughput run.
+    pub steps: u32,
+    /// Episodes in the listing folder.
+    pub listing: usize,
+    /// Seconds of the paced live run (0 = skip).
+    pub live_seconds: u32,
+    /// Scratch folder.
+    pub dir: &'a Path,
+}
+
+pub fn run(bench: RecordBench) -> anyhow::Result<()> {
     println!(
         "machine: {} · build: {} · folder: {}",
         super::bench::cpu_model(),
         super::bench::build_profile(),
-        dir.display()
+        bench.dir.display()
     );
     let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
-    let cameras = env.cameras();
-    let state = capture::step_frame(&env, step_input());
-    println!(
-        "{} steps of {} cameras ({}×{} rgb8) + state per run, fed as fast as possible",
-        steps,
-        cameras.len(),
-        cameras[0].width,
-        cameras[0].height
-    );
-    println!(
-        "{:<18} {:<7} {:>8} {:>9} {:>10} {:>11} {:>7} {:>11}",
-        "frames", "chunks", "MB/s", "msgs/s", "finish ms", "file/payl.", "waits", "episode MB"
-    );
-    for (frames_name, noise) in [
-        ("render (clean)", test_pattern::RENDER_NOISE),
-        ("camera (±3 noise)", test_pattern::CAMERA_NOISE),
-    ] {
-        let frames: Vec<Vec<_>> = cameras
+    let stream = Stream {
+        cameras: env.cameras(),
+        state: capture::step_frame(&env, step_input()),
+    };
+    throughput(&stream, bench.steps, bench.dir)?;
+    if bench.live_seconds > 0 {
+        live(&stream, bench.live_seconds, bench.dir)?;
+    }
+    listing(&env, &stream.state, bench.listing, bench.dir)
+}
+
+/// The messages of one recorded control step, repeated with new indices.
+struct Stream {
+    cameras: Vec<CameraSpec>,
+    state: StepFrame,
+}
+
+impl Stream {
+    fn frames(&self, noise: u8) -> Vec<Vec<RawImage>> {
+        self.cameras
             .iter()
             .map(|c| {
                 (0..FRAMES)
@@ -53,77 +72,172 @@ pub fn run(steps: u32, listing_episodes: usize, dir: &Path) -> anyhow::Result<()
                     })
                     .collect()
             })
-            .collect();
+            .collect()
+    }
+
+    fn send_step(
+        &self,
+        recorder: &mut Recorder,
+        frames: &[Vec<RawImage>],
+        i: u32,
+    ) -> anyhow::Result<()> {
+        let mut frame = self.state.clone();
+        frame.step.step = i;
+        frame.step.t = f64::from(i + 1) * PERIOD_S;
+        let t = frame.step.t;
+        recorder.send(EpisodeMessage::Step(Box::new(frame)))?;
+        for (c, camera) in self.cameras.iter().enumerate() {
+            recorder.send(EpisodeMessage::Image(Box::new(CameraFrame {
+                camera: camera.name.clone(),
+                kind: ImageKind::Color,
+                step: i,
+                t,
+                image: frames[c][i as usize % FRAMES].clone(),
+            })))?;
+        }
+        Ok(())
+    }
+}
+
+/// Unpaced runs: the writer's sustained rate, per compression and frame kind.
+fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
+    let c = &stream.cameras[0];
+    println!(
+        "throughput: {steps} steps of {} cameras ({}×{} rgb8) + state per run, fed as fast as possible",
+        stream.cameras.len(),
+        c.width,
+        c.height
+    );
+    println!(
+        "{:<18} {:<7} {:>7} {:>8} {:>10} {:>9} {:>11} {:>7} {:>11}",
+        "frames",
+        "chunks",
+        "MB/s",
+        "msgs/s",
+        "finish ms",
+        "seek ms",
+        "file/payl.",
+        "waits",
+        "episode MB"
+    );
+    for (frames_name, noise) in [
+        ("render (clean)", test_pattern::RENDER_NOISE),
+        ("camera (±3 noise)", test_pattern::CAMERA_NOISE),
+    ] {
+        let frames = stream.frames(noise);
         for compression in ChunkCompression::ALL {
             let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
             let config = WriteConfig {
                 compression,
                 ..WriteConfig::default()
             };
-            let info = info(&format!("bench-{}", compression.name()), &cameras);
+            let info = info(&format!("bench-{}", compression.name()), &stream.cameras);
             let mut recorder = Recorder::start(work.path(), &info, None, &config)?;
             let started = Instant::now();
             for i in 0..steps {
-                let mut frame = state.clone();
-                frame.step.step = i;
-                frame.step.t = f64::from(i + 1) * 0.05;
-                let t = frame.step.t;
-                recorder.send(EpisodeMessage::Step(Box::new(frame)))?;
-                for (c, camera) in cameras.iter().enumerate() {
-                    recorder.send(EpisodeMessage::Image(Box::new(CameraFrame {
-                        camera: camera.name.clone(),
-                        kind: ImageKind::Color,
-                        step: i,
-                        t,
-                        image: frames[c][i as usize % FRAMES].clone(),
-                    })))?;
-                }
+                stream.send_step(&mut recorder, &frames, i)?;
             }
             // Throughput counts until the writer has caught up; finishing is timed from an
             // empty queue, as at the end of a live episode.
             while recorder.stats().written < recorder.stats().sent {
-                std::thread::sleep(std::time::Duration::from_micros(200));
+                std::thread::sleep(Duration::from_micros(200));
             }
             let seconds = started.elapsed().as_secs_f64();
-            let stats = recorder.stats();
+            let waits = recorder.stats().backpressure_events;
             let finishing = Instant::now();
             let finished = recorder.finish(label())?;
             let finish_ms = finishing.elapsed().as_secs_f64() * 1e3;
+            let seek_ms = open_and_seek(&finished, &stream.cameras[0].name, steps)?;
             println!(
-                "{:<18} {:<7} {:>8.0} {:>9.0} {:>10.1} {:>11.3} {:>7} {:>11.1}",
+                "{:<18} {:<7} {:>7.0} {:>8.0} {:>10.1} {:>9.1} {:>11.3} {:>7} {:>11.1}",
                 frames_name,
                 compression.name(),
                 finished.payload_bytes as f64 / 1e6 / seconds,
                 finished.messages as f64 / seconds,
                 finish_ms,
+                seek_ms,
                 finished.file_bytes as f64 / finished.payload_bytes as f64,
-                stats.backpressure_events,
+                waits,
                 finished.file_bytes as f64 / 1e6
             );
         }
     }
     println!(
-        "(MB/s: encoded payload per wall second; waits: messages that found the queue full, as \
-         the feeder outruns the writer; real recording feeds 20 Hz)"
+        "(MB/s: encoded payload per wall second; seek: open the file and read the image nearest \
+         mid-episode; waits: messages that found the queue full because the feeder outruns the writer)"
     );
+    Ok(())
+}
 
+/// Opens a finished episode and reads the image nearest its middle; returns the time (ms).
+fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow::Result<f64> {
+    let started = Instant::now();
+    let file = EpisodeFile::open(&finished.path)?;
+    let middle = f64::from(steps) * PERIOD_S / 2.0;
+    let image = file.image_near(camera, ImageKind::Color, middle)?;
+    anyhow::ensure!(
+        image.is_some(),
+        "no image near {middle} s in {}",
+        finished.path.display()
+    );
+    Ok(started.elapsed().as_secs_f64() * 1e3)
+}
+
+/// A run paced at 20 Hz, as a live session feeds the recorder: waits and late steps.
+fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
+    let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
+    let frames = stream.frames(test_pattern::CAMERA_NOISE);
+    let mut recorder = Recorder::start(
+        work.path(),
+        &info("bench-live", &stream.cameras),
+        None,
+        &WriteConfig::default(),
+    )?;
+    let steps = seconds * 20;
+    let period = Duration::from_secs_f64(PERIOD_S);
+    let started = Instant::now();
+    let (mut late, mut worst) = (0u32, Duration::ZERO);
+    for i in 0..steps {
+        let due = period * i;
+        if let Some(wait) = due.checked_sub(started.elapsed()) {
+            std::thread::sleep(wait);
+        }
+        let send_started = Instant::now();
+        stream.send_step(&mut recorder, &frames, i)?;
+        let took = send_started.elapsed();
+        worst = worst.max(took);
+        late += u32::from(started.elapsed() > due + period);
+    }
+    let waits = recorder.stats().backpressure_events;
+    let finished = recorder.finish(label())?;
+    println!(
+        "live: {seconds} s at 20 Hz, 2 cameras with ±3 noise, lz4: {waits} waits, {late} late steps, \
+         longest hand-off {:.2} ms, {:.0} MB written",
+        worst.as_secs_f64() * 1e3,
+        finished.file_bytes as f64 / 1e6
+    );
+    Ok(())
+}
+
+/// Lists a folder of `count` real episodes (copies of one) through summaries and metadata.
+fn listing(env: &Env, state: &StepFrame, count: usize, dir: &Path) -> anyhow::Result<()> {
     let folder = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
     let template = {
         let mut writer = EpisodeWriter::create(
             folder.path(),
             &info("template", &[]),
-            Some(&capture::robot_file(&env)),
+            Some(&capture::robot_file(env)),
             &WriteConfig::default(),
         )?;
         for i in 0..200 {
             let mut frame = state.clone();
             frame.step.step = i;
-            frame.step.t = f64::from(i + 1) * 0.05;
+            frame.step.t = f64::from(i + 1) * PERIOD_S;
             writer.write(EpisodeMessage::Step(Box::new(frame)))?;
         }
         writer.finish(&label())?
     };
-    for i in 1..listing_episodes {
+    for i in 1..count {
         std::fs::copy(
             &template.path,
             folder.path().join(format!("episode-{i:05}.mcap")),
@@ -134,15 +248,15 @@ pub fn run(steps: u32, listing_episodes: usize, dir: &Path) -> anyhow::Result<()
     let listing = Listing::read(folder.path())?;
     let seconds = started.elapsed().as_secs_f64();
     anyhow::ensure!(
-        listing.episodes().count() == listing_episodes,
-        "the listing read {} of {listing_episodes} episodes",
+        listing.episodes().count() == count,
+        "the listing read {} of {count} episodes",
         listing.episodes().count()
     );
     println!(
-        "listing {listing_episodes} episodes of 200 steps ({:.0} KB each): {:.0} ms ({:.0} µs per episode, warm page cache)",
+        "listing: {count} episodes of 200 steps ({:.0} KB each) in {:.0} ms ({:.0} µs per episode, warm page cache)",
         template.file_bytes as f64 / 1e3,
         seconds * 1e3,
-        seconds * 1e6 / listing_episodes as f64
+        seconds * 1e6 / count as f64
     );
     Ok(())
 }
@@ -160,7 +274,7 @@ fn step_input() -> StepInput {
     }
 }
 
-fn info(id: &str, cameras: &[tandem_sim::task::CameraSpec]) -> EpisodeInfo {
+fn info(id: &str, cameras: &[CameraSpec]) -> EpisodeInfo {
     EpisodeInfo {
         episode_id: id.into(),
         dataset: "bench".into(),
