@@ -309,3 +309,31 @@ fn a_part_with_a_broken_episode_record_is_refused_and_kept() {
     );
     assert!(!dir.path().join("ep.mcap").exists());
 }
+
+#[test]
+fn a_recovery_interrupted_after_its_rename_finishes_on_the_next_start() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = common::write_part(dir.path(), "ep", 20, 5);
+    let copy = fs::read(&part).expect("read");
+    let first = recover(&part).expect("recover");
+    // As if the process died between the rename and removing the part.
+    fs::write(&part, &copy).expect("write");
+    let again = recover(&part).expect("the leftover part is recognised");
+    assert_eq!(again.path, first.path);
+    assert!(!part.exists());
+    assert_eq!(
+        EpisodeFile::open(&first.path)
+            .expect("open")
+            .steps()
+            .expect("steps")
+            .len(),
+        first.steps as usize
+    );
+    // A part next to a finished episode that is not a recovery is never deleted.
+    common::write_episode(dir.path(), "done", 3, &WriteConfig::default());
+    let stray = dir.path().join("done.mcap.part");
+    fs::write(&stray, &copy).expect("write");
+    let error = recover(&stray).expect_err("refused").to_string();
+    assert!(error.contains("exists too"), "{error}");
+    assert!(stray.exists());
+}

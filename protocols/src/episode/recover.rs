@@ -67,25 +67,25 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
     if finished.exists() {
         // A recovery interrupted between the rename and removing the part leaves both; the
         // finished file is then whole and the part a leftover.
-        if let Ok(episode) = super::EpisodeFile::open(&finished) {
-            if episode.outcome.termination == Termination::Interrupted {
-                fs::remove_file(part).map_err(|source| WriteError::Io {
-                    path: part.to_path_buf(),
-                    action: "removing the already recovered part file",
-                    source,
-                })?;
-                return Ok(Recovery {
-                    path: finished,
-                    steps: episode.outcome.num_steps,
-                    messages: episode
-                        .summary()
-                        .stats
-                        .as_ref()
-                        .map_or(0, |s| s.message_count),
-                    damage: None,
-                    outcome: episode.outcome,
-                });
-            }
+        if let Ok(episode) = super::EpisodeFile::open(&finished)
+            && episode.outcome.termination == Termination::Interrupted
+        {
+            fs::remove_file(part).map_err(|source| WriteError::Io {
+                path: part.to_path_buf(),
+                action: "removing the already recovered part file",
+                source,
+            })?;
+            return Ok(Recovery {
+                path: finished,
+                steps: episode.outcome.num_steps,
+                messages: episode
+                    .summary()
+                    .stats
+                    .as_ref()
+                    .map_or(0, |s| s.message_count),
+                damage: None,
+                outcome: episode.outcome,
+            });
         }
         return Err(RecoverError::BothExist {
             part: part.to_path_buf(),
