@@ -23,7 +23,7 @@ pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
     if !args.no_recover {
         recover_with_report(&args.dir, recover_folder(&args.dir)?);
     }
-    if let Some(d) = DatasetDescription::read(&args.dir).map_err(anyhow::Error::msg)? {
+    if let Some(d) = DatasetDescription::read(&args.dir)? {
         println!(
             "dataset {} · task {} · protocol {} · round {}",
             d.name, d.task, d.protocol, d.round

@@ -75,10 +75,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "dataset".into());
-    if DatasetDescription::read(&args.out)
-        .map_err(anyhow::Error::msg)?
-        .is_none()
-    {
+    if DatasetDescription::read(&args.out)?.is_none() {
         DatasetDescription {
             name: dataset.clone(),
             task: args.task.name().into(),

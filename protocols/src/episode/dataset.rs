@@ -28,14 +28,18 @@ pub struct DatasetDescription {
 
 impl DatasetDescription {
     /// Reads `dir/dataset.json`, if there is one.
-    pub fn read(dir: &Path) -> Result<Option<Self>, String> {
+    pub fn read(dir: &Path) -> Result<Option<Self>, DescriptionError> {
         let path = dir.join(DESCRIPTION_FILE);
+        let error = |message: String| DescriptionError {
+            path: path.clone(),
+            message,
+        };
         match fs::read_to_string(&path) {
             Ok(text) => serde_json::from_str(&text)
                 .map(Some)
-                .map_err(|e| format!("{}: {e}", path.display())),
+                .map_err(|e| error(e.to_string())),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(format!("{}: {e}", path.display())),
+            Err(e) => Err(error(e.to_string())),
         }
     }
 
@@ -55,6 +59,14 @@ impl DatasetDescription {
         fs::write(&temp, text).map_err(io("writing the dataset description"))?;
         fs::rename(&temp, &path).map_err(io("renaming the dataset description into place"))
     }
+}
+
+/// A `dataset.json` that cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct DescriptionError {
+    pub path: PathBuf,
+    pub message: String,
 }
 
 /// One row of a listing.

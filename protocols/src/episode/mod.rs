@@ -18,7 +18,8 @@ pub mod schema;
 mod writer;
 
 pub use dataset::{
-    DESCRIPTION_FILE, DatasetDescription, EpisodeRow, Listing, ListingProblem, ListingTotals,
+    DESCRIPTION_FILE, DatasetDescription, DescriptionError, EpisodeRow, Listing, ListingProblem,
+    ListingTotals,
 };
 pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo};
 pub use recorder::{RecordError, Recorder, RecorderStats};
