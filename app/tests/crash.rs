@@ -212,32 +212,62 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
     std::fs::remove_file(&copy).expect("rm");
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let mut seen = [false; 2];
-    for trial in 0..12 {
-        let mut child = tandem()
+    let relabel = |labeler: &str| {
+        tandem()
             .args(["episode", "relabel"])
             .arg(&path)
-            .args(["--outcome", "failure", "--reason", "dropped", "--labeler"])
-            .arg(format!("trial{trial}"))
+            .args([
+                "--outcome",
+                "failure",
+                "--reason",
+                "dropped",
+                "--labeler",
+                labeler,
+            ])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .expect("spawn relabel");
-        std::thread::sleep(Duration::from_millis(rng.random_range(0..full)));
-        let _ = child.kill();
-        child.wait().expect("wait");
-        let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("trial {trial}: {e}"));
-        assert_eq!(
-            file.steps().expect("steps"),
-            steps,
-            "trial {trial}: all data"
-        );
-        let changed = file.outcome.labeler == format!("trial{trial}");
-        seen[changed as usize] = true;
+            .expect("spawn relabel")
+    };
+    let temp = path.with_extension("mcap.relabel");
+    let check = |trial: &str| {
+        let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("{trial}: {e}"));
+        assert_eq!(file.steps().expect("steps"), steps, "{trial}: all data");
         assert_eq!(file.revisions.len() as u32 + 1, file.outcome.revision);
         // Temporary files of killed relabels are cleaned up on the next start.
         recover_folder(dir.path()).expect("clean");
         assert_eq!(episodes_in(dir.path()), vec![path.clone()]);
+        assert!(!temp.exists(), "{trial}: the temporary is removed");
+        file.outcome
+    };
+    // Killed at random moments over one and a half times its run.
+    for trial in 0..12 {
+        let mut child = relabel(&format!("random{trial}"));
+        std::thread::sleep(Duration::from_millis(rng.random_range(0..full * 3 / 2)));
+        let _ = child.kill();
+        child.wait().expect("wait");
+        check(&format!("random kill {trial}"));
     }
-    assert!(seen[0] || seen[1]);
+    // Killed for certain in the middle of the rewrite: as soon as the temporary appears.
+    for trial in 0..3 {
+        let before = EpisodeFile::open(&path).expect("open").outcome;
+        let mut child = relabel(&format!("mid{trial}"));
+        let started = Instant::now();
+        while !temp.exists() && started.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        assert!(temp.exists(), "the relabel never started its rewrite");
+        child.kill().expect("kill");
+        child.wait().expect("wait");
+        let after = check(&format!("mid-rewrite kill {trial}"));
+        assert_eq!(
+            after, before,
+            "a relabel killed mid-rewrite leaves the old label"
+        );
+    }
+    // And one left to finish changes the label, keeping the old one.
+    let mut child = relabel("last");
+    child.wait().expect("wait");
+    let outcome = check("finished relabel");
+    assert_eq!(outcome.labeler, "last");
 }

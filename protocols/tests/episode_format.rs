@@ -90,6 +90,7 @@ fn every_field_of_every_topic_round_trips() {
             }
             assert_eq!(tf, frame.transforms);
             let mut p = poses[k].1.clone();
+            assert_eq!(p.timestamp.map(|t| t.total_nanos()), Some(stamp(i)));
             p.timestamp = None;
             assert_eq!(p, frame.ee_pose);
         }
@@ -109,6 +110,10 @@ fn every_field_of_every_topic_round_trips() {
                 .expect("calibration");
             assert_eq!(cal.len(), 1);
             let mut cal = cal[0].1.clone();
+            assert_eq!(
+                cal.timestamp.map(|t| t.total_nanos()),
+                Some(common::START_NS)
+            );
             cal.timestamp = None;
             assert_eq!(cal, common::calibration(c));
         }
@@ -116,7 +121,11 @@ fn every_field_of_every_topic_round_trips() {
             .protobuf_messages(&topic::camera_depth("wrist"))
             .expect("depth");
         assert_eq!(depth.len(), N as usize);
-        assert_eq!(depth[3].1.encoding, "32FC1");
+        for (i, (_, img)) in depth.iter().enumerate() {
+            let mut img = img.clone();
+            img.timestamp = None;
+            assert_eq!(img, common::image(0, i as u32, ImageKind::Depth));
+        }
 
         // Summary: counts per topic and schemas from the foxglove crate.
         let topics = file.topics();
@@ -212,7 +221,16 @@ fn json_topics_carry_a_json_schema_and_the_episode_its_version() {
             "schema lacks {field}"
         );
     }
-    assert_eq!(file.info.to_metadata()["schema_version"], SCHEMA_VERSION);
+    // The version as written in the file, not as the reader would write it.
+    let bytes = std::fs::read(&finished.path).expect("read");
+    let index = file
+        .summary()
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "episode")
+        .expect("episode record indexed");
+    let raw = mcap::read::metadata(&bytes, index).expect("metadata");
+    assert_eq!(raw.metadata["schema_version"], SCHEMA_VERSION);
 }
 
 #[test]

@@ -337,3 +337,81 @@ fn a_recovery_interrupted_after_its_rename_finishes_on_the_next_start() {
     assert!(error.contains("exists too"), "{error}");
     assert!(stray.exists());
 }
+
+#[test]
+fn a_part_being_recorded_is_left_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut recorder = Recorder::start(
+        dir.path(),
+        &common::info("live"),
+        None,
+        &WriteConfig::default(),
+    )
+    .expect("start");
+    for i in 0..5 {
+        recorder
+            .send(EpisodeMessage::Step(Box::new(common::step_frame(i, 5))))
+            .expect("send");
+    }
+    let results = recover_folder(dir.path()).expect("folder");
+    assert_eq!(results.len(), 1);
+    let error = results
+        .into_iter()
+        .next()
+        .expect("one")
+        .expect_err("in use")
+        .to_string();
+    assert!(
+        error.contains("live.mcap.part") && error.contains("still being written"),
+        "{error}"
+    );
+    assert!(Listing::read(dir.path()).expect("listing").rows.len() == 1);
+    let finished = recorder
+        .finish(common::label())
+        .expect("the recording finishes untouched");
+    assert_eq!(
+        EpisodeFile::open(&finished.path)
+            .expect("open")
+            .outcome
+            .num_steps,
+        5
+    );
+}
+
+#[test]
+fn recovery_and_relabel_keep_the_recording_compression() {
+    for compression in tandem_protocols::episode::ChunkCompression::ALL {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let config = WriteConfig {
+            compression,
+            ..WriteConfig::default()
+        };
+        let finished = common::write_episode(dir.path(), "ep", 10, &config);
+        let name = |path: &Path| {
+            let file = EpisodeFile::open(path).expect("open");
+            file.summary().chunk_indexes[0].compression.clone()
+        };
+        let original = name(&finished.path);
+        relabel(
+            &finished.path,
+            &LabelEdit {
+                labeler: "x".into(),
+                ..LabelEdit::default()
+            },
+        )
+        .expect("relabel");
+        assert_eq!(
+            name(&finished.path),
+            original,
+            "{compression:?} after relabel"
+        );
+        let part = dir.path().join("ep.mcap.part");
+        fs::rename(&finished.path, &part).expect("rename");
+        let recovered = recover(&part).expect("recover");
+        assert_eq!(
+            name(&recovered.path),
+            original,
+            "{compression:?} after recovery"
+        );
+    }
+}

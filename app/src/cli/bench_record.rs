@@ -140,6 +140,9 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
             // Throughput counts until the writer has caught up; finishing is timed from an
             // empty queue, as at the end of a live episode.
             while recorder.stats().written < recorder.stats().sent {
+                if let Some(error) = recorder.error() {
+                    return Err(error.into());
+                }
                 std::thread::sleep(Duration::from_micros(200));
             }
             let seconds = started.elapsed().as_secs_f64();

@@ -1,10 +1,10 @@
-//! Any bytes given to the reader, the listing and recovery give errors, never panics, and a
-//! successful recovery always produces a file the reader opens.
+//! Any bytes given to the reader, the listing, relabelling and recovery give errors, never
+//! panics; a successful recovery or relabel always leaves a file the reader opens.
 
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tandem_protocols::episode::{EpisodeFile, ImageKind, Listing, recover};
+use tandem_protocols::episode::{EpisodeFile, ImageKind, LabelEdit, Listing, recover, relabel};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(dir) = tempfile::tempdir() else { return };
@@ -18,6 +18,14 @@ fuzz_target!(|data: &[u8]| {
         let _ = episode.monitor();
         let _ = episode.robot_file();
         let _ = episode.image_near("wrist", ImageKind::Color, 0.5);
+        let edit = LabelEdit {
+            labeler: "fuzz".into(),
+            ..LabelEdit::default()
+        };
+        if relabel(&file, &edit).is_ok() {
+            let reopened = EpisodeFile::open(&file);
+            assert!(reopened.is_ok(), "a relabelled file must open: {reopened:?}");
+        }
     }
     let _ = Listing::read(dir.path());
     let part = dir.path().join("other.mcap.part");

@@ -146,6 +146,8 @@ impl Listing {
         })?;
         let mut paths: Vec<PathBuf> = entries
             .flatten()
+            // A FIFO or device under an episode's name must not block the listing.
+            .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
             .map(|e| e.path())
             .filter(|p| {
                 let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();

@@ -22,7 +22,7 @@ use super::schema::{
 use super::writer::{ImageKind, RobotFile, sim_time_ns};
 
 /// Largest record the reader will load (a corrupt length must not exhaust memory).
-pub(crate) const RECORD_LIMIT: usize = 1 << 30;
+pub(crate) const RECORD_LIMIT: usize = 256 << 20;
 
 /// What is wrong with an episode file.
 #[derive(Debug, thiserror::Error)]
@@ -285,7 +285,7 @@ impl EpisodeFile {
             ImageKind::Color => topic::camera_image(camera),
             ImageKind::Depth => topic::camera_depth(camera),
         };
-        let target = self.info.start_time_ns + sim_time_ns(t);
+        let target = self.info.start_time_ns.saturating_add(sim_time_ns(t));
         let after = self.first_message(IndexedReaderOptions::new().starting_at(target), &topic)?;
         let before = self.first_message(
             IndexedReaderOptions::new()

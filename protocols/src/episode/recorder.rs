@@ -63,15 +63,11 @@ enum Command {
     Discard,
 }
 
-enum Done {
-    Finished(FinishedEpisode),
-    Discarded,
-}
-
 /// Records one episode on a writer thread.
 pub struct Recorder {
     sender: Option<SyncSender<Command>>,
-    thread: Option<JoinHandle<Result<Done, WriteError>>>,
+    /// The writer thread: the finished episode, or `None` when it was discarded or dropped.
+    thread: Option<JoinHandle<Result<Option<FinishedEpisode>, WriteError>>>,
     counters: Arc<Counters>,
     failure: Arc<Mutex<Option<RecordError>>>,
     part_path: PathBuf,
@@ -199,10 +195,8 @@ impl Recorder {
 
     /// Writes everything queued, the outcome and the summary, and renames the file into place.
     pub fn finish(mut self, label: Label) -> Result<FinishedEpisode, RecordError> {
-        match self.close(Command::Finish(label))? {
-            Done::Finished(episode) => Ok(episode),
-            Done::Discarded => Err(self.stopped()),
-        }
+        self.close(Command::Finish(label))?
+            .ok_or_else(|| self.stopped())
     }
 
     /// Drops the episode: the part file is removed.
@@ -210,7 +204,7 @@ impl Recorder {
         self.close(Command::Discard).map(|_| ())
     }
 
-    fn close(&mut self, command: Command) -> Result<Done, RecordError> {
+    fn close(&mut self, command: Command) -> Result<Option<FinishedEpisode>, RecordError> {
         let sent = self.push(command);
         self.sender = None;
         let joined = self.thread.take().map(|t| t.join());
@@ -240,13 +234,12 @@ fn write_loop(
     interval: std::time::Duration,
     counters: &Counters,
     failure: &Mutex<Option<RecordError>>,
-) -> Result<Done, WriteError> {
-    let fail = |writer: EpisodeWriter, error: WriteError| {
+) -> Result<Option<FinishedEpisode>, WriteError> {
+    let report = |error: WriteError| {
         tracing::debug!("{error}");
         if let Ok(mut slot) = failure.lock() {
             *slot = Some(RecordError::from_write(&error));
         }
-        writer.abandon();
         Err(error)
     };
     let mut last_sync = Instant::now();
@@ -257,7 +250,8 @@ fn write_loop(
             Err(RecvTimeoutError::Timeout) => {
                 if dirty {
                     if let Err(e) = writer.sync() {
-                        return fail(writer, e);
+                        writer.abandon();
+                        return report(e);
                     }
                     dirty = false;
                     last_sync = Instant::now();
@@ -266,40 +260,33 @@ fn write_loop(
             }
             // The recorder was dropped without finishing: keep the part for recovery.
             Err(RecvTimeoutError::Disconnected) => {
-                let result = writer.sync();
+                let synced = writer.sync();
                 writer.abandon();
-                return result.map(|()| Done::Discarded);
+                return synced.map(|()| None);
             }
         };
         match command {
             Command::Write(message) => {
-                let is_event = matches!(message, EpisodeMessage::Event(_));
+                // Events mark moments worth keeping (phase changes, takeovers): sync at once.
+                // Backpressure events do not, or a slow disk would be synced ever more often.
+                let sync_now = matches!(&message, EpisodeMessage::Event(e) if e.kind != EventKind::Backpressure);
                 if let Err(e) = writer.write(message) {
-                    return fail(writer, e);
+                    writer.abandon();
+                    return report(e);
                 }
                 counters.written.fetch_add(1, Ordering::Relaxed);
                 dirty = true;
-                if is_event || last_sync.elapsed() >= interval {
+                if sync_now || last_sync.elapsed() >= interval {
                     if let Err(e) = writer.sync() {
-                        return fail(writer, e);
+                        writer.abandon();
+                        return report(e);
                     }
                     dirty = false;
                     last_sync = Instant::now();
                 }
             }
-            Command::Finish(label) => {
-                return match writer.finish(&label) {
-                    Ok(episode) => Ok(Done::Finished(episode)),
-                    Err(e) => {
-                        tracing::debug!("{e}");
-                        if let Ok(mut slot) = failure.lock() {
-                            *slot = Some(RecordError::from_write(&e));
-                        }
-                        Err(e)
-                    }
-                };
-            }
-            Command::Discard => return writer.discard().map(|()| Done::Discarded),
+            Command::Finish(label) => return writer.finish(&label).map(Some).or_else(report),
+            Command::Discard => return writer.discard().map(|()| None).or_else(report),
         }
     }
 }

@@ -2,20 +2,26 @@
 //! indexed `<id>.mcap` holding every complete chunk, its metadata and attachments, labelled
 //! `termination=interrupted`.
 //!
-//! The part file is removed only after the repaired file is synced and renamed into place, so
-//! there is always one whole copy on disk.
+//! The part file is removed only after the repaired file is synced and linked into place, so
+//! there is always one whole copy on disk. A part that a recorder (or another recovery) still
+//! holds locked is left alone.
 
-use std::fs;
+use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
 use mcap::records::Metadata;
 
 use super::rewrite::{self, CopyError, Tolerance};
 use super::schema::{EpisodeInfo, MetadataError, Outcome, Termination, record};
-use super::writer::{EPISODE_EXTENSION, Label, PART_EXTENSION, WriteError, publish, sync_parent};
+use super::writer::{
+    EPISODE_EXTENSION, Label, PART_EXTENSION, WriteError, publish, sync_parent, try_lock,
+};
 
-/// Extension of the file a recovery writes before renaming it into place.
+/// Extension of the file a recovery writes before linking it into place.
 const RECOVERING_EXTENSION: &str = "mcap.recovering";
+
+/// Name of the record that keeps an earlier label that could not be read, unchanged.
+const UNREADABLE_LABEL: &str = "label_unreadable";
 
 /// What a recovery produced.
 #[derive(Clone, Debug)]
@@ -32,15 +38,19 @@ pub struct Recovery {
     pub outcome: Outcome,
 }
 
-/// Why a part file could not be recovered (it is left untouched).
+/// Why a part file could not be recovered (it is left untouched unless it held nothing).
 #[derive(Debug, thiserror::Error)]
 pub enum RecoverError {
     #[error("{}: not an episode being recorded (expected a name ending in .{PART_EXTENSION})", path.display())]
     NotPart { path: PathBuf },
+    #[error("{}: still being written (another process holds it); left alone", path.display())]
+    InUse { path: PathBuf },
     #[error("{}: the finished episode {} exists too; remove one of them by hand", part.display(), finished.display())]
     BothExist { part: PathBuf, finished: PathBuf },
     #[error("{}: holds no `episode` record, so there is nothing to recover", path.display())]
     NoEpisode { path: PathBuf },
+    #[error("{}: held no record at all (a recording that died as it started); removed", path.display())]
+    Empty { path: PathBuf },
     #[error("{}: its `episode` record is unusable: {problem}", path.display())]
     BadEpisode {
         path: PathBuf,
@@ -63,38 +73,29 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
             path: part.to_path_buf(),
         });
     };
-    let finished = part.with_file_name(format!("{id}.{EPISODE_EXTENSION}"));
-    if finished.exists() {
-        // A recovery interrupted between the rename and removing the part leaves both; the
-        // finished file is then whole and the part a leftover.
-        if let Ok(episode) = super::EpisodeFile::open(&finished)
-            && episode.outcome.termination == Termination::Interrupted
-        {
-            fs::remove_file(part).map_err(|source| WriteError::Io {
-                path: part.to_path_buf(),
-                action: "removing the already recovered part file",
-                source,
-            })?;
-            return Ok(Recovery {
-                path: finished,
-                steps: episode.outcome.num_steps,
-                messages: episode
-                    .summary()
-                    .stats
-                    .as_ref()
-                    .map_or(0, |s| s.message_count),
-                damage: None,
-                outcome: episode.outcome,
-            });
+    let io_err = |action| {
+        move |source| WriteError::Io {
+            path: part.to_path_buf(),
+            action,
+            source,
         }
-        return Err(RecoverError::BothExist {
-            part: part.to_path_buf(),
-            finished,
+    };
+    // Held for the whole recovery: a recorder still writing keeps its lock, and two
+    // recoveries never work on one part.
+    let lock = File::open(part).map_err(io_err("opening"))?;
+    if !try_lock(&lock, part)? {
+        return Err(RecoverError::InUse {
+            path: part.to_path_buf(),
         });
     }
+    let finished = part.with_file_name(format!("{id}.{EPISODE_EXTENSION}"));
+    if finished.exists() {
+        return leftover(part, &finished);
+    }
     let temp = part.with_file_name(format!("{id}.{RECOVERING_EXTENSION}"));
-    let result = write_recovered(part, &temp);
-    let (copy_path, recovery) = match result {
+    // Ours alone (we hold the part's lock): a temporary left by a killed recovery.
+    let _ = fs::remove_file(&temp);
+    let (copy_path, recovery) = match write_recovered(part, &temp) {
         Ok(done) => done,
         Err(e) => {
             let _ = fs::remove_file(&temp);
@@ -102,11 +103,7 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
         }
     };
     publish(&copy_path, &finished)?;
-    fs::remove_file(part).map_err(|source| WriteError::Io {
-        path: part.to_path_buf(),
-        action: "removing the recovered part file",
-        source,
-    })?;
+    fs::remove_file(part).map_err(io_err("removing the recovered part file"))?;
     sync_parent(part)?;
     Ok(Recovery {
         path: finished,
@@ -114,9 +111,66 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
     })
 }
 
+/// A part next to its finished episode: the same file under two names (a finish or recovery
+/// killed between linking and unlinking), or the part of a recovery killed after linking.
+/// Either way the finished file is whole and the part can go; anything else is refused.
+fn leftover(part: &Path, finished: &Path) -> Result<Recovery, RecoverError> {
+    let episode = super::EpisodeFile::open(finished).ok();
+    let recovered = episode
+        .as_ref()
+        .is_some_and(|e| e.outcome.termination == Termination::Interrupted);
+    let (Some(episode), true) = (episode, same_file(part, finished) || recovered) else {
+        return Err(RecoverError::BothExist {
+            part: part.to_path_buf(),
+            finished: finished.to_path_buf(),
+        });
+    };
+    fs::remove_file(part).map_err(|source| WriteError::Io {
+        path: part.to_path_buf(),
+        action: "removing the already recovered part file",
+        source,
+    })?;
+    sync_parent(part)?;
+    Ok(Recovery {
+        path: finished.to_path_buf(),
+        steps: episode.outcome.num_steps,
+        messages: episode
+            .summary()
+            .stats
+            .as_ref()
+            .map_or(0, |s| s.message_count),
+        damage: None,
+        outcome: episode.outcome,
+    })
+}
+
+/// Whether two paths name the same file.
+fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (fs::metadata(a), fs::metadata(b)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (a, b);
+        false
+    }
+}
+
 fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), RecoverError> {
     let copy = rewrite::copy(part, temp, Tolerance::StopAtDamage)?;
     let Some(episode) = &copy.episode_record else {
+        if copy.messages == 0 && copy.labels.is_empty() {
+            // Nothing was recorded: removing it loses nothing and stops it failing forever.
+            let _ = fs::remove_file(part);
+            return Err(RecoverError::Empty {
+                path: part.to_path_buf(),
+            });
+        }
         return Err(RecoverError::NoEpisode {
             path: part.to_path_buf(),
         });
@@ -127,21 +181,28 @@ fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), Reco
             problem,
         });
     }
-    // A part that was finished but never renamed already has a label: keep it as a revision.
+    // A part that was finished but never renamed already has a label: keep it as a revision
+    // (and one that cannot be read, unchanged under a name of its own).
     let mut labels: Vec<Metadata> = Vec::new();
-    let mut revision = 0;
+    let mut revision = 0u32;
     for old in &copy.labels {
         let kind = if old.name == record::OUTCOME {
             record::OUTCOME
         } else {
             record::LABEL_REVISION
         };
-        if let Ok(outcome) = Outcome::from_metadata(kind, &old.metadata) {
-            revision = revision.max(outcome.revision);
-            labels.push(Metadata {
-                name: record::LABEL_REVISION.into(),
-                metadata: outcome.to_metadata(),
-            });
+        match Outcome::from_metadata(kind, &old.metadata) {
+            Ok(outcome) => {
+                revision = revision.max(outcome.revision);
+                labels.push(Metadata {
+                    name: record::LABEL_REVISION.into(),
+                    metadata: outcome.to_metadata(),
+                });
+            }
+            Err(_) => labels.push(Metadata {
+                name: UNREADABLE_LABEL.into(),
+                metadata: old.metadata.clone(),
+            }),
         }
     }
     let outcome = Label {
@@ -150,7 +211,7 @@ fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), Reco
         failure_reason: String::new(),
         labeler: "recovery".into(),
     }
-    .outcome(&copy.totals, revision + 1);
+    .outcome(&copy.totals, revision.saturating_add(1));
     labels.push(Metadata {
         name: record::OUTCOME.into(),
         metadata: outcome.to_metadata(),
@@ -169,9 +230,9 @@ fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), Reco
     ))
 }
 
-/// Recovers every part file in a dataset folder and removes temporary files left by an
-/// interrupted recovery or relabel (their source is still whole). One bad file does not stop
-/// the others.
+/// Recovers every part file in a dataset folder and removes temporary files left by a killed
+/// recovery or relabel (only when their source is not locked, i.e. no one is working on it).
+/// One bad file does not stop the others; a part still being recorded is reported as in use.
 pub fn recover_folder(dir: &Path) -> Result<Vec<Result<Recovery, RecoverError>>, WriteError> {
     let entries = fs::read_dir(dir).map_err(|source| WriteError::Io {
         path: dir.to_path_buf(),
@@ -180,14 +241,29 @@ pub fn recover_folder(dir: &Path) -> Result<Vec<Result<Recovery, RecoverError>>,
     })?;
     let mut parts = Vec::new();
     for entry in entries.flatten() {
+        if !entry.file_type().is_ok_and(|t| t.is_file()) {
+            continue;
+        }
         let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
+        let temp_source = [
+            (RECOVERING_EXTENSION, PART_EXTENSION),
+            (super::relabel::RELABEL_EXTENSION, EPISODE_EXTENSION),
+        ]
+        .into_iter()
+        .find_map(|(temp, source)| {
+            let id = name.strip_suffix(&format!(".{temp}"))?;
+            Some(path.with_file_name(format!("{id}.{source}")))
+        });
         if name.ends_with(&format!(".{PART_EXTENSION}")) {
             parts.push(path);
-        } else if name.ends_with(&format!(".{RECOVERING_EXTENSION}"))
-            || name.ends_with(&format!(".{}", super::relabel::RELABEL_EXTENSION))
-        {
-            let _ = fs::remove_file(&path);
+        } else if let Some(source) = temp_source {
+            let idle = File::open(&source)
+                .map(|f| try_lock(&f, &source).unwrap_or(false))
+                .unwrap_or(true);
+            if idle {
+                let _ = fs::remove_file(&path);
+            }
         }
     }
     parts.sort();

@@ -10,7 +10,7 @@ use mcap::records::Metadata;
 use super::reader::{EpisodeFile, ReadError};
 use super::rewrite::{self, CopyError, Tolerance};
 use super::schema::{Outcome, Termination, record};
-use super::writer::{WriteError, sync_parent};
+use super::writer::{WriteError, sync_parent, try_lock};
 
 /// Extension of the temporary file a relabel writes.
 pub(crate) const RELABEL_EXTENSION: &str = "mcap.relabel";
@@ -37,12 +37,25 @@ pub enum RelabelError {
     Write(#[from] WriteError),
     #[error("a relabel needs the labeler's name")]
     NoLabeler,
+    #[error("{}: another relabel or a recording holds it; try again", path.display())]
+    InUse { path: std::path::PathBuf },
 }
 
 /// Applies `edit` to the episode at `path` and returns the new outcome.
 pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
     if edit.labeler.trim().is_empty() {
         return Err(RelabelError::NoLabeler);
+    }
+    // Held until the new file has replaced the old one: one relabel at a time per file.
+    let lock = fs::File::open(path).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        action: "opening",
+        source,
+    })?;
+    if !try_lock(&lock, path)? {
+        return Err(RelabelError::InUse {
+            path: path.to_path_buf(),
+        });
     }
     let episode = EpisodeFile::open(path)?;
     let current = episode.outcome.clone();
@@ -54,7 +67,7 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
             .clone()
             .unwrap_or_else(|| current.failure_reason.clone()),
         labeler: edit.labeler.clone(),
-        revision: current.revision + 1,
+        revision: current.revision.saturating_add(1),
         ..current.clone()
     };
     let mut labels: Vec<Metadata> = episode
@@ -71,6 +84,8 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
         metadata: next.to_metadata(),
     });
     let temp = path.with_extension(RELABEL_EXTENSION);
+    // Ours alone (we hold the lock): a temporary left by a killed relabel.
+    let _ = fs::remove_file(&temp);
     let written = rewrite::copy(path, &temp, Tolerance::Strict)
         .map_err(RelabelError::from)
         .and_then(|copy| copy.finish(&labels).map_err(RelabelError::from));

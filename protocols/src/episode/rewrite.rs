@@ -44,8 +44,8 @@ pub(crate) struct Copy {
     pub damage: Option<String>,
 }
 
-/// Copies `source` into `temp_path` (created new; an existing temporary is replaced, it is
-/// never the only copy of anything).
+/// Copies `source` into `temp_path`, which must not exist (the caller holds the source's lock
+/// and has removed any stale temporary of its own).
 pub(crate) fn copy(
     source: &Path,
     temp_path: &Path,
@@ -56,10 +56,10 @@ pub(crate) fn copy(
         message: e.to_string(),
     };
     let mut input = File::open(source).map_err(src_err)?;
+    let compression = first_chunk_compression(source);
     let file = OpenOptions::new()
         .write(true)
-        .create(true)
-        .truncate(true)
+        .create_new(true)
         .open(temp_path)
         .map_err(|source| WriteError::Io {
             path: temp_path.to_path_buf(),
@@ -73,7 +73,6 @@ pub(crate) fn copy(
     })?;
     let mut writer: Option<mcap::Writer<BufWriter<File>>> = None;
     let mut file = Some(file);
-    let mut compression = None;
     let mut out = Copied::default();
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
@@ -126,18 +125,9 @@ pub(crate) fn copy(
                 break;
             }
         };
-        // The first chunk tells the compression; records before it go out uncompressed either way.
-        if let Record::Chunk { header, .. } = &record {
-            compression.get_or_insert_with(|| header.compression.clone());
-        }
         if writer.is_none() {
-            let chosen = match compression.as_deref() {
-                Some("zstd") => ChunkCompression::Zstd,
-                Some("") => ChunkCompression::None,
-                _ => ChunkCompression::Lz4,
-            };
             let config = WriteConfig {
-                compression: chosen,
+                compression,
                 ..WriteConfig::default()
             };
             let Some(file) = file.take() else { break };
@@ -166,6 +156,7 @@ pub(crate) fn copy(
             }
             Record::Message { header, data } => {
                 if topics.get(&header.channel_id).map(String::as_str) == Some(topic::STEP) {
+                    out.step_messages += 1;
                     match serde_json::from_slice::<Step>(&data) {
                         Ok(step) => out.totals.add(&step),
                         Err(e) if tolerance == Tolerance::Strict => {
@@ -206,6 +197,8 @@ pub(crate) fn copy(
             _ => {}
         }
     }
+    // Every step message counts, even one whose JSON did not decode.
+    out.totals.num_steps = out.step_messages;
     // Not even a header: nothing to copy.
     let Some(writer) = writer else {
         return Err(CopyError::Source {
@@ -229,11 +222,44 @@ pub(crate) fn copy(
 
 #[derive(Default)]
 struct Copied {
+    step_messages: u32,
     labels: Vec<Metadata>,
     episode_record: Option<BTreeMap<String, String>>,
     totals: StepTotals,
     messages: u64,
     damage: Option<String>,
+}
+
+/// The compression of the source's first chunk (lz4 when it has none or cannot be read), so
+/// a copy keeps the recording's choice.
+fn first_chunk_compression(source: &Path) -> ChunkCompression {
+    let Ok(mut input) = File::open(source) else {
+        return ChunkCompression::default();
+    };
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_emit_chunks(true)
+            .with_record_length_limit(RECORD_LIMIT),
+    );
+    while let Some(Ok(event)) = reader.next_event() {
+        match event {
+            LinearReadEvent::ReadRequest(n) => match input.read(reader.insert(n)) {
+                Ok(read) => reader.notify_read(read),
+                Err(_) => break,
+            },
+            LinearReadEvent::Record { opcode, data } => {
+                if let Ok(Record::Chunk { header, .. }) = mcap::parse_record(opcode, data) {
+                    return match header.compression.as_str() {
+                        "zstd" => ChunkCompression::Zstd,
+                        "" => ChunkCompression::None,
+                        _ => ChunkCompression::Lz4,
+                    };
+                }
+            }
+        }
+    }
+    ChunkCompression::default()
 }
 
 impl Copy {

@@ -307,6 +307,11 @@ impl EpisodeWriter {
                     io_err("creating the file")(e)
                 }
             })?;
+        // Held until the file is finished: recovery leaves a part alone while it is locked.
+        if !try_lock(&file, &part_path)? {
+            return Err(WriteError::Exists { path: part_path });
+        }
+        sync_parent(&part_path)?;
         let sync_handle = file.try_clone().map_err(io_err("opening a sync handle"))?;
         let mcap = mcap_options(config)
             .create(BufWriter::with_capacity(1 << 20, file))
@@ -490,7 +495,7 @@ impl EpisodeWriter {
     }
 
     fn log_time(&self, t: f64) -> u64 {
-        self.start_time_ns + sim_time_ns(t)
+        self.start_time_ns.saturating_add(sim_time_ns(t))
     }
 
     fn mcap_err(&self, action: &'static str) -> impl FnOnce(mcap::McapError) -> WriteError + use<> {
@@ -653,20 +658,44 @@ fn json_schema_name<T: schemars::JsonSchema>() -> String {
     format!("tandem.{}", T::schema_name())
 }
 
-/// Moves a synced file to its final name without replacing anything, then syncs the folder
-/// so the rename itself survives a power cut.
+/// Moves a synced file to its final name without ever replacing one (a hard link fails if
+/// the name is taken, atomically), then syncs the folder so the new name survives a power
+/// cut. A crash between the link and the unlink leaves two names for one whole file, which
+/// recovery recognises.
 pub(crate) fn publish(from: &Path, to: &Path) -> Result<(), WriteError> {
-    if to.exists() {
-        return Err(WriteError::Exists {
-            path: to.to_path_buf(),
-        });
-    }
-    fs::rename(from, to).map_err(|source| WriteError::Io {
-        path: to.to_path_buf(),
-        action: "renaming the finished file into place",
+    fs::hard_link(from, to).map_err(|source| {
+        if source.kind() == io::ErrorKind::AlreadyExists {
+            WriteError::Exists {
+                path: to.to_path_buf(),
+            }
+        } else {
+            WriteError::Io {
+                path: to.to_path_buf(),
+                action: "linking the finished file into place",
+                source,
+            }
+        }
+    })?;
+    fs::remove_file(from).map_err(|source| WriteError::Io {
+        path: from.to_path_buf(),
+        action: "removing the temporary name",
         source,
     })?;
     sync_parent(to)
+}
+
+/// Takes the advisory lock that marks a file as being written (by a recorder, a recovery or
+/// a relabel); `Ok(false)` when another process or handle holds it.
+pub(crate) fn try_lock(file: &File, path: &Path) -> Result<bool, WriteError> {
+    match file.try_lock() {
+        Ok(()) => Ok(true),
+        Err(fs::TryLockError::WouldBlock) => Ok(false),
+        Err(fs::TryLockError::Error(source)) => Err(WriteError::Io {
+            path: path.to_path_buf(),
+            action: "locking",
+            source,
+        }),
+    }
 }
 
 /// `fsync`s the folder holding `path`.
