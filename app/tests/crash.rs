@@ -26,25 +26,25 @@ fn episodes_in(dir: &Path) -> Vec<PathBuf> {
     files
 }
 
-/// The steps of an uninterrupted recording of `seed`.
-fn reference(seed: u64) -> Vec<Step> {
-    let dir = tempfile::tempdir().expect("tempdir");
+/// Records one expert episode into `dir` with `extra` options and returns its file.
+fn record_one(dir: &Path, extra: &[&str]) -> PathBuf {
     let status = tandem()
-        .args([
-            "record",
-            "--episodes",
-            "1",
-            "--seed",
-            &seed.to_string(),
-            "--out",
-        ])
-        .arg(dir.path())
+        .args(["record", "--episodes", "1"])
+        .args(extra)
+        .arg("--out")
+        .arg(dir)
         .stdout(Stdio::null())
         .status()
         .expect("run tandem record");
     assert!(status.success());
-    let files = episodes_in(dir.path());
-    EpisodeFile::open(&files[0])
+    episodes_in(dir).remove(0)
+}
+
+/// The steps of an uninterrupted recording of `seed`.
+fn reference(seed: u64) -> Vec<Step> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = record_one(dir.path(), &["--seed", &seed.to_string()]);
+    EpisodeFile::open(&path)
         .expect("open")
         .steps()
         .expect("steps")
@@ -172,21 +172,7 @@ fn a_file_size_limit_stops_the_recording_with_an_error_and_the_part_recovers() {
 #[test]
 fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let status = tandem()
-        .args([
-            "record",
-            "--episodes",
-            "1",
-            "--cameras",
-            "test-pattern",
-            "--out",
-        ])
-        .arg(dir.path())
-        .stdout(Stdio::null())
-        .status()
-        .expect("record");
-    assert!(status.success());
-    let path = episodes_in(dir.path()).remove(0);
+    let path = record_one(dir.path(), &["--cameras", "test-pattern"]);
     let original = EpisodeFile::open(&path).expect("open");
     let steps = original.steps().expect("steps");
     // How long an uninterrupted relabel takes, to spread the kills over it.
