@@ -1,0 +1,196 @@
+//! A device mapping: which axis drives which part of the teleop command, with per-axis gain,
+//! deadzone, expo and inversion, and which button does what. Mappings live in
+//! `assets/devices/*.toml`, one per device kind, and can be edited by the operator.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// The part of the teleop command an axis drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AxisTarget {
+    /// TCP linear velocity along x, y, z of the command frame.
+    LinearX,
+    LinearY,
+    LinearZ,
+    /// TCP angular velocity about x, y, z of the command frame.
+    AngularX,
+    AngularY,
+    AngularZ,
+    /// Base forward speed.
+    BaseForward,
+    /// Base yaw rate.
+    BaseYaw,
+    /// Gripper opening: -1 closed … +1 open (an analog trigger).
+    GripperWidth,
+}
+
+/// What a button does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ButtonRole {
+    /// Nothing moves unless it is held (when the mapping requires a deadman).
+    Deadman,
+    /// Press to close the gripper if open, open it if closed.
+    GripperToggle,
+    GripperOpen,
+    GripperClose,
+    /// Cycle the command frame (base → world → tool).
+    NextFrame,
+    /// Start or stop recording.
+    Record,
+    /// Reset the task.
+    Reset,
+}
+
+/// One axis of a mapping.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisMapping {
+    /// The device's name for the axis (e.g. `left_stick_x`, `tx`, or a key pair `w/s`).
+    pub axis: String,
+    pub target: AxisTarget,
+    /// Output at full deflection, as a fraction of the target's maximum speed.
+    #[serde(default = "one")]
+    pub gain: f32,
+    /// Deflections below this (0-1) count as zero; the rest is rescaled to start at zero.
+    #[serde(default)]
+    pub deadzone: f32,
+    /// 0 = linear, 1 = cubic: more precision near the centre.
+    #[serde(default)]
+    pub expo: f32,
+    #[serde(default)]
+    pub invert: bool,
+}
+
+/// One button of a mapping.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ButtonMapping {
+    pub button: String,
+    pub role: ButtonRole,
+}
+
+/// Top speeds the normalised axes scale to.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// TCP linear speed (m/s).
+    pub linear: f32,
+    /// TCP angular speed (rad/s).
+    pub angular: f32,
+    /// Base forward speed (m/s).
+    pub base_forward: f32,
+    /// Base yaw rate (rad/s).
+    pub base_yaw: f32,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            linear: 0.25,
+            angular: 1.0,
+            base_forward: 0.5,
+            base_yaw: 1.0,
+        }
+    }
+}
+
+/// A whole device mapping.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mapping {
+    /// Shown in the device panel.
+    pub name: String,
+    /// Whether a `deadman` button must be held for anything to move.
+    #[serde(default)]
+    pub require_deadman: bool,
+    #[serde(default)]
+    pub limits: Limits,
+    #[serde(default)]
+    pub axes: Vec<AxisMapping>,
+    #[serde(default)]
+    pub buttons: Vec<ButtonMapping>,
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+/// A mapping file that cannot be used, naming the file and the problem.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {problem}", path.display())]
+pub struct MappingError {
+    pub path: PathBuf,
+    pub problem: String,
+}
+
+impl Mapping {
+    /// Reads and checks a mapping file.
+    pub fn load(path: &Path) -> Result<Self, MappingError> {
+        let err = |problem: String| MappingError {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        Self::parse(&text).map_err(err)
+    }
+
+    /// Parses and checks a mapping from TOML text.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let mapping: Mapping = toml::from_str(text).map_err(|e| e.to_string())?;
+        mapping.check()?;
+        Ok(mapping)
+    }
+
+    fn check(&self) -> Result<(), String> {
+        for a in &self.axes {
+            if !(0.0..1.0).contains(&a.deadzone) {
+                return Err(format!(
+                    "axis `{}`: deadzone {} is not in [0, 1)",
+                    a.axis, a.deadzone
+                ));
+            }
+            if !(0.0..=1.0).contains(&a.expo) {
+                return Err(format!(
+                    "axis `{}`: expo {} is not in [0, 1]",
+                    a.axis, a.expo
+                ));
+            }
+            if !a.gain.is_finite() || a.gain < 0.0 {
+                return Err(format!(
+                    "axis `{}`: gain {} is not a non-negative number",
+                    a.axis, a.gain
+                ));
+            }
+        }
+        let l = &self.limits;
+        if [l.linear, l.angular, l.base_forward, l.base_yaw]
+            .iter()
+            .any(|v| !v.is_finite() || *v < 0.0)
+        {
+            return Err("limits must be non-negative numbers".into());
+        }
+        if self.require_deadman && !self.buttons.iter().any(|b| b.role == ButtonRole::Deadman) {
+            return Err("require_deadman is set but no button has the `deadman` role".into());
+        }
+        Ok(())
+    }
+}
+
+/// Applies deadzone, expo, inversion and gain to a normalised deflection in [-1, 1].
+pub fn shape(value: f32, axis: &AxisMapping) -> f32 {
+    if !value.is_finite() {
+        return 0.0;
+    }
+    let x = value.clamp(-1.0, 1.0);
+    let magnitude = x.abs();
+    if magnitude <= axis.deadzone {
+        return 0.0;
+    }
+    let m = (magnitude - axis.deadzone) / (1.0 - axis.deadzone);
+    let curved = (1.0 - axis.expo) * m + axis.expo * m * m * m;
+    let signed = curved.copysign(x) * axis.gain;
+    if axis.invert { -signed } else { signed }
+}

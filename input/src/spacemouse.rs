@@ -1,0 +1,145 @@
+//! 3Dconnexion SpaceMouse over HID: which devices are SpaceMice, their input reports (the
+//! older split translation / rotation reports and the newer combined one), and a resting-
+//! noise deadzone measured when the device connects.
+//!
+//! Report layouts (little-endian signed 16-bit values, about ±350 at full deflection):
+//! - id 1, 6 data bytes: translation x, y, z; id 2, 6 bytes: rotation x, y, z;
+//! - id 1, 12 data bytes: translation then rotation in one report (newer devices);
+//! - id 3: button bitmask, bit i = button i.
+
+use crate::teleop::DeviceState;
+
+/// 3Dconnexion's USB vendor id.
+pub const VENDOR_3DCONNEXION: u16 = 0x256f;
+/// Logitech's vendor id, used by older 3Dconnexion devices.
+pub const VENDOR_LOGITECH: u16 = 0x046d;
+/// HID usage page and usage of a multi-axis controller (Generic Desktop / Multi-axis).
+const USAGE_PAGE_GENERIC_DESKTOP: u16 = 0x01;
+const USAGE_MULTI_AXIS_CONTROLLER: u16 = 0x08;
+
+/// Full-scale deflection in device units.
+pub const FULL_SCALE: f32 = 350.0;
+
+/// Axis names in [`DeviceState::axes`].
+pub const AXES: [&str; 6] = ["tx", "ty", "tz", "rx", "ry", "rz"];
+
+/// Whether a HID interface is a SpaceMouse: by vendor and by the multi-axis-controller usage,
+/// not by a fixed list of products.
+pub fn is_spacemouse(vendor_id: u16, usage_page: u16, usage: u16) -> bool {
+    matches!(vendor_id, VENDOR_3DCONNEXION | VENDOR_LOGITECH)
+        && usage_page == USAGE_PAGE_GENERIC_DESKTOP
+        && usage == USAGE_MULTI_AXIS_CONTROLLER
+}
+
+/// One parsed input report.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Report {
+    Translation([i16; 3]),
+    Rotation([i16; 3]),
+    /// Translation then rotation.
+    Combined([i16; 6]),
+    /// Bit i set = button i held.
+    Buttons(u32),
+}
+
+/// Parses a report as read from the device (report id first). Unknown ids and short reports
+/// give `None`; they are skipped, not errors (devices send vendor reports too).
+pub fn parse_report(bytes: &[u8]) -> Option<Report> {
+    let (&id, data) = bytes.split_first()?;
+    let value = |i: usize| -> Option<i16> {
+        let b = data.get(2 * i..2 * i + 2)?;
+        Some(i16::from_le_bytes([b[0], b[1]]))
+    };
+    let three = |offset: usize| -> Option<[i16; 3]> {
+        Some([value(offset)?, value(offset + 1)?, value(offset + 2)?])
+    };
+    match id {
+        1 if data.len() >= 12 => {
+            let (t, r) = (three(0)?, three(3)?);
+            Some(Report::Combined([t[0], t[1], t[2], r[0], r[1], r[2]]))
+        }
+        1 => three(0).map(Report::Translation),
+        2 => three(0).map(Report::Rotation),
+        3 if !data.is_empty() => {
+            let mut bits = [0u8; 4];
+            for (dst, src) in bits.iter_mut().zip(data) {
+                *dst = *src;
+            }
+            Some(Report::Buttons(u32::from_le_bytes(bits)))
+        }
+        _ => None,
+    }
+}
+
+/// The SpaceMouse's latest raw values, updated report by report.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SpaceMouse {
+    /// Raw tx, ty, tz, rx, ry, rz.
+    pub raw: [i16; 6],
+    pub buttons: u32,
+    /// Raw magnitude below which an axis reads zero (resting noise).
+    pub rest_deadzone: [i16; 6],
+}
+
+impl SpaceMouse {
+    /// Applies one report.
+    pub fn apply(&mut self, report: Report) {
+        match report {
+            Report::Translation(t) => self.raw[..3].copy_from_slice(&t),
+            Report::Rotation(r) => self.raw[3..].copy_from_slice(&r),
+            Report::Combined(all) => self.raw = all,
+            Report::Buttons(b) => self.buttons = b,
+        }
+    }
+
+    /// The state the input layer maps: axes normalised to [-1, 1] after the resting-noise
+    /// deadzone, buttons as `button0`, `button1`, ...
+    pub fn state(&self, button_count: u32) -> DeviceState {
+        let mut state = DeviceState::connected();
+        for (i, name) in AXES.iter().enumerate() {
+            let raw = self.raw[i];
+            let v = if raw.unsigned_abs() <= self.rest_deadzone[i].unsigned_abs() {
+                0.0
+            } else {
+                (f32::from(raw) / FULL_SCALE).clamp(-1.0, 1.0)
+            };
+            state.axes.insert(name.to_string(), v);
+        }
+        for b in 0..button_count.min(32) {
+            state
+                .buttons
+                .insert(format!("button{b}"), self.buttons & (1 << b) != 0);
+        }
+        state
+    }
+}
+
+/// Measures the resting noise over the first reports after connecting (hands off).
+#[derive(Clone, Debug, Default)]
+pub struct RestCalibration {
+    peak: [i16; 6],
+    samples: u32,
+}
+
+impl RestCalibration {
+    /// Reports to collect before the deadzone is set.
+    pub const SAMPLES: u32 = 50;
+    /// Margin over the largest resting value seen.
+    const MARGIN: f32 = 1.5;
+
+    /// Adds the device's raw values at rest.
+    pub fn add(&mut self, raw: &[i16; 6]) {
+        for (peak, &v) in self.peak.iter_mut().zip(raw) {
+            *peak = (*peak).max(v.saturating_abs());
+        }
+        self.samples += 1;
+    }
+
+    /// The deadzone once enough samples were seen (at least 2 units on every axis).
+    pub fn deadzone(&self) -> Option<[i16; 6]> {
+        (self.samples >= Self::SAMPLES).then(|| {
+            self.peak
+                .map(|p| ((f32::from(p) * Self::MARGIN).ceil() as i16).max(2))
+        })
+    }
+}

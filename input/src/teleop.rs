@@ -1,0 +1,186 @@
+//! The one input layer every device feeds: a device's current state, through its
+//! [`Mapping`], becomes the control step's [`TeleopCommand`] plus the mode actions its buttons
+//! asked for. A disconnected device, or a released deadman, gives a command that holds still.
+
+use std::collections::BTreeMap;
+
+use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
+
+use crate::mapping::{AxisTarget, ButtonRole, Mapping, shape};
+
+/// What a device reports at one moment: normalised axes in [-1, 1] and buttons, by name.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DeviceState {
+    pub connected: bool,
+    pub axes: BTreeMap<String, f32>,
+    pub buttons: BTreeMap<String, bool>,
+}
+
+impl DeviceState {
+    /// A connected device at rest.
+    pub fn connected() -> Self {
+        Self {
+            connected: true,
+            ..Self::default()
+        }
+    }
+
+    fn pressed(&self, button: &str) -> bool {
+        self.buttons.get(button).copied().unwrap_or(false)
+    }
+}
+
+/// A one-shot action a button press asked for (acted on by the session, not the robot).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModeAction {
+    /// The command frame changed to this one.
+    Frame(CommandFrame),
+    Record,
+    Reset,
+}
+
+/// The mapped command of one control step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MappedInput {
+    pub command: TeleopCommand,
+    pub actions: Vec<ModeAction>,
+    /// Why the robot is held still, if it is (shown in the HUD).
+    pub held: Option<&'static str>,
+}
+
+/// Turns successive device states into commands (keeps the toggles and the frame).
+#[derive(Clone, Debug)]
+pub struct Teleop {
+    mapping: Mapping,
+    frame: CommandFrame,
+    gripper_closed: bool,
+    previous: BTreeMap<String, bool>,
+}
+
+impl Teleop {
+    pub fn new(mapping: Mapping) -> Self {
+        Self {
+            mapping,
+            frame: CommandFrame::default(),
+            gripper_closed: false,
+            previous: BTreeMap::new(),
+        }
+    }
+
+    /// The mapping in use.
+    pub fn mapping(&self) -> &Mapping {
+        &self.mapping
+    }
+
+    /// The current command frame.
+    pub fn frame(&self) -> CommandFrame {
+        self.frame
+    }
+
+    /// The command for this control step.
+    pub fn update(&mut self, state: &DeviceState) -> MappedInput {
+        if !state.connected {
+            self.previous.clear();
+            return MappedInput {
+                command: self.still(),
+                actions: Vec::new(),
+                held: Some("device disconnected"),
+            };
+        }
+        let mut actions = Vec::new();
+        let mut gripper = GripperCommand::Hold;
+        let mut deadman = false;
+        for b in &self.mapping.buttons {
+            let now = state.pressed(&b.button);
+            let before = self.previous.get(&b.button).copied().unwrap_or(false);
+            let pressed = now && !before;
+            match b.role {
+                ButtonRole::Deadman => deadman |= now,
+                ButtonRole::GripperToggle if pressed => {
+                    self.gripper_closed = !self.gripper_closed;
+                    gripper = if self.gripper_closed {
+                        GripperCommand::Close
+                    } else {
+                        GripperCommand::Open
+                    };
+                }
+                ButtonRole::GripperOpen if pressed => {
+                    self.gripper_closed = false;
+                    gripper = GripperCommand::Open;
+                }
+                ButtonRole::GripperClose if pressed => {
+                    self.gripper_closed = true;
+                    gripper = GripperCommand::Close;
+                }
+                ButtonRole::NextFrame if pressed => {
+                    self.frame = match self.frame {
+                        CommandFrame::Base => CommandFrame::World,
+                        CommandFrame::World => CommandFrame::Tool,
+                        CommandFrame::Tool => CommandFrame::Base,
+                    };
+                    actions.push(ModeAction::Frame(self.frame));
+                }
+                ButtonRole::Record if pressed => actions.push(ModeAction::Record),
+                ButtonRole::Reset if pressed => actions.push(ModeAction::Reset),
+                _ => {}
+            }
+        }
+        self.previous = self
+            .mapping
+            .buttons
+            .iter()
+            .map(|b| (b.button.clone(), state.pressed(&b.button)))
+            .collect();
+        if self.mapping.require_deadman && !deadman {
+            return MappedInput {
+                command: TeleopCommand {
+                    gripper,
+                    ..self.still()
+                },
+                actions,
+                held: Some("deadman released"),
+            };
+        }
+        let limits = self.mapping.limits;
+        let mut command = TeleopCommand {
+            gripper,
+            ..self.still()
+        };
+        for axis in &self.mapping.axes {
+            let value = state.axes.get(&axis.axis).copied().unwrap_or(0.0);
+            let v = shape(value, axis);
+            match axis.target {
+                AxisTarget::LinearX => command.linear[0] += v * limits.linear,
+                AxisTarget::LinearY => command.linear[1] += v * limits.linear,
+                AxisTarget::LinearZ => command.linear[2] += v * limits.linear,
+                AxisTarget::AngularX => command.angular[0] += v * limits.angular,
+                AxisTarget::AngularY => command.angular[1] += v * limits.angular,
+                AxisTarget::AngularZ => command.angular[2] += v * limits.angular,
+                AxisTarget::BaseForward => command.base[0] += v * limits.base_forward,
+                AxisTarget::BaseYaw => command.base[1] += v * limits.base_yaw,
+                AxisTarget::GripperWidth if value.is_finite() => {
+                    // -1 closed … +1 open, as a fraction of the full opening (0.08 m).
+                    let fraction = (v.clamp(-1.0, 1.0) + 1.0) / 2.0;
+                    command.gripper = GripperCommand::Width(fraction * FULL_OPENING);
+                }
+                AxisTarget::GripperWidth => {}
+            }
+        }
+        MappedInput {
+            command,
+            actions,
+            held: None,
+        }
+    }
+
+    /// A command that moves nothing, in the current frame.
+    fn still(&self) -> TeleopCommand {
+        TeleopCommand {
+            frame: self.frame,
+            ..TeleopCommand::idle()
+        }
+    }
+}
+
+/// Full opening of the built-in gripper (m), what an analog gripper axis spans.
+const FULL_OPENING: f32 = 0.08;

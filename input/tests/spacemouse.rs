@@ -1,0 +1,93 @@
+//! SpaceMouse HID reports of both layouts, device matching and resting-noise calibration.
+
+use tandem_input::spacemouse::{
+    Report, RestCalibration, SpaceMouse, VENDOR_3DCONNEXION, VENDOR_LOGITECH, is_spacemouse,
+    parse_report,
+};
+
+#[test]
+fn split_and_combined_reports_parse() {
+    // Captured from a SpaceNavigator (split reports): push right, then twist.
+    let translation = [0x01, 0x5e, 0x01, 0xf6, 0xff, 0x00, 0x00];
+    let rotation = [0x02, 0x00, 0x00, 0x03, 0x00, 0xa2, 0xfe];
+    assert_eq!(
+        parse_report(&translation),
+        Some(Report::Translation([350, -10, 0]))
+    );
+    assert_eq!(
+        parse_report(&rotation),
+        Some(Report::Rotation([0, 3, -350]))
+    );
+    // A SpaceMouse Compact (combined report): translation then rotation.
+    let combined = [
+        0x01, 0x10, 0x00, 0xe0, 0xff, 0x2c, 0x01, 0x05, 0x00, 0xfb, 0xff, 0x00, 0x00,
+    ];
+    assert_eq!(
+        parse_report(&combined),
+        Some(Report::Combined([16, -32, 300, 5, -5, 0]))
+    );
+    assert_eq!(
+        parse_report(&[0x03, 0x02, 0x00]),
+        Some(Report::Buttons(0b10))
+    );
+    assert_eq!(
+        parse_report(&[0x01, 0x00]),
+        None,
+        "a short report is skipped"
+    );
+    assert_eq!(
+        parse_report(&[0x17, 1, 2, 3]),
+        None,
+        "a vendor report is skipped"
+    );
+    assert_eq!(parse_report(&[]), None);
+}
+
+#[test]
+fn reports_build_a_normalised_state() {
+    let mut mouse = SpaceMouse::default();
+    mouse.apply(Report::Translation([350, -175, 0]));
+    mouse.apply(Report::Rotation([0, 0, 700]));
+    mouse.apply(Report::Buttons(0b01));
+    let state = mouse.state(2);
+    assert_eq!(state.axes["tx"], 1.0);
+    assert_eq!(state.axes["ty"], -0.5);
+    assert_eq!(state.axes["rz"], 1.0, "clamped");
+    assert!(state.buttons["button0"] && !state.buttons["button1"]);
+}
+
+#[test]
+fn devices_are_matched_by_vendor_and_usage_not_product() {
+    assert!(is_spacemouse(VENDOR_3DCONNEXION, 0x01, 0x08));
+    assert!(is_spacemouse(VENDOR_LOGITECH, 0x01, 0x08));
+    assert!(
+        !is_spacemouse(VENDOR_LOGITECH, 0x01, 0x02),
+        "a Logitech mouse is not one"
+    );
+    assert!(!is_spacemouse(0x1234, 0x01, 0x08));
+}
+
+#[test]
+fn resting_noise_is_calibrated_away() {
+    let mut calibration = RestCalibration::default();
+    for i in 0..RestCalibration::SAMPLES {
+        let jitter = (i % 5) as i16 - 2;
+        calibration.add(&[jitter, -jitter, 4, 0, 1, -3]);
+        if i + 1 < RestCalibration::SAMPLES {
+            assert!(calibration.deadzone().is_none());
+        }
+    }
+    let deadzone = calibration.deadzone().expect("calibrated");
+    assert_eq!(deadzone, [3, 3, 6, 2, 2, 5]);
+    let mut mouse = SpaceMouse {
+        rest_deadzone: deadzone,
+        ..SpaceMouse::default()
+    };
+    mouse.apply(Report::Combined([2, -3, 5, 1, 2, -4]));
+    assert!(
+        mouse.state(0).axes.values().all(|&v| v == 0.0),
+        "resting noise reads zero"
+    );
+    mouse.apply(Report::Combined([100, 0, 0, 0, 0, 0]));
+    assert!(mouse.state(0).axes["tx"] > 0.28);
+}
