@@ -3,10 +3,13 @@
 //! - [`mapping`]: device mappings (`assets/devices/*.toml`): gains, deadzones, expo, roles.
 //! - [`teleop`]: device states through a mapping into the teleop command.
 //! - [`spacemouse`]: 3Dconnexion HID reports, device matching and resting-noise calibration.
+//! - [`spacenav`]: the spacenavd socket client (protocol v0 and v1), Unix only.
 //!
-//! Still to come (issue 4): the keyboard, gilrs and hidapi device readers, the spacenavd
-//! client, and the device panel that shows them.
+//! Still to come (issue 4): the keyboard, gilrs and hidapi device readers, and the device
+//! panel that shows them.
 
 pub mod mapping;
 pub mod spacemouse;
+#[cfg(unix)]
+pub mod spacenav;
 pub mod teleop;

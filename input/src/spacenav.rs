@@ -1,0 +1,187 @@
+//! A client of spacenavd, the Linux SpaceMouse daemon, over its Unix socket.
+//!
+//! Protocol (both versions): every server event is eight native-endian `i32`s: a type (0
+//! motion, 1 press, 2 release; v1 adds device, configuration and raw events), then for motion
+//! the six axes (x, y, z, rx, ry, rz) and the period in ms, for buttons the button number. On
+//! connecting, the client asks for protocol v1 by sending the single word
+//! `REQ_TAG | REQ_CHANGE_PROTO | 1`; a v1 server answers with a word whose low byte is the
+//! agreed version, a v0 server does not answer and takes the word as a sensitivity, which
+//! the client then sets back to 1.0 (v0's one request: a bare `f32`).
+
+use std::collections::BTreeSet;
+use std::io::{self, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::spacemouse::{AXES, FULL_SCALE};
+use crate::teleop::DeviceState;
+
+/// Tag of every v1 request and response word.
+pub const REQ_TAG: i32 = 0x7faa_0000;
+/// The protocol-change request.
+pub const REQ_CHANGE_PROTO: i32 = 0x5500;
+/// The newest protocol this client speaks.
+pub const PROTOCOL_VERSION: i32 = 1;
+/// Where spacenavd listens unless `SPNAV_SOCKET` says otherwise.
+pub const DEFAULT_SOCKET: &str = "/var/run/spnav.sock";
+/// How long a v0 server is given to (not) answer the protocol request.
+pub const NEGOTIATION_TIMEOUT: Duration = Duration::from_millis(300);
+
+const PACKET: usize = 32;
+
+/// One event from the daemon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SpacenavEvent {
+    /// Axes x, y, z, rx, ry, rz and the time since the previous motion event (ms).
+    Motion {
+        axes: [i32; 6],
+        period_ms: i32,
+    },
+    Button {
+        index: i32,
+        pressed: bool,
+    },
+    /// A v1 event this client does not use (device, configuration, raw axis or button).
+    Other(i32),
+}
+
+/// Parses one 32-byte packet; a request response (tagged word) gives `None`.
+pub fn parse_packet(packet: &[u8; PACKET]) -> Option<SpacenavEvent> {
+    let word = |i: usize| {
+        let b = &packet[4 * i..4 * i + 4];
+        i32::from_ne_bytes([b[0], b[1], b[2], b[3]])
+    };
+    match word(0) {
+        0 => Some(SpacenavEvent::Motion {
+            axes: [word(1), word(2), word(3), word(4), word(5), word(6)],
+            period_ms: word(7),
+        }),
+        kind @ (1 | 2) => Some(SpacenavEvent::Button {
+            index: word(1),
+            pressed: kind == 1,
+        }),
+        kind if kind & REQ_TAG == REQ_TAG => None,
+        kind => Some(SpacenavEvent::Other(kind)),
+    }
+}
+
+/// The socket path: `$SPNAV_SOCKET`, else the daemon's default.
+pub fn socket_path() -> PathBuf {
+    std::env::var_os("SPNAV_SOCKET")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_SOCKET))
+}
+
+/// A connection to spacenavd and the device state it reports.
+pub struct SpacenavClient {
+    stream: UnixStream,
+    version: i32,
+    pending: Vec<u8>,
+    axes: [i32; 6],
+    buttons: BTreeSet<i32>,
+    connected: bool,
+}
+
+impl SpacenavClient {
+    /// Connects and negotiates the protocol version.
+    pub fn connect(path: &Path) -> io::Result<Self> {
+        let mut stream = UnixStream::connect(path)?;
+        let request = REQ_TAG | REQ_CHANGE_PROTO | PROTOCOL_VERSION;
+        stream.write_all(&request.to_ne_bytes())?;
+        stream.set_read_timeout(Some(NEGOTIATION_TIMEOUT))?;
+        let mut answer = [0u8; 4];
+        let version = match stream.read_exact(&mut answer) {
+            Ok(()) => i32::from_ne_bytes(answer) & 0xff,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                // A v0 daemon read our word as a sensitivity: set it back to 1.0.
+                stream.write_all(&1.0f32.to_ne_bytes())?;
+                0
+            }
+            Err(e) => return Err(e),
+        };
+        stream.set_read_timeout(None)?;
+        stream.set_nonblocking(true)?;
+        Ok(Self {
+            stream,
+            version,
+            pending: Vec::new(),
+            axes: [0; 6],
+            buttons: BTreeSet::new(),
+            connected: true,
+        })
+    }
+
+    /// The protocol version agreed with the daemon (0 or 1).
+    pub fn version(&self) -> i32 {
+        self.version
+    }
+
+    /// Reads every complete event that has arrived, without blocking; a closed connection
+    /// marks the device disconnected (the state then holds the robot still).
+    pub fn poll(&mut self) -> Vec<SpacenavEvent> {
+        let mut buffer = [0u8; 4096];
+        while self.connected {
+            match self.stream.read(&mut buffer) {
+                Ok(0) => self.disconnect(),
+                Ok(n) => self.pending.extend_from_slice(&buffer[..n]),
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(_) => self.disconnect(),
+            }
+        }
+        let complete = self.pending.len() / PACKET * PACKET;
+        let events: Vec<SpacenavEvent> = self.pending[..complete]
+            .chunks_exact(PACKET)
+            .filter_map(|chunk| chunk.try_into().ok().and_then(parse_packet))
+            .collect();
+        self.pending.drain(..complete);
+        for event in &events {
+            match *event {
+                SpacenavEvent::Motion { axes, .. } => self.axes = axes,
+                SpacenavEvent::Button {
+                    index,
+                    pressed: true,
+                } => {
+                    self.buttons.insert(index);
+                }
+                SpacenavEvent::Button {
+                    index,
+                    pressed: false,
+                } => {
+                    self.buttons.remove(&index);
+                }
+                SpacenavEvent::Other(_) => {}
+            }
+        }
+        events
+    }
+
+    fn disconnect(&mut self) {
+        self.connected = false;
+        self.axes = [0; 6];
+        self.buttons.clear();
+    }
+
+    /// The state the input layer maps (the same axis and button names as the HID reader).
+    pub fn state(&self) -> DeviceState {
+        let mut state = DeviceState {
+            connected: self.connected,
+            ..DeviceState::default()
+        };
+        for (name, &v) in AXES.iter().zip(&self.axes) {
+            state
+                .axes
+                .insert(name.to_string(), (v as f32 / FULL_SCALE).clamp(-1.0, 1.0));
+        }
+        for &b in &self.buttons {
+            state.buttons.insert(format!("button{b}"), true);
+        }
+        state
+    }
+}
