@@ -178,30 +178,10 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
     // How long an uninterrupted relabel takes, to spread the kills over it.
     let copy = dir.path().join("timing.mcap");
     std::fs::copy(&path, &copy).expect("copy");
-    let started = Instant::now();
-    let status = tandem()
-        .args(["episode", "relabel"])
-        .arg(&copy)
-        .args([
-            "--outcome",
-            "failure",
-            "--reason",
-            "dropped",
-            "--labeler",
-            "timing",
-        ])
-        .stdout(Stdio::null())
-        .status()
-        .expect("relabel");
-    assert!(status.success());
-    let full = started.elapsed().as_millis() as u64 + 1;
-    std::fs::remove_file(&copy).expect("rm");
-
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let relabel = |labeler: &str| {
+    let relabel = |file: &Path, labeler: &str| {
         tandem()
             .args(["episode", "relabel"])
-            .arg(&path)
+            .arg(file)
             .args([
                 "--outcome",
                 "failure",
@@ -215,6 +195,12 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
             .spawn()
             .expect("spawn relabel")
     };
+    let started = Instant::now();
+    assert!(relabel(&copy, "timing").wait().expect("wait").success());
+    let full = started.elapsed().as_millis() as u64 + 1;
+    std::fs::remove_file(&copy).expect("rm");
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let temp = path.with_extension("mcap.relabel");
     let check = |trial: &str| {
         let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("{trial}: {e}"));
@@ -228,7 +214,7 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
     };
     // Killed at random moments over one and a half times its run.
     for trial in 0..12 {
-        let mut child = relabel(&format!("random{trial}"));
+        let mut child = relabel(&path, &format!("random{trial}"));
         std::thread::sleep(Duration::from_millis(rng.random_range(0..full * 3 / 2)));
         let _ = child.kill();
         child.wait().expect("wait");
@@ -237,7 +223,7 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
     // Killed for certain in the middle of the rewrite: as soon as the temporary appears.
     for trial in 0..3 {
         let before = EpisodeFile::open(&path).expect("open").outcome;
-        let mut child = relabel(&format!("mid{trial}"));
+        let mut child = relabel(&path, &format!("mid{trial}"));
         let started = Instant::now();
         while !temp.exists() && started.elapsed() < Duration::from_secs(20) {
             std::thread::sleep(Duration::from_micros(200));
@@ -252,7 +238,7 @@ fn a_relabel_killed_at_any_moment_leaves_a_whole_file() {
         );
     }
     // And one left to finish changes the label, keeping the old one.
-    let mut child = relabel("last");
+    let mut child = relabel(&path, "last");
     child.wait().expect("wait");
     let outcome = check("finished relabel");
     assert_eq!(outcome.labeler, "last");

@@ -30,11 +30,12 @@ pub struct StepInput {
 
 /// The messages of the step `env` has just taken.
 pub fn step_frame(env: &Env, input: StepInput) -> StepFrame {
+    let observation = env.observation();
     let step = Step {
         // `step_index` counts steps taken; the first recorded step is 0.
         step: env.step_index().saturating_sub(1),
         t: env.time(),
-        obs_state: env.observation().to_vector(),
+        obs_state: observation.to_vector(),
         action: input.action,
         action_source: input.action_source,
         policy_action: input.policy_action,
@@ -45,14 +46,17 @@ pub fn step_frame(env: &Env, input: StepInput) -> StepFrame {
         done: input.done,
     };
     let robot = env.robot();
-    let positions = robot.joint_positions(env.world());
-    let velocities = robot.joint_velocities(env.world());
     let joints = JointStates {
         timestamp: None,
         joints: robot
             .joints()
             .iter()
-            .zip(positions.iter().zip(&velocities))
+            .zip(
+                observation
+                    .joint_positions
+                    .iter()
+                    .zip(&observation.joint_velocities),
+            )
             .map(|(joint, (&q, &qd))| JointState {
                 name: joint.name.clone(),
                 position: Some(f64::from(q)),

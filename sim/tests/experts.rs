@@ -44,15 +44,10 @@ fn detection_rate(task: TaskKind, failure: FailureReason, seeds: u64) -> f64 {
     detected as f64 / seeds as f64
 }
 
-#[test]
-fn every_injected_lift_failure_is_detected_under_its_own_name() {
-    for failure in [
-        FailureReason::MissedGrasp,
-        FailureReason::Dropped,
-        FailureReason::KnockedOffTable,
-        FailureReason::Timeout,
-    ] {
-        let rate = detection_rate(TaskKind::Lift, failure, 10);
+/// Each failure, injected in 10 episodes, is detected under its own name at least 9 times.
+fn assert_each_detected(task: TaskKind, failures: &[FailureReason]) {
+    for &failure in failures {
+        let rate = detection_rate(task, failure, 10);
         assert!(
             rate >= 0.9,
             "{} detected in {rate} of episodes",
@@ -62,19 +57,21 @@ fn every_injected_lift_failure_is_detected_under_its_own_name() {
 }
 
 #[test]
+fn every_injected_lift_failure_is_detected_under_its_own_name() {
+    assert_each_detected(
+        TaskKind::Lift,
+        &[
+            FailureReason::MissedGrasp,
+            FailureReason::Dropped,
+            FailureReason::KnockedOffTable,
+            FailureReason::Timeout,
+        ],
+    );
+}
+
+#[test]
 fn every_injected_door_failure_is_detected_under_its_own_name() {
-    for failure in [
-        FailureReason::MissedHandle,
-        FailureReason::LatchNotReleased,
-        FailureReason::CollisionWithFrame,
-    ] {
-        let rate = detection_rate(TaskKind::Door, failure, 10);
-        assert!(
-            rate >= 0.9,
-            "{} detected in {rate} of episodes",
-            failure.name()
-        );
-    }
+    assert_each_detected(TaskKind::Door, TaskKind::Door.failure_modes());
 }
 
 #[test]

@@ -187,11 +187,15 @@ impl EpisodeFile {
 
     /// Messages on a topic, from the summary.
     pub fn message_count(&self, topic: &str) -> u64 {
-        self.topics()
-            .into_iter()
-            .find(|t| t.topic == topic)
-            .map(|t| t.messages)
-            .unwrap_or(0)
+        let Some(stats) = &self.summary.stats else {
+            return 0;
+        };
+        self.summary
+            .channels
+            .values()
+            .filter(|c| c.topic == topic)
+            .filter_map(|c| stats.channel_message_counts.get(&c.id))
+            .sum()
     }
 
     /// The URDF attachment.
