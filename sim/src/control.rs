@@ -221,13 +221,18 @@ impl ArmController {
         }
     }
 
-    /// Moves the desired pose by the commanded twist, clamped per step.
-    fn move_desired(&mut self, world: &World, robot: &Robot, command: &TeleopCommand, dt: f32) {
-        let frame_rotation = match command.frame {
+    /// Rotation from a command frame to the world, as commands are applied now.
+    pub fn frame_rotation(&self, world: &World, robot: &Robot, frame: CommandFrame) -> Rotation {
+        match frame {
             CommandFrame::World => Rotation::IDENTITY,
             CommandFrame::Base => robot.link_pose(world, 0).rotation,
             CommandFrame::Tool => self.desired.rotation,
-        };
+        }
+    }
+
+    /// Moves the desired pose by the commanded twist, clamped per step.
+    fn move_desired(&mut self, world: &World, robot: &Robot, command: &TeleopCommand, dt: f32) {
+        let frame_rotation = self.frame_rotation(world, robot, command.frame);
         let finite = |v: [f32; 3]| {
             let v = Vector::from(v);
             if v.is_finite() { v } else { Vector::ZERO }

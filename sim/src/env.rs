@@ -373,6 +373,17 @@ impl Env {
         self.task.privileged_state(&self.world)
     }
 
+    /// A command's linear and angular velocity expressed in the world frame (for gizmos).
+    pub fn command_in_world(&self, command: &TeleopCommand) -> (Vector, Vector) {
+        let rotation = self
+            .arm
+            .frame_rotation(&self.world, &self.robot, command.frame);
+        (
+            rotation * Vector::from(command.linear),
+            rotation * Vector::from(command.angular),
+        )
+    }
+
     /// Every camera: the scene's and the robot-mounted ones at their current pose.
     pub fn cameras(&self) -> Vec<CameraSpec> {
         let (width, height) = CameraSpec::DEFAULT_SIZE;

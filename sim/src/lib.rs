@@ -5,7 +5,8 @@
 //! - [`robot`]: a description built into the world as a multibody with joint motors;
 //! - [`control`]: the teleop command and the controllers that turn it into joint targets;
 //! - [`task`]: scenes with success and failure predicates, and their scripted [`expert`]s;
-//! - [`env`]: all of it stepped at the control rate, the API every front end drives.
+//! - [`env`]: all of it stepped at the control rate, the API every front end drives;
+//! - [`scene`]: what there is to draw, posed in the world.
 //!
 //! Nothing here knows about windows, devices or files other than its assets.
 
@@ -17,9 +18,11 @@ pub mod expert;
 pub mod mesh;
 pub mod robot;
 pub mod rollout;
+pub mod scene;
 pub mod task;
 pub mod world;
 
-/// Rigid transforms as the simulation uses them (rapier's glam-based `Pose`), so front ends
-/// can name the type without depending on rapier.
-pub use rapier3d::math::Pose;
+/// Rigid transforms, vectors and matrices as the simulation uses them (rapier's glam types),
+/// so front ends can name them without depending on rapier.
+pub use rapier3d::glamx::{Mat3, Mat4, Vec4};
+pub use rapier3d::math::{Pose, Rotation, Vector};

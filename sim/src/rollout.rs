@@ -38,6 +38,50 @@ pub struct StepReport<'a> {
     pub env: &'a Env,
 }
 
+/// Decides when an episode ends, step by step, whoever drives: success, a terminal failure,
+/// the driver giving up (the expert's `terminate`), or the step limit.
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeTracker {
+    /// Every failure the task detected so far, with its step.
+    pub failures: Vec<(u32, FailureReason)>,
+}
+
+impl EpisodeTracker {
+    /// Takes in the status after control step `step` (1-based count of steps taken) of an
+    /// episode limited to `max_steps`; returns how it ends, if it does here.
+    pub fn observe(
+        &mut self,
+        step: u32,
+        status: TaskStatus,
+        give_up: bool,
+        max_steps: u32,
+    ) -> Option<Ending> {
+        if let Some(failure) = status.failure {
+            self.failures.push((step, failure));
+        }
+        if status.success {
+            Some(Ending::Success)
+        } else if let Some(f) = status.failure.filter(|f| f.is_terminal()) {
+            Some(Ending::Failure(f))
+        } else if give_up {
+            Some(self.ending_so_far())
+        } else if step >= max_steps {
+            Some(Ending::Timeout)
+        } else {
+            None
+        }
+    }
+
+    /// How the episode would be labelled if it stopped now without success: its first
+    /// failure, or a timeout when nothing failed.
+    pub fn ending_so_far(&self) -> Ending {
+        self.failures
+            .first()
+            .map(|&(_, f)| Ending::Failure(f))
+            .unwrap_or(Ending::Timeout)
+    }
+}
+
 /// Steps `env` with `expert` until success, a terminal failure, the expert's stop or the
 /// step limit; `on_step` sees every step.
 pub fn run_expert(
@@ -45,31 +89,13 @@ pub fn run_expert(
     expert: &mut Expert,
     mut on_step: impl FnMut(&StepReport),
 ) -> EpisodeSummary {
-    let mut failures = Vec::new();
+    let mut tracker = EpisodeTracker::default();
     let max = env.max_steps();
     loop {
         let action = expert.act(env);
         let status = env.step(&action.command);
         let step = env.step_index();
-        if let Some(failure) = status.failure {
-            failures.push((step, failure));
-        }
-        let ending = if status.success {
-            Some(Ending::Success)
-        } else if let Some(f) = status.failure.filter(|f| f.is_terminal()) {
-            Some(Ending::Failure(f))
-        } else if action.terminate {
-            Some(
-                failures
-                    .first()
-                    .map(|&(_, f)| Ending::Failure(f))
-                    .unwrap_or(Ending::Timeout),
-            )
-        } else if step >= max {
-            Some(Ending::Timeout)
-        } else {
-            None
-        };
+        let ending = tracker.observe(step, status, action.terminate, max);
         on_step(&StepReport {
             step,
             command: &action.command,
@@ -82,7 +108,7 @@ pub fn run_expert(
             return EpisodeSummary {
                 ending,
                 steps: step,
-                failures,
+                failures: tracker.failures,
             };
         }
     }

@@ -18,6 +18,7 @@ use rapier3d::prelude::*;
 
 use super::{PrivilegedState, RobotView, TaskStatus, uniform};
 use crate::robot::{Robot, RootMount, yaw_of};
+use crate::scene::color_tag;
 use crate::task::FailureReason;
 use crate::world::World;
 
@@ -34,6 +35,12 @@ pub const THROUGH_X: f32 = 0.6;
 /// Lever length from pivot to tip (m) and pivot distance from the free edge.
 pub const LEVER_LENGTH: f32 = 0.12;
 pub const LEVER_FROM_EDGE: f32 = 0.12;
+/// Colours of the scene as the cameras see it.
+pub const FLOOR_RGBA: [f32; 4] = [0.45, 0.45, 0.47, 1.0];
+pub const WALL_RGBA: [f32; 4] = [0.82, 0.80, 0.74, 1.0];
+pub const FRAME_RGBA: [f32; 4] = [0.30, 0.22, 0.16, 1.0];
+pub const DOOR_RGBA: [f32; 4] = [0.62, 0.45, 0.28, 1.0];
+pub const LEVER_RGBA: [f32; 4] = [0.75, 0.75, 0.78, 1.0];
 /// Contact force on the latched door that counts as pushing it (N).
 const PUSH_FORCE: f32 = 15.0;
 /// Largest opening of the unlatched hinge (rad).
@@ -66,20 +73,22 @@ impl Door {
     pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
         world.add_fixed(
             Pose::from_translation(Vector::new(0.0, 0.0, -0.05)),
-            ColliderBuilder::cuboid(5.0, 5.0, 0.05),
+            ColliderBuilder::cuboid(5.0, 5.0, 0.05).user_data(color_tag(FLOOR_RGBA)),
         );
         let mut frame_colliders = Vec::new();
         let post_half = Vector::new(0.06, 0.05, 1.05);
         for y in [-(OPENING_HALF + post_half.y), OPENING_HALF + post_half.y] {
             let (_, c) = world.add_fixed(
                 Pose::from_translation(Vector::new(0.0, y, post_half.z)),
-                ColliderBuilder::cuboid(post_half.x, post_half.y, post_half.z),
+                ColliderBuilder::cuboid(post_half.x, post_half.y, post_half.z)
+                    .user_data(color_tag(FRAME_RGBA)),
             );
             frame_colliders.push(c);
         }
         let (_, lintel) = world.add_fixed(
             Pose::from_translation(Vector::new(0.0, 0.0, 2.05)),
-            ColliderBuilder::cuboid(post_half.x, OPENING_HALF + 2.0 * post_half.y, 0.05),
+            ColliderBuilder::cuboid(post_half.x, OPENING_HALF + 2.0 * post_half.y, 0.05)
+                .user_data(color_tag(FRAME_RGBA)),
         );
         frame_colliders.push(lintel);
         for sign in [-1.0, 1.0] {
@@ -89,7 +98,7 @@ impl Door {
                     sign * (OPENING_HALF + 2.0 * post_half.y + 1.0),
                     1.1,
                 )),
-                ColliderBuilder::cuboid(0.05, 1.0, 1.1),
+                ColliderBuilder::cuboid(0.05, 1.0, 1.1).user_data(color_tag(WALL_RGBA)),
             );
             frame_colliders.push(wall);
         }
@@ -106,7 +115,8 @@ impl Door {
             ColliderBuilder::cuboid(DOOR_THICKNESS / 2.0, width / 2.0, 0.97)
                 .translation(Vector::new(0.0, width / 2.0, 1.0))
                 .mass(15.0)
-                .friction(0.6),
+                .friction(0.6)
+                .user_data(color_tag(DOOR_RGBA)),
             door,
             &mut world.bodies,
         );
@@ -138,7 +148,8 @@ impl Door {
             ColliderBuilder::cuboid(0.012, LEVER_LENGTH / 2.0, 0.012)
                 .translation(Vector::new(0.0, -LEVER_LENGTH / 2.0, 0.0))
                 .mass(0.1)
-                .friction(0.9),
+                .friction(0.9)
+                .user_data(color_tag(LEVER_RGBA)),
             lever,
             &mut world.bodies,
         );

@@ -11,8 +11,9 @@
 
 use rapier3d::prelude::*;
 
-use super::{CameraSpec, PrivilegedState, RobotView, TaskStatus, uniform};
+use super::{CameraSpec, PrivilegedState, RobotView, TaskStatus, optical_look_at, uniform};
 use crate::robot::RootMount;
+use crate::scene::color_tag;
 use crate::task::FailureReason;
 use crate::world::World;
 
@@ -25,10 +26,16 @@ pub const SUCCESS_STEPS: u32 = 10;
 /// Table extent (x range, y range) and top height.
 pub const TABLE_X: [f32; 2] = [-0.25, 0.85];
 pub const TABLE_Y: [f32; 2] = [-0.4, 0.4];
+/// The table stands 0.8 m tall on a floor there is no need to simulate.
+pub const FLOOR_Z: f32 = -0.8;
 /// Cube start ranges: x, y (m) and yaw (rad).
 pub const CUBE_X: [f32; 2] = [0.45, 0.60];
 pub const CUBE_Y: [f32; 2] = [-0.15, 0.15];
 pub const CUBE_YAW: [f32; 2] = [-std::f32::consts::FRAC_PI_4, std::f32::consts::FRAC_PI_4];
+
+/// Colours of the table and the cube as the cameras see them.
+pub const TABLE_RGBA: [f32; 4] = [0.55, 0.42, 0.30, 1.0];
+pub const CUBE_RGBA: [f32; 4] = [0.85, 0.12, 0.10, 1.0];
 
 /// The lift scene and its predicate state.
 #[derive(Clone, Debug)]
@@ -53,7 +60,7 @@ impl Lift {
         let half = Vector::new(
             (TABLE_X[1] - TABLE_X[0]) / 2.0,
             (TABLE_Y[1] - TABLE_Y[0]) / 2.0,
-            0.4,
+            -FLOOR_Z / 2.0,
         );
         let centre = Vector::new(
             (TABLE_X[0] + TABLE_X[1]) / 2.0,
@@ -62,7 +69,9 @@ impl Lift {
         );
         let (_, table_collider) = world.add_fixed(
             Pose::from_translation(centre),
-            ColliderBuilder::cuboid(half.x, half.y, half.z).friction(0.8),
+            ColliderBuilder::cuboid(half.x, half.y, half.z)
+                .friction(0.8)
+                .user_data(color_tag(TABLE_RGBA)),
         );
         let x = uniform(rng, CUBE_X[0], CUBE_X[1]);
         let y = uniform(rng, CUBE_Y[0], CUBE_Y[1]);
@@ -79,7 +88,8 @@ impl Lift {
             // 0.1 kg, a wooden block
             ColliderBuilder::cuboid(CUBE_HALF, CUBE_HALF, CUBE_HALF)
                 .mass(0.1)
-                .friction(1.0),
+                .friction(1.0)
+                .user_data(color_tag(CUBE_RGBA)),
             cube,
             &mut world.bodies,
         );
@@ -196,12 +206,4 @@ impl Lift {
             height,
         }]
     }
-}
-
-/// Optical frame (z forward, x right, y down) at `eye` looking at `target`, world z up.
-pub fn optical_look_at(eye: Vector, target: Vector) -> Pose {
-    let z = (target - eye).normalize();
-    let x = z.cross(Vector::Z).normalize();
-    let y = z.cross(x);
-    Pose::from_parts(eye, Rotation::from_mat3(&Matrix::from_cols(x, y, z)))
 }

@@ -154,6 +154,14 @@ impl CameraSpec {
     }
 }
 
+/// Optical frame (z forward, x right, y down) at `eye` looking at `target`, world z up.
+pub fn optical_look_at(eye: Vector, target: Vector) -> Pose {
+    let z = (target - eye).normalize_or(Vector::X);
+    let x = z.cross(Vector::Z).normalize_or(Vector::Y);
+    let y = z.cross(x);
+    Pose::from_parts(eye, Rotation::from_mat3(&Matrix::from_cols(x, y, z)))
+}
+
 /// Named object poses and task scalars that only the expert and the labels may use.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PrivilegedState {
@@ -253,6 +261,14 @@ impl Task {
         match self {
             Task::Lift(task) => task.scene_cameras(),
             Task::Door(_) => vec![],
+        }
+    }
+
+    /// Height of the floor (m), where the viewport draws its grid.
+    pub fn floor_height(&self) -> f32 {
+        match self {
+            Task::Lift(_) => lift::FLOOR_Z,
+            Task::Door(_) => 0.0,
         }
     }
 
