@@ -1,0 +1,129 @@
+//! The task's cameras: each rendered offscreen at the camera rate and read back without
+//! waiting, for the camera panels and the recorder.
+
+use std::collections::BTreeMap;
+
+use tandem_sim::scene::Visual;
+use tandem_sim::task::CameraSpec;
+
+use crate::gpu::Gpu;
+use crate::readback::{Pixels, Readback};
+use crate::renderer::SceneRenderer;
+use crate::target::RenderTarget;
+use crate::view::Pinhole;
+
+/// One camera's image of one control step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraImage {
+    pub camera: String,
+    /// The control step it shows.
+    pub step: u32,
+    pub pixels: Pixels,
+}
+
+struct Camera {
+    target: RenderTarget,
+    readback: Readback,
+}
+
+/// Offscreen targets and readbacks of every camera, created as cameras appear.
+#[derive(Default)]
+pub struct CameraRig {
+    cameras: BTreeMap<String, Camera>,
+}
+
+impl CameraRig {
+    /// Renders every camera in `specs` for control step `step` and submits the work; the
+    /// images come out of [`Self::collect`] or [`Self::finish`].
+    ///
+    /// Returns images that had to be waited for because every staging buffer was busy.
+    pub fn render(
+        &mut self,
+        gpu: &Gpu,
+        renderer: &mut SceneRenderer,
+        specs: &[CameraSpec],
+        visuals: &[Visual],
+        step: u32,
+    ) -> Vec<CameraImage> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("cameras"),
+            });
+        let mut waited = Vec::new();
+        for spec in specs {
+            let camera = self.camera(gpu, renderer, spec);
+            renderer.draw_camera(
+                &mut encoder,
+                &mut camera.target,
+                &Pinhole::from_spec(spec),
+                visuals,
+            );
+            let early =
+                camera
+                    .readback
+                    .copy(&gpu.device, &mut encoder, &camera.target, step as u64);
+            waited.extend(early.into_iter().map(|pixels| image(&spec.name, pixels)));
+        }
+        gpu.queue.submit([encoder.finish()]);
+        for camera in self.cameras.values_mut() {
+            camera.readback.after_submit();
+        }
+        waited
+    }
+
+    /// Images whose read-back has completed, without waiting.
+    pub fn collect(&mut self, gpu: &Gpu) -> Vec<CameraImage> {
+        let _ = gpu.device.poll(wgpu::PollType::Poll);
+        self.drain(|readback| readback.collect())
+    }
+
+    /// Waits for every pending image.
+    pub fn finish(&mut self, gpu: &Gpu) -> Vec<CameraImage> {
+        let _ = gpu.device.poll(wgpu::PollType::wait_indefinitely());
+        self.drain(|readback| readback.collect())
+    }
+
+    /// Times a render had to wait for a staging buffer, over all cameras.
+    pub fn stalls(&self) -> u64 {
+        self.cameras.values().map(|c| c.readback.stalls()).sum()
+    }
+
+    fn drain(&mut self, mut take: impl FnMut(&mut Readback) -> Vec<Pixels>) -> Vec<CameraImage> {
+        let mut out = Vec::new();
+        for (name, camera) in &mut self.cameras {
+            out.extend(
+                take(&mut camera.readback)
+                    .into_iter()
+                    .map(|pixels| image(name, pixels)),
+            );
+        }
+        out.sort_by_key(|image| image.step);
+        out
+    }
+
+    /// The camera named in `spec`, (re)created if new or resized.
+    fn camera(&mut self, gpu: &Gpu, renderer: &SceneRenderer, spec: &CameraSpec) -> &mut Camera {
+        let stale = self
+            .cameras
+            .get(&spec.name)
+            .is_none_or(|c| (c.target.width, c.target.height) != (spec.width, spec.height));
+        if stale {
+            let target = renderer.create_target(spec.width, spec.height);
+            let readback = Readback::new(&gpu.device, &target);
+            self.cameras
+                .insert(spec.name.clone(), Camera { target, readback });
+        }
+        self.cameras
+            .get_mut(&spec.name)
+            .expect("camera inserted above")
+    }
+}
+
+fn image(camera: &str, pixels: Pixels) -> CameraImage {
+    CameraImage {
+        camera: camera.to_string(),
+        step: pixels.tag as u32,
+        pixels,
+    }
+}

@@ -1,0 +1,124 @@
+// Tandem's scene shader: lit, instanced shapes and unlit lines.
+//
+// Colours are linear in and sRGB-encoded out, written to an Rgba8Unorm target: the bytes are
+// what cameras record and what egui shows (egui's textures are gamma-space Rgba8Unorm).
+// Camera renders also write the optical-frame depth (metres along the view axis) to a second
+// R32Float target.
+
+struct View {
+    view_proj: mat4x4<f32>,
+    view: mat4x4<f32>,
+    // Direction towards the light, world frame (w unused).
+    light_dir: vec4<f32>,
+    eye: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> u: View;
+
+struct Instance {
+    @location(2) model0: vec4<f32>,
+    @location(3) model1: vec4<f32>,
+    @location(4) model2: vec4<f32>,
+    @location(5) model3: vec4<f32>,
+    @location(6) normal0: vec3<f32>,
+    @location(7) normal1: vec3<f32>,
+    @location(8) normal2: vec3<f32>,
+    @location(9) color: vec4<f32>,
+};
+
+struct Lit {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world_pos: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) color: vec4<f32>,
+    @location(3) view_depth: f32,
+};
+
+@vertex
+fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, inst: Instance) -> Lit {
+    let model = mat4x4<f32>(inst.model0, inst.model1, inst.model2, inst.model3);
+    let normal_matrix = mat3x3<f32>(inst.normal0, inst.normal1, inst.normal2);
+    let world = model * vec4<f32>(position, 1.0);
+    var out: Lit;
+    out.clip = u.view_proj * world;
+    out.world_pos = world.xyz;
+    out.normal = normalize(normal_matrix * normal);
+    out.color = inst.color;
+    out.view_depth = (u.view * world).z;
+    return out;
+}
+
+fn srgb_from_linear(rgb: vec3<f32>) -> vec3<f32> {
+    let c = clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0));
+    let lower = c * 12.92;
+    let higher = 1.055 * pow(c, vec3<f32>(1.0 / 2.4)) - 0.055;
+    return select(higher, lower, c < vec3<f32>(0.0031308));
+}
+
+fn shade_linear(in: Lit) -> vec3<f32> {
+    var n = normalize(in.normal);
+    // Light both faces (open meshes, the inside of a cylinder seen through its end).
+    let to_eye = normalize(u.eye.xyz - in.world_pos);
+    if dot(n, to_eye) < 0.0 {
+        n = -n;
+    }
+    let l = normalize(u.light_dir.xyz);
+    let diffuse = max(dot(n, l), 0.0);
+    // Sky-ground hemisphere ambient keeps shadowed faces readable.
+    let ambient = mix(0.25, 0.42, 0.5 + 0.5 * n.z);
+    let half_vec = normalize(l + to_eye);
+    let specular = 0.12 * pow(max(dot(n, half_vec), 0.0), 32.0);
+    return in.color.rgb * (ambient + 0.7 * diffuse) + vec3<f32>(specular);
+}
+
+fn shade(in: Lit) -> vec4<f32> {
+    return vec4<f32>(srgb_from_linear(shade_linear(in)), in.color.a);
+}
+
+// Into a gamma-space target (Rgba8Unorm, Bgra8Unorm).
+@fragment
+fn fs_shape(in: Lit) -> @location(0) vec4<f32> {
+    return shade(in);
+}
+
+// Into an sRGB-encoding target (the window surface on some systems).
+@fragment
+fn fs_shape_linear(in: Lit) -> @location(0) vec4<f32> {
+    return vec4<f32>(clamp(shade_linear(in), vec3<f32>(0.0), vec3<f32>(1.0)), in.color.a);
+}
+
+struct CameraOut {
+    @location(0) color: vec4<f32>,
+    @location(1) depth: f32,
+};
+
+@fragment
+fn fs_shape_camera(in: Lit) -> CameraOut {
+    var out: CameraOut;
+    out.color = shade(in);
+    out.depth = in.view_depth;
+    return out;
+}
+
+struct LineOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) color: vec4<f32>,
+};
+
+@vertex
+fn vs_line(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
+    var out: LineOut;
+    out.clip = u.view_proj * vec4<f32>(position, 1.0);
+    out.color = color;
+    return out;
+}
+
+@fragment
+fn fs_line(in: LineOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(srgb_from_linear(in.color.rgb), in.color.a);
+}
+
+@fragment
+fn fs_line_linear(in: LineOut) -> @location(0) vec4<f32> {
+    return in.color;
+}
