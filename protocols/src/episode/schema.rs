@@ -120,6 +120,8 @@ pub enum EventKind {
     Failure,
     /// The recorder's queue was full and the control loop had to wait.
     Backpressure,
+    /// The operator stopped the recording before the task's predicates ended the episode.
+    OperatorStop,
 }
 
 /// One entry of `/episode/events`.

@@ -1,0 +1,274 @@
+//! The session thread: steps a [`Session`] at its control rate, on absolute deadlines so the
+//! rate holds whatever the UI does, takes requests from a channel and publishes a
+//! [`SessionView`] after every step for the UI to draw.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tandem_sim::env::Env;
+use tandem_sim::rollout::Ending;
+use tandem_sim::scene::{self, Visual};
+use tandem_sim::task::{FailureReason, TaskKind};
+use tandem_sim::{Pose, Vector};
+
+use super::{LastStep, Notice, Operator, Session, SessionRequest, SessionState};
+use crate::episode::{CameraFrame, FinishedEpisode};
+use crate::stats::Rolling;
+
+/// What the session thread is asked to do.
+pub enum RunnerRequest {
+    Session(SessionRequest),
+    /// Drive another environment (task or robot) with this operator.
+    Replace(Box<Env>, Box<dyn Operator>),
+    /// Drive with another operator.
+    SetOperator(Box<dyn Operator>),
+}
+
+/// Timing of the control loop.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LoopStats {
+    /// Target period (s).
+    pub period: f64,
+    /// How late steps started against their deadline (ms): median and 99th percentile.
+    pub jitter_p50_ms: f64,
+    pub jitter_p99_ms: f64,
+    /// Time a step took (operator, physics, cameras, recording; ms).
+    pub step_p50_ms: f64,
+    pub step_p99_ms: f64,
+    /// Steps that started more than a period late.
+    pub overruns: u64,
+    pub steps: u64,
+}
+
+/// Everything the UI shows of the session, as of the last control step.
+#[derive(Clone, Debug)]
+pub struct SessionView {
+    pub task: TaskKind,
+    pub robot: String,
+    pub instruction: String,
+    pub seed: u64,
+    pub step: u32,
+    pub max_steps: u32,
+    pub time: f64,
+    pub operator: String,
+    pub state: SessionState,
+    pub last: LastStep,
+    /// Failures the task detected in this episode, with their step.
+    pub failures: Vec<(u32, FailureReason)>,
+    pub tcp: Pose,
+    /// The last command's linear and angular velocity in the world frame (for the gizmo).
+    pub command_world: (Vector, Vector),
+    pub gripper_width: f32,
+    /// Height of the floor (m).
+    pub floor_z: f32,
+    pub visuals: Arc<Vec<Visual>>,
+    /// The newest image of every camera.
+    pub images: BTreeMap<String, CameraFrame>,
+    pub stats: LoopStats,
+    /// Notices not yet shown.
+    pub notices: Vec<Notice>,
+    /// Episodes kept in this session.
+    pub saved: Vec<FinishedEpisode>,
+    pub dataset: std::path::PathBuf,
+}
+
+impl SessionView {
+    fn of(session: &Session, stats: LoopStats, notices: Vec<Notice>) -> Self {
+        let env = session.env();
+        Self {
+            task: env.task().kind(),
+            robot: env.description().name.clone(),
+            instruction: env.task().instruction().to_string(),
+            seed: env.config().seed,
+            step: env.step_index(),
+            max_steps: env.max_steps(),
+            time: env.time(),
+            operator: session.operator_name(),
+            state: session.state().clone(),
+            last: session.last_step().clone(),
+            failures: session.tracker.failures.clone(),
+            tcp: env.tcp_pose(),
+            command_world: env.command_in_world(&session.last_step().action.command),
+            gripper_width: env.gripper_width(),
+            floor_z: env.task().floor_height(),
+            visuals: Arc::new(scene::visuals(env)),
+            images: session.latest_images().clone(),
+            stats,
+            notices,
+            saved: session.saved().to_vec(),
+            dataset: session.dataset().dir.clone(),
+        }
+    }
+
+    /// Whether an episode is being recorded or reviewed (task and robot cannot change then).
+    pub fn has_episode_open(&self) -> bool {
+        matches!(
+            self.state,
+            SessionState::Recording { .. } | SessionState::Review { .. }
+        )
+    }
+
+    /// How the practice episode ended, if it did.
+    pub fn ending(&self) -> Option<Ending> {
+        match &self.state {
+            SessionState::Ended(ending) => Some(*ending),
+            _ => None,
+        }
+    }
+}
+
+/// A session stepped on its own thread.
+pub struct SessionRunner {
+    requests: Sender<RunnerRequest>,
+    view: Arc<Mutex<SessionView>>,
+    thread: Option<JoinHandle<Session>>,
+}
+
+impl SessionRunner {
+    /// Starts stepping `session` at its control rate times `speed` (1 = real time).
+    pub fn spawn(session: Session, speed: f64) -> Self {
+        let (requests, receiver) = mpsc::channel();
+        let view = Arc::new(Mutex::new(SessionView::of(
+            &session,
+            LoopStats::default(),
+            Vec::new(),
+        )));
+        let shared = view.clone();
+        let thread = std::thread::Builder::new()
+            .name("session".into())
+            .spawn(move || run(session, speed, receiver, shared))
+            .expect("spawning the session thread");
+        Self {
+            requests,
+            view,
+            thread: Some(thread),
+        }
+    }
+
+    /// Sends a request; it is acted on before the next control step.
+    pub fn send(&self, request: RunnerRequest) {
+        // A send fails only once the thread has ended, and then there is nothing to act.
+        let _ = self.requests.send(request);
+    }
+
+    /// Sends a session request.
+    pub fn request(&self, request: SessionRequest) {
+        self.send(RunnerRequest::Session(request));
+    }
+
+    /// The view of the last step (locked while held: keep it short).
+    pub fn view(&self) -> MutexGuard<'_, SessionView> {
+        self.view
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Takes the notices published since the last call.
+    pub fn take_notices(&self) -> Vec<Notice> {
+        std::mem::take(&mut self.view().notices)
+    }
+
+    /// Whether the session thread is still running (it ends only by panicking or stopping).
+    pub fn is_running(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| !t.is_finished())
+    }
+
+    /// Stops the thread and returns the session (an unfinished recording stays a `.part`
+    /// file, recovered the next time the dataset is opened).
+    pub fn stop(mut self) -> Option<Session> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Option<Session> {
+        let thread = self.thread.take()?;
+        // Closing the channel ends the loop.
+        let (closed, _) = mpsc::channel();
+        self.requests = closed;
+        thread.join().ok()
+    }
+}
+
+impl Drop for SessionRunner {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn run(
+    mut session: Session,
+    speed: f64,
+    requests: Receiver<RunnerRequest>,
+    view: Arc<Mutex<SessionView>>,
+) -> Session {
+    let period =
+        Duration::from_secs_f64(f64::from(session.env().control_period()) / speed.max(1e-3));
+    let mut jitter = Rolling::new(4096);
+    let mut step_time = Rolling::new(4096);
+    let mut overruns = 0u64;
+    let mut steps = 0u64;
+    let mut deadline = Instant::now();
+    loop {
+        // Requests first, then the step, so a key press acts within one period.
+        loop {
+            match requests.try_recv() {
+                Ok(request) => apply(&mut session, request),
+                Err(mpsc::TryRecvError::Empty) => break,
+                Err(mpsc::TryRecvError::Disconnected) => return session,
+            }
+        }
+        let started = Instant::now();
+        let late = started.saturating_duration_since(deadline);
+        jitter.push(late.as_secs_f64() * 1e3);
+        if late > period {
+            overruns += 1;
+            // Do not try to catch up on missed steps: start the schedule again from now.
+            deadline = started;
+        }
+        session.step();
+        steps += 1;
+        step_time.push(started.elapsed().as_secs_f64() * 1e3);
+        let stats = LoopStats {
+            period: period.as_secs_f64(),
+            jitter_p50_ms: jitter.percentile(0.5),
+            jitter_p99_ms: jitter.percentile(0.99),
+            step_p50_ms: step_time.percentile(0.5),
+            step_p99_ms: step_time.percentile(0.99),
+            overruns,
+            steps,
+        };
+        {
+            let mut shared = view.lock().unwrap_or_else(|p| p.into_inner());
+            let mut notices = std::mem::take(&mut shared.notices);
+            notices.extend(session.take_notices());
+            *shared = SessionView::of(&session, stats, notices);
+        }
+        deadline += period;
+        // Sleep to the deadline, but wake for requests.
+        let wait = deadline.saturating_duration_since(Instant::now());
+        match requests.recv_timeout(wait) {
+            Ok(request) => {
+                apply(&mut session, request);
+                // Acted on now; keep the deadline.
+                let rest = deadline.saturating_duration_since(Instant::now());
+                std::thread::sleep(rest);
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => return session,
+        }
+    }
+}
+
+fn apply(session: &mut Session, request: RunnerRequest) {
+    match request {
+        RunnerRequest::Session(request) => session.handle(request),
+        RunnerRequest::Replace(env, operator) => {
+            if let Err(text) = session.replace(*env, operator) {
+                session.notices.push(Notice { error: true, text });
+            }
+        }
+        RunnerRequest::SetOperator(operator) => session.set_operator(operator),
+    }
+}
