@@ -4,11 +4,14 @@
 //! - [`teleop`]: device states through a mapping into the teleop command.
 //! - [`spacemouse`]: 3Dconnexion HID reports, device matching and resting-noise calibration.
 //! - [`spacenav`]: the spacenavd socket client (protocol v0 and v1), Unix only.
-//!
-//! Still to come (issue 4): the keyboard, gilrs and hidapi device readers, and the device
-//! panel that shows them.
+//! - [`keyboard`]: held keys as a device state.
+//! - [`hub`]: every connected device in one table, and the command of the one driving.
+//! - [`readers`]: the gamepad (gilrs), SpaceMouse HID (hidapi) and spacenavd reader threads.
 
+pub mod hub;
+pub mod keyboard;
 pub mod mapping;
+pub mod readers;
 pub mod spacemouse;
 #[cfg(unix)]
 pub mod spacenav;

@@ -1,0 +1,283 @@
+//! Every connected device in one place: readers (keyboard, gamepads, SpaceMice) publish their
+//! states here from whatever thread they run on; the session asks it for the control step's
+//! command. The device that last moved drives the robot, unless the operator pinned one.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+use crate::mapping::{ButtonRole, Mapping};
+use crate::teleop::{DeviceState, MappedInput, ModeAction, Teleop};
+
+/// The kinds of device, each with its own mapping.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum DeviceKind {
+    Keyboard,
+    Gamepad,
+    SpaceMouse,
+}
+
+impl DeviceKind {
+    /// Recorded as the episode's operator when this kind drives.
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceKind::Keyboard => "keyboard",
+            DeviceKind::Gamepad => "gamepad",
+            DeviceKind::SpaceMouse => "spacemouse",
+        }
+    }
+}
+
+/// The mapping of each device kind.
+#[derive(Clone, Debug)]
+pub struct Mappings {
+    pub keyboard: Mapping,
+    pub gamepad: Mapping,
+    pub spacemouse: Mapping,
+}
+
+impl Mappings {
+    pub fn of(&self, kind: DeviceKind) -> &Mapping {
+        match kind {
+            DeviceKind::Keyboard => &self.keyboard,
+            DeviceKind::Gamepad => &self.gamepad,
+            DeviceKind::SpaceMouse => &self.spacemouse,
+        }
+    }
+}
+
+/// One device as the hub knows it.
+#[derive(Clone, Debug)]
+pub struct DeviceEntry {
+    /// Stable while the device stays plugged in (`keyboard`, `gamepad:0`, `hid:/dev/hidraw3`).
+    pub id: String,
+    pub kind: DeviceKind,
+    /// Product name, for the device panel.
+    pub name: String,
+    pub state: DeviceState,
+    /// When its axes or buttons last moved.
+    pub last_active: Option<Instant>,
+    /// Extra detail for the device panel (protocol version, calibration).
+    pub detail: String,
+}
+
+#[derive(Default)]
+struct Devices {
+    entries: BTreeMap<String, DeviceEntry>,
+    active: Option<String>,
+    pinned: bool,
+    /// Problems readers reported (a device that failed to open), for the UI.
+    problems: Vec<String>,
+}
+
+/// The shared device table.
+#[derive(Clone)]
+pub struct InputHub {
+    devices: Arc<Mutex<Devices>>,
+    mappings: Arc<Mappings>,
+}
+
+/// The active device's command for one control step, and every device's mode actions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HubInput {
+    pub mapped: MappedInput,
+    /// The device that produced the command (`None`: no device at all).
+    pub device: Option<(String, DeviceKind)>,
+}
+
+impl InputHub {
+    pub fn new(mappings: Mappings) -> Self {
+        Self {
+            devices: Arc::new(Mutex::new(Devices::default())),
+            mappings: Arc::new(mappings),
+        }
+    }
+
+    pub fn mappings(&self) -> &Mappings {
+        &self.mappings
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Devices> {
+        self.devices.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Publishes a device's current state (adding the device if new). A device that moves
+    /// becomes the active one unless another is pinned.
+    pub fn publish(&self, id: &str, kind: DeviceKind, name: &str, state: DeviceState) {
+        let mapping = self.mappings.of(kind);
+        let moving = deflected(&state, mapping);
+        let mut devices = self.lock();
+        let entry = devices
+            .entries
+            .entry(id.to_string())
+            .or_insert_with(|| DeviceEntry {
+                id: id.to_string(),
+                kind,
+                name: name.to_string(),
+                state: DeviceState::default(),
+                last_active: None,
+                detail: String::new(),
+            });
+        if state != entry.state && moving {
+            entry.last_active = Some(Instant::now());
+        }
+        entry.name = name.to_string();
+        entry.state = state;
+        // A held deadman alone (a gamepad at rest in the hand) does not take over.
+        let switch = moving && !devices.pinned && devices.active.as_deref() != Some(id);
+        if switch || devices.active.is_none() {
+            devices.active = Some(id.to_string());
+        }
+    }
+
+    /// Sets the detail line of a device.
+    pub fn set_detail(&self, id: &str, detail: String) {
+        if let Some(entry) = self.lock().entries.get_mut(id) {
+            entry.detail = detail;
+        }
+    }
+
+    /// Marks a device disconnected (kept in the table so the banner can say which one).
+    pub fn disconnect(&self, id: &str) {
+        if let Some(entry) = self.lock().entries.get_mut(id) {
+            entry.state = DeviceState::default();
+        }
+    }
+
+    /// Forgets a device that is gone for good.
+    pub fn remove(&self, id: &str) {
+        let mut devices = self.lock();
+        devices.entries.remove(id);
+        if devices.active.as_deref() == Some(id) {
+            devices.active = None;
+            devices.pinned = false;
+        }
+    }
+
+    /// Records a reader's problem for the UI.
+    pub fn report_problem(&self, problem: String) {
+        tracing::warn!("{problem}");
+        self.lock().problems.push(problem);
+    }
+
+    /// Takes the problems reported since the last call.
+    pub fn take_problems(&self) -> Vec<String> {
+        std::mem::take(&mut self.lock().problems)
+    }
+
+    /// Every known device, and the id of the one driving.
+    pub fn snapshot(&self) -> (Vec<DeviceEntry>, Option<String>, bool) {
+        let devices = self.lock();
+        (
+            devices.entries.values().cloned().collect(),
+            devices.active.clone(),
+            devices.pinned,
+        )
+    }
+
+    /// Pins the device that drives (`None`: the last one to move drives).
+    pub fn pin(&self, id: Option<&str>) {
+        let mut devices = self.lock();
+        devices.pinned = id.is_some();
+        if let Some(id) = id {
+            devices.active = Some(id.to_string());
+        }
+    }
+
+    fn states(&self) -> (Vec<(String, DeviceKind, DeviceState)>, Option<String>) {
+        let devices = self.lock();
+        (
+            devices
+                .entries
+                .values()
+                .map(|e| (e.id.clone(), e.kind, e.state.clone()))
+                .collect(),
+            devices.active.clone(),
+        )
+    }
+}
+
+/// Turns the hub's device states into commands, one [`Teleop`] per device (so each keeps
+/// its own gripper toggle and frame).
+pub struct HubTeleop {
+    hub: InputHub,
+    teleops: BTreeMap<String, Teleop>,
+}
+
+impl HubTeleop {
+    pub fn new(hub: InputHub) -> Self {
+        Self {
+            hub,
+            teleops: BTreeMap::new(),
+        }
+    }
+
+    pub fn hub(&self) -> &InputHub {
+        &self.hub
+    }
+
+    /// The command of the active device; mode actions (record, reset) of every device.
+    pub fn update(&mut self) -> HubInput {
+        let (states, active) = self.hub.states();
+        let mut actions: Vec<ModeAction> = Vec::new();
+        let mut chosen: Option<(MappedInput, String, DeviceKind)> = None;
+        for (id, kind, state) in states {
+            let mapping = self.hub.mappings.of(kind).clone();
+            let teleop = self
+                .teleops
+                .entry(id.clone())
+                .or_insert_with(|| Teleop::new(mapping));
+            let mapped = teleop.update(&state);
+            if active.as_deref() == Some(id.as_str()) {
+                chosen = Some((mapped, id, kind));
+            } else {
+                actions.extend(
+                    mapped
+                        .actions
+                        .iter()
+                        .filter(|a| !matches!(a, ModeAction::Frame(_)))
+                        .copied(),
+                );
+            }
+        }
+        match chosen {
+            Some((mut mapped, id, kind)) => {
+                mapped.actions.extend(actions);
+                HubInput {
+                    mapped,
+                    device: Some((id, kind)),
+                }
+            }
+            None => HubInput {
+                mapped: MappedInput {
+                    command: Default::default(),
+                    actions,
+                    held: Some("no input device"),
+                },
+                device: None,
+            },
+        }
+    }
+}
+
+/// Whether the device asks the robot to move: a mapped axis deflected past its deadzone, or
+/// a gripper button pressed. Deadman and session buttons (record, reset, frame) do not count,
+/// so pressing record on the keyboard does not take control from a gamepad.
+fn deflected(state: &DeviceState, mapping: &Mapping) -> bool {
+    if !state.connected {
+        return false;
+    }
+    let axis = mapping.axes.iter().any(|a| {
+        state
+            .axes
+            .get(&a.axis)
+            .is_some_and(|v| v.abs() > a.deadzone.max(0.05))
+    });
+    let button = mapping.buttons.iter().any(|b| {
+        matches!(
+            b.role,
+            ButtonRole::GripperToggle | ButtonRole::GripperOpen | ButtonRole::GripperClose
+        ) && state.buttons.get(&b.button).copied().unwrap_or(false)
+    });
+    axis || button
+}

@@ -1,0 +1,87 @@
+//! Gamepads through gilrs (SDL's mapping database): sticks, triggers and buttons under the
+//! names the gamepad mapping uses; hot-plug and disconnection reported to the hub.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use gilrs::{Axis, Button, EventType, Gilrs};
+
+use crate::hub::{DeviceKind, InputHub};
+use crate::teleop::DeviceState;
+
+/// Axes by mapping name.
+pub const AXES: [(&str, Axis); 4] = [
+    ("left_stick_x", Axis::LeftStickX),
+    ("left_stick_y", Axis::LeftStickY),
+    ("right_stick_x", Axis::RightStickX),
+    ("right_stick_y", Axis::RightStickY),
+];
+
+/// Analog triggers (0 released … 1 pressed) by mapping name.
+pub const TRIGGERS: [(&str, Button); 2] = [
+    ("left_trigger", Button::LeftTrigger2),
+    ("right_trigger", Button::RightTrigger2),
+];
+
+/// Buttons by mapping name.
+pub const BUTTONS: [(&str, Button); 14] = [
+    ("south", Button::South),
+    ("east", Button::East),
+    ("north", Button::North),
+    ("west", Button::West),
+    ("left_bumper", Button::LeftTrigger),
+    ("right_bumper", Button::RightTrigger),
+    ("select", Button::Select),
+    ("start", Button::Start),
+    ("mode", Button::Mode),
+    ("left_thumb", Button::LeftThumb),
+    ("right_thumb", Button::RightThumb),
+    ("dpad_up", Button::DPadUp),
+    ("dpad_down", Button::DPadDown),
+    ("dpad_left", Button::DPadLeft),
+];
+
+/// The hub id of a gamepad.
+pub fn device_id(id: gilrs::GamepadId) -> String {
+    format!("gamepad:{id}")
+}
+
+pub(crate) fn run(hub: &InputHub, stop: &AtomicBool) {
+    let mut gilrs = match Gilrs::new() {
+        Ok(gilrs) => gilrs,
+        Err(gilrs::Error::NotImplemented(gilrs)) => {
+            hub.report_problem("gamepads are not supported on this platform".into());
+            gilrs
+        }
+        Err(e) => {
+            hub.report_problem(format!("gamepads unavailable: {e}"));
+            return;
+        }
+    };
+    while !stop.load(Ordering::Relaxed) {
+        // Drain events (they update gilrs's state); note disconnections.
+        while let Some(event) = gilrs.next_event_blocking(Some(Duration::from_millis(5))) {
+            if let EventType::Disconnected = event.event {
+                hub.disconnect(&device_id(event.id));
+            }
+        }
+        for (id, pad) in gilrs.gamepads() {
+            let mut state = DeviceState::connected();
+            for (name, axis) in AXES {
+                state.axes.insert(name.into(), pad.value(axis));
+            }
+            for (name, button) in TRIGGERS {
+                let value = pad.button_data(button).map(|d| d.value()).unwrap_or(0.0);
+                state.axes.insert(name.into(), value);
+            }
+            for (name, button) in BUTTONS {
+                state.buttons.insert(name.into(), pad.is_pressed(button));
+            }
+            state
+                .buttons
+                .insert("dpad_right".into(), pad.is_pressed(Button::DPadRight));
+            hub.publish(&device_id(id), DeviceKind::Gamepad, pad.name(), state);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}

@@ -1,0 +1,117 @@
+//! 3Dconnexion SpaceMice over HID (hidapi): any device of 3Dconnexion's vendor ids whose
+//! top-level usage is a multi-axis controller, each read on its own thread, its resting
+//! noise measured at connect and used as a deadzone. Devices are looked for every 2 s.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use hidapi::{HidApi, HidDevice};
+
+use super::nap;
+use crate::hub::{DeviceKind, InputHub};
+use crate::spacemouse::{RestCalibration, SpaceMouse, is_spacemouse, parse_report};
+
+/// How often the device list is scanned for new SpaceMice.
+const SCAN_PERIOD: Duration = Duration::from_secs(2);
+
+pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>) {
+    let mut api = match HidApi::new() {
+        Ok(api) => api,
+        Err(e) => {
+            hub.report_problem(format!("SpaceMouse over HID unavailable: {e}"));
+            return;
+        }
+    };
+    let open: Arc<std::sync::Mutex<BTreeSet<String>>> = Default::default();
+    let mut refused: BTreeSet<String> = BTreeSet::new();
+    let mut readers = Vec::new();
+    loop {
+        if let Err(e) = api.refresh_devices() {
+            tracing::debug!("listing HID devices: {e}");
+        }
+        for info in api.device_list() {
+            if !is_spacemouse(info.vendor_id(), info.usage_page(), info.usage()) {
+                continue;
+            }
+            let path = info.path().to_string_lossy().into_owned();
+            let already = open.lock().map(|o| o.contains(&path)).unwrap_or(true);
+            if already || refused.contains(&path) {
+                continue;
+            }
+            let name = info.product_string().unwrap_or("SpaceMouse").to_string();
+            match info.open_device(&api) {
+                Ok(device) => {
+                    if let Ok(mut o) = open.lock() {
+                        o.insert(path.clone());
+                    }
+                    let (hub, stop, open) = (hub.clone(), stop.clone(), open.clone());
+                    readers.push(std::thread::spawn(move || {
+                        read_device(&hub, &stop, device, &path, &name);
+                        if let Ok(mut o) = open.lock() {
+                            o.remove(&path);
+                        }
+                    }));
+                }
+                Err(e) => {
+                    hub.report_problem(format!(
+                        "cannot open the SpaceMouse {name} at {path}: {e} \
+                         (install the udev rule from the README, or use spacenavd)"
+                    ));
+                    refused.insert(path);
+                }
+            }
+        }
+        if nap(stop, SCAN_PERIOD) {
+            break;
+        }
+    }
+    for reader in readers {
+        let _ = reader.join();
+    }
+}
+
+/// The hub id of a SpaceMouse read over HID.
+pub fn device_id(path: &str) -> String {
+    format!("hid:{path}")
+}
+
+fn read_device(hub: &InputHub, stop: &AtomicBool, device: HidDevice, path: &str, name: &str) {
+    let id = device_id(path);
+    let mut mouse = SpaceMouse::default();
+    let mut calibration = RestCalibration::default();
+    let mut calibrated = false;
+    let mut buttons_seen = 2u32;
+    let mut buffer = [0u8; 64];
+    hub.publish(&id, DeviceKind::SpaceMouse, name, mouse.state(buttons_seen));
+    hub.set_detail(&id, "HID · measuring resting noise, hands off".into());
+    while !stop.load(Ordering::Relaxed) {
+        match device.read_timeout(&mut buffer, 50) {
+            Ok(0) => {}
+            Ok(n) => {
+                let Some(report) = parse_report(&buffer[..n]) else {
+                    continue;
+                };
+                mouse.apply(report);
+                if mouse.buttons != 0 {
+                    buttons_seen = buttons_seen.max(32 - mouse.buttons.leading_zeros());
+                }
+                if !calibrated {
+                    calibration.add(&mouse.raw);
+                    if let Some(deadzone) = calibration.deadzone() {
+                        mouse.rest_deadzone = deadzone;
+                        calibrated = true;
+                        hub.set_detail(&id, format!("HID · resting deadzone {deadzone:?}"));
+                    }
+                }
+                hub.publish(&id, DeviceKind::SpaceMouse, name, mouse.state(buttons_seen));
+            }
+            Err(e) => {
+                hub.report_problem(format!("SpaceMouse {name} disconnected: {e}"));
+                hub.disconnect(&id);
+                return;
+            }
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! Device readers: each runs on its own thread, publishes what its devices report into the
+//! [`InputHub`](crate::hub::InputHub), and reports problems (no permission, no daemon) there
+//! instead of failing. No device at all is a normal state.
+
+pub mod gamepad;
+pub mod hid;
+#[cfg(unix)]
+pub mod spacenavd;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use crate::hub::InputHub;
+
+/// The running readers; dropping this stops them.
+pub struct Readers {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Readers {
+    /// Starts the gamepad, SpaceMouse HID and spacenavd readers.
+    pub fn start(hub: &InputHub) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::new();
+        let mut spawn =
+            |name: &str, run: Box<dyn FnOnce() + Send>| match std::thread::Builder::new()
+                .name(name.into())
+                .spawn(run)
+            {
+                Ok(thread) => threads.push(thread),
+                Err(e) => hub.report_problem(format!("cannot start the {name} reader: {e}")),
+            };
+        {
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn("gamepads", Box::new(move || gamepad::run(&hub, &stop)));
+        }
+        {
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn("spacemouse-hid", Box::new(move || hid::run(&hub, &stop)));
+        }
+        #[cfg(unix)]
+        {
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn("spacenavd", Box::new(move || spacenavd::run(&hub, &stop)));
+        }
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Readers {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for thread in self.threads.drain(..) {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Sleeps up to `total` in short naps, returning early (true) once `stop` is set.
+pub(crate) fn nap(stop: &AtomicBool, total: std::time::Duration) -> bool {
+    let step = std::time::Duration::from_millis(50);
+    let mut left = total;
+    while !left.is_zero() {
+        if stop.load(Ordering::Relaxed) {
+            return true;
+        }
+        let d = left.min(step);
+        std::thread::sleep(d);
+        left -= d;
+    }
+    stop.load(Ordering::Relaxed)
+}

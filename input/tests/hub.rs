@@ -1,0 +1,146 @@
+//! The input hub: the device that moves drives, a pinned one keeps driving, every device's
+//! record button reaches the session, and a device that disconnects mid-motion gives a
+//! still command at the very next control step.
+
+use std::collections::BTreeSet;
+
+use tandem_input::hub::{DeviceKind, HubTeleop, InputHub, Mappings};
+use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
+use tandem_input::mapping::Mapping;
+use tandem_input::teleop::{DeviceState, ModeAction};
+use tandem_sim::assets::assets_dir;
+
+fn mappings() -> Mappings {
+    let load = |file: &str| {
+        Mapping::load(&assets_dir().join("devices").join(file)).expect("shipped mapping loads")
+    };
+    Mappings {
+        keyboard: load("keyboard.toml"),
+        gamepad: load("gamepad.toml"),
+        spacemouse: load("spacemouse.toml"),
+    }
+}
+
+fn keys(held: &[&str]) -> BTreeSet<String> {
+    held.iter().map(|k| k.to_string()).collect()
+}
+
+/// A gamepad with the deadman held and the left stick pushed forward.
+fn gamepad_pushing() -> DeviceState {
+    let mut state = DeviceState::connected();
+    state.axes.insert("left_stick_y".into(), 0.9);
+    state.buttons.insert("left_bumper".into(), true);
+    state
+}
+
+#[test]
+fn the_device_that_moves_drives_unless_one_is_pinned() {
+    let hub = InputHub::new(mappings());
+    let keyboard = hub.mappings().keyboard.clone();
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&[]), &keyboard),
+    );
+    let mut teleop = HubTeleop::new(hub.clone());
+    assert_eq!(
+        teleop.update().device.map(|d| d.0).as_deref(),
+        Some(KEYBOARD_ID)
+    );
+
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    let input = teleop.update();
+    assert_eq!(input.device.map(|d| d.0).as_deref(), Some("gamepad:0"));
+    assert!(
+        input.mapped.command.linear[0] > 0.1,
+        "{:?}",
+        input.mapped.command
+    );
+
+    // Pinned to the keyboard: the gamepad's motion no longer drives.
+    hub.pin(Some(KEYBOARD_ID));
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    let input = teleop.update();
+    assert_eq!(input.device.map(|d| d.0).as_deref(), Some(KEYBOARD_ID));
+    assert_eq!(input.mapped.command.linear, [0.0; 3]);
+
+    // The keyboard's W drives forward at the keyboard's speed.
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&["w"]), &keyboard),
+    );
+    let input = teleop.update();
+    assert!((input.mapped.command.linear[0] - keyboard.limits.linear).abs() < 1e-6);
+}
+
+#[test]
+fn record_and_reset_buttons_of_any_device_reach_the_session() {
+    let hub = InputHub::new(mappings());
+    let keyboard = hub.mappings().keyboard.clone();
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&[]), &keyboard),
+    );
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    let mut teleop = HubTeleop::new(hub.clone());
+    teleop.update();
+    // The gamepad drives; Enter on the keyboard still toggles recording.
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&["enter"]), &keyboard),
+    );
+    let input = teleop.update();
+    assert_eq!(input.device.map(|d| d.1), Some(DeviceKind::Gamepad));
+    assert!(
+        input.mapped.actions.contains(&ModeAction::Record),
+        "{:?}",
+        input.mapped.actions
+    );
+    // Held, it does not repeat.
+    assert!(!teleop.update().mapped.actions.contains(&ModeAction::Record));
+}
+
+#[test]
+fn a_gamepad_disconnected_mid_motion_gives_a_still_command_at_the_next_step() {
+    let hub = InputHub::new(mappings());
+    let mut teleop = HubTeleop::new(hub.clone());
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    let moving = teleop.update();
+    assert!(moving.mapped.command.is_moving());
+    assert_eq!(moving.mapped.held, None);
+
+    hub.disconnect("gamepad:0");
+    let still = teleop.update();
+    assert!(
+        !still.mapped.command.is_moving(),
+        "{:?}",
+        still.mapped.command
+    );
+    assert_eq!(still.mapped.held, Some("device disconnected"));
+
+    // Reconnected (same id) and moved again: it drives again.
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    assert!(teleop.update().mapped.command.is_moving());
+}
+
+#[test]
+fn keyboard_keys_become_signed_axes_and_buttons() {
+    let keyboard = mappings().keyboard;
+    let state = keyboard_state(&keys(&["s", "a", "q", "space"]), &keyboard);
+    assert_eq!(state.axes["w/s"], -1.0);
+    assert_eq!(state.axes["a/d"], 1.0);
+    assert_eq!(state.axes["e/q"], -1.0);
+    assert_eq!(state.axes["i/k"], 0.0);
+    assert!(state.buttons["space"]);
+    assert!(!state.buttons["enter"]);
+    // Both keys of a pair cancel.
+    let both = keyboard_state(&keys(&["w", "s"]), &keyboard);
+    assert_eq!(both.axes["w/s"], 0.0);
+}
