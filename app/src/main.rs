@@ -1,8 +1,7 @@
-//! `tandem`: the command line of the desktop app (headless runs and benchmarks for now).
-
-mod cli;
+//! `tandem`: the desktop app (with no subcommand: the window) and its command line.
 
 use clap::Parser;
+use tandem::cli;
 
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()

@@ -26,10 +26,17 @@ fn episodes_in(dir: &Path) -> Vec<PathBuf> {
     files
 }
 
-/// Records one expert episode into `dir` with `extra` options and returns its file.
+/// Records one expert episode into `dir` with `extra` options (state only unless they name
+/// cameras) and returns its file.
 fn record_one(dir: &Path, extra: &[&str]) -> PathBuf {
+    let cameras: &[&str] = if extra.contains(&"--cameras") {
+        &[]
+    } else {
+        &["--cameras", "none"]
+    };
     let status = tandem()
         .args(["record", "--episodes", "1"])
+        .args(cameras)
         .args(extra)
         .arg("--out")
         .arg(dir)
@@ -67,6 +74,8 @@ fn a_recording_killed_at_random_moments_loses_at_most_the_last_second() {
         let mut child = tandem()
             .args([
                 "record",
+                "--cameras",
+                "none",
                 "--episodes",
                 "2",
                 "--speed",

@@ -2,11 +2,15 @@
 
 use std::time::Instant;
 
+use anyhow::Context;
 use clap::{Args, Subcommand};
+use tandem_protocols::camera_feed::CameraFeed;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::run_expert;
 use tandem_sim::task::TaskKind;
+
+use crate::render_feed::RenderedFeed;
 
 /// Options of `tandem bench`.
 #[derive(Args, Debug)]
@@ -23,6 +27,10 @@ enum BenchTarget {
         /// Episodes per task.
         #[arg(long, default_value_t = 5)]
         episodes: u64,
+        /// Also render every task camera at each control step (headless, 640×360 colour and
+        /// depth, read back to the CPU), as a recording with images does.
+        #[arg(long)]
+        cameras: bool,
     },
     /// Episode writer throughput (two 640×360 rgb8 cameras at 20 Hz plus state) for lz4,
     /// zstd-1 and no compression; finish time; size against payload; dataset listing time.
@@ -44,7 +52,7 @@ enum BenchTarget {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
-        BenchTarget::Sim { episodes } => bench_sim(episodes),
+        BenchTarget::Sim { episodes, cameras } => bench_sim(episodes, cameras),
         BenchTarget::Record {
             steps,
             listing,
@@ -59,7 +67,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
 }
 
-fn bench_sim(episodes: u64) -> anyhow::Result<()> {
+fn bench_sim(episodes: u64, cameras: bool) -> anyhow::Result<()> {
     println!(
         "machine: {} · {} cores · build: {}",
         cpu_model(),
@@ -68,11 +76,23 @@ fn bench_sim(episodes: u64) -> anyhow::Result<()> {
             .unwrap_or(1),
         build_profile()
     );
+    let mut feed = if cameras {
+        let feed = RenderedFeed::headless(true).context("starting the headless renderer")?;
+        println!(
+            "cameras: every task camera, 640×360 rgb8 + depth, on {}",
+            feed.adapter()
+        );
+        Some(feed)
+    } else {
+        println!("cameras: none");
+        None
+    };
     println!(
         "{:<6} {:>9} {:>12} {:>14} {:>12}",
         "task", "episodes", "steps", "steps/s", "× real time"
     );
     for task in TaskKind::ALL {
+        let stalls_before = feed.as_ref().map(|f| f.stalls()).unwrap_or(0);
         let mut steps = 0u64;
         let mut simulated = 0.0;
         let mut elapsed = 0.0;
@@ -86,8 +106,31 @@ fn bench_sim(episodes: u64) -> anyhow::Result<()> {
                 },
             )?;
             let start = Instant::now();
-            let summary = run_expert(&mut env, &mut expert, |_| {});
+            let mut images = 0usize;
+            let mut failed = None;
+            let summary = run_expert(&mut env, &mut expert, |report| {
+                if let Some(feed) = feed.as_mut() {
+                    let step = report.step.saturating_sub(1);
+                    match feed.capture(report.env, step, report.env.time()) {
+                        Ok(frames) => images += frames.len(),
+                        Err(e) => failed = Some(e),
+                    }
+                }
+            });
+            if let Some(feed) = feed.as_mut() {
+                images += feed.flush()?.len();
+            }
+            if let Some(e) = failed {
+                return Err(e.into());
+            }
             elapsed += start.elapsed().as_secs_f64();
+            if let Some(feed) = &feed {
+                let expected = summary.steps as usize * 2 * feed.cameras(&env).len();
+                anyhow::ensure!(
+                    images == expected,
+                    "{images} images rendered for {expected} expected"
+                );
+            }
             steps += summary.steps as u64;
             simulated += env.time();
         }
@@ -99,6 +142,12 @@ fn bench_sim(episodes: u64) -> anyhow::Result<()> {
             steps as f64 / elapsed,
             simulated / elapsed
         );
+        if let Some(feed) = &feed {
+            println!(
+                "       renders that waited for a staging buffer: {}",
+                feed.stalls() - stalls_before
+            );
+        }
     }
     Ok(())
 }

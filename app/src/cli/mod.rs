@@ -5,16 +5,19 @@ mod bench_record;
 mod episode;
 mod episodes;
 mod record;
-mod run;
+pub mod run;
 
 use clap::{Parser, Subcommand};
 
 /// Tandem: collect robot demonstrations in simulation.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, about, args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// Options of the window (with no subcommand).
+    #[command(flatten)]
+    gui: crate::gui::GuiArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -31,13 +34,14 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
-/// Runs the chosen subcommand.
+/// Runs the chosen subcommand, or opens the window.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run(args) => run::run(args),
-        Command::Record(args) => record::run(args),
-        Command::Episodes(args) => episodes::run(args),
-        Command::Episode(args) => episode::run(args),
-        Command::Bench(args) => bench::run(args),
+        None => crate::gui::run(cli.gui),
+        Some(Command::Run(args)) => run::run(args),
+        Some(Command::Record(args)) => record::run(args),
+        Some(Command::Episodes(args)) => episodes::run(args),
+        Some(Command::Episode(args)) => episode::run(args),
+        Some(Command::Bench(args)) => bench::run(args),
     }
 }

@@ -2,15 +2,17 @@
 //! with a progress bar.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use tandem_protocols::episode::{
-    ChunkCompression, DatasetDescription, EpisodeInfo, WriteConfig, recover_folder,
-};
-use tandem_protocols::expert_recording::{CameraSource, record_expert_episode};
+use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
+use tandem_protocols::episode::{ChunkCompression, WriteConfig};
+use tandem_protocols::expert_recording::record_expert_episode;
+use tandem_protocols::recording::Dataset;
+
+use crate::render_feed::RenderedFeed;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -44,10 +46,11 @@ pub struct RecordArgs {
     /// Chunk compression: lz4, zstd or none.
     #[arg(long, default_value = "lz4")]
     compression: ChunkCompression,
-    /// Camera images: `none`, or `test-pattern` (synthetic frames, not renders) for every
-    /// task camera.
-    #[arg(long, default_value = "none", value_parser = parse_cameras)]
-    cameras: CameraSource,
+    /// Camera images of every task camera: `rendered` (the app's renderer, headless),
+    /// `rendered+depth` (with depth images in metres), `test-pattern` (synthetic frames, not
+    /// renders) or `none`.
+    #[arg(long, default_value = "rendered", value_parser = parse_cameras)]
+    cameras: CameraChoice,
     /// Pace at this multiple of real time (0 = as fast as possible).
     #[arg(long, default_value_t = 0.0)]
     speed: f64,
@@ -56,35 +59,44 @@ pub struct RecordArgs {
     report: Option<PathBuf>,
 }
 
-fn parse_cameras(text: &str) -> Result<CameraSource, String> {
+/// Where `tandem record` takes its images from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraChoice {
+    None,
+    Rendered { depth: bool },
+    TestPattern,
+}
+
+fn parse_cameras(text: &str) -> Result<CameraChoice, String> {
     match text {
-        "none" => Ok(CameraSource::None),
-        "test-pattern" => Ok(CameraSource::TestPattern),
+        "none" => Ok(CameraChoice::None),
+        "rendered" => Ok(CameraChoice::Rendered { depth: false }),
+        "rendered+depth" => Ok(CameraChoice::Rendered { depth: true }),
+        "test-pattern" => Ok(CameraChoice::TestPattern),
         _ => Err(format!(
-            "unknown camera source `{text}` (known: none, test-pattern)"
+            "unknown camera source `{text}` (known: rendered, rendered+depth, test-pattern, none)"
         )),
     }
 }
 
-pub fn run(args: RecordArgs) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating the dataset folder {}", args.out.display()))?;
-    super::episodes::recover_with_report(&args.out, recover_folder(&args.out)?);
-    let dataset = args
-        .out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "dataset".into());
-    if DatasetDescription::read(&args.out)?.is_none() {
-        DatasetDescription {
-            name: dataset.clone(),
-            task: args.task.name().into(),
-            protocol: "demo".into(),
-            round: 0,
-            notes: String::new(),
-        }
-        .write(&args.out)?;
+impl CameraChoice {
+    /// The feed, or `None` for state-only recordings.
+    fn feed(self) -> anyhow::Result<Option<Box<dyn CameraFeed>>> {
+        Ok(match self {
+            CameraChoice::None => None,
+            CameraChoice::Rendered { depth } => Some(Box::new(
+                RenderedFeed::headless(depth).context("starting the headless renderer")?,
+            )),
+            CameraChoice::TestPattern => Some(Box::new(TestPatternFeed)),
+        })
     }
+}
+
+pub fn run(args: RecordArgs) -> anyhow::Result<()> {
+    let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), "demo")
+        .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
+    super::episodes::recover_with_report(&args.out, recoveries);
+    let mut feed = args.cameras.feed()?;
     let config = WriteConfig {
         compression: args.compression,
         ..WriteConfig::default()
@@ -110,10 +122,6 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                 seed,
             },
         )?;
-        let start_time_ns = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| d.as_nanos() as u64)
-            .unwrap_or(0);
         let mut params = std::collections::BTreeMap::new();
         params.insert("noise".to_string(), args.noise.to_string());
         params.insert(
@@ -122,28 +130,14 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                 .map(|f| f.name().to_string())
                 .unwrap_or_default(),
         );
-        let info = EpisodeInfo {
-            episode_id: format!(
-                "{}-{seed:05}-{:x}",
-                args.task.name(),
-                start_time_ns / 1_000_000
-            ),
-            dataset: dataset.clone(),
-            task: args.task.name().into(),
-            robot: env.description().name.clone(),
-            protocol: "demo".into(),
-            protocol_params: params,
-            operator: args.operator.clone(),
-            seed,
-            control_hz: env.config().control_hz,
-            cameras: match args.cameras {
-                CameraSource::None => Vec::new(),
-                CameraSource::TestPattern => env.cameras().into_iter().map(|c| c.name).collect(),
-            },
-            instruction: env.task().instruction().into(),
-            start_time_ns,
-            app_version: env!("CARGO_PKG_VERSION").into(),
-        };
+        if let Some(feed) = &feed {
+            params.insert("camera_source".to_string(), feed.name().to_string());
+        }
+        let cameras = feed
+            .as_ref()
+            .map(|f| f.cameras(&env).into_iter().map(|c| c.name).collect())
+            .unwrap_or_default();
+        let info = dataset.episode_info(&env, &args.operator, "demo", params, cameras);
         let period = Duration::from_secs_f64(f64::from(env.control_period()));
         let episode_start = Instant::now();
         let speed = args.speed;
@@ -153,7 +147,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             &args.out,
             &info,
             &config,
-            args.cameras,
+            feed.as_mut().map(|f| f.as_mut() as &mut dyn CameraFeed),
             |step| {
                 if speed > 0.0 {
                     let due = period.mul_f64(f64::from(step + 1) / speed);

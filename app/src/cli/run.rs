@@ -38,7 +38,7 @@ pub struct RunArgs {
     speed: f64,
 }
 
-pub(super) fn parse_task(name: &str) -> Result<TaskKind, String> {
+pub(crate) fn parse_task(name: &str) -> Result<TaskKind, String> {
     TaskKind::from_name(name).ok_or_else(|| format!("unknown task `{name}` (known: lift, door)"))
 }
 

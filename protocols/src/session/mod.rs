@@ -88,6 +88,7 @@ pub struct Session {
     latest_images: BTreeMap<String, CameraFrame>,
     notices: Vec<Notice>,
     saved: Vec<FinishedEpisode>,
+    unattended: bool,
 }
 
 impl Session {
@@ -114,7 +115,14 @@ impl Session {
             latest_images: BTreeMap::new(),
             notices: Vec::new(),
             saved: Vec::new(),
+            unattended: false,
         }
+    }
+
+    /// Unattended collection (the expert driving): every episode the task ends is kept with
+    /// the suggested label and the next recording starts at once.
+    pub fn set_unattended(&mut self, unattended: bool) {
+        self.unattended = unattended;
     }
 
     pub fn env(&self) -> &Env {
@@ -280,7 +288,13 @@ impl Session {
         }
         if let Some(ending) = ending {
             match self.state {
-                SessionState::Recording { .. } => self.review(Some(ending)),
+                SessionState::Recording { .. } => {
+                    self.review(Some(ending));
+                    if self.unattended {
+                        self.keep(suggested_label(ending, "task"));
+                        self.start_recording();
+                    }
+                }
                 _ => self.state = SessionState::Ended(ending),
             }
         }

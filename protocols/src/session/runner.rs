@@ -40,6 +40,7 @@ pub struct LoopStats {
     pub step_p99_ms: f64,
     /// Steps that started more than a period late.
     pub overruns: u64,
+    /// Control steps taken (the loop idles while an episode is over or in review).
     pub steps: u64,
 }
 
@@ -221,15 +222,19 @@ fn run(
         }
         let started = Instant::now();
         let late = started.saturating_duration_since(deadline);
-        jitter.push(late.as_secs_f64() * 1e3);
+        if session.is_running() {
+            jitter.push(late.as_secs_f64() * 1e3);
+        }
         if late > period {
             overruns += 1;
             // Do not try to catch up on missed steps: start the schedule again from now.
             deadline = started;
         }
-        session.step();
-        steps += 1;
-        step_time.push(started.elapsed().as_secs_f64() * 1e3);
+        if session.is_running() {
+            session.step();
+            steps += 1;
+            step_time.push(started.elapsed().as_secs_f64() * 1e3);
+        }
         let stats = LoopStats {
             period: period.as_secs_f64(),
             jitter_p50_ms: jitter.percentile(0.5),

@@ -1,0 +1,470 @@
+//! The eframe app: owns the session thread, the device hub and readers, the viewport and the
+//! panels, and forwards the keyboard and the buttons to the session.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use tandem_input::hub::{DeviceKind, InputHub, Mappings};
+use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
+use tandem_input::mapping::Mapping;
+use tandem_input::readers::Readers;
+use tandem_protocols::camera_feed::CameraFeed;
+use tandem_protocols::episode::WriteConfig;
+use tandem_protocols::recording::Dataset;
+use tandem_protocols::session::runner::{RunnerRequest, SessionRunner, SessionView};
+use tandem_protocols::session::{
+    DEMO_PROTOCOL, ExpertOperator, Notice, Operator, Session, SessionRequest,
+};
+use tandem_render::Gpu;
+use tandem_sim::assets::assets_dir;
+use tandem_sim::env::Env;
+use tandem_sim::expert::ExpertConfig;
+
+use super::cameras_panel::CamerasPanel;
+use super::chooser::{Chooser, ChooserAction, RobotChoice, build_env};
+use super::frame_stats::FrameStats;
+use super::review::ReviewForm;
+use super::viewport::Viewport;
+use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
+use crate::human::HumanOperator;
+use crate::render_feed::RenderedFeed;
+
+/// How long a tapped key reads as held: longer than a control period at 20 Hz, so the
+/// session sees every tap.
+const KEY_TAP_HOLD: std::time::Duration = std::time::Duration::from_millis(80);
+
+/// Notices kept on screen.
+const NOTICES_SHOWN: usize = 6;
+
+/// The Tandem window.
+pub struct TandemApp {
+    args: GuiArgs,
+    gpu: Gpu,
+    hub: InputHub,
+    _readers: Option<Readers>,
+    runner: SessionRunner,
+    view: SessionView,
+    viewport: Viewport,
+    cameras: CamerasPanel,
+    chooser: Chooser,
+    review: ReviewForm,
+    help_open: bool,
+    notices: Vec<(Instant, Notice)>,
+    frames: FrameStats,
+    held_keys: BTreeSet<String>,
+    /// Keys pressed recently, with when they stop reading as held.
+    taps: std::collections::BTreeMap<String, Instant>,
+    exit: ExitState,
+}
+
+/// Progress of a `--frames` run towards closing the window.
+enum ExitState {
+    Running,
+    /// Waiting for the screenshot requested at the last frame.
+    Screenshot(Arc<Mutex<Option<Arc<egui::ColorImage>>>>),
+    Closing,
+}
+
+impl TandemApp {
+    /// Builds the app on the window's wgpu device: loads the device mappings, opens the
+    /// dataset (recovering interrupted recordings) and starts the session thread.
+    pub fn new(cc: &eframe::CreationContext<'_>, args: GuiArgs) -> anyhow::Result<Self> {
+        let render_state = cc
+            .wgpu_render_state
+            .clone()
+            .context("the window has no wgpu renderer")?;
+        let info = render_state.adapter.get_info();
+        let gpu = Gpu::new(
+            render_state.device.clone(),
+            render_state.queue.clone(),
+            format!("{} ({:?})", info.name, info.backend),
+        );
+        let mut notices = Vec::new();
+        let mappings = load_mappings(&mut notices);
+        let hub = InputHub::new(mappings);
+        hub.publish(
+            KEYBOARD_ID,
+            DeviceKind::Keyboard,
+            "Keyboard",
+            keyboard_state(&BTreeSet::new(), &hub.mappings().keyboard),
+        );
+        let readers = (!args.no_devices).then(|| Readers::start(&hub));
+
+        let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), DEMO_PROTOCOL)
+            .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
+        for recovery in recoveries {
+            notices.push(match recovery {
+                Ok(r) => Notice {
+                    error: false,
+                    text: format!(
+                        "recovered an interrupted recording: {} ({} steps)",
+                        r.path.display(),
+                        r.steps
+                    ),
+                },
+                Err(e) => Notice {
+                    error: true,
+                    text: format!("could not recover a recording: {e}"),
+                },
+            });
+        }
+        let robot = match &args.urdf {
+            Some(path) => RobotChoice::Urdf(path.clone()),
+            None => RobotChoice::Builtin,
+        };
+        let env = build_env(args.task, &robot, args.seed).map_err(anyhow::Error::msg)?;
+        let operator = make_operator(args.operator, &hub, &env).map_err(anyhow::Error::msg)?;
+        // The cameras render on a device of their own, so their work queues beside the
+        // window's frames instead of behind them.
+        let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
+            None
+        } else {
+            let feed = RenderedFeed::headless(false).context("starting the camera renderer")?;
+            Some(Box::new(feed))
+        };
+        let mut session = Session::new(env, operator, cameras, dataset, WriteConfig::default());
+        session.set_unattended(args.keep_all);
+        if args.record {
+            session.handle(SessionRequest::StartRecording);
+        }
+        let runner = SessionRunner::spawn(session, 1.0);
+        let view = runner.view().clone();
+        let viewport = Viewport::new(&render_state, view.task);
+        let now = Instant::now();
+        Ok(Self {
+            chooser: Chooser::new(args.task, robot, args.seed, args.operator),
+            args,
+            gpu,
+            hub,
+            _readers: readers,
+            runner,
+            view,
+            viewport,
+            cameras: CamerasPanel::default(),
+            review: ReviewForm::default(),
+            help_open: false,
+            notices: notices.into_iter().map(|n| (now, n)).collect(),
+            frames: FrameStats::default(),
+            held_keys: BTreeSet::new(),
+            taps: Default::default(),
+            exit: ExitState::Running,
+        })
+    }
+
+    /// The session as of the last frame.
+    pub fn view(&self) -> &SessionView {
+        &self.view
+    }
+
+    /// The device hub (tests publish synthetic devices into it).
+    pub fn hub(&self) -> &InputHub {
+        &self.hub
+    }
+
+    /// Notices on screen, newest last.
+    pub fn notices(&self) -> impl Iterator<Item = &Notice> {
+        self.notices.iter().map(|(_, n)| n)
+    }
+
+    /// Refreshes the view from the session thread and collects notices.
+    fn sync(&mut self) {
+        let mut fresh = {
+            let mut shared = self.runner.view();
+            let notices = std::mem::take(&mut shared.notices);
+            let view = shared.clone();
+            (view, notices)
+        };
+        let now = Instant::now();
+        for notice in fresh.1.drain(..) {
+            self.notices.push((now, notice));
+        }
+        for problem in self.hub.take_problems() {
+            self.notices.push((
+                now,
+                Notice {
+                    error: true,
+                    text: problem,
+                },
+            ));
+        }
+        self.view = fresh.0;
+        if !self.runner.is_running() {
+            self.push_error("the session thread stopped; see the log".into());
+        }
+    }
+
+    fn push_error(&mut self, text: String) {
+        if self.notices.last().is_some_and(|(_, n)| n.text == text) {
+            return;
+        }
+        self.notices
+            .push((Instant::now(), Notice { error: true, text }));
+    }
+
+    /// The keyboard as a device, unless a text field has the keys. A tap shorter than a
+    /// control period still reaches the session: a pressed key reads as held for at least
+    /// [`KEY_TAP_HOLD`].
+    fn read_keyboard(&mut self, ctx: &egui::Context) {
+        let now = Instant::now();
+        let held: BTreeSet<String> = if ctx.egui_wants_keyboard_input() {
+            self.taps.clear();
+            BTreeSet::new()
+        } else {
+            ctx.input(|i| {
+                for event in &i.events {
+                    if let egui::Event::Key {
+                        key, pressed: true, ..
+                    } = event
+                    {
+                        self.taps
+                            .insert(key.name().to_lowercase(), now + KEY_TAP_HOLD);
+                    }
+                }
+                self.taps.retain(|_, until| *until > now);
+                i.keys_down
+                    .iter()
+                    .map(|k| k.name().to_lowercase())
+                    .chain(self.taps.keys().cloned())
+                    .collect()
+            })
+        };
+        if held != self.held_keys || self.frames.count() == 0 {
+            let state = keyboard_state(&held, &self.hub.mappings().keyboard);
+            self.hub
+                .publish(KEYBOARD_ID, DeviceKind::Keyboard, "Keyboard", state);
+            self.held_keys = held;
+        }
+        if ctx.egui_wants_keyboard_input() {
+            return;
+        }
+        let (help, view) =
+            ctx.input(|i| (i.key_pressed(egui::Key::H), i.key_pressed(egui::Key::V)));
+        if help {
+            self.help_open = !self.help_open;
+        }
+        if view {
+            self.viewport.reset_view();
+        }
+    }
+
+    fn act_on(&mut self, action: ChooserAction) {
+        match action {
+            ChooserAction::None => {}
+            ChooserAction::Request(request) => self.runner.request(request),
+            ChooserAction::Rebuild => {
+                let choice = self.chooser.clone();
+                match build_env(choice.task, &choice.robot, choice.seed).and_then(|env| {
+                    let operator = make_operator(choice.operator, &self.hub, &env)?;
+                    Ok((env, operator))
+                }) {
+                    Ok((env, operator)) => {
+                        self.viewport.set_task(env.task().kind());
+                        self.cameras.clear();
+                        self.runner
+                            .send(RunnerRequest::Replace(Box::new(env), operator));
+                    }
+                    Err(text) => self.push_error(text),
+                }
+            }
+            ChooserAction::Operator(choice) => {
+                let env = build_env(self.view.task, &self.chooser.robot, self.view.seed);
+                match env.and_then(|env| make_operator(choice, &self.hub, &env)) {
+                    Ok(operator) => self.runner.send(RunnerRequest::SetOperator(operator)),
+                    Err(text) => self.push_error(text),
+                }
+            }
+            ChooserAction::ToggleHelp => self.help_open = !self.help_open,
+        }
+    }
+
+    /// Counts the frame and, in a `--frames` run, saves the screenshot and the figures and
+    /// closes the window once the count is reached.
+    fn finish_frame(&mut self, ctx: &egui::Context) {
+        self.frames.tick();
+        let Some(limit) = self.args.frames else {
+            return;
+        };
+        match &self.exit {
+            ExitState::Running if self.frames.count() >= limit => {
+                if self.args.screenshot.is_some() {
+                    let slot: Arc<Mutex<Option<Arc<egui::ColorImage>>>> = Default::default();
+                    let filled = slot.clone();
+                    ctx.request_screenshot(move |image| {
+                        if let Ok(mut s) = filled.lock() {
+                            *s = Some(image);
+                        }
+                    });
+                    self.exit = ExitState::Screenshot(slot);
+                } else {
+                    self.exit = ExitState::Closing;
+                }
+            }
+            ExitState::Screenshot(slot) => {
+                let image = slot.lock().ok().and_then(|mut s| s.take());
+                if let Some(image) = image {
+                    if let Some(path) = &self.args.screenshot
+                        && let Err(e) = save_png(path, &image)
+                    {
+                        eprintln!("error: {e:#}");
+                    }
+                    self.exit = ExitState::Closing;
+                }
+            }
+            _ => {}
+        }
+        if matches!(self.exit, ExitState::Closing) {
+            if let Some(path) = &self.args.stats {
+                let size = ctx.content_rect().size() * ctx.pixels_per_point();
+                let figures = self
+                    .frames
+                    .report(&self.view.stats, size, &self.gpu.adapter);
+                if let Err(e) = write_json(path, &figures) {
+                    eprintln!("error: {e:#}");
+                }
+            }
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        }
+    }
+}
+
+impl eframe::App for TandemApp {
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        visuals.panel_fill.to_normalized_gamma_f32()
+    }
+
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        let ctx = ui.ctx().clone();
+        self.read_keyboard(&ctx);
+        self.sync();
+
+        let recording_busy = self.view.has_episode_open();
+        // Panels are not filled: the window's clear colour is their background, so a software
+        // rasteriser shades each pixel once less.
+        let unfilled = egui::Frame::side_top_panel(ui.style()).fill(egui::Color32::TRANSPARENT);
+        let action = egui::Panel::top("chooser")
+            .frame(unfilled)
+            .show(ui, |ui| self.chooser.show(ui, &self.view, recording_busy))
+            .inner;
+        self.act_on(action);
+
+        egui::Panel::bottom("notices")
+            .frame(unfilled)
+            .resizable(false)
+            .show(ui, |ui| show_notices(ui, &self.notices));
+
+        egui::Panel::left("hud")
+            .frame(unfilled)
+            .resizable(true)
+            .default_size(300.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    hud::show(ui, &self.view, &self.frames);
+                    ui.separator();
+                    devices_panel::show(ui, &self.hub, self.view.operator != "expert");
+                });
+            });
+
+        if !self.view.images.is_empty() {
+            egui::Panel::right("cameras")
+                .frame(unfilled)
+                .resizable(true)
+                .default_size(340.0)
+                .show(ui, |ui| self.cameras.show(ui, &self.view));
+        }
+
+        egui::CentralPanel::default()
+            .frame(egui::Frame::central_panel(ui.style()).fill(egui::Color32::TRANSPARENT))
+            .show(ui, |ui| {
+                self.viewport.show(ui, &self.view);
+            });
+
+        if let Some(request) = self.review.show(&ctx, &self.view) {
+            self.runner.request(request);
+        }
+        if self.help_open {
+            help::show(&ctx, &self.hub.mappings().keyboard, &mut self.help_open);
+        }
+        self.finish_frame(&ctx);
+        ctx.request_repaint();
+    }
+}
+
+/// The operator for a choice: the devices, or the task's expert.
+pub fn make_operator(
+    choice: OperatorChoice,
+    hub: &InputHub,
+    env: &Env,
+) -> Result<Box<dyn Operator>, String> {
+    Ok(match choice {
+        OperatorChoice::Human => Box::new(HumanOperator::new(hub.clone())),
+        OperatorChoice::Expert => Box::new(
+            ExpertOperator::new(
+                env,
+                ExpertConfig {
+                    seed: env.config().seed,
+                    ..ExpertConfig::default()
+                },
+            )
+            .map_err(|e| e.to_string())?,
+        ),
+    })
+}
+
+/// The mappings of `assets/devices/`; a file that cannot be used gives a notice and an empty
+/// mapping for its device kind (that kind then drives nothing).
+fn load_mappings(notices: &mut Vec<Notice>) -> Mappings {
+    let dir = assets_dir().join("devices");
+    let mut load = |file: &str, name: &str| match Mapping::load(&dir.join(file)) {
+        Ok(mapping) => mapping,
+        Err(e) => {
+            notices.push(Notice {
+                error: true,
+                text: format!("{e}; the {name} drives nothing"),
+            });
+            Mapping {
+                name: format!("{name} (mapping failed to load)"),
+                require_deadman: false,
+                limits: Default::default(),
+                axes: Vec::new(),
+                buttons: Vec::new(),
+            }
+        }
+    };
+    Mappings {
+        keyboard: load("keyboard.toml", "keyboard"),
+        gamepad: load("gamepad.toml", "gamepad"),
+        spacemouse: load("spacemouse.toml", "SpaceMouse"),
+    }
+}
+
+fn show_notices(ui: &mut egui::Ui, notices: &[(Instant, Notice)]) {
+    if notices.is_empty() {
+        ui.weak("Press H for the key map. Enter starts and stops recording.");
+        return;
+    }
+    let start = notices.len().saturating_sub(NOTICES_SHOWN);
+    for (at, notice) in &notices[start..] {
+        let age = at.elapsed().as_secs();
+        let text = format!("{}  ({age} s ago)", notice.text);
+        if notice.error {
+            ui.colored_label(ui.visuals().error_fg_color, text);
+        } else {
+            ui.label(text);
+        }
+    }
+}
+
+fn save_png(path: &Path, image: &egui::ColorImage) -> anyhow::Result<()> {
+    let [w, h] = image.size;
+    let bytes: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
+    image::save_buffer(path, &bytes, w as u32, h as u32, image::ColorType::Rgba8)
+        .with_context(|| format!("saving the screenshot {}", path.display()))
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+}

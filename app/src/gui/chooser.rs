@@ -1,0 +1,200 @@
+//! The top bar: task, robot (built-in or a URDF file), seed, reset, operator, and the record
+//! button. Changes that need a new scene are built here, so a bad URDF is an error message
+//! in the window before anything is swapped.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use tandem_protocols::session::SessionRequest;
+use tandem_protocols::session::SessionState;
+use tandem_protocols::session::runner::SessionView;
+use tandem_sim::assets::RobotSetup;
+use tandem_sim::description::RobotDescription;
+use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::task::TaskKind;
+
+use super::OperatorChoice;
+
+/// Which robot drives the task.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RobotChoice {
+    /// The task's built-in robot (`arm7` for lift, `mobile_arm` for door).
+    Builtin,
+    /// An operator's URDF, in the `lift` scene.
+    Urdf(PathBuf),
+}
+
+/// What the bar asks the app to do this frame.
+#[derive(Debug)]
+pub enum ChooserAction {
+    None,
+    Request(SessionRequest),
+    /// Build the chosen task and robot and drive it.
+    Rebuild,
+    Operator(OperatorChoice),
+    ToggleHelp,
+}
+
+/// The bar's state.
+#[derive(Clone, Debug)]
+pub struct Chooser {
+    pub task: TaskKind,
+    pub robot: RobotChoice,
+    pub seed: u64,
+    pub operator: OperatorChoice,
+    /// The URDF path being typed.
+    pub urdf_path: String,
+}
+
+impl Chooser {
+    pub fn new(task: TaskKind, robot: RobotChoice, seed: u64, operator: OperatorChoice) -> Self {
+        let urdf_path = match &robot {
+            RobotChoice::Urdf(path) => path.display().to_string(),
+            RobotChoice::Builtin => String::new(),
+        };
+        Self {
+            task,
+            robot,
+            seed,
+            operator,
+            urdf_path,
+        }
+    }
+
+    /// Draws the bar; `locked` while an episode is recorded or reviewed.
+    pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView, locked: bool) -> ChooserAction {
+        let mut action = ChooserAction::None;
+        ui.horizontal_wrapped(|ui| {
+            ui.add_enabled_ui(!locked, |ui| {
+                ui.label("Task");
+                let before = self.task;
+                egui::ComboBox::from_id_salt("task")
+                    .selected_text(self.task.name())
+                    .show_ui(ui, |ui| {
+                        for task in TaskKind::ALL {
+                            ui.selectable_value(&mut self.task, task, task.name());
+                        }
+                    });
+                if self.task != before {
+                    if self.task != TaskKind::Lift {
+                        self.robot = RobotChoice::Builtin;
+                    }
+                    action = ChooserAction::Rebuild;
+                }
+                ui.label("Robot");
+                let builtin = self.task.robot().name();
+                let selected = match &self.robot {
+                    RobotChoice::Builtin => builtin.to_string(),
+                    RobotChoice::Urdf(path) => file_name(path),
+                };
+                egui::ComboBox::from_id_salt("robot")
+                    .selected_text(selected)
+                    .show_ui(ui, |ui| {
+                        if ui
+                            .selectable_label(self.robot == RobotChoice::Builtin, builtin)
+                            .clicked()
+                            && self.robot != RobotChoice::Builtin
+                        {
+                            self.robot = RobotChoice::Builtin;
+                            action = ChooserAction::Rebuild;
+                        }
+                    });
+                ui.add(
+                    egui::TextEdit::singleline(&mut self.urdf_path)
+                        .hint_text("path/to/robot.urdf")
+                        .desired_width(180.0),
+                );
+                if ui
+                    .button("Open URDF…")
+                    .on_hover_text("drive this URDF in the lift scene")
+                    .clicked()
+                {
+                    self.task = TaskKind::Lift;
+                    self.robot = RobotChoice::Urdf(PathBuf::from(self.urdf_path.trim()));
+                    action = ChooserAction::Rebuild;
+                }
+                ui.separator();
+                ui.label("Seed");
+                ui.add(egui::DragValue::new(&mut self.seed).range(0..=u32::MAX as u64));
+                if ui.button("Reset").on_hover_text("Backspace").clicked() {
+                    action = ChooserAction::Request(SessionRequest::Reset(Some(self.seed)));
+                }
+                ui.separator();
+                ui.label("Operator");
+                let before = self.operator;
+                egui::ComboBox::from_id_salt("operator")
+                    .selected_text(operator_name(self.operator))
+                    .show_ui(ui, |ui| {
+                        for choice in [OperatorChoice::Human, OperatorChoice::Expert] {
+                            ui.selectable_value(&mut self.operator, choice, operator_name(choice));
+                        }
+                    });
+                if self.operator != before {
+                    action = ChooserAction::Operator(self.operator);
+                }
+            });
+            ui.separator();
+            let recording = matches!(view.state, SessionState::Recording { .. });
+            let (label, request) = if recording {
+                ("Stop recording", SessionRequest::StopRecording)
+            } else {
+                ("Record", SessionRequest::StartRecording)
+            };
+            let enabled = !matches!(view.state, SessionState::Review { .. });
+            let button = egui::Button::new(egui::RichText::new(label).strong());
+            if ui
+                .add_enabled(enabled, button)
+                .on_hover_text("Enter: start or stop recording an episode")
+                .clicked()
+            {
+                action = ChooserAction::Request(request);
+            }
+            if ui.button("Keys (H)").clicked() {
+                action = ChooserAction::ToggleHelp;
+            }
+        });
+        let editing = ui.ctx().egui_is_using_pointer() || ui.memory(|m| m.focused().is_some());
+        if view.seed != self.seed && !editing {
+            // Follow the session's seed (it advances with every recorded episode).
+            self.seed = view.seed;
+        }
+        action
+    }
+}
+
+fn operator_name(choice: OperatorChoice) -> &'static str {
+    match choice {
+        OperatorChoice::Human => "human (devices)",
+        OperatorChoice::Expert => "scripted expert",
+    }
+}
+
+fn file_name(path: &std::path::Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
+}
+
+/// Builds the environment for a task and robot choice from `seed`, or says why not (naming
+/// the file and the problem).
+pub fn build_env(task: TaskKind, robot: &RobotChoice, seed: u64) -> Result<Env, String> {
+    let config = EnvConfig::new(task, seed);
+    match robot {
+        RobotChoice::Builtin => Env::new(config).map_err(|e| e.to_string()),
+        RobotChoice::Urdf(path) => {
+            if task != TaskKind::Lift {
+                return Err(format!(
+                    "{}: the {} task needs its built-in robot; URDFs drive the lift scene",
+                    path.display(),
+                    task.name()
+                ));
+            }
+            if path.as_os_str().is_empty() {
+                return Err("type the path of a URDF file first".into());
+            }
+            let description = RobotDescription::from_file(path).map_err(|e| e.to_string())?;
+            let setup = RobotSetup::for_description(&description);
+            Env::with_robot(config, Arc::new(description), setup).map_err(|e| e.to_string())
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! Every device the hub knows: its live axes and buttons, and which one drives the robot
+//! (the last one moved, or the one pinned here).
+
+use tandem_input::hub::InputHub;
+
+/// `human`: whether a person drives (otherwise the expert does and no device drives).
+pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
+    ui.strong("Devices");
+    if !human {
+        ui.weak("The scripted expert drives; the devices are shown but not used.");
+    }
+    let (devices, active, pinned) = hub.snapshot();
+    let mut pin: Option<Option<String>> = None;
+    if ui
+        .radio(!pinned, "the device that last moved drives")
+        .clicked()
+    {
+        pin = Some(None);
+    }
+    for device in &devices {
+        let driving = human && active.as_deref() == Some(device.id.as_str());
+        ui.horizontal(|ui| {
+            if ui
+                .radio(pinned && driving, "")
+                .on_hover_text("drive with this device")
+                .clicked()
+            {
+                pin = Some(Some(device.id.clone()));
+            }
+            let name = if driving {
+                egui::RichText::new(format!("{} (driving)", device.name)).strong()
+            } else {
+                egui::RichText::new(&device.name)
+            };
+            ui.label(name);
+            if !device.state.connected {
+                ui.colored_label(ui.visuals().error_fg_color, "disconnected");
+            }
+        });
+        ui.indent(&device.id, |ui| {
+            ui.weak(format!("{} · {}", device.id, device.detail));
+            for (axis, value) in &device.state.axes {
+                ui.horizontal(|ui| {
+                    ui.add_sized([90.0, 14.0], egui::Label::new(axis.as_str()));
+                    let bar = egui::ProgressBar::new((value + 1.0) / 2.0)
+                        .desired_width(110.0)
+                        .text(format!("{value:+.2}"));
+                    ui.add(bar);
+                });
+            }
+            let pressed: Vec<&str> = device
+                .state
+                .buttons
+                .iter()
+                .filter(|(_, down)| **down)
+                .map(|(name, _)| name.as_str())
+                .collect();
+            ui.label(if pressed.is_empty() {
+                "buttons: —".to_string()
+            } else {
+                format!("buttons: {}", pressed.join(", "))
+            });
+        });
+    }
+    if devices.len() <= 1 {
+        ui.weak("No gamepad or SpaceMouse found; plug one in at any time.");
+    }
+    if let Some(pin) = pin {
+        hub.pin(pin.as_deref());
+    }
+}

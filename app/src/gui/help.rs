@@ -1,0 +1,67 @@
+//! The key map overlay (H), made from the keyboard mapping in use.
+
+use tandem_input::mapping::{AxisTarget, ButtonRole, Mapping};
+
+pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
+    egui::Window::new("Keys")
+        .open(open)
+        .collapsible(false)
+        .resizable(false)
+        .show(ctx, |ui| {
+            egui::Grid::new("keys")
+                .num_columns(2)
+                .striped(true)
+                .show(ui, |ui| {
+                    for axis in &keyboard.axes {
+                        let keys = axis.axis.replace('/', " / ").to_uppercase();
+                        ui.monospace(keys);
+                        ui.label(axis_meaning(axis.target));
+                        ui.end_row();
+                    }
+                    for button in &keyboard.buttons {
+                        ui.monospace(button.button.to_uppercase());
+                        ui.label(button_meaning(button.role));
+                        ui.end_row();
+                    }
+                    for (keys, meaning) in [
+                        ("H", "show / hide this key map"),
+                        ("V · double-click", "reset the 3D view"),
+                        ("left drag", "orbit the view"),
+                        ("right / middle drag", "pan the view"),
+                        ("wheel", "zoom"),
+                        ("K / X", "keep / discard a recorded episode"),
+                    ] {
+                        ui.monospace(keys);
+                        ui.label(meaning);
+                        ui.end_row();
+                    }
+                });
+            ui.weak("Edit assets/devices/keyboard.toml to change the map.");
+        });
+}
+
+fn axis_meaning(target: AxisTarget) -> &'static str {
+    match target {
+        AxisTarget::LinearX => "tool forward / back (x)",
+        AxisTarget::LinearY => "tool left / right (y)",
+        AxisTarget::LinearZ => "tool up / down (z)",
+        AxisTarget::AngularX => "roll",
+        AxisTarget::AngularY => "pitch",
+        AxisTarget::AngularZ => "yaw",
+        AxisTarget::BaseForward => "base forward / back",
+        AxisTarget::BaseYaw => "base turn left / right",
+        AxisTarget::GripperWidth => "gripper opening",
+    }
+}
+
+fn button_meaning(role: ButtonRole) -> &'static str {
+    match role {
+        ButtonRole::Deadman => "deadman (hold to move)",
+        ButtonRole::GripperToggle => "open / close the gripper",
+        ButtonRole::GripperOpen => "open the gripper",
+        ButtonRole::GripperClose => "close the gripper",
+        ButtonRole::NextFrame => "next command frame (base, world, tool)",
+        ButtonRole::Record => "start / stop recording",
+        ButtonRole::Reset => "reset the task",
+    }
+}

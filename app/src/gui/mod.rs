@@ -1,0 +1,153 @@
+//! The desktop window: a 3D viewport on the live session, the camera images, the HUD, the
+//! device panel and the record / review flow. The session runs on its own thread
+//! ([`tandem_protocols::session::runner`]); this module only draws it and forwards input.
+//!
+//! - [`app`]: the eframe app, wiring everything;
+//! - [`viewport`]: the 3D view (orbit, pan, zoom) drawn by the scene renderer;
+//! - [`chooser`]: task, robot, seed, operator and the record button;
+//! - [`hud`]: session, task status and timing figures;
+//! - [`devices_panel`]: every device's live axes and buttons;
+//! - [`cameras_panel`]: the task cameras' latest images;
+//! - [`review`]: the label confirmation of a recorded episode;
+//! - [`help`]: the key map overlay;
+//! - [`frame_stats`]: frame-time figures, printed headless with `--stats`.
+
+pub mod app;
+mod cameras_panel;
+mod chooser;
+mod devices_panel;
+mod frame_stats;
+mod help;
+mod hud;
+mod review;
+mod viewport;
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Args;
+use tandem_sim::task::TaskKind;
+
+use crate::cli::run::parse_task;
+
+/// Who drives the robot in the window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OperatorChoice {
+    /// A person at the keyboard, a gamepad or a SpaceMouse (the device that last moved).
+    Human,
+    /// The task's scripted expert.
+    Expert,
+}
+
+/// Options of the window (`tandem` with no subcommand).
+#[derive(Args, Clone, Debug)]
+pub struct GuiArgs {
+    /// Task: lift or door.
+    #[arg(long, default_value = "lift", value_parser = parse_task)]
+    pub task: TaskKind,
+    /// Seed of the first reset.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Who drives.
+    #[arg(long, value_enum, default_value = "human")]
+    pub operator: OperatorChoice,
+    /// Dataset folder recordings go to (created if needed; interrupted recordings in it are
+    /// recovered at start).
+    #[arg(long, default_value = "datasets/demo")]
+    pub out: PathBuf,
+    /// Drive this URDF in the `lift` scene instead of the built-in arm.
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Keyboard only: do not look for gamepads and SpaceMice.
+    #[arg(long)]
+    pub no_devices: bool,
+    /// Do not render the task cameras.
+    #[arg(long)]
+    pub no_cameras: bool,
+    /// Start recording an episode at launch.
+    #[arg(long)]
+    pub record: bool,
+    /// Unattended collection: keep every episode the task ends with its suggested label and
+    /// start the next at once (for the scripted expert).
+    #[arg(long)]
+    pub keep_all: bool,
+    /// Quit after this many frames (for measurements and scripted runs).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// On exit, write frame-time and control-loop figures to this JSON file.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+    /// On exit, save a PNG screenshot of the window here.
+    #[arg(long)]
+    pub screenshot: Option<PathBuf>,
+    /// Window size, e.g. 1280x720.
+    #[arg(long, default_value = "1280x720", value_parser = parse_size)]
+    pub size: (u32, u32),
+}
+
+impl Default for GuiArgs {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::Lift,
+            seed: 0,
+            operator: OperatorChoice::Human,
+            out: PathBuf::from("datasets/demo"),
+            urdf: None,
+            no_devices: false,
+            no_cameras: false,
+            record: false,
+            keep_all: false,
+            frames: None,
+            stats: None,
+            screenshot: None,
+            size: (1280, 720),
+        }
+    }
+}
+
+fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or_else(|| format!("`{text}` is not WIDTHxHEIGHT"))?;
+    let parse = |s: &str| {
+        s.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&v| (64..=8192).contains(&v))
+            .ok_or_else(|| format!("`{s}` is not a size between 64 and 8192"))
+    };
+    Ok((parse(w)?, parse(h)?))
+}
+
+/// Opens the window and runs until it is closed (or `--frames` are drawn).
+pub fn run(args: GuiArgs) -> anyhow::Result<()> {
+    let (width, height) = args.size;
+    let options = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_title("Tandem")
+            .with_inner_size([width as f32, height as f32]),
+        renderer: eframe::Renderer::Wgpu,
+        // The viewport draws its 3D scene into egui's pass, with depth.
+        depth_buffer: viewport::WINDOW_DEPTH_BITS,
+        ..Default::default()
+    };
+    let mut failure: Option<anyhow::Error> = None;
+    let result = eframe::run_native(
+        "Tandem",
+        options,
+        Box::new(|cc| match app::TandemApp::new(cc, args) {
+            Ok(app) => Ok(Box::new(app)),
+            Err(e) => {
+                let text = format!("{e:#}");
+                failure = Some(e);
+                Err(text.into())
+            }
+        }),
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    result
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("running the window (is there a display? try `xvfb-run` on a server)")
+}

@@ -1,0 +1,100 @@
+//! The review of a recorded episode: the label the task's predicates suggest, editable, then
+//! Keep (K) or Discard (X).
+
+use tandem_protocols::episode::{Label, Termination};
+use tandem_protocols::session::runner::SessionView;
+use tandem_protocols::session::{SessionRequest, SessionState};
+
+/// The label being edited, for the episode whose part file it names.
+#[derive(Default)]
+pub struct ReviewForm {
+    editing: Option<(std::path::PathBuf, Label)>,
+}
+
+impl ReviewForm {
+    /// Shows the dialog while the session is in review; returns the operator's verdict.
+    pub fn show(&mut self, ctx: &egui::Context, view: &SessionView) -> Option<SessionRequest> {
+        let SessionState::Review {
+            suggested,
+            steps,
+            part,
+        } = &view.state
+        else {
+            self.editing = None;
+            return None;
+        };
+        if self.editing.as_ref().is_none_or(|(p, _)| p != part) {
+            let mut label = suggested.clone();
+            label.labeler = view.operator.clone();
+            self.editing = Some((part.clone(), label));
+        }
+        let (_, label) = self.editing.as_mut()?;
+        let mut verdict = None;
+        egui::Modal::new(egui::Id::unique("review")).show(ctx, |ui| {
+            ui.heading("Episode recorded");
+            ui.label(format!("{steps} steps · {}", part.display()));
+            ui.label(format!(
+                "The task suggests: {}{}",
+                suggested.termination.name(),
+                if suggested.failure_reason.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", suggested.failure_reason)
+                }
+            ));
+            ui.separator();
+            ui.horizontal(|ui| {
+                ui.label("Outcome");
+                ui.radio_value(&mut label.success, true, "success");
+                ui.radio_value(&mut label.success, false, "failure");
+            });
+            ui.horizontal(|ui| {
+                ui.label("Termination");
+                egui::ComboBox::from_id_salt("termination")
+                    .selected_text(label.termination.name())
+                    .show_ui(ui, |ui| {
+                        for t in Termination::ALL {
+                            ui.selectable_value(&mut label.termination, t, t.name());
+                        }
+                    });
+            });
+            ui.horizontal(|ui| {
+                ui.label("Failure reason");
+                ui.add(egui::TextEdit::singleline(&mut label.failure_reason).desired_width(160.0));
+                egui::ComboBox::from_id_salt("reasons")
+                    .selected_text("…")
+                    .show_ui(ui, |ui| {
+                        for f in view.task.failure_modes() {
+                            if ui.selectable_label(false, f.name()).clicked() {
+                                label.failure_reason = f.name().to_string();
+                            }
+                        }
+                    });
+            });
+            ui.horizontal(|ui| {
+                ui.label("Labeler");
+                ui.add(egui::TextEdit::singleline(&mut label.labeler).desired_width(160.0));
+            });
+            ui.separator();
+            let typing = ui.ctx().egui_wants_keyboard_input();
+            let (keep_key, discard_key) = ui.input(|i| {
+                (
+                    !typing && i.key_pressed(egui::Key::K),
+                    !typing && i.key_pressed(egui::Key::X),
+                )
+            });
+            ui.horizontal(|ui| {
+                if ui.button("Keep (K)").clicked() || keep_key {
+                    verdict = Some(SessionRequest::Keep(label.clone()));
+                }
+                if ui.button("Discard (X)").clicked() || discard_key {
+                    verdict = Some(SessionRequest::Discard);
+                }
+            });
+        });
+        if verdict.is_some() {
+            self.editing = None;
+        }
+        verdict
+    }
+}

@@ -1,0 +1,171 @@
+//! The 3D viewport: the scene renderer draws the session's visuals, the floor grid and the
+//! TCP gizmo straight into the window's egui render pass (a paint callback), so each pixel
+//! is shaded once. Left drag orbits, right or middle drag pans, the wheel zooms, V or a
+//! double click resets the view.
+
+use std::sync::Arc;
+
+use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
+use tandem_protocols::session::runner::SessionView;
+use tandem_render::lines::Lines;
+use tandem_render::{OrbitCamera, Pinhole, SceneRenderer, Surface, ViewBuffers, wgpu};
+use tandem_sim::Vector;
+use tandem_sim::scene::Visual;
+use tandem_sim::task::TaskKind;
+
+/// Depth buffer the window's egui pass is given (NativeOptions::depth_buffer).
+pub const WINDOW_DEPTH_BITS: u8 = 32;
+
+/// The renderer and buffers the paint callback uses, kept in egui-wgpu's callback resources.
+struct ViewportResources {
+    renderer: SceneRenderer,
+    buffers: ViewBuffers,
+    surface: Surface,
+}
+
+/// The viewport's camera and home view.
+pub struct Viewport {
+    orbit: OrbitCamera,
+    home: OrbitCamera,
+}
+
+/// The view each task opens on.
+fn home_view(task: TaskKind) -> OrbitCamera {
+    match task {
+        TaskKind::Lift => OrbitCamera::looking_at(Vector::new(0.35, 0.0, 0.15), 1.9),
+        TaskKind::Door => {
+            let mut orbit = OrbitCamera::looking_at(Vector::new(-0.8, 0.0, 0.8), 3.6);
+            orbit.yaw = 2.4;
+            orbit
+        }
+    }
+}
+
+impl Viewport {
+    /// Sets up the viewport's renderer on the window's device, for its surface format.
+    pub fn new(render_state: &RenderState, task: TaskKind) -> Self {
+        let mut renderer = SceneRenderer::new(&render_state.device, &render_state.queue);
+        let surface = Surface {
+            color: render_state.target_format,
+            depth_image: false,
+        };
+        renderer.ensure_pipelines(surface);
+        let buffers = renderer.create_view_buffers();
+        render_state
+            .renderer
+            .write()
+            .callback_resources
+            .insert(ViewportResources {
+                renderer,
+                buffers,
+                surface,
+            });
+        let home = home_view(task);
+        Self { orbit: home, home }
+    }
+
+    /// Switches the home view to another task's (and goes there).
+    pub fn set_task(&mut self, task: TaskKind) {
+        self.home = home_view(task);
+        self.orbit = self.home;
+    }
+
+    pub fn reset_view(&mut self) {
+        self.orbit = self.home;
+    }
+
+    /// Draws the scene filling the available space and handles the mouse.
+    pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView) {
+        let size = ui.available_size();
+        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
+        if response.dragged_by(egui::PointerButton::Primary) {
+            let d = response.drag_delta();
+            self.orbit.orbit(d.x, d.y);
+        }
+        if response.dragged_by(egui::PointerButton::Secondary)
+            || response.dragged_by(egui::PointerButton::Middle)
+        {
+            let d = response.drag_delta();
+            self.orbit.pan(d.x, d.y, rect.height());
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.orbit.zoom(scroll);
+            }
+        }
+        if response.double_clicked() {
+            self.reset_view();
+        }
+        let ppp = ui.ctx().pixels_per_point();
+        let width = (rect.width() * ppp).round().max(1.0) as u32;
+        let height = (rect.height() * ppp).round().max(1.0) as u32;
+        let paint = ScenePaint {
+            camera: self.orbit.pinhole(width, height),
+            visuals: view.visuals.clone(),
+            overlay: overlay(view),
+        };
+        ui.painter()
+            .add(egui_wgpu::Callback::new_paint_callback(rect, paint));
+        if let Some(held) = &view.last.action.held {
+            ui.painter().text(
+                rect.left_top() + egui::vec2(12.0, 12.0),
+                egui::Align2::LEFT_TOP,
+                format!("Robot held still: {held}"),
+                egui::FontId::proportional(18.0),
+                egui::Color32::from_rgb(255, 190, 60),
+            );
+        }
+    }
+}
+
+/// One frame of the viewport, drawn by egui-wgpu at paint time.
+struct ScenePaint {
+    camera: Pinhole,
+    visuals: Arc<Vec<Visual>>,
+    overlay: Lines,
+}
+
+impl CallbackTrait for ScenePaint {
+    fn prepare(
+        &self,
+        _device: &wgpu::Device,
+        _queue: &wgpu::Queue,
+        _screen: &ScreenDescriptor,
+        _encoder: &mut wgpu::CommandEncoder,
+        resources: &mut CallbackResources,
+    ) -> Vec<wgpu::CommandBuffer> {
+        if let Some(r) = resources.get_mut::<ViewportResources>() {
+            r.renderer.prepare(
+                &mut r.buffers,
+                &self.camera,
+                &self.visuals,
+                Some(&self.overlay),
+            );
+        }
+        Vec::new()
+    }
+
+    fn paint(
+        &self,
+        _info: egui::PaintCallbackInfo,
+        pass: &mut wgpu::RenderPass<'static>,
+        resources: &CallbackResources,
+    ) {
+        if let Some(r) = resources.get::<ViewportResources>() {
+            r.renderer.record(pass, &r.buffers, r.surface);
+        }
+    }
+}
+
+/// Grid, TCP frame and the commanded motion.
+fn overlay(view: &SessionView) -> Lines {
+    let mut lines = Lines::default();
+    lines.grid(3.0, 0.25, view.floor_z + 0.001);
+    lines.axes(view.tcp, 0.08);
+    let (linear, angular) = view.command_world;
+    // 1 m/s draws as 1 m: a keyboard's 0.15 m/s is a 15 cm arrow.
+    lines.arrow(view.tcp.translation, linear, [1.0, 0.85, 0.1, 1.0]);
+    lines.arrow(view.tcp.translation, angular * 0.15, [0.9, 0.2, 0.9, 1.0]);
+    lines
+}

@@ -1,0 +1,65 @@
+//! A human at the devices as the session's operator: the hub's active device gives the
+//! command, and any device's record / reset buttons become session requests.
+
+use tandem_input::hub::{HubTeleop, InputHub};
+use tandem_input::teleop::ModeAction;
+use tandem_protocols::episode::ActionSource;
+use tandem_protocols::session::{Operator, OperatorAction, OperatorRequest};
+use tandem_sim::env::Env;
+
+/// The operator driving through the input hub.
+pub struct HumanOperator {
+    teleop: HubTeleop,
+    /// Kind of the device that drove last (the episode's `operator`).
+    last_kind: &'static str,
+}
+
+impl HumanOperator {
+    pub fn new(hub: InputHub) -> Self {
+        Self {
+            teleop: HubTeleop::new(hub),
+            last_kind: "keyboard",
+        }
+    }
+}
+
+impl Operator for HumanOperator {
+    fn name(&self) -> String {
+        self.last_kind.to_string()
+    }
+
+    fn source(&self) -> ActionSource {
+        ActionSource::Human
+    }
+
+    fn act(&mut self, _env: &Env) -> OperatorAction {
+        let input = self.teleop.update();
+        let device = match &input.device {
+            Some((id, kind)) => {
+                self.last_kind = kind.name();
+                id.clone()
+            }
+            None => String::new(),
+        };
+        let requests = input
+            .mapped
+            .actions
+            .iter()
+            .filter_map(|action| match action {
+                ModeAction::Record => Some(OperatorRequest::ToggleRecording),
+                ModeAction::Reset => Some(OperatorRequest::Reset),
+                ModeAction::Frame(_) => None,
+            })
+            .collect();
+        OperatorAction {
+            command: input.mapped.command,
+            phase: String::new(),
+            give_up: false,
+            requests,
+            held: input.mapped.held.map(str::to_string),
+            device,
+        }
+    }
+
+    fn reset(&mut self, _env: &Env) {}
+}

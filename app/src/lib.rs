@@ -1,0 +1,12 @@
+//! Tandem, the desktop app: the window ([`gui`]) and the command line ([`cli`]), wiring the
+//! simulation, the protocols, the renderer and the input devices together.
+//!
+//! - [`gui`]: the eframe window;
+//! - [`cli`]: the subcommands (headless runs, recordings, datasets, benchmarks);
+//! - [`human`]: a person at the devices as the session's operator;
+//! - [`render_feed`]: the renderer as the recorder's camera feed.
+
+pub mod cli;
+pub mod gui;
+pub mod human;
+pub mod render_feed;

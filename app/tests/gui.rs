@@ -1,0 +1,193 @@
+//! The window as a person uses it, driven through egui_kittest on a real wgpu device (the
+//! CI machine's software Vulkan): keys, buttons, the task chooser, recording and errors.
+
+use std::time::{Duration, Instant};
+
+use egui::accesskit::Role;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use tandem::gui::app::TandemApp;
+use tandem::gui::{GuiArgs, OperatorChoice};
+use tandem_protocols::episode::EpisodeFile;
+use tandem_protocols::episode::schema::topic;
+use tandem_protocols::session::SessionState;
+use tandem_sim::task::TaskKind;
+
+fn args(dir: &std::path::Path) -> GuiArgs {
+    GuiArgs {
+        out: dir.join("dataset"),
+        no_devices: true,
+        ..GuiArgs::default()
+    }
+}
+
+fn harness(args: GuiArgs) -> Harness<'static, TandemApp> {
+    Harness::builder()
+        .with_size(egui::vec2(1280.0, 720.0))
+        .wgpu()
+        .build_eframe(move |cc| TandemApp::new(cc, args).expect("the app starts"))
+}
+
+/// Steps the UI (the session runs in real time on its own thread) until `done` holds.
+fn wait_until(
+    harness: &mut Harness<'static, TandemApp>,
+    seconds: f64,
+    what: &str,
+    done: impl Fn(&TandemApp) -> bool,
+) {
+    let start = Instant::now();
+    loop {
+        harness.step();
+        if done(harness.state()) {
+            return;
+        }
+        assert!(
+            start.elapsed().as_secs_f64() < seconds,
+            "timed out after {seconds} s waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn starts_on_lift_with_the_built_in_arm_and_shows_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let view = harness.state().view();
+    assert_eq!(view.task, TaskKind::Lift);
+    assert_eq!(view.robot, "arm7");
+    assert!(!view.visuals.is_empty(), "the scene has something to draw");
+    harness.get_by_label("lift · arm7");
+    harness.get_by_label("Record");
+    wait_until(&mut harness, 10.0, "the first camera images", |app| {
+        app.view().images.contains_key("overhead") && app.view().images.contains_key("wrist")
+    });
+}
+
+#[test]
+fn holding_w_moves_the_tool_forward_and_space_closes_the_gripper() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    wait_until(&mut harness, 10.0, "the session to step", |app| {
+        app.view().step > 2
+    });
+    let start = harness.state().view().tcp.translation;
+
+    harness.key_down(egui::Key::W);
+    wait_until(&mut harness, 10.0, "the tool to move 3 cm", |app| {
+        app.view().tcp.translation.x - start.x > 0.03
+    });
+    harness.key_up(egui::Key::W);
+    harness.step();
+    let moved = harness.state().view().tcp.translation - start;
+    assert!(
+        moved.y.abs() < 0.3 * moved.x && moved.z.abs() < 0.3 * moved.x,
+        "W moves along +x, but the tool moved {moved}"
+    );
+
+    let open = harness.state().view().gripper_width;
+    assert!(open > 0.07, "the gripper starts open ({open} m)");
+    harness.key_press(egui::Key::Space);
+    wait_until(&mut harness, 10.0, "the gripper to close", |app| {
+        app.view().gripper_width < 0.01
+    });
+}
+
+#[test]
+fn choosing_the_door_task_resets_the_scene_with_the_mobile_arm() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    wait_until(&mut harness, 10.0, "the session to step", |app| {
+        app.view().step > 5
+    });
+    harness.get_by_value("lift").click();
+    // The popup is laid out on its first frame and shown from the next.
+    harness.step();
+    harness.step();
+    harness.get_by_label("door").click();
+    wait_until(&mut harness, 10.0, "the door scene", |app| {
+        app.view().task == TaskKind::Door && app.view().robot == "mobile_arm"
+    });
+    let view = harness.state().view();
+    assert!(
+        view.step < 20,
+        "the new scene starts from a reset (step {})",
+        view.step
+    );
+    harness.get_by_label("door · mobile_arm");
+}
+
+#[test]
+fn the_record_button_records_a_valid_episode_with_steps_and_images() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(GuiArgs {
+        operator: OperatorChoice::Expert,
+        ..args(dir.path())
+    });
+    harness.step();
+    harness.get_by_label("Record").click();
+    wait_until(
+        &mut harness,
+        10.0,
+        "recording to start",
+        |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps > 20),
+    );
+    harness.get_by_label("Stop recording").click();
+    wait_until(&mut harness, 10.0, "the review", |app| {
+        matches!(app.view().state, SessionState::Review { .. })
+    });
+    // A modal is laid out on its first frame and shown from the next.
+    harness.step();
+    harness.get_by_label("Episode recorded");
+    harness.get_by_label("Keep (K)").click();
+    wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
+        !app.view().saved.is_empty()
+    });
+    let saved = harness.state().view().saved[0].clone();
+    let file = EpisodeFile::open(&saved.path).expect("the episode opens");
+    let steps = file.message_count(topic::STEP);
+    assert!(steps > 20, "{steps} steps");
+    assert_eq!(file.info.operator, "expert");
+    assert_eq!(
+        file.outcome.termination.name(),
+        "abort",
+        "stopped by the operator"
+    );
+    for camera in ["overhead", "wrist"] {
+        let images = file.message_count(&topic::camera_image(camera));
+        assert_eq!(images, steps, "{camera}: one image per step");
+    }
+    let image = file
+        .image_near("overhead", tandem_protocols::episode::ImageKind::Color, 0.5)
+        .expect("reading an image")
+        .expect("an overhead image");
+    assert_eq!((image.image.width, image.image.height), (640, 360));
+}
+
+#[test]
+fn a_bad_urdf_is_an_error_message_in_the_window() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("broken.urdf");
+    std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let field = harness.get_by_role(Role::TextInput);
+    field.focus();
+    field.type_text(&bad.display().to_string());
+    harness.step();
+    harness.get_by_label("Open URDF…").click();
+    harness.step();
+    harness.step();
+    harness.get_by_label_contains("broken.urdf");
+    let error = harness
+        .state()
+        .notices()
+        .find(|n| n.error)
+        .expect("an error notice")
+        .text
+        .clone();
+    assert!(error.contains("broken.urdf"), "{error}");
+    // The session goes on with the robot it had.
+    assert_eq!(harness.state().view().robot, "arm7");
+}
