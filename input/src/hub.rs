@@ -59,6 +59,10 @@ pub struct DeviceEntry {
     pub last_active: Option<Instant>,
     /// Extra detail for the device panel (protocol version, calibration).
     pub detail: String,
+    /// Operator adjustment of a measured resting deadzone (1 = as measured).
+    pub deadzone_scale: f32,
+    /// The operator asked for the resting noise to be measured again.
+    pub recalibrate: bool,
 }
 
 #[derive(Default)]
@@ -117,6 +121,8 @@ impl InputHub {
                 state: DeviceState::default(),
                 last_active: None,
                 detail: String::new(),
+                deadzone_scale: 1.0,
+                recalibrate: false,
             });
         if state != entry.state && moving {
             entry.last_active = Some(Instant::now());
@@ -134,6 +140,29 @@ impl InputHub {
     pub fn set_detail(&self, id: &str, detail: String) {
         if let Some(entry) = self.lock().entries.get_mut(id) {
             entry.detail = detail;
+        }
+    }
+
+    /// Scales a device's measured resting deadzone (the device panel's slider).
+    pub fn set_deadzone_scale(&self, id: &str, scale: f32) {
+        if let Some(entry) = self.lock().entries.get_mut(id) {
+            entry.deadzone_scale = scale.clamp(0.0, 10.0);
+        }
+    }
+
+    /// Asks a device's reader to measure its resting noise again.
+    pub fn request_recalibration(&self, id: &str) {
+        if let Some(entry) = self.lock().entries.get_mut(id) {
+            entry.recalibrate = true;
+        }
+    }
+
+    /// The deadzone scale of a device, and whether a recalibration was asked for (the request
+    /// is consumed).
+    pub fn take_calibration_request(&self, id: &str) -> (f32, bool) {
+        match self.lock().entries.get_mut(id) {
+            Some(entry) => (entry.deadzone_scale, std::mem::take(&mut entry.recalibrate)),
+            None => (1.0, false),
         }
     }
 

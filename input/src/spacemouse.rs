@@ -143,3 +143,79 @@ impl RestCalibration {
         })
     }
 }
+
+/// One SpaceMouse's reports turned into device states: its resting noise is measured over the
+/// first [`RestCalibration::SAMPLES`] reports (hands off) and becomes its deadzone, which the
+/// operator can scale or measure again.
+#[derive(Clone, Debug)]
+pub struct SpaceMouseReader {
+    mouse: SpaceMouse,
+    calibration: RestCalibration,
+    measured: Option<[i16; 6]>,
+    scale: f32,
+    buttons_seen: u32,
+}
+
+impl Default for SpaceMouseReader {
+    fn default() -> Self {
+        Self {
+            mouse: SpaceMouse::default(),
+            calibration: RestCalibration::default(),
+            measured: None,
+            scale: 1.0,
+            // Every SpaceMouse has at least two buttons; more appear as they are pressed.
+            buttons_seen: 2,
+        }
+    }
+}
+
+impl SpaceMouseReader {
+    /// Applies one HID report; `false` if it is not a SpaceMouse report.
+    pub fn on_report(&mut self, bytes: &[u8]) -> bool {
+        let Some(report) = parse_report(bytes) else {
+            return false;
+        };
+        self.mouse.apply(report);
+        if self.mouse.buttons != 0 {
+            self.buttons_seen = self
+                .buttons_seen
+                .max(32 - self.mouse.buttons.leading_zeros());
+        }
+        if self.measured.is_none() {
+            self.calibration.add(&self.mouse.raw);
+            self.measured = self.calibration.deadzone();
+            self.apply_deadzone();
+        }
+        true
+    }
+
+    /// The resting deadzone measured, once the calibration is done.
+    pub fn measured_deadzone(&self) -> Option<[i16; 6]> {
+        self.measured
+    }
+
+    /// Scales the measured deadzone (1 = as measured).
+    pub fn set_scale(&mut self, scale: f32) {
+        self.scale = scale.clamp(0.0, 10.0);
+        self.apply_deadzone();
+    }
+
+    /// Forgets the measurement and measures again from the next report.
+    pub fn recalibrate(&mut self) {
+        self.calibration = RestCalibration::default();
+        self.measured = None;
+        self.apply_deadzone();
+    }
+
+    /// The state the input layer maps.
+    pub fn state(&self) -> DeviceState {
+        self.mouse.state(self.buttons_seen)
+    }
+
+    fn apply_deadzone(&mut self) {
+        self.mouse.rest_deadzone = self
+            .measured
+            .map(|d| d.map(|v| (f32::from(v) * self.scale).round() as i16))
+            .unwrap_or([0; 6]);
+    }
+}

@@ -1,8 +1,8 @@
 //! SpaceMouse HID reports of both layouts, device matching and resting-noise calibration.
 
 use tandem_input::spacemouse::{
-    Report, RestCalibration, SpaceMouse, VENDOR_3DCONNEXION, VENDOR_LOGITECH, is_spacemouse,
-    parse_report,
+    Report, RestCalibration, SpaceMouse, SpaceMouseReader, VENDOR_3DCONNEXION, VENDOR_LOGITECH,
+    is_spacemouse, parse_report,
 };
 
 #[test]
@@ -90,4 +90,48 @@ fn resting_noise_is_calibrated_away() {
     );
     mouse.apply(Report::Combined([100, 0, 0, 0, 0, 0]));
     assert!(mouse.state(0).axes["tx"] > 0.28);
+}
+
+/// A combined report with these raw axes.
+fn combined(raw: [i16; 6]) -> Vec<u8> {
+    let mut bytes = vec![0x01];
+    for v in raw {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    bytes
+}
+
+#[test]
+fn the_reader_measures_resting_noise_then_scales_and_remeasures_it_on_request() {
+    let mut reader = SpaceMouseReader::default();
+    // Hands off: noise of up to 4 units on tx.
+    for i in 0..RestCalibration::SAMPLES {
+        let noise = [(i % 9) as i16 - 4, 1, -2, 0, 1, 0];
+        assert!(reader.on_report(&combined(noise)));
+    }
+    let deadzone = reader
+        .measured_deadzone()
+        .expect("calibrated after the samples");
+    assert_eq!(deadzone[0], 6, "1.5 × the largest resting value");
+    // Resting noise now reads zero; a real push does not.
+    assert!(reader.on_report(&combined([5, 0, 0, 0, 0, 0])));
+    assert_eq!(reader.state().axes["tx"], 0.0);
+    assert!(reader.on_report(&combined([175, 0, 0, 0, 0, 0])));
+    assert!((reader.state().axes["tx"] - 0.5).abs() < 1e-6);
+    // The operator widens the deadzone: the same 5-unit drift stays zero, 10 units too.
+    reader.set_scale(2.0);
+    assert!(reader.on_report(&combined([10, 0, 0, 0, 0, 0])));
+    assert_eq!(reader.state().axes["tx"], 0.0);
+    // Recalibrating forgets the measurement until enough new samples came in.
+    reader.recalibrate();
+    assert_eq!(reader.measured_deadzone(), None);
+    assert!(reader.on_report(&combined([10, 0, 0, 0, 0, 0])));
+    assert!(
+        reader.state().axes["tx"] > 0.0,
+        "no deadzone while measuring"
+    );
+    // A button press shows, and reports that are not a SpaceMouse's are refused.
+    assert!(reader.on_report(&[0x03, 0x01, 0x00]));
+    assert!(reader.state().buttons["button0"]);
+    assert!(!reader.on_report(&[0x17, 1, 2]));
 }

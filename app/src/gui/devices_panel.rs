@@ -39,6 +39,24 @@ pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
         });
         ui.indent(&device.id, |ui| {
             ui.weak(format!("{} · {}", device.id, device.detail));
+            if device.id.starts_with("hid:") {
+                ui.horizontal(|ui| {
+                    let mut scale = device.deadzone_scale;
+                    if ui
+                        .add(egui::Slider::new(&mut scale, 0.0..=4.0).text("rest deadzone ×"))
+                        .changed()
+                    {
+                        hub.set_deadzone_scale(&device.id, scale);
+                    }
+                    if ui
+                        .button("Recalibrate")
+                        .on_hover_text("hands off: measures the resting noise again")
+                        .clicked()
+                    {
+                        hub.request_recalibration(&device.id);
+                    }
+                });
+            }
             for (axis, value) in &device.state.axes {
                 ui.horizontal(|ui| {
                     ui.add_sized([90.0, 14.0], egui::Label::new(axis.as_str()));

@@ -11,7 +11,10 @@ use hidapi::{HidApi, HidDevice};
 
 use super::nap;
 use crate::hub::{DeviceKind, InputHub};
-use crate::spacemouse::{RestCalibration, SpaceMouse, is_spacemouse, parse_report};
+use crate::spacemouse::{SpaceMouseReader, is_spacemouse};
+
+/// The device panel's line while the resting noise is measured.
+const CALIBRATING: &str = "HID · measuring resting noise, hands off";
 
 /// How often the device list is scanned for new SpaceMice.
 const SCAN_PERIOD: Duration = Duration::from_secs(2);
@@ -79,33 +82,32 @@ pub fn device_id(path: &str) -> String {
 
 fn read_device(hub: &InputHub, stop: &AtomicBool, device: HidDevice, path: &str, name: &str) {
     let id = device_id(path);
-    let mut mouse = SpaceMouse::default();
-    let mut calibration = RestCalibration::default();
-    let mut calibrated = false;
-    let mut buttons_seen = 2u32;
+    let mut reader = SpaceMouseReader::default();
     let mut buffer = [0u8; 64];
-    hub.publish(&id, DeviceKind::SpaceMouse, name, mouse.state(buttons_seen));
-    hub.set_detail(&id, "HID · measuring resting noise, hands off".into());
+    hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
+    hub.set_detail(&id, CALIBRATING.into());
+    let mut scale = 1.0;
     while !stop.load(Ordering::Relaxed) {
+        let (wanted, recalibrate) = hub.take_calibration_request(&id);
+        if recalibrate {
+            reader.recalibrate();
+            hub.set_detail(&id, CALIBRATING.into());
+        }
+        if wanted != scale {
+            scale = wanted;
+            reader.set_scale(scale);
+        }
         match device.read_timeout(&mut buffer, 50) {
             Ok(0) => {}
             Ok(n) => {
-                let Some(report) = parse_report(&buffer[..n]) else {
+                let calibrating = reader.measured_deadzone().is_none();
+                if !reader.on_report(&buffer[..n]) {
                     continue;
-                };
-                mouse.apply(report);
-                if mouse.buttons != 0 {
-                    buttons_seen = buttons_seen.max(32 - mouse.buttons.leading_zeros());
                 }
-                if !calibrated {
-                    calibration.add(&mouse.raw);
-                    if let Some(deadzone) = calibration.deadzone() {
-                        mouse.rest_deadzone = deadzone;
-                        calibrated = true;
-                        hub.set_detail(&id, format!("HID · resting deadzone {deadzone:?}"));
-                    }
+                if let (true, Some(deadzone)) = (calibrating, reader.measured_deadzone()) {
+                    hub.set_detail(&id, format!("HID · resting deadzone {deadzone:?}"));
                 }
-                hub.publish(&id, DeviceKind::SpaceMouse, name, mouse.state(buttons_seen));
+                hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
             }
             Err(e) => {
                 hub.report_problem(format!("SpaceMouse {name} disconnected: {e}"));
