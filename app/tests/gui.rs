@@ -191,3 +191,33 @@ fn a_bad_urdf_is_an_error_message_in_the_window() {
     // The session goes on with the robot it had.
     assert_eq!(harness.state().view().robot, "arm7");
 }
+
+#[test]
+fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robot() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let hub = harness.state().hub().clone();
+    let mut pad = tandem_input::teleop::DeviceState::connected();
+    pad.axes.insert("left_stick_y".into(), 0.8);
+    pad.buttons.insert("left_bumper".into(), true);
+    hub.publish(
+        "gamepad:0",
+        tandem_input::hub::DeviceKind::Gamepad,
+        "Test Pad",
+        pad,
+    );
+    wait_until(&mut harness, 10.0, "the gamepad to drive", |app| {
+        app.view().last.action.device == "gamepad:0" && app.view().last.action.command.is_moving()
+    });
+    harness.get_by_label("Test Pad (driving)");
+    harness.get_by_label("left_stick_y");
+
+    hub.disconnect("gamepad:0");
+    wait_until(&mut harness, 10.0, "the robot to be held", |app| {
+        app.view().last.action.held.as_deref() == Some("device disconnected")
+    });
+    assert!(!harness.state().view().last.action.command.is_moving());
+    harness.get_by_label("Held still: device disconnected");
+    harness.get_by_label("disconnected");
+}
