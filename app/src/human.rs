@@ -58,6 +58,7 @@ impl Operator for HumanOperator {
             requests,
             held: input.mapped.held.map(str::to_string),
             device,
+            pause: input.disconnected,
         }
     }
 

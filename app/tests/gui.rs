@@ -219,5 +219,25 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
     });
     assert!(!harness.state().view().last.action.command.is_moving());
     harness.get_by_label("Held still: device disconnected");
+    harness.get_by_label("Episode paused until the device is back");
     harness.get_by_label("disconnected");
+    // Paused: the session does not step while the device is gone.
+    let paused_at = harness.state().view().step;
+    std::thread::sleep(Duration::from_millis(300));
+    harness.step();
+    assert_eq!(harness.state().view().step, paused_at, "the episode waits");
+
+    // Plugged back in and moved: the episode resumes.
+    let mut pad = tandem_input::teleop::DeviceState::connected();
+    pad.axes.insert("left_stick_y".into(), 0.8);
+    pad.buttons.insert("left_bumper".into(), true);
+    hub.publish(
+        "gamepad:0",
+        tandem_input::hub::DeviceKind::Gamepad,
+        "Test Pad",
+        pad,
+    );
+    wait_until(&mut harness, 10.0, "the episode to resume", |app| {
+        app.view().step > paused_at + 2
+    });
 }

@@ -87,6 +87,8 @@ pub struct HubInput {
     pub mapped: MappedInput,
     /// The device that produced the command (`None`: no device at all).
     pub device: Option<(String, DeviceKind)>,
+    /// The driving device is unplugged (the episode should wait for it).
+    pub disconnected: bool,
 }
 
 impl InputHub {
@@ -249,8 +251,9 @@ impl HubTeleop {
     pub fn update(&mut self) -> HubInput {
         let (states, active) = self.hub.states();
         let mut actions: Vec<ModeAction> = Vec::new();
-        let mut chosen: Option<(MappedInput, String, DeviceKind)> = None;
+        let mut chosen: Option<(MappedInput, String, DeviceKind, bool)> = None;
         for (id, kind, state) in states {
+            let connected = state.connected;
             let mapping = self.hub.mappings.of(kind).clone();
             let teleop = self
                 .teleops
@@ -258,7 +261,7 @@ impl HubTeleop {
                 .or_insert_with(|| Teleop::new(mapping));
             let mapped = teleop.update(&state);
             if active.as_deref() == Some(id.as_str()) {
-                chosen = Some((mapped, id, kind));
+                chosen = Some((mapped, id, kind, !connected));
             } else {
                 actions.extend(
                     mapped
@@ -270,11 +273,12 @@ impl HubTeleop {
             }
         }
         match chosen {
-            Some((mut mapped, id, kind)) => {
+            Some((mut mapped, id, kind, disconnected)) => {
                 mapped.actions.extend(actions);
                 HubInput {
                     mapped,
                     device: Some((id, kind)),
+                    disconnected,
                 }
             }
             None => HubInput {
@@ -284,6 +288,7 @@ impl HubTeleop {
                     held: Some("no input device"),
                 },
                 device: None,
+                disconnected: false,
             },
         }
     }

@@ -124,10 +124,15 @@ fn a_gamepad_disconnected_mid_motion_gives_a_still_command_at_the_next_step() {
         still.mapped.command
     );
     assert_eq!(still.mapped.held, Some("device disconnected"));
+    assert!(
+        still.disconnected,
+        "the session is told to pause the episode"
+    );
 
     // Reconnected (same id) and moved again: it drives again.
     hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
-    assert!(teleop.update().mapped.command.is_moving());
+    let back = teleop.update();
+    assert!(back.mapped.command.is_moving() && !back.disconnected);
 }
 
 #[test]

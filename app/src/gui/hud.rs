@@ -58,6 +58,12 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
             format!("Held still: {held}"),
         );
     }
+    if view.last.action.pause {
+        ui.colored_label(
+            egui::Color32::from_rgb(230, 160, 40),
+            "Episode paused until the device is back",
+        );
+    }
 
     ui.separator();
     ui.strong("Recording");

@@ -226,6 +226,13 @@ impl Session {
             return;
         }
         let action = self.operator.act(&self.env);
+        if action.pause {
+            // The robot holds still and the episode waits for the operator's device.
+            let requests = action.requests.clone();
+            self.last.action = action;
+            self.forward(requests);
+            return;
+        }
         let status = self.env.step(&action.command);
         let step_count = self.env.step_index();
         let ending = self
@@ -298,6 +305,11 @@ impl Session {
                 _ => self.state = SessionState::Ended(ending),
             }
         }
+        self.forward(requests);
+    }
+
+    /// Acts on the session requests an operator's buttons made.
+    fn forward(&mut self, requests: Vec<OperatorRequest>) {
         for request in requests {
             self.handle(match request {
                 OperatorRequest::ToggleRecording => SessionRequest::ToggleRecording,

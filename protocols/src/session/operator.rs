@@ -30,6 +30,9 @@ pub struct OperatorAction {
     pub held: Option<String>,
     /// Which device produced the command, for the HUD.
     pub device: String,
+    /// The operator cannot drive (the device was unplugged): the episode waits, nothing is
+    /// stepped or recorded, until it is back.
+    pub pause: bool,
 }
 
 /// A driver of the robot.
