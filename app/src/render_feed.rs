@@ -5,7 +5,7 @@
 use foxglove::messages::RawImage;
 use tandem_protocols::camera_feed::{CameraError, CameraFeed};
 use tandem_protocols::episode::{CameraFrame, ImageKind};
-use tandem_render::{CameraImage, CameraRig, Gpu, GpuError, SceneRenderer};
+use tandem_render::{CameraImage, CameraRig, Gpu, GpuError, RenderError, SceneRenderer};
 use tandem_sim::env::Env;
 use tandem_sim::scene;
 
@@ -26,7 +26,7 @@ impl RenderedFeed {
         Self {
             gpu,
             renderer,
-            rig: CameraRig::default(),
+            rig: CameraRig::new(depth),
             depth,
             times: Default::default(),
         }
@@ -47,18 +47,20 @@ impl RenderedFeed {
         &self.gpu.adapter
     }
 
+    fn error(&self, error: RenderError) -> CameraError {
+        CameraError {
+            source_name: self.name().to_string(),
+            problem: format!("{error} (on {})", self.gpu.adapter),
+        }
+    }
+
     fn frames(&mut self, images: Vec<CameraImage>) -> Vec<CameraFrame> {
         let mut frames = Vec::new();
         for image in images {
             let t = self.times.get(&image.step).copied().unwrap_or(0.0);
             let (width, height) = (image.pixels.width, image.pixels.height);
-            if self.depth {
-                let bytes: Vec<u8> = image
-                    .pixels
-                    .depth
-                    .iter()
-                    .flat_map(|d| d.to_le_bytes())
-                    .collect();
+            if let Some(depth) = &image.pixels.depth {
+                let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
                 frames.push(CameraFrame {
                     camera: image.camera.clone(),
                     kind: ImageKind::Depth,
@@ -92,7 +94,7 @@ impl RenderedFeed {
             });
         }
         // Forget the times of steps long done (each camera has only a few renders in flight).
-        if let Some(last) = frames.iter().map(|f| f.step).max() {
+        if let Some(&last) = self.times.keys().next_back() {
             self.times.retain(|&step, _| step + 8 > last);
         }
         frames
@@ -114,13 +116,14 @@ impl CameraFeed for RenderedFeed {
         let specs = env.cameras();
         let mut images = self
             .rig
-            .render(&self.gpu, &mut self.renderer, &specs, &visuals, step);
-        images.extend(self.rig.collect(&self.gpu));
+            .render(&self.gpu, &mut self.renderer, &specs, &visuals, step)
+            .map_err(|e| self.error(e))?;
+        images.extend(self.rig.collect(&self.gpu).map_err(|e| self.error(e))?);
         Ok(self.frames(images))
     }
 
     fn flush(&mut self) -> Result<Vec<CameraFrame>, CameraError> {
-        let images = self.rig.finish(&self.gpu);
+        let images = self.rig.finish(&self.gpu).map_err(|e| self.error(e))?;
         Ok(self.frames(images))
     }
 }

@@ -1,5 +1,5 @@
-//! The task's cameras: each rendered offscreen at the camera rate and read back without
-//! waiting, for the camera panels and the recorder.
+//! The task's cameras: each rendered offscreen at every control step it is asked for, and
+//! read back without waiting, for the camera panels and the recorder.
 
 use std::collections::BTreeMap;
 
@@ -26,13 +26,26 @@ struct Camera {
     readback: Readback,
 }
 
+/// A camera render or read-back that failed (the images are lost).
+#[derive(Debug, thiserror::Error)]
+#[error("rendering the cameras: {0}")]
+pub struct RenderError(pub String);
+
 /// Offscreen targets and readbacks of every camera, created as cameras appear.
-#[derive(Default)]
 pub struct CameraRig {
     cameras: BTreeMap<String, Camera>,
+    depth: bool,
 }
 
 impl CameraRig {
+    /// A rig rendering colour, and metric depth images if `depth`.
+    pub fn new(depth: bool) -> Self {
+        Self {
+            cameras: BTreeMap::new(),
+            depth,
+        }
+    }
+
     /// Renders every camera in `specs` for control step `step` and submits the work; the
     /// images come out of [`Self::collect`] or [`Self::finish`].
     ///
@@ -44,7 +57,7 @@ impl CameraRig {
         specs: &[CameraSpec],
         visuals: &[Visual],
         step: u32,
-    ) -> Vec<CameraImage> {
+    ) -> Result<Vec<CameraImage>, RenderError> {
         let mut encoder = gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -69,19 +82,40 @@ impl CameraRig {
         for camera in self.cameras.values_mut() {
             camera.readback.after_submit();
         }
-        waited
+        self.check(gpu)?;
+        Ok(waited)
     }
 
     /// Images whose read-back has completed, without waiting.
-    pub fn collect(&mut self, gpu: &Gpu) -> Vec<CameraImage> {
+    pub fn collect(&mut self, gpu: &Gpu) -> Result<Vec<CameraImage>, RenderError> {
         let _ = gpu.device.poll(wgpu::PollType::Poll);
-        self.drain(|readback| readback.collect())
+        let images = self.drain(|readback| readback.collect());
+        self.check(gpu)?;
+        Ok(images)
     }
 
     /// Waits for every pending image.
-    pub fn finish(&mut self, gpu: &Gpu) -> Vec<CameraImage> {
+    pub fn finish(&mut self, gpu: &Gpu) -> Result<Vec<CameraImage>, RenderError> {
         let _ = gpu.device.poll(wgpu::PollType::wait_indefinitely());
-        self.drain(|readback| readback.collect())
+        let images = self.drain(|readback| readback.collect());
+        self.check(gpu)?;
+        Ok(images)
+    }
+
+    /// Turns device errors and failed read-backs into an error.
+    fn check(&mut self, gpu: &Gpu) -> Result<(), RenderError> {
+        if let Some(error) = gpu.take_error() {
+            return Err(RenderError(error));
+        }
+        let failed: u64 = self
+            .cameras
+            .values_mut()
+            .map(|c| c.readback.take_failures())
+            .sum();
+        if failed > 0 {
+            return Err(RenderError(format!("{failed} image read-backs failed")));
+        }
+        Ok(())
     }
 
     /// Times a render had to wait for a staging buffer, over all cameras.
@@ -109,7 +143,7 @@ impl CameraRig {
             .get(&spec.name)
             .is_none_or(|c| (c.target.width, c.target.height) != (spec.width, spec.height));
         if stale {
-            let target = renderer.create_target(spec.width, spec.height);
+            let target = renderer.create_target(spec.width, spec.height, self.depth);
             let readback = Readback::new(&gpu.device, &target);
             self.cameras
                 .insert(spec.name.clone(), Camera { target, readback });

@@ -1,6 +1,8 @@
 //! The GPU the renderer draws with: the window's device when there is a window, or one
 //! opened headless (recording without a window, tests, benchmarks).
 
+use std::sync::{Arc, Mutex};
+
 use wgpu::{Device, Queue};
 
 /// Why the renderer could not start.
@@ -21,6 +23,9 @@ pub struct Gpu {
     pub queue: Queue,
     /// The adapter's name and backend, for logs and benchmark reports.
     pub adapter: String,
+    /// The first error the device reported since the last [`Gpu::take_error`] (headless
+    /// devices only: a window's device reports to the window).
+    errors: Arc<Mutex<Option<String>>>,
 }
 
 impl Gpu {
@@ -30,7 +35,13 @@ impl Gpu {
             device,
             queue,
             adapter,
+            errors: Arc::default(),
         }
+    }
+
+    /// The error the device reported, if any, since the last call.
+    pub fn take_error(&self) -> Option<String> {
+        self.errors.lock().ok().and_then(|mut e| e.take())
     }
 
     /// Opens a device without any window or display (`WGPU_BACKEND` and friends are honoured).
@@ -56,10 +67,22 @@ impl Gpu {
                     wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
                 ..Default::default()
             }))?;
-        Ok(Self::new(
-            device,
-            queue,
-            format!("{} ({:?})", info.name, info.backend),
-        ))
+        let gpu = Self::new(device, queue, format!("{} ({:?})", info.name, info.backend));
+        // Errors become values the renderer's users report, instead of wgpu's default
+        // handler, which panics.
+        let errors = gpu.errors.clone();
+        gpu.device.on_uncaptured_error(Arc::new(move |error| {
+            tracing::error!("graphics device: {error}");
+            if let Ok(mut slot) = errors.lock() {
+                slot.get_or_insert_with(|| error.to_string());
+            }
+        }));
+        let errors = gpu.errors.clone();
+        gpu.device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut slot) = errors.lock() {
+                slot.get_or_insert_with(|| format!("graphics device lost ({reason:?}): {message}"));
+            }
+        });
+        Ok(gpu)
     }
 }

@@ -20,7 +20,7 @@ pub mod renderer;
 pub mod target;
 pub mod view;
 
-pub use cameras::{CameraImage, CameraRig};
+pub use cameras::{CameraImage, CameraRig, RenderError};
 pub use gpu::{Gpu, GpuError};
 pub use lines::Lines;
 pub use renderer::{SceneRenderer, Surface};

@@ -23,20 +23,26 @@ pub struct Pixels {
     pub height: u32,
     /// Gamma-encoded RGB, row-major, top row first.
     pub rgb: Vec<u8>,
-    /// Optical-frame depth in metres (0 where nothing was hit).
-    pub depth: Vec<f32>,
+    /// Optical-frame depth in metres (0 where nothing was hit), if the target has a depth
+    /// image.
+    pub depth: Option<Vec<f32>>,
 }
 
+// Slot states.
 const IDLE: u8 = 0;
 const COPIED: u8 = 1;
 const MAPPING: u8 = 2;
-const MAPPED: u8 = 3;
-const FAILED: u8 = 4;
+// Mapping states of one buffer.
+const PENDING: u8 = 0;
+const OK: u8 = 1;
+const FAILED: u8 = 2;
 
 struct Slot {
     color: wgpu::Buffer,
-    depth: wgpu::Buffer,
-    state: Arc<AtomicU8>,
+    depth: Option<wgpu::Buffer>,
+    state: u8,
+    /// Mapping state of each buffer while the slot is `MAPPING`.
+    mapped: Vec<Arc<AtomicU8>>,
     tag: u64,
     /// Order of the copy, so images come out in render order.
     sequence: u64,
@@ -50,6 +56,7 @@ pub struct Readback {
     padded_row: u32,
     next_sequence: u64,
     stalls: u64,
+    failures: u64,
 }
 
 impl Readback {
@@ -68,8 +75,12 @@ impl Readback {
         let slots = (0..SLOTS)
             .map(|_| Slot {
                 color: buffer("readback colour"),
-                depth: buffer("readback depth"),
-                state: Arc::new(AtomicU8::new(IDLE)),
+                depth: target
+                    .depth_image
+                    .as_ref()
+                    .map(|_| buffer("readback depth")),
+                state: IDLE,
+                mapped: Vec::new(),
                 tag: 0,
                 sequence: 0,
             })
@@ -81,6 +92,7 @@ impl Readback {
             padded_row,
             next_sequence: 0,
             stalls: 0,
+            failures: 0,
         }
     }
 
@@ -99,20 +111,12 @@ impl Readback {
         tag: u64,
     ) -> Vec<Pixels> {
         let mut waited = Vec::new();
-        if !self
-            .slots
-            .iter()
-            .any(|s| s.state.load(Ordering::Acquire) == IDLE)
-        {
+        if !self.slots.iter().any(|s| s.state == IDLE) {
             self.stalls += 1;
             let _ = device.poll(wgpu::PollType::wait_indefinitely());
             waited = self.collect();
         }
-        let Some(slot) = self
-            .slots
-            .iter_mut()
-            .find(|s| s.state.load(Ordering::Acquire) == IDLE)
-        else {
+        let Some(slot) = self.slots.iter_mut().find(|s| s.state == IDLE) else {
             tracing::error!("a render target's copies were never submitted; image dropped");
             return waited;
         };
@@ -134,98 +138,108 @@ impl Readback {
             },
             extent,
         );
-        encoder.copy_texture_to_buffer(
-            target.depth_image.as_image_copy(),
-            wgpu::TexelCopyBufferInfo {
-                buffer: &slot.depth,
-                layout,
-            },
-            extent,
-        );
+        if let (Some((texture, _)), Some(buffer)) = (&target.depth_image, &slot.depth) {
+            encoder.copy_texture_to_buffer(
+                texture.as_image_copy(),
+                wgpu::TexelCopyBufferInfo { buffer, layout },
+                extent,
+            );
+        }
         slot.tag = tag;
         slot.sequence = self.next_sequence;
         self.next_sequence += 1;
-        slot.state.store(COPIED, Ordering::Release);
+        slot.state = COPIED;
         waited
     }
 
     /// Starts mapping the buffers copied into since the last submission.
     pub fn after_submit(&mut self) {
-        for slot in &self.slots {
-            if slot.state.load(Ordering::Acquire) != COPIED {
+        for slot in &mut self.slots {
+            if slot.state != COPIED {
                 continue;
             }
-            slot.state.store(MAPPING, Ordering::Release);
-            let pending = Arc::new(AtomicU8::new(2));
-            for buffer in [&slot.color, &slot.depth] {
-                let state = slot.state.clone();
-                let pending = pending.clone();
+            slot.state = MAPPING;
+            slot.mapped = slot
+                .buffers()
+                .map(|_| Arc::new(AtomicU8::new(PENDING)))
+                .collect();
+            for (buffer, status) in slot.buffers().zip(&slot.mapped) {
+                let status = status.clone();
                 buffer.map_async(wgpu::MapMode::Read, .., move |result| {
-                    if result.is_err() {
-                        state.store(FAILED, Ordering::Release);
-                    } else if pending.fetch_sub(1, Ordering::AcqRel) == 1 {
-                        let _ = state.compare_exchange(
-                            MAPPING,
-                            MAPPED,
-                            Ordering::AcqRel,
-                            Ordering::Acquire,
-                        );
-                    }
+                    status.store(if result.is_ok() { OK } else { FAILED }, Ordering::Release);
                 });
             }
         }
     }
 
     /// The images whose copy has completed, oldest first (call after polling the device).
+    /// A copy that failed is counted (see [`Self::take_failures`]) and its slot reused.
     pub fn collect(&mut self) -> Vec<Pixels> {
         let mut ready: Vec<&mut Slot> = self
             .slots
             .iter_mut()
-            .filter(|s| matches!(s.state.load(Ordering::Acquire), MAPPED | FAILED))
+            .filter(|s| {
+                s.state == MAPPING
+                    && s.mapped
+                        .iter()
+                        .all(|m| m.load(Ordering::Acquire) != PENDING)
+            })
             .collect();
         ready.sort_by_key(|s| s.sequence);
         let (width, height, padded_row) = (self.width, self.height, self.padded_row);
         let mut out = Vec::new();
         for slot in ready {
-            let failed = slot.state.load(Ordering::Acquire) == FAILED;
-            if !failed {
+            let all_ok = slot.mapped.iter().all(|m| m.load(Ordering::Acquire) == OK);
+            if all_ok {
                 let rgb = unpad(&slot.color, width, height, padded_row, |row, out| {
                     for px in row.chunks_exact(4) {
                         out.extend_from_slice(&px[..3]);
                     }
                 });
-                let depth = unpad(&slot.depth, width, height, padded_row, |row, out| {
-                    out.extend(
-                        row.chunks_exact(4)
-                            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-                    );
+                let depth = slot.depth.as_ref().map(|buffer| {
+                    unpad(buffer, width, height, padded_row, |row, out| {
+                        out.extend(
+                            row.chunks_exact(4)
+                                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+                        );
+                    })
                 });
-                if let (Some(rgb), Some(depth)) = (rgb, depth) {
-                    out.push(Pixels {
-                        tag: slot.tag,
-                        width,
-                        height,
-                        rgb,
-                        depth,
-                    });
+                let pixels = |rgb, depth| Pixels {
+                    tag: slot.tag,
+                    width,
+                    height,
+                    rgb,
+                    depth,
+                };
+                match (rgb, depth) {
+                    (Some(rgb), None) => out.push(pixels(rgb, None)),
+                    (Some(rgb), Some(Some(depth))) => out.push(pixels(rgb, Some(depth))),
+                    _ => self.failures += 1,
                 }
             } else {
-                tracing::error!("reading back a rendered image failed");
+                self.failures += 1;
             }
-            for buffer in [&slot.color, &slot.depth] {
-                if !failed {
+            // Unmap only what was mapped: unmapping a buffer whose mapping failed is an error.
+            for (buffer, status) in slot.buffers().zip(&slot.mapped) {
+                if status.load(Ordering::Acquire) == OK {
                     buffer.unmap();
                 }
             }
-            slot.state.store(IDLE, Ordering::Release);
+            slot.mapped.clear();
+            slot.state = IDLE;
         }
         out
     }
 
-    /// Waits for every pending copy and returns the images.
-    pub fn finish(&mut self, device: &wgpu::Device) -> Vec<Pixels> {
-        let _ = device.poll(wgpu::PollType::wait_indefinitely());
-        self.collect()
+    /// Copies that failed since the last call (the image is lost; the caller reports it).
+    pub fn take_failures(&mut self) -> u64 {
+        std::mem::take(&mut self.failures)
+    }
+}
+
+impl Slot {
+    fn buffers(&self) -> impl Iterator<Item = &wgpu::Buffer> {
+        std::iter::once(&self.color).chain(self.depth.as_ref())
     }
 }
 

@@ -47,17 +47,20 @@ pub struct Surface {
 }
 
 impl Surface {
-    /// Task cameras: gamma RGBA plus metric depth.
-    pub const CAMERA: Surface = Surface {
-        color: COLOR_FORMAT,
-        depth_image: true,
-    };
+    /// A task camera: gamma RGBA, with or without metric depth.
+    pub const fn camera(depth_image: bool) -> Surface {
+        Surface {
+            color: COLOR_FORMAT,
+            depth_image,
+        }
+    }
 }
 
-/// The pipelines of one [`Surface`].
+/// The pipelines of one [`Surface`] (overlay lines only where there is no depth image: the
+/// cameras record no overlays).
 struct Pipelines {
     shapes: wgpu::RenderPipeline,
-    lines: wgpu::RenderPipeline,
+    lines: Option<wgpu::RenderPipeline>,
 }
 
 /// Pipelines and the meshes of every shape seen so far. One per device.
@@ -102,7 +105,8 @@ impl SceneRenderer {
             pipelines: HashMap::new(),
             meshes: HashMap::new(),
         };
-        renderer.ensure_pipelines(Surface::CAMERA);
+        renderer.ensure_pipelines(Surface::camera(false));
+        renderer.ensure_pipelines(Surface::camera(true));
         renderer
     }
 
@@ -210,14 +214,16 @@ impl SceneRenderer {
                 wgpu::PrimitiveTopology::TriangleList,
             )
         };
-        let lines = pipeline(
-            "lines",
-            "vs_line",
-            if linear { "fs_line_linear" } else { "fs_line" },
-            &line_buffers,
-            std::slice::from_ref(&color_target),
-            wgpu::PrimitiveTopology::LineList,
-        );
+        let lines = (!surface.depth_image).then(|| {
+            pipeline(
+                "lines",
+                "vs_line",
+                if linear { "fs_line_linear" } else { "fs_line" },
+                &line_buffers,
+                std::slice::from_ref(&color_target),
+                wgpu::PrimitiveTopology::LineList,
+            )
+        });
         self.pipelines.insert(surface, Pipelines { shapes, lines });
     }
 
@@ -226,9 +232,9 @@ impl SceneRenderer {
         ViewBuffers::new(&self.device, &self.view_layout)
     }
 
-    /// A new offscreen camera target.
-    pub fn create_target(&self, width: u32, height: u32) -> RenderTarget {
-        RenderTarget::new(&self.device, &self.view_layout, width, height)
+    /// A new offscreen camera target, with a metric depth image if `depth`.
+    pub fn create_target(&self, width: u32, height: u32, depth: bool) -> RenderTarget {
+        RenderTarget::new(&self.device, &self.view_layout, width, height, depth)
     }
 
     /// Uploads what `camera` sees of `visuals` (and `overlay` lines) into `buffers`, ready
@@ -314,15 +320,17 @@ impl SceneRenderer {
                 first += count;
             }
         }
-        if let (Some(line_buffer), true) = (&buffers.lines, buffers.line_vertices > 0) {
-            pass.set_pipeline(&pipelines.lines);
+        if let (Some(line_buffer), Some(lines), true) =
+            (&buffers.lines, &pipelines.lines, buffers.line_vertices > 0)
+        {
+            pass.set_pipeline(lines);
             pass.set_vertex_buffer(0, line_buffer.slice(..));
             pass.draw(0..buffers.line_vertices, 0..1);
         }
     }
 
     /// Records the drawing of what `camera` sees of `visuals` into the camera `target`
-    /// (colour and metric depth, no overlays). The images are there once `encoder` is
+    /// (colour, metric depth if it has a depth image, no overlays). The images are there once `encoder` is
     /// submitted.
     pub fn draw_camera(
         &mut self,
@@ -333,26 +341,26 @@ impl SceneRenderer {
     ) {
         self.prepare(&mut target.buffers, camera, visuals, None);
         let [r, g, b] = BACKGROUND;
-        let attachments = [
-            Some(wgpu::RenderPassColorAttachment {
-                view: &target.color_view,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a: 1.0 }),
-                    store: wgpu::StoreOp::Store,
-                },
-            }),
-            Some(wgpu::RenderPassColorAttachment {
-                view: &target.depth_image_view,
+        let mut attachments = vec![Some(wgpu::RenderPassColorAttachment {
+            view: &target.color_view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a: 1.0 }),
+                store: wgpu::StoreOp::Store,
+            },
+        })];
+        if let Some((_, view)) = &target.depth_image {
+            attachments.push(Some(wgpu::RenderPassColorAttachment {
+                view,
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
                     load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
                     store: wgpu::StoreOp::Store,
                 },
-            }),
-        ];
+            }));
+        }
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("camera"),
             color_attachments: &attachments,
@@ -368,7 +376,8 @@ impl SceneRenderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        self.record(&mut pass, &target.buffers, Surface::CAMERA);
+        let surface = Surface::camera(target.depth_image.is_some());
+        self.record(&mut pass, &target.buffers, surface);
     }
 
     fn upload(&self, data: &crate::geometry::MeshData) -> GpuMesh {

@@ -48,11 +48,15 @@ fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, in
     return out;
 }
 
+// Linear to sRGB without `pow`, which software rasterisers evaluate slowly: Ian Taylor's
+// three-square-root fit of the sRGB curve (within 3 levels of 8-bit output near black,
+// under 1 level above a tenth of full scale).
 fn srgb_from_linear(rgb: vec3<f32>) -> vec3<f32> {
     let c = clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0));
-    let lower = c * 12.92;
-    let higher = 1.055 * pow(c, vec3<f32>(1.0 / 2.4)) - 0.055;
-    return select(higher, lower, c < vec3<f32>(0.0031308));
+    let s1 = sqrt(c);
+    let s2 = sqrt(s1);
+    let s3 = sqrt(s2);
+    return clamp(0.585122381 * s1 + 0.783140355 * s2 - 0.368262736 * s3, vec3<f32>(0.0), vec3<f32>(1.0));
 }
 
 fn shade_linear(in: Lit) -> vec3<f32> {
@@ -67,7 +71,13 @@ fn shade_linear(in: Lit) -> vec3<f32> {
     // Sky-ground hemisphere ambient keeps shadowed faces readable.
     let ambient = mix(0.25, 0.42, 0.5 + 0.5 * n.z);
     let half_vec = normalize(l + to_eye);
-    let specular = 0.12 * pow(max(dot(n, half_vec), 0.0), 32.0);
+    // (n·h)^32 by squaring.
+    let s1 = max(dot(n, half_vec), 0.0);
+    let s2 = s1 * s1;
+    let s4 = s2 * s2;
+    let s8 = s4 * s4;
+    let s16 = s8 * s8;
+    let specular = 0.12 * s16 * s16;
     return in.color.rgb * (ambient + 0.7 * diffuse) + vec3<f32>(specular);
 }
 

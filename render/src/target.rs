@@ -62,25 +62,25 @@ impl ViewBuffers {
     }
 }
 
-/// An offscreen camera image (colour and metric depth) and its view buffers.
+/// An offscreen camera image (colour, and metric depth if asked for) and its view buffers.
 pub struct RenderTarget {
     pub width: u32,
     pub height: u32,
     pub color: wgpu::Texture,
     pub color_view: wgpu::TextureView,
-    pub depth_image: wgpu::Texture,
-    pub depth_image_view: wgpu::TextureView,
+    pub depth_image: Option<(wgpu::Texture, wgpu::TextureView)>,
     pub(crate) depth_buffer_view: wgpu::TextureView,
     pub(crate) buffers: ViewBuffers,
 }
 
 impl RenderTarget {
-    /// Allocates a `width` × `height` target (at least 1 × 1).
+    /// Allocates a `width` × `height` target (at least 1 × 1), with a depth image if `depth`.
     pub(crate) fn new(
         device: &wgpu::Device,
         layout: &wgpu::BindGroupLayout,
         width: u32,
         height: u32,
+        depth: bool,
     ) -> Self {
         let (width, height) = (width.max(1), height.max(1));
         let size = wgpu::Extent3d {
@@ -106,8 +106,8 @@ impl RenderTarget {
             | wgpu::TextureUsages::COPY_SRC
             | wgpu::TextureUsages::TEXTURE_BINDING;
         let (color, color_view) = texture("camera colour", COLOR_FORMAT, readable);
-        let (depth_image, depth_image_view) =
-            texture("camera depth image", DEPTH_IMAGE_FORMAT, readable);
+        let depth_image =
+            depth.then(|| texture("camera depth image", DEPTH_IMAGE_FORMAT, readable));
         let (_, depth_buffer_view) = texture(
             "camera depth buffer",
             DEPTH_BUFFER_FORMAT,
@@ -119,7 +119,6 @@ impl RenderTarget {
             color,
             color_view,
             depth_image,
-            depth_image_view,
             depth_buffer_view,
             buffers: ViewBuffers::new(device, layout),
         }

@@ -13,7 +13,7 @@ fn pixel(image: &tandem_render::readback::Pixels, [u, v]: [f32; 2]) -> ([u8; 3],
     let (x, y) = (u.floor() as usize, v.floor() as usize);
     let i = y * image.width as usize + x;
     let rgb = [image.rgb[3 * i], image.rgb[3 * i + 1], image.rgb[3 * i + 2]];
-    let depth = image.depth[i];
+    let depth = image.depth.as_ref().expect("a depth image")[i];
     (rgb, depth)
 }
 
@@ -21,7 +21,7 @@ fn pixel(image: &tandem_render::readback::Pixels, [u, v]: [f32; 2]) -> ([u8; 3],
 fn overhead_camera_sees_the_scene_where_the_model_says() {
     let gpu = Gpu::headless().expect("a graphics adapter (CI installs mesa-vulkan-drivers)");
     let mut renderer = SceneRenderer::new(&gpu.device, &gpu.queue);
-    let mut rig = CameraRig::default();
+    let mut rig = CameraRig::new(true);
     let env = Env::new(EnvConfig::new(TaskKind::Lift, 7)).expect("lift builds");
     let specs: Vec<_> = env
         .cameras()
@@ -30,9 +30,11 @@ fn overhead_camera_sees_the_scene_where_the_model_says() {
         .collect();
     assert_eq!(specs.len(), 1, "lift has an overhead camera");
     let visuals = scene::visuals(&env);
-    let early = rig.render(&gpu, &mut renderer, &specs, &visuals, 3);
+    let early = rig
+        .render(&gpu, &mut renderer, &specs, &visuals, 3)
+        .expect("render");
     assert!(early.is_empty());
-    let images = rig.finish(&gpu);
+    let images = rig.finish(&gpu).expect("read back");
     assert_eq!(images.len(), 1);
     let image = &images[0];
     assert_eq!((image.camera.as_str(), image.step), ("overhead", 3));
@@ -112,18 +114,25 @@ fn overhead_camera_sees_the_scene_where_the_model_says() {
 fn renders_come_back_in_order_without_waiting_and_track_the_scene() {
     let gpu = Gpu::headless().expect("a graphics adapter");
     let mut renderer = SceneRenderer::new(&gpu.device, &gpu.queue);
-    let mut rig = CameraRig::default();
+    let mut rig = CameraRig::new(false);
     let mut env = Env::new(EnvConfig::new(TaskKind::Lift, 1)).expect("lift builds");
     let specs = env.cameras();
     assert!(specs.iter().any(|c| c.name == "wrist"));
     let mut images = Vec::new();
     for step in 0..8 {
         let visuals = scene::visuals(&env);
-        images.extend(rig.render(&gpu, &mut renderer, &env.cameras(), &visuals, step));
-        images.extend(rig.collect(&gpu));
+        images.extend(
+            rig.render(&gpu, &mut renderer, &env.cameras(), &visuals, step)
+                .expect("render"),
+        );
+        images.extend(rig.collect(&gpu).expect("read back"));
         env.step(&Default::default());
     }
-    images.extend(rig.finish(&gpu));
+    images.extend(rig.finish(&gpu).expect("read back"));
+    assert!(
+        images.iter().all(|i| i.pixels.depth.is_none()),
+        "colour only"
+    );
     assert_eq!(
         images.len(),
         8 * specs.len(),

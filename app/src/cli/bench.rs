@@ -27,10 +27,13 @@ enum BenchTarget {
         /// Episodes per task.
         #[arg(long, default_value_t = 5)]
         episodes: u64,
-        /// Also render every task camera at each control step (headless, 640×360 colour and
-        /// depth, read back to the CPU), as a recording with images does.
+        /// Also render every task camera at each control step (headless, 640×360 colour,
+        /// read back to the CPU), as a recording with images does.
         #[arg(long)]
         cameras: bool,
+        /// With `--cameras`, also render and read back metric depth images.
+        #[arg(long, requires = "cameras")]
+        depth: bool,
     },
     /// Episode writer throughput (two 640×360 rgb8 cameras at 20 Hz plus state) for lz4,
     /// zstd-1 and no compression; finish time; size against payload; dataset listing time.
@@ -52,7 +55,11 @@ enum BenchTarget {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
-        BenchTarget::Sim { episodes, cameras } => bench_sim(episodes, cameras),
+        BenchTarget::Sim {
+            episodes,
+            cameras,
+            depth,
+        } => bench_sim(episodes, cameras.then_some(depth)),
         BenchTarget::Record {
             steps,
             listing,
@@ -67,7 +74,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
 }
 
-fn bench_sim(episodes: u64, cameras: bool) -> anyhow::Result<()> {
+/// `cameras`: `None` for none, `Some(depth)` to render every task camera.
+fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
     println!(
         "machine: {} · {} cores · build: {}",
         cpu_model(),
@@ -76,16 +84,20 @@ fn bench_sim(episodes: u64, cameras: bool) -> anyhow::Result<()> {
             .unwrap_or(1),
         build_profile()
     );
-    let mut feed = if cameras {
-        let feed = RenderedFeed::headless(true).context("starting the headless renderer")?;
-        println!(
-            "cameras: every task camera, 640×360 rgb8 + depth, on {}",
-            feed.adapter()
-        );
-        Some(feed)
-    } else {
-        println!("cameras: none");
-        None
+    let mut feed = match cameras {
+        Some(depth) => {
+            let feed = RenderedFeed::headless(depth).context("starting the headless renderer")?;
+            println!(
+                "cameras: every task camera, 640×360 rgb8{}, on {}",
+                if depth { " + depth" } else { "" },
+                feed.adapter()
+            );
+            Some(feed)
+        }
+        None => {
+            println!("cameras: none");
+            None
+        }
     };
     println!(
         "{:<6} {:>9} {:>12} {:>14} {:>12}",
@@ -125,7 +137,8 @@ fn bench_sim(episodes: u64, cameras: bool) -> anyhow::Result<()> {
             }
             elapsed += start.elapsed().as_secs_f64();
             if let Some(feed) = &feed {
-                let expected = summary.steps as usize * 2 * feed.cameras(&env).len();
+                let per_camera = if cameras == Some(true) { 2 } else { 1 };
+                let expected = summary.steps as usize * per_camera * feed.cameras(&env).len();
                 anyhow::ensure!(
                     images == expected,
                     "{images} images rendered for {expected} expected"
