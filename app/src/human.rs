@@ -34,6 +34,7 @@ impl Operator for HumanOperator {
 
     fn act(&mut self, _env: &Env) -> OperatorAction {
         let input = self.teleop.update();
+        let requests = session_requests(&input.mapped.actions);
         let device = match &input.device {
             Some((id, kind)) => {
                 self.last_kind = kind.name();
@@ -41,16 +42,6 @@ impl Operator for HumanOperator {
             }
             None => String::new(),
         };
-        let requests = input
-            .mapped
-            .actions
-            .iter()
-            .filter_map(|action| match action {
-                ModeAction::Record => Some(OperatorRequest::ToggleRecording),
-                ModeAction::Reset => Some(OperatorRequest::Reset),
-                ModeAction::Frame(_) => None,
-            })
-            .collect();
         OperatorAction {
             command: input.mapped.command,
             phase: String::new(),
@@ -63,4 +54,20 @@ impl Operator for HumanOperator {
     }
 
     fn reset(&mut self, _env: &Env) {}
+
+    fn requests(&mut self) -> Vec<OperatorRequest> {
+        session_requests(&self.teleop.update().mapped.actions)
+    }
+}
+
+/// The session requests among a step's mode actions.
+fn session_requests(actions: &[ModeAction]) -> Vec<OperatorRequest> {
+    actions
+        .iter()
+        .filter_map(|action| match action {
+            ModeAction::Record => Some(OperatorRequest::ToggleRecording),
+            ModeAction::Reset => Some(OperatorRequest::Reset),
+            ModeAction::Frame(_) => None,
+        })
+        .collect()
 }

@@ -140,7 +140,7 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
     // A modal is laid out on its first frame and shown from the next.
     harness.step();
     harness.get_by_label("Episode recorded");
-    harness.get_by_label("Keep (K)").click();
+    harness.get_by_label("Keep (Y)").click();
     wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
         !app.view().saved.is_empty()
     });

@@ -61,6 +61,9 @@ pub struct DeviceEntry {
     pub detail: String,
     /// Operator adjustment of a measured resting deadzone (1 = as measured).
     pub deadzone_scale: f32,
+    /// Buttons pressed since the session last read the device, so a tap shorter than a
+    /// control period is not lost.
+    pressed_since_read: std::collections::BTreeSet<String>,
     /// The operator asked for the resting noise to be measured again.
     pub recalibrate: bool,
 }
@@ -125,7 +128,14 @@ impl InputHub {
                 detail: String::new(),
                 deadzone_scale: 1.0,
                 recalibrate: false,
+                pressed_since_read: Default::default(),
             });
+        for (button, &down) in &state.buttons {
+            let before = entry.state.buttons.get(button).copied().unwrap_or(false);
+            if down && !before {
+                entry.pressed_since_read.insert(button.clone());
+            }
+        }
         if state != entry.state && moving {
             entry.last_active = Some(Instant::now());
         }
@@ -215,24 +225,34 @@ impl InputHub {
         }
     }
 
-    fn states(&self) -> (Vec<(String, DeviceKind, DeviceState)>, Option<String>) {
-        let devices = self.lock();
-        (
-            devices
-                .entries
-                .values()
-                .map(|e| (e.id.clone(), e.kind, e.state.clone()))
-                .collect(),
-            devices.active.clone(),
-        )
+    /// Every device's state for the session's read: buttons pressed since the last read
+    /// show as pressed even if already released.
+    fn read_states(&self) -> (Vec<(String, DeviceKind, DeviceState)>, Option<String>) {
+        let mut devices = self.lock();
+        let states = devices
+            .entries
+            .values_mut()
+            .map(|e| {
+                let mut state = e.state.clone();
+                if state.connected {
+                    for button in std::mem::take(&mut e.pressed_since_read) {
+                        state.buttons.insert(button, true);
+                    }
+                }
+                (e.id.clone(), e.kind, state)
+            })
+            .collect();
+        (states, devices.active.clone())
     }
 }
 
-/// Turns the hub's device states into commands, one [`Teleop`] per device (so each keeps
-/// its own gripper toggle and frame).
+/// Turns the hub's device states into commands, one [`Teleop`] per device (each keeps its
+/// own button edges and frame; the gripper's open / closed toggle is shared, so switching
+/// devices does not need a double press).
 pub struct HubTeleop {
     hub: InputHub,
     teleops: BTreeMap<String, Teleop>,
+    gripper_closed: bool,
 }
 
 impl HubTeleop {
@@ -240,6 +260,7 @@ impl HubTeleop {
         Self {
             hub,
             teleops: BTreeMap::new(),
+            gripper_closed: false,
         }
     }
 
@@ -249,7 +270,7 @@ impl HubTeleop {
 
     /// The command of the active device; mode actions (record, reset) of every device.
     pub fn update(&mut self) -> HubInput {
-        let (states, active) = self.hub.states();
+        let (states, active) = self.hub.read_states();
         let mut actions: Vec<ModeAction> = Vec::new();
         let mut chosen: Option<(MappedInput, String, DeviceKind, bool)> = None;
         for (id, kind, state) in states {
@@ -259,8 +280,10 @@ impl HubTeleop {
                 .teleops
                 .entry(id.clone())
                 .or_insert_with(|| Teleop::new(mapping));
+            teleop.set_gripper_closed(self.gripper_closed);
             let mapped = teleop.update(&state);
             if active.as_deref() == Some(id.as_str()) {
+                self.gripper_closed = teleop.gripper_closed();
                 chosen = Some((mapped, id, kind, !connected));
             } else {
                 actions.extend(

@@ -207,9 +207,14 @@ impl SpaceMouseReader {
         self.apply_deadzone();
     }
 
-    /// The state the input layer maps.
+    /// The state the input layer maps; the axes read zero while the resting noise is
+    /// measured, so the noise cannot move the robot.
     pub fn state(&self) -> DeviceState {
-        self.mouse.state(self.buttons_seen)
+        let mut state = self.mouse.state(self.buttons_seen);
+        if self.measured.is_none() {
+            state.axes.values_mut().for_each(|v| *v = 0.0);
+        }
+        state
     }
 
     fn apply_deadzone(&mut self) {

@@ -72,6 +72,16 @@ impl Teleop {
         &self.mapping
     }
 
+    /// Whether the gripper toggle is in its closed state.
+    pub fn gripper_closed(&self) -> bool {
+        self.gripper_closed
+    }
+
+    /// Sets the toggle's state (the hub shares one toggle between devices).
+    pub fn set_gripper_closed(&mut self, closed: bool) {
+        self.gripper_closed = closed;
+    }
+
     /// The current command frame.
     pub fn frame(&self) -> CommandFrame {
         self.frame

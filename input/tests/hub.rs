@@ -149,3 +149,64 @@ fn keyboard_keys_become_signed_axes_and_buttons() {
     let both = keyboard_state(&keys(&["w", "s"]), &keyboard);
     assert_eq!(both.axes["w/s"], 0.0);
 }
+
+#[test]
+fn a_tap_between_two_reads_still_counts_once() {
+    let hub = InputHub::new(mappings());
+    let mut teleop = HubTeleop::new(hub.clone());
+    let mut pad = DeviceState::connected();
+    pad.buttons.insert("start".into(), false);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", pad.clone());
+    teleop.update();
+    // Start pressed and released between two control steps.
+    pad.buttons.insert("start".into(), true);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", pad.clone());
+    pad.buttons.insert("start".into(), false);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", pad.clone());
+    let records = |input: &tandem_input::hub::HubInput| {
+        input
+            .mapped
+            .actions
+            .iter()
+            .filter(|a| **a == ModeAction::Record)
+            .count()
+    };
+    assert_eq!(records(&teleop.update()), 1, "the tap is seen");
+    assert_eq!(records(&teleop.update()), 0, "and only once");
+}
+
+#[test]
+fn the_gripper_toggle_is_shared_when_another_device_takes_over() {
+    let hub = InputHub::new(mappings());
+    let keyboard = hub.mappings().keyboard.clone();
+    let mut teleop = HubTeleop::new(hub.clone());
+    // Space on the keyboard closes the gripper.
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&["space"]), &keyboard),
+    );
+    let closed = teleop.update();
+    assert_eq!(
+        closed.mapped.command.gripper,
+        tandem_sim::control::GripperCommand::Close
+    );
+    hub.publish(
+        KEYBOARD_ID,
+        DeviceKind::Keyboard,
+        "Keyboard",
+        keyboard_state(&keys(&[]), &keyboard),
+    );
+    teleop.update();
+    // The gamepad takes over; its first toggle opens the gripper (one press, not two).
+    let mut pad = gamepad_pushing();
+    pad.buttons.insert("south".into(), true);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", pad);
+    let opened = teleop.update();
+    assert_eq!(opened.device.map(|d| d.1), Some(DeviceKind::Gamepad));
+    assert_eq!(
+        opened.mapped.command.gripper,
+        tandem_sim::control::GripperCommand::Open
+    );
+}

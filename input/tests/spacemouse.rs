@@ -104,6 +104,13 @@ fn combined(raw: [i16; 6]) -> Vec<u8> {
 #[test]
 fn the_reader_measures_resting_noise_then_scales_and_remeasures_it_on_request() {
     let mut reader = SpaceMouseReader::default();
+    assert!(reader.on_report(&combined([100, 0, 0, 0, 0, 0])));
+    assert_eq!(
+        reader.state().axes["tx"],
+        0.0,
+        "nothing drives while measuring"
+    );
+    reader.recalibrate();
     // Hands off: noise of up to 4 units on tx.
     for i in 0..RestCalibration::SAMPLES {
         let noise = [(i % 9) as i16 - 4, 1, -2, 0, 1, 0];
@@ -125,10 +132,11 @@ fn the_reader_measures_resting_noise_then_scales_and_remeasures_it_on_request() 
     // Recalibrating forgets the measurement until enough new samples came in.
     reader.recalibrate();
     assert_eq!(reader.measured_deadzone(), None);
-    assert!(reader.on_report(&combined([10, 0, 0, 0, 0, 0])));
-    assert!(
-        reader.state().axes["tx"] > 0.0,
-        "no deadzone while measuring"
+    assert!(reader.on_report(&combined([175, 0, 0, 0, 0, 0])));
+    assert_eq!(
+        reader.state().axes["tx"],
+        0.0,
+        "nothing drives while measuring"
     );
     // A button press shows, and reports that are not a SpaceMouse's are refused.
     assert!(reader.on_report(&[0x03, 0x01, 0x00]));

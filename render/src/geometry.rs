@@ -37,7 +37,8 @@ pub enum GeometryKey {
         radius_um: u32,
         length_um: u32,
     },
-    /// A loaded mesh, by the address of its shared data.
+    /// A loaded mesh, by the address of its shared data (the renderer holds the data while
+    /// the mesh is cached, so the address stays unique).
     Mesh(usize),
 }
 

@@ -6,6 +6,10 @@
 use std::collections::BTreeMap;
 use std::collections::HashMap;
 
+use std::sync::Arc;
+
+use tandem_sim::description::Shape;
+use tandem_sim::mesh::TriangleMesh;
 use tandem_sim::scene::Visual;
 use tandem_sim::{Mat3, Vector};
 use wgpu::util::DeviceExt;
@@ -36,7 +40,16 @@ struct GpuMesh {
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     index_count: u32,
+    /// A loaded mesh's data, held so its address (its key) cannot be reused by another mesh
+    /// while it is cached.
+    _source: Option<Arc<TriangleMesh>>,
+    /// The [`SceneRenderer::prepare`] call that last drew it.
+    last_used: u64,
 }
+
+/// Loaded meshes not drawn for this many prepares are dropped from the GPU (a robot that
+/// was replaced).
+const MESH_EVICTION_PREPARES: u64 = 600;
 
 /// Where a pipeline draws: the colour format, and whether a metric depth image is written
 /// too (task cameras) or overlay lines are drawn (the viewport).
@@ -71,7 +84,9 @@ pub struct SceneRenderer {
     view_layout: wgpu::BindGroupLayout,
     layout: wgpu::PipelineLayout,
     pipelines: HashMap<Surface, Pipelines>,
-    meshes: HashMap<GeometryKey, GpuMesh>,
+    /// `None`: the shape has nothing to draw (a mesh without triangles).
+    meshes: HashMap<GeometryKey, Option<GpuMesh>>,
+    prepares: u64,
 }
 
 impl SceneRenderer {
@@ -104,6 +119,7 @@ impl SceneRenderer {
             layout,
             pipelines: HashMap::new(),
             meshes: HashMap::new(),
+            prepares: 0,
         };
         renderer.ensure_pipelines(Surface::camera(false));
         renderer.ensure_pipelines(Surface::camera(true));
@@ -259,16 +275,34 @@ impl SceneRenderer {
         self.queue
             .write_buffer(&buffers.uniform, 0, bytemuck::bytes_of(&uniform));
 
+        self.prepares += 1;
+        let now = self.prepares;
+        if now.is_multiple_of(MESH_EVICTION_PREPARES) {
+            self.meshes.retain(|key, mesh| {
+                !matches!(key, GeometryKey::Mesh(_))
+                    || mesh
+                        .as_ref()
+                        .is_some_and(|m| now - m.last_used < MESH_EVICTION_PREPARES)
+            });
+        }
         // Group instances by mesh, in a stable order.
         let mut batches: BTreeMap<GeometryKey, Vec<Instance>> = BTreeMap::new();
         for visual in visuals {
             let (key, scale) = geometry_of(&visual.shape);
             if !self.meshes.contains_key(&key) {
                 let data = tessellate(&key, &visual.shape);
-                if data.indices.is_empty() {
-                    continue;
-                }
-                self.meshes.insert(key.clone(), self.upload(&data));
+                let mesh = (!data.indices.is_empty()).then(|| {
+                    let source = match &visual.shape {
+                        Shape::Mesh { mesh, .. } => Some(mesh.clone()),
+                        _ => None,
+                    };
+                    self.upload(&data, source)
+                });
+                self.meshes.insert(key.clone(), mesh);
+            }
+            match self.meshes.get_mut(&key) {
+                Some(Some(mesh)) => mesh.last_used = now,
+                _ => continue,
             }
             let model = visual.pose.to_mat4() * tandem_sim::Mat4::from_scale(scale);
             let normal = Mat3::from_mat4(model).inverse().transpose();
@@ -312,7 +346,7 @@ impl SceneRenderer {
             pass.set_vertex_buffer(1, instance_buffer.slice(..));
             let mut first = 0u32;
             for (key, count) in &buffers.batches {
-                if let Some(mesh) = self.meshes.get(key) {
+                if let Some(Some(mesh)) = self.meshes.get(key) {
                     pass.set_vertex_buffer(0, mesh.vertices.slice(..));
                     pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
                     pass.draw_indexed(0..mesh.index_count, 0, first..first + count);
@@ -380,7 +414,11 @@ impl SceneRenderer {
         self.record(&mut pass, &target.buffers, surface);
     }
 
-    fn upload(&self, data: &crate::geometry::MeshData) -> GpuMesh {
+    fn upload(
+        &self,
+        data: &crate::geometry::MeshData,
+        source: Option<Arc<TriangleMesh>>,
+    ) -> GpuMesh {
         GpuMesh {
             vertices: self
                 .device
@@ -397,6 +435,8 @@ impl SceneRenderer {
                     usage: wgpu::BufferUsages::INDEX,
                 }),
             index_count: data.indices.len() as u32,
+            _source: source,
+            last_used: self.prepares,
         }
     }
 }

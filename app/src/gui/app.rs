@@ -32,10 +32,6 @@ use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
 use crate::human::HumanOperator;
 use crate::render_feed::RenderedFeed;
 
-/// How long a tapped key reads as held: longer than a control period at 20 Hz, so the
-/// session sees every tap.
-const KEY_TAP_HOLD: std::time::Duration = std::time::Duration::from_millis(80);
-
 /// Notices kept on screen.
 const NOTICES_SHOWN: usize = 6;
 
@@ -55,8 +51,6 @@ pub struct TandemApp {
     notices: Vec<(Instant, Notice)>,
     frames: FrameStats,
     held_keys: BTreeSet<String>,
-    /// Keys pressed recently, with when they stop reading as held.
-    taps: std::collections::BTreeMap<String, Instant>,
     exit: ExitState,
 }
 
@@ -122,7 +116,13 @@ impl TandemApp {
         let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
             None
         } else {
-            let feed = RenderedFeed::headless(false).context("starting the camera renderer")?;
+            let feed = RenderedFeed::headless(false).unwrap_or_else(|e| {
+                notices.push(Notice {
+                    error: false,
+                    text: format!("cameras render on the window's device ({e})"),
+                });
+                RenderedFeed::new(gpu.clone(), false)
+            });
             Some(Box::new(feed))
         };
         let mut session = Session::new(env, operator, cameras, dataset, WriteConfig::default());
@@ -149,7 +149,6 @@ impl TandemApp {
             notices: notices.into_iter().map(|n| (now, n)).collect(),
             frames: FrameStats::default(),
             held_keys: BTreeSet::new(),
-            taps: Default::default(),
             exit: ExitState::Running,
         })
     }
@@ -204,30 +203,24 @@ impl TandemApp {
             .push((Instant::now(), Notice { error: true, text }));
     }
 
-    /// The keyboard as a device, unless a text field has the keys. A tap shorter than a
-    /// control period still reaches the session: a pressed key reads as held for at least
-    /// [`KEY_TAP_HOLD`].
+    /// The keyboard as a device, unless a text field has the keys. A key pressed and
+    /// released within one frame is published as held for that frame (the hub keeps the
+    /// press until the session reads it).
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        let now = Instant::now();
         let held: BTreeSet<String> = if ctx.egui_wants_keyboard_input() {
-            self.taps.clear();
             BTreeSet::new()
         } else {
             ctx.input(|i| {
-                for event in &i.events {
-                    if let egui::Event::Key {
+                let pressed = i.events.iter().filter_map(|event| match event {
+                    egui::Event::Key {
                         key, pressed: true, ..
-                    } = event
-                    {
-                        self.taps
-                            .insert(key.name().to_lowercase(), now + KEY_TAP_HOLD);
-                    }
-                }
-                self.taps.retain(|_, until| *until > now);
+                    } => Some(key.name().to_lowercase()),
+                    _ => None,
+                });
                 i.keys_down
                     .iter()
                     .map(|k| k.name().to_lowercase())
-                    .chain(self.taps.keys().cloned())
+                    .chain(pressed)
                     .collect()
             })
         };

@@ -29,7 +29,7 @@ pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
                         ("left drag", "orbit the view"),
                         ("right / middle drag", "pan the view"),
                         ("wheel", "zoom"),
-                        ("K / X", "keep / discard a recorded episode"),
+                        ("Y / N", "keep / discard a recorded episode"),
                     ] {
                         ui.monospace(keys);
                         ui.label(meaning);

@@ -1,5 +1,5 @@
 //! The review of a recorded episode: the label the task's predicates suggest, editable, then
-//! Keep (K) or Discard (X).
+//! Keep (Y) or Discard (N).
 
 use tandem_protocols::episode::{Label, Termination};
 use tandem_protocols::session::runner::SessionView;
@@ -79,16 +79,19 @@ impl ReviewForm {
             let typing = ui.ctx().egui_wants_keyboard_input();
             let (keep_key, discard_key) = ui.input(|i| {
                 (
-                    !typing && i.key_pressed(egui::Key::K),
-                    !typing && i.key_pressed(egui::Key::X),
+                    !typing && i.key_pressed(egui::Key::Y),
+                    !typing && i.key_pressed(egui::Key::N),
                 )
             });
             ui.horizontal(|ui| {
-                if ui.button("Keep (K)").clicked() || keep_key {
-                    verdict = Some(SessionRequest::Keep(label.clone()));
+                if ui.button("Keep (Y)").clicked() || keep_key {
+                    verdict = Some(SessionRequest::Keep {
+                        part: part.clone(),
+                        label: label.clone(),
+                    });
                 }
-                if ui.button("Discard (X)").clicked() || discard_key {
-                    verdict = Some(SessionRequest::Discard);
+                if ui.button("Discard (N)").clicked() || discard_key {
+                    verdict = Some(SessionRequest::Discard { part: part.clone() });
                 }
             });
         });

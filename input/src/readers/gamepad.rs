@@ -60,7 +60,9 @@ pub(crate) fn run(hub: &InputHub, stop: &AtomicBool) {
     };
     while !stop.load(Ordering::Relaxed) {
         // Drain events (they update gilrs's state); note disconnections.
-        while let Some(event) = gilrs.next_event_blocking(Some(Duration::from_millis(5))) {
+        // Drain what has arrived without waiting, so a pad streaming events cannot keep its
+        // state from being published.
+        while let Some(event) = gilrs.next_event() {
             if let EventType::Disconnected = event.event {
                 hub.disconnect(&device_id(event.id));
             }

@@ -34,6 +34,13 @@ pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>) {
         if let Err(e) = api.refresh_devices() {
             tracing::debug!("listing HID devices: {e}");
         }
+        // A device that left the list may come back with permissions (the udev rule): try
+        // it again then.
+        let present: BTreeSet<String> = api
+            .device_list()
+            .map(|info| info.path().to_string_lossy().into_owned())
+            .collect();
+        refused.retain(|path| present.contains(path));
         for info in api.device_list() {
             if !is_spacemouse(info.vendor_id(), info.usage_page(), info.usage()) {
                 continue;

@@ -15,6 +15,7 @@ pub mod runner;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use tandem_sim::env::Env;
@@ -53,9 +54,16 @@ pub enum SessionRequest {
     StartRecording,
     StopRecording,
     ToggleRecording,
-    /// Keep the reviewed episode with this label.
-    Keep(Label),
-    Discard,
+    /// Keep the reviewed episode (named by its part file, so a late click cannot act on
+    /// another recording) with this label.
+    Keep {
+        part: PathBuf,
+        label: Label,
+    },
+    /// Discard the reviewed episode named by its part file.
+    Discard {
+        part: PathBuf,
+    },
     /// Start over from this seed, or the next one.
     Reset(Option<u64>),
 }
@@ -87,8 +95,10 @@ pub struct Session {
     last: LastStep,
     latest_images: BTreeMap<String, CameraFrame>,
     notices: Vec<Notice>,
-    saved: Vec<FinishedEpisode>,
+    saved: Arc<Vec<FinishedEpisode>>,
     unattended: bool,
+    /// An episode of the current seed was recorded (the next recording takes the next seed).
+    seed_recorded: bool,
 }
 
 impl Session {
@@ -114,8 +124,9 @@ impl Session {
             last: LastStep::default(),
             latest_images: BTreeMap::new(),
             notices: Vec::new(),
-            saved: Vec::new(),
+            saved: Arc::default(),
             unattended: false,
+            seed_recorded: false,
         }
     }
 
@@ -175,12 +186,14 @@ impl Session {
         if self.recording.is_some() {
             return Err("finish the current recording before changing the task or robot".into());
         }
+        self.drop_pending_images();
         operator.reset(&env);
         self.env = env;
         self.operator = operator;
         self.tracker = EpisodeTracker::default();
+        self.last = LastStep::default();
         self.state = SessionState::Practice;
-        self.latest_images.clear();
+        self.seed_recorded = false;
         Ok(())
     }
 
@@ -203,8 +216,16 @@ impl Session {
                 ),
                 _ => self.start_recording(),
             },
-            SessionRequest::Keep(label) => self.keep(label),
-            SessionRequest::Discard => self.discard(),
+            SessionRequest::Keep { part, label } => {
+                if self.reviewing(&part) {
+                    self.keep(label);
+                }
+            }
+            SessionRequest::Discard { part } => {
+                if self.reviewing(&part) {
+                    self.discard();
+                }
+            }
             SessionRequest::Reset(seed) => {
                 if self.recording.is_some() {
                     self.notice(
@@ -219,10 +240,28 @@ impl Session {
         }
     }
 
+    /// Whether the episode in review is the one written to `part`.
+    fn reviewing(&mut self, part: &std::path::Path) -> bool {
+        let matches = matches!(&self.state, SessionState::Review { part: p, .. } if p == part);
+        if !matches {
+            self.notice(
+                false,
+                format!(
+                    "{} is not the episode in review; nothing done",
+                    part.display()
+                ),
+            );
+        }
+        matches
+    }
+
     /// One control step: the operator acts, the task is evaluated, the cameras render, and
     /// when recording everything is written. Does nothing unless [`Self::is_running`].
     pub fn step(&mut self) {
         if !self.is_running() {
+            // The robot is not stepped, but the operator's buttons (reset, record) still act.
+            let requests = self.operator.requests();
+            self.forward(requests);
             return;
         }
         let action = self.operator.act(&self.env);
@@ -322,12 +361,14 @@ impl Session {
         if self.recording.is_some() {
             return;
         }
-        let seed = if matches!(self.state, SessionState::Practice) && self.env.step_index() == 0 {
-            self.env.config().seed
-        } else {
+        // A seed is recorded once: the current one unless it was already recorded.
+        let seed = if self.seed_recorded {
             self.env.config().seed + 1
+        } else {
+            self.env.config().seed
         };
         self.reset(seed);
+        self.seed_recorded = true;
         let specs = self
             .cameras
             .as_ref()
@@ -430,7 +471,7 @@ impl Session {
                         file.outcome.termination.name()
                     ),
                 );
-                self.saved.push(file);
+                Arc::make_mut(&mut self.saved).push(file);
             }
             Err(e) => self.notice(
                 true,
@@ -457,8 +498,8 @@ impl Session {
         self.reset(seed);
     }
 
-    fn reset(&mut self, seed: u64) {
-        // Images still in flight show the old episode: wait for them and drop them.
+    /// Waits for images still in flight (they show the previous scene) and drops them.
+    fn drop_pending_images(&mut self) {
         if let Some(feed) = self.cameras.as_mut()
             && let Err(e) = feed.flush()
         {
@@ -466,6 +507,14 @@ impl Session {
                 error: true,
                 text: e.to_string(),
             });
+        }
+        self.latest_images.clear();
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.drop_pending_images();
+        if seed != self.env.config().seed {
+            self.seed_recorded = false;
         }
         match self.env.reset(seed) {
             Ok(()) => {

@@ -48,6 +48,12 @@ pub trait Operator: Send {
 
     /// The task was reset (a new episode starts).
     fn reset(&mut self, env: &Env);
+
+    /// Session requests made while the robot is not being stepped (an episode over, or in
+    /// review); an operator without buttons has none.
+    fn requests(&mut self) -> Vec<OperatorRequest> {
+        Vec::new()
+    }
 }
 
 /// The task's scripted expert as an operator.

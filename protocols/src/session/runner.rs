@@ -18,6 +18,9 @@ use super::{LastStep, Notice, Operator, Session, SessionRequest, SessionState};
 use crate::episode::{CameraFrame, FinishedEpisode};
 use crate::stats::Rolling;
 
+/// Control steps between refreshes of the loop's percentiles.
+const STATS_EVERY: u64 = 20;
+
 /// What the session thread is asked to do.
 pub enum RunnerRequest {
     Session(SessionRequest),
@@ -72,7 +75,7 @@ pub struct SessionView {
     /// Notices not yet shown.
     pub notices: Vec<Notice>,
     /// Episodes kept in this session.
-    pub saved: Vec<FinishedEpisode>,
+    pub saved: Arc<Vec<FinishedEpisode>>,
     pub dataset: std::path::PathBuf,
 }
 
@@ -99,7 +102,7 @@ impl SessionView {
             images: session.latest_images().clone(),
             stats,
             notices,
-            saved: session.saved().to_vec(),
+            saved: session.saved.clone(),
             dataset: session.dataset().dir.clone(),
         }
     }
@@ -210,6 +213,7 @@ fn run(
     let mut step_time = Rolling::new(4096);
     let mut overruns = 0u64;
     let mut steps = 0u64;
+    let mut stats = LoopStats::default();
     let mut deadline = Instant::now();
     loop {
         // Requests first, then the step, so a key press acts within one period.
@@ -235,20 +239,25 @@ fn run(
             steps += 1;
             step_time.push(started.elapsed().as_secs_f64() * 1e3);
         }
-        let stats = LoopStats {
-            period: period.as_secs_f64(),
-            jitter_p50_ms: jitter.percentile(0.5),
-            jitter_p99_ms: jitter.percentile(0.99),
-            step_p50_ms: step_time.percentile(0.5),
-            step_p99_ms: step_time.percentile(0.99),
-            overruns,
-            steps,
-        };
+        // Percentiles sort their window: once a second is enough for the HUD.
+        if steps.is_multiple_of(STATS_EVERY) || stats.steps == 0 {
+            stats = LoopStats {
+                period: period.as_secs_f64(),
+                jitter_p50_ms: jitter.percentile(0.5),
+                jitter_p99_ms: jitter.percentile(0.99),
+                step_p50_ms: step_time.percentile(0.5),
+                step_p99_ms: step_time.percentile(0.99),
+                overruns,
+                steps,
+            };
+        }
+        stats.steps = steps;
+        stats.overruns = overruns;
         {
             let mut shared = view.lock().unwrap_or_else(|p| p.into_inner());
             let mut notices = std::mem::take(&mut shared.notices);
             notices.extend(session.take_notices());
-            *shared = SessionView::of(&session, stats, notices);
+            *shared = SessionView::of(&session, stats.clone(), notices);
         }
         deadline += period;
         // Sleep to the deadline, but wake for requests.

@@ -1,0 +1,270 @@
+//! The operator session without a window: record, review, keep or discard, seeds, refusals,
+//! unattended collection and a paused operator, stepped directly (no thread).
+
+use std::path::{Path, PathBuf};
+
+use tandem_protocols::camera_feed::TestPatternFeed;
+use tandem_protocols::episode::schema::topic;
+use tandem_protocols::episode::{ActionSource, EpisodeFile, EventKind, Label, WriteConfig};
+use tandem_protocols::recording::Dataset;
+use tandem_protocols::session::{
+    ExpertOperator, Operator, OperatorAction, Session, SessionRequest, SessionState,
+};
+use tandem_sim::control::TeleopCommand;
+use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::expert::ExpertConfig;
+use tandem_sim::task::TaskKind;
+
+fn env(seed: u64) -> Env {
+    Env::new(EnvConfig::new(TaskKind::Lift, seed)).expect("lift builds")
+}
+
+fn session(dir: &Path, seed: u64) -> Session {
+    let env = env(seed);
+    let operator = ExpertOperator::new(&env, ExpertConfig::default()).expect("expert");
+    let (dataset, _) = Dataset::open(&dir.join("data"), "lift", "demo").expect("dataset");
+    Session::new(
+        env,
+        Box::new(operator),
+        Some(Box::new(TestPatternFeed)),
+        dataset,
+        WriteConfig::default(),
+    )
+}
+
+/// Steps until `done` holds, at most `limit` steps.
+fn step_until(session: &mut Session, limit: u32, done: impl Fn(&Session) -> bool) {
+    for _ in 0..limit {
+        if done(session) {
+            return;
+        }
+        session.step();
+    }
+    assert!(
+        done(session),
+        "not reached in {limit} steps: {:?}",
+        session.state()
+    );
+}
+
+fn review_part(session: &Session) -> PathBuf {
+    match session.state() {
+        SessionState::Review { part, .. } => part.clone(),
+        other => panic!("not in review: {other:?}"),
+    }
+}
+
+fn episodes(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("data"))
+        .expect("dataset folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn an_episode_the_task_ends_is_reviewed_with_its_suggested_label_and_kept() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 3);
+    // Practice a little first: the recording still starts from a reset of this seed.
+    for _ in 0..5 {
+        session.step();
+    }
+    session.handle(SessionRequest::StartRecording);
+    assert!(matches!(session.state(), SessionState::Recording { .. }));
+    step_until(&mut session, 400, |s| {
+        matches!(s.state(), SessionState::Review { .. })
+    });
+    let SessionState::Review {
+        suggested, steps, ..
+    } = session.state().clone()
+    else {
+        unreachable!()
+    };
+    assert!(
+        suggested.success,
+        "the expert lifts the cube: {suggested:?}"
+    );
+    // A Keep naming another part does nothing.
+    session.handle(SessionRequest::Keep {
+        part: dir.path().join("other.mcap.part"),
+        label: suggested.clone(),
+    });
+    assert!(matches!(session.state(), SessionState::Review { .. }));
+    let part = review_part(&session);
+    session.handle(SessionRequest::Keep {
+        part,
+        label: suggested,
+    });
+    assert_eq!(session.saved().len(), 1);
+    assert_eq!(
+        session.env().config().seed,
+        4,
+        "the next episode gets the next seed"
+    );
+
+    let file = EpisodeFile::open(&session.saved()[0].path).expect("the episode opens");
+    assert_eq!(file.info.seed, 3);
+    assert_eq!(file.info.protocol, "demo");
+    assert_eq!(file.info.operator, "expert");
+    assert!(file.outcome.success);
+    let recorded = file.steps().expect("steps");
+    assert_eq!(recorded.len() as u32, steps);
+    assert_eq!(recorded[0].step, 0, "each episode starts at step 0");
+    assert!(recorded.windows(2).all(|w| w[1].step == w[0].step + 1));
+    assert!(
+        recorded
+            .iter()
+            .all(|s| s.action_source == ActionSource::Policy)
+    );
+    assert_eq!(recorded.iter().filter(|s| s.reward > 0.0).count(), 1);
+    for camera in ["overhead", "wrist"] {
+        assert_eq!(
+            file.message_count(&topic::camera_image(camera)),
+            steps as u64,
+            "{camera}"
+        );
+    }
+}
+
+#[test]
+fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 0);
+    session.handle(SessionRequest::ToggleRecording);
+    for _ in 0..10 {
+        session.step();
+    }
+    // Changing the task or resetting mid-recording is refused.
+    assert!(session.replace(env(9), Box::new(Idle)).is_err());
+    session.handle(SessionRequest::Reset(Some(9)));
+    assert!(matches!(
+        session.state(),
+        SessionState::Recording { steps: 10, .. }
+    ));
+
+    session.handle(SessionRequest::ToggleRecording);
+    let SessionState::Review { suggested, .. } = session.state().clone() else {
+        panic!("not in review");
+    };
+    assert_eq!(suggested.termination.name(), "abort");
+    let part = review_part(&session);
+    assert!(part.exists());
+    // Nothing steps during review.
+    let at = session.env().step_index();
+    session.step();
+    assert_eq!(session.env().step_index(), at);
+    session.handle(SessionRequest::Discard { part: part.clone() });
+    assert!(!part.exists(), "the part is removed");
+    assert!(episodes(dir.path()).is_empty());
+    assert!(matches!(session.state(), SessionState::Practice));
+
+    // Kept instead, the stop is an event in the file.
+    session.handle(SessionRequest::StartRecording);
+    for _ in 0..5 {
+        session.step();
+    }
+    session.handle(SessionRequest::StopRecording);
+    let part = review_part(&session);
+    let label = Label {
+        success: false,
+        termination: tandem_protocols::episode::Termination::Abort,
+        failure_reason: String::new(),
+        labeler: "tester".into(),
+    };
+    session.handle(SessionRequest::Keep { part, label });
+    let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
+    assert_eq!(file.outcome.labeler, "tester");
+    let events = file.events().expect("events");
+    assert!(events.iter().any(|e| e.kind == EventKind::OperatorStop));
+}
+
+#[test]
+fn unattended_collection_records_consecutive_seeds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 10);
+    session.set_unattended(true);
+    session.handle(SessionRequest::StartRecording);
+    step_until(&mut session, 1200, |s| s.saved().len() >= 3);
+    let seeds: Vec<u64> = session
+        .saved()
+        .iter()
+        .map(|f| EpisodeFile::open(&f.path).expect("opens").info.seed)
+        .collect();
+    assert_eq!(seeds, [10, 11, 12]);
+    assert!(matches!(session.state(), SessionState::Recording { .. }));
+}
+
+/// An operator whose device is unplugged: it pauses the episode.
+struct Unplugged;
+
+impl Operator for Unplugged {
+    fn name(&self) -> String {
+        "gamepad".into()
+    }
+    fn source(&self) -> ActionSource {
+        ActionSource::Human
+    }
+    fn act(&mut self, _env: &Env) -> OperatorAction {
+        OperatorAction {
+            held: Some("device disconnected".into()),
+            pause: true,
+            ..OperatorAction::default()
+        }
+    }
+    fn reset(&mut self, _env: &Env) {}
+}
+
+/// An operator that holds still.
+struct Idle;
+
+impl Operator for Idle {
+    fn name(&self) -> String {
+        "keyboard".into()
+    }
+    fn source(&self) -> ActionSource {
+        ActionSource::Human
+    }
+    fn act(&mut self, _env: &Env) -> OperatorAction {
+        OperatorAction {
+            command: TeleopCommand::idle(),
+            ..OperatorAction::default()
+        }
+    }
+    fn reset(&mut self, _env: &Env) {}
+}
+
+#[test]
+fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 0);
+    session.set_operator(Box::new(Idle));
+    session.handle(SessionRequest::StartRecording);
+    for _ in 0..4 {
+        session.step();
+    }
+    session.set_operator(Box::new(Unplugged));
+    for _ in 0..20 {
+        session.step();
+    }
+    assert_eq!(session.env().step_index(), 4, "paused: no step taken");
+    assert!(session.last_step().action.pause);
+    session.set_operator(Box::new(Idle));
+    for _ in 0..3 {
+        session.step();
+    }
+    session.handle(SessionRequest::StopRecording);
+    let part = review_part(&session);
+    let label = Label {
+        success: false,
+        termination: tandem_protocols::episode::Termination::Abort,
+        failure_reason: String::new(),
+        labeler: "tester".into(),
+    };
+    session.handle(SessionRequest::Keep { part, label });
+    let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
+    assert_eq!(file.steps().expect("steps").len(), 7);
+    assert_eq!(file.info.operator, "keyboard");
+}
