@@ -15,6 +15,7 @@ pub struct HumanOperator {
 }
 
 impl HumanOperator {
+    /// An operator driving with `hub`'s devices.
     pub fn new(hub: InputHub) -> Self {
         Self {
             teleop: HubTeleop::new(hub),

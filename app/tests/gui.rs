@@ -192,12 +192,8 @@ fn a_bad_urdf_is_an_error_message_in_the_window() {
     assert_eq!(harness.state().view().robot, "arm7");
 }
 
-#[test]
-fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robot() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let mut harness = harness(args(dir.path()));
-    harness.step();
-    let hub = harness.state().hub().clone();
+/// A gamepad called "Test Pad" with its deadman held and the left stick pushed forward.
+fn push_gamepad(hub: &tandem_input::hub::InputHub) {
     let mut pad = tandem_input::teleop::DeviceState::connected();
     pad.axes.insert("left_stick_y".into(), 0.8);
     pad.buttons.insert("left_bumper".into(), true);
@@ -207,6 +203,15 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
         "Test Pad",
         pad,
     );
+}
+
+#[test]
+fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robot() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let hub = harness.state().hub().clone();
+    push_gamepad(&hub);
     wait_until(&mut harness, 10.0, "the gamepad to drive", |app| {
         app.view().last.action.device == "gamepad:0" && app.view().last.action.command.is_moving()
     });
@@ -228,15 +233,7 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
     assert_eq!(harness.state().view().step, paused_at, "the episode waits");
 
     // Plugged back in and moved: the episode resumes.
-    let mut pad = tandem_input::teleop::DeviceState::connected();
-    pad.axes.insert("left_stick_y".into(), 0.8);
-    pad.buttons.insert("left_bumper".into(), true);
-    hub.publish(
-        "gamepad:0",
-        tandem_input::hub::DeviceKind::Gamepad,
-        "Test Pad",
-        pad,
-    );
+    push_gamepad(&hub);
     wait_until(&mut harness, 10.0, "the episode to resume", |app| {
         app.view().step > paused_at + 2
     });

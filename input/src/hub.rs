@@ -37,6 +37,7 @@ pub struct Mappings {
 }
 
 impl Mappings {
+    /// The mapping of a device kind.
     pub fn of(&self, kind: DeviceKind) -> &Mapping {
         match kind {
             DeviceKind::Keyboard => &self.keyboard,
@@ -95,6 +96,7 @@ pub struct HubInput {
 }
 
 impl InputHub {
+    /// An empty hub using these mappings.
     pub fn new(mappings: Mappings) -> Self {
         Self {
             devices: Arc::new(Mutex::new(Devices::default())),
@@ -102,6 +104,7 @@ impl InputHub {
         }
     }
 
+    /// The mappings in use.
     pub fn mappings(&self) -> &Mappings {
         &self.mappings
     }
@@ -256,16 +259,13 @@ pub struct HubTeleop {
 }
 
 impl HubTeleop {
+    /// Commands from `hub`'s devices.
     pub fn new(hub: InputHub) -> Self {
         Self {
             hub,
             teleops: BTreeMap::new(),
             gripper_closed: false,
         }
-    }
-
-    pub fn hub(&self) -> &InputHub {
-        &self.hub
     }
 
     /// The command of the active device; mode actions (record, reset) of every device.

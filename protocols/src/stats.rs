@@ -10,6 +10,7 @@ pub struct Rolling {
 }
 
 impl Rolling {
+    /// An empty window of `capacity` samples.
     pub fn new(capacity: usize) -> Self {
         Self {
             samples: VecDeque::with_capacity(capacity),
@@ -17,6 +18,7 @@ impl Rolling {
         }
     }
 
+    /// Adds a sample, dropping the oldest once the window is full.
     pub fn push(&mut self, value: f64) {
         if self.samples.len() == self.capacity {
             self.samples.pop_front();
@@ -35,10 +37,12 @@ impl Rolling {
         sorted[rank - 1]
     }
 
+    /// Samples held.
     pub fn len(&self) -> usize {
         self.samples.len()
     }
 
+    /// Whether no sample is held.
     pub fn is_empty(&self) -> bool {
         self.samples.is_empty()
     }

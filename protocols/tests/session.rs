@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use tandem_protocols::camera_feed::TestPatternFeed;
 use tandem_protocols::episode::schema::topic;
-use tandem_protocols::episode::{ActionSource, EpisodeFile, EventKind, Label, WriteConfig};
+use tandem_protocols::episode::{
+    ActionSource, EpisodeFile, EventKind, Label, Termination, WriteConfig,
+};
 use tandem_protocols::recording::Dataset;
 use tandem_protocols::session::{
     ExpertOperator, Operator, OperatorAction, Session, SessionRequest, SessionState,
@@ -51,6 +53,16 @@ fn review_part(session: &Session) -> PathBuf {
     match session.state() {
         SessionState::Review { part, .. } => part.clone(),
         other => panic!("not in review: {other:?}"),
+    }
+}
+
+/// The label an operator gives an episode they stopped.
+fn aborted_by_tester() -> Label {
+    Label {
+        success: false,
+        termination: Termination::Abort,
+        failure_reason: String::new(),
+        labeler: "tester".into(),
     }
 }
 
@@ -168,13 +180,10 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
     }
     session.handle(SessionRequest::StopRecording);
     let part = review_part(&session);
-    let label = Label {
-        success: false,
-        termination: tandem_protocols::episode::Termination::Abort,
-        failure_reason: String::new(),
-        labeler: "tester".into(),
-    };
-    session.handle(SessionRequest::Keep { part, label });
+    session.handle(SessionRequest::Keep {
+        part,
+        label: aborted_by_tester(),
+    });
     let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
     assert_eq!(file.outcome.labeler, "tester");
     let events = file.events().expect("events");
@@ -257,13 +266,10 @@ fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
     }
     session.handle(SessionRequest::StopRecording);
     let part = review_part(&session);
-    let label = Label {
-        success: false,
-        termination: tandem_protocols::episode::Termination::Abort,
-        failure_reason: String::new(),
-        labeler: "tester".into(),
-    };
-    session.handle(SessionRequest::Keep { part, label });
+    session.handle(SessionRequest::Keep {
+        part,
+        label: aborted_by_tester(),
+    });
     let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
     assert_eq!(file.steps().expect("steps").len(), 7);
     assert_eq!(file.info.operator, "keyboard");

@@ -16,6 +16,7 @@ impl CamerasPanel {
         self.textures.clear();
     }
 
+    /// Draws every camera's newest image, scaled to the panel's width.
     pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView) {
         ui.strong("Cameras");
         for (name, frame) in &view.images {

@@ -47,6 +47,7 @@ pub struct Chooser {
 }
 
 impl Chooser {
+    /// The bar showing the session's starting choices.
     pub fn new(task: TaskKind, robot: RobotChoice, seed: u64, operator: OperatorChoice) -> Self {
         let urdf_path = match &robot {
             RobotChoice::Urdf(path) => path.display().to_string(),

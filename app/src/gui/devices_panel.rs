@@ -1,7 +1,7 @@
 //! Every device the hub knows: its live axes and buttons, and which one drives the robot
 //! (the last one moved, or the one pinned here).
 
-use tandem_input::hub::InputHub;
+use tandem_input::hub::{DeviceKind, InputHub};
 
 /// `human`: whether a person drives (otherwise the expert does and no device drives).
 pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
@@ -37,48 +37,54 @@ pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
                 ui.colored_label(ui.visuals().error_fg_color, "disconnected");
             }
         });
-        ui.indent(&device.id, |ui| {
-            ui.weak(format!("{} · {}", device.id, device.detail));
-            if device.id.starts_with("hid:") {
-                ui.horizontal(|ui| {
-                    let mut scale = device.deadzone_scale;
-                    if ui
-                        .add(egui::Slider::new(&mut scale, 0.0..=4.0).text("rest deadzone ×"))
-                        .changed()
-                    {
-                        hub.set_deadzone_scale(&device.id, scale);
-                    }
-                    if ui
-                        .button("Recalibrate")
-                        .on_hover_text("hands off: measures the resting noise again")
-                        .clicked()
-                    {
-                        hub.request_recalibration(&device.id);
-                    }
+        ui.weak(format!("{} · {}", device.id, device.detail));
+        // The keyboard's many key-pair axes stay folded unless asked for: the panel is
+        // redrawn every frame.
+        let open = device.kind != DeviceKind::Keyboard;
+        egui::CollapsingHeader::new("axes and buttons")
+            .id_salt(&device.id)
+            .default_open(open)
+            .show(ui, |ui| {
+                if device.id.starts_with("hid:") {
+                    ui.horizontal(|ui| {
+                        let mut scale = device.deadzone_scale;
+                        if ui
+                            .add(egui::Slider::new(&mut scale, 0.0..=4.0).text("rest deadzone ×"))
+                            .changed()
+                        {
+                            hub.set_deadzone_scale(&device.id, scale);
+                        }
+                        if ui
+                            .button("Recalibrate")
+                            .on_hover_text("hands off: measures the resting noise again")
+                            .clicked()
+                        {
+                            hub.request_recalibration(&device.id);
+                        }
+                    });
+                }
+                for (axis, value) in &device.state.axes {
+                    ui.horizontal(|ui| {
+                        ui.add_sized([90.0, 14.0], egui::Label::new(axis.as_str()));
+                        let bar = egui::ProgressBar::new((value + 1.0) / 2.0)
+                            .desired_width(110.0)
+                            .text(format!("{value:+.2}"));
+                        ui.add(bar);
+                    });
+                }
+                let pressed: Vec<&str> = device
+                    .state
+                    .buttons
+                    .iter()
+                    .filter(|(_, down)| **down)
+                    .map(|(name, _)| name.as_str())
+                    .collect();
+                ui.label(if pressed.is_empty() {
+                    "buttons: —".to_string()
+                } else {
+                    format!("buttons: {}", pressed.join(", "))
                 });
-            }
-            for (axis, value) in &device.state.axes {
-                ui.horizontal(|ui| {
-                    ui.add_sized([90.0, 14.0], egui::Label::new(axis.as_str()));
-                    let bar = egui::ProgressBar::new((value + 1.0) / 2.0)
-                        .desired_width(110.0)
-                        .text(format!("{value:+.2}"));
-                    ui.add(bar);
-                });
-            }
-            let pressed: Vec<&str> = device
-                .state
-                .buttons
-                .iter()
-                .filter(|(_, down)| **down)
-                .map(|(name, _)| name.as_str())
-                .collect();
-            ui.label(if pressed.is_empty() {
-                "buttons: —".to_string()
-            } else {
-                format!("buttons: {}", pressed.join(", "))
             });
-        });
     }
     if devices.len() <= 1 {
         ui.weak("No gamepad or SpaceMouse found; plug one in at any time.");

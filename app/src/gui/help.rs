@@ -2,6 +2,7 @@
 
 use tandem_input::mapping::{AxisTarget, ButtonRole, Mapping};
 
+/// Shows the key map window while `open`.
 pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
     egui::Window::new("Keys")
         .open(open)

@@ -9,6 +9,7 @@ use tandem_sim::rollout::Ending;
 
 use super::frame_stats::FrameStats;
 
+/// Draws the HUD for the session as of `view`.
 pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
     ui.heading(format!("{} · {}", view.task.name(), view.robot));
     ui.label(egui::RichText::new(&view.instruction).italics());

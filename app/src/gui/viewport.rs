@@ -70,6 +70,7 @@ impl Viewport {
         self.orbit = self.home;
     }
 
+    /// Back to the task's home view.
     pub fn reset_view(&mut self) {
         self.orbit = self.home;
     }

@@ -136,18 +136,22 @@ impl Session {
         self.unattended = unattended;
     }
 
+    /// The environment being driven.
     pub fn env(&self) -> &Env {
         &self.env
     }
 
+    /// What the session is doing.
     pub fn state(&self) -> &SessionState {
         &self.state
     }
 
+    /// Who drives (recorded as the episode's `operator`).
     pub fn operator_name(&self) -> String {
         self.operator.name()
     }
 
+    /// The last control step's operator action and task status.
     pub fn last_step(&self) -> &LastStep {
         &self.last
     }
