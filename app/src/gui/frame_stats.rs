@@ -7,6 +7,8 @@ use tandem_protocols::stats::Rolling;
 
 /// Frames shown in the HUD's plot.
 const PLOT_FRAMES: usize = 240;
+/// Frames left out of the figures at start-up (pipelines compiled, first images uploaded).
+pub const WARMUP_FRAMES: u64 = 30;
 
 /// Time between successive frames.
 pub struct FrameStats {
@@ -29,7 +31,7 @@ impl FrameStats {
     /// Marks the end of a frame.
     pub fn tick(&mut self) {
         let now = Instant::now();
-        if let Some(last) = self.last {
+        if let Some(last) = self.last.filter(|_| self.count >= WARMUP_FRAMES) {
             self.times.push((now - last).as_secs_f64() * 1e3);
         }
         self.last = Some(now);
@@ -41,7 +43,7 @@ impl FrameStats {
         self.count
     }
 
-    /// A frame-time percentile (ms) over the last 4096 frames.
+    /// A frame-time percentile (ms) over the last 4096 frames after the warm-up.
     pub fn percentile(&self, q: f64) -> f64 {
         self.times.percentile(q)
     }
@@ -62,6 +64,7 @@ impl FrameStats {
     ) -> serde_json::Value {
         serde_json::json!({
             "frames": self.count,
+            "warmup_frames_excluded": WARMUP_FRAMES,
             "window_px": [size.x.round(), size.y.round()],
             "adapter": adapter,
             "frame_ms_p50": self.percentile(0.5),
