@@ -238,3 +238,18 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
         app.view().step > paused_at + 2
     });
 }
+
+#[test]
+fn h_shows_the_key_map_from_the_keyboard_mapping() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    assert!(harness.query_by_label("open / close the gripper").is_none());
+    harness.key_press(egui::Key::H);
+    // A window is laid out on its first frame and shown from the next.
+    harness.step();
+    harness.step();
+    harness.get_by_label("open / close the gripper");
+    harness.get_by_label("W / S");
+    harness.get_by_label("start / stop recording");
+}
