@@ -8,9 +8,13 @@ pub const DEFAULT_PHYSICS_DT: f32 = 0.002;
 /// Natural frequency of contact constraints between moving bodies (Hz).
 const CONTACT_FREQUENCY_HZ: f32 = 120.0;
 
-/// Solver iterations per physics step (rapier defaults to 4). At 500 Hz two are enough for
-/// the grasp and door tests and halve the cost of a step.
-const SOLVER_ITERATIONS: usize = 2;
+/// Solver substeps per physics step (rapier's `num_solver_iterations`, default 4). Each
+/// substep recomputes the arm's multibody mass matrix, the bulk of a step's cost; at 500 Hz
+/// one substep is enough.
+const SOLVER_ITERATIONS: usize = 1;
+/// Gauss-Seidel iterations inside that substep (default 1). Three keep a friction grasp
+/// from creeping (with one, the held cube slips 13 mm in 5 s; the grasp test allows 5).
+const PGS_ITERATIONS: usize = 3;
 
 /// Every rapier set of one simulated scene, plus the pipeline that steps them.
 ///
@@ -60,6 +64,7 @@ impl World {
             dt,
             contact_softness: SpringCoefficients::new(CONTACT_FREQUENCY_HZ, 10.0),
             num_solver_iterations: SOLVER_ITERATIONS,
+            num_internal_pgs_iterations: PGS_ITERATIONS,
             ..IntegrationParameters::default()
         };
         Self {
