@@ -25,6 +25,12 @@ fn keys(held: &[&str]) -> BTreeSet<String> {
     held.iter().map(|k| k.to_string()).collect()
 }
 
+/// Publishes the keyboard with exactly these keys held.
+fn press_keys(hub: &InputHub, held: &[&str]) {
+    let state = keyboard_state(&keys(held), &hub.mappings().keyboard);
+    hub.publish(KEYBOARD_ID, DeviceKind::Keyboard, "Keyboard", state);
+}
+
 /// A gamepad with the deadman held and the left stick pushed forward.
 fn gamepad_pushing() -> DeviceState {
     let mut state = DeviceState::connected();
@@ -37,12 +43,7 @@ fn gamepad_pushing() -> DeviceState {
 fn the_device_that_moves_drives_unless_one_is_pinned() {
     let hub = InputHub::new(mappings());
     let keyboard = hub.mappings().keyboard.clone();
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&[]), &keyboard),
-    );
+    press_keys(&hub, &[]);
     let mut teleop = HubTeleop::new(hub.clone());
     assert_eq!(
         teleop.update().device.map(|d| d.0).as_deref(),
@@ -66,12 +67,7 @@ fn the_device_that_moves_drives_unless_one_is_pinned() {
     assert_eq!(input.mapped.command.linear, [0.0; 3]);
 
     // The keyboard's W drives forward at the keyboard's speed.
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&["w"]), &keyboard),
-    );
+    press_keys(&hub, &["w"]);
     let input = teleop.update();
     assert!((input.mapped.command.linear[0] - keyboard.limits.linear).abs() < 1e-6);
 }
@@ -79,23 +75,12 @@ fn the_device_that_moves_drives_unless_one_is_pinned() {
 #[test]
 fn record_and_reset_buttons_of_any_device_reach_the_session() {
     let hub = InputHub::new(mappings());
-    let keyboard = hub.mappings().keyboard.clone();
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&[]), &keyboard),
-    );
+    press_keys(&hub, &[]);
     hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
     let mut teleop = HubTeleop::new(hub.clone());
     teleop.update();
     // The gamepad drives; Enter on the keyboard still toggles recording.
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&["enter"]), &keyboard),
-    );
+    press_keys(&hub, &["enter"]);
     let input = teleop.update();
     assert_eq!(input.device.map(|d| d.1), Some(DeviceKind::Gamepad));
     assert!(
@@ -178,26 +163,15 @@ fn a_tap_between_two_reads_still_counts_once() {
 #[test]
 fn the_gripper_toggle_is_shared_when_another_device_takes_over() {
     let hub = InputHub::new(mappings());
-    let keyboard = hub.mappings().keyboard.clone();
     let mut teleop = HubTeleop::new(hub.clone());
     // Space on the keyboard closes the gripper.
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&["space"]), &keyboard),
-    );
+    press_keys(&hub, &["space"]);
     let closed = teleop.update();
     assert_eq!(
         closed.mapped.command.gripper,
         tandem_sim::control::GripperCommand::Close
     );
-    hub.publish(
-        KEYBOARD_ID,
-        DeviceKind::Keyboard,
-        "Keyboard",
-        keyboard_state(&keys(&[]), &keyboard),
-    );
+    press_keys(&hub, &[]);
     teleop.update();
     // The gamepad takes over; its first toggle opens the gripper (one press, not two).
     let mut pad = gamepad_pushing();
