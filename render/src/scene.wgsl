@@ -28,12 +28,13 @@ struct Instance {
 
 struct Lit {
     @builtin(position) clip: vec4<f32>,
-    @location(0) world_pos: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    @location(2) color: vec4<f32>,
-    @location(3) view_depth: f32,
+    // Lit colour, linear RGB; alpha passed through.
+    @location(0) color: vec4<f32>,
+    @location(1) view_depth: f32,
 };
 
+// Lighting is evaluated per vertex (the shapes are finely tessellated): a software
+// rasteriser then does almost nothing per pixel, and pixels are what it is slow at.
 @vertex
 fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, inst: Instance) -> Lit {
     let model = mat4x4<f32>(inst.model0, inst.model1, inst.model2, inst.model3);
@@ -41,9 +42,7 @@ fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, in
     let world = model * vec4<f32>(position, 1.0);
     var out: Lit;
     out.clip = u.view_proj * world;
-    out.world_pos = world.xyz;
-    out.normal = normalize(normal_matrix * normal);
-    out.color = inst.color;
+    out.color = vec4<f32>(shade_linear(world.xyz, normalize(normal_matrix * normal), inst.color.rgb), inst.color.a);
     out.view_depth = (u.view * world).z;
     return out;
 }
@@ -59,10 +58,10 @@ fn srgb_from_linear(rgb: vec3<f32>) -> vec3<f32> {
     return clamp(0.585122381 * s1 + 0.783140355 * s2 - 0.368262736 * s3, vec3<f32>(0.0), vec3<f32>(1.0));
 }
 
-fn shade_linear(in: Lit) -> vec3<f32> {
-    var n = normalize(in.normal);
+fn shade_linear(world_pos: vec3<f32>, normal: vec3<f32>, albedo: vec3<f32>) -> vec3<f32> {
+    var n = normal;
     // Light both faces (open meshes, the inside of a cylinder seen through its end).
-    let to_eye = normalize(u.eye.xyz - in.world_pos);
+    let to_eye = normalize(u.eye.xyz - world_pos);
     if dot(n, to_eye) < 0.0 {
         n = -n;
     }
@@ -78,11 +77,11 @@ fn shade_linear(in: Lit) -> vec3<f32> {
     let s8 = s4 * s4;
     let s16 = s8 * s8;
     let specular = 0.12 * s16 * s16;
-    return in.color.rgb * (ambient + 0.7 * diffuse) + vec3<f32>(specular);
+    return albedo * (ambient + 0.7 * diffuse) + vec3<f32>(specular);
 }
 
 fn shade(in: Lit) -> vec4<f32> {
-    return vec4<f32>(srgb_from_linear(shade_linear(in)), in.color.a);
+    return vec4<f32>(srgb_from_linear(in.color.rgb), in.color.a);
 }
 
 // Into a gamma-space target (Rgba8Unorm, Bgra8Unorm).
@@ -94,7 +93,7 @@ fn fs_shape(in: Lit) -> @location(0) vec4<f32> {
 // Into an sRGB-encoding target (the window surface on some systems).
 @fragment
 fn fs_shape_linear(in: Lit) -> @location(0) vec4<f32> {
-    return vec4<f32>(clamp(shade_linear(in), vec3<f32>(0.0), vec3<f32>(1.0)), in.color.a);
+    return vec4<f32>(clamp(in.color.rgb, vec3<f32>(0.0), vec3<f32>(1.0)), in.color.a);
 }
 
 struct CameraOut {
