@@ -150,7 +150,7 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
         session.step();
     }
     // Changing the task or resetting mid-recording is refused.
-    assert!(session.replace(env(9), Box::new(Idle)).is_err());
+    assert!(session.replace(env(9), Box::new(IDLE)).is_err());
     session.handle(SessionRequest::Reset(Some(9)));
     assert!(matches!(
         session.state(),
@@ -206,32 +206,25 @@ fn unattended_collection_records_consecutive_seeds() {
     assert!(matches!(session.state(), SessionState::Recording { .. }));
 }
 
-/// An operator whose device is unplugged: it pauses the episode.
-struct Unplugged;
-
-impl Operator for Unplugged {
-    fn name(&self) -> String {
-        "gamepad".into()
-    }
-    fn source(&self) -> ActionSource {
-        ActionSource::Human
-    }
-    fn act(&mut self, _env: &Env) -> OperatorAction {
-        OperatorAction {
-            held: Some("device disconnected".into()),
-            pause: true,
-            ..OperatorAction::default()
-        }
-    }
-    fn reset(&mut self, _env: &Env) {}
+/// A human operator holding still: at the keyboard, or with an unplugged gamepad (which
+/// pauses the episode).
+struct StillHuman {
+    unplugged: bool,
 }
 
-/// An operator that holds still.
-struct Idle;
+/// Holds still at the keyboard.
+const IDLE: StillHuman = StillHuman { unplugged: false };
+/// Its gamepad is unplugged.
+const UNPLUGGED: StillHuman = StillHuman { unplugged: true };
 
-impl Operator for Idle {
+impl Operator for StillHuman {
     fn name(&self) -> String {
-        "keyboard".into()
+        if self.unplugged {
+            "gamepad"
+        } else {
+            "keyboard"
+        }
+        .into()
     }
     fn source(&self) -> ActionSource {
         ActionSource::Human
@@ -239,6 +232,8 @@ impl Operator for Idle {
     fn act(&mut self, _env: &Env) -> OperatorAction {
         OperatorAction {
             command: TeleopCommand::idle(),
+            held: self.unplugged.then(|| "device disconnected".into()),
+            pause: self.unplugged,
             ..OperatorAction::default()
         }
     }
@@ -249,18 +244,18 @@ impl Operator for Idle {
 fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut session = session(dir.path(), 0);
-    session.set_operator(Box::new(Idle));
+    session.set_operator(Box::new(IDLE));
     session.handle(SessionRequest::StartRecording);
     for _ in 0..4 {
         session.step();
     }
-    session.set_operator(Box::new(Unplugged));
+    session.set_operator(Box::new(UNPLUGGED));
     for _ in 0..20 {
         session.step();
     }
     assert_eq!(session.env().step_index(), 4, "paused: no step taken");
     assert!(session.last_step().action.pause);
-    session.set_operator(Box::new(Idle));
+    session.set_operator(Box::new(IDLE));
     for _ in 0..3 {
         session.step();
     }
