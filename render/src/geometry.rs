@@ -42,10 +42,19 @@ pub enum GeometryKey {
     Mesh(usize),
 }
 
-/// Segments around a circle; enough for round-looking 5 cm fingers at 640×360.
-const SEGMENTS: u32 = 32;
+impl GeometryKey {
+    /// Whether the mesh is closed with every triangle wound counter-clockwise seen from
+    /// outside, so its back faces can be culled. Loaded meshes make no such promise.
+    pub fn is_closed(&self) -> bool {
+        !matches!(self, GeometryKey::Mesh(_))
+    }
+}
+
+/// Segments around a circle: a 5 cm sphere stays within 0.5 mm of round (under half a pixel at
+/// 640×360), and a software rasteriser pays for every triangle.
+const SEGMENTS: u32 = 24;
 /// Rings from pole to pole of a sphere.
-const RINGS: u32 = 16;
+const RINGS: u32 = 12;
 
 /// The mesh a shape is drawn with and the scale that stretches it to the shape's size.
 pub fn geometry_of(shape: &Shape) -> (GeometryKey, Vector) {

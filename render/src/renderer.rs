@@ -72,7 +72,11 @@ impl Surface {
 /// The pipelines of one [`Surface`] (overlay lines only where there is no depth image: the
 /// cameras record no overlays).
 struct Pipelines {
-    shapes: wgpu::RenderPipeline,
+    /// Built-in primitives: closed and wound outwards, so back faces are culled (half the
+    /// triangles a software rasteriser sets up).
+    closed_shapes: wgpu::RenderPipeline,
+    /// Loaded meshes, drawn two-sided.
+    open_shapes: wgpu::RenderPipeline,
     lines: Option<wgpu::RenderPipeline>,
 }
 
@@ -171,7 +175,8 @@ impl SceneRenderer {
                         fs,
                         buffers: &[Option<wgpu::VertexBufferLayout>],
                         targets: &[Option<wgpu::ColorTargetState>],
-                        topology| {
+                        topology,
+                        cull_mode| {
             self.device
                 .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                     label: Some(label),
@@ -185,8 +190,7 @@ impl SceneRenderer {
                     primitive: wgpu::PrimitiveState {
                         topology,
                         front_face: wgpu::FrontFace::Ccw,
-                        // Meshes from URDFs are not always closed or consistently wound.
-                        cull_mode: None,
+                        cull_mode,
                         ..Default::default()
                     },
                     depth_stencil: Some(wgpu::DepthStencilState {
@@ -207,29 +211,31 @@ impl SceneRenderer {
                     cache: None,
                 })
         };
-        let shapes = if surface.depth_image {
-            pipeline(
-                "shapes + depth image",
-                "vs_shape",
+        let (shape_fs, shape_targets, shape_label) = if surface.depth_image {
+            (
                 "fs_shape_camera",
-                &shape_buffers,
-                &[color_target.clone(), depth_target],
-                wgpu::PrimitiveTopology::TriangleList,
+                vec![color_target.clone(), depth_target],
+                "shapes + depth image",
             )
+        } else if linear {
+            ("fs_shape_linear", vec![color_target.clone()], "shapes")
         } else {
+            ("fs_shape", vec![color_target.clone()], "shapes")
+        };
+        let shapes = |cull_mode| {
             pipeline(
-                "shapes",
+                shape_label,
                 "vs_shape",
-                if linear {
-                    "fs_shape_linear"
-                } else {
-                    "fs_shape"
-                },
+                shape_fs,
                 &shape_buffers,
-                std::slice::from_ref(&color_target),
+                &shape_targets,
                 wgpu::PrimitiveTopology::TriangleList,
+                cull_mode,
             )
         };
+        let closed_shapes = shapes(Some(wgpu::Face::Back));
+        // Meshes from URDFs are not always closed or consistently wound.
+        let open_shapes = shapes(None);
         let lines = (!surface.depth_image).then(|| {
             pipeline(
                 "lines",
@@ -238,9 +244,17 @@ impl SceneRenderer {
                 &line_buffers,
                 std::slice::from_ref(&color_target),
                 wgpu::PrimitiveTopology::LineList,
+                None,
             )
         });
-        self.pipelines.insert(surface, Pipelines { shapes, lines });
+        self.pipelines.insert(
+            surface,
+            Pipelines {
+                closed_shapes,
+                open_shapes,
+                lines,
+            },
+        );
     }
 
     /// New per-view buffers, for a view drawn into a pass of someone else's (the window's).
@@ -342,11 +356,15 @@ impl SceneRenderer {
         };
         pass.set_bind_group(0, &buffers.bind_group, &[]);
         if let Some(instance_buffer) = &buffers.instances {
-            pass.set_pipeline(&pipelines.shapes);
             pass.set_vertex_buffer(1, instance_buffer.slice(..));
             let mut first = 0u32;
             for (key, count) in &buffers.batches {
                 if let Some(Some(mesh)) = self.meshes.get(key) {
+                    pass.set_pipeline(if key.is_closed() {
+                        &pipelines.closed_shapes
+                    } else {
+                        &pipelines.open_shapes
+                    });
                     pass.set_vertex_buffer(0, mesh.vertices.slice(..));
                     pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
                     pass.draw_indexed(0..mesh.index_count, 0, first..first + count);

@@ -35,6 +35,13 @@ enum Command {
 }
 
 /// Runs the chosen subcommand, or opens the window.
+impl Cli {
+    /// Whether the command line opens the window (no subcommand).
+    pub fn opens_window(&self) -> bool {
+        self.command.is_none()
+    }
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         None => crate::gui::run(cli.gui),

@@ -32,6 +32,12 @@ impl CamerasPanel {
             if fresh {
                 let color = egui::ColorImage::from_rgb([w, h], &image.data[..w * h * 3]);
                 match self.textures.get_mut(name) {
+                    // Written into the existing texture: a whole `set` makes the renderer
+                    // allocate a new one for every image.
+                    Some((step, texture)) if texture.size() == [w, h] => {
+                        texture.set_partial([0, 0], color, egui::TextureOptions::LINEAR);
+                        *step = frame.step;
+                    }
                     Some((step, texture)) => {
                         texture.set(color, egui::TextureOptions::LINEAR);
                         *step = frame.step;

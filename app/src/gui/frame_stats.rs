@@ -7,6 +7,9 @@ use tandem_protocols::stats::Rolling;
 
 /// Frames shown in the HUD's plot.
 const PLOT_FRAMES: usize = 240;
+/// Frames per plotted point: the plot shows the slowest of each group, so spikes stay
+/// visible with a quarter of the line segments (a software rasteriser pays per triangle).
+const PLOT_GROUP: usize = 4;
 /// Frames left out of the figures at start-up (pipelines compiled, first images uploaded).
 pub const WARMUP_FRAMES: u64 = 30;
 
@@ -48,11 +51,22 @@ impl FrameStats {
         self.times.percentile(q)
     }
 
-    /// The most recent frame times (ms), oldest first.
-    pub fn recent(&self) -> impl Iterator<Item = f64> + '_ {
-        self.times
+    /// The slowest frame time (ms) of each group of [`PLOT_GROUP`] among the most recent
+    /// [`PLOT_FRAMES`] frames, oldest first, with the index of the group's first frame.
+    pub fn recent_peaks(&self) -> Vec<[f64; 2]> {
+        let recent: Vec<f64> = self
+            .times
             .samples()
             .skip(self.times.len().saturating_sub(PLOT_FRAMES))
+            .collect();
+        recent
+            .chunks(PLOT_GROUP)
+            .enumerate()
+            .map(|(i, group)| {
+                let peak = group.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                [(i * PLOT_GROUP) as f64, peak]
+            })
+            .collect()
     }
 
     /// The figures of a run.
@@ -77,5 +91,27 @@ impl FrameStats {
             "control_step_ms_p99": control.step_p99_ms,
             "control_overruns": control.overruns,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plot_keeps_each_groups_slowest_frame() {
+        let mut stats = FrameStats::default();
+        // 1 ms frames with a 30 ms spike every 10th; only the last PLOT_FRAMES are plotted.
+        for i in 0..2 * PLOT_FRAMES {
+            stats.times.push(if i % 10 == 0 { 30.0 } else { 1.0 });
+        }
+        let peaks = stats.recent_peaks();
+        assert_eq!(peaks.len(), PLOT_FRAMES / PLOT_GROUP);
+        assert_eq!(peaks[0][0], 0.0);
+        assert_eq!(peaks[1][0], PLOT_GROUP as f64);
+        let spikes = peaks.iter().filter(|p| p[1] == 30.0).count();
+        // 24 spikes among the last 240 frames, at most one per group of 4.
+        assert_eq!(spikes, PLOT_FRAMES / 10);
+        assert!(peaks.iter().all(|p| p[1] == 30.0 || p[1] == 1.0));
     }
 }

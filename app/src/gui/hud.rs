@@ -145,11 +145,7 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
         ));
         ui.end_row();
     });
-    let points: Vec<[f64; 2]> = frames
-        .recent()
-        .enumerate()
-        .map(|(i, ms)| [i as f64, ms])
-        .collect();
+    let points = frames.recent_peaks();
     Plot::new("frame times")
         .height(70.0)
         .show_axes([false, true])
@@ -158,5 +154,7 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
         .allow_scroll(false)
         .include_y(0.0)
         .include_y(20.0)
-        .show(ui, |plot| plot.line(Line::new("frame ms", points)));
+        .show(ui, |plot| {
+            plot.line(Line::new("slowest of 4 frames, ms", points))
+        });
 }
