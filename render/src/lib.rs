@@ -7,6 +7,7 @@
 //! - [`renderer`]: the pipelines, drawing posed [`tandem_sim::scene::Visual`]s into a render
 //!   pass (a camera's [`target::RenderTarget`], or the window's);
 //! - [`lines`]: the viewport's overlays (grid, frames, arrows);
+//! - [`image_painter`]: camera images drawn into the window's pass;
 //! - [`readback`]: images copied back to the CPU without waiting;
 //! - [`cameras`]: every task camera rendered and read back for a control step;
 //! - [`gpu`]: the device, the window's or a headless one.
@@ -14,6 +15,7 @@
 pub mod cameras;
 pub mod geometry;
 pub mod gpu;
+pub mod image_painter;
 pub mod lines;
 pub mod readback;
 pub mod renderer;
@@ -22,6 +24,7 @@ pub mod view;
 
 pub use cameras::{CameraImage, CameraRig, RenderError};
 pub use gpu::{Gpu, GpuError};
+pub use image_painter::{ImagePainter, PaintedImage};
 pub use lines::Lines;
 pub use renderer::{SceneRenderer, Surface};
 pub use target::{DEPTH_BUFFER_FORMAT, RenderTarget, ViewBuffers};

@@ -143,7 +143,7 @@ impl TandemApp {
             runner,
             view,
             viewport,
-            cameras: CamerasPanel::default(),
+            cameras: CamerasPanel::new(&render_state),
             review: ReviewForm::default(),
             help_open: false,
             notices: notices.into_iter().map(|n| (now, n)).collect(),
@@ -255,7 +255,6 @@ impl TandemApp {
                 }) {
                     Ok((env, operator)) => {
                         self.viewport.set_task(env.task().kind());
-                        self.cameras.clear();
                         self.runner
                             .send(RunnerRequest::Replace(Box::new(env), operator));
                     }
