@@ -85,22 +85,29 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
         .expect("the screenshot is a PNG")
         .to_rgb8();
     assert_eq!(image.dimensions(), (1280, 720));
+    let count =
+        |xs: std::ops::Range<u32>, ys: std::ops::Range<u32>, class: fn([i32; 3]) -> bool| {
+            ys.flat_map(|y| xs.clone().map(move |x| (x, y)))
+                .filter(|&(x, y)| class(image.get_pixel(x, y).0.map(i32::from)))
+                .count()
+        };
+    let red = |[r, g, b]: [i32; 3]| r > 150 && g < 80 && b < 80;
+    let table = |[r, g, b]: [i32; 3]| r > 120 && r > b + 25 && g > b && r - g < 40;
     // The viewport (centre of the window) shows the red cube and the wooden table.
-    let (mut red, mut table) = (0, 0);
-    for y in 100..700 {
-        for x in 320..940 {
-            let [r, g, b] = image.get_pixel(x, y).0.map(i32::from);
-            if r > 150 && g < 80 && b < 80 {
-                red += 1;
-            }
-            if r > 120 && r > b + 25 && g > b && r - g < 40 {
-                table += 1;
-            }
-        }
-    }
-    assert!(red > 50, "no cube in the viewport ({red} red pixels)");
+    let cube_px = count(320..940, 100..700, red);
     assert!(
-        table > 20_000,
-        "no table in the viewport ({table} table pixels)"
+        cube_px > 50,
+        "no cube in the viewport ({cube_px} red pixels)"
+    );
+    let table_px = count(320..940, 100..700, table);
+    assert!(
+        table_px > 20_000,
+        "no table in the viewport ({table_px} table pixels)"
+    );
+    // The cameras panel (right) shows the overhead and wrist images, both mostly table.
+    let previews_px = count(950..1270, 40..460, table);
+    assert!(
+        previews_px > 30_000,
+        "no camera images in the cameras panel ({previews_px} table pixels)"
     );
 }
