@@ -11,6 +11,7 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     ignore_file_size_signal();
+    keep_freed_memory();
     let args = cli::Cli::parse();
     if args.opens_window() {
         software_rasteriser_threads();
@@ -31,6 +32,19 @@ fn ignore_file_size_signal() {
     // SAFETY: setting a signal's disposition to SIG_IGN at start-up, before any thread exists.
     unsafe {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
+/// Camera frames (about 1 MB each, several per control step) are allocated and freed all the
+/// time. glibc hands such blocks back to the kernel at once, and taking them again costs page
+/// faults and zeroing on every thread of the process (window frame p99 about 0.8 ms longer).
+/// Keep them: large blocks come from the heap and freed memory stays for reuse.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; called before any thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
     }
 }
 

@@ -131,12 +131,10 @@ impl ImagePainter {
             *slot = Some(self.create_image(device, width, height));
         }
         let Some(image) = slot else { return };
-        image.rgba.clear();
-        image.rgba.reserve(pixels * 4);
-        for pixel in rgb[..pixels * 3].chunks_exact(3) {
-            image
-                .rgba
-                .extend_from_slice(&[pixel[0], pixel[1], pixel[2], 255]);
+        // Alpha stays 255 from the first fill; only colours are copied.
+        image.rgba.resize(pixels * 4, 255);
+        for (rgba, rgb) in image.rgba.chunks_exact_mut(4).zip(rgb.chunks_exact(3)) {
+            rgba[..3].copy_from_slice(rgb);
         }
         queue.write_texture(
             image.texture.as_image_copy(),

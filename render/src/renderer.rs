@@ -211,21 +211,24 @@ impl SceneRenderer {
                     cache: None,
                 })
         };
+        let shape_vs = if linear {
+            "vs_shape_linear"
+        } else {
+            "vs_shape"
+        };
         let (shape_fs, shape_targets, shape_label) = if surface.depth_image {
             (
                 "fs_shape_camera",
                 vec![color_target.clone(), depth_target],
                 "shapes + depth image",
             )
-        } else if linear {
-            ("fs_shape_linear", vec![color_target.clone()], "shapes")
         } else {
             ("fs_shape", vec![color_target.clone()], "shapes")
         };
         let shapes = |cull_mode| {
             pipeline(
                 shape_label,
-                "vs_shape",
+                shape_vs,
                 shape_fs,
                 &shape_buffers,
                 &shape_targets,
@@ -239,8 +242,8 @@ impl SceneRenderer {
         let lines = (!surface.depth_image).then(|| {
             pipeline(
                 "lines",
-                "vs_line",
-                if linear { "fs_line_linear" } else { "fs_line" },
+                if linear { "vs_line_linear" } else { "vs_line" },
+                "fs_line",
                 &line_buffers,
                 std::slice::from_ref(&color_target),
                 wgpu::PrimitiveTopology::LineList,

@@ -2,6 +2,9 @@
 //
 // Colours are linear in and sRGB-encoded out, written to an Rgba8Unorm target: the bytes are
 // what cameras record and what egui shows (egui's textures are gamma-space Rgba8Unorm).
+// Lighting and the encoding happen per vertex (the `_linear` vertex stages leave the encoding
+// to an sRGB target), so the fragment stages only pass the interpolated colour on: a software
+// rasteriser does almost nothing per pixel, and pixels are what it is slow at.
 // Camera renders also write the optical-frame depth (metres along the view axis) to a second
 // R32Float target.
 
@@ -28,15 +31,13 @@ struct Instance {
 
 struct Lit {
     @builtin(position) clip: vec4<f32>,
-    // Lit colour, linear RGB; alpha passed through.
+    // Lit colour, encoded as the target needs (see the vertex stages); alpha passed through.
     @location(0) color: vec4<f32>,
     @location(1) view_depth: f32,
 };
 
-// Lighting is evaluated per vertex (the shapes are finely tessellated): a software
-// rasteriser then does almost nothing per pixel, and pixels are what it is slow at.
-@vertex
-fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, inst: Instance) -> Lit {
+// The posed vertex with its lit colour in linear RGB.
+fn lit(position: vec3<f32>, normal: vec3<f32>, inst: Instance) -> Lit {
     let model = mat4x4<f32>(inst.model0, inst.model1, inst.model2, inst.model3);
     let normal_matrix = mat3x3<f32>(inst.normal0, inst.normal1, inst.normal2);
     let world = model * vec4<f32>(position, 1.0);
@@ -44,6 +45,22 @@ fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, in
     out.clip = u.view_proj * world;
     out.color = vec4<f32>(shade_linear(world.xyz, normalize(normal_matrix * normal), inst.color.rgb), inst.color.a);
     out.view_depth = (u.view * world).z;
+    return out;
+}
+
+// Into a gamma-space target (Rgba8Unorm, Bgra8Unorm).
+@vertex
+fn vs_shape(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, inst: Instance) -> Lit {
+    var out = lit(position, normal, inst);
+    out.color = vec4<f32>(srgb_from_linear(out.color.rgb), out.color.a);
+    return out;
+}
+
+// Into an sRGB-encoding target (the window surface on some systems).
+@vertex
+fn vs_shape_linear(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, inst: Instance) -> Lit {
+    var out = lit(position, normal, inst);
+    out.color = vec4<f32>(clamp(out.color.rgb, vec3<f32>(0.0), vec3<f32>(1.0)), out.color.a);
     return out;
 }
 
@@ -80,20 +97,9 @@ fn shade_linear(world_pos: vec3<f32>, normal: vec3<f32>, albedo: vec3<f32>) -> v
     return albedo * (ambient + 0.7 * diffuse) + vec3<f32>(specular);
 }
 
-fn shade(in: Lit) -> vec4<f32> {
-    return vec4<f32>(srgb_from_linear(in.color.rgb), in.color.a);
-}
-
-// Into a gamma-space target (Rgba8Unorm, Bgra8Unorm).
 @fragment
 fn fs_shape(in: Lit) -> @location(0) vec4<f32> {
-    return shade(in);
-}
-
-// Into an sRGB-encoding target (the window surface on some systems).
-@fragment
-fn fs_shape_linear(in: Lit) -> @location(0) vec4<f32> {
-    return vec4<f32>(clamp(in.color.rgb, vec3<f32>(0.0), vec3<f32>(1.0)), in.color.a);
+    return in.color;
 }
 
 struct CameraOut {
@@ -104,7 +110,7 @@ struct CameraOut {
 @fragment
 fn fs_shape_camera(in: Lit) -> CameraOut {
     var out: CameraOut;
-    out.color = shade(in);
+    out.color = in.color;
     out.depth = in.view_depth;
     return out;
 }
@@ -118,16 +124,19 @@ struct LineOut {
 fn vs_line(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
     var out: LineOut;
     out.clip = u.view_proj * vec4<f32>(position, 1.0);
+    out.color = vec4<f32>(srgb_from_linear(color.rgb), color.a);
+    return out;
+}
+
+@vertex
+fn vs_line_linear(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
+    var out: LineOut;
+    out.clip = u.view_proj * vec4<f32>(position, 1.0);
     out.color = color;
     return out;
 }
 
 @fragment
 fn fs_line(in: LineOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(srgb_from_linear(in.color.rgb), in.color.a);
-}
-
-@fragment
-fn fs_line_linear(in: LineOut) -> @location(0) vec4<f32> {
     return in.color;
 }
