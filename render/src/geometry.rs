@@ -50,11 +50,11 @@ impl GeometryKey {
     }
 }
 
-/// Segments around a circle: a 5 cm sphere stays within 0.5 mm of round (under half a pixel at
-/// 640×360), and a software rasteriser pays for every triangle.
-const SEGMENTS: u32 = 24;
+/// Segments around a circle: a 5 cm sphere stays within 1 mm of round (about a pixel in the
+/// wrist camera, less in the viewport), and a software rasteriser pays for every triangle.
+const SEGMENTS: u32 = 16;
 /// Rings from pole to pole of a sphere.
-const RINGS: u32 = 12;
+const RINGS: u32 = 8;
 
 /// The mesh a shape is drawn with and the scale that stretches it to the shape's size.
 pub fn geometry_of(shape: &Shape) -> (GeometryKey, Vector) {
