@@ -191,13 +191,15 @@ impl Readback {
         for slot in ready {
             let all_ok = slot.mapped.iter().all(|m| m.load(Ordering::Acquire) == OK);
             if all_ok {
-                let rgb = unpad(&slot.color, width, height, padded_row, |row, out| {
-                    for px in row.chunks_exact(4) {
-                        out.extend_from_slice(&px[..3]);
+                let rgb = unpad(&slot.color, width, height, padded_row, 3, |row, out| {
+                    let start = out.len();
+                    out.resize(start + row.len() / 4 * 3, 0);
+                    for (rgb, rgba) in out[start..].chunks_exact_mut(3).zip(row.chunks_exact(4)) {
+                        rgb.copy_from_slice(&rgba[..3]);
                     }
                 });
                 let depth = slot.depth.as_ref().map(|buffer| {
-                    unpad(buffer, width, height, padded_row, |row, out| {
+                    unpad(buffer, width, height, padded_row, 1, |row, out| {
                         out.extend(
                             row.chunks_exact(4)
                                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
@@ -243,16 +245,18 @@ impl Slot {
     }
 }
 
-/// Copies a mapped buffer's rows without their padding, `width` pixels of 4 bytes each.
+/// Copies a mapped buffer's rows without their padding, `width` pixels of 4 bytes each,
+/// converted into `values_per_pixel` values each.
 fn unpad<T>(
     buffer: &wgpu::Buffer,
     width: u32,
     height: u32,
     padded_row: u32,
+    values_per_pixel: usize,
     mut convert: impl FnMut(&[u8], &mut Vec<T>),
 ) -> Option<Vec<T>> {
     let view = buffer.slice(..).get_mapped_range().ok()?;
-    let mut out = Vec::with_capacity((width * height) as usize * 4);
+    let mut out = Vec::with_capacity((width * height) as usize * values_per_pixel);
     for row in view.chunks_exact(padded_row as usize).take(height as usize) {
         convert(&row[..width as usize * 4], &mut out);
     }
