@@ -166,20 +166,30 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
 }
 
 #[test]
-fn a_bad_urdf_is_an_error_message_in_the_window() {
+fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     let dir = tempfile::tempdir().expect("tempdir");
     let bad = dir.path().join("broken.urdf");
     std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
+    std::fs::write(dir.path().join("notes.txt"), "not a robot").expect("write the fixture");
     let mut harness = harness(args(dir.path()));
     harness.step();
+    // The dialog opens on the folder of the typed path.
     let field = harness.get_by_role(Role::TextInput);
     field.focus();
-    field.type_text(&bad.display().to_string());
+    field.type_text(&dir.path().join("x.urdf").display().to_string());
     harness.step();
     harness.get_by_label("Open URDF…").click();
     harness.step();
     harness.step();
-    harness.get_by_label_contains("broken.urdf");
+    assert!(
+        harness.query_by_label_contains("notes.txt").is_none(),
+        "the dialog lists only URDF files"
+    );
+    harness.get_by_label("🗋 broken.urdf").click();
+    harness.step();
+    harness.get_by_label("Open").click();
+    harness.step();
+    harness.step();
     let error = harness
         .state()
         .notices()
@@ -188,8 +198,39 @@ fn a_bad_urdf_is_an_error_message_in_the_window() {
         .text
         .clone();
     assert!(error.contains("broken.urdf"), "{error}");
+    assert!(
+        harness.query_by_label("🗋 broken.urdf").is_none(),
+        "the dialog closed"
+    );
     // The session goes on with the robot it had.
     assert_eq!(harness.state().view().robot, "arm7");
+}
+
+#[test]
+fn a_typed_urdf_path_and_enter_drive_that_robot() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let builtin = tandem_sim::assets::assets_dir().join("robots/arm7.urdf");
+    let urdf = std::fs::read_to_string(&builtin)
+        .expect("the built-in arm's URDF")
+        .replace("<robot name=\"arm7\">", "<robot name=\"my_arm\">");
+    assert!(urdf.contains("my_arm"), "the fixture is renamed");
+    let path = dir.path().join("my_arm.urdf");
+    std::fs::write(&path, urdf).expect("write the fixture");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let field = harness.get_by_role(Role::TextInput);
+    field.focus();
+    field.type_text(&path.display().to_string());
+    harness.step();
+    harness.key_press(egui::Key::Enter);
+    wait_until(&mut harness, 10.0, "the session to drive my_arm", |app| {
+        app.view().robot == "my_arm"
+    });
+    assert_eq!(harness.state().view().task, TaskKind::Lift);
+    assert!(
+        harness.state().notices().all(|n| !n.error),
+        "no error loading a good URDF"
+    );
 }
 
 /// A gamepad called "Test Pad" with its deadman held and the left stick pushed forward.

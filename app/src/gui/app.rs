@@ -248,7 +248,7 @@ impl TandemApp {
             ChooserAction::None => {}
             ChooserAction::Request(request) => self.runner.request(request),
             ChooserAction::Rebuild => {
-                let choice = self.chooser.clone();
+                let choice = &self.chooser;
                 match build_env(choice.task, &choice.robot, choice.seed).and_then(|env| {
                     let operator = make_operator(choice.operator, &self.hub, &env)?;
                     Ok((env, operator))

@@ -1,14 +1,15 @@
-//! The top bar: task, robot (built-in or a URDF file), seed, reset, operator, and the record
-//! button. Changes that need a new scene are built here, so a bad URDF is an error message
-//! in the window before anything is swapped.
+//! The top bar: task, robot (built-in, or a URDF file picked in a file dialog or typed), seed,
+//! reset, operator, and the record button. Changes that need a new scene are built here, so a
+//! bad URDF is an error message in the window before anything is swapped.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use egui_file::FileDialog;
 use tandem_protocols::session::SessionRequest;
 use tandem_protocols::session::SessionState;
 use tandem_protocols::session::runner::SessionView;
-use tandem_sim::assets::RobotSetup;
+use tandem_sim::assets::{RobotSetup, assets_dir};
 use tandem_sim::description::RobotDescription;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::task::TaskKind;
@@ -36,14 +37,16 @@ pub enum ChooserAction {
 }
 
 /// The bar's state.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Chooser {
     pub task: TaskKind,
     pub robot: RobotChoice,
     pub seed: u64,
     pub operator: OperatorChoice,
-    /// The URDF path being typed.
+    /// The URDF path being typed (Enter loads it), or the one last picked.
     pub urdf_path: String,
+    /// The "Open URDF…" file dialog while it is open.
+    urdf_dialog: Option<FileDialog>,
 }
 
 impl Chooser {
@@ -59,7 +62,52 @@ impl Chooser {
             seed,
             operator,
             urdf_path,
+            urdf_dialog: None,
         }
+    }
+
+    /// Switches to `path` in the lift scene (the app then builds it).
+    fn choose_urdf(&mut self, path: PathBuf) -> ChooserAction {
+        self.urdf_path = path.display().to_string();
+        self.task = TaskKind::Lift;
+        self.robot = RobotChoice::Urdf(path);
+        ChooserAction::Rebuild
+    }
+
+    /// Opens the file dialog on the typed path's folder, or on the built-in robots'.
+    fn open_urdf_dialog(&mut self) {
+        let typed = PathBuf::from(self.urdf_path.trim());
+        let folder = typed
+            .parent()
+            .filter(|p| p.is_dir())
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| assets_dir().join("robots"));
+        let folder = folder.canonicalize().unwrap_or(folder);
+        let mut dialog = FileDialog::open_file()
+            .title("Open URDF")
+            .initial_path(folder)
+            .show_new_folder(false)
+            .show_rename(false)
+            .show_files_filter(Box::new(|path: &Path| {
+                path.extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+            }));
+        dialog.open();
+        self.urdf_dialog = Some(dialog);
+    }
+
+    /// Shows the file dialog if it is open; the file picked, once.
+    fn show_urdf_dialog(&mut self, ctx: &egui::Context) -> Option<PathBuf> {
+        let dialog = self.urdf_dialog.as_mut()?;
+        dialog.show(ctx);
+        let picked = dialog
+            .selected()
+            .then(|| dialog.path().map(Path::to_path_buf))
+            .flatten();
+        if !dialog.visible() {
+            self.urdf_dialog = None;
+        }
+        picked
     }
 
     /// Draws the bar; `locked` while an episode is recorded or reviewed.
@@ -100,19 +148,22 @@ impl Chooser {
                             action = ChooserAction::Rebuild;
                         }
                     });
-                ui.add(
-                    egui::TextEdit::singleline(&mut self.urdf_path)
-                        .hint_text("path/to/robot.urdf")
-                        .desired_width(180.0),
-                );
+                let field = ui
+                    .add(
+                        egui::TextEdit::singleline(&mut self.urdf_path)
+                            .hint_text("path/to/robot.urdf")
+                            .desired_width(180.0),
+                    )
+                    .on_hover_text("Enter drives this URDF in the lift scene");
+                if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+                    action = self.choose_urdf(PathBuf::from(self.urdf_path.trim()));
+                }
                 if ui
                     .button("Open URDF…")
-                    .on_hover_text("drive this URDF in the lift scene")
+                    .on_hover_text("pick a URDF file to drive in the lift scene")
                     .clicked()
                 {
-                    self.task = TaskKind::Lift;
-                    self.robot = RobotChoice::Urdf(PathBuf::from(self.urdf_path.trim()));
-                    action = ChooserAction::Rebuild;
+                    self.open_urdf_dialog();
                 }
                 ui.separator();
                 ui.label("Seed");
@@ -154,6 +205,9 @@ impl Chooser {
                 action = ChooserAction::ToggleHelp;
             }
         });
+        if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
+            action = self.choose_urdf(path);
+        }
         let editing = ui.ctx().egui_is_using_pointer() || ui.memory(|m| m.focused().is_some());
         if view.seed != self.seed && !editing {
             // Follow the session's seed (it advances with every recorded episode).
