@@ -56,14 +56,20 @@ fn review_part(session: &Session) -> PathBuf {
     }
 }
 
-/// The label an operator gives an episode they stopped.
-fn aborted_by_tester() -> Label {
-    Label {
-        success: false,
-        termination: Termination::Abort,
-        failure_reason: String::new(),
-        labeler: "tester".into(),
-    }
+/// Stops the recording and keeps it as aborted by "tester"; the first saved episode.
+fn stop_and_keep_aborted(session: &mut Session) -> EpisodeFile {
+    session.handle(SessionRequest::StopRecording);
+    let part = review_part(session);
+    session.handle(SessionRequest::Keep {
+        part,
+        label: Label {
+            success: false,
+            termination: Termination::Abort,
+            failure_reason: String::new(),
+            labeler: "tester".into(),
+        },
+    });
+    EpisodeFile::open(&session.saved()[0].path).expect("the kept episode opens")
 }
 
 fn episodes(dir: &Path) -> Vec<PathBuf> {
@@ -178,13 +184,7 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
     for _ in 0..5 {
         session.step();
     }
-    session.handle(SessionRequest::StopRecording);
-    let part = review_part(&session);
-    session.handle(SessionRequest::Keep {
-        part,
-        label: aborted_by_tester(),
-    });
-    let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
+    let file = stop_and_keep_aborted(&mut session);
     assert_eq!(file.outcome.labeler, "tester");
     let events = file.events().expect("events");
     assert!(events.iter().any(|e| e.kind == EventKind::OperatorStop));
@@ -259,13 +259,7 @@ fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
     for _ in 0..3 {
         session.step();
     }
-    session.handle(SessionRequest::StopRecording);
-    let part = review_part(&session);
-    session.handle(SessionRequest::Keep {
-        part,
-        label: aborted_by_tester(),
-    });
-    let file = EpisodeFile::open(&session.saved()[0].path).expect("opens");
+    let file = stop_and_keep_aborted(&mut session);
     assert_eq!(file.steps().expect("steps").len(), 7);
     assert_eq!(file.info.operator, "keyboard");
 }

@@ -120,20 +120,23 @@ struct LineOut {
     @location(0) color: vec4<f32>,
 };
 
-@vertex
-fn vs_line(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
-    var out: LineOut;
-    out.clip = u.view_proj * vec4<f32>(position, 1.0);
-    out.color = vec4<f32>(srgb_from_linear(color.rgb), color.a);
-    return out;
-}
-
-@vertex
-fn vs_line_linear(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
+fn line(position: vec3<f32>, color: vec4<f32>) -> LineOut {
     var out: LineOut;
     out.clip = u.view_proj * vec4<f32>(position, 1.0);
     out.color = color;
     return out;
+}
+
+// Into a gamma-space target.
+@vertex
+fn vs_line(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
+    return line(position, vec4<f32>(srgb_from_linear(color.rgb), color.a));
+}
+
+// Into an sRGB-encoding target.
+@vertex
+fn vs_line_linear(@location(0) position: vec3<f32>, @location(1) color: vec4<f32>) -> LineOut {
+    return line(position, color);
 }
 
 @fragment
