@@ -10,7 +10,7 @@ use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::run_expert;
 use tandem_sim::task::TaskKind;
 
-use crate::render_feed::RenderedFeed;
+use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem bench`.
 #[derive(Args, Debug)]
@@ -86,7 +86,8 @@ fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
     );
     let mut feed = match cameras {
         Some(depth) => {
-            let feed = RenderedFeed::headless(depth).context("starting the headless renderer")?;
+            let feed = RenderedFeed::headless(depth, CameraPacing::Burst)
+                .context("starting the headless renderer")?;
             println!(
                 "cameras: every task camera, 640×360 rgb8{}, on {}",
                 if depth { " + depth" } else { "" },

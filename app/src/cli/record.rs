@@ -12,7 +12,7 @@ use tandem_protocols::episode::{ChunkCompression, WriteConfig};
 use tandem_protocols::expert_recording::record_expert_episode;
 use tandem_protocols::recording::Dataset;
 
-use crate::render_feed::RenderedFeed;
+use crate::render_feed::{CameraPacing, RenderedFeed};
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -85,7 +85,8 @@ impl CameraChoice {
         Ok(match self {
             CameraChoice::None => None,
             CameraChoice::Rendered { depth } => Some(Box::new(
-                RenderedFeed::headless(depth).context("starting the headless renderer")?,
+                RenderedFeed::headless(depth, CameraPacing::Burst)
+                    .context("starting the headless renderer")?,
             )),
             CameraChoice::TestPattern => Some(Box::new(TestPatternFeed)),
         })

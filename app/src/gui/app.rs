@@ -30,7 +30,7 @@ use super::review::ReviewForm;
 use super::viewport::Viewport;
 use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
 use crate::human::HumanOperator;
-use crate::render_feed::RenderedFeed;
+use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Notices kept on screen.
 const NOTICES_SHOWN: usize = 6;
@@ -116,13 +116,14 @@ impl TandemApp {
         let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
             None
         } else {
-            let feed = RenderedFeed::headless(false).unwrap_or_else(|e| {
-                notices.push(Notice {
-                    error: false,
-                    text: format!("cameras render on the window's device ({e})"),
+            let feed = RenderedFeed::headless(false, CameraPacing::SpreadOverPeriod)
+                .unwrap_or_else(|e| {
+                    notices.push(Notice {
+                        error: false,
+                        text: format!("cameras render on the window's device ({e})"),
+                    });
+                    RenderedFeed::new(gpu.clone(), false, CameraPacing::SpreadOverPeriod)
                 });
-                RenderedFeed::new(gpu.clone(), false)
-            });
             Some(Box::new(feed))
         };
         let mut session = Session::new(env, operator, cameras, dataset, WriteConfig::default());
