@@ -1,13 +1,16 @@
 //! The HUD: the session (task, step, operator, command frame, gripper), the recording, the
 //! task's predicates, and the frame-time and control-loop figures.
 
-use egui_plot::{Line, Plot};
+use egui_plot::{HLine, Line, LineStyle, Plot};
 use tandem_protocols::session::SessionState;
 use tandem_protocols::session::runner::SessionView;
 use tandem_sim::control::{CommandFrame, GripperCommand};
 use tandem_sim::rollout::Ending;
 
 use super::frame_stats::FrameStats;
+
+/// A frame's time at 60 Hz (DESIGN §7's target for p99), drawn across the frame plot.
+const FRAME_BUDGET_MS: f64 = 1000.0 / 60.0;
 
 /// Draws the HUD for the session as of `view`.
 pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
@@ -146,15 +149,25 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
         ui.end_row();
     });
     let points = frames.recent_peaks();
+    let budget_color = ui.visuals().weak_text_color();
+    // No grid and no background: on a software rasteriser they cost more than the rest of
+    // the HUD's text. The budget line and the y axis give the scale.
     Plot::new("frame times")
         .height(70.0)
         .show_axes([false, true])
+        .show_grid(false)
+        .show_background(false)
         .allow_drag(false)
         .allow_zoom(false)
         .allow_scroll(false)
         .include_y(0.0)
         .include_y(20.0)
         .show(ui, |plot| {
-            plot.line(Line::new("slowest of 4 frames, ms", points))
+            plot.hline(
+                HLine::new("60 Hz budget", FRAME_BUDGET_MS)
+                    .color(budget_color)
+                    .style(LineStyle::dashed_loose()),
+            );
+            plot.line(Line::new("slowest of 4 frames, ms", points));
         });
 }
