@@ -336,7 +336,10 @@ mod tests {
         let mut feed = RenderedFeed::headless(depth, pacing).expect("a headless GPU");
         let mut frames = Vec::new();
         for step in 0..steps {
-            frames.extend(feed.capture(&env, step, 0.05 * step as f64).expect("capture"));
+            frames.extend(
+                feed.capture(&env, step, 0.05 * step as f64)
+                    .expect("capture"),
+            );
         }
         frames.extend(feed.flush().expect("flush"));
         let cameras = env.cameras().into_iter().map(|c| c.name).collect();
@@ -366,7 +369,10 @@ mod tests {
                     assert!((frame.t - 0.05 * step as f64).abs() < 1e-9);
                     let image = &frame.image;
                     let channels = if *kind == ImageKind::Depth { 4 } else { 3 };
-                    assert_eq!(image.data.len() as u32, image.width * image.height * channels);
+                    assert_eq!(
+                        image.data.len() as u32,
+                        image.width * image.height * channels
+                    );
                     assert!(image.data.iter().any(|&b| b != image.data[0]), "flat image");
                 }
             }

@@ -165,6 +165,81 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
     assert_eq!((image.image.width, image.image.height), (640, 360));
 }
 
+/// The window manager's close button: one frame with a close request.
+fn request_close(harness: &mut Harness<'static, TandemApp>) {
+    harness
+        .input_mut()
+        .viewports
+        .entry(egui::ViewportId::ROOT)
+        .or_default()
+        .events
+        .push(egui::ViewportEvent::Close);
+    harness.step();
+}
+
+/// Whether the last frame sent the window a command matching `wanted`.
+fn sent(harness: &Harness<'static, TandemApp>, wanted: fn(&egui::ViewportCommand) -> bool) -> bool {
+    harness
+        .output()
+        .viewport_output
+        .get(&egui::ViewportId::ROOT)
+        .is_some_and(|v| v.commands.iter().any(wanted))
+}
+
+#[test]
+fn closing_the_window_with_an_episode_open_asks_first() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(GuiArgs {
+        operator: OperatorChoice::Expert,
+        ..args(dir.path())
+    });
+    let cancels = |c: &egui::ViewportCommand| matches!(c, egui::ViewportCommand::CancelClose);
+    let closes = |c: &egui::ViewportCommand| matches!(c, egui::ViewportCommand::Close);
+
+    // Nothing open: the window just closes.
+    request_close(&mut harness);
+    assert!(
+        !sent(&harness, cancels),
+        "closing with nothing recorded is not held back"
+    );
+
+    harness.get_by_label("Record").click();
+    wait_until(
+        &mut harness,
+        10.0,
+        "recording to start",
+        |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps > 5),
+    );
+    request_close(&mut harness);
+    assert!(
+        sent(&harness, cancels),
+        "the close is held back while recording"
+    );
+    harness.step();
+    harness.get_by_label("Close Tandem?");
+    harness.get_by_label("Stop and review").click();
+    wait_until(&mut harness, 10.0, "the review", |app| {
+        matches!(app.view().state, SessionState::Review { .. })
+    });
+    harness.step();
+    assert!(harness.query_by_label("Close Tandem?").is_none());
+    harness.get_by_label("Episode recorded");
+
+    // In review there is nothing to stop: close anyway, or go back.
+    request_close(&mut harness);
+    assert!(sent(&harness, cancels));
+    harness.step();
+    assert!(harness.query_by_label("Stop and review").is_none());
+    harness.get_by_label("Close anyway").click();
+    harness.step();
+    assert!(sent(&harness, closes), "Close anyway closes the window");
+    request_close(&mut harness);
+    assert!(
+        !sent(&harness, cancels),
+        "once confirmed, the close goes through"
+    );
+}
+
 #[test]
 fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     let dir = tempfile::tempdir().expect("tempdir");

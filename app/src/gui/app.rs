@@ -25,6 +25,7 @@ use tandem_sim::expert::ExpertConfig;
 
 use super::cameras_panel::CamerasPanel;
 use super::chooser::{Chooser, ChooserAction, RobotChoice, build_env};
+use super::close_prompt::ClosePrompt;
 use super::frame_stats::FrameStats;
 use super::review::ReviewForm;
 use super::viewport::Viewport;
@@ -47,6 +48,7 @@ pub struct TandemApp {
     cameras: CamerasPanel,
     chooser: Chooser,
     review: ReviewForm,
+    close_prompt: ClosePrompt,
     help_open: bool,
     notices: Vec<(Instant, Notice)>,
     frames: FrameStats,
@@ -70,6 +72,7 @@ impl TandemApp {
             .wgpu_render_state
             .clone()
             .context("the window has no wgpu renderer")?;
+        super::use_flat_style(&cc.egui_ctx);
         let info = render_state.adapter.get_info();
         let gpu = Gpu::new(
             render_state.device.clone(),
@@ -146,6 +149,7 @@ impl TandemApp {
             viewport,
             cameras: CamerasPanel::new(&render_state),
             review: ReviewForm::default(),
+            close_prompt: ClosePrompt::default(),
             help_open: false,
             notices: notices.into_iter().map(|n| (now, n)).collect(),
             frames: FrameStats::default(),
@@ -208,7 +212,9 @@ impl TandemApp {
     /// released within one frame is published as held for that frame (the hub keeps the
     /// press until the session reads it).
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        let held: BTreeSet<String> = if ctx.egui_wants_keyboard_input() {
+        // Keys typed into a field or answering the close prompt do not drive the robot.
+        let elsewhere = ctx.egui_wants_keyboard_input() || self.close_prompt.is_open();
+        let held: BTreeSet<String> = if elsewhere {
             BTreeSet::new()
         } else {
             ctx.input(|i| {
@@ -231,7 +237,7 @@ impl TandemApp {
                 .publish(KEYBOARD_ID, DeviceKind::Keyboard, "Keyboard", state);
             self.held_keys = held;
         }
-        if ctx.egui_wants_keyboard_input() {
+        if elsewhere {
             return;
         }
         let (help, view) =
@@ -318,6 +324,7 @@ impl TandemApp {
                     eprintln!("error: {e:#}");
                 }
             }
+            self.close_prompt.confirm();
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
     }
@@ -374,7 +381,13 @@ impl eframe::App for TandemApp {
                 self.viewport.show(ui, &self.view);
             });
 
-        if let Some(request) = self.review.show(&ctx, &self.view) {
+        // The close prompt, once up, stays above the review it asks about.
+        if !self.close_prompt.is_open()
+            && let Some(request) = self.review.show(&ctx, &self.view)
+        {
+            self.runner.request(request);
+        }
+        if let Some(request) = self.close_prompt.show(&ctx, &self.view) {
             self.runner.request(request);
         }
         if self.help_open {

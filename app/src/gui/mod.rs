@@ -9,12 +9,14 @@
 //! - [`devices_panel`]: every device's live axes and buttons;
 //! - [`cameras_panel`]: the task cameras' latest images;
 //! - [`review`]: the label confirmation of a recorded episode;
+//! - [`close_prompt`]: the question when the window is closed with an episode open;
 //! - [`help`]: the key map overlay;
 //! - [`frame_stats`]: frame-time figures, printed headless with `--stats`.
 
 pub mod app;
 mod cameras_panel;
 mod chooser;
+mod close_prompt;
 mod devices_panel;
 mod frame_stats;
 mod help;
@@ -103,6 +105,21 @@ impl Default for GuiArgs {
             size: (1280, 720),
         }
     }
+}
+
+/// Window styling a software rasteriser can afford: no soft shadows under windows and
+/// popups (the review dialog's blurred shadow cost llvmpipe about 9 ms a frame).
+fn use_flat_style(ctx: &egui::Context) {
+    ctx.all_styles_mut(|style| {
+        style.visuals.window_shadow = egui::Shadow::NONE;
+        style.visuals.popup_shadow = egui::Shadow::NONE;
+    });
+}
+
+/// A dialog that holds the rest of the window still without darkening it: blending a
+/// backdrop over every pixel cost llvmpipe about 20 ms a frame.
+fn modal(name: &str) -> egui::Modal {
+    egui::Modal::new(egui::Id::unique(name)).backdrop_color(egui::Color32::TRANSPARENT)
 }
 
 fn parse_size(text: &str) -> Result<(u32, u32), String> {

@@ -30,7 +30,7 @@ impl ReviewForm {
         }
         let (_, label) = self.editing.as_mut()?;
         let mut verdict = None;
-        egui::Modal::new(egui::Id::unique("review")).show(ctx, |ui| {
+        super::modal("review").show(ctx, |ui| {
             ui.heading("Episode recorded");
             ui.label(format!("{steps} steps · {}", part.display()));
             ui.label(format!(
