@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TryRecvError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -22,8 +22,12 @@ use tandem_sim::env::Env;
 use tandem_sim::scene::{self, Visual};
 use tandem_sim::task::CameraSpec;
 
-/// Steps whose renders may wait for the camera thread before a capture blocks the session.
+/// Steps queued for the camera thread (besides the one it renders and one it has picked up
+/// early) before a capture blocks the session.
 const QUEUED_STEPS: usize = 2;
+/// Captures whose step and time the camera thread remembers: far more than the renders
+/// each camera can have in flight.
+const REMEMBERED_CAPTURES: u64 = 64;
 
 /// When the renders of a step start.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -45,7 +49,11 @@ pub struct RenderedFeed {
     /// `None` once dropping (closing the channel stops the camera thread).
     jobs: Option<SyncSender<Job>>,
     outputs: Receiver<Output>,
+    /// A failure held back while the images rendered before it were handed over.
+    failure: Option<CameraError>,
     stalls: Arc<AtomicU64>,
+    /// Tells the camera thread to drop the work still queued.
+    stop: Arc<AtomicBool>,
     worker: Option<JoinHandle<()>>,
 }
 
@@ -72,14 +80,16 @@ enum Output {
 }
 
 impl RenderedFeed {
-    /// A feed on `gpu` (the window's device, or a headless one); `depth` adds depth images.
+    /// A feed on `gpu` (the window's device, or a headless one) starting its camera thread;
+    /// `depth` adds depth images, `pacing` says when each step's renders start.
     pub fn new(gpu: Gpu, depth: bool, pacing: CameraPacing) -> Self {
         let name = if depth { "rendered+depth" } else { "rendered" };
         let adapter = gpu.adapter.clone();
         let (jobs, job_queue) = mpsc::sync_channel(QUEUED_STEPS);
         let (output_queue, outputs) = mpsc::channel();
         let stalls = Arc::new(AtomicU64::new(0));
-        let worker_stalls = stalls.clone();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (worker_stalls, worker_stop) = (stalls.clone(), stop.clone());
         let worker = std::thread::Builder::new()
             .name("cameras".into())
             .spawn(move || {
@@ -88,8 +98,10 @@ impl RenderedFeed {
                     renderer: SceneRenderer::new(&gpu.device, &gpu.queue),
                     gpu,
                     rig: CameraRig::new(depth),
-                    times: BTreeMap::new(),
+                    captures: BTreeMap::new(),
+                    next_tag: 0,
                     stalls: worker_stalls,
+                    stop: worker_stop,
                 }
                 .run(job_queue, output_queue)
             })
@@ -101,7 +113,9 @@ impl RenderedFeed {
             pacing,
             jobs: Some(jobs),
             outputs,
+            failure: None,
             stalls,
+            stop,
             worker,
         }
     }
@@ -124,7 +138,7 @@ impl RenderedFeed {
     fn stopped(&self) -> CameraError {
         CameraError {
             source_name: self.name.to_string(),
-            problem: format!("the camera thread stopped (on {})", self.adapter),
+            problem: format!("the camera thread is not running (on {})", self.adapter),
         }
     }
 
@@ -142,6 +156,9 @@ impl CameraFeed for RenderedFeed {
     }
 
     fn capture(&mut self, env: &Env, step: u32, t: f64) -> Result<Vec<CameraFrame>, CameraError> {
+        if let Some(failure) = self.failure.take() {
+            return Err(failure);
+        }
         let specs = env.cameras();
         let spacing = match self.pacing {
             CameraPacing::Burst => Duration::ZERO,
@@ -159,32 +176,68 @@ impl CameraFeed for RenderedFeed {
         let mut frames = Vec::new();
         loop {
             match self.outputs.try_recv() {
-                Ok(Output::Frames(ready)) => frames.extend(ready?),
-                Ok(Output::Flushed) => {}
-                Err(TryRecvError::Empty) => return Ok(frames),
-                Err(TryRecvError::Disconnected) => return Err(self.stopped()),
+                Ok(output) => self.take(output, &mut frames),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    let stopped = self.stopped();
+                    self.failure.get_or_insert(stopped);
+                    break;
+                }
             }
         }
+        self.hand_over(frames)
     }
 
     fn flush(&mut self) -> Result<Vec<CameraFrame>, CameraError> {
+        if let Some(failure) = self.failure.take() {
+            return Err(failure);
+        }
         self.send(Job::Flush)?;
         let mut frames = Vec::new();
-        let mut failure = None;
         loop {
             match self.outputs.recv() {
-                Ok(Output::Frames(Ok(ready))) => frames.extend(ready),
-                Ok(Output::Frames(Err(e))) => failure = failure.or(Some(e)),
                 Ok(Output::Flushed) => break,
-                Err(_) => return Err(self.stopped()),
+                Ok(output) => self.take(output, &mut frames),
+                Err(_) => {
+                    let stopped = self.stopped();
+                    self.failure.get_or_insert(stopped);
+                    break;
+                }
             }
         }
-        failure.map_or(Ok(frames), Err)
+        self.hand_over(frames)
+    }
+}
+
+impl RenderedFeed {
+    /// Adds a camera-thread output to `frames`, keeping the first failure.
+    fn take(&mut self, output: Output, frames: &mut Vec<CameraFrame>) {
+        match output {
+            Output::Frames(Ok(ready)) => frames.extend(ready),
+            Output::Frames(Err(e)) => {
+                self.failure.get_or_insert(e);
+            }
+            // Answers a flush, which waits for it itself.
+            Output::Flushed => {}
+        }
+    }
+
+    /// The images if there are any (a failure waits for the next call, so they are
+    /// recorded first), else the failure if there was one.
+    fn hand_over(&mut self, frames: Vec<CameraFrame>) -> Result<Vec<CameraFrame>, CameraError> {
+        match self.failure.take() {
+            Some(failure) if frames.is_empty() => Err(failure),
+            failure => {
+                self.failure = failure;
+                Ok(frames)
+            }
+        }
     }
 }
 
 impl Drop for RenderedFeed {
     fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
         self.jobs = None;
         if let Some(worker) = self.worker.take()
             && worker.join().is_err()
@@ -200,9 +253,12 @@ struct CameraWorker {
     gpu: Gpu,
     renderer: SceneRenderer,
     rig: CameraRig,
-    /// Simulation time of each step whose images are pending.
-    times: BTreeMap<u32, f64>,
+    /// Step and simulation time of the recent captures, by the tag their renders carry
+    /// (steps start again at 0 each episode; tags never repeat).
+    captures: BTreeMap<u64, (u32, f64)>,
+    next_tag: u64,
     stalls: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
 }
 
 impl CameraWorker {
@@ -213,6 +269,9 @@ impl CameraWorker {
             let Some(job) = next.take().or_else(|| jobs.recv().ok()) else {
                 return;
             };
+            if self.stop.load(Ordering::Relaxed) {
+                return;
+            }
             match job {
                 Job::Capture {
                     visuals,
@@ -221,16 +280,26 @@ impl CameraWorker {
                     t,
                     spacing,
                 } => {
-                    self.times.insert(step, t);
+                    let tag = self.next_tag;
+                    self.next_tag += 1;
+                    self.captures.insert(tag, (step, t));
+                    self.captures
+                        .retain(|&old, _| old + REMEMBERED_CAPTURES > tag);
                     let start = Instant::now();
-                    for (index, spec) in specs.iter().enumerate() {
+                    // Spread: one camera per submission. At once: all in one submission.
+                    let batch = if spacing.is_zero() {
+                        specs.len().max(1)
+                    } else {
+                        1
+                    };
+                    for (index, cameras) in specs.chunks(batch).enumerate() {
                         let due = start + spacing * index as u32;
                         if next.is_none()
                             && let Some(wait) = due.checked_duration_since(Instant::now())
                         {
                             next = jobs.recv_timeout(wait).ok();
                         }
-                        let frames = self.render(spec, &visuals, step);
+                        let frames = self.render(cameras, &visuals, tag);
                         if outputs.send(Output::Frames(frames)).is_err() {
                             return;
                         }
@@ -252,17 +321,17 @@ impl CameraWorker {
         }
     }
 
-    /// Renders one camera and returns the images whose read-back has completed.
+    /// Renders `specs` in one submission and returns the images whose read-back has
+    /// completed.
     fn render(
         &mut self,
-        spec: &CameraSpec,
+        specs: &[CameraSpec],
         visuals: &[Visual],
-        step: u32,
+        tag: u64,
     ) -> Result<Vec<CameraFrame>, CameraError> {
-        let specs = std::slice::from_ref(spec);
         let mut images = self
             .rig
-            .render(&self.gpu, &mut self.renderer, specs, visuals, step)
+            .render(&self.gpu, &mut self.renderer, specs, visuals, tag)
             .map_err(|e| self.error(e))?;
         images.extend(self.rig.collect(&self.gpu).map_err(|e| self.error(e))?);
         self.stalls.store(self.rig.stalls(), Ordering::Relaxed);
@@ -276,17 +345,22 @@ impl CameraWorker {
         }
     }
 
-    fn frames(&mut self, images: Vec<CameraImage>) -> Vec<CameraFrame> {
+    /// The recorder's frames of `images`, with the step and time of their captures.
+    fn frames(&self, images: Vec<CameraImage>) -> Vec<CameraFrame> {
         let mut frames = Vec::new();
         for image in images {
-            let t = self.times.get(&image.step).copied().unwrap_or(0.0);
+            let Some(&(step, t)) = self.captures.get(&image.tag) else {
+                // Cannot happen while captures are remembered far longer than renders last.
+                tracing::error!("{}: an image of a forgotten capture dropped", image.camera);
+                continue;
+            };
             let (width, height) = (image.pixels.width, image.pixels.height);
             if let Some(depth) = &image.pixels.depth {
                 let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
                 frames.push(CameraFrame {
                     camera: image.camera.clone(),
                     kind: ImageKind::Depth,
-                    step: image.step,
+                    step,
                     t,
                     image: RawImage {
                         timestamp: None,
@@ -302,7 +376,7 @@ impl CameraWorker {
             frames.push(CameraFrame {
                 camera: image.camera.clone(),
                 kind: ImageKind::Color,
-                step: image.step,
+                step,
                 t,
                 image: RawImage {
                     timestamp: None,
@@ -315,10 +389,6 @@ impl CameraWorker {
                 },
             });
         }
-        // Forget the times of steps long done (each camera has only a few renders in flight).
-        if let Some(&last) = self.times.keys().next_back() {
-            self.times.retain(|&step, _| step + 8 > last);
-        }
         frames
     }
 }
@@ -330,44 +400,51 @@ mod tests {
 
     use super::*;
 
-    /// Captures `steps` steps of the lift scene and flushes; returns every frame.
-    fn record(pacing: CameraPacing, depth: bool, steps: u32) -> (Vec<CameraFrame>, Vec<String>) {
+    /// Captures the lift scene at each `(step, t)`, pausing `pause` after each, then flushes;
+    /// returns every frame and the scene's cameras.
+    fn record(
+        pacing: CameraPacing,
+        depth: bool,
+        captures: &[(u32, f64)],
+        pause: Duration,
+    ) -> (Vec<CameraFrame>, Vec<String>) {
         let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift scene");
         let mut feed = RenderedFeed::headless(depth, pacing).expect("a headless GPU");
         let mut frames = Vec::new();
-        for step in 0..steps {
-            frames.extend(
-                feed.capture(&env, step, 0.05 * step as f64)
-                    .expect("capture"),
-            );
+        for &(step, t) in captures {
+            frames.extend(feed.capture(&env, step, t).expect("capture"));
+            std::thread::sleep(pause);
         }
         frames.extend(feed.flush().expect("flush"));
         let cameras = env.cameras().into_iter().map(|c| c.name).collect();
         (frames, cameras)
     }
 
-    /// Every camera's image of every step comes out once, tagged with that step's time, and
-    /// the camera thread's images are the scene's (not blank).
-    fn check_every_image_once(pacing: CameraPacing, depth: bool) {
-        let steps = 5;
-        let (frames, cameras) = record(pacing, depth, steps);
+    /// Every camera's image of every capture comes out once, tagged with that capture's step
+    /// and time, and shows the scene (not a flat image).
+    fn check_every_image_once(
+        frames: &[CameraFrame],
+        cameras: &[String],
+        captures: &[(u32, f64)],
+        depth: bool,
+    ) {
         let kinds: &[ImageKind] = if depth {
             &[ImageKind::Color, ImageKind::Depth]
         } else {
             &[ImageKind::Color]
         };
-        assert_eq!(frames.len(), steps as usize * cameras.len() * kinds.len());
-        for step in 0..steps {
-            for camera in &cameras {
+        assert_eq!(frames.len(), captures.len() * cameras.len() * kinds.len());
+        for &(step, t) in captures {
+            for camera in cameras {
                 for kind in kinds {
                     let matching: Vec<&CameraFrame> = frames
                         .iter()
-                        .filter(|f| f.step == step && &f.camera == camera && f.kind == *kind)
+                        .filter(|f| {
+                            (f.step, f.t) == (step, t) && &f.camera == camera && f.kind == *kind
+                        })
                         .collect();
-                    assert_eq!(matching.len(), 1, "{camera} {kind:?} step {step}");
-                    let frame = matching[0];
-                    assert!((frame.t - 0.05 * step as f64).abs() < 1e-9);
-                    let image = &frame.image;
+                    assert_eq!(matching.len(), 1, "{camera} {kind:?} step {step} at {t} s");
+                    let image = &matching[0].image;
                     let channels = if *kind == ImageKind::Depth { 4 } else { 3 };
                     assert_eq!(
                         image.data.len() as u32,
@@ -380,12 +457,22 @@ mod tests {
     }
 
     #[test]
-    fn a_burst_feed_returns_every_image_of_every_step_once() {
-        check_every_image_once(CameraPacing::Burst, true);
+    fn images_keep_their_step_and_time_across_episodes_on_one_feed() {
+        // A 12-step episode, then a new one whose steps start again at 0, with no flush
+        // between (as `tandem record --episodes N` runs).
+        let first = (0..12).map(|step| (step, 0.05 * f64::from(step)));
+        let second = (0..4).map(|step| (step, 100.0 + 0.05 * f64::from(step)));
+        let captures: Vec<(u32, f64)> = first.chain(second).collect();
+        let (frames, cameras) = record(CameraPacing::Burst, true, &captures, Duration::ZERO);
+        check_every_image_once(&frames, &cameras, &captures, true);
     }
 
     #[test]
     fn a_feed_spread_over_the_period_returns_every_image_of_every_step_once() {
-        check_every_image_once(CameraPacing::SpreadOverPeriod, false);
+        // Captures a control period apart, so the camera thread waits between cameras.
+        let captures: Vec<(u32, f64)> = (0..3).map(|s| (s, 0.05 * f64::from(s))).collect();
+        let period = Duration::from_millis(50);
+        let (frames, cameras) = record(CameraPacing::SpreadOverPeriod, false, &captures, period);
+        check_every_image_once(&frames, &cameras, &captures, false);
     }
 }

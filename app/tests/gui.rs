@@ -217,6 +217,18 @@ fn closing_the_window_with_an_episode_open_asks_first() {
     );
     harness.step();
     harness.get_by_label("Close Tandem?");
+    harness.get_by_label("Cancel (Esc)").click();
+    // The click acts in the next frame, the prompt is gone from the one after.
+    harness.run_steps(2);
+    assert!(harness.query_by_label("Close Tandem?").is_none());
+    assert!(matches!(
+        harness.state().view().state,
+        SessionState::Recording { .. }
+    ));
+
+    request_close(&mut harness);
+    assert!(sent(&harness, cancels), "asked again at the next close");
+    harness.step();
     harness.get_by_label("Stop and review").click();
     wait_until(&mut harness, 10.0, "the review", |app| {
         matches!(app.view().state, SessionState::Review { .. })
@@ -230,6 +242,16 @@ fn closing_the_window_with_an_episode_open_asks_first() {
     assert!(sent(&harness, cancels));
     harness.step();
     assert!(harness.query_by_label("Stop and review").is_none());
+    harness.key_press(egui::Key::Escape);
+    harness.run_steps(2);
+    assert!(
+        harness.query_by_label("Close Tandem?").is_none(),
+        "Esc goes back"
+    );
+    harness.get_by_label("Episode recorded");
+
+    request_close(&mut harness);
+    harness.step();
     harness.get_by_label("Close anyway").click();
     harness.step();
     assert!(sent(&harness, closes), "Close anyway closes the window");

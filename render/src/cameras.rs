@@ -16,8 +16,8 @@ use crate::view::Pinhole;
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraImage {
     pub camera: String,
-    /// The control step it shows.
-    pub step: u32,
+    /// What the render was tagged with (the caller's key for the step it shows).
+    pub tag: u64,
     pub pixels: Pixels,
 }
 
@@ -46,8 +46,8 @@ impl CameraRig {
         }
     }
 
-    /// Renders every camera in `specs` for control step `step` and submits the work; the
-    /// images come out of [`Self::collect`] or [`Self::finish`].
+    /// Renders every camera in `specs`, tagged `tag`, and submits the work; the images come
+    /// out of [`Self::collect`] or [`Self::finish`].
     ///
     /// Returns images that had to be waited for because every staging buffer was busy.
     pub fn render(
@@ -56,7 +56,7 @@ impl CameraRig {
         renderer: &mut SceneRenderer,
         specs: &[CameraSpec],
         visuals: &[Visual],
-        step: u32,
+        tag: u64,
     ) -> Result<Vec<CameraImage>, RenderError> {
         let mut encoder = gpu
             .device
@@ -72,10 +72,9 @@ impl CameraRig {
                 &Pinhole::from_spec(spec),
                 visuals,
             );
-            let early =
-                camera
-                    .readback
-                    .copy(&gpu.device, &mut encoder, &camera.target, step as u64);
+            let early = camera
+                .readback
+                .copy(&gpu.device, &mut encoder, &camera.target, tag);
             waited.extend(early.into_iter().map(|pixels| image(&spec.name, pixels)));
         }
         gpu.queue.submit([encoder.finish()]);
@@ -132,7 +131,7 @@ impl CameraRig {
                     .map(|pixels| image(name, pixels)),
             );
         }
-        out.sort_by_key(|image| image.step);
+        out.sort_by_key(|image| image.tag);
         out
     }
 
@@ -157,7 +156,7 @@ impl CameraRig {
 fn image(camera: &str, pixels: Pixels) -> CameraImage {
     CameraImage {
         camera: camera.to_string(),
-        step: pixels.tag as u32,
+        tag: pixels.tag,
         pixels,
     }
 }

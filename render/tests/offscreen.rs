@@ -37,7 +37,7 @@ fn overhead_camera_sees_the_scene_where_the_model_says() {
     let images = rig.finish(&gpu).expect("read back");
     assert_eq!(images.len(), 1);
     let image = &images[0];
-    assert_eq!((image.camera.as_str(), image.step), ("overhead", 3));
+    assert_eq!((image.camera.as_str(), image.tag), ("overhead", 3));
     assert_eq!((image.pixels.width, image.pixels.height), (640, 360));
     assert_eq!(image.pixels.rgb.len(), 640 * 360 * 3);
     let camera = Pinhole::from_spec(&specs[0]);
@@ -119,7 +119,7 @@ fn renders_come_back_in_order_without_waiting_and_track_the_scene() {
     let specs = env.cameras();
     assert!(specs.iter().any(|c| c.name == "wrist"));
     let mut images = Vec::new();
-    for step in 0..8 {
+    for step in 0..8u64 {
         let visuals = scene::visuals(&env);
         images.extend(
             rig.render(&gpu, &mut renderer, &env.cameras(), &visuals, step)
@@ -139,10 +139,10 @@ fn renders_come_back_in_order_without_waiting_and_track_the_scene() {
         "every render comes back once"
     );
     for spec in &specs {
-        let steps: Vec<u32> = images
+        let steps: Vec<u64> = images
             .iter()
             .filter(|i| i.camera == spec.name)
-            .map(|i| i.step)
+            .map(|i| i.tag)
             .collect();
         assert_eq!(steps, (0..8).collect::<Vec<_>>(), "{}", spec.name);
     }

@@ -324,7 +324,7 @@ impl TandemApp {
                     eprintln!("error: {e:#}");
                 }
             }
-            self.close_prompt.confirm();
+            self.close_prompt.allow_close();
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
     }
@@ -335,10 +335,15 @@ impl eframe::App for TandemApp {
         visuals.panel_fill.to_normalized_gamma_f32()
     }
 
+    /// Runs every frame, also while the window is minimised and `ui` is not called.
+    fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        self.sync();
+        self.close_prompt.intercept(ctx, &self.view);
+    }
+
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
         self.read_keyboard(&ctx);
-        self.sync();
 
         let recording_busy = self.view.has_episode_open();
         // Panels are not filled: the window's clear colour is their background, so a software

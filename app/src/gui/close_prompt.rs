@@ -14,8 +14,8 @@ pub struct ClosePrompt {
 }
 
 impl ClosePrompt {
-    /// Lets the next close through without asking (unattended `--frames` runs).
-    pub fn confirm(&mut self) {
+    /// Lets every later close through without asking (unattended `--frames` runs).
+    pub fn allow_close(&mut self) {
         self.confirmed = true;
     }
 
@@ -24,9 +24,9 @@ impl ClosePrompt {
         self.open
     }
 
-    /// Call every frame: cancels a close request while `view` has an episode open, shows the
-    /// question, and returns the session request the answer makes.
-    pub fn show(&mut self, ctx: &egui::Context, view: &SessionView) -> Option<SessionRequest> {
+    /// Call every frame, drawn or not (a minimised window can be closed too): cancels a
+    /// close request while `view` has an episode open and raises the question.
+    pub fn intercept(&mut self, ctx: &egui::Context, view: &SessionView) {
         if !self.confirmed
             && view.has_episode_open()
             && ctx.input(|i| i.viewport().close_requested())
@@ -34,6 +34,10 @@ impl ClosePrompt {
             ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
             self.open = true;
         }
+    }
+
+    /// Shows the question if it is up; returns the session request the answer makes.
+    pub fn show(&mut self, ctx: &egui::Context, view: &SessionView) -> Option<SessionRequest> {
         if !self.open {
             return None;
         }
@@ -63,7 +67,9 @@ impl ClosePrompt {
                 if recording.is_some()
                     && ui
                         .button("Stop and review")
-                        .on_hover_text("stop recording and choose its label, then close")
+                        .on_hover_text(
+                            "stop recording and label the episode; close the window afterwards",
+                        )
                         .clicked()
                 {
                     request = Some(SessionRequest::StopRecording);
