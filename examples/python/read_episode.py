@@ -35,10 +35,11 @@ def read_episode(path, camera=None):
         cameras = json.loads(episode["cameras"])
         camera = camera or (cameras[0] if cameras else None)
 
-        steps = []
+        steps, step_times = [], []
         for _, _, message in reader.iter_messages(topics=["/episode/step"]):
             steps.append(json.loads(message.data))
-        images, image_steps = [], []
+            step_times.append(message.log_time)
+        images, image_steps, image_times = [], [], []
         if camera is not None:
             topic = f"/camera/{camera}/image"
             for _, _, message, image in reader.iter_decoded_messages(topics=[topic]):
@@ -47,6 +48,7 @@ def read_episode(path, camera=None):
                 pixels = pixels.reshape(image.height, image.step)[:, : image.width * 3]
                 images.append(pixels.reshape(image.height, image.width, 3))
                 image_steps.append(message.sequence)
+                image_times.append(message.log_time)
         urdf = [a.data.decode() for a in reader.iter_attachments() if a.media_type == "application/xml"]
 
     return {
@@ -55,6 +57,7 @@ def read_episode(path, camera=None):
         "revisions": revisions,
         "step": np.array([s["step"] for s in steps], dtype=np.int64),
         "t": np.array([s["t"] for s in steps], dtype=np.float64),
+        "step_log_time_ns": np.array(step_times, dtype=np.int64),
         "obs_state": np.array([s["obs_state"] for s in steps], dtype=np.float32),
         "action": np.array([s["action"] for s in steps], dtype=np.float32),
         "reward": np.array([s["reward"] for s in steps], dtype=np.float32),
@@ -64,6 +67,7 @@ def read_episode(path, camera=None):
         "camera": camera,
         "images": np.stack(images) if images else np.zeros((0, 0, 0, 3), dtype=np.uint8),
         "image_steps": np.array(image_steps, dtype=np.int64),
+        "image_log_time_ns": np.array(image_times, dtype=np.int64),
         "urdf": urdf[0] if urdf else None,
     }
 
@@ -102,6 +106,14 @@ def check_against_report(path, data, report):
             expect("image shape", data["images"].shape[1:], (360, 640, 3))
             if int(data["images"].std()) == 0:
                 problems.append("the images are blank")
+            # Each image is logged at the time of the step it shows.
+            shown = data["image_steps"]
+            if shown.min() < 0 or shown.max() >= n:
+                problems.append("images of steps the episode does not have")
+            else:
+                late = data["image_log_time_ns"] != data["step_log_time_ns"][shown]
+                if late.any():
+                    problems.append(f"{int(late.sum())} images not stamped at their step's time")
     if data["urdf"] is None or "<robot" not in data["urdf"]:
         problems.append("no URDF attachment")
     return problems
