@@ -72,8 +72,11 @@ impl TandemApp {
             .wgpu_render_state
             .clone()
             .context("the window has no wgpu renderer")?;
-        super::use_flat_style(&cc.egui_ctx);
         let info = render_state.adapter.get_info();
+        super::use_flat_style(
+            &cc.egui_ctx,
+            info.device_type == eframe::egui_wgpu::wgpu::DeviceType::Cpu,
+        );
         let gpu = Gpu::new(
             render_state.device.clone(),
             render_state.queue.clone(),

@@ -108,12 +108,17 @@ impl Default for GuiArgs {
 }
 
 /// Window styling a software rasteriser can afford: no soft shadows under windows and
-/// popups (the review dialog's blurred shadow cost llvmpipe about 9 ms a frame).
-fn use_flat_style(ctx: &egui::Context) {
+/// popups (the review dialog's blurred shadow cost llvmpipe about 9 ms a frame), and on a
+/// software adapter (`software`) no anti-aliasing fringes around shapes either (about 1 ms a
+/// frame; text is unaffected).
+fn use_flat_style(ctx: &egui::Context, software: bool) {
     ctx.all_styles_mut(|style| {
         style.visuals.window_shadow = egui::Shadow::NONE;
         style.visuals.popup_shadow = egui::Shadow::NONE;
     });
+    if software {
+        ctx.tessellation_options_mut(|options| options.feathering = false);
+    }
 }
 
 /// A dialog that holds the rest of the window still without darkening it: blending a
