@@ -179,8 +179,7 @@ impl CameraFeed for RenderedFeed {
                 Ok(output) => self.take(output, &mut frames),
                 Err(TryRecvError::Empty) => break,
                 Err(TryRecvError::Disconnected) => {
-                    let stopped = self.stopped();
-                    self.failure.get_or_insert(stopped);
+                    self.take(Output::Frames(Err(self.stopped())), &mut frames);
                     break;
                 }
             }
@@ -199,8 +198,7 @@ impl CameraFeed for RenderedFeed {
                 Ok(Output::Flushed) => break,
                 Ok(output) => self.take(output, &mut frames),
                 Err(_) => {
-                    let stopped = self.stopped();
-                    self.failure.get_or_insert(stopped);
+                    self.take(Output::Frames(Err(self.stopped())), &mut frames);
                     break;
                 }
             }

@@ -28,6 +28,25 @@ fn harness(args: GuiArgs) -> Harness<'static, TandemApp> {
         .build_eframe(move |cc| TandemApp::new(cc, args).expect("the app starts"))
 }
 
+/// The window with the scripted expert driving.
+fn expert_harness(dir: &std::path::Path) -> Harness<'static, TandemApp> {
+    harness(GuiArgs {
+        operator: OperatorChoice::Expert,
+        ..args(dir)
+    })
+}
+
+/// Clicks Record and steps the UI until more than `steps` steps are recorded.
+fn click_record_and_wait(harness: &mut Harness<'static, TandemApp>, steps: u32) {
+    harness.get_by_label("Record").click();
+    wait_until(
+        harness,
+        10.0,
+        "recording to start",
+        |app| matches!(app.view().state, SessionState::Recording { steps: n, .. } if n > steps),
+    );
+}
+
 /// Steps the UI (the session runs in real time on its own thread) until `done` holds.
 fn wait_until(
     harness: &mut Harness<'static, TandemApp>,
@@ -121,18 +140,9 @@ fn choosing_the_door_task_resets_the_scene_with_the_mobile_arm() {
 #[test]
 fn the_record_button_records_a_valid_episode_with_steps_and_images() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut harness = harness(GuiArgs {
-        operator: OperatorChoice::Expert,
-        ..args(dir.path())
-    });
+    let mut harness = expert_harness(dir.path());
     harness.step();
-    harness.get_by_label("Record").click();
-    wait_until(
-        &mut harness,
-        10.0,
-        "recording to start",
-        |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps > 20),
-    );
+    click_record_and_wait(&mut harness, 20);
     harness.get_by_label("Stop recording").click();
     wait_until(&mut harness, 10.0, "the review", |app| {
         matches!(app.view().state, SessionState::Review { .. })
@@ -189,10 +199,7 @@ fn sent(harness: &Harness<'static, TandemApp>, wanted: fn(&egui::ViewportCommand
 #[test]
 fn closing_the_window_with_an_episode_open_asks_first() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut harness = harness(GuiArgs {
-        operator: OperatorChoice::Expert,
-        ..args(dir.path())
-    });
+    let mut harness = expert_harness(dir.path());
     let cancels = |c: &egui::ViewportCommand| matches!(c, egui::ViewportCommand::CancelClose);
     let closes = |c: &egui::ViewportCommand| matches!(c, egui::ViewportCommand::Close);
 
@@ -203,13 +210,7 @@ fn closing_the_window_with_an_episode_open_asks_first() {
         "closing with nothing recorded is not held back"
     );
 
-    harness.get_by_label("Record").click();
-    wait_until(
-        &mut harness,
-        10.0,
-        "recording to start",
-        |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps > 5),
-    );
+    click_record_and_wait(&mut harness, 5);
     request_close(&mut harness);
     assert!(
         sent(&harness, cancels),

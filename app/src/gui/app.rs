@@ -122,14 +122,14 @@ impl TandemApp {
         let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
             None
         } else {
-            let feed = RenderedFeed::headless(false, CameraPacing::SpreadOverPeriod)
-                .unwrap_or_else(|e| {
-                    notices.push(Notice {
-                        error: false,
-                        text: format!("cameras render on the window's device ({e})"),
-                    });
-                    RenderedFeed::new(gpu.clone(), false, CameraPacing::SpreadOverPeriod)
+            let pacing = CameraPacing::SpreadOverPeriod;
+            let feed = RenderedFeed::headless(false, pacing).unwrap_or_else(|e| {
+                notices.push(Notice {
+                    error: false,
+                    text: format!("cameras render on the window's device ({e})"),
                 });
+                RenderedFeed::new(gpu.clone(), false, pacing)
+            });
             Some(Box::new(feed))
         };
         let mut session = Session::new(env, operator, cameras, dataset, WriteConfig::default());
