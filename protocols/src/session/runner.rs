@@ -234,8 +234,11 @@ fn run(
             // Do not try to catch up on missed steps: start the schedule again from now.
             deadline = started;
         }
-        if session.is_running() {
-            session.step();
+        // Stepped every period: while nothing runs (an episode over, or in review) the
+        // step only reads the operator's buttons, so reset and record keys still act.
+        let running = session.is_running();
+        session.step();
+        if running {
             steps += 1;
             step_time.push(started.elapsed().as_secs_f64() * 1e3);
         }
