@@ -114,7 +114,10 @@ impl SpaceMouse {
     }
 }
 
-/// Measures the resting noise over the first reports after connecting (hands off).
+/// Measures the resting noise over the first reports after connecting (hands off). A puck
+/// at rest may send few reports or none, so the reader also ends the measurement after
+/// [`RestCalibration::WINDOW`]; a hand on the cap meanwhile cannot widen the deadzone past
+/// [`RestCalibration::MAX_DEADZONE`].
 #[derive(Clone, Debug, Default)]
 pub struct RestCalibration {
     peak: [i16; 6],
@@ -124,6 +127,11 @@ pub struct RestCalibration {
 impl RestCalibration {
     /// Reports to collect before the deadzone is set.
     pub const SAMPLES: u32 = 50;
+    /// The longest the measurement lasts, however few reports came.
+    pub const WINDOW: std::time::Duration = std::time::Duration::from_secs(1);
+    /// The widest measured deadzone: a tenth of full scale (resting noise is a few units;
+    /// more means the cap was touched).
+    pub const MAX_DEADZONE: i16 = (FULL_SCALE / 10.0) as i16;
     /// Margin over the largest resting value seen.
     const MARGIN: f32 = 1.5;
 
@@ -135,12 +143,16 @@ impl RestCalibration {
         self.samples += 1;
     }
 
-    /// The deadzone once enough samples were seen (at least 2 units on every axis).
+    /// The deadzone once enough samples were seen.
     pub fn deadzone(&self) -> Option<[i16; 6]> {
-        (self.samples >= Self::SAMPLES).then(|| {
-            self.peak
-                .map(|p| ((f32::from(p) * Self::MARGIN).ceil() as i16).max(2))
-        })
+        (self.samples >= Self::SAMPLES).then(|| self.finish())
+    }
+
+    /// The deadzone from the samples seen so far (none: the narrowest), between 2 units and
+    /// [`Self::MAX_DEADZONE`] on every axis.
+    pub fn finish(&self) -> [i16; 6] {
+        self.peak
+            .map(|p| ((f32::from(p) * Self::MARGIN).ceil() as i16).clamp(2, Self::MAX_DEADZONE))
     }
 }
 
@@ -192,6 +204,15 @@ impl SpaceMouseReader {
     /// The resting deadzone measured, once the calibration is done.
     pub fn measured_deadzone(&self) -> Option<[i16; 6]> {
         self.measured
+    }
+
+    /// Ends the measurement with what it has (the reader calls this once
+    /// [`RestCalibration::WINDOW`] has passed, for a puck that sends nothing at rest).
+    pub fn finish_calibration(&mut self) {
+        if self.measured.is_none() {
+            self.measured = Some(self.calibration.finish());
+            self.apply_deadzone();
+        }
     }
 
     /// Scales the measured deadzone (1 = as measured).

@@ -6,7 +6,13 @@
 //! connecting, the client asks for protocol v1 by sending the single word
 //! `REQ_TAG | REQ_CHANGE_PROTO | 1`; a v1 server answers with a word whose low byte is the
 //! agreed version, a v0 server does not answer and takes the word as a sensitivity, which
-//! the client then sets back to 1.0 (v0's one request: a bare `f32`).
+//! the client then sets back to 1.0 (v0's one request: a bare `f32`). Events the daemon sent
+//! before its answer are kept.
+//!
+//! Axes: spacenavd's default configuration hands the device's axes on in a y-up frame (y and
+//! z swapped; y, z, ry and rz negated: `def_axmap` and `def_axinv` in its `cfgfile.c`). The
+//! client turns them back into the device's own axes, as the HID reader reads them, so one
+//! SpaceMouse mapping serves both. A custom axis map in `spnavrc` changes what arrives.
 
 use std::collections::BTreeSet;
 use std::io::{self, Read, Write};
@@ -30,6 +36,14 @@ pub const NEGOTIATION_TIMEOUT: Duration = Duration::from_millis(300);
 
 const PACKET: usize = 32;
 
+/// For each device axis (x, y, z, rx, ry, rz as HID reports them), the daemon's axis it
+/// arrives as under spacenavd's default configuration, and its sign there.
+const DEVICE_AXES_FROM_DAEMON: [(usize, i32); 6] =
+    [(0, 1), (2, -1), (1, -1), (3, 1), (5, -1), (4, -1)];
+
+/// The v1 event that a device was added or removed.
+const DEVICE_EVENT: i32 = 3;
+
 /// One event from the daemon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SpacenavEvent {
@@ -42,7 +56,9 @@ pub enum SpacenavEvent {
         index: i32,
         pressed: bool,
     },
-    /// A v1 event this client does not use (device, configuration, raw axis or button).
+    /// A device was added or removed (v1); the axes read zero until it moves again.
+    Device,
+    /// A v1 event this client does not use (configuration, raw axis or button).
     Other(i32),
 }
 
@@ -61,6 +77,7 @@ pub fn parse_packet(packet: &[u8; PACKET]) -> Option<SpacenavEvent> {
             index: word(1),
             pressed: kind == 1,
         }),
+        DEVICE_EVENT => Some(SpacenavEvent::Device),
         kind if kind & REQ_TAG == REQ_TAG => None,
         kind => Some(SpacenavEvent::Other(kind)),
     }
@@ -89,28 +106,17 @@ impl SpacenavClient {
         let mut stream = UnixStream::connect(path)?;
         let request = REQ_TAG | REQ_CHANGE_PROTO | PROTOCOL_VERSION;
         stream.write_all(&request.to_ne_bytes())?;
-        stream.set_read_timeout(Some(NEGOTIATION_TIMEOUT))?;
-        let mut answer = [0u8; 4];
-        let version = match stream.read_exact(&mut answer) {
-            Ok(()) => i32::from_ne_bytes(answer) & 0xff,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
-                ) =>
-            {
-                // A v0 daemon read our word as a sensitivity: set it back to 1.0.
-                stream.write_all(&1.0f32.to_ne_bytes())?;
-                0
-            }
-            Err(e) => return Err(e),
-        };
+        let (version, pending) = negotiate(&mut stream)?;
+        if version == 0 {
+            // A v0 daemon read our word as a sensitivity: set it back to 1.0.
+            stream.write_all(&1.0f32.to_ne_bytes())?;
+        }
         stream.set_read_timeout(None)?;
         stream.set_nonblocking(true)?;
         Ok(Self {
             stream,
             version,
-            pending: Vec::new(),
+            pending,
             axes: [0; 6],
             buttons: BTreeSet::new(),
             connected: true,
@@ -156,6 +162,7 @@ impl SpacenavClient {
                 } => {
                     self.buttons.remove(&index);
                 }
+                SpacenavEvent::Device => self.release(),
                 SpacenavEvent::Other(_) => {}
             }
         }
@@ -164,6 +171,11 @@ impl SpacenavClient {
 
     fn disconnect(&mut self) {
         self.connected = false;
+        self.release();
+    }
+
+    /// Axes at rest and no button held.
+    fn release(&mut self) {
         self.axes = [0; 6];
         self.buttons.clear();
     }
@@ -174,14 +186,62 @@ impl SpacenavClient {
             connected: self.connected,
             ..DeviceState::default()
         };
-        for (name, &v) in AXES.iter().zip(&self.axes) {
-            state
-                .axes
-                .insert(name.to_string(), (v as f32 / FULL_SCALE).clamp(-1.0, 1.0));
+        for (name, &(from, sign)) in AXES.iter().zip(&DEVICE_AXES_FROM_DAEMON) {
+            let value = (sign * self.axes[from]) as f32 / FULL_SCALE;
+            state.axes.insert(name.to_string(), value.clamp(-1.0, 1.0));
         }
         for &b in &self.buttons {
             state.buttons.insert(format!("button{b}"), true);
         }
         state
+    }
+}
+
+/// Waits up to [`NEGOTIATION_TIMEOUT`] for the answer to the protocol request: the agreed
+/// version and the bytes of any events that came before or with it. No answer is a v0 daemon.
+fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
+    let deadline = std::time::Instant::now() + NEGOTIATION_TIMEOUT;
+    let mut events = Vec::new();
+    let mut unread = Vec::new();
+    let mut buffer = [0u8; 4096];
+    loop {
+        if unread.len() >= 4 {
+            let head = i32::from_ne_bytes([unread[0], unread[1], unread[2], unread[3]]);
+            if (head & !0xff) == (REQ_TAG | REQ_CHANGE_PROTO) {
+                events.extend_from_slice(&unread[4..]);
+                return Ok((head & 0xff, events));
+            }
+            if unread.len() >= PACKET {
+                // An event sent before the answer (the puck moved while connecting).
+                events.extend(unread.drain(..PACKET));
+                continue;
+            }
+        }
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            events.append(&mut unread);
+            return Ok((0, events));
+        }
+        stream.set_read_timeout(Some(left))?;
+        match stream.read(&mut buffer) {
+            Ok(0) => {
+                return Err(io::Error::new(
+                    io::ErrorKind::UnexpectedEof,
+                    "spacenavd closed the connection while the protocol was agreed",
+                ));
+            }
+            Ok(n) => unread.extend_from_slice(&buffer[..n]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                events.append(&mut unread);
+                return Ok((0, events));
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
     }
 }

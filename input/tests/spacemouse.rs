@@ -143,3 +143,30 @@ fn the_reader_measures_resting_noise_then_scales_and_remeasures_it_on_request() 
     assert!(reader.state().buttons["button0"]);
     assert!(!reader.on_report(&[0x17, 1, 2]));
 }
+
+#[test]
+fn a_puck_silent_at_rest_is_calibrated_when_the_window_ends_and_a_push_meanwhile_is_capped() {
+    // No report at all while hands are off: the window ends with the narrowest deadzone.
+    let mut silent = SpaceMouseReader::default();
+    silent.finish_calibration();
+    assert_eq!(silent.measured_deadzone(), Some([2; 6]));
+    assert!(silent.on_report(&combined([35, 0, 0, 0, 0, 0])));
+    assert!(
+        (silent.state().axes["tx"] - 0.1).abs() < 1e-6,
+        "a light push drives"
+    );
+
+    // The operator pushes hard during the measurement: the deadzone stays at a tenth of full
+    // scale, so the puck still drives afterwards.
+    let mut pushed = SpaceMouseReader::default();
+    for _ in 0..RestCalibration::SAMPLES {
+        assert!(pushed.on_report(&combined([350, -350, 0, 0, 0, 0])));
+    }
+    let deadzone = pushed.measured_deadzone().expect("calibrated");
+    assert_eq!(deadzone[0], RestCalibration::MAX_DEADZONE);
+    assert!(pushed.on_report(&combined([175, 0, 0, 0, 0, 0])));
+    assert!((pushed.state().axes["tx"] - 0.5).abs() < 1e-6);
+    // Finishing a finished measurement changes nothing.
+    pushed.finish_calibration();
+    assert_eq!(pushed.measured_deadzone(), Some(deadzone));
+}

@@ -1,17 +1,18 @@
 //! 3Dconnexion SpaceMice over HID (hidapi): any device of 3Dconnexion's vendor ids whose
 //! top-level usage is a multi-axis controller, each read on its own thread, its resting
-//! noise measured at connect and used as a deadzone. Devices are looked for every 2 s.
+//! noise measured at connect and used as a deadzone. Devices are looked for every 2 s, unless
+//! spacenavd serves the SpaceMice (then they are left to it, and any open here are closed).
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use hidapi::{HidApi, HidDevice};
 
 use super::nap;
 use crate::hub::{DeviceKind, InputHub};
-use crate::spacemouse::{SpaceMouseReader, is_spacemouse};
+use crate::spacemouse::{RestCalibration, SpaceMouseReader, is_spacemouse};
 
 /// The device panel's line while the resting noise is measured.
 const CALIBRATING: &str = "HID · measuring resting noise, hands off";
@@ -19,7 +20,7 @@ const CALIBRATING: &str = "HID · measuring resting noise, hands off";
 /// How often the device list is scanned for new SpaceMice.
 const SCAN_PERIOD: Duration = Duration::from_secs(2);
 
-pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>) {
+pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>, spacenavd: &Arc<AtomicBool>) {
     let mut api = match HidApi::new() {
         Ok(api) => api,
         Err(e) => {
@@ -42,6 +43,9 @@ pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>) {
             .collect();
         refused.retain(|path| present.contains(path));
         for info in api.device_list() {
+            if spacenavd.load(Ordering::Relaxed) {
+                break;
+            }
             if !is_spacemouse(info.vendor_id(), info.usage_page(), info.usage()) {
                 continue;
             }
@@ -57,8 +61,9 @@ pub(crate) fn run(hub: &InputHub, stop: &Arc<AtomicBool>) {
                         o.insert(path.clone());
                     }
                     let (hub, stop, open) = (hub.clone(), stop.clone(), open.clone());
+                    let spacenavd = spacenavd.clone();
                     readers.push(std::thread::spawn(move || {
-                        read_device(&hub, &stop, device, &path, &name);
+                        read_device(&hub, &stop, &spacenavd, device, &path, &name);
                         if let Ok(mut o) = open.lock() {
                             o.remove(&path);
                         }
@@ -87,18 +92,36 @@ pub fn device_id(path: &str) -> String {
     format!("hid:{path}")
 }
 
-fn read_device(hub: &InputHub, stop: &AtomicBool, device: HidDevice, path: &str, name: &str) {
+fn read_device(
+    hub: &InputHub,
+    stop: &AtomicBool,
+    spacenavd: &AtomicBool,
+    device: HidDevice,
+    path: &str,
+    name: &str,
+) {
     let id = device_id(path);
     let mut reader = SpaceMouseReader::default();
     let mut buffer = [0u8; 64];
     hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
     hub.set_detail(&id, CALIBRATING.into());
     let mut scale = 1.0;
+    let mut calibration_started = Instant::now();
     while !stop.load(Ordering::Relaxed) {
+        if spacenavd.load(Ordering::Relaxed) {
+            // The daemon reads this puck now; one source per device.
+            hub.remove(&id);
+            return;
+        }
         let (wanted, recalibrate) = hub.take_calibration_request(&id);
         if recalibrate {
             reader.recalibrate();
+            calibration_started = Instant::now();
             hub.set_detail(&id, CALIBRATING.into());
+        }
+        let calibrating = reader.measured_deadzone().is_none();
+        if calibrating && calibration_started.elapsed() >= RestCalibration::WINDOW {
+            reader.finish_calibration();
         }
         if wanted != scale {
             scale = wanted;
@@ -107,14 +130,9 @@ fn read_device(hub: &InputHub, stop: &AtomicBool, device: HidDevice, path: &str,
         match device.read_timeout(&mut buffer, 50) {
             Ok(0) => {}
             Ok(n) => {
-                let calibrating = reader.measured_deadzone().is_none();
                 if !reader.on_report(&buffer[..n]) {
                     continue;
                 }
-                if let (true, Some(deadzone)) = (calibrating, reader.measured_deadzone()) {
-                    hub.set_detail(&id, format!("HID · resting deadzone {deadzone:?}"));
-                }
-                hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
             }
             Err(e) => {
                 hub.report_problem(format!("SpaceMouse {name} disconnected: {e}"));
@@ -122,5 +140,9 @@ fn read_device(hub: &InputHub, stop: &AtomicBool, device: HidDevice, path: &str,
                 return;
             }
         }
+        if let (true, Some(deadzone)) = (calibrating, reader.measured_deadzone()) {
+            hub.set_detail(&id, format!("HID · resting deadzone {deadzone:?}"));
+        }
+        hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
     }
 }

@@ -20,9 +20,11 @@ pub struct Readers {
 }
 
 impl Readers {
-    /// Starts the gamepad, SpaceMouse HID and spacenavd readers.
+    /// Starts the gamepad, SpaceMouse HID and spacenavd readers. A SpaceMouse is read one
+    /// way only: while spacenavd is connected it serves them and the HID reader leaves them be.
     pub fn start(hub: &InputHub) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
+        let spacenavd_serving = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let mut spawn =
             |name: &str, run: Box<dyn FnOnce() + Send>| match std::thread::Builder::new()
@@ -37,13 +39,19 @@ impl Readers {
             spawn("gamepads", Box::new(move || gamepad::run(&hub, &stop)));
         }
         {
-            let (hub, stop) = (hub.clone(), stop.clone());
-            spawn("spacemouse-hid", Box::new(move || hid::run(&hub, &stop)));
+            let (hub, stop, serving) = (hub.clone(), stop.clone(), spacenavd_serving.clone());
+            spawn(
+                "spacemouse-hid",
+                Box::new(move || hid::run(&hub, &stop, &serving)),
+            );
         }
         #[cfg(unix)]
         {
-            let (hub, stop) = (hub.clone(), stop.clone());
-            spawn("spacenavd", Box::new(move || spacenavd::run(&hub, &stop)));
+            let (hub, stop, serving) = (hub.clone(), stop.clone(), spacenavd_serving.clone());
+            spawn(
+                "spacenavd",
+                Box::new(move || spacenavd::run(&hub, &stop, &serving)),
+            );
         }
         Self { stop, threads }
     }

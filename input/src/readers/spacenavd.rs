@@ -1,5 +1,6 @@
 //! SpaceMice through the spacenavd daemon's socket (protocol v0 or v1), connected when the
-//! daemon is there and retried every 2 s when it is not.
+//! daemon is there and retried every 2 s when it is not. While connected, `serving` is set,
+//! so the HID reader does not read the same puck a second time.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -11,11 +12,12 @@ use crate::spacenav::{SpacenavClient, socket_path};
 /// The hub id of the spacenavd device.
 pub const DEVICE_ID: &str = "spacenavd";
 
-pub(crate) fn run(hub: &InputHub, stop: &AtomicBool) {
+pub(crate) fn run(hub: &InputHub, stop: &AtomicBool, serving: &AtomicBool) {
     let path = socket_path();
     loop {
         // No daemon (no socket, or it refuses) is the normal state of most machines.
         if let Ok(mut client) = SpacenavClient::connect(&path) {
+            serving.store(true, Ordering::Relaxed);
             hub.publish(
                 DEVICE_ID,
                 DeviceKind::SpaceMouse,
@@ -46,6 +48,7 @@ pub(crate) fn run(hub: &InputHub, stop: &AtomicBool) {
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }
+            serving.store(false, Ordering::Relaxed);
         }
         if nap(stop, Duration::from_secs(2)) {
             return;
