@@ -54,7 +54,14 @@ impl Operator for HumanOperator {
         }
     }
 
-    fn reset(&mut self, _env: &Env) {}
+    fn reset(&mut self, env: &Env) {
+        // The reset opened (or closed) the gripper: the toggle starts from what it did, so
+        // the first press after a reset changes the gripper.
+        let closed = env
+            .gripper()
+            .is_some_and(|g| g.width_target() < 0.5 * g.max_width);
+        self.teleop.set_gripper_closed(closed);
+    }
 
     fn requests(&mut self) -> Vec<OperatorRequest> {
         session_requests(&self.teleop.update().mapped.actions)

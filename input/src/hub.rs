@@ -268,6 +268,12 @@ impl HubTeleop {
         }
     }
 
+    /// Sets the shared gripper toggle (after a reset opened the gripper, say), so the next
+    /// toggle press changes the gripper rather than repeating what it already does.
+    pub fn set_gripper_closed(&mut self, closed: bool) {
+        self.gripper_closed = closed;
+    }
+
     /// The command of the active device; mode actions (record, reset) of every device.
     pub fn update(&mut self) -> HubInput {
         let (states, active) = self.hub.read_states();
@@ -318,10 +324,18 @@ impl HubTeleop {
 }
 
 /// Whether the device asks the robot to move: a mapped axis deflected past its deadzone, or
-/// a gripper button pressed. Deadman and session buttons (record, reset, frame) do not count,
-/// so pressing record on the keyboard does not take control from a gamepad.
+/// a gripper button pressed, with the deadman held if the mapping needs one. Deadman and
+/// session buttons (record, reset, frame) do not count, so pressing record on the keyboard
+/// does not take control from a gamepad, nor does a pad's stick moved without the deadman.
 fn deflected(state: &DeviceState, mapping: &Mapping) -> bool {
     if !state.connected {
+        return false;
+    }
+    let deadman = mapping
+        .buttons
+        .iter()
+        .any(|b| b.role == ButtonRole::Deadman && state.pressed(&b.button));
+    if mapping.require_deadman && !deadman {
         return false;
     }
     let axis = mapping.axes.iter().any(|a| {
@@ -334,7 +348,7 @@ fn deflected(state: &DeviceState, mapping: &Mapping) -> bool {
         matches!(
             b.role,
             ButtonRole::GripperToggle | ButtonRole::GripperOpen | ButtonRole::GripperClose
-        ) && state.buttons.get(&b.button).copied().unwrap_or(false)
+        ) && state.pressed(&b.button)
     });
     axis || button
 }

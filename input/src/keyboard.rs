@@ -1,7 +1,7 @@
 //! The keyboard as a device: the keys held now become axes and buttons by the names the
 //! keyboard mapping uses (`assets/devices/keyboard.toml`).
 //!
-//! Key names are egui's, lower-cased (`w`, `space`, `arrowup`, `enter`). An axis named `a/b`
+//! Key names are egui's, lower-cased (`w`, `space`, `up`, `enter`). An axis named `a/b`
 //! reads +1 while `a` is held, -1 while `b` is held, 0 with both or neither.
 
 use std::collections::BTreeSet;

@@ -25,7 +25,8 @@ impl DeviceState {
         }
     }
 
-    fn pressed(&self, button: &str) -> bool {
+    /// Whether `button` is held (a button the device does not report is not).
+    pub fn pressed(&self, button: &str) -> bool {
         self.buttons.get(button).copied().unwrap_or(false)
     }
 }
@@ -99,14 +100,20 @@ impl Teleop {
         }
         let mut actions = Vec::new();
         let mut gripper = GripperCommand::Hold;
-        let mut deadman = false;
+        let deadman = self
+            .mapping
+            .buttons
+            .iter()
+            .any(|b| b.role == ButtonRole::Deadman && state.pressed(&b.button));
+        // The gripper is the robot moving too: with a deadman required, it needs the deadman.
+        let may_move = deadman || !self.mapping.require_deadman;
         for b in &self.mapping.buttons {
             let now = state.pressed(&b.button);
             let before = self.previous.get(&b.button).copied().unwrap_or(false);
             let pressed = now && !before;
+            let grips = pressed && may_move;
             match b.role {
-                ButtonRole::Deadman => deadman |= now,
-                ButtonRole::GripperToggle if pressed => {
+                ButtonRole::GripperToggle if grips => {
                     self.gripper_closed = !self.gripper_closed;
                     gripper = if self.gripper_closed {
                         GripperCommand::Close
@@ -114,11 +121,11 @@ impl Teleop {
                         GripperCommand::Open
                     };
                 }
-                ButtonRole::GripperOpen if pressed => {
+                ButtonRole::GripperOpen if grips => {
                     self.gripper_closed = false;
                     gripper = GripperCommand::Open;
                 }
-                ButtonRole::GripperClose if pressed => {
+                ButtonRole::GripperClose if grips => {
                     self.gripper_closed = true;
                     gripper = GripperCommand::Close;
                 }
@@ -141,12 +148,9 @@ impl Teleop {
             .iter()
             .map(|b| (b.button.clone(), state.pressed(&b.button)))
             .collect();
-        if self.mapping.require_deadman && !deadman {
+        if !may_move {
             return MappedInput {
-                command: TeleopCommand {
-                    gripper,
-                    ..self.still()
-                },
+                command: self.still(),
                 actions,
                 held: Some("deadman released"),
             };

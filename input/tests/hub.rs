@@ -184,3 +184,45 @@ fn the_gripper_toggle_is_shared_when_another_device_takes_over() {
         tandem_sim::control::GripperCommand::Open
     );
 }
+
+#[test]
+fn a_pad_moved_without_its_deadman_does_not_take_over() {
+    let hub = InputHub::new(mappings());
+    press_keys(&hub, &["w"]);
+    let mut teleop = HubTeleop::new(hub.clone());
+    let mut drifting = gamepad_pushing();
+    drifting.buttons.insert("left_bumper".into(), false);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", drifting);
+    let input = teleop.update();
+    assert_eq!(input.device.map(|d| d.0).as_deref(), Some(KEYBOARD_ID));
+    assert!(
+        input.mapped.command.linear[0] > 0.1,
+        "the keyboard still drives"
+    );
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", gamepad_pushing());
+    let input = teleop.update();
+    assert_eq!(input.device.map(|d| d.0).as_deref(), Some("gamepad:0"));
+}
+
+#[test]
+fn the_arrow_keys_and_the_dpad_drive_the_mobile_base() {
+    let hub = InputHub::new(mappings());
+    press_keys(&hub, &["up", "left"]);
+    let mut teleop = HubTeleop::new(hub.clone());
+    let [forward, yaw] = teleop.update().mapped.command.base;
+    assert!(
+        forward > 0.1 && yaw > 0.1,
+        "up drives forward, left turns left: {forward} {yaw}"
+    );
+
+    let mut pad = DeviceState::connected();
+    pad.buttons.insert("left_bumper".into(), true);
+    pad.axes.insert("dpad_y".into(), -1.0);
+    pad.axes.insert("dpad_x".into(), 1.0);
+    hub.publish("gamepad:0", DeviceKind::Gamepad, "Pad", pad);
+    let [forward, yaw] = teleop.update().mapped.command.base;
+    assert!(
+        forward < -0.1 && yaw < -0.1,
+        "down backs up, right turns right: {forward} {yaw}"
+    );
+}

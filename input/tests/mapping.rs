@@ -96,16 +96,24 @@ fn nothing_moves_without_the_deadman_and_the_stick_moves_the_tool_with_it() {
 #[test]
 fn buttons_act_once_per_press() {
     let mut teleop = Teleop::new(gamepad());
-    let press = teleop.update(&with(&[], &["south"]));
+    let no_deadman = teleop.update(&with(&[], &["south"]));
+    assert_eq!(
+        no_deadman.command.gripper,
+        GripperCommand::Hold,
+        "the gripper needs the deadman too"
+    );
+    assert!(!teleop.gripper_closed());
+    teleop.update(&with(&[], &["left_bumper"]));
+    let press = teleop.update(&with(&[], &["south", "left_bumper"]));
     assert_eq!(press.command.gripper, GripperCommand::Close);
-    let still_held = teleop.update(&with(&[], &["south"]));
+    let still_held = teleop.update(&with(&[], &["south", "left_bumper"]));
     assert_eq!(
         still_held.command.gripper,
         GripperCommand::Hold,
         "no repeat while held"
     );
-    teleop.update(&with(&[], &[]));
-    let again = teleop.update(&with(&[], &["south"]));
+    teleop.update(&with(&[], &["left_bumper"]));
+    let again = teleop.update(&with(&[], &["south", "left_bumper"]));
     assert_eq!(
         again.command.gripper,
         GripperCommand::Open,

@@ -24,7 +24,7 @@ pub const TRIGGERS: [(&str, Button); 2] = [
 ];
 
 /// Buttons by mapping name.
-pub const BUTTONS: [(&str, Button); 14] = [
+pub const BUTTONS: [(&str, Button); 15] = [
     ("south", Button::South),
     ("east", Button::East),
     ("north", Button::North),
@@ -39,7 +39,18 @@ pub const BUTTONS: [(&str, Button); 14] = [
     ("dpad_up", Button::DPadUp),
     ("dpad_down", Button::DPadDown),
     ("dpad_left", Button::DPadLeft),
+    ("dpad_right", Button::DPadRight),
 ];
+
+/// The D-pad as two axes for mappings that drive with it (the mobile base, by default):
+/// `dpad_y` is +1 with up held and -1 with down, `dpad_x` +1 with right and -1 with left.
+pub(crate) fn add_dpad_axes(state: &mut DeviceState) {
+    let held = |name: &str| f32::from(u8::from(state.buttons.get(name).copied().unwrap_or(false)));
+    let y = held("dpad_up") - held("dpad_down");
+    let x = held("dpad_right") - held("dpad_left");
+    state.axes.insert("dpad_y".into(), y);
+    state.axes.insert("dpad_x".into(), x);
+}
 
 /// The hub id of a gamepad.
 pub fn device_id(id: gilrs::GamepadId) -> String {
@@ -79,11 +90,28 @@ pub(crate) fn run(hub: &InputHub, stop: &AtomicBool) {
             for (name, button) in BUTTONS {
                 state.buttons.insert(name.into(), pad.is_pressed(button));
             }
-            state
-                .buttons
-                .insert("dpad_right".into(), pad.is_pressed(Button::DPadRight));
+            add_dpad_axes(&mut state);
             hub.publish(&device_id(id), DeviceKind::Gamepad, pad.name(), state);
         }
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_dpad_reads_as_two_axes() {
+        let mut state = DeviceState::connected();
+        state.buttons.insert("dpad_up".into(), true);
+        state.buttons.insert("dpad_left".into(), true);
+        add_dpad_axes(&mut state);
+        assert_eq!(state.axes["dpad_y"], 1.0);
+        assert_eq!(state.axes["dpad_x"], -1.0);
+        state.buttons.insert("dpad_down".into(), true);
+        state.buttons.insert("dpad_right".into(), true);
+        add_dpad_axes(&mut state);
+        assert_eq!((state.axes["dpad_y"], state.axes["dpad_x"]), (0.0, 0.0));
     }
 }
