@@ -85,7 +85,7 @@ fn starts_on_lift_with_the_built_in_arm_and_shows_it() {
 }
 
 #[test]
-fn holding_w_moves_the_tool_forward_and_space_closes_the_gripper() {
+fn holding_w_moves_the_tool_forward_and_space_closes_the_gripper_also_after_a_reset() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut harness = harness(args(dir.path()));
     wait_until(&mut harness, 10.0, "the session to step", |app| {
@@ -111,6 +111,69 @@ fn holding_w_moves_the_tool_forward_and_space_closes_the_gripper() {
     wait_until(&mut harness, 10.0, "the gripper to close", |app| {
         app.view().gripper_width < 0.01
     });
+
+    // Backspace resets the task (the gripper opens); one Space press closes it again.
+    let seed = harness.state().view().seed;
+    harness.key_press(egui::Key::Backspace);
+    wait_until(&mut harness, 10.0, "the reset to open the gripper", |app| {
+        app.view().seed == seed + 1 && app.view().gripper_width > 0.07
+    });
+    harness.key_press(egui::Key::Space);
+    wait_until(&mut harness, 10.0, "one press to close it again", |app| {
+        app.view().gripper_width < 0.01
+    });
+}
+
+#[test]
+fn tab_cycles_the_frame_and_leaves_space_to_the_gripper() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    wait_until(&mut harness, 10.0, "the session to step", |app| {
+        app.view().step > 2
+    });
+    // Tab is the frame key; egui would also focus the first widget of the bar with it.
+    harness.key_press(egui::Key::Tab);
+    harness.step();
+    harness.key_press(egui::Key::Space);
+    wait_until(&mut harness, 10.0, "Space to close the gripper", |app| {
+        app.view().gripper_width < 0.01
+    });
+    harness.step();
+    harness.step();
+    assert!(
+        harness.query_by_label("door").is_none(),
+        "Space pressed no focused widget (the task list stayed shut)"
+    );
+    let start = harness.state().view().tcp.translation;
+    harness.key_down(egui::Key::W);
+    wait_until(&mut harness, 10.0, "W to move the tool 3 cm", |app| {
+        (app.view().tcp.translation - start).length() > 0.03
+    });
+    harness.key_up(egui::Key::W);
+}
+
+#[test]
+fn the_arrow_keys_drive_the_mobile_base_on_the_door_task() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(GuiArgs {
+        task: TaskKind::Door,
+        ..args(dir.path())
+    });
+    wait_until(&mut harness, 10.0, "the session to step", |app| {
+        app.view().step > 2
+    });
+    let start = harness.state().view().tcp.translation;
+    harness.key_down(egui::Key::ArrowUp);
+    wait_until(
+        &mut harness,
+        10.0,
+        "the base to drive 3 cm forward",
+        |app| {
+            let view = app.view();
+            view.last.action.command.base[0] > 0.1 && (view.tcp.translation - start).length() > 0.03
+        },
+    );
+    harness.key_up(egui::Key::ArrowUp);
 }
 
 #[test]
@@ -300,8 +363,35 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
         harness.query_by_label("🗋 broken.urdf").is_none(),
         "the dialog closed"
     );
-    // The session goes on with the robot it had.
+    assert!(
+        harness.query_by_label_contains("broken.urdf").is_some(),
+        "the error is shown in the window"
+    );
+    // The session goes on with the robot it had, and the bar says so.
     assert_eq!(harness.state().view().robot, "arm7");
+    harness.get_by_value("arm7");
+}
+
+#[test]
+fn a_bad_urdf_on_the_command_line_is_an_error_in_the_window_and_the_arm_drives() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("broken.urdf");
+    std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
+    let mut harness = harness(GuiArgs {
+        urdf: Some(bad.clone()),
+        ..args(dir.path())
+    });
+    harness.step();
+    let error = harness
+        .state()
+        .notices()
+        .find(|n| n.error)
+        .expect("an error notice")
+        .text
+        .clone();
+    assert!(error.contains("broken.urdf"), "{error}");
+    assert_eq!(harness.state().view().robot, "arm7");
+    harness.get_by_value("arm7");
 }
 
 #[test]

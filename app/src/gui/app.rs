@@ -27,6 +27,7 @@ use super::cameras_panel::CamerasPanel;
 use super::chooser::{Chooser, ChooserAction, RobotChoice, build_env};
 use super::close_prompt::ClosePrompt;
 use super::frame_stats::FrameStats;
+use super::keys::{key_name, unknown_keys};
 use super::review::ReviewForm;
 use super::viewport::Viewport;
 use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
@@ -111,11 +112,26 @@ impl TandemApp {
                 },
             });
         }
-        let robot = match &args.urdf {
-            Some(path) => RobotChoice::Urdf(path.clone()),
-            None => RobotChoice::Builtin,
+        // A URDF given on the command line that cannot drive is an error in the window, and
+        // the task's built-in robot drives meanwhile.
+        let from_urdf = args.urdf.as_ref().map(|path| {
+            let robot = RobotChoice::Urdf(path.clone());
+            build_env(args.task, &robot, args.seed).map(|env| (robot, env))
+        });
+        let (robot, env) = match from_urdf {
+            Some(Ok(built)) => built,
+            failed_or_none => {
+                if let Some(Err(text)) = failed_or_none {
+                    notices.push(Notice {
+                        error: true,
+                        text: format!("{text}; the built-in robot drives instead"),
+                    });
+                }
+                let env = build_env(args.task, &RobotChoice::Builtin, args.seed)
+                    .map_err(anyhow::Error::msg)?;
+                (RobotChoice::Builtin, env)
+            }
         };
-        let env = build_env(args.task, &robot, args.seed).map_err(anyhow::Error::msg)?;
         let operator = make_operator(args.operator, &hub, &env).map_err(anyhow::Error::msg)?;
         // The cameras render on a device of their own, so their work queues beside the
         // window's frames instead of behind them.
@@ -142,7 +158,8 @@ impl TandemApp {
         let viewport = Viewport::new(&render_state, view.task);
         let now = Instant::now();
         Ok(Self {
-            chooser: Chooser::new(args.task, robot, args.seed, args.operator),
+            chooser: Chooser::new(args.task, robot, args.seed, args.operator)
+                .with_urdf_path(args.urdf.as_deref()),
             args,
             gpu,
             hub,
@@ -213,10 +230,14 @@ impl TandemApp {
 
     /// The keyboard as a device, unless a text field has the keys. A key pressed and
     /// released within one frame is published as held for that frame (the hub keeps the
-    /// press until the session reads it).
+    /// press until the session reads it). Read every frame, also while minimised, so a key
+    /// held when the window is minimised or loses focus is released.
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        // Keys typed into a field or answering the close prompt do not drive the robot.
-        let elsewhere = ctx.egui_wants_keyboard_input() || self.close_prompt.is_open();
+        // Keys typed into a field or answering the close prompt do not drive the robot, and
+        // nor does a window that does not have the keyboard.
+        let elsewhere = ctx.text_edit_focused()
+            || self.close_prompt.is_open()
+            || ctx.input(|i| !i.focused || i.viewport().minimized == Some(true));
         let held: BTreeSet<String> = if elsewhere {
             BTreeSet::new()
         } else {
@@ -224,12 +245,12 @@ impl TandemApp {
                 let pressed = i.events.iter().filter_map(|event| match event {
                     egui::Event::Key {
                         key, pressed: true, ..
-                    } => Some(key.name().to_lowercase()),
+                    } => Some(key_name(*key)),
                     _ => None,
                 });
                 i.keys_down
                     .iter()
-                    .map(|k| k.name().to_lowercase())
+                    .map(|&k| key_name(k))
                     .chain(pressed)
                     .collect()
             })
@@ -264,11 +285,15 @@ impl TandemApp {
                     Ok((env, operator))
                 }) {
                     Ok((env, operator)) => {
+                        self.chooser.built();
                         self.viewport.set_task(env.task().kind());
                         self.runner
                             .send(RunnerRequest::Replace(Box::new(env), operator));
                     }
-                    Err(text) => self.push_error(text),
+                    Err(text) => {
+                        self.chooser.build_failed();
+                        self.push_error(text);
+                    }
                 }
             }
             ChooserAction::Operator(choice) => {
@@ -340,13 +365,14 @@ impl eframe::App for TandemApp {
 
     /// Runs every frame, also while the window is minimised and `ui` is not called.
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        release_widget_focus(ctx);
         self.sync();
         self.close_prompt.intercept(ctx, &self.view);
+        self.read_keyboard(ctx);
     }
 
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
-        self.read_keyboard(&ctx);
 
         let recording_busy = self.view.has_episode_open();
         // Panels are not filled: the window's clear colour is their background, so a software
@@ -447,10 +473,36 @@ fn load_mappings(notices: &mut Vec<Notice>) -> Mappings {
             }
         }
     };
+    let keyboard = load("keyboard.toml", "keyboard");
+    let gamepad = load("gamepad.toml", "gamepad");
+    let spacemouse = load("spacemouse.toml", "SpaceMouse");
+    let unknown = unknown_keys(&keyboard);
+    if !unknown.is_empty() {
+        notices.push(Notice {
+            error: true,
+            text: format!(
+                "{}: no key is named {} (names are egui's, lower-cased: w, up, space, enter…); \
+                 those do nothing",
+                dir.join("keyboard.toml").display(),
+                unknown.join(", ")
+            ),
+        });
+    }
     Mappings {
-        keyboard: load("keyboard.toml", "keyboard"),
-        gamepad: load("gamepad.toml", "gamepad"),
-        spacemouse: load("spacemouse.toml", "SpaceMouse"),
+        keyboard,
+        gamepad,
+        spacemouse,
+    }
+}
+
+/// Tab and the arrow keys drive the robot, but egui also moves keyboard focus with them: a
+/// button given focus that way loses it before the widgets of the next frame run, so Space
+/// and Enter stay the gripper and record keys rather than pressing it. Text fields keep it.
+fn release_widget_focus(ctx: &egui::Context) {
+    if !ctx.text_edit_focused()
+        && let Some(id) = ctx.memory(|m| m.focused())
+    {
+        ctx.memory_mut(|m| m.surrender_focus(id));
     }
 }
 

@@ -47,6 +47,9 @@ pub struct Chooser {
     pub urdf_path: String,
     /// The "Open URDF…" file dialog while it is open.
     urdf_dialog: Option<FileDialog>,
+    /// The task and robot the session drives: what the bar goes back to when a new choice
+    /// fails to build.
+    driven: (TaskKind, RobotChoice),
 }
 
 impl Chooser {
@@ -57,6 +60,7 @@ impl Chooser {
             RobotChoice::Builtin => String::new(),
         };
         Self {
+            driven: (task, robot.clone()),
             task,
             robot,
             seed,
@@ -64,6 +68,26 @@ impl Chooser {
             urdf_path,
             urdf_dialog: None,
         }
+    }
+
+    /// The bar with `path` in its URDF field (a command-line URDF, even one that failed to
+    /// load, so it can be corrected).
+    pub fn with_urdf_path(mut self, path: Option<&Path>) -> Self {
+        if let Some(path) = path {
+            self.urdf_path = path.display().to_string();
+        }
+        self
+    }
+
+    /// The chosen task and robot were built and now drive the session.
+    pub fn built(&mut self) {
+        self.driven = (self.task, self.robot.clone());
+    }
+
+    /// The chosen task and robot failed to build: the bar shows what still drives (the
+    /// typed URDF path stays, to be corrected).
+    pub fn build_failed(&mut self) {
+        (self.task, self.robot) = self.driven.clone();
     }
 
     /// Switches to `path` in the lift scene (the app then builds it).

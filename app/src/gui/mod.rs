@@ -21,6 +21,7 @@ mod devices_panel;
 mod frame_stats;
 mod help;
 mod hud;
+mod keys;
 mod review;
 mod viewport;
 
