@@ -428,7 +428,9 @@ impl Builder {
         let inertial = if link.inertial.mass.value > 0.0 {
             let i = &link.inertial.inertia;
             let inertial = Inertial {
-                origin: pose(&link.inertial.origin),
+                origin: self.pose(&link.inertial.origin, || {
+                    format!("link `{}` <inertial>", link.name)
+                })?,
                 mass: link.inertial.mass.value as f32,
                 inertia: [
                     [i.ixx as f32, i.ixy as f32, i.ixz as f32],
@@ -461,7 +463,7 @@ impl Builder {
                 })
                 .unwrap_or([0.7, 0.7, 0.72, 1.0]);
             visuals.push(GeometryInstance {
-                origin: pose(&visual.origin),
+                origin: self.pose(&visual.origin, || format!("link `{}` <visual>", link.name))?,
                 shape: self.shape(&link.name, &visual.geometry)?,
                 rgba: colour,
             });
@@ -469,7 +471,9 @@ impl Builder {
         let mut collisions = Vec::new();
         for collision in &link.collision {
             collisions.push(GeometryInstance {
-                origin: pose(&collision.origin),
+                origin: self.pose(&collision.origin, || {
+                    format!("link `{}` <collision>", link.name)
+                })?,
                 shape: self.shape(&link.name, &collision.geometry)?,
                 rgba: [0.5, 0.5, 0.5, 1.0],
             });
@@ -604,21 +608,45 @@ impl Builder {
                 f32::INFINITY
             }
         };
+        let damping = joint.dynamics.as_ref().map_or(0.0, |d| d.damping);
+        if !(damping.is_finite() && damping >= 0.0) {
+            return Err(self.invalid(
+                element(),
+                &format!("damping {damping} must be finite and not negative"),
+            ));
+        }
         Ok(JointDescription {
             name: joint.name.clone(),
             kind,
             parent,
             child,
-            origin: pose(&joint.origin),
+            origin: self.pose(&joint.origin, element)?,
             effort: positive_or_inf(joint.limit.effort),
             velocity: positive_or_inf(joint.limit.velocity),
-            damping: joint
-                .dynamics
-                .as_ref()
-                .map(|d| d.damping as f32)
-                .unwrap_or(0.0),
+            damping: damping as f32,
             mimic: None,
         })
+    }
+
+    /// An `<origin>` (xyz, fixed-axis roll-pitch-yaw) as a pose; every number must be finite.
+    fn pose(
+        &self,
+        origin: &urdf_rs::Pose,
+        element: impl FnOnce() -> String,
+    ) -> Result<Pose, UrdfError> {
+        let (xyz, rpy_) = (origin.xyz.0, origin.rpy.0);
+        if xyz.iter().chain(&rpy_).any(|v| !v.is_finite()) {
+            return Err(self.invalid(
+                element(),
+                &format!("origin xyz {xyz:?} rpy {rpy_:?} must be finite"),
+            ));
+        }
+        let [x, y, z] = xyz.map(|v| v as f32);
+        let [roll, pitch, yaw] = rpy_.map(|v| v as f32);
+        Ok(Pose::from_parts(
+            Vector::new(x, y, z),
+            rpy(roll, pitch, yaw),
+        ))
     }
 
     fn invalid(&self, element: String, problem: &str) -> UrdfError {
@@ -672,13 +700,6 @@ pub fn resolve_uri(uri: &str, urdf_dir: &Path) -> Vec<PathBuf> {
 
 fn rgba(c: [f64; 4]) -> [f32; 4] {
     c.map(|v| v.clamp(0.0, 1.0) as f32)
-}
-
-/// URDF origin (xyz, fixed-axis roll-pitch-yaw) to a pose.
-fn pose(origin: &urdf_rs::Pose) -> Pose {
-    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
-    let [roll, pitch, yaw] = origin.rpy.0.map(|v| v as f32);
-    Pose::from_parts(Vector::new(x, y, z), rpy(roll, pitch, yaw))
 }
 
 /// URDF's roll-pitch-yaw: R = Rz(yaw) · Ry(pitch) · Rx(roll).

@@ -163,3 +163,50 @@ fn unreadable_file_is_a_read_error() {
         "{error}"
     );
 }
+
+#[test]
+fn numbers_that_would_poison_the_physics_name_the_element() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let robot = |origin: &str, damping: &str| {
+        format!(
+            r#"<?xml version="1.0"?>
+<robot name="r">
+  <link name="base"/>
+  <link name="tip"><visual><origin {origin}/><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="tip"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/><dynamics damping="{damping}"/></joint>
+</robot>"#
+        )
+    };
+    let cases = [
+        (
+            robot(r#"xyz="0 nan 0""#, "0.1"),
+            "link `tip` <visual>",
+            "must be finite",
+        ),
+        (
+            robot(r#"rpy="0 0 inf""#, "0.1"),
+            "link `tip` <visual>",
+            "must be finite",
+        ),
+        (robot(r#"xyz="0 0 0""#, "-1"), "joint `j`", "damping -1"),
+        (robot(r#"xyz="0 0 0""#, "nan"), "joint `j`", "damping NaN"),
+    ];
+    for (i, (text, element, problem)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("bad{i}.urdf"));
+        std::fs::write(&path, text).expect("write the fixture");
+        let error = RobotDescription::from_file(&path).expect_err("malformed");
+        let message = error.to_string();
+        assert!(
+            matches!(error, UrdfError::InvalidValue { .. })
+                && message.contains(&format!("bad{i}.urdf"))
+                && message.contains(element)
+                && message.contains(problem),
+            "{message}"
+        );
+    }
+    // The same robot with sane numbers loads.
+    let path = dir.path().join("good.urdf");
+    std::fs::write(&path, robot(r#"xyz="0 0 0.1""#, "0.1")).expect("write the fixture");
+    RobotDescription::from_file(&path).expect("a sane robot loads");
+}
