@@ -127,6 +127,13 @@ pub struct MappingError {
 }
 
 impl Mapping {
+    /// The device inputs the mapping reads, axes first (an axis `a/b` names two keys), so
+    /// they can be checked against the names a device has: a misspelt one reads nothing.
+    pub fn input_names(&self) -> impl Iterator<Item = &str> {
+        let axes = self.axes.iter().flat_map(|a| a.axis.split('/'));
+        axes.chain(self.buttons.iter().map(|b| b.button.as_str()))
+    }
+
     /// Reads and checks a mapping file.
     pub fn load(path: &Path) -> Result<Self, MappingError> {
         let err = |problem: String| MappingError {

@@ -23,6 +23,15 @@ pub const FULL_SCALE: f32 = 350.0;
 /// Axis names in [`DeviceState::axes`].
 pub const AXES: [&str; 6] = ["tx", "ty", "tz", "rx", "ry", "rz"];
 
+/// Whether a SpaceMouse mapping can read `name`: an axis, or `button0` … `button31`.
+pub fn is_input_name(name: &str) -> bool {
+    AXES.contains(&name)
+        || name
+            .strip_prefix("button")
+            .and_then(|n| n.parse::<u8>().ok())
+            .is_some_and(|n| n < 32 && name == format!("button{n}"))
+}
+
 /// Whether a HID interface is a SpaceMouse: by vendor and by the multi-axis-controller usage,
 /// not by a fixed list of products.
 pub fn is_spacemouse(vendor_id: u16, usage_page: u16, usage: u16) -> bool {

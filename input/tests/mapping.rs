@@ -183,3 +183,28 @@ fn every_shipped_mapping_loads_and_a_bad_one_names_its_file_and_problem() {
         assert!(error.contains(name) && error.contains(problem), "{error}");
     }
 }
+
+#[test]
+fn the_shipped_mappings_name_only_inputs_their_devices_have() {
+    let pad = gamepad();
+    let unknown: Vec<&str> = pad
+        .input_names()
+        .filter(|n| !tandem_input::readers::gamepad::is_input_name(n))
+        .collect();
+    assert_eq!(unknown, Vec::<&str>::new());
+    let mouse_path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/devices/spacemouse.toml");
+    let mouse = Mapping::load(&mouse_path).expect("the SpaceMouse mapping loads");
+    let unknown: Vec<&str> = mouse
+        .input_names()
+        .filter(|n| !tandem_input::spacemouse::is_input_name(n))
+        .collect();
+    assert_eq!(unknown, Vec::<&str>::new());
+    // A misspelt name is caught.
+    assert!(!tandem_input::readers::gamepad::is_input_name(
+        "left_bumber"
+    ));
+    assert!(!tandem_input::spacemouse::is_input_name("button32"));
+    assert!(!tandem_input::spacemouse::is_input_name("button01"));
+    assert!(tandem_input::spacemouse::is_input_name("button1"));
+}

@@ -10,7 +10,8 @@ use anyhow::Context as _;
 use tandem_input::hub::{DeviceKind, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
 use tandem_input::mapping::Mapping;
-use tandem_input::readers::Readers;
+use tandem_input::readers::{Readers, gamepad};
+use tandem_input::spacemouse;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::episode::WriteConfig;
 use tandem_protocols::recording::Dataset;
@@ -27,7 +28,7 @@ use super::cameras_panel::CamerasPanel;
 use super::chooser::{Chooser, ChooserAction, RobotChoice, build_env};
 use super::close_prompt::ClosePrompt;
 use super::frame_stats::FrameStats;
-use super::keys::{key_name, unknown_keys};
+use super::keys::{is_key_name, key_name};
 use super::review::ReviewForm;
 use super::viewport::Viewport;
 use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
@@ -476,18 +477,22 @@ fn load_mappings(notices: &mut Vec<Notice>) -> Mappings {
     let keyboard = load("keyboard.toml", "keyboard");
     let gamepad = load("gamepad.toml", "gamepad");
     let spacemouse = load("spacemouse.toml", "SpaceMouse");
-    let unknown = unknown_keys(&keyboard);
-    if !unknown.is_empty() {
-        notices.push(Notice {
-            error: true,
-            text: format!(
-                "{}: no key is named {} (names are egui's, lower-cased: w, up, space, enter…); \
-                 those do nothing",
-                dir.join("keyboard.toml").display(),
-                unknown.join(", ")
-            ),
-        });
-    }
+    let mut check = |file: &str, mapping: &Mapping, known: fn(&str) -> bool| {
+        let unknown: Vec<&str> = mapping.input_names().filter(|n| !known(n)).collect();
+        if !unknown.is_empty() {
+            notices.push(Notice {
+                error: true,
+                text: format!(
+                    "{}: the device has no input named {}; those do nothing",
+                    dir.join(file).display(),
+                    unknown.join(", ")
+                ),
+            });
+        }
+    };
+    check("keyboard.toml", &keyboard, is_key_name);
+    check("gamepad.toml", &gamepad, gamepad::is_input_name);
+    check("spacemouse.toml", &spacemouse, spacemouse::is_input_name);
     Mappings {
         keyboard,
         gamepad,

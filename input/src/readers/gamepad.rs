@@ -42,6 +42,14 @@ pub const BUTTONS: [(&str, Button); 15] = [
     ("dpad_right", Button::DPadRight),
 ];
 
+/// Whether a gamepad mapping can read `name`: a stick, trigger, button or D-pad axis.
+pub fn is_input_name(name: &str) -> bool {
+    AXES.iter().any(|(n, _)| *n == name)
+        || TRIGGERS.iter().any(|(n, _)| *n == name)
+        || BUTTONS.iter().any(|(n, _)| *n == name)
+        || matches!(name, "dpad_x" | "dpad_y")
+}
+
 /// The D-pad as two axes for mappings that drive with it (the mobile base, by default):
 /// `dpad_y` is +1 with up held and -1 with down, `dpad_x` +1 with right and -1 with left.
 pub(crate) fn add_dpad_axes(state: &mut DeviceState) {
