@@ -56,7 +56,7 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
     let output = Command::new(env!("CARGO_BIN_EXE_tandem"))
         .env("DISPLAY", &xvfb.display)
         .env_remove("WAYLAND_DISPLAY")
-        .args(["--operator", "expert", "--no-devices", "--frames", "90"])
+        .args(["--operator", "expert", "--no-devices", "--frames", "240"])
         .arg("--out")
         .arg(dir.path().join("dataset"))
         .arg("--screenshot")
@@ -74,7 +74,7 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
 
     let figures: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&stats).expect("stats written")).expect("json");
-    assert!(figures["frames"].as_u64().unwrap_or(0) >= 90, "{figures}");
+    assert!(figures["frames"].as_u64().unwrap_or(0) >= 240, "{figures}");
     assert!(
         figures["control_steps"].as_u64().unwrap_or(0) >= 20,
         "the expert drove for at least a second: {figures}"
