@@ -188,6 +188,25 @@ impl InputHub {
         }
     }
 
+    /// A device of `kind` was plugged in as `id`. Entries of that kind left disconnected are
+    /// forgotten (a SpaceMouse plugged back in may come back at another path), and if one of
+    /// them drove, `id` drives in its place, pinned if it was.
+    pub fn plugged_in(&self, id: &str, kind: DeviceKind) {
+        let mut devices = self.lock();
+        let unplugged: Vec<String> = devices
+            .entries
+            .values()
+            .filter(|e| e.kind == kind && e.id != id && !e.state.connected)
+            .map(|e| e.id.clone())
+            .collect();
+        for old in &unplugged {
+            devices.entries.remove(old);
+            if devices.active.as_ref() == Some(old) {
+                devices.active = Some(id.to_string());
+            }
+        }
+    }
+
     /// Forgets a device that is gone for good.
     pub fn remove(&self, id: &str) {
         let mut devices = self.lock();

@@ -226,3 +226,37 @@ fn the_arrow_keys_and_the_dpad_drive_the_mobile_base() {
         "down backs up, right turns right: {forward} {yaw}"
     );
 }
+
+#[test]
+fn a_pinned_spacemouse_plugged_back_in_at_another_path_drives_again() {
+    let hub = InputHub::new(mappings());
+    let mut pushing = DeviceState::connected();
+    pushing.axes.insert("tx".into(), 0.5);
+    hub.publish(
+        "hid:/dev/hidraw3",
+        DeviceKind::SpaceMouse,
+        "SpaceMouse",
+        pushing.clone(),
+    );
+    hub.pin(Some("hid:/dev/hidraw3"));
+    hub.disconnect("hid:/dev/hidraw3");
+    let mut teleop = HubTeleop::new(hub.clone());
+    assert!(teleop.update().disconnected, "unplugged: the robot holds");
+
+    hub.publish(
+        "hid:/dev/hidraw4",
+        DeviceKind::SpaceMouse,
+        "SpaceMouse",
+        pushing,
+    );
+    hub.plugged_in("hid:/dev/hidraw4", DeviceKind::SpaceMouse);
+    let (entries, active, pinned) = hub.snapshot();
+    assert_eq!(
+        entries.iter().filter(|e| e.id.starts_with("hid:")).count(),
+        1
+    );
+    assert_eq!(active.as_deref(), Some("hid:/dev/hidraw4"));
+    assert!(pinned, "still pinned, now to the puck plugged back in");
+    let input = teleop.update();
+    assert!(!input.disconnected && input.mapped.command.is_moving());
+}

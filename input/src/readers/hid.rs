@@ -104,6 +104,7 @@ fn read_device(
     let mut reader = SpaceMouseReader::default();
     let mut buffer = [0u8; 64];
     hub.publish(&id, DeviceKind::SpaceMouse, name, reader.state());
+    hub.plugged_in(&id, DeviceKind::SpaceMouse);
     hub.set_detail(&id, CALIBRATING.into());
     let mut scale = 1.0;
     let mut calibration_started = Instant::now();
