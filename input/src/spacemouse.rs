@@ -172,6 +172,8 @@ impl RestCalibration {
 pub struct SpaceMouseReader {
     mouse: SpaceMouse,
     calibration: RestCalibration,
+    /// When the current measurement began.
+    calibration_started: std::time::Instant,
     measured: Option<[i16; 6]>,
     scale: f32,
     buttons_seen: u32,
@@ -182,6 +184,7 @@ impl Default for SpaceMouseReader {
         Self {
             mouse: SpaceMouse::default(),
             calibration: RestCalibration::default(),
+            calibration_started: std::time::Instant::now(),
             measured: None,
             scale: 1.0,
             // Every SpaceMouse has at least two buttons; more appear as they are pressed.
@@ -215,10 +218,13 @@ impl SpaceMouseReader {
         self.measured
     }
 
-    /// Ends the measurement with what it has (the reader calls this once
-    /// [`RestCalibration::WINDOW`] has passed, for a puck that sends nothing at rest).
-    pub fn finish_calibration(&mut self) {
-        if self.measured.is_none() {
+    /// Ends the measurement with what it has once [`RestCalibration::WINDOW`] has passed
+    /// since it began (a puck at rest may send nothing); the device reader calls this as time
+    /// goes by, with `now`.
+    pub fn end_calibration_if_due(&mut self, now: std::time::Instant) {
+        let due =
+            now.saturating_duration_since(self.calibration_started) >= RestCalibration::WINDOW;
+        if self.measured.is_none() && due {
             self.measured = Some(self.calibration.finish());
             self.apply_deadzone();
         }
@@ -233,6 +239,7 @@ impl SpaceMouseReader {
     /// Forgets the measurement and measures again from the next report.
     pub fn recalibrate(&mut self) {
         self.calibration = RestCalibration::default();
+        self.calibration_started = std::time::Instant::now();
         self.measured = None;
         self.apply_deadzone();
     }

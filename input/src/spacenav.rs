@@ -149,7 +149,12 @@ impl SpacenavClient {
         self.pending.drain(..complete);
         for event in &events {
             match *event {
-                SpacenavEvent::Motion { axes, .. } => self.axes = axes,
+                SpacenavEvent::Motion { axes, .. } if axes.iter().all(|v| plausible(*v)) => {
+                    self.axes = axes;
+                }
+                SpacenavEvent::Motion { .. } => {
+                    tracing::debug!("spacenavd: motion out of any device's range ignored");
+                }
                 SpacenavEvent::Button {
                     index,
                     pressed: true,
@@ -187,7 +192,7 @@ impl SpacenavClient {
             ..DeviceState::default()
         };
         for (name, &(from, sign)) in AXES.iter().zip(&DEVICE_AXES_FROM_DAEMON) {
-            let value = (sign * self.axes[from]) as f32 / FULL_SCALE;
+            let value = (sign as f32) * (self.axes[from] as f32) / FULL_SCALE;
             state.axes.insert(name.to_string(), value.clamp(-1.0, 1.0));
         }
         for &b in &self.buttons {
@@ -197,8 +202,16 @@ impl SpacenavClient {
     }
 }
 
+/// Whether a motion value can come from a device: they report 16-bit axes, so anything
+/// beyond is a daemon's arithmetic gone wrong (a NaN sensitivity gives `i32::MIN`).
+fn plausible(value: i32) -> bool {
+    i16::try_from(value).is_ok()
+}
+
 /// Waits up to [`NEGOTIATION_TIMEOUT`] for the answer to the protocol request: the agreed
-/// version and the bytes of any events that came before or with it. No answer is a v0 daemon.
+/// version and the bytes of any events that came before or with it. No answer is a v0 daemon,
+/// which took the request as a sensitivity (a NaN) until it is set back: its events of that
+/// time are garbage and dropped (only a packet's unfinished tail is kept, for alignment).
 fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
     let deadline = std::time::Instant::now() + NEGOTIATION_TIMEOUT;
     let mut events = Vec::new();
@@ -219,8 +232,7 @@ fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
         }
         let left = deadline.saturating_duration_since(std::time::Instant::now());
         if left.is_zero() {
-            events.append(&mut unread);
-            return Ok((0, events));
+            return Ok((0, unread));
         }
         stream.set_read_timeout(Some(left))?;
         match stream.read(&mut buffer) {
@@ -237,8 +249,7 @@ fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
                     io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
                 ) =>
             {
-                events.append(&mut unread);
-                return Ok((0, events));
+                return Ok((0, unread));
             }
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e),

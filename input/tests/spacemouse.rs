@@ -1,5 +1,7 @@
 //! SpaceMouse HID reports of both layouts, device matching and resting-noise calibration.
 
+use std::time::Instant;
+
 use tandem_input::spacemouse::{
     Report, RestCalibration, SpaceMouse, SpaceMouseReader, VENDOR_3DCONNEXION, VENDOR_LOGITECH,
     is_spacemouse, parse_report,
@@ -148,7 +150,10 @@ fn the_reader_measures_resting_noise_then_scales_and_remeasures_it_on_request() 
 fn a_puck_silent_at_rest_is_calibrated_when_the_window_ends_and_a_push_meanwhile_is_capped() {
     // No report at all while hands are off: the window ends with the narrowest deadzone.
     let mut silent = SpaceMouseReader::default();
-    silent.finish_calibration();
+    let connected = Instant::now();
+    silent.end_calibration_if_due(connected);
+    assert_eq!(silent.measured_deadzone(), None, "still measuring");
+    silent.end_calibration_if_due(connected + RestCalibration::WINDOW);
     assert_eq!(silent.measured_deadzone(), Some([2; 6]));
     assert!(silent.on_report(&combined([35, 0, 0, 0, 0, 0])));
     assert!(
@@ -166,7 +171,7 @@ fn a_puck_silent_at_rest_is_calibrated_when_the_window_ends_and_a_push_meanwhile
     assert_eq!(deadzone[0], RestCalibration::MAX_DEADZONE);
     assert!(pushed.on_report(&combined([175, 0, 0, 0, 0, 0])));
     assert!((pushed.state().axes["tx"] - 0.5).abs() < 1e-6);
-    // Finishing a finished measurement changes nothing.
-    pushed.finish_calibration();
+    // Ending a finished measurement changes nothing.
+    pushed.end_calibration_if_due(Instant::now() + 2 * RestCalibration::WINDOW);
     assert_eq!(pushed.measured_deadzone(), Some(deadzone));
 }

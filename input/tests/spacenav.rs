@@ -32,8 +32,8 @@ enum Daemon {
 /// y-up frame): the device's x +1, z +0.5 and ry -0.1 of full scale.
 const MOTION: [i32; 8] = [0, 350, -175, 0, 0, 0, 35, 16];
 
-/// A fake daemon: negotiates like a v0 or v1 spacenavd (a v1 one, if `early`, sends a motion
-/// event before its answer, as one does when the puck moves while the client connects), sends
+/// A fake daemon: negotiates like a v0 or v1 spacenavd (if `early`, it sends a motion event
+/// before its answer, as one does when the puck moves while the client connects), sends
 /// a motion and a button press, then does what it is told. Returns what the client sent.
 fn fake_daemon(
     listener: UnixListener,
@@ -54,7 +54,12 @@ fn fake_daemon(
             let answer = REQ_TAG | REQ_CHANGE_PROTO | 1;
             stream.write_all(&answer.to_ne_bytes()).expect("answer");
         } else {
-            // A v0 daemon says nothing; the client then restores the sensitivity.
+            // A v0 daemon says nothing, and took the request as a NaN sensitivity: motion
+            // meanwhile comes out as garbage. The client then restores the sensitivity.
+            if early {
+                let garbage = [0, i32::MIN, i32::MIN, i32::MIN, 0, 0, 0, 16];
+                stream.write_all(&packet(garbage)).expect("early event");
+            }
             let mut sensitivity = [0u8; 4];
             stream
                 .read_exact(&mut sensitivity)
@@ -107,7 +112,8 @@ fn run(version: i32, early: bool) -> Vec<u8> {
     let daemon = fake_daemon(listener, version, early, commands);
     let mut client = SpacenavClient::connect(&socket).expect("connect");
     assert_eq!(client.version(), version);
-    let expected_len = if early { 3 } else { 2 };
+    // A v1 daemon's early event is kept; a v0 daemon's is garbage and dropped.
+    let expected_len = if early && version == 1 { 3 } else { 2 };
     let events = poll_until(&mut client, |_, events| events.len() >= expected_len);
     let motion = SpacenavEvent::Motion {
         axes: [350, -175, 0, 0, 0, 35],
@@ -180,4 +186,9 @@ fn a_v0_daemon_is_detected_and_its_sensitivity_restored() {
 #[test]
 fn an_event_sent_before_the_answer_is_kept_and_the_version_still_agreed() {
     run(1, true);
+}
+
+#[test]
+fn a_v0_daemons_garbage_before_its_sensitivity_is_restored_is_dropped() {
+    run(0, true);
 }

@@ -12,7 +12,7 @@ use hidapi::{HidApi, HidDevice};
 
 use super::nap;
 use crate::hub::{DeviceKind, InputHub};
-use crate::spacemouse::{RestCalibration, SpaceMouseReader, is_spacemouse};
+use crate::spacemouse::{SpaceMouseReader, is_spacemouse};
 
 /// The device panel's line while the resting noise is measured.
 const CALIBRATING: &str = "HID · measuring resting noise, hands off";
@@ -107,7 +107,6 @@ fn read_device(
     hub.plugged_in(&id, DeviceKind::SpaceMouse);
     hub.set_detail(&id, CALIBRATING.into());
     let mut scale = 1.0;
-    let mut calibration_started = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         if spacenavd.load(Ordering::Relaxed) {
             // The daemon reads this puck now; one source per device.
@@ -117,24 +116,18 @@ fn read_device(
         let (wanted, recalibrate) = hub.take_calibration_request(&id);
         if recalibrate {
             reader.recalibrate();
-            calibration_started = Instant::now();
             hub.set_detail(&id, CALIBRATING.into());
         }
         let calibrating = reader.measured_deadzone().is_none();
-        if calibrating && calibration_started.elapsed() >= RestCalibration::WINDOW {
-            reader.finish_calibration();
-        }
+        reader.end_calibration_if_due(Instant::now());
         if wanted != scale {
             scale = wanted;
             reader.set_scale(scale);
         }
         match device.read_timeout(&mut buffer, 50) {
             Ok(0) => {}
-            Ok(n) => {
-                if !reader.on_report(&buffer[..n]) {
-                    continue;
-                }
-            }
+            // Reports that are not the puck's (a battery report, say) change nothing.
+            Ok(n) => _ = reader.on_report(&buffer[..n]),
             Err(e) => {
                 hub.report_problem(format!("SpaceMouse {name} disconnected: {e}"));
                 hub.disconnect(&id);

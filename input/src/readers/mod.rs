@@ -21,7 +21,7 @@ pub struct Readers {
 
 impl Readers {
     /// Starts the gamepad, SpaceMouse HID and spacenavd readers. A SpaceMouse is read one
-    /// way only: while spacenavd is connected it serves them and the HID reader leaves them be.
+    /// way only: once spacenavd has shown it serves one, the HID reader leaves them to it.
     pub fn start(hub: &InputHub) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let spacenavd_serving = Arc::new(AtomicBool::new(false));
