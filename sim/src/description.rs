@@ -608,7 +608,7 @@ impl Builder {
                 f32::INFINITY
             }
         };
-        let damping = joint.dynamics.as_ref().map_or(0.0, |d| d.damping);
+        let damping = joint.dynamics.as_ref().map_or(0.0, |d| d.damping as f32);
         if !(damping.is_finite() && damping >= 0.0) {
             return Err(self.invalid(
                 element(),
@@ -623,7 +623,7 @@ impl Builder {
             origin: self.pose(&joint.origin, element)?,
             effort: positive_or_inf(joint.limit.effort),
             velocity: positive_or_inf(joint.limit.velocity),
-            damping: damping as f32,
+            damping,
             mimic: None,
         })
     }
@@ -634,15 +634,18 @@ impl Builder {
         origin: &urdf_rs::Pose,
         element: impl FnOnce() -> String,
     ) -> Result<Pose, UrdfError> {
-        let (xyz, rpy_) = (origin.xyz.0, origin.rpy.0);
-        if xyz.iter().chain(&rpy_).any(|v| !v.is_finite()) {
+        // Checked as the physics gets them: 1e39 is finite as f64 but not as f32.
+        let [x, y, z] = origin.xyz.0.map(|v| v as f32);
+        let [roll, pitch, yaw] = origin.rpy.0.map(|v| v as f32);
+        if [x, y, z, roll, pitch, yaw].iter().any(|v| !v.is_finite()) {
             return Err(self.invalid(
                 element(),
-                &format!("origin xyz {xyz:?} rpy {rpy_:?} must be finite"),
+                &format!(
+                    "origin xyz {:?} rpy {:?} must be finite",
+                    origin.xyz.0, origin.rpy.0
+                ),
             ));
         }
-        let [x, y, z] = xyz.map(|v| v as f32);
-        let [roll, pitch, yaw] = rpy_.map(|v| v as f32);
         Ok(Pose::from_parts(
             Vector::new(x, y, z),
             rpy(roll, pitch, yaw),

@@ -191,6 +191,12 @@ fn numbers_that_would_poison_the_physics_name_the_element() {
         ),
         (robot(r#"xyz="0 0 0""#, "-1"), "joint `j`", "damping -1"),
         (robot(r#"xyz="0 0 0""#, "nan"), "joint `j`", "damping NaN"),
+        (
+            robot(r#"xyz="1e39 0 0""#, "0.1"),
+            "link `tip` <visual>",
+            "must be finite",
+        ),
+        (robot(r#"xyz="0 0 0""#, "1e39"), "joint `j`", "damping inf"),
     ];
     for (i, (text, element, problem)) in cases.iter().enumerate() {
         let path = dir.path().join(format!("bad{i}.urdf"));
