@@ -132,8 +132,11 @@ fn tab_cycles_the_frame_and_leaves_space_to_the_gripper() {
         app.view().step > 2
     });
     // Tab is the frame key; egui would also focus the first widget of the bar with it.
+    let frame = harness.state().view().last.action.command.frame;
     harness.key_press(egui::Key::Tab);
-    harness.step();
+    wait_until(&mut harness, 10.0, "Tab to change the command frame", |app| {
+        app.view().last.action.command.frame != frame
+    });
     harness.key_press(egui::Key::Space);
     wait_until(&mut harness, 10.0, "Space to close the gripper", |app| {
         app.view().gripper_width < 0.01
@@ -410,10 +413,26 @@ fn a_typed_urdf_path_and_enter_drive_that_robot() {
     field.focus();
     field.type_text(&path.display().to_string());
     harness.step();
-    harness.key_press(egui::Key::Enter);
+    // Enter, held for a few frames as a person holds it: it loads the robot, and does not
+    // also start a recording once the field lets go of the keyboard.
+    harness.key_down(egui::Key::Enter);
+    for _ in 0..5 {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    harness.key_up(egui::Key::Enter);
     wait_until(&mut harness, 10.0, "the session to drive my_arm", |app| {
         app.view().robot == "my_arm"
     });
+    for _ in 0..5 {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        matches!(harness.state().view().state, SessionState::Practice),
+        "Enter in the field started nothing: {:?}",
+        harness.state().view().state
+    );
     assert_eq!(harness.state().view().task, TaskKind::Lift);
     assert!(
         harness.state().notices().all(|n| !n.error),

@@ -55,6 +55,8 @@ pub struct TandemApp {
     notices: Vec<(Instant, Notice)>,
     frames: FrameStats,
     held_keys: BTreeSet<String>,
+    /// Keys pressed for a text field or the close prompt, kept from driving until released.
+    keys_for_widgets: BTreeSet<String>,
     exit: ExitState,
 }
 
@@ -175,6 +177,7 @@ impl TandemApp {
             notices: notices.into_iter().map(|n| (now, n)).collect(),
             frames: FrameStats::default(),
             held_keys: BTreeSet::new(),
+            keys_for_widgets: BTreeSet::new(),
             exit: ExitState::Running,
         })
     }
@@ -231,15 +234,16 @@ impl TandemApp {
 
     /// The keyboard as a device, unless a text field has the keys. A key pressed and
     /// released within one frame is published as held for that frame (the hub keeps the
-    /// press until the session reads it). Read every frame, also while minimised, so a key
-    /// held when the window is minimised or loses focus is released.
+    /// press until the session reads it). Read every frame, also while the window is hidden,
+    /// so a key held when the window is minimised or loses focus is released.
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        // Keys typed into a field or answering the close prompt do not drive the robot, and
-        // nor does a window that does not have the keyboard.
-        let elsewhere = ctx.text_edit_focused()
-            || self.close_prompt.is_open()
-            || ctx.input(|i| !i.focused || i.viewport().minimized == Some(true));
-        let held: BTreeSet<String> = if elsewhere {
+        // A window without the keyboard drives nothing; nor does a hidden one, whose key
+        // state egui does not update (only the raw focus and viewport are fresh then).
+        let away = ctx.input(|i| !i.raw.focused || i.raw.viewport().visible() == Some(false));
+        // Keys for a text field or the close prompt do not drive the robot, and go on not
+        // driving it until released: the Enter that commits a field must not also record.
+        let elsewhere = ctx.text_edit_focused() || self.close_prompt.is_open();
+        let down: BTreeSet<String> = if away {
             BTreeSet::new()
         } else {
             ctx.input(|i| {
@@ -256,13 +260,23 @@ impl TandemApp {
                     .collect()
             })
         };
+        if elsewhere {
+            self.keys_for_widgets.extend(down.iter().cloned());
+        } else {
+            self.keys_for_widgets.retain(|k| down.contains(k));
+        }
+        let held: BTreeSet<String> = if elsewhere {
+            BTreeSet::new()
+        } else {
+            down.difference(&self.keys_for_widgets).cloned().collect()
+        };
         if held != self.held_keys || self.frames.count() == 0 {
             let state = keyboard_state(&held, &self.hub.mappings().keyboard);
             self.hub
                 .publish(KEYBOARD_ID, DeviceKind::Keyboard, "Keyboard", state);
             self.held_keys = held;
         }
-        if elsewhere {
+        if elsewhere || away {
             return;
         }
         let (help, view) =

@@ -230,7 +230,12 @@ impl Chooser {
             }
         });
         if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
-            action = self.choose_urdf(path);
+            if locked {
+                // Picked while an episode is open: it waits in the field (Enter loads it).
+                self.urdf_path = path.display().to_string();
+            } else {
+                action = self.choose_urdf(path);
+            }
         }
         let editing = ui.ctx().egui_is_using_pointer() || ui.memory(|m| m.focused().is_some());
         if view.seed != self.seed && !editing {
