@@ -237,9 +237,11 @@ impl TandemApp {
     /// press until the session reads it). Read every frame, also while the window is hidden,
     /// so a key held when the window is minimised or loses focus is released.
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        // A window without the keyboard drives nothing; nor does a hidden one, whose key
-        // state egui does not update (only the raw focus and viewport are fresh then).
-        let away = ctx.input(|i| !i.raw.focused || i.raw.viewport().visible() == Some(false));
+        // A hidden window drives nothing: egui does not update its key state then (only the
+        // raw viewport info is fresh). A visible one that loses focus is covered by egui,
+        // which releases every key on the focus-lost event. (The raw focus flag is not used:
+        // it starts false until the window manager gives focus, and a bare X server never does.)
+        let away = ctx.input(|i| i.raw.viewport().visible() == Some(false));
         // Keys for a text field or the close prompt do not drive the robot, and go on not
         // driving it until released: the Enter that commits a field must not also record.
         let elsewhere = ctx.text_edit_focused() || self.close_prompt.is_open();
