@@ -202,16 +202,30 @@ impl SpacenavClient {
     }
 }
 
-/// Whether a motion value can come from a device: they report 16-bit axes, so anything
-/// beyond is a daemon's arithmetic gone wrong (a NaN sensitivity gives `i32::MIN`).
+/// Whether a motion value is a reading: a daemon scaling by a NaN sensitivity (a v0 daemon
+/// that took the protocol request for one) gives `i32::MIN`.
 fn plausible(value: i32) -> bool {
-    i16::try_from(value).is_ok()
+    value != i32::MIN
+}
+
+/// The button packets among whole packets (motion scaled by a NaN sensitivity is garbage,
+/// a press is not).
+fn button_packets(packets: &[u8]) -> Vec<u8> {
+    packets
+        .chunks_exact(PACKET)
+        .filter(|p| {
+            let kind = i32::from_ne_bytes([p[0], p[1], p[2], p[3]]);
+            matches!(kind, 1 | 2)
+        })
+        .flatten()
+        .copied()
+        .collect()
 }
 
 /// Waits up to [`NEGOTIATION_TIMEOUT`] for the answer to the protocol request: the agreed
 /// version and the bytes of any events that came before or with it. No answer is a v0 daemon,
-/// which took the request as a sensitivity (a NaN) until it is set back: its events of that
-/// time are garbage and dropped (only a packet's unfinished tail is kept, for alignment).
+/// which took the request as a sensitivity (a NaN) until it is set back: its motion of that
+/// time is garbage and dropped (its button events, and a packet's unfinished tail, are kept).
 fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
     let deadline = std::time::Instant::now() + NEGOTIATION_TIMEOUT;
     let mut events = Vec::new();
@@ -232,7 +246,7 @@ fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
         }
         let left = deadline.saturating_duration_since(std::time::Instant::now());
         if left.is_zero() {
-            return Ok((0, unread));
+            return Ok((0, [button_packets(&events), unread].concat()));
         }
         stream.set_read_timeout(Some(left))?;
         match stream.read(&mut buffer) {
@@ -249,7 +263,7 @@ fn negotiate(stream: &mut UnixStream) -> io::Result<(i32, Vec<u8>)> {
                     io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
                 ) =>
             {
-                return Ok((0, unread));
+                return Ok((0, [button_packets(&events), unread].concat()));
             }
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e),

@@ -22,6 +22,8 @@ fn packet(words: [i32; 8]) -> Vec<u8> {
 
 /// What the test tells the fake daemon to do next.
 enum Daemon {
+    /// Send a motion event a NaN sensitivity garbled (every axis `i32::MIN`).
+    Garbage,
     /// Send a v1 "device removed" event.
     RemoveDevice,
     /// Close the connection.
@@ -75,6 +77,9 @@ fn fake_daemon(
         stream.write_all(rest).expect("write");
         while let Ok(command) = commands.recv() {
             match command {
+                Daemon::Garbage => stream
+                    .write_all(&packet([0, i32::MIN, i32::MIN, i32::MIN, 0, 0, 0, 16]))
+                    .expect("garbage"),
                 Daemon::RemoveDevice => stream
                     .write_all(&packet([3, 1, 0, 0, 0, 0, 0, 0]))
                     .expect("device event"),
@@ -143,6 +148,11 @@ fn run(version: i32, early: bool) -> Vec<u8> {
     assert!(state.buttons["button0"]);
     let mut teleop = Teleop::new(spacemouse_mapping());
     assert!(teleop.update(&state).command.is_moving());
+
+    // A garbled motion event changes nothing.
+    daemon_tx.send(Daemon::Garbage).expect("garbage");
+    poll_until(&mut client, |_, events| !events.is_empty());
+    assert_eq!(client.state().axes, state.axes, "garbage ignored");
 
     if version == 1 {
         // The puck is unplugged from the daemon: the robot holds still at once.
