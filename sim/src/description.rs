@@ -404,11 +404,16 @@ impl Builder {
                     target: mimic.joint.clone(),
                 });
             };
-            joints[joint_index_of_urdf[j]].mimic = Some((
-                target,
-                mimic.multiplier.unwrap_or(1.0) as f32,
-                mimic.offset.unwrap_or(0.0) as f32,
-            ));
+            let multiplier = mimic.multiplier.unwrap_or(1.0) as f32;
+            let offset = mimic.offset.unwrap_or(0.0) as f32;
+            if !multiplier.is_finite() || !offset.is_finite() {
+                return Err(UrdfError::InvalidValue {
+                    file: file.clone(),
+                    element: format!("joint `{}` <mimic>", joint.name),
+                    problem: format!("multiplier {multiplier} and offset {offset} must be finite"),
+                });
+            }
+            joints[joint_index_of_urdf[j]].mimic = Some((target, multiplier, offset));
         }
 
         Ok(RobotDescription {
@@ -570,10 +575,10 @@ impl Builder {
         };
         let limits = || {
             let (lo, hi) = (joint.limit.lower as f32, joint.limit.upper as f32);
-            if lo.is_nan() || hi.is_nan() || lo > hi {
+            if !lo.is_finite() || !hi.is_finite() || lo > hi {
                 Err(self.invalid(
                     element(),
-                    &format!("limit lower {lo} must not exceed upper {hi}"),
+                    &format!("limit lower {lo} must be finite and not exceed upper {hi}"),
                 ))
             } else {
                 Ok([lo, hi])

@@ -197,6 +197,11 @@ fn numbers_that_would_poison_the_physics_name_the_element() {
             "must be finite",
         ),
         (robot(r#"xyz="0 0 0""#, "1e39"), "joint `j`", "damping inf"),
+        (
+            robot(r#"xyz="0 0 0""#, "0.1").replace(r#"upper="1""#, r#"upper="1e39""#),
+            "joint `j`",
+            "limit lower -1 must be finite",
+        ),
     ];
     for (i, (text, element, problem)) in cases.iter().enumerate() {
         let path = dir.path().join(format!("bad{i}.urdf"));
