@@ -134,9 +134,12 @@ fn tab_cycles_the_frame_and_leaves_space_to_the_gripper() {
     // Tab is the frame key; egui would also focus the first widget of the bar with it.
     let frame = harness.state().view().last.action.command.frame;
     harness.key_press(egui::Key::Tab);
-    wait_until(&mut harness, 10.0, "Tab to change the command frame", |app| {
-        app.view().last.action.command.frame != frame
-    });
+    wait_until(
+        &mut harness,
+        10.0,
+        "Tab to change the command frame",
+        |app| app.view().last.action.command.frame != frame,
+    );
     harness.key_press(egui::Key::Space);
     wait_until(&mut harness, 10.0, "Space to close the gripper", |app| {
         app.view().gripper_width < 0.01

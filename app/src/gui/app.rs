@@ -237,11 +237,13 @@ impl TandemApp {
     /// press until the session reads it). Read every frame, also while the window is hidden,
     /// so a key held when the window is minimised or loses focus is released.
     fn read_keyboard(&mut self, ctx: &egui::Context) {
-        // A hidden window drives nothing: egui does not update its key state then (only the
-        // raw viewport info is fresh). A visible one that loses focus is covered by egui,
-        // which releases every key on the focus-lost event. (The raw focus flag is not used:
-        // it starts false until the window manager gives focus, and a bare X server never does.)
-        let away = ctx.input(|i| i.raw.viewport().visible() == Some(false));
+        // A window whose frames are not drawn (hidden, or not given frames by the compositor)
+        // only runs `logic`, and egui's key state is then stale; only the raw viewport info
+        // and focus are fresh. So it drives nothing if hidden, or if it had the keyboard and
+        // the raw flag says it lost it. (The raw flag alone is not enough: it starts false
+        // until a window manager gives focus, and a bare X server never does.)
+        let away = ctx
+            .input(|i| i.raw.viewport().visible() == Some(false) || (i.focused && !i.raw.focused));
         // Keys for a text field or the close prompt do not drive the robot, and go on not
         // driving it until released: the Enter that commits a field must not also record.
         let elsewhere = ctx.text_edit_focused() || self.close_prompt.is_open();
@@ -278,7 +280,12 @@ impl TandemApp {
                 .publish(KEYBOARD_ID, DeviceKind::Keyboard, "Keyboard", state);
             self.held_keys = held;
         }
-        if elsewhere || away {
+    }
+
+    /// The window's own keys: H toggles the key map, V resets the view. Read in `ui`, which
+    /// runs only in drawn frames, so a key press is seen once.
+    fn window_keys(&mut self, ctx: &egui::Context) {
+        if ctx.text_edit_focused() || self.close_prompt.is_open() {
             return;
         }
         let (help, view) =
@@ -390,6 +397,7 @@ impl eframe::App for TandemApp {
 
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
+        self.window_keys(&ctx);
 
         let recording_busy = self.view.has_episode_open();
         // Panels are not filled: the window's clear colour is their background, so a software
