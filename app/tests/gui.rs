@@ -332,11 +332,36 @@ fn closing_the_window_with_an_episode_open_asks_first() {
     );
 }
 
+/// Writes a URDF that does not parse as `broken.urdf` in `dir`.
+fn write_broken_urdf(dir: &std::path::Path) -> std::path::PathBuf {
+    let bad = dir.join("broken.urdf");
+    std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
+    bad
+}
+
+/// The text of the app's first error notice.
+fn first_error(harness: &Harness<'static, TandemApp>) -> String {
+    harness
+        .state()
+        .notices()
+        .find(|n| n.error)
+        .expect("an error notice")
+        .text
+        .clone()
+}
+
+/// Steps `frames` UI frames about 20 ms apart, as a key held by a person spans them.
+fn step_frames(harness: &mut Harness<'static, TandemApp>, frames: usize) {
+    for _ in 0..frames {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 #[test]
 fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let bad = dir.path().join("broken.urdf");
-    std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
+    write_broken_urdf(dir.path());
     std::fs::write(dir.path().join("notes.txt"), "not a robot").expect("write the fixture");
     let mut harness = harness(args(dir.path()));
     harness.step();
@@ -357,13 +382,7 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     harness.get_by_label("Open").click();
     harness.step();
     harness.step();
-    let error = harness
-        .state()
-        .notices()
-        .find(|n| n.error)
-        .expect("an error notice")
-        .text
-        .clone();
+    let error = first_error(&harness);
     assert!(error.contains("broken.urdf"), "{error}");
     assert!(
         harness.query_by_label("🗋 broken.urdf").is_none(),
@@ -381,20 +400,12 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
 #[test]
 fn a_bad_urdf_on_the_command_line_is_an_error_in_the_window_and_the_arm_drives() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let bad = dir.path().join("broken.urdf");
-    std::fs::write(&bad, "<robot name='x'><link name='a'>").expect("write the fixture");
     let mut harness = harness(GuiArgs {
-        urdf: Some(bad.clone()),
+        urdf: Some(write_broken_urdf(dir.path())),
         ..args(dir.path())
     });
     harness.step();
-    let error = harness
-        .state()
-        .notices()
-        .find(|n| n.error)
-        .expect("an error notice")
-        .text
-        .clone();
+    let error = first_error(&harness);
     assert!(error.contains("broken.urdf"), "{error}");
     assert_eq!(harness.state().view().robot, "arm7");
     harness.get_by_value("arm7");
@@ -419,18 +430,12 @@ fn a_typed_urdf_path_and_enter_drive_that_robot() {
     // Enter, held for a few frames as a person holds it: it loads the robot, and does not
     // also start a recording once the field lets go of the keyboard.
     harness.key_down(egui::Key::Enter);
-    for _ in 0..5 {
-        harness.step();
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    step_frames(&mut harness, 5);
     harness.key_up(egui::Key::Enter);
     wait_until(&mut harness, 10.0, "the session to drive my_arm", |app| {
         app.view().robot == "my_arm"
     });
-    for _ in 0..5 {
-        harness.step();
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    step_frames(&mut harness, 5);
     assert!(
         matches!(harness.state().view().state, SessionState::Practice),
         "Enter in the field started nothing: {:?}",
