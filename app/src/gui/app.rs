@@ -246,7 +246,7 @@ impl TandemApp {
             .input(|i| i.raw.viewport().visible() == Some(false) || (i.focused && !i.raw.focused));
         // Keys for a text field or the close prompt do not drive the robot, and go on not
         // driving it until released: the Enter that commits a field must not also record.
-        let elsewhere = ctx.text_edit_focused() || self.close_prompt.is_open();
+        let elsewhere = self.keyboard_taken(ctx);
         let down: BTreeSet<String> = if away {
             BTreeSet::new()
         } else {
@@ -264,14 +264,11 @@ impl TandemApp {
                     .collect()
             })
         };
-        if elsewhere {
-            self.keys_for_widgets.extend(down.iter().cloned());
-        } else {
-            self.keys_for_widgets.retain(|k| down.contains(k));
-        }
         let held: BTreeSet<String> = if elsewhere {
+            self.keys_for_widgets.extend(down);
             BTreeSet::new()
         } else {
+            self.keys_for_widgets.retain(|k| down.contains(k));
             down.difference(&self.keys_for_widgets).cloned().collect()
         };
         if held != self.held_keys || self.frames.count() == 0 {
@@ -282,10 +279,15 @@ impl TandemApp {
         }
     }
 
+    /// Whether the keys are for a widget: a text field being typed in, or the close prompt.
+    fn keyboard_taken(&self, ctx: &egui::Context) -> bool {
+        ctx.text_edit_focused() || self.close_prompt.is_open()
+    }
+
     /// The window's own keys: H toggles the key map, V resets the view. Read in `ui`, which
     /// runs only in drawn frames, so a key press is seen once.
     fn window_keys(&mut self, ctx: &egui::Context) {
-        if ctx.text_edit_focused() || self.close_prompt.is_open() {
+        if self.keyboard_taken(ctx) {
             return;
         }
         let (help, view) =
