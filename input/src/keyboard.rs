@@ -7,7 +7,7 @@
 use std::collections::BTreeSet;
 
 use crate::mapping::Mapping;
-use crate::teleop::DeviceState;
+use crate::teleop::{DeviceState, two_button_axis};
 
 /// The device id the keyboard is published under.
 pub const KEYBOARD_ID: &str = "keyboard";
@@ -18,10 +18,8 @@ pub fn keyboard_state(held: &BTreeSet<String>, mapping: &Mapping) -> DeviceState
     let down = |key: &str| held.contains(key);
     for axis in &mapping.axes {
         let value = match axis.axis.split_once('/') {
-            Some((plus, minus)) => {
-                f32::from(u8::from(down(plus))) - f32::from(u8::from(down(minus)))
-            }
-            None => f32::from(u8::from(down(&axis.axis))),
+            Some((plus, minus)) => two_button_axis(down(plus), down(minus)),
+            None => two_button_axis(down(&axis.axis), false),
         };
         state.axes.insert(axis.axis.clone(), value);
     }

@@ -31,6 +31,12 @@ impl DeviceState {
     }
 }
 
+/// An axis made of two buttons (or keys): +1 with `plus` held, -1 with `minus`, 0 with both
+/// or neither.
+pub fn two_button_axis(plus: bool, minus: bool) -> f32 {
+    f32::from(u8::from(plus)) - f32::from(u8::from(minus))
+}
+
 /// A one-shot action a button press asked for (acted on by the session, not the robot).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ModeAction {

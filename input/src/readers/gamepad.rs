@@ -7,7 +7,7 @@ use std::time::Duration;
 use gilrs::{Axis, Button, EventType, Gilrs};
 
 use crate::hub::{DeviceKind, InputHub};
-use crate::teleop::DeviceState;
+use crate::teleop::{DeviceState, two_button_axis};
 
 /// Axes by mapping name.
 pub const AXES: [(&str, Axis); 4] = [
@@ -53,9 +53,8 @@ pub fn is_input_name(name: &str) -> bool {
 /// The D-pad as two axes for mappings that drive with it (the mobile base, by default):
 /// `dpad_y` is +1 with up held and -1 with down, `dpad_x` +1 with right and -1 with left.
 pub(crate) fn add_dpad_axes(state: &mut DeviceState) {
-    let held = |name: &str| f32::from(u8::from(state.buttons.get(name).copied().unwrap_or(false)));
-    let y = held("dpad_up") - held("dpad_down");
-    let x = held("dpad_right") - held("dpad_left");
+    let y = two_button_axis(state.pressed("dpad_up"), state.pressed("dpad_down"));
+    let x = two_button_axis(state.pressed("dpad_right"), state.pressed("dpad_left"));
     state.axes.insert("dpad_y".into(), y);
     state.axes.insert("dpad_x".into(), x);
 }
