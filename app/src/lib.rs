@@ -3,10 +3,8 @@
 //!
 //! - [`gui`]: the eframe window;
 //! - [`cli`]: the subcommands (headless runs, recordings, datasets, benchmarks);
-//! - [`human`]: a person at the devices as the session's operator;
 //! - [`render_feed`]: the renderer as the recorder's camera feed.
 
 pub mod cli;
 pub mod gui;
-pub mod human;
 pub mod render_feed;

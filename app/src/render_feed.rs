@@ -15,8 +15,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use foxglove::messages::RawImage;
+use tandem_episode::{CameraFrame, ImageKind};
 use tandem_protocols::camera_feed::{CameraError, CameraFeed};
-use tandem_protocols::episode::{CameraFrame, ImageKind};
 use tandem_render::{CameraImage, CameraRig, Gpu, GpuError, RenderError, SceneRenderer};
 use tandem_sim::env::Env;
 use tandem_sim::scene::{self, Visual};

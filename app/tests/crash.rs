@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rand::{Rng, SeedableRng};
-use tandem_protocols::episode::{EpisodeFile, Step, Termination, recover_folder};
+use tandem_episode::{EpisodeFile, Step, Termination, recover_folder};
 
 const SEED: u64 = 3;
 

@@ -6,10 +6,11 @@ use std::time::{Duration, Instant};
 use egui::accesskit::Role;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
+use tandem::gui::GuiArgs;
 use tandem::gui::app::TandemApp;
-use tandem::gui::{GuiArgs, OperatorChoice};
-use tandem_protocols::episode::EpisodeFile;
-use tandem_protocols::episode::schema::topic;
+use tandem_episode::EpisodeFile;
+use tandem_episode::schema::topic;
+use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::session::SessionState;
 use tandem_sim::task::TaskKind;
 
@@ -132,13 +133,13 @@ fn tab_cycles_the_frame_and_leaves_space_to_the_gripper() {
         app.view().step > 2
     });
     // Tab is the frame key; egui would also focus the first widget of the bar with it.
-    let frame = harness.state().view().last.action.command.frame;
+    let frame = harness.state().view().last.driver.command.frame;
     harness.key_press(egui::Key::Tab);
     wait_until(
         &mut harness,
         10.0,
         "Tab to change the command frame",
-        |app| app.view().last.action.command.frame != frame,
+        |app| app.view().last.driver.command.frame != frame,
     );
     harness.key_press(egui::Key::Space);
     wait_until(&mut harness, 10.0, "Space to close the gripper", |app| {
@@ -176,7 +177,7 @@ fn the_arrow_keys_drive_the_mobile_base_on_the_door_task() {
         "the base to drive 3 cm forward",
         |app| {
             let view = app.view();
-            view.last.action.command.base[0] > 0.1 && (view.tcp.translation - start).length() > 0.03
+            view.last.driver.command.base[0] > 0.1 && (view.tcp.translation - start).length() > 0.03
         },
     );
     harness.key_up(egui::Key::ArrowUp);
@@ -238,7 +239,7 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
         assert_eq!(images, steps, "{camera}: one image per step");
     }
     let image = file
-        .image_near("overhead", tandem_protocols::episode::ImageKind::Color, 0.5)
+        .image_near("overhead", tandem_episode::ImageKind::Color, 0.5)
         .expect("reading an image")
         .expect("an overhead image");
     assert_eq!((image.image.width, image.image.height), (640, 360));
@@ -469,16 +470,16 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
     let hub = harness.state().hub().clone();
     push_gamepad(&hub);
     wait_until(&mut harness, 10.0, "the gamepad to drive", |app| {
-        app.view().last.action.device == "gamepad:0" && app.view().last.action.command.is_moving()
+        app.view().last.driver.device == "gamepad:0" && app.view().last.driver.command.is_moving()
     });
     harness.get_by_label("Test Pad (driving)");
     harness.get_by_label("left_stick_y");
 
     hub.disconnect("gamepad:0");
     wait_until(&mut harness, 10.0, "the robot to be held", |app| {
-        app.view().last.action.held.as_deref() == Some("device disconnected")
+        app.view().held() == Some("device disconnected")
     });
-    assert!(!harness.state().view().last.action.command.is_moving());
+    assert!(!harness.state().view().last.driver.command.is_moving());
     harness.get_by_label("Held still: device disconnected");
     harness.get_by_label("Episode paused until the device is back");
     harness.get_by_label("disconnected");
@@ -496,7 +497,7 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
 }
 
 #[test]
-fn h_shows_the_key_map_from_the_keyboard_mapping() {
+fn h_shows_the_key_map_of_every_device_from_the_mappings() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut harness = harness(args(dir.path()));
     harness.step();
@@ -505,7 +506,28 @@ fn h_shows_the_key_map_from_the_keyboard_mapping() {
     // A window is laid out on its first frame and shown from the next.
     harness.step();
     harness.step();
-    harness.get_by_label("open / close the gripper");
+    // Every button action with its key, gamepad button and SpaceMouse button.
+    assert_eq!(
+        harness
+            .query_all_by_label("open / close the gripper")
+            .count(),
+        3
+    );
     harness.get_by_label("W / S");
-    harness.get_by_label("start / stop recording");
+    assert_eq!(
+        harness.query_all_by_label("start / stop recording").count(),
+        2,
+        "Enter and the pad's Start"
+    );
+    assert_eq!(
+        harness
+            .query_all_by_label("next protocol phase (VBT: fail, recover, succeed)")
+            .count(),
+        3
+    );
+    harness.get_by_label("P");
+    harness.get_by_label("gamepad west");
+    harness.get_by_label("SpaceMouse button2");
+    harness.get_by_label("T");
+    harness.get_by_label("gamepad right_bumper");
 }

@@ -6,7 +6,9 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 
-use crate::mapping::{ButtonRole, Mapping};
+use std::path::Path;
+
+use crate::mapping::{ButtonRole, Mapping, MappingError};
 use crate::teleop::{DeviceState, MappedInput, ModeAction, Teleop};
 
 /// The kinds of device, each with its own mapping.
@@ -26,6 +28,15 @@ impl DeviceKind {
             DeviceKind::SpaceMouse => "spacemouse",
         }
     }
+
+    /// How the device kind is named to the operator.
+    pub fn label(self) -> &'static str {
+        match self {
+            DeviceKind::Keyboard => "keyboard",
+            DeviceKind::Gamepad => "gamepad",
+            DeviceKind::SpaceMouse => "SpaceMouse",
+        }
+    }
 }
 
 /// The mapping of each device kind.
@@ -36,7 +47,51 @@ pub struct Mappings {
     pub spacemouse: Mapping,
 }
 
+/// The mapping files in a folder, one per device kind.
+pub const MAPPING_FILES: [(DeviceKind, &str); 3] = [
+    (DeviceKind::Keyboard, "keyboard.toml"),
+    (DeviceKind::Gamepad, "gamepad.toml"),
+    (DeviceKind::SpaceMouse, "spacemouse.toml"),
+];
+
 impl Mappings {
+    /// Loads every device kind's mapping from `dir` (`assets/devices/`). A file that cannot
+    /// be used is a problem naming it, and its kind gets a mapping that drives nothing; so
+    /// is an input a device does not have (`is_key` says which key names the keyboard has:
+    /// the window's toolkit names them). Nothing here stops the other kinds from driving.
+    pub fn load(dir: &Path, is_key: fn(&str) -> bool) -> (Self, Vec<MappingError>) {
+        let mut problems = Vec::new();
+        let mut load = |kind: DeviceKind, file: &str| {
+            let path = dir.join(file);
+            let known: fn(&str) -> bool = match kind {
+                DeviceKind::Keyboard => is_key,
+                DeviceKind::Gamepad => crate::readers::gamepad::is_input_name,
+                DeviceKind::SpaceMouse => crate::spacemouse::is_input_name,
+            };
+            match Mapping::load(&path) {
+                Ok(mapping) => {
+                    if let Some(problem) = mapping.unknown_inputs(known) {
+                        problems.push(MappingError { path, problem });
+                    }
+                    mapping
+                }
+                Err(e) => {
+                    problems.push(e);
+                    Mapping::empty(&format!("{} (mapping failed to load)", kind.label()))
+                }
+            }
+        };
+        let [keyboard, gamepad, spacemouse] = MAPPING_FILES.map(|(kind, file)| load(kind, file));
+        (
+            Self {
+                keyboard,
+                gamepad,
+                spacemouse,
+            },
+            problems,
+        )
+    }
+
     /// The mapping of a device kind.
     pub fn of(&self, kind: DeviceKind) -> &Mapping {
         match kind {
@@ -88,6 +143,8 @@ pub struct InputHub {
 /// The active device's command for one control step, and every device's mode actions.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HubInput {
+    /// The active device's command, with every device's mode actions and a takeover held
+    /// on any device.
     pub mapped: MappedInput,
     /// The device that produced the command (`None`: no device at all).
     pub device: Option<(String, DeviceKind)>,
@@ -297,6 +354,7 @@ impl HubTeleop {
     pub fn update(&mut self) -> HubInput {
         let (states, active) = self.hub.read_states();
         let mut actions: Vec<ModeAction> = Vec::new();
+        let mut takeover_held = false;
         let mut chosen: Option<(MappedInput, String, DeviceKind, bool)> = None;
         for (id, kind, state) in states {
             let connected = state.connected;
@@ -307,6 +365,7 @@ impl HubTeleop {
                 .or_insert_with(|| Teleop::new(mapping));
             teleop.set_gripper_closed(self.gripper_closed);
             let mapped = teleop.update(&state);
+            takeover_held |= mapped.takeover_held;
             if active.as_deref() == Some(id.as_str()) {
                 self.gripper_closed = teleop.gripper_closed();
                 chosen = Some((mapped, id, kind, !connected));
@@ -323,6 +382,7 @@ impl HubTeleop {
         match chosen {
             Some((mut mapped, id, kind, disconnected)) => {
                 mapped.actions.extend(actions);
+                mapped.takeover_held = takeover_held;
                 HubInput {
                     mapped,
                     device: Some((id, kind)),
@@ -334,6 +394,7 @@ impl HubTeleop {
                     command: Default::default(),
                     actions,
                     held: Some("no input device"),
+                    takeover_held,
                 },
                 device: None,
                 disconnected: false,

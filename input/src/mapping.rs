@@ -42,6 +42,10 @@ pub enum ButtonRole {
     Record,
     /// Reset the task.
     Reset,
+    /// Ask the protocol for its next phase (VBT: fail → recover → succeed).
+    NextPhase,
+    /// Take control from the policy (held or toggled, as the protocol says), or hand it back.
+    Takeover,
 }
 
 /// One axis of a mapping.
@@ -122,8 +126,54 @@ fn one() -> f32 {
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {problem}", path.display())]
 pub struct MappingError {
+    /// The mapping file.
     pub path: PathBuf,
-    pub problem: String,
+    /// What is wrong with it.
+    pub problem: MappingProblem,
+}
+
+/// What is wrong with a mapping.
+#[derive(Debug, thiserror::Error)]
+pub enum MappingProblem {
+    /// The file cannot be read.
+    #[error("cannot read it: {0}")]
+    Read(#[source] std::io::Error),
+    /// The TOML does not parse or does not describe a mapping.
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    /// An axis's deadzone is outside [0, 1).
+    #[error("axis `{axis}`: deadzone {value} is not in [0, 1)")]
+    Deadzone {
+        /// The axis's name.
+        axis: String,
+        /// The deadzone given.
+        value: f32,
+    },
+    /// An axis's expo is outside [0, 1].
+    #[error("axis `{axis}`: expo {value} is not in [0, 1]")]
+    Expo {
+        /// The axis's name.
+        axis: String,
+        /// The expo given.
+        value: f32,
+    },
+    /// An axis's gain is negative or not a number.
+    #[error("axis `{axis}`: gain {value} is not a non-negative number")]
+    Gain {
+        /// The axis's name.
+        axis: String,
+        /// The gain given.
+        value: f32,
+    },
+    /// A speed limit is negative or not a number.
+    #[error("limits must be non-negative numbers")]
+    Limits,
+    /// `require_deadman` without a deadman button.
+    #[error("require_deadman is set but no button has the `deadman` role")]
+    NoDeadman,
+    /// Inputs the device does not have (misspelt names read nothing).
+    #[error("the device has no input named {0}; those do nothing")]
+    UnknownInputs(String),
 }
 
 impl Mapping {
@@ -136,40 +186,58 @@ impl Mapping {
 
     /// Reads and checks a mapping file.
     pub fn load(path: &Path) -> Result<Self, MappingError> {
-        let err = |problem: String| MappingError {
+        let err = |problem: MappingProblem| MappingError {
             path: path.to_path_buf(),
             problem,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| err(MappingProblem::Read(e)))?;
         Self::parse(&text).map_err(err)
     }
 
     /// Parses and checks a mapping from TOML text.
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let mapping: Mapping = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn parse(text: &str) -> Result<Self, MappingProblem> {
+        let mapping: Mapping = toml::from_str(text)?;
         mapping.check()?;
         Ok(mapping)
     }
 
-    fn check(&self) -> Result<(), String> {
+    /// A mapping that reads nothing: what a device kind gets when its file cannot be used.
+    pub fn empty(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            require_deadman: false,
+            limits: Limits::default(),
+            axes: Vec::new(),
+            buttons: Vec::new(),
+        }
+    }
+
+    /// The inputs named in the mapping that `known` says the device does not have.
+    pub fn unknown_inputs(&self, known: impl Fn(&str) -> bool) -> Option<MappingProblem> {
+        let unknown: Vec<&str> = self.input_names().filter(|n| !known(n)).collect();
+        (!unknown.is_empty()).then(|| MappingProblem::UnknownInputs(unknown.join(", ")))
+    }
+
+    fn check(&self) -> Result<(), MappingProblem> {
         for a in &self.axes {
+            let axis = || a.axis.clone();
             if !(0.0..1.0).contains(&a.deadzone) {
-                return Err(format!(
-                    "axis `{}`: deadzone {} is not in [0, 1)",
-                    a.axis, a.deadzone
-                ));
+                return Err(MappingProblem::Deadzone {
+                    axis: axis(),
+                    value: a.deadzone,
+                });
             }
             if !(0.0..=1.0).contains(&a.expo) {
-                return Err(format!(
-                    "axis `{}`: expo {} is not in [0, 1]",
-                    a.axis, a.expo
-                ));
+                return Err(MappingProblem::Expo {
+                    axis: axis(),
+                    value: a.expo,
+                });
             }
             if !a.gain.is_finite() || a.gain < 0.0 {
-                return Err(format!(
-                    "axis `{}`: gain {} is not a non-negative number",
-                    a.axis, a.gain
-                ));
+                return Err(MappingProblem::Gain {
+                    axis: axis(),
+                    value: a.gain,
+                });
             }
         }
         let l = &self.limits;
@@ -177,10 +245,10 @@ impl Mapping {
             .iter()
             .any(|v| !v.is_finite() || *v < 0.0)
         {
-            return Err("limits must be non-negative numbers".into());
+            return Err(MappingProblem::Limits);
         }
         if self.require_deadman && !self.buttons.iter().any(|b| b.role == ButtonRole::Deadman) {
-            return Err("require_deadman is set but no button has the `deadman` role".into());
+            return Err(MappingProblem::NoDeadman);
         }
         Ok(())
     }

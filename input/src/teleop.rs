@@ -42,8 +42,14 @@ pub fn two_button_axis(plus: bool, minus: bool) -> f32 {
 pub enum ModeAction {
     /// The command frame changed to this one.
     Frame(CommandFrame),
+    /// Start or stop recording.
     Record,
+    /// Reset the task.
     Reset,
+    /// The protocol's next phase.
+    NextPhase,
+    /// The takeover button was pressed.
+    Takeover,
 }
 
 /// The mapped command of one control step.
@@ -53,6 +59,8 @@ pub struct MappedInput {
     pub actions: Vec<ModeAction>,
     /// Why the robot is held still, if it is (shown in the HUD).
     pub held: Option<&'static str>,
+    /// The takeover button is held (for protocols where holding it means the human drives).
+    pub takeover_held: bool,
 }
 
 /// Turns successive device states into commands (keeps the toggles and the frame).
@@ -102,6 +110,7 @@ impl Teleop {
                 command: self.still(),
                 actions: Vec::new(),
                 held: Some("device disconnected"),
+                takeover_held: false,
             };
         }
         let mut actions = Vec::new();
@@ -145,6 +154,8 @@ impl Teleop {
                 }
                 ButtonRole::Record if pressed => actions.push(ModeAction::Record),
                 ButtonRole::Reset if pressed => actions.push(ModeAction::Reset),
+                ButtonRole::NextPhase if pressed => actions.push(ModeAction::NextPhase),
+                ButtonRole::Takeover if pressed => actions.push(ModeAction::Takeover),
                 _ => {}
             }
         }
@@ -154,11 +165,17 @@ impl Teleop {
             .iter()
             .map(|b| (b.button.clone(), state.pressed(&b.button)))
             .collect();
+        let takeover_held = self
+            .mapping
+            .buttons
+            .iter()
+            .any(|b| b.role == ButtonRole::Takeover && state.pressed(&b.button));
         if !may_move {
             return MappedInput {
                 command: self.still(),
                 actions,
                 held: Some("deadman released"),
+                takeover_held,
             };
         }
         let limits = self.mapping.limits;
@@ -179,9 +196,8 @@ impl Teleop {
                 AxisTarget::BaseForward => command.base[0] += v * limits.base_forward,
                 AxisTarget::BaseYaw => command.base[1] += v * limits.base_yaw,
                 AxisTarget::GripperWidth if value.is_finite() => {
-                    // -1 closed … +1 open, as a fraction of the full opening (0.08 m).
-                    let fraction = (v.clamp(-1.0, 1.0) + 1.0) / 2.0;
-                    command.gripper = GripperCommand::Width(fraction * FULL_OPENING);
+                    // -1 closed … +1 open, as a fraction of the robot's full opening.
+                    command.gripper = GripperCommand::Opening((v.clamp(-1.0, 1.0) + 1.0) / 2.0);
                 }
                 AxisTarget::GripperWidth => {}
             }
@@ -190,6 +206,7 @@ impl Teleop {
             command,
             actions,
             held: None,
+            takeover_held,
         }
     }
 
@@ -201,6 +218,3 @@ impl Teleop {
         }
     }
 }
-
-/// Full opening of the built-in gripper (m), what an analog gripper axis spans.
-const FULL_OPENING: f32 = 0.08;

@@ -5,8 +5,8 @@
 use tandem_sim::env::Env;
 use tandem_sim::task::CameraSpec;
 
-use crate::episode::{CameraFrame, ImageKind};
 use crate::test_pattern;
+use tandem_episode::{CameraFrame, ImageKind};
 
 /// A camera feed that failed (the renderer lost its device, say).
 #[derive(Debug, thiserror::Error)]

@@ -6,57 +6,41 @@ use foxglove::messages::{
     CameraCalibration, FrameTransform, FrameTransforms, JointState, JointStates, Pose, PoseInFrame,
     Quaternion, Vector3,
 };
+use tandem_episode::{CalibrationFrame, RobotFile, Step, StepFrame};
 use tandem_sim::env::Env;
 use tandem_sim::task::CameraSpec;
 
-use crate::episode::{ActionSource, CalibrationFrame, RobotFile, Step, StepFrame};
+use crate::engine::StepRecord;
 
 /// The fixed frame every pose and transform is expressed in.
 pub const WORLD_FRAME: &str = "world";
 
-/// What drove one control step, besides the state the environment already knows.
-#[derive(Clone, Debug)]
-pub struct StepInput {
-    /// The executed action (`TeleopCommand::to_action` layout).
-    pub action: Vec<f32>,
-    pub action_source: ActionSource,
-    pub policy_action: Option<Vec<f32>>,
-    pub human_action: Option<Vec<f32>>,
-    pub reward: f32,
-    pub phase: String,
-    pub intervention: bool,
-    pub done: bool,
-}
-
-/// The messages of the step `env` has just taken.
-pub fn step_frame(env: &Env, input: StepInput) -> StepFrame {
-    let observation = env.observation();
+/// The messages of the step `env` has just taken, as the engine recorded it.
+pub fn step_frame(env: &Env, record: &StepRecord) -> StepFrame {
     let step = Step {
-        // `step_index` counts steps taken; the first recorded step is 0.
-        step: env.step_index().saturating_sub(1),
-        t: env.time(),
-        obs_state: observation.to_vector(),
-        action: input.action,
-        action_source: input.action_source,
-        policy_action: input.policy_action,
-        human_action: input.human_action,
-        reward: input.reward,
-        phase: input.phase,
-        intervention: input.intervention,
-        done: input.done,
+        step: record.step,
+        t: record.t,
+        obs_state: record.obs_state.clone(),
+        action: record.action.clone(),
+        action_source: record.action_source,
+        policy_action: record.policy_action.clone(),
+        human_action: record.human_action.clone(),
+        reward: record.reward,
+        phase: record.phase.clone(),
+        intervention: record.intervention,
+        done: record.done(),
     };
     let robot = env.robot();
+    // `obs_state` starts with the joint positions, then the joint velocities.
+    let n = robot.joints().len();
+    let positions = record.obs_state.get(..n).unwrap_or_default();
+    let velocities = record.obs_state.get(n..2 * n).unwrap_or_default();
     let joints = JointStates {
         timestamp: None,
         joints: robot
             .joints()
             .iter()
-            .zip(
-                observation
-                    .joint_positions
-                    .iter()
-                    .zip(&observation.joint_velocities),
-            )
+            .zip(positions.iter().zip(velocities))
             .map(|(joint, (&q, &qd))| JointState {
                 name: joint.name.clone(),
                 position: Some(f64::from(q)),

@@ -1,19 +1,29 @@
-//! Tandem's collection protocols, labels, and the episode file format.
+//! Tandem's step engine, collection protocols and the operator's session.
 //!
-//! - [`episode`]: the MCAP episode file (writer, recorder, reader, recovery, relabel, listing).
-//! - [`capture`]: turning the simulation's state into the episode's messages.
-//! - [`recording`]: one episode being recorded into a dataset folder, whoever drives.
-//! - [`camera_feed`]: where a recording's images come from.
-//! - [`session`]: the operator's session (practice, record, review), and its thread.
-//! - [`expert_recording`]: the scripted expert's episodes recorded headless.
-//! - [`test_pattern`]: synthetic camera frames for pipelines and benchmarks.
+//! - [`engine`]: the one path every control step takes (operators → protocol's arbiter →
+//!   env → task → cameras → monitor → recorder);
+//! - [`protocol`]: the protocols' rules (demo, VBT, HG-DAgger, DAgger labelling);
+//! - [`operator`]: who proposes commands (the policy, a person at the devices, scripted
+//!   humans);
+//! - [`monitor`]: the runtime monitor's hook;
+//! - [`recorder`]: one episode being recorded, step records to episode messages;
+//! - [`capture`]: the simulation's state as the episode's messages;
+//! - [`dataset`]: a dataset folder and the `episode` record of each new episode;
+//! - [`camera_feed`]: where a recording's images come from;
+//! - [`session`]: the operator's session (practice, record, review), and its thread;
+//! - [`headless`]: episodes run and recorded without a window;
+//! - [`test_pattern`]: synthetic camera frames for pipelines and benchmarks;
 //! - [`stats`]: rolling timing percentiles.
 
 pub mod camera_feed;
 pub mod capture;
-pub mod episode;
-pub mod expert_recording;
-pub mod recording;
+pub mod dataset;
+pub mod engine;
+pub mod headless;
+pub mod monitor;
+pub mod operator;
+pub mod protocol;
+pub mod recorder;
 pub mod session;
 pub mod stats;
 pub mod test_pattern;

@@ -5,13 +5,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use tandem_episode::WriteConfig;
 use tandem_protocols::camera_feed::TestPatternFeed;
-use tandem_protocols::episode::{ActionSource, WriteConfig};
-use tandem_protocols::recording::Dataset;
-use tandem_protocols::session::runner::{SessionRunner, SessionView};
-use tandem_protocols::session::{
-    ExpertOperator, Operator, OperatorAction, OperatorRequest, Session, SessionState,
+use tandem_protocols::dataset::Dataset;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::operator::{
+    ExpertOperator, Operator, OperatorAction, OperatorContext, OperatorRequest, Operators,
 };
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_protocols::session::runner::{SessionRunner, SessionView};
+use tandem_protocols::session::{Session, SessionState};
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::ExpertConfig;
 use tandem_sim::task::TaskKind;
@@ -27,12 +30,8 @@ impl Operator for ExpertWithResetButton {
         self.expert.name()
     }
 
-    fn source(&self) -> ActionSource {
-        self.expert.source()
-    }
-
-    fn act(&mut self, env: &Env) -> OperatorAction {
-        let mut action = self.expert.act(env);
+    fn act(&mut self, context: &OperatorContext) -> OperatorAction {
+        let mut action = self.expert.act(context);
         action.requests = self.requests();
         action
     }
@@ -75,13 +74,13 @@ fn a_reset_button_acts_after_the_practice_episode_has_ended() {
         reset_pressed: reset_pressed.clone(),
     };
     let (dataset, _) = Dataset::open(&dir.path().join("data"), "lift", "demo").expect("dataset");
-    let session = Session::new(
-        env,
-        Box::new(operator),
-        Some(Box::new(TestPatternFeed)),
-        dataset,
-        WriteConfig::default(),
-    );
+    let operators = Operators {
+        policy: Some(Box::new(operator)),
+        human: None,
+    };
+    let engine = Engine::new(env, ProtocolKind::Demo.build(), operators)
+        .with_cameras(Some(Box::new(TestPatternFeed)));
+    let session = Session::new(engine, dataset, WriteConfig::default());
     // Twenty times real time: the expert's episode ends within a few seconds.
     let runner = SessionRunner::spawn(session, 20.0);
     wait_for(&runner, "the expert's episode ends", |view| {

@@ -3,15 +3,16 @@
 
 use std::path::{Path, PathBuf};
 
+use tandem_episode::schema::topic;
+use tandem_episode::{ActionSource, EpisodeFile, EventKind, Label, Termination, WriteConfig};
 use tandem_protocols::camera_feed::TestPatternFeed;
-use tandem_protocols::episode::schema::topic;
-use tandem_protocols::episode::{
-    ActionSource, EpisodeFile, EventKind, Label, Termination, WriteConfig,
+use tandem_protocols::dataset::Dataset;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::operator::{
+    ExpertOperator, Operator, OperatorAction, OperatorContext, Operators,
 };
-use tandem_protocols::recording::Dataset;
-use tandem_protocols::session::{
-    ExpertOperator, Operator, OperatorAction, Session, SessionRequest, SessionState,
-};
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_protocols::session::{Session, SessionRequest, SessionState};
 use tandem_sim::control::TeleopCommand;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::ExpertConfig;
@@ -21,17 +22,26 @@ fn env(seed: u64) -> Env {
     Env::new(EnvConfig::new(TaskKind::Lift, seed)).expect("lift builds")
 }
 
+/// A demo session of the lift task driven by the expert, with test-pattern cameras.
 fn session(dir: &Path, seed: u64) -> Session {
     let env = env(seed);
     let operator = ExpertOperator::new(&env, ExpertConfig::default()).expect("expert");
+    let operators = Operators {
+        policy: Some(Box::new(operator)),
+        human: None,
+    };
+    let engine = Engine::new(env, ProtocolKind::Demo.build(), operators)
+        .with_cameras(Some(Box::new(TestPatternFeed)));
     let (dataset, _) = Dataset::open(&dir.join("data"), "lift", "demo").expect("dataset");
-    Session::new(
-        env,
-        Box::new(operator),
-        Some(Box::new(TestPatternFeed)),
-        dataset,
-        WriteConfig::default(),
-    )
+    Session::new(engine, dataset, WriteConfig::default())
+}
+
+/// A person holding still at the devices, and no policy.
+fn human(still: StillHuman) -> Operators {
+    Operators {
+        policy: None,
+        human: Some(Box::new(still)),
+    }
 }
 
 /// Steps until `done` holds, at most `limit` steps.
@@ -156,7 +166,7 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
         session.step();
     }
     // Changing the task or resetting mid-recording is refused.
-    assert!(session.replace(env(9), Box::new(IDLE)).is_err());
+    assert!(session.replace(env(9), human(IDLE)).is_err());
     session.handle(SessionRequest::Reset(Some(9)));
     assert!(matches!(
         session.state(),
@@ -226,10 +236,7 @@ impl Operator for StillHuman {
         }
         .into()
     }
-    fn source(&self) -> ActionSource {
-        ActionSource::Human
-    }
-    fn act(&mut self, _env: &Env) -> OperatorAction {
+    fn act(&mut self, _context: &OperatorContext) -> OperatorAction {
         OperatorAction {
             command: TeleopCommand::idle(),
             held: self.unplugged.then(|| "device disconnected".into()),
@@ -244,18 +251,18 @@ impl Operator for StillHuman {
 fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut session = session(dir.path(), 0);
-    session.set_operator(Box::new(IDLE));
+    session.set_operators(human(IDLE));
     session.handle(SessionRequest::StartRecording);
     for _ in 0..4 {
         session.step();
     }
-    session.set_operator(Box::new(UNPLUGGED));
+    session.set_operators(human(UNPLUGGED));
     for _ in 0..20 {
         session.step();
     }
     assert_eq!(session.env().step_index(), 4, "paused: no step taken");
-    assert!(session.last_step().action.pause);
-    session.set_operator(Box::new(IDLE));
+    assert!(session.engine().last_step().paused.is_some());
+    session.set_operators(human(IDLE));
     for _ in 0..3 {
         session.step();
     }

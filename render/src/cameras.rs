@@ -15,9 +15,11 @@ use crate::view::Pinhole;
 /// One camera's image of one control step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraImage {
+    /// The camera's name.
     pub camera: String,
     /// What the render was tagged with (the caller's key for the step it shows).
     pub tag: u64,
+    /// The image as read back.
     pub pixels: Pixels,
 }
 

@@ -15,26 +15,35 @@ use tandem_sim::mesh::TriangleMesh;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Vertex {
+    /// Position in the mesh's frame.
     pub position: [f32; 3],
+    /// Unit normal in the mesh's frame.
     pub normal: [f32; 3],
 }
 
 /// An indexed triangle list.
 #[derive(Clone, Debug, Default)]
 pub struct MeshData {
+    /// The vertices the indices refer to.
     pub vertices: Vec<Vertex>,
+    /// Three vertex indices per triangle.
     pub indices: Vec<u32>,
 }
 
 /// Which mesh a shape is drawn with: shapes with the same key share one GPU mesh.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum GeometryKey {
+    /// The cube [-1, 1]³, stretched to a box's half extents.
     UnitBox,
+    /// The sphere of radius 1, scaled to a sphere's radius.
     UnitSphere,
+    /// The cylinder of radius 1 from z = -1 to 1, stretched to a cylinder's size.
     UnitCylinder,
     /// Radius and length in micrometres.
     Capsule {
+        /// Radius (µm).
         radius_um: u32,
+        /// Distance between the centres of the end caps (µm).
         length_um: u32,
     },
     /// A loaded mesh, by the address of its shared data (the renderer holds the data while

@@ -8,10 +8,12 @@ use wgpu::{Device, Queue};
 /// Why the renderer could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
+    /// No graphics adapter could be found.
     #[error(
         "no graphics adapter found ({0}); install a Vulkan driver (on Debian: mesa-vulkan-drivers)"
     )]
     NoAdapter(#[from] wgpu::RequestAdapterError),
+    /// The adapter would not open a device.
     #[error("the graphics adapter refused a device: {0}")]
     NoDevice(#[from] wgpu::RequestDeviceError),
 }
@@ -19,7 +21,9 @@ pub enum GpuError {
 /// A device and its queue, shared with the window's renderer when there is one.
 #[derive(Clone, Debug)]
 pub struct Gpu {
+    /// The device that resources and pipelines are created on.
     pub device: Device,
+    /// The device's queue, for uploads and command submission.
     pub queue: Queue,
     /// The adapter's name and backend, for logs and benchmark reports.
     pub adapter: String,

@@ -6,6 +6,7 @@ use tandem_sim::{Pose, Vector};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct LineVertex {
+    /// Position in the world (m).
     pub position: [f32; 3],
     /// Linear RGBA.
     pub color: [f32; 4],
@@ -14,6 +15,7 @@ pub struct LineVertex {
 /// Line segments to draw.
 #[derive(Clone, Debug, Default)]
 pub struct Lines {
+    /// Segment end points, two vertices per segment.
     pub vertices: Vec<LineVertex>,
 }
 

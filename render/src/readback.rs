@@ -19,7 +19,9 @@ const SLOTS: usize = 3;
 pub struct Pixels {
     /// What the caller tagged the render with (the control step, for cameras).
     pub tag: u64,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
     /// Gamma-encoded RGB, row-major, top row first.
     pub rgb: Vec<u8>,

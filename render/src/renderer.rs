@@ -55,7 +55,9 @@ const MESH_EVICTION_PREPARES: u64 = 600;
 /// too (task cameras) or overlay lines are drawn (the viewport).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Surface {
+    /// Format of the colour attachment.
     pub color: wgpu::TextureFormat,
+    /// Whether a metric depth image is written too (and overlay lines left out).
     pub depth_image: bool,
 }
 

@@ -64,10 +64,15 @@ impl ViewBuffers {
 
 /// An offscreen camera image (colour, and metric depth if asked for) and its view buffers.
 pub struct RenderTarget {
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
+    /// The colour image, in [`COLOR_FORMAT`].
     pub color: wgpu::Texture,
+    /// The view the colour image is rendered through.
     pub color_view: wgpu::TextureView,
+    /// The metric depth image (in [`DEPTH_IMAGE_FORMAT`]) and its view, if asked for.
     pub depth_image: Option<(wgpu::Texture, wgpu::TextureView)>,
     pub(crate) depth_buffer_view: wgpu::TextureView,
     pub(crate) buffers: ViewBuffers,

@@ -14,9 +14,13 @@ pub const FAR: f32 = 40.0;
 /// view and image size. Depth images hold the optical-frame z of each pixel, in metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pinhole {
+    /// Optical frame in the world.
     pub pose: Pose,
+    /// Vertical field of view (rad).
     pub fov_y: f32,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
 }
 
@@ -85,12 +89,15 @@ impl Pinhole {
 /// The viewport's camera: it orbits a target point, pans and zooms.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OrbitCamera {
+    /// The point orbited and looked at, in the world.
     pub target: Vector,
     /// Angle about world z, from +x (rad).
     pub yaw: f32,
     /// Elevation above the horizontal (rad).
     pub pitch: f32,
+    /// Distance from the eye to the target (m).
     pub distance: f32,
+    /// Vertical field of view (rad).
     pub fov_y: f32,
 }
 

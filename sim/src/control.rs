@@ -37,8 +37,9 @@ pub enum GripperCommand {
     Open,
     /// Close with the grasp force limit until the fingers stop.
     Close,
-    /// Go to this opening width in metres.
-    Width(f32),
+    /// Go to this fraction of the gripper's full opening (0 closed, 1 fully open), whatever
+    /// the robot's gripper width: an analog trigger's position.
+    Opening(f32),
 }
 
 /// One control period's command from an operator or a policy.
@@ -48,13 +49,12 @@ pub struct TeleopCommand {
     pub linear: [f32; 3],
     /// Tool angular velocity (rad/s) in `frame`.
     pub angular: [f32; 3],
+    /// The frame `linear` and `angular` are expressed in.
     pub frame: CommandFrame,
+    /// What the gripper should do this step.
     pub gripper: GripperCommand,
     /// Base forward speed (m/s) and yaw rate (rad/s); ignored by fixed robots.
     pub base: [f32; 2],
-    /// Jog one arm joint (index among the arm joints) at this velocity (rad/s) instead of
-    /// following the twist.
-    pub joint_jog: Option<(usize, f32)>,
 }
 
 impl TeleopCommand {
@@ -80,7 +80,6 @@ impl TeleopCommand {
             .chain(&self.angular)
             .chain(&self.base)
             .any(|v| v.abs() > 1e-6)
-            || self.joint_jog.is_some()
             || self.gripper != GripperCommand::Hold
     }
 }
@@ -118,13 +117,14 @@ impl Default for IkParams {
     }
 }
 
-/// Turns twist commands and joint jogs into arm joint targets.
+/// Turns twist commands into arm joint targets.
 #[derive(Clone, Debug)]
 pub struct ArmController {
     /// Arm joints (indices into [`Robot::joints`]) from the root to the tool.
     pub arm_joints: Vec<usize>,
     /// The link carrying the tool centre point.
     pub tcp_link: usize,
+    /// Tuning of the damped-least-squares solve and the per-step limits.
     pub params: IkParams,
     /// Home posture of the arm joints (the nullspace target).
     pub home: Vec<f32>,
@@ -203,18 +203,8 @@ impl ArmController {
     /// Applies one control period (`dt` seconds) of `command` and sets the joint motors.
     pub fn apply(&mut self, world: &mut World, robot: &Robot, command: &TeleopCommand, dt: f32) {
         let previous = self.targets.clone();
-        if let Some((joint, velocity)) = command.joint_jog {
-            if let Some(&index) = self.arm_joints.get(joint) {
-                let spec = &robot.joints()[index];
-                let step = (velocity.clamp(-spec.max_velocity, spec.max_velocity)) * dt;
-                self.targets[joint] =
-                    self.clamp_to_limits(robot, joint, self.targets[joint] + step);
-            }
-            self.desired = self.target_tool_pose(world, robot);
-        } else {
-            self.move_desired(world, robot, command, dt);
-            self.solve(world, robot, dt);
-        }
+        self.move_desired(world, robot, command, dt);
+        self.solve(world, robot, dt);
         for (k, &index) in self.arm_joints.iter().enumerate() {
             let velocity = (self.targets[k] - previous[k]) / dt;
             robot.set_joint_target(world, index, self.targets[k], velocity);
@@ -376,15 +366,20 @@ impl GripperController {
         self.fingers.iter().map(|&f| q[f]).sum()
     }
 
-    /// Applies a gripper command and sets the finger motor.
-    pub fn apply(&mut self, world: &mut World, robot: &Robot, command: GripperCommand) {
-        self.width_target = match command {
+    /// The opening width (m) `command` would set as the target now.
+    pub fn target_for(&self, command: GripperCommand) -> f32 {
+        match command {
             GripperCommand::Hold => self.width_target,
             GripperCommand::Open => self.max_width,
             GripperCommand::Close => 0.0,
-            GripperCommand::Width(w) if w.is_finite() => w.clamp(0.0, self.max_width),
-            GripperCommand::Width(_) => self.width_target,
-        };
+            GripperCommand::Opening(f) if f.is_finite() => f.clamp(0.0, 1.0) * self.max_width,
+            GripperCommand::Opening(_) => self.width_target,
+        }
+    }
+
+    /// Applies a gripper command and sets the finger motor.
+    pub fn apply(&mut self, world: &mut World, robot: &Robot, command: GripperCommand) {
+        self.width_target = self.target_for(command);
         let per_finger = self.width_target / self.fingers.len() as f32;
         robot.set_joint_target(world, self.driver, per_finger, 0.0);
         robot.set_joint_max_force(world, self.driver, self.grasp_force);

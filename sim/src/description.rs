@@ -20,51 +20,78 @@ pub enum UrdfError {
     /// The file could not be read at all.
     #[error("{file}: cannot read: {source}")]
     Read {
+        /// The file that could not be read.
         file: PathBuf,
+        /// Why reading it failed.
         #[source]
         source: std::io::Error,
     },
     /// The XML is broken or does not follow the URDF schema.
     #[error("{file}: not a valid URDF: {message}")]
-    Parse { file: PathBuf, message: String },
+    Parse {
+        /// The URDF file.
+        file: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
     /// A joint type that this simulator cannot build inside a kinematic tree.
     #[error(
         "{file}: joint `{joint}` has type `{kind}`, which is not supported (use revolute, continuous, prismatic or fixed)"
     )]
     UnsupportedJoint {
+        /// The URDF file.
         file: PathBuf,
+        /// The joint's name.
         joint: String,
+        /// The joint's URDF type (`floating`, `planar` or `spherical`).
         kind: String,
     },
     /// A joint names a parent or child link that does not exist.
     #[error("{file}: joint `{joint}` refers to link `{link}`, which is not defined")]
     UnknownLink {
+        /// The URDF file.
         file: PathBuf,
+        /// The joint that names the link.
         joint: String,
+        /// The link name that is not defined.
         link: String,
     },
     /// Two links or two joints share a name.
     #[error("{file}: {element} `{name}` is defined twice")]
     DuplicateName {
+        /// The URDF file.
         file: PathBuf,
+        /// What is defined twice (`link` or `joint`).
         element: &'static str,
+        /// The shared name.
         name: String,
     },
     /// The joints do not form a tree (a link with two parents, or a cycle).
     #[error("{file}: kinematic loop: {detail}")]
-    Loop { file: PathBuf, detail: String },
+    Loop {
+        /// The URDF file.
+        file: PathBuf,
+        /// Which links are at fault, and how.
+        detail: String,
+    },
     /// A mimic joint refers to a joint that does not exist or is not movable.
     #[error("{file}: joint `{joint}` mimics `{target}`, which is not a movable joint")]
     BadMimic {
+        /// The URDF file.
         file: PathBuf,
+        /// The mimic joint.
         joint: String,
+        /// The joint it names to mimic.
         target: String,
     },
     /// A number that must be finite and positive (or an axis that must be non-zero) is not.
     #[error("{file}: {element}: {problem}")]
     InvalidValue {
+        /// The URDF file.
         file: PathBuf,
+        /// The element holding the value, such as a joint's `<mimic>`.
         element: String,
+        /// What is wrong with the value.
         problem: String,
     },
     /// A mesh file referenced by a link is missing.
@@ -72,17 +99,25 @@ pub enum UrdfError {
         "{file}: link `{link}` uses mesh `{uri}`, which was not found (looked for {looked_for})"
     )]
     MeshNotFound {
+        /// The URDF file.
         file: PathBuf,
+        /// The link that uses the mesh.
         link: String,
+        /// The mesh URI as the URDF writes it.
         uri: String,
+        /// The paths tried, comma-separated (or why there were none).
         looked_for: String,
     },
     /// A mesh file exists but could not be loaded.
     #[error("{file}: link `{link}`: mesh {mesh}: {message}")]
     MeshLoad {
+        /// The URDF file.
         file: PathBuf,
+        /// The link that uses the mesh.
         link: String,
+        /// The mesh file.
         mesh: PathBuf,
+        /// Why loading it failed.
         message: String,
     },
 }
@@ -105,6 +140,7 @@ pub struct RobotDescription {
 /// One rigid link of a robot.
 #[derive(Clone, Debug)]
 pub struct LinkDescription {
+    /// The link's name from the URDF.
     pub name: String,
     /// Mass properties; `None` when the URDF gives no (or a zero) mass.
     pub inertial: Option<Inertial>,
@@ -128,7 +164,9 @@ pub struct Inertial {
 /// A shape placed in a link's frame, with the colour to draw it in.
 #[derive(Clone, Debug)]
 pub struct GeometryInstance {
+    /// Frame of the shape in the link frame.
     pub origin: Pose,
+    /// The shape, in `origin`'s frame.
     pub shape: Shape,
     /// RGBA in 0..1 (visuals only; collisions carry a neutral grey).
     pub rgba: [f32; 4],
@@ -137,23 +175,35 @@ pub struct GeometryInstance {
 /// Geometry in the link frame. Cylinders and capsules are along their local z axis, as in URDF.
 #[derive(Clone, Debug)]
 pub enum Shape {
+    /// A box centred on the origin.
     Box {
+        /// Half the size along each axis (m).
         half_extents: Vector,
     },
+    /// A cylinder along z, centred on the origin.
     Cylinder {
+        /// Radius (m).
         radius: f32,
+        /// Length along z (m).
         length: f32,
     },
+    /// A capsule along z, centred on the origin: a cylinder with hemispherical ends.
     Capsule {
+        /// Radius of the cylinder and its end caps (m).
         radius: f32,
+        /// Distance between the centres of the end caps (m).
         length: f32,
     },
+    /// A sphere centred on the origin.
     Sphere {
+        /// Radius (m).
         radius: f32,
     },
     /// A triangle mesh, already loaded and scaled.
     Mesh {
+        /// The file the mesh was loaded from.
         path: PathBuf,
+        /// The loaded, scaled triangles.
         mesh: Arc<TriangleMesh>,
     },
 }
@@ -163,11 +213,18 @@ pub enum Shape {
 pub enum JointKind {
     /// Rotation about `axis`; `limits` in radians (`None` for continuous joints).
     Revolute {
+        /// Unit rotation axis in the joint frame.
         axis: Vector,
+        /// Lower and upper limits (rad); `None` for continuous joints.
         limits: Option<[f32; 2]>,
     },
     /// Translation along `axis`; limits in metres.
-    Prismatic { axis: Vector, limits: [f32; 2] },
+    Prismatic {
+        /// Unit translation axis in the joint frame.
+        axis: Vector,
+        /// Lower and upper limits (m).
+        limits: [f32; 2],
+    },
     /// No relative motion.
     Fixed,
 }
@@ -175,7 +232,9 @@ pub enum JointKind {
 /// A joint between a parent and a child link.
 #[derive(Clone, Debug)]
 pub struct JointDescription {
+    /// The joint's name from the URDF.
     pub name: String,
+    /// How the joint moves: its axis and limits.
     pub kind: JointKind,
     /// Index of the parent link in [`RobotDescription::links`].
     pub parent: usize,

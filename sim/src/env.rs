@@ -19,6 +19,7 @@ pub const DEFAULT_CONTROL_HZ: u32 = 20;
 /// How to build an environment.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvConfig {
+    /// The task to build.
     pub task: TaskKind,
     /// Seed of the randomised reset.
     pub seed: u64,
@@ -28,6 +29,7 @@ pub struct EnvConfig {
     pub control_hz: u32,
     /// Step limit (control steps); `None` for the task's default scaled to the control rate.
     pub max_steps: Option<u32>,
+    /// Tuning of the arm's end-effector controller.
     pub ik: IkParams,
 }
 
@@ -48,19 +50,53 @@ impl EnvConfig {
 /// Why an environment could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
+    /// The robot's URDF could not be read or is not valid.
     #[error(transparent)]
     Urdf(#[from] UrdfError),
+    /// The robot's description parsed but cannot be simulated.
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// The robot setup names a link or joint that the URDF does not have.
     #[error("{file}: robot setup names link or joint `{name}`, which the URDF does not have")]
     Setup {
+        /// The URDF file.
         file: std::path::PathBuf,
+        /// The missing link or joint.
         name: String,
     },
+    /// The control period is not a whole number of physics steps, or is outside 1-500 Hz.
     #[error(
         "control rate {hz} Hz is not a whole number of {dt} s physics steps (or is outside 1-500 Hz)"
     )]
-    Rates { hz: u32, dt: f32 },
+    Rates {
+        /// The control rate asked for (Hz).
+        hz: u32,
+        /// The physics step (s).
+        dt: f32,
+    },
+    /// A URDF was chosen for a task that needs its built-in robot.
+    #[error(
+        "{}: the {task} task needs its built-in robot; URDFs drive the lift scene",
+        path.display()
+    )]
+    UrdfTask {
+        /// The URDF chosen.
+        path: std::path::PathBuf,
+        /// The task's name.
+        task: &'static str,
+    },
+    /// A URDF robot was chosen without giving its path.
+    #[error("no URDF file given: type or pick the path of a URDF file first")]
+    NoUrdfPath,
+}
+
+/// Which robot drives a task: what an operator picks in the window or on the command line.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RobotChoice {
+    /// The task's built-in robot (`arm7` for lift, `mobile_arm` for door).
+    Builtin,
+    /// An operator's URDF, in the `lift` scene.
+    Urdf(std::path::PathBuf),
 }
 
 /// What the robot senses, recorded as `obs_state` (the privileged object state is separate).
@@ -68,6 +104,7 @@ pub enum EnvError {
 pub struct Observation {
     /// Positions of the movable joints (rad or m), in URDF order.
     pub joint_positions: Vec<f32>,
+    /// Velocities of the movable joints (rad/s or m/s), in URDF order.
     pub joint_velocities: Vec<f32>,
     /// Tool centre point in the world.
     pub tcp: Pose,
@@ -129,6 +166,25 @@ impl Env {
         let robot = config.task.robot();
         let description = Arc::new(RobotDescription::from_file(&robot.urdf_path())?);
         Self::with_robot(config, description, robot.setup())
+    }
+
+    /// Builds `task` from `seed` for a robot choice: the built-in robot, or an operator's
+    /// URDF (which drives the lift scene only). Errors name the file and the problem.
+    pub fn for_choice(task: TaskKind, robot: &RobotChoice, seed: u64) -> Result<Self, EnvError> {
+        let config = EnvConfig::new(task, seed);
+        match robot {
+            RobotChoice::Builtin => Self::new(config),
+            RobotChoice::Urdf(path) if path.as_os_str().is_empty() => Err(EnvError::NoUrdfPath),
+            RobotChoice::Urdf(path) if task != TaskKind::Lift => Err(EnvError::UrdfTask {
+                path: path.clone(),
+                task: task.name(),
+            }),
+            RobotChoice::Urdf(path) => {
+                let description = RobotDescription::from_file(path)?;
+                let setup = RobotSetup::for_description(&description);
+                Self::with_robot(config, Arc::new(description), setup)
+            }
+        }
     }
 
     /// Builds a task around a given robot description and setup.
@@ -277,14 +333,71 @@ impl Env {
             robot: &self.robot,
             tcp: self.tcp_pose(),
             gripper_width: self.gripper_width(),
-            gripper_target: self
-                .gripper
-                .as_ref()
-                .map(|g| g.width_target())
-                .unwrap_or(0.0),
+            gripper_target: self.gripper_target(),
             finger_colliders: &self.finger_colliders,
         };
         self.task.evaluate(&mut self.world, &view)
+    }
+
+    /// The commanded gripper opening (m), 0 without a gripper.
+    pub fn gripper_target(&self) -> f32 {
+        self.gripper
+            .as_ref()
+            .map(|g| g.width_target())
+            .unwrap_or(0.0)
+    }
+
+    /// Whether the task's privileged predicates see a failure coming (for scripted humans
+    /// that take over as a watching person would).
+    pub fn failure_imminent(&self) -> bool {
+        self.task.failure_imminent(&self.world, &self.robot_view())
+    }
+
+    /// Whether the step the task's failures threaten is behind (for scripted humans that
+    /// hand control back once it is).
+    pub fn critical_step_done(&self) -> bool {
+        self.task
+            .critical_step_done(&self.world, &self.robot_view())
+    }
+
+    fn robot_view(&self) -> RobotView<'_> {
+        RobotView {
+            robot: &self.robot,
+            tcp: self.tcp_pose(),
+            gripper_width: self.gripper_width(),
+            gripper_target: self.gripper_target(),
+            finger_colliders: &self.finger_colliders,
+        }
+    }
+
+    /// The tool's world pose at the arm's home posture, with the base where it is now.
+    pub fn home_tool_pose(&self) -> Pose {
+        let mut q = self.robot.joint_positions(&self.world);
+        for (&joint, &home) in self.arm.arm_joints.iter().zip(&self.arm.home) {
+            q[joint] = home;
+        }
+        self.robot
+            .jacobian_at(
+                &self.world,
+                self.tcp_link,
+                Pose::IDENTITY,
+                &q,
+                &self.arm.arm_joints,
+            )
+            .map(|(pose, _)| pose)
+            .unwrap_or_else(|| self.tcp_pose())
+    }
+
+    /// Sets the step limit (`None`: the task's default), from the next step on.
+    pub fn set_step_limit(&mut self, max_steps: Option<u32>) {
+        self.config.max_steps = max_steps;
+    }
+
+    /// Sets the largest tool translation one control step may command (m), now and after
+    /// every reset: a protocol's per-step displacement limit, enforced by the controller.
+    pub fn set_max_translation_per_step(&mut self, metres: f32) {
+        self.config.ik.max_translation_per_step = metres;
+        self.arm.params.max_translation_per_step = metres;
     }
 
     /// The configuration (seed included).
@@ -314,6 +427,7 @@ impl Env {
         })
     }
 
+    /// The physics world.
     pub fn world(&self) -> &World {
         &self.world
     }
@@ -323,22 +437,27 @@ impl Env {
         &mut self.world
     }
 
+    /// The robot in the world.
     pub fn robot(&self) -> &Robot {
         &self.robot
     }
 
+    /// The task scene and its predicate state.
     pub fn task(&self) -> &Task {
         &self.task
     }
 
+    /// The arm's end-effector controller.
     pub fn arm(&self) -> &ArmController {
         &self.arm
     }
 
+    /// The gripper's controller; `None` for robots without a gripper.
     pub fn gripper(&self) -> Option<&GripperController> {
         self.gripper.as_ref()
     }
 
+    /// The description the robot was built from.
     pub fn description(&self) -> &Arc<RobotDescription> {
         &self.description
     }

@@ -7,7 +7,9 @@ use rapier3d::math::Vector;
 /// An indexed triangle mesh in a link's frame (already scaled), shared by physics and renderer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriangleMesh {
+    /// Vertex positions (m).
     pub vertices: Vec<Vector>,
+    /// Each triangle's three indices into `vertices`.
     pub triangles: Vec<[u32; 3]>,
 }
 

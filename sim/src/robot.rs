@@ -41,6 +41,7 @@ const BASE_DRIVE_FORCE: f32 = 800.0;
 /// A movable joint of the built robot.
 #[derive(Clone, Debug)]
 pub struct RobotJoint {
+    /// The joint's name from the URDF.
     pub name: String,
     /// Index in [`RobotDescription::joints`].
     pub description_index: usize,
@@ -52,9 +53,13 @@ pub struct RobotJoint {
     pub dof: usize,
     /// Position limits (rad or m); infinite for continuous joints.
     pub limits: [f32; 2],
+    /// Speed limit (rad/s or m/s); infinite when the URDF gives none.
     pub max_velocity: f32,
+    /// Effort limit, which caps the motor's force (N·m or N); infinite when the URDF gives none.
     pub max_effort: f32,
+    /// Stiffness of the position motor (N·m/rad or N/m).
     pub stiffness: f32,
+    /// Damping of the position motor (N·m·s/rad or N·s/m).
     pub damping: f32,
     /// True for joints that follow another through a URDF `<mimic>` coupling (not commanded).
     pub is_mimic: bool,
@@ -71,7 +76,9 @@ struct LinkPlacement {
 /// The robot in the world: handles to its bodies and joints, and its state.
 #[derive(Clone, Debug)]
 pub struct Robot {
+    /// The description the robot was built from.
     pub description: Arc<RobotDescription>,
+    /// How the root link is attached to the world.
     pub mount: RootMount,
     placements: Vec<LinkPlacement>,
     /// One collider list per URDF link (in link order).
@@ -619,11 +626,14 @@ fn collision_shape(shape: &Shape) -> Option<(SharedShape, Pose)> {
 /// A description that parsed but cannot be simulated.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
+    /// A collision mesh has no volume, so it has no convex hull to collide with.
     #[error(
         "{file}: link `{link}`: a collision mesh is flat or degenerate, so it has no convex hull to collide with"
     )]
     DegenerateMesh {
+        /// The URDF file.
         file: std::path::PathBuf,
+        /// The link whose collision mesh it is.
         link: String,
     },
 }

@@ -20,6 +20,7 @@ pub enum Ending {
 /// What happened in an episode.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EpisodeSummary {
+    /// How the episode ended.
     pub ending: Ending,
     /// Control steps taken.
     pub steps: u32,
@@ -29,12 +30,17 @@ pub struct EpisodeSummary {
 
 /// One control step as the loop saw it.
 pub struct StepReport<'a> {
+    /// Control steps taken since the reset, this one included.
     pub step: u32,
+    /// The command applied this step.
     pub command: &'a TeleopCommand,
+    /// The expert's output this step (command, phase, whether to stop).
     pub action: &'a ExpertAction,
+    /// What the task's predicates said after the step.
     pub status: TaskStatus,
     /// How the episode ends, when this is its last step.
     pub ending: Option<Ending>,
+    /// The environment after the step.
     pub env: &'a Env,
 }
 

@@ -17,6 +17,7 @@ use crate::env::Env;
 pub struct Visual {
     /// World pose of the shape's frame (cylinders and capsules along local z).
     pub pose: Pose,
+    /// The shape to draw, in `pose`'s frame.
     pub shape: Shape,
     /// Linear RGBA in 0..1.
     pub rgba: [f32; 4],

@@ -20,14 +20,23 @@ const PGS_ITERATIONS: usize = 3;
 ///
 /// The world is Z-up (gravity along -z), metres, kilograms, seconds.
 pub struct World {
+    /// Gravitational acceleration (m/s²), along -z.
     pub gravity: Vector,
+    /// Rapier's integration parameters, the physics step `dt` (s) among them.
     pub params: IntegrationParameters,
+    /// Rapier's islands: which bodies are awake and solved together.
     pub islands: IslandManager,
+    /// Rapier's broad phase: collider pairs whose bounding boxes overlap.
     pub broad_phase: BroadPhaseBvh,
+    /// Rapier's narrow phase: the contacts between collider pairs.
     pub narrow_phase: NarrowPhase,
+    /// Every rigid body of the scene.
     pub bodies: RigidBodySet,
+    /// Every collider of the scene.
     pub colliders: ColliderSet,
+    /// Joints solved as constraints between bodies, such as the door's hinge.
     pub impulse_joints: ImpulseJointSet,
+    /// Joints in reduced coordinates: the robot's multibody.
     pub multibody_joints: MultibodyJointSet,
     soft_bodies: SoftBodySet,
     ccd: CCDSolver,
@@ -132,6 +141,17 @@ impl World {
         self.narrow_phase
             .contact_pair(a, b)
             .is_some_and(|pair| pair.has_any_active_contact())
+    }
+
+    /// Distance (m) from `point` to a collider's surface, 0 inside it; `None` for a collider
+    /// that is not in the world.
+    pub fn distance_to(&self, collider: ColliderHandle, point: Vector) -> Option<f32> {
+        let collider = self.colliders.get(collider)?;
+        Some(
+            collider
+                .shape()
+                .distance_to_point(collider.position(), point, true),
+        )
     }
 
     /// Magnitude of the contact force between two colliders over the last step (N).

@@ -1,8 +1,7 @@
-//! Joint motors reach their targets under gravity; joint jog moves one joint.
+//! Joint motors reach their targets under gravity.
 
 mod common;
 
-use tandem_sim::control::TeleopCommand;
 use tandem_sim::task::TaskKind;
 
 #[test]
@@ -33,34 +32,6 @@ fn arm_joints_settle_within_a_hundredth_of_a_radian_of_their_targets() {
                     env.robot().joints()[joint].name
                 );
             }
-        }
-    }
-}
-
-#[test]
-fn joint_jog_moves_only_the_jogged_joint() {
-    let mut env = common::env(TaskKind::Lift, 0);
-    let before = env.robot().joint_positions(env.world());
-    for _ in 0..20 {
-        env.step(&TeleopCommand {
-            joint_jog: Some((3, 0.2)),
-            ..TeleopCommand::default()
-        });
-    }
-    for _ in 0..10 {
-        env.step(&TeleopCommand::idle());
-    }
-    let after = env.robot().joint_positions(env.world());
-    let arm = env.arm().arm_joints.clone();
-    for (k, &joint) in arm.iter().enumerate() {
-        let moved = after[joint] - before[joint];
-        if k == 3 {
-            assert!((moved - 0.2).abs() < 0.01, "jogged joint moved {moved}");
-        } else {
-            assert!(
-                moved.abs() < 0.01,
-                "joint {k} moved {moved} while joint 3 was jogged"
-            );
         }
     }
 }

@@ -11,23 +11,20 @@ fn random_command(rng: &mut impl Rng) -> TeleopCommand {
     let linear = [axis(0.5), axis(0.5), axis(0.5)];
     let angular = [axis(2.0), axis(2.0), axis(2.0)];
     let base = [axis(0.6), axis(1.0)];
-    let jog_speed = axis(3.0);
     let frame =
         [CommandFrame::World, CommandFrame::Base, CommandFrame::Tool][rng.random_range(0..3)];
     let gripper = match rng.random_range(0..4) {
         0 => GripperCommand::Open,
         1 => GripperCommand::Close,
-        2 => GripperCommand::Width(rng.random::<f32>() * 0.1),
+        2 => GripperCommand::Opening(rng.random::<f32>() * 1.2 - 0.1),
         _ => GripperCommand::Hold,
     };
-    let joint_jog = (rng.random::<f32>() < 0.05).then(|| (rng.random_range(0..7), jog_speed));
     TeleopCommand {
         linear,
         angular,
         frame,
         gripper,
         base,
-        joint_jog,
     }
 }
 
@@ -71,7 +68,7 @@ fn non_finite_commands_are_ignored() {
         linear: [f32::NAN, f32::INFINITY, 0.0],
         angular: [f32::NAN; 3],
         base: [f32::NAN, f32::INFINITY],
-        gripper: GripperCommand::Width(f32::NAN),
+        gripper: GripperCommand::Opening(f32::NAN),
         ..TeleopCommand::default()
     };
     for _ in 0..20 {

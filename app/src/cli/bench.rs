@@ -5,11 +5,16 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use tandem_protocols::camera_feed::CameraFeed;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::headless::run_episode;
+use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::run_expert;
 use tandem_sim::task::TaskKind;
 
+use super::args::parse_protocol;
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem bench`.
@@ -34,6 +39,10 @@ enum BenchTarget {
         /// With `--cameras`, also render and read back metric depth images.
         #[arg(long, requires = "cameras")]
         depth: bool,
+        /// Also run every episode through the step engine under this protocol (scripted
+        /// operators, no recording) and print its figure beside the bare loop's.
+        #[arg(long, value_parser = parse_protocol, conflicts_with = "cameras")]
+        protocol: Option<ProtocolKind>,
     },
     /// Episode writer throughput (two 640×360 rgb8 cameras at 20 Hz plus state) for lz4,
     /// zstd-1 and no compression; finish time; size against payload; dataset listing time.
@@ -57,8 +66,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchTarget::Sim {
             episodes,
+            cameras: _,
+            depth: _,
+            protocol: Some(protocol),
+        } => bench_engine(episodes, protocol),
+        BenchTarget::Sim {
+            episodes,
             cameras,
             depth,
+            protocol: None,
         } => bench_sim(episodes, cameras.then_some(depth)),
         BenchTarget::Record {
             steps,
@@ -163,6 +179,80 @@ fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// The step engine's cost: control steps per second of the bare expert loop (`run_expert`)
+/// against the same seeds through the engine under `protocol`, with its scripted operators,
+/// interleaved episode by episode so both see the same machine.
+fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
+    println!(
+        "machine: {} · {} cores · build: {} · protocol {}",
+        cpu_model(),
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        build_profile(),
+        protocol.name()
+    );
+    println!(
+        "{:<6} {:>9} {:>12} {:>14} {:>12} {:>14} {:>10}",
+        "task",
+        "episodes",
+        "bare steps",
+        "bare steps/s",
+        "engine steps",
+        "engine steps/s",
+        "overhead"
+    );
+    for task in TaskKind::ALL {
+        let (mut bare_steps, mut bare_s, mut engine_steps, mut engine_s) = (0u64, 0.0, 0u64, 0.0);
+        for seed in 0..episodes {
+            let mut env = Env::new(EnvConfig::new(task, seed))?;
+            let config = PolicyConfig {
+                noise: None,
+                inject: None,
+            }
+            .expert(protocol, task, seed);
+            let mut expert = Expert::new(&env, ExpertConfig { seed, ..config })?;
+            let start = Instant::now();
+            let summary = run_expert(&mut env, &mut expert, |_| {});
+            bare_s += start.elapsed().as_secs_f64();
+            bare_steps += u64::from(summary.steps);
+
+            let env = Env::new(EnvConfig::new(task, seed))?;
+            let operators = Operators::for_protocol(
+                protocol,
+                OperatorChoice::Expert,
+                &env,
+                None,
+                &PolicyConfig {
+                    noise: None,
+                    inject: None,
+                },
+            )?;
+            let mut engine = Engine::new(env, protocol.build(), operators);
+            let start = Instant::now();
+            let summary = run_episode(&mut engine, None, |_, _| {})?;
+            engine_s += start.elapsed().as_secs_f64();
+            engine_steps += u64::from(summary.steps);
+        }
+        let bare = bare_steps as f64 / bare_s;
+        let through = engine_steps as f64 / engine_s;
+        println!(
+            "{:<6} {:>9} {:>12} {:>14.0} {:>12} {:>14.0} {:>9.1}%",
+            task.name(),
+            episodes,
+            bare_steps,
+            bare,
+            engine_steps,
+            through,
+            (1.0 - through / bare) * 100.0
+        );
+    }
+    println!(
+        "(the bare loop runs the protocol's policy alone; the engine adds the protocol, the scripted human and the step records: the overhead compares steps per second)"
+    );
     Ok(())
 }
 

@@ -8,12 +8,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use foxglove::messages::RawImage;
-use tandem_protocols::capture::{self, StepInput};
-use tandem_protocols::episode::{
-    ActionSource, CameraFrame, ChunkCompression, EpisodeFile, EpisodeInfo, EpisodeMessage,
-    EpisodeWriter, FinishedEpisode, ImageKind, Label, Listing, Recorder, StepFrame, Termination,
-    WriteConfig,
+use tandem_episode::{
+    CameraFrame, ChunkCompression, EpisodeFile, EpisodeInfo, EpisodeMessage, EpisodeWriter,
+    FinishedEpisode, ImageKind, Label, Listing, QueuedWriter, StepFrame, Termination, WriteConfig,
 };
+use tandem_protocols::capture;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::test_pattern;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::task::{CameraSpec, TaskKind};
@@ -42,10 +44,27 @@ pub fn run(bench: RecordBench) -> anyhow::Result<()> {
         super::bench::build_profile(),
         bench.dir.display()
     );
+    // One real step of the expert through the engine: its state topics are repeated.
     let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
+    let operators = Operators::for_protocol(
+        ProtocolKind::Demo,
+        OperatorChoice::Expert,
+        &env,
+        None,
+        &PolicyConfig {
+            noise: None,
+            inject: None,
+        },
+    )?;
+    let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+    let record = engine
+        .step(None)
+        .record
+        .context("the expert's first step was not taken")?;
+    let env = engine.env();
     let stream = Stream {
         cameras: env.cameras(),
-        state: capture::step_frame(&env, step_input()),
+        state: capture::step_frame(env, &record),
     };
     throughput(&stream, bench.steps, bench.dir)?;
     if bench.live_seconds > 0 {
@@ -77,7 +96,7 @@ impl Stream {
 
     fn send_step(
         &self,
-        recorder: &mut Recorder,
+        recorder: &mut QueuedWriter,
         frames: &[Vec<RawImage>],
         i: u32,
     ) -> anyhow::Result<()> {
@@ -132,7 +151,7 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
                 ..WriteConfig::default()
             };
             let info = info(&format!("bench-{}", compression.name()), &stream.cameras);
-            let mut recorder = Recorder::start(work.path(), &info, None, &config)?;
+            let mut recorder = QueuedWriter::start(work.path(), &info, None, &config)?;
             let started = Instant::now();
             for i in 0..steps {
                 stream.send_step(&mut recorder, &frames, i)?;
@@ -148,7 +167,7 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
             let seconds = started.elapsed().as_secs_f64();
             let waits = recorder.stats().backpressure_events;
             let finishing = Instant::now();
-            let finished = recorder.finish(label())?;
+            let finished = recorder.finish(label(), Default::default())?;
             let finish_ms = finishing.elapsed().as_secs_f64() * 1e3;
             let seek_ms = open_and_seek(&finished, &stream.cameras[0].name, steps)?;
             println!(
@@ -190,7 +209,7 @@ fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow
 fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
     let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
     let frames = stream.frames(test_pattern::CAMERA_NOISE);
-    let mut recorder = Recorder::start(
+    let mut recorder = QueuedWriter::start(
         work.path(),
         &info("bench-live", &stream.cameras),
         None,
@@ -212,7 +231,7 @@ fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
         late += u32::from(started.elapsed() > due + period);
     }
     let waits = recorder.stats().backpressure_events;
-    let finished = recorder.finish(label())?;
+    let finished = recorder.finish(label(), Default::default())?;
     println!(
         "live: {seconds} s at 20 Hz, 2 cameras with ±3 noise, lz4: {waits} waits, {late} late steps, \
          longest hand-off {:.2} ms, {:.0} MB written",
@@ -238,7 +257,7 @@ fn listing(env: &Env, state: &StepFrame, count: usize, dir: &Path) -> anyhow::Re
             frame.step.t = f64::from(i + 1) * PERIOD_S;
             writer.write(EpisodeMessage::Step(Box::new(frame)))?;
         }
-        writer.finish(&label())?
+        writer.finish(&label(), &Default::default())?
     };
     for i in 1..count {
         std::fs::copy(
@@ -264,19 +283,6 @@ fn listing(env: &Env, state: &StepFrame, count: usize, dir: &Path) -> anyhow::Re
     Ok(())
 }
 
-fn step_input() -> StepInput {
-    StepInput {
-        action: vec![0.0; 9],
-        action_source: ActionSource::Policy,
-        policy_action: None,
-        human_action: None,
-        reward: 0.0,
-        phase: "bench".into(),
-        intervention: false,
-        done: false,
-    }
-}
-
 fn info(id: &str, cameras: &[CameraSpec]) -> EpisodeInfo {
     EpisodeInfo {
         episode_id: id.into(),
@@ -285,6 +291,8 @@ fn info(id: &str, cameras: &[CameraSpec]) -> EpisodeInfo {
         robot: "arm7".into(),
         protocol: "demo".into(),
         protocol_params: Default::default(),
+        round: 0,
+        policy: Default::default(),
         operator: "bench".into(),
         seed: 0,
         control_hz: 20,

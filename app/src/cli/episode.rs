@@ -4,9 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use tandem_protocols::episode::{
-    EpisodeFile, LabelEdit, Termination, recover, recover_folder, relabel,
-};
+use tandem_episode::{EpisodeFile, LabelEdit, Termination, recover, recover_folder, relabel};
 
 /// Options of `tandem episode`.
 #[derive(Args, Debug)]
@@ -142,10 +140,7 @@ fn show(path: &std::path::Path, steps: bool) -> anyhow::Result<()> {
     if let Some(robot) = episode.robot_file()? {
         println!("  attachment {} ({} bytes)", robot.name, robot.text.len());
     }
-    println!(
-        "  size       {}",
-        super::episodes::human_bytes(episode.size)
-    );
+    println!("  size       {}", indicatif::HumanBytes(episode.size));
     println!("  {:<32} {:<28} {:>8}", "topic", "schema", "messages");
     for t in episode.topics() {
         println!("  {:<32} {:<28} {:>8}", t.topic, t.schema, t.messages);

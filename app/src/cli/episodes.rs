@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
-use tandem_protocols::episode::{
+use indicatif::HumanBytes;
+use tandem_episode::{
     DatasetDescription, Listing, ListingProblem, RecoverError, Recovery, recover_folder,
 };
 
@@ -48,7 +49,7 @@ pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
                 r.steps,
                 r.duration_s,
                 r.interventions,
-                human_bytes(r.size_bytes)
+                HumanBytes(r.size_bytes).to_string()
             ),
             Err(ListingProblem::Unreadable(e)) => println!("ERROR {e}"),
             Err(ListingProblem::Unfinished(_)) => println!(
@@ -65,7 +66,7 @@ pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
         t.steps,
         t.duration_s,
         t.interventions,
-        human_bytes(t.size_bytes),
+        HumanBytes(t.size_bytes),
         t.problems,
         elapsed.as_secs_f64() * 1e3
     );
@@ -86,19 +87,5 @@ pub fn recover_with_report(dir: &Path, results: Vec<Result<Recovery, RecoverErro
             ),
             Err(e) => eprintln!("could not recover a recording in {}: {e}", dir.display()),
         }
-    }
-}
-
-/// Bytes as B / KB / MB / GB.
-pub fn human_bytes(bytes: u64) -> String {
-    let b = bytes as f64;
-    if b >= 1e9 {
-        format!("{:.2} GB", b / 1e9)
-    } else if b >= 1e6 {
-        format!("{:.1} MB", b / 1e6)
-    } else if b >= 1e3 {
-        format!("{:.1} KB", b / 1e3)
-    } else {
-        format!("{bytes} B")
     }
 }

@@ -1,11 +1,12 @@
 //! Command-line interface: one module per subcommand.
 
+pub mod args;
 mod bench;
 mod bench_record;
 mod episode;
 mod episodes;
 mod record;
-pub mod run;
+mod run;
 
 use clap::{Parser, Subcommand};
 
@@ -24,7 +25,7 @@ pub struct Cli {
 enum Command {
     /// Run one episode headless and print what happens, step by step.
     Run(run::RunArgs),
-    /// Record the scripted expert's episodes headless into a dataset folder.
+    /// Record episodes headless into a dataset folder (any protocol, scripted operators).
     Record(record::RecordArgs),
     /// List a dataset folder's episodes, with totals.
     Episodes(episodes::EpisodesArgs),

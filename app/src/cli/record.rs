@@ -1,23 +1,24 @@
-//! `tandem record`: the scripted expert's episodes recorded headless into a dataset folder,
-//! with a progress bar.
+//! `tandem record`: episodes of any protocol recorded headless into a dataset folder by the
+//! scripted operators, through the step engine, with a progress bar.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
+use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
-use tandem_protocols::episode::{ChunkCompression, WriteConfig};
-use tandem_protocols::expert_recording::record_expert_episode;
-use tandem_protocols::recording::Dataset;
-
-use crate::render_feed::{CameraPacing, RenderedFeed};
+use tandem_protocols::dataset::Dataset;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::headless::record_episode;
+use tandem_protocols::operator::{OperatorChoice, Operators};
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
-use tandem_sim::expert::{Expert, ExpertConfig};
-use tandem_sim::task::{FailureReason, TaskKind};
+use tandem_sim::task::TaskKind;
 
-use super::run::{parse_failure, parse_task};
+use super::args::{PolicyArgs, parse_protocol, parse_speed, parse_task};
+use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem record`.
 #[derive(Args, Debug)]
@@ -25,11 +26,14 @@ pub struct RecordArgs {
     /// Task: lift or door.
     #[arg(long, default_value = "lift", value_parser = parse_task)]
     task: TaskKind,
-    /// Who drives: only `expert` (the scripted expert) headless.
+    /// Who drives: only `expert` (the scripted operators) headless.
     #[arg(long, default_value = "expert", value_parser = ["expert"])]
     operator: String,
+    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
+    protocol: ProtocolKind,
     /// Episodes to record; episode i uses seed `seed + i`.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     episodes: u64,
     /// Seed of the first episode.
     #[arg(long, default_value_t = 0)]
@@ -37,12 +41,12 @@ pub struct RecordArgs {
     /// Dataset folder (created if needed).
     #[arg(long, default_value = "datasets/demo")]
     out: PathBuf,
-    /// Failure for the expert to produce first (e.g. missed_grasp).
-    #[arg(long, value_parser = parse_failure)]
-    inject: Option<FailureReason>,
-    /// Noise on the expert's linear command (m/s, standard deviation).
-    #[arg(long, default_value_t = 0.0)]
-    noise: f32,
+    /// The expert's (or the DAgger policy's) noise and injected failure.
+    #[command(flatten)]
+    policy: PolicyArgs,
+    /// Policy steps before a takeover labelled `failure` (Sirius's pre-intervention window).
+    #[arg(long, default_value_t = LabelRule::default().pre_intervention_steps)]
+    pre_intervention: u32,
     /// Chunk compression: lz4, zstd or none.
     #[arg(long, default_value = "lz4")]
     compression: ChunkCompression,
@@ -52,7 +56,7 @@ pub struct RecordArgs {
     #[arg(long, default_value = "rendered", value_parser = parse_cameras)]
     cameras: CameraChoice,
     /// Pace at this multiple of real time (0 = as fast as possible).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = parse_speed)]
     speed: f64,
     /// Also write a JSON report of what was recorded (for checking consumers).
     #[arg(long)]
@@ -94,14 +98,34 @@ impl CameraChoice {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<()> {
-    let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), "demo")
+    let last_seed = args.seed.checked_add(args.episodes - 1).with_context(|| {
+        format!(
+            "--seed {} with --episodes {} runs past the largest seed ({})",
+            args.seed,
+            args.episodes,
+            u64::MAX
+        )
+    })?;
+    let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), args.protocol.name())
         .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
     super::episodes::recover_with_report(&args.out, recoveries);
-    let mut feed = args.cameras.feed()?;
     let config = WriteConfig {
         compression: args.compression,
+        labels: LabelRule {
+            pre_intervention_steps: args.pre_intervention,
+        },
         ..WriteConfig::default()
     };
+    let env = Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
+    let operators = Operators::for_protocol(
+        args.protocol,
+        OperatorChoice::Expert,
+        &env,
+        None,
+        &args.policy.config(),
+    )?;
+    let mut engine =
+        Engine::new(env, args.protocol.build(), operators).with_cameras(args.cameras.feed()?);
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes · {msg}")
@@ -110,81 +134,71 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     let mut report = Vec::new();
     let (mut successes, mut bytes) = (0u64, 0u64);
     let started = Instant::now();
-    for i in 0..args.episodes {
-        let seed = args.seed + i;
-        let mut env =
-            Env::new(EnvConfig::new(args.task, seed)).context("building the environment")?;
-        let mut expert = Expert::new(
-            &env,
-            ExpertConfig {
-                noise: args.noise,
-                inject: args.inject,
-                recover: true,
-                seed,
-            },
-        )?;
-        let mut params = std::collections::BTreeMap::new();
-        params.insert("noise".to_string(), args.noise.to_string());
-        params.insert(
-            "inject".to_string(),
-            args.inject
-                .map(|f| f.name().to_string())
-                .unwrap_or_default(),
-        );
-        if let Some(feed) = &feed {
-            params.insert("camera_source".to_string(), feed.name().to_string());
-        }
-        let cameras = feed
-            .as_ref()
-            .map(|f| f.cameras(&env).into_iter().map(|c| c.name).collect())
-            .unwrap_or_default();
-        let info = dataset.episode_info(&env, &args.operator, "demo", params, cameras);
-        let period = Duration::from_secs_f64(f64::from(env.control_period()));
+    for seed in args.seed..=last_seed {
+        engine
+            .reset(seed)
+            .with_context(|| format!("resetting to seed {seed}"))?;
+        let period = Duration::from_secs_f64(f64::from(engine.env().control_period()));
         let episode_start = Instant::now();
         let speed = args.speed;
-        let recorded = record_expert_episode(
-            &mut env,
-            &mut expert,
-            &args.out,
-            &info,
-            &config,
-            feed.as_mut().map(|f| f.as_mut() as &mut dyn CameraFeed),
-            |step| {
-                if speed > 0.0 {
-                    let due = period.mul_f64(f64::from(step + 1) / speed);
-                    if let Some(wait) = due.checked_sub(episode_start.elapsed()) {
-                        std::thread::sleep(wait);
-                    }
+        let recorded = record_episode(&mut engine, &dataset, &config, |_, record| {
+            if speed > 0.0 {
+                let due = period.mul_f64(f64::from(record.step + 1) / speed);
+                if let Some(wait) = due.checked_sub(episode_start.elapsed()) {
+                    std::thread::sleep(wait);
                 }
-            },
-        )
-        .with_context(|| format!("recording episode {} (seed {seed})", info.episode_id))?;
+            }
+        })
+        .with_context(|| format!("recording the episode of seed {seed}"))?;
         let outcome = &recorded.file.outcome;
         successes += outcome.success as u64;
         bytes += recorded.file.file_bytes;
         bar.suspend(|| {
             println!(
-                "{}  {:<9} {:<16} {:>4} steps  {:>9}",
+                "{}  {:<9} {:<16} {:>4} steps  {:>2} interventions  {:>9}{}",
                 recorded.file.path.display(),
                 outcome.termination.name(),
                 outcome.failure_reason,
                 outcome.num_steps,
-                super::episodes::human_bytes(recorded.file.file_bytes)
+                outcome.num_interventions,
+                HumanBytes(recorded.file.file_bytes).to_string(),
+                match outcome.checks.get("vbt_valid") {
+                    Some(valid) => format!(
+                        "  vbt_valid {valid}{}",
+                        outcome
+                            .checks
+                            .get("near_miss_m")
+                            .map(|d| format!(" · near miss {d} m"))
+                            .unwrap_or_default()
+                    ),
+                    None => String::new(),
+                }
             )
         });
         bar.inc(1);
         bar.set_message(format!("{successes} succeeded"));
+        let cameras: Vec<String> = engine
+            .cameras()
+            .map(|f| {
+                f.cameras(engine.env())
+                    .into_iter()
+                    .map(|c| c.name)
+                    .collect()
+            })
+            .unwrap_or_default();
         report.push(serde_json::json!({
             "path": recorded.file.path,
-            "episode_id": info.episode_id,
+            "episode_id": recorded.file.path.file_stem().map(|s| s.to_string_lossy().into_owned()),
+            "protocol": args.protocol.name(),
             "success": outcome.success,
             "termination": outcome.termination.name(),
             "failure_reason": outcome.failure_reason,
             "num_steps": outcome.num_steps,
             "num_interventions": outcome.num_interventions,
             "total_reward": outcome.total_reward,
-            "final_obs_state": recorded.final_obs_state,
-            "cameras": info.cameras,
+            "checks": outcome.checks,
+            "final_obs_state": recorded.summary.final_obs_state,
+            "cameras": cameras,
             "images_per_camera": recorded.images,
         }));
     }
@@ -192,7 +206,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     println!(
         "{} episodes, {successes} succeeded, {} in {:.1} s → {}",
         args.episodes,
-        super::episodes::human_bytes(bytes),
+        HumanBytes(bytes),
         started.elapsed().as_secs_f64(),
         args.out.display()
     );

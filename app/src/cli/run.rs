@@ -1,13 +1,18 @@
-//! `tandem run`: one headless episode, printed at a readable pace.
+//! `tandem run`: one headless episode through the step engine, printed at a readable pace.
 
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::headless::run_episode;
+use tandem_protocols::operator::{OperatorChoice, Operators};
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
-use tandem_sim::expert::{Expert, ExpertConfig};
-use tandem_sim::rollout::{Ending, run_expert};
-use tandem_sim::task::{FailureReason, Task, TaskKind};
+use tandem_sim::rollout::Ending;
+use tandem_sim::task::{Task, TaskKind};
+
+use super::args::{PolicyArgs, parse_protocol, parse_speed, parse_task};
 
 /// Options of `tandem run`.
 #[derive(Args, Debug)]
@@ -15,79 +20,75 @@ pub struct RunArgs {
     /// Task: lift or door.
     #[arg(long, default_value = "lift", value_parser = parse_task)]
     task: TaskKind,
-    /// Who drives: only `expert` (the scripted expert) headless.
+    /// Who drives: only `expert` (the scripted operators) headless.
     #[arg(long, default_value = "expert", value_parser = ["expert"])]
     operator: String,
+    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
+    protocol: ProtocolKind,
     /// Seed of the randomised reset.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Failure for the expert to produce first (e.g. missed_grasp).
-    #[arg(long, value_parser = parse_failure)]
-    inject: Option<FailureReason>,
-    /// After an injected failure, stop instead of recovering.
+    /// The expert's (or the DAgger policy's) noise and injected failure.
+    #[command(flatten)]
+    policy: PolicyArgs,
+    /// After an injected failure, stop instead of recovering (plain demos).
     #[arg(long)]
     no_recover: bool,
-    /// Noise on the expert's linear command (m/s, standard deviation).
-    #[arg(long, default_value_t = 0.0, value_parser = parse_noise)]
-    noise: f32,
     /// Print every Nth control step (1 = every step).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
     every: u32,
     /// Pace the printout at this multiple of real time (0 = as fast as possible).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = parse_speed)]
     speed: f64,
 }
 
-pub(crate) fn parse_task(name: &str) -> Result<TaskKind, String> {
-    TaskKind::from_name(name).ok_or_else(|| format!("unknown task `{name}` (known: lift, door)"))
-}
-
-pub(super) fn parse_failure(name: &str) -> Result<FailureReason, String> {
-    FailureReason::from_name(name).ok_or_else(|| {
-        let known: Vec<&str> = FailureReason::ALL.iter().map(|f| f.name()).collect();
-        format!("unknown failure `{name}` (known: {})", known.join(", "))
-    })
-}
-
-fn parse_noise(text: &str) -> Result<f32, String> {
-    match text.parse::<f32>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!(
-            "noise must be a non-negative number of m/s, got `{text}`"
-        )),
-    }
-}
-
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let mut env =
-        Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
-    let config = ExpertConfig {
-        noise: args.noise,
-        inject: args.inject,
-        recover: !args.no_recover,
-        seed: args.seed,
-    };
-    let mut expert = Expert::new(&env, config)?;
+    let env = Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
+    let mut operators = Operators::for_protocol(
+        args.protocol,
+        OperatorChoice::Expert,
+        &env,
+        None,
+        &args.policy.config(),
+    )?;
+    if args.no_recover && args.protocol == ProtocolKind::Demo {
+        let mut config = args
+            .policy
+            .config()
+            .expert(args.protocol, args.task, args.seed);
+        config.recover = false;
+        operators.policy = Some(Box::new(tandem_protocols::operator::ExpertOperator::new(
+            &env, config,
+        )?));
+    }
     println!(
-        "task {} · robot {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
+        "task {} · robot {} · protocol {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
         args.task.name(),
         env.description().name,
+        args.protocol.name(),
         args.seed,
         env.task().instruction(),
         env.config().control_hz,
         env.config().physics_dt * 1000.0
     );
+    let mut engine = Engine::new(env, args.protocol.build(), operators);
     let start = Instant::now();
-    let every = args.every.max(1);
-    let summary = run_expert(&mut env, &mut expert, |report| {
-        let failure = report
-            .status
+    let every = args.every;
+    let summary = run_episode(&mut engine, None, |engine, record| {
+        let status = record.status;
+        let failure = status
             .failure
             .map(|f| format!("  FAILURE {}", f.name()))
             .unwrap_or_default();
-        if report.step % every == 0 || report.status.failure.is_some() || report.status.success {
-            let env = report.env;
-            let t = env.time();
+        let events: String = record
+            .events
+            .iter()
+            .map(|(kind, message)| format!("  {kind:?}: {message}"))
+            .collect();
+        let step = record.step + 1;
+        if step % every == 0 || status.failure.is_some() || status.success || !events.is_empty() {
+            let env = engine.env();
             let scene = match env.task() {
                 Task::Lift(task) => format!("cube height {:6.3} m", task.cube_height(env.world())),
                 Task::Door(task) => format!(
@@ -102,19 +103,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 ),
             };
             println!(
-                "t {t:6.2} s  step {:4}  {:<10} gripper {:5.3} m  {scene}{failure}",
-                report.step,
-                report.action.phase,
+                "t {:6.2} s  step {step:4}  {:<6} {:<10} gripper {:5.3} m  {scene}{failure}{events}",
+                record.t,
+                format!("{:?}", record.action_source).to_lowercase(),
+                record.phase,
                 env.gripper_width(),
             );
             if args.speed > 0.0 {
-                let due = Duration::from_secs_f64(t / args.speed);
+                let due = Duration::from_secs_f64(record.t / args.speed);
                 if let Some(wait) = due.checked_sub(start.elapsed()) {
                     std::thread::sleep(wait);
                 }
             }
         }
-    });
+    })?;
     let outcome = match summary.ending {
         Ending::Success => "success".to_string(),
         Ending::Failure(f) => format!("failure ({})", f.name()),
@@ -125,14 +127,24 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(s, f)| format!("{} at step {s}", f.name()))
         .collect();
+    let checks: Vec<String> = engine
+        .checks()
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect();
     println!(
-        "outcome: {outcome} after {} steps ({:.1} s simulated){}",
+        "outcome: {outcome} after {} steps ({:.1} s simulated){}{}",
         summary.steps,
-        env.time(),
+        engine.env().time(),
         if detected.is_empty() {
             String::new()
         } else {
             format!("; detected: {}", detected.join(", "))
+        },
+        if checks.is_empty() {
+            String::new()
+        } else {
+            format!("; checks: {}", checks.join(" "))
         }
     );
     Ok(())

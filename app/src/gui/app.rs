@@ -7,32 +7,29 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::Context as _;
+use tandem_episode::WriteConfig;
 use tandem_input::hub::{DeviceKind, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
-use tandem_input::mapping::Mapping;
-use tandem_input::readers::{Readers, gamepad};
-use tandem_input::spacemouse;
+use tandem_input::readers::Readers;
 use tandem_protocols::camera_feed::CameraFeed;
-use tandem_protocols::episode::WriteConfig;
-use tandem_protocols::recording::Dataset;
+use tandem_protocols::dataset::Dataset;
+use tandem_protocols::engine::Engine;
+use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators};
+use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_protocols::session::runner::{RunnerRequest, SessionRunner, SessionView};
-use tandem_protocols::session::{
-    DEMO_PROTOCOL, ExpertOperator, Notice, Operator, Session, SessionRequest,
-};
+use tandem_protocols::session::{Notice, Session, SessionRequest};
 use tandem_render::Gpu;
 use tandem_sim::assets::assets_dir;
-use tandem_sim::env::Env;
-use tandem_sim::expert::ExpertConfig;
+use tandem_sim::env::{Env, RobotChoice};
 
 use super::cameras_panel::CamerasPanel;
-use super::chooser::{Chooser, ChooserAction, RobotChoice, build_env};
+use super::chooser::{Chooser, ChooserAction};
 use super::close_prompt::ClosePrompt;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
 use super::review::ReviewForm;
 use super::viewport::Viewport;
-use super::{GuiArgs, OperatorChoice, devices_panel, help, hud};
-use crate::human::HumanOperator;
+use super::{GuiArgs, devices_panel, help, hud};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Notices kept on screen.
@@ -86,8 +83,14 @@ impl TandemApp {
             render_state.queue.clone(),
             format!("{} ({:?})", info.name, info.backend),
         );
-        let mut notices = Vec::new();
-        let mappings = load_mappings(&mut notices);
+        let (mappings, problems) = Mappings::load(&assets_dir().join("devices"), is_key_name);
+        let mut notices: Vec<Notice> = problems
+            .into_iter()
+            .map(|e| Notice {
+                error: true,
+                text: e.to_string(),
+            })
+            .collect();
         let hub = InputHub::new(mappings);
         hub.publish(
             KEYBOARD_ID,
@@ -97,8 +100,9 @@ impl TandemApp {
         );
         let readers = (!args.no_devices).then(|| Readers::start(&hub));
 
-        let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), DEMO_PROTOCOL)
-            .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
+        let (dataset, recoveries) =
+            Dataset::open(&args.out, args.task.name(), args.protocol.name())
+                .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
         for recovery in recoveries {
             notices.push(match recovery {
                 Ok(r) => Notice {
@@ -119,23 +123,22 @@ impl TandemApp {
         // the task's built-in robot drives meanwhile.
         let from_urdf = args.urdf.as_ref().map(|path| {
             let robot = RobotChoice::Urdf(path.clone());
-            build_env(args.task, &robot, args.seed).map(|env| (robot, env))
+            Env::for_choice(args.task, &robot, args.seed).map(|env| (robot, env))
         });
         let (robot, env) = match from_urdf {
             Some(Ok(built)) => built,
             failed_or_none => {
-                if let Some(Err(text)) = failed_or_none {
+                if let Some(Err(e)) = failed_or_none {
                     notices.push(Notice {
                         error: true,
-                        text: format!("{text}; the built-in robot drives instead"),
+                        text: format!("{e}; the built-in robot drives instead"),
                     });
                 }
-                let env = build_env(args.task, &RobotChoice::Builtin, args.seed)
-                    .map_err(anyhow::Error::msg)?;
+                let env = Env::for_choice(args.task, &RobotChoice::Builtin, args.seed)?;
                 (RobotChoice::Builtin, env)
             }
         };
-        let operator = make_operator(args.operator, &hub, &env).map_err(anyhow::Error::msg)?;
+        let operators = operators(args.protocol, args.operator, &hub, &env, &args)?;
         // The cameras render on a device of their own, so their work queues beside the
         // window's frames instead of behind them.
         let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
@@ -151,7 +154,8 @@ impl TandemApp {
             });
             Some(Box::new(feed))
         };
-        let mut session = Session::new(env, operator, cameras, dataset, WriteConfig::default());
+        let engine = Engine::new(env, args.protocol.build(), operators).with_cameras(cameras);
+        let mut session = Session::new(engine, dataset, WriteConfig::default());
         session.set_unattended(args.keep_all);
         if args.record {
             session.handle(SessionRequest::StartRecording);
@@ -161,7 +165,7 @@ impl TandemApp {
         let viewport = Viewport::new(&render_state, view.task);
         let now = Instant::now();
         Ok(Self {
-            chooser: Chooser::new(args.task, robot, args.seed, args.operator)
+            chooser: Chooser::new(args.task, robot, args.seed, args.operator, args.protocol)
                 .with_urdf_path(args.urdf.as_deref()),
             args,
             gpu,
@@ -300,35 +304,60 @@ impl TandemApp {
         }
     }
 
+    /// The operators of the bar's protocol and operator choice, for the task and robot the
+    /// session drives now.
+    fn current_operators(&self) -> anyhow::Result<Operators> {
+        let env = Env::for_choice(self.view.task, &self.chooser.robot, self.view.seed)?;
+        Ok(operators(
+            self.chooser.protocol,
+            self.chooser.operator,
+            &self.hub,
+            &env,
+            &self.args,
+        )?)
+    }
+
     fn act_on(&mut self, action: ChooserAction) {
         match action {
             ChooserAction::None => {}
             ChooserAction::Request(request) => self.runner.request(request),
             ChooserAction::Rebuild => {
                 let choice = &self.chooser;
-                match build_env(choice.task, &choice.robot, choice.seed).and_then(|env| {
-                    let operator = make_operator(choice.operator, &self.hub, &env)?;
-                    Ok((env, operator))
-                }) {
-                    Ok((env, operator)) => {
+                let built = Env::for_choice(choice.task, &choice.robot, choice.seed)
+                    .map_err(anyhow::Error::from)
+                    .and_then(|env| {
+                        let operators = operators(
+                            choice.protocol,
+                            choice.operator,
+                            &self.hub,
+                            &env,
+                            &self.args,
+                        )?;
+                        Ok((env, operators))
+                    });
+                match built {
+                    Ok((env, operators)) => {
                         self.chooser.built();
                         self.viewport.set_task(env.task().kind());
                         self.runner
-                            .send(RunnerRequest::Replace(Box::new(env), operator));
+                            .send(RunnerRequest::Replace(Box::new(env), operators));
                     }
-                    Err(text) => {
+                    Err(e) => {
                         self.chooser.build_failed();
-                        self.push_error(text);
+                        self.push_error(format!("{e:#}"));
                     }
                 }
             }
-            ChooserAction::Operator(choice) => {
-                let env = build_env(self.view.task, &self.chooser.robot, self.view.seed);
-                match env.and_then(|env| make_operator(choice, &self.hub, &env)) {
-                    Ok(operator) => self.runner.send(RunnerRequest::SetOperator(operator)),
-                    Err(text) => self.push_error(text),
-                }
-            }
+            ChooserAction::Operators => match self.current_operators() {
+                Ok(operators) => self.runner.send(RunnerRequest::SetOperators(operators)),
+                Err(e) => self.push_error(format!("{e:#}")),
+            },
+            ChooserAction::Protocol(kind) => match self.current_operators() {
+                Ok(operators) => self
+                    .runner
+                    .send(RunnerRequest::SetProtocol(kind.build(), operators)),
+                Err(e) => self.push_error(format!("{e:#}")),
+            },
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
         }
     }
@@ -422,9 +451,11 @@ impl eframe::App for TandemApp {
             .default_size(300.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
-                    hud::show(ui, &self.view, &self.frames);
+                    hud::show(ui, &self.view, &self.frames, self.hub.mappings());
                     ui.separator();
-                    devices_panel::show(ui, &self.hub, self.view.operator != "expert");
+                    let devices_drive = self.chooser.operator == OperatorChoice::Human
+                        && self.view.protocol.driver == Driver::Human;
+                    devices_panel::show(ui, &self.hub, devices_drive);
                 });
             });
 
@@ -452,78 +483,23 @@ impl eframe::App for TandemApp {
             self.runner.request(request);
         }
         if self.help_open {
-            help::show(&ctx, &self.hub.mappings().keyboard, &mut self.help_open);
+            help::show(&ctx, self.hub.mappings(), &mut self.help_open);
         }
         self.finish_frame(&ctx);
         ctx.request_repaint();
     }
 }
 
-/// The operator for a choice: the devices, or the task's expert.
-pub fn make_operator(
+/// The operators `protocol` gets for `choice`: the hub's devices for a person, or the
+/// scripted operators, with the policy of the command line's `--policy-*` options.
+fn operators(
+    protocol: ProtocolKind,
     choice: OperatorChoice,
     hub: &InputHub,
     env: &Env,
-) -> Result<Box<dyn Operator>, String> {
-    Ok(match choice {
-        OperatorChoice::Human => Box::new(HumanOperator::new(hub.clone())),
-        OperatorChoice::Expert => Box::new(
-            ExpertOperator::new(
-                env,
-                ExpertConfig {
-                    seed: env.config().seed,
-                    ..ExpertConfig::default()
-                },
-            )
-            .map_err(|e| e.to_string())?,
-        ),
-    })
-}
-
-/// The mappings of `assets/devices/`; a file that cannot be used gives a notice and an empty
-/// mapping for its device kind (that kind then drives nothing).
-fn load_mappings(notices: &mut Vec<Notice>) -> Mappings {
-    let dir = assets_dir().join("devices");
-    let mut load = |file: &str, name: &str| match Mapping::load(&dir.join(file)) {
-        Ok(mapping) => mapping,
-        Err(e) => {
-            notices.push(Notice {
-                error: true,
-                text: format!("{e}; the {name} drives nothing"),
-            });
-            Mapping {
-                name: format!("{name} (mapping failed to load)"),
-                require_deadman: false,
-                limits: Default::default(),
-                axes: Vec::new(),
-                buttons: Vec::new(),
-            }
-        }
-    };
-    let keyboard = load("keyboard.toml", "keyboard");
-    let gamepad = load("gamepad.toml", "gamepad");
-    let spacemouse = load("spacemouse.toml", "SpaceMouse");
-    let mut check = |file: &str, mapping: &Mapping, known: fn(&str) -> bool| {
-        let unknown: Vec<&str> = mapping.input_names().filter(|n| !known(n)).collect();
-        if !unknown.is_empty() {
-            notices.push(Notice {
-                error: true,
-                text: format!(
-                    "{}: the device has no input named {}; those do nothing",
-                    dir.join(file).display(),
-                    unknown.join(", ")
-                ),
-            });
-        }
-    };
-    check("keyboard.toml", &keyboard, is_key_name);
-    check("gamepad.toml", &gamepad, gamepad::is_input_name);
-    check("spacemouse.toml", &spacemouse, spacemouse::is_input_name);
-    Mappings {
-        keyboard,
-        gamepad,
-        spacemouse,
-    }
+    args: &GuiArgs,
+) -> Result<Operators, OperatorError> {
+    Operators::for_protocol(protocol, choice, env, Some(hub), &args.policy.config())
 }
 
 /// Tab and the arrow keys drive the robot, but egui also moves keyboard focus with them: a

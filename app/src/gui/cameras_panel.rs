@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
-use tandem_protocols::episode::CameraFrame;
+use tandem_episode::CameraFrame;
 use tandem_protocols::session::runner::SessionView;
 use tandem_render::{DEPTH_BUFFER_FORMAT, ImagePainter, PaintedImage, wgpu};
 

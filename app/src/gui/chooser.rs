@@ -1,48 +1,51 @@
 //! The top bar: task, robot (built-in, or a URDF file picked in a file dialog or typed), seed,
-//! reset, operator, and the record button. Changes that need a new scene are built here, so a
-//! bad URDF is an error message in the window before anything is swapped.
+//! reset, protocol, operator, and the record button. The app builds what a change needs
+//! (through the same code as the command line), so a bad URDF is an error message in the
+//! window before anything is swapped.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use egui_file::FileDialog;
+use strum::IntoEnumIterator;
+use tandem_protocols::operator::OperatorChoice;
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::session::SessionRequest;
 use tandem_protocols::session::SessionState;
 use tandem_protocols::session::runner::SessionView;
-use tandem_sim::assets::{RobotSetup, assets_dir};
-use tandem_sim::description::RobotDescription;
-use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::assets::assets_dir;
+use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
-
-use super::OperatorChoice;
-
-/// Which robot drives the task.
-#[derive(Clone, Debug, PartialEq)]
-pub enum RobotChoice {
-    /// The task's built-in robot (`arm7` for lift, `mobile_arm` for door).
-    Builtin,
-    /// An operator's URDF, in the `lift` scene.
-    Urdf(PathBuf),
-}
 
 /// What the bar asks the app to do this frame.
 #[derive(Debug)]
 pub enum ChooserAction {
+    /// Nothing.
     None,
+    /// A request for the session.
     Request(SessionRequest),
     /// Build the chosen task and robot and drive it.
     Rebuild,
-    Operator(OperatorChoice),
+    /// The operator choice changed: drive with its operators.
+    Operators,
+    /// The protocol changed: run it.
+    Protocol(ProtocolKind),
+    /// Show or hide the key map.
     ToggleHelp,
 }
 
 /// The bar's state.
 #[derive(Debug)]
 pub struct Chooser {
+    /// The chosen task.
     pub task: TaskKind,
+    /// The chosen robot.
     pub robot: RobotChoice,
+    /// The seed of the next reset.
     pub seed: u64,
+    /// Who drives.
     pub operator: OperatorChoice,
+    /// The collection protocol.
+    pub protocol: ProtocolKind,
     /// The URDF path being typed (Enter loads it), or the one last picked.
     pub urdf_path: String,
     /// The "Open URDF…" file dialog while it is open.
@@ -54,7 +57,13 @@ pub struct Chooser {
 
 impl Chooser {
     /// The bar showing the session's starting choices.
-    pub fn new(task: TaskKind, robot: RobotChoice, seed: u64, operator: OperatorChoice) -> Self {
+    pub fn new(
+        task: TaskKind,
+        robot: RobotChoice,
+        seed: u64,
+        operator: OperatorChoice,
+        protocol: ProtocolKind,
+    ) -> Self {
         let urdf_path = match &robot {
             RobotChoice::Urdf(path) => path.display().to_string(),
             RobotChoice::Builtin => String::new(),
@@ -65,6 +74,7 @@ impl Chooser {
             robot,
             seed,
             operator,
+            protocol,
             urdf_path,
             urdf_dialog: None,
         }
@@ -196,17 +206,33 @@ impl Chooser {
                     action = ChooserAction::Request(SessionRequest::Reset(Some(self.seed)));
                 }
                 ui.separator();
+                ui.label("Protocol");
+                let before = self.protocol;
+                egui::ComboBox::from_id_salt("protocol")
+                    .selected_text(self.protocol.label())
+                    .show_ui(ui, |ui| {
+                        for kind in ProtocolKind::iter() {
+                            ui.selectable_value(&mut self.protocol, kind, kind.label());
+                        }
+                    });
+                if self.protocol != before {
+                    action = ChooserAction::Protocol(self.protocol);
+                }
                 ui.label("Operator");
                 let before = self.operator;
                 egui::ComboBox::from_id_salt("operator")
-                    .selected_text(operator_name(self.operator))
+                    .selected_text(operator_name(self.operator, self.protocol))
                     .show_ui(ui, |ui| {
                         for choice in [OperatorChoice::Human, OperatorChoice::Expert] {
-                            ui.selectable_value(&mut self.operator, choice, operator_name(choice));
+                            ui.selectable_value(
+                                &mut self.operator,
+                                choice,
+                                operator_name(choice, self.protocol),
+                            );
                         }
                     });
                 if self.operator != before {
-                    action = ChooserAction::Operator(self.operator);
+                    action = ChooserAction::Operators;
                 }
             });
             ui.separator();
@@ -246,10 +272,12 @@ impl Chooser {
     }
 }
 
-fn operator_name(choice: OperatorChoice) -> &'static str {
-    match choice {
-        OperatorChoice::Human => "human (devices)",
-        OperatorChoice::Expert => "scripted expert",
+fn operator_name(choice: OperatorChoice, protocol: ProtocolKind) -> &'static str {
+    match (choice, protocol) {
+        (OperatorChoice::Human, _) => "human (devices)",
+        (OperatorChoice::Expert, ProtocolKind::Demo) => "scripted expert",
+        (OperatorChoice::Expert, ProtocolKind::Vbt) => "scripted VBT operator",
+        (OperatorChoice::Expert, _) => "scripted corrector",
     }
 }
 
@@ -257,28 +285,4 @@ fn file_name(path: &std::path::Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())
-}
-
-/// Builds the environment for a task and robot choice from `seed`, or says why not (naming
-/// the file and the problem).
-pub fn build_env(task: TaskKind, robot: &RobotChoice, seed: u64) -> Result<Env, String> {
-    let config = EnvConfig::new(task, seed);
-    match robot {
-        RobotChoice::Builtin => Env::new(config).map_err(|e| e.to_string()),
-        RobotChoice::Urdf(path) => {
-            if task != TaskKind::Lift {
-                return Err(format!(
-                    "{}: the {} task needs its built-in robot; URDFs drive the lift scene",
-                    path.display(),
-                    task.name()
-                ));
-            }
-            if path.as_os_str().is_empty() {
-                return Err("type the path of a URDF file first".into());
-            }
-            let description = RobotDescription::from_file(path).map_err(|e| e.to_string())?;
-            let setup = RobotSetup::for_description(&description);
-            Env::with_robot(config, Arc::new(description), setup).map_err(|e| e.to_string())
-        }
-    }
 }

@@ -1,9 +1,12 @@
-//! The key map overlay (H), made from the keyboard mapping in use.
+//! The key map overlay (H), made from the mappings in use: the keyboard's keys, and for every
+//! button action its key, gamepad button and SpaceMouse button.
 
-use tandem_input::mapping::{AxisTarget, ButtonRole, Mapping};
+use tandem_input::hub::Mappings;
+use tandem_input::mapping::{AxisTarget, ButtonRole};
 
 /// Shows the key map window while `open`.
-pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
+pub fn show(ctx: &egui::Context, mappings: &Mappings, open: &mut bool) {
+    let keyboard = &mappings.keyboard;
     egui::Window::new("Keys")
         .open(open)
         .collapsible(false)
@@ -24,6 +27,16 @@ pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
                         ui.label(button_meaning(button.role));
                         ui.end_row();
                     }
+                    for (device, mapping) in [
+                        ("gamepad", &mappings.gamepad),
+                        ("SpaceMouse", &mappings.spacemouse),
+                    ] {
+                        for button in &mapping.buttons {
+                            ui.monospace(format!("{device} {}", button.button));
+                            ui.label(button_meaning(button.role));
+                            ui.end_row();
+                        }
+                    }
                     for (keys, meaning) in [
                         ("H", "show / hide this key map"),
                         ("V · double-click", "reset the 3D view"),
@@ -37,7 +50,7 @@ pub fn show(ctx: &egui::Context, keyboard: &Mapping, open: &mut bool) {
                         ui.end_row();
                     }
                 });
-            ui.weak("Edit assets/devices/keyboard.toml to change the map.");
+            ui.weak("Edit assets/devices/*.toml to change the maps.");
         });
 }
 
@@ -55,7 +68,8 @@ fn axis_meaning(target: AxisTarget) -> &'static str {
     }
 }
 
-fn button_meaning(role: ButtonRole) -> &'static str {
+/// What a button role does, as the key map says it.
+pub fn button_meaning(role: ButtonRole) -> &'static str {
     match role {
         ButtonRole::Deadman => "deadman (hold to move)",
         ButtonRole::GripperToggle => "open / close the gripper",
@@ -64,5 +78,7 @@ fn button_meaning(role: ButtonRole) -> &'static str {
         ButtonRole::NextFrame => "next command frame (base, world, tool)",
         ButtonRole::Record => "start / stop recording",
         ButtonRole::Reset => "reset the task",
+        ButtonRole::NextPhase => "next protocol phase (VBT: fail, recover, succeed)",
+        ButtonRole::Takeover => "take over from the policy / hand back (DAgger)",
     }
 }

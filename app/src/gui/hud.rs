@@ -1,7 +1,11 @@
-//! The HUD: the session (task, step, operator, command frame, gripper), the recording, the
-//! task's predicates, and the frame-time and control-loop figures.
+//! The HUD: the protocol (who drives, phase, instruction, next action, timeline), the session
+//! (task, step, operator, command frame, gripper), the recording, the task's predicates, and
+//! the frame-time and control-loop figures.
 
 use egui_plot::{HLine, Line, LineStyle, Plot};
+use tandem_input::hub::Mappings;
+use tandem_input::mapping::{ButtonRole, Mapping};
+use tandem_protocols::protocol::{Driver, ProtocolKind, ProtocolStatus};
 use tandem_protocols::session::SessionState;
 use tandem_protocols::session::runner::SessionView;
 use tandem_sim::control::{CommandFrame, GripperCommand};
@@ -12,10 +16,21 @@ use super::frame_stats::FrameStats;
 /// A frame's time at 60 Hz (DESIGN §7's target for p99), drawn across the frame plot.
 const FRAME_BUDGET_MS: f64 = 1000.0 / 60.0;
 
-/// Draws the HUD for the session as of `view`.
-pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
+/// Control steps a switch of driver stays flashed in the HUD (1 s at 20 Hz).
+const FLASH_STEPS: u32 = 20;
+
+/// Colours of the drivers and phases, in the banner and on the timeline.
+const HUMAN: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
+const POLICY: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
+const LABELLING: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
+const FAIL: egui::Color32 = egui::Color32::from_rgb(215, 60, 50);
+const RECOVER: egui::Color32 = egui::Color32::from_rgb(230, 180, 40);
+const SUCCEED: egui::Color32 = egui::Color32::from_rgb(60, 175, 80);
+
+/// Draws the HUD for the session as of `view`; `mappings` name the protocol buttons.
+pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings: &Mappings) {
     ui.heading(format!("{} · {}", view.task.name(), view.robot));
-    ui.label(egui::RichText::new(&view.instruction).italics());
+    protocol_panel(ui, view, mappings);
     egui::Grid::new("session").num_columns(2).show(ui, |ui| {
         ui.label("Seed");
         ui.label(view.seed.to_string());
@@ -27,7 +42,7 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
         ));
         ui.end_row();
         ui.label("Operator");
-        let device = &view.last.action.device;
+        let device = &view.last.human.as_ref().unwrap_or(&view.last.driver).device;
         ui.label(if device.is_empty() {
             view.operator.clone()
         } else {
@@ -35,34 +50,34 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
         });
         ui.end_row();
         ui.label("Frame");
-        ui.label(match view.last.action.command.frame {
+        ui.label(match view.last.driver.command.frame {
             CommandFrame::Base => "base",
             CommandFrame::World => "world",
             CommandFrame::Tool => "tool",
         });
         ui.end_row();
         ui.label("Gripper");
-        let command = match view.last.action.command.gripper {
+        let command = match view.last.driver.command.gripper {
             GripperCommand::Hold => "hold".to_string(),
             GripperCommand::Open => "opening".to_string(),
             GripperCommand::Close => "closing".to_string(),
-            GripperCommand::Width(w) => format!("to {:.0} mm", w * 1000.0),
+            GripperCommand::Opening(f) => format!("to {:.0} % open", f * 100.0),
         };
         ui.label(format!("{:.1} mm · {command}", view.gripper_width * 1000.0));
         ui.end_row();
-        if !view.last.action.phase.is_empty() {
-            ui.label("Phase");
-            ui.label(&view.last.action.phase);
+        if !view.last.driver.phase.is_empty() {
+            ui.label("Sub-task");
+            ui.label(&view.last.driver.phase);
             ui.end_row();
         }
     });
-    if let Some(held) = &view.last.action.held {
+    if let Some(held) = view.held() {
         ui.colored_label(
             egui::Color32::from_rgb(230, 160, 40),
             format!("Held still: {held}"),
         );
     }
-    if view.last.action.pause {
+    if view.last.paused.is_some() {
         ui.colored_label(
             egui::Color32::from_rgb(230, 160, 40),
             "Episode paused until the device is back",
@@ -170,4 +185,121 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
             );
             plot.line(Line::new("slowest of 4 frames, ms", points));
         });
+}
+
+/// The protocol: a banner saying who drives (flashing at a switch), the phase and what to do,
+/// the next allowed action with its buttons, a refused request, the interventions and the
+/// timeline strip of phases or drivers.
+fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
+    let status = &view.protocol;
+    ui.label(egui::RichText::new(format!("Protocol: {}", status.kind.label())).strong());
+    let (text, colour) = match (status.driver, status.labelling) {
+        (_, true) => ("LABELLING · the policy drives", LABELLING),
+        (Driver::Human, _) if view.has_policy => ("HUMAN DRIVES", HUMAN),
+        (Driver::Human, _) => ("YOU DRIVE", HUMAN),
+        (Driver::Policy, _) => ("POLICY DRIVES", POLICY),
+        (Driver::Nobody, _) => ("NOBODY DRIVES", egui::Color32::GRAY),
+    };
+    let flashing = status
+        .switched_at
+        .is_some_and(|at| view.step.saturating_sub(at) < FLASH_STEPS);
+    let banner = egui::RichText::new(text).size(22.0).strong();
+    let banner = if flashing {
+        banner.color(egui::Color32::WHITE).background_color(colour)
+    } else {
+        banner.color(colour)
+    };
+    ui.label(banner);
+    if status.kind == ProtocolKind::Vbt {
+        ui.label(
+            egui::RichText::new(format!("Phase: {}", status.phase))
+                .size(16.0)
+                .color(phase_colour(&status.phase)),
+        );
+    }
+    ui.label(egui::RichText::new(&status.instruction).italics());
+    let buttons = match status.kind {
+        ProtocolKind::Vbt => format!(" [{}]", buttons_for(mappings, ButtonRole::NextPhase)),
+        ProtocolKind::HgDagger => format!(" [{}]", buttons_for(mappings, ButtonRole::Takeover)),
+        _ => String::new(),
+    };
+    ui.label(format!("Next: {}{buttons}", status.next));
+    if let Some(refused) = &status.refused {
+        ui.colored_label(ui.visuals().warn_fg_color, format!("Refused: {refused}"));
+    }
+    if matches!(
+        status.kind,
+        ProtocolKind::HgDagger | ProtocolKind::DaggerLabel
+    ) {
+        ui.label(format!(
+            "Interventions: {} · intervention ratio (alpha) {:.2} ({} human / {} policy steps)",
+            status.interventions,
+            status.intervention_ratio(),
+            status.human_steps,
+            status.policy_steps
+        ));
+    }
+    for key in ["near_miss_m", "near_miss_ok", "vbt_valid", "vbt_problem"] {
+        if let Some(value) = status.checks.get(key).filter(|v| !v.is_empty()) {
+            ui.small(format!("{key}: {value}"));
+        }
+    }
+    timeline(ui, status, view.max_steps.max(view.step));
+    ui.separator();
+}
+
+/// The phases (or drivers) so far as coloured spans across the episode's step limit.
+fn timeline(ui: &mut egui::Ui, status: &ProtocolStatus, steps: u32) {
+    let width = ui.available_width().max(60.0);
+    let (rect, response) = ui.allocate_exact_size(egui::vec2(width, 12.0), egui::Sense::hover());
+    let painter = ui.painter_at(rect);
+    painter.rect_filled(rect, 2.0, ui.visuals().extreme_bg_color);
+    let x = |step: u32| rect.left() + rect.width() * step as f32 / steps.max(1) as f32;
+    for span in &status.spans {
+        let span_rect = egui::Rect::from_x_y_ranges(
+            x(span.start)..=x(span.end + 1).max(x(span.start) + 1.0),
+            rect.y_range(),
+        );
+        painter.rect_filled(span_rect, 0.0, phase_colour(&span.label));
+    }
+    response.on_hover_text(
+        status
+            .spans
+            .iter()
+            .map(|s| format!("{} {}-{}", s.label, s.start, s.end))
+            .collect::<Vec<_>>()
+            .join(" · "),
+    );
+}
+
+/// The colour of a phase or driver on the timeline.
+fn phase_colour(label: &str) -> egui::Color32 {
+    match label {
+        "fail" => FAIL,
+        "recover" => RECOVER,
+        "succeed" => SUCCEED,
+        "human" => HUMAN,
+        "policy" => POLICY,
+        _ => egui::Color32::from_gray(140),
+    }
+}
+
+/// The key, gamepad button and SpaceMouse button of a role (e.g. `P · west · button2`).
+pub fn buttons_for(mappings: &Mappings, role: ButtonRole) -> String {
+    let name = |mapping: &Mapping, device: &str| {
+        mapping
+            .buttons
+            .iter()
+            .find(|b| b.role == role)
+            .map(|b| format!("{device} {}", b.button))
+    };
+    [
+        name(&mappings.keyboard, "key"),
+        name(&mappings.gamepad, "pad"),
+        name(&mappings.spacemouse, "SpaceMouse"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect::<Vec<_>>()
+    .join(" · ")
 }

@@ -29,18 +29,11 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Args;
+use tandem_protocols::operator::OperatorChoice;
+use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::task::TaskKind;
 
-use crate::cli::run::parse_task;
-
-/// Who drives the robot in the window.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum OperatorChoice {
-    /// A person at the keyboard, a gamepad or a SpaceMouse (the device that last moved).
-    Human,
-    /// The task's scripted expert.
-    Expert,
-}
+use crate::cli::args::{PolicyArgs, parse_operator, parse_protocol, parse_task};
 
 /// Options of the window (`tandem` with no subcommand).
 #[derive(Args, Clone, Debug)]
@@ -51,9 +44,16 @@ pub struct GuiArgs {
     /// Seed of the first reset.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Who drives.
-    #[arg(long, value_enum, default_value = "human")]
+    /// Who drives: `human` (the devices) or `expert` (the scripted operators: the expert in
+    /// demos, a scripted VBT operator, a scripted corrector of the DAgger policy).
+    #[arg(long, default_value = "human", value_parser = parse_operator)]
     pub operator: OperatorChoice,
+    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
+    pub protocol: ProtocolKind,
+    /// The DAgger protocols' policy.
+    #[command(flatten)]
+    pub policy: PolicyArgs,
     /// Dataset folder recordings go to (created if needed; interrupted recordings in it are
     /// recovered at start).
     #[arg(long, default_value = "datasets/demo")]
@@ -94,6 +94,8 @@ impl Default for GuiArgs {
             task: TaskKind::Lift,
             seed: 0,
             operator: OperatorChoice::Human,
+            protocol: ProtocolKind::Demo,
+            policy: PolicyArgs::default(),
             out: PathBuf::from("datasets/demo"),
             urdf: None,
             no_devices: false,

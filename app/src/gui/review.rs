@@ -1,7 +1,7 @@
 //! The review of a recorded episode: the label the task's predicates suggest, editable, then
 //! Keep (Y) or Discard (N).
 
-use tandem_protocols::episode::{Label, Termination};
+use tandem_episode::{Label, Termination};
 use tandem_protocols::session::runner::SessionView;
 use tandem_protocols::session::{SessionRequest, SessionState};
 
@@ -16,6 +16,7 @@ impl ReviewForm {
     pub fn show(&mut self, ctx: &egui::Context, view: &SessionView) -> Option<SessionRequest> {
         let SessionState::Review {
             suggested,
+            checks,
             steps,
             part,
         } = &view.state
@@ -42,6 +43,28 @@ impl ReviewForm {
                     format!(" ({})", suggested.failure_reason)
                 }
             ));
+            if !checks.is_empty() {
+                ui.separator();
+                ui.strong(format!("{} checks", view.protocol.kind.label()));
+                egui::Grid::new("checks").num_columns(2).show(ui, |ui| {
+                    for (key, value) in checks {
+                        ui.label(key);
+                        let flagged = matches!(
+                            (key.as_str(), value.as_str()),
+                            ("vbt_valid", "false") | ("near_miss_ok", "false")
+                        );
+                        if flagged {
+                            ui.colored_label(ui.visuals().warn_fg_color, value);
+                        } else {
+                            ui.label(value);
+                        }
+                        ui.end_row();
+                    }
+                });
+            }
+            if view.protocol.interventions > 0 {
+                ui.label(format!("{} interventions", view.protocol.interventions));
+            }
             ui.separator();
             ui.horizontal(|ui| {
                 ui.label("Outcome");

@@ -108,7 +108,7 @@ impl Viewport {
         };
         ui.painter()
             .add(egui_wgpu::Callback::new_paint_callback(rect, paint));
-        if let Some(held) = &view.last.action.held {
+        if let Some(held) = view.held() {
             ui.painter().text(
                 rect.left_top() + egui::vec2(12.0, 12.0),
                 egui::Align2::LEFT_TOP,

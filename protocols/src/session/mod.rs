@@ -1,35 +1,29 @@
-//! A data-collection session: an operator drives the task control step by control step, and
-//! episodes are recorded on request, then reviewed (label confirmed, kept or discarded).
+//! An operator's data-collection session over the step engine: practice, record, review.
 //!
-//! This is the plain demo protocol; the guided protocols (VBT, DAgger) plug in as further
-//! states of the same flow. The [`Session`] is single-threaded and knows nothing of windows;
-//! [`runner`] steps it at the control rate on its own thread.
-//!
-//! Flow: *practice* (the operator drives, nothing is written) → **record** resets the task to
-//! the next seed and writes every step → the episode ends (the task's predicates) or the
-//! operator stops → *review*: the suggested label is confirmed or edited, and the episode is
-//! kept or discarded → practice on a fresh reset.
+//! Flow: *practice* (the engine steps, nothing is written) → **record** resets the task to
+//! the next seed and records every step → the episode ends (the task's predicates, the
+//! protocol) or the operator stops → *review*: the suggested label is confirmed or edited,
+//! with the protocol's checks beside it, and the episode is kept or discarded → practice on a
+//! fresh reset. The [`Session`] is single-threaded and knows nothing of windows; [`runner`]
+//! steps it at the control rate on its own thread.
 
-pub mod operator;
 pub mod runner;
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
+use tandem_episode::{EventKind, FinishedEpisode, Label, Termination, WriteConfig};
 use tandem_sim::env::Env;
-use tandem_sim::rollout::{Ending, EpisodeTracker};
-use tandem_sim::task::TaskStatus;
+use tandem_sim::rollout::Ending;
 
-use crate::camera_feed::CameraFeed;
-use crate::capture::StepInput;
-use crate::episode::{CameraFrame, EventKind, FinishedEpisode, Label, Termination, WriteConfig};
-use crate::recording::{Dataset, EpisodeRecording, suggested_label};
-pub use operator::{ExpertOperator, Operator, OperatorAction, OperatorRequest};
-
-/// The protocol name recorded by plain demo sessions.
-pub const DEMO_PROTOCOL: &str = "demo";
+use crate::dataset::Dataset;
+use crate::engine::{Engine, EngineStep};
+use crate::monitor::Monitor;
+use crate::operator::{OperatorRequest, Operators};
+use crate::protocol::Protocol;
+use crate::recorder::{EpisodeRecorder, suggested_label};
 
 /// What the session is doing.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,11 +33,21 @@ pub enum SessionState {
     /// The practice episode ended (shown until a reset or a recording).
     Ended(Ending),
     /// An episode is being recorded.
-    Recording { steps: u32, started: Instant },
+    Recording {
+        /// Steps recorded so far.
+        steps: u32,
+        /// When recording started.
+        started: Instant,
+    },
     /// A recorded episode waits for its label to be confirmed and to be kept or discarded.
     Review {
+        /// The label the task's predicates suggest.
         suggested: Label,
+        /// The protocol's checks of the episode (VBT valid?, near miss, interventions).
+        checks: BTreeMap<String, String>,
+        /// Steps recorded.
         steps: u32,
+        /// The part file being reviewed.
         part: PathBuf,
     },
 }
@@ -51,17 +55,23 @@ pub enum SessionState {
 /// What the operator (or the UI) asks of the session.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SessionRequest {
+    /// Start recording an episode.
     StartRecording,
+    /// Stop recording and review.
     StopRecording,
+    /// Start recording, or stop if recording.
     ToggleRecording,
     /// Keep the reviewed episode (named by its part file, so a late click cannot act on
     /// another recording) with this label.
     Keep {
+        /// The part file in review.
         part: PathBuf,
+        /// The confirmed label.
         label: Label,
     },
     /// Discard the reviewed episode named by its part file.
     Discard {
+        /// The part file in review.
         part: PathBuf,
     },
     /// Start over from this seed, or the next one.
@@ -71,29 +81,30 @@ pub enum SessionRequest {
 /// A message for the operator: what was saved, what went wrong.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Notice {
+    /// Whether it reports a failure.
     pub error: bool,
+    /// The message.
     pub text: String,
 }
 
-/// The last control step, for the HUD.
-#[derive(Clone, Debug, Default)]
-pub struct LastStep {
-    pub action: OperatorAction,
-    pub status: TaskStatus,
+/// Why the session refused a change.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SessionError {
+    /// The task, robot or protocol cannot change while an episode is open.
+    #[error("finish the current recording before changing the task, robot or protocol")]
+    EpisodeOpen,
+    /// The reset for the change failed.
+    #[error("reset failed: {0}")]
+    Reset(String),
 }
 
-/// A session over one environment.
+/// A session over one step engine.
 pub struct Session {
-    env: Env,
-    operator: Box<dyn Operator>,
-    cameras: Option<Box<dyn CameraFeed>>,
+    engine: Engine,
     dataset: Dataset,
     write: WriteConfig,
-    tracker: EpisodeTracker,
     state: SessionState,
-    recording: Option<EpisodeRecording>,
-    last: LastStep,
-    latest_images: BTreeMap<String, CameraFrame>,
+    recorder: Option<EpisodeRecorder>,
     notices: Vec<Notice>,
     saved: Arc<Vec<FinishedEpisode>>,
     unattended: bool,
@@ -102,27 +113,14 @@ pub struct Session {
 }
 
 impl Session {
-    /// A session driving `env` (as reset) with `operator`, rendering `cameras` if given, and
-    /// recording into `dataset`.
-    pub fn new(
-        env: Env,
-        mut operator: Box<dyn Operator>,
-        cameras: Option<Box<dyn CameraFeed>>,
-        dataset: Dataset,
-        write: WriteConfig,
-    ) -> Self {
-        operator.reset(&env);
+    /// A session stepping `engine`, recording into `dataset`.
+    pub fn new(engine: Engine, dataset: Dataset, write: WriteConfig) -> Self {
         Self {
-            env,
-            operator,
-            cameras,
+            engine,
             dataset,
             write,
-            tracker: EpisodeTracker::default(),
             state: SessionState::Practice,
-            recording: None,
-            last: LastStep::default(),
-            latest_images: BTreeMap::new(),
+            recorder: None,
             notices: Vec::new(),
             saved: Arc::default(),
             unattended: false,
@@ -130,35 +128,25 @@ impl Session {
         }
     }
 
-    /// Unattended collection (the expert driving): every episode the task ends is kept with
-    /// the suggested label and the next recording starts at once.
+    /// Unattended collection (scripted operators): every episode that ends is kept with the
+    /// suggested label and the next recording starts at once.
     pub fn set_unattended(&mut self, unattended: bool) {
         self.unattended = unattended;
     }
 
+    /// The step engine.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
     /// The environment being driven.
     pub fn env(&self) -> &Env {
-        &self.env
+        self.engine.env()
     }
 
     /// What the session is doing.
     pub fn state(&self) -> &SessionState {
         &self.state
-    }
-
-    /// Who drives (recorded as the episode's `operator`).
-    pub fn operator_name(&self) -> String {
-        self.operator.name()
-    }
-
-    /// The last control step's operator action and task status.
-    pub fn last_step(&self) -> &LastStep {
-        &self.last
-    }
-
-    /// The newest image of every camera.
-    pub fn latest_images(&self) -> &BTreeMap<String, CameraFrame> {
-        &self.latest_images
     }
 
     /// Notices not yet taken by the UI.
@@ -184,27 +172,47 @@ impl Session {
         )
     }
 
-    /// Swaps in a new environment (another task or robot) and its operator; refused while
-    /// an episode is recorded or reviewed.
-    pub fn replace(&mut self, env: Env, mut operator: Box<dyn Operator>) -> Result<(), String> {
-        if self.recording.is_some() {
-            return Err("finish the current recording before changing the task or robot".into());
+    /// Drives another environment (task or robot) with its operators; refused while an
+    /// episode is recorded or reviewed.
+    pub fn replace(&mut self, env: Env, operators: Operators) -> Result<(), SessionError> {
+        if self.recorder.is_some() {
+            return Err(SessionError::EpisodeOpen);
         }
-        self.drop_pending_images();
-        operator.reset(&env);
-        self.env = env;
-        self.operator = operator;
-        self.tracker = EpisodeTracker::default();
-        self.last = LastStep::default();
-        self.state = SessionState::Practice;
-        self.seed_recorded = false;
+        self.engine.replace(env, operators);
+        self.after_change();
         Ok(())
     }
 
-    /// Swaps the operator (another device or the expert) without resetting.
-    pub fn set_operator(&mut self, mut operator: Box<dyn Operator>) {
-        operator.reset(&self.env);
-        self.operator = operator;
+    /// Runs another protocol with its operators; refused while an episode is open.
+    pub fn set_protocol(
+        &mut self,
+        protocol: Box<dyn Protocol>,
+        operators: Operators,
+    ) -> Result<(), SessionError> {
+        if self.recorder.is_some() {
+            return Err(SessionError::EpisodeOpen);
+        }
+        self.engine
+            .set_protocol(protocol, operators)
+            .map_err(|e| SessionError::Reset(e.to_string()))?;
+        self.after_change();
+        Ok(())
+    }
+
+    /// Swaps the operators (another device, or the scripted ones) without resetting.
+    pub fn set_operators(&mut self, operators: Operators) {
+        self.engine.set_operators(operators);
+    }
+
+    /// Runs `monitor` from the next step on.
+    pub fn set_monitor(&mut self, monitor: Box<dyn Monitor>) {
+        self.engine.set_monitor(monitor);
+    }
+
+    fn after_change(&mut self) {
+        self.take_engine_problems();
+        self.state = SessionState::Practice;
+        self.seed_recorded = false;
     }
 
     /// Acts on a request.
@@ -231,13 +239,13 @@ impl Session {
                 }
             }
             SessionRequest::Reset(seed) => {
-                if self.recording.is_some() {
+                if self.recorder.is_some() {
                     self.notice(
                         false,
                         "stop and review the recording before resetting".into(),
                     );
                 } else {
-                    let seed = seed.unwrap_or(self.env.config().seed + 1);
+                    let seed = seed.unwrap_or(self.env().config().seed + 1);
                     self.reset(seed);
                 }
             }
@@ -245,7 +253,7 @@ impl Session {
     }
 
     /// Whether the episode in review is the one written to `part`.
-    fn reviewing(&mut self, part: &std::path::Path) -> bool {
+    fn reviewing(&mut self, part: &Path) -> bool {
         let matches = matches!(&self.state, SessionState::Review { part: p, .. } if p == part);
         if !matches {
             self.notice(
@@ -259,93 +267,46 @@ impl Session {
         matches
     }
 
-    /// One control step: the operator acts, the task is evaluated, the cameras render, and
-    /// when recording everything is written. Does nothing unless [`Self::is_running`].
+    /// One control step of the engine, recorded when recording. While nothing runs (an
+    /// episode over, or in review) only the operators' buttons are read, so reset and
+    /// record still act.
     pub fn step(&mut self) {
         if !self.is_running() {
-            // The robot is not stepped, but the operator's buttons (reset, record) still act.
-            let requests = self.operator.requests();
+            let requests = self.engine.idle_requests();
             self.forward(requests);
             return;
         }
-        let action = self.operator.act(&self.env);
-        if action.pause {
-            // The robot holds still and the episode waits for the operator's device.
-            let requests = action.requests.clone();
-            self.last.action = action;
-            self.forward(requests);
-            return;
+        let EngineStep {
+            record,
+            paused: _,
+            requests,
+            camera_error,
+            recording_error,
+        } = self.engine.step(self.recorder.as_mut());
+        if let Some(e) = camera_error {
+            self.notice(true, format!("{e}; cameras switched off"));
         }
-        let status = self.env.step(&action.command);
-        let step_count = self.env.step_index();
-        let ending = self
-            .tracker
-            .observe(step_count, status, action.give_up, self.env.max_steps());
-        let step = step_count.saturating_sub(1);
-        let t = self.env.time();
-        let frames = match self.cameras.as_mut() {
-            Some(feed) => match feed.capture(&self.env, step, t) {
-                Ok(frames) => frames,
-                Err(e) => {
-                    self.notice(true, format!("{e}; cameras switched off"));
-                    self.cameras = None;
-                    Vec::new()
-                }
-            },
-            None => Vec::new(),
-        };
-        for frame in &frames {
-            self.latest_images
-                .insert(frame.camera.clone(), frame.clone());
+        if let Some(e) = recording_error {
+            self.notice(true, format!("{e}; the steps written so far are kept"));
+            // The writer stopped; what reached the file is recovered on the next start.
+            self.recorder = None;
+            self.state = SessionState::Practice;
         }
-        if let Some(recording) = self.recording.as_mut() {
-            let width_target = self.env.gripper().map(|g| g.width_target()).unwrap_or(0.0);
-            let executed = action.command.to_action(width_target).to_vec();
-            let source = self.operator.source();
-            let input = StepInput {
-                policy_action: matches!(source, crate::episode::ActionSource::Policy)
-                    .then(|| executed.clone()),
-                human_action: matches!(source, crate::episode::ActionSource::Human)
-                    .then(|| executed.clone()),
-                action: executed,
-                action_source: source,
-                reward: if ending == Some(Ending::Success) {
-                    1.0
-                } else {
-                    0.0
-                },
-                phase: action.phase.clone(),
-                intervention: false,
-                done: ending.is_some(),
-            };
-            let result = recording
-                .step(&self.env, input, status.failure)
-                .and_then(|()| recording.images(frames));
-            if let Err(e) = result {
-                self.notice(
-                    true,
-                    format!("recording stopped: {e}; the steps written so far are kept"),
-                );
-                // The writer stopped; what reached the file is recovered on the next start.
-                self.recording = None;
-                self.state = SessionState::Practice;
+        if let Some(record) = record {
+            if let SessionState::Recording { steps, .. } = &mut self.state {
+                *steps += 1;
             }
-        }
-        let requests = action.requests.clone();
-        self.last = LastStep { action, status };
-        if let SessionState::Recording { steps, .. } = &mut self.state {
-            *steps += 1;
-        }
-        if let Some(ending) = ending {
-            match self.state {
-                SessionState::Recording { .. } => {
-                    self.review(Some(ending));
-                    if self.unattended {
-                        self.keep(suggested_label(ending, "task"));
-                        self.start_recording();
+            if let Some(ending) = record.ending {
+                match self.state {
+                    SessionState::Recording { .. } => {
+                        self.review(Some(ending));
+                        if self.unattended {
+                            self.keep(suggested_label(ending, "task"));
+                            self.start_recording();
+                        }
                     }
+                    _ => self.state = SessionState::Ended(ending),
                 }
-                _ => self.state = SessionState::Ended(ending),
             }
         }
         self.forward(requests);
@@ -354,44 +315,43 @@ impl Session {
     /// Acts on the session requests an operator's buttons made.
     fn forward(&mut self, requests: Vec<OperatorRequest>) {
         for request in requests {
-            self.handle(match request {
-                OperatorRequest::ToggleRecording => SessionRequest::ToggleRecording,
-                OperatorRequest::Reset => SessionRequest::Reset(None),
-            });
+            match request {
+                OperatorRequest::ToggleRecording => self.handle(SessionRequest::ToggleRecording),
+                OperatorRequest::Reset => self.handle(SessionRequest::Reset(None)),
+                OperatorRequest::NextPhase | OperatorRequest::Takeover => {}
+            }
         }
     }
 
     fn start_recording(&mut self) {
-        if self.recording.is_some() {
+        if self.recorder.is_some() {
             return;
         }
         // A seed is recorded once: the current one unless it was already recorded.
         let seed = if self.seed_recorded {
-            self.env.config().seed + 1
+            self.env().config().seed + 1
         } else {
-            self.env.config().seed
+            self.env().config().seed
         };
         self.reset(seed);
         self.seed_recorded = true;
         let specs = self
-            .cameras
-            .as_ref()
-            .map(|feed| feed.cameras(&self.env))
+            .engine
+            .cameras()
+            .map(|feed| feed.cameras(self.engine.env()))
             .unwrap_or_default();
-        let mut params = BTreeMap::new();
-        if let Some(feed) = &self.cameras {
-            params.insert("camera_source".to_string(), feed.name().to_string());
-        }
-        let info = self.dataset.episode_info(
-            &self.env,
-            &self.operator.name(),
-            DEMO_PROTOCOL,
-            params,
-            specs.iter().map(|c| c.name.clone()).collect(),
-        );
-        match EpisodeRecording::start(&self.dataset.dir, &info, &self.env, &specs, &self.write) {
-            Ok(recording) => {
-                self.recording = Some(recording);
+        let info = self
+            .dataset
+            .episode_info(&self.engine, specs.iter().map(|c| c.name.clone()).collect());
+        match EpisodeRecorder::start(
+            &self.dataset.dir,
+            &info,
+            self.engine.env(),
+            &specs,
+            &self.write,
+        ) {
+            Ok(recorder) => {
+                self.recorder = Some(recorder);
                 self.state = SessionState::Recording {
                     steps: 0,
                     started: Instant::now(),
@@ -409,62 +369,67 @@ impl Session {
 
     /// Ends the recording's stepping and waits for the operator's verdict.
     fn review(&mut self, ending: Option<Ending>) {
-        let Some(recording) = self.recording.as_mut() else {
+        if self.recorder.is_none() {
             return;
-        };
-        if let Some(feed) = self.cameras.as_mut() {
-            match feed.flush() {
-                Ok(frames) => {
-                    if let Err(e) = recording.images(frames) {
-                        self.notices.push(Notice {
-                            error: true,
-                            text: format!("writing the last images: {e}"),
-                        });
-                    }
-                }
-                Err(e) => self.notices.push(Notice {
-                    error: true,
-                    text: e.to_string(),
-                }),
-            }
         }
+        let flushed = self.engine.flush_cameras();
+        let last_step = self.env().step_index().saturating_sub(1);
+        let time = self.env().time();
         let suggested = match ending {
             Some(ending) => suggested_label(ending, "task"),
-            None => match self.tracker.failures.first() {
-                Some(_) => suggested_label(self.tracker.ending_so_far(), "task"),
-                None => Label {
-                    success: false,
-                    termination: Termination::Abort,
-                    failure_reason: String::new(),
-                    labeler: "task".into(),
-                },
+            None if !self.engine.failures().is_empty() => {
+                suggested_label(self.engine.ending_so_far(), "task")
+            }
+            None => Label {
+                success: false,
+                termination: Termination::Abort,
+                failure_reason: String::new(),
+                labeler: "task".into(),
             },
         };
+        let checks = self.engine.checks();
+        let Some(recorder) = self.recorder.as_mut() else {
+            return;
+        };
+        let mut problems = Vec::new();
+        match flushed {
+            Ok(frames) => {
+                if let Err(e) = recorder.images(frames) {
+                    problems.push(format!("writing the last images: {e}"));
+                }
+            }
+            Err(e) => problems.push(e.to_string()),
+        }
         if ending.is_none()
-            && let Err(e) = recording.event(
-                self.env.step_index().saturating_sub(1),
-                self.env.time(),
+            && let Err(e) = recorder.event(
+                last_step,
+                time,
                 EventKind::OperatorStop,
                 "stopped by the operator".into(),
             )
         {
-            self.notices.push(Notice {
-                error: true,
-                text: e.to_string(),
-            });
+            problems.push(e.to_string());
         }
         self.state = SessionState::Review {
             suggested,
-            steps: recording.steps(),
-            part: recording.part_path().to_path_buf(),
+            checks,
+            steps: recorder.steps(),
+            part: recorder.part_path().to_path_buf(),
         };
+        for problem in problems {
+            self.notice(true, problem);
+        }
     }
 
     fn keep(&mut self, label: Label) {
-        let Some(recording) = self.recording.take() else {
+        let Some(recorder) = self.recorder.take() else {
             return;
         };
-        match recording.finish(label) {
+        let checks = match &self.state {
+            SessionState::Review { checks, .. } => checks.clone(),
+            _ => self.engine.checks(),
+        };
+        match recorder.finish(label, checks) {
             Ok(file) => {
                 self.notice(
                     false,
@@ -486,10 +451,10 @@ impl Session {
     }
 
     fn discard(&mut self) {
-        let Some(recording) = self.recording.take() else {
+        let Some(recorder) = self.recorder.take() else {
             return;
         };
-        if let Err(e) = recording.discard() {
+        if let Err(e) = recorder.discard() {
             self.notice(true, format!("discarding failed: {e}"));
         } else {
             self.notice(false, "episode discarded".into());
@@ -498,36 +463,24 @@ impl Session {
     }
 
     fn after_review(&mut self) {
-        let seed = self.env.config().seed + 1;
+        let seed = self.env().config().seed + 1;
         self.reset(seed);
     }
 
-    /// Waits for images still in flight (they show the previous scene) and drops them.
-    fn drop_pending_images(&mut self) {
-        if let Some(feed) = self.cameras.as_mut()
-            && let Err(e) = feed.flush()
-        {
-            self.notices.push(Notice {
-                error: true,
-                text: e.to_string(),
-            });
-        }
-        self.latest_images.clear();
-    }
-
     fn reset(&mut self, seed: u64) {
-        self.drop_pending_images();
-        if seed != self.env.config().seed {
+        if seed != self.env().config().seed {
             self.seed_recorded = false;
         }
-        match self.env.reset(seed) {
-            Ok(()) => {
-                self.operator.reset(&self.env);
-                self.tracker = EpisodeTracker::default();
-                self.last = LastStep::default();
-                self.state = SessionState::Practice;
-            }
+        match self.engine.reset(seed) {
+            Ok(()) => self.state = SessionState::Practice,
             Err(e) => self.notice(true, format!("reset failed: {e}")),
+        }
+        self.take_engine_problems();
+    }
+
+    fn take_engine_problems(&mut self) {
+        for problem in self.engine.take_problems() {
+            self.notice(true, problem);
         }
     }
 

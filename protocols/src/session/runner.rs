@@ -8,14 +8,18 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use tandem_episode::{CameraFrame, FinishedEpisode};
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 use tandem_sim::scene::{self, Visual};
 use tandem_sim::task::{FailureReason, TaskKind};
 use tandem_sim::{Pose, Vector};
 
-use super::{LastStep, Notice, Operator, Session, SessionRequest, SessionState};
-use crate::episode::{CameraFrame, FinishedEpisode};
+use super::{Notice, Session, SessionRequest, SessionState};
+use crate::engine::LastStep;
+use crate::monitor::Monitor;
+use crate::operator::Operators;
+use crate::protocol::{Protocol, ProtocolStatus};
 use crate::stats::Rolling;
 
 /// Control steps between refreshes of the loop's percentiles.
@@ -23,11 +27,16 @@ const STATS_EVERY: u64 = 20;
 
 /// What the session thread is asked to do.
 pub enum RunnerRequest {
+    /// A request of the operator's.
     Session(SessionRequest),
-    /// Drive another environment (task or robot) with this operator.
-    Replace(Box<Env>, Box<dyn Operator>),
-    /// Drive with another operator.
-    SetOperator(Box<dyn Operator>),
+    /// Drive another environment (task or robot) with these operators.
+    Replace(Box<Env>, Operators),
+    /// Drive with other operators.
+    SetOperators(Operators),
+    /// Run another protocol with its operators.
+    SetProtocol(Box<dyn Protocol>, Operators),
+    /// Run this monitor from the next step on.
+    SetMonitor(Box<dyn Monitor>),
 }
 
 /// Timing of the control loop.
@@ -50,16 +59,30 @@ pub struct LoopStats {
 /// Everything the UI shows of the session, as of the last control step.
 #[derive(Clone, Debug)]
 pub struct SessionView {
+    /// The task.
     pub task: TaskKind,
+    /// The robot's name.
     pub robot: String,
+    /// The task's instruction.
     pub instruction: String,
+    /// The seed of the current episode.
     pub seed: u64,
+    /// Control steps taken in this episode.
     pub step: u32,
+    /// The step limit.
     pub max_steps: u32,
+    /// Simulated time of this episode (s).
     pub time: f64,
+    /// Who is recorded as the operator.
     pub operator: String,
+    /// Whether a policy runs (so a human may take over or label).
+    pub has_policy: bool,
+    /// What the session is doing.
     pub state: SessionState,
+    /// The last step's proposals and task status.
     pub last: LastStep,
+    /// The protocol's state: phase, instruction, next action, who drives, checks.
+    pub protocol: ProtocolStatus,
     /// Failures the task detected in this episode, with their step.
     pub failures: Vec<(u32, FailureReason)>,
     pub tcp: Pose,
@@ -90,16 +113,18 @@ impl SessionView {
             step: env.step_index(),
             max_steps: env.max_steps(),
             time: env.time(),
-            operator: session.operator_name(),
+            operator: session.engine().operator_name(),
+            has_policy: session.engine().has_policy(),
             state: session.state().clone(),
-            last: session.last_step().clone(),
-            failures: session.tracker.failures.clone(),
+            last: session.engine().last_step().clone(),
+            protocol: session.engine().protocol_status(),
+            failures: session.engine().failures().to_vec(),
             tcp: env.tcp_pose(),
-            command_world: env.command_in_world(&session.last_step().action.command),
+            command_world: env.command_in_world(&session.engine().last_step().driver.command),
             gripper_width: env.gripper_width(),
             floor_z: env.task().floor_height(),
             visuals: Arc::new(scene::visuals(env)),
-            images: session.latest_images().clone(),
+            images: session.engine().latest_images().clone(),
             stats,
             notices,
             saved: session.saved.clone(),
@@ -113,6 +138,18 @@ impl SessionView {
             self.state,
             SessionState::Recording { .. } | SessionState::Review { .. }
         )
+    }
+
+    /// Why the robot is held still, if it is (a released deadman, no device, nobody driving).
+    pub fn held(&self) -> Option<&str> {
+        let human_drives = self.protocol.driver == crate::protocol::Driver::Human;
+        self.last
+            .human
+            .as_ref()
+            .filter(|_| human_drives)
+            .unwrap_or(&self.last.driver)
+            .held
+            .as_deref()
     }
 
     /// How the practice episode ended, if it did.
@@ -279,13 +316,28 @@ fn run(
 }
 
 fn apply(session: &mut Session, request: RunnerRequest) {
-    match request {
-        RunnerRequest::Session(request) => session.handle(request),
-        RunnerRequest::Replace(env, operator) => {
-            if let Err(text) = session.replace(*env, operator) {
-                session.notices.push(Notice { error: true, text });
-            }
+    let refused = match request {
+        RunnerRequest::Session(request) => {
+            session.handle(request);
+            Ok(())
         }
-        RunnerRequest::SetOperator(operator) => session.set_operator(operator),
+        RunnerRequest::Replace(env, operators) => session.replace(*env, operators),
+        RunnerRequest::SetOperators(operators) => {
+            session.set_operators(operators);
+            Ok(())
+        }
+        RunnerRequest::SetProtocol(protocol, operators) => {
+            session.set_protocol(protocol, operators)
+        }
+        RunnerRequest::SetMonitor(monitor) => {
+            session.set_monitor(monitor);
+            Ok(())
+        }
+    };
+    if let Err(e) = refused {
+        session.notices.push(Notice {
+            error: true,
+            text: e.to_string(),
+        });
     }
 }

@@ -1,6 +1,7 @@
 //! The `door` expert: drive in front of the handle, press the lever down with the closed
 //! gripper, push the unlatched door ajar, pull the arm back, and drive through, pushing the
-//! door open with the arm. Injected failures: `missed_handle` (presses beside the lever),
+//! door open with the arm. Injected failures: `missed_handle` (presses 10 cm beyond the
+//! lever's tip),
 //! `latch_not_released` (pushes the door without turning the handle), `collision_with_frame`
 //! (drives through too close to the post), `timeout` (waits in front of the door).
 
@@ -17,6 +18,8 @@ const STANCE_X: f32 = -0.65;
 /// The lateral line the base drives through on; the unsafe one hugs the post.
 const THROUGH_Y: f32 = 0.18;
 const UNSAFE_Y: f32 = OPENING_HALF - 0.1;
+/// How far beyond the lever's tip the injected missed press comes down (m): a near miss.
+const MISS_BEYOND_TIP: f32 = 0.10;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Phase {
@@ -56,6 +59,24 @@ impl DoorExpert {
         }
     }
 
+    /// Picks the sub-task to continue from in the state `env` is in (see
+    /// [`super::Expert::resume`]): the home posture is the arm's, not wherever the tool is.
+    pub(super) fn resume(&mut self, env: &Env, task: &Door) {
+        let base = base_pose(env);
+        self.home_in_base = base.inverse() * env.home_tool_pose();
+        let world = env.world();
+        let tcp = env.tcp_pose().translation;
+        let door_angle = task.door_angle(world);
+        let at_door = tcp.x > -0.3 && tcp.z < task.lever_pivot.z + 0.03;
+        if door_angle > 0.25 {
+            self.script.set(Phase::Retract);
+        } else if !task.is_latched() {
+            self.script.set(Phase::Push);
+        } else if at_door {
+            self.script.set(Phase::BackOff);
+        }
+    }
+
     /// The next command for the `door` task.
     pub fn act(&mut self, env: &Env, task: &Door) -> ExpertAction {
         self.script.tick();
@@ -88,7 +109,7 @@ impl DoorExpert {
             }
             Phase::Reach => {
                 let y = if self.script.injecting(FailureReason::MissedHandle) {
-                    tip.y - 0.13
+                    tip.y - MISS_BEYOND_TIP
                 } else {
                     lever_y
                 };
@@ -110,7 +131,7 @@ impl DoorExpert {
             }
             Phase::Press => {
                 let y = if self.script.injecting(FailureReason::MissedHandle) {
-                    tip.y - 0.13
+                    tip.y - MISS_BEYOND_TIP
                 } else {
                     lever_y
                 };
@@ -216,7 +237,6 @@ impl DoorExpert {
             frame: CommandFrame::World,
             gripper: GripperCommand::Close,
             base: drive,
-            joint_jog: None,
         };
         ExpertAction {
             command,

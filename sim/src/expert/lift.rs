@@ -64,6 +64,24 @@ impl LiftExpert {
         }
     }
 
+    /// Picks the sub-task to continue from in the state `env` is in (see [`super::Expert::resume`]).
+    pub(super) fn resume(&mut self, env: &Env, task: &Lift) {
+        let tcp = env.tcp_pose();
+        let cube = task.cube_pose(env.world());
+        let in_hand = (cube.translation - tcp.translation).length() < 0.03
+            && env.gripper_target() < 2.0 * CUBE_HALF;
+        let low = tcp.translation.z < cube.translation.z + HOVER - 0.03;
+        let closed = env
+            .gripper()
+            .is_some_and(|g| g.width_target() < g.max_width - 1e-3);
+        if in_hand {
+            self.grasp = Some((tcp.translation, crate::robot::yaw_of(tcp.rotation)));
+            self.script.set(Phase::Lift);
+        } else if low || closed {
+            self.script.set(Phase::Release);
+        }
+    }
+
     /// How far (m) the injected missed grasp lands from the cube's centre.
     pub fn near_miss_offset(&self) -> f32 {
         self.miss_offset

@@ -41,6 +41,7 @@ impl Default for ExpertConfig {
 /// The expert's output for one control step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ExpertAction {
+    /// The command to send this step.
     pub command: TeleopCommand,
     /// The expert considers the episode over (done, or failed without recovery).
     pub terminate: bool,
@@ -51,10 +52,14 @@ pub struct ExpertAction {
 /// Why an expert cannot be made.
 #[derive(Debug, thiserror::Error)]
 pub enum ExpertError {
+    /// The failure to inject is not one the task's expert can produce.
     #[error("the {task} expert cannot inject `{failure}` (it can inject: {known})")]
     UnknownFailure {
+        /// The task's name.
         task: &'static str,
+        /// The failure asked for.
         failure: &'static str,
+        /// The failures it can inject, comma-separated.
         known: String,
     },
 }
@@ -62,7 +67,9 @@ pub enum ExpertError {
 /// A scripted expert for one of the built-in tasks.
 #[derive(Clone, Debug)]
 pub enum Expert {
+    /// The expert for the `lift` task.
     Lift(lift::LiftExpert),
+    /// The expert for the `door` task.
     Door(door::DoorExpert),
 }
 
@@ -88,6 +95,20 @@ impl Expert {
             TaskKind::Lift => Expert::Lift(lift::LiftExpert::new(config, noise)),
             TaskKind::Door => Expert::Door(door::DoorExpert::new(env, config, noise)),
         })
+    }
+
+    /// An expert taking over mid-episode (a scripted human correcting a policy, or a policy
+    /// given control back): it starts from the sub-task the state is in, so a cube already
+    /// in the gripper is lifted and a tool down beside the cube backs off first, instead of
+    /// starting the task from the beginning.
+    pub fn resume(env: &Env, config: ExpertConfig) -> Result<Self, ExpertError> {
+        let mut expert = Self::new(env, config)?;
+        match (&mut expert, env.task()) {
+            (Expert::Lift(expert), Task::Lift(task)) => expert.resume(env, task),
+            (Expert::Door(expert), Task::Door(task)) => expert.resume(env, task),
+            _ => {}
+        }
+        Ok(expert)
     }
 
     /// The next command.

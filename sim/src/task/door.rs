@@ -34,12 +34,17 @@ pub const OPEN_ANGLE: f32 = std::f32::consts::FRAC_PI_3;
 pub const THROUGH_X: f32 = 0.6;
 /// Lever length from pivot to tip (m) and pivot distance from the free edge.
 pub const LEVER_LENGTH: f32 = 0.12;
+/// Distance of the lever's pivot from the door's free edge (m).
 pub const LEVER_FROM_EDGE: f32 = 0.12;
 /// Colours of the scene as the cameras see it.
 pub const FLOOR_RGBA: [f32; 4] = [0.45, 0.45, 0.47, 1.0];
+/// Colour of the wall (RGBA in 0..1).
 pub const WALL_RGBA: [f32; 4] = [0.82, 0.80, 0.74, 1.0];
+/// Colour of the door frame (RGBA in 0..1).
 pub const FRAME_RGBA: [f32; 4] = [0.30, 0.22, 0.16, 1.0];
+/// Colour of the door panel (RGBA in 0..1).
 pub const DOOR_RGBA: [f32; 4] = [0.62, 0.45, 0.28, 1.0];
+/// Colour of the lever handle (RGBA in 0..1).
 pub const LEVER_RGBA: [f32; 4] = [0.75, 0.75, 0.78, 1.0];
 /// Contact force on the latched door that counts as pushing it (N).
 const PUSH_FORCE: f32 = 15.0;
@@ -49,9 +54,13 @@ const HINGE_MAX: f32 = 1.9;
 /// The door scene and its predicate state.
 #[derive(Clone, Debug)]
 pub struct Door {
+    /// The door panel's body, on the hinge.
     pub door: RigidBodyHandle,
+    /// The lever handle's body, pivoting on the door.
     pub lever: RigidBodyHandle,
+    /// The door panel's collider.
     pub door_collider: ColliderHandle,
+    /// The lever handle's collider.
     pub lever_collider: ColliderHandle,
     hinge: ImpulseJointHandle,
     /// Frame posts, lintel and wall segments.
@@ -66,6 +75,10 @@ pub struct Door {
     pushing_latched_steps: u32,
     latch_push_reported: bool,
     in_frame_contact: bool,
+    /// The tool came down through the lever's height near the door since it was last up.
+    press_measured: bool,
+    /// Distance from the tool to the lever when it last came down through the lever's height.
+    attempt_miss: Option<f32>,
 }
 
 impl Door {
@@ -181,6 +194,8 @@ impl Door {
             pushing_latched_steps: 0,
             latch_push_reported: false,
             in_frame_contact: false,
+            press_measured: false,
+            attempt_miss: None,
         };
         (task, RootMount::DifferentialDrive(start))
     }
@@ -277,9 +292,15 @@ impl Door {
             && (tcp.y - (tip.y + LEVER_LENGTH / 2.0)).abs() < 0.25;
         if tcp.z > self.lever_pivot.z + 0.06 {
             self.press_reported = false;
+            self.press_measured = false;
         }
         let touches_lever = self.robot_touches(world, &[self.lever_collider]);
         let closed = self.latched && door_angle < 0.05;
+        // The attempt's distance to the lever, as the tool comes down through its height.
+        if closed && near_face && tcp.z < self.lever_pivot.z && !self.press_measured {
+            self.press_measured = true;
+            self.attempt_miss = world.distance_to(self.lever_collider, tcp);
+        }
         if closed
             && near_face
             && tcp.z < self.lever_pivot.z - 0.03
@@ -311,6 +332,37 @@ impl Door {
             status.failure = status.failure.or(Some(FailureReason::LatchNotReleased));
         }
         status
+    }
+
+    /// How far (m) the tool was from the lever when it last came down through the lever's
+    /// height at the closed door (0 on the lever); `None` before any press.
+    pub fn attempt_miss(&self) -> Option<f32> {
+        self.attempt_miss
+    }
+
+    /// A failure is about to happen (privileged: for scripted humans): the tool is going down
+    /// beside the lever at the closed door, or the robot leans on the latched door.
+    pub(super) fn failure_imminent(&self, world: &World, view: &RobotView) -> bool {
+        let tcp = view.tcp.translation;
+        let tip = self.lever_tip(world);
+        let near_face = tcp.x > tip.x - 0.08
+            && tcp.x < 0.0
+            && (tcp.y - (tip.y + LEVER_LENGTH / 2.0)).abs() < 0.25;
+        let beside_lever = world
+            .distance_to(self.lever_collider, tcp)
+            .is_some_and(|d| d > 0.03);
+        let handle_up = self.handle_angle(world) < 0.1;
+        let closed = self.latched && self.door_angle(world) < 0.05;
+        let pressing_beside =
+            closed && near_face && beside_lever && handle_up && tcp.z < self.lever_pivot.z + 0.01;
+        let leaning = self.latched && self.robot_touches(world, &[self.door_collider]);
+        pressing_beside || leaning
+    }
+
+    /// The step the task's failures threaten is behind: the latch is released and the door
+    /// ajar (privileged: a scripted corrector hands back on it).
+    pub(super) fn critical_step_done(&self, world: &World) -> bool {
+        !self.latched && self.door_angle(world) > 0.3
     }
 
     pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {

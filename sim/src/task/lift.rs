@@ -25,23 +25,30 @@ pub const SUCCESS_HEIGHT: f32 = 0.10;
 pub const SUCCESS_STEPS: u32 = 10;
 /// Table extent (x range, y range) and top height.
 pub const TABLE_X: [f32; 2] = [-0.25, 0.85];
+/// Table extent along y (m).
 pub const TABLE_Y: [f32; 2] = [-0.4, 0.4];
 /// The table stands 0.8 m tall on a floor there is no need to simulate.
 pub const FLOOR_Z: f32 = -0.8;
 /// Cube start ranges: x, y (m) and yaw (rad).
 pub const CUBE_X: [f32; 2] = [0.45, 0.60];
+/// Cube start range along y (m).
 pub const CUBE_Y: [f32; 2] = [-0.15, 0.15];
+/// Cube start range of yaw about z (rad).
 pub const CUBE_YAW: [f32; 2] = [-std::f32::consts::FRAC_PI_4, std::f32::consts::FRAC_PI_4];
 
 /// Colours of the table and the cube as the cameras see them.
 pub const TABLE_RGBA: [f32; 4] = [0.55, 0.42, 0.30, 1.0];
+/// Colour of the cube (RGBA in 0..1).
 pub const CUBE_RGBA: [f32; 4] = [0.85, 0.12, 0.10, 1.0];
 
 /// The lift scene and its predicate state.
 #[derive(Clone, Debug)]
 pub struct Lift {
+    /// The cube's rigid body.
     pub cube: RigidBodyHandle,
+    /// The cube's collider.
     pub cube_collider: ColliderHandle,
+    /// The table's collider.
     pub table_collider: ColliderHandle,
     /// Consecutive steps at the success height.
     lifted_steps: u32,
@@ -52,6 +59,8 @@ pub struct Lift {
     /// The cube has been lifted in the gripper and not dropped since.
     lifted_in_gripper: bool,
     knocked_off_reported: bool,
+    /// Distance from the tool to the cube when the gripper last closed at the cube's height.
+    attempt_miss: Option<f32>,
 }
 
 impl Lift {
@@ -102,6 +111,7 @@ impl Lift {
             closed_low: false,
             lifted_in_gripper: false,
             knocked_off_reported: false,
+            attempt_miss: None,
         };
         (task, RootMount::Fixed(Pose::IDENTITY))
     }
@@ -162,6 +172,9 @@ impl Lift {
         let closing = view.gripper_target < 2.0 * CUBE_HALF;
         // Only a gripper that closed down at the cube's height was a grasp attempt.
         if closing && view.tcp.translation.z < 2.0 * CUBE_HALF + 0.02 {
+            if !self.closed_low {
+                self.attempt_miss = world.distance_to(self.cube_collider, view.tcp.translation);
+            }
             self.closed_low = true;
         }
         let closed_on_nothing = closing && view.gripper_width < 2.0 * CUBE_HALF - 0.015;
@@ -184,6 +197,31 @@ impl Lift {
             status.failure = status.failure.or(Some(FailureReason::Dropped));
         }
         status
+    }
+
+    /// How far (m) the tool centre was from the cube's surface when the gripper last closed
+    /// at the cube's height (0 when it closed around it); `None` before any grasp attempt.
+    pub fn attempt_miss(&self) -> Option<f32> {
+        self.attempt_miss
+    }
+
+    /// A missed grasp is about to happen: the tool is down at the cube's height, beside the
+    /// cube rather than over it, and within reach of it (privileged: for scripted humans).
+    pub(super) fn failure_imminent(&self, world: &World, view: &RobotView) -> bool {
+        let cube = self.cube_pose(world);
+        let local = cube.inverse() * view.tcp.translation;
+        let beside = local.x.abs().max(local.y.abs()) > CUBE_HALF + 0.005;
+        let low = view.tcp.translation.z < 2.0 * CUBE_HALF + 0.01;
+        let near = (view.tcp.translation - cube.translation).length() < 0.1;
+        let lifted = cube.translation.z - CUBE_HALF > 0.02;
+        low && beside && near && !lifted
+    }
+
+    /// The step the task's failures threaten is behind: the cube is in the gripper and off
+    /// the table (privileged: a scripted corrector hands back on it).
+    pub(super) fn critical_step_done(&self, world: &World, view: &RobotView) -> bool {
+        let cube = self.cube_pose(world).translation;
+        cube.z - CUBE_HALF > 0.03 && (cube - view.tcp.translation).length() < 0.04
     }
 
     pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {

@@ -135,12 +135,15 @@ pub struct TaskStatus {
 /// A camera of the task: a pinhole looking along its frame's +z (x right, y down).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraSpec {
+    /// The camera's name, e.g. `overhead`.
     pub name: String,
     /// Optical frame in the world.
     pub pose: Pose,
     /// Vertical field of view (rad).
     pub fov_y: f32,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
 }
 
@@ -165,6 +168,7 @@ pub fn optical_look_at(eye: Vector, target: Vector) -> Pose {
 /// Named object poses and task scalars that only the expert and the labels may use.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PrivilegedState {
+    /// Named object poses in the world, e.g. the cube or the door.
     pub objects: Vec<(String, Pose)>,
     /// Task-specific scalars, e.g. the door's opening angle.
     pub values: Vec<(String, f32)>,
@@ -188,15 +192,21 @@ impl PrivilegedState {
 /// A built task scene, with the state its predicates carry from step to step.
 #[derive(Clone, Debug)]
 pub enum Task {
+    /// The `lift` task.
     Lift(lift::Lift),
+    /// The `door` task.
     Door(door::Door),
 }
 
 /// What a task needs from the robot and its controllers to evaluate its predicates.
 pub struct RobotView<'a> {
+    /// The robot in the world.
     pub robot: &'a Robot,
+    /// Tool centre point in the world (measured).
     pub tcp: Pose,
+    /// Measured gripper opening (m), 0 without a gripper.
     pub gripper_width: f32,
+    /// Commanded gripper opening (m), 0 without a gripper.
     pub gripper_target: f32,
     /// Colliders of the fingers (for grasp detection).
     pub finger_colliders: &'a [ColliderHandle],
@@ -245,6 +255,35 @@ impl Task {
         match self {
             Task::Lift(task) => task.evaluate(world, view),
             Task::Door(task) => task.evaluate(world, view),
+        }
+    }
+
+    /// How far (m) the tool was from the task's object at the last grasp or press attempt
+    /// that missed (lift: tool centre to the cube when the gripper closed; door: tool to the
+    /// lever when it pressed beside it): how near a near miss was. `None` before any attempt.
+    pub fn attempt_miss(&self) -> Option<f32> {
+        match self {
+            Task::Lift(task) => task.attempt_miss(),
+            Task::Door(task) => task.attempt_miss(),
+        }
+    }
+
+    /// Whether a failure is about to happen (privileged: the scripted humans of the
+    /// correction protocols take over on it, as a watching person would).
+    pub fn failure_imminent(&self, world: &World, view: &RobotView) -> bool {
+        match self {
+            Task::Lift(task) => task.failure_imminent(world, view),
+            Task::Door(task) => task.failure_imminent(world, view),
+        }
+    }
+
+    /// Whether the step the task's failures threaten is behind (lift: the cube in the
+    /// gripper and off the table; door: unlatched and ajar), privileged: a scripted corrector
+    /// hands control back on it.
+    pub fn critical_step_done(&self, world: &World, view: &RobotView) -> bool {
+        match self {
+            Task::Lift(task) => task.critical_step_done(world, view),
+            Task::Door(task) => task.critical_step_done(world),
         }
     }
 

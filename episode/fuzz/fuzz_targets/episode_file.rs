@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tandem_protocols::episode::{EpisodeFile, ImageKind, LabelEdit, Listing, recover, relabel};
+use tandem_episode::{EpisodeFile, ImageKind, LabelEdit, Listing, recover, relabel};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(dir) = tempfile::tempdir() else { return };

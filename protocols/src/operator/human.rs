@@ -1,11 +1,12 @@
-//! A human at the devices as the session's operator: the hub's active device gives the
-//! command, and any device's record / reset buttons become session requests.
+//! A person at the devices as the session's human operator: the hub's active device gives
+//! the command, and any device's buttons (record, reset, next phase, takeover) become
+//! requests.
 
 use tandem_input::hub::{HubTeleop, InputHub};
 use tandem_input::teleop::ModeAction;
-use tandem_protocols::episode::ActionSource;
-use tandem_protocols::session::{Operator, OperatorAction, OperatorRequest};
 use tandem_sim::env::Env;
+
+use super::{Operator, OperatorAction, OperatorContext, OperatorRequest};
 
 /// The operator driving through the input hub.
 pub struct HumanOperator {
@@ -29,13 +30,9 @@ impl Operator for HumanOperator {
         self.last_kind.to_string()
     }
 
-    fn source(&self) -> ActionSource {
-        ActionSource::Human
-    }
-
-    fn act(&mut self, _env: &Env) -> OperatorAction {
+    fn act(&mut self, _context: &OperatorContext) -> OperatorAction {
         let input = self.teleop.update();
-        let requests = session_requests(&input.mapped.actions);
+        let requests = requests(&input.mapped.actions);
         let device = match &input.device {
             Some((id, kind)) => {
                 self.last_kind = kind.name();
@@ -48,6 +45,8 @@ impl Operator for HumanOperator {
             phase: String::new(),
             give_up: false,
             requests,
+            takeover_held: input.mapped.takeover_held,
+            hands_on: true,
             held: input.mapped.held.map(str::to_string),
             device,
             pause: input.disconnected,
@@ -64,17 +63,19 @@ impl Operator for HumanOperator {
     }
 
     fn requests(&mut self) -> Vec<OperatorRequest> {
-        session_requests(&self.teleop.update().mapped.actions)
+        requests(&self.teleop.update().mapped.actions)
     }
 }
 
-/// The session requests among a step's mode actions.
-fn session_requests(actions: &[ModeAction]) -> Vec<OperatorRequest> {
+/// The requests among a step's mode actions.
+fn requests(actions: &[ModeAction]) -> Vec<OperatorRequest> {
     actions
         .iter()
         .filter_map(|action| match action {
             ModeAction::Record => Some(OperatorRequest::ToggleRecording),
             ModeAction::Reset => Some(OperatorRequest::Reset),
+            ModeAction::NextPhase => Some(OperatorRequest::NextPhase),
+            ModeAction::Takeover => Some(OperatorRequest::Takeover),
             ModeAction::Frame(_) => None,
         })
         .collect()

@@ -9,7 +9,7 @@ use foxglove::messages::{
     CameraCalibration, FrameTransform, FrameTransforms, JointState, JointStates, Pose, PoseInFrame,
     Quaternion, RawImage, Vector3,
 };
-use tandem_protocols::episode::{
+use tandem_episode::{
     ActionSource, CalibrationFrame, CameraFrame, EpisodeInfo, EpisodeMessage, EpisodeWriter, Event,
     EventKind, FinishedEpisode, ImageKind, Label, MonitorSample, RobotFile, Step, StepFrame,
     Termination, WriteConfig,
@@ -29,6 +29,8 @@ pub fn info(id: &str) -> EpisodeInfo {
         robot: "arm7".into(),
         protocol: "hg_dagger".into(),
         protocol_params: params,
+        round: 2,
+        policy: BTreeMap::from([("name".to_string(), "expert".to_string())]),
         operator: "tester".into(),
         seed: 42,
         control_hz: 20,
@@ -122,6 +124,30 @@ pub fn step_frame(i: u32, n: u32) -> StepFrame {
                 }),
             }),
         },
+    }
+}
+
+/// A full-size 640×360 rgb8 camera image of pseudo-random noise (slow to compress, as real
+/// sensor noise is).
+pub fn noisy_image(i: u32) -> RawImage {
+    let (w, h) = (640u32, 360u32);
+    let mut state = i.wrapping_mul(0x9e37_79b9) | 1;
+    let data: Vec<u8> = (0..w * h * 3)
+        .map(|_| {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as u8
+        })
+        .collect();
+    RawImage {
+        timestamp: None,
+        frame_id: CAMERAS[1].into(),
+        width: w,
+        height: h,
+        encoding: "rgb8".into(),
+        step: w * 3,
+        data: data.into(),
     }
 }
 
@@ -240,7 +266,7 @@ pub fn write_episode(dir: &Path, id: &str, n: u32, config: &WriteConfig) -> Fini
     for m in messages(n) {
         writer.write(m).expect("write");
     }
-    writer.finish(&label()).expect("finish")
+    writer.finish(&label(), &BTreeMap::new()).expect("finish")
 }
 
 /// Writes a synthetic episode and leaves it unfinished (as a crash would), returning the

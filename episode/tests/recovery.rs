@@ -7,14 +7,14 @@ use std::fs;
 use std::path::Path;
 
 use rand::{Rng, SeedableRng};
-use tandem_protocols::episode::{
-    EpisodeFile, EpisodeMessage, ImageKind, LabelEdit, Listing, ListingProblem, Recorder,
+use tandem_episode::{
+    EpisodeFile, EpisodeMessage, ImageKind, LabelEdit, Listing, ListingProblem, QueuedWriter,
     Termination, WriteConfig, recover, recover_folder, relabel, schema::EventKind,
 };
 
 const N: u32 = 40;
 
-fn expected_steps() -> Vec<tandem_protocols::episode::Step> {
+fn expected_steps() -> Vec<tandem_episode::Step> {
     (0..N).map(|i| common::step(i, N)).collect()
 }
 
@@ -230,27 +230,20 @@ fn a_full_queue_makes_the_sender_wait_and_is_recorded() {
     let dir = tempfile::tempdir().expect("tempdir");
     let config = WriteConfig {
         queue_capacity: 1,
-        compression: tandem_protocols::episode::ChunkCompression::Zstd,
+        compression: tandem_episode::ChunkCompression::Zstd,
         ..WriteConfig::default()
     };
     let mut recorder =
-        Recorder::start(dir.path(), &common::info("bp"), None, &config).expect("start");
-    let camera = tandem_sim::task::CameraSpec {
-        name: "overhead".into(),
-        pose: tandem_sim::Pose::IDENTITY,
-        fov_y: 1.0,
-        width: 640,
-        height: 360,
-    };
+        QueuedWriter::start(dir.path(), &common::info("bp"), None, &config).expect("start");
     let n = 60;
     for i in 0..n {
         recorder
             .send(EpisodeMessage::Step(Box::new(common::step_frame(i, n))))
             .expect("send");
-        let image = tandem_protocols::test_pattern::image(&camera, [0.1, 0.0, 0.2], i, 3);
+        let image = common::noisy_image(i);
         recorder
             .send(EpisodeMessage::Image(Box::new(
-                tandem_protocols::episode::CameraFrame {
+                tandem_episode::CameraFrame {
                     camera: "overhead".into(),
                     kind: ImageKind::Color,
                     step: i,
@@ -261,7 +254,9 @@ fn a_full_queue_makes_the_sender_wait_and_is_recorded() {
             .expect("send");
     }
     let stats = recorder.stats();
-    let finished = recorder.finish(common::label()).expect("finish");
+    let finished = recorder
+        .finish(common::label(), Default::default())
+        .expect("finish");
     assert!(
         stats.backpressure_events > 0,
         "a one-slot queue fills: {stats:?}"
@@ -341,7 +336,7 @@ fn a_recovery_interrupted_after_its_rename_finishes_on_the_next_start() {
 #[test]
 fn a_part_being_recorded_is_left_alone() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut recorder = Recorder::start(
+    let mut recorder = QueuedWriter::start(
         dir.path(),
         &common::info("live"),
         None,
@@ -367,7 +362,7 @@ fn a_part_being_recorded_is_left_alone() {
     );
     assert!(Listing::read(dir.path()).expect("listing").rows.len() == 1);
     let finished = recorder
-        .finish(common::label())
+        .finish(common::label(), Default::default())
         .expect("the recording finishes untouched");
     assert_eq!(
         EpisodeFile::open(&finished.path)
@@ -380,7 +375,7 @@ fn a_part_being_recorded_is_left_alone() {
 
 #[test]
 fn recovery_and_relabel_keep_the_recording_compression() {
-    for compression in tandem_protocols::episode::ChunkCompression::ALL {
+    for compression in tandem_episode::ChunkCompression::ALL {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = WriteConfig {
             compression,

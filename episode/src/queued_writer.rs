@@ -1,11 +1,12 @@
-//! The recorder: an [`EpisodeWriter`] on its own thread behind a bounded queue, so the control
-//! loop never waits on the disk.
+//! [`QueuedWriter`]: an [`EpisodeWriter`] on a writer thread of its own behind a bounded queue,
+//! so the control loop never waits on the disk.
 //!
 //! When the queue is full the sender waits for room rather than dropping anything, counts the
 //! wait and records a `backpressure` event, so a slow disk is visible in the file and in
-//! [`RecorderStats`]. A write error stops the recording: later sends and `finish` return it,
+//! [`QueueStats`]. A write error stops the recording: later sends and `finish` return it,
 //! and the `.part` written so far stays on disk for recovery.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
@@ -18,17 +19,20 @@ use super::writer::{
     EpisodeMessage, EpisodeWriter, FinishedEpisode, Label, RobotFile, WriteConfig, WriteError,
 };
 
-/// Why a recording failed.
+/// The writer thread stopped (a write error, or the thread ended): nothing more can be
+/// written, and the `.part` written so far stays on disk for recovery.
 #[derive(Debug, Clone, thiserror::Error)]
-pub enum RecordError {
-    /// The writer failed; the message names the file and the cause.
-    #[error("recording stopped: {message}")]
-    Stopped { path: PathBuf, message: String },
+#[error("recording stopped: {message}")]
+pub struct WriterStopped {
+    /// The file being written.
+    pub path: PathBuf,
+    /// What stopped it, naming the file and the cause.
+    pub message: String,
 }
 
-impl RecordError {
+impl WriterStopped {
     fn from_write(error: &WriteError) -> Self {
-        Self::Stopped {
+        Self {
             path: error.path().to_path_buf(),
             message: error.to_string(),
         }
@@ -37,7 +41,7 @@ impl RecordError {
 
 /// Live figures of a recording, for the HUD and the benchmark.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RecorderStats {
+pub struct QueueStats {
     /// Messages handed to the recorder.
     pub sent: u64,
     /// Messages written to the file.
@@ -59,23 +63,23 @@ struct Counters {
 
 enum Command {
     Write(EpisodeMessage),
-    Finish(Label),
+    Finish(Label, BTreeMap<String, String>),
     Discard,
 }
 
-/// Records one episode on a writer thread.
-pub struct Recorder {
+/// Writes one episode on a writer thread: messages are queued, never dropped.
+pub struct QueuedWriter {
     sender: Option<SyncSender<Command>>,
     /// The writer thread: the finished episode, or `None` when it was discarded or dropped.
     thread: Option<JoinHandle<Result<Option<FinishedEpisode>, WriteError>>>,
     counters: Arc<Counters>,
-    failure: Arc<Mutex<Option<RecordError>>>,
+    failure: Arc<Mutex<Option<WriterStopped>>>,
     part_path: PathBuf,
     last_step: u32,
     last_t: f64,
 }
 
-impl Recorder {
+impl QueuedWriter {
     /// Creates the part file (errors such as an existing episode or an unwritable folder are
     /// returned here) and starts the writer thread.
     pub fn start(
@@ -119,7 +123,7 @@ impl Recorder {
     }
 
     /// Queues one message. Never drops: on a full queue it waits and records the wait.
-    pub fn send(&mut self, message: EpisodeMessage) -> Result<(), RecordError> {
+    pub fn send(&mut self, message: EpisodeMessage) -> Result<(), WriterStopped> {
         if let EpisodeMessage::Step(frame) = &message {
             self.last_step = frame.step.step;
             self.last_t = frame.step.t;
@@ -147,7 +151,7 @@ impl Recorder {
     }
 
     /// Sends a command; returns how long it waited when the queue was full.
-    fn push(&mut self, command: Command) -> Result<Option<std::time::Duration>, RecordError> {
+    fn push(&mut self, command: Command) -> Result<Option<std::time::Duration>, WriterStopped> {
         let Some(sender) = &self.sender else {
             return Err(self.stopped());
         };
@@ -166,26 +170,26 @@ impl Recorder {
         }
     }
 
-    fn stopped(&self) -> RecordError {
+    fn stopped(&self) -> WriterStopped {
         self.failure
             .lock()
             .ok()
             .and_then(|f| f.clone())
-            .unwrap_or_else(|| RecordError::Stopped {
+            .unwrap_or_else(|| WriterStopped {
                 path: self.part_path.clone(),
                 message: format!("{}: the writer thread ended", self.part_path.display()),
             })
     }
 
     /// The error that stopped the recording, if any (for the HUD between sends).
-    pub fn error(&self) -> Option<RecordError> {
+    pub fn error(&self) -> Option<WriterStopped> {
         self.failure.lock().ok().and_then(|f| f.clone())
     }
 
     /// Live figures.
-    pub fn stats(&self) -> RecorderStats {
+    pub fn stats(&self) -> QueueStats {
         let c = &self.counters;
-        RecorderStats {
+        QueueStats {
             sent: c.sent.load(Ordering::Relaxed),
             written: c.written.load(Ordering::Relaxed),
             backpressure_events: c.backpressure_events.load(Ordering::Relaxed),
@@ -193,31 +197,36 @@ impl Recorder {
         }
     }
 
-    /// Writes everything queued, the outcome and the summary, and renames the file into place.
-    pub fn finish(mut self, label: Label) -> Result<FinishedEpisode, RecordError> {
-        self.close(Command::Finish(label))?
+    /// Writes everything queued, the labels, the outcome (with the protocol's `checks`) and
+    /// the summary, and renames the file into place.
+    pub fn finish(
+        mut self,
+        label: Label,
+        checks: BTreeMap<String, String>,
+    ) -> Result<FinishedEpisode, WriterStopped> {
+        self.close(Command::Finish(label, checks))?
             .ok_or_else(|| self.stopped())
     }
 
     /// Drops the episode: the part file is removed.
-    pub fn discard(mut self) -> Result<(), RecordError> {
+    pub fn discard(mut self) -> Result<(), WriterStopped> {
         self.close(Command::Discard).map(|_| ())
     }
 
-    fn close(&mut self, command: Command) -> Result<Option<FinishedEpisode>, RecordError> {
+    fn close(&mut self, command: Command) -> Result<Option<FinishedEpisode>, WriterStopped> {
         let sent = self.push(command);
         self.sender = None;
         let joined = self.thread.take().map(|t| t.join());
         sent?;
         match joined {
             Some(Ok(Ok(done))) => Ok(done),
-            Some(Ok(Err(error))) => Err(RecordError::from_write(&error)),
+            Some(Ok(Err(error))) => Err(WriterStopped::from_write(&error)),
             Some(Err(_)) | None => Err(self.stopped()),
         }
     }
 }
 
-impl Drop for Recorder {
+impl Drop for QueuedWriter {
     /// A recorder dropped without `finish` (a panic in the session, say) stops writing and
     /// leaves its part file for recovery.
     fn drop(&mut self) {
@@ -233,12 +242,12 @@ fn write_loop(
     receiver: Receiver<Command>,
     interval: std::time::Duration,
     counters: &Counters,
-    failure: &Mutex<Option<RecordError>>,
+    failure: &Mutex<Option<WriterStopped>>,
 ) -> Result<Option<FinishedEpisode>, WriteError> {
     let report = |error: WriteError| {
         tracing::debug!("{error}");
         if let Ok(mut slot) = failure.lock() {
-            *slot = Some(RecordError::from_write(&error));
+            *slot = Some(WriterStopped::from_write(&error));
         }
         Err(error)
     };
@@ -285,7 +294,9 @@ fn write_loop(
                     last_sync = Instant::now();
                 }
             }
-            Command::Finish(label) => return writer.finish(&label).map(Some).or_else(report),
+            Command::Finish(label, checks) => {
+                return writer.finish(&label, &checks).map(Some).or_else(report);
+            }
             Command::Discard => return writer.discard().map(|()| None).or_else(report),
         }
     }

@@ -6,12 +6,13 @@
 //! there is always one whole copy on disk. A part that a recorder (or another recovery) still
 //! holds locked is left alone.
 
+use std::collections::BTreeMap;
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
 use mcap::records::Metadata;
 
-use super::rewrite::{self, CopyError, Tolerance};
+use super::rewrite::{self, CopyError, Labelling, Tolerance};
 use super::schema::{EpisodeInfo, MetadataError, Outcome, Termination, record};
 use super::writer::{
     EPISODE_EXTENSION, Label, PART_EXTENSION, WriteError, publish, sync_parent, try_lock,
@@ -211,13 +212,18 @@ fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), Reco
         failure_reason: String::new(),
         labeler: "recovery".into(),
     }
-    .outcome(&copy.totals, revision.saturating_add(1));
+    .outcome(&copy.totals, revision.saturating_add(1), &BTreeMap::new());
     labels.push(Metadata {
         name: record::OUTCOME.into(),
         metadata: outcome.to_metadata(),
     });
     let (steps, messages, damage) = (copy.totals.num_steps, copy.messages, copy.damage.clone());
-    let path = copy.finish(&labels)?;
+    let labelling = Labelling {
+        rule: copy.labels_rule.map(|(rule, _)| rule).unwrap_or_default(),
+        revision: copy.labels_rule.map_or(1, |(_, r)| r.saturating_add(1)),
+        success: outcome.success,
+    };
+    let path = copy.finish(&labels, labelling)?;
     Ok((
         path,
         Recovery {

@@ -4,7 +4,7 @@
 mod common;
 
 use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
-use tandem_protocols::episode::{
+use tandem_episode::{
     ChunkCompression, EpisodeFile, EpisodeMessage, ImageKind, SCHEMA_VERSION, Termination,
     WriteConfig, schema::topic,
 };
@@ -59,7 +59,7 @@ fn every_field_of_every_topic_round_trips() {
         );
         let monitor: Vec<_> = (0..N).map(common::monitor).collect();
         assert_eq!(file.monitor().expect("monitor"), monitor);
-        let description: Vec<tandem_protocols::episode::RobotDescription> = file
+        let description: Vec<tandem_episode::RobotDescription> = file
             .json_messages(topic::ROBOT_DESCRIPTION)
             .expect("description");
         assert_eq!(description.len(), 1);
@@ -160,10 +160,15 @@ fn every_field_of_every_topic_round_trips() {
         let (start, end) = file.time_range().expect("messages");
         assert_eq!((start, end), (common::START_NS, stamp(N - 1)));
         let total: u64 = topics.iter().map(|t| t.messages).sum();
+        // One more: `/robot_description`; and a derived label per step.
         assert_eq!(
             total,
-            common::messages(N).iter().map(count_messages).sum::<u64>() + 1
+            common::messages(N).iter().map(count_messages).sum::<u64>() + 1 + u64::from(N)
         );
+        let labels = file.labels().expect("labels");
+        assert_eq!(labels.len(), N as usize);
+        assert!(labels.iter().enumerate().all(|(i, l)| l.step == i as u32));
+        assert_eq!(file.labels_rule.map(|(_, revision)| revision), Some(1));
     }
 }
 
@@ -277,7 +282,7 @@ fn an_existing_episode_is_never_overwritten() {
     let dir = tempfile::tempdir().expect("tempdir");
     let first = common::write_episode(dir.path(), "ep", 3, &WriteConfig::default());
     let before = std::fs::read(&first.path).expect("read");
-    let again = tandem_protocols::episode::EpisodeWriter::create(
+    let again = tandem_episode::EpisodeWriter::create(
         dir.path(),
         &common::info("ep"),
         None,

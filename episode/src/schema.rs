@@ -12,7 +12,11 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Version of this contract, written into the `episode` metadata record.
-pub const SCHEMA_VERSION: &str = "1";
+pub const SCHEMA_VERSION: &str = "2";
+
+/// Versions this build reads: version 1 lacks the round, the policy and the derived labels,
+/// which read as round 0, no policy and no labels.
+pub const READABLE_VERSIONS: [&str; 2] = ["1", "2"];
 
 /// Topic names (DESIGN §4).
 pub mod topic {
@@ -30,6 +34,9 @@ pub mod topic {
     pub const ROBOT_DESCRIPTION: &str = "/robot_description";
     /// [`MonitorSample`](super::MonitorSample)s, per step when a monitor ran.
     pub const MONITOR: &str = "/monitor";
+    /// [`StepLabel`](super::StepLabel)s: the derived class of every step, written when the
+    /// episode is finished (they look ahead to takeovers and to the outcome).
+    pub const LABELS: &str = "/episode/labels";
 
     /// `foxglove.RawImage` rgb8 of one camera.
     pub fn camera_image(camera: &str) -> String {
@@ -55,6 +62,8 @@ pub mod record {
     pub const OUTCOME: &str = "outcome";
     /// A label that was replaced by a relabel, kept with its revision number.
     pub const LABEL_REVISION: &str = "label_revision";
+    /// The rule `/episode/labels` was derived with, and its revision.
+    pub const LABELS: &str = "labels";
 }
 
 /// Media type of the URDF attachment.
@@ -159,6 +168,29 @@ pub struct MonitorSample {
     pub alarm: bool,
 }
 
+/// The class of a step a failure classifier is trained on (Sirius, seed 001 §III-B).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StepClass {
+    /// A policy step that is neither in a pre-intervention window nor at a failed end.
+    Normal,
+    /// The human drove this step.
+    Intervention,
+    /// A policy step shortly before a takeover, or at the end of a failed episode.
+    Failure,
+}
+
+/// One entry of `/episode/labels`: the derived class of one step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StepLabel {
+    /// The step it labels (also the MCAP `sequence`).
+    pub step: u32,
+    /// The step's simulation time (s).
+    pub t: f64,
+    /// Its class.
+    pub class: StepClass,
+}
+
 /// `/robot_description`: the URDF text, as Foxglove's URDF panel expects it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RobotDescription {
@@ -245,6 +277,11 @@ pub struct EpisodeInfo {
     pub protocol: String,
     /// The protocol's parameters (JSON object of strings in the file).
     pub protocol_params: BTreeMap<String, String>,
+    /// Collection round (DAgger rounds; 0 for plain demos).
+    pub round: u32,
+    /// The policy that ran, when one did: `name` and its parameters (JSON object of strings
+    /// in the file; empty when no policy ran).
+    pub policy: BTreeMap<String, String>,
     /// Who drove: `expert`, `keyboard`, `gamepad`, `spacemouse`, or an operator's name.
     pub operator: String,
     /// Seed of the task's randomised reset.
@@ -276,6 +313,11 @@ impl EpisodeInfo {
             "protocol_params".into(),
             serde_json::to_string(&self.protocol_params).expect("a string map always serialises"),
         );
+        m.insert("round".into(), self.round.to_string());
+        m.insert(
+            "policy".into(),
+            serde_json::to_string(&self.policy).expect("a string map always serialises"),
+        );
         m.insert("operator".into(), self.operator.clone());
         m.insert("seed".into(), self.seed.to_string());
         m.insert("control_hz".into(), self.control_hz.to_string());
@@ -296,14 +338,15 @@ impl EpisodeInfo {
             map,
         };
         let version = f.text("schema_version")?;
-        if version != SCHEMA_VERSION {
+        if !READABLE_VERSIONS.contains(&version.as_str()) {
             return Err(MetadataError::Invalid {
                 record: record::EPISODE,
                 key: "schema_version",
                 value: version,
-                expected: "a version this build reads (1)",
+                expected: "a version this build reads (1 or 2)",
             });
         }
+        let since_2 = version != "1";
         Ok(Self {
             episode_id: f.text("episode_id")?,
             dataset: f.text("dataset")?,
@@ -311,6 +354,16 @@ impl EpisodeInfo {
             robot: f.text("robot")?,
             protocol: f.text("protocol")?,
             protocol_params: f.json("protocol_params", "a JSON object of strings")?,
+            round: if since_2 {
+                f.parse("round", "an unsigned integer")?
+            } else {
+                0
+            },
+            policy: if since_2 {
+                f.json("policy", "a JSON object of strings")?
+            } else {
+                BTreeMap::new()
+            },
             operator: f.text("operator")?,
             seed: f.parse("seed", "an unsigned integer")?,
             control_hz: f.parse("control_hz", "an unsigned integer")?,
@@ -393,12 +446,27 @@ pub struct Outcome {
     pub labeler: String,
     /// 1 for the label written at record time; each relabel adds one.
     pub revision: u32,
+    /// The protocol's checks of the episode (e.g. VBT's `vbt_valid`, `near_miss_m` and phase
+    /// step ranges), kept through relabels. Written as further keys of the record.
+    pub checks: BTreeMap<String, String>,
 }
+
+/// The keys of an `outcome` record that are not protocol checks.
+const OUTCOME_KEYS: [&str; 8] = [
+    "success",
+    "termination",
+    "failure_reason",
+    "num_steps",
+    "num_interventions",
+    "total_reward",
+    "labeler",
+    "revision",
+];
 
 impl Outcome {
     /// The record's string map.
     pub fn to_metadata(&self) -> BTreeMap<String, String> {
-        let mut m = BTreeMap::new();
+        let mut m = self.checks.clone();
         m.insert("success".into(), self.success.to_string());
         m.insert("termination".into(), self.termination.name().into());
         m.insert("failure_reason".into(), self.failure_reason.clone());
@@ -428,6 +496,11 @@ impl Outcome {
             total_reward: f.parse("total_reward", "a number")?,
             labeler: f.text("labeler")?,
             revision: f.parse("revision", "an unsigned integer")?,
+            checks: map
+                .iter()
+                .filter(|(k, _)| !OUTCOME_KEYS.contains(&k.as_str()))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect(),
         })
     }
 }

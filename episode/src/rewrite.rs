@@ -3,7 +3,8 @@
 //!
 //! Schemas and channels keep their ids, messages their headers, the `episode` record and the
 //! attachments their place; label records (`outcome`, `label_revision`) are held back so the
-//! caller can write the new ones last.
+//! caller can write the new ones last, and the derived `/episode/labels` (messages and their
+//! `labels` record) are dropped, to be derived again for the new file.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -13,9 +14,13 @@ use std::path::{Path, PathBuf};
 use mcap::records::{Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use super::labels::{self, LabelRule, StepDriver};
 use super::reader::RECORD_LIMIT;
-use super::schema::{Step, StepTotals, record, topic};
-use super::writer::{ChunkCompression, WriteConfig, WriteError, mcap_options, sync_parent};
+use super::schema::{Step, StepLabel, StepTotals, json_schema, record, topic};
+use super::writer::{
+    ChunkCompression, WriteConfig, WriteError, json_schema_name, mcap_options, sim_time_ns,
+    sync_parent,
+};
 
 /// How a copy treats a record it cannot read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,9 +41,15 @@ pub(crate) struct Copy {
     pub sync_handle: File,
     /// Label records of the source, in file order.
     pub labels: Vec<Metadata>,
+    /// The source's `labels` record (its derivation rule), if it had one.
+    pub labels_rule: Option<(LabelRule, u32)>,
     /// The source's `episode` record, if it had one.
     pub episode_record: Option<BTreeMap<String, String>>,
     pub totals: StepTotals,
+    /// Who drove each copied step, for the labels derived again.
+    pub drivers: Vec<StepDriver>,
+    /// The channel id of the source's `/episode/labels`, reused for the new labels.
+    labels_channel: Option<u16>,
     pub messages: u64,
     /// Why the copy stopped before the end of the data section, if it did.
     pub damage: Option<String>,
@@ -155,10 +166,18 @@ pub(crate) fn copy(
                 topics.insert(c.id, c.topic);
             }
             Record::Message { header, data } => {
-                if topics.get(&header.channel_id).map(String::as_str) == Some(topic::STEP) {
+                let topic_name = topics.get(&header.channel_id).map(String::as_str);
+                if topic_name == Some(topic::LABELS) {
+                    out.labels_channel = Some(header.channel_id);
+                    continue;
+                }
+                if topic_name == Some(topic::STEP) {
                     out.step_messages += 1;
                     match serde_json::from_slice::<Step>(&data) {
-                        Ok(step) => out.totals.add(&step),
+                        Ok(step) => {
+                            out.totals.add(&step);
+                            out.drivers.push(StepDriver::of(&step));
+                        }
                         Err(e) if tolerance == Tolerance::Strict => {
                             return Err(CopyError::Source {
                                 path: source.to_path_buf(),
@@ -175,6 +194,8 @@ pub(crate) fn copy(
             Record::Metadata(m) => {
                 if m.name == record::OUTCOME || m.name == record::LABEL_REVISION {
                     out.labels.push(m);
+                } else if m.name == record::LABELS {
+                    out.labels_rule = LabelRule::from_metadata(&m.metadata).ok();
                 } else {
                     if m.name == record::EPISODE {
                         out.episode_record = Some(m.metadata.clone());
@@ -208,13 +229,23 @@ pub(crate) fn copy(
                 .unwrap_or_else(|| "no MCAP records at all".to_string()),
         });
     };
+    // A labels channel whose messages were all dropped is reused; so is one with none.
+    out.labels_channel = out.labels_channel.or_else(|| {
+        topics
+            .iter()
+            .find(|(_, t)| t.as_str() == topic::LABELS)
+            .map(|(&id, _)| id)
+    });
     Ok(Copy {
         writer,
         temp_path: temp_path.to_path_buf(),
         sync_handle,
         labels: out.labels,
+        labels_rule: out.labels_rule,
         episode_record: out.episode_record,
         totals: out.totals,
+        drivers: out.drivers,
+        labels_channel: out.labels_channel,
         messages: out.messages,
         damage: out.damage,
     })
@@ -224,8 +255,11 @@ pub(crate) fn copy(
 struct Copied {
     step_messages: u32,
     labels: Vec<Metadata>,
+    labels_rule: Option<(LabelRule, u32)>,
     episode_record: Option<BTreeMap<String, String>>,
     totals: StepTotals,
+    drivers: Vec<StepDriver>,
+    labels_channel: Option<u16>,
     messages: u64,
     damage: Option<String>,
 }
@@ -262,14 +296,94 @@ fn first_chunk_compression(source: &Path) -> ChunkCompression {
     ChunkCompression::default()
 }
 
+/// How the copy's `/episode/labels` are derived: the rule, the new revision, and whether
+/// the episode's (new) label is a success.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Labelling {
+    pub rule: LabelRule,
+    pub revision: u32,
+    pub success: bool,
+}
+
 impl Copy {
-    /// Writes label records, the summary, and `fsync`s the new file and its folder.
-    pub(crate) fn finish(mut self, labels: &[Metadata]) -> Result<PathBuf, WriteError> {
+    /// The protocol the source was recorded under (empty if its `episode` record is gone).
+    fn protocol(&self) -> &str {
+        self.episode_record
+            .as_ref()
+            .and_then(|m| m.get("protocol"))
+            .map(String::as_str)
+            .unwrap_or("")
+    }
+
+    /// The episode's start time (ns), for the labels' log times.
+    fn start_time_ns(&self) -> u64 {
+        self.episode_record
+            .as_ref()
+            .and_then(|m| m.get("start_time_ns"))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
+    }
+
+    /// Derives `/episode/labels` again, writes them, their `labels` record, the label
+    /// records and the summary, and `fsync`s the new file and its folder.
+    pub(crate) fn finish(
+        mut self,
+        labels: &[Metadata],
+        labelling: Labelling,
+    ) -> Result<PathBuf, WriteError> {
         let path = self.temp_path.clone();
         let mcap_err = |action: &'static str| {
             let path = path.clone();
             move |source| WriteError::from_mcap(path, action, source)
         };
+        let classes = labels::derive(
+            self.protocol(),
+            &self.drivers,
+            labelling.success,
+            labelling.rule,
+        );
+        let channel = match self.labels_channel {
+            Some(id) => id,
+            None => {
+                let schema = self
+                    .writer
+                    .add_schema(
+                        &json_schema_name::<StepLabel>(),
+                        "jsonschema",
+                        &json_schema::<StepLabel>(),
+                    )
+                    .map_err(mcap_err("writing a schema"))?;
+                self.writer
+                    .add_channel(schema, topic::LABELS, "json", &BTreeMap::new())
+                    .map_err(mcap_err("writing a channel"))?
+            }
+        };
+        let start = self.start_time_ns();
+        for entry in labels::step_labels(&self.drivers, &classes) {
+            let time = start.saturating_add(sim_time_ns(entry.t));
+            let data = serde_json::to_vec(&entry).map_err(|e| WriteError::Encode {
+                path: path.clone(),
+                topic: topic::LABELS.to_string(),
+                message: e.to_string(),
+            })?;
+            self.writer
+                .write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channel,
+                        sequence: entry.step,
+                        log_time: time,
+                        publish_time: time,
+                    },
+                    &data,
+                )
+                .map_err(mcap_err("writing a label message"))?;
+        }
+        self.writer
+            .write_metadata(&Metadata {
+                name: record::LABELS.into(),
+                metadata: labelling.rule.to_metadata(&classes, labelling.revision),
+            })
+            .map_err(mcap_err("writing the labels record"))?;
         for label in labels {
             self.writer
                 .write_metadata(label)

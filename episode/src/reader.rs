@@ -16,8 +16,9 @@ use mcap::sans_io::{
 use prost::Message as _;
 use serde::de::DeserializeOwned;
 
+use super::labels::LabelRule;
 use super::schema::{
-    EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, Step, record, topic,
+    EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, Step, StepLabel, record, topic,
 };
 use super::writer::{ImageKind, RobotFile, sim_time_ns};
 
@@ -89,6 +90,9 @@ pub struct EpisodeFile {
     pub outcome: Outcome,
     /// Earlier labels, oldest first.
     pub revisions: Vec<Outcome>,
+    /// The rule `/episode/labels` was derived with and its revision (`None` in files
+    /// written before labels were derived).
+    pub labels_rule: Option<(LabelRule, u32)>,
 }
 
 impl EpisodeFile {
@@ -106,8 +110,14 @@ impl EpisodeFile {
         let mut info = None;
         let mut outcome = None;
         let mut revisions = Vec::new();
+        let mut labels_rule = None;
         for index in &summary.metadata_indexes {
-            let wanted = [record::EPISODE, record::OUTCOME, record::LABEL_REVISION];
+            let wanted = [
+                record::EPISODE,
+                record::OUTCOME,
+                record::LABEL_REVISION,
+                record::LABELS,
+            ];
             if !wanted.contains(&index.name.as_str()) {
                 continue;
             }
@@ -121,6 +131,10 @@ impl EpisodeFile {
                         Outcome::from_metadata(record::OUTCOME, &metadata)
                             .map_err(|e| err(e.into()))?,
                     )
+                }
+                record::LABELS => {
+                    labels_rule =
+                        Some(LabelRule::from_metadata(&metadata).map_err(|e| err(e.into()))?)
                 }
                 _ => revisions.push(
                     Outcome::from_metadata(record::LABEL_REVISION, &metadata)
@@ -136,6 +150,7 @@ impl EpisodeFile {
             info: info.ok_or_else(|| err(ReadProblem::MissingRecord(record::EPISODE)))?,
             outcome: outcome.ok_or_else(|| err(ReadProblem::MissingRecord(record::OUTCOME)))?,
             revisions,
+            labels_rule,
         })
     }
 
@@ -237,6 +252,11 @@ impl EpisodeFile {
     /// Every event, in order.
     pub fn events(&self) -> Result<Vec<Event>, ReadError> {
         self.json_messages(topic::EVENTS)
+    }
+
+    /// The derived class of every step, in order (empty in files written before labels).
+    pub fn labels(&self) -> Result<Vec<StepLabel>, ReadError> {
+        self.json_messages(topic::LABELS)
     }
 
     /// Every monitor sample, in order.

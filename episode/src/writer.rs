@@ -2,7 +2,7 @@
 //! when finished.
 //!
 //! [`EpisodeWriter`] does the encoding and the file handling on the calling thread; the
-//! [`Recorder`](super::Recorder) runs it on a thread of its own so the control loop never
+//! [`QueuedWriter`](super::QueuedWriter) runs it on a thread of its own so the control loop never
 //! waits on the disk.
 
 use std::collections::{BTreeMap, HashMap};
@@ -15,6 +15,7 @@ use foxglove::Encode;
 use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
 use serde::Serialize;
 
+use super::labels::{self, LabelRule, StepDriver};
 use super::schema::{
     EpisodeInfo, Event, MonitorSample, Outcome, RobotDescription, Step, StepTotals, Termination,
     URDF_MEDIA_TYPE, json_schema, record, topic,
@@ -81,8 +82,10 @@ pub struct WriteConfig {
     pub chunk_size: u64,
     /// Longest time between two `fsync`s while recording (events sync at once).
     pub sync_interval: std::time::Duration,
-    /// Messages the recorder's queue holds before the control loop has to wait.
+    /// Messages the writer thread's queue holds before the control loop has to wait.
     pub queue_capacity: usize,
+    /// How `/episode/labels` is derived when the episode is finished.
+    pub labels: LabelRule,
 }
 
 impl Default for WriteConfig {
@@ -92,6 +95,7 @@ impl Default for WriteConfig {
             chunk_size: 4 << 20,
             sync_interval: std::time::Duration::from_secs(1),
             queue_capacity: 256,
+            labels: LabelRule::default(),
         }
     }
 }
@@ -168,8 +172,13 @@ pub struct Label {
 }
 
 impl Label {
-    /// The outcome of an episode with these step totals.
-    pub fn outcome(&self, totals: &StepTotals, revision: u32) -> Outcome {
+    /// The outcome of an episode with these step totals and protocol checks.
+    pub fn outcome(
+        &self,
+        totals: &StepTotals,
+        revision: u32,
+        checks: &BTreeMap<String, String>,
+    ) -> Outcome {
         Outcome {
             success: self.success,
             termination: self.termination,
@@ -179,6 +188,7 @@ impl Label {
             total_reward: totals.total_reward,
             labeler: self.labeler.clone(),
             revision,
+            checks: checks.clone(),
         }
     }
 }
@@ -262,6 +272,10 @@ pub struct EpisodeWriter {
     channels: HashMap<String, u16>,
     start_time_ns: u64,
     totals: StepTotals,
+    /// Who drove each step so far, for the labels derived at the end.
+    drivers: Vec<StepDriver>,
+    protocol: String,
+    label_rule: LabelRule,
     payload_bytes: u64,
     messages: u64,
     buffer: Vec<u8>,
@@ -324,6 +338,9 @@ impl EpisodeWriter {
             channels: HashMap::new(),
             start_time_ns: info.start_time_ns,
             totals: StepTotals::default(),
+            drivers: Vec::new(),
+            protocol: info.protocol.clone(),
+            label_rule: config.labels,
             payload_bytes: 0,
             messages: 0,
             buffer: Vec::new(),
@@ -403,6 +420,7 @@ impl EpisodeWriter {
         let (step, t) = (record.step, record.t);
         self.write_json(topic::STEP, step, t, &record)?;
         self.totals.add(&record);
+        self.drivers.push(StepDriver::of(&record));
         let stamp = self.timestamp(t);
         joints.timestamp = Some(stamp);
         self.write_protobuf(topic::JOINT_STATES, step, t, &joints)?;
@@ -426,10 +444,20 @@ impl EpisodeWriter {
             })
     }
 
-    /// Writes the `outcome` record and the summary, syncs, and renames the file to
-    /// `<id>.mcap`.
-    pub fn finish(mut self, label: &Label) -> Result<FinishedEpisode, WriteError> {
-        let outcome = label.outcome(&self.totals, 1);
+    /// Writes the derived `/episode/labels`, the `labels` and `outcome` records (with the
+    /// protocol's `checks`) and the summary, syncs, and renames the file to `<id>.mcap`.
+    pub fn finish(
+        mut self,
+        label: &Label,
+        checks: &BTreeMap<String, String>,
+    ) -> Result<FinishedEpisode, WriteError> {
+        let outcome = label.outcome(&self.totals, 1, checks);
+        let drivers = std::mem::take(&mut self.drivers);
+        let classes = labels::derive(&self.protocol, &drivers, outcome.success, self.label_rule);
+        for entry in labels::step_labels(&drivers, &classes) {
+            self.write_json(topic::LABELS, entry.step, entry.t, &entry)?;
+        }
+        self.write_metadata(record::LABELS, self.label_rule.to_metadata(&classes, 1))?;
         self.write_metadata(record::OUTCOME, outcome.to_metadata())?;
         self.mcap
             .finish()
@@ -654,7 +682,7 @@ pub fn sim_time_ns(t: f64) -> u64 {
 }
 
 /// Schema name of a JSON message type: `tandem.<Type>`.
-fn json_schema_name<T: schemars::JsonSchema>() -> String {
+pub(crate) fn json_schema_name<T: schemars::JsonSchema>() -> String {
     format!("tandem.{}", T::schema_name())
 }
 

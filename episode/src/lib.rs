@@ -1,16 +1,19 @@
-//! The episode file: one MCAP file per episode, the contract with the trainer (DESIGN §4,
-//! field by field in `docs/episode-format.md`).
+//! The episode file: one MCAP file per episode, the contract with the trainer (field by
+//! field in `docs/episode-format.md`). This crate knows nothing of the simulation or of
+//! sessions: whoever records hands it messages, whoever trains reads them back.
 //!
 //! - [`schema`]: topics, message types, metadata records.
-//! - [`EpisodeWriter`] writes a file on the calling thread; [`Recorder`] runs it on a writer
-//!   thread behind a bounded queue.
+//! - [`EpisodeWriter`] writes a file on the calling thread; [`QueuedWriter`] runs one on a
+//!   writer thread behind a bounded queue.
 //! - [`EpisodeFile`] reads a finished file through its summary and indexes.
 //! - [`recover`] repairs a `.part` left by a crash; [`relabel`] changes the label atomically,
-//!   keeping the old one; [`Listing`] lists a dataset folder.
+//!   keeping the old one; [`labels`] derives the steps' classes (again, with
+//!   [`derive_labels`]); [`Listing`] lists a dataset folder.
 
 mod dataset;
+pub mod labels;
+mod queued_writer;
 mod reader;
-mod recorder;
 mod recover;
 mod relabel;
 mod rewrite;
@@ -21,14 +24,15 @@ pub use dataset::{
     DESCRIPTION_FILE, DatasetDescription, DescriptionError, EpisodeRow, Listing, ListingProblem,
     ListingTotals,
 };
+pub use labels::LabelRule;
+pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};
 pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo};
-pub use recorder::{RecordError, Recorder, RecorderStats};
 pub use recover::{RecoverError, Recovery, recover, recover_folder};
-pub use relabel::{LabelEdit, RelabelError, relabel};
+pub use relabel::{LabelEdit, RelabelError, derive_labels, relabel};
 pub use rewrite::CopyError;
 pub use schema::{
     ActionSource, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, RobotDescription,
-    SCHEMA_VERSION, Step, StepTotals, Termination,
+    SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
 };
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, EPISODE_EXTENSION, EpisodeMessage,

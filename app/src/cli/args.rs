@@ -1,0 +1,112 @@
+//! Arguments shared by the window and the subcommands, validated when they are parsed: a bad
+//! value is refused with the reason before anything runs.
+
+use clap::Args;
+use strum::IntoEnumIterator;
+use tandem_protocols::operator::{OperatorChoice, PolicyConfig};
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_sim::task::{FailureReason, TaskKind};
+
+/// The DAgger protocols' policy: the task's scripted expert with noise and an injected
+/// failure it does not recover from (in plain demos, the expert's noise and failure).
+#[derive(Args, Clone, Copy, Debug, Default)]
+pub struct PolicyArgs {
+    /// Noise on the policy's linear command (m/s, standard deviation; default 0.02 in the
+    /// DAgger protocols, 0 in demos).
+    #[arg(long = "policy-noise", alias = "noise", value_parser = parse_noise)]
+    pub noise: Option<f32>,
+    /// Failure the policy produces (default in the DAgger protocols: missed_grasp for lift,
+    /// missed_handle for door; in demos the expert then recovers).
+    #[arg(long = "policy-inject", alias = "inject", value_parser = parse_failure)]
+    pub inject: Option<FailureReason>,
+}
+
+impl PolicyArgs {
+    /// The policy's configuration.
+    pub fn config(&self) -> PolicyConfig {
+        PolicyConfig {
+            noise: self.noise,
+            inject: self.inject,
+        }
+    }
+}
+
+/// A task by name.
+pub fn parse_task(name: &str) -> Result<TaskKind, String> {
+    TaskKind::from_name(name).ok_or_else(|| format!("unknown task `{name}` (known: lift, door)"))
+}
+
+/// A failure by name.
+pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
+    FailureReason::from_name(name).ok_or_else(|| {
+        let known: Vec<&str> = FailureReason::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown failure `{name}` (known: {})", known.join(", "))
+    })
+}
+
+/// A noise level: a finite, non-negative speed.
+pub fn parse_noise(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!(
+            "noise must be a non-negative number of m/s, got `{text}`"
+        )),
+    }
+}
+
+/// A pace: 0 (as fast as possible) or a multiple of real time between 0.001 and 1000.
+pub fn parse_speed(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v == 0.0 || (1e-3..=1e3).contains(&v) => Ok(v),
+        _ => Err(format!(
+            "speed must be 0 (as fast as possible) or a multiple of real time from 0.001 to 1000, got `{text}`"
+        )),
+    }
+}
+
+/// An operator choice: `human` or `expert`.
+pub fn parse_operator(text: &str) -> Result<OperatorChoice, String> {
+    text.parse()
+        .map_err(|_| format!("unknown operator `{text}` (known: human, expert)"))
+}
+
+/// A protocol by name, with dashes or underscores (`hg-dagger`, `hg_dagger`).
+pub fn parse_protocol(text: &str) -> Result<ProtocolKind, String> {
+    text.replace('-', "_").parse().map_err(|_| {
+        let known: Vec<String> = ProtocolKind::iter()
+            .map(|k| k.name().replace('_', "-"))
+            .collect();
+        format!("unknown protocol `{text}` (known: {})", known.join(", "))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_numbers_are_refused_when_parsed() {
+        for bad in ["nan", "inf", "-1", "x"] {
+            assert!(parse_noise(bad).is_err(), "{bad}");
+        }
+        for bad in ["1e-25", "1e-300", "nan", "-1", "1e9"] {
+            assert!(parse_speed(bad).is_err(), "{bad}");
+        }
+        assert_eq!(parse_speed("0"), Ok(0.0));
+        assert_eq!(parse_speed("2"), Ok(2.0));
+    }
+
+    #[test]
+    fn protocols_parse_with_dashes_or_underscores() {
+        assert_eq!(parse_protocol("hg-dagger"), Ok(ProtocolKind::HgDagger));
+        assert_eq!(
+            parse_protocol("dagger_label"),
+            Ok(ProtocolKind::DaggerLabel)
+        );
+        let error = parse_protocol("dagger").expect_err("unknown");
+        assert!(
+            error.contains("hg-dagger") && error.contains("vbt"),
+            "{error}"
+        );
+    }
+}

@@ -1,0 +1,147 @@
+//! Changing a finished episode's labels: a new `outcome` (with the previous one kept as a
+//! `label_revision`), or `/episode/labels` derived again with another rule. The file is
+//! rewritten next to itself, synced and renamed over the old one, so a crash at any moment
+//! leaves either the old or the new file whole.
+
+use std::fs;
+use std::path::Path;
+
+use mcap::records::Metadata;
+
+use super::labels::LabelRule;
+use super::reader::{EpisodeFile, ReadError};
+use super::rewrite::{self, CopyError, Labelling, Tolerance};
+use super::schema::{Outcome, Termination, record};
+use super::writer::{WriteError, sync_parent, try_lock};
+
+/// Extension of the temporary file a relabel writes.
+pub(crate) const RELABEL_EXTENSION: &str = "mcap.relabel";
+
+/// The fields a relabel may change; `None` keeps the current value.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelEdit {
+    /// The new outcome.
+    pub success: Option<bool>,
+    /// The new termination.
+    pub termination: Option<Termination>,
+    /// `Some("")` clears the failure reason.
+    pub failure_reason: Option<String>,
+    /// Who made the change (required).
+    pub labeler: String,
+}
+
+/// Why a relabel failed (the file is unchanged).
+#[derive(Debug, thiserror::Error)]
+pub enum RelabelError {
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    #[error(transparent)]
+    Copy(#[from] CopyError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error("a relabel needs the labeler's name")]
+    NoLabeler,
+    #[error("{}: another relabel or a recording holds it; try again", path.display())]
+    InUse { path: std::path::PathBuf },
+}
+
+/// Applies `edit` to the episode at `path` and returns the new outcome. The derived step
+/// labels follow the new outcome (a failure's last steps are `failure`), as a new revision.
+pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
+    if edit.labeler.trim().is_empty() {
+        return Err(RelabelError::NoLabeler);
+    }
+    rewrite_in_place(path, |episode| {
+        let current = episode.outcome.clone();
+        let next = Outcome {
+            success: edit.success.unwrap_or(current.success),
+            termination: edit.termination.unwrap_or(current.termination),
+            failure_reason: edit
+                .failure_reason
+                .clone()
+                .unwrap_or_else(|| current.failure_reason.clone()),
+            labeler: edit.labeler.clone(),
+            revision: current.revision.saturating_add(1),
+            ..current.clone()
+        };
+        let mut labels: Vec<Metadata> = episode
+            .revisions
+            .iter()
+            .chain(std::iter::once(&current))
+            .map(|old| Metadata {
+                name: record::LABEL_REVISION.into(),
+                metadata: old.to_metadata(),
+            })
+            .collect();
+        labels.push(Metadata {
+            name: record::OUTCOME.into(),
+            metadata: next.to_metadata(),
+        });
+        let rule = episode
+            .labels_rule
+            .map(|(rule, _)| rule)
+            .unwrap_or_default();
+        (labels, rule, next)
+    })
+}
+
+/// Derives the episode's `/episode/labels` again under `rule` (a new revision of its
+/// `labels` record); the outcome and its revisions are unchanged. Returns the outcome.
+pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelError> {
+    rewrite_in_place(path, |episode| {
+        let labels = episode
+            .revisions
+            .iter()
+            .map(|old| (record::LABEL_REVISION, old))
+            .chain(std::iter::once((record::OUTCOME, &episode.outcome)))
+            .map(|(name, outcome)| Metadata {
+                name: name.into(),
+                metadata: outcome.to_metadata(),
+            })
+            .collect();
+        (labels, rule, episode.outcome.clone())
+    })
+}
+
+/// Rewrites the episode at `path` with the label records and label rule `edit` decides from
+/// the episode as it is, under the file's lock, and renames the result over it.
+fn rewrite_in_place(
+    path: &Path,
+    edit: impl FnOnce(&EpisodeFile) -> (Vec<Metadata>, LabelRule, Outcome),
+) -> Result<Outcome, RelabelError> {
+    // Held until the new file has replaced the old one: one relabel at a time per file.
+    let lock = fs::File::open(path).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        action: "opening",
+        source,
+    })?;
+    if !try_lock(&lock, path)? {
+        return Err(RelabelError::InUse {
+            path: path.to_path_buf(),
+        });
+    }
+    let episode = EpisodeFile::open(path)?;
+    let (labels, rule, outcome) = edit(&episode);
+    let labelling = Labelling {
+        rule,
+        revision: episode.labels_rule.map_or(1, |(_, r)| r.saturating_add(1)),
+        success: outcome.success,
+    };
+    let temp = path.with_extension(RELABEL_EXTENSION);
+    // Ours alone (we hold the lock): a temporary left by a killed relabel.
+    let _ = fs::remove_file(&temp);
+    let written = rewrite::copy(path, &temp, Tolerance::Strict)
+        .map_err(RelabelError::from)
+        .and_then(|copy| copy.finish(&labels, labelling).map_err(RelabelError::from));
+    if let Err(e) = written {
+        let _ = fs::remove_file(&temp);
+        return Err(e);
+    }
+    fs::rename(&temp, path).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        action: "replacing the episode with the relabelled copy",
+        source,
+    })?;
+    sync_parent(path)?;
+    Ok(outcome)
+}

@@ -1,0 +1,106 @@
+//! A dataset folder episodes are recorded into: opened (created, its interrupted recordings
+//! recovered, its `dataset.json` written), and the `episode` record of each new episode.
+
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use tandem_episode::{
+    DatasetDescription, DescriptionError, EpisodeInfo, RecoverError, Recovery, WriteError,
+    recover_folder,
+};
+
+use crate::engine::Engine;
+
+/// A dataset folder episodes are recorded into.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// The folder.
+    pub dir: PathBuf,
+    /// The folder's name, recorded in every episode.
+    pub name: String,
+    /// The collection round its `dataset.json` names, recorded in every episode.
+    pub round: u32,
+}
+
+/// Why a dataset folder cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// The folder cannot be created or listed.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// Its `dataset.json` cannot be read.
+    #[error(transparent)]
+    Description(#[from] DescriptionError),
+}
+
+impl Dataset {
+    /// Opens (creating it if needed) the folder `dir`, recovers any interrupted recording in
+    /// it and writes its `dataset.json` if it has none. Returns the recoveries made.
+    pub fn open(
+        dir: &Path,
+        task: &str,
+        protocol: &str,
+    ) -> Result<(Self, Vec<Result<Recovery, RecoverError>>), DatasetError> {
+        std::fs::create_dir_all(dir).map_err(|source| WriteError::Io {
+            path: dir.to_path_buf(),
+            action: "creating the dataset folder",
+            source,
+        })?;
+        let recoveries = recover_folder(dir)?;
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "dataset".into());
+        let round = match DatasetDescription::read(dir)? {
+            Some(description) => description.round,
+            None => {
+                DatasetDescription {
+                    name: name.clone(),
+                    task: task.into(),
+                    protocol: protocol.into(),
+                    round: 0,
+                    notes: String::new(),
+                }
+                .write(dir)?;
+                0
+            }
+        };
+        Ok((
+            Self {
+                dir: dir.to_path_buf(),
+                name,
+                round,
+            },
+            recoveries,
+        ))
+    }
+
+    /// The `episode` record of a new episode of `engine` (as reset), starting now, with
+    /// images from `cameras`.
+    pub fn episode_info(&self, engine: &Engine, cameras: Vec<String>) -> EpisodeInfo {
+        let env = engine.env();
+        let start_time_ns = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        let task = env.task().kind().name();
+        let seed = env.config().seed;
+        EpisodeInfo {
+            episode_id: format!("{task}-{seed:05}-{:x}", start_time_ns / 1_000_000),
+            dataset: self.name.clone(),
+            task: task.into(),
+            robot: env.description().name.clone(),
+            protocol: engine.protocol_kind().name().into(),
+            protocol_params: engine.protocol_params(),
+            round: self.round,
+            policy: engine.policy_description(),
+            operator: engine.operator_name(),
+            seed,
+            control_hz: env.config().control_hz,
+            cameras,
+            instruction: env.task().instruction().into(),
+            start_time_ns,
+            app_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+}

@@ -1,0 +1,499 @@
+//! The step engine: the one path every control step takes, in the window and headless alike.
+//!
+//! One step: every operator proposes (policy, human) → the protocol's arbiter picks the
+//! executed command → the environment steps → the task's tracker decides whether the episode
+//! ends → the protocol judges the step (reward, phase, events) → the cameras render → the
+//! monitor observes → one [`StepRecord`] is handed to the recorder (when recording). The
+//! session (practice / record / review), headless collection and the benchmarks all drive
+//! this engine; nothing else steps and records.
+
+use std::collections::BTreeMap;
+
+use tandem_episode::{ActionSource, CameraFrame, EventKind, MonitorSample, WriterStopped};
+use tandem_sim::control::TeleopCommand;
+use tandem_sim::env::Env;
+use tandem_sim::rollout::{Ending, EpisodeTracker};
+use tandem_sim::task::{FailureReason, TaskStatus};
+
+use crate::camera_feed::{CameraError, CameraFeed};
+use crate::monitor::{Monitor, NoMonitor};
+use crate::operator::{Operator, OperatorAction, OperatorContext, OperatorRequest, Operators};
+use crate::protocol::{Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts};
+use crate::recorder::EpisodeRecorder;
+
+/// Everything one control step produced: what the recorder writes and the HUD shows.
+#[derive(Clone, Debug)]
+pub struct StepRecord {
+    /// The step's index from 0.
+    pub step: u32,
+    /// Simulation time at the end of the step (s).
+    pub t: f64,
+    /// The observation after the step (`Observation::to_vector` layout).
+    pub obs_state: Vec<f32>,
+    /// The executed command.
+    pub command: TeleopCommand,
+    /// The executed action (`TeleopCommand::to_action` layout).
+    pub action: Vec<f32>,
+    /// Who produced it.
+    pub action_source: ActionSource,
+    /// The policy's proposal, when a policy ran.
+    pub policy_action: Option<Vec<f32>>,
+    /// The human's command, when the protocol records it.
+    pub human_action: Option<Vec<f32>>,
+    /// The transition's reward under the protocol.
+    pub reward: f32,
+    /// The protocol phase.
+    pub phase: String,
+    /// h_t: the human drove in the protocol's sense.
+    pub intervention: bool,
+    /// How the episode ends at this step, if it does.
+    pub ending: Option<Ending>,
+    /// What the task's predicates said.
+    pub status: TaskStatus,
+    /// Events of the step (protocol decisions), besides failures and phase changes, which
+    /// the recorder derives from `status` and `phase`.
+    pub events: Vec<(EventKind, String)>,
+    /// What the monitor said, when one ran.
+    pub monitor: Option<MonitorSample>,
+    /// Camera images that came out during this step (of this step or earlier ones).
+    pub frames: Vec<CameraFrame>,
+}
+
+impl StepRecord {
+    /// Whether this is the episode's last step.
+    pub fn done(&self) -> bool {
+        self.ending.is_some()
+    }
+}
+
+/// What [`Engine::step`] did.
+#[derive(Debug, Default)]
+pub struct EngineStep {
+    /// The step, unless the episode waited (a needed device is gone).
+    pub record: Option<StepRecord>,
+    /// Why the episode waited, when it did.
+    pub paused: Option<String>,
+    /// Requests for the session (record, reset) the operators made.
+    pub requests: Vec<OperatorRequest>,
+    /// The cameras failed and were switched off.
+    pub camera_error: Option<CameraError>,
+    /// Recording stopped: nothing more can be written to the episode.
+    pub recording_error: Option<WriterStopped>,
+}
+
+/// The last step as the HUD shows it.
+#[derive(Clone, Debug, Default)]
+pub struct LastStep {
+    /// The executed proposal (device, held reason, phase of the driver).
+    pub driver: OperatorAction,
+    /// The human's proposal, when there is a human.
+    pub human: Option<OperatorAction>,
+    /// What the task's predicates said.
+    pub status: TaskStatus,
+    /// The episode waits for a device.
+    pub paused: Option<String>,
+}
+
+/// The environment, the operators, the protocol, the cameras and the monitor, stepped as one.
+pub struct Engine {
+    env: Env,
+    protocol: Box<dyn Protocol>,
+    policy: Option<Box<dyn Operator>>,
+    human: Option<Box<dyn Operator>>,
+    cameras: Option<Box<dyn CameraFeed>>,
+    monitor: Box<dyn Monitor>,
+    tracker: EpisodeTracker,
+    /// Who drove the previous step.
+    last_source: ActionSource,
+    last: LastStep,
+    latest_images: BTreeMap<String, CameraFrame>,
+    /// Problems met outside a step (a camera feed failing while images were dropped at a
+    /// reset), for the session's notices.
+    problems: Vec<String>,
+}
+
+impl Engine {
+    /// An engine for `env` (as reset) under `protocol`, with these operators, no cameras and
+    /// no monitor.
+    pub fn new(env: Env, protocol: Box<dyn Protocol>, operators: Operators) -> Self {
+        let mut engine = Self {
+            env,
+            protocol,
+            policy: operators.policy,
+            human: operators.human,
+            cameras: None,
+            monitor: Box::new(NoMonitor),
+            tracker: EpisodeTracker::default(),
+            last_source: ActionSource::Idle,
+            last: LastStep::default(),
+            latest_images: BTreeMap::new(),
+            problems: Vec::new(),
+        };
+        engine.start_episode();
+        engine
+    }
+
+    /// The same engine rendering `cameras` at every step.
+    pub fn with_cameras(mut self, cameras: Option<Box<dyn CameraFeed>>) -> Self {
+        self.cameras = cameras;
+        self
+    }
+
+    /// The same engine running `monitor` after every step.
+    pub fn with_monitor(mut self, monitor: Box<dyn Monitor>) -> Self {
+        self.monitor = monitor;
+        self.monitor.reset(&self.env);
+        self
+    }
+
+    /// The environment.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The protocol's kind.
+    pub fn protocol_kind(&self) -> ProtocolKind {
+        self.protocol.kind()
+    }
+
+    /// The protocol's parameters (recorded with every episode).
+    pub fn protocol_params(&self) -> BTreeMap<String, String> {
+        let mut params = self.protocol.params();
+        params.insert("monitor".to_string(), self.monitor.name());
+        if let Some(feed) = &self.cameras {
+            params.insert("camera_source".to_string(), feed.name().to_string());
+        }
+        params
+    }
+
+    /// The protocol's state.
+    pub fn protocol_status(&self) -> ProtocolStatus {
+        self.protocol.status()
+    }
+
+    /// The protocol's checks of the episode so far (written into its outcome).
+    pub fn checks(&self) -> BTreeMap<String, String> {
+        self.protocol.checks()
+    }
+
+    /// Who is recorded as the episode's `operator`: the human in the correction protocols
+    /// (the policy is recorded as `policy`), otherwise whoever drives.
+    pub fn operator_name(&self) -> String {
+        let human = self.human.as_ref().map(|h| h.name());
+        let policy = self.policy.as_ref().map(|p| p.name());
+        let name = if self.protocol.kind().needs_policy() {
+            human.or(policy)
+        } else {
+            policy.or(human)
+        };
+        name.unwrap_or_else(|| "nobody".into())
+    }
+
+    /// Whether a policy drives (or can drive) in this engine.
+    pub fn has_policy(&self) -> bool {
+        self.policy.is_some()
+    }
+
+    /// The policy's name and parameters (empty without a policy).
+    pub fn policy_description(&self) -> BTreeMap<String, String> {
+        self.policy
+            .as_ref()
+            .map(|p| p.describe())
+            .unwrap_or_default()
+    }
+
+    /// Every failure the task detected in this episode, with its step.
+    pub fn failures(&self) -> &[(u32, FailureReason)] {
+        &self.tracker.failures
+    }
+
+    /// How the episode would end if it stopped now without success.
+    pub fn ending_so_far(&self) -> Ending {
+        self.tracker.ending_so_far()
+    }
+
+    /// The last step, for the HUD.
+    pub fn last_step(&self) -> &LastStep {
+        &self.last
+    }
+
+    /// The newest image of every camera.
+    pub fn latest_images(&self) -> &BTreeMap<String, CameraFrame> {
+        &self.latest_images
+    }
+
+    /// The cameras, if any.
+    pub fn cameras(&self) -> Option<&dyn CameraFeed> {
+        self.cameras.as_deref()
+    }
+
+    /// Starts over from `seed` (same robot, task, protocol and operators).
+    pub fn reset(&mut self, seed: u64) -> Result<(), tandem_sim::env::EnvError> {
+        self.drop_pending_images();
+        self.env.reset(seed)?;
+        self.start_episode();
+        Ok(())
+    }
+
+    /// Drives another environment (task or robot) with these operators, from its reset.
+    pub fn replace(&mut self, env: Env, operators: Operators) {
+        self.drop_pending_images();
+        self.env = env;
+        self.policy = operators.policy;
+        self.human = operators.human;
+        self.start_episode();
+    }
+
+    /// Runs another protocol (with its operators) from a fresh reset of the same seed.
+    pub fn set_protocol(
+        &mut self,
+        protocol: Box<dyn Protocol>,
+        operators: Operators,
+    ) -> Result<(), tandem_sim::env::EnvError> {
+        self.protocol = protocol;
+        self.policy = operators.policy;
+        self.human = operators.human;
+        let seed = self.env.config().seed;
+        self.reset(seed)
+    }
+
+    /// Swaps the operators without resetting.
+    pub fn set_operators(&mut self, operators: Operators) {
+        self.policy = operators.policy;
+        self.human = operators.human;
+        let env = &self.env;
+        for operator in self.policy.iter_mut().chain(self.human.iter_mut()) {
+            operator.reset(env);
+        }
+    }
+
+    /// Puts the monitor in (a loaded model, or [`NoMonitor`]) for the steps to come.
+    pub fn set_monitor(&mut self, monitor: Box<dyn Monitor>) {
+        self.monitor = monitor;
+        self.monitor.reset(&self.env);
+    }
+
+    fn operators_mut(&mut self) -> impl Iterator<Item = &mut Box<dyn Operator>> {
+        self.policy.iter_mut().chain(self.human.iter_mut())
+    }
+
+    /// Everything that starts with an episode: the protocol's limits on the environment, and
+    /// the protocol, operators, monitor and tracker reset.
+    fn start_episode(&mut self) {
+        let limits = self.protocol.limits();
+        self.env.set_step_limit(limits.max_steps);
+        if let Some(metres) = limits.max_translation_per_step {
+            self.env.set_max_translation_per_step(metres);
+        }
+        self.protocol.reset(&self.env);
+        let env = &self.env;
+        for operator in self.policy.iter_mut().chain(self.human.iter_mut()) {
+            operator.reset(env);
+        }
+        self.monitor.reset(&self.env);
+        self.tracker = EpisodeTracker::default();
+        self.last_source = ActionSource::Idle;
+        self.last = LastStep::default();
+    }
+
+    /// Buttons pressed while no step is taken (the episode is over or in review).
+    pub fn idle_requests(&mut self) -> Vec<OperatorRequest> {
+        self.operators_mut()
+            .flat_map(|o| o.requests())
+            .filter(|r| r.is_for_session())
+            .collect()
+    }
+
+    /// One control step, recorded into `recorder` when given.
+    pub fn step(&mut self, recorder: Option<&mut EpisodeRecorder>) -> EngineStep {
+        let status = self.protocol.status();
+        let failures = self.tracker.failures.clone();
+        let propose = |operator: &mut Box<dyn Operator>, env: &Env, source: ActionSource| {
+            operator.act(&OperatorContext {
+                env,
+                protocol: &status,
+                in_control: self.last_source == source,
+                failures: &failures,
+            })
+        };
+        let mut policy = self
+            .policy
+            .as_mut()
+            .map(|p| propose(p, &self.env, ActionSource::Policy));
+        let human = self
+            .human
+            .as_mut()
+            .map(|h| propose(h, &self.env, ActionSource::Human));
+        let mut out = EngineStep {
+            requests: policy
+                .iter()
+                .chain(human.iter())
+                .flat_map(|a| a.requests.iter().copied())
+                .filter(|r| r.is_for_session())
+                .collect(),
+            ..EngineStep::default()
+        };
+        let arbitration = self.protocol.arbitrate(
+            &Proposals {
+                policy: policy.as_ref(),
+                human: human.as_ref(),
+            },
+            &self.env,
+        );
+        if let Some(reason) = arbitration.pause {
+            // Nothing moves: the HUD shows the human's (still) proposal as what drives.
+            self.last.driver = human.clone().unwrap_or_default();
+            self.last.human = human;
+            self.last.paused = Some(reason.clone());
+            out.paused = Some(reason);
+            return out;
+        }
+        let source = arbitration.source;
+        if source != self.last_source {
+            self.hand_over(source, &mut policy, &status, &failures);
+        }
+        self.last_source = source;
+        let executed = match source {
+            ActionSource::Policy => policy.clone(),
+            ActionSource::Human => human.clone(),
+            ActionSource::Idle => None,
+        }
+        .unwrap_or_else(|| OperatorAction {
+            held: Some("nobody drives".into()),
+            ..OperatorAction::default()
+        });
+        let command = executed.command;
+        let action_of = |env: &Env, command: &TeleopCommand| {
+            let gripper = env
+                .gripper()
+                .map(|g| g.target_for(command.gripper))
+                .unwrap_or(0.0);
+            command.to_action(gripper).to_vec()
+        };
+        let policy_action = policy.as_ref().map(|p| action_of(&self.env, &p.command));
+        let human_action = human
+            .as_ref()
+            .filter(|_| arbitration.record_human)
+            .map(|h| action_of(&self.env, &h.command));
+        let action = action_of(&self.env, &command);
+
+        let task_status = self.env.step(&command);
+        let taken = self.env.step_index();
+        let ending =
+            self.tracker
+                .observe(taken, task_status, executed.give_up, self.env.max_steps());
+        let step = taken.saturating_sub(1);
+        let judgement = self.protocol.judge(&StepFacts {
+            env: &self.env,
+            step,
+            status: task_status,
+            ending,
+            source,
+            driver_phase: &executed.phase,
+        });
+        let t = self.env.time();
+        let frames = match self
+            .cameras
+            .as_mut()
+            .map(|feed| feed.capture(&self.env, step, t))
+        {
+            Some(Ok(frames)) => frames,
+            Some(Err(e)) => {
+                self.cameras = None;
+                out.camera_error = Some(e);
+                Vec::new()
+            }
+            None => Vec::new(),
+        };
+        for frame in &frames {
+            self.latest_images
+                .insert(frame.camera.clone(), frame.clone());
+        }
+        let mut events = arbitration.events;
+        events.extend(judgement.events);
+        let mut record = StepRecord {
+            step,
+            t,
+            obs_state: self.env.observation().to_vector(),
+            command,
+            action,
+            action_source: source,
+            policy_action,
+            human_action,
+            reward: judgement.reward,
+            phase: judgement.phase,
+            intervention: arbitration.intervention,
+            ending: judgement.ending,
+            status: task_status,
+            events,
+            monitor: None,
+            frames,
+        };
+        record.monitor = self.monitor.observe(&self.env, &record);
+        if let Some(sample) = &record.monitor {
+            self.protocol.monitored(sample);
+        }
+        if let Some(recorder) = recorder
+            && let Err(e) = recorder.record(&self.env, &record)
+        {
+            out.recording_error = Some(e);
+        }
+        self.last = LastStep {
+            driver: executed,
+            human,
+            status: task_status,
+            paused: None,
+        };
+        out.record = Some(record);
+        out
+    }
+
+    /// Tells the operators who drives from now on; a policy given control back proposes
+    /// again from the state it is handed.
+    fn hand_over(
+        &mut self,
+        source: ActionSource,
+        policy: &mut Option<OperatorAction>,
+        status: &ProtocolStatus,
+        failures: &[(u32, FailureReason)],
+    ) {
+        let env = &self.env;
+        if let Some(human) = self.human.as_mut() {
+            human.control_changed(env, source == ActionSource::Human);
+        }
+        if let Some(operator) = self.policy.as_mut() {
+            let gained = source == ActionSource::Policy;
+            operator.control_changed(env, gained);
+            if gained && self.last_source != ActionSource::Idle {
+                *policy = Some(operator.act(&OperatorContext {
+                    env,
+                    protocol: status,
+                    in_control: true,
+                    failures,
+                }));
+            }
+        }
+    }
+
+    /// Waits for the images still being rendered and returns them.
+    pub fn flush_cameras(&mut self) -> Result<Vec<CameraFrame>, CameraError> {
+        match self.cameras.as_mut() {
+            Some(feed) => feed.flush(),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    /// Waits for images still in flight (they show the previous scene) and drops them; an
+    /// error of the feed becomes a problem (the cameras stay on).
+    pub fn drop_pending_images(&mut self) {
+        self.latest_images.clear();
+        if let Err(e) = self.flush_cameras() {
+            self.problems.push(e.to_string());
+        }
+    }
+
+    /// Problems met outside a step since the last call.
+    pub fn take_problems(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.problems)
+    }
+}
