@@ -1,5 +1,6 @@
 //! The real window under Xvfb: it starts, renders, lets the expert drive for a few seconds,
-//! saves a screenshot that shows the scene, writes its timing figures and exits cleanly.
+//! saves a screenshot that shows the scene, writes its timing figures and exits cleanly; and
+//! it runs whole VBT and HG-DAgger episodes with the scripted operators.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -110,4 +111,91 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
         previews_px > 30_000,
         "no camera images in the cameras panel ({previews_px} table pixels)"
     );
+}
+
+/// Runs the window with the scripted operators under `protocol` until one episode is kept,
+/// and returns the episode file and the screenshot taken as it closed.
+fn scripted_episode(
+    xvfb: &Xvfb,
+    protocol: &str,
+    dir: &std::path::Path,
+) -> (std::path::PathBuf, image::RgbImage) {
+    let shot = dir.join(format!("{protocol}.png"));
+    let data = dir.join(protocol);
+    let output = Command::new(env!("CARGO_BIN_EXE_tandem"))
+        .env("DISPLAY", &xvfb.display)
+        .env_remove("WAYLAND_DISPLAY")
+        .args([
+            "--protocol",
+            protocol,
+            "--operator",
+            "expert",
+            "--no-devices",
+        ])
+        .args(["--no-cameras", "--record", "--keep-all", "--episodes", "1"])
+        // A bound, not the expected length: the episode ends the run.
+        .args(["--frames", "20000"])
+        .arg("--out")
+        .arg(&data)
+        .arg("--screenshot")
+        .arg(&shot)
+        .output()
+        .expect("run tandem");
+    assert!(
+        output.status.success(),
+        "tandem --protocol {protocol} exited with {}: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let episode = std::fs::read_dir(&data)
+        .expect("the dataset folder")
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .expect("one episode kept");
+    let image = image::open(&shot).expect("the screenshot").to_rgb8();
+    (episode, image)
+}
+
+/// Pixels of the HUD (the left panel) within 40 of `colour` in every channel.
+fn hud_pixels(image: &image::RgbImage, colour: [i32; 3]) -> usize {
+    (0..720)
+        .flat_map(|y| (0..300).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let p = image.get_pixel(x, y).0.map(i32::from);
+            (0..3).all(|c| (p[c] - colour[c]).abs() < 40)
+        })
+        .count()
+}
+
+#[test]
+fn the_window_runs_whole_scripted_vbt_and_hg_dagger_episodes() {
+    let xvfb = Xvfb::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+
+    let (episode, image) = scripted_episode(&xvfb, "vbt", dir.path());
+    let file = tandem_episode::EpisodeFile::open(&episode).expect("the VBT episode opens");
+    assert_eq!(file.info.protocol, "vbt");
+    assert_eq!(
+        file.outcome.checks["vbt_valid"], "true",
+        "{:?}",
+        file.outcome
+    );
+    assert_eq!(file.info.operator, "scripted_vbt");
+    // The next episode has begun: the HUD shows the fail phase in its red.
+    let red = hud_pixels(&image, [215, 60, 50]);
+    assert!(red > 30, "no fail phase in the HUD ({red} red pixels)");
+
+    let (episode, image) = scripted_episode(&xvfb, "hg-dagger", dir.path());
+    let file = tandem_episode::EpisodeFile::open(&episode).expect("the HG-DAgger episode opens");
+    assert_eq!(file.info.protocol, "hg_dagger");
+    assert!(file.outcome.num_interventions >= 1, "{:?}", file.outcome);
+    assert!(
+        file.outcome.success,
+        "the corrected policy succeeds: {:?}",
+        file.outcome
+    );
+    // The new episode starts with the policy driving: the banner in its blue.
+    let blue = hud_pixels(&image, [60, 130, 230]);
+    assert!(blue > 30, "no POLICY DRIVES banner ({blue} blue pixels)");
 }

@@ -16,12 +16,16 @@ pub const DESCRIPTION_FILE: &str = "dataset.json";
 /// What a dataset is for (`dataset.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatasetDescription {
+    /// Name of the dataset (by default its folder's name).
     pub name: String,
+    /// Task the episodes are recorded in (`lift`, `door`).
     pub task: String,
+    /// Collection protocol of the episodes (`demo`, `vbt`, `hg_dagger`, `dagger_label`).
     pub protocol: String,
     /// DAgger round of the newest episodes (0 for plain demos).
     #[serde(default)]
     pub round: u32,
+    /// Free-form notes about the dataset (empty by default).
     #[serde(default)]
     pub notes: String,
 }
@@ -65,25 +69,38 @@ impl DatasetDescription {
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {message}", path.display())]
 pub struct DescriptionError {
+    /// The `dataset.json` that could not be read.
     pub path: PathBuf,
+    /// Why not (the I/O or JSON error's message).
     pub message: String,
 }
 
 /// One row of a listing.
 #[derive(Clone, Debug)]
 pub struct EpisodeRow {
+    /// The episode's id (the file is `<episode_id>.mcap`).
     pub episode_id: String,
+    /// Task name, from the `episode` record.
     pub task: String,
+    /// Protocol name, from the `episode` record.
     pub protocol: String,
+    /// Who drove, from the `episode` record.
     pub operator: String,
+    /// Whether the current label is a success.
     pub success: bool,
+    /// How the episode ended, by the current label.
     pub termination: Termination,
+    /// The task's failure name, empty when none.
     pub failure_reason: String,
+    /// Control steps recorded (messages on `/episode/step`).
     pub steps: u32,
     /// Simulation time covered (s).
     pub duration_s: f64,
+    /// Takeovers (the outcome's `num_interventions`).
     pub interventions: u32,
+    /// Size of the file (bytes).
     pub size_bytes: u64,
+    /// Who set the current label (`task`, `recovery` or an operator's name).
     pub labeler: String,
     /// Label revisions before the current one.
     pub relabels: usize,
@@ -132,6 +149,7 @@ pub enum ListingProblem {
 /// Every episode of a folder, sorted by file name; problems are rows of their own.
 #[derive(Debug, Default)]
 pub struct Listing {
+    /// Each file's path with its row, or why it is not a readable episode.
     pub rows: Vec<(PathBuf, Result<EpisodeRow, ListingProblem>)>,
 }
 
@@ -197,11 +215,17 @@ impl Listing {
 /// Sums over a listing.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ListingTotals {
+    /// Readable episodes.
     pub episodes: usize,
+    /// Readable episodes labelled a success.
     pub successes: usize,
+    /// Control steps over the readable episodes.
     pub steps: u64,
+    /// Simulation time covered by the readable episodes (s).
     pub duration_s: f64,
+    /// Takeovers over the readable episodes.
     pub interventions: u64,
+    /// Total size of the readable episode files (bytes).
     pub size_bytes: u64,
     /// Rows that are errors or unfinished recordings.
     pub problems: usize,

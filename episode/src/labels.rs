@@ -30,7 +30,8 @@ pub struct LabelRule {
 }
 
 impl Default for LabelRule {
-    /// Sirius's pre-intervention window as DESIGN §5 sets it: 15 steps.
+    /// A pre-intervention window of 15 steps (seed 001 gives no length; see
+    /// `docs/episode-format.md`).
     fn default() -> Self {
         Self {
             pre_intervention_steps: 15,

@@ -28,24 +28,34 @@ pub(crate) const RECORD_LIMIT: usize = 256 << 20;
 /// What is wrong with an episode file.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadProblem {
+    /// An I/O error while reading the file.
     #[error("{0}")]
     Io(#[from] io::Error),
+    /// The file is not valid MCAP.
     #[error("not a valid MCAP file: {0}")]
     Mcap(#[from] mcap::McapError),
+    /// No summary section: an unfinished recording (`tandem episode recover` repairs it).
     #[error(
         "no summary section (the recording was not finished; `tandem episode recover` repairs it)"
     )]
     NoSummary,
+    /// The named metadata record (`episode` or `outcome`) is missing.
     #[error("no `{0}` metadata record")]
     MissingRecord(&'static str),
+    /// A metadata record does not say what the contract requires.
     #[error("{0}")]
     Metadata(#[from] MetadataError),
+    /// An index points outside the file, or at a record larger than the reader loads.
     #[error("the index points outside the file")]
     BadIndex,
+    /// A message (or the URDF attachment) does not decode.
     #[error("message {sequence} on {topic} does not decode: {message}")]
     Message {
+        /// Topic of the message (`attachment <name>` for the URDF).
         topic: String,
+        /// MCAP `sequence` of the message (0 for the attachment).
         sequence: u32,
+        /// Why it does not decode.
         message: String,
     },
 }
@@ -54,7 +64,9 @@ pub enum ReadProblem {
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {problem}", path.display())]
 pub struct ReadError {
+    /// The episode file.
     pub path: PathBuf,
+    /// What is wrong with it.
     #[source]
     pub problem: ReadProblem,
 }
@@ -62,9 +74,13 @@ pub struct ReadError {
 /// Messages on one topic.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TopicInfo {
+    /// Topic name.
     pub topic: String,
+    /// Schema name (e.g. `tandem.Step`, `foxglove.RawImage`; empty without a schema).
     pub schema: String,
+    /// Message encoding (`json` or `protobuf`).
     pub encoding: String,
+    /// Messages on the topic, from the summary's statistics.
     pub messages: u64,
 }
 
@@ -75,6 +91,7 @@ pub struct StoredImage {
     pub t: f64,
     /// The control step it belongs to.
     pub step: u32,
+    /// The image as recorded.
     pub image: RawImage,
 }
 
@@ -85,6 +102,7 @@ pub struct EpisodeFile {
     /// Size of the file (bytes).
     pub size: u64,
     summary: mcap::Summary,
+    /// The `episode` record.
     pub info: EpisodeInfo,
     /// The current label.
     pub outcome: Outcome,

@@ -42,23 +42,50 @@ pub struct Recovery {
 /// Why a part file could not be recovered (it is left untouched unless it held nothing).
 #[derive(Debug, thiserror::Error)]
 pub enum RecoverError {
+    /// The file is not a part file (its name does not end in `.mcap.part`).
     #[error("{}: not an episode being recorded (expected a name ending in .{PART_EXTENSION})", path.display())]
-    NotPart { path: PathBuf },
+    NotPart {
+        /// The file given.
+        path: PathBuf,
+    },
+    /// A recorder or another recovery holds the part's lock.
     #[error("{}: still being written (another process holds it); left alone", path.display())]
-    InUse { path: PathBuf },
+    InUse {
+        /// The part file.
+        path: PathBuf,
+    },
+    /// The part and its finished episode both exist, and the part is not a known leftover.
     #[error("{}: the finished episode {} exists too; remove one of them by hand", part.display(), finished.display())]
-    BothExist { part: PathBuf, finished: PathBuf },
+    BothExist {
+        /// The part file.
+        part: PathBuf,
+        /// The finished episode next to it.
+        finished: PathBuf,
+    },
+    /// The part holds no `episode` record, so it cannot be recovered.
     #[error("{}: holds no `episode` record, so there is nothing to recover", path.display())]
-    NoEpisode { path: PathBuf },
+    NoEpisode {
+        /// The part file.
+        path: PathBuf,
+    },
+    /// The part held no record at all (a recording that died as it started) and was removed.
     #[error("{}: held no record at all (a recording that died as it started); removed", path.display())]
-    Empty { path: PathBuf },
+    Empty {
+        /// The part file.
+        path: PathBuf,
+    },
+    /// The part's `episode` record does not say what the contract requires.
     #[error("{}: its `episode` record is unusable: {problem}", path.display())]
     BadEpisode {
+        /// The part file.
         path: PathBuf,
+        /// What is wrong with the record.
         problem: MetadataError,
     },
+    /// The part's records cannot be copied into the repaired file.
     #[error(transparent)]
     Copy(#[from] CopyError),
+    /// A file cannot be opened, locked, written, linked or removed.
     #[error(transparent)]
     Write(#[from] WriteError),
 }

@@ -33,16 +33,24 @@ pub struct LabelEdit {
 /// Why a relabel failed (the file is unchanged).
 #[derive(Debug, thiserror::Error)]
 pub enum RelabelError {
+    /// The episode cannot be read.
     #[error(transparent)]
     Read(#[from] ReadError),
+    /// The episode cannot be copied into the relabelled file.
     #[error(transparent)]
     Copy(#[from] CopyError),
+    /// A file cannot be opened, locked, written or renamed into place.
     #[error(transparent)]
     Write(#[from] WriteError),
+    /// The edit names no labeler.
     #[error("a relabel needs the labeler's name")]
     NoLabeler,
+    /// Another relabel or a recording holds the file's lock.
     #[error("{}: another relabel or a recording holds it; try again", path.display())]
-    InUse { path: std::path::PathBuf },
+    InUse {
+        /// The episode file.
+        path: std::path::PathBuf,
+    },
 }
 
 /// Applies `edit` to the episode at `path` and returns the new outcome. The derived step

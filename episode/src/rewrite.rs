@@ -415,7 +415,12 @@ impl Copy {
 pub enum CopyError {
     /// The source cannot be read (or, for a strict copy, is damaged).
     #[error("{}: {message}", path.display())]
-    Source { path: PathBuf, message: String },
+    Source {
+        /// The source file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
     /// The new file cannot be written.
     #[error(transparent)]
     Write(#[from] WriteError),

@@ -5,7 +5,6 @@
 //! [`SCHEMA_VERSION`] when a reader would have to change.
 
 use std::collections::BTreeMap;
-use std::fmt;
 use std::str::FromStr;
 
 use schemars::JsonSchema;
@@ -18,7 +17,7 @@ pub const SCHEMA_VERSION: &str = "2";
 /// which read as round 0, no policy and no labels.
 pub const READABLE_VERSIONS: [&str; 2] = ["1", "2"];
 
-/// Topic names (DESIGN §4).
+/// Topic names (`docs/episode-format.md`).
 pub mod topic {
     /// One [`Step`](super::Step) per control step (json).
     pub const STEP: &str = "/episode/step";
@@ -140,6 +139,7 @@ pub struct Event {
     pub step: u32,
     /// Simulation time (s since the episode start).
     pub t: f64,
+    /// What the event marks.
     pub kind: EventKind,
     /// The phase after the event.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -152,6 +152,7 @@ pub struct Event {
 /// One entry of `/monitor`: what a runtime monitor said about a step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MonitorSample {
+    /// Control step the sample is about.
     pub step: u32,
     /// Simulation time (s since the episode start).
     pub t: f64,
@@ -194,6 +195,7 @@ pub struct StepLabel {
 /// `/robot_description`: the URDF text, as Foxglove's URDF panel expects it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RobotDescription {
+    /// The URDF text.
     pub data: String,
 }
 
@@ -205,16 +207,24 @@ pub fn json_schema<T: JsonSchema>() -> Vec<u8> {
 /// A metadata record that does not say what the contract requires.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MetadataError {
+    /// The record lacks a key the contract requires.
     #[error("the `{record}` record has no `{key}`")]
     Missing {
+        /// Name of the record.
         record: &'static str,
+        /// The missing key.
         key: &'static str,
     },
+    /// A key's value does not parse as the contract requires.
     #[error("the `{record}` record's `{key}` is `{value}`, which is not {expected}")]
     Invalid {
+        /// Name of the record.
         record: &'static str,
+        /// The key.
         key: &'static str,
+        /// The value found.
         value: String,
+        /// What the value should be (e.g. `an unsigned integer`).
         expected: &'static str,
     },
 }
@@ -375,12 +385,27 @@ impl EpisodeInfo {
     }
 }
 
-/// How an episode ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// How an episode ended (named in snake case, by serde and strum alike).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::EnumIter,
+    strum::IntoStaticStr,
+    strum::Display,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum Termination {
+    /// The task succeeded.
     Success,
+    /// The task failed (the reason is in `failure_reason`).
     Failure,
+    /// The step limit was reached.
     Timeout,
     /// The operator stopped it.
     Abort,
@@ -390,49 +415,33 @@ pub enum Termination {
 
 impl Termination {
     /// Every termination, in the order documented.
-    pub const ALL: [Termination; 5] = [
-        Self::Success,
-        Self::Failure,
-        Self::Timeout,
-        Self::Abort,
-        Self::Interrupted,
-    ];
+    pub fn all() -> impl Iterator<Item = Termination> {
+        <Self as strum::IntoEnumIterator>::iter()
+    }
 
     /// The name written in files.
     pub fn name(self) -> &'static str {
-        match self {
-            Self::Success => "success",
-            Self::Failure => "failure",
-            Self::Timeout => "timeout",
-            Self::Abort => "abort",
-            Self::Interrupted => "interrupted",
-        }
-    }
-}
-
-impl fmt::Display for Termination {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+        self.into()
     }
 }
 
 impl FromStr for Termination {
     type Err = String;
+    /// A termination by name; the error lists the known ones.
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|t| t.name() == s)
-            .ok_or_else(|| {
-                let known: Vec<_> = Self::ALL.iter().map(|t| t.name()).collect();
-                format!("unknown termination `{s}` (known: {})", known.join(", "))
-            })
+        Self::all().find(|t| t.name() == s).ok_or_else(|| {
+            let known: Vec<_> = Self::all().map(|t| t.name()).collect();
+            format!("unknown termination `{s}` (known: {})", known.join(", "))
+        })
     }
 }
 
 /// The label of an episode: the `outcome` record (current) or a `label_revision` (replaced).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Outcome {
+    /// Whether the episode counts as a success.
     pub success: bool,
+    /// How the episode ended.
     pub termination: Termination,
     /// The task's failure name (`missed_grasp`, ...), empty when none.
     pub failure_reason: String,
@@ -508,8 +517,11 @@ impl Outcome {
 /// Running totals over the steps of an episode, for its [`Outcome`].
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepTotals {
+    /// Steps counted.
     pub num_steps: u32,
+    /// Takeovers: rising edges of `intervention`.
     pub num_interventions: u32,
+    /// Sum of the steps' rewards.
     pub total_reward: f64,
     last_intervention: bool,
 }

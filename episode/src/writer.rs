@@ -9,7 +9,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use foxglove::Encode;
 use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
@@ -26,13 +25,25 @@ pub const PART_EXTENSION: &str = "mcap.part";
 /// Extension of a finished episode.
 pub const EPISODE_EXTENSION: &str = "mcap";
 
-/// Chunk compression of an episode file.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// Chunk compression of an episode file (named `lz4`, `zstd-1` (or `zstd`), `none`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    strum::EnumIter,
+    strum::EnumString,
+    strum::IntoStaticStr,
+)]
+#[strum(serialize_all = "snake_case")]
 pub enum ChunkCompression {
     /// lz4 frame: fast enough for two cameras on one core (the default).
     #[default]
     Lz4,
     /// zstd level 1: smaller files, more CPU.
+    #[strum(to_string = "zstd-1", serialize = "zstd")]
     Zstd,
     /// Uncompressed chunks.
     None,
@@ -40,15 +51,13 @@ pub enum ChunkCompression {
 
 impl ChunkCompression {
     /// Every choice, in the order documented.
-    pub const ALL: [ChunkCompression; 3] = [Self::Lz4, Self::Zstd, Self::None];
+    pub fn all() -> impl Iterator<Item = ChunkCompression> {
+        <Self as strum::IntoEnumIterator>::iter()
+    }
 
     /// The name used on the command line and in the benchmark table.
     pub fn name(self) -> &'static str {
-        match self {
-            Self::Lz4 => "lz4",
-            Self::Zstd => "zstd-1",
-            Self::None => "none",
-        }
+        self.into()
     }
 
     fn mcap(self) -> Option<mcap::Compression> {
@@ -60,23 +69,10 @@ impl ChunkCompression {
     }
 }
 
-impl FromStr for ChunkCompression {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "lz4" => Ok(Self::Lz4),
-            "zstd" | "zstd-1" => Ok(Self::Zstd),
-            "none" => Ok(Self::None),
-            _ => Err(format!(
-                "unknown compression `{s}` (known: lz4, zstd, none)"
-            )),
-        }
-    }
-}
-
 /// How an episode file is written.
 #[derive(Clone, Debug)]
 pub struct WriteConfig {
+    /// Chunk compression (lz4 by default).
     pub compression: ChunkCompression,
     /// Uncompressed bytes after which a chunk is closed.
     pub chunk_size: u64,
@@ -105,12 +101,14 @@ impl Default for WriteConfig {
 pub struct RobotFile {
     /// Attachment name, e.g. `arm7.urdf`.
     pub name: String,
+    /// The URDF text.
     pub text: String,
 }
 
 /// The state topics of one control step, recorded together.
 #[derive(Clone, Debug)]
 pub struct StepFrame {
+    /// The `/episode/step` message.
     pub step: Step,
     /// `/joint_states` (timestamp set by the writer).
     pub joints: JointStates,
@@ -132,7 +130,9 @@ pub enum ImageKind {
 /// One camera frame, from the renderer or any other source.
 #[derive(Clone, Debug)]
 pub struct CameraFrame {
+    /// Name of the camera (the `<name>` in its topics).
     pub camera: String,
+    /// Which of the camera's image topics it goes on.
     pub kind: ImageKind,
     /// Control step the frame belongs to (the MCAP `sequence`).
     pub step: u32,
@@ -145,29 +145,41 @@ pub struct CameraFrame {
 /// A camera's intrinsics, recorded once and again when they change.
 #[derive(Clone, Debug)]
 pub struct CalibrationFrame {
+    /// Name of the camera.
     pub camera: String,
+    /// Control step it is recorded at (the MCAP `sequence`).
     pub step: u32,
+    /// Simulation time (s).
     pub t: f64,
+    /// The intrinsics (timestamp set by the writer).
     pub calibration: CameraCalibration,
 }
 
 /// Anything the recorder writes during an episode.
 #[derive(Clone, Debug)]
 pub enum EpisodeMessage {
+    /// The state topics of one control step.
     Step(Box<StepFrame>),
+    /// One camera image.
     Image(Box<CameraFrame>),
+    /// A camera's intrinsics, for `/camera/<name>/calibration`.
     Calibration(Box<CalibrationFrame>),
+    /// An entry of `/episode/events`.
     Event(Event),
+    /// A monitor's sample, for `/monitor`.
     Monitor(MonitorSample),
 }
 
 /// The operator's or the task's verdict, turned into the [`Outcome`] when the file is finished.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Label {
+    /// Whether the episode succeeded.
     pub success: bool,
+    /// How the episode ended.
     pub termination: Termination,
     /// Empty when none.
     pub failure_reason: String,
+    /// Who gave the verdict (`task`, `recovery` or an operator's name).
     pub labeler: String,
 }
 
@@ -197,26 +209,42 @@ impl Label {
 /// recovered; no other file is touched.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
+    /// A file operation failed.
     #[error("{}: {action}: {source}", path.display())]
     Io {
+        /// The file or folder it was on.
         path: PathBuf,
+        /// What was being done (e.g. `syncing to disk`).
         action: &'static str,
+        /// The operating system's error.
         #[source]
         source: io::Error,
     },
+    /// The MCAP writer failed, other than by an I/O error.
     #[error("{}: {action}: {source}", path.display())]
     Mcap {
+        /// The file being written.
         path: PathBuf,
+        /// What was being done.
         action: &'static str,
+        /// The MCAP library's error.
         #[source]
         source: mcap::McapError,
     },
+    /// The file already exists (or another writer holds the part); nothing is overwritten.
     #[error("{}: already exists; an episode is never overwritten", path.display())]
-    Exists { path: PathBuf },
+    Exists {
+        /// The file in the way.
+        path: PathBuf,
+    },
+    /// A message cannot be encoded.
     #[error("{}: cannot encode a {topic} message: {message}", path.display())]
     Encode {
+        /// The file being written.
         path: PathBuf,
+        /// Topic of the message.
         topic: String,
+        /// The encoder's error.
         message: String,
     },
 }
@@ -253,12 +281,15 @@ impl WriteError {
 /// A finished episode on disk.
 #[derive(Clone, Debug)]
 pub struct FinishedEpisode {
+    /// The finished `<id>.mcap`.
     pub path: PathBuf,
+    /// The `outcome` record written.
     pub outcome: Outcome,
     /// Size of the file.
     pub file_bytes: u64,
     /// Encoded message bytes before compression.
     pub payload_bytes: u64,
+    /// Messages written (all topics).
     pub messages: u64,
 }
 

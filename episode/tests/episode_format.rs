@@ -13,7 +13,7 @@ const N: u32 = 40;
 
 #[test]
 fn every_field_of_every_topic_round_trips() {
-    for compression in ChunkCompression::ALL {
+    for compression in ChunkCompression::all() {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = WriteConfig {
             compression,

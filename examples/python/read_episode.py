@@ -1,5 +1,7 @@
 """Read a Tandem episode file the way a trainer would: metadata, labels, steps, rewards,
-interventions and one camera as numpy arrays, with CRC validation on.
+phases, interventions, the policy's and the human's actions, the derived step classes
+(normal / intervention / failure), events and one camera as numpy arrays, with CRC
+validation on.
 
 Needs only the PyPI packages `mcap`, `mcap-protobuf-support` and `numpy`:
 
@@ -39,6 +41,11 @@ def read_episode(path, camera=None):
         for _, _, message in reader.iter_messages(topics=["/episode/step"]):
             steps.append(json.loads(message.data))
             step_times.append(message.log_time)
+        labels = {}
+        for _, _, message in reader.iter_messages(topics=["/episode/labels"]):
+            label = json.loads(message.data)
+            labels[label["step"]] = label["class"]
+        events = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/episode/events"])]
         images, image_steps, image_times = [], [], []
         if camera is not None:
             topic = f"/camera/{camera}/image"
@@ -51,9 +58,17 @@ def read_episode(path, camera=None):
                 image_times.append(message.log_time)
         urdf = [a.data.decode() for a in reader.iter_attachments() if a.media_type == "application/xml"]
 
+    def actions(key):
+        """A step field that is absent on some steps, as rows of NaN there."""
+        width = len(steps[0]["action"]) if steps else 9
+        return np.array(
+            [s.get(key) or [np.nan] * width for s in steps], dtype=np.float32
+        ).reshape(len(steps), width)
+
     return {
         "episode": episode,
         "outcome": outcome,
+        "labels_rule": metadata.get("labels"),
         "revisions": revisions,
         "step": np.array([s["step"] for s in steps], dtype=np.int64),
         "t": np.array([s["t"] for s in steps], dtype=np.float64),
@@ -64,6 +79,11 @@ def read_episode(path, camera=None):
         "intervention": np.array([s["intervention"] for s in steps], dtype=bool),
         "done": np.array([s["done"] for s in steps], dtype=bool),
         "phase": [s["phase"] for s in steps],
+        "action_source": [s["action_source"] for s in steps],
+        "policy_action": actions("policy_action"),
+        "human_action": actions("human_action"),
+        "label": [labels.get(s["step"]) for s in steps],
+        "events": events,
         "camera": camera,
         "images": np.stack(images) if images else np.zeros((0, 0, 0, 3), dtype=np.uint8),
         "image_steps": np.array(image_steps, dtype=np.int64),
@@ -116,6 +136,49 @@ def check_against_report(path, data, report):
                     problems.append(f"{int(late.sum())} images not stamped at their step's time")
     if data["urdf"] is None or "<robot" not in data["urdf"]:
         problems.append("no URDF attachment")
+    problems += check_protocol(data, entry)
+    return problems
+
+
+def phases_in_order(phases):
+    """The distinct phases of the steps, in the order they first appear."""
+    order = []
+    for phase in phases:
+        if not order or order[-1] != phase:
+            order.append(phase)
+    return order
+
+
+def check_protocol(data, entry):
+    """The protocol's promises, read back: checks, phases, who drove, derived labels."""
+    problems = []
+    protocol = data["episode"]["protocol"]
+    checks = {k: v for k, v in data["outcome"].items() if k in entry.get("checks", {})}
+    if checks != entry.get("checks", {}):
+        problems.append(f"protocol checks {checks} != {entry.get('checks')}")
+    if None in data["label"]:
+        problems.append("steps without a derived label")
+    interventions = data["intervention"]
+    human = np.array([s == "human" for s in data["action_source"]], dtype=bool)
+    if protocol == "vbt" and data["outcome"].get("vbt_valid") == "true":
+        if phases_in_order(data["phase"]) != ["fail", "recover", "succeed"]:
+            problems.append(f"VBT phases {phases_in_order(data['phase'])}")
+        n = len(data["reward"])
+        if not np.isclose(float(data["reward"].sum()), 1 - 0.01 * (n - 1), atol=1e-3):
+            problems.append(f"VBT reward sum {data['reward'].sum()} over {n} steps")
+    if protocol == "hg_dagger":
+        if not np.array_equal(interventions, human):
+            problems.append("intervention differs from the human driving")
+        if np.isnan(data["policy_action"]).any():
+            problems.append("steps without the policy's action")
+        takeovers = sum(1 for e in data["events"] if e["kind"] == "takeover")
+        if takeovers != int(data["outcome"]["num_interventions"]):
+            problems.append(f"{takeovers} takeover events for {data['outcome']['num_interventions']} interventions")
+    if protocol == "dagger_label":
+        if interventions.any():
+            problems.append("labelling never intervenes")
+        if np.isnan(data["human_action"]).any():
+            problems.append("steps without the human's label")
     return problems
 
 
@@ -129,9 +192,12 @@ def main():
     failed = False
     for path in args.files:
         data = read_episode(path, args.camera)
+        classes = {c: data["label"].count(c) for c in ("normal", "intervention", "failure")}
         print(
-            f"{path}: task {data['episode']['task']}, {len(data['step'])} steps, "
-            f"{data['outcome']['termination']}, reward {data['reward'].sum():g}, "
+            f"{path}: task {data['episode']['task']}, protocol {data['episode']['protocol']}, "
+            f"{len(data['step'])} steps, {data['outcome']['termination']}, "
+            f"reward {data['reward'].sum():g}, phases {phases_in_order(data['phase'])[:6]}, "
+            f"{data['outcome']['num_interventions']} interventions, labels {classes}, "
             f"obs_state {data['obs_state'].shape}, action {data['action'].shape}, "
             f"camera {data['camera']} images {data['images'].shape}"
         )

@@ -11,22 +11,22 @@ use std::path::Path;
 use crate::mapping::{ButtonRole, Mapping, MappingError};
 use crate::teleop::{DeviceState, MappedInput, ModeAction, Teleop};
 
-/// The kinds of device, each with its own mapping.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+/// The kinds of device, each with its own mapping (named in lower case, as recorded).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, strum::IntoStaticStr)]
+#[strum(serialize_all = "lowercase")]
 pub enum DeviceKind {
+    /// The keyboard.
     Keyboard,
+    /// A gamepad.
     Gamepad,
+    /// A 3Dconnexion SpaceMouse (over HID or spacenavd).
     SpaceMouse,
 }
 
 impl DeviceKind {
     /// Recorded as the episode's operator when this kind drives.
     pub fn name(self) -> &'static str {
-        match self {
-            DeviceKind::Keyboard => "keyboard",
-            DeviceKind::Gamepad => "gamepad",
-            DeviceKind::SpaceMouse => "spacemouse",
-        }
+        self.into()
     }
 
     /// How the device kind is named to the operator.
@@ -42,8 +42,11 @@ impl DeviceKind {
 /// The mapping of each device kind.
 #[derive(Clone, Debug)]
 pub struct Mappings {
+    /// Mapping of the keyboard (`keyboard.toml`).
     pub keyboard: Mapping,
+    /// Mapping of every gamepad (`gamepad.toml`).
     pub gamepad: Mapping,
+    /// Mapping of every SpaceMouse (`spacemouse.toml`).
     pub spacemouse: Mapping,
 }
 
@@ -107,9 +110,11 @@ impl Mappings {
 pub struct DeviceEntry {
     /// Stable while the device stays plugged in (`keyboard`, `gamepad:0`, `hid:/dev/hidraw3`).
     pub id: String,
+    /// What kind of device it is (which mapping it uses).
     pub kind: DeviceKind,
     /// Product name, for the device panel.
     pub name: String,
+    /// Its latest published state.
     pub state: DeviceState,
     /// When its axes or buttons last moved.
     pub last_active: Option<Instant>,

@@ -12,11 +12,15 @@ use serde::Deserialize;
 pub enum AxisTarget {
     /// TCP linear velocity along x, y, z of the command frame.
     LinearX,
+    /// TCP linear velocity along y.
     LinearY,
+    /// TCP linear velocity along z.
     LinearZ,
     /// TCP angular velocity about x, y, z of the command frame.
     AngularX,
+    /// TCP angular velocity about y.
     AngularY,
+    /// TCP angular velocity about z.
     AngularZ,
     /// Base forward speed.
     BaseForward,
@@ -34,7 +38,9 @@ pub enum ButtonRole {
     Deadman,
     /// Press to close the gripper if open, open it if closed.
     GripperToggle,
+    /// Press to open the gripper.
     GripperOpen,
+    /// Press to close the gripper.
     GripperClose,
     /// Cycle the command frame (base → world → tool).
     NextFrame,
@@ -54,6 +60,7 @@ pub enum ButtonRole {
 pub struct AxisMapping {
     /// The device's name for the axis (e.g. `left_stick_x`, `tx`, or a key pair `w/s`).
     pub axis: String,
+    /// The part of the command it drives.
     pub target: AxisTarget,
     /// Output at full deflection, as a fraction of the target's maximum speed.
     #[serde(default = "one")]
@@ -64,6 +71,7 @@ pub struct AxisMapping {
     /// 0 = linear, 1 = cubic: more precision near the centre.
     #[serde(default)]
     pub expo: f32,
+    /// Reverses the axis's direction.
     #[serde(default)]
     pub invert: bool,
 }
@@ -72,7 +80,9 @@ pub struct AxisMapping {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ButtonMapping {
+    /// The device's name for the button (e.g. `south`, `button0`, or a key such as `space`).
     pub button: String,
+    /// What the button does.
     pub role: ButtonRole,
 }
 
@@ -110,10 +120,13 @@ pub struct Mapping {
     /// Whether a `deadman` button must be held for anything to move.
     #[serde(default)]
     pub require_deadman: bool,
+    /// Top speeds the axes scale to.
     #[serde(default)]
     pub limits: Limits,
+    /// The mapped axes.
     #[serde(default)]
     pub axes: Vec<AxisMapping>,
+    /// The mapped buttons.
     #[serde(default)]
     pub buttons: Vec<ButtonMapping>,
 }

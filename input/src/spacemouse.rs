@@ -43,7 +43,9 @@ pub fn is_spacemouse(vendor_id: u16, usage_page: u16, usage: u16) -> bool {
 /// One parsed input report.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Report {
+    /// Translation x, y, z (raw device units).
     Translation([i16; 3]),
+    /// Rotation x, y, z (raw device units).
     Rotation([i16; 3]),
     /// Translation then rotation.
     Combined([i16; 6]),
@@ -85,6 +87,7 @@ pub fn parse_report(bytes: &[u8]) -> Option<Report> {
 pub struct SpaceMouse {
     /// Raw tx, ty, tz, rx, ry, rz.
     pub raw: [i16; 6],
+    /// Button bitmask: bit i set = button i held.
     pub buttons: u32,
     /// Raw magnitude below which an axis reads zero (resting noise).
     pub rest_deadzone: [i16; 6],

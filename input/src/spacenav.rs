@@ -49,11 +49,16 @@ const DEVICE_EVENT: i32 = 3;
 pub enum SpacenavEvent {
     /// Axes x, y, z, rx, ry, rz and the time since the previous motion event (ms).
     Motion {
+        /// Axes x, y, z, rx, ry, rz as the daemon sent them.
         axes: [i32; 6],
+        /// Time since the previous motion event (ms).
         period_ms: i32,
     },
+    /// A button was pressed or released.
     Button {
+        /// The button's number.
         index: i32,
+        /// `true` for a press, `false` for a release.
         pressed: bool,
     },
     /// A device was added or removed (v1); the axes read zero until it moves again.

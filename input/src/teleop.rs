@@ -11,8 +11,11 @@ use crate::mapping::{AxisTarget, ButtonRole, Mapping, shape};
 /// What a device reports at one moment: normalised axes in [-1, 1] and buttons, by name.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct DeviceState {
+    /// Whether the device is connected (a disconnected one holds the robot still).
     pub connected: bool,
+    /// Normalised axes in [-1, 1], by name.
     pub axes: BTreeMap<String, f32>,
+    /// Buttons by name (`true` = held).
     pub buttons: BTreeMap<String, bool>,
 }
 
@@ -55,7 +58,9 @@ pub enum ModeAction {
 /// The mapped command of one control step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MappedInput {
+    /// The command for the robot.
     pub command: TeleopCommand,
+    /// Mode actions the buttons asked for.
     pub actions: Vec<ModeAction>,
     /// Why the robot is held still, if it is (shown in the HUD).
     pub held: Option<&'static str>,
@@ -73,6 +78,7 @@ pub struct Teleop {
 }
 
 impl Teleop {
+    /// A teleop layer for `mapping`, in the default command frame with the gripper toggle open.
     pub fn new(mapping: Mapping) -> Self {
         Self {
             mapping,

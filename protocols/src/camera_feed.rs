@@ -12,7 +12,9 @@ use tandem_episode::{CameraFrame, ImageKind};
 #[derive(Debug, thiserror::Error)]
 #[error("camera feed ({source_name}): {problem}")]
 pub struct CameraError {
+    /// The feed's name (`rendered`, `test-pattern`).
     pub source_name: String,
+    /// What went wrong.
     pub problem: String,
 }
 

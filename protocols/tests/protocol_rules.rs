@@ -90,7 +90,6 @@ struct Stepped {
     reward: f32,
     phase: String,
     events: Vec<EventKind>,
-    done: bool,
 }
 
 /// Runs `protocol` over `moments` the way the engine does: arbitrate, the task tracker,
@@ -135,7 +134,6 @@ fn run(protocol: &mut dyn Protocol, moments: &[Moment], with_policy: bool) -> Ve
                 .chain(&judgement.events)
                 .map(|(k, _)| *k)
                 .collect(),
-            done,
         });
         if done {
             break;

@@ -15,9 +15,21 @@ pub fn assets_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets")))
 }
 
-/// The robots that ship with Tandem.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// The robots that ship with Tandem (named in snake case, by serde and strum alike).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::EnumIter,
+    strum::IntoStaticStr,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum BuiltinRobot {
     /// A 7-DoF arm with the Franka Panda's kinematics and a parallel gripper.
     Arm7,
@@ -69,15 +81,9 @@ pub const ARM7_HOME: [f32; 7] = [
 ];
 
 impl BuiltinRobot {
-    /// Every built-in robot.
-    pub const ALL: [BuiltinRobot; 2] = [BuiltinRobot::Arm7, BuiltinRobot::MobileArm];
-
     /// The name used on the command line and in episode files.
     pub fn name(self) -> &'static str {
-        match self {
-            BuiltinRobot::Arm7 => "arm7",
-            BuiltinRobot::MobileArm => "mobile_arm",
-        }
+        self.into()
     }
 
     /// Path of the robot's URDF.

@@ -7,10 +7,12 @@ use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::{EpisodeSummary, run_expert};
 use tandem_sim::task::{FailureReason, TaskKind};
 
+/// The built-in task from `seed`.
 pub fn env(task: TaskKind, seed: u64) -> Env {
     Env::new(EnvConfig::new(task, seed)).expect("built-in task builds")
 }
 
+/// Runs the expert on the task from `seed`, with `inject` and `recover`, to its end.
 pub fn run(
     task: TaskKind,
     seed: u64,
@@ -31,6 +33,7 @@ pub fn run(
     run_expert(&mut env, &mut expert, |_| {})
 }
 
+/// A twist command in `frame`.
 pub fn twist(linear: [f32; 3], angular: [f32; 3], frame: CommandFrame) -> TeleopCommand {
     TeleopCommand {
         linear,

@@ -3,6 +3,7 @@
 
 use clap::Args;
 use strum::IntoEnumIterator;
+use tandem_episode::ChunkCompression;
 use tandem_protocols::operator::{OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -39,7 +40,7 @@ pub fn parse_task(name: &str) -> Result<TaskKind, String> {
 /// A failure by name.
 pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
     FailureReason::from_name(name).ok_or_else(|| {
-        let known: Vec<&str> = FailureReason::ALL.iter().map(|f| f.name()).collect();
+        let known: Vec<&str> = FailureReason::all().map(|f| f.name()).collect();
         format!("unknown failure `{name}` (known: {})", known.join(", "))
     })
 }
@@ -62,6 +63,12 @@ pub fn parse_speed(text: &str) -> Result<f64, String> {
             "speed must be 0 (as fast as possible) or a multiple of real time from 0.001 to 1000, got `{text}`"
         )),
     }
+}
+
+/// A chunk compression by name.
+pub fn parse_compression(text: &str) -> Result<ChunkCompression, String> {
+    text.parse()
+        .map_err(|_| format!("unknown compression `{text}` (known: lz4, zstd, none)"))
 }
 
 /// An operator choice: `human` or `expert`.

@@ -53,7 +53,7 @@ enum BenchTarget {
         /// Episodes in the listing benchmark's folder.
         #[arg(long, default_value_t = 10_000)]
         listing: usize,
-        /// Seconds of a run paced at 20 Hz like a live session (0 = skip; DESIGN asks 600).
+        /// Seconds of a run paced at 20 Hz like a live session (0 = skip; the ten-minute figure is 600).
         #[arg(long, default_value_t = 0)]
         live: u32,
         /// Where to write the scratch files (a real disk, not tmpfs, for honest figures).
@@ -120,7 +120,7 @@ fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
         "{:<6} {:>9} {:>12} {:>14} {:>12}",
         "task", "episodes", "steps", "steps/s", "× real time"
     );
-    for task in TaskKind::ALL {
+    for task in TaskKind::all() {
         let stalls_before = feed.as_ref().map(|f| f.stalls()).unwrap_or(0);
         let mut steps = 0u64;
         let mut simulated = 0.0;
@@ -205,7 +205,7 @@ fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
         "engine steps/s",
         "overhead"
     );
-    for task in TaskKind::ALL {
+    for task in TaskKind::all() {
         let (mut bare_steps, mut bare_s, mut engine_steps, mut engine_s) = (0u64, 0.0, 0u64, 0.0);
         for seed in 0..episodes {
             let mut env = Env::new(EnvConfig::new(task, seed))?;

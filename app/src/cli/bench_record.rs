@@ -70,7 +70,7 @@ pub fn run(bench: RecordBench) -> anyhow::Result<()> {
     if bench.live_seconds > 0 {
         live(&stream, bench.live_seconds, bench.dir)?;
     }
-    listing(&env, &stream.state, bench.listing, bench.dir)
+    listing(env, &stream.state, bench.listing, bench.dir)
 }
 
 /// The messages of one recorded control step, repeated with new indices.
@@ -144,7 +144,7 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
         ("camera (±3 noise)", test_pattern::CAMERA_NOISE),
     ] {
         let frames = stream.frames(noise);
-        for compression in ChunkCompression::ALL {
+        for compression in ChunkCompression::all() {
             let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
             let config = WriteConfig {
                 compression,

@@ -1,10 +1,13 @@
-//! `tandem episode show | recover | relabel`: one episode file.
+//! `tandem episode show | recover | relabel | labels`: one episode file (or a folder's).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use tandem_episode::{EpisodeFile, LabelEdit, Termination, recover, recover_folder, relabel};
+use tandem_episode::{
+    EPISODE_EXTENSION, EpisodeFile, LabelEdit, LabelRule, StepClass, Termination, derive_labels,
+    recover, recover_folder, relabel,
+};
 
 /// Options of `tandem episode`.
 #[derive(Args, Debug)]
@@ -39,6 +42,17 @@ enum EpisodeAction {
         /// Who relabels.
         #[arg(long)]
         labeler: String,
+    },
+    /// Derive the steps' classes (normal / intervention / failure) again with another
+    /// pre-intervention window, as a new revision of the labels (or for every episode of a
+    /// folder).
+    Labels {
+        /// An episode file or a dataset folder.
+        path: PathBuf,
+        /// Policy steps before each takeover (and at the end of a failed episode) labelled
+        /// failure.
+        #[arg(long)]
+        pre_intervention: u32,
     },
 }
 
@@ -96,10 +110,61 @@ pub fn run(args: EpisodeArgs) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        EpisodeAction::Labels {
+            path,
+            pre_intervention,
+        } => labels(&path, pre_intervention),
     }
 }
 
-fn show(path: &std::path::Path, steps: bool) -> anyhow::Result<()> {
+/// Derives the labels of `path` (a file, or every episode in a folder) again.
+fn labels(path: &Path, pre_intervention: u32) -> anyhow::Result<()> {
+    let files: Vec<PathBuf> = if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("listing {}", path.display()))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
+            .collect();
+        files.sort();
+        files
+    } else {
+        vec![path.to_path_buf()]
+    };
+    let rule = LabelRule {
+        pre_intervention_steps: pre_intervention,
+    };
+    let mut failed = 0;
+    for file in &files {
+        let counted = derive_labels(file, rule)
+            .map_err(anyhow::Error::from)
+            .and_then(|_| Ok(EpisodeFile::open(file)?.labels()?));
+        match counted {
+            Ok(labels) => {
+                let count = |c: StepClass| labels.iter().filter(|l| l.class == c).count();
+                println!(
+                    "{}: {} normal · {} intervention · {} failure (window {pre_intervention})",
+                    file.display(),
+                    count(StepClass::Normal),
+                    count(StepClass::Intervention),
+                    count(StepClass::Failure)
+                );
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    anyhow::ensure!(
+        failed == 0,
+        "{failed} of {} episodes kept their labels",
+        files.len()
+    );
+    Ok(())
+}
+
+fn show(path: &Path, steps: bool) -> anyhow::Result<()> {
     let episode = EpisodeFile::open(path)?;
     let i = &episode.info;
     println!("{}", path.display());
@@ -108,7 +173,13 @@ fn show(path: &std::path::Path, steps: bool) -> anyhow::Result<()> {
         "  task       {} · robot {} · seed {}",
         i.task, i.robot, i.seed
     );
-    println!("  protocol   {} {:?}", i.protocol, i.protocol_params);
+    println!(
+        "  protocol   {} {:?} · round {}",
+        i.protocol, i.protocol_params, i.round
+    );
+    if !i.policy.is_empty() {
+        println!("  policy     {:?}", i.policy);
+    }
     println!(
         "  operator   {} · {} Hz · cameras {:?}",
         i.operator, i.control_hz, i.cameras
@@ -125,6 +196,15 @@ fn show(path: &std::path::Path, steps: bool) -> anyhow::Result<()> {
         o.labeler,
         o.revision
     );
+    if !o.checks.is_empty() {
+        println!("  checks     {:?}", o.checks);
+    }
+    if let Some((rule, revision)) = episode.labels_rule {
+        println!(
+            "  labels     pre-intervention window {} steps (revision {revision})",
+            rule.pre_intervention_steps
+        );
+    }
     for r in &episode.revisions {
         println!(
             "  earlier    revision {}: {} {} (by {})",

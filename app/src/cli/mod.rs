@@ -35,7 +35,6 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
-/// Runs the chosen subcommand, or opens the window.
 impl Cli {
     /// Whether the command line opens the window (no subcommand).
     pub fn opens_window(&self) -> bool {
@@ -43,6 +42,7 @@ impl Cli {
     }
 }
 
+/// Runs the chosen subcommand, or opens the window.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         None => crate::gui::run(cli.gui),

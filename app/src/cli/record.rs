@@ -17,7 +17,7 @@ use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::task::TaskKind;
 
-use super::args::{PolicyArgs, parse_protocol, parse_speed, parse_task};
+use super::args::{PolicyArgs, parse_compression, parse_protocol, parse_speed, parse_task};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem record`.
@@ -48,7 +48,7 @@ pub struct RecordArgs {
     #[arg(long, default_value_t = LabelRule::default().pre_intervention_steps)]
     pre_intervention: u32,
     /// Chunk compression: lz4, zstd or none.
-    #[arg(long, default_value = "lz4")]
+    #[arg(long, default_value = "lz4", value_parser = parse_compression)]
     compression: ChunkCompression,
     /// Camera images of every task camera: `rendered` (the app's renderer, headless),
     /// `rendered+depth` (with depth images in metres), `test-pattern` (synthetic frames, not

@@ -362,15 +362,20 @@ impl TandemApp {
         }
     }
 
-    /// Counts the frame and, in a `--frames` run, saves the screenshot and the figures and
-    /// closes the window once the count is reached.
+    /// Counts the frame and, in a `--frames` or `--episodes` run, saves the screenshot and
+    /// the figures and closes the window once the count is reached.
     fn finish_frame(&mut self, ctx: &egui::Context) {
         self.frames.tick();
-        let Some(limit) = self.args.frames else {
-            return;
-        };
+        let frames_done = self
+            .args
+            .frames
+            .is_some_and(|limit| self.frames.count() >= limit);
+        let episodes_done = self
+            .args
+            .episodes
+            .is_some_and(|limit| self.view.saved.len() >= limit);
         match &self.exit {
-            ExitState::Running if self.frames.count() >= limit => {
+            ExitState::Running if frames_done || episodes_done => {
                 if self.args.screenshot.is_some() {
                     let slot: Arc<Mutex<Option<Arc<egui::ColorImage>>>> = Default::default();
                     let filled = slot.clone();

@@ -13,7 +13,7 @@ use tandem_sim::rollout::Ending;
 
 use super::frame_stats::FrameStats;
 
-/// A frame's time at 60 Hz (DESIGN §7's target for p99), drawn across the frame plot.
+/// A frame's time at 60 Hz (the window's p99 target), drawn across the frame plot.
 const FRAME_BUDGET_MS: f64 = 1000.0 / 60.0;
 
 /// Control steps a switch of driver stays flashed in the HUD (1 s at 20 Hz).
@@ -239,9 +239,22 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
             status.policy_steps
         ));
     }
-    for key in ["near_miss_m", "near_miss_ok", "vbt_valid", "vbt_problem"] {
-        if let Some(value) = status.checks.get(key).filter(|v| !v.is_empty()) {
-            ui.small(format!("{key}: {value}"));
+    // The near miss once measured; the episode's validity is judged in the review.
+    if let Some(distance) = status
+        .checks
+        .get("near_miss_m")
+        .and_then(|d| d.parse::<f64>().ok())
+    {
+        let near = status.checks.get("near_miss_ok").map(String::as_str) == Some("true");
+        let text = format!(
+            "Near miss: {:.1} cm from the object{}",
+            distance * 100.0,
+            if near { "" } else { " (a far miss: flagged)" }
+        );
+        if near {
+            ui.label(text);
+        } else {
+            ui.colored_label(ui.visuals().warn_fg_color, text);
         }
     }
     timeline(ui, status, view.max_steps.max(view.step));

@@ -74,6 +74,9 @@ pub struct GuiArgs {
     /// start the next at once (for the scripted expert).
     #[arg(long)]
     pub keep_all: bool,
+    /// Quit once this many episodes have been kept (unattended collection, scripted runs).
+    #[arg(long)]
+    pub episodes: Option<usize>,
     /// Quit after this many frames (for measurements and scripted runs).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -102,6 +105,7 @@ impl Default for GuiArgs {
             no_cameras: false,
             record: false,
             keep_all: false,
+            episodes: None,
             frames: None,
             stats: None,
             screenshot: None,

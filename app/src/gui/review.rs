@@ -76,7 +76,7 @@ impl ReviewForm {
                 egui::ComboBox::from_id_salt("termination")
                     .selected_text(label.termination.name())
                     .show_ui(ui, |ui| {
-                        for t in Termination::ALL {
+                        for t in Termination::all() {
                             ui.selectable_value(&mut label.termination, t, t.name());
                         }
                     });

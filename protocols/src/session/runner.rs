@@ -44,11 +44,13 @@ pub enum RunnerRequest {
 pub struct LoopStats {
     /// Target period (s).
     pub period: f64,
-    /// How late steps started against their deadline (ms): median and 99th percentile.
+    /// How late steps started against their deadline (ms): the median.
     pub jitter_p50_ms: f64,
+    /// How late steps started against their deadline (ms): the 99th percentile.
     pub jitter_p99_ms: f64,
-    /// Time a step took (operator, physics, cameras, recording; ms).
+    /// Time a step took (operator, physics, cameras, recording; ms): the median.
     pub step_p50_ms: f64,
+    /// Time a step took (ms): the 99th percentile.
     pub step_p99_ms: f64,
     /// Steps that started more than a period late.
     pub overruns: u64,
@@ -85,20 +87,25 @@ pub struct SessionView {
     pub protocol: ProtocolStatus,
     /// Failures the task detected in this episode, with their step.
     pub failures: Vec<(u32, FailureReason)>,
+    /// The tool centre point's pose.
     pub tcp: Pose,
     /// The last command's linear and angular velocity in the world frame (for the gizmo).
     pub command_world: (Vector, Vector),
+    /// The measured gripper opening (m).
     pub gripper_width: f32,
     /// Height of the floor (m).
     pub floor_z: f32,
+    /// What there is to draw, posed in the world.
     pub visuals: Arc<Vec<Visual>>,
     /// The newest image of every camera.
     pub images: BTreeMap<String, CameraFrame>,
+    /// The control loop's timing.
     pub stats: LoopStats,
     /// Notices not yet shown.
     pub notices: Vec<Notice>,
     /// Episodes kept in this session.
     pub saved: Arc<Vec<FinishedEpisode>>,
+    /// The dataset folder episodes go to.
     pub dataset: std::path::PathBuf,
 }
 

@@ -11,9 +11,23 @@ use crate::assets::BuiltinRobot;
 use crate::robot::{Robot, RootMount};
 use crate::world::World;
 
-/// The built-in tasks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// The built-in tasks (named in snake case on the command line and in files, by serde and
+/// strum alike).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::EnumIter,
+    strum::EnumString,
+    strum::IntoStaticStr,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum TaskKind {
     /// Pick a cube up from a table with the arm.
     Lift,
@@ -23,19 +37,18 @@ pub enum TaskKind {
 
 impl TaskKind {
     /// Every built-in task.
-    pub const ALL: [TaskKind; 2] = [TaskKind::Lift, TaskKind::Door];
+    pub fn all() -> impl Iterator<Item = TaskKind> {
+        <Self as strum::IntoEnumIterator>::iter()
+    }
 
     /// The name used on the command line and in episode files.
     pub fn name(self) -> &'static str {
-        match self {
-            TaskKind::Lift => "lift",
-            TaskKind::Door => "door",
-        }
+        self.into()
     }
 
     /// Parses a task name.
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|t| t.name() == name)
+        name.parse().ok()
     }
 
     /// The robot the task is built for.
@@ -64,8 +77,21 @@ impl TaskKind {
 }
 
 /// Why an attempt failed: the failure taxonomy of both tasks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::EnumIter,
+    strum::EnumString,
+    strum::IntoStaticStr,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum FailureReason {
     /// `lift`: the gripper closed and lifted without the cube.
     MissedGrasp,
@@ -85,32 +111,18 @@ pub enum FailureReason {
 
 impl FailureReason {
     /// Every failure reason.
-    pub const ALL: [FailureReason; 7] = [
-        FailureReason::MissedGrasp,
-        FailureReason::Dropped,
-        FailureReason::KnockedOffTable,
-        FailureReason::MissedHandle,
-        FailureReason::LatchNotReleased,
-        FailureReason::CollisionWithFrame,
-        FailureReason::Timeout,
-    ];
+    pub fn all() -> impl Iterator<Item = FailureReason> {
+        <Self as strum::IntoEnumIterator>::iter()
+    }
 
     /// The name written in episode files and shown to operators.
     pub fn name(self) -> &'static str {
-        match self {
-            FailureReason::MissedGrasp => "missed_grasp",
-            FailureReason::Dropped => "dropped",
-            FailureReason::KnockedOffTable => "knocked_off_table",
-            FailureReason::MissedHandle => "missed_handle",
-            FailureReason::LatchNotReleased => "latch_not_released",
-            FailureReason::CollisionWithFrame => "collision_with_frame",
-            FailureReason::Timeout => "timeout",
-        }
+        self.into()
     }
 
     /// Parses a failure name.
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|f| f.name() == name)
+        name.parse().ok()
     }
 
     /// Whether the episode cannot go on after this failure (the object is gone, the robot
@@ -148,7 +160,7 @@ pub struct CameraSpec {
 }
 
 impl CameraSpec {
-    /// Default image size (DESIGN §4: 640×360 RGB).
+    /// Default image size: 640×360 RGB, as the episode format documents.
     pub const DEFAULT_SIZE: (u32, u32) = (640, 360);
 
     /// Focal length in pixels (square pixels, principal point at the centre).
