@@ -12,9 +12,12 @@ fn main() -> std::process::ExitCode {
         .init();
     ignore_file_size_signal();
     keep_freed_memory();
+    runtime_dir();
     let args = cli::Cli::parse();
     if args.opens_window() {
         software_rasteriser_threads();
+    } else {
+        quiet_closed_pipe();
     }
     match cli::run(args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -32,6 +35,47 @@ fn ignore_file_size_signal() {
     // SAFETY: setting a signal's disposition to SIG_IGN at start-up, before any thread exists.
     unsafe {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
+/// A subcommand whose reader goes away (`tandem episodes DIR | head -1`) ends as every Unix
+/// tool does, by SIGPIPE, instead of panicking in `println!`. Only the command line: the
+/// window keeps the signal ignored, so a dropped spacenavd socket is an error, not a kill.
+fn quiet_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition at start-up, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// Mesa's window-system code wants `XDG_RUNTIME_DIR` (a private folder) and prints an error
+/// on every renderer start without one, also headless where it is not used: give it a
+/// private folder of our own when the session has none, as a login session would.
+fn runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        let usable = |dir: &std::path::Path| {
+            std::fs::metadata(dir).is_ok_and(|m| {
+                // SAFETY: getuid has no preconditions.
+                m.is_dir()
+                    && m.uid() == unsafe { libc::getuid() }
+                    && m.permissions().mode() & 0o077 == 0
+            })
+        };
+        if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| usable(std::path::Path::new(&d))) {
+            return;
+        }
+        // SAFETY: getuid has no preconditions.
+        let dir =
+            std::env::temp_dir().join(format!("tandem-runtime-{}", unsafe { libc::getuid() }));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        if usable(&dir) {
+            // SAFETY: at start-up, before any thread exists, so nothing reads the environment
+            // at the same time.
+            unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+        }
     }
 }
 

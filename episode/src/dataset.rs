@@ -1,12 +1,13 @@
 //! A dataset folder: its episodes listed from their summaries and metadata only (fast enough
 //! for 10,000 episodes), and its own description file.
 
+use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::reader::{EpisodeFile, ReadError};
+use super::reader::{EpisodeFile, ReadError, not_a_file};
 use super::schema::{Termination, topic};
 use super::writer::{EPISODE_EXTENSION, PART_EXTENSION, WriteError};
 
@@ -56,7 +57,7 @@ impl DatasetDescription {
             move |source| WriteError::Io {
                 path,
                 action,
-                source,
+                cause: source,
             }
         };
         let text = serde_json::to_string_pretty(self).expect("a description always serialises");
@@ -66,7 +67,7 @@ impl DatasetDescription {
 }
 
 /// A `dataset.json` that cannot be read.
-#[derive(Debug, thiserror::Error)]
+#[derive(Clone, Debug, thiserror::Error)]
 #[error("{}: {message}", path.display())]
 pub struct DescriptionError {
     /// The `dataset.json` that could not be read.
@@ -142,30 +143,56 @@ impl EpisodeRow {
 pub enum ListingProblem {
     /// A finished file that cannot be read.
     Unreadable(ReadError),
-    /// A recording left unfinished (recover it).
+    /// A recording left unfinished (`tandem episode recover` repairs it).
     Unfinished(PathBuf),
+    /// A recording in progress: another process holds its lock (never touched).
+    Recording {
+        /// The process holding it, where the system says (Linux's `/proc/locks`).
+        pid: Option<u32>,
+    },
+    /// Not a regular file under an episode's name (a FIFO, a folder, a dangling link):
+    /// skipped without being opened.
+    NotAFile(String),
+}
+
+/// A row's file: what its name is, and where it leads when it is a link.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RowFile {
+    /// The name in the folder.
+    pub path: PathBuf,
+    /// The file a link resolves to (`None`: not a link).
+    pub link_target: Option<PathBuf>,
 }
 
 /// Every episode of a folder, sorted by file name; problems are rows of their own.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Listing {
     /// Each file's path with its row, or why it is not a readable episode.
     pub rows: Vec<(PathBuf, Result<EpisodeRow, ListingProblem>)>,
+    /// Where each row's file leads, in the order of `rows`.
+    pub files: Vec<RowFile>,
+    /// The folder's `dataset.json`: absent, read, or why it cannot be read (the episodes are
+    /// listed anyway).
+    pub description: Result<Option<DatasetDescription>, DescriptionError>,
+    /// Episode ids that more than one file carries (copies under other names).
+    pub duplicate_ids: BTreeSet<String>,
+    /// Whether each row's file was verified chunk by chunk (`None`: not checked; in the
+    /// order of `rows`).
+    pub verified: Vec<Option<Result<(), String>>>,
 }
 
 impl Listing {
-    /// Reads `dir`: each `.mcap` through its summary and metadata; `.part` files are listed as
-    /// unfinished.
+    /// Reads `dir`: each `.mcap` through its summary and metadata (links are followed);
+    /// unfinished `.part` files as being recorded (locked) or as waiting for recovery; other
+    /// kinds of file under an episode's name as problems, never opened.
     pub fn read(dir: &Path) -> Result<Self, WriteError> {
         let entries = fs::read_dir(dir).map_err(|source| WriteError::Io {
             path: dir.to_path_buf(),
             action: "listing the folder",
-            source,
+            cause: source,
         })?;
         let mut paths: Vec<PathBuf> = entries
             .flatten()
-            // A FIFO or device under an episode's name must not block the listing.
-            .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
             .map(|e| e.path())
             .filter(|p| {
                 let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
@@ -174,21 +201,68 @@ impl Listing {
             })
             .collect();
         paths.sort();
-        let rows = paths
-            .into_iter()
-            .map(|path| {
-                let is_part = path.extension().is_some_and(|e| e == "part");
-                let row = if is_part {
-                    Err(ListingProblem::Unfinished(path.clone()))
-                } else {
-                    EpisodeFile::open(&path)
-                        .map(|f| EpisodeRow::from_file(&f))
-                        .map_err(ListingProblem::Unreadable)
-                };
-                (path, row)
-            })
-            .collect();
-        Ok(Self { rows })
+        let mut rows = Vec::with_capacity(paths.len());
+        let mut files = Vec::with_capacity(paths.len());
+        for path in paths {
+            let link_target = fs::symlink_metadata(&path)
+                .is_ok_and(|m| m.file_type().is_symlink())
+                .then(|| fs::read_link(&path).unwrap_or_default());
+            let row = match not_a_file(&path) {
+                Err(e) => Err(ListingProblem::NotAFile(match &link_target {
+                    Some(target) => format!(
+                        "a link to {} that cannot be followed ({e})",
+                        target.display()
+                    ),
+                    None => e.to_string(),
+                })),
+                Ok(Some(kind)) => Err(ListingProblem::NotAFile(format!(
+                    "{kind}, not an episode file"
+                ))),
+                Ok(None) if path.extension().is_some_and(|e| e == "part") => {
+                    Err(match lock_holder(&path) {
+                        LockState::Held(pid) => ListingProblem::Recording { pid },
+                        LockState::Free => ListingProblem::Unfinished(path.clone()),
+                    })
+                }
+                Ok(None) => EpisodeFile::open(&path)
+                    .map(|f| EpisodeRow::from_file(&f))
+                    .map_err(ListingProblem::Unreadable),
+            };
+            files.push(RowFile {
+                path: path.clone(),
+                link_target,
+            });
+            rows.push((path, row));
+        }
+        let mut seen = BTreeSet::new();
+        let mut duplicate_ids = BTreeSet::new();
+        for (_, row) in &rows {
+            if let Ok(row) = row
+                && !seen.insert(row.episode_id.clone())
+            {
+                duplicate_ids.insert(row.episode_id.clone());
+            }
+        }
+        let verified = vec![None; rows.len()];
+        Ok(Self {
+            rows,
+            files,
+            description: DatasetDescription::read(dir),
+            duplicate_ids,
+            verified,
+        })
+    }
+
+    /// Checks every readable episode chunk by chunk (each chunk's CRC and the data section's),
+    /// calling `progress` after each file; the results are in `verified`.
+    pub fn verify(&mut self, mut progress: impl FnMut(usize, usize)) {
+        let total = self.rows.len();
+        for (i, (path, row)) in self.rows.iter().enumerate() {
+            if row.is_ok() {
+                self.verified[i] = Some(EpisodeFile::verify(path).map_err(|e| e.to_string()));
+            }
+            progress(i + 1, total);
+        }
     }
 
     /// The readable episodes.
@@ -209,6 +283,46 @@ impl Listing {
         }
         t.problems = self.rows.len() - t.episodes;
         t
+    }
+}
+
+/// Whether another process holds a file's advisory lock (a recorder writing it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LockState {
+    /// No one holds it.
+    Free,
+    /// Held, by this process id when the system says.
+    Held(Option<u32>),
+}
+
+/// Who holds `path`'s lock, read from `/proc/locks` on Linux without taking the lock (taking
+/// it, even for a moment, could make a recorder starting at that instant fail).
+pub fn lock_holder(path: &Path) -> LockState {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let (Ok(meta), Ok(locks)) = (fs::metadata(path), fs::read_to_string("/proc/locks")) else {
+            return LockState::Free;
+        };
+        let inode = meta.ino().to_string();
+        // `1: FLOCK  ADVISORY  WRITE 4019 fd:00:1441890 0 EOF`
+        for line in locks.lines() {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            if fields.get(1) == Some(&"FLOCK")
+                && let (Some(pid), Some(file)) = (fields.get(4), fields.get(5))
+                && file.rsplit(':').next() == Some(inode.as_str())
+            {
+                return LockState::Held(pid.parse().ok());
+            }
+        }
+        LockState::Free
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        match fs::File::open(path).map(|f| f.try_lock()) {
+            Ok(Err(fs::TryLockError::WouldBlock)) => LockState::Held(None),
+            _ => LockState::Free,
+        }
     }
 }
 

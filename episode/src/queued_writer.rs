@@ -103,7 +103,7 @@ impl QueuedWriter {
                 .map_err(|source| WriteError::Io {
                     path: part_path.clone(),
                     action: "starting the writer thread",
-                    source,
+                    cause: source,
                 })?
         };
         Ok(Self {

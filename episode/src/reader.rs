@@ -25,15 +25,20 @@ use super::writer::{ImageKind, RobotFile, sim_time_ns};
 /// Largest record the reader will load (a corrupt length must not exhaust memory).
 pub(crate) const RECORD_LIMIT: usize = 256 << 20;
 
-/// What is wrong with an episode file.
+/// What is wrong with an episode file. The messages hold their causes, so no cause is also
+/// chained as a source: printed with its chain, each cause appears once.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadProblem {
     /// An I/O error while reading the file.
     #[error("{0}")]
-    Io(#[from] io::Error),
+    Io(io::Error),
     /// The file is not valid MCAP.
     #[error("not a valid MCAP file: {0}")]
-    Mcap(#[from] mcap::McapError),
+    Mcap(mcap::McapError),
+    /// Not a regular file (a FIFO, a folder, a device): never opened, as reading it could
+    /// block forever.
+    #[error("not a regular file ({0}); only episode files are read")]
+    NotAFile(&'static str),
     /// No summary section: an unfinished recording (`tandem episode recover` repairs it).
     #[error(
         "no summary section (the recording was not finished; `tandem episode recover` repairs it)"
@@ -44,7 +49,7 @@ pub enum ReadProblem {
     MissingRecord(&'static str),
     /// A metadata record does not say what the contract requires.
     #[error("{0}")]
-    Metadata(#[from] MetadataError),
+    Metadata(MetadataError),
     /// An index points outside the file, or at a record larger than the reader loads.
     #[error("the index points outside the file")]
     BadIndex,
@@ -67,8 +72,52 @@ pub struct ReadError {
     /// The episode file.
     pub path: PathBuf,
     /// What is wrong with it.
-    #[source]
     pub problem: ReadProblem,
+}
+
+impl From<io::Error> for ReadProblem {
+    fn from(error: io::Error) -> Self {
+        Self::Io(error)
+    }
+}
+
+impl From<mcap::McapError> for ReadProblem {
+    fn from(error: mcap::McapError) -> Self {
+        Self::Mcap(error)
+    }
+}
+
+impl From<MetadataError> for ReadProblem {
+    fn from(error: MetadataError) -> Self {
+        Self::Metadata(error)
+    }
+}
+
+/// What kind of file system object `path` is when it is not a regular file (`None` for a
+/// regular file, or a link to one). Episodes are read only from regular files.
+pub fn not_a_file(path: &Path) -> Result<Option<&'static str>, io::Error> {
+    let kind = std::fs::metadata(path)?.file_type();
+    if kind.is_file() {
+        return Ok(None);
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if kind.is_fifo() {
+            return Ok(Some("a FIFO"));
+        }
+        if kind.is_socket() {
+            return Ok(Some("a socket"));
+        }
+        if kind.is_block_device() || kind.is_char_device() {
+            return Ok(Some("a device"));
+        }
+    }
+    Ok(Some(if kind.is_dir() {
+        "a folder"
+    } else {
+        "not a file"
+    }))
 }
 
 /// Messages on one topic.
@@ -120,6 +169,9 @@ impl EpisodeFile {
             path: path.to_path_buf(),
             problem,
         };
+        if let Some(kind) = not_a_file(path).map_err(|e| err(e.into()))? {
+            return Err(err(ReadProblem::NotAFile(kind)));
+        }
         let mut file = File::open(path).map_err(|e| err(e.into()))?;
         let size = file.metadata().map_err(|e| err(e.into()))?.len();
         let summary = read_summary(&mut file, size)
@@ -170,6 +222,36 @@ impl EpisodeFile {
             revisions,
             labels_rule,
         })
+    }
+
+    /// Reads the whole file record by record, checking every chunk's CRC and the data
+    /// section's: the listing's summaries alone do not notice a corrupted chunk.
+    pub fn verify(path: &Path) -> Result<(), ReadError> {
+        let err = |problem: ReadProblem| ReadError {
+            path: path.to_path_buf(),
+            problem,
+        };
+        if let Some(kind) = not_a_file(path).map_err(|e| err(e.into()))? {
+            return Err(err(ReadProblem::NotAFile(kind)));
+        }
+        let mut file = File::open(path).map_err(|e| err(e.into()))?;
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_validate_chunk_crcs(true)
+                .with_validate_data_section_crc(true)
+                .with_validate_summary_section_crc(true)
+                .with_record_length_limit(RECORD_LIMIT),
+        );
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| err(e.into()))? {
+                mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
+                    let read = file.read(reader.insert(n)).map_err(|e| err(e.into()))?;
+                    reader.notify_read(read);
+                }
+                mcap::sans_io::LinearReadEvent::Record { .. } => {}
+            }
+        }
+        Ok(())
     }
 
     /// The file.

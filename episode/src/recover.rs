@@ -4,7 +4,11 @@
 //!
 //! The part file is removed only after the repaired file is synced and linked into place, so
 //! there is always one whole copy on disk. A part that a recorder (or another recovery) still
-//! holds locked is left alone.
+//! holds locked is left alone. A part in which no step was recorded (a recording killed as
+//! it started, a disk full at its first write) holds nothing to keep and is removed.
+//!
+//! A finished `.mcap` that is damaged (a copy cut short, a corrupt chunk) is repaired the same
+//! way into `<id>.recovered.mcap` beside it; the damaged original is kept.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -42,11 +46,25 @@ pub struct Recovery {
 /// Why a part file could not be recovered (it is left untouched unless it held nothing).
 #[derive(Debug, thiserror::Error)]
 pub enum RecoverError {
-    /// The file is not a part file (its name does not end in `.mcap.part`).
-    #[error("{}: not an episode being recorded (expected a name ending in .{PART_EXTENSION})", path.display())]
+    /// The file is not an episode (its name ends in neither `.mcap.part` nor `.mcap`).
+    #[error("{}: not an episode (expected a name ending in .{PART_EXTENSION} or .{EPISODE_EXTENSION})", path.display())]
     NotPart {
         /// The file given.
         path: PathBuf,
+    },
+    /// A finished episode that reads whole: there is nothing to repair.
+    #[error("{}: a whole episode; there is nothing to recover", path.display())]
+    Whole {
+        /// The episode given.
+        path: PathBuf,
+    },
+    /// Not a regular file (a FIFO, a folder): never opened, as reading it could block.
+    #[error("{}: not a regular file ({kind}); only episode files are recovered", path.display())]
+    NotAFile {
+        /// The path given.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
     },
     /// A recorder or another recovery holds the part's lock.
     #[error("{}: still being written (another process holds it); left alone", path.display())]
@@ -68,10 +86,18 @@ pub enum RecoverError {
         /// The part file.
         path: PathBuf,
     },
-    /// The part held no record at all (a recording that died as it started) and was removed.
-    #[error("{}: held no record at all (a recording that died as it started); removed", path.display())]
+    /// No step was recorded in the part (a recording that died as it started), so it was
+    /// removed: it could never become an episode.
+    #[error("{}: no step was recorded in it (a recording that died as it started); removed", path.display())]
     Empty {
         /// The part file.
+        path: PathBuf,
+    },
+    /// Not one step can be read from a damaged finished episode: nothing to recover (the
+    /// file is left as it is).
+    #[error("{}: not one step can be read from it; nothing to recover (the file is left as it is)", path.display())]
+    NothingToRecover {
+        /// The damaged episode.
         path: PathBuf,
     },
     /// The part's `episode` record does not say what the contract requires.
@@ -90,22 +116,37 @@ pub enum RecoverError {
     Write(#[from] WriteError),
 }
 
-/// Recovers one part file.
+/// Recovers one part file, or repairs a damaged finished episode into
+/// `<id>.recovered.mcap` beside it.
 pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
     let name = part
         .file_name()
         .and_then(|n| n.to_str())
         .unwrap_or_default();
-    let Some(id) = name.strip_suffix(&format!(".{PART_EXTENSION}")) else {
-        return Err(RecoverError::NotPart {
+    let not_a_file = super::reader::not_a_file(part).map_err(|cause| WriteError::Io {
+        path: part.to_path_buf(),
+        action: "reading its type",
+        cause,
+    })?;
+    if let Some(kind) = not_a_file {
+        return Err(RecoverError::NotAFile {
             path: part.to_path_buf(),
+            kind,
         });
+    }
+    let Some(id) = name.strip_suffix(&format!(".{PART_EXTENSION}")) else {
+        return match name.strip_suffix(&format!(".{EPISODE_EXTENSION}")) {
+            Some(id) => repair_finished(part, id),
+            None => Err(RecoverError::NotPart {
+                path: part.to_path_buf(),
+            }),
+        };
     };
     let io_err = |action| {
         move |source| WriteError::Io {
             path: part.to_path_buf(),
             action,
-            source,
+            cause: source,
         }
     };
     // Held for the whole recovery: a recorder still writing keeps its lock, and two
@@ -123,7 +164,7 @@ pub fn recover(part: &Path) -> Result<Recovery, RecoverError> {
     let temp = part.with_file_name(format!("{id}.{RECOVERING_EXTENSION}"));
     // Ours alone (we hold the part's lock): a temporary left by a killed recovery.
     let _ = fs::remove_file(&temp);
-    let (copy_path, recovery) = match write_recovered(part, &temp) {
+    let (copy_path, recovery) = match write_recovered(part, &temp, true) {
         Ok(done) => done,
         Err(e) => {
             let _ = fs::remove_file(&temp);
@@ -156,7 +197,7 @@ fn leftover(part: &Path, finished: &Path) -> Result<Recovery, RecoverError> {
     fs::remove_file(part).map_err(|source| WriteError::Io {
         path: part.to_path_buf(),
         action: "removing the already recovered part file",
-        source,
+        cause: source,
     })?;
     sync_parent(part)?;
     Ok(Recovery {
@@ -189,16 +230,61 @@ fn same_file(a: &Path, b: &Path) -> bool {
     }
 }
 
-fn write_recovered(part: &Path, temp: &Path) -> Result<(PathBuf, Recovery), RecoverError> {
-    let copy = rewrite::copy(part, temp, Tolerance::StopAtDamage)?;
-    let Some(episode) = &copy.episode_record else {
-        if copy.messages == 0 && copy.labels.is_empty() {
-            // Nothing was recorded: removing it loses nothing and stops it failing forever.
-            let _ = fs::remove_file(part);
-            return Err(RecoverError::Empty {
-                path: part.to_path_buf(),
-            });
+/// A finished episode that does not read whole, repaired into `<id>.recovered.mcap`; the
+/// original stays.
+fn repair_finished(episode: &Path, id: &str) -> Result<Recovery, RecoverError> {
+    if super::EpisodeFile::open(episode).is_ok() {
+        return Err(RecoverError::Whole {
+            path: episode.to_path_buf(),
+        });
+    }
+    let repaired = episode.with_file_name(format!("{id}.recovered.{EPISODE_EXTENSION}"));
+    let temp = episode.with_file_name(format!("{id}.recovered.{RECOVERING_EXTENSION}"));
+    let _ = fs::remove_file(&temp);
+    let (copy_path, recovery) = match write_recovered(episode, &temp, false) {
+        Ok(done) => done,
+        Err(e) => {
+            let _ = fs::remove_file(&temp);
+            return Err(e);
         }
+    };
+    publish(&copy_path, &repaired)?;
+    Ok(Recovery {
+        path: repaired,
+        ..recovery
+    })
+}
+
+/// Copies what can be read of `part` into `temp`, labelled interrupted. A part in which no
+/// step was recorded is removed when `remove_empty` (it can never become an episode).
+fn write_recovered(
+    part: &Path,
+    temp: &Path,
+    remove_empty: bool,
+) -> Result<(PathBuf, Recovery), RecoverError> {
+    let empty = || {
+        let path = part.to_path_buf();
+        if !remove_empty {
+            return Err(RecoverError::NothingToRecover { path });
+        }
+        // Nothing was recorded: removing it loses nothing and stops it failing forever.
+        let _ = fs::remove_file(part);
+        let _ = sync_parent(part);
+        Err(RecoverError::Empty { path })
+    };
+    let size = fs::metadata(part).map(|m| m.len()).unwrap_or(0);
+    if size == 0 {
+        return empty();
+    }
+    let copy = match rewrite::copy(part, temp, Tolerance::StopAtDamage) {
+        Err(CopyError::NoRecords { .. }) => return empty(),
+        copied => copied?,
+    };
+    if copy.totals.num_steps == 0 && copy.labels.is_empty() {
+        let _ = fs::remove_file(temp);
+        return empty();
+    }
+    let Some(episode) = &copy.episode_record else {
         return Err(RecoverError::NoEpisode {
             path: part.to_path_buf(),
         });
@@ -270,7 +356,7 @@ pub fn recover_folder(dir: &Path) -> Result<Vec<Result<Recovery, RecoverError>>,
     let entries = fs::read_dir(dir).map_err(|source| WriteError::Io {
         path: dir.to_path_buf(),
         action: "listing the folder",
-        source,
+        cause: source,
     })?;
     let mut parts = Vec::new();
     for entry in entries.flatten() {

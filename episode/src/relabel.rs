@@ -9,7 +9,7 @@ use std::path::Path;
 use mcap::records::Metadata;
 
 use super::labels::LabelRule;
-use super::reader::{EpisodeFile, ReadError};
+use super::reader::{EpisodeFile, ReadError, ReadProblem, not_a_file};
 use super::rewrite::{self, CopyError, Labelling, Tolerance};
 use super::schema::{Outcome, Termination, record};
 use super::writer::{WriteError, sync_parent, try_lock};
@@ -113,16 +113,32 @@ pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelErr
 
 /// Rewrites the episode at `path` with the label records and label rule `edit` decides from
 /// the episode as it is, under the file's lock, and renames the result over it.
+///
+/// A link is followed: its target is rewritten in place (next to the target) and the link
+/// stays a link. The file's permissions (and owner, where permitted) are kept. Anything but
+/// a regular file is refused before it is opened.
 fn rewrite_in_place(
-    path: &Path,
+    link: &Path,
     edit: impl FnOnce(&EpisodeFile) -> (Vec<Metadata>, LabelRule, Outcome),
 ) -> Result<Outcome, RelabelError> {
+    let io = |path: &Path, action: &'static str| {
+        let path = path.to_path_buf();
+        move |cause| WriteError::Io {
+            path,
+            action,
+            cause,
+        }
+    };
+    let path = &fs::canonicalize(link).map_err(io(link, "finding the file"))?;
+    if let Some(kind) = not_a_file(path).map_err(io(path, "reading its type"))? {
+        return Err(RelabelError::Read(ReadError {
+            path: link.to_path_buf(),
+            problem: ReadProblem::NotAFile(kind),
+        }));
+    }
+    let kept = fs::metadata(path).map_err(io(path, "reading its permissions"))?;
     // Held until the new file has replaced the old one: one relabel at a time per file.
-    let lock = fs::File::open(path).map_err(|source| WriteError::Io {
-        path: path.to_path_buf(),
-        action: "opening",
-        source,
-    })?;
+    let lock = fs::File::open(path).map_err(io(path, "opening"))?;
     if !try_lock(&lock, path)? {
         return Err(RelabelError::InUse {
             path: path.to_path_buf(),
@@ -140,7 +156,9 @@ fn rewrite_in_place(
     let _ = fs::remove_file(&temp);
     let written = rewrite::copy(path, &temp, Tolerance::Strict)
         .map_err(RelabelError::from)
-        .and_then(|copy| copy.finish(&labels, labelling).map_err(RelabelError::from));
+        .and_then(|copy| copy.finish(&labels, labelling).map_err(RelabelError::from))
+        .map(|_| ());
+    let written = written.and_then(|()| keep_mode_and_owner(&temp, &kept).map_err(Into::into));
     if let Err(e) = written {
         let _ = fs::remove_file(&temp);
         return Err(e);
@@ -148,8 +166,25 @@ fn rewrite_in_place(
     fs::rename(&temp, path).map_err(|source| WriteError::Io {
         path: path.to_path_buf(),
         action: "replacing the episode with the relabelled copy",
-        source,
+        cause: source,
     })?;
     sync_parent(path)?;
     Ok(outcome)
+}
+
+/// Gives `temp` the permissions (and, where the process may, the owner) of the file it
+/// replaces, so a relabel does not widen or narrow who can read an episode.
+fn keep_mode_and_owner(temp: &Path, kept: &fs::Metadata) -> Result<(), WriteError> {
+    fs::set_permissions(temp, kept.permissions()).map_err(|cause| WriteError::Io {
+        path: temp.to_path_buf(),
+        action: "keeping the file's permissions",
+        cause,
+    })?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        // Only root may give a file away; anyone else keeps their own ownership.
+        let _ = std::os::unix::fs::chown(temp, Some(kept.uid()), Some(kept.gid()));
+    }
+    Ok(())
 }

@@ -75,12 +75,12 @@ pub(crate) fn copy(
         .map_err(|source| WriteError::Io {
             path: temp_path.to_path_buf(),
             action: "creating the new file",
-            source,
+            cause: source,
         })?;
     let sync_handle = file.try_clone().map_err(|source| WriteError::Io {
         path: temp_path.to_path_buf(),
         action: "opening a sync handle",
-        source,
+        cause: source,
     })?;
     let mut writer: Option<mcap::Writer<BufWriter<File>>> = None;
     let mut file = Some(file);
@@ -222,11 +222,9 @@ pub(crate) fn copy(
     out.totals.num_steps = out.step_messages;
     // Not even a header: nothing to copy.
     let Some(writer) = writer else {
-        return Err(CopyError::Source {
+        return Err(CopyError::NoRecords {
             path: source.to_path_buf(),
-            message: out
-                .damage
-                .unwrap_or_else(|| "no MCAP records at all".to_string()),
+            damage: out.damage,
         });
     };
     // A labels channel whose messages were all dropped is reused; so is one with none.
@@ -396,14 +394,14 @@ impl Copy {
         buffered.into_inner().map_err(|e| WriteError::Io {
             path: path.clone(),
             action: "writing",
-            source: e.into_error(),
+            cause: e.into_error(),
         })?;
         self.sync_handle
             .sync_all()
             .map_err(|source| WriteError::Io {
                 path: path.clone(),
                 action: "syncing to disk",
-                source,
+                cause: source,
             })?;
         sync_parent(&path)?;
         Ok(path)
@@ -420,6 +418,14 @@ pub enum CopyError {
         path: PathBuf,
         /// What is wrong with it.
         message: String,
+    },
+    /// Not one whole MCAP record in the source (an empty file, or one cut inside its header).
+    #[error("{}: no MCAP records at all{}", path.display(), damage.as_deref().map(|d| format!(" ({d})")).unwrap_or_default())]
+    NoRecords {
+        /// The source.
+        path: PathBuf,
+        /// What cut it short, if anything was read.
+        damage: Option<String>,
     },
     /// The new file cannot be written.
     #[error(transparent)]

@@ -209,27 +209,26 @@ impl Label {
 /// recovered; no other file is touched.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    /// A file operation failed.
-    #[error("{}: {action}: {source}", path.display())]
+    /// A file operation failed. (Its message holds the cause, so the cause is not also
+    /// chained as the error's source: each is printed once.)
+    #[error("{}: {action}: {cause}", path.display())]
     Io {
         /// The file or folder it was on.
         path: PathBuf,
         /// What was being done (e.g. `syncing to disk`).
         action: &'static str,
         /// The operating system's error.
-        #[source]
-        source: io::Error,
+        cause: io::Error,
     },
     /// The MCAP writer failed, other than by an I/O error.
-    #[error("{}: {action}: {source}", path.display())]
+    #[error("{}: {action}: {cause}", path.display())]
     Mcap {
         /// The file being written.
         path: PathBuf,
         /// What was being done.
         action: &'static str,
         /// The MCAP library's error.
-        #[source]
-        source: mcap::McapError,
+        cause: mcap::McapError,
     },
     /// The file already exists (or another writer holds the part); nothing is overwritten.
     #[error("{}: already exists; an episode is never overwritten", path.display())]
@@ -257,12 +256,12 @@ impl WriteError {
             mcap::McapError::Io(source) => Self::Io {
                 path,
                 action,
-                source,
+                cause: source,
             },
-            source => Self::Mcap {
+            cause => Self::Mcap {
                 path,
                 action,
-                source,
+                cause,
             },
         }
     }
@@ -331,13 +330,13 @@ impl EpisodeWriter {
             move |source| WriteError::Io {
                 path,
                 action,
-                source,
+                cause: source,
             }
         };
         fs::create_dir_all(dir).map_err(|source| WriteError::Io {
             path: dir.to_path_buf(),
             action: "creating the dataset folder",
-            source,
+            cause: source,
         })?;
         let file = OpenOptions::new()
             .write(true)
@@ -356,6 +355,30 @@ impl EpisodeWriter {
         if !try_lock(&file, &part_path)? {
             return Err(WriteError::Exists { path: part_path });
         }
+        // A part that cannot even take its first records (a full disk) could never become an
+        // episode: it is removed rather than left for every later recovery to trip on.
+        Self::start(file, part_path.clone(), final_path, info, robot, config).inspect_err(|_| {
+            let _ = fs::remove_file(&part_path);
+        })
+    }
+
+    /// Writes the opening records of a newly created, locked part file.
+    fn start(
+        file: File,
+        part_path: PathBuf,
+        final_path: PathBuf,
+        info: &EpisodeInfo,
+        robot: Option<&RobotFile>,
+        config: &WriteConfig,
+    ) -> Result<Self, WriteError> {
+        let io_err = |action| {
+            let path = part_path.clone();
+            move |cause| WriteError::Io {
+                path,
+                action,
+                cause,
+            }
+        };
         sync_parent(&part_path)?;
         let sync_handle = file.try_clone().map_err(io_err("opening a sync handle"))?;
         let mcap = mcap_options(config)
@@ -471,7 +494,7 @@ impl EpisodeWriter {
             .map_err(|source| WriteError::Io {
                 path: self.part_path.clone(),
                 action: "syncing to disk",
-                source,
+                cause: source,
             })
     }
 
@@ -498,7 +521,7 @@ impl EpisodeWriter {
             move |source| WriteError::Io {
                 path,
                 action,
-                source,
+                cause: source,
             }
         };
         let Self {
@@ -544,7 +567,7 @@ impl EpisodeWriter {
         fs::remove_file(&path).map_err(|source| WriteError::Io {
             path,
             action: "removing the discarded episode",
-            source,
+            cause: source,
         })
     }
 
@@ -731,14 +754,14 @@ pub(crate) fn publish(from: &Path, to: &Path) -> Result<(), WriteError> {
             WriteError::Io {
                 path: to.to_path_buf(),
                 action: "linking the finished file into place",
-                source,
+                cause: source,
             }
         }
     })?;
     fs::remove_file(from).map_err(|source| WriteError::Io {
         path: from.to_path_buf(),
         action: "removing the temporary name",
-        source,
+        cause: source,
     })?;
     sync_parent(to)
 }
@@ -752,7 +775,7 @@ pub(crate) fn try_lock(file: &File, path: &Path) -> Result<bool, WriteError> {
         Err(fs::TryLockError::Error(source)) => Err(WriteError::Io {
             path: path.to_path_buf(),
             action: "locking",
-            source,
+            cause: source,
         }),
     }
 }
@@ -768,6 +791,6 @@ pub(crate) fn sync_parent(path: &Path) -> Result<(), WriteError> {
         .map_err(|source| WriteError::Io {
             path: dir.to_path_buf(),
             action: "syncing the folder",
-            source,
+            cause: source,
         })
 }

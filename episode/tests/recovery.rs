@@ -9,7 +9,7 @@ use std::path::Path;
 use rand::{Rng, SeedableRng};
 use tandem_episode::{
     EpisodeFile, EpisodeMessage, ImageKind, LabelEdit, Listing, ListingProblem, QueuedWriter,
-    Termination, WriteConfig, recover, recover_folder, relabel, schema::EventKind,
+    RecoverError, Termination, WriteConfig, recover, recover_folder, relabel, schema::EventKind,
 };
 
 const N: u32 = 40;
@@ -52,6 +52,13 @@ fn a_part_cut_anywhere_recovers_to_a_prefix_of_its_steps() {
                     !cut_part.exists(),
                     "the part is removed once the repair is on disk"
                 );
+            }
+            Err(e @ RecoverError::Empty { .. }) => {
+                // No step had reached the disk: nothing to keep, and the part is removed so
+                // that it never counts as an episode.
+                assert!(e.to_string().contains("ep.mcap.part"), "{e}");
+                assert_eq!(previous, 0, "only a cut before the first step is empty");
+                assert!(!cut_part.exists(), "an empty part is removed");
             }
             Err(e) => {
                 assert!(e.to_string().contains("ep.mcap.part"), "{e}");

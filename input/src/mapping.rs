@@ -145,15 +145,21 @@ pub struct MappingError {
     pub problem: MappingProblem,
 }
 
-/// What is wrong with a mapping.
+impl From<toml::de::Error> for MappingProblem {
+    fn from(error: toml::de::Error) -> Self {
+        Self::Toml(error)
+    }
+}
+
+/// What is wrong with a mapping (the messages hold their causes; none is chained again).
 #[derive(Debug, thiserror::Error)]
 pub enum MappingProblem {
     /// The file cannot be read.
     #[error("cannot read it: {0}")]
-    Read(#[source] std::io::Error),
+    Read(std::io::Error),
     /// The TOML does not parse or does not describe a mapping.
     #[error("{0}")]
-    Toml(#[from] toml::de::Error),
+    Toml(toml::de::Error),
     /// An axis's deadzone is outside [0, 1).
     #[error("axis `{axis}`: deadzone {value} is not in [0, 1)")]
     Deadzone {

@@ -20,40 +20,38 @@ pub struct Dataset {
     pub name: String,
     /// The collection round its `dataset.json` names, recorded in every episode.
     pub round: u32,
-}
-
-/// Why a dataset folder cannot be used.
-#[derive(Debug, thiserror::Error)]
-pub enum DatasetError {
-    /// The folder cannot be created or listed.
-    #[error(transparent)]
-    Write(#[from] WriteError),
-    /// Its `dataset.json` cannot be read.
-    #[error(transparent)]
-    Description(#[from] DescriptionError),
+    /// Why its `dataset.json` could not be read, if it could not: recording goes on (round
+    /// 0) and the file is left for the operator to fix.
+    pub description_problem: Option<DescriptionError>,
 }
 
 impl Dataset {
     /// Opens (creating it if needed) the folder `dir`, recovers any interrupted recording in
-    /// it and writes its `dataset.json` if it has none. Returns the recoveries made.
+    /// it and writes its `dataset.json` if it has none. Returns the recoveries made. A
+    /// `dataset.json` that cannot be read is not fatal: see `description_problem`.
     pub fn open(
         dir: &Path,
         task: &str,
         protocol: &str,
-    ) -> Result<(Self, Vec<Result<Recovery, RecoverError>>), DatasetError> {
+    ) -> Result<(Self, Vec<Result<Recovery, RecoverError>>), WriteError> {
         std::fs::create_dir_all(dir).map_err(|source| WriteError::Io {
             path: dir.to_path_buf(),
             action: "creating the dataset folder",
-            source,
+            cause: source,
         })?;
         let recoveries = recover_folder(dir)?;
         let name = dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "dataset".into());
-        let round = match DatasetDescription::read(dir)? {
-            Some(description) => description.round,
-            None => {
+        let mut description_problem = None;
+        let round = match DatasetDescription::read(dir) {
+            Ok(Some(description)) => description.round,
+            Err(problem) => {
+                description_problem = Some(problem);
+                0
+            }
+            Ok(None) => {
                 DatasetDescription {
                     name: name.clone(),
                     task: task.into(),
@@ -70,6 +68,7 @@ impl Dataset {
                 dir: dir.to_path_buf(),
                 name,
                 round,
+                description_problem,
             },
             recoveries,
         ))

@@ -12,10 +12,22 @@ pub enum GpuError {
     #[error(
         "no graphics adapter found ({0}); install a Vulkan driver (on Debian: mesa-vulkan-drivers)"
     )]
-    NoAdapter(#[from] wgpu::RequestAdapterError),
+    NoAdapter(wgpu::RequestAdapterError),
     /// The adapter would not open a device.
     #[error("the graphics adapter refused a device: {0}")]
-    NoDevice(#[from] wgpu::RequestDeviceError),
+    NoDevice(wgpu::RequestDeviceError),
+}
+
+impl From<wgpu::RequestAdapterError> for GpuError {
+    fn from(error: wgpu::RequestAdapterError) -> Self {
+        Self::NoAdapter(error)
+    }
+}
+
+impl From<wgpu::RequestDeviceError> for GpuError {
+    fn from(error: wgpu::RequestDeviceError) -> Self {
+        Self::NoDevice(error)
+    }
 }
 
 /// A device and its queue, shared with the window's renderer when there is one.

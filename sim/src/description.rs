@@ -18,13 +18,12 @@ use crate::mesh::{self, TriangleMesh};
 #[derive(Debug, thiserror::Error)]
 pub enum UrdfError {
     /// The file could not be read at all.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {cause}")]
     Read {
         /// The file that could not be read.
         file: PathBuf,
-        /// Why reading it failed.
-        #[source]
-        source: std::io::Error,
+        /// Why reading it failed (in the message, not chained again as the source).
+        cause: std::io::Error,
     },
     /// The XML is broken or does not follow the URDF schema.
     #[error("{file}: not a valid URDF: {message}")]
@@ -262,9 +261,9 @@ impl JointDescription {
 impl RobotDescription {
     /// Reads and validates a URDF file; meshes are resolved relative to it (see [`resolve_uri`]).
     pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
-        let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| UrdfError::Read {
             file: path.to_path_buf(),
-            source,
+            cause,
         })?;
         Self::from_str_at(&text, path)
     }

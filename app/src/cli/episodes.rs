@@ -1,14 +1,12 @@
 //! `tandem episodes DIR`: the dataset listing with totals (recovering unfinished recordings
-//! first).
+//! first), and with `--verify` every file checked chunk by chunk.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
-use indicatif::HumanBytes;
-use tandem_episode::{
-    DatasetDescription, Listing, ListingProblem, RecoverError, Recovery, recover_folder,
-};
+use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
+use tandem_episode::{Listing, ListingProblem, RecoverError, Recovery, recover_folder};
 
 /// Options of `tandem episodes`.
 #[derive(Args, Debug)]
@@ -18,44 +16,94 @@ pub struct EpisodesArgs {
     /// Do not repair unfinished recordings before listing.
     #[arg(long)]
     no_recover: bool,
+    /// Also read every file whole, checking each chunk's CRC (the listing otherwise reads
+    /// only summaries and metadata, which do not notice a corrupted chunk).
+    #[arg(long)]
+    verify: bool,
 }
 
 pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
     if !args.no_recover {
         recover_with_report(&args.dir, recover_folder(&args.dir)?);
     }
-    if let Some(d) = DatasetDescription::read(&args.dir)? {
-        println!(
+    let started = Instant::now();
+    let mut listing = Listing::read(&args.dir)?;
+    let elapsed = started.elapsed();
+    match &listing.description {
+        Ok(Some(d)) => println!(
             "dataset {} · task {} · protocol {} · round {}",
             d.name, d.task, d.protocol, d.round
-        );
+        ),
+        Ok(None) => {}
+        Err(e) => println!(
+            "PROBLEM {e} (the episodes are listed anyway; fix the JSON or delete the file and `tandem record` writes a new one)"
+        ),
     }
-    let started = Instant::now();
-    let listing = Listing::read(&args.dir)?;
-    let elapsed = started.elapsed();
+    if args.verify {
+        let bar = ProgressBar::new(listing.rows.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("verifying {bar:30} {pos}/{len} files")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        listing.verify(|done, _| bar.set_position(done as u64));
+        bar.finish_and_clear();
+    }
     println!(
-        "{:<28} {:<5} {:<8} {:<11} {:<17} {:>6} {:>8} {:>5} {:>9}",
-        "episode", "task", "protocol", "outcome", "failure", "steps", "seconds", "intv", "size"
+        "{:<34} {:<28} {:<5} {:<12} {:<11} {:<17} {:>6} {:>8} {:>5} {:>10} {:<8}",
+        "file",
+        "episode",
+        "task",
+        "protocol",
+        "outcome",
+        "failure",
+        "steps",
+        "seconds",
+        "intv",
+        "size",
+        "verified"
     );
-    for (path, row) in &listing.rows {
+    for (i, (path, row)) in listing.rows.iter().enumerate() {
+        let mut name = file_name(path);
+        if let Some(target) = &listing.files[i].link_target {
+            name = format!("{name} -> {}", target.display());
+        }
         match row {
-            Ok(r) => println!(
-                "{:<28} {:<5} {:<8} {:<11} {:<17} {:>6} {:>8.1} {:>5} {:>9}",
-                r.episode_id,
-                r.task,
-                r.protocol,
-                r.termination.name(),
-                r.failure_reason,
-                r.steps,
-                r.duration_s,
-                r.interventions,
-                HumanBytes(r.size_bytes).to_string()
-            ),
-            Err(ListingProblem::Unreadable(e)) => println!("ERROR {e}"),
+            Ok(r) => {
+                let verified = match &listing.verified[i] {
+                    None => "-".to_string(),
+                    Some(Ok(())) => "ok".to_string(),
+                    Some(Err(e)) => format!("DAMAGED: {e}"),
+                };
+                let duplicate = if listing.duplicate_ids.contains(&r.episode_id) {
+                    "  DUPLICATE id (another file carries it too)"
+                } else {
+                    ""
+                };
+                println!(
+                    "{:<34} {:<28} {:<5} {:<12} {:<11} {:<17} {:>6} {:>8.1} {:>5} {:>10} {:<8}{duplicate}",
+                    name,
+                    r.episode_id,
+                    r.task,
+                    r.protocol,
+                    r.termination.name(),
+                    r.failure_reason,
+                    r.steps,
+                    r.duration_s,
+                    r.interventions,
+                    HumanBytes(r.size_bytes).to_string(),
+                    verified
+                );
+            }
+            Err(ListingProblem::Unreadable(e)) => println!("{name:<34} PROBLEM {e}"),
             Err(ListingProblem::Unfinished(_)) => println!(
-                "UNFINISHED {} (run `tandem episode recover` on it)",
-                path.display()
+                "{name:<34} UNFINISHED: interrupted and not recovered yet (`tandem episode recover` repairs it)"
             ),
+            Err(ListingProblem::Recording { pid }) => println!(
+                "{name:<34} BEING RECORDED{}",
+                pid.map(|p| format!(" (locked by process {p})"))
+                    .unwrap_or_default()
+            ),
+            Err(ListingProblem::NotAFile(why)) => println!("{name:<34} SKIPPED: {why}"),
         }
     }
     let t = listing.totals();
@@ -70,7 +118,28 @@ pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
         t.problems,
         elapsed.as_secs_f64() * 1e3
     );
+    if args.verify {
+        let damaged = listing
+            .verified
+            .iter()
+            .filter(|v| matches!(v, Some(Err(_))))
+            .count();
+        println!(
+            "verified every chunk of {} files: {damaged} damaged",
+            t.episodes
+        );
+        anyhow::ensure!(
+            damaged == 0,
+            "{damaged} damaged episodes (`tandem episode recover FILE` repairs one beside it)"
+        );
+    }
     Ok(())
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
 }
 
 /// Prints what an automatic recovery of a folder did.
@@ -85,6 +154,9 @@ pub fn recover_with_report(dir: &Path, results: Vec<Result<Recovery, RecoverErro
                     .map(|d| format!("; the tail was cut off: {d}"))
                     .unwrap_or_default()
             ),
+            Err(e @ (RecoverError::Empty { .. } | RecoverError::InUse { .. })) => {
+                eprintln!("{e}")
+            }
             Err(e) => eprintln!("could not recover a recording in {}: {e}", dir.display()),
         }
     }

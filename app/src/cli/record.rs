@@ -109,6 +109,11 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), args.protocol.name())
         .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
     super::episodes::recover_with_report(&args.out, recoveries);
+    if let Some(problem) = &dataset.description_problem {
+        eprintln!(
+            "warning: {problem}; recording anyway as round 0 (fix the JSON, or delete the file and it is written again)"
+        );
+    }
     let config = WriteConfig {
         compression: args.compression,
         labels: LabelRule {

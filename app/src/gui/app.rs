@@ -103,6 +103,14 @@ impl TandemApp {
         let (dataset, recoveries) =
             Dataset::open(&args.out, args.task.name(), args.protocol.name())
                 .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
+        if let Some(problem) = &dataset.description_problem {
+            notices.push(Notice {
+                error: true,
+                text: format!(
+                    "{problem}; recording anyway as round 0 (fix the JSON, or delete the file and it is written again)"
+                ),
+            });
+        }
         for recovery in recoveries {
             notices.push(match recovery {
                 Ok(r) => Notice {

@@ -1,10 +1,25 @@
-//! Any bytes given to the reader, the listing, relabelling and recovery give errors, never
-//! panics; a successful recovery or relabel always leaves a file the reader opens.
+//! Any bytes given to the reader, the verifier, the listing, relabelling, deriving labels
+//! and recovery (of a part, and of a damaged finished file) give errors, never panics; a
+//! successful recovery, relabel or derivation always leaves a file the reader opens, with a
+//! label for every step.
 
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tandem_episode::{EpisodeFile, ImageKind, LabelEdit, Listing, recover, relabel};
+use tandem_episode::{
+    EpisodeFile, ImageKind, LabelEdit, LabelRule, Listing, derive_labels, recover, relabel,
+};
+
+/// A rewritten file opens and labels every step.
+fn check_rewritten(path: &std::path::Path, what: &str) {
+    let reopened = EpisodeFile::open(path);
+    assert!(reopened.is_ok(), "a {what} file must open: {reopened:?}");
+    if let Ok(episode) = reopened
+        && let (Ok(steps), Ok(labels)) = (episode.steps(), episode.labels())
+    {
+        assert_eq!(steps.len(), labels.len(), "a {what} file labels every step");
+    }
+}
 
 fuzz_target!(|data: &[u8]| {
     let Ok(dir) = tempfile::tempdir() else { return };
@@ -12,8 +27,10 @@ fuzz_target!(|data: &[u8]| {
     if std::fs::write(&file, data).is_err() {
         return;
     }
+    let _ = EpisodeFile::verify(&file);
     if let Ok(episode) = EpisodeFile::open(&file) {
         let _ = episode.steps();
+        let _ = episode.labels();
         let _ = episode.events();
         let _ = episode.monitor();
         let _ = episode.robot_file();
@@ -23,18 +40,26 @@ fuzz_target!(|data: &[u8]| {
             ..LabelEdit::default()
         };
         if relabel(&file, &edit).is_ok() {
-            let reopened = EpisodeFile::open(&file);
-            assert!(reopened.is_ok(), "a relabelled file must open: {reopened:?}");
+            check_rewritten(&file, "relabelled");
         }
+        let rule = LabelRule {
+            pre_intervention_steps: u32::from(data.first().copied().unwrap_or(0)),
+        };
+        if derive_labels(&file, rule).is_ok() {
+            check_rewritten(&file, "relabelled");
+        }
+    } else if let Ok(repaired) = recover(&file) {
+        check_rewritten(&repaired.path, "repaired");
     }
-    let _ = Listing::read(dir.path());
+    if let Ok(mut listing) = Listing::read(dir.path()) {
+        listing.verify(|_, _| {});
+        let _ = listing.totals();
+    }
     let part = dir.path().join("other.mcap.part");
     if std::fs::write(&part, data).is_err() {
         return;
     }
     if let Ok(recovered) = recover(&part) {
-        let reopened = EpisodeFile::open(&recovered.path);
-        assert!(reopened.is_ok(), "a recovered file must open: {reopened:?}");
-        let _ = reopened.map(|e| e.steps());
+        check_rewritten(&recovered.path, "recovered");
     }
 });

@@ -1,0 +1,288 @@
+//! The command line as a sceptical user meets it: a closed pipe, absurd numbers, a broken
+//! dataset description, a recording in progress, damaged files, duplicate copies. Nothing
+//! panics, every refusal says why, and what is recorded is kept.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tandem() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tandem"))
+}
+
+/// Records `episodes` state-only expert episodes into `dir`.
+fn record(dir: &Path, episodes: u32) {
+    let status = tandem()
+        .args([
+            "record",
+            "--cameras",
+            "none",
+            "--episodes",
+            &episodes.to_string(),
+        ])
+        .arg("--out")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .status()
+        .expect("run tandem record");
+    assert!(status.success());
+}
+
+fn episodes(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .expect("ls")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+}
+
+/// Runs tandem with `args` and returns (success, stdout, stderr).
+fn run(args: &[&str]) -> (bool, String, String) {
+    let output = tandem().args(args).output().expect("run tandem");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[cfg(unix)]
+#[test]
+fn a_reader_that_goes_away_ends_the_listing_quietly() {
+    use std::io::{BufRead, BufReader};
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().expect("tempdir");
+    record(dir.path(), 1);
+    let episode = episodes(dir.path()).remove(0);
+    // Enough rows that the listing outlives a pipe buffer.
+    for i in 0..1500 {
+        std::fs::hard_link(&episode, dir.path().join(format!("copy-{i:04}.mcap"))).expect("link");
+    }
+    for args in [
+        vec!["episodes".to_string(), dir.path().display().to_string()],
+        vec![
+            "episode".into(),
+            "show".into(),
+            "--steps".into(),
+            episode.display().to_string(),
+        ],
+    ] {
+        let mut child = tandem()
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        let stdout = child.stdout.take().expect("stdout");
+        let mut first = String::new();
+        BufReader::new(stdout)
+            .read_line(&mut first)
+            .expect("a line");
+        // `| head -1`: the reader closes its end after one line.
+        let output = child.wait_with_output().expect("wait");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(
+            output.status.success() || output.status.signal() == Some(libc::SIGPIPE),
+            "{args:?}: {:?} {stderr}",
+            output.status
+        );
+    }
+}
+
+#[test]
+fn absurd_numbers_are_refused_when_parsed() {
+    for args in [
+        &["record", "--speed", "1e-25", "--cameras", "none"][..],
+        &["run", "--speed", "1e-300"],
+        &["record", "--noise", "nan", "--cameras", "none"],
+        &["run", "--noise", "inf"],
+        &["record", "--episodes", "0"],
+        &["run", "--every", "0"],
+    ] {
+        let (ok, _, stderr) = run(args);
+        assert!(!ok, "{args:?} was accepted");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("error: invalid value"),
+            "{args:?}: {stderr}"
+        );
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().display().to_string();
+    let (ok, _, stderr) = run(&[
+        "record",
+        "--seed",
+        "18446744073709551615",
+        "--episodes",
+        "2",
+        "--cameras",
+        "none",
+        "--out",
+        &out,
+    ]);
+    assert!(!ok);
+    assert!(stderr.contains("largest seed"), "{stderr}");
+    assert!(
+        episodes(dir.path()).is_empty(),
+        "nothing recorded for a refused run"
+    );
+}
+
+#[test]
+fn a_broken_dataset_description_is_reported_and_the_episodes_still_listed_and_recorded() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    record(dir.path(), 1);
+    std::fs::write(dir.path().join("dataset.json"), "{ broken").expect("write");
+    let folder = dir.path().display().to_string();
+    let (ok, stdout, _) = run(&["episodes", &folder]);
+    assert!(ok);
+    assert!(
+        stdout.contains("PROBLEM") && stdout.contains("dataset.json"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("1 episodes"), "{stdout}");
+    let (ok, _, stderr) = run(&[
+        "record",
+        "--cameras",
+        "none",
+        "--seed",
+        "5",
+        "--out",
+        &folder,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("warning") && stderr.contains("dataset.json"),
+        "{stderr}"
+    );
+    assert_eq!(episodes(dir.path()).len(), 2);
+}
+
+#[test]
+fn a_recording_in_progress_is_listed_as_such_with_its_process() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut child = tandem()
+        .args([
+            "record",
+            "--cameras",
+            "none",
+            "--speed",
+            "1",
+            "--episodes",
+            "1",
+        ])
+        .arg("--out")
+        .arg(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let started = Instant::now();
+    let part_exists = || {
+        std::fs::read_dir(dir.path())
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.path().to_string_lossy().ends_with(".mcap.part"))
+            })
+            .unwrap_or(false)
+    };
+    while !part_exists() {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "no part appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (ok, stdout, stderr) = run(&["episodes", &dir.path().display().to_string()]);
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains(&format!(
+            "BEING RECORDED (locked by process {})",
+            child.id()
+        )),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("UNFINISHED"), "{stdout}");
+}
+
+#[test]
+fn damaged_and_duplicate_files_are_shown_for_what_they_are() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    record(dir.path(), 1);
+    let episode = episodes(dir.path()).remove(0);
+    std::fs::copy(&episode, dir.path().join("a-copy.mcap")).expect("copy");
+    let folder = dir.path().display().to_string();
+    let (ok, stdout, _) = run(&["episodes", &folder, "--verify"]);
+    assert!(ok);
+    assert!(stdout.contains("DUPLICATE id"), "{stdout}");
+    assert!(
+        stdout.contains("a-copy.mcap"),
+        "the file name is shown: {stdout}"
+    );
+    assert!(
+        stdout.contains("verified every chunk of 2 files: 0 damaged"),
+        "{stdout}"
+    );
+
+    // Corrupt the copy's data: the summary still reads, verification does not.
+    let copy = dir.path().join("a-copy.mcap");
+    let mut bytes = std::fs::read(&copy).expect("read");
+    let at = bytes.len() / 3;
+    for b in &mut bytes[at..at + 256] {
+        *b ^= 0xa5;
+    }
+    std::fs::write(&copy, &bytes).expect("write");
+    let (ok, stdout, stderr) = run(&["episodes", &folder, "--verify"]);
+    assert!(!ok, "a damaged episode fails the verification");
+    assert!(stdout.contains("DAMAGED"), "{stdout}");
+    assert!(stderr.contains("1 damaged"), "{stderr}");
+
+    // A file cut short: each cause said once, and recovered beside itself. Recorded at twice
+    // real time, its steps span several chunks (each second's sync closes one).
+    let slow = tempfile::tempdir().expect("tempdir");
+    let status = tandem()
+        .args(["record", "--cameras", "none", "--speed", "2"])
+        .arg("--out")
+        .arg(slow.path())
+        .stdout(Stdio::null())
+        .status()
+        .expect("run tandem record");
+    assert!(status.success());
+    let whole = std::fs::read(episodes(slow.path()).remove(0)).expect("read");
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &whole[..whole.len() * 2 / 3]).expect("write");
+    let (ok, _, stderr) = run(&["episode", "show", &cut.display().to_string()]);
+    assert!(!ok);
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .expect("an error line");
+    let parts: Vec<&str> = line.split(": ").collect();
+    let unique: std::collections::BTreeSet<&str> = parts.iter().copied().collect();
+    assert_eq!(unique.len(), parts.len(), "a cause repeats: {line}");
+    let (ok, stdout, stderr) = run(&["episode", "recover", &cut.display().to_string()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("cut.recovered.mcap"), "{stdout}");
+    assert!(cut.exists(), "the damaged original is kept");
+}
+
+#[test]
+fn a_headless_camera_run_prints_no_runtime_dir_complaint() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let output = tandem()
+        .env_remove("XDG_RUNTIME_DIR")
+        .args(["record", "--cameras", "rendered", "--episodes", "1"])
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("run tandem");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+}
