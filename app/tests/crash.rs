@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rand::{Rng, SeedableRng};
-use tandem_episode::{EpisodeFile, Step, Termination, recover_folder};
+use tandem_episode::{EpisodeFile, Step, Termination, recover, recover_folder};
 
 const SEED: u64 = 3;
 
@@ -176,6 +176,98 @@ fn a_file_size_limit_stops_the_recording_with_an_error_and_the_part_recovers() {
     let reference = reference(SEED);
     assert_eq!(steps[..], reference[..steps.len()]);
     assert!(file.message_count("/camera/overhead/image") > 0);
+}
+
+/// A small tmpfs mounted for a test, unmounted on drop.
+struct SmallDisk {
+    dir: tempfile::TempDir,
+}
+
+impl SmallDisk {
+    /// Mounts `size` (e.g. `4m`) of tmpfs, or says why it cannot (not root, no mount
+    /// permission in the sandbox).
+    fn mount(size: &str) -> Result<Self, String> {
+        let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+        let output = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .output()
+            .map_err(|e| format!("mount: {e}"))?;
+        if !output.status.success() {
+            return Err(String::from_utf8_lossy(&output.stderr).trim().to_string());
+        }
+        Ok(Self { dir })
+    }
+
+    fn path(&self) -> &Path {
+        self.dir.path()
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(self.dir.path()).status();
+    }
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_with_its_cause_and_earlier_episodes_are_untouched() {
+    let disk = match SmallDisk::mount("6m") {
+        Ok(disk) => disk,
+        Err(why) => {
+            eprintln!("skipped: a full-disk test needs to mount a small tmpfs (as root): {why}");
+            return;
+        }
+    };
+    let earlier = record_one(disk.path(), &["--seed", &SEED.to_string()]);
+    let before = std::fs::read(&earlier).expect("read");
+    let output = tandem()
+        .args([
+            "record",
+            "--episodes",
+            "3",
+            "--cameras",
+            "test-pattern",
+            "--seed",
+        ])
+        .arg((SEED + 1).to_string())
+        .arg("--out")
+        .arg(disk.path())
+        .output()
+        .expect("run tandem record");
+    assert!(
+        !output.status.success(),
+        "the recording must fail on a full disk"
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("No space left on device"),
+        "the cause: {stderr}"
+    );
+    assert!(stderr.contains(".mcap.part"), "the file: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        std::fs::read(&earlier).expect("read"),
+        before,
+        "the earlier episode is untouched"
+    );
+    // What was written is still there, for a recovery once there is room again.
+    let parts: Vec<PathBuf> = std::fs::read_dir(disk.path())
+        .expect("ls")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(".mcap.part"))
+        .collect();
+    assert_eq!(parts.len(), 1, "the interrupted part is kept");
+    let kept = std::fs::read(&parts[0]).expect("read the part");
+    let roomy = tempfile::tempdir().expect("tempdir");
+    let moved = roomy.path().join(parts[0].file_name().expect("name"));
+    std::fs::write(&moved, kept).expect("copy the part out");
+    let recovered = recover(&moved).expect("it recovers once there is room");
+    assert!(
+        recovered.steps > 0,
+        "steps written before the disk filled are kept"
+    );
 }
 
 #[test]

@@ -182,9 +182,10 @@ fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The step engine's cost: control steps per second of the bare expert loop (`run_expert`)
-/// against the same seeds through the engine under `protocol`, with its scripted operators,
-/// interleaved episode by episode so both see the same machine.
+/// The step engine's cost: control steps per second of each episode through the engine
+/// under `protocol` (scripted operators, no recording), against the bare loop stepping the
+/// same environment with the same executed commands (the same trajectory: physics and the
+/// controller alone), episode by episode so both see the same machine.
 fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
     println!(
         "machine: {} · {} cores · build: {} · protocol {}",
@@ -196,62 +197,49 @@ fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
         protocol.name()
     );
     println!(
-        "{:<6} {:>9} {:>12} {:>14} {:>12} {:>14} {:>10}",
-        "task",
-        "episodes",
-        "bare steps",
-        "bare steps/s",
-        "engine steps",
-        "engine steps/s",
-        "overhead"
+        "{:<6} {:>9} {:>8} {:>14} {:>16} {:>10}",
+        "task", "episodes", "steps", "bare steps/s", "engine steps/s", "overhead"
     );
+    let policy = PolicyConfig {
+        noise: None,
+        inject: None,
+    };
     for task in TaskKind::all() {
-        let (mut bare_steps, mut bare_s, mut engine_steps, mut engine_s) = (0u64, 0.0, 0u64, 0.0);
+        let (mut steps, mut bare_s, mut engine_s) = (0u64, 0.0, 0.0);
         for seed in 0..episodes {
-            let mut env = Env::new(EnvConfig::new(task, seed))?;
-            let config = PolicyConfig {
-                noise: None,
-                inject: None,
-            }
-            .expert(protocol, task, seed);
-            let mut expert = Expert::new(&env, ExpertConfig { seed, ..config })?;
-            let start = Instant::now();
-            let summary = run_expert(&mut env, &mut expert, |_| {});
-            bare_s += start.elapsed().as_secs_f64();
-            bare_steps += u64::from(summary.steps);
-
             let env = Env::new(EnvConfig::new(task, seed))?;
-            let operators = Operators::for_protocol(
-                protocol,
-                OperatorChoice::Expert,
-                &env,
-                None,
-                &PolicyConfig {
-                    noise: None,
-                    inject: None,
-                },
-            )?;
+            let operators =
+                Operators::for_protocol(protocol, OperatorChoice::Expert, &env, None, &policy)?;
             let mut engine = Engine::new(env, protocol.build(), operators);
+            let mut commands = Vec::new();
             let start = Instant::now();
-            let summary = run_episode(&mut engine, None, |_, _| {})?;
+            run_episode(&mut engine, None, |_, record| commands.push(record.command))?;
             engine_s += start.elapsed().as_secs_f64();
-            engine_steps += u64::from(summary.steps);
+
+            let mut env = Env::new(EnvConfig::new(task, seed))?;
+            env.set_step_limit(engine.env().config().max_steps);
+            env.set_max_translation_per_step(engine.env().config().ik.max_translation_per_step);
+            let start = Instant::now();
+            for command in &commands {
+                std::hint::black_box(env.step(command));
+            }
+            bare_s += start.elapsed().as_secs_f64();
+            steps += commands.len() as u64;
         }
-        let bare = bare_steps as f64 / bare_s;
-        let through = engine_steps as f64 / engine_s;
+        let bare = steps as f64 / bare_s;
+        let through = steps as f64 / engine_s;
         println!(
-            "{:<6} {:>9} {:>12} {:>14.0} {:>12} {:>14.0} {:>9.1}%",
+            "{:<6} {:>9} {:>8} {:>14.0} {:>16.0} {:>9.1}%",
             task.name(),
             episodes,
-            bare_steps,
+            steps,
             bare,
-            engine_steps,
             through,
             (1.0 - through / bare) * 100.0
         );
     }
     println!(
-        "(the bare loop runs the protocol's policy alone; the engine adds the protocol, the scripted human and the step records: the overhead compares steps per second)"
+        "(the engine's figure includes the operators' own work: the scripted expert, and in the DAgger protocols a second, correcting one)"
     );
     Ok(())
 }

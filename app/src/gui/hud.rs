@@ -42,7 +42,14 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
         ));
         ui.end_row();
         ui.label("Operator");
-        let device = &view.last.human.as_ref().unwrap_or(&view.last.driver).device;
+        let human_drives = view.protocol.driver == Driver::Human;
+        let device = &view
+            .last
+            .human
+            .as_ref()
+            .filter(|_| human_drives)
+            .unwrap_or(&view.last.driver)
+            .device;
         ui.label(if device.is_empty() {
             view.operator.clone()
         } else {

@@ -33,7 +33,7 @@ impl Protocol for Demo {
         self.status = ProtocolStatus {
             kind: ProtocolKind::Demo,
             instruction: env.task().instruction().to_string(),
-            next: "record (Enter) when ready; the task's predicates end the episode".into(),
+            next: "Enter starts and stops recording; the task's predicates end the episode".into(),
             ..ProtocolStatus::default()
         };
     }
