@@ -2,13 +2,13 @@
 //! dataset description, a recording in progress, damaged files, duplicate copies. Nothing
 //! panics, every refusal says why, and what is recorded is kept.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-fn tandem() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_tandem"))
-}
+use common::{episodes_in, tandem};
 
 /// Records `episodes` state-only expert episodes into `dir`.
 fn record(dir: &Path, episodes: u32) {
@@ -28,17 +28,6 @@ fn record(dir: &Path, episodes: u32) {
     assert!(status.success());
 }
 
-fn episodes(dir: &Path) -> Vec<std::path::PathBuf> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .expect("ls")
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .collect();
-    files.sort();
-    files
-}
-
 /// Runs tandem with `args` and returns (success, stdout, stderr).
 fn run(args: &[&str]) -> (bool, String, String) {
     let output = tandem().args(args).output().expect("run tandem");
@@ -56,7 +45,7 @@ fn a_reader_that_goes_away_ends_the_listing_quietly() {
     use std::os::unix::process::ExitStatusExt;
     let dir = tempfile::tempdir().expect("tempdir");
     record(dir.path(), 1);
-    let episode = episodes(dir.path()).remove(0);
+    let episode = episodes_in(dir.path()).remove(0);
     // Enough rows that the listing outlives a pipe buffer.
     for i in 0..1500 {
         std::fs::hard_link(&episode, dir.path().join(format!("copy-{i:04}.mcap"))).expect("link");
@@ -127,7 +116,7 @@ fn absurd_numbers_are_refused_when_parsed() {
     assert!(!ok);
     assert!(stderr.contains("largest seed"), "{stderr}");
     assert!(
-        episodes(dir.path()).is_empty(),
+        episodes_in(dir.path()).is_empty(),
         "nothing recorded for a refused run"
     );
 }
@@ -159,7 +148,7 @@ fn a_broken_dataset_description_is_reported_and_the_episodes_still_listed_and_re
         stderr.contains("warning") && stderr.contains("dataset.json"),
         "{stderr}"
     );
-    assert_eq!(episodes(dir.path()).len(), 2);
+    assert_eq!(episodes_in(dir.path()).len(), 2);
 }
 
 #[test]
@@ -215,7 +204,7 @@ fn a_recording_in_progress_is_listed_as_such_with_its_process() {
 fn damaged_and_duplicate_files_are_shown_for_what_they_are() {
     let dir = tempfile::tempdir().expect("tempdir");
     record(dir.path(), 1);
-    let episode = episodes(dir.path()).remove(0);
+    let episode = episodes_in(dir.path()).remove(0);
     std::fs::copy(&episode, dir.path().join("a-copy.mcap")).expect("copy");
     let folder = dir.path().display().to_string();
     let (ok, stdout, _) = run(&["episodes", &folder, "--verify"]);
@@ -254,7 +243,7 @@ fn damaged_and_duplicate_files_are_shown_for_what_they_are() {
         .status()
         .expect("run tandem record");
     assert!(status.success());
-    let whole = std::fs::read(episodes(slow.path()).remove(0)).expect("read");
+    let whole = std::fs::read(episodes_in(slow.path()).remove(0)).expect("read");
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &whole[..whole.len() * 2 / 3]).expect("write");
     let (ok, _, stderr) = run(&["episode", "show", &cut.display().to_string()]);

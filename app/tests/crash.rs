@@ -6,25 +6,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+mod common;
+
+use common::{episodes_in, tandem};
 use rand::{Rng, SeedableRng};
-use tandem_episode::{EpisodeFile, Step, Termination, recover, recover_folder};
+use tandem_episode::{EpisodeFile, RecoverError, Step, Termination, recover, recover_folder};
 
 const SEED: u64 = 3;
-
-fn tandem() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_tandem"))
-}
-
-fn episodes_in(dir: &Path) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("ls")
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .collect();
-    files.sort();
-    files
-}
 
 /// Records one expert episode into `dir` with `extra` options (state only unless they name
 /// cameras) and returns its file.
@@ -97,9 +85,19 @@ fn a_recording_killed_at_random_moments_loses_at_most_the_last_second() {
         child.wait().expect("wait");
 
         for result in recover_folder(dir.path()).expect("recover") {
-            let recovery = result.unwrap_or_else(|e| panic!("trial {trial}: {e}"));
-            interrupted += 1;
-            assert_eq!(recovery.outcome.termination, Termination::Interrupted);
+            match result {
+                Ok(recovery) => {
+                    interrupted += 1;
+                    assert_eq!(recovery.outcome.termination, Termination::Interrupted);
+                }
+                // Killed before its first step reached the disk: nothing to keep, and the
+                // part is gone rather than counted as a 0-step episode.
+                Err(RecoverError::Empty { path }) => {
+                    interrupted += 1;
+                    assert!(!path.exists(), "trial {trial}: the empty part is removed");
+                }
+                Err(e) => panic!("trial {trial}: {e}"),
+            }
         }
         for path in episodes_in(dir.path()) {
             let file = EpisodeFile::open(&path).unwrap_or_else(|e| panic!("trial {trial}: {e}"));

@@ -93,6 +93,18 @@ impl From<MetadataError> for ReadProblem {
     }
 }
 
+/// Opens `path` for reading if it is a regular file (a FIFO would block the open forever).
+fn open_regular(path: &Path) -> Result<File, ReadError> {
+    let err = |problem: ReadProblem| ReadError {
+        path: path.to_path_buf(),
+        problem,
+    };
+    if let Some(kind) = not_a_file(path).map_err(|e| err(e.into()))? {
+        return Err(err(ReadProblem::NotAFile(kind)));
+    }
+    File::open(path).map_err(|e| err(e.into()))
+}
+
 /// What kind of file system object `path` is when it is not a regular file (`None` for a
 /// regular file, or a link to one). Episodes are read only from regular files.
 pub fn not_a_file(path: &Path) -> Result<Option<&'static str>, io::Error> {
@@ -169,10 +181,7 @@ impl EpisodeFile {
             path: path.to_path_buf(),
             problem,
         };
-        if let Some(kind) = not_a_file(path).map_err(|e| err(e.into()))? {
-            return Err(err(ReadProblem::NotAFile(kind)));
-        }
-        let mut file = File::open(path).map_err(|e| err(e.into()))?;
+        let mut file = open_regular(path)?;
         let size = file.metadata().map_err(|e| err(e.into()))?.len();
         let summary = read_summary(&mut file, size)
             .map_err(err)?
@@ -231,10 +240,7 @@ impl EpisodeFile {
             path: path.to_path_buf(),
             problem,
         };
-        if let Some(kind) = not_a_file(path).map_err(|e| err(e.into()))? {
-            return Err(err(ReadProblem::NotAFile(kind)));
-        }
-        let mut file = File::open(path).map_err(|e| err(e.into()))?;
+        let mut file = open_regular(path)?;
         let mut reader = mcap::sans_io::LinearReader::new_with_options(
             mcap::sans_io::LinearReaderOptions::default()
                 .with_validate_chunk_crcs(true)

@@ -9,6 +9,7 @@ use std::str::FromStr;
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use strum::IntoEnumIterator;
 
 /// Version of this contract, written into the `episode` metadata record.
 pub const SCHEMA_VERSION: &str = "2";
@@ -414,11 +415,6 @@ pub enum Termination {
 }
 
 impl Termination {
-    /// Every termination, in the order documented.
-    pub fn all() -> impl Iterator<Item = Termination> {
-        <Self as strum::IntoEnumIterator>::iter()
-    }
-
     /// The name written in files.
     pub fn name(self) -> &'static str {
         self.into()
@@ -429,8 +425,8 @@ impl FromStr for Termination {
     type Err = String;
     /// A termination by name; the error lists the known ones.
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::all().find(|t| t.name() == s).ok_or_else(|| {
-            let known: Vec<_> = Self::all().map(|t| t.name()).collect();
+        Self::iter().find(|t| t.name() == s).ok_or_else(|| {
+            let known: Vec<_> = Self::iter().map(|t| t.name()).collect();
             format!("unknown termination `{s}` (known: {})", known.join(", "))
         })
     }

@@ -50,11 +50,6 @@ pub enum ChunkCompression {
 }
 
 impl ChunkCompression {
-    /// Every choice, in the order documented.
-    pub fn all() -> impl Iterator<Item = ChunkCompression> {
-        <Self as strum::IntoEnumIterator>::iter()
-    }
-
     /// The name used on the command line and in the benchmark table.
     pub fn name(self) -> &'static str {
         self.into()

@@ -4,6 +4,7 @@
 mod common;
 
 use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
+use strum::IntoEnumIterator;
 use tandem_episode::{
     ChunkCompression, EpisodeFile, EpisodeMessage, ImageKind, SCHEMA_VERSION, Termination,
     WriteConfig, schema::topic,
@@ -13,7 +14,7 @@ const N: u32 = 40;
 
 #[test]
 fn every_field_of_every_topic_round_trips() {
-    for compression in ChunkCompression::all() {
+    for compression in ChunkCompression::iter() {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = WriteConfig {
             compression,

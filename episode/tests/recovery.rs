@@ -382,7 +382,7 @@ fn a_part_being_recorded_is_left_alone() {
 
 #[test]
 fn recovery_and_relabel_keep_the_recording_compression() {
-    for compression in tandem_episode::ChunkCompression::all() {
+    for compression in <tandem_episode::ChunkCompression as strum::IntoEnumIterator>::iter() {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = WriteConfig {
             compression,

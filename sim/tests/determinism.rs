@@ -2,6 +2,7 @@
 
 mod common;
 
+use strum::IntoEnumIterator;
 use tandem_sim::control::TeleopCommand;
 use tandem_sim::env::Env;
 use tandem_sim::expert::{Expert, ExpertConfig};
@@ -50,7 +51,7 @@ fn trajectory(task: TaskKind, seed: u64, commands: &[TeleopCommand]) -> Vec<Vec<
 
 #[test]
 fn same_seed_and_commands_give_bit_identical_trajectories() {
-    for task in TaskKind::all() {
+    for task in TaskKind::iter() {
         let commands = expert_commands(task, 11, 200);
         assert_eq!(
             trajectory(task, 11, &commands),
@@ -69,7 +70,7 @@ fn different_seeds_give_different_scenes() {
 
 #[test]
 fn restoring_a_snapshot_continues_bit_identically() {
-    for task in TaskKind::all() {
+    for task in TaskKind::iter() {
         let commands = expert_commands(task, 5, 250);
         let mut env = common::env(task, 5);
         for c in &commands[..50] {

@@ -3,6 +3,7 @@
 mod common;
 
 use rand::{Rng, SeedableRng};
+use strum::IntoEnumIterator;
 use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_sim::task::TaskKind;
 
@@ -30,7 +31,7 @@ fn random_command(rng: &mut impl Rng) -> TeleopCommand {
 
 #[test]
 fn ten_thousand_random_steps_on_both_robots() {
-    for task in TaskKind::all() {
+    for task in TaskKind::iter() {
         let mut env = common::env(task, 42);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
         let mut command = random_command(&mut rng);

@@ -4,8 +4,9 @@
 use clap::Args;
 use strum::IntoEnumIterator;
 use tandem_episode::ChunkCompression;
-use tandem_protocols::operator::{OperatorChoice, PolicyConfig};
+use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_sim::env::Env;
 use tandem_sim::task::{FailureReason, TaskKind};
 
 /// The DAgger protocols' policy: the task's scripted expert with noise and an injected
@@ -32,15 +33,47 @@ impl PolicyArgs {
     }
 }
 
+/// What a headless run drives: the task, the protocol and its policy, with the scripted
+/// operators (there is no one at the devices headless).
+#[derive(Args, Clone, Debug)]
+pub struct Headless {
+    /// Task: lift or door.
+    #[arg(long, default_value = "lift", value_parser = parse_task)]
+    pub task: TaskKind,
+    /// Who drives: only `expert` (the scripted operators) headless.
+    #[arg(long, default_value = "expert", value_parser = ["expert"])]
+    pub operator: String,
+    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
+    pub protocol: ProtocolKind,
+    /// The expert's (or the DAgger policy's) noise and injected failure.
+    #[command(flatten)]
+    pub policy: PolicyArgs,
+}
+
+impl Headless {
+    /// The scripted operators of the protocol on `env`.
+    pub fn operators(&self, env: &Env) -> Result<Operators, OperatorError> {
+        Operators::for_protocol(
+            self.protocol,
+            OperatorChoice::Expert,
+            env,
+            None,
+            &self.policy.config(),
+        )
+    }
+}
+
 /// A task by name.
 pub fn parse_task(name: &str) -> Result<TaskKind, String> {
-    TaskKind::from_name(name).ok_or_else(|| format!("unknown task `{name}` (known: lift, door)"))
+    name.parse()
+        .map_err(|_| format!("unknown task `{name}` (known: lift, door)"))
 }
 
 /// A failure by name.
 pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
-    FailureReason::from_name(name).ok_or_else(|| {
-        let known: Vec<&str> = FailureReason::all().map(|f| f.name()).collect();
+    name.parse().map_err(|_| {
+        let known: Vec<&str> = FailureReason::iter().map(|f| f.name()).collect();
         format!("unknown failure `{name}` (known: {})", known.join(", "))
     })
 }

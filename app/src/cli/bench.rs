@@ -1,6 +1,7 @@
 //! `tandem bench`: performance figures, printed with the machine and build they came from.
 
 use std::time::Instant;
+use strum::IntoEnumIterator;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -120,7 +121,7 @@ fn bench_sim(episodes: u64, cameras: Option<bool>) -> anyhow::Result<()> {
         "{:<6} {:>9} {:>12} {:>14} {:>12}",
         "task", "episodes", "steps", "steps/s", "× real time"
     );
-    for task in TaskKind::all() {
+    for task in TaskKind::iter() {
         let stalls_before = feed.as_ref().map(|f| f.stalls()).unwrap_or(0);
         let mut steps = 0u64;
         let mut simulated = 0.0;
@@ -204,7 +205,7 @@ fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
         noise: None,
         inject: None,
     };
-    for task in TaskKind::all() {
+    for task in TaskKind::iter() {
         let (mut steps, mut bare_s, mut engine_s) = (0u64, 0.0, 0.0);
         for seed in 0..episodes {
             let env = Env::new(EnvConfig::new(task, seed))?;

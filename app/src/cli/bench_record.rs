@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use std::time::{Duration, Instant};
+use strum::IntoEnumIterator;
 
 use anyhow::Context;
 use foxglove::messages::RawImage;
@@ -144,7 +145,7 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
         ("camera (±3 noise)", test_pattern::CAMERA_NOISE),
     ] {
         let frames = stream.frames(noise);
-        for compression in ChunkCompression::all() {
+        for compression in ChunkCompression::iter() {
             let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
             let config = WriteConfig {
                 compression,

@@ -12,26 +12,17 @@ use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::record_episode;
-use tandem_protocols::operator::{OperatorChoice, Operators};
-use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
-use tandem_sim::task::TaskKind;
 
-use super::args::{PolicyArgs, parse_compression, parse_protocol, parse_speed, parse_task};
+use super::args::{Headless, parse_compression, parse_speed};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem record`.
 #[derive(Args, Debug)]
 pub struct RecordArgs {
-    /// Task: lift or door.
-    #[arg(long, default_value = "lift", value_parser = parse_task)]
-    task: TaskKind,
-    /// Who drives: only `expert` (the scripted operators) headless.
-    #[arg(long, default_value = "expert", value_parser = ["expert"])]
-    operator: String,
-    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
-    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
-    protocol: ProtocolKind,
+    /// The task, the protocol and its policy.
+    #[command(flatten)]
+    scenario: Headless,
     /// Episodes to record; episode i uses seed `seed + i`.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     episodes: u64,
@@ -41,9 +32,6 @@ pub struct RecordArgs {
     /// Dataset folder (created if needed).
     #[arg(long, default_value = "datasets/demo")]
     out: PathBuf,
-    /// The expert's (or the DAgger policy's) noise and injected failure.
-    #[command(flatten)]
-    policy: PolicyArgs,
     /// Policy steps before a takeover labelled `failure` (Sirius's pre-intervention window).
     #[arg(long, default_value_t = LabelRule::default().pre_intervention_steps)]
     pre_intervention: u32,
@@ -106,8 +94,12 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             u64::MAX
         )
     })?;
-    let (dataset, recoveries) = Dataset::open(&args.out, args.task.name(), args.protocol.name())
-        .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
+    let (dataset, recoveries) = Dataset::open(
+        &args.out,
+        args.scenario.task.name(),
+        args.scenario.protocol.name(),
+    )
+    .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
     super::episodes::recover_with_report(&args.out, recoveries);
     if let Some(problem) = &dataset.description_problem {
         eprintln!(
@@ -121,16 +113,11 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         },
         ..WriteConfig::default()
     };
-    let env = Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
-    let operators = Operators::for_protocol(
-        args.protocol,
-        OperatorChoice::Expert,
-        &env,
-        None,
-        &args.policy.config(),
-    )?;
-    let mut engine =
-        Engine::new(env, args.protocol.build(), operators).with_cameras(args.cameras.feed()?);
+    let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
+        .context("building the environment")?;
+    let operators = args.scenario.operators(&env)?;
+    let mut engine = Engine::new(env, args.scenario.protocol.build(), operators)
+        .with_cameras(args.cameras.feed()?);
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes · {msg}")
@@ -194,7 +181,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         report.push(serde_json::json!({
             "path": recorded.file.path,
             "episode_id": recorded.file.path.file_stem().map(|s| s.to_string_lossy().into_owned()),
-            "protocol": args.protocol.name(),
+            "protocol": args.scenario.protocol.name(),
             "success": outcome.success,
             "termination": outcome.termination.name(),
             "failure_reason": outcome.failure_reason,

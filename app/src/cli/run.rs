@@ -6,32 +6,23 @@ use anyhow::Context;
 use clap::Args;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::run_episode;
-use tandem_protocols::operator::{OperatorChoice, Operators};
+use tandem_protocols::operator::ExpertOperator;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::Ending;
-use tandem_sim::task::{Task, TaskKind};
+use tandem_sim::task::Task;
 
-use super::args::{PolicyArgs, parse_protocol, parse_speed, parse_task};
+use super::args::{Headless, parse_speed};
 
 /// Options of `tandem run`.
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Task: lift or door.
-    #[arg(long, default_value = "lift", value_parser = parse_task)]
-    task: TaskKind,
-    /// Who drives: only `expert` (the scripted operators) headless.
-    #[arg(long, default_value = "expert", value_parser = ["expert"])]
-    operator: String,
-    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
-    #[arg(long, default_value = "demo", value_parser = parse_protocol)]
-    protocol: ProtocolKind,
+    /// The task, the protocol and its policy.
+    #[command(flatten)]
+    scenario: Headless,
     /// Seed of the randomised reset.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The expert's (or the DAgger policy's) noise and injected failure.
-    #[command(flatten)]
-    policy: PolicyArgs,
     /// After an injected failure, stop instead of recovering (plain demos).
     #[arg(long)]
     no_recover: bool,
@@ -44,35 +35,29 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let env = Env::new(EnvConfig::new(args.task, args.seed)).context("building the environment")?;
-    let mut operators = Operators::for_protocol(
-        args.protocol,
-        OperatorChoice::Expert,
-        &env,
-        None,
-        &args.policy.config(),
-    )?;
-    if args.no_recover && args.protocol == ProtocolKind::Demo {
-        let mut config = args
-            .policy
-            .config()
-            .expert(args.protocol, args.task, args.seed);
+    let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
+        .context("building the environment")?;
+    let mut operators = args.scenario.operators(&env)?;
+    if args.no_recover && args.scenario.protocol == ProtocolKind::Demo {
+        let mut config = args.scenario.policy.config().expert(
+            args.scenario.protocol,
+            args.scenario.task,
+            args.seed,
+        );
         config.recover = false;
-        operators.policy = Some(Box::new(tandem_protocols::operator::ExpertOperator::new(
-            &env, config,
-        )?));
+        operators.policy = Some(Box::new(ExpertOperator::new(&env, config)?));
     }
     println!(
         "task {} · robot {} · protocol {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
-        args.task.name(),
+        args.scenario.task.name(),
         env.description().name,
-        args.protocol.name(),
+        args.scenario.protocol.name(),
         args.seed,
         env.task().instruction(),
         env.config().control_hz,
         env.config().physics_dt * 1000.0
     );
-    let mut engine = Engine::new(env, args.protocol.build(), operators);
+    let mut engine = Engine::new(env, args.scenario.protocol.build(), operators);
     let start = Instant::now();
     let every = args.every;
     let summary = run_episode(&mut engine, None, |engine, record| {

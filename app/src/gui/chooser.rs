@@ -154,7 +154,7 @@ impl Chooser {
                 egui::ComboBox::from_id_salt("task")
                     .selected_text(self.task.name())
                     .show_ui(ui, |ui| {
-                        for task in TaskKind::all() {
+                        for task in TaskKind::iter() {
                             ui.selectable_value(&mut self.task, task, task.name());
                         }
                     });

@@ -1,6 +1,7 @@
 //! The review of a recorded episode: the label the task's predicates suggest, editable, then
 //! Keep (Y) or Discard (N).
 
+use strum::IntoEnumIterator;
 use tandem_episode::{Label, Termination};
 use tandem_protocols::session::runner::SessionView;
 use tandem_protocols::session::{SessionRequest, SessionState};
@@ -76,7 +77,7 @@ impl ReviewForm {
                 egui::ComboBox::from_id_salt("termination")
                     .selected_text(label.termination.name())
                     .show_ui(ui, |ui| {
-                        for t in Termination::all() {
+                        for t in Termination::iter() {
                             ui.selectable_value(&mut label.termination, t, t.name());
                         }
                     });

@@ -13,7 +13,7 @@ use tandem_sim::env::Env;
 
 use super::{
     Arbitration, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
-    extend_spans, human_pause, success_reward,
+    human_pause, plain_judgement,
 };
 
 /// The labelling protocol's parameters.
@@ -85,20 +85,9 @@ impl Protocol for DaggerLabel {
     }
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
-        match facts.source {
-            ActionSource::Human => self.status.human_steps += 1,
-            ActionSource::Policy => self.status.policy_steps += 1,
-            ActionSource::Idle => {}
-        }
-        extend_spans(&mut self.status.spans, facts.driver_phase, facts.step);
+        self.status.count_step(facts, facts.driver_phase);
         self.status.phase = facts.driver_phase.to_string();
-        self.status.failure_detected |= facts.status.failure.is_some();
-        Judgement {
-            reward: success_reward(facts.ending),
-            phase: facts.driver_phase.to_string(),
-            ending: facts.ending,
-            events: Vec::new(),
-        }
+        plain_judgement(facts)
     }
 
     fn status(&self) -> ProtocolStatus {

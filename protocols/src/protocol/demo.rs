@@ -11,7 +11,7 @@ use tandem_sim::env::Env;
 
 use super::{
     Arbitration, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
-    default_driver, extend_spans, human_pause, success_reward,
+    default_driver, human_pause, plain_judgement,
 };
 
 /// The plain demo protocol.
@@ -49,20 +49,9 @@ impl Protocol for Demo {
     }
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
-        match facts.source {
-            ActionSource::Human => self.status.human_steps += 1,
-            ActionSource::Policy => self.status.policy_steps += 1,
-            ActionSource::Idle => {}
-        }
+        self.status.count_step(facts, facts.driver_phase);
         self.status.phase = facts.driver_phase.to_string();
-        extend_spans(&mut self.status.spans, facts.driver_phase, facts.step);
-        self.status.failure_detected |= facts.status.failure.is_some();
-        Judgement {
-            reward: success_reward(facts.ending),
-            phase: facts.driver_phase.to_string(),
-            ending: facts.ending,
-            events: Vec::new(),
-        }
+        plain_judgement(facts)
     }
 
     fn status(&self) -> ProtocolStatus {

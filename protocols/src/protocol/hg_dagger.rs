@@ -16,7 +16,7 @@ use tandem_sim::env::Env;
 
 use super::{
     Arbitration, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
-    extend_spans, human_pause, success_reward,
+    human_pause, plain_judgement,
 };
 use crate::operator::{OperatorAction, OperatorRequest};
 
@@ -217,26 +217,15 @@ impl Protocol for HgDagger {
     }
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
-        match facts.source {
-            ActionSource::Human => self.status.human_steps += 1,
-            ActionSource::Policy => self.status.policy_steps += 1,
-            ActionSource::Idle => {}
-        }
         let driver = if facts.source == ActionSource::Human {
             "human"
         } else {
             "policy"
         };
-        extend_spans(&mut self.status.spans, driver, facts.step);
+        self.status.count_step(facts, driver);
         self.status.phase = facts.driver_phase.to_string();
-        self.status.failure_detected |= facts.status.failure.is_some();
         self.step = facts.step + 1;
-        Judgement {
-            reward: success_reward(facts.ending),
-            phase: facts.driver_phase.to_string(),
-            ending: facts.ending,
-            events: Vec::new(),
-        }
+        plain_judgement(facts)
     }
 
     fn status(&self) -> ProtocolStatus {

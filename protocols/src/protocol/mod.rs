@@ -209,6 +209,18 @@ pub struct ProtocolStatus {
 }
 
 impl ProtocolStatus {
+    /// Counts a judged step: who drove it, its stretch on the timeline (`span`: the phase or
+    /// the driver), and a failure the task detected.
+    pub(crate) fn count_step(&mut self, facts: &StepFacts, span: &str) {
+        match facts.source {
+            ActionSource::Human => self.human_steps += 1,
+            ActionSource::Policy => self.policy_steps += 1,
+            ActionSource::Idle => {}
+        }
+        extend_spans(&mut self.spans, span, facts.step);
+        self.failure_detected |= facts.status.failure.is_some();
+    }
+
     /// Seed 002's intervention ratio α: human steps over policy steps (0 before any policy
     /// step).
     pub fn intervention_ratio(&self) -> f64 {
@@ -287,13 +299,19 @@ pub trait Protocol: Send {
     }
 }
 
-/// The reward of the plain protocols: 1 on the step where the success predicate first
-/// holds, 0 otherwise.
-pub(crate) fn success_reward(ending: Option<Ending>) -> f32 {
-    if ending == Some(Ending::Success) {
-        1.0
-    } else {
-        0.0
+/// The judgement of the protocols without phases of their own: the driver's phase, the
+/// task's ending, and a reward of 1 on the step where the success predicate first holds, 0
+/// otherwise.
+pub(crate) fn plain_judgement(facts: &StepFacts) -> Judgement {
+    Judgement {
+        reward: if facts.ending == Some(Ending::Success) {
+            1.0
+        } else {
+            0.0
+        },
+        phase: facts.driver_phase.to_string(),
+        ending: facts.ending,
+        events: Vec::new(),
     }
 }
 

@@ -32,7 +32,7 @@ use tandem_sim::task::TaskKind;
 
 use super::{
     Arbitration, Judgement, Limits, Proposals, Protocol, ProtocolKind, ProtocolStatus, Span,
-    StepFacts, extend_spans, human_pause,
+    StepFacts, human_pause,
 };
 use crate::operator::OperatorRequest;
 
@@ -310,7 +310,7 @@ impl Protocol for Vbt {
     }
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
-        self.status.human_steps += u32::from(facts.source == ActionSource::Human);
+        self.status.count_step(facts, self.phase.name());
         let mut events = Vec::new();
         if let Some(failure) = facts.status.failure
             && !failure.is_terminal()
@@ -352,7 +352,6 @@ impl Protocol for Vbt {
             )),
             None => {}
         }
-        extend_spans(&mut self.status.spans, self.phase.name(), facts.step);
         self.refresh_status();
         Judgement {
             reward,

@@ -36,19 +36,9 @@ pub enum TaskKind {
 }
 
 impl TaskKind {
-    /// Every built-in task.
-    pub fn all() -> impl Iterator<Item = TaskKind> {
-        <Self as strum::IntoEnumIterator>::iter()
-    }
-
     /// The name used on the command line and in episode files.
     pub fn name(self) -> &'static str {
         self.into()
-    }
-
-    /// Parses a task name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        name.parse().ok()
     }
 
     /// The robot the task is built for.
@@ -110,19 +100,9 @@ pub enum FailureReason {
 }
 
 impl FailureReason {
-    /// Every failure reason.
-    pub fn all() -> impl Iterator<Item = FailureReason> {
-        <Self as strum::IntoEnumIterator>::iter()
-    }
-
     /// The name written in episode files and shown to operators.
     pub fn name(self) -> &'static str {
         self.into()
-    }
-
-    /// Parses a failure name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        name.parse().ok()
     }
 
     /// Whether the episode cannot go on after this failure (the object is gone, the robot
