@@ -168,6 +168,13 @@ pub struct MonitorSample {
     pub novelty: Option<f64>,
     /// The ask-for-help rule fired at this step.
     pub alarm: bool,
+    /// The rule's counter (BCVA: consecutive steps below ε; Sirius: flagged steps among the
+    /// last P).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u32>,
+    /// What the counter must reach for an alarm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub needed: Option<u32>,
 }
 
 /// The class of a step a failure classifier is trained on (Sirius, seed 001 §III-B).

@@ -431,7 +431,8 @@ impl Engine {
         };
         record.monitor = self.monitor.observe(&self.env, &record);
         if let Some(sample) = &record.monitor {
-            self.protocol.monitored(sample);
+            let events = self.protocol.monitored(sample);
+            record.events.extend(events);
         }
         if let Some(recorder) = recorder
             && let Err(e) = recorder.record(&self.env, &record)

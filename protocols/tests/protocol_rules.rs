@@ -10,7 +10,8 @@ use tandem_episode::labels::{LabelRule, StepDriver, derive};
 use tandem_episode::{ActionSource, EventKind, StepClass};
 use tandem_protocols::operator::{OperatorAction, OperatorRequest};
 use tandem_protocols::protocol::dagger_label::{DaggerLabel, DaggerLabelParams};
-use tandem_protocols::protocol::hg_dagger::{HgDagger, HgDaggerParams, TakeoverButton};
+use tandem_protocols::protocol::hg_dagger::HgDagger;
+use tandem_protocols::protocol::takeover::{TakeoverButton, TakeoverParams};
 use tandem_protocols::protocol::vbt::{Vbt, VbtParams};
 use tandem_protocols::protocol::{Proposals, Protocol, StepFacts};
 use tandem_sim::control::TeleopCommand;
@@ -186,7 +187,7 @@ proptest! {
         hold in any::<bool>(),
         motion in any::<bool>(),
     ) {
-        let mut hg = HgDagger::new(HgDaggerParams {
+        let mut hg = HgDagger::new(TakeoverParams {
             button: if hold { TakeoverButton::Hold } else { TakeoverButton::Toggle },
             motion_threshold: if motion { 0.05 } else { 0.0 },
             release_steps: 5,

@@ -5,6 +5,7 @@ mod bench;
 mod bench_record;
 mod episode;
 mod episodes;
+mod monitor;
 mod record;
 mod run;
 
@@ -31,6 +32,8 @@ enum Command {
     Episodes(episodes::EpisodesArgs),
     /// Show, recover or relabel one episode file.
     Episode(episode::EpisodeArgs),
+    /// Fit, evaluate or show a runtime monitor.
+    Monitor(monitor::MonitorArgs),
     /// Measure performance figures.
     Bench(bench::BenchArgs),
 }
@@ -50,6 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Record(args)) => record::run(args),
         Some(Command::Episodes(args)) => episodes::run(args),
         Some(Command::Episode(args)) => episode::run(args),
+        Some(Command::Monitor(args)) => monitor::run(args),
         Some(Command::Bench(args)) => bench::run(args),
     }
 }

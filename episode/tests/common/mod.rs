@@ -210,6 +210,8 @@ pub fn monitor(i: u32) -> MonitorSample {
         failure_probability: Some(0.1),
         novelty: None,
         alarm: i == 12,
+        count: Some(i % 5),
+        needed: Some(5),
     }
 }
 

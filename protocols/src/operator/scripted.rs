@@ -132,7 +132,8 @@ impl Operator for ScriptedCorrector {
         let new_failure = context.failures.len() > self.failures_seen;
         self.failures_seen = context.failures.len();
         let mut requests = Vec::new();
-        if !self.wants_control && (env.failure_imminent() || new_failure) {
+        let asked = context.protocol.help_requested;
+        if !self.wants_control && (asked || env.failure_imminent() || new_failure) {
             // Take over, planning from the state the policy leaves.
             if let Ok(expert) = Expert::resume(env, Self::config(env)) {
                 self.expert = expert;

@@ -6,11 +6,16 @@
 //! - [`demo`]: plain demonstrations, whoever drives;
 //! - [`vbt`]: Visual Backtracking Teleoperation (seed 004): fail → recover → succeed;
 //! - [`hg_dagger`]: human-gated DAgger: the policy drives, the human takes over;
-//! - [`dagger_label`]: classic DAgger: the policy drives, the human's commands are labels.
+//! - [`dagger_label`]: classic DAgger: the policy drives, the human's commands are labels;
+//! - [`robot_gated`]: robot-gated DAgger: the policy asks for help when its monitor alarms;
+//! - [`takeover`]: the human taking control and handing it back (shared by the last two and
+//!   HG-DAgger).
 
 pub mod dagger_label;
 pub mod demo;
 pub mod hg_dagger;
+pub mod robot_gated;
+pub mod takeover;
 pub mod vbt;
 
 use std::collections::BTreeMap;
@@ -47,6 +52,8 @@ pub enum ProtocolKind {
     HgDagger,
     /// The policy drives; the human's commands are recorded as labels, not executed.
     DaggerLabel,
+    /// The policy drives and asks for help when its monitor alarms.
+    RobotGated,
 }
 
 impl ProtocolKind {
@@ -57,7 +64,7 @@ impl ProtocolKind {
 
     /// Whether a policy drives (the human corrects or labels it).
     pub fn needs_policy(self) -> bool {
-        matches!(self, Self::HgDagger | Self::DaggerLabel)
+        matches!(self, Self::HgDagger | Self::DaggerLabel | Self::RobotGated)
     }
 
     /// How the protocol is described to the operator.
@@ -67,6 +74,7 @@ impl ProtocolKind {
             Self::Vbt => "VBT (fail, recover, succeed)",
             Self::HgDagger => "HG-DAgger (take over)",
             Self::DaggerLabel => "DAgger labelling",
+            Self::RobotGated => "Robot-gated DAgger (asks for help)",
         }
     }
 
@@ -75,8 +83,11 @@ impl ProtocolKind {
         match self {
             Self::Demo => Box::new(demo::Demo::default()),
             Self::Vbt => Box::new(vbt::Vbt::new(vbt::VbtParams::default())),
-            Self::HgDagger => Box::new(hg_dagger::HgDagger::new(
-                hg_dagger::HgDaggerParams::default(),
+            Self::HgDagger => {
+                Box::new(hg_dagger::HgDagger::new(takeover::TakeoverParams::default()))
+            }
+            Self::RobotGated => Box::new(robot_gated::RobotGated::new(
+                robot_gated::RobotGatedParams::default(),
             )),
             Self::DaggerLabel => Box::new(dagger_label::DaggerLabel::new(
                 dagger_label::DaggerLabelParams::default(),
@@ -206,6 +217,8 @@ pub struct ProtocolStatus {
     pub checks: BTreeMap<String, String>,
     /// A failure the task detected in this episode and the protocol took note of.
     pub failure_detected: bool,
+    /// The robot holds still and asks for help (robot-gated DAgger).
+    pub help_requested: bool,
 }
 
 impl ProtocolStatus {
@@ -287,8 +300,10 @@ pub trait Protocol: Send {
     fn judge(&mut self, facts: &StepFacts) -> Judgement;
 
     /// What the monitor said about the step just judged (robot-gated protocols ask for help
-    /// on it); the default ignores it.
-    fn monitored(&mut self, _sample: &MonitorSample) {}
+    /// on it); returns the events it marks at the step. The default ignores it.
+    fn monitored(&mut self, _sample: &MonitorSample) -> Vec<(EventKind, String)> {
+        Vec::new()
+    }
 
     /// The state the HUD and the operators see.
     fn status(&self) -> ProtocolStatus;

@@ -1,0 +1,260 @@
+//! `tandem monitor fit | eval | show`: a runtime monitor fitted on a dataset folder,
+//! evaluated over one, or described.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use tandem_monitor::data::{EpisodeData, episode_files, load};
+use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate};
+use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorFile, MonitorKind, save, stem};
+use tandem_monitor::fit::{FitConfig, Progress, fit};
+use tandem_monitor::returns::{Distance, ReturnSpec};
+
+/// Options of `tandem monitor`.
+#[derive(Args, Debug)]
+pub struct MonitorArgs {
+    #[command(subcommand)]
+    action: MonitorAction,
+}
+
+#[derive(Subcommand, Debug)]
+enum MonitorAction {
+    /// Fit a built-in monitor on a dataset folder's episodes.
+    Fit {
+        /// The dataset folder.
+        dataset: PathBuf,
+        /// value (BCVA returns), failure (Sirius's three classes) or novelty (nearest
+        /// neighbours to successful states).
+        #[arg(long, value_parser = parse_kind)]
+        kind: MonitorKind,
+        /// The manifest to write (`NAME.monitor.json`; the weights go beside it).
+        #[arg(short, long)]
+        out: PathBuf,
+        /// BCVA's discount per step of distance.
+        #[arg(long, default_value_t = ReturnSpec::default().gamma, value_parser = parse_gamma)]
+        gamma: f64,
+        /// BCVA's distance: time or kinematic.
+        #[arg(long, default_value = "time", value_parser = parse_distance)]
+        distance: Distance,
+        /// Passes over the training steps.
+        #[arg(long, default_value_t = FitConfig::new(MonitorKind::Value).epochs)]
+        epochs: usize,
+        /// Seed of the initialisation and the batches.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Evaluate a monitor over a dataset folder: confusion matrices over a threshold grid,
+    /// lead times, IOU / DCI against the human's labels, ROHE.
+    Eval {
+        /// The dataset folder.
+        dataset: PathBuf,
+        /// The monitor's manifest.
+        #[arg(long)]
+        monitor: PathBuf,
+        /// Also write the evaluation as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// What a monitor file holds.
+    Show {
+        /// The monitor's manifest.
+        monitor: PathBuf,
+    },
+}
+
+fn parse_kind(text: &str) -> Result<MonitorKind, String> {
+    text.parse()
+        .map_err(|_| format!("unknown monitor kind `{text}` (known: value, failure, novelty)"))
+}
+
+fn parse_gamma(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(g) if g > 0.0 && g <= 1.0 => Ok(g),
+        _ => Err(format!("gamma must be in (0, 1], got `{text}`")),
+    }
+}
+
+fn parse_distance(text: &str) -> Result<Distance, String> {
+    match text {
+        "time" => Ok(Distance::Time),
+        "kinematic" => Ok(Distance::Kinematic),
+        _ => Err(format!(
+            "unknown distance `{text}` (known: time, kinematic)"
+        )),
+    }
+}
+
+pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
+    match args.action {
+        MonitorAction::Fit {
+            dataset,
+            kind,
+            out,
+            gamma,
+            distance,
+            epochs,
+            seed,
+        } => {
+            let episodes = load_dataset(&dataset)?;
+            let mut config = FitConfig::new(kind);
+            config.returns = ReturnSpec { gamma, distance };
+            config.epochs = epochs;
+            config.seed = seed;
+            anyhow::ensure!(
+                out.to_string_lossy()
+                    .ends_with(&format!(".{MANIFEST_EXTENSION}")),
+                "{}: a monitor manifest is named NAME.{MANIFEST_EXTENSION}",
+                out.display()
+            );
+            let bar = ProgressBar::new(config.epochs as u64);
+            bar.set_style(
+                ProgressStyle::with_template("fitting {bar:30} {pos}/{len} epochs · {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let started = Instant::now();
+            let fitted = fit(
+                &episodes,
+                &config,
+                &stem(&out),
+                &dataset.display().to_string(),
+                |p| match p {
+                    Progress::Epoch { done, loss, .. } => {
+                        bar.set_position(done as u64);
+                        bar.set_message(format!("loss {loss:.4}"));
+                    }
+                    Progress::Index => bar.set_message("building the neighbour index"),
+                },
+            )?;
+            bar.finish_and_clear();
+            let fitting = started.elapsed();
+            save(&out, &fitted.manifest, &fitted.weights)?;
+            println!(
+                "fitted a {} monitor on {} episodes in {:.2} s → {}",
+                <&str>::from(kind),
+                episodes.len(),
+                fitting.as_secs_f64(),
+                out.display()
+            );
+            for (name, value) in &fitted.manifest.provenance.figures {
+                println!("  {name}: {value:.4}");
+            }
+            println!("  rule: {:?}", fitted.manifest.rule);
+            Ok(())
+        }
+        MonitorAction::Eval {
+            dataset,
+            monitor,
+            json,
+        } => {
+            let file = MonitorFile::load(&monitor)?;
+            let episodes = load_dataset(&dataset)?;
+            let evaluation = evaluate(&file, &episodes)?;
+            print_evaluation(&evaluation);
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&evaluation)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(())
+        }
+        MonitorAction::Show { monitor } => {
+            let file = MonitorFile::load(&monitor)?;
+            let m = &file.manifest;
+            println!("{}", monitor.display());
+            println!(
+                "  kind {} · {} features of {} at {} · history {} · {} Hz",
+                <&str>::from(m.kind),
+                m.features.width(),
+                m.features.robot,
+                m.features.task,
+                m.history,
+                m.control_hz
+            );
+            println!("  rule {:?}", m.rule);
+            println!("  model {:?}", m.model);
+            let p = &m.provenance;
+            println!(
+                "  fitted by {} on {} ({} episodes, hash {})",
+                p.trainer, p.dataset, p.episodes, p.dataset_hash
+            );
+            for (name, value) in &p.figures {
+                println!("  {name}: {value:.4}");
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Every episode of a dataset folder, with a progress bar.
+pub fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
+    let files = episode_files(dir).with_context(|| format!("listing {}", dir.display()))?;
+    anyhow::ensure!(!files.is_empty(), "{}: no episodes", dir.display());
+    let bar = ProgressBar::new(files.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("reading {bar:30} {pos}/{len} episodes")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let episodes = load(&files, |done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    Ok(episodes)
+}
+
+fn print_figures(label: &str, f: &RuleFigures) {
+    println!(
+        "{label:<14} precision {:.2} · recall {:.2} · F1 {:.2} · accuracy {:.2} · false alarms {:.2} · flagged ≥ 1 s ahead {:.2} · median lead {}",
+        f.precision,
+        f.recall,
+        f.f1,
+        f.accuracy,
+        f.false_alarm_rate,
+        f.recall_1s_ahead,
+        f.median_lead_s
+            .map(|s| format!("{s:.2} s"))
+            .unwrap_or_else(|| "-".into())
+    );
+}
+
+fn print_evaluation(e: &Evaluation) {
+    println!(
+        "{} over {} episodes ({} failures)",
+        e.monitor, e.episodes, e.failures
+    );
+    let c = &e.at_rule.confusion;
+    println!(
+        "confusion at the monitor's rule: TP {} · FP {} · TN {} · FN {}",
+        c.true_positives, c.false_positives, c.true_negatives, c.false_negatives
+    );
+    print_figures("at its rule", &e.at_rule);
+    if let Some(best) = e.grid.best() {
+        print_figures("best of grid", best);
+        println!("  (best rule: {:?})", best.rule);
+    }
+    println!(
+        "F1 over {} (rows) × {} (columns):",
+        e.grid.row_name, e.grid.column_name
+    );
+    print!("{:>9}", "");
+    for c in &e.grid.columns {
+        print!("{c:>7.2}");
+    }
+    println!();
+    for (r, row) in e.grid.rows.iter().zip(&e.grid.cells) {
+        print!("{r:>9.3}");
+        for cell in row {
+            print!("{:>7.2}", cell.f1);
+        }
+        println!();
+    }
+    println!(
+        "IOU {} · DCI {} · normalised ROHE {:.3}",
+        e.iou
+            .map(|v| format!("{v:.3}"))
+            .unwrap_or_else(|| "-".into()),
+        e.dci
+            .map(|v| format!("{v:.1} steps"))
+            .unwrap_or_else(|| "-".into()),
+        e.rohe
+    );
+}

@@ -1,0 +1,211 @@
+//! The state-feature vector a monitor sees, and its normalisation.
+//!
+//! The features are a step's `obs_state` (see `docs/episode-format.md`): the joint positions
+//! (`q0` … in URDF order) and velocities (`qd0` …), the tool centre point's position
+//! (`tcp_x`, `tcp_y`, `tcp_z`, m, world) and quaternion (`tcp_qx` … `tcp_qw`), the gripper
+//! opening (`gripper_width`, m), and for mobile robots the base's pose and velocity
+//! (`base_x`, `base_y`, `base_yaw`, `base_v`, `base_w`). Each is standardised by the
+//! training set's mean and standard deviation (a constant feature keeps a standard deviation
+//! of 1). The specification is stored with the model, with the robot and task it was fitted
+//! for; a state of another width, robot or task is refused, never silently mis-read.
+
+use serde::{Deserialize, Serialize};
+
+use crate::MonitorError;
+
+/// Entries of `obs_state` after the joints: TCP position (3), quaternion (4), gripper (1).
+const TOOL_FEATURES: usize = 8;
+/// Entries a mobile base adds at the end.
+const BASE_FEATURES: usize = 5;
+
+/// Which features a model reads and how they are normalised.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureSpec {
+    /// Where the features come from: `obs_state`.
+    pub source: String,
+    /// Every feature's name, in order.
+    pub names: Vec<String>,
+    /// The robot the model was fitted for (the `episode` record's `robot`).
+    pub robot: String,
+    /// The task it was fitted for.
+    pub task: String,
+    /// Per-feature mean over the training set.
+    pub mean: Vec<f32>,
+    /// Per-feature standard deviation over the training set (1 where it was 0).
+    pub std: Vec<f32>,
+}
+
+/// The feature names of an `obs_state` of `width` entries.
+pub fn obs_names(width: usize) -> Vec<String> {
+    let mobile = width >= TOOL_FEATURES + BASE_FEATURES && (width - TOOL_FEATURES) % 2 == 1;
+    let joints = (width - TOOL_FEATURES - if mobile { BASE_FEATURES } else { 0 }) / 2;
+    let mut names: Vec<String> = (0..joints).map(|i| format!("q{i}")).collect();
+    names.extend((0..joints).map(|i| format!("qd{i}")));
+    names.extend(
+        [
+            "tcp_x",
+            "tcp_y",
+            "tcp_z",
+            "tcp_qx",
+            "tcp_qy",
+            "tcp_qz",
+            "tcp_qw",
+            "gripper_width",
+        ]
+        .map(String::from),
+    );
+    if mobile {
+        names.extend(["base_x", "base_y", "base_yaw", "base_v", "base_w"].map(String::from));
+    }
+    names
+}
+
+impl FeatureSpec {
+    /// The specification of `states` (every step's `obs_state`) recorded with `robot` at
+    /// `task`: names from the layout, mean and standard deviation over the states.
+    pub fn fit<'a>(
+        states: impl Iterator<Item = &'a [f32]> + Clone,
+        robot: &str,
+        task: &str,
+    ) -> Result<Self, MonitorError> {
+        let width = states
+            .clone()
+            .next()
+            .map(<[f32]>::len)
+            .ok_or(MonitorError::NoData("no step to fit features on".into()))?;
+        if width < TOOL_FEATURES {
+            return Err(MonitorError::NoData(format!(
+                "obs_state has {width} entries; fewer than the tool's {TOOL_FEATURES}"
+            )));
+        }
+        let mut sum = vec![0.0f64; width];
+        let mut sq = vec![0.0f64; width];
+        let mut n = 0usize;
+        for state in states {
+            if state.len() != width {
+                return Err(MonitorError::NoData(format!(
+                    "states of {} and {width} entries in one training set",
+                    state.len()
+                )));
+            }
+            for (i, &v) in state.iter().enumerate() {
+                sum[i] += f64::from(v);
+                sq[i] += f64::from(v) * f64::from(v);
+            }
+            n += 1;
+        }
+        let n = n as f64;
+        let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+        let std: Vec<f32> = sq
+            .iter()
+            .zip(&sum)
+            .map(|(q, s)| {
+                let variance = (q / n - (s / n) * (s / n)).max(0.0);
+                let std = variance.sqrt() as f32;
+                if std > 1e-6 { std } else { 1.0 }
+            })
+            .collect();
+        Ok(Self {
+            source: "obs_state".into(),
+            names: obs_names(width),
+            robot: robot.into(),
+            task: task.into(),
+            mean,
+            std,
+        })
+    }
+
+    /// Number of features.
+    pub fn width(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Whether the model can read states of `robot` at `task`; the error names both.
+    pub fn check(&self, robot: &str, task: &str, width: usize) -> Result<(), String> {
+        if self.robot != robot || self.task != task {
+            return Err(format!(
+                "fitted for {} at {}, not {robot} at {task}",
+                self.robot, self.task
+            ));
+        }
+        if self.width() != width {
+            return Err(format!(
+                "reads {} features, the state has {width}",
+                self.width()
+            ));
+        }
+        Ok(())
+    }
+
+    /// The standardised features of one `obs_state` (its width already checked).
+    pub fn normalise(&self, state: &[f32]) -> Vec<f32> {
+        state
+            .iter()
+            .zip(self.mean.iter().zip(&self.std))
+            .map(|(v, (m, s))| (v - m) / s)
+            .collect()
+    }
+
+    /// The indices of the task-space features (tool pose, gripper, base) that the novelty
+    /// monitor measures distance in: where the robot's tool is and how open, not how its
+    /// joints got there.
+    pub fn task_space(&self) -> Vec<usize> {
+        self.names
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| {
+                n.starts_with("tcp_") || n.starts_with("base_") || *n == "gripper_width"
+            })
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// Whether every mean and standard deviation is finite and the lists match the names.
+    pub fn is_consistent(&self) -> bool {
+        self.mean.len() == self.width()
+            && self.std.len() == self.width()
+            && self.mean.iter().all(|v| v.is_finite())
+            && self.std.iter().all(|v| v.is_finite() && *v > 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_follow_the_layout_of_fixed_and_mobile_robots() {
+        let arm = obs_names(2 * 9 + 8);
+        assert_eq!(arm.len(), 26);
+        assert_eq!(arm[9], "qd0");
+        assert_eq!(arm[25], "gripper_width");
+        let mobile = obs_names(2 * 11 + 8 + 5);
+        assert_eq!(mobile.len(), 35);
+        assert_eq!(mobile[34], "base_w");
+        assert_eq!(mobile[22], "tcp_x");
+    }
+
+    #[test]
+    fn features_are_standardised_and_constants_kept_finite() {
+        let states: Vec<Vec<f32>> = (0..10)
+            .map(|i| {
+                let mut s = vec![1.0; 26];
+                s[0] = i as f32;
+                s
+            })
+            .collect();
+        let spec = FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift").expect("fit");
+        assert!(spec.is_consistent());
+        assert!((spec.mean[0] - 4.5).abs() < 1e-5);
+        assert_eq!(spec.std[1], 1.0, "a constant feature keeps a std of 1");
+        let z = spec.normalise(&states[9]);
+        assert!((z[0] - 4.5 / spec.std[0]).abs() < 1e-4);
+        assert_eq!(z[1], 0.0);
+        assert!(spec.check("arm7", "lift", 26).is_ok());
+        let error = spec.check("panda", "lift", 26).expect_err("another robot");
+        assert!(error.contains("arm7") && error.contains("panda"), "{error}");
+        assert!(spec.check("arm7", "lift", 30).is_err());
+        assert_eq!(spec.task_space().len(), 8);
+    }
+}

@@ -1,0 +1,339 @@
+//! A monitor file: `NAME.monitor.json` (the manifest: kind, features and their normalisation,
+//! history, the ask-for-help rule, the model's files, provenance) beside its weights
+//! (`NAME.safetensors` for an MLP, `NAME.knn.safetensors` for nearest neighbours, or an
+//! ONNX file). Every problem on loading names the file and what is wrong
+//! (`docs/monitor-format.md` documents the format).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::MonitorError;
+use crate::features::FeatureSpec;
+use crate::model::{KNN_DIMS, Knn, Mlp};
+use crate::onnx::Onnx;
+use crate::rules::{Outputs, Rule};
+
+/// The manifest's format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Extension of a manifest.
+pub const MANIFEST_EXTENSION: &str = "monitor.json";
+
+/// What a monitor estimates.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::EnumString,
+    strum::IntoStaticStr,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum MonitorKind {
+    /// The value V(s) (BCVA): low means failure ahead.
+    Value,
+    /// Three-class probabilities (Sirius): normal, intervention, failure.
+    Failure,
+    /// Distance to known-good states (Sirius's out-of-distribution test).
+    Novelty,
+}
+
+/// The model's files and shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelFile {
+    /// A built-in MLP (weights in safetensors, names `layer<i>.weight` / `.bias`).
+    Mlp {
+        /// The weights file, beside the manifest.
+        weights: String,
+        /// Hidden layer widths.
+        hidden: Vec<usize>,
+    },
+    /// Built-in nearest neighbours (the known-good points in safetensors, tensor `points`).
+    Knn {
+        /// The points file, beside the manifest.
+        points: String,
+        /// The features (indices) a point is made of.
+        dims: Vec<usize>,
+    },
+    /// An external ONNX model (`docs/monitor-format.md`: input `features`, outputs `value`,
+    /// `probs`, `novelty`).
+    Onnx {
+        /// The model file, beside the manifest.
+        file: String,
+    },
+}
+
+/// Where a monitor came from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The dataset folder it was fitted on.
+    pub dataset: String,
+    /// FNV-1a 64 (hex) over the episode ids and label revisions it was fitted on, in order.
+    pub dataset_hash: String,
+    /// Episodes it was fitted on.
+    pub episodes: usize,
+    /// The fitting parameters.
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    /// Training and validation figures.
+    pub figures: BTreeMap<String, f64>,
+    /// What fitted it (`tandem <version>`, or a script).
+    pub trainer: String,
+}
+
+/// A monitor's manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// The format's version.
+    pub format_version: u32,
+    /// What it estimates.
+    pub kind: MonitorKind,
+    /// The features it reads.
+    pub features: FeatureSpec,
+    /// How many steps it sees at once (1: one step).
+    pub history: usize,
+    /// The ask-for-help rule.
+    pub rule: Rule,
+    /// The control rate the rule's step counts assume (Hz).
+    pub control_hz: u32,
+    /// The model.
+    pub model: ModelFile,
+    /// Where it came from.
+    pub provenance: Provenance,
+}
+
+/// A loaded model.
+pub enum Model {
+    /// A built-in MLP.
+    Mlp(Mlp),
+    /// Built-in nearest neighbours.
+    Knn(Knn),
+    /// An ONNX model.
+    Onnx(Onnx),
+}
+
+/// A monitor ready to run: its manifest and its model.
+pub struct MonitorFile {
+    /// The manifest file.
+    pub path: PathBuf,
+    /// What it says.
+    pub manifest: Manifest,
+    /// The model it names.
+    pub model: Model,
+}
+
+/// A name for `NAME.monitor.json`'s sibling files.
+pub fn stem(manifest: &Path) -> String {
+    let name = manifest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    name.strip_suffix(&format!(".{MANIFEST_EXTENSION}"))
+        .unwrap_or(&name)
+        .to_string()
+}
+
+impl MonitorFile {
+    /// Loads a manifest and the model it names; an error names the file and the problem.
+    pub fn load(path: &Path) -> Result<Self, MonitorError> {
+        let bad = |problem: String| MonitorError::BadFile {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let text =
+            std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read it: {e}")))?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| bad(format!("not a monitor manifest: {e}")))?;
+        if manifest.format_version != FORMAT_VERSION {
+            return Err(bad(format!(
+                "format_version {} (this build reads {FORMAT_VERSION})",
+                manifest.format_version
+            )));
+        }
+        if !manifest.features.is_consistent() {
+            return Err(bad(
+                "its features' mean and std do not match their names, or are not finite".into(),
+            ));
+        }
+        if manifest.history == 0 {
+            return Err(bad("history must be at least 1 step".into()));
+        }
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let beside = |file: &str| -> Result<PathBuf, MonitorError> {
+            let p = dir.join(file);
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(bad(format!("names {}, which is not there", p.display())))
+            }
+        };
+        let n = manifest.features.width();
+        let model = match &manifest.model {
+            ModelFile::Mlp { weights, hidden } => {
+                let outputs = match manifest.kind {
+                    MonitorKind::Value => 1,
+                    MonitorKind::Failure => 3,
+                    MonitorKind::Novelty => {
+                        return Err(bad(
+                            "a novelty monitor is nearest neighbours, not an MLP".into()
+                        ));
+                    }
+                };
+                let file = beside(weights)?;
+                Model::Mlp(
+                    Mlp::load(&file, n * manifest.history, hidden, outputs).map_err(|e| {
+                        bad(format!(
+                            "{}: weights that do not fit {n} features: {e}",
+                            file.display()
+                        ))
+                    })?,
+                )
+            }
+            ModelFile::Knn { points, dims } => {
+                if dims.len() > KNN_DIMS || dims.iter().any(|&d| d >= n) {
+                    return Err(bad(format!(
+                        "its neighbour dimensions {dims:?} are not among its {n} features (at most {KNN_DIMS})"
+                    )));
+                }
+                let file = beside(points)?;
+                let tensors = candle_core::safetensors::load(&file, &Device::Cpu)
+                    .map_err(|e| bad(format!("{}: {e}", file.display())))?;
+                let rows: Vec<Vec<f32>> = tensors
+                    .get("points")
+                    .ok_or_else(|| bad(format!("{}: no `points` tensor", file.display())))?
+                    .to_vec2()
+                    .map_err(|e| bad(format!("{}: {e}", file.display())))?;
+                let points = rows
+                    .iter()
+                    .map(|r| {
+                        <[f32; KNN_DIMS]>::try_from(r.as_slice()).map_err(|_| {
+                            bad(format!(
+                                "{}: points of {} entries, not {KNN_DIMS}",
+                                file.display(),
+                                r.len()
+                            ))
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                Model::Knn(
+                    Knn::new(points, dims.clone())
+                        .ok_or_else(|| bad(format!("{}: no known-good points", file.display())))?,
+                )
+            }
+            ModelFile::Onnx { file } => {
+                let file = beside(file)?;
+                Model::Onnx(
+                    Onnx::load(&file, n, manifest.history)
+                        .map_err(|e| bad(format!("{}: {e}", file.display())))?,
+                )
+            }
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            manifest,
+            model,
+        })
+    }
+
+    /// Refuses a monitor fitted for another robot, task or state width, naming both.
+    pub fn check(&self, robot: &str, task: &str, width: usize) -> Result<(), MonitorError> {
+        self.manifest
+            .features
+            .check(robot, task, width)
+            .map_err(|problem| MonitorError::Mismatch {
+                path: self.path.clone(),
+                problem,
+            })
+    }
+
+    /// The model's outputs for standardised features (the last `history` steps' worth).
+    pub fn outputs(&self, features: &[f32]) -> Result<Outputs, MonitorError> {
+        let failed = |problem: String| MonitorError::BadFile {
+            path: self.path.clone(),
+            problem,
+        };
+        match &self.model {
+            Model::Mlp(mlp) => {
+                let raw = mlp
+                    .forward_one(features)
+                    .map_err(|e| failed(e.to_string()))?;
+                Ok(match self.manifest.kind {
+                    MonitorKind::Value => Outputs {
+                        value: raw.first().map(|v| f64::from(v.tanh())),
+                        ..Outputs::default()
+                    },
+                    _ => {
+                        let probs = softmax(&raw);
+                        Outputs {
+                            failure_probability: probs.get(2).copied(),
+                            ..Outputs::default()
+                        }
+                    }
+                })
+            }
+            Model::Knn(knn) => Ok(Outputs {
+                novelty: Some(knn.novelty(features)),
+                ..Outputs::default()
+            }),
+            Model::Onnx(onnx) => onnx.run(features).map_err(failed),
+        }
+    }
+}
+
+/// Softmax of raw class scores.
+pub fn softmax(raw: &[f32]) -> Vec<f64> {
+    let max = raw.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let exp: Vec<f64> = raw.iter().map(|&v| f64::from(v - max).exp()).collect();
+    let sum: f64 = exp.iter().sum();
+    exp.iter().map(|e| e / sum).collect()
+}
+
+/// Writes a manifest and its weights: `NAME.monitor.json` at `path`, the weights beside it.
+pub fn save(path: &Path, manifest: &Manifest, weights: &Weights) -> Result<(), MonitorError> {
+    let io = |what: &Path, e: &dyn std::fmt::Display| MonitorError::BadFile {
+        path: what.to_path_buf(),
+        problem: format!("cannot write it: {e}"),
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    match (&manifest.model, weights) {
+        (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(vars)) => {
+            let target = dir.join(file);
+            vars.save(&target).map_err(|e| io(&target, &e))?;
+        }
+        (ModelFile::Knn { points: file, .. }, Weights::Knn(points)) => {
+            let target = dir.join(file);
+            let flat: Vec<f32> = points.iter().flatten().copied().collect();
+            let tensor = Tensor::from_vec(flat, (points.len(), KNN_DIMS), &Device::Cpu)
+                .map_err(|e| io(&target, &e))?;
+            let tensors = std::collections::HashMap::from([("points".to_string(), tensor)]);
+            candle_core::safetensors::save(&tensors, &target).map_err(|e| io(&target, &e))?;
+        }
+        (ModelFile::Onnx { .. }, Weights::External) => {}
+        _ => {
+            return Err(MonitorError::BadFile {
+                path: path.to_path_buf(),
+                problem: "the weights do not match the model the manifest names".into(),
+            });
+        }
+    }
+    let text = serde_json::to_string_pretty(manifest).map_err(|e| io(path, &e))?;
+    std::fs::write(path, text + "\n").map_err(|e| io(path, &e))
+}
+
+/// The weights a fitted monitor saves.
+pub enum Weights {
+    /// An MLP's variables.
+    Mlp(candle_nn::VarMap),
+    /// Nearest neighbours' points.
+    Knn(Vec<[f32; KNN_DIMS]>),
+    /// Weights kept elsewhere (an ONNX file written by another trainer).
+    External,
+}

@@ -1,0 +1,362 @@
+//! Ask-for-help rules: what turns a monitor's per-step outputs into an alarm.
+//!
+//! - **BCVA** (seed 000 §IV-C): the value `V(s) < ε` for `ν` consecutive steps. The seed's
+//!   `ε = −0.15`, `ν = 20` were at 10 Hz (2 s); counts are kept in seconds here and turned
+//!   into steps at the control rate (40 steps at 20 Hz).
+//! - **Sirius** (seed 001 Table I): a step is flagged when its failure probability exceeds
+//!   `β` or its novelty exceeds `α`; the alarm is `K` flagged among the last `P` steps
+//!   (`K = 5`, `P = 10`, `β = 0.6`; the seed's `α = 0.06` is in its latent units, so `α` here
+//!   comes from the fitted novelty model).
+//! - **ThriftyDAgger** (seed 002): ask when novelty `> δ_h` or risk `> β_h` (risk: the failure
+//!   probability, or `(1 − V) / 2` for a value monitor); control returns when the human's and
+//!   the policy's actions agree, `‖a_r − a_h‖² < δ_r`, and risk `< β_r` (decided by the
+//!   robot-gated protocol, which sees both actions). Thresholds can be set from quantiles of
+//!   a dataset's outputs for a target intervention budget α ([`thrifty_from_budget`]).
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+/// What a monitor says about one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Outputs {
+    /// The estimated value V(s) in [-1, 1].
+    pub value: Option<f64>,
+    /// The probability of the `failure` class.
+    pub failure_probability: Option<f64>,
+    /// Distance to the nearest known-good state (standardised units).
+    pub novelty: Option<f64>,
+}
+
+impl Outputs {
+    /// ThriftyDAgger's risk: the failure probability, else `(1 − V) / 2`.
+    pub fn risk(&self) -> Option<f64> {
+        self.failure_probability
+            .or(self.value.map(|v| (1.0 - v) / 2.0))
+    }
+}
+
+/// An ask-for-help rule and its thresholds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rule {
+    /// `V < epsilon` for `nu_s` seconds.
+    Bcva {
+        /// The value threshold ε.
+        epsilon: f64,
+        /// How long V must stay below ε (s).
+        nu_s: f64,
+    },
+    /// `k` of the last `p` steps flagged (failure probability > β or novelty > α).
+    Sirius {
+        /// The failure-probability threshold β.
+        beta: f64,
+        /// The novelty threshold α (`None`: novelty is not used).
+        alpha: Option<f64>,
+        /// Flagged steps needed.
+        k: u32,
+        /// The window (steps at 20 Hz; scaled to the control rate).
+        p: u32,
+    },
+    /// ThriftyDAgger's switching rule.
+    Thrifty {
+        /// Novelty above which the robot asks for help.
+        delta_h: f64,
+        /// Risk above which it asks.
+        beta_h: f64,
+        /// Squared action disagreement below which control may return.
+        delta_r: f64,
+        /// Risk below which control may return.
+        beta_r: f64,
+    },
+}
+
+impl Rule {
+    /// BCVA's rule with the seed's thresholds.
+    pub fn bcva_default() -> Self {
+        Self::Bcva {
+            epsilon: -0.15,
+            nu_s: 2.0,
+        }
+    }
+
+    /// Sirius's rule with the seed's thresholds (`alpha` from the novelty model, if any).
+    pub fn sirius_default(alpha: Option<f64>) -> Self {
+        Self::Sirius {
+            beta: 0.6,
+            alpha,
+            k: 5,
+            p: 10,
+        }
+    }
+
+    /// The rule's name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Bcva { .. } => "bcva",
+            Self::Sirius { .. } => "sirius",
+            Self::Thrifty { .. } => "thrifty",
+        }
+    }
+}
+
+/// Steps at `hz` in `seconds` (at least 1).
+fn steps_in(seconds: f64, hz: f64) -> u32 {
+    (seconds * hz).round().max(1.0) as u32
+}
+
+/// A rule's state along an episode.
+#[derive(Clone, Debug)]
+pub struct RuleState {
+    rule: Rule,
+    /// Control rate (Hz) of the steps it sees.
+    hz: f64,
+    /// BCVA: consecutive steps below ε.
+    below: u32,
+    /// Sirius: the last P steps' flags.
+    window: VecDeque<bool>,
+}
+
+/// The rule's verdict on a step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Verdict {
+    /// The rule fires: ask for help.
+    pub alarm: bool,
+    /// The rule's counter (BCVA: consecutive steps below ε; Sirius: flagged steps in the
+    /// window) and what it must reach.
+    pub count: u32,
+    /// What the counter must reach for an alarm.
+    pub needed: u32,
+}
+
+impl RuleState {
+    /// `rule` for steps at `hz`.
+    pub fn new(rule: Rule, hz: f64) -> Self {
+        Self {
+            rule,
+            hz,
+            below: 0,
+            window: VecDeque::new(),
+        }
+    }
+
+    /// The rule.
+    pub fn rule(&self) -> &Rule {
+        &self.rule
+    }
+
+    /// Starts a new episode.
+    pub fn reset(&mut self) {
+        self.below = 0;
+        self.window.clear();
+    }
+
+    /// Takes in one step's outputs.
+    pub fn update(&mut self, outputs: &Outputs) -> Verdict {
+        match &self.rule {
+            Rule::Bcva { epsilon, nu_s } => {
+                let needed = steps_in(*nu_s, self.hz);
+                let low = outputs.value.is_some_and(|v| v < *epsilon);
+                self.below = if low { self.below + 1 } else { 0 };
+                Verdict {
+                    alarm: self.below >= needed,
+                    count: self.below,
+                    needed,
+                }
+            }
+            Rule::Sirius { beta, alpha, k, p } => {
+                let scale = self.hz / 20.0;
+                let window = ((f64::from(*p) * scale).round() as usize).max(1);
+                let needed = ((f64::from(*k) * scale).round() as u32).max(1);
+                let flagged = outputs.failure_probability.is_some_and(|f| f > *beta)
+                    || matches!((alpha, outputs.novelty), (Some(a), Some(n)) if n > *a);
+                self.window.push_back(flagged);
+                while self.window.len() > window {
+                    self.window.pop_front();
+                }
+                let count = self.window.iter().filter(|&&f| f).count() as u32;
+                Verdict {
+                    alarm: count >= needed,
+                    count,
+                    needed,
+                }
+            }
+            Rule::Thrifty {
+                delta_h, beta_h, ..
+            } => {
+                let ask = outputs.novelty.is_some_and(|n| n > *delta_h)
+                    || outputs.risk().is_some_and(|r| r > *beta_h);
+                Verdict {
+                    alarm: ask,
+                    count: u32::from(ask),
+                    needed: 1,
+                }
+            }
+        }
+    }
+
+    /// ThriftyDAgger's return condition: the actions agree and the risk is low (other rules
+    /// return control only by the human's hand-back).
+    pub fn may_return(&self, outputs: &Outputs, policy: &[f32], human: &[f32]) -> bool {
+        match &self.rule {
+            Rule::Thrifty {
+                delta_r, beta_r, ..
+            } => {
+                let disagreement: f64 = policy
+                    .iter()
+                    .zip(human)
+                    .map(|(a, b)| f64::from(a - b).powi(2))
+                    .sum();
+                disagreement < *delta_r && outputs.risk().is_some_and(|r| r < *beta_r)
+            }
+            _ => false,
+        }
+    }
+}
+
+/// ThriftyDAgger's thresholds for an intervention budget: asking on the `(1 − budget)`
+/// quantile of the dataset's novelty and risk, so about `budget` of the steps would ask;
+/// returning below their medians (the slides' "medians of empirical data").
+pub fn thrifty_from_budget(novelty: &[f64], risk: &[f64], budget: f64, delta_r: f64) -> Rule {
+    let q = (1.0 - budget).clamp(0.0, 1.0);
+    Rule::Thrifty {
+        delta_h: quantile(novelty, q).unwrap_or(f64::INFINITY),
+        beta_h: quantile(risk, q).unwrap_or(1.0),
+        delta_r,
+        beta_r: quantile(risk, 0.5).unwrap_or(0.5),
+    }
+}
+
+/// The `q` quantile of `values` (nearest rank), `None` when empty.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if sorted.is_empty() {
+        return None;
+    }
+    sorted.sort_by(f64::total_cmp);
+    let rank = ((q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64).round()) as usize;
+    Some(sorted[rank])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn value(v: f64) -> Outputs {
+        Outputs {
+            value: Some(v),
+            ..Outputs::default()
+        }
+    }
+
+    #[test]
+    fn bcva_fires_after_nu_seconds_below_epsilon_and_resets_above() {
+        // 0.2 s at 20 Hz: 4 steps.
+        let mut state = RuleState::new(
+            Rule::Bcva {
+                epsilon: -0.15,
+                nu_s: 0.2,
+            },
+            20.0,
+        );
+        let alarms: Vec<bool> = [-0.2, -0.3, -0.5, -0.2, -0.4, 0.0, -0.9, -0.9]
+            .iter()
+            .map(|&v| state.update(&value(v)).alarm)
+            .collect();
+        assert_eq!(
+            alarms,
+            [false, false, false, true, true, false, false, false]
+        );
+        // The seed's 20 frames at 10 Hz are 40 steps at 20 Hz.
+        let state = RuleState::new(Rule::bcva_default(), 20.0);
+        let mut s = state.clone();
+        let verdict = s.update(&value(-1.0));
+        assert_eq!(verdict.needed, 40);
+    }
+
+    #[test]
+    fn sirius_needs_k_of_the_last_p() {
+        let mut state = RuleState::new(
+            Rule::Sirius {
+                beta: 0.6,
+                alpha: Some(2.0),
+                k: 3,
+                p: 5,
+            },
+            20.0,
+        );
+        let step = |p: f64, n: f64| Outputs {
+            failure_probability: Some(p),
+            novelty: Some(n),
+            ..Outputs::default()
+        };
+        let flags = [
+            step(0.9, 0.0),
+            step(0.1, 0.0),
+            step(0.1, 3.0), // novel
+            step(0.1, 0.0),
+            step(0.7, 0.0), // third flag within 5
+            step(0.1, 0.0),
+            step(0.1, 0.0), // the first flag has left the window
+        ];
+        let verdicts: Vec<(bool, u32)> = flags
+            .iter()
+            .map(|o| {
+                let v = state.update(o);
+                (v.alarm, v.count)
+            })
+            .collect();
+        assert_eq!(
+            verdicts,
+            [
+                (false, 1),
+                (false, 1),
+                (false, 2),
+                (false, 2),
+                (true, 3),
+                (false, 2),
+                (false, 2)
+            ]
+        );
+    }
+
+    #[test]
+    fn thrifty_asks_on_novelty_or_risk_and_returns_when_the_actions_agree() {
+        let rule = Rule::Thrifty {
+            delta_h: 1.0,
+            beta_h: 0.5,
+            delta_r: 0.01,
+            beta_r: 0.2,
+        };
+        let mut state = RuleState::new(rule, 20.0);
+        let ask = |n: f64, p: f64| Outputs {
+            novelty: Some(n),
+            failure_probability: Some(p),
+            ..Outputs::default()
+        };
+        assert!(!state.update(&ask(0.5, 0.1)).alarm);
+        assert!(state.update(&ask(1.5, 0.1)).alarm);
+        assert!(state.update(&ask(0.5, 0.7)).alarm);
+        assert!(state.may_return(&ask(0.5, 0.1), &[0.1, 0.0], &[0.15, 0.0]));
+        assert!(!state.may_return(&ask(0.5, 0.1), &[0.1, 0.0], &[0.4, 0.0]));
+        assert!(!state.may_return(&ask(0.5, 0.3), &[0.1, 0.0], &[0.1, 0.0]));
+    }
+
+    #[test]
+    fn a_budget_sets_the_thresholds_from_quantiles() {
+        let novelty: Vec<f64> = (0..100).map(f64::from).collect();
+        let risk: Vec<f64> = (0..100).map(|i| f64::from(i) / 100.0).collect();
+        let Rule::Thrifty {
+            delta_h,
+            beta_h,
+            beta_r,
+            ..
+        } = thrifty_from_budget(&novelty, &risk, 0.1, 0.01)
+        else {
+            panic!("a thrifty rule")
+        };
+        assert_eq!(delta_h, 89.0);
+        assert!((beta_h - 0.89).abs() < 1e-9);
+        assert!((beta_r - 0.5).abs() < 0.011);
+    }
+}

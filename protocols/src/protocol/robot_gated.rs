@@ -1,0 +1,202 @@
+//! Robot-gated DAgger (seed 002's ThriftyDAgger, with a monitor of seed 000 or 001): the
+//! policy drives; when the monitor's ask-for-help rule fires, the robot holds still and asks
+//! for help (a `help_request` event; the window shows a banner); the human takes over (the
+//! takeover button or moving the device, [`super::takeover`]); control returns when the human
+//! hands back, or by the return rule: the monitor no longer alarms and the human's and the
+//! policy's actions agree (`‖a_r − a_h‖² < return_agreement` for `return_steps` steps).
+//!
+//! Without a monitor the robot never asks; the human may still take over at any time.
+//! `/monitor` is written on every step the monitor ran. Reward as for demos.
+
+use std::collections::BTreeMap;
+
+use tandem_episode::{ActionSource, EventKind, MonitorSample};
+use tandem_sim::env::Env;
+
+use super::hg_dagger::intervention_checks;
+use super::takeover::{TakeoverGate, TakeoverParams};
+use super::{
+    Arbitration, Driver, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
+    human_pause, plain_judgement,
+};
+
+/// The robot-gated protocol's parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotGatedParams {
+    /// How the human takes over and hands back.
+    pub takeover: TakeoverParams,
+    /// Squared disagreement of the actions (the executed-action layout) below which the
+    /// return rule may hand control back.
+    pub return_agreement: f32,
+    /// Steps the return rule must hold before control returns.
+    pub return_steps: u32,
+}
+
+impl Default for RobotGatedParams {
+    fn default() -> Self {
+        Self {
+            takeover: TakeoverParams::default(),
+            return_agreement: 0.005,
+            return_steps: 10,
+        }
+    }
+}
+
+/// The robot-gated protocol.
+#[derive(Clone, Debug)]
+pub struct RobotGated {
+    params: RobotGatedParams,
+    gate: TakeoverGate,
+    /// The robot is waiting for help since this step.
+    asking: Option<u32>,
+    /// The monitor's last sample.
+    last: Option<MonitorSample>,
+    /// Steps the return rule has held.
+    agreeing: u32,
+    step: u32,
+    status: ProtocolStatus,
+}
+
+impl RobotGated {
+    /// The protocol with these parameters.
+    pub fn new(params: RobotGatedParams) -> Self {
+        Self {
+            params,
+            gate: TakeoverGate::new(params.takeover),
+            asking: None,
+            last: None,
+            agreeing: 0,
+            step: 0,
+            status: ProtocolStatus::default(),
+        }
+    }
+}
+
+impl Protocol for RobotGated {
+    fn kind(&self) -> ProtocolKind {
+        ProtocolKind::RobotGated
+    }
+
+    fn params(&self) -> BTreeMap<String, String> {
+        let mut params = BTreeMap::from(self.params.takeover.record());
+        params.insert(
+            "return_agreement".into(),
+            self.params.return_agreement.to_string(),
+        );
+        params.insert("return_steps".into(), self.params.return_steps.to_string());
+        params
+    }
+
+    fn reset(&mut self, _env: &Env) {
+        *self = Self::new(self.params);
+        self.status = ProtocolStatus {
+            kind: ProtocolKind::RobotGated,
+            instruction: "The policy drives and asks for help when its monitor alarms: take over then, hand back once it is safe".into(),
+            next: "wait for a help request (or take over)".into(),
+            driver: Driver::Policy,
+            ..ProtocolStatus::default()
+        };
+    }
+
+    fn arbitrate(&mut self, proposals: &Proposals, _env: &Env) -> Arbitration {
+        let mut events = Vec::new();
+        let switch = self.gate.update(proposals.human);
+        if let Some(event) = switch {
+            if event.0 == EventKind::Takeover {
+                self.status.interventions += 1;
+                self.asking = None;
+            }
+            self.status.switched_at = Some(self.step);
+            events.push(event);
+        }
+        // The return rule: no alarm any more and the actions agree, for a while.
+        if self.gate.human.is_some()
+            && let (Some(policy), Some(human)) = (proposals.policy, proposals.human)
+        {
+            let disagreement: f32 = policy
+                .command
+                .linear
+                .iter()
+                .zip(&human.command.linear)
+                .chain(policy.command.angular.iter().zip(&human.command.angular))
+                .chain(policy.command.base.iter().zip(&human.command.base))
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            let calm = self.last.as_ref().is_some_and(|s| !s.alarm);
+            self.agreeing = if calm && disagreement < self.params.return_agreement {
+                self.agreeing + 1
+            } else {
+                0
+            };
+            if self.agreeing >= self.params.return_steps {
+                self.gate.release();
+                self.agreeing = 0;
+                self.status.switched_at = Some(self.step);
+                events.push((
+                    EventKind::HandBack,
+                    "the actions agree and the monitor is calm".into(),
+                ));
+            }
+        }
+        let source = match (self.gate.human, self.asking, proposals.policy) {
+            (Some(_), _, _) => ActionSource::Human,
+            (None, Some(_), _) | (None, None, None) => ActionSource::Idle,
+            (None, None, Some(_)) => ActionSource::Policy,
+        };
+        let mut arbitration = Arbitration::driven_by(source);
+        arbitration.intervention = source == ActionSource::Human;
+        arbitration.record_human = proposals
+            .human
+            .is_some_and(|h| source == ActionSource::Human || self.gate.moving(h));
+        arbitration.pause = human_pause(proposals);
+        arbitration.events = events;
+        self.status.driver = source.into();
+        self.status.help_requested = self.asking.is_some();
+        self.status.next = match (self.gate.human, self.asking) {
+            (Some(how), _) => self.params.takeover.hand_back_hint(how).into(),
+            (None, Some(_)) => "HELP REQUESTED: take over".into(),
+            (None, None) => "wait for a help request (or take over)".into(),
+        };
+        arbitration
+    }
+
+    fn judge(&mut self, facts: &StepFacts) -> Judgement {
+        let driver = match facts.source {
+            ActionSource::Human => "human",
+            ActionSource::Policy => "policy",
+            ActionSource::Idle => "waiting",
+        };
+        self.status.count_step(facts, driver);
+        self.status.phase = facts.driver_phase.to_string();
+        self.step = facts.step + 1;
+        plain_judgement(facts)
+    }
+
+    fn monitored(&mut self, sample: &MonitorSample) -> Vec<(EventKind, String)> {
+        self.last = Some(sample.clone());
+        if sample.alarm && self.gate.human.is_none() && self.asking.is_none() {
+            self.asking = Some(sample.step);
+            self.status.help_requested = true;
+            return vec![(
+                EventKind::HelpRequest,
+                format!(
+                    "the monitor's rule fired{}",
+                    sample
+                        .value
+                        .map(|v| format!(" (V = {v:.2})"))
+                        .or(sample
+                            .failure_probability
+                            .map(|p| format!(" (P(failure) = {p:.2})")))
+                        .unwrap_or_default()
+                ),
+            )];
+        }
+        Vec::new()
+    }
+
+    fn status(&self) -> ProtocolStatus {
+        let mut status = self.status.clone();
+        status.checks = intervention_checks(&status);
+        status
+    }
+}
