@@ -160,6 +160,7 @@ pub fn fit(
                 serde_json::to_value(stats).unwrap_or_default(),
             );
             let mlp = Mlp::new(spec.width(), &config.hidden, 1).map_err(candle)?;
+            mlp.reseed(config.seed).map_err(candle)?;
             let loss = train(&mlp, &xs, Target::Value(&ys), config, &mut progress)?;
             figures.insert("training_mse".into(), loss);
             (
@@ -191,6 +192,7 @@ pub fn fit(
                 ));
             }
             let mlp = Mlp::new(spec.width(), &config.hidden, 3).map_err(candle)?;
+            mlp.reseed(config.seed).map_err(candle)?;
             let loss = train(&mlp, &xs, Target::Class(&ys), config, &mut progress)?;
             figures.insert("training_cross_entropy".into(), loss);
             (

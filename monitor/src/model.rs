@@ -33,6 +33,39 @@ impl Mlp {
         Ok(Self { layers, vars })
     }
 
+    /// Sets every weight and bias from `seed`, uniformly in ±1/√fan-in (PyTorch's default
+    /// for linear layers): candle's own initialisation draws from an unseeded generator, and
+    /// a fit must come out the same every time it is run on the same data.
+    pub fn reseed(&self, seed: u64) -> candle_core::Result<()> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let data = self
+            .vars
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("the MLP's variables are poisoned".into()))?;
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        for name in names {
+            let var = &data[name];
+            let dims = var.dims().to_vec();
+            // A weight is (out, in); a bias (out) of a layer whose weight is named alike.
+            let fan_in = if dims.len() == 2 {
+                dims[1]
+            } else {
+                let weight = name.replace(".bias", ".weight");
+                data.get(&weight)
+                    .map_or(1, |w| w.dims().get(1).copied().unwrap_or(1))
+            };
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let values: Vec<f32> = (0..var.elem_count())
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            var.set(&Tensor::from_vec(values, dims, &Device::Cpu)?)?;
+        }
+        Ok(())
+    }
+
     /// An MLP of this shape with the weights saved at `path` (safetensors).
     pub fn load(
         path: &Path,

@@ -4,6 +4,9 @@
 use clap::Args;
 use strum::IntoEnumIterator;
 use tandem_episode::ChunkCompression;
+use tandem_monitor::file::MonitorFile;
+use tandem_monitor::runtime::RuntimeMonitor;
+use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::Env;
@@ -49,6 +52,10 @@ pub struct Headless {
     /// The expert's (or the DAgger policy's) noise and injected failure.
     #[command(flatten)]
     pub policy: PolicyArgs,
+    /// A runtime monitor to run at every step (`NAME.monitor.json`): its samples go to
+    /// `/monitor`, and under `robot-gated` its alarms ask for help.
+    #[arg(long)]
+    pub monitor: Option<std::path::PathBuf>,
 }
 
 impl Headless {
@@ -61,6 +68,29 @@ impl Headless {
             None,
             &self.policy.config(),
         )
+    }
+
+    /// The engine of this scenario on `env`: its protocol, the scripted operators and the
+    /// monitor, if one was given (refused, naming the file, when it was fitted for another
+    /// robot or task).
+    pub fn engine(&self, env: Env) -> anyhow::Result<Engine> {
+        let operators = self.operators(&env)?;
+        let monitor = match &self.monitor {
+            Some(path) => Some(RuntimeMonitor::new(MonitorFile::load(path)?, &env)?),
+            None => {
+                if self.protocol == ProtocolKind::RobotGated {
+                    eprintln!(
+                        "warning: robot-gated without --monitor: the robot never asks for help"
+                    );
+                }
+                None
+            }
+        };
+        let engine = Engine::new(env, self.protocol.build(), operators);
+        Ok(match monitor {
+            Some(monitor) => engine.with_monitor(Box::new(monitor)),
+            None => engine,
+        })
     }
 }
 

@@ -10,7 +10,6 @@ use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_protocols::dataset::Dataset;
-use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::record_episode;
 use tandem_sim::env::{Env, EnvConfig};
 
@@ -115,8 +114,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     };
     let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
         .context("building the environment")?;
-    let operators = args.scenario.operators(&env)?;
-    let mut engine = Engine::new(env, args.scenario.protocol.build(), operators)
+    let mut engine = args
+        .scenario
+        .engine(env)?
         .with_cameras(args.cameras.feed()?);
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(

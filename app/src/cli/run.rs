@@ -4,9 +4,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::run_episode;
-use tandem_protocols::operator::ExpertOperator;
+use tandem_protocols::operator::{ExpertOperator, Operators};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::Ending;
@@ -37,16 +36,6 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
         .context("building the environment")?;
-    let mut operators = args.scenario.operators(&env)?;
-    if args.no_recover && args.scenario.protocol == ProtocolKind::Demo {
-        let mut config = args.scenario.policy.config().expert(
-            args.scenario.protocol,
-            args.scenario.task,
-            args.seed,
-        );
-        config.recover = false;
-        operators.policy = Some(Box::new(ExpertOperator::new(&env, config)?));
-    }
     println!(
         "task {} · robot {} · protocol {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
         args.scenario.task.name(),
@@ -57,7 +46,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         env.config().control_hz,
         env.config().physics_dt * 1000.0
     );
-    let mut engine = Engine::new(env, args.scenario.protocol.build(), operators);
+    let mut engine = args.scenario.engine(env)?;
+    if args.no_recover && args.scenario.protocol == ProtocolKind::Demo {
+        let mut config = args.scenario.policy.config().expert(
+            args.scenario.protocol,
+            args.scenario.task,
+            args.seed,
+        );
+        config.recover = false;
+        let expert = ExpertOperator::new(engine.env(), config)?;
+        engine.set_operators(Operators {
+            policy: Some(Box::new(expert)),
+            human: None,
+        });
+    }
     let start = Instant::now();
     let every = args.every;
     let summary = run_episode(&mut engine, None, |engine, record| {

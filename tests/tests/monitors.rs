@@ -1,0 +1,221 @@
+//! Monitors end to end: fitted on episodes the scripted operators record, they tell the
+//! failing rollouts from the clean ones on held-out seeds; run in the step engine they write
+//! `/monitor` and, under robot-gated DAgger, make the robot ask for help; a bad or
+//! mismatched monitor file is refused with an error naming it.
+
+use std::path::Path;
+
+use tandem_episode::{EpisodeFile, EventKind, WriteConfig};
+use tandem_monitor::data::{episode_files, load};
+use tandem_monitor::eval::evaluate;
+use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
+use tandem_monitor::fit::{FitConfig, fit};
+use tandem_monitor::runtime::RuntimeMonitor;
+use tandem_protocols::dataset::Dataset;
+use tandem_protocols::headless::record_episode;
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_sim::task::TaskKind;
+
+/// Records `n` episodes of each protocol, from `seed` on, into `dir`.
+fn collect(dir: &Path, protocols: &[ProtocolKind], seed: u64, n: u64) {
+    for &protocol in protocols {
+        for s in seed..seed + n {
+            tests::record(dir, TaskKind::Lift, protocol, s);
+        }
+    }
+}
+
+/// Fits a monitor of `kind` on the episodes in `data` and saves it in `out`.
+fn fitted(data: &Path, kind: MonitorKind, out: &Path) -> std::path::PathBuf {
+    let episodes = load(&episode_files(data).expect("ls"), |_| {}).expect("load");
+    let manifest = out.join(format!("{}.monitor.json", <&str>::from(kind)));
+    let f = fit(
+        &episodes,
+        &FitConfig::new(kind),
+        &stem(&manifest),
+        "train",
+        |_| {},
+    )
+    .expect("fit");
+    save(&manifest, &f.manifest, &f.weights).expect("save");
+    manifest
+}
+
+#[test]
+fn fitted_monitors_tell_failing_rollouts_from_clean_ones_on_new_seeds() {
+    let train = tempfile::tempdir().expect("tempdir");
+    let test = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    // Training: corrected and labelled policy rollouts (failures and their pre-intervention
+    // windows) and clean demos.
+    collect(
+        train.path(),
+        &[
+            ProtocolKind::HgDagger,
+            ProtocolKind::DaggerLabel,
+            ProtocolKind::Demo,
+        ],
+        100,
+        10,
+    );
+    // Held out: the failing policy (labelling never corrects it) and the clean expert.
+    collect(
+        test.path(),
+        &[ProtocolKind::DaggerLabel, ProtocolKind::Demo],
+        500,
+        6,
+    );
+    let test_episodes = load(&episode_files(test.path()).expect("ls"), |_| {}).expect("load");
+
+    let failure = MonitorFile::load(&fitted(train.path(), MonitorKind::Failure, models.path()))
+        .expect("the failure monitor loads");
+    let e = evaluate(&failure, &test_episodes).expect("evaluate");
+    assert_eq!((e.episodes, e.failures), (12, 6));
+    assert!(e.at_rule.recall >= 0.8, "recall {:?}", e.at_rule);
+    assert!(
+        e.at_rule.precision > 0.5,
+        "better than chance: {:?}",
+        e.at_rule
+    );
+    assert!(
+        e.at_rule.median_lead_s.is_some_and(|s| s > 0.0),
+        "{:?}",
+        e.at_rule
+    );
+
+    let value = MonitorFile::load(&fitted(train.path(), MonitorKind::Value, models.path()))
+        .expect("the value monitor loads");
+    let e = evaluate(&value, &test_episodes).expect("evaluate");
+    let best = e.grid.best().expect("a grid");
+    assert!(best.f1 >= 0.6, "best of the ε × ν grid: {best:?}");
+
+    let novelty = MonitorFile::load(&fitted(train.path(), MonitorKind::Novelty, models.path()))
+        .expect("the novelty monitor loads");
+    let e = evaluate(&novelty, &test_episodes).expect("evaluate");
+    assert!(
+        e.grid.best().is_some_and(|b| b.recall > 0.5),
+        "{:?}",
+        e.grid.best()
+    );
+}
+
+#[test]
+fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help() {
+    let train = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    collect(
+        train.path(),
+        &[
+            ProtocolKind::HgDagger,
+            ProtocolKind::DaggerLabel,
+            ProtocolKind::Demo,
+        ],
+        200,
+        10,
+    );
+    let manifest = fitted(train.path(), MonitorKind::Failure, models.path());
+
+    let data = tempfile::tempdir().expect("tempdir");
+    let (dataset, _) = Dataset::open(data.path(), "lift", "robot_gated").expect("dataset");
+    let mut asked = 0;
+    for seed in 600..604 {
+        let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, seed);
+        let monitor =
+            RuntimeMonitor::new(MonitorFile::load(&manifest).expect("load"), engine.env())
+                .expect("the monitor fits the lift arm");
+        engine.set_monitor(Box::new(monitor));
+        let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
+            .expect("record");
+        let file = EpisodeFile::open(&recorded.file.path).expect("open");
+        let steps = file.steps().expect("steps");
+        let samples = file.monitor().expect("monitor");
+        assert_eq!(
+            samples.len(),
+            steps.len(),
+            "a sample on every step the monitor ran"
+        );
+        assert!(
+            samples
+                .iter()
+                .all(|s| s.failure_probability.is_some() && s.needed == Some(5))
+        );
+        assert_eq!(file.info.protocol_params["monitor"], "failure");
+        let events = file.events().expect("events");
+        let helps = events
+            .iter()
+            .filter(|e| e.kind == EventKind::HelpRequest)
+            .count();
+        if helps > 0 {
+            asked += 1;
+            // The scripted human answers the request: a takeover follows it.
+            let help = events
+                .iter()
+                .find(|e| e.kind == EventKind::HelpRequest)
+                .expect("help");
+            assert!(
+                events
+                    .iter()
+                    .any(|e| e.kind == EventKind::Takeover && e.step >= help.step),
+                "{events:?}"
+            );
+            let at = samples.iter().position(|s| s.alarm).expect("an alarm");
+            assert!(at as u32 <= help.step);
+        }
+    }
+    assert!(
+        asked >= 1,
+        "the failing policy never asked for help in 4 episodes"
+    );
+}
+
+#[test]
+fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
+    let train = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    collect(train.path(), &[ProtocolKind::Demo], 700, 2);
+    let manifest = fitted(train.path(), MonitorKind::Novelty, models.path());
+    // Fitted on lift's arm; the door's mobile manipulator has another state.
+    let door = tests::engine(TaskKind::Door, ProtocolKind::Demo, 0);
+    let error = RuntimeMonitor::new(MonitorFile::load(&manifest).expect("load"), door.env())
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        error.contains("novelty.monitor.json")
+            && error.contains("arm7")
+            && error.contains("mobile_arm"),
+        "{error}"
+    );
+
+    let text = std::fs::read_to_string(&manifest).expect("read");
+    for (name, broken, problem) in [
+        (
+            "garbage",
+            "{ not json".to_string(),
+            "not a monitor manifest",
+        ),
+        (
+            "version",
+            text.replace("\"format_version\": 1", "\"format_version\": 9"),
+            "format_version 9",
+        ),
+        (
+            "weights",
+            text.replace("novelty.knn.safetensors", "missing.safetensors"),
+            "missing.safetensors",
+        ),
+        (
+            "unknown",
+            text.replacen('{', "{\"colour\": \"blue\",", 1),
+            "colour",
+        ),
+    ] {
+        let path = models.path().join(format!("{name}.monitor.json"));
+        std::fs::write(&path, broken).expect("write");
+        let error = MonitorFile::load(&path).err().expect("refused").to_string();
+        assert!(
+            error.contains(&format!("{name}.monitor.json")) && error.contains(problem),
+            "{name}: {error}"
+        );
+    }
+}
