@@ -1,5 +1,6 @@
 //! The window as a person uses it, driven through egui_kittest on a real wgpu device (the
-//! CI machine's software Vulkan): keys, buttons, the task chooser, recording and errors.
+//! CI machine's software Vulkan): keys, buttons, the task chooser, recording, the runtime
+//! monitor and errors.
 
 use std::time::{Duration, Instant};
 
@@ -10,7 +11,12 @@ use tandem::gui::GuiArgs;
 use tandem::gui::app::TandemApp;
 use tandem_episode::EpisodeFile;
 use tandem_episode::schema::topic;
+use tandem_monitor::data::{episode_files, load};
+use tandem_monitor::file::{MonitorKind, save, stem};
+use tandem_monitor::fit::{FitConfig, fit};
+use tandem_monitor::rules::Rule;
 use tandem_protocols::operator::OperatorChoice;
+use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_protocols::session::SessionState;
 use tandem_sim::task::TaskKind;
 
@@ -530,4 +536,85 @@ fn h_shows_the_key_map_of_every_device_from_the_mappings() {
     harness.get_by_label("SpaceMouse button2");
     harness.get_by_label("T");
     harness.get_by_label("gamepad right_bumper");
+}
+
+/// A novelty monitor fitted on one scripted demo, saved in the window's dataset folder (where
+/// "Load monitor…" opens) with its threshold α at 0: every state counts as novel, so its rule
+/// fires as soon as its window fills.
+fn wary_monitor(dir: &std::path::Path) -> std::path::PathBuf {
+    let demos = dir.join("demos");
+    tests::record(&demos, TaskKind::Lift, ProtocolKind::Demo, 0);
+    let episodes = load(&episode_files(&demos).expect("ls"), |_| {}).expect("load");
+    let manifest = dir.join("dataset").join("wary.monitor.json");
+    std::fs::create_dir_all(dir.join("dataset")).expect("mkdir");
+    let mut fitted = fit(
+        &episodes,
+        &FitConfig::new(MonitorKind::Novelty),
+        &stem(&manifest),
+        "demos",
+        |_| {},
+    )
+    .expect("fit");
+    fitted.manifest.rule = Rule::sirius_default(Some(0.0));
+    save(&manifest, &fitted.manifest, &fitted.weights).expect("save");
+    manifest
+}
+
+#[test]
+fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_another_robot() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    wary_monitor(dir.path());
+    let mut harness = harness(GuiArgs {
+        protocol: ProtocolKind::RobotGated,
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    harness.get_by_label("Load monitor…").click();
+    harness.step();
+    harness.step();
+    harness.get_by_label("🗋 wary.monitor.json").click();
+    harness.step();
+    harness.get_by_label("Open").click();
+    wait_until(&mut harness, 10.0, "the monitor's first samples", |app| {
+        app.view().monitor.as_deref() == Some("wary") && !app.view().monitor_samples.is_empty()
+    });
+    harness.get_by_label("Monitor: wary");
+
+    // Nobody touches the devices: the policy drives until the alarm, then waits for help.
+    wait_until(
+        &mut harness,
+        20.0,
+        "the robot to hold still and ask for help",
+        |app| app.view().protocol.help_requested && app.view().protocol.driver == Driver::Nobody,
+    );
+    harness.step();
+    harness.get_by_label("HELP REQUESTED");
+    harness.get_by_label("ALARM: the rule fires");
+    let view = harness.state().view();
+    assert!(view.monitor_samples.iter().any(|s| s.alarm));
+    assert!(view.protocol.policy_steps > 0, "the policy drove first");
+
+    // The takeover key answers: the human drives and the banner goes.
+    harness.key_press(egui::Key::T);
+    wait_until(&mut harness, 10.0, "the human to take over", |app| {
+        app.view().protocol.driver == Driver::Human && !app.view().protocol.help_requested
+    });
+    harness.step();
+    assert!(harness.query_by_label("HELP REQUESTED").is_none());
+
+    // The door's mobile manipulator has another state: the lift monitor is unloaded, said.
+    harness.get_by_value("lift").click();
+    harness.step();
+    harness.step();
+    harness.get_by_label("door").click();
+    wait_until(&mut harness, 10.0, "the door scene", |app| {
+        app.view().task == TaskKind::Door && app.view().monitor.is_none()
+    });
+    let error = first_error(&harness);
+    assert!(
+        error.contains("wary.monitor.json") && error.contains("unloaded"),
+        "{error}"
+    );
+    assert!(harness.query_by_label("Unload wary").is_none());
 }

@@ -1,6 +1,6 @@
 """Read a Tandem episode file the way a trainer would: metadata, labels, steps, rewards,
 phases, interventions, the policy's and the human's actions, the derived step classes
-(normal / intervention / failure), events and one camera as numpy arrays, with CRC
+(normal / intervention / failure), events, the monitor's samples and one camera as numpy arrays, with CRC
 validation on.
 
 Needs only the PyPI packages `mcap`, `mcap-protobuf-support` and `numpy`:
@@ -46,6 +46,7 @@ def read_episode(path, camera=None):
             label = json.loads(message.data)
             labels[label["step"]] = label["class"]
         events = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/episode/events"])]
+        monitor = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/monitor"])]
         images, image_steps, image_times = [], [], []
         if camera is not None:
             topic = f"/camera/{camera}/image"
@@ -84,6 +85,7 @@ def read_episode(path, camera=None):
         "human_action": actions("human_action"),
         "label": [labels.get(s["step"]) for s in steps],
         "events": events,
+        "monitor": monitor,
         "camera": camera,
         "images": np.stack(images) if images else np.zeros((0, 0, 0, 3), dtype=np.uint8),
         "image_steps": np.array(image_steps, dtype=np.int64),
@@ -166,7 +168,9 @@ def check_protocol(data, entry):
         n = len(data["reward"])
         if not np.isclose(float(data["reward"].sum()), 1 - 0.01 * (n - 1), atol=1e-3):
             problems.append(f"VBT reward sum {data['reward'].sum()} over {n} steps")
-    if protocol == "hg_dagger":
+    if protocol == "robot_gated" and len(data["monitor"]) != len(data["step"]):
+        problems.append(f"{len(data['monitor'])} monitor samples for {len(data['step'])} steps")
+    if protocol in ("hg_dagger", "robot_gated"):
         if not np.array_equal(interventions, human):
             problems.append("intervention differs from the human driving")
         if np.isnan(data["policy_action"]).any():

@@ -231,72 +231,76 @@ impl Grid {
     }
 }
 
+/// A grid's two thresholds and the rule a cell of them makes.
+struct GridAxes {
+    row_name: &'static str,
+    rows: Vec<f64>,
+    column_name: &'static str,
+    columns: Vec<f64>,
+    rule: fn(f64, f64) -> Rule,
+}
+
 /// The grid of the monitor's kind: BCVA's ε × ν for a value monitor, β × K (of 10) for a
 /// failure classifier, α × K for novelty (α around the fitted one).
 pub fn grid(kind: MonitorKind, rule: &Rule, traces: &[Trace]) -> Grid {
     let ks = [1.0, 2.0, 3.0, 5.0, 8.0];
-    let (row_name, rows, column_name, columns, make): (
-        _,
-        Vec<f64>,
-        _,
-        Vec<f64>,
-        Box<dyn Fn(f64, f64) -> Rule>,
-    ) = match kind {
-        MonitorKind::Value => (
-            "epsilon",
-            (0..10).map(|i| -0.9 + 0.1 * f64::from(i)).collect(),
-            "nu_s",
-            vec![0.05, 0.25, 0.5, 1.0, 2.0],
-            Box::new(|epsilon, nu_s| Rule::Bcva { epsilon, nu_s }),
-        ),
-        MonitorKind::Failure => (
-            "beta",
-            (3..10).map(|i| f64::from(i) / 10.0).collect(),
-            "k",
-            ks.to_vec(),
-            Box::new(|beta, k| Rule::Sirius {
+    let axes = match kind {
+        MonitorKind::Value => GridAxes {
+            row_name: "epsilon",
+            rows: (0..10).map(|i| -0.9 + 0.1 * f64::from(i)).collect(),
+            column_name: "nu_s",
+            columns: vec![0.05, 0.25, 0.5, 1.0, 2.0],
+            rule: |epsilon, nu_s| Rule::Bcva { epsilon, nu_s },
+        },
+        MonitorKind::Failure => GridAxes {
+            row_name: "beta",
+            rows: (3..10).map(|i| f64::from(i) / 10.0).collect(),
+            column_name: "k",
+            columns: ks.to_vec(),
+            rule: |beta, k| Rule::Sirius {
                 beta,
                 alpha: None,
                 k: k as u32,
                 p: 10,
-            }),
-        ),
+            },
+        },
         MonitorKind::Novelty => {
             let alpha = match rule {
                 Rule::Sirius { alpha: Some(a), .. } => *a,
                 _ => 1.0,
             };
-            (
-                "alpha",
-                [0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
+            GridAxes {
+                row_name: "alpha",
+                rows: [0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
                     .iter()
                     .map(|m| m * alpha)
                     .collect(),
-                "k",
-                ks.to_vec(),
-                Box::new(|alpha, k| Rule::Sirius {
+                column_name: "k",
+                columns: ks.to_vec(),
+                rule: |alpha, k| Rule::Sirius {
                     beta: 1.0,
                     alpha: Some(alpha),
                     k: k as u32,
                     p: 10,
-                }),
-            )
+                },
+            }
         }
     };
-    let cells = rows
+    let cells = axes
+        .rows
         .iter()
         .map(|&r| {
-            columns
+            axes.columns
                 .iter()
-                .map(|&c| figures(&make(r, c), traces))
+                .map(|&c| figures(&(axes.rule)(r, c), traces))
                 .collect()
         })
         .collect();
     Grid {
-        row_name: row_name.into(),
-        rows,
-        column_name: column_name.into(),
-        columns,
+        row_name: axes.row_name.into(),
+        rows: axes.rows,
+        column_name: axes.column_name.into(),
+        columns: axes.columns,
         cells,
     }
 }

@@ -110,7 +110,13 @@ pub struct Engine {
     /// Problems met outside a step (a camera feed failing while images were dropped at a
     /// reset), for the session's notices.
     problems: Vec<String>,
+    /// The monitor's samples of this episode, the newest last (at most
+    /// [`MONITOR_HISTORY`]), for the window's strip chart.
+    monitor_history: std::collections::VecDeque<MonitorSample>,
 }
+
+/// Monitor samples kept for the strip chart: 30 s at 20 Hz.
+pub const MONITOR_HISTORY: usize = 600;
 
 impl Engine {
     /// An engine for `env` (as reset) under `protocol`, with these operators, no cameras and
@@ -128,6 +134,7 @@ impl Engine {
             last: LastStep::default(),
             latest_images: BTreeMap::new(),
             problems: Vec::new(),
+            monitor_history: std::collections::VecDeque::new(),
         };
         engine.start_episode();
         engine
@@ -212,6 +219,16 @@ impl Engine {
         self.tracker.ending_so_far()
     }
 
+    /// The monitor's name (`none` without one).
+    pub fn monitor_name(&self) -> String {
+        self.monitor.name()
+    }
+
+    /// The monitor's samples of this episode, the newest last.
+    pub fn monitor_history(&self) -> impl Iterator<Item = &MonitorSample> {
+        self.monitor_history.iter()
+    }
+
     /// The last step, for the HUD.
     pub fn last_step(&self) -> &LastStep {
         &self.last
@@ -291,6 +308,7 @@ impl Engine {
             operator.reset(env);
         }
         self.monitor.reset(&self.env);
+        self.monitor_history.clear();
         self.tracker = EpisodeTracker::default();
         self.last_source = ActionSource::Idle;
         self.last = LastStep::default();
@@ -433,6 +451,10 @@ impl Engine {
         if let Some(sample) = &record.monitor {
             let events = self.protocol.monitored(sample);
             record.events.extend(events);
+            if self.monitor_history.len() == MONITOR_HISTORY {
+                self.monitor_history.pop_front();
+            }
+            self.monitor_history.push_back(sample.clone());
         }
         if let Some(recorder) = recorder
             && let Err(e) = recorder.record(&self.env, &record)

@@ -2,7 +2,7 @@
 //! panels, and forwards the keyboard and the buttons to the session.
 
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -11,9 +11,12 @@ use tandem_episode::WriteConfig;
 use tandem_input::hub::{DeviceKind, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
 use tandem_input::readers::Readers;
+use tandem_monitor::file::MonitorFile;
+use tandem_monitor::runtime::RuntimeMonitor;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
+use tandem_protocols::monitor::NoMonitor;
 use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators};
 use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_protocols::session::runner::{RunnerRequest, SessionRunner, SessionView};
@@ -27,6 +30,7 @@ use super::chooser::{Chooser, ChooserAction};
 use super::close_prompt::ClosePrompt;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
+use super::monitor_panel::{Loaded, MonitorPanel};
 use super::review::ReviewForm;
 use super::viewport::Viewport;
 use super::{GuiArgs, devices_panel, help, hud};
@@ -45,6 +49,7 @@ pub struct TandemApp {
     view: SessionView,
     viewport: Viewport,
     cameras: CamerasPanel,
+    monitor: MonitorPanel,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
@@ -162,7 +167,22 @@ impl TandemApp {
             });
             Some(Box::new(feed))
         };
-        let engine = Engine::new(env, args.protocol.build(), operators).with_cameras(cameras);
+        // A command-line monitor that does not fit is an error in the window, and the session
+        // runs without one.
+        let mut monitor = MonitorPanel::default();
+        let mut engine = Engine::new(env, args.protocol.build(), operators).with_cameras(cameras);
+        if let Some(path) = &args.monitor {
+            match load_monitor(path, engine.env()) {
+                Ok((runtime, loaded)) => {
+                    engine = engine.with_monitor(Box::new(runtime));
+                    monitor.loaded = Some(loaded);
+                }
+                Err(e) => notices.push(Notice {
+                    error: true,
+                    text: format!("{e:#}; running without a monitor"),
+                }),
+            }
+        }
         let mut session = Session::new(engine, dataset, WriteConfig::default());
         session.set_unattended(args.keep_all);
         if args.record {
@@ -183,6 +203,7 @@ impl TandemApp {
             view,
             viewport,
             cameras: CamerasPanel::new(&render_state),
+            monitor,
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
             help_open: false,
@@ -347,8 +368,13 @@ impl TandemApp {
                     Ok((env, operators)) => {
                         self.chooser.built();
                         self.viewport.set_task(env.task().kind());
+                        let monitor = self.monitor.loaded.as_ref().map(|l| l.path.clone());
+                        let refit = monitor.map(|path| load_monitor(&path, &env));
                         self.runner
                             .send(RunnerRequest::Replace(Box::new(env), operators));
+                        if let Some(refit) = refit {
+                            self.use_monitor(refit);
+                        }
                     }
                     Err(e) => {
                         self.chooser.build_failed();
@@ -366,7 +392,68 @@ impl TandemApp {
                     .send(RunnerRequest::SetProtocol(kind.build(), operators)),
                 Err(e) => self.push_error(format!("{e:#}")),
             },
+            ChooserAction::LoadMonitor => {
+                // The last monitor's folder, else the dataset folder (`tandem monitor fit`
+                // writes beside the episodes it is pointed at), else the working directory.
+                let folder = self
+                    .monitor
+                    .loaded
+                    .as_ref()
+                    .and_then(|l| l.path.parent().map(Path::to_path_buf))
+                    .into_iter()
+                    .chain([self.args.out.clone()])
+                    .find(|p| p.is_dir())
+                    .unwrap_or_else(|| PathBuf::from("."));
+                let folder = folder.canonicalize().unwrap_or(folder);
+                self.monitor.open_dialog(&folder);
+            }
+            ChooserAction::UnloadMonitor => {
+                self.monitor.loaded = None;
+                self.runner
+                    .send(RunnerRequest::SetMonitor(Box::new(NoMonitor)));
+            }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
+        }
+    }
+
+    /// Loads the manifest picked in the dialog for the task and robot the session drives.
+    fn pick_monitor(&mut self, path: &Path) {
+        let built = Env::for_choice(self.view.task, &self.chooser.robot, self.view.seed)
+            .map_err(anyhow::Error::from)
+            .and_then(|env| load_monitor(path, &env));
+        self.use_monitor(built);
+    }
+
+    /// Runs a loaded monitor from the next step on; one that failed to load (or does not fit
+    /// the robot and task) is an error notice, and the session runs without a monitor rather
+    /// than with one fitted for something else.
+    fn use_monitor(&mut self, built: anyhow::Result<(RuntimeMonitor, Loaded)>) {
+        match built {
+            Ok((runtime, loaded)) => {
+                self.notices.push((
+                    Instant::now(),
+                    Notice {
+                        error: false,
+                        text: format!("monitor loaded: {}", loaded.path.display()),
+                    },
+                ));
+                self.monitor.loaded = Some(loaded);
+                self.runner
+                    .send(RunnerRequest::SetMonitor(Box::new(runtime)));
+            }
+            Err(e) => {
+                let had = self.monitor.loaded.take().is_some();
+                self.runner
+                    .send(RunnerRequest::SetMonitor(Box::new(NoMonitor)));
+                self.push_error(format!(
+                    "{e:#}; {}",
+                    if had {
+                        "the monitor is unloaded"
+                    } else {
+                        "no monitor runs"
+                    }
+                ));
+            }
         }
     }
 
@@ -472,12 +559,24 @@ impl eframe::App for TandemApp {
                 });
             });
 
-        if !self.view.images.is_empty() {
+        if let Some(path) = self.monitor.show_dialog(&ctx) {
+            if recording_busy {
+                self.push_error(
+                    "a monitor is loaded between episodes, not into an open one".into(),
+                );
+            } else {
+                self.pick_monitor(&path);
+            }
+        }
+        if !self.view.images.is_empty() || self.view.monitor.is_some() {
             egui::Panel::right("cameras")
                 .frame(unfilled)
                 .resizable(true)
                 .default_size(340.0)
-                .show(ui, |ui| self.cameras.show(ui, &self.view));
+                .show(ui, |ui| {
+                    self.cameras.show(ui, &self.view);
+                    self.monitor.show(ui, &self.view);
+                });
         }
 
         egui::CentralPanel::default()
@@ -513,6 +612,17 @@ fn operators(
     args: &GuiArgs,
 ) -> Result<Operators, OperatorError> {
     Operators::for_protocol(protocol, choice, env, Some(hub), &args.policy.config())
+}
+
+/// `path`'s monitor, checked against `env`'s robot, task and state.
+fn load_monitor(path: &Path, env: &Env) -> anyhow::Result<(RuntimeMonitor, Loaded)> {
+    let file = MonitorFile::load(path)?;
+    let loaded = Loaded {
+        path: path.to_path_buf(),
+        kind: file.manifest.kind,
+        rule: file.manifest.rule.clone(),
+    };
+    Ok((RuntimeMonitor::new(file, env)?, loaded))
 }
 
 /// Tab and the arrow keys drive the robot, but egui also moves keyboard focus with them: a

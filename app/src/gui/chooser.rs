@@ -1,7 +1,7 @@
 //! The top bar: task, robot (built-in, or a URDF file picked in a file dialog or typed), seed,
-//! reset, protocol, operator, and the record button. The app builds what a change needs
-//! (through the same code as the command line), so a bad URDF is an error message in the
-//! window before anything is swapped.
+//! reset, protocol, operator, the record button and the runtime monitor. The app builds what
+//! a change needs (through the same code as the command line), so a bad URDF or monitor is an
+//! error message in the window before anything is swapped.
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +29,10 @@ pub enum ChooserAction {
     Operators,
     /// The protocol changed: run it.
     Protocol(ProtocolKind),
+    /// Open the file dialog on monitor manifests.
+    LoadMonitor,
+    /// Stop running the monitor.
+    UnloadMonitor,
     /// Show or hide the key map.
     ToggleHelp,
 }
@@ -254,6 +258,27 @@ impl Chooser {
             if ui.button("Keys (H)").clicked() {
                 action = ChooserAction::ToggleHelp;
             }
+            ui.separator();
+            ui.add_enabled_ui(!locked, |ui| {
+                if ui
+                    .button("Load monitor…")
+                    .on_hover_text(
+                        "pick a runtime monitor (NAME.monitor.json) to preview live; \
+                         under robot-gated DAgger its alarms ask for help",
+                    )
+                    .clicked()
+                {
+                    action = ChooserAction::LoadMonitor;
+                }
+                if let Some(name) = &view.monitor
+                    && ui
+                        .button(format!("Unload {name}"))
+                        .on_hover_text("stop running this monitor")
+                        .clicked()
+                {
+                    action = ChooserAction::UnloadMonitor;
+                }
+            });
         });
         if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
             if locked {

@@ -217,6 +217,15 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
         banner.color(colour)
     };
     ui.label(banner);
+    if status.help_requested {
+        ui.label(
+            egui::RichText::new("HELP REQUESTED")
+                .size(22.0)
+                .strong()
+                .color(egui::Color32::WHITE)
+                .background_color(super::monitor_panel::ALARM),
+        );
+    }
     if status.kind == ProtocolKind::Vbt {
         ui.label(
             egui::RichText::new(format!("Phase: {}", status.phase))
@@ -227,7 +236,9 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
     ui.label(egui::RichText::new(&status.instruction).italics());
     let buttons = match status.kind {
         ProtocolKind::Vbt => format!(" [{}]", buttons_for(mappings, ButtonRole::NextPhase)),
-        ProtocolKind::HgDagger => format!(" [{}]", buttons_for(mappings, ButtonRole::Takeover)),
+        ProtocolKind::HgDagger | ProtocolKind::RobotGated => {
+            format!(" [{}]", buttons_for(mappings, ButtonRole::Takeover))
+        }
         _ => String::new(),
     };
     ui.label(format!("Next: {}{buttons}", status.next));
@@ -236,7 +247,7 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
     }
     if matches!(
         status.kind,
-        ProtocolKind::HgDagger | ProtocolKind::DaggerLabel
+        ProtocolKind::HgDagger | ProtocolKind::DaggerLabel | ProtocolKind::RobotGated
     ) {
         ui.label(format!(
             "Interventions: {} · intervention ratio (alpha) {:.2} ({} human / {} policy steps)",

@@ -8,6 +8,7 @@
 //! - [`hud`]: session, task status and timing figures;
 //! - [`devices_panel`]: every device's live axes and buttons;
 //! - [`cameras_panel`]: the task cameras' latest images;
+//! - [`monitor_panel`]: the runtime monitor's file dialog and live strip chart;
 //! - [`review`]: the label confirmation of a recorded episode;
 //! - [`close_prompt`]: the question when the window is closed with an episode open;
 //! - [`help`]: the key map overlay;
@@ -22,6 +23,7 @@ mod frame_stats;
 mod help;
 mod hud;
 mod keys;
+mod monitor_panel;
 mod review;
 mod viewport;
 
@@ -54,6 +56,11 @@ pub struct GuiArgs {
     /// The DAgger protocols' policy.
     #[command(flatten)]
     pub policy: PolicyArgs,
+    /// A runtime monitor to preview live (`NAME.monitor.json`; also loaded from the bar's
+    /// "Load monitor…"): its chart beside the cameras, its samples in `/monitor`, and under
+    /// robot-gated DAgger its alarms ask for help.
+    #[arg(long)]
+    pub monitor: Option<PathBuf>,
     /// Dataset folder recordings go to (created if needed; interrupted recordings in it are
     /// recovered at start).
     #[arg(long, default_value = "datasets/demo")]
@@ -99,6 +106,7 @@ impl Default for GuiArgs {
             operator: OperatorChoice::Human,
             protocol: ProtocolKind::Demo,
             policy: PolicyArgs::default(),
+            monitor: None,
             out: PathBuf::from("datasets/demo"),
             urdf: None,
             no_devices: false,

@@ -117,6 +117,19 @@ impl Viewport {
                 egui::Color32::from_rgb(255, 190, 60),
             );
         }
+        if view.protocol.help_requested {
+            // Across the top of the view, where the operator looks: the robot waits.
+            let banner = egui::Rect::from_min_size(rect.left_top(), egui::vec2(rect.width(), 40.0));
+            ui.painter()
+                .rect_filled(banner, 0.0, super::monitor_panel::ALARM);
+            ui.painter().text(
+                banner.center(),
+                egui::Align2::CENTER_CENTER,
+                "HELP REQUESTED — the robot waits: take over",
+                egui::FontId::proportional(22.0),
+                egui::Color32::WHITE,
+            );
+        }
     }
 }
 

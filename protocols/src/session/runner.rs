@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use tandem_episode::{CameraFrame, FinishedEpisode};
+use tandem_episode::{CameraFrame, FinishedEpisode, MonitorSample};
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 use tandem_sim::scene::{self, Visual};
@@ -85,6 +85,10 @@ pub struct SessionView {
     pub last: LastStep,
     /// The protocol's state: phase, instruction, next action, who drives, checks.
     pub protocol: ProtocolStatus,
+    /// The running monitor's name (`None` without one).
+    pub monitor: Option<String>,
+    /// Its samples of this episode, the newest last.
+    pub monitor_samples: Arc<Vec<MonitorSample>>,
     /// Failures the task detected in this episode, with their step.
     pub failures: Vec<(u32, FailureReason)>,
     /// The tool centre point's pose.
@@ -125,6 +129,8 @@ impl SessionView {
             state: session.state().clone(),
             last: session.engine().last_step().clone(),
             protocol: session.engine().protocol_status(),
+            monitor: Some(session.engine().monitor_name()).filter(|n| n != "none"),
+            monitor_samples: Arc::new(session.engine().monitor_history().cloned().collect()),
             failures: session.engine().failures().to_vec(),
             tcp: env.tcp_pose(),
             command_world: env.command_in_world(&session.engine().last_step().driver.command),

@@ -1,0 +1,159 @@
+//! The runtime monitor in the window: the file dialog that loads one ("Load monitor…" in the
+//! top bar), and its live strip chart — V(s) against ε, P(failure) against β, novelty
+//! against α — with the rule's counter and the alarms marked, while anyone drives.
+
+use std::path::{Path, PathBuf};
+
+use egui_file::FileDialog;
+use egui_plot::{HLine, Line, LineStyle, Plot, PlotPoints, VLine};
+use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorKind};
+use tandem_monitor::rules::Rule;
+use tandem_protocols::session::runner::SessionView;
+
+/// Colour of the alarm markers and of the help banner.
+pub const ALARM: egui::Color32 = egui::Color32::from_rgb(225, 45, 45);
+
+/// Colours of the monitor's outputs on the chart (none of them the alarm's red).
+const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
+const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
+const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
+
+/// What the loaded monitor is, for the chart's threshold line.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    /// The manifest.
+    pub path: PathBuf,
+    /// What it estimates.
+    pub kind: MonitorKind,
+    /// Its rule.
+    pub rule: Rule,
+}
+
+/// The monitor panel's state.
+#[derive(Default)]
+pub struct MonitorPanel {
+    dialog: Option<FileDialog>,
+    /// The monitor the session runs.
+    pub loaded: Option<Loaded>,
+}
+
+impl MonitorPanel {
+    /// Opens the file dialog on monitor manifests, starting in `folder`.
+    pub fn open_dialog(&mut self, folder: &Path) {
+        let mut dialog = FileDialog::open_file()
+            .title("Load monitor")
+            .initial_path(folder.to_path_buf())
+            .show_new_folder(false)
+            .show_rename(false)
+            .show_files_filter(Box::new(|path: &Path| {
+                path.to_string_lossy()
+                    .ends_with(&format!(".{MANIFEST_EXTENSION}"))
+            }));
+        dialog.open();
+        self.dialog = Some(dialog);
+    }
+
+    /// Shows the dialog while it is open; the manifest picked, once.
+    pub fn show_dialog(&mut self, ctx: &egui::Context) -> Option<PathBuf> {
+        let dialog = self.dialog.as_mut()?;
+        dialog.show(ctx);
+        let picked = dialog
+            .selected()
+            .then(|| dialog.path().map(Path::to_path_buf))
+            .flatten();
+        if !dialog.visible() {
+            self.dialog = None;
+        }
+        picked
+    }
+
+    /// Draws the panel: nothing until a monitor runs.
+    pub fn show(&self, ui: &mut egui::Ui, view: &SessionView) {
+        let Some(name) = &view.monitor else {
+            return;
+        };
+        ui.separator();
+        ui.strong(format!("Monitor: {name}"));
+        let samples = &view.monitor_samples;
+        let Some(last) = samples.last() else {
+            ui.weak("no sample yet");
+            return;
+        };
+        let mut line = Vec::new();
+        if let Some(v) = last.value {
+            line.push(format!("V(s) {v:+.2}"));
+        }
+        if let Some(p) = last.failure_probability {
+            line.push(format!("P(failure) {p:.2}"));
+        }
+        if let Some(n) = last.novelty {
+            line.push(format!("novelty {n:.2}"));
+        }
+        if let (Some(count), Some(needed)) = (last.count, last.needed) {
+            let counter = match self.loaded.as_ref().map(|l| &l.rule) {
+                Some(Rule::Bcva { .. }) => format!("below ε for {count}/{needed} steps"),
+                Some(Rule::Sirius { .. }) => {
+                    format!("{count} of the last P flagged (K = {needed})")
+                }
+                _ => format!("{count}/{needed}"),
+            };
+            line.push(counter);
+        }
+        ui.label(line.join(" · "));
+        if last.alarm {
+            ui.colored_label(ALARM, "ALARM: the rule fires");
+        }
+        let threshold = self.loaded.as_ref().map(|l| match (&l.rule, l.kind) {
+            (Rule::Bcva { epsilon, .. }, _) => ("ε", *epsilon),
+            (Rule::Sirius { alpha: Some(a), .. }, MonitorKind::Novelty) => ("α", *a),
+            (Rule::Sirius { beta, .. }, _) => ("β", *beta),
+            (Rule::Thrifty { beta_h, .. }, MonitorKind::Failure) => ("β_h", *beta_h),
+            (Rule::Thrifty { delta_h, .. }, _) => ("δ_h", *delta_h),
+        });
+        let series = |f: fn(&tandem_episode::MonitorSample) -> Option<f64>| -> Vec<[f64; 2]> {
+            samples
+                .iter()
+                .filter_map(|s| f(s).map(|v| [s.t, v]))
+                .collect()
+        };
+        let value = series(|s| s.value);
+        let failure = series(|s| s.failure_probability);
+        let novelty = series(|s| s.novelty);
+        let alarms: Vec<f64> = samples
+            .iter()
+            .enumerate()
+            .filter(|(i, s)| s.alarm && (*i == 0 || !samples[i - 1].alarm))
+            .map(|(_, s)| s.t)
+            .collect();
+        let weak = ui.visuals().weak_text_color();
+        Plot::new("monitor")
+            .height(120.0)
+            .show_grid(false)
+            .show_background(false)
+            .allow_drag(false)
+            .allow_zoom(false)
+            .allow_scroll(false)
+            .legend(egui_plot::Legend::default().position(egui_plot::Corner::LeftTop))
+            .show(ui, |plot| {
+                if let Some((name, at)) = threshold {
+                    plot.hline(
+                        HLine::new(name, at)
+                            .color(weak)
+                            .style(LineStyle::dashed_loose()),
+                    );
+                }
+                for (name, points, colour) in [
+                    ("V(s)", value, VALUE),
+                    ("P(failure)", failure, FAILURE),
+                    ("novelty", novelty, NOVELTY),
+                ] {
+                    if !points.is_empty() {
+                        plot.line(Line::new(name, PlotPoints::from(points)).color(colour));
+                    }
+                }
+                for t in alarms {
+                    plot.vline(VLine::new("alarm", t).color(ALARM));
+                }
+            });
+    }
+}
