@@ -2,6 +2,8 @@
 //! CI machine's software Vulkan): keys, buttons, the task chooser, recording, the runtime
 //! monitor and errors.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use egui::accesskit::Role;
@@ -11,10 +13,6 @@ use tandem::gui::GuiArgs;
 use tandem::gui::app::TandemApp;
 use tandem_episode::EpisodeFile;
 use tandem_episode::schema::topic;
-use tandem_monitor::data::{episode_files, load};
-use tandem_monitor::file::{MonitorKind, save, stem};
-use tandem_monitor::fit::{FitConfig, fit};
-use tandem_monitor::rules::Rule;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_protocols::session::SessionState;
@@ -538,32 +536,10 @@ fn h_shows_the_key_map_of_every_device_from_the_mappings() {
     harness.get_by_label("gamepad right_bumper");
 }
 
-/// A novelty monitor fitted on one scripted demo, saved in the window's dataset folder (where
-/// "Load monitor…" opens) with its threshold α at 0: every state counts as novel, so its rule
-/// fires as soon as its window fills.
-fn wary_monitor(dir: &std::path::Path) -> std::path::PathBuf {
-    let demos = dir.join("demos");
-    tests::record(&demos, TaskKind::Lift, ProtocolKind::Demo, 0);
-    let episodes = load(&episode_files(&demos).expect("ls"), |_| {}).expect("load");
-    let manifest = dir.join("dataset").join("wary.monitor.json");
-    std::fs::create_dir_all(dir.join("dataset")).expect("mkdir");
-    let mut fitted = fit(
-        &episodes,
-        &FitConfig::new(MonitorKind::Novelty),
-        &stem(&manifest),
-        "demos",
-        |_| {},
-    )
-    .expect("fit");
-    fitted.manifest.rule = Rule::sirius_default(Some(0.0));
-    save(&manifest, &fitted.manifest, &fitted.weights).expect("save");
-    manifest
-}
-
 #[test]
 fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_another_robot() {
     let dir = tempfile::tempdir().expect("tempdir");
-    wary_monitor(dir.path());
+    common::wary_monitor(&dir.path().join("dataset"));
     let mut harness = harness(GuiArgs {
         protocol: ProtocolKind::RobotGated,
         no_cameras: true,
@@ -590,7 +566,7 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
     );
     harness.step();
     harness.get_by_label("HELP REQUESTED");
-    harness.get_by_label("ALARM: the rule fires");
+    harness.get_by_label_contains("ALARM: the rule fires");
     let view = harness.state().view();
     assert!(view.monitor_samples.iter().any(|s| s.alarm));
     assert!(view.protocol.policy_steps > 0, "the policy drove first");

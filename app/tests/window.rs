@@ -1,6 +1,9 @@
 //! The real window under Xvfb: it starts, renders, lets the expert drive for a few seconds,
 //! saves a screenshot that shows the scene, writes its timing figures and exits cleanly; and
-//! it runs whole VBT and HG-DAgger episodes with the scripted operators.
+//! it runs whole VBT and HG-DAgger episodes with the scripted operators, and a robot-gated
+//! one whose monitor asks for help.
+
+mod common;
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -118,6 +121,7 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
 fn scripted_episode(
     xvfb: &Xvfb,
     protocol: &str,
+    extra: &[&std::ffi::OsStr],
     dir: &std::path::Path,
 ) -> (std::path::PathBuf, image::RgbImage) {
     let shot = dir.join(format!("{protocol}.png"));
@@ -133,6 +137,7 @@ fn scripted_episode(
             "--no-devices",
         ])
         .args(["--no-cameras", "--record", "--keep-all", "--episodes", "1"])
+        .args(extra)
         // A bound, not the expected length: the episode ends the run.
         .args(["--frames", "20000"])
         .arg("--out")
@@ -159,8 +164,13 @@ fn scripted_episode(
 
 /// Pixels of the HUD (the left panel) within 40 of `colour` in every channel.
 fn hud_pixels(image: &image::RgbImage, colour: [i32; 3]) -> usize {
+    pixels_in(image, 0..300, colour)
+}
+
+/// Pixels in the columns `xs` within 40 of `colour` in every channel.
+fn pixels_in(image: &image::RgbImage, xs: std::ops::Range<u32>, colour: [i32; 3]) -> usize {
     (0..720)
-        .flat_map(|y| (0..300).map(move |x| (x, y)))
+        .flat_map(|y| xs.clone().map(move |x| (x, y)))
         .filter(|&(x, y)| {
             let p = image.get_pixel(x, y).0.map(i32::from);
             (0..3).all(|c| (p[c] - colour[c]).abs() < 40)
@@ -173,7 +183,7 @@ fn the_window_runs_whole_scripted_vbt_and_hg_dagger_episodes() {
     let xvfb = Xvfb::start();
     let dir = tempfile::tempdir().expect("tempdir");
 
-    let (episode, image) = scripted_episode(&xvfb, "vbt", dir.path());
+    let (episode, image) = scripted_episode(&xvfb, "vbt", &[], dir.path());
     let file = tandem_episode::EpisodeFile::open(&episode).expect("the VBT episode opens");
     assert_eq!(file.info.protocol, "vbt");
     assert_eq!(
@@ -186,7 +196,7 @@ fn the_window_runs_whole_scripted_vbt_and_hg_dagger_episodes() {
     let red = hud_pixels(&image, [215, 60, 50]);
     assert!(red > 30, "no fail phase in the HUD ({red} red pixels)");
 
-    let (episode, image) = scripted_episode(&xvfb, "hg-dagger", dir.path());
+    let (episode, image) = scripted_episode(&xvfb, "hg-dagger", &[], dir.path());
     let file = tandem_episode::EpisodeFile::open(&episode).expect("the HG-DAgger episode opens");
     assert_eq!(file.info.protocol, "hg_dagger");
     assert!(file.outcome.num_interventions >= 1, "{:?}", file.outcome);
@@ -198,4 +208,68 @@ fn the_window_runs_whole_scripted_vbt_and_hg_dagger_episodes() {
     // The new episode starts with the policy driving: the banner in its blue.
     let blue = hud_pixels(&image, [60, 130, 230]);
     assert!(blue > 30, "no POLICY DRIVES banner ({blue} blue pixels)");
+}
+
+#[test]
+fn the_window_runs_a_robot_gated_episode_whose_monitor_asks_for_help() {
+    let xvfb = Xvfb::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let monitor = common::wary_monitor(dir.path());
+    let (episode, _) = scripted_episode(
+        &xvfb,
+        "robot-gated",
+        &["--monitor".as_ref(), monitor.as_os_str()],
+        dir.path(),
+    );
+    let file = tandem_episode::EpisodeFile::open(&episode).expect("the episode opens");
+    assert_eq!(file.info.protocol, "robot_gated");
+    assert_eq!(file.info.protocol_params["monitor"], "wary");
+    let steps = file.steps().expect("steps").len();
+    let samples = file.monitor().expect("/monitor");
+    assert_eq!(samples.len(), steps, "a monitor sample on every step");
+    let events = file.events().expect("events");
+    let asked = events
+        .iter()
+        .position(|e| e.kind == tandem_episode::EventKind::HelpRequest)
+        .expect("the robot asked for help");
+    assert!(
+        events[asked..]
+            .iter()
+            .any(|e| e.kind == tandem_episode::EventKind::Takeover),
+        "the scripted human answered: {events:?}"
+    );
+
+    // Mid-episode (or in its review, the session paused), the chart's novelty line in its
+    // purple runs across the right panel.
+    let shot = dir.path().join("chart.png");
+    let output = Command::new(env!("CARGO_BIN_EXE_tandem"))
+        .env("DISPLAY", &xvfb.display)
+        .env_remove("WAYLAND_DISPLAY")
+        .args(["--protocol", "robot-gated", "--operator", "expert"])
+        .args([
+            "--no-devices",
+            "--no-cameras",
+            "--record",
+            "--frames",
+            "150",
+        ])
+        .arg("--monitor")
+        .arg(&monitor)
+        .arg("--out")
+        .arg(dir.path().join("chart"))
+        .arg("--screenshot")
+        .arg(&shot)
+        .output()
+        .expect("run tandem");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let image = image::open(&shot).expect("the screenshot").to_rgb8();
+    let purple = pixels_in(&image, 940..1280, [170, 90, 220]);
+    assert!(
+        purple > 60,
+        "no novelty line in the chart ({purple} pixels)"
+    );
 }

@@ -3,7 +3,9 @@ and hand it back to the app as an ONNX model with its manifest.
 
 It reads the MCAP episodes with PyPI packages only (through read_episode.py), computes BCVA's
 returns with the time distance, G(s_j) = gamma^(n-1-j) * r (r = +1 for a success, -1 for a
-failure or timeout; aborted and interrupted episodes have no label to learn from), standardises
+failure or timeout; aborted and interrupted episodes have no label to learn from; a VBT
+episode's deliberate failure and the policy's drive up to a takeover count as failures of
+their own), standardises
 obs_state by the training set's statistics, fits a small MLP value regressor (scikit-learn),
 exports it to ONNX (skl2onnx: input `features` float32 [batch, n], output `value`), and writes
 NAME.monitor.json next to NAME.onnx under the contract of docs/monitor-format.md:
@@ -45,24 +47,57 @@ def dataset_hash(episodes):
     return f"{h:016x}"
 
 
-def returns(episode, gamma):
-    """BCVA's returns under the time distance, or None for an unlabelled episode."""
+def segments(episode):
+    """The stretches to learn outcomes from, as (start, end, r), as the app fits them: the
+    whole episode with its label, except that a VBT episode's deliberate failure (up to the
+    first failure the task detected) and, in the correction protocols, the policy's drive up
+    to each takeover are failures (r = -1) of their own. Empty for an unlabelled episode."""
     termination = episode["outcome"]["termination"]
     if termination == "success":
         r = 1.0
     elif termination in ("failure", "timeout"):
         r = -1.0
     else:
-        return None
+        return []
     n = len(episode["step"])
-    return r * gamma ** (n - 1 - np.arange(n, dtype=np.float64))
+    protocol = episode["episode"]["protocol"]
+    if protocol == "vbt":
+        failed = [
+            e["step"]
+            for e in episode["events"]
+            if e["kind"] == "failure" and not e["message"].startswith("far miss")
+        ]
+        at = np.flatnonzero(episode["step"] == failed[0]) if failed else []
+        ends = [int(at[0]) + 1] if len(at) else []
+    elif protocol == "demo":
+        ends = []
+    else:
+        h = episode["intervention"]
+        ends = [i for i in range(1, n) if h[i] and not h[i - 1]]
+    parts, start = [], 0
+    for end in ends:
+        if start < end < n:
+            parts.append((start, end, -1.0))
+            start = end
+    return parts + [(start, n, r)]
+
+
+def returns(episode, gamma):
+    """BCVA's returns under the time distance, or None for an unlabelled episode."""
+    parts = segments(episode)
+    if not parts:
+        return None
+    g = np.zeros(len(episode["step"]), dtype=np.float64)
+    for start, end, r in parts:
+        g[start:end] = r * gamma ** (end - 1 - np.arange(start, end, dtype=np.float64))
+    return g
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", help="a folder of Tandem episodes (*.mcap)")
     parser.add_argument("--out", required=True, help="the manifest to write, NAME.monitor.json")
-    parser.add_argument("--gamma", type=float, default=0.97, help="discount per step")
+    parser.add_argument("--gamma", type=float, default=0.98, help="discount per step")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if not args.out.endswith(".monitor.json"):

@@ -4,9 +4,17 @@
 
 use std::path::{Path, PathBuf};
 
-use tandem_episode::labels::{LabelRule, StepDriver, derive};
+use foxglove::messages::FrameTransforms;
+use tandem_episode::schema::topic;
+use tandem_sim::task::TaskKind;
+
+use crate::MonitorError;
+use crate::features::task_state;
+
+use tandem_episode::labels::{StepDriver, derive};
 use tandem_episode::{
     EPISODE_EXTENSION, EpisodeFile, EpisodeInfo, EventKind, Outcome, ReadError, Step, StepClass,
+    Termination,
 };
 
 /// One recorded episode, as the monitors need it.
@@ -27,6 +35,14 @@ pub struct EpisodeData {
     pub first_failure: Option<u32>,
     /// The steps at which the human took over (rising edges of `intervention`).
     pub takeovers: Vec<u32>,
+    /// The labels' pre-intervention window (steps), which [`Self::training_classes`] also
+    /// uses before a VBT episode's deliberate failure.
+    pub label_window: usize,
+    /// The task's objects found in `/tf` at every step (none for an unknown task, or a file
+    /// without them).
+    pub objects: Vec<String>,
+    /// Every step's [`task_state`] with those objects.
+    pub states: Vec<Vec<f32>>,
 }
 
 impl EpisodeData {
@@ -35,22 +51,19 @@ impl EpisodeData {
         let file = EpisodeFile::open(path)?;
         let steps = file.steps()?;
         let stored = file.labels()?;
+        let rule = file.labels_rule.map(|(rule, _)| rule).unwrap_or_default();
         let classes = if stored.len() == steps.len() {
             stored.into_iter().map(|l| l.class).collect()
         } else {
             let drivers: Vec<StepDriver> = steps.iter().map(StepDriver::of).collect();
-            derive(
-                &file.info.protocol,
-                &drivers,
-                file.outcome.success,
-                LabelRule::default(),
-            )
+            derive(&file.info.protocol, &drivers, file.outcome.success, rule)
         };
         let first_failure = file
             .events()?
             .iter()
             .find(|e| e.kind == EventKind::Failure && !e.message.starts_with("far miss"))
             .map(|e| e.step);
+        let (objects, states) = object_states(&file, &steps)?;
         let takeovers = steps
             .iter()
             .enumerate()
@@ -65,7 +78,97 @@ impl EpisodeData {
             classes,
             first_failure,
             takeovers,
+            label_window: rule.pre_intervention_steps as usize,
+            objects,
+            states,
         })
+    }
+
+    /// Every step's input for a monitor that reads `objects` (see
+    /// [`crate::features::FeatureSpec`]):
+    /// `obs_state` alone when it reads none, else with this episode's objects; an error
+    /// naming the file when the episode does not have them.
+    pub fn states_for(&self, objects: &[String]) -> Result<Vec<&[f32]>, MonitorError> {
+        if objects.is_empty() {
+            return Ok(self.steps.iter().map(|s| s.obs_state.as_slice()).collect());
+        }
+        if objects != self.objects {
+            return Err(MonitorError::NoData(format!(
+                "{}: the monitor reads the objects {objects:?} from /tf, the episode has {:?}",
+                self.path.display(),
+                self.objects
+            )));
+        }
+        Ok(self.states.iter().map(Vec::as_slice).collect())
+    }
+
+    /// The stretches to learn outcomes from, in order: the whole episode with its label;
+    /// but a VBT episode's deliberate failure (from the start to the failure the task
+    /// detected) is a failure of its own, and so is the policy's drive up to each takeover
+    /// in the correction protocols (the human judged it failing, as Sirius's labels do), each
+    /// followed by the rest. The last stretch has the episode's label. Nothing for an episode
+    /// without a success or failure label (aborted, interrupted).
+    pub fn segments(&self) -> Vec<Segment> {
+        let n = self.steps.len();
+        let success = match self.outcome.termination {
+            Termination::Success => true,
+            Termination::Failure | Termination::Timeout => false,
+            _ => return Vec::new(),
+        };
+        // Where each failed stretch ends (exclusive).
+        let ends: Vec<usize> = if self.info.protocol == VBT {
+            self.first_failure
+                .and_then(|step| self.steps.iter().position(|s| s.step == step))
+                .map(|at| at + 1)
+                .into_iter()
+                .collect()
+        } else if PLAIN.contains(&self.info.protocol.as_str()) {
+            Vec::new()
+        } else {
+            self.takeovers
+                .iter()
+                .filter_map(|&step| self.steps.iter().position(|s| s.step == step))
+                .collect()
+        };
+        let mut segments = Vec::new();
+        let mut start = 0;
+        for end in ends {
+            if end > start && end < n {
+                segments.push(Segment {
+                    start,
+                    end,
+                    success: false,
+                });
+                start = end;
+            }
+        }
+        segments.push(Segment {
+            start,
+            end: n,
+            success,
+        });
+        segments
+    }
+
+    /// The step classes a failure classifier learns: the file's, and in a VBT episode the
+    /// last [`Self::label_window`] steps of its deliberate failure `failure` (the file's
+    /// labels already blame the end of a failed episode and the policy's steps before each
+    /// takeover; VBT's steps are all the human's).
+    pub fn training_classes(&self) -> Vec<StepClass> {
+        let mut classes = self.classes.clone();
+        if self.info.protocol != VBT {
+            return classes;
+        }
+        let n = classes.len();
+        for segment in self.segments() {
+            if !segment.success && segment.end < n {
+                let from = segment.end.saturating_sub(self.label_window);
+                for class in &mut classes[from..segment.end] {
+                    *class = StepClass::Failure;
+                }
+            }
+        }
+        classes
     }
 
     /// The step by which the episode had gone wrong: its first detected failure, its first
@@ -81,6 +184,58 @@ impl EpisodeData {
             .min()
             .or(last)
     }
+}
+
+/// The task's objects that `/tf` holds at every step, and every step's [`task_state`] with
+/// them (none, and `obs_state` alone, when the task is unknown or a frame is missing).
+fn object_states(
+    file: &EpisodeFile,
+    steps: &[Step],
+) -> Result<(Vec<String>, Vec<Vec<f32>>), ReadError> {
+    let plain = || steps.iter().map(|s| s.obs_state.clone()).collect();
+    let Ok(task) = file.info.task.parse::<TaskKind>() else {
+        return Ok((Vec::new(), plain()));
+    };
+    let names = task.object_names();
+    let frames = file.protobuf_messages::<FrameTransforms>(topic::TF)?;
+    if frames.len() != steps.len() {
+        return Ok((Vec::new(), plain()));
+    }
+    let mut states = Vec::with_capacity(steps.len());
+    for (step, (_, frame)) in steps.iter().zip(&frames) {
+        let positions: Option<Vec<[f32; 3]>> = names
+            .iter()
+            .map(|name| {
+                let tf = frame
+                    .transforms
+                    .iter()
+                    .find(|t| t.child_frame_id == *name)?;
+                let p = tf.translation.as_ref()?;
+                Some([p.x as f32, p.y as f32, p.z as f32])
+            })
+            .collect();
+        let Some(positions) = positions else {
+            return Ok((Vec::new(), plain()));
+        };
+        states.push(task_state(&step.obs_state, &positions));
+    }
+    Ok((names.iter().map(|n| n.to_string()).collect(), states))
+}
+
+/// The protocol whose episodes hold a deliberate failure before their outcome.
+const VBT: &str = "vbt";
+/// The protocols without a policy whose takeovers would end a failed stretch.
+const PLAIN: [&str; 2] = ["demo", VBT];
+
+/// A stretch of an episode's steps (`start..end`) that ends in a success or a failure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Segment {
+    /// Its first step's index.
+    pub start: usize,
+    /// One past its last step's index.
+    pub end: usize,
+    /// Whether it ends in a success.
+    pub success: bool,
 }
 
 /// The episode files of a dataset folder, sorted.

@@ -40,16 +40,13 @@ pub struct Trace {
 
 /// The monitor's outputs over an episode.
 pub fn trace(monitor: &MonitorFile, episode: &EpisodeData) -> Result<Trace, MonitorError> {
-    let width = episode
-        .steps
-        .first()
-        .map(|s| s.obs_state.len())
-        .unwrap_or(0);
+    let features = &monitor.manifest.features;
+    let states = episode.states_for(&features.objects)?;
+    let width = states.first().map(|s| s.len()).unwrap_or(0);
     monitor.check(&episode.info.robot, &episode.info.task, width)?;
-    let outputs = episode
-        .steps
+    let outputs = states
         .iter()
-        .map(|s| monitor.outputs(&monitor.manifest.features.normalise(&s.obs_state)))
+        .map(|s| monitor.outputs(&features.normalise(s)))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Trace {
         success: episode.outcome.success,

@@ -4,7 +4,11 @@
 //! (`q0` … in URDF order) and velocities (`qd0` …), the tool centre point's position
 //! (`tcp_x`, `tcp_y`, `tcp_z`, m, world) and quaternion (`tcp_qx` … `tcp_qw`), the gripper
 //! opening (`gripper_width`, m), and for mobile robots the base's pose and velocity
-//! (`base_x`, `base_y`, `base_yaw`, `base_v`, `base_w`). Each is standardised by the
+//! (`base_x`, `base_y`, `base_yaw`, `base_v`, `base_w`); then, unless the monitor reads the
+//! robot alone, where each of the task's objects is from the tool (`cube_dx`, `cube_dy`,
+//! `cube_dz`: the object's position minus the TCP's, m, world; the objects of `/tf` in a file,
+//! of the simulation live): what tells a grasp that will miss from one that will not. Each is
+//! standardised by the
 //! training set's mean and standard deviation (a constant feature keeps a standard deviation
 //! of 1). The specification is stored with the model, with the robot and task it was fitted
 //! for; a state of another width, robot or task is refused, never silently mis-read.
@@ -18,14 +22,23 @@ const TOOL_FEATURES: usize = 8;
 /// Entries a mobile base adds at the end.
 const BASE_FEATURES: usize = 5;
 
+/// `source` of a monitor that reads the robot's state alone.
+pub const SOURCE_OBS: &str = "obs_state";
+/// `source` of a monitor that also reads where the task's objects are from the tool.
+pub const SOURCE_OBS_OBJECTS: &str = "obs_state+objects";
+
 /// Which features a model reads and how they are normalised.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FeatureSpec {
-    /// Where the features come from: `obs_state`.
+    /// Where the features come from: [`SOURCE_OBS`] or [`SOURCE_OBS_OBJECTS`].
     pub source: String,
     /// Every feature's name, in order.
     pub names: Vec<String>,
+    /// The objects whose offsets from the tool follow `obs_state`, in order (none for
+    /// [`SOURCE_OBS`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objects: Vec<String>,
     /// The robot the model was fitted for (the `episode` record's `robot`).
     pub robot: String,
     /// The task it was fitted for.
@@ -61,22 +74,44 @@ pub fn obs_names(width: usize) -> Vec<String> {
     names
 }
 
+/// A monitor's input state: `obs_state`, then each object's position minus the tool's.
+pub fn task_state(obs_state: &[f32], objects: &[[f32; 3]]) -> Vec<f32> {
+    let mut state = Vec::with_capacity(obs_state.len() + 3 * objects.len());
+    state.extend_from_slice(obs_state);
+    let tcp = tcp_position(obs_state);
+    for object in objects {
+        state.extend((0..3).map(|k| object[k] - tcp[k]));
+    }
+    state
+}
+
+/// The TCP's position in an `obs_state` (after the joints' positions and velocities).
+fn tcp_position(obs_state: &[f32]) -> [f32; 3] {
+    let width = obs_state.len();
+    let mobile = width >= TOOL_FEATURES + BASE_FEATURES && (width - TOOL_FEATURES) % 2 == 1;
+    let at = width.saturating_sub(TOOL_FEATURES + if mobile { BASE_FEATURES } else { 0 });
+    [0, 1, 2].map(|k| obs_state.get(at + k).copied().unwrap_or(0.0))
+}
+
 impl FeatureSpec {
-    /// The specification of `states` (every step's `obs_state`) recorded with `robot` at
-    /// `task`: names from the layout, mean and standard deviation over the states.
+    /// The specification of `states` (every step's [`task_state`] with `objects`) recorded
+    /// with `robot` at `task`: names from the layout, mean and standard deviation over the
+    /// states.
     pub fn fit<'a>(
         states: impl Iterator<Item = &'a [f32]> + Clone,
         robot: &str,
         task: &str,
+        objects: &[String],
     ) -> Result<Self, MonitorError> {
         let width = states
             .clone()
             .next()
             .map(<[f32]>::len)
             .ok_or(MonitorError::NoData("no step to fit features on".into()))?;
-        if width < TOOL_FEATURES {
+        let obs_width = width.saturating_sub(3 * objects.len());
+        if obs_width < TOOL_FEATURES {
             return Err(MonitorError::NoData(format!(
-                "obs_state has {width} entries; fewer than the tool's {TOOL_FEATURES}"
+                "obs_state has {obs_width} entries; fewer than the tool's {TOOL_FEATURES}"
             )));
         }
         let mut sum = vec![0.0f64; width];
@@ -106,9 +141,19 @@ impl FeatureSpec {
                 if std > 1e-6 { std } else { 1.0 }
             })
             .collect();
+        let mut names = obs_names(obs_width);
+        for object in objects {
+            names.extend(["dx", "dy", "dz"].map(|axis| format!("{object}_{axis}")));
+        }
         Ok(Self {
-            source: "obs_state".into(),
-            names: obs_names(width),
+            source: if objects.is_empty() {
+                SOURCE_OBS
+            } else {
+                SOURCE_OBS_OBJECTS
+            }
+            .into(),
+            names,
+            objects: objects.to_vec(),
             robot: robot.into(),
             task: task.into(),
             mean,
@@ -147,23 +192,35 @@ impl FeatureSpec {
             .collect()
     }
 
-    /// The indices of the task-space features (tool pose, gripper, base) that the novelty
-    /// monitor measures distance in: where the robot's tool is and how open, not how its
-    /// joints got there.
+    /// The indices of the task-space features (tool pose, gripper, base, objects from the
+    /// tool) that the novelty monitor measures distance in: where the robot's tool is and how
+    /// open, not how its joints got there.
     pub fn task_space(&self) -> Vec<usize> {
+        let offsets = self.width().saturating_sub(3 * self.objects.len());
         self.names
             .iter()
             .enumerate()
-            .filter(|(_, n)| {
-                n.starts_with("tcp_") || n.starts_with("base_") || *n == "gripper_width"
+            .filter(|(i, n)| {
+                n.starts_with("tcp_")
+                    || n.starts_with("base_")
+                    || *n == "gripper_width"
+                    || *i >= offsets
             })
             .map(|(i, _)| i)
             .collect()
     }
 
-    /// Whether every mean and standard deviation is finite and the lists match the names.
+    /// Whether every mean and standard deviation is finite, the lists match the names and
+    /// the source says whether objects follow.
     pub fn is_consistent(&self) -> bool {
-        self.mean.len() == self.width()
+        let source = if self.objects.is_empty() {
+            SOURCE_OBS
+        } else {
+            SOURCE_OBS_OBJECTS
+        };
+        self.source == source
+            && self.width() >= 3 * self.objects.len()
+            && self.mean.len() == self.width()
             && self.std.len() == self.width()
             && self.mean.iter().all(|v| v.is_finite())
             && self.std.iter().all(|v| v.is_finite() && *v > 0.0)
@@ -187,6 +244,23 @@ mod tests {
     }
 
     #[test]
+    fn objects_follow_the_state_as_offsets_from_the_tool() {
+        let mut obs = vec![0.0; 2 * 9 + 8];
+        obs[18..21].copy_from_slice(&[0.5, 0.25, 1.0]);
+        let state = task_state(&obs, &[[1.0, 0.0, 1.5]]);
+        assert_eq!(state.len(), 29);
+        assert_eq!(state[26..], [0.5, -0.25, 0.5]);
+        let states = [state.clone(), state];
+        let objects = ["cube".to_string()];
+        let spec = FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift", &objects)
+            .expect("fit");
+        assert_eq!(spec.names[26..], ["cube_dx", "cube_dy", "cube_dz"]);
+        assert_eq!(spec.source, SOURCE_OBS_OBJECTS);
+        assert!(spec.is_consistent());
+        assert!(spec.task_space().ends_with(&[26, 27, 28]));
+    }
+
+    #[test]
     fn features_are_standardised_and_constants_kept_finite() {
         let states: Vec<Vec<f32>> = (0..10)
             .map(|i| {
@@ -195,7 +269,8 @@ mod tests {
                 s
             })
             .collect();
-        let spec = FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift").expect("fit");
+        let spec =
+            FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift", &[]).expect("fit");
         assert!(spec.is_consistent());
         assert!((spec.mean[0] - 4.5).abs() < 1e-5);
         assert_eq!(spec.std[1], 1.0, "a constant feature keeps a std of 1");

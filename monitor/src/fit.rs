@@ -44,6 +44,9 @@ pub struct FitConfig {
     pub seed: u64,
     /// The rule to store; `None`: the kind's default.
     pub rule: Option<Rule>,
+    /// Read where the task's objects are from the tool besides the robot's state (the
+    /// default); `false`: the robot's state alone.
+    pub objects: bool,
 }
 
 impl FitConfig {
@@ -58,6 +61,7 @@ impl FitConfig {
             learning_rate: 3e-3,
             seed: 0,
             rule: None,
+            objects: true,
         }
     }
 }
@@ -122,13 +126,27 @@ pub fn fit(
             other.info.task
         )));
     }
-    let spec = FeatureSpec::fit(
-        episodes
-            .iter()
-            .flat_map(|e| e.steps.iter().map(|s| s.obs_state.as_slice())),
-        &robot,
-        &task,
-    )?;
+    let objects = if config.objects {
+        if first.objects.is_empty() {
+            return Err(MonitorError::NoData(format!(
+                "{}: its /tf does not hold the task's objects at every step; fit on the robot's state alone",
+                first.path.display()
+            )));
+        }
+        first.objects.clone()
+    } else {
+        Vec::new()
+    };
+    // Every episode's steps as the monitor reads them, normalised once the spec is known.
+    let states: Vec<Vec<&[f32]>> = episodes
+        .iter()
+        .map(|e| e.states_for(&objects))
+        .collect::<Result<_, _>>()?;
+    let spec = FeatureSpec::fit(states.iter().flatten().copied(), &robot, &task, &objects)?;
+    let inputs: Vec<Vec<Vec<f32>>> = states
+        .iter()
+        .map(|steps| steps.iter().map(|s| spec.normalise(s)).collect())
+        .collect();
     let control_hz = first.info.control_hz;
     let mut parameters: BTreeMap<String, serde_json::Value> = BTreeMap::new();
     parameters.insert("seed".into(), config.seed.into());
@@ -136,15 +154,10 @@ pub fn fit(
     let (model, weights, default_rule) = match config.kind {
         MonitorKind::Value => {
             let (targets, stats) = returns(episodes, &config.returns, None);
-            let (xs, ys): (Vec<Vec<f32>>, Vec<f32>) = episodes
+            let (xs, ys): (Vec<Vec<f32>>, Vec<f32>) = inputs
                 .iter()
                 .zip(&targets)
-                .flat_map(|(e, g)| {
-                    e.steps
-                        .iter()
-                        .zip(g)
-                        .map(|(s, &g)| (spec.normalise(&s.obs_state), g))
-                })
+                .flat_map(|(x, g)| x.iter().cloned().zip(g.iter().copied()))
                 .unzip();
             if xs.is_empty() {
                 return Err(MonitorError::NoData(
@@ -175,11 +188,11 @@ pub fn fit(
         MonitorKind::Failure => {
             let (xs, ys): (Vec<Vec<f32>>, Vec<u32>) = episodes
                 .iter()
-                .flat_map(|e| {
-                    e.steps
-                        .iter()
-                        .zip(&e.classes)
-                        .map(|(s, c)| (spec.normalise(&s.obs_state), class_index(*c)))
+                .zip(&inputs)
+                .flat_map(|(e, x)| {
+                    x.iter()
+                        .cloned()
+                        .zip(e.training_classes().into_iter().map(class_index))
                 })
                 .unzip();
             let counts = [0, 1, 2].map(|c| ys.iter().filter(|&&y| y == c).count());
@@ -188,7 +201,7 @@ pub fn fit(
             }
             if counts[2] == 0 {
                 return Err(MonitorError::NoData(
-                    "no step is labelled failure: record correction protocols (hg-dagger, dagger-label) or failed episodes to fit a failure classifier".into(),
+                    "no step is labelled failure: record correction protocols (hg-dagger, dagger-label), VBT episodes or failed episodes to fit a failure classifier".into(),
                 ));
             }
             let mlp = Mlp::new(spec.width(), &config.hidden, 3).map_err(candle)?;
@@ -207,20 +220,24 @@ pub fn fit(
         MonitorKind::Novelty => {
             progress(Progress::Index);
             let dims = spec.task_space();
-            let good: Vec<&EpisodeData> = episodes.iter().filter(|e| e.outcome.success).collect();
+            let good: Vec<usize> = (0..episodes.len())
+                .filter(|&i| episodes[i].outcome.success)
+                .collect();
             if good.is_empty() {
                 return Err(MonitorError::NoData(
                     "no successful episode to take known-good states from".into(),
                 ));
             }
-            let points_of = |eps: &[&EpisodeData]| -> Vec<[f32; KNN_DIMS]> {
-                eps.iter()
-                    .flat_map(|e| {
-                        e.steps
+            let points_of = |chosen: &[usize]| -> Vec<[f32; KNN_DIMS]> {
+                chosen
+                    .iter()
+                    .flat_map(|&e| {
+                        inputs[e]
                             .iter()
-                            .zip(&e.classes)
-                            .filter(|(_, c)| **c != StepClass::Failure)
-                            .map(|(s, _)| knn_point(&spec.normalise(&s.obs_state), &dims))
+                            .zip(episodes[e].training_classes())
+                            .filter(|(_, class)| *class != StepClass::Failure)
+                            .map(|(x, _)| knn_point(x, &dims))
+                            .collect::<Vec<_>>()
                     })
                     .collect()
             };

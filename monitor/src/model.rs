@@ -8,7 +8,7 @@ use candle_nn::{Linear, VarBuilder, VarMap};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
 /// Dimensions of the nearest-neighbour space: the task-space features, zero-padded.
-pub const KNN_DIMS: usize = 16;
+pub const KNN_DIMS: usize = 24;
 
 /// A small MLP: `inputs → hidden → hidden → outputs`, ReLU between.
 pub struct Mlp {

@@ -1,6 +1,8 @@
 //! BCVA's discounted returns (seed 000 §IV-A): every step of a labelled episode gets
 //! `G(s_j) = γ^Δ_j · r`, with `r = +1` for a success and `−1` for a failure, and `Δ_j` the
-//! summed distance from step `j` to the episode's last step:
+//! summed distance from step `j` to the end of its segment (the episode's last step; in a VBT
+//! episode the deliberate failure is a segment of its own, ending in `r = −1` where the task
+//! detected the failure, see [`EpisodeData::segments`]):
 //!
 //! - **time** (eq. 3): `δ(s_t, s_t+1) = 1`, so `Δ_j = n − 1 − j`;
 //! - **kinematic** (eq. 5): `δ = (Σ_joints |Δq| − μ_q) / (2σ_q) + (Σ_xyz |Δv_base| − μ_v) /
@@ -43,11 +45,13 @@ pub struct ReturnSpec {
 }
 
 impl Default for ReturnSpec {
-    /// γ = 0.97 per step of time: about 0.54 one second (20 steps at 20 Hz) from the end. The
-    /// seed gives no γ.
+    /// γ = 0.98 per step of time: about 0.67 one second (20 steps at 20 Hz) from the end and
+    /// 0.30 three seconds from it, so BCVA's ε = −0.15 held for ν = 2 s can fire a second
+    /// ahead of a failure (`bench monitor` measured 0.97 and 0.99 worse overall). The seed
+    /// gives no γ.
     fn default() -> Self {
         Self {
-            gamma: 0.97,
+            gamma: 0.98,
             distance: Distance::Time,
         }
     }
@@ -149,19 +153,20 @@ pub fn returns(
         .iter()
         .zip(&terms)
         .map(|(episode, terms)| {
-            let r = match episode.outcome.termination {
-                tandem_episode::Termination::Success => 1.0,
-                tandem_episode::Termination::Failure | tandem_episode::Termination::Timeout => -1.0,
-                _ => return Vec::new(),
-            };
-            let n = episode.steps.len();
-            let mut g = vec![0.0f32; n];
-            let mut remaining = 0.0f64;
-            for j in (0..n).rev() {
-                if j + 1 < n {
-                    remaining += delta(&terms[j]);
+            let segments = episode.segments();
+            if segments.is_empty() {
+                return Vec::new();
+            }
+            let mut g = vec![0.0f32; episode.steps.len()];
+            for segment in segments {
+                let r = if segment.success { 1.0 } else { -1.0 };
+                let mut remaining = 0.0f64;
+                for j in (segment.start..segment.end).rev() {
+                    if j + 1 < segment.end {
+                        remaining += delta(&terms[j]);
+                    }
+                    g[j] = (spec.gamma.powf(remaining) * r) as f32;
                 }
-                g[j] = (spec.gamma.powf(remaining) * r) as f32;
             }
             g
         })
@@ -212,7 +217,7 @@ pub fn pixel_distances(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tandem_episode::{ActionSource, EpisodeInfo, Outcome, Step, Termination};
+    use tandem_episode::{ActionSource, EpisodeInfo, Outcome, Step, StepClass, Termination};
 
     fn episode(n: usize, termination: Termination, motion: impl Fn(usize) -> f32) -> EpisodeData {
         let steps = (0..n)
@@ -252,6 +257,9 @@ mod tests {
             classes: Vec::new(),
             first_failure: None,
             takeovers: Vec::new(),
+            label_window: 2,
+            objects: Vec::new(),
+            states: Vec::new(),
         }
     }
 
@@ -297,6 +305,44 @@ mod tests {
             g[2].is_empty(),
             "an aborted episode has no label to learn from"
         );
+    }
+
+    #[test]
+    fn a_deliberate_failure_or_a_drive_up_to_a_takeover_is_a_failure_then_the_rest_is_the_label() {
+        let mut vbt = episode(6, Termination::Success, |_| 0.0);
+        vbt.info.protocol = "vbt".into();
+        vbt.first_failure = Some(2);
+        vbt.classes = vec![StepClass::Intervention; 6];
+        let spec = ReturnSpec {
+            gamma: 0.5,
+            distance: Distance::Time,
+        };
+        let (g, _) = returns(std::slice::from_ref(&vbt), &spec, None);
+        assert_eq!(g[0], [-0.25, -0.5, -1.0, 0.25, 0.5, 1.0]);
+        // The classifier learns the last `label_window` steps of the failure as `failure`.
+        use StepClass::{Failure, Intervention};
+        assert_eq!(
+            vbt.training_classes(),
+            [
+                Intervention,
+                Failure,
+                Failure,
+                Intervention,
+                Intervention,
+                Intervention
+            ]
+        );
+        // In a correction protocol the policy's drive up to a takeover is a failure.
+        let mut corrected = episode(6, Termination::Success, |_| 0.0);
+        corrected.info.protocol = "hg_dagger".into();
+        corrected.takeovers = vec![3];
+        let (g, _) = returns(std::slice::from_ref(&corrected), &spec, None);
+        assert_eq!(g[0], [-0.25, -0.5, -1.0, 0.25, 0.5, 1.0]);
+        // In a demo a detected failure is part of the episode's single outcome.
+        vbt.info.protocol = "demo".into();
+        let (g, _) = returns(std::slice::from_ref(&vbt), &spec, None);
+        assert_eq!(g[0], [0.03125, 0.0625, 0.125, 0.25, 0.5, 1.0]);
+        assert_eq!(vbt.training_classes(), vbt.classes);
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! A monitor file run by the step engine: every step's `obs_state` through the features,
-//! the model and the ask-for-help rule, into a `/monitor` sample.
+//! A monitor file run by the step engine: every step's `obs_state` (with where the task's
+//! objects are from the tool, when the monitor reads them) through the features, the model
+//! and the ask-for-help rule, into a `/monitor` sample.
 
 use tandem_episode::MonitorSample;
 use tandem_protocols::engine::StepRecord;
@@ -7,6 +8,7 @@ use tandem_protocols::monitor::Monitor;
 use tandem_sim::env::Env;
 
 use crate::MonitorError;
+use crate::features::task_state;
 use crate::file::MonitorFile;
 use crate::rules::{Outputs, RuleState, Verdict};
 
@@ -23,8 +25,19 @@ impl RuntimeMonitor {
     /// Runs `file` on `env`'s robot and task at its control rate; refused (naming the file
     /// and both sides) when it was fitted for another robot, task or state.
     pub fn new(file: MonitorFile, env: &Env) -> Result<Self, MonitorError> {
-        let width = env.observation().to_vector().len();
+        let objects = &file.manifest.features.objects;
+        // The robot and task first: they say most about a wrong file.
+        let width = env.observation().to_vector().len() + 3 * objects.len();
         file.check(&env.description().name, env.task().kind().name(), width)?;
+        if object_positions(env, objects).is_none() {
+            return Err(MonitorError::Mismatch {
+                path: file.path.clone(),
+                problem: format!(
+                    "reads the objects {objects:?}, which {} does not have",
+                    env.task().kind().name()
+                ),
+            });
+        }
         let name = crate::file::stem(&file.path);
         let hz = f64::from(env.config().control_hz);
         let state = RuleState::new(file.manifest.rule.clone(), hz);
@@ -36,9 +49,10 @@ impl RuntimeMonitor {
         })
     }
 
-    /// Outputs and verdict for one state (for tests and the evaluation).
-    pub fn assess(&mut self, obs_state: &[f32]) -> Result<(Outputs, Verdict), MonitorError> {
-        let features = self.file.manifest.features.normalise(obs_state);
+    /// Outputs and verdict for one state (`obs_state`, with the objects' offsets when the
+    /// monitor reads them; for tests and benchmarks).
+    pub fn assess(&mut self, state: &[f32]) -> Result<(Outputs, Verdict), MonitorError> {
+        let features = self.file.manifest.features.normalise(state);
         let outputs = self.file.outputs(&features)?;
         Ok((outputs, self.state.update(&outputs)))
     }
@@ -58,11 +72,20 @@ impl Monitor for RuntimeMonitor {
         self.state.reset();
     }
 
-    fn observe(&mut self, _env: &Env, step: &StepRecord) -> Option<MonitorSample> {
+    fn observe(&mut self, env: &Env, step: &StepRecord) -> Option<MonitorSample> {
         if self.failed.is_some() {
             return None;
         }
-        match self.assess(&step.obs_state) {
+        let objects = &self.file.manifest.features.objects;
+        let assessed = if objects.is_empty() {
+            self.assess(&step.obs_state)
+        } else {
+            // `new` checked that the task has them.
+            let positions = object_positions(env, objects).unwrap_or_default();
+            let state = task_state(&step.obs_state, &positions);
+            self.assess(&state)
+        };
+        match assessed {
             Ok((outputs, verdict)) => Some(MonitorSample {
                 step: step.step,
                 t: step.t,
@@ -80,4 +103,21 @@ impl Monitor for RuntimeMonitor {
             }
         }
     }
+}
+
+/// Where each of `names` is in `env` (the task's objects), or `None` if one is missing.
+fn object_positions(env: &Env, names: &[String]) -> Option<Vec<[f32; 3]>> {
+    if names.is_empty() {
+        return Some(Vec::new());
+    }
+    let objects = env.privileged_state().objects;
+    names
+        .iter()
+        .map(|name| {
+            objects
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, pose)| pose.translation.to_array())
+        })
+        .collect()
 }

@@ -1,4 +1,5 @@
-//! Same seed and same commands give bit-identical trajectories; snapshots continue exactly.
+//! Same seed and same commands give bit-identical trajectories; snapshots continue exactly;
+//! every task reports the objects it names.
 
 mod common;
 
@@ -97,5 +98,18 @@ fn restoring_a_snapshot_continues_bit_identically() {
             first, second,
             "{task:?}: continuation after restore differs"
         );
+    }
+}
+
+#[test]
+fn every_task_reports_the_objects_it_names() {
+    for task in TaskKind::iter() {
+        let names: Vec<String> = common::env(task, 0)
+            .privileged_state()
+            .objects
+            .into_iter()
+            .map(|(name, _)| name)
+            .collect();
+        assert_eq!(names, task.object_names(), "{}", task.name());
     }
 }

@@ -61,6 +61,29 @@ enum BenchTarget {
         #[arg(long, default_value = ".")]
         dir: std::path::PathBuf,
     },
+    /// The learning outcome: the built-in monitors fitted on VBT, success-only and HG-DAgger
+    /// data of equal step budgets, evaluated on held-out failing and clean policy rollouts;
+    /// then loading, fitting and inference speed.
+    Monitor {
+        /// Task: lift or door (default: both).
+        #[arg(long, value_parser = super::args::parse_task)]
+        task: Option<TaskKind>,
+        /// Control steps each training set may hold.
+        #[arg(long, default_value_t = 8000)]
+        budget: u64,
+        /// Held-out rollouts of each kind (failing and clean).
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+        held_out: u64,
+        /// BCVA's discount per step for the value monitors.
+        #[arg(long, default_value_t = tandem_monitor::returns::ReturnSpec::default().gamma, value_parser = super::monitor::parse_gamma)]
+        gamma: f64,
+        /// Scratch folder for the episodes and monitors (default: a temporary one, removed).
+        #[arg(long)]
+        dir: Option<std::path::PathBuf>,
+        /// Also write every figure as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -88,6 +111,24 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             live_seconds: live,
             dir: &dir,
         }),
+        BenchTarget::Monitor {
+            task,
+            budget,
+            held_out,
+            gamma,
+            dir,
+            json,
+        } => {
+            let scratch = tempfile::tempdir().context("creating a scratch folder")?;
+            super::bench_monitor::run(super::bench_monitor::MonitorBench {
+                tasks: task.map_or_else(|| TaskKind::iter().collect(), |t| vec![t]),
+                budget,
+                held_out,
+                gamma,
+                dir: dir.as_deref().unwrap_or(scratch.path()),
+                json: json.as_deref(),
+            })
+        }
     }
 }
 

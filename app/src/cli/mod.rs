@@ -2,6 +2,7 @@
 
 pub mod args;
 mod bench;
+mod bench_monitor;
 mod bench_record;
 mod episode;
 mod episodes;

@@ -45,6 +45,10 @@ enum MonitorAction {
         /// Seed of the initialisation and the batches.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Read the robot's state alone, not also where the task's objects are from the tool
+        /// (the objects' `/tf` frames).
+        #[arg(long)]
+        robot_only: bool,
     },
     /// Evaluate a monitor over a dataset folder: confusion matrices over a threshold grid,
     /// lead times, IOU / DCI against the human's labels, ROHE.
@@ -70,7 +74,7 @@ fn parse_kind(text: &str) -> Result<MonitorKind, String> {
         .map_err(|_| format!("unknown monitor kind `{text}` (known: value, failure, novelty)"))
 }
 
-fn parse_gamma(text: &str) -> Result<f64, String> {
+pub(super) fn parse_gamma(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(g) if g > 0.0 && g <= 1.0 => Ok(g),
         _ => Err(format!("gamma must be in (0, 1], got `{text}`")),
@@ -97,12 +101,14 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             distance,
             epochs,
             seed,
+            robot_only,
         } => {
             let episodes = load_dataset(&dataset)?;
             let mut config = FitConfig::new(kind);
             config.returns = ReturnSpec { gamma, distance };
             config.epochs = epochs;
             config.seed = seed;
+            config.objects = !robot_only;
             anyhow::ensure!(
                 out.to_string_lossy()
                     .ends_with(&format!(".{MANIFEST_EXTENSION}")),
@@ -164,9 +170,14 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             let m = &file.manifest;
             println!("{}", monitor.display());
             println!(
-                "  kind {} · {} features of {} at {} · history {} · {} Hz",
+                "  kind {} · {} features ({}) of {} at {} · history {} · {} Hz",
                 <&str>::from(m.kind),
                 m.features.width(),
+                if m.features.objects.is_empty() {
+                    "the robot's state".to_string()
+                } else {
+                    format!("the robot's state and {}", m.features.objects.join(", "))
+                },
                 m.features.robot,
                 m.features.task,
                 m.history,

@@ -574,7 +574,9 @@ impl eframe::App for TandemApp {
                 .resizable(true)
                 .default_size(340.0)
                 .show(ui, |ui| {
-                    self.cameras.show(ui, &self.view);
+                    if !self.view.images.is_empty() {
+                        self.cameras.show(ui, &self.view);
+                    }
                     self.monitor.show(ui, &self.view);
                 });
         }

@@ -79,29 +79,33 @@ impl MonitorPanel {
             ui.weak("no sample yet");
             return;
         };
-        let mut line = Vec::new();
-        if let Some(v) = last.value {
-            line.push(format!("V(s) {v:+.2}"));
-        }
-        if let Some(p) = last.failure_probability {
-            line.push(format!("P(failure) {p:.2}"));
-        }
-        if let Some(n) = last.novelty {
-            line.push(format!("novelty {n:.2}"));
-        }
-        if let (Some(count), Some(needed)) = (last.count, last.needed) {
-            let counter = match self.loaded.as_ref().map(|l| &l.rule) {
-                Some(Rule::Bcva { .. }) => format!("below ε for {count}/{needed} steps"),
-                Some(Rule::Sirius { .. }) => {
-                    format!("{count} of the last P flagged (K = {needed})")
+        // The outputs in their lines' colours (the chart has no legend to cover it).
+        ui.horizontal_wrapped(|ui| {
+            for (output, colour) in [
+                (last.value.map(|v| format!("V(s) {v:+.2}")), VALUE),
+                (
+                    last.failure_probability
+                        .map(|p| format!("P(failure) {p:.2}")),
+                    FAILURE,
+                ),
+                (last.novelty.map(|n| format!("novelty {n:.2}")), NOVELTY),
+            ] {
+                if let Some(text) = output {
+                    ui.colored_label(colour, text);
                 }
-                _ => format!("{count}/{needed}"),
-            };
-            line.push(counter);
-        }
-        ui.label(line.join(" · "));
+            }
+            if let (Some(count), Some(needed)) = (last.count, last.needed) {
+                ui.label(match self.loaded.as_ref().map(|l| &l.rule) {
+                    Some(Rule::Bcva { .. }) => format!("below ε for {count}/{needed} steps"),
+                    Some(Rule::Sirius { .. }) => {
+                        format!("{count} of the last P flagged (K = {needed})")
+                    }
+                    _ => format!("{count}/{needed}"),
+                });
+            }
+        });
         if last.alarm {
-            ui.colored_label(ALARM, "ALARM: the rule fires");
+            ui.colored_label(ALARM, "ALARM: the rule fires (red lines: its alarms)");
         }
         let threshold = self.loaded.as_ref().map(|l| match (&l.rule, l.kind) {
             (Rule::Bcva { epsilon, .. }, _) => ("ε", *epsilon),
@@ -133,7 +137,6 @@ impl MonitorPanel {
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
-            .legend(egui_plot::Legend::default().position(egui_plot::Corner::LeftTop))
             .show(ui, |plot| {
                 if let Some((name, at)) = threshold {
                     plot.hline(

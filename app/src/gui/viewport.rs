@@ -120,8 +120,14 @@ impl Viewport {
         if view.protocol.help_requested {
             // Across the top of the view, where the operator looks: the robot waits.
             let banner = egui::Rect::from_min_size(rect.left_top(), egui::vec2(rect.width(), 40.0));
-            ui.painter()
-                .rect_filled(banner, 0.0, super::monitor_panel::ALARM);
+            // Flashing twice a second, so it is seen from the corner of an eye.
+            let lit = (ui.input(|i| i.time) * 4.0) as i64 % 2 == 0;
+            let colour = if lit {
+                super::monitor_panel::ALARM
+            } else {
+                egui::Color32::from_rgb(120, 20, 20)
+            };
+            ui.painter().rect_filled(banner, 0.0, colour);
             ui.painter().text(
                 banner.center(),
                 egui::Align2::CENTER_CENTER,

@@ -1,9 +1,17 @@
-//! Helpers shared by the tests that run the `tandem` binary.
+//! Helpers shared by the app's tests: the `tandem` binary, the episodes of a folder, a
+//! monitor that always asks for help.
 
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+use tandem_monitor::data::{episode_files, load};
+use tandem_monitor::file::{MonitorKind, save, stem};
+use tandem_monitor::fit::{FitConfig, fit};
+use tandem_monitor::rules::Rule;
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_sim::task::TaskKind;
 
 /// The binary under test.
 pub fn tandem() -> Command {
@@ -20,4 +28,26 @@ pub fn episodes_in(dir: &Path) -> Vec<PathBuf> {
         .collect();
     files.sort();
     files
+}
+
+/// A lift novelty monitor fitted on one scripted demo, saved as `dir/wary.monitor.json`,
+/// with its threshold α at 0: every state counts as novel, so its rule fires as soon as its
+/// window fills (the robot asks for help at once, every time).
+pub fn wary_monitor(dir: &Path) -> PathBuf {
+    let demos = dir.join("wary-demos");
+    tests::record(&demos, TaskKind::Lift, ProtocolKind::Demo, 0);
+    let episodes = load(&episode_files(&demos).expect("ls"), |_| {}).expect("load");
+    let manifest = dir.join("wary.monitor.json");
+    std::fs::create_dir_all(dir).expect("mkdir");
+    let mut fitted = fit(
+        &episodes,
+        &FitConfig::new(MonitorKind::Novelty),
+        &stem(&manifest),
+        "demos",
+        |_| {},
+    )
+    .expect("fit");
+    fitted.manifest.rule = Rule::sirius_default(Some(0.0));
+    save(&manifest, &fitted.manifest, &fitted.weights).expect("save");
+    manifest
 }

@@ -49,6 +49,15 @@ impl TaskKind {
         }
     }
 
+    /// The objects whose poses the task reports ([`PrivilegedState::objects`], in that
+    /// order, and `/tf` frames of the same names in an episode file).
+    pub fn object_names(self) -> &'static [&'static str] {
+        match self {
+            TaskKind::Lift => &["cube"],
+            TaskKind::Door => &["door", "lever"],
+        }
+    }
+
     /// The failures the task detects (besides `timeout`, which every task has).
     pub fn failure_modes(self) -> &'static [FailureReason] {
         match self {
