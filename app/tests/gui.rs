@@ -594,3 +594,46 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
     );
     assert!(harness.query_by_label("Unload wary").is_none());
 }
+
+#[test]
+fn evaluate_shows_the_loaded_monitor_over_a_picked_folder_as_a_heatmap_and_figures() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let monitor = common::wary_monitor(&dir.path().join("dataset"));
+    let held_out = dir.path().join("dataset").join("held-out");
+    tests::record(&held_out, TaskKind::Lift, ProtocolKind::Demo, 1);
+    let mut harness = harness(GuiArgs {
+        monitor: Some(monitor),
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    harness.get_by_label("Evaluate…").click();
+    harness.step();
+    harness.step();
+    // The dialog opens on the dataset folder; a demo of another seed is below it.
+    harness.get_by_label("🗀 held-out").click();
+    harness.step();
+    harness.get_by_label("Open").click();
+    let start = Instant::now();
+    while harness.query_by_label_contains("over 1 episodes").is_none() {
+        assert!(start.elapsed().as_secs() < 30, "no evaluation shown");
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The monitor alarms on everything: the one successful demo is a false alarm.
+    harness.get_by_label_contains("false alarms 1.00");
+    harness.get_by_label_contains("F1 over alpha (rows) × k (columns)");
+    assert!(
+        harness
+            .query_by_label_contains("at the chosen cell")
+            .is_none()
+    );
+    harness
+        .get_all_by_role_and_label(Role::Button, "0.00")
+        .next()
+        .expect("a grid cell")
+        .click();
+    harness.step();
+    harness.step();
+    harness.get_by_label_contains("at the chosen cell");
+}

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::MonitorError;
 use crate::data::EpisodeData;
 use crate::file::{MonitorFile, MonitorKind};
-use crate::rules::{Outputs, Rule, RuleState, quantile};
+use crate::rules::{Outputs, Rule, RuleState, quantile, thrifty_from_budget};
 
 /// What a monitor said about every step of one episode.
 #[derive(Clone, Debug)]
@@ -300,6 +300,31 @@ pub fn grid(kind: MonitorKind, rule: &Rule, traces: &[Trace]) -> Grid {
         columns: axes.columns,
         cells,
     }
+}
+
+/// ThriftyDAgger's rule for `monitor` at an intervention budget (the share of steps that
+/// should ask): its thresholds from the quantiles of the monitor's novelty and risk over
+/// `episodes` ([`thrifty_from_budget`]); `delta_r` is the agreement that may return control.
+/// An output the monitor does not give never asks.
+pub fn thrifty_for_budget(
+    monitor: &MonitorFile,
+    episodes: &[EpisodeData],
+    budget: f64,
+    delta_r: f64,
+) -> Result<Rule, MonitorError> {
+    let (mut novelty, mut risk) = (Vec::new(), Vec::new());
+    for episode in episodes {
+        for outputs in trace(monitor, episode)?.outputs {
+            novelty.extend(outputs.novelty);
+            risk.extend(outputs.risk());
+        }
+    }
+    if novelty.is_empty() && risk.is_empty() {
+        return Err(MonitorError::NoData(
+            "no step to take the budget's quantiles from".into(),
+        ));
+    }
+    Ok(thrifty_from_budget(&novelty, &risk, budget, delta_r))
 }
 
 /// A whole evaluation.

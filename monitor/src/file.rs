@@ -324,8 +324,19 @@ pub fn save(path: &Path, manifest: &Manifest, weights: &Weights) -> Result<(), M
             });
         }
     }
-    let text = serde_json::to_string_pretty(manifest).map_err(|e| io(path, &e))?;
-    std::fs::write(path, text + "\n").map_err(|e| io(path, &e))
+    manifest.write(path)
+}
+
+impl Manifest {
+    /// Writes the manifest alone (its weights already beside it).
+    pub fn write(&self, path: &Path) -> Result<(), MonitorError> {
+        let io = |e: &dyn std::fmt::Display| MonitorError::BadFile {
+            path: path.to_path_buf(),
+            problem: format!("cannot write it: {e}"),
+        };
+        let text = serde_json::to_string_pretty(self).map_err(|e| io(&e))?;
+        std::fs::write(path, text + "\n").map_err(|e| io(&e))
+    }
 }
 
 /// The weights a fitted monitor saves.

@@ -7,9 +7,10 @@ use std::path::Path;
 
 use tandem_episode::{EpisodeFile, EventKind, WriteConfig};
 use tandem_monitor::data::{episode_files, load};
-use tandem_monitor::eval::evaluate;
+use tandem_monitor::eval::{evaluate, thrifty_for_budget, trace};
 use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, fit};
+use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
 use tandem_protocols::dataset::Dataset;
 use tandem_protocols::headless::record_episode;
@@ -81,6 +82,24 @@ fn fitted_monitors_tell_failing_rollouts_from_clean_ones_on_new_seeds() {
         e.at_rule.median_lead_s.is_some_and(|s| s > 0.0),
         "{:?}",
         e.at_rule
+    );
+
+    // ThriftyDAgger's rule for a 10 % budget asks on about a tenth of the training steps.
+    let train_episodes = load(&episode_files(train.path()).expect("ls"), |_| {}).expect("load");
+    let rule = thrifty_for_budget(&failure, &train_episodes, 0.1, 0.01).expect("a rule");
+    let Rule::Thrifty { beta_h, beta_r, .. } = rule else {
+        panic!("not ThriftyDAgger's rule: {rule:?}")
+    };
+    assert!(beta_r < beta_h, "returns below where it asks: {rule:?}");
+    let risks: Vec<f64> = train_episodes
+        .iter()
+        .flat_map(|e| trace(&failure, e).expect("trace").outputs)
+        .filter_map(|o| o.risk())
+        .collect();
+    let share = risks.iter().filter(|&&r| r > beta_h).count() as f64 / risks.len() as f64;
+    assert!(
+        (0.05..=0.11).contains(&share),
+        "asks on {share:.3} of the steps"
     );
 
     let value = MonitorFile::load(&fitted(train.path(), MonitorKind::Value, models.path()))

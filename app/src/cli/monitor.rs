@@ -8,10 +8,11 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use tandem_monitor::data::{EpisodeData, episode_files, load};
-use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate};
+use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate, thrifty_for_budget};
 use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, Progress, fit};
 use tandem_monitor::returns::{Distance, ReturnSpec};
+use tandem_protocols::protocol::robot_gated::RobotGatedParams;
 
 /// Options of `tandem monitor`.
 #[derive(Args, Debug)]
@@ -49,6 +50,11 @@ enum MonitorAction {
         /// (the objects' `/tf` frames).
         #[arg(long)]
         robot_only: bool,
+        /// Store ThriftyDAgger's rule for this intervention budget instead of the kind's
+        /// default: ask on the (1 − budget) quantile of the fitted monitor's novelty and
+        /// risk over the dataset, return below the median risk when the actions agree.
+        #[arg(long, value_parser = parse_budget)]
+        budget: Option<f64>,
     },
     /// Evaluate a monitor over a dataset folder: confusion matrices over a threshold grid,
     /// lead times, IOU / DCI against the human's labels, ROHE.
@@ -72,6 +78,15 @@ enum MonitorAction {
 fn parse_kind(text: &str) -> Result<MonitorKind, String> {
     text.parse()
         .map_err(|_| format!("unknown monitor kind `{text}` (known: value, failure, novelty)"))
+}
+
+fn parse_budget(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(b) if b > 0.0 && b < 1.0 => Ok(b),
+        _ => Err(format!(
+            "the budget is a share of steps in (0, 1), got `{text}`"
+        )),
+    }
 }
 
 pub(super) fn parse_gamma(text: &str) -> Result<f64, String> {
@@ -102,6 +117,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             epochs,
             seed,
             robot_only,
+            budget,
         } => {
             let episodes = load_dataset(&dataset)?;
             let mut config = FitConfig::new(kind);
@@ -137,6 +153,17 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             bar.finish_and_clear();
             let fitting = started.elapsed();
             save(&out, &fitted.manifest, &fitted.weights)?;
+            let mut manifest = fitted.manifest;
+            if let Some(budget) = budget {
+                let agreement = RobotGatedParams::default().return_agreement;
+                manifest.rule = thrifty_for_budget(
+                    &MonitorFile::load(&out)?,
+                    &episodes,
+                    budget,
+                    f64::from(agreement),
+                )?;
+                manifest.write(&out)?;
+            }
             println!(
                 "fitted a {} monitor on {} episodes in {:.2} s → {}",
                 <&str>::from(kind),
@@ -144,10 +171,10 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                 fitting.as_secs_f64(),
                 out.display()
             );
-            for (name, value) in &fitted.manifest.provenance.figures {
+            for (name, value) in &manifest.provenance.figures {
                 println!("  {name}: {value:.4}");
             }
-            println!("  rule: {:?}", fitted.manifest.rule);
+            println!("  rule: {:?}", manifest.rule);
             Ok(())
         }
         MonitorAction::Eval {

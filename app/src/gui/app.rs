@@ -28,6 +28,7 @@ use tandem_sim::env::{Env, RobotChoice};
 use super::cameras_panel::CamerasPanel;
 use super::chooser::{Chooser, ChooserAction};
 use super::close_prompt::ClosePrompt;
+use super::evaluation_panel::EvaluationPanel;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
 use super::monitor_panel::{Loaded, MonitorPanel};
@@ -50,6 +51,7 @@ pub struct TandemApp {
     viewport: Viewport,
     cameras: CamerasPanel,
     monitor: MonitorPanel,
+    evaluation: EvaluationPanel,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
@@ -204,6 +206,7 @@ impl TandemApp {
             viewport,
             cameras: CamerasPanel::new(&render_state),
             monitor,
+            evaluation: EvaluationPanel::default(),
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
             help_open: false,
@@ -412,6 +415,15 @@ impl TandemApp {
                 self.runner
                     .send(RunnerRequest::SetMonitor(Box::new(NoMonitor)));
             }
+            ChooserAction::EvaluateMonitor => {
+                if let Some(loaded) = &self.monitor.loaded {
+                    let folder = Some(self.args.out.clone())
+                        .filter(|p| p.is_dir())
+                        .unwrap_or_else(|| PathBuf::from("."));
+                    let folder = folder.canonicalize().unwrap_or(folder);
+                    self.evaluation.open_dialog(&loaded.path, &folder);
+                }
+            }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
         }
     }
@@ -596,6 +608,7 @@ impl eframe::App for TandemApp {
         if let Some(request) = self.close_prompt.show(&ctx, &self.view) {
             self.runner.request(request);
         }
+        self.evaluation.show(&ctx);
         if self.help_open {
             help::show(&ctx, self.hub.mappings(), &mut self.help_open);
         }

@@ -33,6 +33,8 @@ pub enum ChooserAction {
     LoadMonitor,
     /// Stop running the monitor.
     UnloadMonitor,
+    /// Evaluate the loaded monitor over a dataset folder.
+    EvaluateMonitor,
     /// Show or hide the key map.
     ToggleHelp,
 }
@@ -277,6 +279,17 @@ impl Chooser {
                         .clicked()
                 {
                     action = ChooserAction::UnloadMonitor;
+                }
+                if view.monitor.is_some()
+                    && ui
+                        .button("Evaluate…")
+                        .on_hover_text(
+                            "evaluate this monitor over a dataset folder: the F1 heatmap, \
+                             lead times, IOU / DCI / ROHE",
+                        )
+                        .clicked()
+                {
+                    action = ChooserAction::EvaluateMonitor;
                 }
             });
         });

@@ -9,6 +9,7 @@
 //! - [`devices_panel`]: every device's live axes and buttons;
 //! - [`cameras_panel`]: the task cameras' latest images;
 //! - [`monitor_panel`]: the runtime monitor's file dialog and live strip chart;
+//! - [`evaluation_panel`]: the loaded monitor evaluated over a dataset folder;
 //! - [`review`]: the label confirmation of a recorded episode;
 //! - [`close_prompt`]: the question when the window is closed with an episode open;
 //! - [`help`]: the key map overlay;
@@ -19,6 +20,7 @@ mod cameras_panel;
 mod chooser;
 mod close_prompt;
 mod devices_panel;
+mod evaluation_panel;
 mod frame_stats;
 mod help;
 mod hud;
