@@ -275,3 +275,76 @@ fn a_headless_camera_run_prints_no_runtime_dir_complaint() {
     assert!(output.status.success(), "{stderr}");
     assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
 }
+
+#[test]
+fn an_own_robot_records_headless_and_a_broken_one_stops_before_the_dataset() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The built-in arm's URDF alone, renamed: its profile is inferred and said on stderr.
+    let urdf = std::fs::read_to_string(tandem_sim::assets::assets_dir().join("robots/arm7.urdf"))
+        .expect("arm7")
+        .replace("<robot name=\"arm7\">", "<robot name=\"my_arm\">");
+    let path = dir.path().join("my_arm.urdf");
+    std::fs::write(&path, urdf).expect("write");
+    let data = dir.path().join("data");
+    let p = path.display().to_string();
+    let out = data.display().to_string();
+    let (ok, _, stderr) = run(&[
+        "record",
+        "--urdf",
+        &p,
+        "--cameras",
+        "none",
+        "--episodes",
+        "1",
+        "--out",
+        &out,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("note: inferred gripper: prismatic joint `finger_joint1`"),
+        "{stderr}"
+    );
+    let episode = episodes_in(&data).remove(0);
+    let (ok, shown, _) = run(&["episode", "show", &episode.display().to_string()]);
+    assert!(ok && shown.contains("my_arm"), "{shown}");
+
+    // `robot inspect --write` writes the profile it inferred; the next run reads it.
+    let (ok, shown, stderr) = run(&["robot", "inspect", &p, "--write"]);
+    assert!(
+        ok && shown.contains("tcp_link = \"tcp\""),
+        "{shown}{stderr}"
+    );
+    let profile = dir.path().join("my_arm.tandem.toml");
+    assert!(profile.is_file());
+    let (ok, _, stderr) = run(&["run", "--urdf", &p, "--speed", "0", "--every", "1000"]);
+    assert!(ok && !stderr.contains("note: inferred"), "{stderr}");
+    let (ok, shown, _) = run(&["robot", "check", &p]);
+    assert!(
+        ok && shown.contains("+x") && shown.contains("opens and closes"),
+        "{shown}"
+    );
+
+    // A broken URDF: a non-zero exit naming the file and the line, and no dataset written.
+    let broken = dir.path().join("broken.urdf");
+    std::fs::write(
+        &broken,
+        "<robot name='x'>\n<link name='a'/>\n<joint name=j/>\n</robot>",
+    )
+    .expect("write");
+    let elsewhere = dir.path().join("never");
+    let (ok, _, stderr) = run(&[
+        "record",
+        "--urdf",
+        &broken.display().to_string(),
+        "--out",
+        &elsewhere.display().to_string(),
+    ]);
+    assert!(!ok && stderr.contains("broken.urdf: line 3"), "{stderr}");
+    assert!(
+        !elsewhere.exists(),
+        "nothing recorded for a robot that did not load"
+    );
+    // A robot that cannot do the task says why.
+    let (ok, _, stderr) = run(&["run", "--task", "door", "--urdf", &p]);
+    assert!(!ok && stderr.contains("needs a mobile base"), "{stderr}");
+}

@@ -387,33 +387,49 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     harness.get_by_label("Open").click();
     harness.step();
     harness.step();
-    let error = first_error(&harness);
-    assert!(error.contains("broken.urdf"), "{error}");
     assert!(
         harness.query_by_label("🗋 broken.urdf").is_none(),
-        "the dialog closed"
+        "the file dialog closed"
     );
+    // A dialog names the file and the line, and the session keeps the robot it had.
+    harness.get_by_label("This robot cannot be driven");
+    harness.get_by_label_contains("broken.urdf: line 1");
+    harness.get_by_label_contains("not well-formed XML");
+    harness.get_by_label("Keep driving arm7").click();
+    step_frames(&mut harness, 3);
     assert!(
-        harness.query_by_label_contains("broken.urdf").is_some(),
-        "the error is shown in the window"
+        harness
+            .query_by_label("This robot cannot be driven")
+            .is_none()
     );
-    // The session goes on with the robot it had, and the bar says so.
     assert_eq!(harness.state().view().robot, "arm7");
     harness.get_by_value("arm7");
 }
 
 #[test]
-fn a_bad_urdf_on_the_command_line_is_an_error_in_the_window_and_the_arm_drives() {
+fn a_bad_urdf_on_the_command_line_stops_at_a_dialog_and_records_nothing_until_answered() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut harness = harness(GuiArgs {
         urdf: Some(write_broken_urdf(dir.path())),
+        record: true,
         ..args(dir.path())
     });
-    harness.step();
-    let error = first_error(&harness);
-    assert!(error.contains("broken.urdf"), "{error}");
+    step_frames(&mut harness, 5);
+    harness.get_by_label("This robot cannot be driven");
+    harness.get_by_label_contains("broken.urdf: line 1");
+    // Enter, the record key, does nothing behind the dialog.
+    harness.key_press(egui::Key::Enter);
+    step_frames(&mut harness, 5);
+    assert!(
+        matches!(harness.state().view().state, SessionState::Practice),
+        "nothing recorded with a robot nobody chose: {:?}",
+        harness.state().view().state
+    );
+    harness.get_by_label("Drive the built-in arm7").click();
+    wait_until(&mut harness, 10.0, "the asked-for recording", |app| {
+        matches!(app.view().state, SessionState::Recording { .. })
+    });
     assert_eq!(harness.state().view().robot, "arm7");
-    harness.get_by_value("arm7");
 }
 
 #[test]

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::description::RobotDescription;
+use crate::profile::BaseKind;
 
 /// The `assets/` folder of this repository (robots, scenes, device mappings).
 ///
@@ -49,24 +49,8 @@ pub struct RobotSetup {
     /// Cameras mounted on the robot: camera name and the link that is its optical frame
     /// (z forward, x right, y down).
     pub cameras: Vec<(String, String)>,
-}
-
-impl RobotSetup {
-    /// A setup for a URDF that comes without one (an operator's own arm): the tool is the
-    /// far end of the longest chain from the root, the home posture is all joints at zero,
-    /// and there is no gripper and no robot camera.
-    pub fn for_description(description: &RobotDescription) -> Self {
-        let tcp = (0..description.links.len())
-            .max_by_key(|&link| (description.chain_to(link).len(), std::cmp::Reverse(link)))
-            .map(|link| description.links[link].name.clone())
-            .unwrap_or_default();
-        RobotSetup {
-            tcp_link: tcp,
-            gripper_joint: None,
-            home: Vec::new(),
-            cameras: Vec::new(),
-        }
-    }
+    /// Whether the robot is bolted down or drives on a base.
+    pub base: BaseKind,
 }
 
 /// The Panda's "ready" posture: tool pointing down in front of the base.
@@ -109,6 +93,11 @@ impl BuiltinRobot {
             gripper_joint: Some("finger_joint1".to_string()),
             home,
             cameras,
+            base: if self == BuiltinRobot::MobileArm {
+                BaseKind::Mobile
+            } else {
+                BaseKind::Fixed
+            },
         }
     }
 }

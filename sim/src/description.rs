@@ -33,6 +33,28 @@ pub enum UrdfError {
         /// What is wrong with it.
         message: String,
     },
+    /// The XML itself is broken: where, and what.
+    #[error("{file}: line {line}, column {column}: not well-formed XML: {message}")]
+    Xml {
+        /// The URDF file.
+        file: PathBuf,
+        /// 1-based line of the error.
+        line: u32,
+        /// 1-based column of the error.
+        column: u32,
+        /// What the XML parser found wrong.
+        message: String,
+    },
+    /// The file still holds xacro that only xacro can expand.
+    #[error("{file}: line {line}: this is a xacro file: run xacro first ({detail})")]
+    Xacro {
+        /// The URDF file.
+        file: PathBuf,
+        /// 1-based line of the first piece of xacro.
+        line: usize,
+        /// What was found there.
+        detail: String,
+    },
     /// A joint type that this simulator cannot build inside a kinematic tree.
     #[error(
         "{file}: joint `{joint}` has type `{kind}`, which is not supported (use revolute, continuous, prismatic or fixed)"
@@ -271,6 +293,16 @@ impl RobotDescription {
     /// Parses URDF text as if it had been read from `path` (used for mesh resolution and errors).
     pub fn from_str_at(text: &str, path: &Path) -> Result<Self, UrdfError> {
         let file = path.to_path_buf();
+        let text = &crate::xacro::expand(text, path)?;
+        if let Err(e) = roxmltree::Document::parse(text) {
+            let at = e.pos();
+            return Err(UrdfError::Xml {
+                file,
+                line: at.row,
+                column: at.col,
+                message: e.to_string(),
+            });
+        }
         let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse {
             file: file.clone(),
             message: e.to_string(),

@@ -9,8 +9,11 @@ use rapier3d::prelude::*;
 use crate::assets::RobotSetup;
 use crate::control::{ArmController, GripperController, IkParams, TeleopCommand};
 use crate::description::{RobotDescription, UrdfError};
+use crate::profile::{BaseKind, ProfileError, ProfileSource, ResolvedProfile};
 use crate::robot::{BuildError, Robot};
-use crate::task::{CameraSpec, PrivilegedState, RobotView, Task, TaskKind, TaskStatus};
+use crate::task::{
+    CameraSpec, FailureReason, PrivilegedState, RobotView, Task, TaskKind, TaskStatus,
+};
 use crate::world::{DEFAULT_PHYSICS_DT, World, WorldSnapshot};
 
 /// Default control rate (Hz).
@@ -74,17 +77,21 @@ pub enum EnvError {
         /// The physics step (s).
         dt: f32,
     },
-    /// A URDF was chosen for a task that needs its built-in robot.
-    #[error(
-        "{}: the {task} task needs its built-in robot; URDFs drive the lift scene",
-        path.display()
-    )]
-    UrdfTask {
+    /// The robot lacks what the task needs (a gripper, a mobile base).
+    #[error("{}: the {task} task needs {needs}, and this robot has none ({why})", path.display())]
+    Unsuitable {
         /// The URDF chosen.
         path: std::path::PathBuf,
         /// The task's name.
         task: &'static str,
+        /// What the task needs: `a gripper` or `a mobile base`.
+        needs: &'static str,
+        /// Where the robot's profile says so.
+        why: String,
     },
+    /// The robot's profile cannot be used.
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
     /// A URDF robot was chosen without giving its path.
     #[error("no URDF file given: type or pick the path of a URDF file first")]
     NoUrdfPath,
@@ -95,8 +102,73 @@ pub enum EnvError {
 pub enum RobotChoice {
     /// The task's built-in robot (`arm7` for lift, `mobile_arm` for door).
     Builtin,
-    /// An operator's URDF, in the `lift` scene.
-    Urdf(std::path::PathBuf),
+    /// An operator's URDF, with its profile (`None`: the one beside the URDF, or inferred).
+    Urdf {
+        /// The URDF file.
+        path: std::path::PathBuf,
+        /// A profile file given explicitly.
+        profile: Option<std::path::PathBuf>,
+    },
+}
+
+impl RobotChoice {
+    /// An operator's URDF with the profile beside it (or inferred).
+    pub fn urdf(path: impl Into<std::path::PathBuf>) -> Self {
+        RobotChoice::Urdf {
+            path: path.into(),
+            profile: None,
+        }
+    }
+}
+
+/// An operator's robot loaded and checked for a task: its description and resolved profile.
+pub struct LoadedRobot {
+    /// The validated URDF.
+    pub description: RobotDescription,
+    /// Its profile, with what was inferred and what looks unstable.
+    pub profile: ResolvedProfile,
+}
+
+impl LoadedRobot {
+    /// Reads the URDF and resolves its profile, without a task.
+    pub fn load(
+        path: &std::path::Path,
+        profile: Option<&std::path::Path>,
+    ) -> Result<Self, EnvError> {
+        if path.as_os_str().is_empty() {
+            return Err(EnvError::NoUrdfPath);
+        }
+        let description = RobotDescription::from_file(path)?;
+        let profile = ResolvedProfile::resolve(&description, profile)?;
+        Ok(Self {
+            description,
+            profile,
+        })
+    }
+
+    /// Refuses a task the robot cannot do: every task needs a gripper; `door` also a base
+    /// that drives.
+    pub fn check_task(&self, task: TaskKind) -> Result<(), EnvError> {
+        let why = match &self.profile.source {
+            ProfileSource::File(file) => format!("its profile {}", file.display()),
+            ProfileSource::Inferred { .. } => {
+                "as inferred from the URDF; write a profile to say otherwise".to_string()
+            }
+        };
+        let unsuitable = |needs| EnvError::Unsuitable {
+            path: self.description.source.clone(),
+            task: task.name(),
+            needs,
+            why: why.clone(),
+        };
+        if self.profile.profile.gripper.is_none() {
+            return Err(unsuitable("a gripper"));
+        }
+        if task == TaskKind::Door && self.profile.profile.base != BaseKind::Mobile {
+            return Err(unsuitable("a mobile base"));
+        }
+        Ok(())
+    }
 }
 
 /// What the robot senses, recorded as `obs_state` (the privileged object state is separate).
@@ -142,6 +214,7 @@ pub struct EnvSnapshot {
     arm: ArmController,
     gripper: Option<GripperController>,
     step: u32,
+    divergence: Option<String>,
 }
 
 /// A running task: world, robot, controllers and predicate state.
@@ -158,6 +231,8 @@ pub struct Env {
     finger_colliders: Vec<ColliderHandle>,
     substeps: u32,
     step: u32,
+    divergence: Option<String>,
+    profile: Option<ResolvedProfile>,
 }
 
 impl Env {
@@ -169,22 +244,26 @@ impl Env {
     }
 
     /// Builds `task` from `seed` for a robot choice: the built-in robot, or an operator's
-    /// URDF (which drives the lift scene only). Errors name the file and the problem.
+    /// URDF with its profile (refused, with the reason, when it lacks what the task needs).
+    /// Errors name the file and the problem.
     pub fn for_choice(task: TaskKind, robot: &RobotChoice, seed: u64) -> Result<Self, EnvError> {
         let config = EnvConfig::new(task, seed);
         match robot {
             RobotChoice::Builtin => Self::new(config),
-            RobotChoice::Urdf(path) if path.as_os_str().is_empty() => Err(EnvError::NoUrdfPath),
-            RobotChoice::Urdf(path) if task != TaskKind::Lift => Err(EnvError::UrdfTask {
-                path: path.clone(),
-                task: task.name(),
-            }),
-            RobotChoice::Urdf(path) => {
-                let description = RobotDescription::from_file(path)?;
-                let setup = RobotSetup::for_description(&description);
-                Self::with_robot(config, Arc::new(description), setup)
+            RobotChoice::Urdf { path, profile } => {
+                let loaded = LoadedRobot::load(path, profile.as_deref())?;
+                loaded.check_task(task)?;
+                let setup = loaded.profile.profile.setup();
+                let mut env = Self::with_robot(config, Arc::new(loaded.description), setup)?;
+                env.profile = Some(loaded.profile);
+                Ok(env)
             }
         }
+    }
+
+    /// The operator's robot's profile, with what was inferred (`None` for a built-in robot).
+    pub fn profile(&self) -> Option<&ResolvedProfile> {
+        self.profile.as_ref()
     }
 
     /// Builds a task around a given robot description and setup.
@@ -237,6 +316,8 @@ impl Env {
             finger_colliders,
             substeps,
             step: 0,
+            divergence: None,
+            profile: None,
         })
     }
 
@@ -275,6 +356,18 @@ impl Env {
         if let Some(driver) = gripper_driver {
             q[driver] = robot.joints()[driver].limits[1];
         }
+        // Mimic joints start where their coupling puts them (the second finger open too).
+        for i in 0..q.len() {
+            let joint = &robot.description.joints[robot.joints()[i].description_index];
+            if let Some((target, multiplier, offset)) = joint.mimic
+                && let Some(t) = robot
+                    .joints()
+                    .iter()
+                    .position(|j| j.description_index == target)
+            {
+                q[i] = multiplier * q[t] + offset;
+            }
+        }
         robot.set_posture(&mut world, &q);
         let arm = ArmController::new(&world, &robot, tcp_link, &q, config.ik);
         let gripper = gripper_driver.map(|d| GripperController::new(&robot, d));
@@ -311,6 +404,7 @@ impl Env {
             self.finger_colliders,
         ) = (world, robot, task, arm, gripper, fingers);
         self.step = 0;
+        self.divergence = None;
         Ok(())
     }
 
@@ -327,6 +421,36 @@ impl Env {
             .drive_base(&mut self.world, finite(v), finite(omega));
         for _ in 0..self.substeps {
             self.world.step();
+            if let Some((body, problem, finite)) = self.world.diverged_body() {
+                self.world.halt();
+                let what = self
+                    .robot
+                    .link_of_body(body)
+                    .map_or("an object".to_string(), |link| format!("link `{link}`"));
+                if !finite {
+                    // Past saving where it is: back to the start, so that nothing read from
+                    // the world from now on is not a number.
+                    // (It built before, from the same description and seed.)
+                    let step = self.step;
+                    if self.reset(self.config.seed).is_ok() {
+                        self.step = step;
+                    }
+                }
+                self.step += 1;
+                self.divergence = Some(format!(
+                    "the physics diverged at step {}: {what} reached {problem}{}",
+                    self.step - 1,
+                    if finite {
+                        "; the world was stopped there"
+                    } else {
+                        "; the world was put back at its start"
+                    }
+                ));
+                return TaskStatus {
+                    success: false,
+                    failure: Some(FailureReason::PhysicsDiverged),
+                };
+            }
         }
         self.step += 1;
         let view = RobotView {
@@ -337,6 +461,12 @@ impl Env {
             finger_colliders: &self.finger_colliders,
         };
         self.task.evaluate(&mut self.world, &view)
+    }
+
+    /// Why the physics stopped, once it has diverged (which link, how); the world is at
+    /// rest from then on, and the episode ends as `physics_diverged`.
+    pub fn divergence(&self) -> Option<&str> {
+        self.divergence.as_deref()
     }
 
     /// The commanded gripper opening (m), 0 without a gripper.
@@ -529,6 +659,7 @@ impl Env {
             arm: self.arm.clone(),
             gripper: self.gripper.clone(),
             step: self.step,
+            divergence: self.divergence.clone(),
         }
     }
 
@@ -539,5 +670,6 @@ impl Env {
         self.arm = snapshot.arm.clone();
         self.gripper = snapshot.gripper.clone();
         self.step = snapshot.step;
+        self.divergence = snapshot.divergence.clone();
     }
 }

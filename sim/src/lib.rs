@@ -1,6 +1,9 @@
 //! Tandem's simulation core.
 //!
-//! - [`description`]: robots read from URDF and validated ([`mesh`] loads their meshes);
+//! - [`description`]: robots read from URDF and validated ([`mesh`] loads their meshes,
+//!   [`xacro`] expands what a URDF may still hold of xacro);
+//! - [`profile`]: what a robot needs beyond its URDF (tool, home, gripper, base), read from a
+//!   profile or inferred; [`robot_check`] drives the teleop pattern and reports it;
 //! - [`world`]: the rapier world, stepped at a fixed physics rate, with snapshots;
 //! - [`robot`]: a description built into the world as a multibody with joint motors;
 //! - [`control`]: the teleop command and the controllers that turn it into joint targets;
@@ -16,11 +19,14 @@ pub mod description;
 pub mod env;
 pub mod expert;
 pub mod mesh;
+pub mod profile;
 pub mod robot;
+pub mod robot_check;
 pub mod rollout;
 pub mod scene;
 pub mod task;
 pub mod world;
+pub mod xacro;
 
 /// Rigid transforms, vectors and matrices as the simulation uses them (rapier's glam types),
 /// so front ends can name them without depending on rapier.

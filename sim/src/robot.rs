@@ -8,7 +8,7 @@ use rapier3d::prelude::nalgebra::DVector;
 use rapier3d::prelude::*;
 
 use crate::description::{JointKind, RobotDescription, Shape};
-use crate::world::World;
+use crate::world::{ROBOT_ON_FLOOR, World};
 
 /// How the robot's root link is attached to the world.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -170,10 +170,13 @@ impl Robot {
                         file: d.source.clone(),
                         link: link.name.clone(),
                     })?;
-                let collider = ColliderBuilder::new(shape)
+                let mut collider = ColliderBuilder::new(shape)
                     .position(placement.in_body * geometry.origin * local)
                     .density(0.0)
                     .friction(1.0);
+                if matches!(mount, RootMount::DifferentialDrive(_)) {
+                    collider = collider.collision_groups(ROBOT_ON_FLOOR);
+                }
                 handles.push(world.colliders.insert_with_parent(
                     collider,
                     placement.body,
@@ -460,6 +463,14 @@ impl Robot {
                     .set_motor(joint.axis, target, 0.0, joint.stiffness, joint.damping);
             }
         }
+    }
+
+    /// The URDF link a rigid body carries (the first, for bodies merged by fixed joints).
+    pub fn link_of_body(&self, body: RigidBodyHandle) -> Option<&str> {
+        self.placements
+            .iter()
+            .position(|p| p.body == body)
+            .map(|link| self.description.links[link].name.as_str())
     }
 
     /// World pose of a URDF link.

@@ -45,6 +45,27 @@ pub struct World {
     pub steps: u64,
 }
 
+/// The collision group of the floor a mobile base drives on. The base is moved by a planar
+/// joint, not by its wheels, so its links never touch the floor (wheels rubbing it would
+/// brake the drive): [`ROBOT_ON_FLOOR`] leaves it out.
+pub const FLOOR: InteractionGroups =
+    InteractionGroups::new(Group::GROUP_2, Group::ALL, InteractionTestMode::And);
+/// The collision groups of a mobile robot's links: everything but the floor.
+pub const ROBOT_ON_FLOOR: InteractionGroups = InteractionGroups::new(
+    Group::GROUP_1,
+    Group::ALL.difference(Group::GROUP_2),
+    InteractionTestMode::And,
+);
+
+/// Speed (m/s) beyond which a body has left physics: nothing in the scenes moves at a
+/// tenth of it (rapier itself clamps bodies at 400 m/s, where a blow-up then sits).
+pub const DIVERGED_SPEED: f32 = 100.0;
+/// Spin (rad/s) beyond which a body has left physics (rapier clamps spin at about 390 rad/s
+/// at our physics step; the fastest joint turns at a few rad/s).
+pub const DIVERGED_SPIN: f32 = 300.0;
+/// Distance from the origin (m) beyond which a body has flown out of the scene.
+pub const DIVERGED_DISTANCE: f32 = 1.0e3;
+
 /// A copy of the whole physical state, for rewinding, branching and replay checks.
 ///
 /// Restoring a snapshot and applying the same commands reproduces the same trajectory bit for
@@ -121,6 +142,52 @@ impl World {
             &(),
         );
         self.steps += 1;
+    }
+
+    /// The first moving body whose state is no longer physical (a position or velocity that
+    /// is not finite or beyond [`DIVERGED_SPEED`], [`DIVERGED_SPIN`] or
+    /// [`DIVERGED_DISTANCE`]): the solver has
+    /// blown up, typically on a robot with near-zero masses or inertias. Checked after every
+    /// physics step, before the numbers overflow, so what was last recorded stays finite.
+    /// The flag says whether the body's state is still finite.
+    pub fn diverged_body(&self) -> Option<(RigidBodyHandle, String, bool)> {
+        self.bodies.iter().find_map(|(handle, body)| {
+            if !body.is_dynamic() {
+                return None;
+            }
+            let (x, v, w) = (body.translation(), body.linvel(), body.angvel());
+            let finite = x.is_finite() && v.is_finite() && w.is_finite();
+            let problem = if !finite {
+                "a position or velocity that is not a number".to_string()
+            } else if v.length() > DIVERGED_SPEED {
+                format!("a speed of {:.3e} m/s", v.length())
+            } else if w.length() > DIVERGED_SPIN {
+                format!("a spin of {:.3e} rad/s", w.length())
+            } else if x.length() > DIVERGED_DISTANCE {
+                format!("a position {:.3e} m from the origin", x.length())
+            } else {
+                return None;
+            };
+            Some((handle, problem, finite))
+        })
+    }
+
+    /// Stops every body where it is (velocities zeroed, the robot's included): what the
+    /// simulation does once it has diverged, so no later read sees the blow-up grow.
+    pub fn halt(&mut self) {
+        let mut multibodies = Vec::new();
+        for (handle, body) in self.bodies.iter_mut() {
+            body.set_linvel(Vector::ZERO, false);
+            body.set_angvel(Vector::ZERO, false);
+            if let Some(link) = self.multibody_joints.rigid_body_link(handle) {
+                multibodies.push(link.multibody);
+            }
+        }
+        for index in multibodies {
+            if let Some(multibody) = self.multibody_joints.get_multibody_mut(index) {
+                multibody.generalized_velocity_mut().fill(0.0);
+            }
+        }
     }
 
     /// Inserts a fixed body with one collider (tables, walls, door frames).

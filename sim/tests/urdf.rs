@@ -100,10 +100,14 @@ fn stl_obj_and_dae_meshes_load_through_package_and_relative_paths() {
 }
 
 #[test]
-fn broken_xml_names_the_file() {
+fn broken_xml_names_the_file_and_the_line() {
     let error = load_error("broken_xml.urdf");
-    assert!(matches!(error, UrdfError::Parse { .. }), "{error:?}");
-    assert!(error.to_string().contains("broken_xml.urdf"), "{error}");
+    assert!(matches!(error, UrdfError::Xml { .. }), "{error:?}");
+    let message = error.to_string();
+    assert!(
+        message.contains("broken_xml.urdf") && message.contains("line "),
+        "{message}"
+    );
 }
 
 #[test]

@@ -9,7 +9,7 @@ use tandem_monitor::runtime::RuntimeMonitor;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_sim::env::Env;
+use tandem_sim::env::{Env, RobotChoice};
 use tandem_sim::task::{FailureReason, TaskKind};
 
 /// The DAgger protocols' policy: the task's scripted expert with noise and an injected
@@ -56,9 +56,39 @@ pub struct Headless {
     /// `/monitor`, and under `robot-gated` its alarms ask for help.
     #[arg(long)]
     pub monitor: Option<std::path::PathBuf>,
+    /// Drive this URDF instead of the task's built-in robot, with `NAME.tandem.toml` beside
+    /// it or what is inferred (`tandem robot inspect URDF` shows which).
+    #[arg(long)]
+    pub urdf: Option<std::path::PathBuf>,
+    /// The URDF's profile, when it is not `NAME.tandem.toml` beside it.
+    #[arg(long, requires = "urdf")]
+    pub robot_profile: Option<std::path::PathBuf>,
 }
 
 impl Headless {
+    /// The task from `seed` with the chosen robot; what was inferred about an operator's
+    /// robot, and what may make its physics unstable, is said on stderr. A robot that cannot
+    /// do the task is an error naming the file, before anything is recorded.
+    pub fn env(&self, seed: u64) -> anyhow::Result<Env> {
+        let robot = match &self.urdf {
+            Some(path) => RobotChoice::Urdf {
+                path: path.clone(),
+                profile: self.robot_profile.clone(),
+            },
+            None => RobotChoice::Builtin,
+        };
+        let env = Env::for_choice(self.task, &robot, seed)?;
+        if let Some(profile) = env.profile() {
+            for note in &profile.notes {
+                eprintln!("note: inferred {note}");
+            }
+            for warning in &profile.warnings {
+                eprintln!("warning: {warning}");
+            }
+        }
+        Ok(env)
+    }
+
     /// The scripted operators of the protocol on `env`.
     pub fn operators(&self, env: &Env) -> Result<Operators, OperatorError> {
         Operators::for_protocol(

@@ -8,6 +8,7 @@ mod episode;
 mod episodes;
 mod monitor;
 mod record;
+mod robot;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -35,6 +36,8 @@ enum Command {
     Episode(episode::EpisodeArgs),
     /// Fit, evaluate or show a runtime monitor.
     Monitor(monitor::MonitorArgs),
+    /// Inspect an operator's URDF (its profile, inferred or read) or check how it drives.
+    Robot(robot::RobotArgs),
     /// Measure performance figures.
     Bench(bench::BenchArgs),
 }
@@ -55,6 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Episodes(args)) => episodes::run(args),
         Some(Command::Episode(args)) => episode::run(args),
         Some(Command::Monitor(args)) => monitor::run(args),
+        Some(Command::Robot(args)) => robot::run(args),
         Some(Command::Bench(args)) => bench::run(args),
     }
 }

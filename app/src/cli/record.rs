@@ -11,7 +11,6 @@ use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_protocols::dataset::Dataset;
 use tandem_protocols::headless::record_episode;
-use tandem_sim::env::{Env, EnvConfig};
 
 use super::args::{Headless, parse_compression, parse_speed};
 use crate::render_feed::{CameraPacing, RenderedFeed};
@@ -93,6 +92,8 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             u64::MAX
         )
     })?;
+    // The robot first: one that cannot do the task leaves the dataset untouched.
+    let env = args.scenario.env(args.seed)?;
     let (dataset, recoveries) = Dataset::open(
         &args.out,
         args.scenario.task.name(),
@@ -112,8 +113,6 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         },
         ..WriteConfig::default()
     };
-    let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
-        .context("building the environment")?;
     let mut engine = args
         .scenario
         .engine(env)?

@@ -2,12 +2,10 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use clap::Args;
 use tandem_protocols::headless::run_episode;
 use tandem_protocols::operator::{ExpertOperator, Operators};
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::Task;
 
@@ -34,8 +32,7 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let env = Env::new(EnvConfig::new(args.scenario.task, args.seed))
-        .context("building the environment")?;
+    let env = args.scenario.env(args.seed)?;
     println!(
         "task {} · robot {} · protocol {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
         args.scenario.task.name(),
@@ -134,5 +131,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             format!("; checks: {}", checks.join(" "))
         }
     );
+    if let Some(why) = engine.env().divergence() {
+        eprintln!("warning: {why}");
+    }
     Ok(())
 }

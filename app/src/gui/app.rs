@@ -33,6 +33,7 @@ use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
 use super::monitor_panel::{Loaded, MonitorPanel};
 use super::review::ReviewForm;
+use super::robot_error::{RobotErrorAnswer, RobotErrorDialog};
 use super::viewport::Viewport;
 use super::{GuiArgs, devices_panel, help, hud};
 use crate::render_feed::{CameraPacing, RenderedFeed};
@@ -55,6 +56,8 @@ pub struct TandemApp {
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
+    /// A robot that failed to load, until the operator answers.
+    robot_error: Option<RobotErrorDialog>,
     help_open: bool,
     notices: Vec<(Instant, Notice)>,
     frames: FrameStats,
@@ -134,25 +137,28 @@ impl TandemApp {
                 },
             });
         }
-        // A URDF given on the command line that cannot drive is an error in the window, and
-        // the task's built-in robot drives meanwhile.
+        // A URDF given on the command line that cannot drive stops at a dialog naming the
+        // file and the problem; the built-in robot stands in, and nothing is recorded until
+        // the operator chooses it there.
         let from_urdf = args.urdf.as_ref().map(|path| {
-            let robot = RobotChoice::Urdf(path.clone());
+            let robot = RobotChoice::Urdf {
+                path: path.clone(),
+                profile: args.robot_profile.clone(),
+            };
             Env::for_choice(args.task, &robot, args.seed).map(|env| (robot, env))
         });
+        let mut robot_error = None;
         let (robot, env) = match from_urdf {
             Some(Ok(built)) => built,
             failed_or_none => {
                 if let Some(Err(e)) = failed_or_none {
-                    notices.push(Notice {
-                        error: true,
-                        text: format!("{e}; the built-in robot drives instead"),
-                    });
+                    robot_error = Some(RobotErrorDialog::at_launch(e.to_string()));
                 }
                 let env = Env::for_choice(args.task, &RobotChoice::Builtin, args.seed)?;
                 (RobotChoice::Builtin, env)
             }
         };
+        notices.extend(profile_notices(&env));
         let operators = operators(args.protocol, args.operator, &hub, &env, &args)?;
         // The cameras render on a device of their own, so their work queues beside the
         // window's frames instead of behind them.
@@ -187,7 +193,7 @@ impl TandemApp {
         }
         let mut session = Session::new(engine, dataset, WriteConfig::default());
         session.set_unattended(args.keep_all);
-        if args.record {
+        if args.record && robot_error.is_none() {
             session.handle(SessionRequest::StartRecording);
         }
         let runner = SessionRunner::spawn(session, 1.0);
@@ -209,6 +215,7 @@ impl TandemApp {
             evaluation: EvaluationPanel::default(),
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
+            robot_error,
             help_open: false,
             notices: notices.into_iter().map(|n| (now, n)).collect(),
             frames: FrameStats::default(),
@@ -317,7 +324,7 @@ impl TandemApp {
 
     /// Whether the keys are for a widget: a text field being typed in, or the close prompt.
     fn keyboard_taken(&self, ctx: &egui::Context) -> bool {
-        ctx.text_edit_focused() || self.close_prompt.is_open()
+        ctx.text_edit_focused() || self.close_prompt.is_open() || self.robot_error.is_some()
     }
 
     /// The window's own keys: H toggles the key map, V resets the view. Read in `ui`, which
@@ -369,6 +376,9 @@ impl TandemApp {
                     });
                 match built {
                     Ok((env, operators)) => {
+                        for notice in profile_notices(&env) {
+                            self.notices.push((Instant::now(), notice));
+                        }
                         self.chooser.built();
                         self.viewport.set_task(env.task().kind());
                         let monitor = self.monitor.loaded.as_ref().map(|l| l.path.clone());
@@ -381,7 +391,7 @@ impl TandemApp {
                     }
                     Err(e) => {
                         self.chooser.build_failed();
-                        self.push_error(format!("{e:#}"));
+                        self.robot_error = Some(RobotErrorDialog::on_switch(format!("{e:#}")));
                     }
                 }
             }
@@ -425,6 +435,32 @@ impl TandemApp {
                 }
             }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
+        }
+    }
+
+    /// The robot error dialog, if up, and what its answer does.
+    fn show_robot_error(&mut self, ctx: &egui::Context) {
+        let Some(dialog) = &self.robot_error else {
+            return;
+        };
+        let builtin = self.view.task.robot().name();
+        let current = match &self.chooser.robot {
+            RobotChoice::Builtin => builtin.to_string(),
+            RobotChoice::Urdf { path, .. } => path.display().to_string(),
+        };
+        match dialog.show(ctx, builtin, &current) {
+            None => {}
+            Some(RobotErrorAnswer::UseBuiltin) => {
+                self.robot_error = None;
+                if self.args.record {
+                    self.runner.request(SessionRequest::StartRecording);
+                }
+            }
+            Some(RobotErrorAnswer::KeepCurrent) => self.robot_error = None,
+            Some(RobotErrorAnswer::Quit) => {
+                self.robot_error = None;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
         }
     }
 
@@ -609,12 +645,40 @@ impl eframe::App for TandemApp {
             self.runner.request(request);
         }
         self.evaluation.show(&ctx);
+        self.show_robot_error(&ctx);
         if self.help_open {
             help::show(&ctx, self.hub.mappings(), &mut self.help_open);
         }
         self.finish_frame(&ctx);
         ctx.request_repaint();
     }
+}
+
+/// What was inferred about an operator's robot, and what may make its physics unstable, as
+/// notices (none for a built-in robot or a complete profile without warnings).
+fn profile_notices(env: &Env) -> Vec<Notice> {
+    let Some(profile) = env.profile() else {
+        return Vec::new();
+    };
+    let mut notices: Vec<Notice> = profile
+        .warnings
+        .iter()
+        .map(|w| Notice {
+            error: true,
+            text: format!("{}: {w}", env.description().source.display()),
+        })
+        .collect();
+    if !profile.notes.is_empty() {
+        notices.push(Notice {
+            error: false,
+            text: format!(
+                "{}: inferred {}",
+                env.description().source.display(),
+                profile.notes.join("; ")
+            ),
+        });
+    }
+    notices
 }
 
 /// The operators `protocol` gets for `choice`: the hub's devices for a person, or the

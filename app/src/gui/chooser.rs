@@ -71,7 +71,7 @@ impl Chooser {
         protocol: ProtocolKind,
     ) -> Self {
         let urdf_path = match &robot {
-            RobotChoice::Urdf(path) => path.display().to_string(),
+            RobotChoice::Urdf { path, .. } => path.display().to_string(),
             RobotChoice::Builtin => String::new(),
         };
         Self {
@@ -106,11 +106,11 @@ impl Chooser {
         (self.task, self.robot) = self.driven.clone();
     }
 
-    /// Switches to `path` in the lift scene (the app then builds it).
+    /// Switches to `path` with the profile beside it (the app then builds it, and refuses
+    /// it with the reason if the task needs what the robot lacks).
     fn choose_urdf(&mut self, path: PathBuf) -> ChooserAction {
         self.urdf_path = path.display().to_string();
-        self.task = TaskKind::Lift;
-        self.robot = RobotChoice::Urdf(path);
+        self.robot = RobotChoice::urdf(path);
         ChooserAction::Rebuild
     }
 
@@ -165,16 +165,16 @@ impl Chooser {
                         }
                     });
                 if self.task != before {
-                    if self.task != TaskKind::Lift {
-                        self.robot = RobotChoice::Builtin;
-                    }
+                    // A task switch starts from its built-in robot; a URDF is then opened in
+                    // the new scene (and refused there with the reason if it cannot do it).
+                    self.robot = RobotChoice::Builtin;
                     action = ChooserAction::Rebuild;
                 }
                 ui.label("Robot");
                 let builtin = self.task.robot().name();
                 let selected = match &self.robot {
                     RobotChoice::Builtin => builtin.to_string(),
-                    RobotChoice::Urdf(path) => file_name(path),
+                    RobotChoice::Urdf { path, .. } => file_name(path),
                 };
                 egui::ComboBox::from_id_salt("robot")
                     .selected_text(selected)
@@ -194,13 +194,13 @@ impl Chooser {
                             .hint_text("path/to/robot.urdf")
                             .desired_width(180.0),
                     )
-                    .on_hover_text("Enter drives this URDF in the lift scene");
+                    .on_hover_text("Enter drives this URDF in the current task (with NAME.tandem.toml beside it, or what is inferred)");
                 if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
                     action = self.choose_urdf(PathBuf::from(self.urdf_path.trim()));
                 }
                 if ui
                     .button("Open URDF…")
-                    .on_hover_text("pick a URDF file to drive in the lift scene")
+                    .on_hover_text("pick a URDF file to drive in the current task")
                     .clicked()
                 {
                     self.open_urdf_dialog();

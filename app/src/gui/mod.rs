@@ -27,6 +27,7 @@ mod hud;
 mod keys;
 mod monitor_panel;
 mod review;
+mod robot_error;
 mod viewport;
 
 use std::path::PathBuf;
@@ -67,9 +68,13 @@ pub struct GuiArgs {
     /// recovered at start).
     #[arg(long, default_value = "datasets/demo")]
     pub out: PathBuf,
-    /// Drive this URDF in the `lift` scene instead of the built-in arm.
+    /// Drive this URDF instead of the task's built-in robot (with `NAME.tandem.toml` beside
+    /// it, or what is inferred; `tandem robot inspect` shows which).
     #[arg(long)]
     pub urdf: Option<PathBuf>,
+    /// The URDF's profile, when it is not `NAME.tandem.toml` beside it.
+    #[arg(long, requires = "urdf")]
+    pub robot_profile: Option<PathBuf>,
     /// Keyboard only: do not look for gamepads and SpaceMice.
     #[arg(long)]
     pub no_devices: bool,
@@ -111,6 +116,7 @@ impl Default for GuiArgs {
             monitor: None,
             out: PathBuf::from("datasets/demo"),
             urdf: None,
+            robot_profile: None,
             no_devices: false,
             no_cameras: false,
             record: false,

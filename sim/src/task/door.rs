@@ -20,7 +20,7 @@ use super::{PrivilegedState, RobotView, TaskStatus, uniform};
 use crate::robot::{Robot, RootMount, yaw_of};
 use crate::scene::color_tag;
 use crate::task::FailureReason;
-use crate::world::World;
+use crate::world::{FLOOR, World};
 
 /// Half the opening's width (m); the hinge is at y = -OPENING_HALF.
 pub const OPENING_HALF: f32 = 0.55;
@@ -86,7 +86,9 @@ impl Door {
     pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
         world.add_fixed(
             Pose::from_translation(Vector::new(0.0, 0.0, -0.05)),
-            ColliderBuilder::cuboid(5.0, 5.0, 0.05).user_data(color_tag(FLOOR_RGBA)),
+            ColliderBuilder::cuboid(5.0, 5.0, 0.05)
+                .collision_groups(FLOOR)
+                .user_data(color_tag(FLOOR_RGBA)),
         );
         let mut frame_colliders = Vec::new();
         let post_half = Vector::new(0.06, 0.05, 1.05);

@@ -106,6 +106,9 @@ pub enum FailureReason {
     CollisionWithFrame,
     /// Any task: the step limit was reached.
     Timeout,
+    /// Any task: the physics blew up (a robot the solver cannot simulate stably, such as
+    /// one with near-zero masses); the world was stopped before any number overflowed.
+    PhysicsDiverged,
 }
 
 impl FailureReason {
@@ -119,7 +122,9 @@ impl FailureReason {
     pub fn is_terminal(self) -> bool {
         matches!(
             self,
-            FailureReason::KnockedOffTable | FailureReason::Timeout
+            FailureReason::KnockedOffTable
+                | FailureReason::Timeout
+                | FailureReason::PhysicsDiverged
         )
     }
 }

@@ -1,0 +1,684 @@
+//! What the simulator needs to know about an operator's robot beyond its URDF: the tool link,
+//! a home posture, the gripper and the base. Read from a profile beside the URDF
+//! (`NAME.tandem.toml`, or one named on the command line), with the home posture from a MoveIt
+//! SRDF (`NAME.srdf`) when there is one; whatever neither gives is inferred from the URDF, and
+//! every inference is said ([`ResolvedProfile::notes`]). `tandem robot inspect` prints it and
+//! writes the profile for the operator to edit.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rapier3d::prelude::nalgebra;
+use serde::{Deserialize, Serialize};
+
+use crate::assets::RobotSetup;
+use crate::description::{JointKind, RobotDescription};
+use crate::{Pose, Rotation, Vector};
+
+/// A robot profile as written in `NAME.tandem.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotProfile {
+    /// The link whose origin is the tool centre point.
+    pub tcp_link: String,
+    /// Home posture: joint name → position (rad or m). Joints not named start at zero.
+    #[serde(default)]
+    pub home: BTreeMap<String, f32>,
+    /// The gripper, if the robot has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper: Option<GripperProfile>,
+    /// How the robot stands: bolted down, or on a base that drives.
+    #[serde(default)]
+    pub base: BaseKind,
+    /// Cameras on the robot: camera name → the link that is its optical frame (z forward,
+    /// x right, y down).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cameras: BTreeMap<String, String>,
+}
+
+/// A parallel gripper: one prismatic joint drives it, the other fingers mimic it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GripperProfile {
+    /// The prismatic driver joint; its upper limit is open, its lower closed.
+    pub joint: String,
+}
+
+/// How a robot stands in a scene.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum BaseKind {
+    /// Bolted to the world (an arm on a table).
+    #[default]
+    Fixed,
+    /// A base that drives on the floor (differential drive: forward speed and yaw rate).
+    Mobile,
+}
+
+/// Where a resolved profile came from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ProfileSource {
+    /// A profile file.
+    File(PathBuf),
+    /// Inferred from the URDF (the home posture from this SRDF, if any).
+    Inferred {
+        /// The SRDF whose group state gave the home posture.
+        srdf: Option<PathBuf>,
+    },
+}
+
+/// A profile ready to drive, with what was inferred and what looks wrong.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResolvedProfile {
+    /// The profile.
+    pub profile: RobotProfile,
+    /// Where it came from.
+    pub source: ProfileSource,
+    /// What was inferred, and from what (empty for a complete profile file).
+    pub notes: Vec<String>,
+    /// Links the physics may not simulate stably (tiny masses, impossible inertias).
+    pub warnings: Vec<String>,
+}
+
+/// A profile that cannot be used, naming the file and the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    /// The profile file could not be read or parsed.
+    #[error("{file}: {problem}")]
+    BadFile {
+        /// The profile (or SRDF) file.
+        file: PathBuf,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The profile names something the URDF does not have, or misuses it.
+    #[error("{file}: {problem} (in the robot {urdf})")]
+    Mismatch {
+        /// The profile (or SRDF) file.
+        file: PathBuf,
+        /// The URDF it was checked against.
+        urdf: PathBuf,
+        /// What does not match.
+        problem: String,
+    },
+}
+
+/// The profile file that goes with a URDF: `NAME.tandem.toml` beside `NAME.urdf`.
+pub fn profile_path_for(urdf: &Path) -> PathBuf {
+    urdf.with_extension("tandem.toml")
+}
+
+/// Link names that say "this is the tool point", in order of preference.
+const TCP_NAMES: [&str; 8] = [
+    "tcp",
+    "tool0",
+    "tool_center_point",
+    "grasp",
+    "eef",
+    "end_effector",
+    "ee_link",
+    "flange",
+];
+
+/// Candidate postures tried when inferring a home posture.
+const HOME_CANDIDATES: usize = 2000;
+/// The best-scoring candidates whose room to move is then measured.
+const HOME_FINALISTS: usize = 24;
+/// How far (m) the room-to-move test jogs the tool each way.
+const ROOM_M: f32 = 0.45;
+
+impl RobotProfile {
+    /// Reads a profile file (TOML), errors naming the file and the line.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let bad = |problem: String| ProfileError::BadFile {
+            file: path.to_path_buf(),
+            problem,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        toml::from_str(&text).map_err(|e| bad(format!("not a robot profile: {e}")))
+    }
+
+    /// The profile as TOML, with a header saying what each field is for.
+    pub fn to_toml(&self) -> String {
+        let body = toml::to_string_pretty(self).unwrap_or_default();
+        format!(
+            "# Tandem robot profile: what the simulator needs beyond the URDF.\n\
+             # tcp_link: the tool centre point; [home]: joint = position (rad or m);\n\
+             # [gripper] joint: the prismatic driver (other fingers mimic it);\n\
+             # base: fixed | mobile; [cameras]: name = optical-frame link.\n{body}"
+        )
+    }
+
+    /// The simulator's setup for this profile.
+    pub fn setup(&self) -> RobotSetup {
+        RobotSetup {
+            tcp_link: self.tcp_link.clone(),
+            gripper_joint: self.gripper.as_ref().map(|g| g.joint.clone()),
+            home: self.home.iter().map(|(j, q)| (j.clone(), *q)).collect(),
+            cameras: self
+                .cameras
+                .iter()
+                .map(|(c, l)| (c.clone(), l.clone()))
+                .collect(),
+            base: self.base,
+        }
+    }
+
+    /// Checks the profile against the URDF: every name exists, the gripper is a prismatic
+    /// joint, the home posture is within the joints' limits.
+    pub fn check(&self, d: &RobotDescription, file: &Path) -> Result<(), ProfileError> {
+        let mismatch = |problem: String| ProfileError::Mismatch {
+            file: file.to_path_buf(),
+            urdf: d.source.clone(),
+            problem,
+        };
+        if d.link_index(&self.tcp_link).is_none() {
+            return Err(mismatch(format!(
+                "tcp_link `{}` is not a link of the robot",
+                self.tcp_link
+            )));
+        }
+        for (joint, &q) in &self.home {
+            let Some(j) = d.joint_index(joint) else {
+                return Err(mismatch(format!(
+                    "home: `{joint}` is not a joint of the robot"
+                )));
+            };
+            if let Some([lo, hi]) = limits(&d.joints[j].kind)
+                && !(lo - 1e-4..=hi + 1e-4).contains(&q)
+            {
+                return Err(mismatch(format!(
+                    "home: `{joint}` = {q} is outside its limits [{lo}, {hi}]"
+                )));
+            }
+        }
+        if let Some(g) = &self.gripper {
+            match d.joint_index(&g.joint).map(|j| &d.joints[j]) {
+                None => {
+                    return Err(mismatch(format!(
+                        "gripper joint `{}` is not a joint of the robot",
+                        g.joint
+                    )));
+                }
+                Some(j) if !matches!(j.kind, JointKind::Prismatic { .. }) || j.mimic.is_some() => {
+                    return Err(mismatch(format!(
+                        "gripper joint `{}` must be a prismatic joint that mimics no other (revolute grippers are not supported yet)",
+                        g.joint
+                    )));
+                }
+                Some(_) => {}
+            }
+        }
+        for (camera, link) in &self.cameras {
+            if d.link_index(link).is_none() {
+                return Err(mismatch(format!(
+                    "camera `{camera}`: `{link}` is not a link of the robot"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ResolvedProfile {
+    /// The profile for `description`: from `explicit` if given, else from the profile file
+    /// beside the URDF if there is one, else inferred (with the home posture from an SRDF
+    /// beside the URDF when there is one).
+    pub fn resolve(d: &RobotDescription, explicit: Option<&Path>) -> Result<Self, ProfileError> {
+        let beside = profile_path_for(&d.source);
+        let file = explicit
+            .map(Path::to_path_buf)
+            .or_else(|| beside.is_file().then_some(beside));
+        let warnings = inertia_warnings(d);
+        if let Some(file) = file {
+            let profile = RobotProfile::load(&file)?;
+            profile.check(d, &file)?;
+            return Ok(Self {
+                profile,
+                source: ProfileSource::File(file),
+                notes: Vec::new(),
+                warnings,
+            });
+        }
+        let (mut profile, mut notes) = infer(d);
+        let srdf = d.source.with_extension("srdf");
+        let srdf = if srdf.is_file() {
+            let (state, home) = srdf_home(&srdf, d)?;
+            notes.retain(|n| !n.starts_with("home:"));
+            notes.push(format!("home: group state `{state}` of {}", srdf.display()));
+            profile.home = home;
+            profile.check(d, &srdf)?;
+            Some(srdf)
+        } else {
+            None
+        };
+        Ok(Self {
+            profile,
+            source: ProfileSource::Inferred { srdf },
+            notes,
+            warnings,
+        })
+    }
+}
+
+/// A profile inferred from the URDF alone, and what was inferred from what.
+pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
+    let mut notes = Vec::new();
+    let gripper = infer_gripper(d);
+    let in_gripper =
+        |link: usize| gripper.is_some_and(|g| d.chain_to(link).contains(&d.joints[g].child));
+    let wheels = wheel_joints(d);
+    let tcp = infer_tcp(d, gripper, &wheels, &in_gripper);
+    let tcp_name = d.links[tcp].name.clone();
+    notes.push(match gripper {
+        Some(g) => format!(
+            "gripper: prismatic joint `{}`{}",
+            d.joints[g].name,
+            match mimics_of(d, g) {
+                0 => String::new(),
+                n => format!(" with {n} mimic joint(s)"),
+            }
+        ),
+        None => "gripper: none (no prismatic finger joint after the wrist)".to_string(),
+    });
+    notes.push(format!("tcp_link: `{tcp_name}`"));
+    let base = if wheels.len() >= 2 {
+        let names: Vec<&str> = wheels.iter().map(|&j| d.joints[j].name.as_str()).collect();
+        notes.push(format!(
+            "base: mobile (continuous wheel joints {}; driven as a differential-drive base)",
+            names.join(", ")
+        ));
+        BaseKind::Mobile
+    } else {
+        notes.push("base: fixed".to_string());
+        BaseKind::Fixed
+    };
+    let arm = arm_joints(d, tcp);
+    let home = if arm.is_empty() {
+        notes.push("home: no arm joints between the root and the tool".to_string());
+        BTreeMap::new()
+    } else {
+        let (q, how) = infer_home(d, tcp, &arm);
+        notes.push(format!("home: {how}"));
+        arm.iter()
+            .zip(q)
+            .map(|(&j, q)| (d.joints[j].name.clone(), q))
+            .collect()
+    };
+    let profile = RobotProfile {
+        tcp_link: tcp_name,
+        home,
+        gripper: gripper.map(|g| GripperProfile {
+            joint: d.joints[g].name.clone(),
+        }),
+        base,
+        cameras: BTreeMap::new(),
+    };
+    (profile, notes)
+}
+
+/// The joint limits of a movable joint (continuous: one turn either way).
+fn limits(kind: &JointKind) -> Option<[f32; 2]> {
+    match kind {
+        JointKind::Revolute { limits, .. } => {
+            Some(limits.unwrap_or([-std::f32::consts::PI, std::f32::consts::PI]))
+        }
+        JointKind::Prismatic { limits, .. } => Some(*limits),
+        JointKind::Fixed => None,
+    }
+}
+
+fn mimics_of(d: &RobotDescription, joint: usize) -> usize {
+    d.joints
+        .iter()
+        .filter(|j| j.mimic.is_some_and(|(t, _, _)| t == joint))
+        .count()
+}
+
+/// Whether link `link` has no movable joint below it.
+fn is_leaf(d: &RobotDescription, link: usize) -> bool {
+    !d.joints
+        .iter()
+        .any(|j| j.is_movable() && d.chain_to(j.child).contains(&link) && j.child != link)
+}
+
+/// A gripper's driver: a prismatic, non-mimic joint below at least one other movable joint
+/// (after the wrist), with nothing movable below it but its fingers; the one with the most
+/// mimic followers first.
+fn infer_gripper(d: &RobotDescription) -> Option<usize> {
+    d.joints
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| matches!(j.kind, JointKind::Prismatic { .. }) && j.mimic.is_none())
+        .filter(|(_, j)| {
+            d.chain_to(j.parent)
+                .iter()
+                .filter_map(|&l| d.parent_joint(l))
+                .any(|p| p.is_movable())
+        })
+        .filter(|(_, j)| is_leaf(d, j.child))
+        .max_by_key(|(i, _)| (mimics_of(d, *i), std::cmp::Reverse(*i)))
+        .map(|(i, _)| i)
+}
+
+/// Wheels: continuous joints whose child link is a leaf, not mimicking anything.
+fn wheel_joints(d: &RobotDescription) -> Vec<usize> {
+    d.joints
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| {
+            matches!(j.kind, JointKind::Revolute { limits: None, .. })
+                && j.mimic.is_none()
+                && is_leaf(d, j.child)
+                && d.links[j.child].name.to_lowercase().contains("wheel")
+        })
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// The tool link: a link named like one (outside the gripper's fingers), else the link the
+/// gripper hangs from, else the far end of the longest chain.
+fn infer_tcp(
+    d: &RobotDescription,
+    gripper: Option<usize>,
+    wheels: &[usize],
+    in_gripper: &dyn Fn(usize) -> bool,
+) -> usize {
+    let on_wheel = |link: usize| {
+        wheels
+            .iter()
+            .any(|&w| d.chain_to(link).contains(&d.joints[w].child))
+    };
+    let candidates = (0..d.links.len()).filter(|&l| !in_gripper(l) && !on_wheel(l));
+    let named = candidates.clone().filter_map(|l| {
+        let name = d.links[l].name.to_lowercase();
+        TCP_NAMES
+            .iter()
+            .position(|t| name.ends_with(t) || name.contains(&format!("{t}_")))
+            .map(|rank| (rank, std::cmp::Reverse(d.chain_to(l).len()), l))
+    });
+    if let Some((_, _, l)) = named.min() {
+        return l;
+    }
+    if let Some(g) = gripper {
+        return d.joints[g].parent;
+    }
+    candidates
+        .max_by_key(|&l| (d.chain_to(l).len(), std::cmp::Reverse(l)))
+        .unwrap_or(0)
+}
+
+/// The movable, non-mimic joints from the root to `tcp`, in order.
+fn arm_joints(d: &RobotDescription, tcp: usize) -> Vec<usize> {
+    d.chain_to(tcp)
+        .iter()
+        .filter_map(|&l| l.checked_sub(1))
+        .filter(|&j| d.joints[j].is_movable() && d.joints[j].mimic.is_none())
+        .collect()
+}
+
+/// The tool's pose in the root frame with the arm joints at `q` (others at zero).
+fn tool_pose(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Pose {
+    let mut pose = Pose::IDENTITY;
+    for link in d.chain_to(tcp).into_iter().skip(1) {
+        let j = link - 1;
+        let joint = &d.joints[j];
+        let value = arm.iter().position(|&a| a == j).map_or(0.0, |k| q[k]);
+        let motion = match joint.kind {
+            JointKind::Revolute { axis, .. } => {
+                Pose::from_rotation(Rotation::from_axis_angle(axis, value))
+            }
+            JointKind::Prismatic { axis, .. } => Pose::from_translation(axis * value),
+            JointKind::Fixed => Pose::IDENTITY,
+        };
+        pose = pose * joint.origin * motion;
+    }
+    pose
+}
+
+/// A home posture for the arm joints, and how it was chosen: of the limits' mid-points and
+/// random postures within the limits, those with the tool in front of the base and above it,
+/// pointing down, away from the limits and moving evenly every way score best; of the best
+/// few, the one with the most room to jog the tool in its worst direction (a "ready"
+/// posture).
+fn infer_home(d: &RobotDescription, tcp: usize, arm: &[usize]) -> (Vec<f32>, String) {
+    let bounds: Vec<[f32; 2]> = arm
+        .iter()
+        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
+        .collect();
+    let reach: f32 = d
+        .chain_to(tcp)
+        .iter()
+        .skip(1)
+        .map(|&l| d.joints[l - 1].origin.translation.length())
+        .sum::<f32>()
+        .max(1e-3);
+    let mid: Vec<f32> = bounds.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+    let score = |q: &[f32]| -> Option<f32> {
+        let margin = q
+            .iter()
+            .zip(&bounds)
+            .map(|(&v, [lo, hi])| (v - lo).min(hi - v) / (hi - lo).max(1e-6))
+            .fold(f32::INFINITY, f32::min);
+        let tool = tool_pose(d, tcp, arm, q);
+        let p = tool.translation;
+        let down = -(tool.rotation * Vector::Z).z;
+        let (forward, height) = (p.x / reach, p.z / reach);
+        if margin < 0.1
+            || !(0.1..=0.45).contains(&forward)
+            || !(0.15..=0.5).contains(&height)
+            || down < 0.7
+        {
+            return None;
+        }
+        // Near a Panda's "ready" tool point (a fifth of the reach forward, a third up),
+        // which leaves room to move every way.
+        let offset = (forward - 0.22).powi(2) + (height - 0.3).powi(2);
+        let near = (-offset / (2.0 * 0.06f32.powi(2))).exp();
+        Some(isotropy(d, tcp, arm, q) * margin.min(0.25) * down * near)
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut scored: Vec<(f32, Vec<f32>)> =
+        score(&mid).map(|s| (s, mid.clone())).into_iter().collect();
+    for _ in 0..HOME_CANDIDATES {
+        let q: Vec<f32> = bounds
+            .iter()
+            .map(|&[lo, hi]| {
+                if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                }
+            })
+            .collect();
+        if let Some(s) = score(&q) {
+            scored.push((s, q));
+        }
+    }
+    // Of the best few, the one with the most room to jog the tool every way.
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    scored.truncate(HOME_FINALISTS);
+    let best = scored
+        .into_iter()
+        .map(|(s, q)| (room(d, tcp, arm, &bounds, &q), s, q))
+        .max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)))
+        .map(|(_, s, q)| (s, q));
+    match best {
+        Some((_, q)) => (
+            q.iter().map(|v| (v * 1000.0).round() / 1000.0).collect(),
+            "the tool in front of the base, pointing down, away from joint limits and singularities".to_string(),
+        ),
+        None => (
+            mid,
+            "the joint limits' mid-points (no posture put the tool in front of the base pointing down)".to_string(),
+        ),
+    }
+}
+
+/// How far the tool can jog from `q` in its worst direction of ±x, ±y, ±z (up to
+/// [`ROOM_M`]): damped least-squares steps within the joint limits, stopped when the motion
+/// leaves its line or the tool would go below the base.
+fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q: &[f32]) -> f32 {
+    const STEP: f32 = 0.015;
+    let start = tool_pose(d, tcp, arm, q).translation;
+    let directions = [
+        Vector::X,
+        -Vector::X,
+        Vector::Y,
+        -Vector::Y,
+        Vector::Z,
+        -Vector::Z,
+    ];
+    directions
+        .iter()
+        .map(|&dir| {
+            let mut qk = q.to_vec();
+            let mut moved = 0.0f32;
+            for _ in 0..(ROOM_M / STEP).round() as usize {
+                let p0 = tool_pose(d, tcp, arm, &qk).translation;
+                let j = jacobian(d, tcp, arm, &qk, p0);
+                let jjt = &j * j.transpose() + nalgebra::Matrix3::identity() * 1e-4;
+                let Some(inverse) = jjt.try_inverse() else {
+                    break;
+                };
+                let dq =
+                    j.transpose() * inverse * nalgebra::Vector3::new(dir.x, dir.y, dir.z) * STEP;
+                for (k, v) in qk.iter_mut().enumerate() {
+                    *v = (*v + dq[k]).clamp(bounds[k][0], bounds[k][1]);
+                }
+                let p = tool_pose(d, tcp, arm, &qk).translation;
+                let along = (p - start).dot(dir);
+                let off_line = ((p - start) - dir * along).length();
+                if p.z < 0.02 || along <= moved || off_line > 0.2 * along {
+                    break;
+                }
+                moved = along;
+            }
+            moved
+        })
+        .fold(f32::INFINITY, f32::min)
+}
+
+/// The tool position's Jacobian (3 × arm joints) at `q`, by finite differences.
+fn jacobian(
+    d: &RobotDescription,
+    tcp: usize,
+    arm: &[usize],
+    q: &[f32],
+    p0: Vector,
+) -> nalgebra::OMatrix<f32, nalgebra::U3, nalgebra::Dyn> {
+    const H: f32 = 1e-3;
+    let mut j = nalgebra::OMatrix::<f32, nalgebra::U3, nalgebra::Dyn>::zeros(q.len());
+    for k in 0..q.len() {
+        let mut qk = q.to_vec();
+        qk[k] += H;
+        let c = (tool_pose(d, tcp, arm, &qk).translation - p0) / H;
+        j.set_column(k, &nalgebra::Vector3::new(c.x, c.y, c.z));
+    }
+    j
+}
+
+/// How evenly the tool can move in every direction: the ratio of the smallest to the largest
+/// singular value of the tool position's Jacobian (finite differences); 0 at a singularity.
+fn isotropy(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> f32 {
+    let p0 = tool_pose(d, tcp, arm, q).translation;
+    let j = jacobian(d, tcp, arm, q, p0);
+    let eigen = (&j * j.transpose()).symmetric_eigenvalues();
+    let (lo, hi) = (eigen.min().max(0.0), eigen.max());
+    if hi > 0.0 { (lo / hi).sqrt() } else { 0.0 }
+}
+
+/// The home posture from an SRDF's group states (`ready` or `home` first, else the first),
+/// errors naming the file and line.
+fn srdf_home(
+    path: &Path,
+    d: &RobotDescription,
+) -> Result<(String, BTreeMap<String, f32>), ProfileError> {
+    let bad = |problem: String| ProfileError::BadFile {
+        file: path.to_path_buf(),
+        problem,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    let doc = roxmltree::Document::parse(&text).map_err(|e| {
+        bad(format!(
+            "line {}, column {}: not well-formed XML: {e}",
+            e.pos().row,
+            e.pos().col
+        ))
+    })?;
+    let states: Vec<roxmltree::Node> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("group_state"))
+        .collect();
+    let chosen = states
+        .iter()
+        .find(|n| matches!(n.attribute("name"), Some("ready" | "home")))
+        .or(states.first())
+        .ok_or_else(|| bad("no <group_state> to take a home posture from".into()))?;
+    let mut home = BTreeMap::new();
+    for joint in chosen.children().filter(|n| n.has_tag_name("joint")) {
+        let line = doc.text_pos_at(joint.range().start).row;
+        let (Some(name), Some(value)) = (joint.attribute("name"), joint.attribute("value")) else {
+            return Err(bad(format!("line {line}: a <joint> without name or value")));
+        };
+        let value: f32 = value
+            .parse()
+            .ok()
+            .filter(|v: &f32| v.is_finite())
+            .ok_or_else(|| {
+                bad(format!(
+                    "line {line}: joint `{name}` value `{value}` is not a number"
+                ))
+            })?;
+        if d.joint_index(name).is_some() {
+            home.insert(name.to_string(), value);
+        }
+    }
+    Ok((chosen.attribute("name").unwrap_or("").to_string(), home))
+}
+
+/// Links whose mass properties rapier may not simulate stably: a moving link lighter than
+/// 10 g, or an inertia tensor that is not positive definite or breaks the triangle
+/// inequality of its principal moments.
+pub fn inertia_warnings(d: &RobotDescription) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for joint in d.joints.iter().filter(|j| j.is_movable()) {
+        let link = &d.links[joint.child];
+        let Some(inertial) = &link.inertial else {
+            warnings.push(format!(
+                "link `{}` moves but has no mass: it is simulated with a placeholder 10 g",
+                link.name
+            ));
+            continue;
+        };
+        if inertial.mass < 0.01 {
+            warnings.push(format!(
+                "link `{}` weighs {} kg: links this light make the solver stiff",
+                link.name, inertial.mass
+            ));
+        }
+        let m = crate::Mat3::from_cols_array_2d(&inertial.inertia);
+        let minors = [
+            m.x_axis.x,
+            m.x_axis.x * m.y_axis.y - m.x_axis.y * m.y_axis.x,
+            m.determinant(),
+        ];
+        let [a, b, c] = [m.x_axis.x, m.y_axis.y, m.z_axis.z];
+        if minors.iter().any(|&v| v <= 0.0) {
+            warnings.push(format!(
+                "link `{}`: its inertia tensor is not positive definite",
+                link.name
+            ));
+        } else if a + b < c * 0.999 || a + c < b * 0.999 || b + c < a * 0.999 {
+            warnings.push(format!(
+                "link `{}`: its principal inertias break the triangle inequality (no real body has them)",
+                link.name
+            ));
+        }
+    }
+    warnings
+}

@@ -1,0 +1,461 @@
+//! Operators' own robots: what the simulator infers from a URDF alone, what a profile beside
+//! it says, and how it refuses or stops instead of driving the wrong robot or writing NaN.
+
+use std::path::{Path, PathBuf};
+
+use std::sync::Arc;
+use tandem_sim::control::TeleopCommand;
+
+use rapier3d::prelude::Vector;
+use tandem_sim::assets::BuiltinRobot;
+use tandem_sim::description::RobotDescription;
+use tandem_sim::env::{Env, EnvConfig, LoadedRobot, RobotChoice};
+use tandem_sim::profile::{BaseKind, ProfileSource, profile_path_for};
+use tandem_sim::robot_check::{RobotCheck, check};
+use tandem_sim::task::{FailureReason, TaskKind};
+
+/// A link with a box visual and collision, its mass and a matching inertia.
+fn link(name: &str, mass: f32, size: f32) -> String {
+    let i = mass * size * size / 6.0;
+    format!(
+        r#"<link name="{name}"><inertial><mass value="{mass}"/><inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" iyz="0"/></inertial>
+<visual><geometry><box size="{size} {size} {size}"/></geometry></visual>
+<collision><geometry><box size="{size} {size} {size}"/></geometry></collision></link>
+"#
+    )
+}
+
+/// A joint: `kind` revolute / continuous / prismatic / fixed, its origin and axis.
+fn joint(
+    name: &str,
+    kind: &str,
+    parent: &str,
+    child: &str,
+    xyz: &str,
+    axis: &str,
+    limits: &str,
+) -> String {
+    format!(
+        r#"<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="{xyz}"/><axis xyz="{axis}"/>{limits}</joint>
+"#
+    )
+}
+
+fn limit(lo: f32, hi: f32, effort: f32) -> String {
+    format!(r#"<limit lower="{lo}" upper="{hi}" effort="{effort}" velocity="2.5"/>"#)
+}
+
+/// A six-axis arm laid out like a UFactory xArm 6: at zero it stretches forward along the
+/// table, its tool pointing forward (a useless home); every joint turns ±2π but the elbow.
+/// With `fingers`, a parallel gripper of two prismatic fingers (the second mimicking the
+/// first) after the wrist.
+fn xarm_like(fingers: bool) -> String {
+    let tau = std::f32::consts::TAU;
+    let turn = limit(-tau, tau, 50.0);
+    let mut body = String::new();
+    for (name, mass) in [
+        ("link_base", 2.0),
+        ("link1", 2.0),
+        ("link2", 2.0),
+        ("link3", 1.5),
+        ("link4", 1.2),
+        ("link5", 1.0),
+        ("link6", 0.6),
+    ] {
+        body += &link(name, mass, 0.08);
+    }
+    body += r#"<link name="link_eef"/>"#;
+    body += &joint(
+        "joint1",
+        "revolute",
+        "link_base",
+        "link1",
+        "0 0 0.267",
+        "0 0 1",
+        &turn,
+    );
+    body += &joint(
+        "joint2",
+        "revolute",
+        "link1",
+        "link2",
+        "0 0 0",
+        "0 1 0",
+        &limit(-2.05, 2.09, 50.0),
+    );
+    body += &joint(
+        "joint3",
+        "revolute",
+        "link2",
+        "link3",
+        "0.29 0 0",
+        "0 1 0",
+        &limit(-3.9, 0.19, 32.0),
+    );
+    body += &joint(
+        "joint4",
+        "revolute",
+        "link3",
+        "link4",
+        "0.0775 0 0",
+        "1 0 0",
+        &turn,
+    );
+    body += &joint(
+        "joint5",
+        "revolute",
+        "link4",
+        "link5",
+        "0.2 0 0",
+        "0 1 0",
+        &limit(-1.69, std::f32::consts::PI, 32.0),
+    );
+    body += &joint(
+        "joint6",
+        "revolute",
+        "link5",
+        "link6",
+        "0.076 0 0",
+        "1 0 0",
+        &turn,
+    );
+    body += &joint(
+        "joint_eef",
+        "fixed",
+        "link6",
+        "link_eef",
+        "0.1 0 0",
+        "1 0 0",
+        "",
+    );
+    if fingers {
+        body += &link("left_finger", 0.05, 0.02);
+        body += &link("right_finger", 0.05, 0.02);
+        body += &joint(
+            "left_finger_joint",
+            "prismatic",
+            "link6",
+            "left_finger",
+            "0.08 0 0",
+            "0 1 0",
+            &limit(0.0, 0.04, 30.0),
+        );
+        body += &joint(
+            "right_finger_joint",
+            "prismatic",
+            "link6",
+            "right_finger",
+            "0.08 0 0",
+            "0 -1 0",
+            &limit(0.0, 0.04, 30.0),
+        )
+        .replace("</joint>", r#"<mimic joint="left_finger_joint"/></joint>"#);
+    }
+    format!(r#"<?xml version="1.0"?><robot name="xarm_like">{body}</robot>"#)
+}
+
+/// A Husky-style base: a box on four continuous wheel joints, no arm.
+fn wheeled_base() -> String {
+    let mut body = link("base_link", 30.0, 0.5);
+    for (i, y) in [
+        ("front_left", 0.3),
+        ("front_right", -0.3),
+        ("rear_left", 0.3),
+        ("rear_right", -0.3),
+    ] {
+        let x = if i.starts_with("front") { 0.25 } else { -0.25 };
+        body += &link(&format!("{i}_wheel"), 2.0, 0.1);
+        body += &joint(
+            &format!("{i}_wheel_joint"),
+            "continuous",
+            "base_link",
+            &format!("{i}_wheel"),
+            &format!("{x} {y} -0.1"),
+            "0 1 0",
+            r#"<limit effort="20" velocity="10"/>"#,
+        );
+    }
+    format!(r#"<?xml version="1.0"?><robot name="husky_like">{body}</robot>"#)
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write the URDF");
+    path
+}
+
+/// The built-in arm's URDF copied alone (without the setup the built-in robot comes with):
+/// a Franka Panda's kinematics, singular at zero (its fourth joint's range stops short of 0).
+fn panda_alone(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(BuiltinRobot::Arm7.urdf_path()).expect("arm7");
+    write(dir, "panda.urdf", &text)
+}
+
+/// Every linear push but `-z` (the table stops it) achieves at least `ratio` of what was
+/// commanded, in lines at least `straight` straight.
+fn drives_cleanly(report: &RobotCheck, ratio: f32, straight: f32) {
+    for axis in report
+        .axes
+        .iter()
+        .filter(|a| a.axis != "-z" && a.axis != "roll" && !a.axis.starts_with("base"))
+    {
+        assert!(
+            axis.ratio() >= ratio && axis.straightness >= straight,
+            "{axis:?} in {report:#?}"
+        );
+    }
+}
+
+#[test]
+fn an_arm_from_its_urdf_alone_gets_a_gripper_a_tool_and_a_home_it_drives_from() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The Panda: fingers found, the tool link found by name, a home away from its singular
+    // zero that drives in clean lines.
+    let path = panda_alone(dir.path());
+    let loaded = LoadedRobot::load(&path, None).expect("loads");
+    let profile = &loaded.profile.profile;
+    assert_eq!(profile.tcp_link, "tcp");
+    assert_eq!(
+        profile.gripper.as_ref().map(|g| g.joint.as_str()),
+        Some("finger_joint1")
+    );
+    assert_eq!(profile.base, BaseKind::Fixed);
+    assert!(
+        profile.home["joint4"] < -0.5,
+        "elbow bent: {:?}",
+        profile.home
+    );
+    assert!(
+        loaded
+            .profile
+            .notes
+            .iter()
+            .any(|n| n.starts_with("home: the tool in front")),
+        "{:?}",
+        loaded.profile.notes
+    );
+    let mut env =
+        Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&path), 0).expect("drives lift");
+    drives_cleanly(&check(&mut env).expect("check"), 0.7, 0.95);
+    assert!(
+        env.gripper_width() > 0.07,
+        "starts open: {}",
+        env.gripper_width()
+    );
+
+    // The xArm-like arm: stretched along the table at zero; its inferred home points the
+    // tool down in front of it, and it drives.
+    let path = write(dir.path(), "xarm6.urdf", &xarm_like(true));
+    let loaded = LoadedRobot::load(&path, None).expect("loads");
+    assert_eq!(loaded.profile.profile.tcp_link, "link_eef");
+    assert_eq!(
+        loaded
+            .profile
+            .profile
+            .gripper
+            .as_ref()
+            .map(|g| g.joint.as_str()),
+        Some("left_finger_joint")
+    );
+    let mut env =
+        Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&path), 0).expect("drives lift");
+    let down = -(env.tcp_pose().rotation * Vector::Z).z;
+    assert!(down > 0.7, "the tool points down at home: {down}");
+    let report = check(&mut env).expect("check");
+    drives_cleanly(&report, 0.4, 0.9);
+    let [open, closed] = report.gripper.expect("a gripper");
+    assert!(open > 0.07 && closed < 0.01, "{open} {closed}");
+}
+
+#[test]
+fn a_robot_without_what_the_task_needs_is_refused_with_the_reason() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bare = write(dir.path(), "bare_arm.urdf", &xarm_like(false));
+    let e = Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&bare), 0)
+        .err()
+        .expect("no gripper");
+    let message = e.to_string();
+    assert!(
+        message.contains("bare_arm.urdf") && message.contains("needs a gripper"),
+        "{message}"
+    );
+    let arm = panda_alone(dir.path());
+    let e = Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&arm), 0)
+        .err()
+        .expect("no base");
+    assert!(e.to_string().contains("needs a mobile base"), "{e}");
+
+    // A wheeled base is found from its wheel joints and drives in the door scene.
+    let husky = write(dir.path(), "husky.urdf", &wheeled_base());
+    let loaded = LoadedRobot::load(&husky, None).expect("loads");
+    assert_eq!(loaded.profile.profile.base, BaseKind::Mobile);
+    assert!(
+        loaded
+            .profile
+            .notes
+            .iter()
+            .any(|n| n.contains("front_left_wheel_joint")),
+        "{:?}",
+        loaded.profile.notes
+    );
+    let e = Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&husky), 0)
+        .err()
+        .expect("no gripper");
+    assert!(e.to_string().contains("needs a gripper"), "{e}");
+    let setup = loaded.profile.profile.setup();
+    let mut env = Env::with_robot(
+        EnvConfig::new(TaskKind::Door, 0),
+        Arc::new(loaded.description),
+        setup,
+    )
+    .expect("builds");
+    let report = check(&mut env).expect("check");
+    let forward = report
+        .axes
+        .iter()
+        .find(|a| a.axis == "base forward")
+        .expect("a base push");
+    assert!(
+        forward.ratio() > 0.8 && forward.straightness > 0.95,
+        "{forward:?}"
+    );
+}
+
+#[test]
+fn a_profile_beside_the_urdf_or_an_srdf_says_what_inference_would_guess() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = panda_alone(dir.path());
+    // The SRDF's "ready" state is the home.
+    std::fs::write(
+        dir.path().join("panda.srdf"),
+        r#"<?xml version="1.0"?><robot name="panda"><group name="arm"/>
+<group_state name="extended" group="arm"><joint name="joint4" value="-0.1"/></group_state>
+<group_state name="ready" group="arm"><joint name="joint1" value="0"/><joint name="joint2" value="-0.785"/><joint name="joint4" value="-2.356"/><joint name="joint6" value="1.571"/><joint name="joint7" value="0.785"/></group_state></robot>"#,
+    )
+    .expect("write");
+    let loaded = LoadedRobot::load(&path, None).expect("loads");
+    assert_eq!(loaded.profile.profile.home["joint4"], -2.356);
+    assert!(
+        loaded
+            .profile
+            .notes
+            .iter()
+            .any(|n| n.contains("group state `ready`")),
+        "{:?}",
+        loaded.profile.notes
+    );
+    let mut env = Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&path), 0).expect("drives");
+    drives_cleanly(&check(&mut env).expect("check"), 0.7, 0.97);
+
+    // A profile beside it wins, and what it names is checked against the URDF.
+    let profile = profile_path_for(&path);
+    let mut written = loaded.profile.profile.clone();
+    written.tcp_link = "hand".into();
+    std::fs::write(&profile, written.to_toml()).expect("write");
+    let loaded = LoadedRobot::load(&path, None).expect("loads");
+    assert_eq!(loaded.profile.source, ProfileSource::File(profile.clone()));
+    assert_eq!(loaded.profile.profile.tcp_link, "hand");
+    assert!(loaded.profile.notes.is_empty());
+    std::fs::write(&profile, written.to_toml().replace("\"hand\"", "\"palm\"")).expect("write");
+    let e = LoadedRobot::load(&path, None)
+        .err()
+        .expect("a link it lacks");
+    let message = e.to_string();
+    assert!(
+        message.contains("panda.tandem.toml") && message.contains("`palm` is not a link"),
+        "{message}"
+    );
+    std::fs::write(&profile, "tcp_link = 3\n").expect("write");
+    let message = LoadedRobot::load(&path, None)
+        .err()
+        .expect("not a profile")
+        .to_string();
+    assert!(
+        message.contains("panda.tandem.toml") && message.contains("line 1"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_urdf_still_holding_xacro_expands_its_environment_or_says_to_run_xacro() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = xarm_like(true).replace(
+        r#"<robot name="xarm_like">"#,
+        r#"<robot name="$(optenv TANDEM_TEST_UNSET_PREFIX xarm)">"#,
+    );
+    let path = write(dir.path(), "optenv.urdf", &text);
+    let d = RobotDescription::from_file(&path).expect("the substitution expands to its default");
+    assert_eq!(d.name, "xarm");
+    let text = xarm_like(true).replace(r#"xyz="0.29 0 0""#, r#"xyz="${upper_arm} 0 0""#);
+    let path = write(dir.path(), "macro.urdf", &text);
+    let message = RobotDescription::from_file(&path)
+        .expect_err("xacro")
+        .to_string();
+    assert!(
+        message.contains("macro.urdf: line ")
+            && message.contains("run xacro first")
+            && message.contains("${upper_arm}"),
+        "{message}"
+    );
+}
+
+/// Steps `env` still until a failure; every observation on the way must be finite.
+fn step_until_failure(env: &mut Env) -> Option<FailureReason> {
+    for step in 0..20 {
+        let status = env.step(&TeleopCommand::default());
+        let obs = env.observation().to_vector();
+        assert!(obs.iter().all(|x| x.is_finite()), "step {step}: {obs:?}");
+        if status.failure.is_some() {
+            return status.failure;
+        }
+    }
+    None
+}
+
+#[test]
+fn physics_that_diverges_ends_the_episode_and_never_writes_nan() {
+    // An object flung at a speed nothing in the scene reaches: caught within the physics
+    // step, the world stopped where it is.
+    let mut env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("builds");
+    env.step(&TeleopCommand::default());
+    let world = env.world_mut();
+    let (cube, _) = world
+        .bodies
+        .iter()
+        .find(|(h, b)| b.is_dynamic() && world.multibody_joints.rigid_body_link(*h).is_none())
+        .expect("the cube");
+    world.bodies[cube].set_linvel(Vector::new(0.0, 0.0, 5.0e4), true);
+    assert_eq!(
+        step_until_failure(&mut env),
+        Some(FailureReason::PhysicsDiverged)
+    );
+    let why = env.divergence().expect("a reason").to_string();
+    assert!(why.contains("an object reached a speed"), "{why}");
+    assert_eq!(env.world().bodies[cube].linvel(), Vector::ZERO, "stopped");
+
+    // A robot joint whose velocity is not a number: the world goes back to its start rather
+    // than let NaN into the observation.
+    let mut env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("builds");
+    for _ in 0..5 {
+        env.step(&TeleopCommand::default());
+    }
+    let collider = env.robot().link_colliders(3)[0];
+    let world = env.world_mut();
+    let body = world.colliders[collider].parent().expect("a link body");
+    let link = *world
+        .multibody_joints
+        .rigid_body_link(body)
+        .expect("a link");
+    world
+        .multibody_joints
+        .get_multibody_mut(link.multibody)
+        .expect("the arm")
+        .generalized_velocity_mut()[1] = f32::NAN;
+    assert_eq!(
+        step_until_failure(&mut env),
+        Some(FailureReason::PhysicsDiverged)
+    );
+    let why = env.divergence().expect("a reason").to_string();
+    assert!(why.contains("link `") && why.contains("its start"), "{why}");
+    assert_eq!(env.step_index(), 6, "the step count goes on");
+}
