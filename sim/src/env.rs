@@ -421,36 +421,38 @@ impl Env {
             .drive_base(&mut self.world, finite(v), finite(omega));
         for _ in 0..self.substeps {
             self.world.step();
-            if let Some((body, problem, finite)) = self.world.diverged_body() {
-                self.world.halt();
-                let what = self
-                    .robot
-                    .link_of_body(body)
-                    .map_or("an object".to_string(), |link| format!("link `{link}`"));
-                if !finite {
-                    // Past saving where it is: back to the start, so that nothing read from
-                    // the world from now on is not a number.
-                    // (It built before, from the same description and seed.)
-                    let step = self.step;
-                    if self.reset(self.config.seed).is_ok() {
-                        self.step = step;
-                    }
+        }
+        // Once per control step: rapier clamps speeds (400 m/s, about 390 rad/s), so a
+        // blow-up is still finite a control period later, and is caught here.
+        if let Some((body, problem, finite)) = self.world.diverged_body() {
+            self.world.halt();
+            let what = self
+                .robot
+                .link_of_body(body)
+                .map_or("an object".to_string(), |link| format!("link `{link}`"));
+            if !finite {
+                // Past saving where it is: back to the start, so that nothing read from
+                // the world from now on is not a number.
+                // (It built before, from the same description and seed.)
+                let step = self.step;
+                if self.reset(self.config.seed).is_ok() {
+                    self.step = step;
                 }
-                self.step += 1;
-                self.divergence = Some(format!(
-                    "the physics diverged at step {}: {what} reached {problem}{}",
-                    self.step - 1,
-                    if finite {
-                        "; the world was stopped there"
-                    } else {
-                        "; the world was put back at its start"
-                    }
-                ));
-                return TaskStatus {
-                    success: false,
-                    failure: Some(FailureReason::PhysicsDiverged),
-                };
             }
+            self.step += 1;
+            self.divergence = Some(format!(
+                "the physics diverged at step {}: {what} reached {problem}{}",
+                self.step - 1,
+                if finite {
+                    "; the world was stopped there"
+                } else {
+                    "; the world was put back at its start"
+                }
+            ));
+            return TaskStatus {
+                success: false,
+                failure: Some(FailureReason::PhysicsDiverged),
+            };
         }
         self.step += 1;
         let view = RobotView {

@@ -148,7 +148,7 @@ impl World {
     /// is not finite or beyond [`DIVERGED_SPEED`], [`DIVERGED_SPIN`] or
     /// [`DIVERGED_DISTANCE`]): the solver has
     /// blown up, typically on a robot with near-zero masses or inertias. Checked after every
-    /// physics step, before the numbers overflow, so what was last recorded stays finite.
+    /// control step, before the numbers overflow, so what was last recorded stays finite.
     /// The flag says whether the body's state is still finite.
     pub fn diverged_body(&self) -> Option<(RigidBodyHandle, String, bool)> {
         self.bodies.iter().find_map(|(handle, body)| {
