@@ -157,8 +157,14 @@ fn show_evaluation(ui: &mut egui::Ui, e: &Evaluation, chosen: &mut Option<(usize
         .num_columns(2)
         .show(ui, |ui| {
             figures_row(ui, "at its rule", &e.at_rule);
-            if let Some(cell) = at_chosen {
-                figures_row(ui, "at the chosen cell", cell);
+            // The row is always there, so the window keeps its size when a cell is picked.
+            match at_chosen {
+                Some(cell) => figures_row(ui, "at the chosen cell", cell),
+                None => {
+                    ui.label("chosen cell");
+                    ui.weak("click a cell of the grid below for its figures and lead times");
+                    ui.end_row();
+                }
             }
             ui.label("Sirius");
             ui.label(format!(
@@ -185,11 +191,18 @@ fn show_evaluation(ui: &mut egui::Ui, e: &Evaluation, chosen: &mut Option<(usize
             for (r, row) in e.grid.cells.iter().enumerate() {
                 ui.label(format!("{:.2}", e.grid.rows.get(r).copied().unwrap_or(0.0)));
                 for (c, cell) in row.iter().enumerate() {
+                    let picked = *chosen == Some((r, c));
                     let button = egui::Button::new(
-                        egui::RichText::new(format!("{:.2}", cell.f1)).color(egui::Color32::WHITE),
+                        egui::RichText::new(format!("{:.2}", cell.f1))
+                            .color(egui::Color32::WHITE)
+                            .strong(),
                     )
                     .fill(heat(cell.f1))
-                    .selected(*chosen == Some((r, c)));
+                    .stroke(if picked {
+                        egui::Stroke::new(2.5, egui::Color32::WHITE)
+                    } else {
+                        egui::Stroke::NONE
+                    });
                     if ui
                         .add_sized([44.0, 20.0], button)
                         .on_hover_text(format!(
