@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use egui::accesskit::Role;
 use egui_kittest::Harness;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT, Queryable};
 use tandem::gui::GuiArgs;
 use tandem::gui::app::TandemApp;
 use tandem_episode::EpisodeFile;
@@ -652,4 +652,97 @@ fn evaluate_shows_the_loaded_monitor_over_a_picked_folder_as_a_heatmap_and_figur
     harness.step();
     harness.step();
     harness.get_by_label_contains("at the chosen cell");
+}
+
+/// The labels of the rows shown whose text contains `part`, top to bottom.
+fn labels_containing(harness: &Harness<'static, TandemApp>, part: &'static str) -> Vec<String> {
+    harness
+        .get_all_by_label_contains(part)
+        .filter_map(|n| n.accesskit_node().label())
+        .collect()
+}
+
+#[test]
+fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("dataset");
+    // A clean demo and a failing policy rollout (labelling: a failure, uncorrected).
+    let demo = tests::record(&data, TaskKind::Lift, ProtocolKind::Demo, 3);
+    let failing = tests::record(&data, TaskKind::Lift, ProtocolKind::DaggerLabel, 4);
+    let mut harness = harness(GuiArgs {
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    harness.get_by_label("Episodes… (B)").click();
+    wait_until(&mut harness, 10.0, "the listing", |_| true);
+    step_frames(&mut harness, 5);
+    harness.get_by_label_contains("2 of 2 episodes shown · success 50 %");
+    let demo_id = demo
+        .file
+        .path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .expect("name")
+        .to_string();
+    let failing_id = failing
+        .file
+        .path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .expect("name")
+        .to_string();
+    // Sorted by steps, most first, then again the other way: the two swap.
+    harness.get_by_label("steps").click();
+    step_frames(&mut harness, 2);
+    let descending = labels_containing(&harness, "lift-0000");
+    harness.get_by_label("steps ⏷").click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label("steps ⏶");
+    let ascending = labels_containing(&harness, "lift-0000");
+    assert_eq!(ascending.len(), 2, "{ascending:?}");
+    assert_eq!(ascending, descending.into_iter().rev().collect::<Vec<_>>());
+    // Filtered by outcome: only the failure.
+    harness.get_by_value("any outcome").click();
+    step_frames(&mut harness, 2);
+    harness
+        .get_all_by_label("failure")
+        .find(|n| n.accesskit_node().role() != Role::Label)
+        .expect("the menu's item")
+        .click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label_contains("1 of 2 episodes shown · success 0 %");
+    assert_eq!(
+        labels_containing(&harness, "lift-0000"),
+        vec![failing_id.clone()]
+    );
+    harness.get_by_label("Clear").click();
+    step_frames(&mut harness, 2);
+
+    // Relabel the failure a success: a new revision in the file.
+    harness.get_by_label(&failing_id).click();
+    step_frames(&mut harness, 2);
+    harness
+        .get_by_role_and_label(Role::RadioButton, "success")
+        .click();
+    harness.get_by_label("Relabel").click();
+    step_frames(&mut harness, 5);
+    let file = tandem_episode::EpisodeFile::open(&failing.file.path).expect("still readable");
+    assert!(file.outcome.success, "{:?}", file.outcome);
+    assert_eq!(file.outcome.revision, 2);
+    assert_eq!(file.revisions.len(), 1, "the first label is kept");
+
+    // Discard the demo to the trash; undo brings back the same bytes.
+    let bytes = std::fs::read(&demo.file.path).expect("read");
+    harness.get_by_label(&demo_id).click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label("Discard to trash").click();
+    step_frames(&mut harness, 5);
+    assert!(!demo.file.path.exists());
+    assert_eq!(tandem_episode::trash::trashed(&data).len(), 1);
+    harness.get_by_label_contains("1 of 1 episodes shown");
+    harness.get_by_label("Undo discard").click();
+    step_frames(&mut harness, 5);
+    assert_eq!(std::fs::read(&demo.file.path).expect("restored"), bytes);
+    assert!(tandem_episode::trash::trashed(&data).is_empty());
 }

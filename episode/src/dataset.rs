@@ -83,6 +83,10 @@ pub struct EpisodeRow {
     pub episode_id: String,
     /// Task name, from the `episode` record.
     pub task: String,
+    /// Robot name, from the `episode` record.
+    pub robot: String,
+    /// When recording started (ns since the Unix epoch), from the `episode` record.
+    pub start_time_ns: u64,
     /// Protocol name, from the `episode` record.
     pub protocol: String,
     /// Who drove, from the `episode` record.
@@ -122,6 +126,8 @@ impl EpisodeRow {
         Self {
             episode_id: file.info.episode_id.clone(),
             task: file.info.task.clone(),
+            robot: file.info.robot.clone(),
+            start_time_ns: file.info.start_time_ns,
             protocol: file.info.protocol.clone(),
             operator: file.info.operator.clone(),
             success: file.outcome.success,

@@ -8,8 +8,10 @@
 //! - [`EpisodeFile`] reads a finished file through its summary and indexes.
 //! - [`recover`] repairs a `.part` left by a crash; [`relabel`] changes the label atomically,
 //!   keeping the old one; [`labels`] derives the steps' classes (again, with
-//!   [`derive_labels`]); [`Listing`] lists a dataset folder.
+//!   [`derive_labels`]); [`Listing`] lists a dataset folder; [`trash`] holds what was
+//!   discarded, to restore.
 
+pub mod browse;
 mod dataset;
 pub mod labels;
 mod queued_writer;
@@ -18,6 +20,7 @@ mod recover;
 mod relabel;
 mod rewrite;
 pub mod schema;
+pub mod trash;
 mod writer;
 
 pub use dataset::{

@@ -297,7 +297,7 @@ fn write_loop(
             Command::Finish(label, checks) => {
                 return writer.finish(&label, &checks).map(Some).or_else(report);
             }
-            Command::Discard => return writer.discard().map(|()| None).or_else(report),
+            Command::Discard => return writer.discard().map(|_| None).or_else(report),
         }
     }
 }

@@ -555,15 +555,12 @@ impl EpisodeWriter {
         let _ = self.sync_handle.sync_data();
     }
 
-    /// Removes the part file (the operator discarded the episode).
-    pub fn discard(self) -> Result<(), WriteError> {
+    /// Moves the part file to the dataset's trash (the operator discarded the episode; it is
+    /// never deleted, and `tandem episode recover` reads it back) and returns where it went.
+    pub fn discard(self) -> Result<PathBuf, WriteError> {
         let path = self.part_path.clone();
         self.abandon();
-        fs::remove_file(&path).map_err(|source| WriteError::Io {
-            path,
-            action: "removing the discarded episode",
-            cause: source,
-        })
+        super::trash::discard(&path)
     }
 
     fn timestamp(&self, t: f64) -> foxglove::messages::Timestamp {

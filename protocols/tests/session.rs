@@ -158,7 +158,7 @@ fn an_episode_the_task_ends_is_reviewed_with_its_suggested_label_and_kept() {
 }
 
 #[test]
-fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
+fn a_stopped_recording_suggests_abort_and_a_discarded_one_goes_to_the_trash() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut session = session(dir.path(), 0);
     session.handle(SessionRequest::ToggleRecording);
@@ -185,8 +185,14 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_leaves_no_file() {
     session.step();
     assert_eq!(session.env().step_index(), at);
     session.handle(SessionRequest::Discard { part: part.clone() });
-    assert!(!part.exists(), "the part is removed");
+    assert!(!part.exists(), "the part left the dataset");
     assert!(episodes(dir.path()).is_empty());
+    let trashed = tandem_episode::trash::trashed(&dir.path().join("data"));
+    assert_eq!(
+        trashed.iter().map(|p| p.file_name()).collect::<Vec<_>>(),
+        vec![part.file_name()],
+        "kept in the trash, never deleted"
+    );
     assert!(matches!(session.state(), SessionState::Practice));
 
     // Kept instead, the stop is an event in the file.

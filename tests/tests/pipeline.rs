@@ -118,7 +118,11 @@ fn child_records_until_killed() {
         EpisodeRecorder::start(&dir, &info, engine.env(), &[], &config).expect("start");
     let marker = dir.join("steps");
     run_episode(&mut engine, Some(&mut recorder), |_, record| {
-        let _ = std::fs::write(&marker, record.step.to_string());
+        // Written beside and renamed over, so the parent never reads a half-written count.
+        let next = marker.with_extension("next");
+        if std::fs::write(&next, record.step.to_string()).is_ok() {
+            let _ = std::fs::rename(&next, &marker);
+        }
         // Slow enough for the parent to kill it mid-episode.
         std::thread::sleep(Duration::from_millis(5));
     })

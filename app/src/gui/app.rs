@@ -25,6 +25,7 @@ use tandem_render::Gpu;
 use tandem_sim::assets::assets_dir;
 use tandem_sim::env::{Env, RobotChoice};
 
+use super::browser::EpisodeBrowser;
 use super::cameras_panel::CamerasPanel;
 use super::chooser::{Chooser, ChooserAction};
 use super::close_prompt::ClosePrompt;
@@ -53,6 +54,7 @@ pub struct TandemApp {
     cameras: CamerasPanel,
     monitor: MonitorPanel,
     evaluation: EvaluationPanel,
+    browser: EpisodeBrowser,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
@@ -197,6 +199,7 @@ impl TandemApp {
             session.handle(SessionRequest::StartRecording);
         }
         let runner = SessionRunner::spawn(session, 1.0);
+        let browser = EpisodeBrowser::new(&args.out);
         let view = runner.view().clone();
         let viewport = Viewport::new(&render_state, view.task);
         let now = Instant::now();
@@ -213,6 +216,7 @@ impl TandemApp {
             cameras: CamerasPanel::new(&render_state),
             monitor,
             evaluation: EvaluationPanel::default(),
+            browser,
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
             robot_error,
@@ -333,10 +337,18 @@ impl TandemApp {
         if self.keyboard_taken(ctx) {
             return;
         }
-        let (help, view) =
-            ctx.input(|i| (i.key_pressed(egui::Key::H), i.key_pressed(egui::Key::V)));
+        let (help, view, browser) = ctx.input(|i| {
+            (
+                i.key_pressed(egui::Key::H),
+                i.key_pressed(egui::Key::V),
+                i.key_pressed(egui::Key::B),
+            )
+        });
         if help {
             self.help_open = !self.help_open;
+        }
+        if browser {
+            self.browser.toggle();
         }
         if view {
             self.viewport.reset_view();
@@ -435,6 +447,7 @@ impl TandemApp {
                 }
             }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
+            ChooserAction::ToggleBrowser => self.browser.toggle(),
         }
     }
 
@@ -645,6 +658,12 @@ impl eframe::App for TandemApp {
             self.runner.request(request);
         }
         self.evaluation.show(&ctx);
+        self.browser.show(
+            &ctx,
+            self.view.saved.len(),
+            self.view.task,
+            &self.view.operator,
+        );
         self.show_robot_error(&ctx);
         if self.help_open {
             help::show(&ctx, self.hub.mappings(), &mut self.help_open);

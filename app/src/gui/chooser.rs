@@ -37,6 +37,8 @@ pub enum ChooserAction {
     EvaluateMonitor,
     /// Show or hide the key map.
     ToggleHelp,
+    /// Show or hide the episode browser.
+    ToggleBrowser,
 }
 
 /// The bar's state.
@@ -259,6 +261,13 @@ impl Chooser {
             }
             if ui.button("Keys (H)").clicked() {
                 action = ChooserAction::ToggleHelp;
+            }
+            if ui
+                .button("Episodes… (B)")
+                .on_hover_text("browse the dataset: sort, filter, relabel, discard to the trash and undo")
+                .clicked()
+            {
+                action = ChooserAction::ToggleBrowser;
             }
             ui.separator();
             ui.add_enabled_ui(!locked, |ui| {

@@ -39,11 +39,12 @@ pub fn show(ctx: &egui::Context, mappings: &Mappings, open: &mut bool) {
                     }
                     for (keys, meaning) in [
                         ("H", "show / hide this key map"),
+                        ("B", "show / hide the episode browser"),
                         ("V · double-click", "reset the 3D view"),
                         ("left drag", "orbit the view"),
                         ("right / middle drag", "pan the view"),
                         ("wheel", "zoom"),
-                        ("Y / N", "keep / discard a recorded episode"),
+                        ("Y / N", "keep / discard (to the trash) a recorded episode"),
                     ] {
                         ui.monospace(keys);
                         ui.label(meaning);

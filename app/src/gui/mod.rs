@@ -16,6 +16,7 @@
 //! - [`frame_stats`]: frame-time figures, printed headless with `--stats`.
 
 pub mod app;
+mod browser;
 mod cameras_panel;
 mod chooser;
 mod close_prompt;
@@ -25,6 +26,7 @@ mod frame_stats;
 mod help;
 mod hud;
 mod keys;
+mod label_editor;
 mod monitor_panel;
 mod review;
 mod robot_error;

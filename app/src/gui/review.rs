@@ -1,8 +1,7 @@
 //! The review of a recorded episode: the label the task's predicates suggest, editable, then
 //! Keep (Y) or Discard (N).
 
-use strum::IntoEnumIterator;
-use tandem_episode::{Label, Termination};
+use tandem_episode::Label;
 use tandem_protocols::session::runner::SessionView;
 use tandem_protocols::session::{SessionRequest, SessionState};
 
@@ -67,38 +66,7 @@ impl ReviewForm {
                 ui.label(format!("{} interventions", view.protocol.interventions));
             }
             ui.separator();
-            ui.horizontal(|ui| {
-                ui.label("Outcome");
-                ui.radio_value(&mut label.success, true, "success");
-                ui.radio_value(&mut label.success, false, "failure");
-            });
-            ui.horizontal(|ui| {
-                ui.label("Termination");
-                egui::ComboBox::from_id_salt("termination")
-                    .selected_text(label.termination.name())
-                    .show_ui(ui, |ui| {
-                        for t in Termination::iter() {
-                            ui.selectable_value(&mut label.termination, t, t.name());
-                        }
-                    });
-            });
-            ui.horizontal(|ui| {
-                ui.label("Failure reason");
-                ui.add(egui::TextEdit::singleline(&mut label.failure_reason).desired_width(160.0));
-                egui::ComboBox::from_id_salt("reasons")
-                    .selected_text("…")
-                    .show_ui(ui, |ui| {
-                        for f in view.task.failure_modes() {
-                            if ui.selectable_label(false, f.name()).clicked() {
-                                label.failure_reason = f.name().to_string();
-                            }
-                        }
-                    });
-            });
-            ui.horizontal(|ui| {
-                ui.label("Labeler");
-                ui.add(egui::TextEdit::singleline(&mut label.labeler).desired_width(160.0));
-            });
+            super::label_editor::edit_label(ui, "review", label, view.task.failure_modes());
             ui.separator();
             let typing = ui.ctx().egui_wants_keyboard_input();
             let (keep_key, discard_key) = ui.input(|i| {

@@ -1,0 +1,486 @@
+//! The episode browser ("Episodes…" in the bar, or B): the dataset folder as a table built
+//! from each file's summary and metadata, sorted by any column and filtered by outcome,
+//! protocol, reason, operator or text, with totals; the selected episode relabelled (the
+//! same atomic revision as `tandem episode relabel`) or discarded to the dataset's
+//! `.trash/`, with undo, and the trash listed to restore from.
+
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+
+use indicatif::HumanBytes;
+use strum::IntoEnumIterator;
+use tandem_episode::browse::{Column, RowFilter, problem_text, select};
+use tandem_episode::{
+    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, Termination, relabel, trash,
+};
+use tandem_sim::task::{FailureReason, TaskKind};
+
+/// Height of a table row (points).
+const ROW_HEIGHT: f32 = 18.0;
+
+/// Width of each column (points).
+fn width(column: Column) -> f32 {
+    match column {
+        Column::Id => 190.0,
+        Column::Task | Column::Steps | Column::Revision => 48.0,
+        Column::Robot | Column::Operator => 80.0,
+        Column::Protocol | Column::Outcome => 90.0,
+        Column::Date => 116.0,
+        Column::Reason => 120.0,
+        Column::Interventions => 36.0,
+        Column::Duration | Column::Size => 64.0,
+    }
+}
+
+fn heading(column: Column) -> &'static str {
+    match column {
+        Column::Interventions => "int.",
+        Column::Revision => "rev.",
+        c => c.into(),
+    }
+}
+
+/// The browser's state.
+pub struct EpisodeBrowser {
+    /// Whether the window is up.
+    pub open: bool,
+    dir: PathBuf,
+    loading: Option<JoinHandle<Result<Listing, String>>>,
+    listing: Option<Listing>,
+    error: Option<String>,
+    sort: (Column, bool),
+    filter: RowFilter,
+    /// The selected row's file and the label being edited for it.
+    selected: Option<(PathBuf, Label)>,
+    /// Discards of this session, newest last: (where it went in the trash, where it was).
+    undo: Vec<(PathBuf, PathBuf)>,
+    show_trash: bool,
+    /// What the last action did (error or not).
+    message: Option<(bool, String)>,
+    /// How many saved episodes the session had at the last listing.
+    saved_seen: usize,
+}
+
+impl EpisodeBrowser {
+    /// A browser of the dataset folder `dir`, closed.
+    pub fn new(dir: &Path) -> Self {
+        Self {
+            open: false,
+            dir: dir.to_path_buf(),
+            loading: None,
+            listing: None,
+            error: None,
+            sort: (Column::Date, true),
+            filter: RowFilter::default(),
+            selected: None,
+            undo: Vec::new(),
+            show_trash: false,
+            message: None,
+            saved_seen: 0,
+        }
+    }
+
+    /// Opens or closes the window (a listing is read on opening).
+    pub fn toggle(&mut self) {
+        self.open = !self.open;
+        if self.open {
+            self.refresh();
+        }
+    }
+
+    /// Reads the folder again, on a thread of its own.
+    pub fn refresh(&mut self) {
+        let dir = self.dir.clone();
+        self.loading = Some(std::thread::spawn(move || {
+            Listing::read(&dir).map_err(|e| e.to_string())
+        }));
+    }
+
+    /// Draws the window. `saved` is how many episodes the session has kept (a change lists
+    /// the folder again); `task` gives the failure names offered when relabelling, and
+    /// `labeler` the name a relabel is made under (the operator's, editable).
+    pub fn show(&mut self, ctx: &egui::Context, saved: usize, task: TaskKind, labeler: &str) {
+        if !self.open {
+            return;
+        }
+        if saved != self.saved_seen {
+            self.saved_seen = saved;
+            self.refresh();
+        }
+        if self.loading.as_ref().is_some_and(|h| h.is_finished())
+            && let Some(handle) = self.loading.take()
+        {
+            match handle.join() {
+                Ok(Ok(listing)) => {
+                    self.listing = Some(listing);
+                    self.error = None;
+                }
+                Ok(Err(e)) => self.error = Some(e),
+                Err(_) => self.error = Some("the listing thread panicked".into()),
+            }
+        }
+        let mut open = self.open;
+        egui::Window::new("Episodes")
+            .open(&mut open)
+            .default_size([1000.0, 560.0])
+            .show(ctx, |ui| self.contents(ui, task.failure_modes(), labeler));
+        self.open = open;
+    }
+
+    fn contents(&mut self, ui: &mut egui::Ui, reasons: &[FailureReason], labeler: &str) {
+        ui.horizontal(|ui| {
+            ui.label(format!("{}", self.dir.display()));
+            if ui.button("Refresh").clicked() {
+                self.refresh();
+            }
+            if self.loading.is_some() {
+                ui.spinner();
+            }
+            let trash = trash::trashed(&self.dir).len();
+            ui.toggle_value(&mut self.show_trash, format!("Trash ({trash})"));
+            if let Some((trashed, was)) = self.undo.last().cloned()
+                && ui
+                    .button("Undo discard")
+                    .on_hover_text(format!("put {} back", file_name(&was)))
+                    .clicked()
+            {
+                self.restore(&trashed);
+                self.undo.pop();
+            }
+        });
+        if let Some((error, text)) = &self.message {
+            if *error {
+                ui.colored_label(ui.visuals().error_fg_color, text);
+            } else {
+                ui.label(text);
+            }
+        }
+        if let Some(e) = &self.error {
+            ui.colored_label(ui.visuals().error_fg_color, e);
+        }
+        if self.show_trash {
+            self.trash_view(ui);
+            return;
+        }
+        let Some(listing) = self.listing.take() else {
+            ui.label("reading the folder…");
+            return;
+        };
+        self.filters(ui, &listing);
+        let shown = select(&listing, &self.filter, self.sort.0, self.sort.1);
+        totals(ui, &listing, &shown);
+        ui.separator();
+        self.table(ui, &listing, &shown, labeler);
+        ui.separator();
+        self.details(ui, &listing, reasons);
+        self.listing = Some(listing);
+    }
+
+    fn filters(&mut self, ui: &mut egui::Ui, listing: &Listing) {
+        let distinct = |field: fn(&EpisodeRow) -> &String| {
+            let mut values: Vec<String> = listing.episodes().map(|r| field(r).clone()).collect();
+            values.sort();
+            values.dedup();
+            values.retain(|v| !v.is_empty());
+            values
+        };
+        ui.horizontal(|ui| {
+            ui.label("Filter");
+            egui::ComboBox::from_id_salt("filter outcome")
+                .selected_text(self.filter.termination.map_or("any outcome", |t| t.name()))
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut self.filter.termination, None, "any outcome");
+                    for t in Termination::iter() {
+                        ui.selectable_value(&mut self.filter.termination, Some(t), t.name());
+                    }
+                });
+            for (name, field, choice) in [
+                (
+                    "protocol",
+                    (|r: &EpisodeRow| &r.protocol) as fn(&EpisodeRow) -> &String,
+                    &mut self.filter.protocol,
+                ),
+                (
+                    "reason",
+                    |r: &EpisodeRow| &r.failure_reason,
+                    &mut self.filter.reason,
+                ),
+                (
+                    "operator",
+                    |r: &EpisodeRow| &r.operator,
+                    &mut self.filter.operator,
+                ),
+            ] {
+                let any = format!("any {name}");
+                egui::ComboBox::from_id_salt(("filter", name))
+                    .selected_text(choice.clone().unwrap_or_else(|| any.clone()))
+                    .show_ui(ui, |ui| {
+                        ui.selectable_value(choice, None, any.clone());
+                        for value in distinct(field) {
+                            ui.selectable_value(choice, Some(value.clone()), value);
+                        }
+                    });
+            }
+            ui.add(
+                egui::TextEdit::singleline(&mut self.filter.text)
+                    .hint_text("text in id, robot, operator…")
+                    .desired_width(180.0),
+            );
+            if self.filter != RowFilter::default() && ui.button("Clear").clicked() {
+                self.filter = RowFilter::default();
+            }
+        });
+    }
+
+    fn table(&mut self, ui: &mut egui::Ui, listing: &Listing, shown: &[usize], labeler: &str) {
+        ui.horizontal(|ui| {
+            for column in Column::iter() {
+                let arrow = match self.sort {
+                    (c, true) if c == column => " ⏷",
+                    (c, false) if c == column => " ⏶",
+                    _ => "",
+                };
+                let button = egui::Button::new(
+                    egui::RichText::new(format!("{}{arrow}", heading(column))).strong(),
+                )
+                .frame(false);
+                if ui
+                    .add_sized([width(column), ROW_HEIGHT], button)
+                    .on_hover_text("sort by this column (again: reverse)")
+                    .clicked()
+                {
+                    self.sort = (column, self.sort.0 != column || !self.sort.1);
+                }
+            }
+        });
+        let selected = self.selected.as_ref().map(|(p, _)| p.clone());
+        egui::ScrollArea::vertical()
+            .max_height(280.0)
+            .auto_shrink([false, true])
+            .show_rows(ui, ROW_HEIGHT, shown.len(), |ui, range| {
+                for &i in &shown[range] {
+                    let (path, row) = &listing.rows[i];
+                    ui.horizontal(|ui| match row {
+                        Ok(row) => {
+                            for column in Column::iter() {
+                                let text = cell(row, column);
+                                if column == Column::Id {
+                                    let picked = selected.as_ref() == Some(path);
+                                    let label = egui::Button::selectable(picked, text);
+                                    if ui.add_sized([width(column), ROW_HEIGHT], label).clicked() {
+                                        self.selected =
+                                            Some((path.clone(), label_of(row, labeler)));
+                                    }
+                                } else {
+                                    let colour = match (column, row.termination) {
+                                        (Column::Outcome, Termination::Success) => {
+                                            Some(egui::Color32::from_rgb(90, 190, 90))
+                                        }
+                                        (Column::Outcome, _) => Some(ui.visuals().warn_fg_color),
+                                        _ => None,
+                                    };
+                                    let mut text = egui::RichText::new(text);
+                                    if let Some(c) = colour {
+                                        text = text.color(c);
+                                    }
+                                    ui.add_sized(
+                                        [width(column), ROW_HEIGHT],
+                                        egui::Label::new(text).truncate(),
+                                    );
+                                }
+                            }
+                        }
+                        Err(problem) => {
+                            ui.add_sized(
+                                [width(Column::Id), ROW_HEIGHT],
+                                egui::Label::new(file_name(path)).truncate(),
+                            );
+                            ui.weak(problem_text(problem));
+                        }
+                    });
+                }
+            });
+    }
+
+    fn details(&mut self, ui: &mut egui::Ui, listing: &Listing, reasons: &[FailureReason]) {
+        let Some((path, label)) = self.selected.as_mut() else {
+            ui.weak("click an episode's id to relabel or discard it");
+            return;
+        };
+        let Some(row) = listing
+            .rows
+            .iter()
+            .find(|(p, _)| p == path)
+            .and_then(|(_, r)| r.as_ref().ok())
+        else {
+            self.selected = None;
+            return;
+        };
+        ui.strong(format!(
+            "{} · {} steps · labelled {} by {} (revision {})",
+            row.episode_id,
+            row.steps,
+            row.termination.name(),
+            row.labeler,
+            row.relabels + 1
+        ));
+        super::label_editor::edit_label(ui, "browser", label, reasons);
+        let (path, label) = (path.clone(), label.clone());
+        ui.horizontal(|ui| {
+            if ui
+                .button("Relabel")
+                .on_hover_text("a new revision of the outcome; the old one is kept in the file")
+                .clicked()
+            {
+                let edit = LabelEdit {
+                    success: Some(label.success),
+                    termination: Some(label.termination),
+                    failure_reason: Some(label.failure_reason.clone()),
+                    labeler: label.labeler.clone(),
+                };
+                self.message = Some(match relabel(&path, &edit) {
+                    Ok(outcome) => (
+                        false,
+                        format!(
+                            "relabelled {}: {} (revision {})",
+                            file_name(&path),
+                            outcome.termination.name(),
+                            outcome.revision
+                        ),
+                    ),
+                    Err(e) => (true, format!("{}: {e}", path.display())),
+                });
+                self.refresh();
+            }
+            if ui
+                .button("Discard to trash")
+                .on_hover_text(
+                    "moves the file to the dataset's .trash/ (Undo discard puts it back)",
+                )
+                .clicked()
+            {
+                self.message = Some(match trash::discard(&path) {
+                    Ok(trashed) => {
+                        self.undo.push((trashed, path.clone()));
+                        self.selected = None;
+                        (false, format!("{} moved to the trash", file_name(&path)))
+                    }
+                    Err(e) => (true, e.to_string()),
+                });
+                self.refresh();
+            }
+        });
+    }
+
+    fn trash_view(&mut self, ui: &mut egui::Ui) {
+        let files = trash::trashed(&self.dir);
+        if files.is_empty() {
+            ui.weak("the trash is empty");
+            return;
+        }
+        egui::ScrollArea::vertical()
+            .max_height(360.0)
+            .show(ui, |ui| {
+                for file in files {
+                    ui.horizontal(|ui| {
+                        let summary = EpisodeFile::open(&file)
+                            .map(|f| {
+                                format!(
+                                    "{} · {} · {}",
+                                    f.info.protocol,
+                                    f.outcome.termination.name(),
+                                    f.info.robot
+                                )
+                            })
+                            .unwrap_or_else(|_| {
+                                "unfinished or unreadable (restored, it is recovered)".into()
+                            });
+                        ui.label(file_name(&file));
+                        ui.weak(summary);
+                        if ui.button("Restore").clicked() {
+                            self.restore(&file);
+                            self.undo.retain(|(t, _)| t != &file);
+                        }
+                    });
+                }
+            });
+    }
+
+    fn restore(&mut self, trashed: &Path) {
+        self.message = Some(match trash::restore(trashed) {
+            Ok(path) => (false, format!("{} restored", file_name(&path))),
+            Err(e) => (true, e.to_string()),
+        });
+        self.refresh();
+    }
+}
+
+/// Totals over the rows shown, and how many the folder has.
+fn totals(ui: &mut egui::Ui, listing: &Listing, shown: &[usize]) {
+    let rows: Vec<&EpisodeRow> = shown
+        .iter()
+        .filter_map(|&i| listing.rows[i].1.as_ref().ok())
+        .collect();
+    let successes = rows.iter().filter(|r| r.success).count();
+    let hours: f64 = rows.iter().map(|r| r.duration_s).sum::<f64>() / 3600.0;
+    let bytes: u64 = rows.iter().map(|r| r.size_bytes).sum();
+    let all = listing.totals();
+    ui.label(format!(
+        "{} of {} episodes shown · success {:.0} % · {:.2} h simulated · {}{}",
+        rows.len(),
+        all.episodes,
+        if rows.is_empty() {
+            0.0
+        } else {
+            100.0 * successes as f64 / rows.len() as f64
+        },
+        hours,
+        HumanBytes(bytes),
+        if all.problems > 0 {
+            format!(" · {} files that are not readable episodes", all.problems)
+        } else {
+            String::new()
+        }
+    ));
+}
+
+fn cell(row: &EpisodeRow, column: Column) -> String {
+    match column {
+        Column::Id => row.episode_id.clone(),
+        Column::Task => row.task.clone(),
+        Column::Robot => row.robot.clone(),
+        Column::Protocol => row.protocol.clone(),
+        Column::Operator => row.operator.clone(),
+        Column::Outcome => row.termination.name().to_string(),
+        Column::Reason => row.failure_reason.clone(),
+        Column::Steps => row.steps.to_string(),
+        Column::Interventions => row.interventions.to_string(),
+        Column::Duration => format!("{:.1} s", row.duration_s),
+        Column::Size => HumanBytes(row.size_bytes).to_string(),
+        Column::Date => date(row.start_time_ns),
+        Column::Revision => (row.relabels + 1).to_string(),
+    }
+}
+
+/// `YYYY-MM-DD HH:MM` (UTC) of a Unix time in ns.
+fn date(ns: u64) -> String {
+    let time = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(ns);
+    let text = humantime::format_rfc3339_seconds(time).to_string();
+    text.get(..16).unwrap_or(&text).replace('T', " ")
+}
+
+/// The row's current label, to be relabelled by `labeler`.
+fn label_of(row: &EpisodeRow, labeler: &str) -> Label {
+    Label {
+        success: row.success,
+        termination: row.termination,
+        failure_reason: row.failure_reason.clone(),
+        labeler: labeler.to_string(),
+    }
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
+}
