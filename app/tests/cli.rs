@@ -348,3 +348,22 @@ fn an_own_robot_records_headless_and_a_broken_one_stops_before_the_dataset() {
     let (ok, _, stderr) = run(&["run", "--task", "door", "--urdf", &p]);
     assert!(!ok && stderr.contains("needs a mobile base"), "{stderr}");
 }
+
+#[test]
+fn episode_verify_replays_a_folder_and_says_what_it_cannot_replay() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    record(dir.path(), 2);
+    let d = dir.path().display().to_string();
+    let (ok, shown, stderr) = run(&["episode", "verify", &d]);
+    assert!(ok, "{shown}{stderr}");
+    assert_eq!(shown.matches("✓").count(), 2, "{shown}");
+    assert!(shown.contains("max error 0.000 mm"), "{shown}");
+    // The verdict went into the files: the listing still reads them.
+    let (ok, listed, _) = run(&["episodes", &d]);
+    assert!(ok && listed.contains("2 episodes"), "{listed}");
+    // A file that is not an episode: an error naming it, and a non-zero exit.
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an episode").expect("write");
+    let (ok, _, stderr) = run(&["episode", "verify", "--no-write", &d]);
+    assert!(!ok && stderr.contains("junk.mcap"), "{stderr}");
+}

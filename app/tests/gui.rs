@@ -731,6 +731,15 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     assert!(file.outcome.success, "{:?}", file.outcome);
     assert_eq!(file.outcome.revision, 2);
     assert_eq!(file.revisions.len(), 1, "the first label is kept");
+    // Its determinism check from the browser: the replay matches, and the column says so.
+    harness.get_by_label("Verify replay").click();
+    let start = Instant::now();
+    while harness.query_by_label_contains("replay matches").is_none() {
+        assert!(start.elapsed().as_secs() < 30, "no replay verdict");
+        step_frames(&mut harness, 1);
+    }
+    step_frames(&mut harness, 5);
+    harness.get_by_label("✔");
 
     // Discard the demo to the trash; undo brings back the same bytes.
     let bytes = std::fs::read(&demo.file.path).expect("read");

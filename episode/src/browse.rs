@@ -36,6 +36,8 @@ pub enum Column {
     Date,
     /// Label revisions.
     Revision,
+    /// The determinism check's verdict.
+    Replay,
 }
 
 /// What a filter keeps: every field that is set must match.
@@ -99,6 +101,7 @@ fn compare(a: &EpisodeRow, b: &EpisodeRow, column: Column) -> Ordering {
         Column::Size => a.size_bytes.cmp(&b.size_bytes),
         Column::Date => a.start_time_ns.cmp(&b.start_time_ns),
         Column::Revision => a.relabels.cmp(&b.relabels),
+        Column::Replay => a.replay_passed.cmp(&b.replay_passed),
     }
 }
 
@@ -175,6 +178,7 @@ mod tests {
             labeler: "task".into(),
             relabels: 0,
             images: 0,
+            replay_passed: None,
         }
     }
 

@@ -111,6 +111,8 @@ pub struct EpisodeRow {
     pub relabels: usize,
     /// Camera images stored (all cameras).
     pub images: u64,
+    /// Whether the last determinism check written into the file passed (`None`: unchecked).
+    pub replay_passed: Option<bool>,
 }
 
 impl EpisodeRow {
@@ -140,6 +142,7 @@ impl EpisodeRow {
             labeler: file.outcome.labeler.clone(),
             relabels: file.revisions.len(),
             images,
+            replay_passed: file.replay_check.as_ref().map(|c| c.passed),
         }
     }
 }

@@ -31,11 +31,11 @@ pub use labels::LabelRule;
 pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};
 pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo};
 pub use recover::{RecoverError, Recovery, recover, recover_folder};
-pub use relabel::{LabelEdit, RelabelError, derive_labels, relabel};
+pub use relabel::{LabelEdit, RelabelError, derive_labels, record_replay_check, relabel};
 pub use rewrite::CopyError;
 pub use schema::{
-    ActionSource, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, RobotDescription,
-    SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
+    ActionSource, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, ReplayCheck,
+    RobotDescription, SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
 };
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, EPISODE_EXTENSION, EpisodeMessage,

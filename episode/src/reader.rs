@@ -18,7 +18,8 @@ use serde::de::DeserializeOwned;
 
 use super::labels::LabelRule;
 use super::schema::{
-    EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, Step, StepLabel, record, topic,
+    EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, ReplayCheck, Step, StepLabel,
+    record, topic,
 };
 use super::writer::{ImageKind, RobotFile, sim_time_ns};
 
@@ -172,6 +173,8 @@ pub struct EpisodeFile {
     /// The rule `/episode/labels` was derived with and its revision (`None` in files
     /// written before labels were derived).
     pub labels_rule: Option<(LabelRule, u32)>,
+    /// The last determinism check written into the file (`None`: never checked).
+    pub replay_check: Option<ReplayCheck>,
 }
 
 impl EpisodeFile {
@@ -190,12 +193,14 @@ impl EpisodeFile {
         let mut outcome = None;
         let mut revisions = Vec::new();
         let mut labels_rule = None;
+        let mut replay_check = None;
         for index in &summary.metadata_indexes {
             let wanted = [
                 record::EPISODE,
                 record::OUTCOME,
                 record::LABEL_REVISION,
                 record::LABELS,
+                record::REPLAY_CHECK,
             ];
             if !wanted.contains(&index.name.as_str()) {
                 continue;
@@ -215,6 +220,10 @@ impl EpisodeFile {
                     labels_rule =
                         Some(LabelRule::from_metadata(&metadata).map_err(|e| err(e.into()))?)
                 }
+                record::REPLAY_CHECK => {
+                    replay_check =
+                        Some(ReplayCheck::from_metadata(&metadata).map_err(|e| err(e.into()))?)
+                }
                 _ => revisions.push(
                     Outcome::from_metadata(record::LABEL_REVISION, &metadata)
                         .map_err(|e| err(e.into()))?,
@@ -230,6 +239,7 @@ impl EpisodeFile {
             outcome: outcome.ok_or_else(|| err(ReadProblem::MissingRecord(record::OUTCOME)))?,
             revisions,
             labels_rule,
+            replay_check,
         })
     }
 

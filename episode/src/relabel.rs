@@ -11,7 +11,7 @@ use mcap::records::Metadata;
 use super::labels::LabelRule;
 use super::reader::{EpisodeFile, ReadError, ReadProblem, not_a_file};
 use super::rewrite::{self, CopyError, Labelling, Tolerance};
-use super::schema::{Outcome, Termination, record};
+use super::schema::{Outcome, ReplayCheck, Termination, record};
 use super::writer::{WriteError, sync_parent, try_lock};
 
 /// Extension of the temporary file a relabel writes.
@@ -108,6 +108,32 @@ pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelErr
             })
             .collect();
         (labels, rule, episode.outcome.clone())
+    })
+}
+
+/// Writes a determinism check's result into the episode (a `replay_check` record after any
+/// earlier one; labels and outcome unchanged). Returns the outcome.
+pub fn record_replay_check(path: &Path, check: &ReplayCheck) -> Result<Outcome, RelabelError> {
+    rewrite_in_place(path, |episode| {
+        let mut records: Vec<Metadata> = episode
+            .revisions
+            .iter()
+            .map(|old| (record::LABEL_REVISION, old))
+            .chain(std::iter::once((record::OUTCOME, &episode.outcome)))
+            .map(|(name, outcome)| Metadata {
+                name: name.into(),
+                metadata: outcome.to_metadata(),
+            })
+            .collect();
+        records.push(Metadata {
+            name: record::REPLAY_CHECK.into(),
+            metadata: check.to_metadata(),
+        });
+        let rule = episode
+            .labels_rule
+            .map(|(rule, _)| rule)
+            .unwrap_or_default();
+        (records, rule, episode.outcome.clone())
     })
 }
 

@@ -64,6 +64,9 @@ pub mod record {
     pub const LABEL_REVISION: &str = "label_revision";
     /// The rule `/episode/labels` was derived with, and its revision.
     pub const LABELS: &str = "labels";
+    /// The determinism check's result ([`ReplayCheck`](super::ReplayCheck)); the last one
+    /// in the file is the current one.
+    pub const REPLAY_CHECK: &str = "replay_check";
 }
 
 /// Media type of the URDF attachment.
@@ -94,6 +97,10 @@ pub struct Step {
     pub action: Vec<f32>,
     /// Who produced `action`.
     pub action_source: ActionSource,
+    /// The frame `action`'s twist is in: `base`, `world` or `tool` (empty in files written
+    /// before it was recorded). With the seed, it makes the episode replayable.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub command_frame: String,
     /// The policy's proposal, when a policy ran (whether or not it was executed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy_action: Option<Vec<f32>>,
@@ -513,6 +520,64 @@ impl Outcome {
                 .filter(|(k, _)| !OUTCOME_KEYS.contains(&k.as_str()))
                 .map(|(k, v)| (k.clone(), v.clone()))
                 .collect(),
+        })
+    }
+}
+
+/// The determinism check: the episode's commands replayed from its seed, and how far the
+/// replay's tool and objects came from the recorded ones.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayCheck {
+    /// Steps replayed.
+    pub steps: u32,
+    /// Largest position error of the tool or an object (m).
+    pub max_position_error_m: f64,
+    /// Largest orientation error of the tool or an object (rad).
+    pub max_angle_error_rad: f64,
+    /// The step where the position error peaked.
+    pub worst_step: u32,
+    /// Both errors within the tolerances.
+    pub passed: bool,
+    /// Position tolerance (m).
+    pub tolerance_m: f64,
+    /// Orientation tolerance (rad).
+    pub tolerance_rad: f64,
+}
+
+impl ReplayCheck {
+    /// The record's string map.
+    pub fn to_metadata(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("steps".into(), self.steps.to_string()),
+            (
+                "max_position_error_m".into(),
+                self.max_position_error_m.to_string(),
+            ),
+            (
+                "max_angle_error_rad".into(),
+                self.max_angle_error_rad.to_string(),
+            ),
+            ("worst_step".into(), self.worst_step.to_string()),
+            ("passed".into(), self.passed.to_string()),
+            ("tolerance_m".into(), self.tolerance_m.to_string()),
+            ("tolerance_rad".into(), self.tolerance_rad.to_string()),
+        ])
+    }
+
+    /// Reads a `replay_check` record back.
+    pub fn from_metadata(map: &BTreeMap<String, String>) -> Result<Self, MetadataError> {
+        let f = Fields {
+            record: record::REPLAY_CHECK,
+            map,
+        };
+        Ok(Self {
+            steps: f.parse("steps", "an unsigned integer")?,
+            max_position_error_m: f.parse("max_position_error_m", "a number")?,
+            max_angle_error_rad: f.parse("max_angle_error_rad", "a number")?,
+            worst_step: f.parse("worst_step", "an unsigned integer")?,
+            passed: f.parse("passed", "true or false")?,
+            tolerance_m: f.parse("tolerance_m", "a number")?,
+            tolerance_rad: f.parse("tolerance_rad", "a number")?,
         })
     }
 }

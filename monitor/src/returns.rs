@@ -231,6 +231,7 @@ mod tests {
                 },
                 action: vec![0.0; 9],
                 action_source: ActionSource::Policy,
+                command_frame: "base".into(),
                 policy_action: None,
                 human_action: None,
                 reward: 0.0,

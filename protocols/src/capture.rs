@@ -23,6 +23,7 @@ pub fn step_frame(env: &Env, record: &StepRecord) -> StepFrame {
         obs_state: record.obs_state.clone(),
         action: record.action.clone(),
         action_source: record.action_source,
+        command_frame: <&str>::from(record.command.frame).to_string(),
         policy_action: record.policy_action.clone(),
         human_action: record.human_action.clone(),
         reward: record.reward,

@@ -7,6 +7,7 @@
 //!   humans);
 //! - [`monitor`]: the runtime monitor's hook;
 //! - [`recorder`]: one episode being recorded, step records to episode messages;
+//! - [`replay`]: the determinism check: an episode replayed from its seed and compared;
 //! - [`capture`]: the simulation's state as the episode's messages;
 //! - [`dataset`]: a dataset folder and the `episode` record of each new episode;
 //! - [`camera_feed`]: where a recording's images come from;
@@ -24,6 +25,7 @@ pub mod monitor;
 pub mod operator;
 pub mod protocol;
 pub mod recorder;
+pub mod replay;
 pub mod session;
 pub mod stats;
 pub mod test_pattern;

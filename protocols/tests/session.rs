@@ -204,6 +204,29 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_goes_to_the_trash() {
     assert_eq!(file.outcome.labeler, "tester");
     let events = file.events().expect("events");
     assert!(events.iter().any(|e| e.kind == EventKind::OperatorStop));
+    // The kept episode's determinism check runs beside the session and is said, and its
+    // result is in the file.
+    let started = std::time::Instant::now();
+    let said = loop {
+        session.step();
+        if let Some(n) = session
+            .take_notices()
+            .into_iter()
+            .find(|n| n.text.contains("replay"))
+        {
+            break n;
+        }
+        assert!(started.elapsed().as_secs() < 60, "no replay check reported");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    assert!(
+        !said.error && said.text.contains("replays exactly"),
+        "{}",
+        said.text
+    );
+    let checked = EpisodeFile::open(&session.saved()[0].path).expect("opens");
+    assert!(checked.replay_check.is_some_and(|c| c.passed));
+    assert_eq!(checked.outcome, file.outcome, "the label is untouched");
 }
 
 #[test]

@@ -14,8 +14,20 @@ use crate::robot::Robot;
 use crate::world::World;
 
 /// The frame a twist command is expressed in.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum CommandFrame {
     /// The robot's root link (the arm's base or the mobile base): "forward" stays forward.
     #[default]

@@ -8,6 +8,7 @@ use tandem_episode::{
     EPISODE_EXTENSION, EpisodeFile, LabelEdit, LabelRule, StepClass, Termination, derive_labels,
     recover, recover_folder, relabel,
 };
+use tandem_protocols::replay::{check_and_record, replay_check};
 
 /// Options of `tandem episode`.
 #[derive(Args, Debug)]
@@ -53,6 +54,16 @@ enum EpisodeAction {
         /// failure.
         #[arg(long)]
         pre_intervention: u32,
+    },
+    /// The determinism check: replay each episode's commands from its seed (headless, no
+    /// cameras) and compare the tool and the task's objects with the recorded ones at every
+    /// step; the result is written into the file as its `replay_check` record.
+    Verify {
+        /// An episode file or a dataset folder.
+        path: PathBuf,
+        /// Only print the result; leave the files as they are.
+        #[arg(long)]
+        no_write: bool,
     },
 }
 
@@ -114,23 +125,72 @@ pub fn run(args: EpisodeArgs) -> anyhow::Result<()> {
             path,
             pre_intervention,
         } => labels(&path, pre_intervention),
+        EpisodeAction::Verify { path, no_write } => verify(&path, no_write),
     }
+}
+
+/// The episode files of `path`: the file itself, or every episode directly in a folder.
+fn episode_files_of(path: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    if !path.is_dir() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("listing {}", path.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Replays every episode of `path` and says how close each came (non-zero exit if any
+/// did not replay or did not match).
+fn verify(path: &Path, no_write: bool) -> anyhow::Result<()> {
+    let files = episode_files_of(path)?;
+    let mut bad = 0;
+    for file in &files {
+        let checked = if no_write {
+            replay_check(file)
+        } else {
+            check_and_record(file)
+        };
+        match checked {
+            Ok(c) => {
+                if !c.passed {
+                    bad += 1;
+                }
+                println!(
+                    "{} {}: {} steps · max error {:.3} mm, {:.3} mrad{}",
+                    if c.passed { "✓" } else { "✗" },
+                    file.display(),
+                    c.steps,
+                    c.max_position_error_m * 1000.0,
+                    c.max_angle_error_rad * 1000.0,
+                    if c.passed {
+                        String::new()
+                    } else {
+                        format!(
+                            " (peak at step {}; tolerance {:.3} mm)",
+                            c.worst_step,
+                            c.tolerance_m * 1000.0
+                        )
+                    }
+                );
+            }
+            Err(e) => {
+                bad += 1;
+                eprintln!("error: {e}");
+            }
+        }
+    }
+    anyhow::ensure!(bad == 0, "{bad} of {} episodes do not replay", files.len());
+    Ok(())
 }
 
 /// Derives the labels of `path` (a file, or every episode in a folder) again.
 fn labels(path: &Path, pre_intervention: u32) -> anyhow::Result<()> {
-    let files: Vec<PathBuf> = if path.is_dir() {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
-            .with_context(|| format!("listing {}", path.display()))?
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
-            .collect();
-        files.sort();
-        files
-    } else {
-        vec![path.to_path_buf()]
-    };
+    let files = episode_files_of(path)?;
     let rule = LabelRule {
         pre_intervention_steps: pre_intervention,
     };

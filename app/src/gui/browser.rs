@@ -11,8 +11,9 @@ use indicatif::HumanBytes;
 use strum::IntoEnumIterator;
 use tandem_episode::browse::{Column, RowFilter, problem_text, select};
 use tandem_episode::{
-    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, Termination, relabel, trash,
+    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, ReplayCheck, Termination, relabel, trash,
 };
+use tandem_protocols::replay::check_and_record;
 use tandem_sim::task::{FailureReason, TaskKind};
 
 /// Height of a table row (points).
@@ -22,7 +23,7 @@ const ROW_HEIGHT: f32 = 18.0;
 fn width(column: Column) -> f32 {
     match column {
         Column::Id => 190.0,
-        Column::Task | Column::Steps | Column::Revision => 48.0,
+        Column::Task | Column::Steps | Column::Revision | Column::Replay => 48.0,
         Column::Robot | Column::Operator => 80.0,
         Column::Protocol | Column::Outcome => 90.0,
         Column::Date => 116.0,
@@ -59,6 +60,8 @@ pub struct EpisodeBrowser {
     message: Option<(bool, String)>,
     /// How many saved episodes the session had at the last listing.
     saved_seen: usize,
+    /// A determinism check started from the browser.
+    verifying: Option<JoinHandle<Result<ReplayCheck, String>>>,
 }
 
 impl EpisodeBrowser {
@@ -77,6 +80,7 @@ impl EpisodeBrowser {
             show_trash: false,
             message: None,
             saved_seen: 0,
+            verifying: None,
         }
     }
 
@@ -118,6 +122,29 @@ impl EpisodeBrowser {
                 Ok(Err(e)) => self.error = Some(e),
                 Err(_) => self.error = Some("the listing thread panicked".into()),
             }
+        }
+        if self.verifying.as_ref().is_some_and(|h| h.is_finished())
+            && let Some(handle) = self.verifying.take()
+        {
+            self.message = Some(match handle.join() {
+                Ok(Ok(c)) => (
+                    !c.passed,
+                    format!(
+                        "replay {}: {} steps, max error {:.3} mm / {:.3} mrad",
+                        if c.passed {
+                            "matches"
+                        } else {
+                            "DOES NOT match"
+                        },
+                        c.steps,
+                        c.max_position_error_m * 1000.0,
+                        c.max_angle_error_rad * 1000.0
+                    ),
+                ),
+                Ok(Err(e)) => (true, e),
+                Err(_) => (true, "the replay check panicked".into()),
+            });
+            self.refresh();
         }
         let mut open = self.open;
         egui::Window::new("Episodes")
@@ -353,6 +380,19 @@ impl EpisodeBrowser {
                 self.refresh();
             }
             if ui
+                .add_enabled(self.verifying.is_none(), egui::Button::new("Verify replay"))
+                .on_hover_text(
+                    "replay its commands from its seed and compare with the recorded poses; \
+                     the result goes into the file",
+                )
+                .clicked()
+            {
+                let file = path.clone();
+                self.verifying = Some(std::thread::spawn(move || {
+                    check_and_record(&file).map_err(|e| e.to_string())
+                }));
+            }
+            if ui
                 .button("Discard to trash")
                 .on_hover_text(
                     "moves the file to the dataset's .trash/ (Undo discard puts it back)",
@@ -459,6 +499,11 @@ fn cell(row: &EpisodeRow, column: Column) -> String {
         Column::Size => HumanBytes(row.size_bytes).to_string(),
         Column::Date => date(row.start_time_ns),
         Column::Revision => (row.relabels + 1).to_string(),
+        Column::Replay => match row.replay_passed {
+            Some(true) => "✔".into(),
+            Some(false) => "❌".into(),
+            None => "–".into(),
+        },
     }
 }
 

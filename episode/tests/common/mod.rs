@@ -60,6 +60,7 @@ pub fn step(i: u32, n: u32) -> Step {
         } else {
             ActionSource::Policy
         },
+        command_frame: "world".into(),
         policy_action: Some(vec![0.5; 9]),
         human_action: intervention.then(|| vec![-0.25; 9]),
         reward: if i + 1 == n { 1.0 } else { -0.01 },

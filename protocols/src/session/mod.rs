@@ -12,9 +12,10 @@ pub mod runner;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::Instant;
 
-use tandem_episode::{EventKind, FinishedEpisode, Label, Termination, WriteConfig};
+use tandem_episode::{EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig};
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 
@@ -24,6 +25,7 @@ use crate::monitor::Monitor;
 use crate::operator::{OperatorRequest, Operators};
 use crate::protocol::Protocol;
 use crate::recorder::{EpisodeRecorder, suggested_label};
+use crate::replay::ReplayError;
 
 /// What the session is doing.
 #[derive(Clone, Debug, PartialEq)]
@@ -110,6 +112,8 @@ pub struct Session {
     unattended: bool,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
+    /// Determinism checks of saved episodes, running beside the session.
+    replays: Vec<(PathBuf, JoinHandle<Result<ReplayCheck, ReplayError>>)>,
 }
 
 impl Session {
@@ -125,6 +129,7 @@ impl Session {
             saved: Arc::default(),
             unattended: false,
             seed_recorded: false,
+            replays: Vec::new(),
         }
     }
 
@@ -271,6 +276,7 @@ impl Session {
     /// episode over, or in review) only the operators' buttons are read, so reset and
     /// record still act.
     pub fn step(&mut self) {
+        self.collect_replays();
         if !self.is_running() {
             let requests = self.engine.idle_requests();
             self.forward(requests);
@@ -421,6 +427,40 @@ impl Session {
         }
     }
 
+    /// Says what the finished determinism checks found.
+    fn collect_replays(&mut self) {
+        let (done, running): (Vec<_>, Vec<_>) = std::mem::take(&mut self.replays)
+            .into_iter()
+            .partition(|(_, h)| h.is_finished());
+        self.replays = running;
+        for (path, handle) in done {
+            let name = path
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned();
+            match handle.join() {
+                Ok(Ok(c)) if c.passed => self.notice(
+                    false,
+                    format!(
+                        "{name}: replays exactly from its seed ({} steps, max error {:.1e} m)",
+                        c.steps, c.max_position_error_m
+                    ),
+                ),
+                Ok(Ok(c)) => self.notice(
+                    true,
+                    format!(
+                        "{name}: does NOT replay from its seed: {:.2} mm off at step {} (kept as recorded)",
+                        c.max_position_error_m * 1000.0,
+                        c.worst_step
+                    ),
+                ),
+                Ok(Err(e)) => self.notice(true, format!("replay check: {e}")),
+                Err(_) => self.notice(true, format!("{name}: the replay check panicked")),
+            }
+        }
+    }
+
     fn keep(&mut self, label: Label) {
         let Some(recorder) = self.recorder.take() else {
             return;
@@ -440,6 +480,13 @@ impl Session {
                         file.outcome.termination.name()
                     ),
                 );
+                // The determinism check runs on a thread of its own: the next recording never
+                // waits for it, and a failed check leaves the file as it was.
+                let path = file.path.clone();
+                self.replays.push((
+                    path.clone(),
+                    std::thread::spawn(move || crate::replay::check_and_record(&path)),
+                ));
                 Arc::make_mut(&mut self.saved).push(file);
             }
             Err(e) => self.notice(
