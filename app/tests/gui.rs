@@ -755,3 +755,22 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     assert_eq!(std::fs::read(&demo.file.path).expect("restored"), bytes);
     assert!(tandem_episode::trash::trashed(&data).is_empty());
 }
+
+#[test]
+fn r_rewinds_the_world_two_seconds_in_practice() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = expert_harness(dir.path());
+    wait_until(&mut harness, 30.0, "three seconds of driving", |app| {
+        app.view().step >= 60
+    });
+    let before = harness.state().view().step;
+    harness.key_press(egui::Key::R);
+    wait_until(&mut harness, 10.0, "the rewind", |app| {
+        app.notices().any(|n| n.text.contains("rewound 2.0 s"))
+    });
+    let after = harness.state().view().step;
+    assert!(
+        after + 30 <= before + 5,
+        "from step {before} back about 40 steps, at {after}"
+    );
+}

@@ -66,6 +66,20 @@ impl StepRecord {
     }
 }
 
+/// A moment of an episode to rewind to ([`Engine::moment`]).
+#[derive(Clone)]
+pub struct EngineMoment {
+    env: tandem_sim::env::EnvSnapshot,
+    tracker: EpisodeTracker,
+}
+
+impl EngineMoment {
+    /// The control step the moment is at.
+    pub fn step(&self) -> u32 {
+        self.env.step()
+    }
+}
+
 /// What [`Engine::step`] did.
 #[derive(Debug, Default)]
 pub struct EngineStep {
@@ -242,6 +256,24 @@ impl Engine {
     /// The cameras, if any.
     pub fn cameras(&self) -> Option<&dyn CameraFeed> {
         self.cameras.as_deref()
+    }
+
+    /// The state to come back to by [`Self::rewind`]: the world and the episode's tracker.
+    pub fn moment(&self) -> EngineMoment {
+        EngineMoment {
+            env: self.env.snapshot(),
+            tracker: self.tracker.clone(),
+        }
+    }
+
+    /// Puts the world and the episode's tracker back at `moment` (a failure detected since
+    /// is forgotten, an ending undone). The protocol and the operators carry on from where
+    /// they are: a person simply drives on from the earlier world.
+    pub fn rewind(&mut self, moment: &EngineMoment) {
+        self.drop_pending_images();
+        self.env.restore(&moment.env);
+        self.tracker = moment.tracker.clone();
+        self.last = LastStep::default();
     }
 
     /// Starts over from `seed` (same robot, task, protocol and operators).

@@ -299,3 +299,51 @@ fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
     assert_eq!(file.steps().expect("steps").len(), 7);
     assert_eq!(file.info.operator, "keyboard");
 }
+
+#[test]
+fn rewind_in_practice_puts_the_world_back_and_refuses_while_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 0);
+    for _ in 0..60 {
+        session.step();
+    }
+    assert_eq!(session.env().step_index(), 60);
+    let at_20 = {
+        // What the world looked like at step 20 in a fresh run of the same seed.
+        let mut again = self::session(dir.path(), 0);
+        for _ in 0..20 {
+            again.step();
+        }
+        again.env().tcp_pose()
+    };
+    // Two seconds at 20 Hz: back to step 20, exactly where the world was.
+    session.handle(SessionRequest::Rewind(2.0));
+    assert_eq!(session.env().step_index(), 20);
+    assert_eq!(session.env().tcp_pose(), at_20);
+    assert!(
+        session
+            .take_notices()
+            .iter()
+            .any(|n| n.text.contains("rewound 2.0 s to step 20")),
+    );
+    // The drive goes on from there.
+    session.step();
+    assert_eq!(session.env().step_index(), 21);
+    // Further back than the history: to its oldest moment.
+    session.handle(SessionRequest::Rewind(60.0));
+    assert_eq!(session.env().step_index(), 1);
+
+    session.handle(SessionRequest::StartRecording);
+    for _ in 0..5 {
+        session.step();
+    }
+    let before = session.env().step_index();
+    session.handle(SessionRequest::Rewind(2.0));
+    assert_eq!(session.env().step_index(), before, "not while recording");
+    assert!(
+        session
+            .take_notices()
+            .iter()
+            .any(|n| n.text.contains("rewind works in practice")),
+    );
+}

@@ -217,6 +217,13 @@ pub struct EnvSnapshot {
     divergence: Option<String>,
 }
 
+impl EnvSnapshot {
+    /// The control step the snapshot was taken at.
+    pub fn step(&self) -> u32 {
+        self.step
+    }
+}
+
 /// A running task: world, robot, controllers and predicate state.
 pub struct Env {
     config: EnvConfig,

@@ -5,6 +5,7 @@ use strum::IntoEnumIterator;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use indicatif::HumanBytes;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::run_episode;
@@ -61,6 +62,9 @@ enum BenchTarget {
         #[arg(long, default_value = ".")]
         dir: std::path::PathBuf,
     },
+    /// The rewind history's cost: a snapshot of the world per control step (its time) and
+    /// the memory the window's 10 s of them take, on lift and door driven by the expert.
+    Rewind,
     /// The learning outcome: the built-in monitors fitted on VBT, success-only and HG-DAgger
     /// data of equal step budgets, evaluated on held-out failing and clean policy rollouts;
     /// then loading, fitting and inference speed.
@@ -100,6 +104,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             depth,
             protocol: None,
         } => bench_sim(episodes, cameras.then_some(depth)),
+        BenchTarget::Rewind => bench_rewind(),
         BenchTarget::Record {
             steps,
             listing,
@@ -130,6 +135,60 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             })
         }
     }
+}
+
+/// Snapshot time per control step and the resident memory of a full rewind history.
+fn bench_rewind() -> anyhow::Result<()> {
+    let hz = EnvConfig::new(TaskKind::Lift, 0).control_hz;
+    let keep = (tandem_protocols::session::REWIND_HISTORY_S * hz as f32) as usize;
+    println!(
+        "rewind history: {keep} snapshots ({} s at {hz} Hz), the expert driving",
+        tandem_protocols::session::REWIND_HISTORY_S
+    );
+    println!("task    snapshot µs (median / max)   memory of the history");
+    for task in TaskKind::iter() {
+        let mut env = Env::new(EnvConfig::new(task, 0)).context("building the task")?;
+        let mut expert = Expert::new(&env, ExpertConfig::default())?;
+        let before = resident_bytes();
+        let mut history = std::collections::VecDeque::with_capacity(keep);
+        let mut times = Vec::with_capacity(keep);
+        while history.len() < keep {
+            let action = expert.act(&env);
+            let status = env.step(&action.command);
+            let started = Instant::now();
+            history.push_back(env.snapshot());
+            times.push(started.elapsed().as_secs_f64() * 1e6);
+            if status.success || status.failure.is_some_and(|f| f.is_terminal()) {
+                env.reset(env.config().seed + 1)?;
+                expert = Expert::new(&env, ExpertConfig::default())?;
+            }
+        }
+        let after = resident_bytes();
+        times.sort_by(f64::total_cmp);
+        println!(
+            "{:<6}  {:>8.1} / {:<8.1}            {}",
+            task.name(),
+            times[times.len() / 2],
+            times.last().copied().unwrap_or(0.0),
+            match (before, after) {
+                (Some(b), Some(a)) => format!(
+                    "{} ({} per snapshot)",
+                    HumanBytes(a.saturating_sub(b)),
+                    HumanBytes(a.saturating_sub(b) / keep as u64)
+                ),
+                _ => "not measured (no /proc/self/statm)".into(),
+            }
+        );
+        drop(history);
+    }
+    Ok(())
+}
+
+/// This process's resident memory (bytes), from Linux's `/proc/self/statm`.
+fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096)
 }
 
 /// `cameras`: `None` for none, `Some(depth)` to render every task camera.

@@ -39,6 +39,9 @@ use super::viewport::Viewport;
 use super::{GuiArgs, devices_panel, help, hud};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
+/// How far R rewinds the world (s).
+const REWIND_SECONDS: f32 = 2.0;
+
 /// Notices kept on screen.
 const NOTICES_SHOWN: usize = 6;
 
@@ -331,19 +334,24 @@ impl TandemApp {
         ctx.text_edit_focused() || self.close_prompt.is_open() || self.robot_error.is_some()
     }
 
-    /// The window's own keys: H toggles the key map, V resets the view. Read in `ui`, which
+    /// The window's own keys: H toggles the key map, V resets the view, B the episode
+    /// browser, R rewinds the world two seconds. Read in `ui`, which
     /// runs only in drawn frames, so a key press is seen once.
     fn window_keys(&mut self, ctx: &egui::Context) {
         if self.keyboard_taken(ctx) {
             return;
         }
-        let (help, view, browser) = ctx.input(|i| {
+        let (help, view, browser, rewind) = ctx.input(|i| {
             (
                 i.key_pressed(egui::Key::H),
                 i.key_pressed(egui::Key::V),
                 i.key_pressed(egui::Key::B),
+                i.key_pressed(egui::Key::R),
             )
         });
+        if rewind {
+            self.runner.request(SessionRequest::Rewind(REWIND_SECONDS));
+        }
         if help {
             self.help_open = !self.help_open;
         }

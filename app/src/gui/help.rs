@@ -40,6 +40,10 @@ pub fn show(ctx: &egui::Context, mappings: &Mappings, open: &mut bool) {
                     for (keys, meaning) in [
                         ("H", "show / hide this key map"),
                         ("B", "show / hide the episode browser"),
+                        (
+                            "R",
+                            "rewind the world 2 s (practice; the last 10 s are kept)",
+                        ),
                         ("V · double-click", "reset the 3D view"),
                         ("left drag", "orbit the view"),
                         ("right / middle drag", "pan the view"),

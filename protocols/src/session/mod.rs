@@ -9,7 +9,7 @@
 
 pub mod runner;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -20,7 +20,7 @@ use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 
 use crate::dataset::Dataset;
-use crate::engine::{Engine, EngineStep};
+use crate::engine::{Engine, EngineMoment, EngineStep};
 use crate::monitor::Monitor;
 use crate::operator::{OperatorRequest, Operators};
 use crate::protocol::Protocol;
@@ -78,7 +78,12 @@ pub enum SessionRequest {
     },
     /// Start over from this seed, or the next one.
     Reset(Option<u64>),
+    /// Put the world back this many seconds (practice; at most [`REWIND_HISTORY_S`]).
+    Rewind(f32),
 }
+
+/// How far back a session can rewind (s): a snapshot of every control step is kept for it.
+pub const REWIND_HISTORY_S: f32 = 10.0;
 
 /// A message for the operator: what was saved, what went wrong.
 #[derive(Clone, Debug, PartialEq)]
@@ -112,6 +117,8 @@ pub struct Session {
     unattended: bool,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
+    /// The last [`REWIND_HISTORY_S`] of practice, one moment per control step, oldest first.
+    history: VecDeque<EngineMoment>,
     /// Determinism checks of saved episodes, running beside the session.
     replays: Vec<(PathBuf, JoinHandle<Result<ReplayCheck, ReplayError>>)>,
 }
@@ -129,6 +136,7 @@ impl Session {
             saved: Arc::default(),
             unattended: false,
             seed_recorded: false,
+            history: VecDeque::new(),
             replays: Vec::new(),
         }
     }
@@ -215,6 +223,7 @@ impl Session {
     }
 
     fn after_change(&mut self) {
+        self.history.clear();
         self.take_engine_problems();
         self.state = SessionState::Practice;
         self.seed_recorded = false;
@@ -243,6 +252,7 @@ impl Session {
                     self.discard();
                 }
             }
+            SessionRequest::Rewind(seconds) => self.rewind(seconds),
             SessionRequest::Reset(seed) => {
                 if self.recorder.is_some() {
                     self.notice(
@@ -301,6 +311,8 @@ impl Session {
         if let Some(record) = record {
             if let SessionState::Recording { steps, .. } = &mut self.state {
                 *steps += 1;
+            } else {
+                self.remember();
             }
             if let Some(ending) = record.ending {
                 match self.state {
@@ -427,6 +439,54 @@ impl Session {
         }
     }
 
+    /// Keeps the moment just stepped to, dropping what is older than the history.
+    fn remember(&mut self) {
+        let hz = self.engine.env().config().control_hz as f32;
+        let keep = (REWIND_HISTORY_S * hz).round().max(1.0) as usize;
+        while self.history.len() >= keep {
+            self.history.pop_front();
+        }
+        self.history.push_back(self.engine.moment());
+    }
+
+    /// Puts the world back `seconds` (to the oldest moment kept, if that is nearer).
+    fn rewind(&mut self, seconds: f32) {
+        if self.recorder.is_some() {
+            self.notice(
+                false,
+                "rewind works in practice: stop the recording first (a rewound take as its own episode is not built yet)".into(),
+            );
+            return;
+        }
+        let now = self.engine.env().step_index();
+        let back = (seconds.max(0.0) * self.engine.env().config().control_hz as f32).round() as u32;
+        let target = now.saturating_sub(back);
+        let Some(at) = self
+            .history
+            .iter()
+            .rposition(|m| m.step() <= target)
+            .or((!self.history.is_empty()).then_some(0))
+        else {
+            self.notice(false, "nothing to rewind to yet".into());
+            return;
+        };
+        self.history.truncate(at + 1);
+        let Some(moment) = self.history.back().cloned() else {
+            return;
+        };
+        self.engine.rewind(&moment);
+        self.state = SessionState::Practice;
+        let period = self.engine.env().control_period();
+        self.notice(
+            false,
+            format!(
+                "rewound {:.1} s to step {}",
+                (now - moment.step()) as f32 * period,
+                moment.step()
+            ),
+        );
+    }
+
     /// Says what the finished determinism checks found.
     fn collect_replays(&mut self) {
         let (done, running): (Vec<_>, Vec<_>) = std::mem::take(&mut self.replays)
@@ -518,6 +578,7 @@ impl Session {
         if seed != self.env().config().seed {
             self.seed_recorded = false;
         }
+        self.history.clear();
         match self.engine.reset(seed) {
             Ok(()) => self.state = SessionState::Practice,
             Err(e) => self.notice(true, format!("reset failed: {e}")),
