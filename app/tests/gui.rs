@@ -731,6 +731,11 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     assert!(file.outcome.success, "{:?}", file.outcome);
     assert_eq!(file.outcome.revision, 2);
     assert_eq!(file.revisions.len(), 1, "the first label is kept");
+    // The browser shows the earlier label.
+    step_frames(&mut harness, 5);
+    harness.get_by_label("Earlier labels (1)").click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label_contains("revision 1: failure");
     // Its determinism check from the browser: the replay matches, and the column says so.
     harness.get_by_label("Verify replay").click();
     let start = Instant::now();

@@ -295,6 +295,18 @@ impl Listing {
     }
 }
 
+/// The finished episode files directly in a dataset folder, sorted by name (not its
+/// `.trash/`, not unfinished parts).
+pub fn episode_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = fs::read_dir(dir)?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 /// Whether another process holds a file's advisory lock (a recorder writing it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LockState {

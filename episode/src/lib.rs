@@ -25,7 +25,7 @@ mod writer;
 
 pub use dataset::{
     DESCRIPTION_FILE, DatasetDescription, DescriptionError, EpisodeRow, Listing, ListingProblem,
-    ListingTotals,
+    ListingTotals, episode_files,
 };
 pub use labels::LabelRule;
 pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};

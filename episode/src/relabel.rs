@@ -97,17 +97,11 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
 /// `labels` record); the outcome and its revisions are unchanged. Returns the outcome.
 pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelError> {
     rewrite_in_place(path, |episode| {
-        let labels = episode
-            .revisions
-            .iter()
-            .map(|old| (record::LABEL_REVISION, old))
-            .chain(std::iter::once((record::OUTCOME, &episode.outcome)))
-            .map(|(name, outcome)| Metadata {
-                name: name.into(),
-                metadata: outcome.to_metadata(),
-            })
-            .collect();
-        (labels, rule, episode.outcome.clone())
+        (
+            current_label_records(episode),
+            rule,
+            episode.outcome.clone(),
+        )
     })
 }
 
@@ -115,16 +109,7 @@ pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelErr
 /// earlier one; labels and outcome unchanged). Returns the outcome.
 pub fn record_replay_check(path: &Path, check: &ReplayCheck) -> Result<Outcome, RelabelError> {
     rewrite_in_place(path, |episode| {
-        let mut records: Vec<Metadata> = episode
-            .revisions
-            .iter()
-            .map(|old| (record::LABEL_REVISION, old))
-            .chain(std::iter::once((record::OUTCOME, &episode.outcome)))
-            .map(|(name, outcome)| Metadata {
-                name: name.into(),
-                metadata: outcome.to_metadata(),
-            })
-            .collect();
+        let mut records = current_label_records(episode);
         records.push(Metadata {
             name: record::REPLAY_CHECK.into(),
             metadata: check.to_metadata(),
@@ -135,6 +120,20 @@ pub fn record_replay_check(path: &Path, check: &ReplayCheck) -> Result<Outcome, 
             .unwrap_or_default();
         (records, rule, episode.outcome.clone())
     })
+}
+
+/// The episode's label records as they are: its revisions, then its outcome.
+fn current_label_records(episode: &EpisodeFile) -> Vec<Metadata> {
+    episode
+        .revisions
+        .iter()
+        .map(|old| (record::LABEL_REVISION, old))
+        .chain(std::iter::once((record::OUTCOME, &episode.outcome)))
+        .map(|(name, outcome)| Metadata {
+            name: name.into(),
+            metadata: outcome.to_metadata(),
+        })
+        .collect()
 }
 
 /// Rewrites the episode at `path` with the label records and label rule `edit` decides from

@@ -13,8 +13,7 @@ use crate::features::task_state;
 
 use tandem_episode::labels::{StepDriver, derive};
 use tandem_episode::{
-    EPISODE_EXTENSION, EpisodeFile, EpisodeInfo, EventKind, Outcome, ReadError, Step, StepClass,
-    Termination,
+    EpisodeFile, EpisodeInfo, EventKind, Outcome, ReadError, Step, StepClass, Termination,
 };
 
 /// One recorded episode, as the monitors need it.
@@ -238,16 +237,9 @@ pub struct Segment {
     pub success: bool,
 }
 
-/// The episode files of a dataset folder, sorted.
-pub fn episode_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
-        .collect();
-    files.sort();
-    Ok(files)
-}
+/// The episode files of a dataset folder, sorted (the episode crate's, re-exported for the
+/// monitors' callers).
+pub use tandem_episode::episode_files;
 
 /// Reads every episode of `files` on two threads, calling `progress` after each; a file that
 /// cannot be read is an error naming it.

@@ -329,11 +329,7 @@ impl Engine {
     /// Everything that starts with an episode: the protocol's limits on the environment, and
     /// the protocol, operators, monitor and tracker reset.
     fn start_episode(&mut self) {
-        let limits = self.protocol.limits();
-        self.env.set_step_limit(limits.max_steps);
-        if let Some(metres) = limits.max_translation_per_step {
-            self.env.set_max_translation_per_step(metres);
-        }
+        self.protocol.limits().apply(&mut self.env);
         self.protocol.reset(&self.env);
         let env = &self.env;
         for operator in self.policy.iter_mut().chain(self.human.iter_mut()) {

@@ -76,11 +76,7 @@ pub fn replay_check(path: &Path) -> Result<ReplayCheck, ReplayError> {
     }
     let transforms = file.protobuf_messages::<FrameTransforms>(topic::TF)?;
     let mut env = Env::new(EnvConfig::new(task, info.seed))?;
-    let limits = protocol.build().limits();
-    env.set_step_limit(limits.max_steps);
-    if let Some(metres) = limits.max_translation_per_step {
-        env.set_max_translation_per_step(metres);
-    }
+    protocol.build().limits().apply(&mut env);
     let objects = task.object_names();
     let joints = env.robot().joints().len();
     let mut check = ReplayCheck {

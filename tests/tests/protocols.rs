@@ -179,3 +179,32 @@ fn labelling_records_the_humans_commands_without_executing_them() {
         "the last steps of a failed episode are failure"
     );
 }
+
+#[test]
+fn a_protocol_does_not_inherit_the_speed_limit_of_the_one_before() {
+    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::Vbt, 0);
+    let vbt = engine.env().arm().params.max_translation_per_step;
+    let operators = tandem_protocols::operator::Operators::for_protocol(
+        ProtocolKind::Demo,
+        tandem_protocols::operator::OperatorChoice::Expert,
+        engine.env(),
+        None,
+        &tandem_protocols::operator::PolicyConfig {
+            noise: None,
+            inject: None,
+        },
+    )
+    .expect("operators");
+    engine
+        .set_protocol(ProtocolKind::Demo.build(), operators)
+        .expect("switch");
+    let demo = engine.env().arm().params.max_translation_per_step;
+    assert!(
+        vbt < demo,
+        "VBT's {vbt} m per step stayed after the switch: {demo}"
+    );
+    assert_eq!(
+        demo,
+        tandem_sim::control::IkParams::default().max_translation_per_step
+    );
+}

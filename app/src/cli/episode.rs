@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use tandem_episode::{
-    EPISODE_EXTENSION, EpisodeFile, LabelEdit, LabelRule, StepClass, Termination, derive_labels,
+    EpisodeFile, LabelEdit, LabelRule, StepClass, Termination, derive_labels, episode_files,
     recover, recover_folder, relabel,
 };
 use tandem_protocols::replay::{check_and_record, replay_check};
@@ -131,17 +131,11 @@ pub fn run(args: EpisodeArgs) -> anyhow::Result<()> {
 
 /// The episode files of `path`: the file itself, or every episode directly in a folder.
 fn episode_files_of(path: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    if !path.is_dir() {
-        return Ok(vec![path.to_path_buf()]);
+    if path.is_dir() {
+        episode_files(path).with_context(|| format!("listing {}", path.display()))
+    } else {
+        Ok(vec![path.to_path_buf()])
     }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
-        .with_context(|| format!("listing {}", path.display()))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == EPISODE_EXTENSION))
-        .collect();
-    files.sort();
-    Ok(files)
 }
 
 /// Replays every episode of `path` and says how close each came (non-zero exit if any

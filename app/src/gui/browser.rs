@@ -11,7 +11,8 @@ use indicatif::HumanBytes;
 use strum::IntoEnumIterator;
 use tandem_episode::browse::{Column, RowFilter, problem_text, select};
 use tandem_episode::{
-    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, ReplayCheck, Termination, relabel, trash,
+    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, Outcome, ReplayCheck, Termination, relabel,
+    trash,
 };
 use tandem_protocols::replay::check_and_record;
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -62,6 +63,8 @@ pub struct EpisodeBrowser {
     saved_seen: usize,
     /// A determinism check started from the browser.
     verifying: Option<JoinHandle<Result<ReplayCheck, String>>>,
+    /// The selected episode's earlier labels: its file, its relabel count when read, them.
+    history: Option<(PathBuf, usize, Vec<Outcome>)>,
 }
 
 impl EpisodeBrowser {
@@ -81,6 +84,7 @@ impl EpisodeBrowser {
             message: None,
             saved_seen: 0,
             verifying: None,
+            history: None,
         }
     }
 
@@ -330,14 +334,14 @@ impl EpisodeBrowser {
     }
 
     fn details(&mut self, ui: &mut egui::Ui, listing: &Listing, reasons: &[FailureReason]) {
-        let Some((path, label)) = self.selected.as_mut() else {
+        let Some(path) = self.selected.as_ref().map(|(p, _)| p.clone()) else {
             ui.weak("click an episode's id to relabel or discard it");
             return;
         };
         let Some(row) = listing
             .rows
             .iter()
-            .find(|(p, _)| p == path)
+            .find(|(p, _)| p == &path)
             .and_then(|(_, r)| r.as_ref().ok())
         else {
             self.selected = None;
@@ -351,8 +355,42 @@ impl EpisodeBrowser {
             row.labeler,
             row.relabels + 1
         ));
+        if row.relabels > 0 {
+            let stale = self
+                .history
+                .as_ref()
+                .is_none_or(|(p, n, _)| p != &path || *n != row.relabels);
+            if stale {
+                let revisions = EpisodeFile::open(&path)
+                    .map(|f| f.revisions)
+                    .unwrap_or_default();
+                self.history = Some((path.clone(), row.relabels, revisions));
+            }
+            if let Some((_, _, revisions)) = &self.history {
+                egui::CollapsingHeader::new(format!("Earlier labels ({})", revisions.len()))
+                    .id_salt("label history")
+                    .show(ui, |ui| {
+                        for r in revisions {
+                            ui.label(format!(
+                                "revision {}: {}{} by {}",
+                                r.revision,
+                                r.termination.name(),
+                                if r.failure_reason.is_empty() {
+                                    String::new()
+                                } else {
+                                    format!(" ({})", r.failure_reason)
+                                },
+                                r.labeler
+                            ));
+                        }
+                    });
+            }
+        }
+        let Some((_, label)) = self.selected.as_mut() else {
+            return;
+        };
         super::label_editor::edit_label(ui, "browser", label, reasons);
-        let (path, label) = (path.clone(), label.clone());
+        let label = label.clone();
         ui.horizontal(|ui| {
             if ui
                 .button("Relabel")

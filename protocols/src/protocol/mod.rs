@@ -276,6 +276,18 @@ pub struct Limits {
     pub max_translation_per_step: Option<f32>,
 }
 
+impl Limits {
+    /// Sets these limits on `env`, and the defaults where they say `None` (so a protocol
+    /// never inherits the limits of the one that ran before it).
+    pub fn apply(&self, env: &mut Env) {
+        env.set_step_limit(self.max_steps);
+        env.set_max_translation_per_step(
+            self.max_translation_per_step
+                .unwrap_or(tandem_sim::control::IkParams::default().max_translation_per_step),
+        );
+    }
+}
+
 /// The rules of an episode, called by the step engine.
 pub trait Protocol: Send {
     /// Which protocol this is.
