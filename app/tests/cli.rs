@@ -367,3 +367,36 @@ fn episode_verify_replays_a_folder_and_says_what_it_cannot_replay() {
     let (ok, _, stderr) = run(&["episode", "verify", "--no-write", &d]);
     assert!(!ok && stderr.contains("junk.mcap"), "{stderr}");
 }
+
+#[test]
+fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path().display().to_string();
+    for protocol in ["demo", "dagger-label"] {
+        let (ok, _, stderr) = run(&[
+            "record",
+            "--protocol",
+            protocol,
+            "--episodes",
+            "2",
+            "--cameras",
+            "none",
+            "--out",
+            &d,
+        ]);
+        assert!(ok, "{stderr}");
+    }
+    let manifest = dir.path().join("t.monitor.json").display().to_string();
+    // A failure monitor has no novelty: its rule asks on risk alone (δ_h is null).
+    let (ok, shown, stderr) = run(&[
+        "monitor", "fit", &d, "--kind", "failure", "--budget", "0.1", "-o", &manifest,
+    ]);
+    assert!(ok && shown.contains("Thrifty"), "{shown}{stderr}");
+    let (ok, shown, stderr) = run(&["monitor", "eval", &d, "--monitor", &manifest]);
+    assert!(ok && shown.contains("4 episodes"), "{shown}{stderr}");
+    let (ok, _, stderr) = run(&["monitor", "fit", &d, "--budget", "1.5", "-o", &manifest]);
+    assert!(
+        !ok && stderr.contains("share of steps in (0, 1)"),
+        "{stderr}"
+    );
+}

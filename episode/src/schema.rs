@@ -182,6 +182,11 @@ pub struct MonitorSample {
     /// What the counter must reach for an alarm.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub needed: Option<u32>,
+    /// ThriftyDAgger's return condition at this step (the human's and the policy's actions
+    /// agree within δ_r and the risk is below β_r); only under its rule, on steps where both
+    /// actions are known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub may_return: Option<bool>,
 }
 
 /// The class of a step a failure classifier is trained on (Sirius, seed 001 §III-B).

@@ -60,8 +60,9 @@ pub enum Rule {
     },
     /// ThriftyDAgger's switching rule.
     Thrifty {
-        /// Novelty above which the robot asks for help.
-        delta_h: f64,
+        /// Novelty above which the robot asks for help (`None`: a monitor without novelty,
+        /// which asks on risk alone).
+        delta_h: Option<f64>,
         /// Risk above which it asks.
         beta_h: f64,
         /// Squared action disagreement below which control may return.
@@ -184,7 +185,7 @@ impl RuleState {
             Rule::Thrifty {
                 delta_h, beta_h, ..
             } => {
-                let ask = outputs.novelty.is_some_and(|n| n > *delta_h)
+                let ask = delta_h.is_some_and(|d| outputs.novelty.is_some_and(|n| n > d))
                     || outputs.risk().is_some_and(|r| r > *beta_h);
                 Verdict {
                     alarm: ask,
@@ -220,7 +221,7 @@ impl RuleState {
 pub fn thrifty_from_budget(novelty: &[f64], risk: &[f64], budget: f64, delta_r: f64) -> Rule {
     let q = (1.0 - budget).clamp(0.0, 1.0);
     Rule::Thrifty {
-        delta_h: quantile(novelty, q).unwrap_or(f64::INFINITY),
+        delta_h: quantile(novelty, q),
         beta_h: quantile(risk, q).unwrap_or(1.0),
         delta_r,
         beta_r: quantile(risk, 0.5).unwrap_or(0.5),
@@ -323,7 +324,7 @@ mod tests {
     #[test]
     fn thrifty_asks_on_novelty_or_risk_and_returns_when_the_actions_agree() {
         let rule = Rule::Thrifty {
-            delta_h: 1.0,
+            delta_h: Some(1.0),
             beta_h: 0.5,
             delta_r: 0.01,
             beta_r: 0.2,
@@ -355,7 +356,7 @@ mod tests {
         else {
             panic!("a thrifty rule")
         };
-        assert_eq!(delta_h, 89.0);
+        assert_eq!(delta_h, Some(89.0));
         assert!((beta_h - 0.89).abs() < 1e-9);
         assert!((beta_r - 0.5).abs() < 0.011);
     }

@@ -10,7 +10,7 @@ use tandem_sim::env::Env;
 use crate::MonitorError;
 use crate::features::task_state;
 use crate::file::MonitorFile;
-use crate::rules::{Outputs, RuleState, Verdict};
+use crate::rules::{Outputs, Rule, RuleState, Verdict};
 
 /// A loaded monitor as the engine's hook.
 pub struct RuntimeMonitor {
@@ -86,16 +86,29 @@ impl Monitor for RuntimeMonitor {
             self.assess(&state)
         };
         match assessed {
-            Ok((outputs, verdict)) => Some(MonitorSample {
-                step: step.step,
-                t: step.t,
-                value: outputs.value,
-                failure_probability: outputs.failure_probability,
-                novelty: outputs.novelty,
-                alarm: verdict.alarm,
-                count: Some(verdict.count),
-                needed: Some(verdict.needed),
-            }),
+            Ok((outputs, verdict)) => {
+                let may_return = match (
+                    &self.file.manifest.rule,
+                    &step.policy_action,
+                    &step.human_action,
+                ) {
+                    (Rule::Thrifty { .. }, Some(policy), Some(human)) => {
+                        Some(self.state.may_return(&outputs, policy, human))
+                    }
+                    _ => None,
+                };
+                Some(MonitorSample {
+                    step: step.step,
+                    t: step.t,
+                    value: outputs.value,
+                    failure_probability: outputs.failure_probability,
+                    novelty: outputs.novelty,
+                    alarm: verdict.alarm,
+                    count: Some(verdict.count),
+                    needed: Some(verdict.needed),
+                    may_return,
+                })
+            }
             Err(e) => {
                 tracing::error!("{e}; the monitor stops");
                 self.failed = Some(e);

@@ -185,6 +185,39 @@ fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help()
         asked >= 1,
         "the failing policy never asked for help in 4 episodes"
     );
+
+    // Under ThriftyDAgger's rule (thresholds from a 10 % budget; any agreement will do) the
+    // monitor also judges the return, on every step both actions are known.
+    let failure = MonitorFile::load(&manifest).expect("load");
+    let episodes = load(&episode_files(train.path()).expect("ls"), |_| {}).expect("load");
+    let mut thrifty = failure.manifest.clone();
+    thrifty.rule = thrifty_for_budget(&failure, &episodes, 0.1, 1e9).expect("a rule");
+    let thrifty_path = models.path().join("thrifty.monitor.json");
+    thrifty.write(&thrifty_path).expect("write");
+    let mut judged = 0;
+    for seed in 600..604 {
+        let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, seed);
+        let monitor = RuntimeMonitor::new(
+            MonitorFile::load(&thrifty_path).expect("load"),
+            engine.env(),
+        )
+        .expect("fits");
+        engine.set_monitor(Box::new(monitor));
+        let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
+            .expect("record");
+        let file = EpisodeFile::open(&recorded.file.path).expect("open");
+        for (step, sample) in file
+            .steps()
+            .expect("steps")
+            .iter()
+            .zip(file.monitor().expect("monitor"))
+        {
+            let both = step.policy_action.is_some() && step.human_action.is_some();
+            assert_eq!(sample.may_return.is_some(), both, "step {}", step.step);
+            judged += usize::from(both);
+        }
+    }
+    assert!(judged > 0, "the human never drove beside the policy");
 }
 
 #[test]

@@ -111,8 +111,15 @@ impl MonitorPanel {
             (Rule::Bcva { epsilon, .. }, _) => ("ε", *epsilon),
             (Rule::Sirius { alpha: Some(a), .. }, MonitorKind::Novelty) => ("α", *a),
             (Rule::Sirius { beta, .. }, _) => ("β", *beta),
-            (Rule::Thrifty { beta_h, .. }, MonitorKind::Failure) => ("β_h", *beta_h),
-            (Rule::Thrifty { delta_h, .. }, _) => ("δ_h", *delta_h),
+            (
+                Rule::Thrifty {
+                    delta_h: Some(d), ..
+                },
+                MonitorKind::Novelty,
+            ) => ("δ_h", *d),
+            // Risk above β_h is V below 1 − 2 β_h on the value chart.
+            (Rule::Thrifty { beta_h, .. }, MonitorKind::Value) => ("1 − 2β_h", 1.0 - 2.0 * beta_h),
+            (Rule::Thrifty { beta_h, .. }, _) => ("β_h", *beta_h),
         });
         let series = |f: fn(&tandem_episode::MonitorSample) -> Option<f64>| -> Vec<[f64; 2]> {
             samples

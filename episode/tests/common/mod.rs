@@ -213,6 +213,7 @@ pub fn monitor(i: u32) -> MonitorSample {
         alarm: i == 12,
         count: Some(i % 5),
         needed: Some(5),
+        may_return: None,
     }
 }
 

@@ -2,8 +2,9 @@
 //! policy drives; when the monitor's ask-for-help rule fires, the robot holds still and asks
 //! for help (a `help_request` event; the window shows a banner); the human takes over (the
 //! takeover button or moving the device, [`super::takeover`]); control returns when the human
-//! hands back, or by the return rule: the monitor no longer alarms and the human's and the
-//! policy's actions agree (`‖a_r − a_h‖² < return_agreement` for `return_steps` steps).
+//! hands back, or by the return rule for `return_steps` steps: under ThriftyDAgger's rule the
+//! monitor's own return condition (its δ_r and β_r, `MonitorSample::may_return`), otherwise
+//! the monitor no longer alarms and the actions agree (`‖a_r − a_h‖² < return_agreement`).
 //!
 //! Without a monitor the robot never asks; the human may still take over at any time.
 //! `/monitor` is written on every step the monitor ran. Reward as for demos.
@@ -122,12 +123,17 @@ impl Protocol for RobotGated {
                 .chain(policy.command.base.iter().zip(&human.command.base))
                 .map(|(a, b)| (a - b) * (a - b))
                 .sum();
-            let calm = self.last.as_ref().is_some_and(|s| !s.alarm);
-            self.agreeing = if calm && disagreement < self.params.return_agreement {
-                self.agreeing + 1
-            } else {
-                0
+            // Under ThriftyDAgger's rule the monitor decides (its δ_r and β_r); otherwise the
+            // monitor must be calm and the actions agree within `return_agreement`.
+            let may_return = match self.last.as_ref() {
+                Some(MonitorSample {
+                    may_return: Some(thrifty),
+                    ..
+                }) => *thrifty,
+                Some(sample) => !sample.alarm && disagreement < self.params.return_agreement,
+                None => false,
             };
+            self.agreeing = if may_return { self.agreeing + 1 } else { 0 };
             if self.agreeing >= self.params.return_steps {
                 self.gate.release();
                 self.agreeing = 0;
