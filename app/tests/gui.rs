@@ -759,6 +759,19 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     step_frames(&mut harness, 5);
     assert_eq!(std::fs::read(&demo.file.path).expect("restored"), bytes);
     assert!(tandem_episode::trash::trashed(&data).is_empty());
+
+    // Discarded again, it is listed in the trash view and restored from there.
+    harness.get_by_label(&demo_id).click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label("Discard to trash").click();
+    step_frames(&mut harness, 5);
+    harness.get_by_label("Trash (1)").click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label_contains("demo · success · arm7");
+    harness.get_by_label("Restore").click();
+    step_frames(&mut harness, 5);
+    assert_eq!(std::fs::read(&demo.file.path).expect("restored"), bytes);
+    harness.get_by_label("the trash is empty");
 }
 
 #[test]

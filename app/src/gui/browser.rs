@@ -47,7 +47,9 @@ pub struct EpisodeBrowser {
     /// Whether the window is up.
     pub open: bool,
     dir: PathBuf,
-    loading: Option<JoinHandle<Result<Listing, String>>>,
+    loading: Option<JoinHandle<Result<FolderRead, String>>>,
+    /// The trash as of the last listing.
+    trash: Vec<TrashedFile>,
     listing: Option<Listing>,
     error: Option<String>,
     sort: (Column, bool),
@@ -74,6 +76,7 @@ impl EpisodeBrowser {
             open: false,
             dir: dir.to_path_buf(),
             loading: None,
+            trash: Vec::new(),
             listing: None,
             error: None,
             sort: (Column::Date, true),
@@ -100,7 +103,8 @@ impl EpisodeBrowser {
     pub fn refresh(&mut self) {
         let dir = self.dir.clone();
         self.loading = Some(std::thread::spawn(move || {
-            Listing::read(&dir).map_err(|e| e.to_string())
+            let listing = Listing::read(&dir).map_err(|e| e.to_string())?;
+            Ok((listing, read_trash(&dir)))
         }));
     }
 
@@ -119,8 +123,9 @@ impl EpisodeBrowser {
             && let Some(handle) = self.loading.take()
         {
             match handle.join() {
-                Ok(Ok(listing)) => {
+                Ok(Ok((listing, trash))) => {
                     self.listing = Some(listing);
+                    self.trash = trash;
                     self.error = None;
                 }
                 Ok(Err(e)) => self.error = Some(e),
@@ -167,7 +172,7 @@ impl EpisodeBrowser {
             if self.loading.is_some() {
                 ui.spinner();
             }
-            let trash = trash::trashed(&self.dir).len();
+            let trash = self.trash.len();
             ui.toggle_value(&mut self.show_trash, format!("Trash ({trash})"));
             if let Some((trashed, was)) = self.undo.last().cloned()
                 && ui
@@ -451,37 +456,28 @@ impl EpisodeBrowser {
     }
 
     fn trash_view(&mut self, ui: &mut egui::Ui) {
-        let files = trash::trashed(&self.dir);
-        if files.is_empty() {
+        if self.trash.is_empty() {
             ui.weak("the trash is empty");
             return;
         }
+        let mut restore = None;
         egui::ScrollArea::vertical()
             .max_height(360.0)
             .show(ui, |ui| {
-                for file in files {
+                for file in &self.trash {
                     ui.horizontal(|ui| {
-                        let summary = EpisodeFile::open(&file)
-                            .map(|f| {
-                                format!(
-                                    "{} · {} · {}",
-                                    f.info.protocol,
-                                    f.outcome.termination.name(),
-                                    f.info.robot
-                                )
-                            })
-                            .unwrap_or_else(|_| {
-                                "unfinished or unreadable (restored, it is recovered)".into()
-                            });
-                        ui.label(file_name(&file));
-                        ui.weak(summary);
+                        ui.label(file_name(&file.path));
+                        ui.weak(&file.summary);
                         if ui.button("Restore").clicked() {
-                            self.restore(&file);
-                            self.undo.retain(|(t, _)| t != &file);
+                            restore = Some(file.path.clone());
                         }
                     });
                 }
             });
+        if let Some(file) = restore {
+            self.restore(&file);
+            self.undo.retain(|(t, _)| t != &file);
+        }
     }
 
     fn restore(&mut self, trashed: &Path) {
@@ -491,6 +487,37 @@ impl EpisodeBrowser {
         });
         self.refresh();
     }
+}
+
+/// What one read of the folder gives: the listing and the trash.
+type FolderRead = (Listing, Vec<TrashedFile>);
+
+/// A file in the dataset's trash, as the trash view lists it.
+struct TrashedFile {
+    path: PathBuf,
+    /// Protocol, outcome and robot, or why they cannot be read.
+    summary: String,
+}
+
+/// The dataset's trash, each file summarised from its metadata (read with the listing, not
+/// every frame).
+fn read_trash(dir: &Path) -> Vec<TrashedFile> {
+    trash::trashed(dir)
+        .into_iter()
+        .map(|path| {
+            let summary = EpisodeFile::open(&path)
+                .map(|f| {
+                    format!(
+                        "{} · {} · {}",
+                        f.info.protocol,
+                        f.outcome.termination.name(),
+                        f.info.robot
+                    )
+                })
+                .unwrap_or_else(|_| "unfinished or unreadable (restored, it is recovered)".into());
+            TrashedFile { path, summary }
+        })
+        .collect()
 }
 
 /// Totals over the rows shown, and how many the folder has.
