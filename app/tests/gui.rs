@@ -355,6 +355,16 @@ fn first_error(harness: &Harness<'static, TandemApp>) -> String {
         .clone()
 }
 
+/// Opens a file dialog with the bar's `opener` button, picks `entry` in it and presses Open.
+fn pick_from_dialog(harness: &mut Harness<'static, TandemApp>, opener: &str, entry: &str) {
+    harness.get_by_label(opener).click();
+    harness.step();
+    harness.step();
+    harness.get_by_label(entry).click();
+    harness.step();
+    harness.get_by_label("Open").click();
+}
+
 /// Steps `frames` UI frames about 20 ms apart, as a key held by a person spans them.
 fn step_frames(harness: &mut Harness<'static, TandemApp>, frames: usize) {
     for _ in 0..frames {
@@ -562,12 +572,7 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
         ..args(dir.path())
     });
     harness.step();
-    harness.get_by_label("Load monitor…").click();
-    harness.step();
-    harness.step();
-    harness.get_by_label("🗋 wary.monitor.json").click();
-    harness.step();
-    harness.get_by_label("Open").click();
+    pick_from_dialog(&mut harness, "Load monitor…", "🗋 wary.monitor.json");
     wait_until(&mut harness, 10.0, "the monitor's first samples", |app| {
         app.view().monitor.as_deref() == Some("wary") && !app.view().monitor_samples.is_empty()
     });
@@ -623,13 +628,8 @@ fn evaluate_shows_the_loaded_monitor_over_a_picked_folder_as_a_heatmap_and_figur
         ..args(dir.path())
     });
     harness.step();
-    harness.get_by_label("Evaluate…").click();
-    harness.step();
-    harness.step();
     // The dialog opens on the dataset folder; a demo of another seed is below it.
-    harness.get_by_label("🗀 held-out").click();
-    harness.step();
-    harness.get_by_label("Open").click();
+    pick_from_dialog(&mut harness, "Evaluate…", "🗀 held-out");
     let start = Instant::now();
     while harness.query_by_label_contains("over 1 episodes").is_none() {
         assert!(start.elapsed().as_secs() < 30, "no evaluation shown");

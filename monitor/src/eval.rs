@@ -156,6 +156,26 @@ pub struct RuleFigures {
     pub recall_1s_ahead: f64,
 }
 
+impl std::fmt::Display for RuleFigures {
+    /// One line of the figures an operator compares, as the CLI prints and the window shows.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "precision {:.2} · recall {:.2} · F1 {:.2} · accuracy {:.2} · false alarms {:.2} · flagged ≥ 1 s ahead {:.2} · median lead ",
+            self.precision,
+            self.recall,
+            self.f1,
+            self.accuracy,
+            self.false_alarm_rate,
+            self.recall_1s_ahead,
+        )?;
+        match self.median_lead_s {
+            Some(s) => write!(f, "{s:.2} s"),
+            None => write!(f, "-"),
+        }
+    }
+}
+
 /// Figures of `rule` over `traces`.
 pub fn figures(rule: &Rule, traces: &[Trace]) -> RuleFigures {
     let mut confusion = Confusion::default();

@@ -164,7 +164,7 @@ impl LoadedRobot {
         if self.profile.profile.gripper.is_none() {
             return Err(unsuitable("a gripper"));
         }
-        if task == TaskKind::Door && self.profile.profile.base != BaseKind::Mobile {
+        if task.needs_mobile_base() && self.profile.profile.base != BaseKind::Mobile {
             return Err(unsuitable("a mobile base"));
         }
         Ok(())

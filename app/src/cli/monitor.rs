@@ -240,18 +240,7 @@ pub fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
 }
 
 fn print_figures(label: &str, f: &RuleFigures) {
-    println!(
-        "{label:<14} precision {:.2} · recall {:.2} · F1 {:.2} · accuracy {:.2} · false alarms {:.2} · flagged ≥ 1 s ahead {:.2} · median lead {}",
-        f.precision,
-        f.recall,
-        f.f1,
-        f.accuracy,
-        f.false_alarm_rate,
-        f.recall_1s_ahead,
-        f.median_lead_s
-            .map(|s| format!("{s:.2} s"))
-            .unwrap_or_else(|| "-".into())
-    );
+    println!("{label:<14} {f}");
 }
 
 fn print_evaluation(e: &Evaluation) {

@@ -50,6 +50,10 @@ pub struct EpisodeBrowser {
     loading: Option<JoinHandle<Result<FolderRead, String>>>,
     /// The trash as of the last listing.
     trash: Vec<TrashedFile>,
+    /// Counts the listings read, so the selection below knows when it is stale.
+    generation: u64,
+    /// The rows shown, for the filter, sort and listing they were selected under.
+    shown: Option<(SelectionKey, Vec<usize>)>,
     listing: Option<Listing>,
     error: Option<String>,
     sort: (Column, bool),
@@ -77,6 +81,8 @@ impl EpisodeBrowser {
             dir: dir.to_path_buf(),
             loading: None,
             trash: Vec::new(),
+            generation: 0,
+            shown: None,
             listing: None,
             error: None,
             sort: (Column::Date, true),
@@ -125,6 +131,7 @@ impl EpisodeBrowser {
             match handle.join() {
                 Ok(Ok((listing, trash))) => {
                     self.listing = Some(listing);
+                    self.generation += 1;
                     self.trash = trash;
                     self.error = None;
                 }
@@ -203,12 +210,19 @@ impl EpisodeBrowser {
             return;
         };
         self.filters(ui, &listing);
-        let shown = select(&listing, &self.filter, self.sort.0, self.sort.1);
+        // Sorted and filtered again only when the listing, the filter or the sort changed,
+        // not every frame (a 10,000-episode folder would sort 60 times a second).
+        let key = (self.filter.clone(), self.sort, self.generation);
+        let shown = match self.shown.take() {
+            Some((k, rows)) if k == key => rows,
+            _ => select(&listing, &self.filter, self.sort.0, self.sort.1),
+        };
         totals(ui, &listing, &shown);
         ui.separator();
         self.table(ui, &listing, &shown, labeler);
         ui.separator();
         self.details(ui, &listing, reasons);
+        self.shown = Some((key, shown));
         self.listing = Some(listing);
     }
 
@@ -488,6 +502,9 @@ impl EpisodeBrowser {
         self.refresh();
     }
 }
+
+/// What a selection of rows was made under: the filter, the sort, the listing's generation.
+type SelectionKey = (RowFilter, (Column, bool), u64);
 
 /// What one read of the folder gives: the listing and the trash.
 type FolderRead = (Listing, Vec<TrashedFile>);

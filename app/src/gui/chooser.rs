@@ -140,16 +140,7 @@ impl Chooser {
 
     /// Shows the file dialog if it is open; the file picked, once.
     fn show_urdf_dialog(&mut self, ctx: &egui::Context) -> Option<PathBuf> {
-        let dialog = self.urdf_dialog.as_mut()?;
-        dialog.show(ctx);
-        let picked = dialog
-            .selected()
-            .then(|| dialog.path().map(Path::to_path_buf))
-            .flatten();
-        if !dialog.visible() {
-            self.urdf_dialog = None;
-        }
-        picked
+        super::show_file_dialog(&mut self.urdf_dialog, ctx)
     }
 
     /// Draws the bar; `locked` while an episode is recorded or reviewed.

@@ -57,18 +57,11 @@ impl EvaluationPanel {
     /// Shows the dialog, starts the evaluation of the folder picked, collects a finished
     /// one, and draws the result's window.
     pub fn show(&mut self, ctx: &egui::Context) {
-        if let Some(dialog) = self.dialog.as_mut() {
-            dialog.show(ctx);
-            let picked = dialog
-                .selected()
-                .then(|| dialog.path().map(Path::to_path_buf))
-                .flatten();
-            if !dialog.visible() {
-                self.dialog = None;
-            }
-            if let (Some(dataset), Some(monitor)) = (picked, self.monitor.clone()) {
-                self.start(monitor, dataset);
-            }
+        if let (Some(dataset), Some(monitor)) = (
+            super::show_file_dialog(&mut self.dialog, ctx),
+            self.monitor.clone(),
+        ) {
+            self.start(monitor, dataset);
         }
         if self
             .running
@@ -240,16 +233,7 @@ fn show_evaluation(ui: &mut egui::Ui, e: &Evaluation, chosen: &mut Option<(usize
 
 fn figures_row(ui: &mut egui::Ui, name: &str, f: &RuleFigures) {
     ui.label(name);
-    ui.label(format!(
-        "precision {:.2} · recall {:.2} · F1 {:.2} · accuracy {:.2} · false alarms {:.2} · flagged ≥ 1 s ahead {:.2} · median lead {}",
-        f.precision,
-        f.recall,
-        f.f1,
-        f.accuracy,
-        f.false_alarm_rate,
-        f.recall_1s_ahead,
-        f.median_lead_s.map_or("-".into(), |s| format!("{s:.2} s"))
-    ));
+    ui.label(f.to_string());
     ui.end_row();
 }
 

@@ -146,6 +146,23 @@ fn use_flat_style(ctx: &egui::Context, software: bool) {
     }
 }
 
+/// Shows a file dialog while it is open (and forgets it once closed); the path picked, once.
+fn show_file_dialog(
+    dialog: &mut Option<egui_file::FileDialog>,
+    ctx: &egui::Context,
+) -> Option<PathBuf> {
+    let open = dialog.as_mut()?;
+    open.show(ctx);
+    let picked = open
+        .selected()
+        .then(|| open.path().map(std::path::Path::to_path_buf))
+        .flatten();
+    if !open.visible() {
+        *dialog = None;
+    }
+    picked
+}
+
 /// A dialog that holds the rest of the window still without darkening it: blending a
 /// backdrop over every pixel cost llvmpipe about 20 ms a frame.
 fn modal(name: &str) -> egui::Modal {

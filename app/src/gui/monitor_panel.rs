@@ -55,16 +55,7 @@ impl MonitorPanel {
 
     /// Shows the dialog while it is open; the manifest picked, once.
     pub fn show_dialog(&mut self, ctx: &egui::Context) -> Option<PathBuf> {
-        let dialog = self.dialog.as_mut()?;
-        dialog.show(ctx);
-        let picked = dialog
-            .selected()
-            .then(|| dialog.path().map(Path::to_path_buf))
-            .flatten();
-        if !dialog.visible() {
-            self.dialog = None;
-        }
-        picked
+        super::show_file_dialog(&mut self.dialog, ctx)
     }
 
     /// Draws the panel: nothing until a monitor runs.

@@ -41,6 +41,12 @@ impl TaskKind {
         self.into()
     }
 
+    /// Whether the task needs a base that drives (an operator's robot without one is
+    /// refused for it).
+    pub fn needs_mobile_base(self) -> bool {
+        self.robot().setup().base == crate::profile::BaseKind::Mobile
+    }
+
     /// The robot the task is built for.
     pub fn robot(self) -> BuiltinRobot {
         match self {
