@@ -792,3 +792,114 @@ fn r_rewinds_the_world_two_seconds_in_practice() {
         "from step {before} back about 40 steps, at {after}"
     );
 }
+
+#[test]
+fn an_episode_replayed_from_the_browser_scrubs_to_its_recorded_poses_and_drives_nothing() {
+    use foxglove::messages::FrameTransforms;
+    use tandem_sim::description::Shape;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("dataset");
+    let recorded = tests::record(&data, TaskKind::Lift, ProtocolKind::Vbt, 1);
+    let id = recorded
+        .file
+        .path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .expect("name")
+        .to_string();
+    let mut harness = harness(GuiArgs {
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    harness.get_by_label("Episodes… (B)").click();
+    wait_until(&mut harness, 10.0, "the listing", |_| true);
+    step_frames(&mut harness, 5);
+    harness.get_by_label(&id).click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label("▶ Replay").click();
+    wait_until(&mut harness, 20.0, "the episode read for replay", |app| {
+        app.replay().is_some()
+    });
+    let replay = harness.state().replay().expect("the replay is open");
+    assert_eq!(replay.index(), 0);
+    // The cube drawn where the file's /tf has it, at the playhead.
+    let file = EpisodeFile::open(&recorded.file.path).expect("opens");
+    let tf = file
+        .protobuf_messages::<FrameTransforms>(topic::TF)
+        .expect("tf");
+    let recorded_cube = |index: usize| {
+        let t = tf[index]
+            .1
+            .transforms
+            .iter()
+            .find(|t| t.child_frame_id == "cube")
+            .and_then(|t| t.translation)
+            .expect("a cube frame");
+        tandem_sim::Vector::new(t.x as f32, t.y as f32, t.z as f32)
+    };
+    let drawn_cube = |app: &TandemApp| {
+        let replay = app.replay().expect("open");
+        replay
+            .visuals()
+            .iter()
+            .find(|v| matches!(v.shape, Shape::Box { half_extents } if half_extents == tandem_sim::Vector::splat(0.025)))
+            .map(|v| v.pose.translation)
+            .expect("the cube")
+    };
+    // Right steps a frame; End goes to the last step, where VBT has lifted the cube.
+    let tool_before = harness.state().view().tcp.translation;
+    for _ in 0..10 {
+        harness.key_press(egui::Key::ArrowRight);
+        harness.step();
+    }
+    assert_eq!(harness.state().replay().map(|r| r.index()), Some(10));
+    // W, which moves the tool forward when driving, drives nothing while replaying.
+    harness.key_down(egui::Key::W);
+    step_frames(&mut harness, 30);
+    harness.key_up(egui::Key::W);
+    harness.key_press(egui::Key::End);
+    step_frames(&mut harness, 2);
+    let last = recorded.summary.steps as usize - 1;
+    assert_eq!(harness.state().replay().map(|r| r.index()), Some(last));
+    let drawn = drawn_cube(harness.state());
+    assert!((drawn - recorded_cube(last)).length() < 1e-5, "{drawn:?}");
+    assert!(drawn.z > 0.05, "lifted at the end: {drawn:?}");
+    // Home and N: to the first event (VBT's deliberate failure comes after the start).
+    harness.key_press(egui::Key::Home);
+    harness.key_press(egui::Key::N);
+    step_frames(&mut harness, 2);
+    let at = harness.state().replay().map(|r| r.index()).expect("open");
+    let first_marker = harness.state().replay().expect("open").playback().markers[0].index;
+    assert_eq!(at, first_marker);
+    assert!((drawn_cube(harness.state()) - recorded_cube(at)).length() < 1e-5);
+    let tool_after = harness.state().view().tcp.translation;
+    assert!(
+        (tool_after - tool_before).length() < 0.005,
+        "the live robot moved while replaying: {tool_before:?} → {tool_after:?}"
+    );
+    // The timeline's plots are there, and Close replay goes back to the live session.
+    harness.get_by_label("Actions");
+    harness.get_by_label("Close replay").click();
+    step_frames(&mut harness, 2);
+    assert!(harness.state().replay().is_none());
+}
+
+#[test]
+fn a_file_that_cannot_be_replayed_is_an_error_naming_it_and_the_live_session_stays() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let broken = dir.path().join("truncated.mcap");
+    std::fs::write(&broken, b"\x89MCAP0\r\n").expect("write");
+    let mut harness = harness(GuiArgs {
+        replay: Some(broken),
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    wait_until(&mut harness, 20.0, "the read to end", |app| {
+        !app.replay_opening()
+    });
+    step_frames(&mut harness, 2);
+    assert!(harness.state().replay().is_none());
+    let error = first_error(&harness);
+    assert!(error.contains("truncated.mcap"), "{error}");
+}

@@ -29,7 +29,7 @@ pub use dataset::{
 };
 pub use labels::LabelRule;
 pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};
-pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo};
+pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo, TopicMessages};
 pub use recover::{RecoverError, Recovery, recover, recover_folder};
 pub use relabel::{LabelEdit, RelabelError, derive_labels, record_replay_check, relabel};
 pub use rewrite::CopyError;

@@ -146,6 +146,65 @@ pub struct TopicInfo {
     pub messages: u64,
 }
 
+/// One message as stored.
+#[derive(Clone, Debug)]
+struct RawMessage {
+    sequence: u32,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+/// The messages of some topics of one episode, read in one pass ([`EpisodeFile::read_topics`])
+/// and decoded topic by topic.
+#[derive(Clone, Debug)]
+pub struct TopicMessages {
+    path: PathBuf,
+    messages: BTreeMap<String, Vec<RawMessage>>,
+}
+
+impl TopicMessages {
+    /// The messages of a JSON topic, decoded, in log-time order (none if it was not read or
+    /// has none).
+    pub fn json<T: DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>, ReadError> {
+        self.decode(topic, |data| {
+            serde_json::from_slice(data).map_err(|e| e.to_string())
+        })
+        .map(|v| v.into_iter().map(|(_, value)| value).collect())
+    }
+
+    /// The messages of a protobuf topic, decoded, with their log times, in log-time order.
+    pub fn protobuf<T: prost::Message + Default>(
+        &self,
+        topic: &str,
+    ) -> Result<Vec<(u64, T)>, ReadError> {
+        self.decode(topic, |data| T::decode(data).map_err(|e| e.to_string()))
+    }
+
+    fn decode<T>(
+        &self,
+        topic: &str,
+        decode: impl Fn(&[u8]) -> Result<T, String>,
+    ) -> Result<Vec<(u64, T)>, ReadError> {
+        let Some(messages) = self.messages.get(topic) else {
+            return Ok(Vec::new());
+        };
+        messages
+            .iter()
+            .map(|m| {
+                let value = decode(&m.data).map_err(|message| ReadError {
+                    path: self.path.clone(),
+                    problem: ReadProblem::Message {
+                        topic: topic.to_string(),
+                        sequence: m.sequence,
+                        message,
+                    },
+                })?;
+                Ok((m.log_time, value))
+            })
+            .collect()
+    }
+}
+
 /// An image read back from an episode.
 #[derive(Clone, Debug)]
 pub struct StoredImage {
@@ -382,17 +441,7 @@ impl EpisodeFile {
 
     /// Every message of a JSON topic, decoded, in log-time order.
     pub fn json_messages<T: DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>, ReadError> {
-        let mut out = Vec::new();
-        self.visit(IndexedReaderOptions::new(), topic, |header, data| {
-            let value = serde_json::from_slice(data).map_err(|e| ReadProblem::Message {
-                topic: topic.to_string(),
-                sequence: header.sequence,
-                message: e.to_string(),
-            })?;
-            out.push(value);
-            Ok(ControlFlow::Continue(()))
-        })?;
-        Ok(out)
+        self.read_topics(&[topic])?.json(topic)
     }
 
     /// Every message of a protobuf topic, decoded, with its log time, in log-time order.
@@ -400,17 +449,37 @@ impl EpisodeFile {
         &self,
         topic: &str,
     ) -> Result<Vec<(u64, T)>, ReadError> {
-        let mut out = Vec::new();
-        self.visit(IndexedReaderOptions::new(), topic, |header, data| {
-            let value = T::decode(data).map_err(|e| ReadProblem::Message {
-                topic: topic.to_string(),
-                sequence: header.sequence,
-                message: e.to_string(),
-            })?;
-            out.push((header.log_time, value));
+        self.read_topics(&[topic])?.protobuf(topic)
+    }
+
+    /// Every message of `topics`, undecoded, read in one pass over the file. The state
+    /// topics share chunks with the images, so each pass decompresses every chunk: read
+    /// together, a replay's topics cost one pass instead of one each.
+    pub fn read_topics(&self, topics: &[&str]) -> Result<TopicMessages, ReadError> {
+        let mut messages: BTreeMap<String, Vec<RawMessage>> = BTreeMap::new();
+        let names: BTreeMap<u16, &str> = self
+            .summary
+            .channels
+            .iter()
+            .map(|(id, c)| (*id, c.topic.as_str()))
+            .collect();
+        self.visit(IndexedReaderOptions::new(), topics, |header, data| {
+            if let Some(topic) = names.get(&header.channel_id) {
+                messages
+                    .entry(topic.to_string())
+                    .or_default()
+                    .push(RawMessage {
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        data: data.to_vec(),
+                    });
+            }
             Ok(ControlFlow::Continue(()))
         })?;
-        Ok(out)
+        Ok(TopicMessages {
+            path: self.path.clone(),
+            messages,
+        })
     }
 
     /// The image of `camera` closest in time to `t` (s of simulation time), found through the
@@ -464,7 +533,7 @@ impl EpisodeFile {
         topic: &str,
     ) -> Result<Option<(mcap::records::MessageHeader, Vec<u8>)>, ReadError> {
         let mut found = None;
-        self.visit(options, topic, |header, data| {
+        self.visit(options, &[topic], |header, data| {
             found = Some((*header, data.to_vec()));
             Ok(ControlFlow::Break(()))
         })?;
@@ -475,15 +544,20 @@ impl EpisodeFile {
     fn visit(
         &self,
         mut options: IndexedReaderOptions,
-        topic: &str,
+        topics: &[&str],
         mut f: impl FnMut(&mcap::records::MessageHeader, &[u8]) -> Result<ControlFlow<()>, ReadProblem>,
     ) -> Result<(), ReadError> {
         // The index reader reads every topic when none of the requested ones exists.
-        if !self.summary.channels.values().any(|c| c.topic == topic) {
+        let present: Vec<&str> = topics
+            .iter()
+            .copied()
+            .filter(|t| self.summary.channels.values().any(|c| c.topic == *t))
+            .collect();
+        if present.is_empty() {
             return Ok(());
         }
         options.record_length_limit = Some(RECORD_LIMIT);
-        options = options.include_topics([topic]);
+        options = options.include_topics(present);
         let mut file = self.reopen()?;
         let mut reader = IndexedReader::new_with_options(&self.summary, options)
             .map_err(|e| self.err(e.into()))?;

@@ -7,6 +7,7 @@
 //!   humans);
 //! - [`monitor`]: the runtime monitor's hook;
 //! - [`recorder`]: one episode being recorded, step records to episode messages;
+//! - [`playback`]: a finished episode read for replay in the browser (poses from `/tf`);
 //! - [`replay`]: the determinism check: an episode replayed from its seed and compared;
 //! - [`capture`]: the simulation's state as the episode's messages;
 //! - [`dataset`]: a dataset folder and the `episode` record of each new episode;
@@ -23,6 +24,7 @@ pub mod engine;
 pub mod headless;
 pub mod monitor;
 pub mod operator;
+pub mod playback;
 pub mod protocol;
 pub mod recorder;
 pub mod replay;

@@ -9,13 +9,14 @@ use std::path::Path;
 use foxglove::messages::FrameTransforms;
 use tandem_episode::schema::topic;
 use tandem_episode::{
-    EpisodeFile, ReadError, RelabelError, ReplayCheck, Step, record_replay_check,
+    EpisodeFile, EpisodeInfo, ReadError, RelabelError, ReplayCheck, Step, record_replay_check,
 };
 use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_sim::env::{Env, EnvConfig, EnvError};
 use tandem_sim::task::TaskKind;
 use tandem_sim::{Pose, Rotation, Vector};
 
+use crate::playback::pose_of;
 use crate::protocol::ProtocolKind;
 
 /// Largest tool or object position error (m) a replay may show and pass.
@@ -53,10 +54,7 @@ pub fn replay_check(path: &Path) -> Result<ReplayCheck, ReplayError> {
         why,
     };
     let info = &file.info;
-    let task: TaskKind = info
-        .task
-        .parse()
-        .map_err(|_| not(format!("unknown task `{}`", info.task)))?;
+    let task = episode_task(path, info)?;
     if info.robot != task.robot().name() {
         return Err(not(format!(
             "robot `{}` is not the task's built-in {} (an operator's robot is replayed from its own files, which are not checked yet)",
@@ -175,10 +173,13 @@ fn tcp_of(obs: &[f32], joints: usize) -> Option<Pose> {
 
 /// A named frame's pose in one step's `/tf`.
 fn pose_in(frame: &FrameTransforms, name: &str) -> Option<Pose> {
-    let tf = frame.transforms.iter().find(|t| t.child_frame_id == name)?;
-    let (t, r) = (tf.translation.as_ref()?, tf.rotation.as_ref()?);
-    Some(Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        Rotation::from_xyzw(r.x as f32, r.y as f32, r.z as f32, r.w as f32).normalize(),
-    ))
+    pose_of(frame.transforms.iter().find(|t| t.child_frame_id == name)?)
+}
+
+/// The task an episode was recorded in.
+pub(crate) fn episode_task(path: &Path, info: &EpisodeInfo) -> Result<TaskKind, ReplayError> {
+    info.task.parse().map_err(|_| ReplayError::NotReplayable {
+        path: path.to_path_buf(),
+        why: format!("unknown task `{}`", info.task),
+    })
 }

@@ -9,7 +9,7 @@ use std::collections::HashSet;
 
 use rapier3d::prelude::*;
 
-use crate::description::Shape;
+use crate::description::{RobotDescription, Shape};
 use crate::env::Env;
 
 /// One thing to draw: a shape in its world pose, with a colour.
@@ -60,20 +60,115 @@ pub fn visuals(env: &Env) -> Vec<Visual> {
             });
         }
     }
-    let robot_colliders: HashSet<ColliderHandle> = robot.colliders().collect();
-    for (handle, collider) in world.colliders.iter() {
-        if robot_colliders.contains(&handle) || collider.is_sensor() {
-            continue;
-        }
-        if let Some((pose, shape)) = collider_shape(collider) {
-            out.push(Visual {
+    out.extend(scene_colliders(env).map(|(_, visual)| visual));
+    out
+}
+
+/// The task scene's drawable colliders (not the robot's, not sensors), each with the body it
+/// is attached to.
+fn scene_colliders(env: &Env) -> impl Iterator<Item = (Option<RigidBodyHandle>, Visual)> + '_ {
+    let robot_colliders: HashSet<ColliderHandle> = env.robot().colliders().collect();
+    env.world()
+        .colliders
+        .iter()
+        .filter(move |(handle, collider)| {
+            !robot_colliders.contains(handle) && !collider.is_sensor()
+        })
+        .filter_map(|(_, collider)| {
+            let (pose, shape) = collider_shape(collider)?;
+            let visual = Visual {
                 pose,
                 shape,
                 rgba: tagged_color(collider.user_data).unwrap_or(UNTAGGED_RGBA),
-            });
+            };
+            Some((collider.parent(), visual))
+        })
+}
+
+/// A scene whose moving parts are posed by named frames: a recorded episode drawn from its
+/// `/tf` alone (the episode browser's replay), the shapes coming from the robot's description
+/// and the task's scene, the poses from the file.
+#[derive(Clone, Debug)]
+pub struct PosedScene {
+    parts: Vec<Part>,
+}
+
+/// One drawable of a [`PosedScene`]: its pose in the frame that carries it (`None`: the
+/// world, for the scene's fixed parts).
+#[derive(Clone, Debug)]
+struct Part {
+    frame: Option<String>,
+    visual: Visual,
+}
+
+impl PosedScene {
+    /// The links of `description` (each carried by the frame of its name) and the scene of
+    /// `env`'s task: its objects carried by their frames ([`crate::task::Task::object_bodies`]),
+    /// the rest fixed where `env` has it. `env`'s own robot is left out, so an operator's
+    /// robot recorded in a task is drawn from its own description.
+    pub fn new(description: &RobotDescription, env: &Env) -> Self {
+        let mut parts = Vec::new();
+        for link in &description.links {
+            for visual in &link.visuals {
+                parts.push(Part {
+                    frame: Some(link.name.clone()),
+                    visual: Visual {
+                        pose: visual.origin,
+                        shape: visual.shape.clone(),
+                        rgba: visual.rgba,
+                    },
+                });
+            }
         }
+        let objects = env.task().object_bodies();
+        for (body, mut visual) in scene_colliders(env) {
+            let object = body.and_then(|b| objects.iter().find(|(_, o)| *o == b));
+            let frame = match object {
+                Some(&(name, handle)) => {
+                    let body_pose = env
+                        .world()
+                        .bodies
+                        .get(handle)
+                        .map(|b| *b.position())
+                        .unwrap_or(Pose::IDENTITY);
+                    visual.pose = body_pose.inverse() * visual.pose;
+                    Some(name.to_string())
+                }
+                None => None,
+            };
+            parts.push(Part { frame, visual });
+        }
+        Self { parts }
     }
-    out
+
+    /// The frames that pose the scene's moving parts (each once, in order).
+    pub fn frames(&self) -> Vec<&str> {
+        let mut names: Vec<&str> = Vec::new();
+        for name in self.parts.iter().filter_map(|p| p.frame.as_deref()) {
+            if !names.contains(&name) {
+                names.push(name);
+            }
+        }
+        names
+    }
+
+    /// Every visual, its frame posed by `frame` (a part whose frame it does not know is left
+    /// out).
+    pub fn visuals(&self, frame: impl Fn(&str) -> Option<Pose>) -> Vec<Visual> {
+        self.parts
+            .iter()
+            .filter_map(|part| {
+                let carrier = match &part.frame {
+                    Some(name) => frame(name)?,
+                    None => Pose::IDENTITY,
+                };
+                Some(Visual {
+                    pose: carrier * part.visual.pose,
+                    ..part.visual.clone()
+                })
+            })
+            .collect()
+    }
 }
 
 /// A collider's shape as a drawable [`Shape`] and the pose of that shape's frame.
@@ -138,5 +233,44 @@ mod tests {
         }
         assert_eq!(tagged_color(0), None);
         assert_eq!(tagged_color(42), None);
+    }
+
+    #[test]
+    fn a_posed_scene_posed_by_the_live_frames_draws_what_the_live_scene_draws() {
+        use crate::env::EnvConfig;
+        use crate::task::TaskKind;
+        for task in [TaskKind::Lift, TaskKind::Door] {
+            let mut env = Env::new(EnvConfig::new(task, 3)).expect("env");
+            let scene = PosedScene::new(env.description(), &env);
+            // Move things: the tool and the objects leave their reset poses.
+            let command = crate::control::TeleopCommand {
+                linear: [0.1, 0.05, -0.1],
+                ..Default::default()
+            };
+            for _ in 0..40 {
+                env.step(&command);
+            }
+            let description = env.description().clone();
+            let state = env.privileged_state();
+            let frame = |name: &str| {
+                description
+                    .link_index(name)
+                    .map(|i| env.robot().link_pose(env.world(), i))
+                    .or_else(|| state.object(name))
+            };
+            let posed = scene.visuals(frame);
+            let live = visuals(&env);
+            assert_eq!(posed.len(), live.len(), "{task:?}");
+            for (p, l) in posed.iter().zip(&live) {
+                assert!((p.pose.translation - l.pose.translation).length() < 1e-5);
+                assert!(p.pose.rotation.dot(l.pose.rotation).abs() > 1.0 - 1e-5);
+            }
+            assert!(
+                scene
+                    .frames()
+                    .iter()
+                    .any(|f| task.object_names().contains(f))
+            );
+        }
     }
 }

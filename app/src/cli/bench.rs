@@ -62,6 +62,20 @@ enum BenchTarget {
         #[arg(long, default_value = ".")]
         dir: std::path::PathBuf,
     },
+    /// The replay's seek: an episode of at least `--gb` GB (two 640×360 cameras, lz4)
+    /// opened as the browser opens it, then every camera's image and the scene at steps
+    /// spread over it.
+    Seek {
+        /// Size of the episode (GB).
+        #[arg(long, default_value_t = 1.0)]
+        gb: f64,
+        /// Steps to seek to.
+        #[arg(long, default_value_t = 200)]
+        seeks: usize,
+        /// Where to write the episode (a real disk, not tmpfs, for honest figures).
+        #[arg(long, default_value = ".")]
+        dir: std::path::PathBuf,
+    },
     /// The rewind history's cost: a snapshot of the world per control step (its time) and
     /// the memory the window's 10 s of them take, on lift and door driven by the expert.
     Rewind,
@@ -105,6 +119,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             protocol: None,
         } => bench_sim(episodes, cameras.then_some(depth)),
         BenchTarget::Rewind => bench_rewind(),
+        BenchTarget::Seek { gb, seeks, dir } => super::bench_record::seek(gb, seeks, &dir),
         BenchTarget::Record {
             steps,
             listing,

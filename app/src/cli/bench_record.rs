@@ -11,7 +11,8 @@ use anyhow::Context;
 use foxglove::messages::RawImage;
 use tandem_episode::{
     CameraFrame, ChunkCompression, EpisodeFile, EpisodeInfo, EpisodeMessage, EpisodeWriter,
-    FinishedEpisode, ImageKind, Label, Listing, QueuedWriter, StepFrame, Termination, WriteConfig,
+    FinishedEpisode, ImageKind, Label, Listing, QueuedWriter, RobotFile, StepFrame, Termination,
+    WriteConfig,
 };
 use tandem_protocols::capture;
 use tandem_protocols::engine::Engine;
@@ -45,42 +46,49 @@ pub fn run(bench: RecordBench) -> anyhow::Result<()> {
         super::bench::build_profile(),
         bench.dir.display()
     );
-    // One real step of the expert through the engine: its state topics are repeated.
-    let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
-    let operators = Operators::for_protocol(
-        ProtocolKind::Demo,
-        OperatorChoice::Expert,
-        &env,
-        None,
-        &PolicyConfig {
-            noise: None,
-            inject: None,
-        },
-    )?;
-    let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
-    let record = engine
-        .step(None)
-        .record
-        .context("the expert's first step was not taken")?;
-    let env = engine.env();
-    let stream = Stream {
-        cameras: env.cameras(),
-        state: capture::step_frame(env, &record),
-    };
+    let stream = Stream::of_expert()?;
     throughput(&stream, bench.steps, bench.dir)?;
     if bench.live_seconds > 0 {
         live(&stream, bench.live_seconds, bench.dir)?;
     }
-    listing(env, &stream.state, bench.listing, bench.dir)
+    listing(&stream, bench.listing, bench.dir)
 }
 
 /// The messages of one recorded control step, repeated with new indices.
 struct Stream {
+    robot: RobotFile,
     cameras: Vec<CameraSpec>,
     state: StepFrame,
 }
 
 impl Stream {
+    /// One real step of the expert on lift through the engine: its state topics are what
+    /// is repeated.
+    fn of_expert() -> anyhow::Result<Self> {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
+        let operators = Operators::for_protocol(
+            ProtocolKind::Demo,
+            OperatorChoice::Expert,
+            &env,
+            None,
+            &PolicyConfig {
+                noise: None,
+                inject: None,
+            },
+        )?;
+        let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+        let record = engine
+            .step(None)
+            .record
+            .context("the expert's first step was not taken")?;
+        let env = engine.env();
+        Ok(Self {
+            robot: capture::robot_file(env),
+            cameras: env.cameras(),
+            state: capture::step_frame(env, &record),
+        })
+    }
+
     fn frames(&self, noise: u8) -> Vec<Vec<RawImage>> {
         self.cameras
             .iter()
@@ -206,6 +214,84 @@ fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow
     Ok(started.elapsed().as_secs_f64() * 1e3)
 }
 
+/// `tandem bench seek`: an episode of at least `gigabytes` (two 640×360 cameras with camera
+/// noise, lz4, a real step's state repeated) opened for replay as the browser opens it, then
+/// the playhead put at `seeks` steps spread over it: each camera's image found by seeking, and the
+/// scene posed from `/tf`.
+pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
+    use tandem_protocols::playback::Playback;
+    use tandem_protocols::stats::Rolling;
+
+    let stream = Stream::of_expert()?;
+    let frames = stream.frames(test_pattern::CAMERA_NOISE);
+    let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
+    let info = info("bench-seek", &stream.cameras);
+    let mut recorder = QueuedWriter::start(work.path(), &info, None, &WriteConfig::default())?;
+    let target = (gigabytes * 1e9) as u64;
+    let started = Instant::now();
+    let mut steps = 0;
+    // The `.part` file's size on disk, checked every 100 steps.
+    let written = || -> u64 {
+        std::fs::read_dir(work.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| e.metadata().ok())
+            .map(|m| m.len())
+            .sum()
+    };
+    while steps % 100 != 0 || written() < target {
+        stream.send_step(&mut recorder, &frames, steps)?;
+        steps += 1;
+    }
+    let finished = recorder.finish(label(), Default::default())?;
+    println!(
+        "episode: {steps} steps, {:.2} GB, written in {:.1} s ({})",
+        finished.file_bytes as f64 / 1e9,
+        started.elapsed().as_secs_f64(),
+        finished.path.display()
+    );
+    let opening = Instant::now();
+    let playback = Playback::open(&finished.path)?;
+    let open_ms = opening.elapsed().as_secs_f64() * 1e3;
+    let (mut images, mut scene) = (Rolling::new(seeks), Rolling::new(seeks));
+    for k in 0..seeks {
+        // Golden-ratio strides: every part of the episode, in no order a cache could follow.
+        let index = ((k as f64 * 0.618_033_988_75).fract() * playback.len() as f64) as usize;
+        let seeking = Instant::now();
+        for camera in playback.cameras() {
+            let image = playback.image(camera, index)?;
+            anyhow::ensure!(
+                image.as_ref().map(|i| i.step) == Some(index as u32),
+                "the image found for step {index} of {camera} is not that step's"
+            );
+        }
+        images.push(seeking.elapsed().as_secs_f64() * 1e3);
+        let posing = Instant::now();
+        anyhow::ensure!(!playback.visuals(index).is_empty(), "nothing to draw");
+        scene.push(posing.elapsed().as_secs_f64() * 1e3);
+    }
+    println!("open for replay (steps, /tf, events, scene): {open_ms:.0} ms");
+    for (what, figures) in [
+        (
+            format!(
+                "seek: every camera's image at a step ({} cameras)",
+                playback.cameras().len()
+            ),
+            &images,
+        ),
+        ("pose the scene from /tf at that step".to_string(), &scene),
+    ] {
+        println!(
+            "{what}: median {:.2} ms, p95 {:.2} ms, max {:.2} ms over {seeks}",
+            figures.percentile(0.5),
+            figures.percentile(0.95),
+            figures.percentile(1.0)
+        );
+    }
+    Ok(())
+}
+
 /// A run paced at 20 Hz, as a live session feeds the recorder: waits and late steps.
 fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
     let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
@@ -243,13 +329,14 @@ fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
 }
 
 /// Lists a folder of `count` real episodes (copies of one) through summaries and metadata.
-fn listing(env: &Env, state: &StepFrame, count: usize, dir: &Path) -> anyhow::Result<()> {
+fn listing(stream: &Stream, count: usize, dir: &Path) -> anyhow::Result<()> {
+    let state = &stream.state;
     let folder = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
     let template = {
         let mut writer = EpisodeWriter::create(
             folder.path(),
             &info("template", &[]),
-            Some(&capture::robot_file(env)),
+            Some(&stream.robot),
             &WriteConfig::default(),
         )?;
         for i in 0..200 {

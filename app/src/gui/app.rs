@@ -4,6 +4,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::Instant;
 
 use anyhow::Context as _;
@@ -33,6 +34,7 @@ use super::evaluation_panel::EvaluationPanel;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
 use super::monitor_panel::{Loaded, MonitorPanel};
+use super::replay::{ReplayAction, ReplayPanel};
 use super::review::ReviewForm;
 use super::robot_error::{RobotErrorAnswer, RobotErrorDialog};
 use super::viewport::Viewport;
@@ -58,6 +60,11 @@ pub struct TandemApp {
     monitor: MonitorPanel,
     evaluation: EvaluationPanel,
     browser: EpisodeBrowser,
+    /// An episode being replayed (the live session runs on behind it, undriven).
+    replay: Option<ReplayPanel>,
+    /// An episode being read for replay, on a thread of its own (a 1 GB file takes a
+    /// second or two).
+    replay_opening: Option<(PathBuf, JoinHandle<Result<ReplayPanel, String>>)>,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
@@ -206,7 +213,8 @@ impl TandemApp {
         let view = runner.view().clone();
         let viewport = Viewport::new(&render_state, view.task);
         let now = Instant::now();
-        Ok(Self {
+        let replay_path = args.replay.clone();
+        let mut app = Self {
             chooser: Chooser::new(args.task, robot, args.seed, args.operator, args.protocol)
                 .with_urdf_path(args.urdf.as_deref()),
             args,
@@ -220,6 +228,8 @@ impl TandemApp {
             monitor,
             evaluation: EvaluationPanel::default(),
             browser,
+            replay: None,
+            replay_opening: None,
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
             robot_error,
@@ -229,7 +239,81 @@ impl TandemApp {
             held_keys: BTreeSet::new(),
             keys_for_widgets: BTreeSet::new(),
             exit: ExitState::Running,
-        })
+        };
+        if let Some(path) = replay_path {
+            app.open_replay(&path);
+        }
+        Ok(app)
+    }
+
+    /// The episode being replayed, if one is.
+    pub fn replay(&self) -> Option<&ReplayPanel> {
+        self.replay.as_ref()
+    }
+
+    /// Starts reading the episode at `path` for replay (not while an episode is being
+    /// recorded: the keys that would drive it are the player's).
+    pub fn open_replay(&mut self, path: &Path) {
+        if self.view.has_episode_open() {
+            self.push_error("finish the episode being recorded before replaying another".into());
+            return;
+        }
+        let file = path.to_path_buf();
+        let reading =
+            std::thread::spawn(move || ReplayPanel::open(&file).map_err(|e| e.to_string()));
+        self.replay_opening = Some((path.to_path_buf(), reading));
+    }
+
+    /// Whether an episode is being read for replay.
+    pub fn replay_opening(&self) -> bool {
+        self.replay_opening.is_some()
+    }
+
+    /// Shows the episode read for replay, once it is.
+    fn take_opened_replay(&mut self) {
+        if !self
+            .replay_opening
+            .as_ref()
+            .is_some_and(|(_, h)| h.is_finished())
+        {
+            return;
+        }
+        let Some((path, handle)) = self.replay_opening.take() else {
+            return;
+        };
+        let opened = handle
+            .join()
+            .unwrap_or_else(|_| Err("reading the episode panicked".into()));
+        if self.view.has_episode_open() {
+            self.push_error(
+                "a recording started while the episode was read; not replaying it".into(),
+            );
+            return;
+        }
+        match opened {
+            Ok(replay) => {
+                if let Ok(task) = replay.playback().info().task.parse() {
+                    self.viewport.set_task(task);
+                }
+                self.notices.push((
+                    Instant::now(),
+                    Notice {
+                        error: false,
+                        text: format!("replaying {} (Space plays, Esc closes)", path.display()),
+                    },
+                ));
+                self.browser.open = false;
+                self.replay = Some(replay);
+            }
+            Err(e) => self.push_error(e),
+        }
+    }
+
+    /// Back to the live session.
+    fn close_replay(&mut self) {
+        if self.replay.take().is_some() {
+            self.viewport.set_task(self.view.task);
+        }
     }
 
     /// The session as of the last frame.
@@ -331,14 +415,19 @@ impl TandemApp {
 
     /// Whether the keys are for a widget: a text field being typed in, or the close prompt.
     fn keyboard_taken(&self, ctx: &egui::Context) -> bool {
+        self.dialog_has_keys(ctx) || self.replay.is_some()
+    }
+
+    /// Whether a text field, the close prompt or the robot error dialog has the keys.
+    fn dialog_has_keys(&self, ctx: &egui::Context) -> bool {
         ctx.text_edit_focused() || self.close_prompt.is_open() || self.robot_error.is_some()
     }
 
     /// The window's own keys: H toggles the key map, V resets the view, B the episode
-    /// browser, R rewinds the world two seconds. Read in `ui`, which
-    /// runs only in drawn frames, so a key press is seen once.
+    /// browser, R rewinds the world two seconds; a replay's keys while one is open. Read in
+    /// `ui`, which runs only in drawn frames, so a key press is seen once.
     fn window_keys(&mut self, ctx: &egui::Context) {
-        if self.keyboard_taken(ctx) {
+        if self.dialog_has_keys(ctx) {
             return;
         }
         let (help, view, browser, rewind) = ctx.input(|i| {
@@ -349,7 +438,11 @@ impl TandemApp {
                 i.key_pressed(egui::Key::R),
             )
         });
-        if rewind {
+        if let Some(replay) = &mut self.replay {
+            if replay.keys(ctx) == ReplayAction::Close {
+                self.close_replay();
+            }
+        } else if rewind {
             self.runner.request(SessionRequest::Rewind(REWIND_SECONDS));
         }
         if help {
@@ -600,6 +693,14 @@ impl eframe::App for TandemApp {
         self.window_keys(&ctx);
 
         let recording_busy = self.view.has_episode_open();
+        if recording_busy && self.replay.is_some() {
+            // Recording started from the bar: the keys drive the robot again.
+            self.close_replay();
+        }
+        self.take_opened_replay();
+        if let Some(replay) = &mut self.replay {
+            replay.update(&ctx);
+        }
         // Panels are not filled: the window's clear colour is their background, so a software
         // rasteriser shades each pixel once less.
         let unfilled = egui::Frame::side_top_panel(ui.style()).fill(egui::Color32::TRANSPARENT);
@@ -612,7 +713,27 @@ impl eframe::App for TandemApp {
         egui::Panel::bottom("notices")
             .frame(unfilled)
             .resizable(false)
-            .show(ui, |ui| show_notices(ui, &self.notices));
+            .show(ui, |ui| {
+                if let Some((path, _)) = &self.replay_opening {
+                    ui.horizontal(|ui| {
+                        ui.spinner();
+                        ui.label(format!("reading {} for replay…", path.display()));
+                    });
+                }
+                show_notices(ui, &self.notices)
+            });
+
+        if let Some(replay) = &mut self.replay {
+            let action = egui::Panel::bottom("replay")
+                .frame(unfilled)
+                .resizable(true)
+                .default_size(380.0)
+                .show(ui, |ui| replay.controls(ui))
+                .inner;
+            if action == ReplayAction::Close {
+                self.close_replay();
+            }
+        }
 
         egui::Panel::left("hud")
             .frame(unfilled)
@@ -620,6 +741,10 @@ impl eframe::App for TandemApp {
             .default_size(300.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
+                    if let Some(replay) = &self.replay {
+                        replay.details(ui);
+                        return;
+                    }
                     hud::show(ui, &self.view, &self.frames, self.hub.mappings());
                     ui.separator();
                     let devices_drive = self.chooser.operator == OperatorChoice::Human
@@ -637,14 +762,22 @@ impl eframe::App for TandemApp {
                 self.pick_monitor(&path);
             }
         }
-        if !self.view.images.is_empty() || self.view.monitor.is_some() {
+        if let Some(replay) = &self.replay {
+            if !replay.images().is_empty() {
+                egui::Panel::right("cameras")
+                    .frame(unfilled)
+                    .resizable(true)
+                    .default_size(340.0)
+                    .show(ui, |ui| self.cameras.show(ui, replay.images()));
+            }
+        } else if !self.view.images.is_empty() || self.view.monitor.is_some() {
             egui::Panel::right("cameras")
                 .frame(unfilled)
                 .resizable(true)
                 .default_size(340.0)
                 .show(ui, |ui| {
                     if !self.view.images.is_empty() {
-                        self.cameras.show(ui, &self.view);
+                        self.cameras.show(ui, &self.view.images);
                     }
                     self.monitor.show(ui, &self.view);
                 });
@@ -652,8 +785,14 @@ impl eframe::App for TandemApp {
 
         egui::CentralPanel::default()
             .frame(egui::Frame::central_panel(ui.style()).fill(egui::Color32::TRANSPARENT))
-            .show(ui, |ui| {
-                self.viewport.show(ui, &self.view);
+            .show(ui, |ui| match &self.replay {
+                Some(replay) => self.viewport.show_replay(
+                    ui,
+                    replay.playback(),
+                    replay.visuals(),
+                    replay.index(),
+                ),
+                None => self.viewport.show(ui, &self.view),
             });
 
         // The close prompt, once up, stays above the review it asks about.
@@ -672,6 +811,9 @@ impl eframe::App for TandemApp {
             self.view.task,
             &self.view.operator,
         );
+        if let Some(path) = self.browser.take_replay_request() {
+            self.open_replay(&path);
+        }
         self.show_robot_error(&ctx);
         if self.help_open {
             help::show(&ctx, self.hub.mappings(), &mut self.help_open);

@@ -71,6 +71,8 @@ pub struct EpisodeBrowser {
     verifying: Option<JoinHandle<Result<ReplayCheck, String>>>,
     /// The selected episode's earlier labels: its file, its relabel count when read, them.
     history: Option<(PathBuf, usize, Vec<Outcome>)>,
+    /// An episode the operator asked to replay, until the app takes it.
+    replay_request: Option<PathBuf>,
 }
 
 impl EpisodeBrowser {
@@ -94,7 +96,13 @@ impl EpisodeBrowser {
             saved_seen: 0,
             verifying: None,
             history: None,
+            replay_request: None,
         }
+    }
+
+    /// The episode the operator asked to replay ("Replay", or a double click on its id).
+    pub fn take_replay_request(&mut self) -> Option<PathBuf> {
+        self.replay_request.take()
     }
 
     /// Opens or closes the window (a listing is read on opening).
@@ -317,9 +325,15 @@ impl EpisodeBrowser {
                                 if column == Column::Id {
                                     let picked = selected.as_ref() == Some(path);
                                     let label = egui::Button::selectable(picked, text);
-                                    if ui.add_sized([width(column), ROW_HEIGHT], label).clicked() {
+                                    let response = ui
+                                        .add_sized([width(column), ROW_HEIGHT], label)
+                                        .on_hover_text("click to select, double click to replay");
+                                    if response.clicked() {
                                         self.selected =
                                             Some((path.clone(), label_of(row, labeler)));
+                                    }
+                                    if response.double_clicked() {
+                                        self.replay_request = Some(path.clone());
                                     }
                                 } else {
                                     let colour = match (column, row.termination) {
@@ -411,6 +425,13 @@ impl EpisodeBrowser {
         super::label_editor::edit_label(ui, "browser", label, reasons);
         let label = label.clone();
         ui.horizontal(|ui| {
+            if ui
+                .button("▶ Replay")
+                .on_hover_text("open it in the viewport, with its timeline and plots")
+                .clicked()
+            {
+                self.replay_request = Some(path.clone());
+            }
             if ui
                 .button("Relabel")
                 .on_hover_text("a new revision of the outcome; the old one is kept in the file")

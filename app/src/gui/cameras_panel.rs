@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 
 use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
 use tandem_episode::CameraFrame;
-use tandem_protocols::session::runner::SessionView;
 use tandem_render::{DEPTH_BUFFER_FORMAT, ImagePainter, PaintedImage, wgpu};
 
 /// The painter and each camera's image on the GPU, kept in egui-wgpu's callback resources.
@@ -45,10 +44,11 @@ impl CamerasPanel {
         }
     }
 
-    /// Draws every camera's newest image, scaled to the panel's width.
-    pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView) {
+    /// Draws every camera's image (the session's newest, or a replay's at its playhead),
+    /// scaled to the panel's width.
+    pub fn show(&mut self, ui: &mut egui::Ui, images: &BTreeMap<String, CameraFrame>) {
         ui.strong("Cameras");
-        for (name, frame) in &view.images {
+        for (name, frame) in images {
             let image = &frame.image;
             let (w, h) = (image.width as usize, image.height as usize);
             if image.encoding != "rgb8" || w == 0 || image.data.len() < w * h * 3 {

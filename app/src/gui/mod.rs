@@ -10,6 +10,8 @@
 //! - [`cameras_panel`]: the task cameras' latest images;
 //! - [`monitor_panel`]: the runtime monitor's file dialog and live strip chart;
 //! - [`evaluation_panel`]: the loaded monitor evaluated over a dataset folder;
+//! - [`browser`]: the dataset's episodes listed, relabelled, discarded and restored;
+//! - [`replay`]: an episode replayed from its file, with timeline and plots;
 //! - [`review`]: the label confirmation of a recorded episode;
 //! - [`close_prompt`]: the question when the window is closed with an episode open;
 //! - [`help`]: the key map overlay;
@@ -28,6 +30,7 @@ mod hud;
 mod keys;
 mod label_editor;
 mod monitor_panel;
+mod replay;
 mod review;
 mod robot_error;
 mod viewport;
@@ -58,6 +61,9 @@ pub struct GuiArgs {
     /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
     #[arg(long, default_value = "demo", value_parser = parse_protocol)]
     pub protocol: ProtocolKind,
+    /// An episode file to open for replay (as the browser's "Replay" does).
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
     /// The DAgger protocols' policy.
     #[command(flatten)]
     pub policy: PolicyArgs,
@@ -114,6 +120,7 @@ impl Default for GuiArgs {
             seed: 0,
             operator: OperatorChoice::Human,
             protocol: ProtocolKind::Demo,
+            replay: None,
             policy: PolicyArgs::default(),
             monitor: None,
             out: PathBuf::from("datasets/demo"),

@@ -14,9 +14,9 @@ use tandem_protocols::session::runner::SessionView;
 pub const ALARM: egui::Color32 = egui::Color32::from_rgb(225, 45, 45);
 
 /// Colours of the monitor's outputs on the chart (none of them the alarm's red).
-const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
-const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
-const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
+pub const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
+pub const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
+pub const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
 
 /// What the loaded monitor is, for the chart's threshold line.
 #[derive(Clone, Debug)]

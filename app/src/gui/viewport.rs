@@ -6,6 +6,7 @@
 use std::sync::Arc;
 
 use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
+use tandem_protocols::playback::Playback;
 use tandem_protocols::session::runner::SessionView;
 use tandem_render::lines::Lines;
 use tandem_render::{OrbitCamera, Pinhole, SceneRenderer, Surface, ViewBuffers, wgpu};
@@ -75,8 +76,38 @@ impl Viewport {
         self.orbit = self.home;
     }
 
-    /// Draws the scene filling the available space and handles the mouse.
+    /// Draws the session's scene filling the available space and handles the mouse.
     pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView) {
+        let rect = self.draw(ui, view.visuals.clone(), overlay(view));
+        self.show_banners(ui, rect, view);
+    }
+
+    /// Draws a replayed episode at step index `index`: the scene as its `/tf` has it, the
+    /// tool's frame and its whole recorded path.
+    pub fn show_replay(
+        &mut self,
+        ui: &mut egui::Ui,
+        playback: &Playback,
+        visuals: Arc<Vec<Visual>>,
+        index: usize,
+    ) {
+        let mut lines = Lines::default();
+        lines.grid(3.0, 0.25, playback.floor_z + 0.001);
+        let path: Vec<Vector> = (0..playback.len())
+            .filter_map(|i| playback.tcp(i).map(|p| p.translation))
+            .collect();
+        for pair in path.windows(2) {
+            lines.segment(pair[0], pair[1], [1.0, 0.85, 0.1, 0.8]);
+        }
+        if let Some(tcp) = playback.tcp(index) {
+            lines.axes(tcp, 0.08);
+        }
+        self.draw(ui, visuals, lines);
+    }
+
+    /// Draws `visuals` and `overlay` filling the available space, handles the mouse, and
+    /// returns where it drew.
+    fn draw(&mut self, ui: &mut egui::Ui, visuals: Arc<Vec<Visual>>, overlay: Lines) -> egui::Rect {
         let size = ui.available_size();
         let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
         if response.dragged_by(egui::PointerButton::Primary) {
@@ -103,11 +134,16 @@ impl Viewport {
         let height = (rect.height() * ppp).round().max(1.0) as u32;
         let paint = ScenePaint {
             camera: self.orbit.pinhole(width, height),
-            visuals: view.visuals.clone(),
-            overlay: overlay(view),
+            visuals,
+            overlay,
         };
         ui.painter()
             .add(egui_wgpu::Callback::new_paint_callback(rect, paint));
+        rect
+    }
+
+    /// What the operator must see over the view: the robot held still, help requested.
+    fn show_banners(&self, ui: &egui::Ui, rect: egui::Rect, view: &SessionView) {
         if let Some(held) = view.held() {
             ui.painter().text(
                 rect.left_top() + egui::vec2(12.0, 12.0),

@@ -299,6 +299,15 @@ impl Task {
         }
     }
 
+    /// The body of each object [`TaskKind::object_names`] names, in that order (what an
+    /// episode's `/tf` frames of those names pose).
+    pub fn object_bodies(&self) -> Vec<(&'static str, RigidBodyHandle)> {
+        match self {
+            Task::Lift(task) => vec![("cube", task.cube)],
+            Task::Door(task) => vec![("door", task.door), ("lever", task.lever)],
+        }
+    }
+
     /// Object poses and task scalars.
     pub fn privileged_state(&self, world: &World) -> PrivilegedState {
         match self {

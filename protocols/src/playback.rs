@@ -1,0 +1,436 @@
+//! An episode opened for replay in the episode browser: the robot and the task's objects
+//! drawn from the recorded `/tf` (a replay of the file, not a re-simulation), the recorded
+//! camera image at the playhead found by seeking, and the timeline's spans (phases,
+//! interventions) and markers (events, alarm onsets). [`Playhead`] is the player: play /
+//! pause, speed, frame steps, jumps to events.
+
+use std::path::Path;
+
+use foxglove::messages::{
+    FrameTransform, FrameTransforms, JointStates, PoseInFrame, Quaternion, Vector3,
+};
+use tandem_episode::schema::topic;
+use tandem_episode::{
+    EpisodeFile, EpisodeInfo, Event, EventKind, ImageKind, MonitorSample, ReadError, Step,
+    StepLabel, StoredImage,
+};
+use tandem_sim::description::RobotDescription;
+use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::scene::{PosedScene, Visual};
+use tandem_sim::{Pose, Rotation, Vector};
+
+use crate::replay::{ReplayError, episode_task};
+
+/// A run of consecutive steps that share something (a phase, an intervention), as the
+/// timeline draws it: steps `start..end` (indexes into [`Playback::steps`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Span {
+    /// First step index.
+    pub start: usize,
+    /// One past the last step index.
+    pub end: usize,
+    /// What the steps share (the phase's name; `intervention` for interventions).
+    pub name: String,
+}
+
+/// A point on the timeline: an event, or the onset of a monitor alarm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Marker {
+    /// Step index it happened at (into [`Playback::steps`]).
+    pub index: usize,
+    /// What happened.
+    pub kind: EventKind,
+    /// Its detail (a failure's name, the phase entered, ...).
+    pub message: String,
+}
+
+/// A finished episode, read for replay.
+pub struct Playback {
+    file: EpisodeFile,
+    /// Every step record, in order.
+    pub steps: Vec<Step>,
+    /// The names of the recorded joints (`/joint_states`), in `obs_state`'s order.
+    pub joint_names: Vec<String>,
+    /// The monitor's samples (empty if the episode was recorded without one).
+    pub monitor: Vec<MonitorSample>,
+    /// The derived class of every step (empty in files written before labels).
+    pub labels: Vec<StepLabel>,
+    /// Phases, in order.
+    pub phases: Vec<Span>,
+    /// Stretches where the human drove.
+    pub interventions: Vec<Span>,
+    /// Events and alarm onsets, in step order.
+    pub markers: Vec<Marker>,
+    /// Height of the task's floor (m), where the viewport draws its grid.
+    pub floor_z: f32,
+    scene: PosedScene,
+    /// Per step: the pose of each of the scene's frames, in [`PosedScene::frames`]' order.
+    poses: Vec<Vec<Pose>>,
+    frame_names: Vec<String>,
+    tcp: Vec<Option<Pose>>,
+}
+
+impl Playback {
+    /// Reads the episode at `path`: its steps, `/tf`, events, labels and `/monitor` (the
+    /// images stay in the file and are sought when shown). The scene's shapes come from the
+    /// task (built from the episode's seed, not stepped) and the recorded robot's URDF.
+    pub fn open(path: &Path) -> Result<Self, ReplayError> {
+        let file = EpisodeFile::open(path)?;
+        let not = |why: String| ReplayError::NotReplayable {
+            path: path.to_path_buf(),
+            why,
+        };
+        let task = episode_task(path, &file.info)?;
+        let env = Env::new(EnvConfig::new(task, file.info.seed))?;
+        let description = if file.info.robot == task.robot().name() {
+            env.description().clone()
+        } else {
+            let robot = file
+                .robot_file()?
+                .ok_or_else(|| not("the file has no robot description attached".into()))?;
+            // Meshes are looked for beside the episode, then as the URDF's `package://` URIs
+            // say (ancestor folders, `ROS_PACKAGE_PATH`).
+            let at = path.with_file_name(&robot.name);
+            std::sync::Arc::new(
+                RobotDescription::from_str_at(&robot.text, &at)
+                    .map_err(|e| not(format!("its robot `{}`: {e}", robot.name)))?,
+            )
+        };
+        let scene = PosedScene::new(&description, &env);
+        let frame_names: Vec<String> = scene.frames().into_iter().map(String::from).collect();
+        // One pass over the file for every topic the replay needs (each pass decompresses
+        // the images' chunks too).
+        let read = file.read_topics(&[
+            topic::STEP,
+            topic::TF,
+            topic::EE_POSE,
+            topic::JOINT_STATES,
+            topic::EVENTS,
+            topic::MONITOR,
+            topic::LABELS,
+        ])?;
+        let steps: Vec<Step> = read.json(topic::STEP)?;
+        let transforms = read.protobuf::<FrameTransforms>(topic::TF)?;
+        if transforms.len() != steps.len() {
+            return Err(not(format!(
+                "/tf has {} messages for {} steps",
+                transforms.len(),
+                steps.len()
+            )));
+        }
+        let mut poses = Vec::with_capacity(steps.len());
+        for ((_, frame), step) in transforms.iter().zip(&steps) {
+            let mut at_step = Vec::with_capacity(frame_names.len());
+            for name in &frame_names {
+                let pose = frame
+                    .transforms
+                    .iter()
+                    .find(|t| &t.child_frame_id == name)
+                    .and_then(pose_of)
+                    .ok_or_else(|| {
+                        not(format!("/tf of step {} has no frame `{name}`", step.step))
+                    })?;
+                at_step.push(pose);
+            }
+            poses.push(at_step);
+        }
+        let tcp = read
+            .protobuf::<PoseInFrame>(topic::EE_POSE)?
+            .into_iter()
+            .map(|(_, p)| p.pose.as_ref().and_then(pose_parts))
+            .collect();
+        let joint_names = read
+            .protobuf::<JointStates>(topic::JOINT_STATES)?
+            .into_iter()
+            .next()
+            .map(|(_, j)| j.joints.into_iter().map(|j| j.name).collect())
+            .unwrap_or_default();
+        let events: Vec<Event> = read.json(topic::EVENTS)?;
+        let monitor: Vec<MonitorSample> = read.json(topic::MONITOR)?;
+        let labels: Vec<StepLabel> = read.json(topic::LABELS)?;
+        let markers = markers(&steps, &events, &monitor);
+        Ok(Self {
+            floor_z: env.task().floor_height(),
+            phases: spans(&steps, |s| Some(s.phase.clone())),
+            interventions: spans(&steps, |s| s.intervention.then(|| "intervention".into())),
+            markers,
+            file,
+            steps,
+            joint_names,
+            monitor,
+            labels,
+            scene,
+            poses,
+            frame_names,
+            tcp,
+        })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        self.file.path()
+    }
+
+    /// The episode's `episode` record.
+    pub fn info(&self) -> &EpisodeInfo {
+        &self.file.info
+    }
+
+    /// The recorded cameras.
+    pub fn cameras(&self) -> &[String] {
+        &self.file.info.cameras
+    }
+
+    /// How many steps there are to play.
+    pub fn len(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// Whether the episode has no steps.
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+
+    /// The scene as recorded at step index `index` (clamped to the last step).
+    pub fn visuals(&self, index: usize) -> Vec<Visual> {
+        let Some(poses) = self.poses.get(index.min(self.len().saturating_sub(1))) else {
+            return Vec::new();
+        };
+        self.scene.visuals(|name| {
+            let slot = self.frame_names.iter().position(|n| n == name)?;
+            poses.get(slot).copied()
+        })
+    }
+
+    /// The pose of a recorded frame (a link or an object) at step index `index`.
+    pub fn frame_pose(&self, name: &str, index: usize) -> Option<Pose> {
+        let slot = self.frame_names.iter().position(|n| n == name)?;
+        self.poses.get(index)?.get(slot).copied()
+    }
+
+    /// The tool's recorded pose at step index `index` (`/ee_pose`).
+    pub fn tcp(&self, index: usize) -> Option<Pose> {
+        self.tcp.get(index).copied().flatten()
+    }
+
+    /// The gripper opening (m) recorded in `obs_state`, per step index (steps whose state
+    /// is too short to hold it are left out).
+    pub fn gripper_widths(&self) -> Vec<(usize, f32)> {
+        let at = 2 * self.joint_names.len() + 7;
+        self.steps
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| Some((i, *s.obs_state.get(at)?)))
+            .collect()
+    }
+
+    /// The recorded colour image of `camera` nearest step index `index`, read by seeking to
+    /// the chunk that holds it.
+    pub fn image(&self, camera: &str, index: usize) -> Result<Option<StoredImage>, ReadError> {
+        let Some(step) = self.steps.get(index) else {
+            return Ok(None);
+        };
+        self.file.image_near(camera, ImageKind::Color, step.t)
+    }
+
+    /// The first marker after step index `index`, if any.
+    pub fn next_marker(&self, index: usize) -> Option<&Marker> {
+        self.markers.iter().find(|m| m.index > index)
+    }
+
+    /// The last marker before step index `index`, if any.
+    pub fn previous_marker(&self, index: usize) -> Option<&Marker> {
+        self.markers.iter().rev().find(|m| m.index < index)
+    }
+
+    /// The step index of step number `step` (the nearest one at or after it).
+    pub fn index_of(&self, step: u32) -> usize {
+        self.steps
+            .partition_point(|s| s.step < step)
+            .min(self.len().saturating_sub(1))
+    }
+}
+
+/// The speeds the player offers (× real time).
+pub const SPEEDS: [f32; 5] = [0.25, 0.5, 1.0, 2.0, 4.0];
+
+/// Where a replay is and how it moves: the step index shown, whether it plays, at what
+/// speed. Playing advances by wall-clock time × speed at the episode's control rate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Playhead {
+    /// Step index shown.
+    pub index: usize,
+    /// Whether it advances by itself.
+    pub playing: bool,
+    /// Index into [`SPEEDS`].
+    speed: usize,
+    /// Steps' fraction carried from one frame to the next.
+    carry: f64,
+}
+
+impl Default for Playhead {
+    fn default() -> Self {
+        Self {
+            index: 0,
+            playing: false,
+            speed: 2,
+            carry: 0.0,
+        }
+    }
+}
+
+impl Playhead {
+    /// The speed (× real time).
+    pub fn speed(&self) -> f32 {
+        SPEEDS[self.speed]
+    }
+
+    /// One speed up (up to 4×).
+    pub fn faster(&mut self) {
+        self.speed = (self.speed + 1).min(SPEEDS.len() - 1);
+    }
+
+    /// One speed down (down to 0.25×).
+    pub fn slower(&mut self) {
+        self.speed = self.speed.saturating_sub(1);
+    }
+
+    /// Plays, or pauses. Playing from the last step starts again from the first.
+    pub fn toggle(&mut self, len: usize) {
+        self.playing = !self.playing;
+        if self.playing && self.index + 1 >= len {
+            self.index = 0;
+        }
+        self.carry = 0.0;
+    }
+
+    /// Goes to step index `index` (clamped), keeping play / pause.
+    pub fn seek(&mut self, index: usize, len: usize) {
+        self.index = index.min(len.saturating_sub(1));
+        self.carry = 0.0;
+    }
+
+    /// Moves `delta` steps (a frame step), and pauses.
+    pub fn step_by(&mut self, delta: i64, len: usize) {
+        self.playing = false;
+        let index = (self.index as i64 + delta).max(0) as usize;
+        self.seek(index, len);
+    }
+
+    /// Advances a playing replay by `dt` seconds of wall-clock time at `control_hz`; stops
+    /// at the last step.
+    pub fn advance(&mut self, dt: f64, control_hz: u32, len: usize) {
+        if !self.playing || len == 0 {
+            return;
+        }
+        self.carry += dt * f64::from(self.speed()) * f64::from(control_hz);
+        let whole = self.carry.floor();
+        self.carry -= whole;
+        self.index = (self.index + whole as usize).min(len - 1);
+        if self.index + 1 >= len {
+            self.playing = false;
+        }
+    }
+}
+
+/// Runs of consecutive steps for which `key` gives the same name (`None`: not part of a run).
+fn spans(steps: &[Step], key: impl Fn(&Step) -> Option<String>) -> Vec<Span> {
+    let mut out: Vec<Span> = Vec::new();
+    for (i, step) in steps.iter().enumerate() {
+        let Some(name) = key(step) else { continue };
+        match out.last_mut() {
+            Some(last) if last.end == i && last.name == name => last.end = i + 1,
+            _ => out.push(Span {
+                start: i,
+                end: i + 1,
+                name,
+            }),
+        }
+    }
+    out
+}
+
+/// The timeline's markers: every event but phase changes (the phase spans show those) and
+/// backpressure, and each monitor alarm's onset when the file has no alarm events of its own.
+fn markers(steps: &[Step], events: &[Event], monitor: &[MonitorSample]) -> Vec<Marker> {
+    let index = |step: u32| {
+        steps
+            .partition_point(|s| s.step < step)
+            .min(steps.len().saturating_sub(1))
+    };
+    let mut out: Vec<Marker> = events
+        .iter()
+        .filter(|e| !matches!(e.kind, EventKind::PhaseChange | EventKind::Backpressure))
+        .map(|e| Marker {
+            index: index(e.step),
+            kind: e.kind,
+            message: e.message.clone(),
+        })
+        .collect();
+    if !out.iter().any(|m| m.kind == EventKind::Alarm) {
+        let mut was = false;
+        for sample in monitor {
+            if sample.alarm && !was {
+                out.push(Marker {
+                    index: index(sample.step),
+                    kind: EventKind::Alarm,
+                    message: "monitor alarm".into(),
+                });
+            }
+            was = sample.alarm;
+        }
+    }
+    out.sort_by_key(|m| m.index);
+    out
+}
+
+/// A recorded transform's pose.
+pub(crate) fn pose_of(tf: &FrameTransform) -> Option<Pose> {
+    Some(pose_from(tf.translation.as_ref()?, tf.rotation.as_ref()?))
+}
+
+/// A recorded pose.
+fn pose_parts(p: &foxglove::messages::Pose) -> Option<Pose> {
+    Some(pose_from(p.position.as_ref()?, p.orientation.as_ref()?))
+}
+
+fn pose_from(t: &Vector3, r: &Quaternion) -> Pose {
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(r.x as f32, r.y as f32, r.z as f32, r.w as f32).normalize(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_playhead_plays_at_its_speed_and_stops_at_the_end() {
+        let mut head = Playhead::default();
+        head.toggle(100);
+        assert!(head.playing);
+        // 1 s at 1× and 20 Hz: 20 steps.
+        head.advance(0.5, 20, 100);
+        head.advance(0.5, 20, 100);
+        assert_eq!(head.index, 20);
+        head.faster();
+        head.faster();
+        assert_eq!(head.speed(), 4.0);
+        head.advance(0.25, 20, 100);
+        assert_eq!(head.index, 40);
+        head.advance(10.0, 20, 100);
+        assert_eq!((head.index, head.playing), (99, false));
+        // Playing from the end starts again.
+        head.toggle(100);
+        assert_eq!((head.index, head.playing), (0, true));
+        head.step_by(-5, 100);
+        assert_eq!((head.index, head.playing), (0, false));
+        head.step_by(3, 100);
+        assert_eq!(head.index, 3);
+        for _ in 0..10 {
+            head.slower();
+        }
+        assert_eq!(head.speed(), 0.25);
+    }
+}
