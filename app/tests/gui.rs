@@ -903,3 +903,46 @@ fn a_file_that_cannot_be_replayed_is_an_error_naming_it_and_the_live_session_sta
     let error = first_error(&harness);
     assert!(error.contains("truncated.mcap"), "{error}");
 }
+
+#[test]
+fn r_while_recording_goes_on_as_a_branch_and_trashes_the_take_before_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("dataset");
+    let mut harness = harness(GuiArgs {
+        operator: OperatorChoice::Expert,
+        record: true,
+        keep_all: true,
+        episodes: None,
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    wait_until(
+        &mut harness,
+        30.0,
+        "three seconds recorded",
+        |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps >= 60),
+    );
+    harness.key_press(egui::Key::R);
+    wait_until(&mut harness, 10.0, "the rewind", |app| {
+        app.notices().any(|n| n.text.contains("is in the trash"))
+    });
+    // Recording goes on, and the take the expert finishes is kept: the branch.
+    wait_until(&mut harness, 60.0, "the branch kept", |app| {
+        !app.view().saved.is_empty()
+    });
+    let saved = harness.state().view().saved[0].path.clone();
+    let branch = EpisodeFile::open(&saved).expect("the branch opens");
+    let trashed = tandem_episode::trash::trashed(&data);
+    assert_eq!(trashed.len(), 1, "{trashed:?}");
+    let parent = EpisodeFile::open(&trashed[0]).expect("the parent opens");
+    let origin = branch.info.branch.clone().expect("a branch");
+    assert_eq!(origin.of, parent.info.episode_id);
+    assert!(origin.step > 0 && origin.step < parent.outcome.num_steps);
+    assert_eq!(parent.outcome.failure_reason, "rewound");
+    let (own, theirs) = (
+        branch.steps().expect("steps"),
+        parent.steps().expect("steps"),
+    );
+    let at = origin.step as usize;
+    assert_eq!(own[..at], theirs[..at]);
+}

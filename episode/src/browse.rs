@@ -179,6 +179,7 @@ mod tests {
             relabels: 0,
             images: 0,
             replay_passed: None,
+            branch: None,
         }
     }
 

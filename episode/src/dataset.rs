@@ -113,6 +113,8 @@ pub struct EpisodeRow {
     pub images: u64,
     /// Whether the last determinism check written into the file passed (`None`: unchecked).
     pub replay_passed: Option<bool>,
+    /// Where a rewound take branched off its parent, from the `episode` record.
+    pub branch: Option<crate::schema::Branch>,
 }
 
 impl EpisodeRow {
@@ -143,6 +145,7 @@ impl EpisodeRow {
             relabels: file.revisions.len(),
             images,
             replay_passed: file.replay_check.as_ref().map(|c| c.passed),
+            branch: file.info.branch.clone(),
         }
     }
 }

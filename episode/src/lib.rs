@@ -9,8 +9,10 @@
 //! - [`recover`] repairs a `.part` left by a crash; [`relabel`] changes the label atomically,
 //!   keeping the old one; [`labels`] derives the steps' classes (again, with
 //!   [`derive_labels`]); [`Listing`] lists a dataset folder; [`trash`] holds what was
-//!   discarded, to restore.
+//!   discarded, to restore; [`copy_prefix`] starts a rewound take's file with its parent's
+//!   steps.
 
+mod branch;
 pub mod browse;
 mod dataset;
 pub mod labels;
@@ -23,6 +25,7 @@ pub mod schema;
 pub mod trash;
 mod writer;
 
+pub use branch::{BranchError, Prefix, copy_prefix};
 pub use dataset::{
     DESCRIPTION_FILE, DatasetDescription, DescriptionError, EpisodeRow, Listing, ListingProblem,
     ListingTotals, episode_files,
@@ -34,7 +37,7 @@ pub use recover::{RecoverError, Recovery, recover, recover_folder};
 pub use relabel::{LabelEdit, RelabelError, derive_labels, record_replay_check, relabel};
 pub use rewrite::CopyError;
 pub use schema::{
-    ActionSource, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, ReplayCheck,
+    ActionSource, Branch, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, ReplayCheck,
     RobotDescription, SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
 };
 pub use writer::{

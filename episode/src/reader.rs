@@ -7,6 +7,7 @@ use std::fs::File;
 use std::io::{self, Read, Seek, SeekFrom};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use foxglove::messages::RawImage;
 use mcap::sans_io::{
@@ -220,6 +221,10 @@ pub struct StoredImage {
 #[derive(Clone, Debug)]
 pub struct EpisodeFile {
     path: PathBuf,
+    /// The file as opened: reads go to it, not to whatever is at `path` later (a relabel or
+    /// a determinism check replaces the file, and the summary read here would not fit the
+    /// new one).
+    file: Arc<Mutex<File>>,
     /// Size of the file (bytes).
     pub size: u64,
     summary: mcap::Summary,
@@ -292,6 +297,7 @@ impl EpisodeFile {
         revisions.sort_by_key(|r| r.revision);
         Ok(Self {
             path: path.to_path_buf(),
+            file: Arc::new(Mutex::new(file)),
             size,
             summary,
             info: info.ok_or_else(|| err(ReadProblem::MissingRecord(record::EPISODE)))?,
@@ -398,7 +404,7 @@ impl EpisodeFile {
         else {
             return Ok(None);
         };
-        let mut file = self.reopen()?;
+        let mut file = self.handle()?;
         let bytes = read_range(&mut file, self.size, index.offset, index.length)
             .map_err(|p| self.err(p))?;
         let local = mcap::records::AttachmentIndex {
@@ -541,7 +547,7 @@ impl EpisodeFile {
     }
 
     /// Runs `f` on the selected messages, reading only the chunks the index says hold them.
-    fn visit(
+    pub(crate) fn visit(
         &self,
         mut options: IndexedReaderOptions,
         topics: &[&str],
@@ -558,7 +564,7 @@ impl EpisodeFile {
         }
         options.record_length_limit = Some(RECORD_LIMIT);
         options = options.include_topics(present);
-        let mut file = self.reopen()?;
+        let mut file = self.handle()?;
         let mut reader = IndexedReader::new_with_options(&self.summary, options)
             .map_err(|e| self.err(e.into()))?;
         loop {
@@ -582,8 +588,13 @@ impl EpisodeFile {
         }
     }
 
-    fn reopen(&self) -> Result<File, ReadError> {
-        File::open(&self.path).map_err(|e| self.err(e.into()))
+    /// The file as opened, for this read.
+    fn handle(&self) -> Result<MutexGuard<'_, File>, ReadError> {
+        self.file.lock().map_err(|_| {
+            self.err(ReadProblem::Io(io::Error::other(
+                "a read of this file panicked on another thread",
+            )))
+        })
     }
 
     fn err(&self, problem: ReadProblem) -> ReadError {

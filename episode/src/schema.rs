@@ -138,6 +138,9 @@ pub enum EventKind {
     Backpressure,
     /// The operator stopped the recording before the task's predicates ended the episode.
     OperatorStop,
+    /// The operator rewound the take (the message says to which step, and which episode
+    /// continues it); in a branch, marks where its own steps begin.
+    Rewind,
 }
 
 /// One entry of `/episode/events`.
@@ -327,6 +330,19 @@ pub struct EpisodeInfo {
     pub start_time_ns: u64,
     /// Version of the app that recorded it.
     pub app_version: String,
+    /// Where the episode branched off another (a take rewound while recording); `None` for
+    /// an episode recorded from its reset in one go.
+    pub branch: Option<Branch>,
+}
+
+/// A rewound take's origin: its file holds the parent's steps before `step`, then its own.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Branch {
+    /// The parent episode's id (`branch_of`).
+    pub of: String,
+    /// The first step that is the branch's own (`branch_step`): steps before it are the
+    /// parent's.
+    pub step: u32,
 }
 
 impl EpisodeInfo {
@@ -358,6 +374,10 @@ impl EpisodeInfo {
         m.insert("instruction".into(), self.instruction.clone());
         m.insert("start_time_ns".into(), self.start_time_ns.to_string());
         m.insert("app_version".into(), self.app_version.clone());
+        if let Some(branch) = &self.branch {
+            m.insert("branch_of".into(), branch.of.clone());
+            m.insert("branch_step".into(), branch.step.to_string());
+        }
         m
     }
 
@@ -401,6 +421,14 @@ impl EpisodeInfo {
             instruction: f.text("instruction")?,
             start_time_ns: f.parse("start_time_ns", "an unsigned integer")?,
             app_version: f.text("app_version")?,
+            branch: if map.contains_key("branch_of") {
+                Some(Branch {
+                    of: f.text("branch_of")?,
+                    step: f.parse("branch_step", "an unsigned integer")?,
+                })
+            } else {
+                None
+            },
         })
     }
 }

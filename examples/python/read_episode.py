@@ -94,6 +94,27 @@ def read_episode(path, camera=None):
     }
 
 
+def check_linear(data):
+    """Every file is one trajectory from its reset: steps 0..n-1 in order, time increasing;
+    a rewound take's branch says where its own steps begin (a `rewind` event there)."""
+    problems = []
+    n = len(data["step"])
+    if not np.array_equal(data["step"], np.arange(n)):
+        problems.append("steps are not numbered 0..n-1 in order")
+    if n > 1 and not np.all(np.diff(data["t"]) > 0):
+        problems.append("step times do not increase")
+    if len(data["image_steps"]) and (data["image_steps"].max() >= n or data["image_steps"].min() < 0):
+        problems.append("an image belongs to a step the file does not have")
+    episode = data["episode"]
+    if "branch_of" in episode:
+        at = int(episode["branch_step"])
+        if not 0 < at <= n:
+            problems.append(f"branch_step {at} outside the file's {n} steps")
+        if not any(e["kind"] == "rewind" and e["step"] == at for e in data["events"]):
+            problems.append(f"no rewind event at branch_step {at}")
+    return problems
+
+
 def check_against_report(path, data, report):
     """Compares what was read with the recorder's report; returns a list of mismatches."""
     entry = next((e for e in report if e["path"].endswith(path.split("/")[-1])), None)
@@ -205,6 +226,14 @@ def main():
             f"obs_state {data['obs_state'].shape}, action {data['action'].shape}, "
             f"camera {data['camera']} images {data['images'].shape}"
         )
+        if "branch_of" in data["episode"]:
+            print(
+                f"  branch of {data['episode']['branch_of']} at step {data['episode']['branch_step']}"
+            )
+        problems = check_linear(data)
+        for p in problems:
+            print(f"  NOT LINEAR {p}")
+        failed |= bool(problems)
         if report is not None:
             problems = check_against_report(path, data, report)
             for p in problems:

@@ -100,6 +100,7 @@ impl Dataset {
             instruction: env.task().instruction().into(),
             start_time_ns,
             app_version: env!("CARGO_PKG_VERSION").into(),
+            branch: None,
         }
     }
 }

@@ -67,10 +67,22 @@ impl StepRecord {
 }
 
 /// A moment of an episode to rewind to ([`Engine::moment`]).
-#[derive(Clone)]
 pub struct EngineMoment {
     env: tandem_sim::env::EnvSnapshot,
     tracker: EpisodeTracker,
+    protocol: Box<dyn Protocol>,
+    last_source: ActionSource,
+}
+
+impl Clone for EngineMoment {
+    fn clone(&self) -> Self {
+        Self {
+            env: self.env.clone(),
+            tracker: self.tracker.clone(),
+            protocol: self.protocol.clone_box(),
+            last_source: self.last_source,
+        }
+    }
 }
 
 impl EngineMoment {
@@ -263,17 +275,24 @@ impl Engine {
         EngineMoment {
             env: self.env.snapshot(),
             tracker: self.tracker.clone(),
+            protocol: self.protocol.clone_box(),
+            last_source: self.last_source,
         }
     }
 
-    /// Puts the world and the episode's tracker back at `moment` (a failure detected since
-    /// is forgotten, an ending undone). The protocol and the operators carry on from where
-    /// they are: a person simply drives on from the earlier world.
+    /// Puts the world, the episode's tracker and the protocol back at `moment` (a failure
+    /// detected since is forgotten, an ending undone, the protocol's phases and counts those
+    /// of the trajectory rewound to), and forgets the monitor's samples since. The operators
+    /// carry on from where they are: a person simply drives on from the earlier world.
     pub fn rewind(&mut self, moment: &EngineMoment) {
         self.drop_pending_images();
         self.env.restore(&moment.env);
         self.tracker = moment.tracker.clone();
+        self.protocol = moment.protocol.clone_box();
+        self.last_source = moment.last_source;
         self.last = LastStep::default();
+        let step = moment.step();
+        self.monitor_history.retain(|s| s.step < step);
     }
 
     /// Starts over from `seed` (same robot, task, protocol and operators).

@@ -3,11 +3,13 @@
 //! camera images), handed to the [`QueuedWriter`] that writes them on its own thread.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
 
 use tandem_episode::{
-    CameraFrame, EpisodeInfo, EpisodeMessage, Event, EventKind, FinishedEpisode, ImageKind, Label,
-    QueueStats, QueuedWriter, Termination, WriteConfig, WriteError, WriterStopped,
+    BranchError, CameraFrame, EpisodeFile, EpisodeInfo, EpisodeMessage, Event, EventKind,
+    FinishedEpisode, ImageKind, Label, Prefix, QueueStats, QueuedWriter, Termination, WriteConfig,
+    WriteError, WriterStopped, copy_prefix,
 };
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
@@ -18,11 +20,27 @@ use crate::engine::StepRecord;
 
 /// An episode file being recorded.
 pub struct EpisodeRecorder {
-    writer: QueuedWriter,
+    writer: Writer,
+    part_path: PathBuf,
+    info: EpisodeInfo,
     phase: String,
     steps: u32,
     color_images: u64,
     cameras: usize,
+}
+
+/// The recorder's writer, or the thread copying a branch's prefix into it (the session
+/// steps on meanwhile; what it records waits here, in order).
+enum Writer {
+    Ready(QueuedWriter),
+    Copying {
+        thread: JoinHandle<(QueuedWriter, Result<Prefix, BranchError>)>,
+        before_step: u32,
+        pending: Vec<EpisodeMessage>,
+    },
+    /// The copy failed: nothing more is written (the `.part` is recovered on the next
+    /// start).
+    Stopped(WriterStopped),
 }
 
 impl EpisodeRecorder {
@@ -37,7 +55,9 @@ impl EpisodeRecorder {
     ) -> Result<Self, WriteError> {
         let writer = QueuedWriter::start(dir, info, Some(&capture::robot_file(env)), config)?;
         let mut recorder = Self {
-            writer,
+            part_path: writer.part_path().to_path_buf(),
+            writer: Writer::Ready(writer),
+            info: info.clone(),
             phase: String::new(),
             steps: 0,
             color_images: 0,
@@ -46,11 +66,112 @@ impl EpisodeRecorder {
         for camera in cameras {
             let frame = capture::calibration(camera, 0, 0.0);
             // A writer that stopped already reports it at the first step.
-            let _ = recorder
-                .writer
-                .send(EpisodeMessage::Calibration(Box::new(frame)));
+            let _ = recorder.send(EpisodeMessage::Calibration(Box::new(frame)));
         }
         Ok(recorder)
+    }
+
+    /// Starts a rewound take's file (`info` names its parent and branch step) for `env` as
+    /// rewound, whose protocol is in `phase`: the robot and the calibrations as
+    /// [`EpisodeRecorder::start`] writes them, then the parent's steps before the branch step
+    /// read back from the finished `parent` on a thread of its own, so the take goes on at
+    /// once (its steps are written after the copy, in order).
+    pub fn branch(
+        parent: &Path,
+        dir: &Path,
+        info: &EpisodeInfo,
+        env: &Env,
+        cameras: &[CameraSpec],
+        config: &WriteConfig,
+        phase: String,
+    ) -> Result<Self, BranchError> {
+        let before_step = info.branch.as_ref().map_or(0, |b| b.step);
+        // Opened here, so the parent may go to the trash while it is copied.
+        let parent = EpisodeFile::open(parent)?;
+        let mut recorder = Self::start(dir, info, env, cameras, config)?;
+        if let Writer::Ready(mut writer) = std::mem::replace(
+            &mut recorder.writer,
+            Writer::Stopped(stopped(&recorder.part_path, "replaced".into())),
+        ) {
+            recorder.writer = Writer::Copying {
+                thread: std::thread::spawn(move || {
+                    let copied = copy_prefix(&parent, before_step, &mut writer);
+                    (writer, copied)
+                }),
+                before_step,
+                pending: Vec::new(),
+            };
+        }
+        recorder.steps = before_step;
+        recorder.phase = phase;
+        Ok(recorder)
+    }
+
+    /// Hands `message` to the writer, or keeps it until the prefix is copied.
+    fn send(&mut self, message: EpisodeMessage) -> Result<(), WriterStopped> {
+        self.settle(false)?;
+        match &mut self.writer {
+            Writer::Ready(writer) => writer.send(message),
+            Writer::Copying { pending, .. } => {
+                pending.push(message);
+                Ok(())
+            }
+            Writer::Stopped(e) => Err(e.clone()),
+        }
+    }
+
+    /// Takes the writer back from a finished prefix copy (waiting for it if `wait`) and
+    /// writes what was kept meanwhile.
+    fn settle(&mut self, wait: bool) -> Result<(), WriterStopped> {
+        let finished = match &self.writer {
+            Writer::Copying { thread, .. } => wait || thread.is_finished(),
+            _ => false,
+        };
+        if !finished {
+            return Ok(());
+        }
+        let placeholder = Writer::Stopped(stopped(&self.part_path, "copying".into()));
+        let Writer::Copying {
+            thread,
+            before_step,
+            pending,
+        } = std::mem::replace(&mut self.writer, placeholder)
+        else {
+            return Ok(());
+        };
+        let (mut writer, copied) = match thread.join() {
+            Ok(joined) => joined,
+            Err(_) => {
+                let e = stopped(
+                    &self.part_path,
+                    "copying the parent's steps panicked".into(),
+                );
+                self.writer = Writer::Stopped(e.clone());
+                return Err(e);
+            }
+        };
+        let result = match copied {
+            Ok(prefix) if prefix.steps == before_step => {
+                self.color_images += prefix.color_images;
+                pending.into_iter().try_for_each(|m| writer.send(m))
+            }
+            Ok(prefix) => Err(stopped(
+                &self.part_path,
+                format!(
+                    "the parent has {} steps before step {before_step}",
+                    prefix.steps
+                ),
+            )),
+            Err(e) => Err(stopped(
+                &self.part_path,
+                format!("copying the parent's steps: {e}"),
+            )),
+        };
+        self.writer = match &result {
+            Ok(()) => Writer::Ready(writer),
+            Err(e) => Writer::Stopped(e.clone()),
+        };
+        result
     }
 
     /// Records the step `env` has just taken: a phase-change event when the phase differs
@@ -68,12 +189,11 @@ impl EpisodeRecorder {
         for (kind, message) in &record.events {
             self.event(step, t, *kind, message.clone())?;
         }
-        self.writer
-            .send(EpisodeMessage::Step(Box::new(capture::step_frame(
-                env, record,
-            ))))?;
+        self.send(EpisodeMessage::Step(Box::new(capture::step_frame(
+            env, record,
+        ))))?;
         if let Some(sample) = &record.monitor {
-            self.writer.send(EpisodeMessage::Monitor(sample.clone()))?;
+            self.send(EpisodeMessage::Monitor(sample.clone()))?;
         }
         self.steps += 1;
         self.images(record.frames.clone())
@@ -88,7 +208,7 @@ impl EpisodeRecorder {
         message: String,
     ) -> Result<(), WriterStopped> {
         let phase = (!self.phase.is_empty()).then(|| self.phase.clone());
-        self.writer.send(EpisodeMessage::Event(Event {
+        self.send(EpisodeMessage::Event(Event {
             step,
             t,
             kind,
@@ -103,14 +223,24 @@ impl EpisodeRecorder {
             if frame.kind == ImageKind::Color {
                 self.color_images += 1;
             }
-            self.writer.send(EpisodeMessage::Image(Box::new(frame)))?;
+            self.send(EpisodeMessage::Image(Box::new(frame)))?;
         }
         Ok(())
+    }
+
+    /// The episode's `episode` record.
+    pub fn info(&self) -> &EpisodeInfo {
+        &self.info
     }
 
     /// Steps recorded so far.
     pub fn steps(&self) -> u32 {
         self.steps
+    }
+
+    /// Whether a branch's prefix is still being copied.
+    pub fn copying(&self) -> bool {
+        matches!(&self.writer, Writer::Copying { thread, .. } if !thread.is_finished())
     }
 
     /// Colour images recorded per camera so far.
@@ -120,26 +250,48 @@ impl EpisodeRecorder {
 
     /// Where the episode is being written.
     pub fn part_path(&self) -> &Path {
-        self.writer.part_path()
+        &self.part_path
     }
 
-    /// The writer's queue statistics.
+    /// The writer's queue statistics (none while a branch's prefix is copied).
     pub fn stats(&self) -> QueueStats {
-        self.writer.stats()
+        match &self.writer {
+            Writer::Ready(writer) => writer.stats(),
+            _ => QueueStats::default(),
+        }
     }
 
-    /// Writes the label and the protocol's checks, and publishes the file.
+    /// Writes the label and the protocol's checks, and publishes the file (after a branch's
+    /// prefix is copied).
     pub fn finish(
-        self,
+        mut self,
         label: Label,
         checks: BTreeMap<String, String>,
     ) -> Result<FinishedEpisode, WriterStopped> {
-        self.writer.finish(label, checks)
+        self.settle(true)?;
+        match self.writer {
+            Writer::Ready(writer) => writer.finish(label, checks),
+            Writer::Copying { .. } => Err(stopped(&self.part_path, "still copying".into())),
+            Writer::Stopped(e) => Err(e),
+        }
     }
 
     /// Drops the episode (its part file is removed).
-    pub fn discard(self) -> Result<(), WriterStopped> {
-        self.writer.discard()
+    pub fn discard(mut self) -> Result<(), WriterStopped> {
+        // A failed copy still leaves a writer to discard with; only its error is moot here.
+        let _ = self.settle(true);
+        match self.writer {
+            Writer::Ready(writer) => writer.discard(),
+            Writer::Copying { .. } => Err(stopped(&self.part_path, "still copying".into())),
+            Writer::Stopped(e) => Err(e),
+        }
+    }
+}
+
+fn stopped(path: &Path, message: String) -> WriterStopped {
+    WriterStopped {
+        path: path.to_path_buf(),
+        message,
     }
 }
 

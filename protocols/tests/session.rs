@@ -1,5 +1,5 @@
 //! The operator session without a window: record, review, keep or discard, seeds, refusals,
-//! unattended collection and a paused operator, stepped directly (no thread).
+//! unattended collection, rewinding in practice and a paused operator, stepped directly (no thread).
 
 use std::path::{Path, PathBuf};
 
@@ -301,7 +301,7 @@ fn an_unplugged_device_pauses_the_recording_and_nothing_is_written_meanwhile() {
 }
 
 #[test]
-fn rewind_in_practice_puts_the_world_back_and_refuses_while_recording() {
+fn rewind_in_practice_puts_the_world_back() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut session = session(dir.path(), 0);
     for _ in 0..60 {
@@ -332,18 +332,4 @@ fn rewind_in_practice_puts_the_world_back_and_refuses_while_recording() {
     // Further back than the history: to its oldest moment.
     session.handle(SessionRequest::Rewind(60.0));
     assert_eq!(session.env().step_index(), 1);
-
-    session.handle(SessionRequest::StartRecording);
-    for _ in 0..5 {
-        session.step();
-    }
-    let before = session.env().step_index();
-    session.handle(SessionRequest::Rewind(2.0));
-    assert_eq!(session.env().step_index(), before, "not while recording");
-    assert!(
-        session
-            .take_notices()
-            .iter()
-            .any(|n| n.text.contains("rewind works in practice")),
-    );
 }

@@ -7,6 +7,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::HumanBytes;
 use tandem_protocols::camera_feed::CameraFeed;
+use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::headless::run_episode;
 use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
@@ -195,6 +196,60 @@ fn bench_rewind() -> anyhow::Result<()> {
             }
         );
         drop(history);
+    }
+    bench_branch()
+}
+
+/// The stall of R while recording: the take closed, its steps before the rewind point
+/// copied into the branch's file (two 640×360 test-pattern cameras, lz4), after takes of
+/// growing length.
+fn bench_branch() -> anyhow::Result<()> {
+    use tandem_protocols::camera_feed::TestPatternFeed;
+    use tandem_protocols::session::{Session, SessionRequest};
+    println!("rewind while recording (2 s back; lift, two 640×360 test-pattern cameras, lz4):");
+    println!("take     branch started in   prefix copied in (stepping on)   parent file");
+    for seconds in [5u32, 10, 15] {
+        let scratch = tempfile::tempdir().context("creating a scratch folder")?;
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
+        // No one drives, so the task never ends the take: the robot holds still.
+        let operators = Operators {
+            policy: None,
+            human: None,
+        };
+        let engine = Engine::new(env, ProtocolKind::Demo.build(), operators)
+            .with_cameras(Some(Box::new(TestPatternFeed)));
+        let (dataset, _) = Dataset::open(scratch.path(), "lift", "demo")?;
+        let mut session = Session::new(engine, dataset, tandem_episode::WriteConfig::default());
+        session.handle(SessionRequest::StartRecording);
+        let hz = session.env().config().control_hz;
+        while session.env().step_index() < seconds * hz {
+            session.step();
+            anyhow::ensure!(
+                session.saved().is_empty() && session.is_running(),
+                "the take ended before {seconds} s"
+            );
+        }
+        let started = Instant::now();
+        session.handle(SessionRequest::Rewind(2.0));
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        let mut stepped = 0;
+        while session.copying_prefix() {
+            if session.is_running() {
+                session.step();
+                stepped += 1;
+            } else {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        }
+        let copied = started.elapsed().as_secs_f64() * 1e3;
+        let parent = tandem_episode::trash::trashed(scratch.path())
+            .first()
+            .and_then(|p| std::fs::metadata(p).ok())
+            .map_or(0, |m| m.len());
+        println!(
+            "{seconds:>3} s    {ms:>10.0} ms       {copied:>7.0} ms ({stepped} steps)       {}",
+            HumanBytes(parent)
+        );
     }
     Ok(())
 }

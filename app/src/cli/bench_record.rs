@@ -388,6 +388,7 @@ fn info(id: &str, cameras: &[CameraSpec]) -> EpisodeInfo {
         instruction: String::new(),
         start_time_ns: 1_700_000_000_000_000_000,
         app_version: env!("CARGO_PKG_VERSION").into(),
+        branch: None,
     }
 }
 

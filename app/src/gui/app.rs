@@ -205,6 +205,7 @@ impl TandemApp {
         }
         let mut session = Session::new(engine, dataset, WriteConfig::default());
         session.set_unattended(args.keep_all);
+        session.set_keep_rewound(args.keep_rewound);
         if args.record && robot_error.is_none() {
             session.handle(SessionRequest::StartRecording);
         }
@@ -424,7 +425,8 @@ impl TandemApp {
     }
 
     /// The window's own keys: H toggles the key map, V resets the view, B the episode
-    /// browser, R rewinds the world two seconds; a replay's keys while one is open. Read in
+    /// browser, R rewinds the world two seconds (while recording, the take goes on as an
+    /// episode of its own); a replay's keys while one is open. Read in
     /// `ui`, which runs only in drawn frames, so a key press is seen once.
     fn window_keys(&mut self, ctx: &egui::Context) {
         if self.dialog_has_keys(ctx) {

@@ -388,6 +388,12 @@ impl EpisodeBrowser {
             row.labeler,
             row.relabels + 1
         ));
+        if let Some(branch) = &row.branch {
+            ui.label(format!(
+                "a rewound take: its first {} steps are those of {}",
+                branch.step, branch.of
+            ));
+        }
         if row.relabels > 0 {
             let stale = self
                 .history

@@ -42,7 +42,7 @@ pub fn show(ctx: &egui::Context, mappings: &Mappings, open: &mut bool) {
                         ("B", "show / hide the episode browser"),
                         (
                             "R",
-                            "rewind the world 2 s (practice; the last 10 s are kept)",
+                            "rewind the world 2 s (the last 10 s are kept; recording, the take goes on as its own episode)",
                         ),
                         ("V · double-click", "reset the 3D view"),
                         ("left drag", "orbit the view"),

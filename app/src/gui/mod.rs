@@ -96,6 +96,10 @@ pub struct GuiArgs {
     /// start the next at once (for the scripted expert).
     #[arg(long)]
     pub keep_all: bool,
+    /// Keep the takes that R closes while recording (the rewound take goes on as an episode
+    /// of its own) in the dataset; by default they go to its trash, to restore from.
+    #[arg(long)]
+    pub keep_rewound: bool,
     /// Quit once this many episodes have been kept (unattended collection, scripted runs).
     #[arg(long)]
     pub episodes: Option<usize>,
@@ -130,6 +134,7 @@ impl Default for GuiArgs {
             no_cameras: false,
             record: false,
             keep_all: false,
+            keep_rewound: false,
             episodes: None,
             frames: None,
             stats: None,

@@ -584,6 +584,7 @@ fn marker_colour(kind: EventKind) -> egui::Color32 {
         EventKind::Takeover => INTERVENTION,
         EventKind::HandBack => egui::Color32::from_rgb(90, 190, 90),
         EventKind::HelpRequest => egui::Color32::from_rgb(255, 210, 40),
+        EventKind::Rewind => egui::Color32::from_rgb(90, 200, 230),
         _ => egui::Color32::GRAY,
     }
 }
@@ -599,6 +600,7 @@ fn marker_name(kind: EventKind) -> &'static str {
         EventKind::Failure => "failure",
         EventKind::Backpressure => "backpressure",
         EventKind::OperatorStop => "operator stop",
+        EventKind::Rewind => "rewind",
     }
 }
 

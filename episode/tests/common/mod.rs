@@ -38,6 +38,7 @@ pub fn info(id: &str) -> EpisodeInfo {
         instruction: "pick up the cube".into(),
         start_time_ns: START_NS,
         app_version: "0.1.0".into(),
+        branch: None,
     }
 }
 

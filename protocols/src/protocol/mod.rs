@@ -288,8 +288,21 @@ impl Limits {
     }
 }
 
+/// A protocol's state copied (for the engine's rewind moments): implemented for every
+/// protocol that is `Clone`.
+pub trait ProtocolClone {
+    /// A copy of the protocol as it is now.
+    fn clone_box(&self) -> Box<dyn Protocol>;
+}
+
+impl<T: Protocol + Clone + 'static> ProtocolClone for T {
+    fn clone_box(&self) -> Box<dyn Protocol> {
+        Box::new(self.clone())
+    }
+}
+
 /// The rules of an episode, called by the step engine.
-pub trait Protocol: Send {
+pub trait Protocol: ProtocolClone + Send {
     /// Which protocol this is.
     fn kind(&self) -> ProtocolKind;
 

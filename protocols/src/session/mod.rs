@@ -15,7 +15,9 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use tandem_episode::{EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig};
+use tandem_episode::{
+    Branch, EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig,
+};
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 
@@ -78,12 +80,17 @@ pub enum SessionRequest {
     },
     /// Start over from this seed, or the next one.
     Reset(Option<u64>),
-    /// Put the world back this many seconds (practice; at most [`REWIND_HISTORY_S`]).
+    /// Put the world back this many seconds (at most [`REWIND_HISTORY_S`]). While
+    /// recording, the rewound take goes on as an episode of its own, branched from the take
+    /// before the rewind (which is closed as `abort`, reason `rewound`).
     Rewind(f32),
 }
 
 /// How far back a session can rewind (s): a snapshot of every control step is kept for it.
 pub const REWIND_HISTORY_S: f32 = 10.0;
+
+/// The failure reason of a take closed by a rewind while recording.
+pub const REWOUND: &str = "rewound";
 
 /// A message for the operator: what was saved, what went wrong.
 #[derive(Clone, Debug, PartialEq)]
@@ -117,8 +124,12 @@ pub struct Session {
     unattended: bool,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
-    /// The last [`REWIND_HISTORY_S`] of practice, one moment per control step, oldest first.
+    /// The last [`REWIND_HISTORY_S`] since the reset, one moment per control step, oldest
+    /// first.
     history: VecDeque<EngineMoment>,
+    /// Whether a take closed by a rewind while recording is kept in the dataset (otherwise
+    /// it goes to the trash, to restore from).
+    keep_rewound: bool,
     /// Determinism checks of saved episodes, running beside the session.
     replays: Vec<(PathBuf, JoinHandle<Result<ReplayCheck, ReplayError>>)>,
 }
@@ -137,8 +148,15 @@ impl Session {
             unattended: false,
             seed_recorded: false,
             history: VecDeque::new(),
+            keep_rewound: false,
             replays: Vec::new(),
         }
+    }
+
+    /// Keeps the takes a rewind closes while recording in the dataset, instead of moving
+    /// them to its trash.
+    pub fn set_keep_rewound(&mut self, keep: bool) {
+        self.keep_rewound = keep;
     }
 
     /// Unattended collection (scripted operators): every episode that ends is kept with the
@@ -175,6 +193,12 @@ impl Session {
     /// The dataset episodes go to.
     pub fn dataset(&self) -> &Dataset {
         &self.dataset
+    }
+
+    /// Whether a rewound take's file is still being given its parent's steps (on a thread;
+    /// the take is recorded on meanwhile).
+    pub fn copying_prefix(&self) -> bool {
+        self.recorder.as_ref().is_some_and(EpisodeRecorder::copying)
     }
 
     /// Whether the robot is being stepped (not ended, not in review).
@@ -311,9 +335,8 @@ impl Session {
         if let Some(record) = record {
             if let SessionState::Recording { steps, .. } = &mut self.state {
                 *steps += 1;
-            } else {
-                self.remember();
             }
+            self.remember();
             if let Some(ending) = record.ending {
                 match self.state {
                     SessionState::Recording { .. } => {
@@ -449,12 +472,13 @@ impl Session {
         self.history.push_back(self.engine.moment());
     }
 
-    /// Puts the world back `seconds` (to the oldest moment kept, if that is nearer).
+    /// Puts the world back `seconds` (to the oldest moment kept, if that is nearer); while
+    /// recording, the take goes on as a branch of its own.
     fn rewind(&mut self, seconds: f32) {
-        if self.recorder.is_some() {
+        if matches!(self.state, SessionState::Review { .. }) {
             self.notice(
                 false,
-                "rewind works in practice: stop the recording first (a rewound take as its own episode is not built yet)".into(),
+                "keep or discard the recorded episode before rewinding".into(),
             );
             return;
         }
@@ -474,8 +498,12 @@ impl Session {
         let Some(moment) = self.history.back().cloned() else {
             return;
         };
-        self.engine.rewind(&moment);
-        self.state = SessionState::Practice;
+        if self.recorder.is_some() {
+            self.branch(&moment);
+        } else {
+            self.engine.rewind(&moment);
+            self.state = SessionState::Practice;
+        }
         let period = self.engine.env().control_period();
         self.notice(
             false,
@@ -485,6 +513,134 @@ impl Session {
                 moment.step()
             ),
         );
+    }
+
+    /// Closes the take being recorded as `abort` (reason `rewound`), rewinds to `moment`
+    /// and goes on recording the take as a new episode whose file starts with the closed
+    /// take's steps before `moment`. The closed take goes to the trash unless
+    /// [`Session::set_keep_rewound`] said to keep it.
+    fn branch(&mut self, moment: &EngineMoment) {
+        let Some(mut parent) = self.recorder.take() else {
+            return;
+        };
+        let started = match self.state {
+            SessionState::Recording { started, .. } => started,
+            _ => Instant::now(),
+        };
+        let at = moment.step();
+        let specs = self
+            .engine
+            .cameras()
+            .map(|feed| feed.cameras(self.engine.env()))
+            .unwrap_or_default();
+        let mut info = self
+            .dataset
+            .episode_info(&self.engine, specs.iter().map(|c| c.name.clone()).collect());
+        info.start_time_ns = parent.info().start_time_ns;
+        if info.episode_id == parent.info().episode_id {
+            // Rewound within the millisecond the take started in.
+            info.episode_id.push_str("-branch");
+        }
+        info.branch = Some(Branch {
+            of: parent.info().episode_id.clone(),
+            step: at,
+        });
+        // The take before the rewind ends where it is, with its last images.
+        let mut problems = Vec::new();
+        match self.engine.flush_cameras() {
+            Ok(frames) => {
+                if let Err(e) = parent.images(frames) {
+                    problems.push(format!("writing the last images: {e}"));
+                }
+            }
+            Err(e) => problems.push(e.to_string()),
+        }
+        let last = self.env().step_index().saturating_sub(1);
+        if let Err(e) = parent.event(
+            last,
+            self.env().time(),
+            EventKind::Rewind,
+            format!(
+                "rewound to step {at}; the take goes on as {}",
+                info.episode_id
+            ),
+        ) {
+            problems.push(e.to_string());
+        }
+        for problem in problems {
+            self.notice(true, problem);
+        }
+        let label = Label {
+            success: false,
+            termination: Termination::Abort,
+            failure_reason: REWOUND.into(),
+            labeler: parent.info().operator.clone(),
+        };
+        let parent_id = parent.info().episode_id.clone();
+        let closed = match parent.finish(label, self.engine.checks()) {
+            Ok(file) => file,
+            Err(e) => {
+                self.notice(
+                    true,
+                    format!(
+                        "closing the take before the rewind failed: {e}; it is recovered on the next start, and the rewound take is not recorded"
+                    ),
+                );
+                self.engine.rewind(moment);
+                self.state = SessionState::Practice;
+                return;
+            }
+        };
+        self.engine.rewind(moment);
+        let t = self.env().time();
+        let phase = self.engine.protocol_status().phase;
+        match EpisodeRecorder::branch(
+            &closed.path,
+            &self.dataset.dir,
+            &info,
+            self.engine.env(),
+            &specs,
+            &self.write,
+            phase,
+        ) {
+            Ok(mut recorder) => {
+                let marked = recorder.event(
+                    at,
+                    t,
+                    EventKind::Rewind,
+                    format!("branched from {parent_id} at step {at}"),
+                );
+                if let Err(e) = marked {
+                    self.notice(true, e.to_string());
+                }
+                self.recorder = Some(recorder);
+                self.state = SessionState::Recording { steps: at, started };
+            }
+            Err(e) => {
+                self.notice(
+                    true,
+                    format!("the rewound take cannot be recorded as its own episode: {e}"),
+                );
+                self.state = SessionState::Practice;
+            }
+        }
+        if self.keep_rewound {
+            self.notice(
+                false,
+                format!("kept the take before the rewind: {}", closed.path.display()),
+            );
+            self.saved_file(closed);
+        } else {
+            match tandem_episode::trash::discard(&closed.path) {
+                Ok(_) => self.notice(
+                    false,
+                    format!(
+                        "the take before the rewind ({parent_id}) is in the trash: restore it from the Trash view of Episodes… (B)"
+                    ),
+                ),
+                Err(e) => self.notice(true, format!("moving the rewound take to the trash: {e}")),
+            }
+        }
     }
 
     /// Says what the finished determinism checks found.
@@ -540,14 +696,7 @@ impl Session {
                         file.outcome.termination.name()
                     ),
                 );
-                // The determinism check runs on a thread of its own: the next recording never
-                // waits for it, and a failed check leaves the file as it was.
-                let path = file.path.clone();
-                self.replays.push((
-                    path.clone(),
-                    std::thread::spawn(move || crate::replay::check_and_record(&path)),
-                ));
-                Arc::make_mut(&mut self.saved).push(file);
+                self.saved_file(file);
             }
             Err(e) => self.notice(
                 true,
@@ -555,6 +704,18 @@ impl Session {
             ),
         }
         self.after_review();
+    }
+
+    /// Counts a file kept in the dataset and starts its determinism check, on a thread of
+    /// its own: the next recording never waits for it, and a failed check leaves the file as
+    /// it was.
+    fn saved_file(&mut self, file: FinishedEpisode) {
+        let path = file.path.clone();
+        self.replays.push((
+            path.clone(),
+            std::thread::spawn(move || crate::replay::check_and_record(&path)),
+        ));
+        Arc::make_mut(&mut self.saved).push(file);
     }
 
     fn discard(&mut self) {

@@ -1,0 +1,156 @@
+//! A rewound take's file begins with its parent's steps: the parent's messages before the
+//! branch step (state topics, events, monitor samples, camera images) read back from the
+//! finished parent and handed to the branch's writer, which writes them again with its own
+//! indexes. The URDF and the calibrations are the branch writer's own, written at its start;
+//! the derived labels are derived again when the branch is finished.
+
+use std::ops::ControlFlow;
+
+use foxglove::messages::{FrameTransforms, JointStates, PoseInFrame, RawImage};
+use mcap::sans_io::IndexedReaderOptions;
+use prost::Message as _;
+
+use super::queued_writer::{QueuedWriter, WriterStopped};
+use super::reader::{EpisodeFile, ReadError, ReadProblem};
+use super::schema::{Event, MonitorSample, Step, topic};
+use super::writer::{CameraFrame, EpisodeMessage, ImageKind, StepFrame, WriteError};
+
+/// Why a branch could not be started from its parent.
+#[derive(Debug, thiserror::Error)]
+pub enum BranchError {
+    /// The branch's file cannot be started.
+    #[error(transparent)]
+    Start(#[from] WriteError),
+    /// The parent cannot be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The branch's writer stopped.
+    #[error(transparent)]
+    Writer(#[from] WriterStopped),
+    /// The parent's topics do not line up (a step without its `/tf`, say).
+    #[error("{}: {why}", path.display())]
+    Inconsistent {
+        /// The parent file.
+        path: std::path::PathBuf,
+        /// What does not line up.
+        why: String,
+    },
+}
+
+/// What was copied into the branch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prefix {
+    /// Steps copied (the parent's steps `0..steps`).
+    pub steps: u32,
+    /// Colour images copied, over every camera.
+    pub color_images: u64,
+    /// The phase of the last step copied (empty without steps).
+    pub phase: String,
+}
+
+/// Sends the messages of the steps before `before_step` of the finished `parent` to
+/// `writer`, in step order (each step's events, then the step, then its monitor sample), then
+/// its images. The parent is read through the handle it was opened with, so it may be moved
+/// (to the trash) meanwhile.
+pub fn copy_prefix(
+    parent: &EpisodeFile,
+    before_step: u32,
+    writer: &mut QueuedWriter,
+) -> Result<Prefix, BranchError> {
+    let file = parent;
+    let inconsistent = |why: String| BranchError::Inconsistent {
+        path: parent.path().to_path_buf(),
+        why,
+    };
+    let read = file.read_topics(&[
+        topic::STEP,
+        topic::JOINT_STATES,
+        topic::TF,
+        topic::EE_POSE,
+        topic::EVENTS,
+        topic::MONITOR,
+    ])?;
+    let steps: Vec<Step> = read.json(topic::STEP)?;
+    let joints = read.protobuf::<JointStates>(topic::JOINT_STATES)?;
+    let transforms = read.protobuf::<FrameTransforms>(topic::TF)?;
+    let poses = read.protobuf::<PoseInFrame>(topic::EE_POSE)?;
+    let events: Vec<Event> = read.json(topic::EVENTS)?;
+    let samples: Vec<MonitorSample> = read.json(topic::MONITOR)?;
+    if [joints.len(), transforms.len(), poses.len()] != [steps.len(); 3] {
+        return Err(inconsistent(format!(
+            "{} steps, but {} joint states, {} /tf and {} /ee_pose messages",
+            steps.len(),
+            joints.len(),
+            transforms.len(),
+            poses.len()
+        )));
+    }
+    let mut prefix = Prefix {
+        steps: 0,
+        color_images: 0,
+        phase: String::new(),
+    };
+    let mut events = events.into_iter().peekable();
+    let mut samples = samples.into_iter().peekable();
+    let frames = steps
+        .into_iter()
+        .zip(joints)
+        .zip(transforms)
+        .zip(poses)
+        .take_while(|(((step, _), _), _)| step.step < before_step);
+    for (((step, (_, joints)), (_, transforms)), (_, ee_pose)) in frames {
+        while let Some(event) = events.next_if(|e| e.step <= step.step) {
+            writer.send(EpisodeMessage::Event(event))?;
+        }
+        let number = step.step;
+        prefix.phase = step.phase.clone();
+        writer.send(EpisodeMessage::Step(Box::new(StepFrame {
+            step,
+            joints,
+            transforms,
+            ee_pose,
+        })))?;
+        while let Some(sample) = samples.next_if(|s| s.step <= number) {
+            writer.send(EpisodeMessage::Monitor(sample))?;
+        }
+        prefix.steps += 1;
+    }
+    for camera in &file.info.cameras {
+        for kind in [ImageKind::Color, ImageKind::Depth] {
+            let name = match kind {
+                ImageKind::Color => topic::camera_image(camera),
+                ImageKind::Depth => topic::camera_depth(camera),
+            };
+            let mut failed = None;
+            file.visit(IndexedReaderOptions::new(), &[&name], |header, data| {
+                if header.sequence >= before_step {
+                    return Ok(ControlFlow::Continue(()));
+                }
+                let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
+                    topic: name.clone(),
+                    sequence: header.sequence,
+                    message: e.to_string(),
+                })?;
+                let frame = CameraFrame {
+                    camera: camera.clone(),
+                    kind,
+                    step: header.sequence,
+                    t: header.log_time.saturating_sub(file.info.start_time_ns) as f64 * 1e-9,
+                    image,
+                };
+                if let Err(e) = writer.send(EpisodeMessage::Image(Box::new(frame))) {
+                    failed = Some(e);
+                    return Ok(ControlFlow::Break(()));
+                }
+                if kind == ImageKind::Color {
+                    prefix.color_images += 1;
+                }
+                Ok(ControlFlow::Continue(()))
+            })?;
+            if let Some(e) = failed {
+                return Err(e.into());
+            }
+        }
+    }
+    Ok(prefix)
+}
