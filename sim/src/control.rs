@@ -10,6 +10,7 @@ use rapier3d::prelude::nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::description::{JointKind, RobotDescription};
 use crate::robot::Robot;
 use crate::world::World;
 
@@ -324,26 +325,45 @@ impl ArmController {
     }
 }
 
-/// A parallel gripper driven through one (driver) finger joint; the other follows by mimic.
+/// A parallel gripper driven through one (driver) joint; the other fingers follow by mimic.
 #[derive(Clone, Debug)]
 pub struct GripperController {
-    /// The driver finger joint (index into [`Robot::joints`]).
+    /// The driver joint (index into [`Robot::joints`]).
     pub driver: usize,
-    /// Every finger joint, driver included (their positions sum to the opening width).
+    /// Every finger joint, driver included.
     pub fingers: Vec<usize>,
     /// Fully open width (m).
     pub max_width: f32,
-    /// Force limit of the closing motor (N).
+    /// Force (N) or torque (N·m) limit of the closing motor.
     pub grasp_force: f32,
+    opening: Opening,
     width_target: f32,
 }
+
+/// How a gripper's opening is read from, and set through, its driver joint.
+#[derive(Clone, Debug)]
+enum Opening {
+    /// Prismatic fingers (a Panda hand): the opening is the sum of the finger positions,
+    /// each finger taking an equal share.
+    FingerSum,
+    /// A revolute driver moving a linkage (UFactory's, Robotiq's grippers): the opening is
+    /// the distance between the two finger pads less its value closed, tabulated over the
+    /// driver's range from the description's kinematics: `(driver position, opening)`,
+    /// ordered by position, the opening changing steadily along it.
+    Linkage(Vec<[f32; 2]>),
+}
+
+/// Positions of a linkage driver tabulated between its limits.
+const LINKAGE_SAMPLES: usize = 64;
 
 impl GripperController {
     /// Default grasp force limit (N), well within a Panda hand's 70 N continuous force.
     pub const DEFAULT_GRASP_FORCE: f32 = 20.0;
 
-    /// A gripper on `driver` and the joints that mimic it, starting open.
-    pub fn new(robot: &Robot, driver: usize) -> Self {
+    /// A gripper on `driver` and the joints that mimic it, starting open. A revolute driver
+    /// must open and close its fingers steadily over its range (the reason is the error).
+    pub fn new(robot: &Robot, driver: usize) -> Result<Self, String> {
+        let description = &robot.description;
         let driver_description = robot.joints()[driver].description_index;
         let fingers: Vec<usize> = robot
             .joints()
@@ -351,19 +371,47 @@ impl GripperController {
             .enumerate()
             .filter(|(i, j)| {
                 *i == driver
-                    || robot.description.joints[j.description_index]
+                    || description.joints[j.description_index]
                         .mimic
                         .is_some_and(|(t, _, _)| t == driver_description)
             })
             .map(|(i, _)| i)
             .collect();
-        let max_width = fingers.iter().map(|&f| robot.joints()[f].limits[1]).sum();
-        Self {
+        let opening = match description.joints[driver_description].kind {
+            JointKind::Revolute { .. } => Opening::Linkage(linkage_table(
+                description,
+                driver_description,
+                robot.joints()[driver].limits,
+            )?),
+            _ => Opening::FingerSum,
+        };
+        let max_width = match &opening {
+            Opening::FingerSum => fingers.iter().map(|&f| robot.joints()[f].limits[1]).sum(),
+            Opening::Linkage(table) => table.iter().map(|[_, w]| *w).fold(0.0, f32::max),
+        };
+        Ok(Self {
             driver,
             fingers,
             max_width,
             grasp_force: Self::DEFAULT_GRASP_FORCE,
+            opening,
             width_target: max_width,
+        })
+    }
+
+    /// The driver's position that opens the gripper fully.
+    pub fn open_position(&self, robot: &Robot) -> f32 {
+        match &self.opening {
+            Opening::FingerSum => robot.joints()[self.driver].limits[1],
+            Opening::Linkage(_) => self.driver_position_for(self.max_width),
+        }
+    }
+
+    /// The driver position that gives `width` (m), clamped to the gripper's range.
+    fn driver_position_for(&self, width: f32) -> f32 {
+        match &self.opening {
+            Opening::FingerSum => width / self.fingers.len() as f32,
+            Opening::Linkage(table) => interpolate(table, 1, 0, width),
         }
     }
 
@@ -375,7 +423,10 @@ impl GripperController {
     /// The measured opening width (m).
     pub fn width(&self, world: &World, robot: &Robot) -> f32 {
         let q = robot.joint_positions(world);
-        self.fingers.iter().map(|&f| q[f]).sum()
+        match &self.opening {
+            Opening::FingerSum => self.fingers.iter().map(|&f| q[f]).sum(),
+            Opening::Linkage(table) => interpolate(table, 0, 1, q[self.driver]),
+        }
     }
 
     /// The opening width (m) `command` would set as the target now.
@@ -392,8 +443,94 @@ impl GripperController {
     /// Applies a gripper command and sets the finger motor.
     pub fn apply(&mut self, world: &mut World, robot: &Robot, command: GripperCommand) {
         self.width_target = self.target_for(command);
-        let per_finger = self.width_target / self.fingers.len() as f32;
-        robot.set_joint_target(world, self.driver, per_finger, 0.0);
+        let position = self.driver_position_for(self.width_target);
+        robot.set_joint_target(world, self.driver, position, 0.0);
         robot.set_joint_max_force(world, self.driver, self.grasp_force);
+    }
+}
+
+/// A linkage gripper's `(driver position, opening)` table: the two finger pads are the pair
+/// of the fingers' leaf links whose distance changes most over the driver's range (each
+/// mimic joint at its coupling, every other joint at zero); the opening is their distance
+/// less its smallest value.
+fn linkage_table(
+    d: &RobotDescription,
+    driver: usize,
+    [lo, hi]: [f32; 2],
+) -> Result<Vec<[f32; 2]>, String> {
+    let name = &d.joints[driver].name;
+    let value = |q: f32| {
+        move |j: usize| match d.joints[j].mimic {
+            _ if j == driver => q,
+            Some((t, multiplier, offset)) if t == driver => multiplier * q + offset,
+            _ => 0.0,
+        }
+    };
+    let moved = |j: usize| j == driver || d.joints[j].mimic.is_some_and(|(t, _, _)| t == driver);
+    // Links carried by the driver or a follower, with nothing movable below them.
+    let pads: Vec<usize> = (1..d.links.len())
+        .filter(|&l| d.chain_to(l).iter().skip(1).any(|&c| moved(c - 1)))
+        .filter(|&l| !d.joints.iter().any(|j| j.is_movable() && j.parent == l))
+        .collect();
+    let at = |link: usize, q: f32| d.link_pose_at(link, value(q)).translation;
+    let distance = |a: usize, b: usize, q: f32| (at(a, q) - at(b, q)).length();
+    let mut best: Option<(usize, usize, f32)> = None;
+    for (i, &a) in pads.iter().enumerate() {
+        for &b in &pads[i + 1..] {
+            let range = (distance(a, b, hi) - distance(a, b, lo)).abs();
+            if best.is_none_or(|(_, _, r)| range > r) {
+                best = Some((a, b, range));
+            }
+        }
+    }
+    let Some((a, b, range)) = best.filter(|(_, _, r)| *r > 1e-3) else {
+        return Err(format!(
+            "gripper joint `{name}` moves no two fingers apart over its range [{lo}, {hi}]"
+        ));
+    };
+    let samples: Vec<[f32; 2]> = (0..LINKAGE_SAMPLES)
+        .map(|k| {
+            let q = lo + (hi - lo) * k as f32 / (LINKAGE_SAMPLES - 1) as f32;
+            [q, distance(a, b, q)]
+        })
+        .collect();
+    let rising = samples[LINKAGE_SAMPLES - 1][1] > samples[0][1];
+    if samples
+        .windows(2)
+        .any(|w| (w[1][1] > w[0][1]) != rising && (w[1][1] - w[0][1]).abs() > 1e-6)
+    {
+        return Err(format!(
+            "gripper joint `{name}`: the fingers `{}` and `{}` do not open steadily over its range [{lo}, {hi}] ({range:.3} m)",
+            d.links[a].name, d.links[b].name
+        ));
+    }
+    let closed = samples.iter().map(|s| s[1]).fold(f32::INFINITY, f32::min);
+    Ok(samples.into_iter().map(|[q, w]| [q, w - closed]).collect())
+}
+
+/// Linear interpolation in a table of monotone columns: column `to` at `x` in column `from`
+/// (clamped to the table's ends).
+fn interpolate(table: &[[f32; 2]], from: usize, to: usize, x: f32) -> f32 {
+    let (Some(first), Some(last)) = (table.first(), table.last()) else {
+        return 0.0;
+    };
+    let rising = last[from] >= first[from];
+    for w in table.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let inside = if rising {
+            (a[from]..=b[from]).contains(&x)
+        } else {
+            (b[from]..=a[from]).contains(&x)
+        };
+        if inside && a[from] != b[from] {
+            let t = (x - a[from]) / (b[from] - a[from]);
+            return a[to] + t * (b[to] - a[to]);
+        }
+    }
+    // Outside the table: the nearer end.
+    if (x - first[from]).abs() <= (x - last[from]).abs() {
+        first[to]
+    } else {
+        last[to]
     }
 }

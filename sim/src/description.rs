@@ -329,6 +329,26 @@ impl RobotDescription {
         link.checked_sub(1).map(|i| &self.joints[i])
     }
 
+    /// The pose of link `link` in the root's frame with each joint `j` at `value(j)`
+    /// (forward kinematics on the description alone, no physics: home postures, gripper
+    /// linkages).
+    pub fn link_pose_at(&self, link: usize, value: impl Fn(usize) -> f32) -> Pose {
+        let mut pose = Pose::IDENTITY;
+        for child in self.chain_to(link).into_iter().skip(1) {
+            let j = child - 1;
+            let joint = &self.joints[j];
+            let motion = match joint.kind {
+                JointKind::Revolute { axis, .. } => {
+                    Pose::from_rotation(Rotation::from_axis_angle(axis, value(j)))
+                }
+                JointKind::Prismatic { axis, .. } => Pose::from_translation(axis * value(j)),
+                JointKind::Fixed => Pose::IDENTITY,
+            };
+            pose = pose * joint.origin * motion;
+        }
+        pose
+    }
+
     /// Link indices from the root to `link`, inclusive.
     pub fn chain_to(&self, link: usize) -> Vec<usize> {
         let mut chain = vec![link];

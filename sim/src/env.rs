@@ -95,6 +95,14 @@ pub enum EnvError {
     /// A URDF robot was chosen without giving its path.
     #[error("no URDF file given: type or pick the path of a URDF file first")]
     NoUrdfPath,
+    /// The gripper cannot be driven as one (a linkage that does not open steadily).
+    #[error("{}: {why}", file.display())]
+    Gripper {
+        /// The URDF file.
+        file: std::path::PathBuf,
+        /// Why not.
+        why: String,
+    },
 }
 
 /// Which robot drives a task: what an operator picks in the window or on the command line.
@@ -360,8 +368,15 @@ impl Env {
             .gripper_joint
             .as_deref()
             .and_then(|g| robot.joint_index(g));
-        if let Some(driver) = gripper_driver {
-            q[driver] = robot.joints()[driver].limits[1];
+        let gripper = gripper_driver
+            .map(|d| GripperController::new(&robot, d))
+            .transpose()
+            .map_err(|why| EnvError::Gripper {
+                file: description.source.clone(),
+                why,
+            })?;
+        if let Some(g) = &gripper {
+            q[g.driver] = g.open_position(&robot);
         }
         // Mimic joints start where their coupling puts them (the second finger open too).
         for i in 0..q.len() {
@@ -377,7 +392,6 @@ impl Env {
         }
         robot.set_posture(&mut world, &q);
         let arm = ArmController::new(&world, &robot, tcp_link, &q, config.ik);
-        let gripper = gripper_driver.map(|d| GripperController::new(&robot, d));
         let finger_colliders = gripper
             .as_ref()
             .map(|g| {

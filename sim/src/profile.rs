@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::assets::RobotSetup;
 use crate::description::{JointKind, RobotDescription};
-use crate::{Pose, Rotation, Vector};
+use crate::{Pose, Vector};
 
 /// A robot profile as written in `NAME.tandem.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -37,11 +37,12 @@ pub struct RobotProfile {
     pub cameras: BTreeMap<String, String>,
 }
 
-/// A parallel gripper: one prismatic joint drives it, the other fingers mimic it.
+/// A parallel gripper: one joint drives it, the other fingers mimic it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GripperProfile {
-    /// The prismatic driver joint; its upper limit is open, its lower closed.
+    /// The driver joint: prismatic (its upper limit is open, its lower closed) or revolute
+    /// moving a linkage (open and closed are read from the fingers' kinematics).
     pub joint: String,
 }
 
@@ -148,7 +149,7 @@ impl RobotProfile {
         format!(
             "# Tandem robot profile: what the simulator needs beyond the URDF.\n\
              # tcp_link: the tool centre point; [home]: joint = position (rad or m);\n\
-             # [gripper] joint: the prismatic driver (other fingers mimic it);\n\
+             # [gripper] joint: the driver, prismatic or a revolute linkage (other fingers mimic it);\n\
              # base: fixed | mobile; [cameras]: name = optical-frame link.\n{body}"
         )
     }
@@ -204,9 +205,9 @@ impl RobotProfile {
                         g.joint
                     )));
                 }
-                Some(j) if !matches!(j.kind, JointKind::Prismatic { .. }) || j.mimic.is_some() => {
+                Some(j) if matches!(j.kind, JointKind::Fixed) || j.mimic.is_some() => {
                     return Err(mismatch(format!(
-                        "gripper joint `{}` must be a prismatic joint that mimics no other (revolute grippers are not supported yet)",
+                        "gripper joint `{}` must be a prismatic or revolute joint that mimics no other (its fingers mimic it)",
                         g.joint
                     )));
                 }
@@ -269,21 +270,32 @@ impl ResolvedProfile {
 pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
     let mut notes = Vec::new();
     let gripper = infer_gripper(d);
-    let in_gripper =
-        |link: usize| gripper.is_some_and(|g| d.chain_to(link).contains(&d.joints[g].child));
+    // A finger: carried by the driver or by one of its followers.
+    let in_gripper = |link: usize| {
+        gripper.is_some_and(|g| {
+            d.chain_to(link).iter().skip(1).any(|&l| {
+                let j = l - 1;
+                j == g || d.joints[j].mimic.is_some_and(|(t, _, _)| t == g)
+            })
+        })
+    };
     let wheels = wheel_joints(d);
     let tcp = infer_tcp(d, gripper, &wheels, &in_gripper);
     let tcp_name = d.links[tcp].name.clone();
     notes.push(match gripper {
         Some(g) => format!(
-            "gripper: prismatic joint `{}`{}",
+            "gripper: {} joint `{}`{}",
+            match d.joints[g].kind {
+                JointKind::Revolute { .. } => "revolute (linkage)",
+                _ => "prismatic",
+            },
             d.joints[g].name,
             match mimics_of(d, g) {
                 0 => String::new(),
                 n => format!(" with {n} mimic joint(s)"),
             }
         ),
-        None => "gripper: none (no prismatic finger joint after the wrist)".to_string(),
+        None => "gripper: none (no prismatic finger, or revolute joint with mimic followers, after the wrist)".to_string(),
     });
     notes.push(format!("tcp_link: `{tcp_name}`"));
     let base = if wheels.len() >= 2 {
@@ -346,21 +358,36 @@ fn is_leaf(d: &RobotDescription, link: usize) -> bool {
         .any(|j| j.is_movable() && d.chain_to(j.child).contains(&link) && j.child != link)
 }
 
-/// A gripper's driver: a prismatic, non-mimic joint below at least one other movable joint
-/// (after the wrist), with nothing movable below it but its fingers; the one with the most
-/// mimic followers first.
+/// A gripper's driver, below at least one other movable joint (after the wrist), mimicking
+/// none: a prismatic finger with nothing movable below it (a Panda hand), or a revolute
+/// joint that at least two others mimic with nothing below it but its followers (a
+/// linkage, as UFactory's and Robotiq's); the one with the most mimic followers first.
 fn infer_gripper(d: &RobotDescription) -> Option<usize> {
+    let only_followers_below = |driver: usize| {
+        d.joints.iter().enumerate().all(|(k, j)| {
+            !j.is_movable()
+                || k == driver
+                || !d.chain_to(j.child).contains(&d.joints[driver].child)
+                || j.mimic.is_some_and(|(t, _, _)| t == driver)
+        })
+    };
     d.joints
         .iter()
         .enumerate()
-        .filter(|(_, j)| matches!(j.kind, JointKind::Prismatic { .. }) && j.mimic.is_none())
+        .filter(|(_, j)| j.mimic.is_none())
+        .filter(|(i, j)| match j.kind {
+            JointKind::Prismatic { .. } => is_leaf(d, j.child),
+            JointKind::Revolute {
+                limits: Some(_), ..
+            } => mimics_of(d, *i) >= 2 && only_followers_below(*i),
+            _ => false,
+        })
         .filter(|(_, j)| {
             d.chain_to(j.parent)
                 .iter()
                 .filter_map(|&l| d.parent_joint(l))
                 .any(|p| p.is_movable())
         })
-        .filter(|(_, j)| is_leaf(d, j.child))
         .max_by_key(|(i, _)| (mimics_of(d, *i), std::cmp::Reverse(*i)))
         .map(|(i, _)| i)
 }
@@ -423,21 +450,9 @@ fn arm_joints(d: &RobotDescription, tcp: usize) -> Vec<usize> {
 
 /// The tool's pose in the root frame with the arm joints at `q` (others at zero).
 fn tool_pose(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Pose {
-    let mut pose = Pose::IDENTITY;
-    for link in d.chain_to(tcp).into_iter().skip(1) {
-        let j = link - 1;
-        let joint = &d.joints[j];
-        let value = arm.iter().position(|&a| a == j).map_or(0.0, |k| q[k]);
-        let motion = match joint.kind {
-            JointKind::Revolute { axis, .. } => {
-                Pose::from_rotation(Rotation::from_axis_angle(axis, value))
-            }
-            JointKind::Prismatic { axis, .. } => Pose::from_translation(axis * value),
-            JointKind::Fixed => Pose::IDENTITY,
-        };
-        pose = pose * joint.origin * motion;
-    }
-    pose
+    d.link_pose_at(tcp, |j| {
+        arm.iter().position(|&a| a == j).map_or(0.0, |k| q[k])
+    })
 }
 
 /// A home posture for the arm joints, and how it was chosen: of the limits' mid-points and

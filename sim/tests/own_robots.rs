@@ -154,6 +154,76 @@ fn xarm_like(fingers: bool) -> String {
     format!(r#"<?xml version="1.0"?><robot name="xarm_like">{body}</robot>"#)
 }
 
+/// The xArm-like arm with a gripper laid out like UFactory's: a revolute `drive_joint`
+/// turns the left outer knuckle; the right knuckle, both fingers (counter-turning to stay
+/// parallel) and both inner knuckles mimic it. Open at 0, closed at 0.85 rad.
+fn xarm_with_linkage_gripper() -> String {
+    let mut gripper = String::new();
+    for name in [
+        "left_outer_knuckle",
+        "right_outer_knuckle",
+        "left_finger",
+        "right_finger",
+        "left_inner_knuckle",
+        "right_inner_knuckle",
+    ] {
+        gripper += &link(name, 0.03, 0.015);
+    }
+    let range = limit(0.0, 0.85, 10.0);
+    let mimic = |m: f32| format!(r#"<mimic joint="drive_joint" multiplier="{m}" offset="0"/>"#);
+    let with = |joint: String, m: f32| joint.replace("</joint>", &format!("{}</joint>", mimic(m)));
+    gripper += &joint(
+        "drive_joint",
+        "revolute",
+        "link6",
+        "left_outer_knuckle",
+        "0.04 0.045 0",
+        "0 0 -1",
+        &range,
+    );
+    gripper += &with(
+        joint(
+            "right_outer_knuckle_joint",
+            "revolute",
+            "link6",
+            "right_outer_knuckle",
+            "0.04 -0.045 0",
+            "0 0 1",
+            &range,
+        ),
+        1.0,
+    );
+    for (side, axis) in [("left", "0 0 1"), ("right", "0 0 -1")] {
+        gripper += &with(
+            joint(
+                &format!("{side}_finger_joint"),
+                "revolute",
+                &format!("{side}_outer_knuckle"),
+                &format!("{side}_finger"),
+                "0.05 0 0",
+                axis,
+                &limit(-0.85, 0.0, 10.0),
+            ),
+            -1.0,
+        );
+    }
+    for (side, y, axis) in [("left", "0.02", "0 0 -1"), ("right", "-0.02", "0 0 1")] {
+        gripper += &with(
+            joint(
+                &format!("{side}_inner_knuckle_joint"),
+                "revolute",
+                "link6",
+                &format!("{side}_inner_knuckle"),
+                &format!("0.02 {y} 0"),
+                axis,
+                &range,
+            ),
+            1.0,
+        );
+    }
+    xarm_like(false).replace("</robot>", &format!("{gripper}</robot>"))
+}
+
 /// A Husky-style base: a box on four continuous wheel joints, no arm.
 fn wheeled_base() -> String {
     let mut body = link("base_link", 30.0, 0.5);
@@ -265,6 +335,43 @@ fn an_arm_from_its_urdf_alone_gets_a_gripper_a_tool_and_a_home_it_drives_from() 
     drives_cleanly(&report, 0.4, 0.9);
     let [open, closed] = report.gripper.expect("a gripper");
     assert!(open > 0.07 && closed < 0.01, "{open} {closed}");
+}
+
+#[test]
+fn a_revolute_linkage_gripper_is_found_and_opens_and_closes_by_its_fingers_distance() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = write(
+        dir.path(),
+        "xarm6_gripper.urdf",
+        &xarm_with_linkage_gripper(),
+    );
+    let loaded = LoadedRobot::load(&path, None).expect("loads");
+    let profile = &loaded.profile;
+    assert_eq!(
+        profile.profile.gripper.as_ref().map(|g| g.joint.as_str()),
+        Some("drive_joint"),
+        "{:?}",
+        profile.notes
+    );
+    assert!(
+        profile
+            .notes
+            .iter()
+            .any(|n| n.contains("revolute (linkage) joint `drive_joint` with 5 mimic")),
+        "{:?}",
+        profile.notes
+    );
+    assert_eq!(profile.profile.tcp_link, "link_eef");
+    let mut env =
+        Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&path), 0).expect("drives lift");
+    // Open at the start: the fingers' origins 90 mm apart open, 15 mm closed (by the
+    // knuckles' 50 mm at 0.85 rad), so an opening of about 75 mm.
+    let open = env.gripper_width();
+    assert!((open - 0.075).abs() < 0.005, "starts open: {open}");
+    let report = check(&mut env).expect("check");
+    let [opened, closed] = report.gripper.expect("a gripper");
+    assert!(opened > 0.07 && closed < 0.01, "{opened} {closed}");
+    drives_cleanly(&report, 0.4, 0.9);
 }
 
 #[test]
