@@ -25,20 +25,21 @@ pub fn expand_with<'a>(
         line: line_of(text, at),
         detail,
     };
-    if let Some(at) = text.find("<xacro:") {
+    let comments = comments(text);
+    if let Some(at) = find_outside(text, "<xacro:", &comments) {
         let element: String = text[at + 1..]
             .chars()
             .take_while(|c| !c.is_whitespace() && *c != '>' && *c != '/')
             .collect();
         return Err(xacro(at, format!("a <{element}> element")));
     }
-    if let Some(at) = text.find("${") {
+    if let Some(at) = find_outside(text, "${", &comments) {
         return Err(xacro(
             at,
             format!("the expression {}", snippet(&text[at..])),
         ));
     }
-    if !text.contains("$(") {
+    if find_outside(text, "$(", &comments).is_none() {
         return Ok(Cow::Borrowed(text));
     }
     let mut out = String::with_capacity(text.len());
@@ -46,6 +47,12 @@ pub fn expand_with<'a>(
     while let Some(start) = rest.find("$(") {
         let at = text.len() - rest.len() + start;
         out.push_str(&rest[..start]);
+        if in_comment(&comments, at) {
+            // Commented out (generated URDFs keep their xacro source in comments): as is.
+            out.push_str("$(");
+            rest = &rest[start + 2..];
+            continue;
+        }
         let Some(len) = rest[start..].find(')') else {
             return Err(xacro(
                 at,
@@ -74,6 +81,31 @@ pub fn expand_with<'a>(
     }
     out.push_str(rest);
     Ok(Cow::Owned(out))
+}
+
+/// The byte ranges of the XML comments in `text` (an unclosed one runs to the end).
+fn comments(text: &str) -> Vec<std::ops::Range<usize>> {
+    let mut ranges = Vec::new();
+    let mut from = 0;
+    while let Some(start) = text[from..].find("<!--").map(|i| from + i) {
+        let end = text[start + 4..]
+            .find("-->")
+            .map_or(text.len(), |i| start + 4 + i + 3);
+        ranges.push(start..end);
+        from = end;
+    }
+    ranges
+}
+
+fn in_comment(comments: &[std::ops::Range<usize>], at: usize) -> bool {
+    comments.iter().any(|r| r.contains(&at))
+}
+
+/// The first `pattern` in `text` outside its comments.
+fn find_outside(text: &str, pattern: &str, comments: &[std::ops::Range<usize>]) -> Option<usize> {
+    text.match_indices(pattern)
+        .map(|(at, _)| at)
+        .find(|&at| !in_comment(comments, at))
 }
 
 /// The 1-based line of byte offset `at`.
@@ -135,5 +167,16 @@ mod tests {
             expand_with("<robot name=\"plain\"/>", file, env),
             Ok(Cow::Borrowed(_))
         ));
+    }
+
+    #[test]
+    fn xacro_left_in_comments_is_left_alone() {
+        // As xacro writes its output: the source's macros commented out, e.g. UFactory's
+        // generated xarm6_with_gripper.urdf.
+        let text = "<robot name=\"xarm6\">\n  <!-- <xacro:load_gripper attach_to=\"$(arg prefix)link6\" /> -->\n  <link name=\"$(optenv ARM_PREFIX)base\"/>\n<!-- ${unclosed";
+        assert_eq!(
+            expand_with(text, Path::new("robot.urdf"), env).expect("expands"),
+            "<robot name=\"xarm6\">\n  <!-- <xacro:load_gripper attach_to=\"$(arg prefix)link6\" /> -->\n  <link name=\"left_base\"/>\n<!-- ${unclosed"
+        );
     }
 }

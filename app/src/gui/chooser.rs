@@ -147,6 +147,9 @@ impl Chooser {
     pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView, locked: bool) -> ChooserAction {
         let mut action = ChooserAction::None;
         ui.horizontal_wrapped(|ui| {
+            // A button that does not fit the row goes to the next one whole, rather than
+            // wrapping its label into a tall narrow column.
+            ui.style_mut().wrap_mode = Some(egui::TextWrapMode::Extend);
             ui.add_enabled_ui(!locked, |ui| {
                 ui.label("Task");
                 let before = self.task;
@@ -261,37 +264,37 @@ impl Chooser {
                 action = ChooserAction::ToggleBrowser;
             }
             ui.separator();
-            ui.add_enabled_ui(!locked, |ui| {
-                if ui
-                    .button("Load monitor…")
+            // Buttons straight in the wrapping row (a group in a child Ui would not wrap to
+            // the next row as a whole).
+            if ui
+                .add_enabled(!locked, egui::Button::new("Load monitor…"))
+                .on_hover_text(
+                    "pick a runtime monitor (NAME.monitor.json) to preview live; \
+                     under robot-gated DAgger its alarms ask for help",
+                )
+                .clicked()
+            {
+                action = ChooserAction::LoadMonitor;
+            }
+            if let Some(name) = &view.monitor
+                && ui
+                    .add_enabled(!locked, egui::Button::new(format!("Unload {name}")))
+                    .on_hover_text("stop running this monitor")
+                    .clicked()
+            {
+                action = ChooserAction::UnloadMonitor;
+            }
+            if view.monitor.is_some()
+                && ui
+                    .add_enabled(!locked, egui::Button::new("Evaluate…"))
                     .on_hover_text(
-                        "pick a runtime monitor (NAME.monitor.json) to preview live; \
-                         under robot-gated DAgger its alarms ask for help",
+                        "evaluate this monitor over a dataset folder: the F1 heatmap, \
+                         lead times, IOU / DCI / ROHE",
                     )
                     .clicked()
-                {
-                    action = ChooserAction::LoadMonitor;
-                }
-                if let Some(name) = &view.monitor
-                    && ui
-                        .button(format!("Unload {name}"))
-                        .on_hover_text("stop running this monitor")
-                        .clicked()
-                {
-                    action = ChooserAction::UnloadMonitor;
-                }
-                if view.monitor.is_some()
-                    && ui
-                        .button("Evaluate…")
-                        .on_hover_text(
-                            "evaluate this monitor over a dataset folder: the F1 heatmap, \
-                             lead times, IOU / DCI / ROHE",
-                        )
-                        .clicked()
-                {
-                    action = ChooserAction::EvaluateMonitor;
-                }
-            });
+            {
+                action = ChooserAction::EvaluateMonitor;
+            }
         });
         if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
             if locked {
