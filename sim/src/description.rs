@@ -567,21 +567,35 @@ impl Builder {
         };
         let mut visuals = Vec::new();
         for visual in &link.visual {
-            let colour = visual
-                .material
-                .as_ref()
-                .and_then(|m| {
-                    m.color
-                        .as_ref()
-                        .map(|c| rgba(c.rgba.0))
-                        .or_else(|| materials.get(m.name.as_str()).copied())
-                })
-                .unwrap_or([0.7, 0.7, 0.72, 1.0]);
-            visuals.push(GeometryInstance {
-                origin: self.pose(&visual.origin, || format!("link `{}` <visual>", link.name))?,
-                shape: self.shape(&link.name, &visual.geometry)?,
-                rgba: colour,
+            // The URDF's material, else the mesh file's own colours, else a light grey.
+            let colour = visual.material.as_ref().and_then(|m| {
+                m.color
+                    .as_ref()
+                    .map(|c| rgba(c.rgba.0))
+                    .or_else(|| materials.get(m.name.as_str()).copied())
             });
+            let origin = self.pose(&visual.origin, || format!("link `{}` <visual>", link.name))?;
+            if let urdf_rs::Geometry::Mesh { filename, scale } = &visual.geometry {
+                let path = self.mesh_path(&link.name, filename)?;
+                let parts = mesh::load_parts(&path, mesh_scale(scale))
+                    .map_err(|message| self.mesh_error(&link.name, &path, message))?;
+                for part in parts {
+                    visuals.push(GeometryInstance {
+                        origin,
+                        shape: Shape::Mesh {
+                            path: path.clone(),
+                            mesh: Arc::new(part.mesh),
+                        },
+                        rgba: colour.or(part.rgba).unwrap_or(DEFAULT_VISUAL_RGBA),
+                    });
+                }
+            } else {
+                visuals.push(GeometryInstance {
+                    origin,
+                    shape: self.shape(&link.name, &visual.geometry)?,
+                    rgba: colour.unwrap_or(DEFAULT_VISUAL_RGBA),
+                });
+            }
         }
         let mut collisions = Vec::new();
         for collision in &link.collision {
@@ -599,6 +613,38 @@ impl Builder {
             visuals,
             collisions,
         })
+    }
+
+    /// The file a mesh URI names: the first of its candidates (beside the URDF, ancestor
+    /// folders, `ROS_PACKAGE_PATH`) that exists, or an error listing where it was looked for.
+    fn mesh_path(&self, link: &str, filename: &str) -> Result<PathBuf, UrdfError> {
+        let candidates = resolve_uri(filename, &self.dir);
+        let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
+            return Err(UrdfError::MeshNotFound {
+                file: self.file.clone(),
+                link: link.to_string(),
+                uri: filename.to_string(),
+                looked_for: if candidates.is_empty() {
+                    "nowhere: no package path knows this package".to_string()
+                } else {
+                    candidates
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                },
+            });
+        };
+        Ok(path)
+    }
+
+    fn mesh_error(&self, link: &str, path: &Path, message: String) -> UrdfError {
+        UrdfError::MeshLoad {
+            file: self.file.clone(),
+            link: link.to_string(),
+            mesh: path.to_path_buf(),
+            message,
+        }
     }
 
     fn shape(&self, link: &str, geometry: &urdf_rs::Geometry) -> Result<Shape, UrdfError> {
@@ -632,31 +678,9 @@ impl Builder {
                 radius: positive("sphere radius", *radius)?,
             },
             urdf_rs::Geometry::Mesh { filename, scale } => {
-                let candidates = resolve_uri(filename, &self.dir);
-                let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
-                    return Err(UrdfError::MeshNotFound {
-                        file: self.file.clone(),
-                        link: link.to_string(),
-                        uri: filename.clone(),
-                        looked_for: if candidates.is_empty() {
-                            "nowhere: no package path knows this package".to_string()
-                        } else {
-                            candidates
-                                .iter()
-                                .map(|p| p.display().to_string())
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        },
-                    });
-                };
-                let scale = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
-                let scale = Vector::new(scale[0] as f32, scale[1] as f32, scale[2] as f32);
-                let mesh = mesh::load(&path, scale).map_err(|message| UrdfError::MeshLoad {
-                    file: self.file.clone(),
-                    link: link.to_string(),
-                    mesh: path.clone(),
-                    message,
-                })?;
+                let path = self.mesh_path(link, filename)?;
+                let mesh = mesh::load(&path, mesh_scale(scale))
+                    .map_err(|message| self.mesh_error(link, &path, message))?;
                 Shape::Mesh {
                     path,
                     mesh: Arc::new(mesh),
@@ -814,6 +838,15 @@ pub fn resolve_uri(uri: &str, urdf_dir: &Path) -> Vec<PathBuf> {
             urdf_dir.join(path)
         }]
     }
+}
+
+/// Colour of a visual neither its URDF nor its mesh file colours: a light grey.
+const DEFAULT_VISUAL_RGBA: [f32; 4] = [0.7, 0.7, 0.72, 1.0];
+
+/// A mesh's `scale` attribute (1 where absent).
+fn mesh_scale(scale: &Option<urdf_rs::Vec3>) -> Vector {
+    let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
+    Vector::new(s[0] as f32, s[1] as f32, s[2] as f32)
 }
 
 fn rgba(c: [f64; 4]) -> [f32; 4] {

@@ -13,19 +13,45 @@ pub struct TriangleMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
-/// Loads every mesh in `path` into one triangle mesh, scaled per axis.
+/// One mesh of a file, with the diffuse colour its file gives it (an OBJ's `.mtl`, a DAE's
+/// material, a coloured binary STL), if any.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeshPart {
+    /// The triangles.
+    pub mesh: TriangleMesh,
+    /// Linear RGBA in 0..1, when the file says.
+    pub rgba: Option<[f32; 4]>,
+}
+
+/// Loads every mesh in `path` into one triangle mesh, scaled per axis (collision shapes).
 ///
 /// The error is a message for [`crate::description::UrdfError::MeshLoad`], which adds the
 /// file names. An empty mesh, out-of-range indices or non-finite vertices are errors.
 pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
+    let mut merged = TriangleMesh {
+        vertices: Vec::new(),
+        triangles: Vec::new(),
+    };
+    for part in load_parts(path, scale)? {
+        let base = merged.vertices.len() as u32;
+        merged.vertices.extend(part.mesh.vertices);
+        merged
+            .triangles
+            .extend(part.mesh.triangles.iter().map(|t| t.map(|i| i + base)));
+    }
+    Ok(merged)
+}
+
+/// Loads each mesh in `path` with its colour, scaled per axis (visuals drawn in their
+/// file's colours). Meshes without triangles are left out; a file with none is an error.
+pub fn load_parts(path: &Path, scale: Vector) -> Result<Vec<MeshPart>, String> {
     let scene = mesh_loader::Loader::default()
         .load(path)
         .map_err(|e| e.to_string())?;
-    let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
-    for mesh in scene.meshes {
-        let base = vertices.len() as u32;
+    let mut parts = Vec::new();
+    for (i, mesh) in scene.meshes.into_iter().enumerate() {
         let count = mesh.vertices.len() as u32;
+        let mut triangles = Vec::with_capacity(mesh.faces.len());
         for face in &mesh.faces {
             if face.iter().any(|&i| i >= count) {
                 return Err(format!(
@@ -33,8 +59,9 @@ pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
                     mesh.name
                 ));
             }
-            triangles.push(face.map(|i| i + base));
+            triangles.push(*face);
         }
+        let mut vertices = Vec::with_capacity(mesh.vertices.len());
         for [x, y, z] in mesh.vertices {
             let v = Vector::new(x, y, z) * scale;
             if !v.is_finite() {
@@ -42,12 +69,108 @@ pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
             }
             vertices.push(v);
         }
+        if triangles.is_empty() {
+            continue;
+        }
+        let rgba = scene
+            .materials
+            .get(i)
+            .and_then(|m| m.color.diffuse)
+            .filter(|c| c.iter().all(|v| v.is_finite()))
+            .map(|c| c.map(|v| v.clamp(0.0, 1.0)));
+        parts.push(MeshPart {
+            mesh: TriangleMesh {
+                vertices,
+                triangles,
+            },
+            rgba,
+        });
     }
-    if triangles.is_empty() {
+    if parts.is_empty() {
         return Err("the file contains no triangles".to_string());
     }
-    Ok(TriangleMesh {
-        vertices,
-        triangles,
-    })
+    Ok(parts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const OBJ: &str = r#"mtllib two.mtl
+v 0 0 0
+v 0.1 0 0
+v 0 0.1 0
+v 0 0 0.1
+o first
+usemtl red
+f 1 2 3
+o second
+usemtl blue
+f 1 2 4
+"#;
+    const MTL: &str = r#"newmtl red
+Kd 0.8 0.1 0.1
+newmtl blue
+Kd 0.1 0.2 0.9
+"#;
+    const DAE: &str = r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+  <library_effects>
+    <effect id="green-effect"><profile_COMMON><technique sid="common"><phong>
+      <diffuse><color sid="diffuse">0.1 0.7 0.2 1</color></diffuse>
+    </phong></technique></profile_COMMON></effect>
+  </library_effects>
+  <library_materials><material id="green" name="green"><instance_effect url="#green-effect"/></material></library_materials>
+  <library_geometries>
+    <geometry id="tri" name="tri"><mesh>
+      <source id="tri-pos"><float_array id="tri-pos-array" count="9">0 0 0 0.1 0 0 0 0.1 0</float_array>
+        <technique_common><accessor source="#tri-pos-array" count="3" stride="3"><param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+      <vertices id="tri-vtx"><input semantic="POSITION" source="#tri-pos"/></vertices>
+      <triangles material="green-material" count="1"><input semantic="VERTEX" source="#tri-vtx" offset="0"/><p>0 1 2</p></triangles>
+    </mesh></geometry>
+  </library_geometries>
+  <library_visual_scenes><visual_scene id="Scene" name="Scene">
+    <node id="tri-node" name="tri"><instance_geometry url="#tri"><bind_material><technique_common><instance_material symbol="green-material" target="#green"/></technique_common></bind_material></instance_geometry></node>
+  </visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#Scene"/></scene>
+</COLLADA>
+"##;
+
+    fn close(a: Option<[f32; 4]>, b: [f32; 4]) -> bool {
+        a.is_some_and(|a| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-3))
+    }
+
+    #[test]
+    fn obj_and_dae_meshes_keep_their_files_colours() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        std::fs::write(dir.path().join("two.obj"), OBJ).expect("write");
+        std::fs::write(dir.path().join("two.mtl"), MTL).expect("write");
+        std::fs::write(dir.path().join("tri.dae"), DAE).expect("write");
+        let parts = load_parts(&dir.path().join("two.obj"), Vector::ONE).expect("obj");
+        assert_eq!(parts.len(), 2);
+        assert!(
+            close(parts[0].rgba, [0.8, 0.1, 0.1, 1.0]),
+            "{:?}",
+            parts[0].rgba
+        );
+        assert!(
+            close(parts[1].rgba, [0.1, 0.2, 0.9, 1.0]),
+            "{:?}",
+            parts[1].rgba
+        );
+        let merged = load(&dir.path().join("two.obj"), Vector::splat(2.0)).expect("merged");
+        assert_eq!(merged.triangles.len(), 2);
+        assert!(
+            merged.vertices.iter().any(|v| (v.x - 0.2).abs() < 1e-6),
+            "scaled"
+        );
+        let parts = load_parts(&dir.path().join("tri.dae"), Vector::ONE).expect("dae");
+        assert_eq!(parts.len(), 1);
+        assert!(
+            close(parts[0].rgba, [0.1, 0.7, 0.2, 1.0]),
+            "{:?}",
+            parts[0].rgba
+        );
+    }
 }

@@ -566,3 +566,38 @@ fn physics_that_diverges_ends_the_episode_and_never_writes_nan() {
     assert!(why.contains("link `") && why.contains("its start"), "{why}");
     assert_eq!(env.step_index(), 6, "the step count goes on");
 }
+
+#[test]
+fn mesh_visuals_draw_in_their_files_colours_unless_the_urdf_names_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write(
+        dir.path(),
+        "two.mtl",
+        "newmtl red\nKd 0.8 0.1 0.1\nnewmtl blue\nKd 0.1 0.2 0.9\n",
+    );
+    write(
+        dir.path(),
+        "two.obj",
+        "mtllib two.mtl\nv 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\no first\nusemtl red\nf 1 2 3\no second\nusemtl blue\nf 1 2 4\n",
+    );
+    let mesh = r#"<geometry><mesh filename="two.obj"/></geometry>"#;
+    let urdf = format!(
+        r#"<?xml version="1.0"?><robot name="colours">
+<link name="plain"><visual>{mesh}</visual></link>
+<link name="painted"><visual>{mesh}<material name="green"><color rgba="0 1 0 1"/></material></visual></link>
+<joint name="j" type="fixed"><parent link="plain"/><child link="painted"/></joint></robot>"#
+    );
+    let path = write(dir.path(), "colours.urdf", &urdf);
+    let d = RobotDescription::from_file(&path).expect("parses");
+    let colours = |link: &str| -> Vec<[f32; 4]> {
+        let i = d.link_index(link).expect("link");
+        d.links[i].visuals.iter().map(|v| v.rgba).collect()
+    };
+    let plain = colours("plain");
+    assert_eq!(plain.len(), 2, "one visual per mesh of the file");
+    assert!(
+        (plain[0][0] - 0.8).abs() < 1e-3 && (plain[1][2] - 0.9).abs() < 1e-3,
+        "{plain:?}"
+    );
+    assert_eq!(colours("painted"), vec![[0.0, 1.0, 0.0, 1.0]; 2]);
+}
