@@ -394,13 +394,28 @@ impl EpisodeFile {
             .sum()
     }
 
-    /// The URDF attachment.
+    /// The URDF attachment, with the robot profile attachment if there is one.
     pub fn robot_file(&self) -> Result<Option<RobotFile>, ReadError> {
+        let Some((name, text)) = self.text_attachment(super::schema::URDF_MEDIA_TYPE)? else {
+            return Ok(None);
+        };
+        let profile = self
+            .text_attachment(super::schema::PROFILE_MEDIA_TYPE)?
+            .map(|(_, text)| text);
+        Ok(Some(RobotFile {
+            name,
+            text,
+            profile,
+        }))
+    }
+
+    /// The first attachment of `media_type`: its name and text.
+    fn text_attachment(&self, media_type: &str) -> Result<Option<(String, String)>, ReadError> {
         let Some(index) = self
             .summary
             .attachment_indexes
             .iter()
-            .find(|a| a.media_type == super::schema::URDF_MEDIA_TYPE)
+            .find(|a| a.media_type == media_type)
         else {
             return Ok(None);
         };
@@ -416,13 +431,10 @@ impl EpisodeFile {
             self.err(ReadProblem::Message {
                 topic: format!("attachment {}", attachment.name),
                 sequence: 0,
-                message: "the URDF is not UTF-8".into(),
+                message: "the attachment is not UTF-8".into(),
             })
         })?;
-        Ok(Some(RobotFile {
-            name: attachment.name,
-            text,
-        }))
+        Ok(Some((attachment.name, text)))
     }
 
     /// Every step, in order.

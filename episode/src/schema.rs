@@ -71,6 +71,8 @@ pub mod record {
 
 /// Media type of the URDF attachment.
 pub const URDF_MEDIA_TYPE: &str = "application/xml";
+/// Media type of the robot profile attachment (an operator's robot).
+pub const PROFILE_MEDIA_TYPE: &str = "application/toml";
 
 /// Who produced the executed action of a step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -333,6 +335,9 @@ pub struct EpisodeInfo {
     /// Where the episode branched off another (a take rewound while recording); `None` for
     /// an episode recorded from its reset in one go.
     pub branch: Option<Branch>,
+    /// The URDF file an operator's robot was read from (`robot_source`; `None` for a
+    /// built-in robot): its meshes are there, for a replay.
+    pub robot_source: Option<String>,
 }
 
 /// A rewound take's origin: its file holds the parent's steps before `step`, then its own.
@@ -377,6 +382,9 @@ impl EpisodeInfo {
         if let Some(branch) = &self.branch {
             m.insert("branch_of".into(), branch.of.clone());
             m.insert("branch_step".into(), branch.step.to_string());
+        }
+        if let Some(source) = &self.robot_source {
+            m.insert("robot_source".into(), source.clone());
         }
         m
     }
@@ -429,6 +437,7 @@ impl EpisodeInfo {
             } else {
                 None
             },
+            robot_source: map.get("robot_source").cloned(),
         })
     }
 }

@@ -16,8 +16,8 @@ use serde::Serialize;
 
 use super::labels::{self, LabelRule, StepDriver};
 use super::schema::{
-    EpisodeInfo, Event, MonitorSample, Outcome, RobotDescription, Step, StepTotals, Termination,
-    URDF_MEDIA_TYPE, json_schema, record, topic,
+    EpisodeInfo, Event, MonitorSample, Outcome, PROFILE_MEDIA_TYPE, RobotDescription, Step,
+    StepTotals, Termination, URDF_MEDIA_TYPE, json_schema, record, topic,
 };
 
 /// Extension of an episode being written.
@@ -91,13 +91,18 @@ impl Default for WriteConfig {
     }
 }
 
-/// The robot's URDF, recorded as an attachment and on `/robot_description`.
+/// The robot's URDF, recorded as an attachment and on `/robot_description`, and an
+/// operator's robot's profile as driven (an attachment of its own), so the episode can be
+/// replayed with the same robot.
 #[derive(Clone, Debug)]
 pub struct RobotFile {
     /// Attachment name, e.g. `arm7.urdf`.
     pub name: String,
     /// The URDF text.
     pub text: String,
+    /// The robot profile as TOML (`None` for a built-in robot), attached as
+    /// `<name without .urdf>.tandem.toml`.
+    pub profile: Option<String>,
 }
 
 /// The state topics of one control step, recorded together.
@@ -111,6 +116,12 @@ pub struct StepFrame {
     pub transforms: FrameTransforms,
     /// `/ee_pose` (timestamp set by the writer).
     pub ee_pose: PoseInFrame,
+}
+
+/// The profile attachment's name for the URDF attachment `urdf_name`.
+fn profile_attachment_name(urdf_name: &str) -> String {
+    let stem = urdf_name.strip_suffix(".urdf").unwrap_or(urdf_name);
+    format!("{stem}.tandem.toml")
 }
 
 /// Which image topic of a camera.
@@ -406,6 +417,18 @@ impl EpisodeWriter {
                     data: robot.text.as_bytes().into(),
                 })
                 .map_err(writer.mcap_err("writing the URDF attachment"))?;
+            if let Some(profile) = &robot.profile {
+                writer
+                    .mcap
+                    .attach(&mcap::Attachment {
+                        log_time: info.start_time_ns,
+                        create_time: info.start_time_ns,
+                        name: profile_attachment_name(&robot.name),
+                        media_type: PROFILE_MEDIA_TYPE.into(),
+                        data: profile.as_bytes().into(),
+                    })
+                    .map_err(writer.mcap_err("writing the robot profile attachment"))?;
+            }
             let description = RobotDescription {
                 data: robot.text.clone(),
             };

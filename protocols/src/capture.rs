@@ -99,7 +99,7 @@ pub fn calibration(camera: &CameraSpec, step: u32, t: f64) -> CalibrationFrame {
     }
 }
 
-/// The robot's URDF as recorded.
+/// The robot's URDF as recorded, and an operator's robot's profile as driven.
 pub fn robot_file(env: &Env) -> RobotFile {
     let description = env.description();
     let name = description
@@ -110,6 +110,7 @@ pub fn robot_file(env: &Env) -> RobotFile {
     RobotFile {
         name,
         text: description.urdf_text.clone(),
+        profile: env.profile().map(|p| p.profile.to_toml()),
     }
 }
 

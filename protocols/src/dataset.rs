@@ -101,6 +101,13 @@ impl Dataset {
             start_time_ns,
             app_version: env!("CARGO_PKG_VERSION").into(),
             branch: None,
+            robot_source: env.profile().map(|_| {
+                let source = &env.description().source;
+                std::fs::canonicalize(source)
+                    .unwrap_or_else(|_| source.clone())
+                    .display()
+                    .to_string()
+            }),
         }
     }
 }

@@ -14,12 +14,10 @@ use tandem_episode::{
     EpisodeFile, EpisodeInfo, Event, EventKind, ImageKind, MonitorSample, ReadError, Step,
     StepLabel, StoredImage,
 };
-use tandem_sim::description::RobotDescription;
-use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::scene::{PosedScene, Visual};
 use tandem_sim::{Pose, Rotation, Vector};
 
-use crate::replay::{ReplayError, episode_task};
+use crate::replay::{ReplayError, episode_env};
 
 /// A run of consecutive steps that share something (a phase, an intervention), as the
 /// timeline draws it: steps `start..end` (indexes into [`Playback::steps`]).
@@ -80,23 +78,10 @@ impl Playback {
             path: path.to_path_buf(),
             why,
         };
-        let task = episode_task(path, &file.info)?;
-        let env = Env::new(EnvConfig::new(task, file.info.seed))?;
-        let description = if file.info.robot == task.robot().name() {
-            env.description().clone()
-        } else {
-            let robot = file
-                .robot_file()?
-                .ok_or_else(|| not("the file has no robot description attached".into()))?;
-            // Meshes are looked for beside the episode, then as the URDF's `package://` URIs
-            // say (ancestor folders, `ROS_PACKAGE_PATH`).
-            let at = path.with_file_name(&robot.name);
-            std::sync::Arc::new(
-                RobotDescription::from_str_at(&robot.text, &at)
-                    .map_err(|e| not(format!("its robot `{}`: {e}", robot.name)))?,
-            )
-        };
-        let scene = PosedScene::new(&description, &env);
+        // The robot's shapes are its description's; the task's are its scene's (built from
+        // the episode's seed, not stepped).
+        let env = episode_env(&file)?;
+        let scene = PosedScene::new(env.description(), &env);
         let frame_names: Vec<String> = scene.frames().into_iter().map(String::from).collect();
         // One pass over the file for every topic the replay needs (each pass decompresses
         // the images' chunks too).

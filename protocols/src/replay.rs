@@ -12,7 +12,9 @@ use tandem_episode::{
     EpisodeFile, EpisodeInfo, ReadError, RelabelError, ReplayCheck, Step, record_replay_check,
 };
 use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
+use tandem_sim::description::RobotDescription;
 use tandem_sim::env::{Env, EnvConfig, EnvError};
+use tandem_sim::profile::RobotProfile;
 use tandem_sim::task::TaskKind;
 use tandem_sim::{Pose, Rotation, Vector};
 
@@ -55,13 +57,6 @@ pub fn replay_check(path: &Path) -> Result<ReplayCheck, ReplayError> {
     };
     let info = &file.info;
     let task = episode_task(path, info)?;
-    if info.robot != task.robot().name() {
-        return Err(not(format!(
-            "robot `{}` is not the task's built-in {} (an operator's robot is replayed from its own files, which are not checked yet)",
-            info.robot,
-            task.robot().name()
-        )));
-    }
     let protocol: ProtocolKind = info
         .protocol
         .parse()
@@ -73,7 +68,7 @@ pub fn replay_check(path: &Path) -> Result<ReplayCheck, ReplayError> {
         ));
     }
     let transforms = file.protobuf_messages::<FrameTransforms>(topic::TF)?;
-    let mut env = Env::new(EnvConfig::new(task, info.seed))?;
+    let mut env = episode_env(&file)?;
     protocol.build().limits().apply(&mut env);
     let objects = task.object_names();
     let joints = env.robot().joints().len();
@@ -174,6 +169,50 @@ fn tcp_of(obs: &[f32], joints: usize) -> Option<Pose> {
 /// A named frame's pose in one step's `/tf`.
 fn pose_in(frame: &FrameTransforms, name: &str) -> Option<Pose> {
     pose_of(frame.transforms.iter().find(|t| t.child_frame_id == name)?)
+}
+
+/// The environment an episode was recorded in, as reset from its seed: its task with the
+/// built-in robot, or an operator's robot from its URDF (where it was recorded from, for its
+/// meshes) and the profile recorded with the episode.
+pub(crate) fn episode_env(file: &EpisodeFile) -> Result<Env, ReplayError> {
+    let path = file.path();
+    let info = &file.info;
+    let not = |why: String| ReplayError::NotReplayable {
+        path: path.to_path_buf(),
+        why,
+    };
+    let task = episode_task(path, info)?;
+    let config = EnvConfig::new(task, info.seed);
+    let Some(source) = &info.robot_source else {
+        if info.robot != task.robot().name() {
+            return Err(not(format!(
+                "robot `{}` is neither the task's built-in {} nor recorded with its URDF's path and profile (recorded by an older build)",
+                info.robot,
+                task.robot().name()
+            )));
+        }
+        return Ok(Env::new(config)?);
+    };
+    let robot = file
+        .robot_file()?
+        .ok_or_else(|| not("the robot's URDF is not attached".into()))?;
+    let profile = robot
+        .profile
+        .as_deref()
+        .ok_or_else(|| not("the robot's profile is not attached".into()))?;
+    let source = std::path::Path::new(source);
+    let description = RobotDescription::from_str_at(&robot.text, source).map_err(|e| {
+        not(format!(
+            "its robot, recorded from {}: {e}",
+            source.display()
+        ))
+    })?;
+    let profile = RobotProfile::parse(profile, path).map_err(|e| not(e.to_string()))?;
+    Ok(Env::with_robot(
+        config,
+        std::sync::Arc::new(description),
+        profile.setup(),
+    )?)
 }
 
 /// The task an episode was recorded in.

@@ -114,10 +114,11 @@ pub fn profile_path_for(urdf: &Path) -> PathBuf {
 }
 
 /// Link names that say "this is the tool point", in order of preference.
-const TCP_NAMES: [&str; 8] = [
+const TCP_NAMES: [&str; 9] = [
     "tcp",
     "tool0",
     "tool_center_point",
+    "grasptarget",
     "grasp",
     "eef",
     "end_effector",
@@ -140,7 +141,16 @@ impl RobotProfile {
             problem,
         };
         let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-        toml::from_str(&text).map_err(|e| bad(format!("not a robot profile: {e}")))
+        Self::parse(&text, path)
+    }
+
+    /// Reads a profile from its TOML text (`origin` names it in errors: the file, or the
+    /// episode it was recorded in).
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, ProfileError> {
+        toml::from_str(text).map_err(|e| ProfileError::BadFile {
+            file: origin.to_path_buf(),
+            problem: format!("not a robot profile: {e}"),
+        })
     }
 
     /// The profile as TOML, with a header saying what each field is for.
@@ -554,14 +564,14 @@ fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q:
             let mut qk = q.to_vec();
             let mut moved = 0.0f32;
             for _ in 0..(ROOM_M / STEP).round() as usize {
-                let p0 = tool_pose(d, tcp, arm, &qk).translation;
-                let j = jacobian(d, tcp, arm, &qk, p0);
-                let jjt = &j * j.transpose() + nalgebra::Matrix3::identity() * 1e-4;
+                // The tool's orientation held, as the teleop controller holds it.
+                let j = pose_jacobian(d, tcp, arm, &qk);
+                let jjt = &j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
                 let Some(inverse) = jjt.try_inverse() else {
                     break;
                 };
-                let dq =
-                    j.transpose() * inverse * nalgebra::Vector3::new(dir.x, dir.y, dir.z) * STEP;
+                let twist = nalgebra::Vector6::new(dir.x, dir.y, dir.z, 0.0, 0.0, 0.0);
+                let dq = j.transpose() * inverse * twist * STEP;
                 for (k, v) in qk.iter_mut().enumerate() {
                     *v = (*v + dq[k]).clamp(bounds[k][0], bounds[k][1]);
                 }
@@ -593,6 +603,28 @@ fn jacobian(
         qk[k] += H;
         let c = (tool_pose(d, tcp, arm, &qk).translation - p0) / H;
         j.set_column(k, &nalgebra::Vector3::new(c.x, c.y, c.z));
+    }
+    j
+}
+
+/// The tool pose's Jacobian at `q` by finite differences: rows 0-2 its position, rows 3-5
+/// its rotation (as a world-frame rotation vector).
+fn pose_jacobian(
+    d: &RobotDescription,
+    tcp: usize,
+    arm: &[usize],
+    q: &[f32],
+) -> nalgebra::OMatrix<f32, nalgebra::U6, nalgebra::Dyn> {
+    const H: f32 = 1e-3;
+    let pose0 = tool_pose(d, tcp, arm, q);
+    let mut j = nalgebra::OMatrix::<f32, nalgebra::U6, nalgebra::Dyn>::zeros(q.len());
+    for k in 0..q.len() {
+        let mut qk = q.to_vec();
+        qk[k] += H;
+        let pose = tool_pose(d, tcp, arm, &qk);
+        let c = (pose.translation - pose0.translation) / H;
+        let w = (pose.rotation * pose0.rotation.inverse()).to_scaled_axis() / H;
+        j.set_column(k, &nalgebra::Vector6::new(c.x, c.y, c.z, w.x, w.y, w.z));
     }
     j
 }

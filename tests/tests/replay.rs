@@ -73,3 +73,82 @@ fn recorded_episodes_replay_to_their_poses_and_an_altered_one_does_not() {
         "{verdicts:?}"
     );
 }
+
+#[test]
+fn an_operator_s_robot_replays_from_its_urdf_and_the_profile_recorded_with_it() {
+    use tandem_protocols::engine::Engine;
+    use tandem_protocols::headless::record_episode;
+    use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
+    use tandem_protocols::playback::Playback;
+    use tandem_protocols::replay::ReplayError;
+    use tandem_sim::env::{Env, RobotChoice};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The built-in arm's URDF as an operator's own robot (its profile inferred), with a mesh
+    // visual beside it.
+    let text = std::fs::read_to_string(tandem_sim::assets::BuiltinRobot::Arm7.urdf_path())
+        .expect("the arm's URDF");
+    let base = text
+        .split("<link name=\"")
+        .nth(1)
+        .and_then(|rest| rest.split('"').next())
+        .expect("a first link")
+        .to_string();
+    let marker = format!(
+        r#"<link name="marker"><visual><geometry><mesh filename="marker.obj"/></geometry></visual></link>
+<joint name="marker_joint" type="fixed"><parent link="{base}"/><child link="marker"/></joint></robot>"#
+    );
+    let urdf = dir.path().join("my_arm.urdf");
+    std::fs::write(&urdf, text.replace("</robot>", &marker)).expect("write");
+    let mesh = dir.path().join("marker.obj");
+    std::fs::write(&mesh, "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n").expect("write");
+
+    let env = Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&urdf), 5).expect("drives lift");
+    let policy = PolicyConfig {
+        noise: None,
+        inject: None,
+    };
+    let operators = Operators::for_protocol(
+        ProtocolKind::Demo,
+        OperatorChoice::Expert,
+        &env,
+        None,
+        &policy,
+    )
+    .expect("the expert drives it");
+    let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+    let data = dir.path().join("data");
+    let (dataset, _) = Dataset::open(&data, "lift", "demo").expect("dataset");
+    let recorded =
+        record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {}).expect("records");
+    let path = recorded.file.path.clone();
+
+    let file = EpisodeFile::open(&path).expect("opens");
+    let source = urdf.canonicalize().expect("canonical");
+    assert_eq!(file.info.robot_source, Some(source.display().to_string()));
+    let attached = file.robot_file().expect("reads").expect("attached");
+    assert!(
+        attached
+            .profile
+            .as_deref()
+            .is_some_and(|p| p.contains("tcp_link")),
+        "{:?}",
+        attached.profile
+    );
+    let check = replay_check(&path).expect("replays");
+    assert!(
+        check.passed && check.steps == recorded.summary.steps,
+        "{check:?}"
+    );
+    let playback = Playback::open(&path).expect("opens for replay");
+    assert!(playback.frame_pose("marker", 0).is_some());
+
+    // Its mesh moved away: the replay says which file it looked for.
+    std::fs::remove_file(&mesh).expect("remove");
+    match replay_check(&path) {
+        Err(ReplayError::NotReplayable { why, .. }) => {
+            assert!(why.contains("marker.obj"), "{why}")
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -389,6 +389,7 @@ fn info(id: &str, cameras: &[CameraSpec]) -> EpisodeInfo {
         start_time_ns: 1_700_000_000_000_000_000,
         app_version: env!("CARGO_PKG_VERSION").into(),
         branch: None,
+        robot_source: None,
     }
 }
 

@@ -39,6 +39,7 @@ pub fn info(id: &str) -> EpisodeInfo {
         start_time_ns: START_NS,
         app_version: "0.1.0".into(),
         branch: None,
+        robot_source: None,
     }
 }
 
@@ -46,6 +47,7 @@ pub fn robot() -> RobotFile {
     RobotFile {
         name: "r.urdf".into(),
         text: URDF.into(),
+        profile: None,
     }
 }
 
