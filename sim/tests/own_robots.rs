@@ -601,3 +601,49 @@ fn mesh_visuals_draw_in_their_files_colours_unless_the_urdf_names_one() {
     );
     assert_eq!(colours("painted"), vec![[0.0, 1.0, 0.0, 1.0]; 2]);
 }
+
+#[test]
+fn an_operator_s_mobile_manipulator_with_its_profile_drives_the_door_task() {
+    use tandem_sim::expert::{Expert, ExpertConfig};
+    use tandem_sim::rollout::{Ending, run_expert};
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The built-in mobile arm's URDF as an operator's robot: its wheels are fixed joints (the
+    // base is driven as a planar base), so nothing says "mobile" but its profile.
+    let text =
+        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
+    let path = write(dir.path(), "my_mobile.urdf", &text);
+    let inferred = LoadedRobot::load(&path, None).expect("loads");
+    assert_eq!(inferred.profile.profile.base, BaseKind::Fixed);
+    let refused = Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0)
+        .err()
+        .expect("refused without a profile")
+        .to_string();
+    assert!(refused.contains("needs a mobile base"), "{refused}");
+    let mut profile = inferred.profile.profile.clone();
+    profile.base = BaseKind::Mobile;
+    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
+
+    let mut env =
+        Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
+    let report = check(&mut env).expect("check");
+    drives_cleanly(&report, 0.9, 0.95);
+    let base = |axis: &str| {
+        report
+            .axes
+            .iter()
+            .find(|a| a.axis == axis)
+            .map(|a| a.ratio())
+            .unwrap_or(0.0)
+    };
+    assert!(
+        base("base forward") > 0.9 && base("base yaw") > 0.9,
+        "{report:#?}"
+    );
+    // The door expert opens the door with it.
+    for seed in 0..2 {
+        env.reset(seed).expect("reset");
+        let mut expert = Expert::new(&env, ExpertConfig::default()).expect("expert");
+        let summary = run_expert(&mut env, &mut expert, |_| {});
+        assert_eq!(summary.ending, Ending::Success, "seed {seed}");
+    }
+}
