@@ -654,6 +654,27 @@ fn evaluate_shows_the_loaded_monitor_over_a_picked_folder_as_a_heatmap_and_figur
     harness.get_by_label_contains("at the chosen cell");
 }
 
+/// An episode's id: its file's name without `.mcap`.
+fn id_of(path: &std::path::Path) -> String {
+    path.file_stem()
+        .and_then(|s| s.to_str())
+        .expect("a file name")
+        .to_string()
+}
+
+/// The window on `dir`'s dataset without cameras, its episode browser open and listed.
+fn browser_harness(dir: &std::path::Path) -> Harness<'static, TandemApp> {
+    let mut harness = harness(GuiArgs {
+        no_cameras: true,
+        ..args(dir)
+    });
+    harness.step();
+    harness.get_by_label("Episodes… (B)").click();
+    wait_until(&mut harness, 10.0, "the listing", |_| true);
+    step_frames(&mut harness, 5);
+    harness
+}
+
 /// The labels of the rows shown whose text contains `part`, top to bottom.
 fn labels_containing(harness: &Harness<'static, TandemApp>, part: &'static str) -> Vec<String> {
     harness
@@ -669,29 +690,10 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     // A clean demo and a failing policy rollout (labelling: a failure, uncorrected).
     let demo = tests::record(&data, TaskKind::Lift, ProtocolKind::Demo, 3);
     let failing = tests::record(&data, TaskKind::Lift, ProtocolKind::DaggerLabel, 4);
-    let mut harness = harness(GuiArgs {
-        no_cameras: true,
-        ..args(dir.path())
-    });
-    harness.step();
-    harness.get_by_label("Episodes… (B)").click();
-    wait_until(&mut harness, 10.0, "the listing", |_| true);
-    step_frames(&mut harness, 5);
+    let mut harness = browser_harness(dir.path());
     harness.get_by_label_contains("2 of 2 episodes shown · success 50 %");
-    let demo_id = demo
-        .file
-        .path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .expect("name")
-        .to_string();
-    let failing_id = failing
-        .file
-        .path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .expect("name")
-        .to_string();
+    let demo_id = id_of(&demo.file.path);
+    let failing_id = id_of(&failing.file.path);
     // Sorted by steps, most first, then again the other way: the two swap.
     harness.get_by_label("steps").click();
     step_frames(&mut harness, 2);
@@ -800,21 +802,8 @@ fn an_episode_replayed_from_the_browser_scrubs_to_its_recorded_poses_and_drives_
     let dir = tempfile::tempdir().expect("tempdir");
     let data = dir.path().join("dataset");
     let recorded = tests::record(&data, TaskKind::Lift, ProtocolKind::Vbt, 1);
-    let id = recorded
-        .file
-        .path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .expect("name")
-        .to_string();
-    let mut harness = harness(GuiArgs {
-        no_cameras: true,
-        ..args(dir.path())
-    });
-    harness.step();
-    harness.get_by_label("Episodes… (B)").click();
-    wait_until(&mut harness, 10.0, "the listing", |_| true);
-    step_frames(&mut harness, 5);
+    let id = id_of(&recorded.file.path);
+    let mut harness = browser_harness(dir.path());
     harness.get_by_label(&id).click();
     step_frames(&mut harness, 2);
     harness.get_by_label("▶ Replay").click();

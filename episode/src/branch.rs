@@ -4,6 +4,7 @@
 //! indexes. The URDF and the calibrations are the branch writer's own, written at its start;
 //! the derived labels are derived again when the branch is finished.
 
+use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
 use foxglove::messages::{FrameTransforms, JointStates, PoseInFrame, RawImage};
@@ -27,6 +28,9 @@ pub enum BranchError {
     /// The branch's writer stopped.
     #[error(transparent)]
     Writer(#[from] WriterStopped),
+    /// The thread that copies the parent's steps could not be started.
+    #[error("cannot start the thread that copies the parent's steps: {0}")]
+    Thread(String),
     /// The parent's topics do not line up (a step without its `/tf`, say).
     #[error("{}: {why}", path.display())]
     Inconsistent {
@@ -44,8 +48,6 @@ pub struct Prefix {
     pub steps: u32,
     /// Colour images copied, over every camera.
     pub color_images: u64,
-    /// The phase of the last step copied (empty without steps).
-    pub phase: String,
 }
 
 /// Sends the messages of the steps before `before_step` of the finished `parent` to
@@ -57,12 +59,11 @@ pub fn copy_prefix(
     before_step: u32,
     writer: &mut QueuedWriter,
 ) -> Result<Prefix, BranchError> {
-    let file = parent;
     let inconsistent = |why: String| BranchError::Inconsistent {
         path: parent.path().to_path_buf(),
         why,
     };
-    let read = file.read_topics(&[
+    let read = parent.read_topics(&[
         topic::STEP,
         topic::JOINT_STATES,
         topic::TF,
@@ -88,7 +89,6 @@ pub fn copy_prefix(
     let mut prefix = Prefix {
         steps: 0,
         color_images: 0,
-        phase: String::new(),
     };
     let mut events = events.into_iter().peekable();
     let mut samples = samples.into_iter().peekable();
@@ -100,57 +100,76 @@ pub fn copy_prefix(
         .take_while(|(((step, _), _), _)| step.step < before_step);
     for (((step, (_, joints)), (_, transforms)), (_, ee_pose)) in frames {
         while let Some(event) = events.next_if(|e| e.step <= step.step) {
-            writer.send(EpisodeMessage::Event(event))?;
+            writer.send_copied(EpisodeMessage::Event(event))?;
         }
         let number = step.step;
-        prefix.phase = step.phase.clone();
-        writer.send(EpisodeMessage::Step(Box::new(StepFrame {
+        writer.send_copied(EpisodeMessage::Step(Box::new(StepFrame {
             step,
             joints,
             transforms,
             ee_pose,
         })))?;
         while let Some(sample) = samples.next_if(|s| s.step <= number) {
-            writer.send(EpisodeMessage::Monitor(sample))?;
+            writer.send_copied(EpisodeMessage::Monitor(sample))?;
         }
         prefix.steps += 1;
     }
-    for camera in &file.info.cameras {
-        for kind in [ImageKind::Color, ImageKind::Depth] {
-            let name = match kind {
-                ImageKind::Color => topic::camera_image(camera),
-                ImageKind::Depth => topic::camera_depth(camera),
-            };
-            let mut failed = None;
-            file.visit(IndexedReaderOptions::new(), &[&name], |header, data| {
-                if header.sequence >= before_step {
-                    return Ok(ControlFlow::Continue(()));
-                }
-                let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
-                    topic: name.clone(),
-                    sequence: header.sequence,
-                    message: e.to_string(),
-                })?;
-                let frame = CameraFrame {
-                    camera: camera.clone(),
-                    kind,
-                    step: header.sequence,
-                    t: header.log_time.saturating_sub(file.info.start_time_ns) as f64 * 1e-9,
-                    image,
-                };
-                if let Err(e) = writer.send(EpisodeMessage::Image(Box::new(frame))) {
-                    failed = Some(e);
-                    return Ok(ControlFlow::Break(()));
-                }
-                if kind == ImageKind::Color {
-                    prefix.color_images += 1;
-                }
-                Ok(ControlFlow::Continue(()))
-            })?;
-            if let Some(e) = failed {
-                return Err(e.into());
-            }
+    // Every camera's images in one pass, in log-time order (each pass decompresses every
+    // chunk), up to the first of the branch's own steps.
+    let mut topics: Vec<(String, String, ImageKind)> = Vec::new();
+    for camera in &parent.info.cameras {
+        topics.push((
+            topic::camera_image(camera),
+            camera.clone(),
+            ImageKind::Color,
+        ));
+        topics.push((
+            topic::camera_depth(camera),
+            camera.clone(),
+            ImageKind::Depth,
+        ));
+    }
+    let of_channel: BTreeMap<u16, (String, ImageKind)> = parent
+        .summary()
+        .channels
+        .iter()
+        .filter_map(|(id, channel)| {
+            let (_, camera, kind) = topics.iter().find(|(t, _, _)| *t == channel.topic)?;
+            Some((*id, (camera.clone(), *kind)))
+        })
+        .collect();
+    let names: Vec<&str> = topics.iter().map(|(t, _, _)| t.as_str()).collect();
+    let mut failed = None;
+    parent.visit(IndexedReaderOptions::new(), &names, |header, data| {
+        if header.sequence >= before_step {
+            return Ok(ControlFlow::Break(()));
         }
+        let Some((camera, kind)) = of_channel.get(&header.channel_id) else {
+            return Ok(ControlFlow::Continue(()));
+        };
+        let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
+            topic: format!("/camera/{camera}"),
+            sequence: header.sequence,
+            message: e.to_string(),
+        })?;
+        let frame = CameraFrame {
+            camera: camera.clone(),
+            kind: *kind,
+            step: header.sequence,
+            t: header.log_time.saturating_sub(parent.info.start_time_ns) as f64 * 1e-9,
+            image,
+        };
+        if let Err(e) = writer.send_copied(EpisodeMessage::Image(Box::new(frame))) {
+            failed = Some(e);
+            return Ok(ControlFlow::Break(()));
+        }
+        if *kind == ImageKind::Color {
+            prefix.color_images += 1;
+        }
+        Ok(ControlFlow::Continue(()))
+    })?;
+    if let Some(e) = failed {
+        return Err(e.into());
     }
     Ok(prefix)
 }

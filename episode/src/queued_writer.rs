@@ -150,6 +150,17 @@ impl QueuedWriter {
         Ok(())
     }
 
+    /// Queues one message copied from another file (a branch's prefix): waits on a full
+    /// queue without recording it, since no control loop is waiting on a copy.
+    pub fn send_copied(&mut self, message: EpisodeMessage) -> Result<(), WriterStopped> {
+        if let EpisodeMessage::Step(frame) = &message {
+            self.last_step = frame.step.step;
+            self.last_t = frame.step.t;
+        }
+        self.counters.sent.fetch_add(1, Ordering::Relaxed);
+        self.push(Command::Write(message)).map(|_| ())
+    }
+
     /// Sends a command; returns how long it waited when the queue was full.
     fn push(&mut self, command: Command) -> Result<Option<std::time::Duration>, WriterStopped> {
         let Some(sender) = &self.sender else {

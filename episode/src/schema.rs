@@ -12,11 +12,12 @@ use serde::{Deserialize, Serialize};
 use strum::IntoEnumIterator;
 
 /// Version of this contract, written into the `episode` metadata record.
-pub const SCHEMA_VERSION: &str = "2";
+pub const SCHEMA_VERSION: &str = "3";
 
 /// Versions this build reads: version 1 lacks the round, the policy and the derived labels,
-/// which read as round 0, no policy and no labels.
-pub const READABLE_VERSIONS: [&str; 2] = ["1", "2"];
+/// which read as round 0, no policy and no labels; version 2 lacks branches (`rewind`
+/// events, `branch_of`) and operators' robots' `robot_source` and profile.
+pub const READABLE_VERSIONS: [&str; 3] = ["1", "2", "3"];
 
 /// Topic names (`docs/episode-format.md`).
 pub mod topic {
@@ -401,7 +402,7 @@ impl EpisodeInfo {
                 record: record::EPISODE,
                 key: "schema_version",
                 value: version,
-                expected: "a version this build reads (1 or 2)",
+                expected: "a version this build reads (1, 2 or 3)",
             });
         }
         let since_2 = version != "1";

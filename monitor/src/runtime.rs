@@ -4,7 +4,7 @@
 
 use tandem_episode::MonitorSample;
 use tandem_protocols::engine::StepRecord;
-use tandem_protocols::monitor::Monitor;
+use tandem_protocols::monitor::{Monitor, MonitorMemory};
 use tandem_sim::env::Env;
 
 use crate::MonitorError;
@@ -66,6 +66,16 @@ impl RuntimeMonitor {
 impl Monitor for RuntimeMonitor {
     fn name(&self) -> String {
         self.name.clone()
+    }
+
+    fn memory(&self) -> Option<MonitorMemory> {
+        Some(std::sync::Arc::new(self.state.clone()))
+    }
+
+    fn recall(&mut self, memory: &MonitorMemory) {
+        if let Some(state) = memory.downcast_ref::<RuleState>() {
+            self.state = state.clone();
+        }
     }
 
     fn reset(&mut self, _env: &Env) {

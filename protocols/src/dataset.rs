@@ -103,6 +103,8 @@ impl Dataset {
             branch: None,
             robot_source: env.profile().map(|_| {
                 let source = &env.description().source;
+                // The URDF was read from here, so it exists; should it be gone already, the
+                // path is recorded as given (and a replay names it when it is not found).
                 std::fs::canonicalize(source)
                     .unwrap_or_else(|_| source.clone())
                     .display()

@@ -71,6 +71,7 @@ pub struct EngineMoment {
     env: tandem_sim::env::EnvSnapshot,
     tracker: EpisodeTracker,
     protocol: Box<dyn Protocol>,
+    monitor: Option<crate::monitor::MonitorMemory>,
     last_source: ActionSource,
 }
 
@@ -80,6 +81,7 @@ impl Clone for EngineMoment {
             env: self.env.clone(),
             tracker: self.tracker.clone(),
             protocol: self.protocol.clone_box(),
+            monitor: self.monitor.clone(),
             last_source: self.last_source,
         }
     }
@@ -276,19 +278,24 @@ impl Engine {
             env: self.env.snapshot(),
             tracker: self.tracker.clone(),
             protocol: self.protocol.clone_box(),
+            monitor: self.monitor.memory(),
             last_source: self.last_source,
         }
     }
 
-    /// Puts the world, the episode's tracker and the protocol back at `moment` (a failure
-    /// detected since is forgotten, an ending undone, the protocol's phases and counts those
-    /// of the trajectory rewound to), and forgets the monitor's samples since. The operators
+    /// Puts the world, the episode's tracker, the protocol and the monitor's memory back at
+    /// `moment` (a failure detected since is forgotten, an ending undone, the protocol's
+    /// phases and counts and the monitor's rule counters those of the trajectory rewound
+    /// to), and forgets the monitor's samples since. The operators
     /// carry on from where they are: a person simply drives on from the earlier world.
     pub fn rewind(&mut self, moment: &EngineMoment) {
         self.drop_pending_images();
         self.env.restore(&moment.env);
         self.tracker = moment.tracker.clone();
         self.protocol = moment.protocol.clone_box();
+        if let Some(memory) = &moment.monitor {
+            self.monitor.recall(memory);
+        }
         self.last_source = moment.last_source;
         self.last = LastStep::default();
         let step = moment.step();

@@ -18,7 +18,19 @@ pub trait Monitor: Send {
 
     /// What it says about the step just taken (`None`: nothing this step).
     fn observe(&mut self, env: &Env, step: &StepRecord) -> Option<MonitorSample>;
+
+    /// What it remembers between steps (its rule's counters), kept in the engine's rewind
+    /// moments; `None` for a monitor that remembers nothing.
+    fn memory(&self) -> Option<MonitorMemory> {
+        None
+    }
+
+    /// Goes back to what [`Monitor::memory`] returned (a rewind).
+    fn recall(&mut self, _memory: &MonitorMemory) {}
 }
+
+/// A monitor's memory between steps, opaque to the engine (each monitor downcasts its own).
+pub type MonitorMemory = std::sync::Arc<dyn std::any::Any + Send + Sync>;
 
 /// The default: no monitor runs.
 #[derive(Clone, Copy, Debug, Default)]

@@ -66,6 +66,7 @@ pub struct Playback {
     poses: Vec<Vec<Pose>>,
     frame_names: Vec<String>,
     tcp: Vec<Option<Pose>>,
+    tool_path: Vec<Vector>,
 }
 
 impl Playback {
@@ -119,11 +120,19 @@ impl Playback {
             }
             poses.push(at_step);
         }
-        let tcp = read
+        let tcp: Vec<Option<Pose>> = read
             .protobuf::<PoseInFrame>(topic::EE_POSE)?
             .into_iter()
             .map(|(_, p)| p.pose.as_ref().and_then(pose_parts))
             .collect();
+        if tcp.len() != steps.len() {
+            return Err(not(format!(
+                "/ee_pose has {} messages for {} steps",
+                tcp.len(),
+                steps.len()
+            )));
+        }
+        let tool_path = tcp.iter().flatten().map(|p| p.translation).collect();
         let joint_names = read
             .protobuf::<JointStates>(topic::JOINT_STATES)?
             .into_iter()
@@ -148,6 +157,7 @@ impl Playback {
             poses,
             frame_names,
             tcp,
+            tool_path,
         })
     }
 
@@ -179,7 +189,8 @@ impl Playback {
     /// The scene as recorded at step index `index` (clamped to the last step).
     pub fn visuals(&self, index: usize) -> Vec<Visual> {
         let Some(poses) = self.poses.get(index.min(self.len().saturating_sub(1))) else {
-            return Vec::new();
+            // No steps: the scene's fixed parts alone.
+            return self.scene.visuals(|_| None);
         };
         self.scene.visuals(|name| {
             let slot = self.frame_names.iter().position(|n| n == name)?;
@@ -196,6 +207,11 @@ impl Playback {
     /// The tool's recorded pose at step index `index` (`/ee_pose`).
     pub fn tcp(&self, index: usize) -> Option<Pose> {
         self.tcp.get(index).copied().flatten()
+    }
+
+    /// The tool's recorded positions, in step order (the viewport draws its path).
+    pub fn tool_path(&self) -> &[Vector] {
+        &self.tool_path
     }
 
     /// The gripper opening (m) recorded in `obs_state`, per step index (steps whose state
@@ -226,13 +242,6 @@ impl Playback {
     /// The last marker before step index `index`, if any.
     pub fn previous_marker(&self, index: usize) -> Option<&Marker> {
         self.markers.iter().rev().find(|m| m.index < index)
-    }
-
-    /// The step index of step number `step` (the nearest one at or after it).
-    pub fn index_of(&self, step: u32) -> usize {
-        self.steps
-            .partition_point(|s| s.step < step)
-            .min(self.len().saturating_sub(1))
     }
 }
 
@@ -282,7 +291,7 @@ impl Playhead {
 
     /// Plays, or pauses. Playing from the last step starts again from the first.
     pub fn toggle(&mut self, len: usize) {
-        self.playing = !self.playing;
+        self.playing = !self.playing && len > 0;
         if self.playing && self.index + 1 >= len {
             self.index = 0;
         }

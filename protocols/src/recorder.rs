@@ -34,13 +34,25 @@ pub struct EpisodeRecorder {
 enum Writer {
     Ready(QueuedWriter),
     Copying {
-        thread: JoinHandle<(QueuedWriter, Result<Prefix, BranchError>)>,
+        thread: JoinHandle<Option<(QueuedWriter, Result<Prefix, BranchError>)>>,
         before_step: u32,
         pending: Vec<EpisodeMessage>,
     },
-    /// The copy failed: nothing more is written (the `.part` is recovered on the next
-    /// start).
-    Stopped(WriterStopped),
+    /// The copy failed: nothing more is written; the writer, if the copy gave it back, is
+    /// kept so the branch can still be discarded.
+    Stopped {
+        writer: Option<QueuedWriter>,
+        error: WriterStopped,
+    },
+}
+
+impl Writer {
+    fn stopped(path: &Path, message: String) -> Self {
+        Writer::Stopped {
+            writer: None,
+            error: stopped(path, message),
+        }
+    }
 }
 
 impl EpisodeRecorder {
@@ -89,15 +101,33 @@ impl EpisodeRecorder {
         // Opened here, so the parent may go to the trash while it is copied.
         let parent = EpisodeFile::open(parent)?;
         let mut recorder = Self::start(dir, info, env, cameras, config)?;
-        if let Writer::Ready(mut writer) = std::mem::replace(
+        if let Writer::Ready(writer) = std::mem::replace(
             &mut recorder.writer,
-            Writer::Stopped(stopped(&recorder.part_path, "replaced".into())),
+            Writer::stopped(&recorder.part_path, "replaced".into()),
         ) {
-            recorder.writer = Writer::Copying {
-                thread: std::thread::spawn(move || {
+            // The writer goes to the copying thread through a channel, so that if the thread
+            // cannot be started it is still here to be discarded.
+            let (sender, receiver) = std::sync::mpsc::sync_channel::<QueuedWriter>(1);
+            let spawned = std::thread::Builder::new()
+                .name("branch-prefix".into())
+                .spawn(move || {
+                    let mut writer = receiver.recv().ok()?;
                     let copied = copy_prefix(&parent, before_step, &mut writer);
-                    (writer, copied)
-                }),
+                    Some((writer, copied))
+                });
+            let thread = match spawned {
+                Ok(thread) => thread,
+                Err(e) => {
+                    let _ = writer.discard();
+                    return Err(BranchError::Thread(e.to_string()));
+                }
+            };
+            if let Err(std::sync::mpsc::SendError(writer)) = sender.send(writer) {
+                let _ = writer.discard();
+                return Err(BranchError::Thread("it ended before it started".into()));
+            }
+            recorder.writer = Writer::Copying {
+                thread,
                 before_step,
                 pending: Vec::new(),
             };
@@ -116,7 +146,7 @@ impl EpisodeRecorder {
                 pending.push(message);
                 Ok(())
             }
-            Writer::Stopped(e) => Err(e.clone()),
+            Writer::Stopped { error, .. } => Err(error.clone()),
         }
     }
 
@@ -130,7 +160,7 @@ impl EpisodeRecorder {
         if !finished {
             return Ok(());
         }
-        let placeholder = Writer::Stopped(stopped(&self.part_path, "copying".into()));
+        let placeholder = Writer::stopped(&self.part_path, "copying".into());
         let Writer::Copying {
             thread,
             before_step,
@@ -139,16 +169,16 @@ impl EpisodeRecorder {
         else {
             return Ok(());
         };
-        let (mut writer, copied) = match thread.join() {
-            Ok(joined) => joined,
-            Err(_) => {
-                let e = stopped(
-                    &self.part_path,
-                    "copying the parent's steps panicked".into(),
-                );
-                self.writer = Writer::Stopped(e.clone());
-                return Err(e);
-            }
+        let Ok(Some((mut writer, copied))) = thread.join() else {
+            let error = stopped(
+                &self.part_path,
+                "copying the parent's steps panicked".into(),
+            );
+            self.writer = Writer::Stopped {
+                writer: None,
+                error: error.clone(),
+            };
+            return Err(error);
         };
         let result = match copied {
             Ok(prefix) if prefix.steps == before_step => {
@@ -169,9 +199,35 @@ impl EpisodeRecorder {
         };
         self.writer = match &result {
             Ok(()) => Writer::Ready(writer),
-            Err(e) => Writer::Stopped(e.clone()),
+            Err(error) => Writer::Stopped {
+                writer: Some(writer),
+                error: error.clone(),
+            },
         };
         result
+    }
+
+    /// Waits for a branch's prefix to be copied: `Err` if the copy failed.
+    pub fn wait_for_prefix(&mut self) -> Result<(), WriterStopped> {
+        self.settle(true)?;
+        match &self.writer {
+            Writer::Stopped { error, .. } => Err(error.clone()),
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether a branch's prefix is copied: `None` while it is being copied, `Some(Err)` if
+    /// the copy failed (the branch can then only be discarded), `Some(Ok)` once it is
+    /// copied, or for a recording that is not a branch.
+    pub fn prefix_copied(&mut self) -> Option<Result<(), WriterStopped>> {
+        if let Err(e) = self.settle(false) {
+            return Some(Err(e));
+        }
+        match &self.writer {
+            Writer::Copying { .. } => None,
+            Writer::Ready(_) => Some(Ok(())),
+            Writer::Stopped { error, .. } => Some(Err(error.clone())),
+        }
     }
 
     /// Records the step `env` has just taken: a phase-change event when the phase differs
@@ -272,18 +328,25 @@ impl EpisodeRecorder {
         match self.writer {
             Writer::Ready(writer) => writer.finish(label, checks),
             Writer::Copying { .. } => Err(stopped(&self.part_path, "still copying".into())),
-            Writer::Stopped(e) => Err(e),
+            Writer::Stopped { error, .. } => Err(error),
         }
     }
 
     /// Drops the episode (its part file is removed).
     pub fn discard(mut self) -> Result<(), WriterStopped> {
-        // A failed copy still leaves a writer to discard with; only its error is moot here.
+        // A failed copy keeps its writer to discard with; the copy's error is moot here.
         let _ = self.settle(true);
         match self.writer {
-            Writer::Ready(writer) => writer.discard(),
+            Writer::Ready(writer)
+            | Writer::Stopped {
+                writer: Some(writer),
+                ..
+            } => writer.discard(),
             Writer::Copying { .. } => Err(stopped(&self.part_path, "still copying".into())),
-            Writer::Stopped(e) => Err(e),
+            Writer::Stopped {
+                writer: None,
+                error,
+            } => Err(error),
         }
     }
 }

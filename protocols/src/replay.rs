@@ -208,6 +208,9 @@ pub(crate) fn episode_env(file: &EpisodeFile) -> Result<Env, ReplayError> {
         ))
     })?;
     let profile = RobotProfile::parse(profile, path).map_err(|e| not(e.to_string()))?;
+    profile
+        .check(&description, path)
+        .map_err(|e| not(e.to_string()))?;
     Ok(Env::with_robot(
         config,
         std::sync::Arc::new(description),

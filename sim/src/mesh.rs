@@ -14,7 +14,8 @@ pub struct TriangleMesh {
 }
 
 /// One mesh of a file, with the diffuse colour its file gives it (an OBJ's `.mtl`, a DAE's
-/// material, a coloured binary STL), if any.
+/// material, a binary STL header's default colour; per-facet STL colours are not read), if
+/// any.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeshPart {
     /// The triangles.

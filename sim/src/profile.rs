@@ -180,7 +180,8 @@ impl RobotProfile {
     }
 
     /// Checks the profile against the URDF: every name exists, the gripper is a prismatic
-    /// joint, the home posture is within the joints' limits.
+    /// or revolute driver that mimics nothing, the home posture is within the joints'
+    /// limits.
     pub fn check(&self, d: &RobotDescription, file: &Path) -> Result<(), ProfileError> {
         let mismatch = |problem: String| ProfileError::Mismatch {
             file: file.to_path_buf(),
@@ -588,25 +589,6 @@ fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q:
         .fold(f32::INFINITY, f32::min)
 }
 
-/// The tool position's Jacobian (3 × arm joints) at `q`, by finite differences.
-fn jacobian(
-    d: &RobotDescription,
-    tcp: usize,
-    arm: &[usize],
-    q: &[f32],
-    p0: Vector,
-) -> nalgebra::OMatrix<f32, nalgebra::U3, nalgebra::Dyn> {
-    const H: f32 = 1e-3;
-    let mut j = nalgebra::OMatrix::<f32, nalgebra::U3, nalgebra::Dyn>::zeros(q.len());
-    for k in 0..q.len() {
-        let mut qk = q.to_vec();
-        qk[k] += H;
-        let c = (tool_pose(d, tcp, arm, &qk).translation - p0) / H;
-        j.set_column(k, &nalgebra::Vector3::new(c.x, c.y, c.z));
-    }
-    j
-}
-
 /// The tool pose's Jacobian at `q` by finite differences: rows 0-2 its position, rows 3-5
 /// its rotation (as a world-frame rotation vector).
 fn pose_jacobian(
@@ -632,8 +614,9 @@ fn pose_jacobian(
 /// How evenly the tool can move in every direction: the ratio of the smallest to the largest
 /// singular value of the tool position's Jacobian (finite differences); 0 at a singularity.
 fn isotropy(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> f32 {
-    let p0 = tool_pose(d, tcp, arm, q).translation;
-    let j = jacobian(d, tcp, arm, q, p0);
+    let j = pose_jacobian(d, tcp, arm, q)
+        .fixed_rows::<3>(0)
+        .into_owned();
     let eigen = (&j * j.transpose()).symmetric_eigenvalues();
     let (lo, hi) = (eigen.min().max(0.0), eigen.max());
     if hi > 0.0 { (lo / hi).sqrt() } else { 0.0 }

@@ -50,6 +50,13 @@ pub struct RobotCheck {
     pub divergence: Option<String>,
 }
 
+impl RobotCheck {
+    /// The push of `axis` (`+x`, `roll`, `base forward`...), if the pattern made it.
+    pub fn axis(&self, axis: &str) -> Option<&AxisCheck> {
+        self.axes.iter().find(|a| a.axis == axis)
+    }
+}
+
 /// Runs the pattern on `env`, resetting it before each push.
 pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
     let steps = (PUSH_S / env.control_period()).round() as u32;

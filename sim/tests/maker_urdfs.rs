@@ -47,12 +47,7 @@ fn checked(urdf: &Path) -> (LoadedRobot, RobotCheck) {
 }
 
 fn ratio(report: &RobotCheck, axis: &str) -> f32 {
-    report
-        .axes
-        .iter()
-        .find(|a| a.axis == axis)
-        .map(|a| a.ratio())
-        .unwrap_or(0.0)
+    report.axis(axis).map_or(0.0, |a| a.ratio())
 }
 
 #[test]

@@ -627,14 +627,7 @@ fn an_operator_s_mobile_manipulator_with_its_profile_drives_the_door_task() {
         Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
     let report = check(&mut env).expect("check");
     drives_cleanly(&report, 0.9, 0.95);
-    let base = |axis: &str| {
-        report
-            .axes
-            .iter()
-            .find(|a| a.axis == axis)
-            .map(|a| a.ratio())
-            .unwrap_or(0.0)
-    };
+    let base = |axis: &str| report.axis(axis).map_or(0.0, |a| a.ratio());
     assert!(
         base("base forward") > 0.9 && base("base yaw") > 0.9,
         "{report:#?}"

@@ -36,7 +36,17 @@ fn a_take_rewound_while_recording_becomes_a_branch_holding_its_parent_s_steps() 
         session.state()
     );
     assert_eq!(session.env().step_index(), 40);
-    let notices = session.take_notices();
+    // The take goes on while the parent's steps are copied; the parent goes to the trash
+    // once they are.
+    let mut notices = Vec::new();
+    for _ in 0..200 {
+        notices.extend(session.take_notices());
+        if notices.iter().any(|n| n.text.contains("is in the trash")) {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        session.step();
+    }
     assert!(
         notices.iter().any(|n| n.text.contains("is in the trash")),
         "{notices:?}"
@@ -167,4 +177,37 @@ fn python_reads_it_as_a_branch(path: &Path, parent: &str) {
         stdout.contains(&format!("branch of {parent} at step 40")),
         "{stdout}"
     );
+}
+
+#[test]
+fn a_branch_whose_parent_lacks_the_steps_fails_and_can_still_be_discarded() {
+    use tandem_protocols::recorder::EpisodeRecorder;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let parent = tests::record(dir.path(), TaskKind::Lift, ProtocolKind::Demo, 0);
+    let engine = tests::engine(TaskKind::Lift, ProtocolKind::Demo, 0);
+    let (dataset, _) = Dataset::open(dir.path(), "lift", "demo").expect("dataset");
+    let mut info = dataset.episode_info(&engine, Vec::new());
+    info.episode_id.push_str("-branch");
+    // Branched at a step the parent never reached.
+    info.branch = Some(Branch {
+        of: "parent".into(),
+        step: parent.summary.steps + 100,
+    });
+    let mut recorder = EpisodeRecorder::branch(
+        &parent.file.path,
+        dir.path(),
+        &info,
+        engine.env(),
+        &[],
+        &WriteConfig::default(),
+        String::new(),
+    )
+    .expect("starts");
+    let part = recorder.part_path().to_path_buf();
+    let error = recorder.wait_for_prefix().expect_err("the copy fails");
+    assert!(error.to_string().contains("steps before step"), "{error}");
+    assert!(recorder.prefix_copied().is_some_and(|r| r.is_err()));
+    recorder.discard().expect("discarded");
+    assert!(!part.exists(), "the branch's part file is removed");
+    assert!(parent.file.path.exists(), "the parent is untouched");
 }

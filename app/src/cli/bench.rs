@@ -242,6 +242,8 @@ fn bench_branch() -> anyhow::Result<()> {
             }
         }
         let copied = started.elapsed().as_secs_f64() * 1e3;
+        // The parent goes to the trash at the step after its branch holds its steps.
+        session.step();
         let parent = tandem_episode::trash::trashed(scratch.path())
             .first()
             .and_then(|p| std::fs::metadata(p).ok())

@@ -13,9 +13,11 @@ use tandem_protocols::session::runner::SessionView;
 /// Colour of the alarm markers and of the help banner.
 pub const ALARM: egui::Color32 = egui::Color32::from_rgb(225, 45, 45);
 
-/// Colours of the monitor's outputs on the chart (none of them the alarm's red).
+/// Colour of V(s) on the charts (none of the outputs' colours is the alarm's red).
 pub const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
+/// Colour of P(failure) on the charts.
 pub const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
+/// Colour of novelty on the charts.
 pub const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
 
 /// What the loaded monitor is, for the chart's threshold line.

@@ -216,7 +216,11 @@ impl ReplayPanel {
                     Ok(None) => {
                         self.images.1.remove(&camera);
                     }
-                    Err(e) => self.image_error = Some(e.to_string()),
+                    Err(e) => {
+                        // Not the last image shown as if it were this step's.
+                        self.images.1.remove(&camera);
+                        self.image_error = Some(e.to_string());
+                    }
                 }
             }
         }
@@ -356,11 +360,15 @@ impl ReplayPanel {
                 .get(self.head.index)
                 .map_or(0.0, |s| s.t);
             let total = self.playback.steps.last().map_or(0.0, |s| s.t);
-            ui.monospace(format!(
-                "step {} / {} · {t:.2} s of {total:.2} s",
-                self.head.index + 1,
-                len
-            ));
+            if len == 0 {
+                ui.monospace("no steps");
+            } else {
+                ui.monospace(format!(
+                    "step {} / {} · {t:.2} s of {total:.2} s",
+                    self.head.index + 1,
+                    len
+                ));
+            }
             ui.separator();
             for kind in <PlotKind as strum::IntoEnumIterator>::iter() {
                 if !self.plots.contains_key(&kind) {

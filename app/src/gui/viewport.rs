@@ -93,10 +93,7 @@ impl Viewport {
     ) {
         let mut lines = Lines::default();
         lines.grid(3.0, 0.25, playback.floor_z + 0.001);
-        let path: Vec<Vector> = (0..playback.len())
-            .filter_map(|i| playback.tcp(i).map(|p| p.translation))
-            .collect();
-        for pair in path.windows(2) {
+        for pair in playback.tool_path().windows(2) {
             lines.segment(pair[0], pair[1], [1.0, 0.85, 0.1, 0.8]);
         }
         if let Some(tcp) = playback.tcp(index) {

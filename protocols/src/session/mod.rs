@@ -16,7 +16,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use tandem_episode::{
-    Branch, EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig,
+    Branch, EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig, WriterStopped,
 };
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
@@ -130,6 +130,8 @@ pub struct Session {
     /// Whether a take closed by a rewind while recording is kept in the dataset (otherwise
     /// it goes to the trash, to restore from).
     keep_rewound: bool,
+    /// A take a rewind closed, until its branch holds its steps.
+    rewound_parent: Option<FinishedEpisode>,
     /// Determinism checks of saved episodes, running beside the session.
     replays: Vec<(PathBuf, JoinHandle<Result<ReplayCheck, ReplayError>>)>,
 }
@@ -149,6 +151,7 @@ impl Session {
             seed_recorded: false,
             history: VecDeque::new(),
             keep_rewound: false,
+            rewound_parent: None,
             replays: Vec::new(),
         }
     }
@@ -311,6 +314,7 @@ impl Session {
     /// record still act.
     pub fn step(&mut self) {
         self.collect_replays();
+        self.settle_rewound(false);
         if !self.is_running() {
             let requests = self.engine.idle_requests();
             self.forward(requests);
@@ -331,6 +335,7 @@ impl Session {
             // The writer stopped; what reached the file is recovered on the next start.
             self.recorder = None;
             self.state = SessionState::Practice;
+            self.settle_rewound(false);
         }
         if let Some(record) = record {
             if let SessionState::Recording { steps, .. } = &mut self.state {
@@ -520,6 +525,8 @@ impl Session {
     /// take's steps before `moment`. The closed take goes to the trash unless
     /// [`Session::set_keep_rewound`] said to keep it.
     fn branch(&mut self, moment: &EngineMoment) {
+        // A branch still being given its parent's steps finishes that first.
+        self.settle_rewound(true);
         let Some(mut parent) = self.recorder.take() else {
             return;
         };
@@ -615,31 +622,87 @@ impl Session {
                 }
                 self.recorder = Some(recorder);
                 self.state = SessionState::Recording { steps: at, started };
+                // The parent is trashed (or kept) once the branch holds its steps.
+                self.rewound_parent = Some(closed);
+                self.settle_rewound(false);
             }
             Err(e) => {
                 self.notice(
                     true,
-                    format!("the rewound take cannot be recorded as its own episode: {e}"),
+                    format!(
+                        "the rewound take cannot be recorded as its own episode: {e}; the take before the rewind is kept"
+                    ),
                 );
+                self.saved_file(closed);
                 self.state = SessionState::Practice;
             }
         }
-        if self.keep_rewound {
-            self.notice(
-                false,
-                format!("kept the take before the rewind: {}", closed.path.display()),
-            );
-            self.saved_file(closed);
-        } else {
-            match tandem_episode::trash::discard(&closed.path) {
+    }
+
+    /// Decides the fate of the take a rewind closed, once its branch holds its steps (or
+    /// could not be given them; `wait`: until then): to the trash, or kept with
+    /// [`Session::set_keep_rewound`]. A branch whose copy failed is discarded, and the take
+    /// before the rewind is kept, so the steps exist once.
+    fn settle_rewound(&mut self, wait: bool) {
+        if self.rewound_parent.is_none() {
+            return;
+        }
+        let copied = match self.recorder.as_mut() {
+            Some(recorder) if wait => Some(recorder.wait_for_prefix()),
+            Some(recorder) => recorder.prefix_copied(),
+            // The branch's recording stopped (a write error): the parent stays.
+            None => Some(Err(WriterStopped {
+                path: PathBuf::new(),
+                message: "the branch's recording stopped".into(),
+            })),
+        };
+        let Some(copied) = copied else {
+            return;
+        };
+        let Some(parent) = self.rewound_parent.take() else {
+            return;
+        };
+        let parent_id = parent
+            .path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        match copied {
+            Err(e) => {
+                if let Some(recorder) = self.recorder.take() {
+                    let _ = recorder.discard();
+                    self.state = SessionState::Practice;
+                }
+                self.notice(
+                    true,
+                    format!(
+                        "the rewound take could not be given the steps before the rewind ({e}); it is discarded, and the take before the rewind is kept"
+                    ),
+                );
+                self.saved_file(parent);
+            }
+            Ok(()) if self.keep_rewound => {
+                self.notice(
+                    false,
+                    format!("kept the take before the rewind: {}", parent.path.display()),
+                );
+                self.saved_file(parent);
+            }
+            Ok(()) => match tandem_episode::trash::discard(&parent.path) {
                 Ok(_) => self.notice(
                     false,
                     format!(
                         "the take before the rewind ({parent_id}) is in the trash: restore it from the Trash view of Episodes… (B)"
                     ),
                 ),
-                Err(e) => self.notice(true, format!("moving the rewound take to the trash: {e}")),
-            }
+                Err(e) => {
+                    self.notice(
+                        true,
+                        format!("moving the take before the rewind to the trash: {e}; it is kept"),
+                    );
+                    self.saved_file(parent);
+                }
+            },
         }
     }
 
@@ -678,7 +741,13 @@ impl Session {
     }
 
     fn keep(&mut self, label: Label) {
+        let had = self.recorder.is_some();
+        self.settle_rewound(true);
         let Some(recorder) = self.recorder.take() else {
+            // A branch whose copy failed was discarded just now: on to the next episode.
+            if had {
+                self.after_review();
+            }
             return;
         };
         let checks = match &self.state {
@@ -719,7 +788,13 @@ impl Session {
     }
 
     fn discard(&mut self) {
+        let had = self.recorder.is_some();
+        self.settle_rewound(true);
         let Some(recorder) = self.recorder.take() else {
+            // A branch whose copy failed was discarded just now: on to the next episode.
+            if had {
+                self.after_review();
+            }
             return;
         };
         if let Err(e) = recorder.discard() {
