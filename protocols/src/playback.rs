@@ -234,6 +234,15 @@ impl Playback {
         self.file.image_near(camera, ImageKind::Color, step.t)
     }
 
+    /// A reader of every camera's image at the steps asked for, on a thread of its own.
+    pub fn image_reader(&self) -> std::io::Result<ImageReader> {
+        ImageReader::start(
+            self.file.clone(),
+            self.steps.iter().map(|s| s.t).collect(),
+            self.cameras().to_vec(),
+        )
+    }
+
     /// The first marker after step index `index`, if any.
     pub fn next_marker(&self, index: usize) -> Option<&Marker> {
         self.markers.iter().find(|m| m.index > index)
@@ -242,6 +251,64 @@ impl Playback {
     /// The last marker before step index `index`, if any.
     pub fn previous_marker(&self, index: usize) -> Option<&Marker> {
         self.markers.iter().rev().find(|m| m.index < index)
+    }
+}
+
+/// Every recorded camera's colour image nearest one step, as an [`ImageReader`] read them.
+#[derive(Debug)]
+pub struct CameraImages {
+    /// The step index asked for.
+    pub index: usize,
+    /// Per camera: its image (`None` when it has none), or why it could not be read.
+    pub images: Vec<(String, Result<Option<StoredImage>, String>)>,
+}
+
+/// Reads the recorded images at the playhead on a thread of its own, so a playing replay
+/// never waits for a seek: ask for a step, take what has been read. When asks come faster
+/// than reads, only the newest is read.
+pub struct ImageReader {
+    requests: std::sync::mpsc::Sender<usize>,
+    results: std::sync::mpsc::Receiver<CameraImages>,
+}
+
+impl ImageReader {
+    fn start(file: EpisodeFile, times: Vec<f64>, cameras: Vec<String>) -> std::io::Result<Self> {
+        let (requests, asked) = std::sync::mpsc::channel::<usize>();
+        let (answer, results) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("replay-images".into())
+            .spawn(move || {
+                while let Ok(mut index) = asked.recv() {
+                    while let Ok(newer) = asked.try_recv() {
+                        index = newer;
+                    }
+                    let Some(&t) = times.get(index) else { continue };
+                    let images = cameras
+                        .iter()
+                        .map(|camera| {
+                            let image = file
+                                .image_near(camera, ImageKind::Color, t)
+                                .map_err(|e| e.to_string());
+                            (camera.clone(), image)
+                        })
+                        .collect();
+                    if answer.send(CameraImages { index, images }).is_err() {
+                        return;
+                    }
+                }
+            })?;
+        Ok(Self { requests, results })
+    }
+
+    /// Asks for the images at step index `index`.
+    pub fn request(&self, index: usize) {
+        // The thread only ends when this reader is dropped.
+        let _ = self.requests.send(index);
+    }
+
+    /// The newest images read since the last take, if any.
+    pub fn take(&self) -> Option<CameraImages> {
+        self.results.try_iter().last()
     }
 }
 

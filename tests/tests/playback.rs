@@ -100,3 +100,36 @@ fn a_file_that_is_not_an_episode_is_an_error_naming_it() {
     let error = Playback::open(&path).err().expect("an error").to_string();
     assert!(error.contains("broken.mcap"), "{error}");
 }
+
+#[test]
+fn the_image_reader_reads_every_camera_at_the_step_asked_for_on_its_thread() {
+    use tandem_episode::WriteConfig;
+    use tandem_protocols::camera_feed::TestPatternFeed;
+    use tandem_protocols::dataset::Dataset;
+    use tandem_protocols::headless::record_episode;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::Demo, 0)
+        .with_cameras(Some(Box::new(TestPatternFeed)));
+    let (dataset, _) = Dataset::open(dir.path(), "lift", "demo").expect("dataset");
+    let recorded =
+        record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {}).expect("records");
+    let playback = Playback::open(&recorded.file.path).expect("opens");
+    assert_eq!(playback.cameras().len(), 2);
+    let reader = playback.image_reader().expect("starts");
+    // Asked faster than it reads: the newest ask is answered.
+    for index in [3, 10, 25] {
+        reader.request(index);
+    }
+    let read = (0..2000)
+        .find_map(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+            reader.take().filter(|r| r.index == 25)
+        })
+        .expect("the images at step index 25");
+    assert_eq!(read.images.len(), 2);
+    for (camera, image) in &read.images {
+        let image = image.as_ref().expect("reads").as_ref().expect("an image");
+        assert_eq!(image.step, playback.steps[25].step, "{camera}");
+    }
+}

@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints, VLine};
 use tandem_episode::{CameraFrame, EventKind, ImageKind};
-use tandem_protocols::playback::{Playback, Playhead};
+use tandem_protocols::playback::{ImageReader, Playback, Playhead};
 use tandem_protocols::replay::ReplayError;
 use tandem_sim::scene::Visual;
 
@@ -64,8 +64,9 @@ pub struct ReplayPanel {
     head: Playhead,
     /// The scene at `visuals.0` (built once per step shown).
     visuals: (usize, Arc<Vec<Visual>>),
-    /// The camera images read for step index `images.0`.
+    /// The step index whose images were last asked for, and the images shown.
     images: (Option<usize>, BTreeMap<String, CameraFrame>),
+    reader: ImageReader,
     image_error: Option<String>,
     plots: BTreeMap<PlotKind, Vec<Series>>,
     shown_plots: BTreeSet<PlotKind>,
@@ -81,7 +82,14 @@ impl ReplayPanel {
             shown_plots.insert(PlotKind::Monitor);
         }
         let visuals = (0, Arc::new(playback.visuals(0)));
+        let reader = playback
+            .image_reader()
+            .map_err(|e| ReplayError::NotReplayable {
+                path: playback.path().to_path_buf(),
+                why: format!("cannot start the thread that reads its images: {e}"),
+            })?;
         Ok(Self {
+            reader,
             playback,
             head: Playhead::default(),
             visuals,
@@ -200,9 +208,12 @@ impl ReplayPanel {
         }
         if self.images.0 != Some(index) {
             self.images.0 = Some(index);
+            self.reader.request(index);
+        }
+        if let Some(read) = self.reader.take() {
             self.image_error = None;
-            for camera in self.playback.cameras().to_vec() {
-                match self.playback.image(&camera, index) {
+            for (camera, image) in read.images {
+                match image {
                     Ok(Some(stored)) => {
                         let frame = CameraFrame {
                             camera: camera.clone(),
@@ -219,7 +230,7 @@ impl ReplayPanel {
                     Err(e) => {
                         // Not the last image shown as if it were this step's.
                         self.images.1.remove(&camera);
-                        self.image_error = Some(e.to_string());
+                        self.image_error = Some(e);
                     }
                 }
             }
