@@ -102,6 +102,12 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
                     started.elapsed().as_secs_f32()
                 ),
             );
+            if view.copying_prefix {
+                ui.horizontal(|ui| {
+                    ui.spinner();
+                    ui.weak("copying the steps before the rewind into this take's file");
+                });
+            }
         }
         SessionState::Review { steps, .. } => {
             ui.label(format!("review: {steps} steps recorded"));

@@ -111,6 +111,8 @@ pub struct SessionView {
     pub saved: Arc<Vec<FinishedEpisode>>,
     /// The dataset folder episodes go to.
     pub dataset: std::path::PathBuf,
+    /// A rewound take's file is still being given the steps before the rewind.
+    pub copying_prefix: bool,
 }
 
 impl SessionView {
@@ -142,6 +144,7 @@ impl SessionView {
             notices,
             saved: session.saved.clone(),
             dataset: session.dataset().dir.clone(),
+            copying_prefix: session.copying_prefix(),
         }
     }
 
