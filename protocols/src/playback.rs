@@ -17,19 +17,8 @@ use tandem_episode::{
 use tandem_sim::scene::{PosedScene, Visual};
 use tandem_sim::{Pose, Rotation, Vector};
 
+use crate::protocol::{Span, extend_spans};
 use crate::replay::{ReplayError, episode_env};
-
-/// A run of consecutive steps that share something (a phase, an intervention), as the
-/// timeline draws it: steps `start..end` (indexes into [`Playback::steps`]).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Span {
-    /// First step index.
-    pub start: usize,
-    /// One past the last step index.
-    pub end: usize,
-    /// What the steps share (the phase's name; `intervention` for interventions).
-    pub name: String,
-}
 
 /// A point on the timeline: an event, or the onset of a monitor alarm.
 #[derive(Clone, Debug, PartialEq)]
@@ -145,8 +134,8 @@ impl Playback {
         let markers = markers(&steps, &events, &monitor);
         Ok(Self {
             floor_z: env.task().floor_height(),
-            phases: spans(&steps, |s| Some(s.phase.clone())),
-            interventions: spans(&steps, |s| s.intervention.then(|| "intervention".into())),
+            phases: spans(&steps, |s| Some(s.phase.as_str())),
+            interventions: spans(&steps, |s| s.intervention.then_some("intervention")),
             markers,
             file,
             steps,
@@ -394,20 +383,19 @@ impl Playhead {
     }
 }
 
-/// Runs of consecutive steps for which `key` gives the same name (`None`: not part of a run).
-fn spans(steps: &[Step], key: impl Fn(&Step) -> Option<String>) -> Vec<Span> {
+/// Runs of consecutive steps with the same label (the protocols' own [`Span`]s, over step
+/// numbers, which in a file are its step indexes: every file is one trajectory from step 0);
+/// steps `key` labels `None` are in none.
+fn spans(steps: &[Step], key: impl Fn(&Step) -> Option<&str>) -> Vec<Span> {
     let mut out: Vec<Span> = Vec::new();
-    for (i, step) in steps.iter().enumerate() {
-        let Some(name) = key(step) else { continue };
-        match out.last_mut() {
-            Some(last) if last.end == i && last.name == name => last.end = i + 1,
-            _ => out.push(Span {
-                start: i,
-                end: i + 1,
-                name,
-            }),
+    for step in steps {
+        match key(step) {
+            Some(label) => extend_spans(&mut out, label, step.step),
+            // A gap: the next labelled step starts a span of its own.
+            None => extend_spans(&mut out, "", step.step),
         }
     }
+    out.retain(|span| !span.label.is_empty());
     out
 }
 

@@ -58,12 +58,15 @@ fn a_replay_poses_the_scene_as_recorded_and_marks_the_episode_s_events() {
         playback.previous_marker(last).map(|m| m.index),
         playback.markers.last().map(|m| m.index)
     );
-    let names: Vec<&str> = playback.phases.iter().map(|s| s.name.as_str()).collect();
+    let names: Vec<&str> = playback.phases.iter().map(|s| s.label.as_str()).collect();
     assert!(names.len() >= 3, "{names:?}");
     assert_eq!(playback.phases[0].start, 0);
-    assert_eq!(playback.phases.last().map(|s| s.end), Some(playback.len()));
+    assert_eq!(
+        playback.phases.last().map(|s| s.end as usize + 1),
+        Some(playback.len())
+    );
     for pair in playback.phases.windows(2) {
-        assert_eq!(pair[0].end, pair[1].start);
+        assert_eq!(pair[0].end + 1, pair[1].start);
     }
     assert_eq!(playback.gripper_widths().len(), playback.len());
     assert!(!playback.joint_names.is_empty());
@@ -77,7 +80,7 @@ fn a_correction_episode_s_interventions_are_spans_and_its_takeovers_markers() {
     assert!(!playback.interventions.is_empty());
     for span in &playback.interventions {
         assert!(
-            playback.steps[span.start..span.end]
+            playback.steps[span.start as usize..=span.end as usize]
                 .iter()
                 .all(|s| s.intervention)
         );

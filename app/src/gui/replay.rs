@@ -426,20 +426,20 @@ impl ReplayPanel {
             egui::Rect::from_min_max(rect.left_top(), egui::pos2(rect.right(), rect.top() + 18.0));
         let mut names: Vec<&str> = Vec::new();
         for span in &self.playback.phases {
-            if !names.contains(&span.name.as_str()) {
-                names.push(&span.name);
+            if !names.contains(&span.label.as_str()) {
+                names.push(&span.label);
             }
-            let colour = phase_colour(names.iter().position(|n| *n == span.name).unwrap_or(0));
+            let colour = phase_colour(names.iter().position(|n| *n == span.label).unwrap_or(0));
             let r = egui::Rect::from_min_max(
-                egui::pos2(x_of(span.start), phase_row.top()),
-                egui::pos2(x_of(span.end), phase_row.bottom()),
+                egui::pos2(x_of(span.start as usize), phase_row.top()),
+                egui::pos2(x_of(span.end as usize + 1), phase_row.bottom()),
             );
             painter.rect_filled(r, 0.0, colour);
             if r.width() > 60.0 {
                 painter.text(
                     r.left_center() + egui::vec2(4.0, 0.0),
                     egui::Align2::LEFT_CENTER,
-                    &span.name,
+                    &span.label,
                     egui::FontId::proportional(11.0),
                     egui::Color32::BLACK,
                 );
@@ -452,8 +452,8 @@ impl ReplayPanel {
         for span in &self.playback.interventions {
             painter.rect_filled(
                 egui::Rect::from_min_max(
-                    egui::pos2(x_of(span.start), intervention_row.top()),
-                    egui::pos2(x_of(span.end), intervention_row.bottom()),
+                    egui::pos2(x_of(span.start as usize), intervention_row.top()),
+                    egui::pos2(x_of(span.end as usize + 1), intervention_row.bottom()),
                 ),
                 0.0,
                 INTERVENTION,
