@@ -121,16 +121,12 @@ impl PosedScene {
             }
         }
         let objects = env.task().object_bodies();
+        let state = env.privileged_state();
         for (body, mut visual) in scene_colliders(env) {
             let object = body.and_then(|b| objects.iter().find(|(_, o)| *o == b));
             let frame = match object {
-                Some(&(name, handle)) => {
-                    let body_pose = env
-                        .world()
-                        .bodies
-                        .get(handle)
-                        .map(|b| *b.position())
-                        .unwrap_or(Pose::IDENTITY);
+                Some(&(name, _)) => {
+                    let body_pose = state.object(name).unwrap_or(Pose::IDENTITY);
                     visual.pose = body_pose.inverse() * visual.pose;
                     Some(name.to_string())
                 }

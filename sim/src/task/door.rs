@@ -16,7 +16,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{PrivilegedState, RobotView, TaskStatus, uniform};
+use super::{RobotView, TaskStatus, uniform};
 use crate::robot::{Robot, RootMount, yaw_of};
 use crate::scene::color_tag;
 use crate::task::FailureReason;
@@ -367,25 +367,12 @@ impl Door {
         !self.latched && self.door_angle(world) > 0.3
     }
 
-    pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {
-        let pose = |b: RigidBodyHandle| {
-            world
-                .bodies
-                .get(b)
-                .map(|b| *b.position())
-                .unwrap_or(Pose::IDENTITY)
-        };
-        PrivilegedState {
-            objects: vec![
-                ("door".to_string(), pose(self.door)),
-                ("lever".to_string(), pose(self.lever)),
-            ],
-            values: vec![
-                ("door_angle".to_string(), self.door_angle(world)),
-                ("handle_angle".to_string(), self.handle_angle(world)),
-                ("latched".to_string(), if self.latched { 1.0 } else { 0.0 }),
-                ("max_door_angle".to_string(), self.max_door_angle),
-            ],
-        }
+    pub(super) fn privileged_values(&self, world: &World) -> Vec<(String, f32)> {
+        vec![
+            ("door_angle".to_string(), self.door_angle(world)),
+            ("handle_angle".to_string(), self.handle_angle(world)),
+            ("latched".to_string(), if self.latched { 1.0 } else { 0.0 }),
+            ("max_door_angle".to_string(), self.max_door_angle),
+        ]
     }
 }

@@ -11,7 +11,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{CameraSpec, PrivilegedState, RobotView, TaskStatus, optical_look_at, uniform};
+use super::{CameraSpec, RobotView, TaskStatus, optical_look_at, uniform};
 use crate::robot::RootMount;
 use crate::scene::color_tag;
 use crate::task::FailureReason;
@@ -224,11 +224,8 @@ impl Lift {
         cube.z - CUBE_HALF > 0.03 && (cube - view.tcp.translation).length() < 0.04
     }
 
-    pub(super) fn privileged_state(&self, world: &World) -> PrivilegedState {
-        PrivilegedState {
-            objects: vec![("cube".to_string(), self.cube_pose(world))],
-            values: vec![("cube_height".to_string(), self.cube_height(world))],
-        }
+    pub(super) fn privileged_values(&self, world: &World) -> Vec<(String, f32)> {
+        vec![("cube_height".to_string(), self.cube_height(world))]
     }
 
     /// An overhead camera in front of the table, looking down at the workspace.

@@ -302,18 +302,37 @@ impl Task {
     /// The body of each object [`TaskKind::object_names`] names, in that order (what an
     /// episode's `/tf` frames of those names pose).
     pub fn object_bodies(&self) -> Vec<(&'static str, RigidBodyHandle)> {
-        match self {
-            Task::Lift(task) => vec![("cube", task.cube)],
-            Task::Door(task) => vec![("door", task.door), ("lever", task.lever)],
-        }
+        let bodies = match self {
+            Task::Lift(task) => vec![task.cube],
+            Task::Door(task) => vec![task.door, task.lever],
+        };
+        self.kind()
+            .object_names()
+            .iter()
+            .copied()
+            .zip(bodies)
+            .collect()
     }
 
-    /// Object poses and task scalars.
+    /// Object poses (of [`Task::object_bodies`]) and task scalars.
     pub fn privileged_state(&self, world: &World) -> PrivilegedState {
-        match self {
-            Task::Lift(task) => task.privileged_state(world),
-            Task::Door(task) => task.privileged_state(world),
-        }
+        let objects = self
+            .object_bodies()
+            .into_iter()
+            .map(|(name, body)| {
+                let pose = world
+                    .bodies
+                    .get(body)
+                    .map(|b| *b.position())
+                    .unwrap_or(Pose::IDENTITY);
+                (name.to_string(), pose)
+            })
+            .collect();
+        let values = match self {
+            Task::Lift(task) => task.privileged_values(world),
+            Task::Door(task) => task.privileged_values(world),
+        };
+        PrivilegedState { objects, values }
     }
 
     /// Fixed cameras of the scene (robot-mounted cameras come from the robot setup).
