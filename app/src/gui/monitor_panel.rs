@@ -14,11 +14,11 @@ use tandem_protocols::session::runner::SessionView;
 pub const ALARM: egui::Color32 = egui::Color32::from_rgb(225, 45, 45);
 
 /// Colour of V(s) on the charts (none of the outputs' colours is the alarm's red).
-pub const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
+const VALUE: egui::Color32 = egui::Color32::from_rgb(60, 130, 230);
 /// Colour of P(failure) on the charts.
-pub const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
+const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
 /// Colour of novelty on the charts.
-pub const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
+const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
 
 /// What the loaded monitor is, for the chart's threshold line.
 #[derive(Clone, Debug)]
@@ -114,15 +114,7 @@ impl MonitorPanel {
             (Rule::Thrifty { beta_h, .. }, MonitorKind::Value) => ("1 − 2β_h", 1.0 - 2.0 * beta_h),
             (Rule::Thrifty { beta_h, .. }, _) => ("β_h", *beta_h),
         });
-        let series = |f: fn(&tandem_episode::MonitorSample) -> Option<f64>| -> Vec<[f64; 2]> {
-            samples
-                .iter()
-                .filter_map(|s| f(s).map(|v| [s.t, v]))
-                .collect()
-        };
-        let value = series(|s| s.value);
-        let failure = series(|s| s.failure_probability);
-        let novelty = series(|s| s.novelty);
+        let outputs = output_series(samples);
         let alarms: Vec<f64> = samples
             .iter()
             .enumerate()
@@ -145,18 +137,37 @@ impl MonitorPanel {
                             .style(LineStyle::dashed_loose()),
                     );
                 }
-                for (name, points, colour) in [
-                    ("V(s)", value, VALUE),
-                    ("P(failure)", failure, FAILURE),
-                    ("novelty", novelty, NOVELTY),
-                ] {
-                    if !points.is_empty() {
-                        plot.line(Line::new(name, PlotPoints::from(points)).color(colour));
-                    }
+                for (name, points, colour) in outputs {
+                    plot.line(Line::new(name, PlotPoints::from(points)).color(colour));
                 }
                 for t in alarms {
                     plot.vline(VLine::new("alarm", t).color(ALARM));
                 }
             });
     }
+}
+
+/// The monitor's outputs over `samples` as chart lines (time, value), each with its name and
+/// colour; outputs the monitor does not give are left out. The live chart and the replay's
+/// plot draw the same lines.
+pub fn output_series(
+    samples: &[tandem_episode::MonitorSample],
+) -> Vec<(&'static str, Vec<[f64; 2]>, egui::Color32)> {
+    type Output = fn(&tandem_episode::MonitorSample) -> Option<f64>;
+    let outputs: [(&str, Output, egui::Color32); 3] = [
+        ("V(s)", |s| s.value, VALUE),
+        ("P(failure)", |s| s.failure_probability, FAILURE),
+        ("novelty", |s| s.novelty, NOVELTY),
+    ];
+    outputs
+        .into_iter()
+        .map(|(name, get, colour)| {
+            let points: Vec<[f64; 2]> = samples
+                .iter()
+                .filter_map(|s| Some([s.t, get(s)?]))
+                .collect();
+            (name, points, colour)
+        })
+        .filter(|(_, points, _)| !points.is_empty())
+        .collect()
 }

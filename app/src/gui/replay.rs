@@ -15,7 +15,7 @@ use tandem_protocols::playback::{ImageReader, Playback, Playhead};
 use tandem_protocols::replay::ReplayError;
 use tandem_sim::scene::Visual;
 
-use super::monitor_panel::{ALARM, FAILURE, NOVELTY, VALUE};
+use super::monitor_panel::{ALARM, output_series};
 
 /// Height of the timeline strip (points).
 const TIMELINE_HEIGHT: f32 = 40.0;
@@ -726,26 +726,13 @@ fn plot_data(playback: &Playback) -> BTreeMap<PlotKind, Vec<Series>> {
         .collect();
     plots.insert(PlotKind::Joints, joints);
     if !playback.monitor.is_empty() {
-        type Get = fn(&tandem_episode::MonitorSample) -> Option<f64>;
-        let series: [(&str, Get, egui::Color32); 3] = [
-            ("V(s)", |s| s.value, VALUE),
-            ("P(failure)", |s| s.failure_probability, FAILURE),
-            ("novelty", |s| s.novelty, NOVELTY),
-        ];
-        let monitor = series
+        let monitor = output_series(&playback.monitor)
             .into_iter()
-            .filter_map(|(name, get, colour)| {
-                let points: Vec<[f64; 2]> = playback
-                    .monitor
-                    .iter()
-                    .filter_map(|s| Some([s.t, get(s)?]))
-                    .collect();
-                (!points.is_empty()).then(|| Series {
-                    name: name.into(),
-                    points,
-                    colour,
-                    style: LineStyle::Solid,
-                })
+            .map(|(name, points, colour)| Series {
+                name: name.into(),
+                points,
+                colour,
+                style: LineStyle::Solid,
             })
             .collect();
         plots.insert(PlotKind::Monitor, monitor);
