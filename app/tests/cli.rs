@@ -2,6 +2,11 @@
 //! dataset description, a recording in progress, damaged files, duplicate copies. Nothing
 //! panics, every refusal says why, and what is recorded is kept.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 mod common;
 
 use std::path::Path;

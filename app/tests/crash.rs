@@ -2,6 +2,11 @@
 //! file-size limit, and `tandem episode relabel` killed mid-way. Nothing older than 1.5 s
 //! before a kill is lost, and every file comes back whole.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};

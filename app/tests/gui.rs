@@ -2,6 +2,11 @@
 //! CI machine's software Vulkan): keys, buttons, the task chooser, recording, the runtime
 //! monitor and errors.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 mod common;
 
 use std::time::{Duration, Instant};
@@ -15,7 +20,7 @@ use tandem_episode::EpisodeFile;
 use tandem_episode::schema::topic;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::{Driver, ProtocolKind};
-use tandem_protocols::session::SessionState;
+use tandem_session::SessionState;
 use tandem_sim::task::TaskKind;
 
 fn args(dir: &std::path::Path) -> GuiArgs {
@@ -68,6 +73,22 @@ fn wait_until(
         assert!(
             start.elapsed().as_secs_f64() < seconds,
             "timed out after {seconds} s waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Steps `harness` until a widget labelled `label` is shown (at most `seconds`).
+fn wait_for_label(harness: &mut Harness<'static, TandemApp>, seconds: f64, label: &str) {
+    let start = Instant::now();
+    loop {
+        harness.step();
+        if harness.query_by_label(label).is_some() {
+            return;
+        }
+        assert!(
+            start.elapsed().as_secs_f64() < seconds,
+            "timed out after {seconds} s waiting for `{label}`"
         );
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -401,8 +422,9 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
         harness.query_by_label("🗋 broken.urdf").is_none(),
         "the file dialog closed"
     );
-    // A dialog names the file and the line, and the session keeps the robot it had.
-    harness.get_by_label("This robot cannot be driven");
+    // A dialog names the file and the line, and the session keeps the robot it had (the
+    // session thread builds the robot and answers within a control period or two).
+    wait_for_label(&mut harness, 5.0, "This robot cannot be driven");
     harness.get_by_label_contains("broken.urdf: line 1");
     harness.get_by_label_contains("not well-formed XML");
     harness.get_by_label("Keep driving arm7").click();

@@ -3,6 +3,11 @@
 //! it runs whole VBT and HG-DAgger episodes with the scripted operators, and a robot-gated
 //! one whose monitor asks for help.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 mod common;
 
 use std::io::{BufRead, BufReader};

@@ -3,7 +3,7 @@
 
 use std::cmp::Ordering;
 
-use super::dataset::{EpisodeRow, Listing, ListingProblem};
+use super::listing::{EpisodeRow, Listing, ListingProblem};
 use super::schema::Termination;
 
 /// A column of the episode table.

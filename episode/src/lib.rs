@@ -6,7 +6,7 @@
 //! - [`EpisodeWriter`] writes a file on the calling thread; [`QueuedWriter`] runs one on a
 //!   writer thread behind a bounded queue.
 //! - [`EpisodeFile`] reads a finished file through its summary and indexes.
-//! - [`recover`] repairs a `.part` left by a crash; [`relabel`] changes the label atomically,
+//! - [`recover()`] repairs a `.part` left by a crash; [`relabel()`] changes the label atomically,
 //!   keeping the old one; [`labels`] derives the steps' classes (again, with
 //!   [`derive_labels`]); [`Listing`] lists a dataset folder; [`trash`] holds what was
 //!   discarded, to restore; [`copy_prefix`] starts a rewound take's file with its parent's
@@ -14,8 +14,8 @@
 
 mod branch;
 pub mod browse;
-mod dataset;
 pub mod labels;
+mod listing;
 mod queued_writer;
 mod reader;
 mod recover;
@@ -26,11 +26,11 @@ pub mod trash;
 mod writer;
 
 pub use branch::{BranchError, Prefix, copy_prefix};
-pub use dataset::{
+pub use labels::LabelRule;
+pub use listing::{
     DESCRIPTION_FILE, DatasetDescription, DescriptionError, EpisodeRow, Listing, ListingProblem,
     ListingTotals, episode_files,
 };
-pub use labels::LabelRule;
 pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};
 pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo, TopicMessages};
 pub use recover::{RecoverError, Recovery, recover, recover_folder};
@@ -38,7 +38,7 @@ pub use relabel::{LabelEdit, RelabelError, derive_labels, record_replay_check, r
 pub use rewrite::CopyError;
 pub use schema::{
     ActionSource, Branch, EpisodeInfo, Event, EventKind, MonitorSample, Outcome, ReplayCheck,
-    RobotDescription, SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
+    RobotDescriptionMessage, SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
 };
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, EPISODE_EXTENSION, EpisodeMessage,

@@ -57,6 +57,10 @@ pub(crate) struct Copy {
 
 /// Copies `source` into `temp_path`, which must not exist (the caller holds the source's lock
 /// and has removed any stale temporary of its own).
+#[expect(
+    clippy::too_many_lines,
+    reason = "one pass over the source's messages, each kind kept or rewritten in order; split, the pass's state would be threaded through every piece"
+)]
 pub(crate) fn copy(
     source: &Path,
     temp_path: &Path,

@@ -31,7 +31,7 @@ pub mod topic {
     pub const EE_POSE: &str = "/ee_pose";
     /// [`Event`](super::Event)s: phase changes, takeovers, hand-backs, help requests, alarms.
     pub const EVENTS: &str = "/episode/events";
-    /// [`RobotDescription`](super::RobotDescription), once.
+    /// [`RobotDescriptionMessage`](super::RobotDescriptionMessage), once.
     pub const ROBOT_DESCRIPTION: &str = "/robot_description";
     /// [`MonitorSample`](super::MonitorSample)s, per step when a monitor ran.
     pub const MONITOR: &str = "/monitor";
@@ -220,14 +220,25 @@ pub struct StepLabel {
 
 /// `/robot_description`: the URDF text, as Foxglove's URDF panel expects it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct RobotDescription {
+#[schemars(rename = "RobotDescription")]
+pub struct RobotDescriptionMessage {
     /// The URDF text.
     pub data: String,
 }
 
 /// The JSON schema (draft 2020-12, as JSON text) of one of the JSON message types.
 pub fn json_schema<T: JsonSchema>() -> Vec<u8> {
-    serde_json::to_vec(&schemars::schema_for!(T)).expect("a JSON schema always serialises")
+    json_text(&schemars::schema_for!(T)).into_bytes()
+}
+
+/// `value` as JSON text: a schema, or a map or list of strings, which have no value serde_json
+/// cannot write (no non-string map key, no float).
+#[expect(
+    clippy::expect_used,
+    reason = "JSON schemas and string maps and lists always serialise"
+)]
+fn json_text<T: Serialize + ?Sized>(value: &T) -> String {
+    serde_json::to_string(value).expect("a schema or string collection serialises")
 }
 
 /// A metadata record that does not say what the contract requires.
@@ -361,22 +372,13 @@ impl EpisodeInfo {
         m.insert("task".into(), self.task.clone());
         m.insert("robot".into(), self.robot.clone());
         m.insert("protocol".into(), self.protocol.clone());
-        m.insert(
-            "protocol_params".into(),
-            serde_json::to_string(&self.protocol_params).expect("a string map always serialises"),
-        );
+        m.insert("protocol_params".into(), json_text(&self.protocol_params));
         m.insert("round".into(), self.round.to_string());
-        m.insert(
-            "policy".into(),
-            serde_json::to_string(&self.policy).expect("a string map always serialises"),
-        );
+        m.insert("policy".into(), json_text(&self.policy));
         m.insert("operator".into(), self.operator.clone());
         m.insert("seed".into(), self.seed.to_string());
         m.insert("control_hz".into(), self.control_hz.to_string());
-        m.insert(
-            "cameras".into(),
-            serde_json::to_string(&self.cameras).expect("a string list always serialises"),
-        );
+        m.insert("cameras".into(), json_text(&self.cameras));
         m.insert("instruction".into(), self.instruction.clone());
         m.insert("start_time_ns".into(), self.start_time_ns.to_string());
         m.insert("app_version".into(), self.app_version.clone());

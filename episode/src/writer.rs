@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use super::labels::{self, LabelRule, StepDriver};
 use super::schema::{
-    EpisodeInfo, Event, MonitorSample, Outcome, PROFILE_MEDIA_TYPE, RobotDescription, Step,
+    EpisodeInfo, Event, MonitorSample, Outcome, PROFILE_MEDIA_TYPE, RobotDescriptionMessage, Step,
     StepTotals, Termination, URDF_MEDIA_TYPE, json_schema, record, topic,
 };
 
@@ -65,7 +65,7 @@ impl ChunkCompression {
 }
 
 /// How an episode file is written.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct WriteConfig {
     /// Chunk compression (lz4 by default).
     pub compression: ChunkCompression,
@@ -429,7 +429,7 @@ impl EpisodeWriter {
                     })
                     .map_err(writer.mcap_err("writing the robot profile attachment"))?;
             }
-            let description = RobotDescription {
+            let description = RobotDescriptionMessage {
                 data: robot.text.clone(),
             };
             writer.write_json(topic::ROBOT_DESCRIPTION, 0, 0.0, &description)?;

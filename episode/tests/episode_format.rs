@@ -13,6 +13,10 @@ use tandem_episode::{
 const N: u32 = 40;
 
 #[test]
+#[expect(
+    clippy::too_many_lines,
+    reason = "one file's every topic checked field by field, in the order the format lists them"
+)]
 fn every_field_of_every_topic_round_trips() {
     for compression in ChunkCompression::iter() {
         let dir = tempfile::tempdir().expect("tempdir");
@@ -60,7 +64,7 @@ fn every_field_of_every_topic_round_trips() {
         );
         let monitor: Vec<_> = (0..N).map(common::monitor).collect();
         assert_eq!(file.monitor().expect("monitor"), monitor);
-        let description: Vec<tandem_episode::RobotDescription> = file
+        let description: Vec<tandem_episode::RobotDescriptionMessage> = file
             .json_messages(topic::ROBOT_DESCRIPTION)
             .expect("description");
         assert_eq!(description.len(), 1);

@@ -2,6 +2,11 @@
 //! empty and cut-off files, FIFOs, a broken `dataset.json`, corrupted chunks, copies under
 //! other names. Each case failed before its fix.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 mod common;
 
 use std::error::Error as _;

@@ -68,7 +68,7 @@ impl Mappings {
             let path = dir.join(file);
             let known: fn(&str) -> bool = match kind {
                 DeviceKind::Keyboard => is_key,
-                DeviceKind::Gamepad => crate::readers::gamepad::is_input_name,
+                DeviceKind::Gamepad => crate::gamepad::is_input_name,
                 DeviceKind::SpaceMouse => crate::spacemouse::is_input_name,
             };
             match Mapping::load(&path) {

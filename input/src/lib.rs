@@ -5,13 +5,15 @@
 //! - [`spacemouse`]: 3Dconnexion HID reports, device matching and resting-noise calibration.
 //! - [`spacenav`]: the spacenavd socket client (protocol v0 and v1), Unix only.
 //! - [`keyboard`]: held keys as a device state.
+//! - [`gamepad`]: a gamepad's input names and its D-pad as axes.
 //! - [`hub`]: every connected device in one table, and the command of the one driving.
-//! - [`readers`]: the gamepad (gilrs), SpaceMouse HID (hidapi) and spacenavd reader threads.
+//!
+//! The threads that read real devices into the hub are `tandem-devices`.
 
+pub mod gamepad;
 pub mod hub;
 pub mod keyboard;
 pub mod mapping;
-pub mod readers;
 pub mod spacemouse;
 #[cfg(unix)]
 pub mod spacenav;

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 use crate::mapping::{AxisTarget, ButtonRole, Mapping, shape};
 

@@ -2,13 +2,21 @@
 //! record button reaches the session, and a device that disconnects mid-motion gives a
 //! still command at the very next control step.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::collections::BTreeSet;
 
 use tandem_input::hub::{DeviceKind, HubTeleop, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
 use tandem_input::mapping::Mapping;
 use tandem_input::teleop::{DeviceState, ModeAction};
-use tandem_sim::assets::assets_dir;
+/// The repository's `assets/` folder, where the shipped mappings are.
+fn assets_dir() -> std::path::PathBuf {
+    std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets"))
+}
 
 fn mappings() -> Mappings {
     let load = |file: &str| {
@@ -169,7 +177,7 @@ fn the_gripper_toggle_is_shared_when_another_device_takes_over() {
     let closed = teleop.update();
     assert_eq!(
         closed.mapped.command.gripper,
-        tandem_sim::control::GripperCommand::Close
+        tandem_command::GripperCommand::Close
     );
     press_keys(&hub, &[]);
     teleop.update();
@@ -181,7 +189,7 @@ fn the_gripper_toggle_is_shared_when_another_device_takes_over() {
     assert_eq!(opened.device.map(|d| d.1), Some(DeviceKind::Gamepad));
     assert_eq!(
         opened.mapped.command.gripper,
-        tandem_sim::control::GripperCommand::Open
+        tandem_command::GripperCommand::Open
     );
 }
 

@@ -1,11 +1,16 @@
 //! The input layer on synthetic device states: shaping, deadman, toggles, disconnects, and
 //! the shipped mapping files.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::PathBuf;
 
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_input::mapping::{AxisMapping, AxisTarget, Mapping, shape};
 use tandem_input::teleop::{DeviceState, ModeAction, Teleop};
-use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
 
 fn axis(deadzone: f32, expo: f32, gain: f32, invert: bool) -> AxisMapping {
     AxisMapping {
@@ -189,7 +194,7 @@ fn the_shipped_mappings_name_only_inputs_their_devices_have() {
     let pad = gamepad();
     let unknown: Vec<&str> = pad
         .input_names()
-        .filter(|n| !tandem_input::readers::gamepad::is_input_name(n))
+        .filter(|n| !tandem_input::gamepad::is_input_name(n))
         .collect();
     assert_eq!(unknown, Vec::<&str>::new());
     let mouse_path =
@@ -201,9 +206,7 @@ fn the_shipped_mappings_name_only_inputs_their_devices_have() {
         .collect();
     assert_eq!(unknown, Vec::<&str>::new());
     // A misspelt name is caught.
-    assert!(!tandem_input::readers::gamepad::is_input_name(
-        "left_bumber"
-    ));
+    assert!(!tandem_input::gamepad::is_input_name("left_bumber"));
     assert!(!tandem_input::spacemouse::is_input_name("button32"));
     assert!(!tandem_input::spacemouse::is_input_name("button01"));
     assert!(tandem_input::spacemouse::is_input_name("button1"));

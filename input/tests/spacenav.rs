@@ -2,6 +2,11 @@
 //! negotiation (also with an event sent before the answer), motion in the daemon's default
 //! axis convention read back as the device's own axes, button events, a device-removed event
 //! and a disconnect that both stop the robot at once.
+
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
 #![cfg(unix)]
 
 use std::io::{Read, Write};

@@ -271,3 +271,21 @@ pub fn load(
     }
     Ok(episodes)
 }
+
+/// Every episode of the dataset folder `dir`, read on two threads; `progress` is told how
+/// many are read. A folder that cannot be listed or holds no episode is an error naming it.
+pub fn load_folder(
+    dir: &Path,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Vec<EpisodeData>, MonitorError> {
+    let files = episode_files(dir)
+        .map_err(|e| MonitorError::NoData(format!("{}: cannot list it: {e}", dir.display())))?;
+    if files.is_empty() {
+        return Err(MonitorError::NoData(format!(
+            "{}: no episodes",
+            dir.display()
+        )));
+    }
+    let total = files.len();
+    Ok(load(&files, |done| progress(done, total))?)
+}

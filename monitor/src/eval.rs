@@ -369,6 +369,19 @@ pub struct Evaluation {
     pub rohe: f64,
 }
 
+/// Evaluates the monitor file at `monitor` over every episode of the dataset folder
+/// `dataset` (`progress`: episodes read of all): `tandem monitor eval` and the window's
+/// Evaluate… alike.
+pub fn evaluate_folder(
+    monitor: &std::path::Path,
+    dataset: &std::path::Path,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Evaluation, MonitorError> {
+    let file = MonitorFile::load(monitor)?;
+    let episodes = crate::data::load_folder(dataset, progress)?;
+    evaluate(&file, &episodes)
+}
+
 /// Evaluates `monitor` over `episodes`.
 pub fn evaluate(
     monitor: &MonitorFile,

@@ -7,12 +7,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::MonitorError;
 use crate::features::FeatureSpec;
-use crate::model::{KNN_DIMS, Knn, Mlp};
+use crate::mlp::Mlp;
+use crate::model::{KNN_DIMS, Knn, load_points, save_points};
 use crate::onnx::Onnx;
 use crate::rules::{Outputs, Rule};
 
@@ -117,7 +117,7 @@ pub enum Model {
     /// Built-in nearest neighbours.
     Knn(Knn),
     /// An ONNX model.
-    Onnx(Onnx),
+    Onnx(Box<Onnx>),
 }
 
 /// A monitor ready to run: its manifest and its model.
@@ -204,25 +204,8 @@ impl MonitorFile {
                     )));
                 }
                 let file = beside(points)?;
-                let tensors = candle_core::safetensors::load(&file, &Device::Cpu)
-                    .map_err(|e| bad(format!("{}: {e}", file.display())))?;
-                let rows: Vec<Vec<f32>> = tensors
-                    .get("points")
-                    .ok_or_else(|| bad(format!("{}: no `points` tensor", file.display())))?
-                    .to_vec2()
-                    .map_err(|e| bad(format!("{}: {e}", file.display())))?;
-                let points = rows
-                    .iter()
-                    .map(|r| {
-                        <[f32; KNN_DIMS]>::try_from(r.as_slice()).map_err(|_| {
-                            bad(format!(
-                                "{}: points of {} entries, not {KNN_DIMS}",
-                                file.display(),
-                                r.len()
-                            ))
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
+                let points =
+                    load_points(&file).map_err(|e| bad(format!("{}: {e}", file.display())))?;
                 Model::Knn(
                     Knn::new(points, dims.clone())
                         .ok_or_else(|| bad(format!("{}: no known-good points", file.display())))?,
@@ -230,10 +213,10 @@ impl MonitorFile {
             }
             ModelFile::Onnx { file } => {
                 let file = beside(file)?;
-                Model::Onnx(
+                Model::Onnx(Box::new(
                     Onnx::load(&file, n, manifest.history)
                         .map_err(|e| bad(format!("{}: {e}", file.display())))?,
-                )
+                ))
             }
         };
         Ok(Self {
@@ -262,9 +245,14 @@ impl MonitorFile {
         };
         match &self.model {
             Model::Mlp(mlp) => {
-                let raw = mlp
-                    .forward_one(features)
-                    .map_err(|e| failed(e.to_string()))?;
+                if features.len() != mlp.inputs() {
+                    return Err(failed(format!(
+                        "its MLP takes {} features, given {}",
+                        mlp.inputs(),
+                        features.len()
+                    )));
+                }
+                let raw = mlp.forward_one(features);
                 Ok(match self.manifest.kind {
                     MonitorKind::Value => Outputs {
                         value: raw.first().map(|v| f64::from(v.tanh())),
@@ -304,17 +292,13 @@ pub fn save(path: &Path, manifest: &Manifest, weights: &Weights) -> Result<(), M
     };
     let dir = path.parent().unwrap_or(Path::new("."));
     match (&manifest.model, weights) {
-        (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(vars)) => {
+        (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(mlp)) => {
             let target = dir.join(file);
-            vars.save(&target).map_err(|e| io(&target, &e))?;
+            mlp.save(&target).map_err(|e| io(&target, &e))?;
         }
         (ModelFile::Knn { points: file, .. }, Weights::Knn(points)) => {
             let target = dir.join(file);
-            let flat: Vec<f32> = points.iter().flatten().copied().collect();
-            let tensor = Tensor::from_vec(flat, (points.len(), KNN_DIMS), &Device::Cpu)
-                .map_err(|e| io(&target, &e))?;
-            let tensors = std::collections::HashMap::from([("points".to_string(), tensor)]);
-            candle_core::safetensors::save(&tensors, &target).map_err(|e| io(&target, &e))?;
+            save_points(&target, points).map_err(|e| io(&target, &e))?;
         }
         (ModelFile::Onnx { .. }, Weights::External) => {}
         _ => {
@@ -341,8 +325,8 @@ impl Manifest {
 
 /// The weights a fitted monitor saves.
 pub enum Weights {
-    /// An MLP's variables.
-    Mlp(candle_nn::VarMap),
+    /// An MLP.
+    Mlp(Mlp),
     /// Nearest neighbours' points.
     Knn(Vec<[f32; KNN_DIMS]>),
     /// Weights kept elsewhere (an ONNX file written by another trainer).

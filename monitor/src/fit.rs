@@ -11,8 +11,6 @@
 
 use std::collections::BTreeMap;
 
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use tandem_episode::StepClass;
@@ -21,7 +19,8 @@ use crate::MonitorError;
 use crate::data::EpisodeData;
 use crate::features::FeatureSpec;
 use crate::file::{FORMAT_VERSION, Manifest, ModelFile, MonitorKind, Provenance, Weights};
-use crate::model::{KNN_DIMS, Knn, Mlp, knn_point};
+use crate::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
+use crate::model::{KNN_DIMS, Knn, knn_point};
 use crate::returns::{ReturnSpec, returns};
 use crate::rules::{Rule, quantile};
 
@@ -148,133 +147,25 @@ pub fn fit(
         .map(|steps| steps.iter().map(|s| spec.normalise(s)).collect())
         .collect();
     let control_hz = first.info.control_hz;
-    let mut parameters: BTreeMap<String, serde_json::Value> = BTreeMap::new();
-    parameters.insert("seed".into(), config.seed.into());
-    let mut figures = BTreeMap::new();
-    let (model, weights, default_rule) = match config.kind {
-        MonitorKind::Value => {
-            let (targets, stats) = returns(episodes, &config.returns, None);
-            let (xs, ys): (Vec<Vec<f32>>, Vec<f32>) = inputs
-                .iter()
-                .zip(&targets)
-                .flat_map(|(x, g)| x.iter().cloned().zip(g.iter().copied()))
-                .unzip();
-            if xs.is_empty() {
-                return Err(MonitorError::NoData(
-                    "no episode is labelled a success or a failure".into(),
-                ));
-            }
-            parameters.insert(
-                "returns".into(),
-                serde_json::to_value(&config.returns).unwrap_or_default(),
-            );
-            parameters.insert(
-                "distance_stats".into(),
-                serde_json::to_value(stats).unwrap_or_default(),
-            );
-            let mlp = Mlp::new(spec.width(), &config.hidden, 1).map_err(candle)?;
-            mlp.reseed(config.seed).map_err(candle)?;
-            let loss = train(&mlp, &xs, Target::Value(&ys), config, &mut progress)?;
-            figures.insert("training_mse".into(), loss);
-            (
-                ModelFile::Mlp {
-                    weights: format!("{stem}.safetensors"),
-                    hidden: config.hidden.clone(),
-                },
-                Weights::Mlp(mlp.vars),
-                Rule::bcva_default(),
-            )
-        }
-        MonitorKind::Failure => {
-            let (xs, ys): (Vec<Vec<f32>>, Vec<u32>) = episodes
-                .iter()
-                .zip(&inputs)
-                .flat_map(|(e, x)| {
-                    x.iter()
-                        .cloned()
-                        .zip(e.training_classes().into_iter().map(class_index))
-                })
-                .unzip();
-            let counts = [0, 1, 2].map(|c| ys.iter().filter(|&&y| y == c).count());
-            for (name, count) in ["normal", "intervention", "failure"].iter().zip(counts) {
-                figures.insert(format!("{name}_steps"), count as f64);
-            }
-            if counts[2] == 0 {
-                return Err(MonitorError::NoData(
-                    "no step is labelled failure: record correction protocols (hg-dagger, dagger-label), VBT episodes or failed episodes to fit a failure classifier".into(),
-                ));
-            }
-            let mlp = Mlp::new(spec.width(), &config.hidden, 3).map_err(candle)?;
-            mlp.reseed(config.seed).map_err(candle)?;
-            let loss = train(&mlp, &xs, Target::Class(&ys), config, &mut progress)?;
-            figures.insert("training_cross_entropy".into(), loss);
-            (
-                ModelFile::Mlp {
-                    weights: format!("{stem}.safetensors"),
-                    hidden: config.hidden.clone(),
-                },
-                Weights::Mlp(mlp.vars),
-                Rule::sirius_default(None),
-            )
-        }
-        MonitorKind::Novelty => {
-            progress(Progress::Index);
-            let dims = spec.task_space();
-            let good: Vec<usize> = (0..episodes.len())
-                .filter(|&i| episodes[i].outcome.success)
-                .collect();
-            if good.is_empty() {
-                return Err(MonitorError::NoData(
-                    "no successful episode to take known-good states from".into(),
-                ));
-            }
-            let points_of = |chosen: &[usize]| -> Vec<[f32; KNN_DIMS]> {
-                chosen
-                    .iter()
-                    .flat_map(|&e| {
-                        inputs[e]
-                            .iter()
-                            .zip(episodes[e].training_classes())
-                            .filter(|(_, class)| *class != StepClass::Failure)
-                            .map(|(x, _)| knn_point(x, &dims))
-                            .collect::<Vec<_>>()
-                    })
-                    .collect()
-            };
-            // α: how far held-out known-good states are from the rest, at the 99th percentile.
-            let mut order = good.clone();
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
-            order.shuffle(&mut rng);
-            let held = (order.len() / 5).max(usize::from(order.len() > 1));
-            let alpha = if held > 0 {
-                let index = Knn::new(points_of(&order[held..]), (0..KNN_DIMS).collect())
-                    .ok_or_else(|| MonitorError::NoData("no known-good state".into()))?;
-                let distances: Vec<f64> = points_of(&order[..held])
-                    .iter()
-                    .map(|p| index.novelty(p))
-                    .collect();
-                quantile(&distances, 0.99).unwrap_or(1.0)
-            } else {
-                1.0
-            };
-            figures.insert("alpha".into(), alpha);
-            let points = points_of(&good);
-            figures.insert("points".into(), points.len() as f64);
-            (
-                ModelFile::Knn {
-                    points: format!("{stem}.knn.safetensors"),
-                    dims,
-                },
-                Weights::Knn(points),
-                Rule::Sirius {
-                    beta: 1.0,
-                    alpha: Some(alpha),
-                    k: 5,
-                    p: 10,
-                },
-            )
-        }
+    let mut training = Training {
+        episodes,
+        inputs: &inputs,
+        width: spec.width(),
+        config,
+        stem,
+        parameters: BTreeMap::from([("seed".into(), config.seed.into())]),
+        figures: BTreeMap::new(),
     };
+    let (model, weights, default_rule) = match config.kind {
+        MonitorKind::Value => training.value(&mut progress)?,
+        MonitorKind::Failure => training.failure(&mut progress)?,
+        MonitorKind::Novelty => training.novelty(spec.task_space(), &mut progress)?,
+    };
+    let Training {
+        mut parameters,
+        figures,
+        ..
+    } = training;
     let kind: &'static str = config.kind.into();
     parameters.insert("kind".into(), kind.into());
     Ok(Fitted {
@@ -299,6 +190,162 @@ pub fn fit(
     })
 }
 
+/// What fitting one kind of model gives: its place in the manifest, its weights and the
+/// kind's default rule.
+type FittedModel = (ModelFile, Weights, Rule);
+
+/// One fit's training data and what it records along the way.
+struct Training<'a> {
+    episodes: &'a [EpisodeData],
+    /// Every episode's steps, normalised.
+    inputs: &'a [Vec<Vec<f32>>],
+    /// Features per step.
+    width: usize,
+    config: &'a FitConfig,
+    /// What the weight files are named after.
+    stem: &'a str,
+    /// The fitting parameters, for the provenance.
+    parameters: BTreeMap<String, serde_json::Value>,
+    /// The training figures, for the provenance.
+    figures: BTreeMap<String, f64>,
+}
+
+impl Training<'_> {
+    /// The value MLP, regressing BCVA's returns under BCVA's rule.
+    fn value(&mut self, progress: &mut impl FnMut(Progress)) -> Result<FittedModel, MonitorError> {
+        let config = self.config;
+        let (targets, stats) = returns(self.episodes, &config.returns, None);
+        let (xs, ys): (Vec<Vec<f32>>, Vec<f32>) = self
+            .inputs
+            .iter()
+            .zip(&targets)
+            .flat_map(|(x, g)| x.iter().cloned().zip(g.iter().copied()))
+            .unzip();
+        if xs.is_empty() {
+            return Err(MonitorError::NoData(
+                "no episode is labelled a success or a failure".into(),
+            ));
+        }
+        self.parameters.insert(
+            "returns".into(),
+            serde_json::to_value(&config.returns).unwrap_or_default(),
+        );
+        self.parameters.insert(
+            "distance_stats".into(),
+            serde_json::to_value(stats).unwrap_or_default(),
+        );
+        let mut mlp = Mlp::new(self.width, &config.hidden, 1, config.seed);
+        let loss = train(&mut mlp, &xs, Target::Value(&ys), config, progress)?;
+        self.figures.insert("training_mse".into(), loss);
+        Ok((self.mlp_file(), Weights::Mlp(mlp), Rule::bcva_default()))
+    }
+
+    /// The three-class failure MLP, on the episodes' step classes, under Sirius's rule.
+    fn failure(
+        &mut self,
+        progress: &mut impl FnMut(Progress),
+    ) -> Result<FittedModel, MonitorError> {
+        let config = self.config;
+        let (xs, ys): (Vec<Vec<f32>>, Vec<u32>) = self
+            .episodes
+            .iter()
+            .zip(self.inputs)
+            .flat_map(|(e, x)| {
+                x.iter()
+                    .cloned()
+                    .zip(e.training_classes().into_iter().map(class_index))
+            })
+            .unzip();
+        let counts = [0, 1, 2].map(|c| ys.iter().filter(|&&y| y == c).count());
+        for (name, count) in ["normal", "intervention", "failure"].iter().zip(counts) {
+            self.figures.insert(format!("{name}_steps"), count as f64);
+        }
+        if counts[2] == 0 {
+            return Err(MonitorError::NoData(
+                "no step is labelled failure: record correction protocols (hg-dagger, dagger-label), VBT episodes or failed episodes to fit a failure classifier".into(),
+            ));
+        }
+        let mut mlp = Mlp::new(self.width, &config.hidden, 3, config.seed);
+        let loss = train(&mut mlp, &xs, Target::Class(&ys), config, progress)?;
+        self.figures.insert("training_cross_entropy".into(), loss);
+        Ok((
+            self.mlp_file(),
+            Weights::Mlp(mlp),
+            Rule::sirius_default(None),
+        ))
+    }
+
+    /// Nearest neighbours to the successful episodes' non-failure states (the features
+    /// `dims`), with α the 99th percentile of held-out known-good states' distances.
+    fn novelty(
+        &mut self,
+        dims: Vec<usize>,
+        progress: &mut impl FnMut(Progress),
+    ) -> Result<FittedModel, MonitorError> {
+        progress(Progress::Index);
+        let (episodes, inputs) = (self.episodes, self.inputs);
+        let good: Vec<usize> = (0..episodes.len())
+            .filter(|&i| episodes[i].outcome.success)
+            .collect();
+        if good.is_empty() {
+            return Err(MonitorError::NoData(
+                "no successful episode to take known-good states from".into(),
+            ));
+        }
+        let points_of = |chosen: &[usize]| -> Vec<[f32; KNN_DIMS]> {
+            chosen
+                .iter()
+                .flat_map(|&e| {
+                    inputs[e]
+                        .iter()
+                        .zip(episodes[e].training_classes())
+                        .filter(|(_, class)| *class != StepClass::Failure)
+                        .map(|(x, _)| knn_point(x, &dims))
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        };
+        // α: how far held-out known-good states are from the rest, at the 99th percentile.
+        let mut order = good.clone();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.config.seed);
+        order.shuffle(&mut rng);
+        let held = (order.len() / 5).max(usize::from(order.len() > 1));
+        let alpha = if held > 0 {
+            let index = Knn::new(points_of(&order[held..]), (0..KNN_DIMS).collect())
+                .ok_or_else(|| MonitorError::NoData("no known-good state".into()))?;
+            let distances: Vec<f64> = points_of(&order[..held])
+                .iter()
+                .map(|p| index.novelty(p))
+                .collect();
+            quantile(&distances, 0.99).unwrap_or(1.0)
+        } else {
+            1.0
+        };
+        self.figures.insert("alpha".into(), alpha);
+        let points = points_of(&good);
+        self.figures.insert("points".into(), points.len() as f64);
+        let file = ModelFile::Knn {
+            points: format!("{}.knn.safetensors", self.stem),
+            dims,
+        };
+        let rule = Rule::Sirius {
+            beta: 1.0,
+            alpha: Some(alpha),
+            k: 5,
+            p: 10,
+        };
+        Ok((file, Weights::Knn(points), rule))
+    }
+
+    /// An MLP's entry in the manifest.
+    fn mlp_file(&self) -> ModelFile {
+        ModelFile::Mlp {
+            weights: format!("{}.safetensors", self.stem),
+            hidden: self.config.hidden.clone(),
+        }
+    }
+}
+
 /// A class's index: normal 0, intervention 1, failure 2.
 pub fn class_index(class: StepClass) -> u32 {
     match class {
@@ -313,81 +360,71 @@ enum Target<'a> {
     Class(&'a [u32]),
 }
 
-fn candle(e: candle_core::Error) -> MonitorError {
-    MonitorError::Training(e.to_string())
-}
-
 /// Trains `mlp` with AdamW on shuffled batches (class-balanced ones for a classifier);
 /// returns the last epoch's mean loss.
 fn train(
-    mlp: &Mlp,
+    mlp: &mut Mlp,
     xs: &[Vec<f32>],
     target: Target,
     config: &FitConfig,
     progress: &mut impl FnMut(Progress),
 ) -> Result<f64, MonitorError> {
     let width = xs[0].len();
-    let flat: Vec<f32> = xs.iter().flatten().copied().collect();
-    let all = Tensor::from_vec(flat, (xs.len(), width), &Device::Cpu).map_err(candle)?;
-    let mut optimiser = AdamW::new(
-        mlp.vars.all_vars(),
-        ParamsAdamW {
-            lr: config.learning_rate,
-            weight_decay: 1e-4,
-            ..ParamsAdamW::default()
-        },
-    )
-    .map_err(candle)?;
+    let loss = match target {
+        Target::Value(_) => Loss::TanhMse,
+        Target::Class(_) => Loss::CrossEntropy,
+    };
+    let mut trainer = Trainer::new(mlp, AdamW::new(config.learning_rate, 1e-4), loss);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let n = xs.len();
-    let batches = n.div_ceil(config.batch).max(1);
+    let batch_size = config.batch.max(1);
+    let batches = n.div_ceil(batch_size).max(1);
     // Per class, the rows of that class (a classifier draws its batches from these equally).
-    let by_class: Vec<Vec<u32>> = match target {
+    let by_class: Vec<Vec<usize>> = match target {
         Target::Class(ys) => (0..3)
-            .map(|c| (0..n as u32).filter(|&i| ys[i as usize] == c).collect())
-            .filter(|rows: &Vec<u32>| !rows.is_empty())
+            .map(|c| (0..n).filter(|&i| ys[i] == c).collect())
+            .filter(|rows: &Vec<usize>| !rows.is_empty())
             .collect(),
         Target::Value(_) => Vec::new(),
     };
-    let mut order: Vec<u32> = (0..n as u32).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    let (mut batch, mut values, mut classes) = (Vec::new(), Vec::new(), Vec::new());
     let mut last = 0.0;
     for epoch in 0..config.epochs {
         order.shuffle(&mut rng);
         let mut total = 0.0;
         for b in 0..batches {
-            let rows: Vec<u32> = match target {
-                Target::Value(_) => {
-                    order[b * config.batch..((b + 1) * config.batch).min(n)].to_vec()
-                }
-                Target::Class(_) => (0..config.batch)
+            let rows: Vec<usize> = match target {
+                Target::Value(_) => order[b * batch_size..((b + 1) * batch_size).min(n)].to_vec(),
+                Target::Class(_) => (0..batch_size)
                     .map(|i| {
                         let class = &by_class[i % by_class.len()];
                         class[rng.random_range(0..class.len())]
                     })
                     .collect(),
             };
-            let index = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).map_err(candle)?;
-            let batch = all.index_select(&index, 0).map_err(candle)?;
-            let out = mlp.forward(&batch).map_err(candle)?;
-            let loss = match target {
+            batch.clear();
+            batch.extend(rows.iter().flat_map(|&r| xs[r].iter().copied()));
+            let targets = match target {
                 Target::Value(ys) => {
-                    let y: Vec<f32> = rows.iter().map(|&r| ys[r as usize]).collect();
-                    let y = Tensor::from_vec(y, (rows.len(), 1), &Device::Cpu).map_err(candle)?;
-                    let prediction = out.tanh().map_err(candle)?;
-                    candle_nn::loss::mse(&prediction, &y).map_err(candle)?
+                    values.clear();
+                    values.extend(rows.iter().map(|&r| ys[r]));
+                    Targets::Values(&values)
                 }
                 Target::Class(ys) => {
-                    let y: Vec<u32> = rows.iter().map(|&r| ys[r as usize]).collect();
-                    let y = Tensor::from_vec(y, rows.len(), &Device::Cpu).map_err(candle)?;
-                    candle_nn::loss::cross_entropy(&out, &y).map_err(candle)?
+                    classes.clear();
+                    classes.extend(rows.iter().map(|&r| ys[r]));
+                    Targets::Classes(&classes)
                 }
             };
-            optimiser.backward_step(&loss).map_err(candle)?;
-            total += f64::from(
-                loss.to_dtype(DType::F32)
-                    .and_then(|l| l.to_scalar::<f32>())
-                    .map_err(candle)?,
-            );
+            let loss = trainer.step(mlp, &batch, rows.len(), targets, None);
+            if !loss.is_finite() {
+                return Err(MonitorError::Training(format!(
+                    "the loss became {loss} in epoch {} (features of {width} entries)",
+                    epoch + 1
+                )));
+            }
+            total += f64::from(loss);
         }
         last = total / batches as f64;
         progress(Progress::Epoch {

@@ -4,10 +4,11 @@
 //! - [`data`]: recorded episodes as the monitors read them (through the episode reader only);
 //! - [`returns`]: BCVA's discounted returns under time, kinematic and pixel distances;
 //! - [`features`]: the state-feature vector and its normalisation;
-//! - [`model`]: the built-in models (MLPs with candle, nearest neighbours with kiddo);
-//! - [`onnx`]: external ONNX models (tract);
+//! - [`mlp`]: the built-in MLP, trained here (AdamW), its weights in safetensors;
+//! - [`model`]: the built-in nearest neighbours (kiddo);
+//! - [`onnx`]: external ONNX models (rten);
 //! - [`fit`]: fitting the built-in value, failure and novelty monitors;
-//! - [`file`]: the monitor file (manifest and weights) and loading it;
+//! - [`file`](mod@file): the monitor file (manifest and weights) and loading it;
 //! - [`rules`]: the ask-for-help rules (BCVA, Sirius, ThriftyDAgger);
 //! - [`runtime`]: a monitor file as the step engine's hook;
 //! - [`eval`]: evaluating a monitor over recorded episodes.
@@ -17,6 +18,7 @@ pub mod eval;
 pub mod features;
 pub mod file;
 pub mod fit;
+pub mod mlp;
 pub mod model;
 pub mod onnx;
 pub mod returns;

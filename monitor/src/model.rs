@@ -1,101 +1,15 @@
-//! The built-in models behind a monitor: small MLPs fitted here (candle) and nearest
-//! neighbours to known-good states (kiddo). External models are [`crate::onnx`].
+//! The built-in nearest-neighbour model behind a novelty monitor: distances to known-good
+//! states (kiddo), its points saved as one safetensors tensor. The MLPs are [`crate::mlp`],
+//! external models [`crate::onnx`].
 
 use std::path::Path;
 
-use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Linear, VarBuilder, VarMap};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
 
 /// Dimensions of the nearest-neighbour space: the task-space features, zero-padded.
 pub const KNN_DIMS: usize = 24;
-
-/// A small MLP: `inputs → hidden → hidden → outputs`, ReLU between.
-pub struct Mlp {
-    layers: Vec<Linear>,
-    /// The variables, for training and saving.
-    pub vars: VarMap,
-}
-
-impl Mlp {
-    /// A freshly initialised MLP.
-    pub fn new(inputs: usize, hidden: &[usize], outputs: usize) -> candle_core::Result<Self> {
-        let vars = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
-        let mut sizes = vec![inputs];
-        sizes.extend(hidden);
-        sizes.push(outputs);
-        let layers = sizes
-            .windows(2)
-            .enumerate()
-            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("layer{i}"))))
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        Ok(Self { layers, vars })
-    }
-
-    /// Sets every weight and bias from `seed`, uniformly in ±1/√fan-in (PyTorch's default
-    /// for linear layers): candle's own initialisation draws from an unseeded generator, and
-    /// a fit must come out the same every time it is run on the same data.
-    pub fn reseed(&self, seed: u64) -> candle_core::Result<()> {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let data = self
-            .vars
-            .data()
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("the MLP's variables are poisoned".into()))?;
-        let mut names: Vec<&String> = data.keys().collect();
-        names.sort();
-        for name in names {
-            let var = &data[name];
-            let dims = var.dims().to_vec();
-            // A weight is (out, in); a bias (out) of a layer whose weight is named alike.
-            let fan_in = if dims.len() == 2 {
-                dims[1]
-            } else {
-                let weight = name.replace(".bias", ".weight");
-                data.get(&weight)
-                    .map_or(1, |w| w.dims().get(1).copied().unwrap_or(1))
-            };
-            let bound = 1.0 / (fan_in as f32).sqrt();
-            let values: Vec<f32> = (0..var.elem_count())
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
-            var.set(&Tensor::from_vec(values, dims, &Device::Cpu)?)?;
-        }
-        Ok(())
-    }
-
-    /// An MLP of this shape with the weights saved at `path` (safetensors).
-    pub fn load(
-        path: &Path,
-        inputs: usize,
-        hidden: &[usize],
-        outputs: usize,
-    ) -> candle_core::Result<Self> {
-        let mut mlp = Self::new(inputs, hidden, outputs)?;
-        mlp.vars.load(path)?;
-        Ok(mlp)
-    }
-
-    /// The raw outputs (before any squashing) for a batch of rows.
-    pub fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
-        let mut x = xs.clone();
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(&x)?;
-            if i + 1 < self.layers.len() {
-                x = x.relu()?;
-            }
-        }
-        Ok(x)
-    }
-
-    /// The raw outputs for one row.
-    pub fn forward_one(&self, features: &[f32]) -> candle_core::Result<Vec<f32>> {
-        let x = Tensor::from_slice(features, (1, features.len()), &Device::Cpu)?;
-        self.forward(&x)?.squeeze(0)?.to_vec1()
-    }
-}
 
 /// The task-space point of a feature vector, zero-padded to [`KNN_DIMS`].
 pub fn knn_point(features: &[f32], dims: &[usize]) -> [f32; KNN_DIMS] {
@@ -132,4 +46,58 @@ impl Knn {
             .execute();
         f64::from(nearest.distance).sqrt()
     }
+}
+
+/// The name of the points' tensor in a nearest-neighbour file.
+const POINTS: &str = "points";
+
+/// Writes `points` as a safetensors file holding one f32 tensor `points`, `[n, KNN_DIMS]`.
+pub fn save_points(path: &Path, points: &[[f32; KNN_DIMS]]) -> Result<(), String> {
+    let bytes: Vec<u8> = points
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let view = TensorView::new(Dtype::F32, vec![points.len(), KNN_DIMS], &bytes)
+        .map_err(|e| e.to_string())?;
+    let data = safetensors::serialize([(POINTS, view)], None).map_err(|e| e.to_string())?;
+    std::fs::write(path, data).map_err(|e| format!("cannot write it: {e}"))
+}
+
+/// Reads the points [`save_points`] wrote; refuses another shape, dtype or a value that is
+/// not finite.
+pub fn load_points(path: &Path) -> Result<Vec<[f32; KNN_DIMS]>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read it: {e}"))?;
+    let file =
+        SafeTensors::deserialize(&bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let view = file
+        .tensor(POINTS)
+        .map_err(|_| format!("no `{POINTS}` tensor"))?;
+    if view.dtype() != Dtype::F32 {
+        return Err(format!("`{POINTS}` is {:?}, not F32", view.dtype()));
+    }
+    match view.shape() {
+        [_, KNN_DIMS] => {}
+        shape => {
+            return Err(format!(
+                "`{POINTS}` has shape {shape:?}, not [n, {KNN_DIMS}]"
+            ));
+        }
+    }
+    let values: Vec<f32> = view
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    if values.iter().any(|v| !v.is_finite()) {
+        return Err(format!("`{POINTS}` holds a value that is not finite"));
+    }
+    Ok(values
+        .chunks_exact(KNN_DIMS)
+        .map(|row| {
+            let mut point = [0.0; KNN_DIMS];
+            point.copy_from_slice(row);
+            point
+        })
+        .collect())
 }

@@ -1,101 +1,201 @@
-//! External monitors: an ONNX model from a researcher's own trainer, run with tract (pure
-//! Rust: no downloaded runtime), under the contract of `docs/monitor-format.md`.
+//! ONNX models from a researcher's own trainer, run in-process with rten (pure Rust, no
+//! downloaded runtime): [`OnnxModel`] runs any graph with one float32 input and float32
+//! outputs (a monitor, a policy), and [`Onnx`] reads a monitor's outputs under the contract
+//! of `docs/monitor-format.md`.
+//!
+//! A model is run on a thread pool of one: the models are small (an MLP takes microseconds),
+//! and the control loop must not share its core with a pool of workers.
 
 use std::path::Path;
+use std::sync::Arc;
 
-use tract_onnx::prelude::*;
-use tract_onnx::tract_hir::infer::Factoid;
+use rten::{Dimension, Model, NodeId, RunOptions, ThreadPool};
+use rten_tensor::Tensor;
+use rten_tensor::prelude::*;
 
 use crate::rules::Outputs;
 
-/// An external ONNX model under the documented contract (`docs/monitor-format.md`): one
-/// input, float32, `[1, n]` or `[1, history, n]`; outputs named `value`, `probs`, `novelty`.
-pub struct Onnx {
-    plan: Arc<TypedRunnableModel>,
-    /// The input's shape.
+/// One float32 output of a run: its name, shape and values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    /// The output's name in the graph.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<usize>,
+    /// Its values, row-major.
+    pub values: Vec<f32>,
+}
+
+/// An ONNX graph taking one float32 input of a fixed shape.
+pub struct OnnxModel {
+    model: Model,
+    input: NodeId,
+    /// The shape every input has.
     shape: Vec<usize>,
-    /// For each output position: `value`, `probs` or `novelty` (other names are ignored).
-    outputs: Vec<String>,
+    outputs: Vec<(String, NodeId)>,
+    options: RunOptions,
+}
+
+impl OnnxModel {
+    /// Loads the model at `path` to be run on inputs of `shape`; refused (with the reason)
+    /// when it cannot be read, has not exactly one input, or declares an input shape that
+    /// `shape` does not fit.
+    pub fn load(path: &Path, shape: &[usize]) -> Result<Self, String> {
+        // The parser and the optimiser are third-party code fed an outside file: a panic in
+        // them is this file's fault, not a crash.
+        let loaded = std::panic::catch_unwind(|| Model::load_file(path))
+            .map_err(|_| "the ONNX reader failed on it (it is malformed)".to_string())?;
+        let model = loaded.map_err(|e| format!("not an ONNX model rten can read: {e}"))?;
+        let &[input] = model.input_ids() else {
+            return Err(format!(
+                "it has {} inputs; one float32 input is expected",
+                model.input_ids().len()
+            ));
+        };
+        if let Some(declared) = model.node_info(input).and_then(|n| n.shape()) {
+            let fits = declared.len() == shape.len()
+                && declared.iter().zip(shape).all(|(d, &n)| match d {
+                    Dimension::Fixed(size) => *size == n,
+                    Dimension::Symbolic(_) => true,
+                });
+            if !fits {
+                return Err(format!(
+                    "its input has shape {}, which does not take {shape:?} float32 values",
+                    describe(&declared)
+                ));
+            }
+        }
+        let outputs = model
+            .output_ids()
+            .iter()
+            .map(|&id| {
+                let name = model
+                    .node_info(id)
+                    .and_then(|n| n.name().map(str::to_string))
+                    .unwrap_or_default();
+                (name, id)
+            })
+            .collect();
+        let options =
+            RunOptions::default().with_thread_pool(Some(Arc::new(ThreadPool::with_num_threads(1))));
+        Ok(Self {
+            model,
+            input,
+            shape: shape.to_vec(),
+            outputs,
+            options,
+        })
+    }
+
+    /// The outputs' names, in the graph's order.
+    pub fn output_names(&self) -> impl Iterator<Item = &str> {
+        self.outputs.iter().map(|(name, _)| name.as_str())
+    }
+
+    /// The shape every input has.
+    pub fn input_shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    /// Runs the graph on `input` (as many values as the input shape holds); every output
+    /// must be float32.
+    pub fn run(&self, input: &[f32]) -> Result<Vec<Output>, String> {
+        let expected: usize = self.shape.iter().product();
+        if input.len() != expected {
+            return Err(format!(
+                "given {} values for an input of shape {:?}",
+                input.len(),
+                self.shape
+            ));
+        }
+        let tensor = Tensor::from_data(self.shape.as_slice(), input.to_vec());
+        let ids: Vec<NodeId> = self.outputs.iter().map(|&(_, id)| id).collect();
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.model.run(
+                vec![(self.input, tensor.into())],
+                &ids,
+                Some(self.options.clone()),
+            )
+        }))
+        .map_err(|_| "the model failed while running (a panic in rten)".to_string())?;
+        let values = run.map_err(|e| e.to_string())?;
+        values
+            .into_iter()
+            .zip(&self.outputs)
+            .map(|(value, (name, _))| {
+                let tensor: Tensor<f32> = value
+                    .try_into()
+                    .map_err(|_| format!("output `{name}` is not float32"))?;
+                Ok(Output {
+                    name: name.clone(),
+                    shape: tensor.shape().to_vec(),
+                    values: tensor.to_vec(),
+                })
+            })
+            .collect()
+    }
+}
+
+/// A declared shape, with its symbolic dimensions by name.
+fn describe(shape: &[Dimension]) -> String {
+    let dims: Vec<String> = shape
+        .iter()
+        .map(|d| match d {
+            Dimension::Fixed(n) => n.to_string(),
+            Dimension::Symbolic(name) => name.clone(),
+        })
+        .collect();
+    format!("[{}]", dims.join(", "))
+}
+
+/// An external monitor under the documented contract (`docs/monitor-format.md`): one input,
+/// float32, `[1, n]` or `[1, history, n]`; outputs named `value`, `probs`, `novelty`.
+pub struct Onnx {
+    model: OnnxModel,
 }
 
 impl Onnx {
-    /// Loads an ONNX model reading `n` features over `history` steps; errors are tract's.
+    /// Loads an ONNX monitor reading `n` features over `history` steps.
     pub fn load(path: &Path, n: usize, history: usize) -> Result<Self, String> {
-        let model = tract_onnx::onnx()
-            .model_for_path(path)
-            .map_err(|e| format!("not a model tract can read: {e}"))?;
-        let rank = model
-            .input_fact(0)
-            .ok()
-            .and_then(|f| f.shape.rank().concretize())
-            .map(|r| r as usize)
-            .unwrap_or(2);
-        let shape = if rank == 3 {
-            vec![1, history, n]
-        } else if history == 1 {
+        let shape = if history == 1 {
             vec![1, n]
         } else {
-            return Err(format!(
-                "its input has rank {rank}, but a history of {history} steps needs [batch, history, features]"
-            ));
+            vec![1, history, n]
         };
-        let typed = model
-            .with_input_fact(0, InferenceFact::dt_shape(f32::datum_type(), &shape))
-            .and_then(|m| m.into_optimized())
-            .map_err(|e| format!("its input does not take {shape:?} float32 features: {e}"))?;
-        let outputs = typed
-            .output_outlets()
-            .map_err(|e| e.to_string())?
-            .iter()
-            .map(|&o| {
-                typed
-                    .outlet_label(o)
-                    .map(str::to_string)
-                    .unwrap_or_else(|| typed.node(o.node).name.clone())
-            })
-            .collect::<Vec<_>>();
-        if !outputs
-            .iter()
-            .any(|o| matches!(o.as_str(), "value" | "probs" | "novelty"))
+        let model = match OnnxModel::load(path, &shape) {
+            // A one-step model may also take [1, 1, n].
+            Err(_) if history == 1 => OnnxModel::load(path, &[1, 1, n])?,
+            other => other?,
+        };
+        if !model
+            .output_names()
+            .any(|o| matches!(o, "value" | "probs" | "novelty"))
         {
             return Err(format!(
                 "none of its outputs ({}) is named value, probs or novelty",
-                outputs.join(", ")
+                model.output_names().collect::<Vec<_>>().join(", ")
             ));
         }
-        let plan = typed.into_runnable().map_err(|e| e.to_string())?;
-        Ok(Self {
-            plan,
-            shape,
-            outputs,
-        })
+        Ok(Self { model })
     }
 
     /// The model's outputs for one step's features (the last `history` steps, oldest first,
     /// concatenated).
     pub fn run(&self, features: &[f32]) -> Result<Outputs, String> {
-        let input = Tensor::from_shape(&self.shape, features).map_err(|e| e.to_string())?;
-        let results = self
-            .plan
-            .run(tvec!(input.into_tensor().into()))
-            .map_err(|e| e.to_string())?;
         let mut out = Outputs::default();
-        for (name, value) in self.outputs.iter().zip(results.iter()) {
-            let view = value
-                .to_plain_array_view::<f32>()
-                .map_err(|e| e.to_string())?;
-            let values: Vec<f64> = view.iter().map(|&v| f64::from(v)).collect();
-            match name.as_str() {
-                "value" => out.value = values.first().copied(),
-                "novelty" => out.novelty = values.first().copied(),
+        for output in self.model.run(features)? {
+            let first = output.values.first().map(|&v| f64::from(v));
+            match output.name.as_str() {
+                "value" => out.value = first,
+                "novelty" => out.novelty = first,
                 "probs" => {
-                    if values.len() != 3 {
+                    if output.values.len() != 3 {
                         return Err(format!(
                             "`probs` has {} entries, not 3 (normal, intervention, failure)",
-                            values.len()
+                            output.values.len()
                         ));
                     }
-                    out.failure_probability = Some(values[2]);
+                    out.failure_probability = Some(f64::from(output.values[2]));
                 }
                 _ => {}
             }

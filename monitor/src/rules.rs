@@ -17,6 +17,8 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use crate::file::MonitorKind;
+
 /// What a monitor says about one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Outputs {
@@ -97,6 +99,34 @@ impl Rule {
             Self::Bcva { .. } => "bcva",
             Self::Sirius { .. } => "sirius",
             Self::Thrifty { .. } => "thrifty",
+        }
+    }
+
+    /// The threshold a chart of a `kind` monitor's output draws, named as the rule names it
+    /// (`ε`, `β`, `α`, `δ_h`, `β_h`; for a value monitor under ThriftyDAgger's rule, risk
+    /// above β_h is V below 1 − 2β_h).
+    pub fn chart_threshold(&self, kind: MonitorKind) -> (&'static str, f64) {
+        match (self, kind) {
+            (Self::Bcva { epsilon, .. }, _) => ("ε", *epsilon),
+            (Self::Sirius { alpha: Some(a), .. }, MonitorKind::Novelty) => ("α", *a),
+            (Self::Sirius { beta, .. }, _) => ("β", *beta),
+            (
+                Self::Thrifty {
+                    delta_h: Some(d), ..
+                },
+                MonitorKind::Novelty,
+            ) => ("δ_h", *d),
+            (Self::Thrifty { beta_h, .. }, MonitorKind::Value) => ("1 − 2β_h", 1.0 - 2.0 * beta_h),
+            (Self::Thrifty { beta_h, .. }, _) => ("β_h", *beta_h),
+        }
+    }
+
+    /// What a verdict's counter means under this rule, for the operator.
+    pub fn describe_count(&self, count: u32, needed: u32) -> String {
+        match self {
+            Self::Bcva { .. } => format!("below ε for {count}/{needed} steps"),
+            Self::Sirius { .. } => format!("{count} of the last P flagged (K = {needed})"),
+            Self::Thrifty { .. } => format!("{count}/{needed}"),
         }
     }
 }

@@ -103,7 +103,8 @@ impl Monitor for RuntimeMonitor {
                     &step.human_action,
                 ) {
                     (Rule::Thrifty { .. }, Some(policy), Some(human)) => {
-                        Some(self.state.may_return(&outputs, policy, human))
+                        let (policy, human) = (policy.to_array(), human.to_array());
+                        Some(self.state.may_return(&outputs, &policy, &human))
                     }
                     _ => None,
                 };

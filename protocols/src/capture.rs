@@ -6,6 +6,7 @@ use foxglove::messages::{
     CameraCalibration, FrameTransform, FrameTransforms, JointState, JointStates, Pose, PoseInFrame,
     Quaternion, Vector3,
 };
+use tandem_command::Action;
 use tandem_episode::{CalibrationFrame, RobotFile, Step, StepFrame};
 use tandem_sim::env::Env;
 use tandem_sim::task::CameraSpec;
@@ -21,11 +22,11 @@ pub fn step_frame(env: &Env, record: &StepRecord) -> StepFrame {
         step: record.step,
         t: record.t,
         obs_state: record.obs_state.clone(),
-        action: record.action.clone(),
+        action: record.action.to_vec(),
         action_source: record.action_source,
         command_frame: <&str>::from(record.command.frame).to_string(),
-        policy_action: record.policy_action.clone(),
-        human_action: record.human_action.clone(),
+        policy_action: record.policy_action.as_ref().map(Action::to_vec),
+        human_action: record.human_action.as_ref().map(Action::to_vec),
         reward: record.reward,
         phase: record.phase.clone(),
         intervention: record.intervention,

@@ -9,8 +9,8 @@
 
 use std::collections::BTreeMap;
 
+use tandem_command::{Action, TeleopCommand};
 use tandem_episode::{ActionSource, CameraFrame, EventKind, MonitorSample, WriterStopped};
-use tandem_sim::control::TeleopCommand;
 use tandem_sim::env::Env;
 use tandem_sim::rollout::{Ending, EpisodeTracker};
 use tandem_sim::task::{FailureReason, TaskStatus};
@@ -32,14 +32,14 @@ pub struct StepRecord {
     pub obs_state: Vec<f32>,
     /// The executed command.
     pub command: TeleopCommand,
-    /// The executed action (`TeleopCommand::to_action` layout).
-    pub action: Vec<f32>,
+    /// The executed action.
+    pub action: Action,
     /// Who produced it.
     pub action_source: ActionSource,
     /// The policy's proposal, when a policy ran.
-    pub policy_action: Option<Vec<f32>>,
+    pub policy_action: Option<Action>,
     /// The human's command, when the protocol records it.
-    pub human_action: Option<Vec<f32>>,
+    pub human_action: Option<Action>,
     /// The transition's reward under the protocol.
     pub reward: f32,
     /// The protocol phase.
@@ -170,8 +170,15 @@ impl Engine {
 
     /// The same engine rendering `cameras` at every step.
     pub fn with_cameras(mut self, cameras: Option<Box<dyn CameraFeed>>) -> Self {
-        self.cameras = cameras;
+        self.set_cameras(cameras);
         self
+    }
+
+    /// Renders `cameras` at every step from now on (the images of the feed it replaces that
+    /// are still in flight are dropped).
+    pub fn set_cameras(&mut self, cameras: Option<Box<dyn CameraFeed>>) {
+        self.drop_pending_images();
+        self.cameras = cameras;
     }
 
     /// The same engine running `monitor` after every step.
@@ -310,10 +317,12 @@ impl Engine {
         Ok(())
     }
 
-    /// Drives another environment (task or robot) with these operators, from its reset.
-    pub fn replace(&mut self, env: Env, operators: Operators) {
+    /// Drives another environment (task or robot) under `protocol` with these operators,
+    /// from its reset.
+    pub fn replace(&mut self, env: Env, protocol: Box<dyn Protocol>, operators: Operators) {
         self.drop_pending_images();
         self.env = env;
+        self.protocol = protocol;
         self.policy = operators.policy;
         self.human = operators.human;
         self.start_episode();
@@ -376,19 +385,22 @@ impl Engine {
             .collect()
     }
 
-    /// One control step, recorded into `recorder` when given.
-    pub fn step(&mut self, recorder: Option<&mut EpisodeRecorder>) -> EngineStep {
-        let status = self.protocol.status();
-        let failures = self.tracker.failures.clone();
+    /// What every operator proposes for the next step, told the protocol's state.
+    fn propose(
+        &mut self,
+        status: &ProtocolStatus,
+        failures: &[(u32, FailureReason)],
+    ) -> (Option<OperatorAction>, Option<OperatorAction>) {
+        let last_source = self.last_source;
         let propose = |operator: &mut Box<dyn Operator>, env: &Env, source: ActionSource| {
             operator.act(&OperatorContext {
                 env,
-                protocol: &status,
-                in_control: self.last_source == source,
-                failures: &failures,
+                protocol: status,
+                in_control: last_source == source,
+                failures,
             })
         };
-        let mut policy = self
+        let policy = self
             .policy
             .as_mut()
             .map(|p| propose(p, &self.env, ActionSource::Policy));
@@ -396,6 +408,51 @@ impl Engine {
             .human
             .as_mut()
             .map(|h| propose(h, &self.env, ActionSource::Human));
+        (policy, human)
+    }
+
+    /// The camera images that came out during step `step` (at time `t`); a feed that fails is
+    /// switched off, its error in `out`.
+    fn capture(&mut self, step: u32, t: f64, out: &mut EngineStep) -> Vec<CameraFrame> {
+        let frames = match self
+            .cameras
+            .as_mut()
+            .map(|feed| feed.capture(&self.env, step, t))
+        {
+            Some(Ok(frames)) => frames,
+            Some(Err(e)) => {
+                self.cameras = None;
+                out.camera_error = Some(e);
+                Vec::new()
+            }
+            None => Vec::new(),
+        };
+        for frame in &frames {
+            self.latest_images
+                .insert(frame.camera.clone(), frame.clone());
+        }
+        frames
+    }
+
+    /// What the monitor says of the step in `record`: its sample, the protocol's events on
+    /// it, and the strip chart's history.
+    fn observe(&mut self, record: &mut StepRecord) {
+        record.monitor = self.monitor.observe(&self.env, record);
+        if let Some(sample) = &record.monitor {
+            let events = self.protocol.monitored(sample);
+            record.events.extend(events);
+            if self.monitor_history.len() == MONITOR_HISTORY {
+                self.monitor_history.pop_front();
+            }
+            self.monitor_history.push_back(sample.clone());
+        }
+    }
+
+    /// One control step, recorded into `recorder` when given.
+    pub fn step(&mut self, recorder: Option<&mut EpisodeRecorder>) -> EngineStep {
+        let status = self.protocol.status();
+        let failures = self.tracker.failures.clone();
+        let (mut policy, human) = self.propose(&status, &failures);
         let mut out = EngineStep {
             requests: policy
                 .iter()
@@ -440,7 +497,7 @@ impl Engine {
                 .gripper()
                 .map(|g| g.target_for(command.gripper))
                 .unwrap_or(0.0);
-            command.to_action(gripper).to_vec()
+            command.to_action(gripper)
         };
         let policy_action = policy.as_ref().map(|p| action_of(&self.env, &p.command));
         let human_action = human
@@ -464,23 +521,7 @@ impl Engine {
             driver_phase: &executed.phase,
         });
         let t = self.env.time();
-        let frames = match self
-            .cameras
-            .as_mut()
-            .map(|feed| feed.capture(&self.env, step, t))
-        {
-            Some(Ok(frames)) => frames,
-            Some(Err(e)) => {
-                self.cameras = None;
-                out.camera_error = Some(e);
-                Vec::new()
-            }
-            None => Vec::new(),
-        };
-        for frame in &frames {
-            self.latest_images
-                .insert(frame.camera.clone(), frame.clone());
-        }
+        let frames = self.capture(step, t, &mut out);
         let mut events = arbitration.events;
         events.extend(judgement.events);
         let mut record = StepRecord {
@@ -501,15 +542,7 @@ impl Engine {
             monitor: None,
             frames,
         };
-        record.monitor = self.monitor.observe(&self.env, &record);
-        if let Some(sample) = &record.monitor {
-            let events = self.protocol.monitored(sample);
-            record.events.extend(events);
-            if self.monitor_history.len() == MONITOR_HISTORY {
-                self.monitor_history.pop_front();
-            }
-            self.monitor_history.push_back(sample.clone());
-        }
+        self.observe(&mut record);
         if let Some(recorder) = recorder
             && let Err(e) = recorder.record(&self.env, &record)
         {

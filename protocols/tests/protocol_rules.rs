@@ -3,9 +3,15 @@
 //! `intervention` is true exactly while the human drives in HG-DAgger and never in
 //! labelling; the derived labels' pre-intervention windows end at takeovers.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::sync::OnceLock;
 
 use proptest::prelude::*;
+use tandem_command::TeleopCommand;
 use tandem_episode::labels::{LabelRule, StepDriver, derive};
 use tandem_episode::{ActionSource, EventKind, StepClass};
 use tandem_protocols::operator::{OperatorAction, OperatorRequest};
@@ -14,7 +20,6 @@ use tandem_protocols::protocol::hg_dagger::HgDagger;
 use tandem_protocols::protocol::takeover::{TakeoverButton, TakeoverParams};
 use tandem_protocols::protocol::vbt::{Vbt, VbtParams};
 use tandem_protocols::protocol::{Proposals, Protocol, StepFacts};
-use tandem_sim::control::TeleopCommand;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::EpisodeTracker;
 use tandem_sim::task::{FailureReason, TaskKind, TaskStatus};

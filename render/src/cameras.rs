@@ -139,19 +139,17 @@ impl CameraRig {
 
     /// The camera named in `spec`, (re)created if new or resized.
     fn camera(&mut self, gpu: &Gpu, renderer: &SceneRenderer, spec: &CameraSpec) -> &mut Camera {
-        let stale = self
-            .cameras
-            .get(&spec.name)
-            .is_none_or(|c| (c.target.width, c.target.height) != (spec.width, spec.height));
-        if stale {
-            let target = renderer.create_target(spec.width, spec.height, self.depth);
+        let depth = self.depth;
+        let new = || {
+            let target = renderer.create_target(spec.width, spec.height, depth);
             let readback = Readback::new(&gpu.device, &target);
-            self.cameras
-                .insert(spec.name.clone(), Camera { target, readback });
+            Camera { target, readback }
+        };
+        let camera = self.cameras.entry(spec.name.clone()).or_insert_with(&new);
+        if (camera.target.width, camera.target.height) != (spec.width, spec.height) {
+            *camera = new();
         }
-        self.cameras
-            .get_mut(&spec.name)
-            .expect("camera inserted above")
+        camera
     }
 }
 

@@ -134,6 +134,10 @@ impl SceneRenderer {
 
     /// Builds the pipelines for `surface` if they are not there yet (call before drawing into
     /// a new kind of surface, e.g. the window's).
+    #[expect(
+        clippy::too_many_lines,
+        reason = "the pipelines' descriptors are wgpu's own structs written out; pieces of them would say less than the whole"
+    )]
     pub fn ensure_pipelines(&mut self, surface: Surface) {
         if self.pipelines.contains_key(&surface) {
             return;

@@ -1,6 +1,11 @@
 //! A camera image painted into a pass lands in the viewport it is drawn in, with its pixels'
 //! values, on plain and sRGB targets alike.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use tandem_render::{Gpu, ImagePainter, wgpu};
 
 const TARGET: (u32, u32) = (64, 32);

@@ -1,6 +1,11 @@
 //! The overhead camera of a known `lift` scene, rendered headless: the cube, the robot and
 //! the table appear where the camera model says, and depth matches the geometry.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use tandem_render::view::Pinhole;
 use tandem_render::{CameraRig, Gpu, SceneRenderer};
 use tandem_sim::Vector;

@@ -1,4 +1,4 @@
-//! The teleop command and the controllers that turn it into joint motor targets.
+//! The controllers that turn a teleop command ([`tandem_command`]) into joint motor targets.
 //!
 //! [`ArmController`] is a resolved-rate end-effector controller: the commanded twist moves a
 //! desired tool pose, and damped least squares on the multibody Jacobian (evaluated at the
@@ -9,93 +9,11 @@
 use rapier3d::prelude::nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 use crate::description::{JointKind, RobotDescription};
 use crate::robot::Robot;
 use crate::world::World;
-
-/// The frame a twist command is expressed in.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    Serialize,
-    Deserialize,
-    strum::IntoStaticStr,
-    strum::EnumString,
-)]
-#[serde(rename_all = "snake_case")]
-#[strum(serialize_all = "snake_case")]
-pub enum CommandFrame {
-    /// The robot's root link (the arm's base or the mobile base): "forward" stays forward.
-    #[default]
-    Base,
-    /// The world frame.
-    World,
-    /// The tool centre point frame: rotations turn about the tool.
-    Tool,
-}
-
-/// What the gripper should do this control step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GripperCommand {
-    /// Keep the current target.
-    #[default]
-    Hold,
-    /// Open fully.
-    Open,
-    /// Close with the grasp force limit until the fingers stop.
-    Close,
-    /// Go to this fraction of the gripper's full opening (0 closed, 1 fully open), whatever
-    /// the robot's gripper width: an analog trigger's position.
-    Opening(f32),
-}
-
-/// One control period's command from an operator or a policy.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TeleopCommand {
-    /// Tool-centre-point linear velocity (m/s) in `frame`.
-    pub linear: [f32; 3],
-    /// Tool angular velocity (rad/s) in `frame`.
-    pub angular: [f32; 3],
-    /// The frame `linear` and `angular` are expressed in.
-    pub frame: CommandFrame,
-    /// What the gripper should do this step.
-    pub gripper: GripperCommand,
-    /// Base forward speed (m/s) and yaw rate (rad/s); ignored by fixed robots.
-    pub base: [f32; 2],
-}
-
-impl TeleopCommand {
-    /// A command that moves nothing and keeps the gripper as it is.
-    pub fn idle() -> Self {
-        Self::default()
-    }
-
-    /// The command as a flat action vector: `[vx, vy, vz, wx, wy, wz, gripper, v, ω]`, where
-    /// gripper is the width target in metres, or -1 for hold (the layout of `action[]` in
-    /// episode files).
-    pub fn to_action(&self, gripper_width_target: f32) -> [f32; 9] {
-        let [vx, vy, vz] = self.linear;
-        let [wx, wy, wz] = self.angular;
-        let [v, w] = self.base;
-        [vx, vy, vz, wx, wy, wz, gripper_width_target, v, w]
-    }
-
-    /// Whether any part of the command asks for motion.
-    pub fn is_moving(&self) -> bool {
-        self.linear
-            .iter()
-            .chain(&self.angular)
-            .chain(&self.base)
-            .any(|v| v.abs() > 1e-6)
-            || self.gripper != GripperCommand::Hold
-    }
-}
 
 /// Tuning of the end-effector controller.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -368,6 +368,10 @@ struct Builder {
 }
 
 impl Builder {
+    #[expect(
+        clippy::too_many_lines,
+        reason = "the URDF's checks in the order the format defines them (links, joints, tree, limits); each is a few lines, and the error for each names its element"
+    )]
     fn build(&self, robot: urdf_rs::Robot, text: &str) -> Result<RobotDescription, UrdfError> {
         let file = &self.file;
         let mut by_name: HashMap<&str, usize> = HashMap::new();

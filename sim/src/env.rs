@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rapier3d::prelude::*;
 
 use crate::assets::RobotSetup;
-use crate::control::{ArmController, GripperController, IkParams, TeleopCommand};
+use crate::control::{ArmController, GripperController, IkParams};
 use crate::description::{RobotDescription, UrdfError};
 use crate::profile::{BaseKind, ProfileError, ProfileSource, ResolvedProfile};
 use crate::robot::{BuildError, Robot};
@@ -15,6 +15,7 @@ use crate::task::{
     CameraSpec, FailureReason, PrivilegedState, RobotView, Task, TaskKind, TaskStatus,
 };
 use crate::world::{DEFAULT_PHYSICS_DT, World, WorldSnapshot};
+use tandem_command::TeleopCommand;
 
 /// Default control rate (Hz).
 pub const DEFAULT_CONTROL_HZ: u32 = 20;

@@ -8,7 +8,7 @@
 //! - [`robot`]: a description built into the world as a multibody with joint motors;
 //! - [`control`]: the teleop command and the controllers that turn it into joint targets;
 //! - [`task`]: scenes with success and failure predicates, and their scripted [`expert`]s;
-//! - [`env`]: all of it stepped at the control rate, the API every front end drives;
+//! - [`env`](mod@env): all of it stepped at the control rate, the API every front end drives;
 //! - [`scene`]: what there is to draw, posed in the world.
 //!
 //! Nothing here knows about windows, devices or files other than its assets.

@@ -96,6 +96,10 @@ impl Robot {
     /// Builds `description` into `world`, attached as `mount` says, with joints at zero.
     ///
     /// Fails only when a collision mesh is degenerate (no volume to collide with).
+    #[expect(
+        clippy::too_many_lines,
+        reason = "the multibody is built link by link in one walk of the tree: bodies, colliders, joints and motors share the walk's maps"
+    )]
     pub fn build(
         world: &mut World,
         description: Arc<RobotDescription>,

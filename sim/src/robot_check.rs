@@ -2,9 +2,9 @@
 //! roll, the gripper, the base), each push from the task's reset for as long as an operator
 //! holds a key, and what the robot achieved against what was commanded.
 
-use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
 use crate::env::{Env, EnvError};
 use crate::{Pose, Vector};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 /// How long each push is held (s).
 pub const PUSH_S: f32 = 3.0;

@@ -1,10 +1,10 @@
 //! Running an episode to its end with the scripted expert: the loop behind headless runs,
 //! recordings, tests and benchmarks.
 
-use crate::control::TeleopCommand;
 use crate::env::Env;
 use crate::expert::{Expert, ExpertAction};
 use crate::task::{FailureReason, TaskStatus};
+use tandem_command::TeleopCommand;
 
 /// How an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

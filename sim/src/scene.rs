@@ -239,7 +239,7 @@ mod tests {
             let mut env = Env::new(EnvConfig::new(task, 3)).expect("env");
             let scene = PosedScene::new(env.description(), &env);
             // Move things: the tool and the objects leave their reset poses.
-            let command = crate::control::TeleopCommand {
+            let command = tandem_command::TeleopCommand {
                 linear: [0.1, 0.05, -0.1],
                 ..Default::default()
             };

@@ -1,7 +1,12 @@
 //! Helpers shared by the simulation tests.
+
+#![expect(
+    clippy::expect_used,
+    reason = "test helpers stop the test at the first thing that is not as it should be"
+)]
 #![allow(dead_code)]
 
-use tandem_sim::control::{CommandFrame, TeleopCommand};
+use tandem_command::{CommandFrame, TeleopCommand};
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::{EpisodeSummary, run_expert};

@@ -1,10 +1,15 @@
 //! Same seed and same commands give bit-identical trajectories; snapshots continue exactly;
 //! every task reports the objects it names.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 mod common;
 
 use strum::IntoEnumIterator;
-use tandem_sim::control::TeleopCommand;
+use tandem_command::TeleopCommand;
 use tandem_sim::env::Env;
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::task::TaskKind;

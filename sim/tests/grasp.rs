@@ -2,7 +2,7 @@
 
 mod common;
 
-use tandem_sim::control::TeleopCommand;
+use tandem_command::TeleopCommand;
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::task::{Task, TaskKind};
 

@@ -3,7 +3,7 @@
 mod common;
 
 use rapier3d::prelude::*;
-use tandem_sim::control::{CommandFrame, TeleopCommand};
+use tandem_command::{CommandFrame, TeleopCommand};
 use tandem_sim::task::TaskKind;
 
 /// Holds `command` for 1 s, then lets the arm settle, and returns (tool displacement in the

@@ -4,6 +4,11 @@
 //! Nothing is vendored: the files are found through Python. CI installs the wheel and sets
 //! `TANDEM_REQUIRE_PYTHON`, so a missing one fails there; elsewhere the test says it skips.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 

@@ -1,10 +1,15 @@
 //! Operators' own robots: what the simulator infers from a URDF alone, what a profile beside
 //! it says, and how it refuses or stops instead of driving the wrong robot or writing NaN.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::{Path, PathBuf};
 
 use std::sync::Arc;
-use tandem_sim::control::TeleopCommand;
+use tandem_command::TeleopCommand;
 
 use rapier3d::prelude::Vector;
 use tandem_sim::assets::BuiltinRobot;

@@ -4,7 +4,7 @@ mod common;
 
 use rand::{Rng, SeedableRng};
 use strum::IntoEnumIterator;
-use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_sim::task::TaskKind;
 
 fn random_command(rng: &mut impl Rng) -> TeleopCommand {

@@ -1,5 +1,10 @@
 //! Loading URDFs: built-in robots, meshes in three formats, and a clear error per bad file.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 

@@ -1,35 +1,48 @@
 //! Helpers of the end-to-end tests (in `tests/`): headless engines with the scripted
 //! operators, and recording them into a dataset folder, exactly as `tandem record` does.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::Path;
 
-use tandem_episode::WriteConfig;
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
-use tandem_protocols::headless::{RecordedEpisode, record_episode};
-use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
+use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_sim::env::{Env, EnvConfig};
+use tandem_session::SessionSpec;
+use tandem_session::headless::{RecordedEpisode, record_episode};
 use tandem_sim::task::TaskKind;
+
+/// The session `tandem record` runs for `task` under `protocol` from `seed`: the scripted
+/// operators and the protocol's default policy.
+pub fn spec(task: TaskKind, protocol: ProtocolKind, seed: u64) -> SessionSpec {
+    SessionSpec {
+        task,
+        seed,
+        protocol,
+        operator: OperatorChoice::Expert,
+        ..SessionSpec::default()
+    }
+}
 
 /// An engine for `task` from `seed` under `protocol`, with the scripted operators and the
 /// protocol's default policy, no cameras.
 pub fn engine(task: TaskKind, protocol: ProtocolKind, seed: u64) -> Engine {
-    let env = Env::new(EnvConfig::new(task, seed)).expect("the task builds");
-    let policy = PolicyConfig {
-        noise: None,
-        inject: None,
-    };
-    let operators = Operators::for_protocol(protocol, OperatorChoice::Expert, &env, None, &policy)
-        .expect("the scripted operators drive every task");
-    Engine::new(env, protocol.build(), operators)
+    spec(task, protocol, seed)
+        .engine(None, None)
+        .expect("the scripted operators drive every task")
+        .0
 }
 
 /// Records one episode of `task` under `protocol` from `seed` into `dir`.
 pub fn record(dir: &Path, task: TaskKind, protocol: ProtocolKind, seed: u64) -> RecordedEpisode {
-    let (dataset, _) =
-        Dataset::open(dir, task.name(), protocol.name()).expect("the dataset folder opens");
-    let mut engine = engine(task, protocol, seed);
-    record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
-        .expect("the episode records")
+    let spec = SessionSpec {
+        dataset: dir.to_path_buf(),
+        ..spec(task, protocol, seed)
+    };
+    let (mut engine, _) = spec.engine(None, None).expect("the task builds");
+    let (dataset, _) = spec.open_dataset().expect("the dataset folder opens");
+    record_episode(&mut engine, &dataset, &spec.write, |_, _| {}).expect("the episode records")
 }

@@ -8,11 +8,11 @@ use std::path::Path;
 use tandem_episode::schema::topic;
 use tandem_episode::{Branch, EpisodeFile, EventKind, Termination, WriteConfig, trash};
 use tandem_protocols::camera_feed::TestPatternFeed;
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::recorder::suggested_label;
-use tandem_protocols::replay::replay_check;
-use tandem_protocols::session::{REWOUND, Session, SessionRequest, SessionState};
+use tandem_session::dataset::Dataset;
+use tandem_session::verify::replay_check;
+use tandem_session::{REWOUND, Session, SessionRequest, SessionState};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 

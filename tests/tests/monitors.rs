@@ -3,6 +3,11 @@
 //! `/monitor` and, under robot-gated DAgger, make the robot ask for help; a bad or
 //! mismatched monitor file is refused with an error naming it.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::Path;
 
 use tandem_episode::{EpisodeFile, EventKind, WriteConfig};
@@ -12,9 +17,9 @@ use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, fit};
 use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
-use tandem_protocols::dataset::Dataset;
-use tandem_protocols::headless::record_episode;
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::dataset::Dataset;
+use tandem_session::headless::record_episode;
 use tandem_sim::task::TaskKind;
 
 /// Records `n` episodes of each protocol, from `seed` on, into `dir`.

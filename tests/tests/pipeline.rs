@@ -10,10 +10,10 @@ use tandem_episode::{
     EpisodeFile, LabelEdit, LabelRule, Listing, StepClass, Termination, WriteConfig, derive_labels,
     recover_folder, relabel,
 };
-use tandem_protocols::dataset::Dataset;
-use tandem_protocols::headless::run_episode;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::recorder::EpisodeRecorder;
+use tandem_session::dataset::Dataset;
+use tandem_session::headless::run_episode;
 use tandem_sim::task::TaskKind;
 
 /// Where the child process records (set only in the child).

@@ -3,8 +3,8 @@
 //! events, and the player moves through them.
 
 use tandem_episode::EventKind;
-use tandem_protocols::playback::Playback;
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::playback::Playback;
 use tandem_sim::description::Shape;
 use tandem_sim::task::TaskKind;
 
@@ -108,8 +108,8 @@ fn a_file_that_is_not_an_episode_is_an_error_naming_it() {
 fn the_image_reader_reads_every_camera_at_the_step_asked_for_on_its_thread() {
     use tandem_episode::WriteConfig;
     use tandem_protocols::camera_feed::TestPatternFeed;
-    use tandem_protocols::dataset::Dataset;
-    use tandem_protocols::headless::record_episode;
+    use tandem_session::dataset::Dataset;
+    use tandem_session::headless::record_episode;
 
     let dir = tempfile::tempdir().expect("tempdir");
     let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::Demo, 0)

@@ -1,6 +1,11 @@
 //! Every protocol end to end, headless: the scripted operators run an episode through the
 //! step engine, it is recorded, and the file read back says what the protocol promises.
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use tandem_episode::{ActionSource, EpisodeFile, EventKind, StepClass};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::task::TaskKind;

@@ -2,10 +2,10 @@
 //! from their seed to the recorded poses; a file whose actions were altered does not.
 
 use tandem_episode::{EpisodeFile, LabelEdit, Listing, WriteConfig, relabel};
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::recorder::{EpisodeRecorder, suggested_label};
-use tandem_protocols::replay::{POSITION_TOLERANCE_M, check_and_record, replay_check};
+use tandem_session::dataset::Dataset;
+use tandem_session::verify::{POSITION_TOLERANCE_M, check_and_record, replay_check};
 use tandem_sim::task::TaskKind;
 
 #[test]
@@ -40,7 +40,7 @@ fn recorded_episodes_replay_to_their_poses_and_an_altered_one_does_not() {
     let ending = loop {
         let mut record = engine.step(None).record.expect("a step");
         if record.step == 20 {
-            record.action[2] += 0.1;
+            record.action.linear[2] += 0.1;
         }
         recorder.record(engine.env(), &record).expect("record");
         if let Some(ending) = record.ending {
@@ -77,10 +77,10 @@ fn recorded_episodes_replay_to_their_poses_and_an_altered_one_does_not() {
 #[test]
 fn an_operator_s_robot_replays_from_its_urdf_and_the_profile_recorded_with_it() {
     use tandem_protocols::engine::Engine;
-    use tandem_protocols::headless::record_episode;
     use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
-    use tandem_protocols::playback::Playback;
-    use tandem_protocols::replay::ReplayError;
+    use tandem_session::headless::record_episode;
+    use tandem_session::playback::Playback;
+    use tandem_session::verify::ReplayError;
     use tandem_sim::env::{Env, RobotChoice};
 
     let dir = tempfile::tempdir().expect("tempdir");

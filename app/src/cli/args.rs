@@ -4,12 +4,10 @@
 use clap::Args;
 use strum::IntoEnumIterator;
 use tandem_episode::ChunkCompression;
-use tandem_monitor::file::MonitorFile;
-use tandem_monitor::runtime::RuntimeMonitor;
-use tandem_protocols::engine::Engine;
-use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators, PolicyConfig};
+use tandem_protocols::operator::{OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_sim::env::{Env, RobotChoice};
+use tandem_session::{Notice, SessionSpec};
+use tandem_sim::env::RobotChoice;
 use tandem_sim::task::{FailureReason, TaskKind};
 
 /// The DAgger protocols' policy: the task's scripted expert with noise and an injected
@@ -66,61 +64,34 @@ pub struct Headless {
 }
 
 impl Headless {
-    /// The task from `seed` with the chosen robot; what was inferred about an operator's
-    /// robot, and what may make its physics unstable, is said on stderr. A robot that cannot
-    /// do the task is an error naming the file, before anything is recorded.
-    pub fn env(&self, seed: u64) -> anyhow::Result<Env> {
-        let robot = match &self.urdf {
-            Some(path) => RobotChoice::Urdf {
-                path: path.clone(),
-                profile: self.robot_profile.clone(),
+    /// The session this scenario runs, from `seed` (recording, if it records, into the
+    /// default dataset folder until told another).
+    pub fn spec(&self, seed: u64) -> SessionSpec {
+        SessionSpec {
+            task: self.task,
+            robot: match &self.urdf {
+                Some(path) => RobotChoice::Urdf {
+                    path: path.clone(),
+                    profile: self.robot_profile.clone(),
+                },
+                None => RobotChoice::Builtin,
             },
-            None => RobotChoice::Builtin,
-        };
-        let env = Env::for_choice(self.task, &robot, seed)?;
-        if let Some(profile) = env.profile() {
-            for note in &profile.notes {
-                eprintln!("note: inferred {note}");
-            }
-            for warning in &profile.warnings {
-                eprintln!("warning: {warning}");
-            }
+            seed,
+            protocol: self.protocol,
+            operator: OperatorChoice::Expert,
+            policy: self.policy.config(),
+            monitor: self.monitor.clone(),
+            ..SessionSpec::default()
         }
-        Ok(env)
     }
+}
 
-    /// The scripted operators of the protocol on `env`.
-    pub fn operators(&self, env: &Env) -> Result<Operators, OperatorError> {
-        Operators::for_protocol(
-            self.protocol,
-            OperatorChoice::Expert,
-            env,
-            None,
-            &self.policy.config(),
-        )
-    }
-
-    /// The engine of this scenario on `env`: its protocol, the scripted operators and the
-    /// monitor, if one was given (refused, naming the file, when it was fitted for another
-    /// robot or task).
-    pub fn engine(&self, env: Env) -> anyhow::Result<Engine> {
-        let operators = self.operators(&env)?;
-        let monitor = match &self.monitor {
-            Some(path) => Some(RuntimeMonitor::new(MonitorFile::load(path)?, &env)?),
-            None => {
-                if self.protocol == ProtocolKind::RobotGated {
-                    eprintln!(
-                        "warning: robot-gated without --monitor: the robot never asks for help"
-                    );
-                }
-                None
-            }
-        };
-        let engine = Engine::new(env, self.protocol.build(), operators);
-        Ok(match monitor {
-            Some(monitor) => engine.with_monitor(Box::new(monitor)),
-            None => engine,
-        })
+/// Says the assembly's notices on stderr: errors as warnings (they do not stop a headless
+/// run), the rest as notes.
+pub fn say(notices: &[Notice]) {
+    for notice in notices {
+        let kind = if notice.error { "warning" } else { "note" };
+        eprintln!("{kind}: {}", notice.text);
     }
 }
 

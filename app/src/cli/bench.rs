@@ -7,11 +7,12 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::HumanBytes;
 use tandem_protocols::camera_feed::CameraFeed;
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
-use tandem_protocols::headless::run_episode;
-use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
+use tandem_protocols::operator::{OperatorChoice, Operators};
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::SessionSpec;
+use tandem_session::dataset::Dataset;
+use tandem_session::headless::run_episode;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::run_expert;
@@ -156,10 +157,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 /// Snapshot time per control step and the resident memory of a full rewind history.
 fn bench_rewind() -> anyhow::Result<()> {
     let hz = EnvConfig::new(TaskKind::Lift, 0).control_hz;
-    let keep = (tandem_protocols::session::REWIND_HISTORY_S * hz as f32) as usize;
+    let keep = (tandem_session::REWIND_HISTORY_S * hz as f32) as usize;
     println!(
         "rewind history: {keep} snapshots ({} s at {hz} Hz), the expert driving",
-        tandem_protocols::session::REWIND_HISTORY_S
+        tandem_session::REWIND_HISTORY_S
     );
     println!("task    snapshot µs (median / max)   memory of the history");
     for task in TaskKind::iter() {
@@ -205,7 +206,7 @@ fn bench_rewind() -> anyhow::Result<()> {
 /// growing length.
 fn bench_branch() -> anyhow::Result<()> {
     use tandem_protocols::camera_feed::TestPatternFeed;
-    use tandem_protocols::session::{Session, SessionRequest};
+    use tandem_session::{Session, SessionRequest};
     println!("rewind while recording (2 s back; lift, two 640×360 test-pattern cameras, lz4):");
     println!("take     branch started in   prefix copied in (stepping on)   parent file");
     for seconds in [5u32, 10, 15] {
@@ -373,17 +374,17 @@ fn bench_engine(episodes: u64, protocol: ProtocolKind) -> anyhow::Result<()> {
         "{:<6} {:>9} {:>8} {:>14} {:>16} {:>10}",
         "task", "episodes", "steps", "bare steps/s", "engine steps/s", "overhead"
     );
-    let policy = PolicyConfig {
-        noise: None,
-        inject: None,
-    };
     for task in TaskKind::iter() {
         let (mut steps, mut bare_s, mut engine_s) = (0u64, 0.0, 0.0);
         for seed in 0..episodes {
-            let env = Env::new(EnvConfig::new(task, seed))?;
-            let operators =
-                Operators::for_protocol(protocol, OperatorChoice::Expert, &env, None, &policy)?;
-            let mut engine = Engine::new(env, protocol.build(), operators);
+            let spec = SessionSpec {
+                task,
+                seed,
+                protocol,
+                operator: OperatorChoice::Expert,
+                ..SessionSpec::default()
+            };
+            let (mut engine, _) = spec.engine(None, None)?;
             let mut commands = Vec::new();
             let start = Instant::now();
             run_episode(&mut engine, None, |_, record| commands.push(record.command))?;

@@ -21,11 +21,10 @@ use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, fit};
 use tandem_monitor::returns::{ReturnSpec, returns};
 use tandem_monitor::runtime::RuntimeMonitor;
-use tandem_protocols::dataset::Dataset;
-use tandem_protocols::engine::Engine;
-use tandem_protocols::headless::record_episode;
-use tandem_protocols::operator::{DAGGER_POLICY_NOISE, OperatorChoice, Operators, PolicyConfig};
+use tandem_protocols::operator::{DAGGER_POLICY_NOISE, OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::SessionSpec;
+use tandem_session::headless::record_episode;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
@@ -213,18 +212,23 @@ fn collect(
     seeds: std::ops::Range<u64>,
     budget: Option<(u64, bool)>,
 ) -> anyhow::Result<u64> {
-    let (dataset, _) = Dataset::open(dir, task.name(), protocol.name())
-        .with_context(|| format!("opening {}", dir.display()))?;
+    let spec = |seed| SessionSpec {
+        task,
+        seed,
+        protocol,
+        operator: OperatorChoice::Expert,
+        policy: *policy,
+        dataset: dir.to_path_buf(),
+        ..SessionSpec::default()
+    };
+    let (dataset, _) = spec(seeds.start).open_dataset()?;
     let started = Instant::now();
     let (mut kept, mut episodes) = (0u64, 0u32);
     for seed in seeds {
         if budget.is_some_and(|(steps, _)| kept >= steps) {
             break;
         }
-        let env = Env::new(EnvConfig::new(task, seed))?;
-        let operators =
-            Operators::for_protocol(protocol, OperatorChoice::Expert, &env, None, policy)?;
-        let mut engine = Engine::new(env, protocol.build(), operators);
+        let (mut engine, _) = spec(seed).engine(None, None)?;
         let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})?;
         let success = matches!(recorded.summary.ending, Ending::Success);
         if budget.is_some_and(|(_, successes_only)| successes_only && !success) {

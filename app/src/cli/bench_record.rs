@@ -15,12 +15,10 @@ use tandem_episode::{
     WriteConfig,
 };
 use tandem_protocols::capture;
-use tandem_protocols::engine::Engine;
-use tandem_protocols::operator::{OperatorChoice, Operators, PolicyConfig};
-use tandem_protocols::protocol::ProtocolKind;
+use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::test_pattern;
-use tandem_sim::env::{Env, EnvConfig};
-use tandem_sim::task::{CameraSpec, TaskKind};
+use tandem_session::SessionSpec;
+use tandem_sim::task::CameraSpec;
 
 /// Distinct frames per camera cycled through (generating them is not what is measured).
 const FRAMES: usize = 40;
@@ -65,18 +63,11 @@ impl Stream {
     /// One real step of the expert on lift through the engine: its state topics are what
     /// is repeated.
     fn of_expert() -> anyhow::Result<Self> {
-        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0))?;
-        let operators = Operators::for_protocol(
-            ProtocolKind::Demo,
-            OperatorChoice::Expert,
-            &env,
-            None,
-            &PolicyConfig {
-                noise: None,
-                inject: None,
-            },
-        )?;
-        let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+        let spec = SessionSpec {
+            operator: OperatorChoice::Expert,
+            ..SessionSpec::default()
+        };
+        let (mut engine, _) = spec.engine(None, None)?;
         let record = engine
             .step(None)
             .record
@@ -219,8 +210,8 @@ fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow
 /// the playhead put at `seeks` steps spread over it: each camera's image found by seeking, and the
 /// scene posed from `/tf`.
 pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
-    use tandem_protocols::playback::Playback;
-    use tandem_protocols::stats::Rolling;
+    use tandem_session::playback::Playback;
+    use tandem_session::stats::Rolling;
 
     let stream = Stream::of_expert()?;
     let frames = stream.frames(test_pattern::CAMERA_NOISE);

@@ -8,7 +8,7 @@ use tandem_episode::{
     EpisodeFile, LabelEdit, LabelRule, StepClass, Termination, derive_labels, episode_files,
     recover, recover_folder, relabel,
 };
-use tandem_protocols::replay::{check_and_record, replay_check};
+use tandem_session::verify::{check_and_record, replay_check};
 
 /// Options of `tandem episode`.
 #[derive(Args, Debug)]
@@ -72,7 +72,10 @@ pub fn run(args: EpisodeArgs) -> anyhow::Result<()> {
         EpisodeAction::Show { file, steps } => show(&file, steps),
         EpisodeAction::Recover { path } => {
             if path.is_dir() {
-                super::episodes::recover_with_report(&path, recover_folder(&path)?);
+                super::args::say(&tandem_session::spec::recovery_notices(
+                    &path,
+                    recover_folder(&path)?,
+                ));
             } else {
                 let r = recover(&path)?;
                 println!(

@@ -6,7 +6,10 @@ use std::time::Instant;
 
 use clap::Args;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
-use tandem_episode::{Listing, ListingProblem, RecoverError, Recovery, recover_folder};
+use tandem_episode::{Listing, ListingProblem, recover_folder};
+use tandem_session::spec::recovery_notices;
+
+use super::args::say;
 
 /// Options of `tandem episodes`.
 #[derive(Args, Debug)]
@@ -24,7 +27,7 @@ pub struct EpisodesArgs {
 
 pub fn run(args: EpisodesArgs) -> anyhow::Result<()> {
     if !args.no_recover {
-        recover_with_report(&args.dir, recover_folder(&args.dir)?);
+        say(&recovery_notices(&args.dir, recover_folder(&args.dir)?));
     }
     let started = Instant::now();
     let mut listing = Listing::read(&args.dir)?;
@@ -140,24 +143,4 @@ fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())
-}
-
-/// Prints what an automatic recovery of a folder did.
-pub fn recover_with_report(dir: &Path, results: Vec<Result<Recovery, RecoverError>>) {
-    for result in results {
-        match result {
-            Ok(r) => eprintln!(
-                "recovered {} ({} steps kept{})",
-                r.path.display(),
-                r.steps,
-                r.damage
-                    .map(|d| format!("; the tail was cut off: {d}"))
-                    .unwrap_or_default()
-            ),
-            Err(e @ (RecoverError::Empty { .. } | RecoverError::InUse { .. })) => {
-                eprintln!("{e}")
-            }
-            Err(e) => eprintln!("could not recover a recording in {}: {e}", dir.display()),
-        }
-    }
 }

@@ -7,8 +7,8 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use tandem_monitor::data::{EpisodeData, episode_files, load};
-use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate, thrifty_for_budget};
+use tandem_monitor::data::{EpisodeData, load_folder};
+use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate_folder, thrifty_for_budget};
 use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, Progress, fit};
 use tandem_monitor::returns::{Distance, ReturnSpec};
@@ -182,9 +182,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             monitor,
             json,
         } => {
-            let file = MonitorFile::load(&monitor)?;
-            let episodes = load_dataset(&dataset)?;
-            let evaluation = evaluate(&file, &episodes)?;
+            let bar = reading_bar();
+            let evaluation = evaluate_folder(&monitor, &dataset, |done, of| {
+                bar.set_length(of as u64);
+                bar.set_position(done as u64);
+            })?;
+            bar.finish_and_clear();
             print_evaluation(&evaluation);
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&evaluation)? + "\n")
@@ -226,17 +229,24 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
 }
 
 /// Every episode of a dataset folder, with a progress bar.
-pub fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
-    let files = episode_files(dir).with_context(|| format!("listing {}", dir.display()))?;
-    anyhow::ensure!(!files.is_empty(), "{}: no episodes", dir.display());
-    let bar = ProgressBar::new(files.len() as u64);
+fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
+    let bar = reading_bar();
+    let episodes = load_folder(dir, |done, of| {
+        bar.set_length(of as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    Ok(episodes)
+}
+
+/// The progress bar of reading a dataset's episodes.
+fn reading_bar() -> ProgressBar {
+    let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template("reading {bar:30} {pos}/{len} episodes")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let episodes = load(&files, |done| bar.set_position(done as u64))?;
-    bar.finish_and_clear();
-    Ok(episodes)
+    bar
 }
 
 fn print_figures(label: &str, f: &RuleFigures) {

@@ -9,10 +9,9 @@ use clap::Args;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
-use tandem_protocols::dataset::Dataset;
-use tandem_protocols::headless::record_episode;
+use tandem_session::headless::record_episode;
 
-use super::args::{Headless, parse_compression, parse_speed};
+use super::args::{Headless, parse_compression, parse_speed, say};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem record`.
@@ -92,31 +91,21 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             u64::MAX
         )
     })?;
-    // The robot first: one that cannot do the task leaves the dataset untouched.
-    let env = args.scenario.env(args.seed)?;
-    let (dataset, recoveries) = Dataset::open(
-        &args.out,
-        args.scenario.task.name(),
-        args.scenario.protocol.name(),
-    )
-    .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
-    super::episodes::recover_with_report(&args.out, recoveries);
-    if let Some(problem) = &dataset.description_problem {
-        eprintln!(
-            "warning: {problem}; recording anyway as round 0 (fix the JSON, or delete the file and it is written again)"
-        );
-    }
-    let config = WriteConfig {
+    let mut spec = args.scenario.spec(args.seed);
+    spec.dataset = args.out.clone();
+    spec.write = WriteConfig {
         compression: args.compression,
         labels: LabelRule {
             pre_intervention_steps: args.pre_intervention,
         },
         ..WriteConfig::default()
     };
-    let mut engine = args
-        .scenario
-        .engine(env)?
-        .with_cameras(args.cameras.feed()?);
+    // The robot and the monitor first: one that cannot do the task leaves the dataset
+    // untouched.
+    let (mut engine, notices) = spec.engine(None, args.cameras.feed()?)?;
+    say(&notices);
+    let (dataset, notices) = spec.open_dataset()?;
+    say(&notices);
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes · {msg}")
@@ -132,7 +121,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         let period = Duration::from_secs_f64(f64::from(engine.env().control_period()));
         let episode_start = Instant::now();
         let speed = args.speed;
-        let recorded = record_episode(&mut engine, &dataset, &config, |_, record| {
+        let recorded = record_episode(&mut engine, &dataset, &spec.write, |_, record| {
             if speed > 0.0 {
                 let due = period.mul_f64(f64::from(record.step + 1) / speed);
                 if let Some(wait) = due.checked_sub(episode_start.elapsed()) {

@@ -3,13 +3,13 @@
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use tandem_protocols::headless::run_episode;
 use tandem_protocols::operator::{ExpertOperator, Operators};
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::headless::run_episode;
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::Task;
 
-use super::args::{Headless, parse_speed};
+use super::args::{Headless, parse_speed, say};
 
 /// Options of `tandem run`.
 #[derive(Args, Debug)]
@@ -32,7 +32,10 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let env = args.scenario.env(args.seed)?;
+    let spec = args.scenario.spec(args.seed);
+    let (mut engine, notices) = spec.engine(None, None)?;
+    say(&notices);
+    let env = engine.env();
     println!(
         "task {} · robot {} · protocol {} · seed {} · \"{}\" · {} Hz control, {} ms physics",
         args.scenario.task.name(),
@@ -43,7 +46,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         env.config().control_hz,
         env.config().physics_dt * 1000.0
     );
-    let mut engine = args.scenario.engine(env)?;
     if args.no_recover && args.scenario.protocol == ProtocolKind::Demo {
         let mut config = args.scenario.policy.config().expert(
             args.scenario.protocol,

@@ -4,27 +4,22 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Instant;
 
 use anyhow::Context as _;
-use tandem_episode::WriteConfig;
+use tandem_devices::Readers;
 use tandem_input::hub::{DeviceKind, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
-use tandem_input::readers::Readers;
-use tandem_monitor::file::MonitorFile;
-use tandem_monitor::runtime::RuntimeMonitor;
+use tandem_job::Job;
 use tandem_protocols::camera_feed::CameraFeed;
-use tandem_protocols::dataset::Dataset;
-use tandem_protocols::engine::Engine;
-use tandem_protocols::monitor::NoMonitor;
-use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators};
-use tandem_protocols::protocol::{Driver, ProtocolKind};
-use tandem_protocols::session::runner::{RunnerRequest, SessionRunner, SessionView};
-use tandem_protocols::session::{Notice, Session, SessionRequest};
+use tandem_protocols::operator::OperatorChoice;
+use tandem_protocols::protocol::Driver;
 use tandem_render::Gpu;
+use tandem_session::runner::{SessionRunner, SessionView};
+use tandem_session::spec::ConfigureError;
+use tandem_session::{Notice, Session, SessionRequest, SessionSpec, SpecError};
 use tandem_sim::assets::assets_dir;
-use tandem_sim::env::{Env, RobotChoice};
+use tandem_sim::env::RobotChoice;
 
 use super::browser::EpisodeBrowser;
 use super::cameras_panel::CamerasPanel;
@@ -33,7 +28,7 @@ use super::close_prompt::ClosePrompt;
 use super::evaluation_panel::EvaluationPanel;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
-use super::monitor_panel::{Loaded, MonitorPanel};
+use super::monitor_panel::MonitorPanel;
 use super::replay::{ReplayAction, ReplayPanel};
 use super::review::ReviewForm;
 use super::robot_error::{RobotErrorAnswer, RobotErrorDialog};
@@ -58,13 +53,15 @@ pub struct TandemApp {
     viewport: Viewport,
     cameras: CamerasPanel,
     monitor: MonitorPanel,
+    /// A change of the bar being built on the session thread, until it answers.
+    configuring: Option<Job<Result<(), ConfigureError>>>,
     evaluation: EvaluationPanel,
     browser: EpisodeBrowser,
     /// An episode being replayed (the live session runs on behind it, undriven).
     replay: Option<ReplayPanel>,
     /// An episode being read for replay, on a thread of its own (a 1 GB file takes a
     /// second or two).
-    replay_opening: Option<(PathBuf, JoinHandle<Result<ReplayPanel, String>>)>,
+    replay_opening: Option<(PathBuf, Job<Result<ReplayPanel, String>>)>,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
@@ -121,103 +118,23 @@ impl TandemApp {
             keyboard_state(&BTreeSet::new(), &hub.mappings().keyboard),
         );
         let readers = (!args.no_devices).then(|| Readers::start(&hub));
-
-        let (dataset, recoveries) =
-            Dataset::open(&args.out, args.task.name(), args.protocol.name())
-                .with_context(|| format!("opening the dataset folder {}", args.out.display()))?;
-        if let Some(problem) = &dataset.description_problem {
-            notices.push(Notice {
-                error: true,
-                text: format!(
-                    "{problem}; recording anyway as round 0 (fix the JSON, or delete the file and it is written again)"
-                ),
-            });
-        }
-        for recovery in recoveries {
-            notices.push(match recovery {
-                Ok(r) => Notice {
-                    error: false,
-                    text: format!(
-                        "recovered an interrupted recording: {} ({} steps)",
-                        r.path.display(),
-                        r.steps
-                    ),
-                },
-                Err(e) => Notice {
-                    error: true,
-                    text: format!("could not recover a recording: {e}"),
-                },
-            });
-        }
-        // A URDF given on the command line that cannot drive stops at a dialog naming the
-        // file and the problem; the built-in robot stands in, and nothing is recorded until
-        // the operator chooses it there.
-        let from_urdf = args.urdf.as_ref().map(|path| {
-            let robot = RobotChoice::Urdf {
-                path: path.clone(),
-                profile: args.robot_profile.clone(),
-            };
-            Env::for_choice(args.task, &robot, args.seed).map(|env| (robot, env))
-        });
-        let mut robot_error = None;
-        let (robot, env) = match from_urdf {
-            Some(Ok(built)) => built,
-            failed_or_none => {
-                if let Some(Err(e)) = failed_or_none {
-                    robot_error = Some(RobotErrorDialog::at_launch(e.to_string()));
-                }
-                let env = Env::for_choice(args.task, &RobotChoice::Builtin, args.seed)?;
-                (RobotChoice::Builtin, env)
-            }
-        };
-        notices.extend(profile_notices(&env));
-        let operators = operators(args.protocol, args.operator, &hub, &env, &args)?;
-        // The cameras render on a device of their own, so their work queues beside the
-        // window's frames instead of behind them.
-        let cameras: Option<Box<dyn CameraFeed>> = if args.no_cameras {
-            None
-        } else {
-            let pacing = CameraPacing::SpreadOverPeriod;
-            let feed = RenderedFeed::headless(false, pacing).unwrap_or_else(|e| {
-                notices.push(Notice {
-                    error: false,
-                    text: format!("cameras render on the window's device ({e})"),
-                });
-                RenderedFeed::new(gpu.clone(), false, pacing)
-            });
-            Some(Box::new(feed))
-        };
-        // A command-line monitor that does not fit is an error in the window, and the session
-        // runs without one.
-        let mut monitor = MonitorPanel::default();
-        let mut engine = Engine::new(env, args.protocol.build(), operators).with_cameras(cameras);
-        if let Some(path) = &args.monitor {
-            match load_monitor(path, engine.env()) {
-                Ok((runtime, loaded)) => {
-                    engine = engine.with_monitor(Box::new(runtime));
-                    monitor.loaded = Some(loaded);
-                }
-                Err(e) => notices.push(Notice {
-                    error: true,
-                    text: format!("{e:#}; running without a monitor"),
-                }),
-            }
-        }
-        let mut session = Session::new(engine, dataset, WriteConfig::default());
+        let mut spec = args.spec();
+        let (mut session, said, robot_error) = build_session(&mut spec, &hub)?;
+        notices.extend(said);
+        session.set_cameras(camera_feed(&args, &gpu, &mut notices))?;
         session.set_unattended(args.keep_all);
         session.set_keep_rewound(args.keep_rewound);
         if args.record && robot_error.is_none() {
             session.handle(SessionRequest::StartRecording);
         }
-        let runner = SessionRunner::spawn(session, 1.0);
+        let runner = SessionRunner::spawn(session, 1.0).context("starting the session thread")?;
         let browser = EpisodeBrowser::new(&args.out);
         let view = runner.view().clone();
         let viewport = Viewport::new(&render_state, view.task);
         let now = Instant::now();
         let replay_path = args.replay.clone();
         let mut app = Self {
-            chooser: Chooser::new(args.task, robot, args.seed, args.operator, args.protocol)
-                .with_urdf_path(args.urdf.as_deref()),
+            chooser: Chooser::new(&spec).with_urdf_path(args.urdf.as_deref()),
             args,
             gpu,
             hub,
@@ -226,14 +143,15 @@ impl TandemApp {
             view,
             viewport,
             cameras: CamerasPanel::new(&render_state),
-            monitor,
+            monitor: MonitorPanel::default(),
+            configuring: None,
             evaluation: EvaluationPanel::default(),
             browser,
             replay: None,
             replay_opening: None,
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
-            robot_error,
+            robot_error: robot_error.map(RobotErrorDialog::at_launch),
             help_open: false,
             notices: notices.into_iter().map(|n| (now, n)).collect(),
             frames: FrameStats::default(),
@@ -260,8 +178,9 @@ impl TandemApp {
             return;
         }
         let file = path.to_path_buf();
-        let reading =
-            std::thread::spawn(move || ReplayPanel::open(&file).map_err(|e| e.to_string()));
+        let reading = Job::spawn("reading the episode for replay", move || {
+            ReplayPanel::open(&file).map_err(|e| e.to_string())
+        });
         self.replay_opening = Some((path.to_path_buf(), reading));
     }
 
@@ -272,19 +191,13 @@ impl TandemApp {
 
     /// Shows the episode read for replay, once it is.
     fn take_opened_replay(&mut self) {
-        if !self
-            .replay_opening
-            .as_ref()
-            .is_some_and(|(_, h)| h.is_finished())
-        {
-            return;
-        }
-        let Some((path, handle)) = self.replay_opening.take() else {
+        let Some(opened) = self.replay_opening.as_mut().and_then(|(_, job)| job.poll()) else {
             return;
         };
-        let opened = handle
-            .join()
-            .unwrap_or_else(|_| Err("reading the episode panicked".into()));
+        let Some((path, _)) = self.replay_opening.take() else {
+            return;
+        };
+        let opened = opened.unwrap_or_else(|lost| Err(lost.to_string()));
         if self.view.has_episode_open() {
             self.push_error(
                 "a recording started while the episode was read; not replaying it".into(),
@@ -353,7 +266,12 @@ impl TandemApp {
                 },
             ));
         }
+        let task_before = self.view.task;
         self.view = fresh.0;
+        if self.view.task != task_before && self.replay.is_none() {
+            self.viewport.set_task(self.view.task);
+        }
+        self.take_configured();
         if !self.runner.is_running() {
             self.push_error("the session thread stopped; see the log".into());
         }
@@ -458,76 +376,61 @@ impl TandemApp {
         }
     }
 
-    /// The operators of the bar's protocol and operator choice, for the task and robot the
-    /// session drives now.
-    fn current_operators(&self) -> anyhow::Result<Operators> {
-        let env = Env::for_choice(self.view.task, &self.chooser.robot, self.view.seed)?;
-        Ok(operators(
-            self.chooser.protocol,
-            self.chooser.operator,
-            &self.hub,
-            &env,
-            &self.args,
-        )?)
+    /// Asks the session thread to run what the bar now shows (with `monitor`, unless
+    /// `None`: the monitor the session runs); the answer is taken by
+    /// [`Self::take_configured`].
+    fn configure(&mut self, monitor: Option<Option<PathBuf>>) {
+        let Some(applied) = &self.view.spec else {
+            self.push_error("this session was not built from a spec; it cannot be changed".into());
+            return;
+        };
+        let mut spec = self.chooser.spec(applied);
+        if let Some(monitor) = monitor {
+            spec.monitor = monitor;
+        }
+        self.configuring = Some(self.runner.configure(spec));
+    }
+
+    /// What the session thread answered to the last change: a robot that cannot be driven
+    /// opens its dialog; any other refusal is an error notice; either way the bar shows
+    /// again what the session runs.
+    fn take_configured(&mut self) {
+        let Some(outcome) = self.configuring.as_mut().and_then(Job::poll) else {
+            return;
+        };
+        self.configuring = None;
+        let failure = match outcome {
+            Ok(Ok(())) => return,
+            Ok(Err(e)) => e,
+            Err(lost) => {
+                self.push_error(lost.to_string());
+                return;
+            }
+        };
+        if let Some(applied) = &self.view.spec {
+            self.chooser.follow(applied);
+        }
+        match failure {
+            ConfigureError::Build(SpecError::Robot(e)) => {
+                self.robot_error = Some(RobotErrorDialog::on_switch(format!("{e:#}")));
+            }
+            other => self.push_error(format!("{other:#}")),
+        }
     }
 
     fn act_on(&mut self, action: ChooserAction) {
         match action {
             ChooserAction::None => {}
             ChooserAction::Request(request) => self.runner.request(request),
-            ChooserAction::Rebuild => {
-                let choice = &self.chooser;
-                let built = Env::for_choice(choice.task, &choice.robot, choice.seed)
-                    .map_err(anyhow::Error::from)
-                    .and_then(|env| {
-                        let operators = operators(
-                            choice.protocol,
-                            choice.operator,
-                            &self.hub,
-                            &env,
-                            &self.args,
-                        )?;
-                        Ok((env, operators))
-                    });
-                match built {
-                    Ok((env, operators)) => {
-                        for notice in profile_notices(&env) {
-                            self.notices.push((Instant::now(), notice));
-                        }
-                        self.chooser.built();
-                        self.viewport.set_task(env.task().kind());
-                        let monitor = self.monitor.loaded.as_ref().map(|l| l.path.clone());
-                        let refit = monitor.map(|path| load_monitor(&path, &env));
-                        self.runner
-                            .send(RunnerRequest::Replace(Box::new(env), operators));
-                        if let Some(refit) = refit {
-                            self.use_monitor(refit);
-                        }
-                    }
-                    Err(e) => {
-                        self.chooser.build_failed();
-                        self.robot_error = Some(RobotErrorDialog::on_switch(format!("{e:#}")));
-                    }
-                }
-            }
-            ChooserAction::Operators => match self.current_operators() {
-                Ok(operators) => self.runner.send(RunnerRequest::SetOperators(operators)),
-                Err(e) => self.push_error(format!("{e:#}")),
-            },
-            ChooserAction::Protocol(kind) => match self.current_operators() {
-                Ok(operators) => self
-                    .runner
-                    .send(RunnerRequest::SetProtocol(kind.build(), operators)),
-                Err(e) => self.push_error(format!("{e:#}")),
-            },
+            ChooserAction::Configure => self.configure(None),
             ChooserAction::LoadMonitor => {
                 // The last monitor's folder, else the dataset folder (`tandem monitor fit`
                 // writes beside the episodes it is pointed at), else the working directory.
                 let folder = self
-                    .monitor
-                    .loaded
+                    .view
+                    .monitor_file
                     .as_ref()
-                    .and_then(|l| l.path.parent().map(Path::to_path_buf))
+                    .and_then(|m| m.path.parent().map(Path::to_path_buf))
                     .into_iter()
                     .chain([self.args.out.clone()])
                     .find(|p| p.is_dir())
@@ -535,18 +438,14 @@ impl TandemApp {
                 let folder = folder.canonicalize().unwrap_or(folder);
                 self.monitor.open_dialog(&folder);
             }
-            ChooserAction::UnloadMonitor => {
-                self.monitor.loaded = None;
-                self.runner
-                    .send(RunnerRequest::SetMonitor(Box::new(NoMonitor)));
-            }
+            ChooserAction::UnloadMonitor => self.configure(Some(None)),
             ChooserAction::EvaluateMonitor => {
-                if let Some(loaded) = &self.monitor.loaded {
+                if let Some(monitor) = &self.view.monitor_file {
                     let folder = Some(self.args.out.clone())
                         .filter(|p| p.is_dir())
                         .unwrap_or_else(|| PathBuf::from("."));
                     let folder = folder.canonicalize().unwrap_or(folder);
-                    self.evaluation.open_dialog(&loaded.path, &folder);
+                    self.evaluation.open_dialog(&monitor.path, &folder);
                 }
             }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
@@ -560,9 +459,9 @@ impl TandemApp {
             return;
         };
         let builtin = self.view.task.robot().name();
-        let current = match &self.chooser.robot {
-            RobotChoice::Builtin => builtin.to_string(),
-            RobotChoice::Urdf { path, .. } => path.display().to_string(),
+        let current = match self.view.spec.as_ref().map(|s| &s.robot) {
+            Some(RobotChoice::Urdf { path, .. }) => path.display().to_string(),
+            _ => builtin.to_string(),
         };
         match dialog.show(ctx, builtin, &current) {
             None => {}
@@ -576,47 +475,6 @@ impl TandemApp {
             Some(RobotErrorAnswer::Quit) => {
                 self.robot_error = None;
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-            }
-        }
-    }
-
-    /// Loads the manifest picked in the dialog for the task and robot the session drives.
-    fn pick_monitor(&mut self, path: &Path) {
-        let built = Env::for_choice(self.view.task, &self.chooser.robot, self.view.seed)
-            .map_err(anyhow::Error::from)
-            .and_then(|env| load_monitor(path, &env));
-        self.use_monitor(built);
-    }
-
-    /// Runs a loaded monitor from the next step on; one that failed to load (or does not fit
-    /// the robot and task) is an error notice, and the session runs without a monitor rather
-    /// than with one fitted for something else.
-    fn use_monitor(&mut self, built: anyhow::Result<(RuntimeMonitor, Loaded)>) {
-        match built {
-            Ok((runtime, loaded)) => {
-                self.notices.push((
-                    Instant::now(),
-                    Notice {
-                        error: false,
-                        text: format!("monitor loaded: {}", loaded.path.display()),
-                    },
-                ));
-                self.monitor.loaded = Some(loaded);
-                self.runner
-                    .send(RunnerRequest::SetMonitor(Box::new(runtime)));
-            }
-            Err(e) => {
-                let had = self.monitor.loaded.take().is_some();
-                self.runner
-                    .send(RunnerRequest::SetMonitor(Box::new(NoMonitor)));
-                self.push_error(format!(
-                    "{e:#}; {}",
-                    if had {
-                        "the monitor is unloaded"
-                    } else {
-                        "no monitor runs"
-                    }
-                ));
             }
         }
     }
@@ -761,7 +619,7 @@ impl eframe::App for TandemApp {
                     "a monitor is loaded between episodes, not into an open one".into(),
                 );
             } else {
-                self.pick_monitor(&path);
+                self.configure(Some(Some(path)));
             }
         }
         if let Some(replay) = &self.replay {
@@ -825,54 +683,57 @@ impl eframe::App for TandemApp {
     }
 }
 
-/// What was inferred about an operator's robot, and what may make its physics unstable, as
-/// notices (none for a built-in robot or a complete profile without warnings).
-fn profile_notices(env: &Env) -> Vec<Notice> {
-    let Some(profile) = env.profile() else {
-        return Vec::new();
-    };
-    let mut notices: Vec<Notice> = profile
-        .warnings
-        .iter()
-        .map(|w| Notice {
-            error: true,
-            text: format!("{}: {w}", env.description().source.display()),
-        })
-        .collect();
-    if !profile.notes.is_empty() {
+/// The session of `spec` for the window. A robot that cannot be driven is replaced by the
+/// task's built-in one, and its error returned for the dialog; a monitor that does not load
+/// or fit is left out, with a notice saying why. `spec` is left as what was built.
+fn build_session(
+    spec: &mut SessionSpec,
+    hub: &InputHub,
+) -> anyhow::Result<(Session, Vec<Notice>, Option<String>)> {
+    let mut notices = Vec::new();
+    let mut robot_error = None;
+    loop {
+        match spec.build(Some(hub), None) {
+            Ok((session, said)) => {
+                notices.extend(said);
+                return Ok((session, notices, robot_error));
+            }
+            Err(SpecError::Robot(e)) if spec.robot != RobotChoice::Builtin => {
+                robot_error = Some(e.to_string());
+                spec.robot = RobotChoice::Builtin;
+            }
+            Err(SpecError::Monitor(e)) if spec.monitor.is_some() => {
+                notices.push(Notice {
+                    error: true,
+                    text: format!("{e}; running without a monitor"),
+                });
+                spec.monitor = None;
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+/// The task cameras' feed (none with `--no-cameras`): rendered on a device of their own, so
+/// their work queues beside the window's frames instead of behind them, or on the window's
+/// when no second device can be had (said in a notice).
+fn camera_feed(
+    args: &GuiArgs,
+    gpu: &Gpu,
+    notices: &mut Vec<Notice>,
+) -> Option<Box<dyn CameraFeed>> {
+    if args.no_cameras {
+        return None;
+    }
+    let pacing = CameraPacing::SpreadOverPeriod;
+    let feed = RenderedFeed::headless(false, pacing).unwrap_or_else(|e| {
         notices.push(Notice {
             error: false,
-            text: format!(
-                "{}: inferred {}",
-                env.description().source.display(),
-                profile.notes.join("; ")
-            ),
+            text: format!("cameras render on the window's device ({e})"),
         });
-    }
-    notices
-}
-
-/// The operators `protocol` gets for `choice`: the hub's devices for a person, or the
-/// scripted operators, with the policy of the command line's `--policy-*` options.
-fn operators(
-    protocol: ProtocolKind,
-    choice: OperatorChoice,
-    hub: &InputHub,
-    env: &Env,
-    args: &GuiArgs,
-) -> Result<Operators, OperatorError> {
-    Operators::for_protocol(protocol, choice, env, Some(hub), &args.policy.config())
-}
-
-/// `path`'s monitor, checked against `env`'s robot, task and state.
-fn load_monitor(path: &Path, env: &Env) -> anyhow::Result<(RuntimeMonitor, Loaded)> {
-    let file = MonitorFile::load(path)?;
-    let loaded = Loaded {
-        path: path.to_path_buf(),
-        kind: file.manifest.kind,
-        rule: file.manifest.rule.clone(),
-    };
-    Ok((RuntimeMonitor::new(file, env)?, loaded))
+        RenderedFeed::new(gpu.clone(), false, pacing)
+    });
+    Some(Box::new(feed))
 }
 
 /// Tab and the arrow keys drive the robot, but egui also moves keyboard focus with them: a

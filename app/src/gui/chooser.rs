@@ -1,7 +1,7 @@
 //! The top bar: task, robot (built-in, or a URDF file picked in a file dialog or typed), seed,
-//! reset, protocol, operator, the record button and the runtime monitor. The app builds what
-//! a change needs (through the same code as the command line), so a bad URDF or monitor is an
-//! error message in the window before anything is swapped.
+//! reset, protocol, operator, the record button and the runtime monitor. A change is sent
+//! to the session thread as a spec, built there through the same code as the command line;
+//! a bad URDF or monitor is an error in the window, and the bar shows again what runs.
 
 use std::path::{Path, PathBuf};
 
@@ -9,9 +9,8 @@ use egui_file::FileDialog;
 use strum::IntoEnumIterator;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_protocols::session::SessionRequest;
-use tandem_protocols::session::SessionState;
-use tandem_protocols::session::runner::SessionView;
+use tandem_session::runner::SessionView;
+use tandem_session::{SessionRequest, SessionSpec, SessionState};
 use tandem_sim::assets::assets_dir;
 use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
@@ -23,12 +22,9 @@ pub enum ChooserAction {
     None,
     /// A request for the session.
     Request(SessionRequest),
-    /// Build the chosen task and robot and drive it.
-    Rebuild,
-    /// The operator choice changed: drive with its operators.
-    Operators,
-    /// The protocol changed: run it.
-    Protocol(ProtocolKind),
+    /// The task, robot, protocol or operator changed: run what the bar shows
+    /// ([`Chooser::spec`]).
+    Configure,
     /// Open the file dialog on monitor manifests.
     LoadMonitor,
     /// Stop running the monitor.
@@ -58,34 +54,22 @@ pub struct Chooser {
     pub urdf_path: String,
     /// The "Open URDF…" file dialog while it is open.
     urdf_dialog: Option<FileDialog>,
-    /// The task and robot the session drives: what the bar goes back to when a new choice
-    /// fails to build.
-    driven: (TaskKind, RobotChoice),
 }
 
 impl Chooser {
-    /// The bar showing the session's starting choices.
-    pub fn new(
-        task: TaskKind,
-        robot: RobotChoice,
-        seed: u64,
-        operator: OperatorChoice,
-        protocol: ProtocolKind,
-    ) -> Self {
-        let urdf_path = match &robot {
-            RobotChoice::Urdf { path, .. } => path.display().to_string(),
-            RobotChoice::Builtin => String::new(),
-        };
-        Self {
-            driven: (task, robot.clone()),
-            task,
-            robot,
-            seed,
-            operator,
-            protocol,
-            urdf_path,
+    /// The bar showing what `spec` chose.
+    pub fn new(spec: &SessionSpec) -> Self {
+        let mut chooser = Self {
+            task: spec.task,
+            robot: spec.robot.clone(),
+            seed: spec.seed,
+            operator: spec.operator,
+            protocol: spec.protocol,
+            urdf_path: String::new(),
             urdf_dialog: None,
-        }
+        };
+        chooser.follow(spec);
+        chooser
     }
 
     /// The bar with `path` in its URDF field (a command-line URDF, even one that failed to
@@ -97,15 +81,31 @@ impl Chooser {
         self
     }
 
-    /// The chosen task and robot were built and now drive the session.
-    pub fn built(&mut self) {
-        self.driven = (self.task, self.robot.clone());
+    /// Shows what `applied` runs (after a change was refused): the task, robot, protocol
+    /// and operator. A typed URDF path stays, to be corrected.
+    pub fn follow(&mut self, applied: &SessionSpec) {
+        self.task = applied.task;
+        self.robot = applied.robot.clone();
+        self.operator = applied.operator;
+        self.protocol = applied.protocol;
+        if let RobotChoice::Urdf { path, .. } = &self.robot
+            && self.urdf_path.is_empty()
+        {
+            self.urdf_path = path.display().to_string();
+        }
     }
 
-    /// The chosen task and robot failed to build: the bar shows what still drives (the
-    /// typed URDF path stays, to be corrected).
-    pub fn build_failed(&mut self) {
-        (self.task, self.robot) = self.driven.clone();
+    /// `applied` (what the session runs) with the bar's choices: the spec a change asks
+    /// the session for.
+    pub fn spec(&self, applied: &SessionSpec) -> SessionSpec {
+        SessionSpec {
+            task: self.task,
+            robot: self.robot.clone(),
+            seed: self.seed,
+            protocol: self.protocol,
+            operator: self.operator,
+            ..applied.clone()
+        }
     }
 
     /// Switches to `path` with the profile beside it (the app then builds it, and refuses
@@ -113,7 +113,7 @@ impl Chooser {
     fn choose_urdf(&mut self, path: PathBuf) -> ChooserAction {
         self.urdf_path = path.display().to_string();
         self.robot = RobotChoice::urdf(path);
-        ChooserAction::Rebuild
+        ChooserAction::Configure
     }
 
     /// Opens the file dialog on the typed path's folder, or on the built-in robots'.
@@ -150,151 +150,11 @@ impl Chooser {
             // A button that does not fit the row goes to the next one whole, rather than
             // wrapping its label into a tall narrow column.
             ui.style_mut().wrap_mode = Some(egui::TextWrapMode::Extend);
-            ui.add_enabled_ui(!locked, |ui| {
-                ui.label("Task");
-                let before = self.task;
-                egui::ComboBox::from_id_salt("task")
-                    .selected_text(self.task.name())
-                    .show_ui(ui, |ui| {
-                        for task in TaskKind::iter() {
-                            ui.selectable_value(&mut self.task, task, task.name());
-                        }
-                    });
-                if self.task != before {
-                    // A task switch starts from its built-in robot; a URDF is then opened in
-                    // the new scene (and refused there with the reason if it cannot do it).
-                    self.robot = RobotChoice::Builtin;
-                    action = ChooserAction::Rebuild;
-                }
-                ui.label("Robot");
-                let builtin = self.task.robot().name();
-                let selected = match &self.robot {
-                    RobotChoice::Builtin => builtin.to_string(),
-                    RobotChoice::Urdf { path, .. } => file_name(path),
-                };
-                egui::ComboBox::from_id_salt("robot")
-                    .selected_text(selected)
-                    .show_ui(ui, |ui| {
-                        if ui
-                            .selectable_label(self.robot == RobotChoice::Builtin, builtin)
-                            .clicked()
-                            && self.robot != RobotChoice::Builtin
-                        {
-                            self.robot = RobotChoice::Builtin;
-                            action = ChooserAction::Rebuild;
-                        }
-                    });
-                let field = ui
-                    .add(
-                        egui::TextEdit::singleline(&mut self.urdf_path)
-                            .hint_text("path/to/robot.urdf")
-                            .desired_width(180.0),
-                    )
-                    .on_hover_text("Enter drives this URDF in the current task (with NAME.tandem.toml beside it, or what is inferred)");
-                if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
-                    action = self.choose_urdf(PathBuf::from(self.urdf_path.trim()));
-                }
-                if ui
-                    .button("Open URDF…")
-                    .on_hover_text("pick a URDF file to drive in the current task")
-                    .clicked()
-                {
-                    self.open_urdf_dialog();
-                }
-                ui.separator();
-                ui.label("Seed");
-                ui.add(egui::DragValue::new(&mut self.seed).range(0..=u32::MAX as u64));
-                if ui.button("Reset").on_hover_text("Backspace").clicked() {
-                    action = ChooserAction::Request(SessionRequest::Reset(Some(self.seed)));
-                }
-                ui.separator();
-                ui.label("Protocol");
-                let before = self.protocol;
-                egui::ComboBox::from_id_salt("protocol")
-                    .selected_text(self.protocol.label())
-                    .show_ui(ui, |ui| {
-                        for kind in ProtocolKind::iter() {
-                            ui.selectable_value(&mut self.protocol, kind, kind.label());
-                        }
-                    });
-                if self.protocol != before {
-                    action = ChooserAction::Protocol(self.protocol);
-                }
-                ui.label("Operator");
-                let before = self.operator;
-                egui::ComboBox::from_id_salt("operator")
-                    .selected_text(operator_name(self.operator, self.protocol))
-                    .show_ui(ui, |ui| {
-                        for choice in [OperatorChoice::Human, OperatorChoice::Expert] {
-                            ui.selectable_value(
-                                &mut self.operator,
-                                choice,
-                                operator_name(choice, self.protocol),
-                            );
-                        }
-                    });
-                if self.operator != before {
-                    action = ChooserAction::Operators;
-                }
-            });
+            ui.add_enabled_ui(!locked, |ui| self.scenario(ui, &mut action));
             ui.separator();
-            let recording = matches!(view.state, SessionState::Recording { .. });
-            let (label, request) = if recording {
-                ("Stop recording", SessionRequest::StopRecording)
-            } else {
-                ("Record", SessionRequest::StartRecording)
-            };
-            let enabled = !matches!(view.state, SessionState::Review { .. });
-            let button = egui::Button::new(egui::RichText::new(label).strong());
-            if ui
-                .add_enabled(enabled, button)
-                .on_hover_text("Enter: start or stop recording an episode")
-                .clicked()
-            {
-                action = ChooserAction::Request(request);
-            }
-            if ui.button("Keys (H)").clicked() {
-                action = ChooserAction::ToggleHelp;
-            }
-            if ui
-                .button("Episodes… (B)")
-                .on_hover_text("browse the dataset: sort, filter, relabel, discard to the trash and undo")
-                .clicked()
-            {
-                action = ChooserAction::ToggleBrowser;
-            }
+            session_buttons(ui, view, &mut action);
             ui.separator();
-            // Buttons straight in the wrapping row (a group in a child Ui would not wrap to
-            // the next row as a whole).
-            if ui
-                .add_enabled(!locked, egui::Button::new("Load monitor…"))
-                .on_hover_text(
-                    "pick a runtime monitor (NAME.monitor.json) to preview live; \
-                     under robot-gated DAgger its alarms ask for help",
-                )
-                .clicked()
-            {
-                action = ChooserAction::LoadMonitor;
-            }
-            if let Some(name) = &view.monitor
-                && ui
-                    .add_enabled(!locked, egui::Button::new(format!("Unload {name}")))
-                    .on_hover_text("stop running this monitor")
-                    .clicked()
-            {
-                action = ChooserAction::UnloadMonitor;
-            }
-            if view.monitor.is_some()
-                && ui
-                    .add_enabled(!locked, egui::Button::new("Evaluate…"))
-                    .on_hover_text(
-                        "evaluate this monitor over a dataset folder: the F1 heatmap, \
-                         lead times, IOU / DCI / ROHE",
-                    )
-                    .clicked()
-            {
-                action = ChooserAction::EvaluateMonitor;
-            }
+            monitor_buttons(ui, view, locked, &mut action);
         });
         if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
             if locked {
@@ -310,6 +170,165 @@ impl Chooser {
             self.seed = view.seed;
         }
         action
+    }
+
+    /// The task, robot, seed, protocol and operator choices (locked while an episode is
+    /// open).
+    fn scenario(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
+        ui.label("Task");
+        let before = self.task;
+        egui::ComboBox::from_id_salt("task")
+            .selected_text(self.task.name())
+            .show_ui(ui, |ui| {
+                for task in TaskKind::iter() {
+                    ui.selectable_value(&mut self.task, task, task.name());
+                }
+            });
+        if self.task != before {
+            // A task switch starts from its built-in robot; a URDF is then opened in
+            // the new scene (and refused there with the reason if it cannot do it).
+            self.robot = RobotChoice::Builtin;
+            *action = ChooserAction::Configure;
+        }
+        ui.label("Robot");
+        let builtin = self.task.robot().name();
+        let selected = match &self.robot {
+            RobotChoice::Builtin => builtin.to_string(),
+            RobotChoice::Urdf { path, .. } => file_name(path),
+        };
+        egui::ComboBox::from_id_salt("robot")
+            .selected_text(selected)
+            .show_ui(ui, |ui| {
+                if ui
+                    .selectable_label(self.robot == RobotChoice::Builtin, builtin)
+                    .clicked()
+                    && self.robot != RobotChoice::Builtin
+                {
+                    self.robot = RobotChoice::Builtin;
+                    *action = ChooserAction::Configure;
+                }
+            });
+        let field = ui
+            .add(
+                egui::TextEdit::singleline(&mut self.urdf_path)
+                    .hint_text("path/to/robot.urdf")
+                    .desired_width(180.0),
+            )
+            .on_hover_text("Enter drives this URDF in the current task (with NAME.tandem.toml beside it, or what is inferred)");
+        if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+            *action = self.choose_urdf(PathBuf::from(self.urdf_path.trim()));
+        }
+        if ui
+            .button("Open URDF…")
+            .on_hover_text("pick a URDF file to drive in the current task")
+            .clicked()
+        {
+            self.open_urdf_dialog();
+        }
+        ui.separator();
+        ui.label("Seed");
+        ui.add(egui::DragValue::new(&mut self.seed).range(0..=u32::MAX as u64));
+        if ui.button("Reset").on_hover_text("Backspace").clicked() {
+            *action = ChooserAction::Request(SessionRequest::Reset(Some(self.seed)));
+        }
+        ui.separator();
+        ui.label("Protocol");
+        let before = self.protocol;
+        egui::ComboBox::from_id_salt("protocol")
+            .selected_text(self.protocol.label())
+            .show_ui(ui, |ui| {
+                for kind in ProtocolKind::iter() {
+                    ui.selectable_value(&mut self.protocol, kind, kind.label());
+                }
+            });
+        if self.protocol != before {
+            *action = ChooserAction::Configure;
+        }
+        ui.label("Operator");
+        let before = self.operator;
+        egui::ComboBox::from_id_salt("operator")
+            .selected_text(operator_name(self.operator, self.protocol))
+            .show_ui(ui, |ui| {
+                for choice in [OperatorChoice::Human, OperatorChoice::Expert] {
+                    ui.selectable_value(
+                        &mut self.operator,
+                        choice,
+                        operator_name(choice, self.protocol),
+                    );
+                }
+            });
+        if self.operator != before {
+            *action = ChooserAction::Configure;
+        }
+    }
+}
+
+/// Record / stop, the key map and the episode browser.
+fn session_buttons(ui: &mut egui::Ui, view: &SessionView, action: &mut ChooserAction) {
+    let recording = matches!(view.state, SessionState::Recording { .. });
+    let (label, request) = if recording {
+        ("Stop recording", SessionRequest::StopRecording)
+    } else {
+        ("Record", SessionRequest::StartRecording)
+    };
+    let enabled = !matches!(view.state, SessionState::Review { .. });
+    let button = egui::Button::new(egui::RichText::new(label).strong());
+    if ui
+        .add_enabled(enabled, button)
+        .on_hover_text("Enter: start or stop recording an episode")
+        .clicked()
+    {
+        *action = ChooserAction::Request(request);
+    }
+    if ui.button("Keys (H)").clicked() {
+        *action = ChooserAction::ToggleHelp;
+    }
+    if ui
+        .button("Episodes… (B)")
+        .on_hover_text("browse the dataset: sort, filter, relabel, discard to the trash and undo")
+        .clicked()
+    {
+        *action = ChooserAction::ToggleBrowser;
+    }
+}
+
+/// Load, unload and evaluate the runtime monitor (locked while an episode is open).
+fn monitor_buttons(
+    ui: &mut egui::Ui,
+    view: &SessionView,
+    locked: bool,
+    action: &mut ChooserAction,
+) {
+    // Buttons straight in the wrapping row (a group in a child Ui would not wrap to
+    // the next row as a whole).
+    if ui
+        .add_enabled(!locked, egui::Button::new("Load monitor…"))
+        .on_hover_text(
+            "pick a runtime monitor (NAME.monitor.json) to preview live; \
+             under robot-gated DAgger its alarms ask for help",
+        )
+        .clicked()
+    {
+        *action = ChooserAction::LoadMonitor;
+    }
+    if let Some(name) = &view.monitor
+        && ui
+            .add_enabled(!locked, egui::Button::new(format!("Unload {name}")))
+            .on_hover_text("stop running this monitor")
+            .clicked()
+    {
+        *action = ChooserAction::UnloadMonitor;
+    }
+    if view.monitor.is_some()
+        && ui
+            .add_enabled(!locked, egui::Button::new("Evaluate…"))
+            .on_hover_text(
+                "evaluate this monitor over a dataset folder: the F1 heatmap, \
+                 lead times, IOU / DCI / ROHE",
+            )
+            .clicked()
+    {
+        *action = ChooserAction::EvaluateMonitor;
     }
 }
 

@@ -2,8 +2,8 @@
 //! it, close anyway (its part file is recovered as `interrupted` the next time the dataset
 //! opens, with every step written so far), or go back to it.
 
-use tandem_protocols::session::runner::SessionView;
-use tandem_protocols::session::{SessionRequest, SessionState};
+use tandem_session::runner::SessionView;
+use tandem_session::{SessionRequest, SessionState};
 
 /// Holds a close request back while an episode is open, until the operator decides.
 #[derive(Default)]

@@ -4,14 +4,12 @@
 //! figures at the monitor's own rule, the lead times and Sirius's IOU / DCI / ROHE.
 
 use std::path::{Path, PathBuf};
-use std::thread::JoinHandle;
 use std::time::Instant;
 
 use egui_file::FileDialog;
 use egui_plot::{Bar, BarChart, Plot};
-use tandem_monitor::data::{episode_files, load};
-use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate};
-use tandem_monitor::file::MonitorFile;
+use tandem_job::Job;
+use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate_folder};
 
 /// Width of a lead-time histogram bin (s).
 const LEAD_BIN_S: f64 = 0.5;
@@ -20,7 +18,7 @@ const LEAD_BIN_S: f64 = 0.5;
 struct Running {
     dataset: PathBuf,
     started: Instant,
-    handle: JoinHandle<Result<Evaluation, String>>,
+    job: Job<Result<Evaluation, String>>,
 }
 
 /// A finished evaluation, as shown.
@@ -63,16 +61,10 @@ impl EvaluationPanel {
         ) {
             self.start(monitor, dataset);
         }
-        if self
-            .running
-            .as_ref()
-            .is_some_and(|r| r.handle.is_finished())
+        if let Some(outcome) = self.running.as_mut().and_then(|r| r.job.poll())
             && let Some(running) = self.running.take()
         {
-            let result = running
-                .handle
-                .join()
-                .unwrap_or_else(|_| Err("the evaluation thread panicked".into()));
+            let result = outcome.unwrap_or_else(|lost| Err(lost.to_string()));
             self.finished = Some(Finished {
                 dataset: running.dataset,
                 result,
@@ -84,21 +76,14 @@ impl EvaluationPanel {
 
     fn start(&mut self, monitor: PathBuf, dataset: PathBuf) {
         let folder = dataset.clone();
-        let handle = std::thread::spawn(move || -> Result<Evaluation, String> {
-            let file = MonitorFile::load(&monitor).map_err(|e| e.to_string())?;
-            let files = episode_files(&folder)
-                .map_err(|e| format!("{}: cannot list it: {e}", folder.display()))?;
-            if files.is_empty() {
-                return Err(format!("{}: no episodes", folder.display()));
-            }
-            let episodes = load(&files, |_| {}).map_err(|e| e.to_string())?;
-            evaluate(&file, &episodes).map_err(|e| e.to_string())
+        let job = Job::spawn("evaluating the monitor", move || {
+            evaluate_folder(&monitor, &folder, |_, _| {}).map_err(|e| e.to_string())
         });
         self.finished = None;
         self.running = Some(Running {
             dataset,
             started: Instant::now(),
-            handle,
+            job,
         });
     }
 

@@ -3,12 +3,12 @@
 //! the frame-time and control-loop figures.
 
 use egui_plot::{HLine, Line, LineStyle, Plot};
+use tandem_command::{CommandFrame, GripperCommand};
 use tandem_input::hub::Mappings;
 use tandem_input::mapping::{ButtonRole, Mapping};
-use tandem_protocols::protocol::{Driver, ProtocolKind, ProtocolStatus};
-use tandem_protocols::session::SessionState;
-use tandem_protocols::session::runner::SessionView;
-use tandem_sim::control::{CommandFrame, GripperCommand};
+use tandem_protocols::protocol::{Driver, ProtocolStatus, Tone};
+use tandem_session::SessionState;
+use tandem_session::runner::SessionView;
 use tandem_sim::rollout::Ending;
 
 use super::frame_stats::FrameStats;
@@ -31,6 +31,18 @@ const SUCCEED: egui::Color32 = egui::Color32::from_rgb(60, 175, 80);
 pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings: &Mappings) {
     ui.heading(format!("{} · {}", view.task.name(), view.robot));
     protocol_panel(ui, view, mappings);
+    session_panel(ui, view);
+    ui.separator();
+    recording_panel(ui, view);
+    ui.separator();
+    task_panel(ui, view);
+    ui.separator();
+    timing_panel(ui, view, frames);
+}
+
+/// The seed, step, operator and device, command frame, gripper and the driver's sub-task;
+/// why the robot is held still or the episode paused.
+fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
     egui::Grid::new("session").num_columns(2).show(ui, |ui| {
         ui.label("Seed");
         ui.label(view.seed.to_string());
@@ -90,8 +102,10 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
             "Episode paused until the device is back",
         );
     }
+}
 
-    ui.separator();
+/// What is being recorded, and what was kept where.
+fn recording_panel(ui: &mut egui::Ui, view: &SessionView) {
     ui.strong("Recording");
     match &view.state {
         SessionState::Recording { steps, started } => {
@@ -121,8 +135,10 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
         view.saved.len(),
         view.dataset.display()
     ));
+}
 
-    ui.separator();
+/// What the task's predicates say: success, the failures detected, how the episode ended.
+fn task_panel(ui: &mut egui::Ui, view: &SessionView) {
     ui.strong("Task status");
     let success = view.last.status.success || matches!(view.ending(), Some(Ending::Success));
     ui.label(if success {
@@ -149,8 +165,11 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
             }
         ));
     }
+}
 
-    ui.separator();
+/// The frame times and the control loop's figures, with the recent frame peaks against the
+/// 60 Hz budget.
+fn timing_panel(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
     ui.strong("Timing");
     let stats = &view.stats;
     egui::Grid::new("timing").num_columns(2).show(ui, |ui| {
@@ -232,29 +251,23 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
                 .background_color(super::monitor_panel::ALARM),
         );
     }
-    if status.kind == ProtocolKind::Vbt {
+    if status.own_phase {
         ui.label(
             egui::RichText::new(format!("Phase: {}", status.phase))
                 .size(16.0)
-                .color(phase_colour(&status.phase)),
+                .color(tone_colour(Tone::of(&status.phase))),
         );
     }
     ui.label(egui::RichText::new(&status.instruction).italics());
-    let buttons = match status.kind {
-        ProtocolKind::Vbt => format!(" [{}]", buttons_for(mappings, ButtonRole::NextPhase)),
-        ProtocolKind::HgDagger | ProtocolKind::RobotGated => {
-            format!(" [{}]", buttons_for(mappings, ButtonRole::Takeover))
-        }
-        _ => String::new(),
-    };
+    let buttons = status
+        .advance
+        .map(|role| format!(" [{}]", buttons_for(mappings, role)))
+        .unwrap_or_default();
     ui.label(format!("Next: {}{buttons}", status.next));
     if let Some(refused) = &status.refused {
         ui.colored_label(ui.visuals().warn_fg_color, format!("Refused: {refused}"));
     }
-    if matches!(
-        status.kind,
-        ProtocolKind::HgDagger | ProtocolKind::DaggerLabel | ProtocolKind::RobotGated
-    ) {
+    if status.kind.needs_policy() {
         ui.label(format!(
             "Interventions: {} · intervention ratio (alpha) {:.2} ({} human / {} policy steps)",
             status.interventions,
@@ -264,18 +277,17 @@ fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
         ));
     }
     // The near miss once measured; the episode's validity is judged in the review.
-    if let Some(distance) = status
-        .checks
-        .get("near_miss_m")
-        .and_then(|d| d.parse::<f64>().ok())
-    {
-        let near = status.checks.get("near_miss_ok").map(String::as_str) == Some("true");
+    if let Some(miss) = status.near_miss {
         let text = format!(
             "Near miss: {:.1} cm from the object{}",
-            distance * 100.0,
-            if near { "" } else { " (a far miss: flagged)" }
+            miss.distance_m * 100.0,
+            if miss.near {
+                ""
+            } else {
+                " (a far miss: flagged)"
+            }
         );
-        if near {
+        if miss.near {
             ui.label(text);
         } else {
             ui.colored_label(ui.visuals().warn_fg_color, text);
@@ -297,7 +309,7 @@ fn timeline(ui: &mut egui::Ui, status: &ProtocolStatus, steps: u32) {
             x(span.start)..=x(span.end + 1).max(x(span.start) + 1.0),
             rect.y_range(),
         );
-        painter.rect_filled(span_rect, 0.0, phase_colour(&span.label));
+        painter.rect_filled(span_rect, 0.0, tone_colour(span.tone()));
     }
     response.on_hover_text(
         status
@@ -310,14 +322,14 @@ fn timeline(ui: &mut egui::Ui, status: &ProtocolStatus, steps: u32) {
 }
 
 /// The colour of a phase or driver on the timeline.
-fn phase_colour(label: &str) -> egui::Color32 {
-    match label {
-        "fail" => FAIL,
-        "recover" => RECOVER,
-        "succeed" => SUCCEED,
-        "human" => HUMAN,
-        "policy" => POLICY,
-        _ => egui::Color32::from_gray(140),
+fn tone_colour(tone: Tone) -> egui::Color32 {
+    match tone {
+        Tone::Fail => FAIL,
+        Tone::Recover => RECOVER,
+        Tone::Succeed => SUCCEED,
+        Tone::Human => HUMAN,
+        Tone::Policy => POLICY,
+        Tone::Neutral => egui::Color32::from_gray(140),
     }
 }
 

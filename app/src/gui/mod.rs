@@ -1,6 +1,6 @@
 //! The desktop window: a 3D viewport on the live session, the camera images, the HUD, the
 //! device panel and the record / review flow. The session runs on its own thread
-//! ([`tandem_protocols::session::runner`]); this module only draws it and forwards input.
+//! ([`tandem_session::runner`]); this module only draws it and forwards input.
 //!
 //! - [`app`]: the eframe app, wiring everything;
 //! - [`viewport`]: the 3D view (orbit, pan, zoom) drawn by the scene renderer;
@@ -41,6 +41,8 @@ use anyhow::Context as _;
 use clap::Args;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::SessionSpec;
+use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
 
 use crate::cli::args::{PolicyArgs, parse_operator, parse_protocol, parse_task};
@@ -140,6 +142,29 @@ impl Default for GuiArgs {
             stats: None,
             screenshot: None,
             size: (1280, 720),
+        }
+    }
+}
+
+impl GuiArgs {
+    /// The session the window starts with.
+    pub fn spec(&self) -> SessionSpec {
+        SessionSpec {
+            task: self.task,
+            robot: match &self.urdf {
+                Some(path) => RobotChoice::Urdf {
+                    path: path.clone(),
+                    profile: self.robot_profile.clone(),
+                },
+                None => RobotChoice::Builtin,
+            },
+            seed: self.seed,
+            protocol: self.protocol,
+            operator: self.operator,
+            policy: self.policy.config(),
+            monitor: self.monitor.clone(),
+            dataset: self.out.clone(),
+            write: tandem_episode::WriteConfig::default(),
         }
     }
 }

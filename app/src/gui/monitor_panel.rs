@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 
 use egui_file::FileDialog;
 use egui_plot::{HLine, Line, LineStyle, Plot, PlotPoints, VLine};
-use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorKind};
-use tandem_monitor::rules::Rule;
-use tandem_protocols::session::runner::SessionView;
+use tandem_monitor::file::MANIFEST_EXTENSION;
+use tandem_session::runner::SessionView;
 
 /// Colour of the alarm markers and of the help banner.
 pub const ALARM: egui::Color32 = egui::Color32::from_rgb(225, 45, 45);
@@ -20,23 +19,10 @@ const FAILURE: egui::Color32 = egui::Color32::from_rgb(235, 140, 30);
 /// Colour of novelty on the charts.
 const NOVELTY: egui::Color32 = egui::Color32::from_rgb(170, 90, 220);
 
-/// What the loaded monitor is, for the chart's threshold line.
-#[derive(Clone, Debug)]
-pub struct Loaded {
-    /// The manifest.
-    pub path: PathBuf,
-    /// What it estimates.
-    pub kind: MonitorKind,
-    /// Its rule.
-    pub rule: Rule,
-}
-
-/// The monitor panel's state.
+/// The monitor panel's state: the file dialog while it is open (what runs is the session's).
 #[derive(Default)]
 pub struct MonitorPanel {
     dialog: Option<FileDialog>,
-    /// The monitor the session runs.
-    pub loaded: Option<Loaded>,
 }
 
 impl MonitorPanel {
@@ -88,32 +74,19 @@ impl MonitorPanel {
                 }
             }
             if let (Some(count), Some(needed)) = (last.count, last.needed) {
-                ui.label(match self.loaded.as_ref().map(|l| &l.rule) {
-                    Some(Rule::Bcva { .. }) => format!("below ε for {count}/{needed} steps"),
-                    Some(Rule::Sirius { .. }) => {
-                        format!("{count} of the last P flagged (K = {needed})")
-                    }
-                    _ => format!("{count}/{needed}"),
+                ui.label(match &view.monitor_file {
+                    Some(file) => file.rule.describe_count(count, needed),
+                    None => format!("{count}/{needed}"),
                 });
             }
         });
         if last.alarm {
             ui.colored_label(ALARM, "ALARM: the rule fires (red lines: its alarms)");
         }
-        let threshold = self.loaded.as_ref().map(|l| match (&l.rule, l.kind) {
-            (Rule::Bcva { epsilon, .. }, _) => ("ε", *epsilon),
-            (Rule::Sirius { alpha: Some(a), .. }, MonitorKind::Novelty) => ("α", *a),
-            (Rule::Sirius { beta, .. }, _) => ("β", *beta),
-            (
-                Rule::Thrifty {
-                    delta_h: Some(d), ..
-                },
-                MonitorKind::Novelty,
-            ) => ("δ_h", *d),
-            // Risk above β_h is V below 1 − 2 β_h on the value chart.
-            (Rule::Thrifty { beta_h, .. }, MonitorKind::Value) => ("1 − 2β_h", 1.0 - 2.0 * beta_h),
-            (Rule::Thrifty { beta_h, .. }, _) => ("β_h", *beta_h),
-        });
+        let threshold = view
+            .monitor_file
+            .as_ref()
+            .map(|file| file.rule.chart_threshold(file.kind));
         let outputs = output_series(samples);
         let alarms: Vec<f64> = samples
             .iter()

@@ -10,9 +10,10 @@ use std::path::Path;
 use std::sync::Arc;
 
 use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints, VLine};
+use tandem_command::Action;
 use tandem_episode::{CameraFrame, EventKind, ImageKind};
-use tandem_protocols::playback::{ImageReader, Playback, Playhead};
-use tandem_protocols::replay::ReplayError;
+use tandem_session::playback::{ImageReader, Playback, Playhead};
+use tandem_session::verify::ReplayError;
 use tandem_sim::scene::Visual;
 
 use super::monitor_panel::{ALARM, output_series};
@@ -287,13 +288,14 @@ impl ReplayPanel {
                     if step.intervention { "yes" } else { "no" }.into(),
                 );
                 row("reward", format!("{:+.3}", step.reward));
-                let a = &step.action;
-                if a.len() >= 7 {
+                if let Some(a) = Action::from_slice(&step.action) {
+                    let [vx, vy, vz] = a.linear;
+                    let [wx, wy, wz] = a.angular;
                     row(
                         "action",
                         format!(
-                            "v {:+.2} {:+.2} {:+.2}\nω {:+.2} {:+.2} {:+.2}\ngrip {:.3}",
-                            a[0], a[1], a[2], a[3], a[4], a[5], a[6]
+                            "v {vx:+.2} {vy:+.2} {vz:+.2}\nω {wx:+.2} {wy:+.2} {wz:+.2}\ngrip {:.3}",
+                            a.gripper
                         ),
                     );
                 }
@@ -634,8 +636,8 @@ fn plot_data(playback: &Playback) -> BTreeMap<PlotKind, Vec<Series>> {
     ];
     let mut actions = Vec::new();
     for (axis, (name, colour)) in axes.iter().enumerate() {
-        type Action = fn(&tandem_episode::Step) -> Option<&Vec<f32>>;
-        let sources: [(&str, LineStyle, Action); 3] = [
+        type Recorded = fn(&tandem_episode::Step) -> Option<&Vec<f32>>;
+        let sources: [(&str, LineStyle, Recorded); 3] = [
             ("", LineStyle::Solid, |s| Some(&s.action)),
             (" policy", LineStyle::dashed_loose(), |s| {
                 s.policy_action.as_ref()
@@ -703,7 +705,7 @@ fn plot_data(playback: &Playback) -> BTreeMap<PlotKind, Vec<Series>> {
                 name: "command (m)".into(),
                 points: steps
                     .iter()
-                    .filter_map(|s| Some([s.t, f64::from(*s.action.get(6)?)]))
+                    .filter_map(|s| Some([s.t, f64::from(*s.action.get(Action::GRIPPER)?)]))
                     .collect(),
                 colour: egui::Color32::GRAY,
                 style: LineStyle::dashed_loose(),

@@ -2,8 +2,8 @@
 //! Keep (Y) or Discard (N).
 
 use tandem_episode::Label;
-use tandem_protocols::session::runner::SessionView;
-use tandem_protocols::session::{SessionRequest, SessionState};
+use tandem_session::runner::SessionView;
+use tandem_session::{SessionRequest, SessionState};
 
 /// The label being edited, for the episode whose part file it names.
 #[derive(Default)]
@@ -17,6 +17,7 @@ impl ReviewForm {
         let SessionState::Review {
             suggested,
             checks,
+            flagged,
             steps,
             part,
         } = &view.state
@@ -49,11 +50,7 @@ impl ReviewForm {
                 egui::Grid::new("checks").num_columns(2).show(ui, |ui| {
                     for (key, value) in checks {
                         ui.label(key);
-                        let flagged = matches!(
-                            (key.as_str(), value.as_str()),
-                            ("vbt_valid", "false") | ("near_miss_ok", "false")
-                        );
-                        if flagged {
+                        if flagged.contains(key) {
                             ui.colored_label(ui.visuals().warn_fg_color, value);
                         } else {
                             ui.label(value);

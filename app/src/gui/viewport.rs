@@ -6,10 +6,10 @@
 use std::sync::Arc;
 
 use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
-use tandem_protocols::playback::Playback;
-use tandem_protocols::session::runner::SessionView;
 use tandem_render::lines::Lines;
 use tandem_render::{OrbitCamera, Pinhole, SceneRenderer, Surface, ViewBuffers, wgpu};
+use tandem_session::playback::Playback;
+use tandem_session::runner::SessionView;
 use tandem_sim::Vector;
 use tandem_sim::scene::Visual;
 use tandem_sim::task::TaskKind;

@@ -1,6 +1,10 @@
 //! Helpers shared by the app's tests: the `tandem` binary, the episodes of a folder, a
 //! monitor that always asks for help.
 
+#![expect(
+    clippy::expect_used,
+    reason = "test helpers stop the test at the first thing that is not as it should be"
+)]
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};

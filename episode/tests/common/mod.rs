@@ -1,5 +1,9 @@
 //! A synthetic episode with every topic, for the format tests.
 
+#![expect(
+    clippy::expect_used,
+    reason = "test helpers stop the test at the first thing that is not as it should be"
+)]
 #![allow(dead_code)]
 
 use std::collections::BTreeMap;

@@ -15,8 +15,8 @@ pub mod scripted;
 
 use std::collections::BTreeMap;
 
+use tandem_command::TeleopCommand;
 use tandem_input::hub::InputHub;
-use tandem_sim::control::TeleopCommand;
 use tandem_sim::env::Env;
 use tandem_sim::expert::{ExpertConfig, ExpertError};
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -126,7 +126,7 @@ pub enum OperatorChoice {
 
 /// How the policy of the correction protocols behaves: the task's scripted expert with
 /// noise and an injected failure it does not recover from, so that it really fails.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PolicyConfig {
     /// Noise on its linear command (m/s, standard deviation); `None`: the protocol's default.
     pub noise: Option<f32>,

@@ -11,12 +11,13 @@
 use std::collections::BTreeMap;
 
 use tandem_episode::ActionSource;
+use tandem_input::mapping::ButtonRole;
 use tandem_sim::env::Env;
 
 use super::takeover::{TakeoverGate, TakeoverParams};
 use super::{
-    Arbitration, Driver, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
-    human_pause, plain_judgement,
+    Arbitration, Driver, HUMAN_SPAN, Judgement, POLICY_SPAN, Proposals, Protocol, ProtocolKind,
+    ProtocolStatus, StepFacts, human_pause, plain_judgement,
 };
 
 /// The HG-DAgger protocol.
@@ -55,6 +56,7 @@ impl Protocol for HgDagger {
             instruction: "The policy drives: watch it, take over before it fails (the takeover button, or move the device), hand back once it is safe".into(),
             next: "take over when the policy is about to fail".into(),
             driver: Driver::Policy,
+            advance: Some(ButtonRole::Takeover),
             ..ProtocolStatus::default()
         };
     }
@@ -89,9 +91,9 @@ impl Protocol for HgDagger {
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
         let driver = if facts.source == ActionSource::Human {
-            "human"
+            HUMAN_SPAN
         } else {
-            "policy"
+            POLICY_SPAN
         };
         self.status.count_step(facts, driver);
         self.status.phase = facts.driver_phase.to_string();

@@ -18,9 +18,10 @@ pub mod robot_gated;
 pub mod takeover;
 pub mod vbt;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use tandem_episode::{ActionSource, EventKind, MonitorSample};
+use tandem_input::mapping::ButtonRole;
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskStatus;
@@ -174,8 +175,63 @@ pub struct Span {
     pub end: u32,
 }
 
+impl Span {
+    /// What the span is, for its colour.
+    pub fn tone(&self) -> Tone {
+        Tone::of(&self.label)
+    }
+}
+
+/// What a phase or a stretch of the timeline is, for how it is drawn: one of VBT's phases,
+/// who drove, or neither (a scripted expert's sub-task, a wait).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Tone {
+    /// Anything else.
+    #[default]
+    Neutral,
+    /// VBT's deliberate failure.
+    Fail,
+    /// VBT's recovery.
+    Recover,
+    /// VBT's success.
+    Succeed,
+    /// The human drove.
+    Human,
+    /// The policy drove.
+    Policy,
+}
+
+impl Tone {
+    /// The tone of a phase or driver as the protocols record and span it (`fail`,
+    /// `recover`, `succeed`; `human`, `policy`).
+    pub fn of(label: &str) -> Self {
+        match label {
+            _ if label == vbt::VbtPhase::Fail.name() => Self::Fail,
+            _ if label == vbt::VbtPhase::Recover.name() => Self::Recover,
+            _ if label == vbt::VbtPhase::Succeed.name() => Self::Succeed,
+            HUMAN_SPAN => Self::Human,
+            POLICY_SPAN => Self::Policy,
+            _ => Self::Neutral,
+        }
+    }
+}
+
+/// The span label of steps the human drove, in the protocols a policy drives.
+pub const HUMAN_SPAN: &str = "human";
+/// The span label of steps the policy drove.
+pub const POLICY_SPAN: &str = "policy";
+
+/// How far the failed attempt of a VBT episode was from the object, once measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NearMiss {
+    /// The distance (m).
+    pub distance_m: f32,
+    /// Whether it is within the protocol's threshold (a near miss, not a far one).
+    pub near: bool,
+}
+
 /// Extends `spans` with `step` labelled `label`.
-pub(crate) fn extend_spans(spans: &mut Vec<Span>, label: &str, step: u32) {
+pub fn extend_spans(spans: &mut Vec<Span>, label: &str, step: u32) {
     match spans.last_mut() {
         Some(last) if last.label == label => last.end = step,
         _ => spans.push(Span {
@@ -193,10 +249,15 @@ pub struct ProtocolStatus {
     pub kind: ProtocolKind,
     /// The current phase.
     pub phase: String,
+    /// The phase is the protocol's own (VBT's), shown to the operator, rather than the
+    /// driver's sub-task.
+    pub own_phase: bool,
     /// What the operator should do now, for this task.
     pub instruction: String,
     /// The next allowed action, or what has to happen before it is allowed.
     pub next: String,
+    /// The button that takes the protocol on (VBT's next phase, the takeover), if one does.
+    pub advance: Option<ButtonRole>,
     /// Who drives now.
     pub driver: Driver,
     /// Takeovers so far in this episode.
@@ -215,6 +276,10 @@ pub struct ProtocolStatus {
     pub switched_at: Option<u32>,
     /// The protocol's checks so far (as they will be written into the outcome).
     pub checks: BTreeMap<String, String>,
+    /// The checks among them whose value flags the episode for the operator's attention.
+    pub flagged: BTreeSet<String>,
+    /// The near miss of a VBT episode's failed attempt, once measured.
+    pub near_miss: Option<NearMiss>,
     /// A failure the task detected in this episode and the protocol took note of.
     pub failure_detected: bool,
     /// The robot holds still and asks for help (robot-gated DAgger).

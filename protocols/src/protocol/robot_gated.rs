@@ -12,13 +12,14 @@
 use std::collections::BTreeMap;
 
 use tandem_episode::{ActionSource, EventKind, MonitorSample};
+use tandem_input::mapping::ButtonRole;
 use tandem_sim::env::Env;
 
 use super::hg_dagger::intervention_checks;
 use super::takeover::{TakeoverGate, TakeoverParams};
 use super::{
-    Arbitration, Driver, Judgement, Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts,
-    human_pause, plain_judgement,
+    Arbitration, Driver, HUMAN_SPAN, Judgement, POLICY_SPAN, Proposals, Protocol, ProtocolKind,
+    ProtocolStatus, StepFacts, human_pause, plain_judgement,
 };
 
 /// The robot-gated protocol's parameters.
@@ -95,6 +96,7 @@ impl Protocol for RobotGated {
             instruction: "The policy drives and asks for help when its monitor alarms: take over then, hand back once it is safe".into(),
             next: "wait for a help request (or take over)".into(),
             driver: Driver::Policy,
+            advance: Some(ButtonRole::Takeover),
             ..ProtocolStatus::default()
         };
     }
@@ -168,8 +170,8 @@ impl Protocol for RobotGated {
 
     fn judge(&mut self, facts: &StepFacts) -> Judgement {
         let driver = match facts.source {
-            ActionSource::Human => "human",
-            ActionSource::Policy => "policy",
+            ActionSource::Human => HUMAN_SPAN,
+            ActionSource::Policy => POLICY_SPAN,
             ActionSource::Idle => "waiting",
         };
         self.status.count_step(facts, driver);

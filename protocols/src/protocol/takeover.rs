@@ -2,8 +2,8 @@
 //! which a policy drives: the takeover button (held, or toggled) or moving the device past a
 //! threshold takes control; the button, or letting the device rest, hands it back.
 
+use tandem_command::TeleopCommand;
 use tandem_episode::EventKind;
-use tandem_sim::control::TeleopCommand;
 
 use crate::operator::{OperatorAction, OperatorRequest};
 

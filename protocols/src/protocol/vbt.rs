@@ -23,16 +23,17 @@
 //!   is 1,200 steps (60 s), and 2.5 cm per step (0.5 m/s) caps a runaway command well above
 //!   any device's top speed (keyboard 0.15 m/s, gamepad 0.25 m/s).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use tandem_episode::{ActionSource, EventKind};
+use tandem_input::mapping::ButtonRole;
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 
 use super::{
-    Arbitration, Judgement, Limits, Proposals, Protocol, ProtocolKind, ProtocolStatus, Span,
-    StepFacts, human_pause,
+    Arbitration, Judgement, Limits, NearMiss, Proposals, Protocol, ProtocolKind, ProtocolStatus,
+    Span, StepFacts, human_pause,
 };
 use crate::operator::OperatorRequest;
 
@@ -230,17 +231,26 @@ impl Vbt {
             (None, false) => format!("ended in the {} phase", self.phase.name()),
         };
         checks.insert("vbt_problem".to_string(), problem);
-        if let Some(distance) = self.near_miss {
-            checks.insert("near_miss_m".to_string(), format!("{distance:.4}"));
-            checks.insert(
-                "near_miss_ok".to_string(),
-                (distance <= self.near_miss_threshold()).to_string(),
-            );
+        let mut flagged = BTreeSet::new();
+        if !complete {
+            flagged.insert("vbt_valid".to_string());
+        }
+        self.status.near_miss = self.near_miss.map(|distance| NearMiss {
+            distance_m: distance,
+            near: distance <= self.near_miss_threshold(),
+        });
+        if let Some(miss) = self.status.near_miss {
+            checks.insert("near_miss_m".to_string(), format!("{:.4}", miss.distance_m));
+            checks.insert("near_miss_ok".to_string(), miss.near.to_string());
+            if !miss.near {
+                flagged.insert("near_miss_ok".to_string());
+            }
         }
         for Span { label, start, end } in &self.status.spans {
             checks.insert(format!("phase_{label}_steps"), format!("{start}-{end}"));
         }
         self.status.checks = checks;
+        self.status.flagged = flagged;
         self.status.phase = self.phase.name().to_string();
         self.status.instruction = self.phase.instruction(self.task).to_string();
         self.status.next = self.next_hint();
@@ -282,6 +292,8 @@ impl Protocol for Vbt {
             task: env.task().kind(),
             status: ProtocolStatus {
                 kind: ProtocolKind::Vbt,
+                own_phase: true,
+                advance: Some(ButtonRole::NextPhase),
                 ..ProtocolStatus::default()
             },
             ..Self::new(self.params)

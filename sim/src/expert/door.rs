@@ -8,10 +8,10 @@
 use rapier3d::prelude::*;
 
 use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
-use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
 use crate::env::Env;
 use crate::task::FailureReason;
 use crate::task::door::{Door, LATCH_RELEASE, OPENING_HALF};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 /// Where the base stops in front of the door (x of its centre).
 const STANCE_X: f32 = -0.65;
@@ -78,6 +78,10 @@ impl DoorExpert {
     }
 
     /// The next command for the `door` task.
+    #[expect(
+        clippy::too_many_lines,
+        reason = "the expert's script is one state machine: every phase's command and its exit read in one match, in the order they run"
+    )]
     pub fn act(&mut self, env: &Env, task: &Door) -> ExpertAction {
         self.script.tick();
         let world = env.world();

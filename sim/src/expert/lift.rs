@@ -7,10 +7,10 @@
 use rapier3d::prelude::*;
 
 use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
-use crate::control::{CommandFrame, GripperCommand, TeleopCommand};
 use crate::env::Env;
 use crate::task::FailureReason;
 use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 const SPEED: f32 = 0.3;
 const GAIN: f32 = 5.0;
@@ -88,6 +88,10 @@ impl LiftExpert {
     }
 
     /// The next command for the `lift` task.
+    #[expect(
+        clippy::too_many_lines,
+        reason = "the expert's script is one state machine: every phase's command and its exit read in one match, in the order they run"
+    )]
     pub fn act(&mut self, env: &Env, task: &Lift) -> ExpertAction {
         let tcp = env.tcp_pose();
         let cube = task.cube_pose(env.world());

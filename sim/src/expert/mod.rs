@@ -10,9 +10,9 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rapier3d::prelude::*;
 
-use crate::control::TeleopCommand;
 use crate::env::Env;
 use crate::task::{FailureReason, Task, TaskKind};
+use tandem_command::TeleopCommand;
 
 /// How the expert should behave.
 #[derive(Clone, Copy, Debug, PartialEq)]

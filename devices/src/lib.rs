@@ -1,6 +1,12 @@
-//! Device readers: each runs on its own thread, publishes what its devices report into the
-//! [`InputHub`](crate::hub::InputHub), and reports problems (no permission, no daemon) there
-//! instead of failing. No device at all is a normal state.
+//! Tandem's device readers: each runs on its own thread, publishes what its devices report
+//! into the [`InputHub`], and reports problems (no permission, no daemon) there instead of
+//! failing. No device at all is a normal state. Kept apart from `tandem-input` so that what
+//! only maps device states (the step engine, the monitors, the tests) does not link the
+//! system's device libraries.
+//!
+//! - [`gamepad`]: gamepads through gilrs (SDL mappings);
+//! - [`hid`]: 3Dconnexion SpaceMice over HID (hidapi);
+//! - [`spacenavd`]: SpaceMice through the spacenavd daemon's socket, Unix only.
 
 pub mod gamepad;
 pub mod hid;
@@ -11,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
-use crate::hub::InputHub;
+use tandem_input::hub::InputHub;
 
 /// The running readers; dropping this stops them.
 pub struct Readers {

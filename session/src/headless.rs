@@ -6,10 +6,10 @@ use tandem_episode::{FinishedEpisode, WriteConfig, WriteError, WriterStopped};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::FailureReason;
 
-use crate::camera_feed::CameraError;
 use crate::dataset::Dataset;
-use crate::engine::{Engine, StepRecord};
-use crate::recorder::{EpisodeRecorder, suggested_label};
+use tandem_protocols::camera_feed::CameraError;
+use tandem_protocols::engine::{Engine, StepRecord};
+use tandem_protocols::recorder::{EpisodeRecorder, suggested_label};
 
 /// Why a headless episode failed.
 #[derive(Debug, thiserror::Error)]
@@ -30,7 +30,7 @@ pub enum HeadlessError {
 
 /// How a headless episode went.
 #[derive(Clone, Debug, PartialEq)]
-pub struct EpisodeSummary {
+pub struct RunSummary {
     /// How it ended.
     pub ending: Ending,
     /// Control steps taken.
@@ -47,7 +47,7 @@ pub struct RecordedEpisode {
     /// The file written.
     pub file: FinishedEpisode,
     /// How the episode went.
-    pub summary: EpisodeSummary,
+    pub summary: RunSummary,
     /// Colour images written per camera.
     pub images: u64,
 }
@@ -58,7 +58,7 @@ pub fn run_episode(
     engine: &mut Engine,
     mut recorder: Option<&mut EpisodeRecorder>,
     mut on_step: impl FnMut(&Engine, &StepRecord),
-) -> Result<EpisodeSummary, HeadlessError> {
+) -> Result<RunSummary, HeadlessError> {
     loop {
         let step = engine.step(recorder.as_deref_mut());
         if let Some(e) = step.recording_error {
@@ -72,7 +72,7 @@ pub fn run_episode(
         };
         on_step(engine, &record);
         if let Some(ending) = record.ending {
-            return Ok(EpisodeSummary {
+            return Ok(RunSummary {
                 ending,
                 steps: record.step + 1,
                 failures: engine.failures().to_vec(),

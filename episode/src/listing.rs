@@ -60,7 +60,11 @@ impl DatasetDescription {
                 cause: source,
             }
         };
-        let text = serde_json::to_string_pretty(self).expect("a description always serialises");
+        let text = serde_json::to_string_pretty(self).map_err(|e| WriteError::Io {
+            path: path.clone(),
+            action: "writing the dataset description",
+            cause: std::io::Error::other(e),
+        })?;
         fs::write(&temp, text).map_err(io("writing the dataset description"))?;
         fs::rename(&temp, &path).map_err(io("renaming the dataset description into place"))
     }

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 
 use hidapi::{HidApi, HidDevice};
 
-use super::nap;
-use crate::hub::{DeviceKind, InputHub};
-use crate::spacemouse::{SpaceMouseReader, is_spacemouse};
+use crate::nap;
+use tandem_input::hub::{DeviceKind, InputHub};
+use tandem_input::spacemouse::{SpaceMouseReader, is_spacemouse};
 
 /// The device panel's line while the resting noise is measured.
 const CALIBRATING: &str = "HID · measuring resting noise, hands off";

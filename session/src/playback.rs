@@ -17,8 +17,8 @@ use tandem_episode::{
 use tandem_sim::scene::{PosedScene, Visual};
 use tandem_sim::{Pose, Rotation, Vector};
 
-use crate::protocol::{Span, extend_spans};
-use crate::replay::{ReplayError, episode_env};
+use crate::verify::{ReplayError, episode_env};
+use tandem_protocols::protocol::{Span, extend_spans};
 
 /// A point on the timeline: an event, or the onset of a monitor alarm.
 #[derive(Clone, Debug, PartialEq)]

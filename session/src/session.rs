@@ -4,30 +4,31 @@
 //! the next seed and records every step → the episode ends (the task's predicates, the
 //! protocol) or the operator stops → *review*: the suggested label is confirmed or edited,
 //! with the protocol's checks beside it, and the episode is kept or discarded → practice on a
-//! fresh reset. The [`Session`] is single-threaded and knows nothing of windows; [`runner`]
+//! fresh reset. The [`Session`] is single-threaded and knows nothing of windows; [`crate::runner`]
 //! steps it at the control rate on its own thread.
 
-pub mod runner;
-
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Instant;
 
 use tandem_episode::{
     Branch, EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig, WriterStopped,
 };
+use tandem_input::hub::InputHub;
+use tandem_job::Job;
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 
 use crate::dataset::Dataset;
-use crate::engine::{Engine, EngineMoment, EngineStep};
-use crate::monitor::Monitor;
-use crate::operator::{OperatorRequest, Operators};
-use crate::protocol::Protocol;
-use crate::recorder::{EpisodeRecorder, suggested_label};
-use crate::replay::ReplayError;
+use crate::spec::{MonitorInfo, SessionSpec};
+use crate::verify::ReplayError;
+use tandem_protocols::camera_feed::CameraFeed;
+use tandem_protocols::engine::{Engine, EngineMoment, EngineStep};
+use tandem_protocols::monitor::Monitor;
+use tandem_protocols::operator::{OperatorRequest, Operators};
+use tandem_protocols::protocol::Protocol;
+use tandem_protocols::recorder::{EpisodeRecorder, suggested_label};
 
 /// What the session is doing.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,6 +50,8 @@ pub enum SessionState {
         suggested: Label,
         /// The protocol's checks of the episode (VBT valid?, near miss, interventions).
         checks: BTreeMap<String, String>,
+        /// The checks whose value flags the episode.
+        flagged: BTreeSet<String>,
         /// Steps recorded.
         steps: u32,
         /// The part file being reviewed.
@@ -115,12 +118,12 @@ pub enum SessionError {
 /// A session over one step engine.
 pub struct Session {
     engine: Engine,
-    dataset: Dataset,
-    write: WriteConfig,
+    pub(crate) dataset: Dataset,
+    pub(crate) write: WriteConfig,
     state: SessionState,
     recorder: Option<EpisodeRecorder>,
-    notices: Vec<Notice>,
-    saved: Arc<Vec<FinishedEpisode>>,
+    pub(crate) notices: Vec<Notice>,
+    pub(crate) saved: Arc<Vec<FinishedEpisode>>,
     unattended: bool,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
@@ -133,7 +136,14 @@ pub struct Session {
     /// A take a rewind closed, until its branch holds its steps.
     rewound_parent: Option<FinishedEpisode>,
     /// Determinism checks of saved episodes, running beside the session.
-    replays: Vec<(PathBuf, JoinHandle<Result<ReplayCheck, ReplayError>>)>,
+    replays: Vec<(PathBuf, Job<Result<ReplayCheck, ReplayError>>)>,
+    /// What the session was built from, when it was built from a spec (tests build engines
+    /// of their own): what [`Session::configure`] changes.
+    pub(crate) spec: Option<SessionSpec>,
+    /// The person's devices, for the operators a reconfiguration builds.
+    pub(crate) devices: Option<InputHub>,
+    /// The monitor the engine runs, when it runs one from a file.
+    pub(crate) monitor: Option<MonitorInfo>,
 }
 
 impl Session {
@@ -153,7 +163,20 @@ impl Session {
             keep_rewound: false,
             rewound_parent: None,
             replays: Vec::new(),
+            spec: None,
+            devices: None,
+            monitor: None,
         }
+    }
+
+    /// What the session was built from (`None` for an engine assembled by hand).
+    pub fn spec(&self) -> Option<&SessionSpec> {
+        self.spec.as_ref()
+    }
+
+    /// The monitor the engine runs from a file, if it runs one.
+    pub fn monitor(&self) -> Option<&MonitorInfo> {
+        self.monitor.as_ref()
     }
 
     /// Keeps the takes a rewind closes while recording in the dataset, instead of moving
@@ -212,13 +235,18 @@ impl Session {
         )
     }
 
-    /// Drives another environment (task or robot) with its operators; refused while an
-    /// episode is recorded or reviewed.
-    pub fn replace(&mut self, env: Env, operators: Operators) -> Result<(), SessionError> {
-        if self.recorder.is_some() {
+    /// Drives another environment (task or robot) under `protocol` with its operators;
+    /// refused while an episode is recorded or reviewed.
+    pub fn replace(
+        &mut self,
+        env: Env,
+        protocol: Box<dyn Protocol>,
+        operators: Operators,
+    ) -> Result<(), SessionError> {
+        if self.has_episode_open() {
             return Err(SessionError::EpisodeOpen);
         }
-        self.engine.replace(env, operators);
+        self.engine.replace(env, protocol, operators);
         self.after_change();
         Ok(())
     }
@@ -229,7 +257,7 @@ impl Session {
         protocol: Box<dyn Protocol>,
         operators: Operators,
     ) -> Result<(), SessionError> {
-        if self.recorder.is_some() {
+        if self.has_episode_open() {
             return Err(SessionError::EpisodeOpen);
         }
         self.engine
@@ -247,6 +275,26 @@ impl Session {
     /// Runs `monitor` from the next step on.
     pub fn set_monitor(&mut self, monitor: Box<dyn Monitor>) {
         self.engine.set_monitor(monitor);
+        self.monitor = None;
+    }
+
+    /// Renders `cameras` at every step from now on (not while an episode is open: its
+    /// cameras were recorded in its `episode` record).
+    pub fn set_cameras(
+        &mut self,
+        cameras: Option<Box<dyn CameraFeed>>,
+    ) -> Result<(), SessionError> {
+        if self.has_episode_open() {
+            return Err(SessionError::EpisodeOpen);
+        }
+        self.engine.set_cameras(cameras);
+        Ok(())
+    }
+
+    /// Whether an episode is being recorded or reviewed (the task, robot and protocol cannot
+    /// change then).
+    pub fn has_episode_open(&self) -> bool {
+        self.recorder.is_some()
     }
 
     fn after_change(&mut self) {
@@ -434,6 +482,7 @@ impl Session {
             },
         };
         let checks = self.engine.checks();
+        let flagged = self.engine.protocol_status().flagged;
         let Some(recorder) = self.recorder.as_mut() else {
             return;
         };
@@ -459,6 +508,7 @@ impl Session {
         self.state = SessionState::Review {
             suggested,
             checks,
+            flagged,
             steps: recorder.steps(),
             part: recorder.part_path().to_path_buf(),
         };
@@ -708,17 +758,21 @@ impl Session {
 
     /// Says what the finished determinism checks found.
     fn collect_replays(&mut self) {
-        let (done, running): (Vec<_>, Vec<_>) = std::mem::take(&mut self.replays)
-            .into_iter()
-            .partition(|(_, h)| h.is_finished());
-        self.replays = running;
-        for (path, handle) in done {
+        let mut finished = Vec::new();
+        self.replays.retain_mut(|(path, job)| match job.poll() {
+            Some(outcome) => {
+                finished.push((path.clone(), outcome));
+                false
+            }
+            None => true,
+        });
+        for (path, outcome) in finished {
             let name = path
                 .file_name()
                 .unwrap_or_default()
                 .to_string_lossy()
                 .into_owned();
-            match handle.join() {
+            match outcome {
                 Ok(Ok(c)) if c.passed => self.notice(
                     false,
                     format!(
@@ -735,7 +789,7 @@ impl Session {
                     ),
                 ),
                 Ok(Err(e)) => self.notice(true, format!("replay check: {e}")),
-                Err(_) => self.notice(true, format!("{name}: the replay check panicked")),
+                Err(lost) => self.notice(true, format!("{name}: {lost}")),
             }
         }
     }
@@ -780,10 +834,11 @@ impl Session {
     /// it was.
     fn saved_file(&mut self, file: FinishedEpisode) {
         let path = file.path.clone();
-        self.replays.push((
-            path.clone(),
-            std::thread::spawn(move || crate::replay::check_and_record(&path)),
-        ));
+        let job = Job::spawn("the replay check", {
+            let path = path.clone();
+            move || crate::verify::check_and_record(&path)
+        });
+        self.replays.push((path, job));
         Arc::make_mut(&mut self.saved).push(file);
     }
 

@@ -7,11 +7,11 @@
 use std::path::Path;
 
 use foxglove::messages::FrameTransforms;
+use tandem_command::{Action, CommandFrame, TeleopCommand};
 use tandem_episode::schema::topic;
 use tandem_episode::{
     EpisodeFile, EpisodeInfo, ReadError, RelabelError, ReplayCheck, Step, record_replay_check,
 };
-use tandem_sim::control::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_sim::description::RobotDescription;
 use tandem_sim::env::{Env, EnvConfig, EnvError};
 use tandem_sim::profile::RobotProfile;
@@ -19,7 +19,7 @@ use tandem_sim::task::TaskKind;
 use tandem_sim::{Pose, Rotation, Vector};
 
 use crate::playback::pose_of;
-use crate::protocol::ProtocolKind;
+use tandem_protocols::protocol::ProtocolKind;
 
 /// Largest tool or object position error (m) a replay may show and pass.
 pub const POSITION_TOLERANCE_M: f64 = 1e-4;
@@ -126,27 +126,11 @@ pub fn check_and_record(path: &Path) -> Result<ReplayCheck, ReplayError> {
     Ok(check)
 }
 
-/// The command a recorded step executed: its twist in its frame, the gripper's target as
-/// open / close / a fraction (of this robot's full opening), the base's speeds.
+/// The command a recorded step executed: its action in its frame, for this robot's gripper.
 fn command_of(step: &Step, env: &Env) -> Option<TeleopCommand> {
-    let a = &step.action;
-    if a.len() < 9 {
-        return None;
-    }
     let frame: CommandFrame = step.command_frame.parse().ok()?;
-    let gripper = match env.gripper() {
-        None => GripperCommand::Hold,
-        Some(g) if a[6] >= g.max_width => GripperCommand::Open,
-        Some(_) if a[6] <= 0.0 => GripperCommand::Close,
-        Some(g) => GripperCommand::Opening(a[6] / g.max_width),
-    };
-    Some(TeleopCommand {
-        linear: [a[0], a[1], a[2]],
-        angular: [a[3], a[4], a[5]],
-        frame,
-        gripper,
-        base: [a[7], a[8]],
-    })
+    let action = Action::from_slice(&step.action)?;
+    Some(action.to_command(frame, env.gripper().map(|g| g.max_width)))
 }
 
 /// The angle (rad) between two orientations, in f64 through atan2 (stable for the tiny

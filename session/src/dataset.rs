@@ -9,7 +9,7 @@ use tandem_episode::{
     recover_folder,
 };
 
-use crate::engine::Engine;
+use tandem_protocols::engine::Engine;
 
 /// A dataset folder episodes are recorded into.
 #[derive(Clone, Debug)]

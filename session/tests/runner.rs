@@ -7,14 +7,14 @@ use std::time::{Duration, Instant};
 
 use tandem_episode::WriteConfig;
 use tandem_protocols::camera_feed::TestPatternFeed;
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::{
     ExpertOperator, Operator, OperatorAction, OperatorContext, OperatorRequest, Operators,
 };
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_protocols::session::runner::{SessionRunner, SessionView};
-use tandem_protocols::session::{Session, SessionState};
+use tandem_session::dataset::Dataset;
+use tandem_session::runner::{SessionRunner, SessionView};
+use tandem_session::{Session, SessionState};
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::ExpertConfig;
 use tandem_sim::task::TaskKind;
@@ -82,7 +82,7 @@ fn a_reset_button_acts_after_the_practice_episode_has_ended() {
         .with_cameras(Some(Box::new(TestPatternFeed)));
     let session = Session::new(engine, dataset, WriteConfig::default());
     // Twenty times real time: the expert's episode ends within a few seconds.
-    let runner = SessionRunner::spawn(session, 20.0);
+    let runner = SessionRunner::spawn(session, 20.0).expect("the session thread starts");
     wait_for(&runner, "the expert's episode ends", |view| {
         matches!(view.state, SessionState::Ended(_))
     });

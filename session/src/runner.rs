@@ -9,18 +9,17 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tandem_episode::{CameraFrame, FinishedEpisode, MonitorSample};
-use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 use tandem_sim::scene::{self, Visual};
 use tandem_sim::task::{FailureReason, TaskKind};
 use tandem_sim::{Pose, Vector};
 
-use super::{Notice, Session, SessionRequest, SessionState};
-use crate::engine::LastStep;
-use crate::monitor::Monitor;
-use crate::operator::Operators;
-use crate::protocol::{Protocol, ProtocolStatus};
+use crate::session::{Notice, Session, SessionRequest, SessionState};
+use crate::spec::{ConfigureError, MonitorInfo, SessionSpec};
 use crate::stats::Rolling;
+use tandem_job::{Completer, Job};
+use tandem_protocols::engine::LastStep;
+use tandem_protocols::protocol::ProtocolStatus;
 
 /// Control steps between refreshes of the loop's percentiles.
 const STATS_EVERY: u64 = 20;
@@ -29,14 +28,9 @@ const STATS_EVERY: u64 = 20;
 pub enum RunnerRequest {
     /// A request of the operator's.
     Session(SessionRequest),
-    /// Drive another environment (task or robot) with these operators.
-    Replace(Box<Env>, Operators),
-    /// Drive with other operators.
-    SetOperators(Operators),
-    /// Run another protocol with its operators.
-    SetProtocol(Box<dyn Protocol>, Operators),
-    /// Run this monitor from the next step on.
-    SetMonitor(Box<dyn Monitor>),
+    /// Change the session to this spec ([`Session::configure`], built on the session
+    /// thread); the outcome goes to the completer.
+    Configure(Box<SessionSpec>, Completer<Result<(), ConfigureError>>),
 }
 
 /// Timing of the control loop.
@@ -87,6 +81,10 @@ pub struct SessionView {
     pub protocol: ProtocolStatus,
     /// The running monitor's name (`None` without one).
     pub monitor: Option<String>,
+    /// The running monitor's file, kind and rule, when it runs from a file.
+    pub monitor_file: Option<MonitorInfo>,
+    /// What the session was built from (`None` for an engine assembled by hand).
+    pub spec: Option<SessionSpec>,
     /// Its samples of this episode, the newest last.
     pub monitor_samples: Arc<Vec<MonitorSample>>,
     /// Failures the task detected in this episode, with their step.
@@ -132,6 +130,8 @@ impl SessionView {
             last: session.engine().last_step().clone(),
             protocol: session.engine().protocol_status(),
             monitor: Some(session.engine().monitor_name()).filter(|n| n != "none"),
+            monitor_file: session.monitor().cloned(),
+            spec: session.spec().cloned(),
             monitor_samples: Arc::new(session.engine().monitor_history().cloned().collect()),
             failures: session.engine().failures().to_vec(),
             tcp: env.tcp_pose(),
@@ -158,7 +158,7 @@ impl SessionView {
 
     /// Why the robot is held still, if it is (a released deadman, no device, nobody driving).
     pub fn held(&self) -> Option<&str> {
-        let human_drives = self.protocol.driver == crate::protocol::Driver::Human;
+        let human_drives = self.protocol.driver == tandem_protocols::protocol::Driver::Human;
         self.last
             .human
             .as_ref()
@@ -185,8 +185,9 @@ pub struct SessionRunner {
 }
 
 impl SessionRunner {
-    /// Starts stepping `session` at its control rate times `speed` (1 = real time).
-    pub fn spawn(session: Session, speed: f64) -> Self {
+    /// Starts stepping `session` at its control rate times `speed` (1 = real time); fails
+    /// only if the system cannot start a thread.
+    pub fn spawn(session: Session, speed: f64) -> std::io::Result<Self> {
         let (requests, receiver) = mpsc::channel();
         let view = Arc::new(Mutex::new(SessionView::of(
             &session,
@@ -196,13 +197,12 @@ impl SessionRunner {
         let shared = view.clone();
         let thread = std::thread::Builder::new()
             .name("session".into())
-            .spawn(move || run(session, speed, receiver, shared))
-            .expect("spawning the session thread");
-        Self {
+            .spawn(move || run(session, speed, receiver, shared))?;
+        Ok(Self {
             requests,
             view,
             thread: Some(thread),
-        }
+        })
     }
 
     /// Sends a request; it is acted on before the next control step.
@@ -214,6 +214,14 @@ impl SessionRunner {
     /// Sends a session request.
     pub fn request(&self, request: SessionRequest) {
         self.send(RunnerRequest::Session(request));
+    }
+
+    /// Asks the session thread to change the session to `spec`; the job gives the outcome
+    /// (its notices come with the view).
+    pub fn configure(&self, spec: SessionSpec) -> Job<Result<(), ConfigureError>> {
+        let (completer, job) = Job::pending("reconfiguring the session");
+        self.send(RunnerRequest::Configure(Box::new(spec), completer));
+        job
     }
 
     /// The view of the last step (locked while held: keep it short).
@@ -332,28 +340,13 @@ fn run(
 }
 
 fn apply(session: &mut Session, request: RunnerRequest) {
-    let refused = match request {
-        RunnerRequest::Session(request) => {
-            session.handle(request);
-            Ok(())
+    match request {
+        RunnerRequest::Session(request) => session.handle(request),
+        RunnerRequest::Configure(spec, reply) => {
+            let outcome = session.configure(*spec).map(|notices| {
+                session.notices.extend(notices);
+            });
+            reply.complete(outcome);
         }
-        RunnerRequest::Replace(env, operators) => session.replace(*env, operators),
-        RunnerRequest::SetOperators(operators) => {
-            session.set_operators(operators);
-            Ok(())
-        }
-        RunnerRequest::SetProtocol(protocol, operators) => {
-            session.set_protocol(protocol, operators)
-        }
-        RunnerRequest::SetMonitor(monitor) => {
-            session.set_monitor(monitor);
-            Ok(())
-        }
-    };
-    if let Err(e) = refused {
-        session.notices.push(Notice {
-            error: true,
-            text: e.to_string(),
-        });
     }
 }

@@ -6,9 +6,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use super::nap;
-use crate::hub::{DeviceKind, InputHub};
-use crate::spacenav::{SpacenavClient, SpacenavEvent, socket_path};
+use crate::nap;
+use tandem_input::hub::{DeviceKind, InputHub};
+use tandem_input::spacenav::{SpacenavClient, SpacenavEvent, socket_path};
 
 /// The hub id of the spacenavd device.
 pub const DEVICE_ID: &str = "spacenavd";

@@ -2,19 +2,19 @@
 //! from each file's summary and metadata, sorted by any column and filtered by outcome,
 //! protocol, reason, operator or text, with totals; the selected episode relabelled (the
 //! same atomic revision as `tandem episode relabel`) or discarded to the dataset's
-//! `.trash/`, with undo, and the trash listed to restore from.
+//! `.trash/`, with undo, and the trash listed to restore from. The file work is
+//! [`files`]', on threads of its own.
+
+mod files;
 
 use std::path::{Path, PathBuf};
-use std::thread::JoinHandle;
 
+use files::{FileDone, FileTask, FolderRead, TrashedFile, file_name};
 use indicatif::HumanBytes;
 use strum::IntoEnumIterator;
 use tandem_episode::browse::{Column, RowFilter, problem_text, select};
-use tandem_episode::{
-    EpisodeFile, EpisodeRow, Label, LabelEdit, Listing, Outcome, ReplayCheck, Termination, relabel,
-    trash,
-};
-use tandem_protocols::replay::check_and_record;
+use tandem_episode::{EpisodeRow, Label, LabelEdit, Listing, Outcome, Termination};
+use tandem_job::Job;
 use tandem_sim::task::{FailureReason, TaskKind};
 
 /// Height of a table row (points).
@@ -47,7 +47,7 @@ pub struct EpisodeBrowser {
     /// Whether the window is up.
     pub open: bool,
     dir: PathBuf,
-    loading: Option<JoinHandle<Result<FolderRead, String>>>,
+    loading: Option<Job<Result<FolderRead, String>>>,
     /// The trash as of the last listing.
     trash: Vec<TrashedFile>,
     /// Counts the listings read, so the selection below knows when it is stale.
@@ -67,10 +67,14 @@ pub struct EpisodeBrowser {
     message: Option<(bool, String)>,
     /// How many saved episodes the session had at the last listing.
     saved_seen: usize,
-    /// A determinism check started from the browser.
-    verifying: Option<JoinHandle<Result<ReplayCheck, String>>>,
+    /// A file task asked for this frame, started once the frame is drawn.
+    asked: Option<FileTask>,
+    /// The file task running (one at a time: the buttons wait meanwhile).
+    working: Option<Job<FileDone>>,
     /// The selected episode's earlier labels: its file, its relabel count when read, them.
     history: Option<(PathBuf, usize, Vec<Outcome>)>,
+    /// The earlier labels being read.
+    history_reading: Option<Job<(PathBuf, usize, Vec<Outcome>)>>,
     /// An episode the operator asked to replay, until the app takes it.
     replay_request: Option<PathBuf>,
 }
@@ -94,8 +98,10 @@ impl EpisodeBrowser {
             show_trash: false,
             message: None,
             saved_seen: 0,
-            verifying: None,
+            asked: None,
+            working: None,
             history: None,
+            history_reading: None,
             replay_request: None,
         }
     }
@@ -116,9 +122,8 @@ impl EpisodeBrowser {
     /// Reads the folder again, on a thread of its own.
     pub fn refresh(&mut self) {
         let dir = self.dir.clone();
-        self.loading = Some(std::thread::spawn(move || {
-            let listing = Listing::read(&dir).map_err(|e| e.to_string())?;
-            Ok((listing, read_trash(&dir)))
+        self.loading = Some(Job::spawn("listing the dataset", move || {
+            files::read_folder(&dir)
         }));
     }
 
@@ -133,10 +138,27 @@ impl EpisodeBrowser {
             self.saved_seen = saved;
             self.refresh();
         }
-        if self.loading.as_ref().is_some_and(|h| h.is_finished())
-            && let Some(handle) = self.loading.take()
+        self.take_finished();
+        let mut open = self.open;
+        egui::Window::new("Episodes")
+            .open(&mut open)
+            .default_size([1000.0, 560.0])
+            .show(ctx, |ui| self.contents(ui, task.failure_modes(), labeler));
+        self.open = open;
+        if let Some(task) = self.asked.take()
+            && self.working.is_none()
         {
-            match handle.join() {
+            self.working = Some(Job::spawn("the episode browser's file task", move || {
+                files::run(task)
+            }));
+        }
+    }
+
+    /// Takes in what the folder read, the file task and the label history finished.
+    fn take_finished(&mut self) {
+        if let Some(read) = self.loading.as_mut().and_then(Job::poll) {
+            self.loading = None;
+            match read {
                 Ok(Ok((listing, trash))) => {
                     self.listing = Some(listing);
                     self.generation += 1;
@@ -144,38 +166,45 @@ impl EpisodeBrowser {
                     self.error = None;
                 }
                 Ok(Err(e)) => self.error = Some(e),
-                Err(_) => self.error = Some("the listing thread panicked".into()),
+                Err(lost) => self.error = Some(lost.to_string()),
             }
         }
-        if self.verifying.as_ref().is_some_and(|h| h.is_finished())
-            && let Some(handle) = self.verifying.take()
-        {
-            self.message = Some(match handle.join() {
-                Ok(Ok(c)) => (
-                    !c.passed,
-                    format!(
-                        "replay {}: {} steps, max error {:.3} mm / {:.3} mrad",
-                        if c.passed {
-                            "matches"
-                        } else {
-                            "DOES NOT match"
-                        },
-                        c.steps,
-                        c.max_position_error_m * 1000.0,
-                        c.max_angle_error_rad * 1000.0
-                    ),
-                ),
-                Ok(Err(e)) => (true, e),
-                Err(_) => (true, "the replay check panicked".into()),
-            });
+        if let Some(done) = self.working.as_mut().and_then(Job::poll) {
+            self.working = None;
+            match done {
+                Ok(done) => {
+                    if let Some(discarded) = done.discarded {
+                        if self
+                            .selected
+                            .as_ref()
+                            .is_some_and(|(p, _)| *p == discarded.1)
+                        {
+                            self.selected = None;
+                        }
+                        self.undo.push(discarded);
+                    }
+                    if let Some(restored) = done.restored {
+                        self.undo.retain(|(t, _)| *t != restored);
+                    }
+                    self.message = Some((done.error, done.message));
+                }
+                Err(lost) => self.message = Some((true, lost.to_string())),
+            }
             self.refresh();
         }
-        let mut open = self.open;
-        egui::Window::new("Episodes")
-            .open(&mut open)
-            .default_size([1000.0, 560.0])
-            .show(ctx, |ui| self.contents(ui, task.failure_modes(), labeler));
-        self.open = open;
+        if let Some(read) = self.history_reading.as_mut().and_then(Job::poll) {
+            self.history_reading = None;
+            self.history = read.ok();
+        }
+    }
+
+    /// Asks for `task` (started once this frame is drawn, unless one is running).
+    fn ask(&mut self, task: FileTask) {
+        if self.working.is_some() {
+            self.message = Some((true, "wait for the file task running to finish".into()));
+        } else {
+            self.asked = Some(task);
+        }
     }
 
     fn contents(&mut self, ui: &mut egui::Ui, reasons: &[FailureReason], labeler: &str) {
@@ -195,8 +224,10 @@ impl EpisodeBrowser {
                     .on_hover_text(format!("put {} back", file_name(&was)))
                     .clicked()
             {
-                self.restore(&trashed);
-                self.undo.pop();
+                self.ask(FileTask::Restore(trashed));
+            }
+            if self.working.is_some() {
+                ui.spinner();
             }
         });
         if let Some((error, text)) = &self.message {
@@ -399,11 +430,12 @@ impl EpisodeBrowser {
                 .history
                 .as_ref()
                 .is_none_or(|(p, n, _)| p != &path || *n != row.relabels);
-            if stale {
-                let revisions = EpisodeFile::open(&path)
-                    .map(|f| f.revisions)
-                    .unwrap_or_default();
-                self.history = Some((path.clone(), row.relabels, revisions));
+            if stale && self.history_reading.is_none() {
+                let (file, relabels) = (path.clone(), row.relabels);
+                self.history_reading = Some(Job::spawn("reading earlier labels", move || {
+                    let revisions = files::revisions(&file);
+                    (file, relabels, revisions)
+                }));
             }
             if let Some((_, _, revisions)) = &self.history {
                 egui::CollapsingHeader::new(format!("Earlier labels ({})", revisions.len()))
@@ -449,32 +481,17 @@ impl EpisodeBrowser {
                     failure_reason: Some(label.failure_reason.clone()),
                     labeler: label.labeler.clone(),
                 };
-                self.message = Some(match relabel(&path, &edit) {
-                    Ok(outcome) => (
-                        false,
-                        format!(
-                            "relabelled {}: {} (revision {})",
-                            file_name(&path),
-                            outcome.termination.name(),
-                            outcome.revision
-                        ),
-                    ),
-                    Err(e) => (true, format!("{}: {e}", path.display())),
-                });
-                self.refresh();
+                self.ask(FileTask::Relabel(path.clone(), edit));
             }
             if ui
-                .add_enabled(self.verifying.is_none(), egui::Button::new("Verify replay"))
+                .add_enabled(self.working.is_none(), egui::Button::new("Verify replay"))
                 .on_hover_text(
                     "replay its commands from its seed and compare with the recorded poses; \
                      the result goes into the file",
                 )
                 .clicked()
             {
-                let file = path.clone();
-                self.verifying = Some(std::thread::spawn(move || {
-                    check_and_record(&file).map_err(|e| e.to_string())
-                }));
+                self.ask(FileTask::Verify(path.clone()));
             }
             if ui
                 .button("Discard to trash")
@@ -483,15 +500,7 @@ impl EpisodeBrowser {
                 )
                 .clicked()
             {
-                self.message = Some(match trash::discard(&path) {
-                    Ok(trashed) => {
-                        self.undo.push((trashed, path.clone()));
-                        self.selected = None;
-                        (false, format!("{} moved to the trash", file_name(&path)))
-                    }
-                    Err(e) => (true, e.to_string()),
-                });
-                self.refresh();
+                self.ask(FileTask::Discard(path.clone()));
             }
         });
     }
@@ -516,53 +525,13 @@ impl EpisodeBrowser {
                 }
             });
         if let Some(file) = restore {
-            self.restore(&file);
-            self.undo.retain(|(t, _)| t != &file);
+            self.ask(FileTask::Restore(file));
         }
-    }
-
-    fn restore(&mut self, trashed: &Path) {
-        self.message = Some(match trash::restore(trashed) {
-            Ok(path) => (false, format!("{} restored", file_name(&path))),
-            Err(e) => (true, e.to_string()),
-        });
-        self.refresh();
     }
 }
 
 /// What a selection of rows was made under: the filter, the sort, the listing's generation.
 type SelectionKey = (RowFilter, (Column, bool), u64);
-
-/// What one read of the folder gives: the listing and the trash.
-type FolderRead = (Listing, Vec<TrashedFile>);
-
-/// A file in the dataset's trash, as the trash view lists it.
-struct TrashedFile {
-    path: PathBuf,
-    /// Protocol, outcome and robot, or why they cannot be read.
-    summary: String,
-}
-
-/// The dataset's trash, each file summarised from its metadata (read with the listing, not
-/// every frame).
-fn read_trash(dir: &Path) -> Vec<TrashedFile> {
-    trash::trashed(dir)
-        .into_iter()
-        .map(|path| {
-            let summary = EpisodeFile::open(&path)
-                .map(|f| {
-                    format!(
-                        "{} · {} · {}",
-                        f.info.protocol,
-                        f.outcome.termination.name(),
-                        f.info.robot
-                    )
-                })
-                .unwrap_or_else(|_| "unfinished or unreadable (restored, it is recovered)".into());
-            TrashedFile { path, summary }
-        })
-        .collect()
-}
 
 /// Totals over the rows shown, and how many the folder has.
 fn totals(ui: &mut egui::Ui, listing: &Listing, shown: &[usize]) {
@@ -631,10 +600,4 @@ fn label_of(row: &EpisodeRow, labeler: &str) -> Label {
         failure_reason: row.failure_reason.clone(),
         labeler: labeler.to_string(),
     }
-}
-
-fn file_name(path: &Path) -> String {
-    path.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| path.display().to_string())
 }

@@ -1,19 +1,24 @@
 //! The operator session without a window: record, review, keep or discard, seeds, refusals,
 //! unattended collection, rewinding in practice and a paused operator, stepped directly (no thread).
 
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
 use std::path::{Path, PathBuf};
 
+use tandem_command::TeleopCommand;
 use tandem_episode::schema::topic;
 use tandem_episode::{ActionSource, EpisodeFile, EventKind, Label, Termination, WriteConfig};
 use tandem_protocols::camera_feed::TestPatternFeed;
-use tandem_protocols::dataset::Dataset;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::{
     ExpertOperator, Operator, OperatorAction, OperatorContext, Operators,
 };
 use tandem_protocols::protocol::ProtocolKind;
-use tandem_protocols::session::{Session, SessionRequest, SessionState};
-use tandem_sim::control::TeleopCommand;
+use tandem_session::dataset::Dataset;
+use tandem_session::{Session, SessionRequest, SessionState};
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::expert::ExpertConfig;
 use tandem_sim::task::TaskKind;
@@ -166,7 +171,11 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_goes_to_the_trash() {
         session.step();
     }
     // Changing the task or resetting mid-recording is refused.
-    assert!(session.replace(env(9), human(IDLE)).is_err());
+    assert!(
+        session
+            .replace(env(9), ProtocolKind::Demo.build(), human(IDLE))
+            .is_err()
+    );
     session.handle(SessionRequest::Reset(Some(9)));
     assert!(matches!(
         session.state(),

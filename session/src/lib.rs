@@ -1,0 +1,28 @@
+//! Tandem's sessions: the step engine put to work, in the window and headless.
+//!
+//! - [`spec`]: the one place a session is assembled from what was chosen (task, robot,
+//!   protocol, operators, policy, monitor, dataset);
+//! - [`session`]: an operator's session (practice, record, review, rewind) over one engine;
+//! - [`runner`]: the session stepped at its control rate on a thread of its own, and the
+//!   view the window draws;
+//! - [`headless`]: episodes run or recorded without a window;
+//! - [`dataset`]: the dataset folder episodes are recorded into, and each new episode's
+//!   `episode` record;
+//! - [`verify`]: the determinism check: an episode replayed from its seed and compared;
+//! - [`playback`]: a finished episode read for the window's replay (poses from `/tf`, spans,
+//!   markers, images on a thread);
+//! - [`stats`]: rolling timing percentiles.
+
+pub mod dataset;
+pub mod headless;
+pub mod playback;
+pub mod runner;
+pub mod session;
+pub mod spec;
+pub mod stats;
+pub mod verify;
+
+pub use session::{
+    Notice, REWIND_HISTORY_S, REWOUND, Session, SessionError, SessionRequest, SessionState,
+};
+pub use spec::{SessionSpec, SpecError};
