@@ -3,6 +3,7 @@
 //! - [`spec`]: the one place a session is assembled from what was chosen (task, robot,
 //!   protocol, operators, policy, monitor, dataset);
 //! - [`session`]: an operator's session (practice, record, review, rewind) over one engine;
+//! - [`rewind`]: its rewind history;
 //! - [`runner`]: the session stepped at its control rate on a thread of its own, and the
 //!   view the window draws;
 //! - [`headless`]: episodes run or recorded without a window;
@@ -13,16 +14,17 @@
 //!   markers, images on a thread);
 //! - [`stats`]: rolling timing percentiles.
 
+mod checks;
 pub mod dataset;
 pub mod headless;
 pub mod playback;
+pub mod rewind;
 pub mod runner;
 pub mod session;
 pub mod spec;
 pub mod stats;
 pub mod verify;
 
-pub use session::{
-    Notice, REWIND_HISTORY_S, REWOUND, Session, SessionError, SessionRequest, SessionState,
-};
+pub use rewind::REWIND_HISTORY_S;
+pub use session::{Notice, REWOUND, Session, SessionError, SessionRequest, SessionState};
 pub use spec::{SessionSpec, SpecError};

@@ -126,7 +126,7 @@ impl SessionView {
             time: env.time(),
             operator: session.engine().operator_name(),
             has_policy: session.engine().has_policy(),
-            state: session.state().clone(),
+            state: session.state(),
             last: session.engine().last_step().clone(),
             protocol: session.engine().protocol_status(),
             monitor: Some(session.engine().monitor_name()).filter(|n| n != "none"),

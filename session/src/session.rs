@@ -6,23 +6,28 @@
 //! with the protocol's checks beside it, and the episode is kept or discarded → practice on a
 //! fresh reset. The [`Session`] is single-threaded and knows nothing of windows; [`crate::runner`]
 //! steps it at the control rate on its own thread.
+//!
+//! The episode being recorded or reviewed is owned by the stage the session is in
+//! ([`Stage`]): no recorder outlives its episode, and no episode is open outside those two
+//! stages. Its rewind history is [`crate::rewind`], the checks of kept episodes
+//! [`crate::checks`].
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
 use tandem_episode::{
-    Branch, EventKind, FinishedEpisode, Label, ReplayCheck, Termination, WriteConfig, WriterStopped,
+    Branch, EventKind, FinishedEpisode, Label, Termination, WriteConfig, WriterStopped,
 };
 use tandem_input::hub::InputHub;
-use tandem_job::Job;
 use tandem_sim::env::Env;
 use tandem_sim::rollout::Ending;
 
+use crate::checks::ReplayChecks;
 use crate::dataset::Dataset;
+use crate::rewind::History;
 use crate::spec::{MonitorInfo, SessionSpec};
-use crate::verify::ReplayError;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::engine::{Engine, EngineMoment, EngineStep};
 use tandem_protocols::monitor::Monitor;
@@ -59,6 +64,38 @@ pub enum SessionState {
     },
 }
 
+/// What the session is doing, owning the episode that is open.
+enum Stage {
+    /// Practice (`None`), or a practice episode that ended: nothing is written.
+    Idle(Option<Ending>),
+    /// An episode is being recorded into `recorder`.
+    Recording {
+        /// Its recorder.
+        recorder: EpisodeRecorder,
+        /// Steps recorded so far.
+        steps: u32,
+        /// When recording started.
+        started: Instant,
+    },
+    /// A recorded episode waits for the operator's verdict.
+    Review {
+        /// Its recorder, to be finished (kept) or discarded.
+        recorder: EpisodeRecorder,
+        /// What the task and the protocol say of it.
+        verdict: Verdict,
+    },
+}
+
+/// What the task and the protocol say of a recorded episode, for its review.
+struct Verdict {
+    /// The label the task's predicates suggest.
+    suggested: Label,
+    /// The protocol's checks.
+    checks: BTreeMap<String, String>,
+    /// The checks whose value flags the episode.
+    flagged: BTreeSet<String>,
+}
+
 /// What the operator (or the UI) asks of the session.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SessionRequest {
@@ -83,14 +120,11 @@ pub enum SessionRequest {
     },
     /// Start over from this seed, or the next one.
     Reset(Option<u64>),
-    /// Put the world back this many seconds (at most [`REWIND_HISTORY_S`]). While
+    /// Put the world back this many seconds (at most [`crate::REWIND_HISTORY_S`]). While
     /// recording, the rewound take goes on as an episode of its own, branched from the take
     /// before the rewind (which is closed as `abort`, reason `rewound`).
     Rewind(f32),
 }
-
-/// How far back a session can rewind (s): a snapshot of every control step is kept for it.
-pub const REWIND_HISTORY_S: f32 = 10.0;
 
 /// The failure reason of a take closed by a rewind while recording.
 pub const REWOUND: &str = "rewound";
@@ -120,23 +154,21 @@ pub struct Session {
     engine: Engine,
     pub(crate) dataset: Dataset,
     pub(crate) write: WriteConfig,
-    state: SessionState,
-    recorder: Option<EpisodeRecorder>,
+    stage: Stage,
     pub(crate) notices: Vec<Notice>,
     pub(crate) saved: Arc<Vec<FinishedEpisode>>,
     unattended: bool,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
-    /// The last [`REWIND_HISTORY_S`] since the reset, one moment per control step, oldest
-    /// first.
-    history: VecDeque<EngineMoment>,
+    /// The moments to rewind to.
+    history: History,
     /// Whether a take closed by a rewind while recording is kept in the dataset (otherwise
     /// it goes to the trash, to restore from).
     keep_rewound: bool,
     /// A take a rewind closed, until its branch holds its steps.
     rewound_parent: Option<FinishedEpisode>,
     /// Determinism checks of saved episodes, running beside the session.
-    replays: Vec<(PathBuf, Job<Result<ReplayCheck, ReplayError>>)>,
+    replays: ReplayChecks,
     /// What the session was built from, when it was built from a spec (tests build engines
     /// of their own): what [`Session::configure`] changes.
     pub(crate) spec: Option<SessionSpec>,
@@ -153,16 +185,15 @@ impl Session {
             engine,
             dataset,
             write,
-            state: SessionState::Practice,
-            recorder: None,
+            stage: Stage::Idle(None),
             notices: Vec::new(),
             saved: Arc::default(),
             unattended: false,
             seed_recorded: false,
-            history: VecDeque::new(),
+            history: History::default(),
             keep_rewound: false,
             rewound_parent: None,
-            replays: Vec::new(),
+            replays: ReplayChecks::default(),
             spec: None,
             devices: None,
             monitor: None,
@@ -202,8 +233,22 @@ impl Session {
     }
 
     /// What the session is doing.
-    pub fn state(&self) -> &SessionState {
-        &self.state
+    pub fn state(&self) -> SessionState {
+        match &self.stage {
+            Stage::Idle(None) => SessionState::Practice,
+            Stage::Idle(Some(ending)) => SessionState::Ended(*ending),
+            Stage::Recording { steps, started, .. } => SessionState::Recording {
+                steps: *steps,
+                started: *started,
+            },
+            Stage::Review { recorder, verdict } => SessionState::Review {
+                suggested: verdict.suggested.clone(),
+                checks: verdict.checks.clone(),
+                flagged: verdict.flagged.clone(),
+                steps: recorder.steps(),
+                part: recorder.part_path().to_path_buf(),
+            },
+        }
     }
 
     /// Notices not yet taken by the UI.
@@ -224,15 +269,41 @@ impl Session {
     /// Whether a rewound take's file is still being given its parent's steps (on a thread;
     /// the take is recorded on meanwhile).
     pub fn copying_prefix(&self) -> bool {
-        self.recorder.as_ref().is_some_and(EpisodeRecorder::copying)
+        self.recorder().is_some_and(EpisodeRecorder::copying)
     }
 
     /// Whether the robot is being stepped (not ended, not in review).
     pub fn is_running(&self) -> bool {
-        matches!(
-            self.state,
-            SessionState::Practice | SessionState::Recording { .. }
-        )
+        matches!(self.stage, Stage::Idle(None) | Stage::Recording { .. })
+    }
+
+    /// The open episode's recorder (recording or in review).
+    fn recorder(&self) -> Option<&EpisodeRecorder> {
+        match &self.stage {
+            Stage::Recording { recorder, .. } | Stage::Review { recorder, .. } => Some(recorder),
+            Stage::Idle(_) => None,
+        }
+    }
+
+    /// The open episode's recorder, to write to.
+    fn recorder_mut(&mut self) -> Option<&mut EpisodeRecorder> {
+        match &mut self.stage {
+            Stage::Recording { recorder, .. } | Stage::Review { recorder, .. } => Some(recorder),
+            Stage::Idle(_) => None,
+        }
+    }
+
+    /// Closes the stage: back to practice, with the open episode's recorder (and its
+    /// verdict, if it was in review) handed out to be finished or discarded.
+    fn close_stage(&mut self) -> Option<(EpisodeRecorder, Option<Verdict>)> {
+        match std::mem::replace(&mut self.stage, Stage::Idle(None)) {
+            Stage::Recording { recorder, .. } => Some((recorder, None)),
+            Stage::Review { recorder, verdict } => Some((recorder, Some(verdict))),
+            Stage::Idle(ending) => {
+                self.stage = Stage::Idle(ending);
+                None
+            }
+        }
     }
 
     /// Drives another environment (task or robot) under `protocol` with its operators;
@@ -294,13 +365,13 @@ impl Session {
     /// Whether an episode is being recorded or reviewed (the task, robot and protocol cannot
     /// change then).
     pub fn has_episode_open(&self) -> bool {
-        self.recorder.is_some()
+        self.recorder().is_some()
     }
 
     fn after_change(&mut self) {
         self.history.clear();
         self.take_engine_problems();
-        self.state = SessionState::Practice;
+        self.stage = Stage::Idle(None);
         self.seed_recorded = false;
     }
 
@@ -309,9 +380,9 @@ impl Session {
         match request {
             SessionRequest::StartRecording => self.start_recording(),
             SessionRequest::StopRecording => self.stop_recording(),
-            SessionRequest::ToggleRecording => match self.state {
-                SessionState::Recording { .. } => self.stop_recording(),
-                SessionState::Review { .. } => self.notice(
+            SessionRequest::ToggleRecording => match self.stage {
+                Stage::Recording { .. } => self.stop_recording(),
+                Stage::Review { .. } => self.notice(
                     false,
                     "keep or discard the recorded episode before recording another".into(),
                 ),
@@ -329,7 +400,7 @@ impl Session {
             }
             SessionRequest::Rewind(seconds) => self.rewind(seconds),
             SessionRequest::Reset(seed) => {
-                if self.recorder.is_some() {
+                if self.has_episode_open() {
                     self.notice(
                         false,
                         "stop and review the recording before resetting".into(),
@@ -344,7 +415,10 @@ impl Session {
 
     /// Whether the episode in review is the one written to `part`.
     fn reviewing(&mut self, part: &Path) -> bool {
-        let matches = matches!(&self.state, SessionState::Review { part: p, .. } if p == part);
+        let matches = matches!(
+            &self.stage,
+            Stage::Review { recorder, .. } if recorder.part_path() == part
+        );
         if !matches {
             self.notice(
                 false,
@@ -361,7 +435,9 @@ impl Session {
     /// episode over, or in review) only the operators' buttons are read, so reset and
     /// record still act.
     pub fn step(&mut self) {
-        self.collect_replays();
+        for notice in self.replays.finished() {
+            self.notice(notice.error, notice.text);
+        }
         self.settle_rewound(false);
         if !self.is_running() {
             let requests = self.engine.idle_requests();
@@ -374,32 +450,38 @@ impl Session {
             requests,
             camera_error,
             recording_error,
-        } = self.engine.step(self.recorder.as_mut());
+        } = {
+            let recorder = match &mut self.stage {
+                Stage::Recording { recorder, .. } => Some(recorder),
+                _ => None,
+            };
+            self.engine.step(recorder)
+        };
         if let Some(e) = camera_error {
             self.notice(true, format!("{e}; cameras switched off"));
         }
         if let Some(e) = recording_error {
             self.notice(true, format!("{e}; the steps written so far are kept"));
             // The writer stopped; what reached the file is recovered on the next start.
-            self.recorder = None;
-            self.state = SessionState::Practice;
+            self.close_stage();
             self.settle_rewound(false);
         }
         if let Some(record) = record {
-            if let SessionState::Recording { steps, .. } = &mut self.state {
+            if let Stage::Recording { steps, .. } = &mut self.stage {
                 *steps += 1;
             }
-            self.remember();
+            let hz = self.engine.env().config().control_hz;
+            self.history.remember(self.engine.moment(), hz);
             if let Some(ending) = record.ending {
-                match self.state {
-                    SessionState::Recording { .. } => {
+                match self.stage {
+                    Stage::Recording { .. } => {
                         self.review(Some(ending));
                         if self.unattended {
                             self.keep(suggested_label(ending, "task"));
                             self.start_recording();
                         }
                     }
-                    _ => self.state = SessionState::Ended(ending),
+                    _ => self.stage = Stage::Idle(Some(ending)),
                 }
             }
         }
@@ -418,7 +500,7 @@ impl Session {
     }
 
     fn start_recording(&mut self) {
-        if self.recorder.is_some() {
+        if self.has_episode_open() {
             return;
         }
         // A seed is recorded once: the current one unless it was already recorded.
@@ -445,8 +527,8 @@ impl Session {
             &self.write,
         ) {
             Ok(recorder) => {
-                self.recorder = Some(recorder);
-                self.state = SessionState::Recording {
+                self.stage = Stage::Recording {
+                    recorder,
                     steps: 0,
                     started: Instant::now(),
                 };
@@ -456,14 +538,14 @@ impl Session {
     }
 
     fn stop_recording(&mut self) {
-        if matches!(self.state, SessionState::Recording { .. }) {
+        if matches!(self.stage, Stage::Recording { .. }) {
             self.review(None);
         }
     }
 
     /// Ends the recording's stepping and waits for the operator's verdict.
     fn review(&mut self, ending: Option<Ending>) {
-        if self.recorder.is_none() {
+        if !matches!(self.stage, Stage::Recording { .. }) {
             return;
         }
         let flushed = self.engine.flush_cameras();
@@ -481,9 +563,12 @@ impl Session {
                 labeler: "task".into(),
             },
         };
-        let checks = self.engine.checks();
-        let flagged = self.engine.protocol_status().flagged;
-        let Some(recorder) = self.recorder.as_mut() else {
+        let verdict = Verdict {
+            suggested,
+            checks: self.engine.checks(),
+            flagged: self.engine.protocol_status().flagged,
+        };
+        let Some((mut recorder, _)) = self.close_stage() else {
             return;
         };
         let mut problems = Vec::new();
@@ -505,32 +590,16 @@ impl Session {
         {
             problems.push(e.to_string());
         }
-        self.state = SessionState::Review {
-            suggested,
-            checks,
-            flagged,
-            steps: recorder.steps(),
-            part: recorder.part_path().to_path_buf(),
-        };
+        self.stage = Stage::Review { recorder, verdict };
         for problem in problems {
             self.notice(true, problem);
         }
     }
 
-    /// Keeps the moment just stepped to, dropping what is older than the history.
-    fn remember(&mut self) {
-        let hz = self.engine.env().config().control_hz as f32;
-        let keep = (REWIND_HISTORY_S * hz).round().max(1.0) as usize;
-        while self.history.len() >= keep {
-            self.history.pop_front();
-        }
-        self.history.push_back(self.engine.moment());
-    }
-
     /// Puts the world back `seconds` (to the oldest moment kept, if that is nearer); while
     /// recording, the take goes on as a branch of its own.
     fn rewind(&mut self, seconds: f32) {
-        if matches!(self.state, SessionState::Review { .. }) {
+        if matches!(self.stage, Stage::Review { .. }) {
             self.notice(
                 false,
                 "keep or discard the recorded episode before rewinding".into(),
@@ -539,25 +608,15 @@ impl Session {
         }
         let now = self.engine.env().step_index();
         let back = (seconds.max(0.0) * self.engine.env().config().control_hz as f32).round() as u32;
-        let target = now.saturating_sub(back);
-        let Some(at) = self
-            .history
-            .iter()
-            .rposition(|m| m.step() <= target)
-            .or((!self.history.is_empty()).then_some(0))
-        else {
+        let Some(moment) = self.history.back(now, back) else {
             self.notice(false, "nothing to rewind to yet".into());
             return;
         };
-        self.history.truncate(at + 1);
-        let Some(moment) = self.history.back().cloned() else {
-            return;
-        };
-        if self.recorder.is_some() {
+        if self.has_episode_open() {
             self.branch(&moment);
         } else {
             self.engine.rewind(&moment);
-            self.state = SessionState::Practice;
+            self.stage = Stage::Idle(None);
         }
         let period = self.engine.env().control_period();
         self.notice(
@@ -577,12 +636,12 @@ impl Session {
     fn branch(&mut self, moment: &EngineMoment) {
         // A branch still being given its parent's steps finishes that first.
         self.settle_rewound(true);
-        let Some(mut parent) = self.recorder.take() else {
-            return;
-        };
-        let started = match self.state {
-            SessionState::Recording { started, .. } => started,
+        let started = match self.stage {
+            Stage::Recording { started, .. } => started,
             _ => Instant::now(),
+        };
+        let Some((mut parent, _)) = self.close_stage() else {
+            return;
         };
         let at = moment.step();
         let specs = self
@@ -644,7 +703,6 @@ impl Session {
                     ),
                 );
                 self.engine.rewind(moment);
-                self.state = SessionState::Practice;
                 return;
             }
         };
@@ -670,8 +728,11 @@ impl Session {
                 if let Err(e) = marked {
                     self.notice(true, e.to_string());
                 }
-                self.recorder = Some(recorder);
-                self.state = SessionState::Recording { steps: at, started };
+                self.stage = Stage::Recording {
+                    recorder,
+                    steps: at,
+                    started,
+                };
                 // The parent is trashed (or kept) once the branch holds its steps.
                 self.rewound_parent = Some(closed);
                 self.settle_rewound(false);
@@ -684,7 +745,6 @@ impl Session {
                     ),
                 );
                 self.saved_file(closed);
-                self.state = SessionState::Practice;
             }
         }
     }
@@ -697,7 +757,7 @@ impl Session {
         if self.rewound_parent.is_none() {
             return;
         }
-        let copied = match self.recorder.as_mut() {
+        let copied = match self.recorder_mut() {
             Some(recorder) if wait => Some(recorder.wait_for_prefix()),
             Some(recorder) => recorder.prefix_copied(),
             // The branch's recording stopped (a write error): the parent stays.
@@ -719,9 +779,8 @@ impl Session {
             .unwrap_or_default();
         match copied {
             Err(e) => {
-                if let Some(recorder) = self.recorder.take() {
+                if let Some((recorder, _)) = self.close_stage() {
                     let _ = recorder.discard();
-                    self.state = SessionState::Practice;
                 }
                 self.notice(
                     true,
@@ -756,57 +815,19 @@ impl Session {
         }
     }
 
-    /// Says what the finished determinism checks found.
-    fn collect_replays(&mut self) {
-        let mut finished = Vec::new();
-        self.replays.retain_mut(|(path, job)| match job.poll() {
-            Some(outcome) => {
-                finished.push((path.clone(), outcome));
-                false
-            }
-            None => true,
-        });
-        for (path, outcome) in finished {
-            let name = path
-                .file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned();
-            match outcome {
-                Ok(Ok(c)) if c.passed => self.notice(
-                    false,
-                    format!(
-                        "{name}: replays exactly from its seed ({} steps, max error {:.1e} m)",
-                        c.steps, c.max_position_error_m
-                    ),
-                ),
-                Ok(Ok(c)) => self.notice(
-                    true,
-                    format!(
-                        "{name}: does NOT replay from its seed: {:.2} mm off at step {} (kept as recorded)",
-                        c.max_position_error_m * 1000.0,
-                        c.worst_step
-                    ),
-                ),
-                Ok(Err(e)) => self.notice(true, format!("replay check: {e}")),
-                Err(lost) => self.notice(true, format!("{name}: {lost}")),
-            }
-        }
-    }
-
     fn keep(&mut self, label: Label) {
-        let had = self.recorder.is_some();
+        let had = self.has_episode_open();
         self.settle_rewound(true);
-        let Some(recorder) = self.recorder.take() else {
+        let Some((recorder, verdict)) = self.close_stage() else {
             // A branch whose copy failed was discarded just now: on to the next episode.
             if had {
                 self.after_review();
             }
             return;
         };
-        let checks = match &self.state {
-            SessionState::Review { checks, .. } => checks.clone(),
-            _ => self.engine.checks(),
+        let checks = match verdict {
+            Some(verdict) => verdict.checks,
+            None => self.engine.checks(),
         };
         match recorder.finish(label, checks) {
             Ok(file) => {
@@ -833,19 +854,14 @@ impl Session {
     /// its own: the next recording never waits for it, and a failed check leaves the file as
     /// it was.
     fn saved_file(&mut self, file: FinishedEpisode) {
-        let path = file.path.clone();
-        let job = Job::spawn("the replay check", {
-            let path = path.clone();
-            move || crate::verify::check_and_record(&path)
-        });
-        self.replays.push((path, job));
+        self.replays.start(file.path.clone());
         Arc::make_mut(&mut self.saved).push(file);
     }
 
     fn discard(&mut self) {
-        let had = self.recorder.is_some();
+        let had = self.has_episode_open();
         self.settle_rewound(true);
-        let Some(recorder) = self.recorder.take() else {
+        let Some((recorder, _)) = self.close_stage() else {
             // A branch whose copy failed was discarded just now: on to the next episode.
             if had {
                 self.after_review();
@@ -871,7 +887,7 @@ impl Session {
         }
         self.history.clear();
         match self.engine.reset(seed) {
-            Ok(()) => self.state = SessionState::Practice,
+            Ok(()) => self.stage = Stage::Idle(None),
             Err(e) => self.notice(true, format!("reset failed: {e}")),
         }
         self.take_engine_problems();
