@@ -386,6 +386,14 @@ fn pick_from_dialog(harness: &mut Harness<'static, TandemApp>, opener: &str, ent
     harness.get_by_label("Open").click();
 }
 
+/// The bar's URDF field (its first text field; the policy's is the second).
+fn urdf_field<'h>(harness: &'h Harness<'static, TandemApp>) -> egui_kittest::Node<'h> {
+    harness
+        .get_all_by_role(Role::TextInput)
+        .next()
+        .expect("the URDF field")
+}
+
 /// Steps `frames` UI frames about 20 ms apart, as a key held by a person spans them.
 fn step_frames(harness: &mut Harness<'static, TandemApp>, frames: usize) {
     for _ in 0..frames {
@@ -402,7 +410,7 @@ fn a_bad_urdf_picked_in_the_file_dialog_is_an_error_message_in_the_window() {
     let mut harness = harness(args(dir.path()));
     harness.step();
     // The dialog opens on the folder of the typed path.
-    let field = harness.get_by_role(Role::TextInput);
+    let field = urdf_field(&harness);
     field.focus();
     field.type_text(&dir.path().join("x.urdf").display().to_string());
     harness.step();
@@ -476,7 +484,7 @@ fn a_typed_urdf_path_and_enter_drive_that_robot() {
     std::fs::write(&path, urdf).expect("write the fixture");
     let mut harness = harness(args(dir.path()));
     harness.step();
-    let field = harness.get_by_role(Role::TextInput);
+    let field = urdf_field(&harness);
     field.focus();
     field.type_text(&path.display().to_string());
     harness.step();
@@ -956,4 +964,60 @@ fn r_while_recording_goes_on_as_a_branch_and_trashes_the_take_before_it() {
     );
     let at = origin.step as usize;
     assert_eq!(own[..at], theirs[..at]);
+}
+
+#[test]
+fn a_policy_file_loaded_from_the_bar_drives_hg_dagger_and_the_hud_shows_its_round_trip() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let width = tests::lift_policy_width();
+    let bias = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.06, 0.0, 0.0];
+    tests::write_onnx_policy(dir.path(), "affine", &vec![0.0; width * 9], &bias);
+    let mut harness = harness(GuiArgs {
+        protocol: ProtocolKind::HgDagger,
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    // The dialog opens on the folder of the typed path.
+    let field = harness
+        .get_all_by_role(Role::TextInput)
+        .nth(1)
+        .expect("the policy field");
+    field.focus();
+    field.type_text(&dir.path().join("x.policy.json").display().to_string());
+    harness.step();
+    pick_from_dialog(&mut harness, "Load policy…", "🗋 affine.policy.json");
+    wait_until(&mut harness, 20.0, "the loaded policy to drive", |app| {
+        let report = app
+            .view()
+            .last
+            .policy
+            .as_ref()
+            .and_then(|p| p.policy.as_ref());
+        report.is_some_and(|r| r.chunk.is_some() && r.source.contains("affine.policy.json"))
+    });
+    harness.step();
+    harness.get_by_label("Round trip");
+    harness.get_by_label_contains("affine.policy.json");
+    assert_eq!(
+        harness.state().view().protocol.driver,
+        Driver::Policy,
+        "the policy drives HG-DAgger"
+    );
+    // Back to the scripted expert: the policy's section goes.
+    harness.get_by_label("Scripted policy").click();
+    wait_until(&mut harness, 20.0, "the scripted policy", |app| {
+        app.view()
+            .spec
+            .as_ref()
+            .is_some_and(|s| !s.policy.is_learned())
+            && app
+                .view()
+                .last
+                .policy
+                .as_ref()
+                .is_some_and(|p| p.policy.is_none())
+    });
+    harness.step();
+    assert!(harness.query_by_label("Round trip").is_none());
 }

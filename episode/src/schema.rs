@@ -12,12 +12,12 @@ use serde::{Deserialize, Serialize};
 use strum::IntoEnumIterator;
 
 /// Version of this contract, written into the `episode` metadata record.
-pub const SCHEMA_VERSION: &str = "3";
+pub const SCHEMA_VERSION: &str = "4";
 
 /// Versions this build reads: version 1 lacks the round, the policy and the derived labels,
 /// which read as round 0, no policy and no labels; version 2 lacks branches (`rewind`
 /// events, `branch_of`) and operators' robots' `robot_source` and profile.
-pub const READABLE_VERSIONS: [&str; 3] = ["1", "2", "3"];
+pub const READABLE_VERSIONS: [&str; 4] = ["1", "2", "3", "4"];
 
 /// Topic names (`docs/episode-format.md`).
 pub mod topic {
@@ -110,6 +110,14 @@ pub struct Step {
     /// The human's command, when the human gave one (executed or recorded as a label).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub human_action: Option<Vec<f32>>,
+    /// A learned policy's round trip behind this step's `policy_action` (ms; while the step
+    /// waited for an answer, how long it had waited), when a learned policy ran.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_latency_ms: Option<f32>,
+    /// The learned policy had no action for this step in time: it proposed holding still
+    /// (zero twist, the gripper held).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub policy_late: bool,
     /// Reward of this transition under the episode's protocol.
     pub reward: f32,
     /// Protocol phase (e.g. `demo`, or `fail` / `recover` / `succeed` for VBT), or the
@@ -144,6 +152,33 @@ pub enum EventKind {
     /// The operator rewound the take (the message says to which step, and which episode
     /// continues it); in a branch, marks where its own steps begin.
     Rewind,
+    /// A learned policy stopped answering (the message says why); the robot holds while it
+    /// is gone.
+    PolicyLost,
+    /// The lost policy answers again.
+    PolicyBack,
+    /// A learned policy's answer was refused (the message says why); the robot held.
+    PolicyError,
+}
+
+impl EventKind {
+    /// The kind as the window's timeline names it.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::PhaseChange => "phase change",
+            Self::Takeover => "takeover",
+            Self::HandBack => "hand back",
+            Self::HelpRequest => "help request",
+            Self::Alarm => "alarm",
+            Self::Failure => "failure",
+            Self::Backpressure => "backpressure",
+            Self::OperatorStop => "operator stop",
+            Self::Rewind => "rewind",
+            Self::PolicyLost => "policy lost",
+            Self::PolicyBack => "policy back",
+            Self::PolicyError => "policy answer refused",
+        }
+    }
 }
 
 /// One entry of `/episode/events`.
@@ -404,7 +439,7 @@ impl EpisodeInfo {
                 record: record::EPISODE,
                 key: "schema_version",
                 value: version,
-                expected: "a version this build reads (1, 2 or 3)",
+                expected: "a version this build reads (1 to 4)",
             });
         }
         let since_2 = version != "1";

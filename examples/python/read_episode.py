@@ -21,6 +21,10 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 
+# The objects each task's scene holds, as /tf names them (tandem_sim's TaskKind::object_names).
+TASK_OBJECTS = {"lift": ["cube"], "door": ["door", "lever"]}
+
+
 def read_episode(path, camera=None):
     """Returns a dict of numpy arrays and metadata for one episode."""
     with open(path, "rb") as f:
@@ -58,6 +62,15 @@ def read_episode(path, camera=None):
                 image_steps.append(message.sequence)
                 image_times.append(message.log_time)
         urdf = [a.data.decode() for a in reader.iter_attachments() if a.media_type == "application/xml"]
+        # Where the task's objects are at every step (world, m), from /tf: what the monitors'
+        # and policies' `obs_state+objects` features read.
+        names = TASK_OBJECTS.get(episode["task"], [])
+        objects = {name: [] for name in names}
+        for _, _, _, frame in reader.iter_decoded_messages(topics=["/tf"]):
+            for tf in frame.transforms:
+                if tf.child_frame_id in objects:
+                    p = tf.translation
+                    objects[tf.child_frame_id].append((p.x, p.y, p.z))
 
     def actions(key):
         """A step field that is absent on some steps, as rows of NaN there."""
@@ -81,6 +94,7 @@ def read_episode(path, camera=None):
         "done": np.array([s["done"] for s in steps], dtype=bool),
         "phase": [s["phase"] for s in steps],
         "action_source": [s["action_source"] for s in steps],
+        "command_frame": [s.get("command_frame", "") for s in steps],
         "policy_action": actions("policy_action"),
         "human_action": actions("human_action"),
         "label": [labels.get(s["step"]) for s in steps],
@@ -91,6 +105,11 @@ def read_episode(path, camera=None):
         "image_steps": np.array(image_steps, dtype=np.int64),
         "image_log_time_ns": np.array(image_times, dtype=np.int64),
         "urdf": urdf[0] if urdf else None,
+        "objects": {n: np.array(v, dtype=np.float32).reshape(-1, 3) for n, v in objects.items()},
+        "policy_latency_ms": np.array(
+            [s.get("policy_latency_ms", np.nan) for s in steps], dtype=np.float32
+        ),
+        "policy_late": np.array([s.get("policy_late", False) for s in steps], dtype=bool),
     }
 
 

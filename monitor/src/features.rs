@@ -14,6 +14,7 @@
 //! for; a state of another width, robot or task is refused, never silently mis-read.
 
 use serde::{Deserialize, Serialize};
+use tandem_sim::env::Env;
 
 use crate::MonitorError;
 
@@ -72,6 +73,24 @@ pub fn obs_names(width: usize) -> Vec<String> {
         names.extend(["base_x", "base_y", "base_yaw", "base_v", "base_w"].map(String::from));
     }
     names
+}
+
+/// Where each of the task's objects `names` is in `env` (world, m), or `None` if one is
+/// missing: what [`task_state`] reads live.
+pub fn object_positions(env: &Env, names: &[String]) -> Option<Vec<[f32; 3]>> {
+    if names.is_empty() {
+        return Some(Vec::new());
+    }
+    let objects = env.privileged_state().objects;
+    names
+        .iter()
+        .map(|name| {
+            objects
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, pose)| pose.translation.to_array())
+        })
+        .collect()
 }
 
 /// A monitor's input state: `obs_state`, then each object's position minus the tool's.
@@ -181,6 +200,15 @@ impl FeatureSpec {
             ));
         }
         Ok(())
+    }
+
+    /// `states`, several steps of this width one after the other (a history), each
+    /// standardised.
+    pub fn normalise_steps(&self, states: &[f32]) -> Vec<f32> {
+        states
+            .chunks(self.width().max(1))
+            .flat_map(|state| self.normalise(state))
+            .collect()
     }
 
     /// The standardised features of one `obs_state` (its width already checked).

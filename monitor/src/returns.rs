@@ -234,6 +234,8 @@ mod tests {
                 command_frame: "base".into(),
                 policy_action: None,
                 human_action: None,
+                policy_latency_ms: None,
+                policy_late: false,
                 reward: 0.0,
                 phase: String::new(),
                 intervention: false,

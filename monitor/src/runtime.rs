@@ -8,7 +8,7 @@ use tandem_protocols::monitor::{Monitor, MonitorMemory};
 use tandem_sim::env::Env;
 
 use crate::MonitorError;
-use crate::features::task_state;
+use crate::features::{object_positions, task_state};
 use crate::file::MonitorFile;
 use crate::rules::{Outputs, Rule, RuleState, Verdict};
 
@@ -127,21 +127,4 @@ impl Monitor for RuntimeMonitor {
             }
         }
     }
-}
-
-/// Where each of `names` is in `env` (the task's objects), or `None` if one is missing.
-fn object_positions(env: &Env, names: &[String]) -> Option<Vec<[f32; 3]>> {
-    if names.is_empty() {
-        return Some(Vec::new());
-    }
-    let objects = env.privileged_state().objects;
-    names
-        .iter()
-        .map(|name| {
-            objects
-                .iter()
-                .find(|(n, _)| n == name)
-                .map(|(_, pose)| pose.translation.to_array())
-        })
-        .collect()
 }

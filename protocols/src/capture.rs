@@ -27,6 +27,8 @@ pub fn step_frame(env: &Env, record: &StepRecord) -> StepFrame {
         command_frame: <&str>::from(record.command.frame).to_string(),
         policy_action: record.policy_action.as_ref().map(Action::to_vec),
         human_action: record.human_action.as_ref().map(Action::to_vec),
+        policy_latency_ms: record.policy_latency_ms,
+        policy_late: record.policy_late,
         reward: record.reward,
         phase: record.phase.clone(),
         intervention: record.intervention,

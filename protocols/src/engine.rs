@@ -40,6 +40,10 @@ pub struct StepRecord {
     pub policy_action: Option<Action>,
     /// The human's command, when the protocol records it.
     pub human_action: Option<Action>,
+    /// A learned policy's round trip behind `policy_action` (ms), when one ran.
+    pub policy_latency_ms: Option<f32>,
+    /// A learned policy had no action in time and proposed holding still.
+    pub policy_late: bool,
     /// The transition's reward under the protocol.
     pub reward: f32,
     /// The protocol phase.
@@ -116,6 +120,8 @@ pub struct LastStep {
     pub driver: OperatorAction,
     /// The human's proposal, when there is a human.
     pub human: Option<OperatorAction>,
+    /// The policy's proposal, when a policy runs.
+    pub policy: Option<OperatorAction>,
     /// What the task's predicates said.
     pub status: TaskStatus,
     /// The episode waits for a device.
@@ -392,12 +398,14 @@ impl Engine {
         failures: &[(u32, FailureReason)],
     ) -> (Option<OperatorAction>, Option<OperatorAction>) {
         let last_source = self.last_source;
+        let images = &self.latest_images;
         let propose = |operator: &mut Box<dyn Operator>, env: &Env, source: ActionSource| {
             operator.act(&OperatorContext {
                 env,
                 protocol: status,
                 in_control: last_source == source,
                 failures,
+                images,
             })
         };
         let policy = self
@@ -524,6 +532,10 @@ impl Engine {
         let frames = self.capture(step, t, &mut out);
         let mut events = arbitration.events;
         events.extend(judgement.events);
+        let report = policy.as_mut().and_then(|p| {
+            events.append(&mut p.events);
+            p.policy.clone()
+        });
         let mut record = StepRecord {
             step,
             t,
@@ -533,6 +545,8 @@ impl Engine {
             action_source: source,
             policy_action,
             human_action,
+            policy_latency_ms: report.as_ref().and_then(|r| r.latency_ms),
+            policy_late: report.as_ref().is_some_and(|r| r.late),
             reward: judgement.reward,
             phase: judgement.phase,
             intervention: arbitration.intervention,
@@ -551,6 +565,7 @@ impl Engine {
         self.last = LastStep {
             driver: executed,
             human,
+            policy,
             status: task_status,
             paused: None,
         };
@@ -575,12 +590,20 @@ impl Engine {
             let gained = source == ActionSource::Policy;
             operator.control_changed(env, gained);
             if gained && self.last_source != ActionSource::Idle {
-                *policy = Some(operator.act(&OperatorContext {
+                let mut again = operator.act(&OperatorContext {
                     env,
                     protocol: status,
                     in_control: true,
                     failures,
-                }));
+                    images: &self.latest_images,
+                });
+                // What the first proposal of the step marked is not lost with it.
+                if let Some(first) = policy.take() {
+                    let mut events = first.events;
+                    events.append(&mut again.events);
+                    again.events = events;
+                }
+                *policy = Some(again);
             }
         }
     }

@@ -10,7 +10,8 @@
 //! - [`recorder`]: one episode being recorded, step records to episode messages;
 //! - [`capture`]: the simulation's state as the episode's messages;
 //! - [`camera_feed`]: where a recording's images come from;
-//! - [`test_pattern`]: synthetic camera frames for pipelines and benchmarks.
+//! - [`test_pattern`]: synthetic camera frames for pipelines and benchmarks;
+//! - [`stats`]: rolling timing percentiles (the control loop's, a policy's round trips).
 //!
 //! What puts the engine to work (the operator's session, headless runs, the determinism
 //! check, file playback) is `tandem-session`.
@@ -22,4 +23,5 @@ pub mod monitor;
 pub mod operator;
 pub mod protocol;
 pub mod recorder;
+pub mod stats;
 pub mod test_pattern;

@@ -11,8 +11,7 @@
 //!   `episode` record;
 //! - [`verify`]: the determinism check: an episode replayed from its seed and compared;
 //! - [`playback`]: a finished episode read for the window's replay (poses from `/tf`, spans,
-//!   markers, images on a thread);
-//! - [`stats`]: rolling timing percentiles.
+//!   markers, images on a thread).
 
 mod checks;
 pub mod dataset;
@@ -22,7 +21,6 @@ pub mod rewind;
 pub mod runner;
 pub mod session;
 pub mod spec;
-pub mod stats;
 pub mod verify;
 
 pub use rewind::REWIND_HISTORY_S;

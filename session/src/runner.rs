@@ -16,10 +16,10 @@ use tandem_sim::{Pose, Vector};
 
 use crate::session::{Notice, Session, SessionRequest, SessionState};
 use crate::spec::{ConfigureError, MonitorInfo, SessionSpec};
-use crate::stats::Rolling;
 use tandem_job::{Completer, Job};
 use tandem_protocols::engine::LastStep;
 use tandem_protocols::protocol::ProtocolStatus;
+use tandem_protocols::stats::Rolling;
 
 /// Control steps between refreshes of the loop's percentiles.
 const STATS_EVERY: u64 = 20;

@@ -17,10 +17,11 @@ use tandem_monitor::MonitorError;
 use tandem_monitor::file::{MonitorFile, MonitorKind};
 use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
+use tandem_policy::{PolicyChoice, PolicyError};
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::monitor::{Monitor, NoMonitor};
-use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators, PolicyConfig};
+use tandem_protocols::operator::{OperatorChoice, OperatorError, Operators};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::env::{Env, EnvError, RobotChoice};
 use tandem_sim::task::TaskKind;
@@ -41,8 +42,9 @@ pub struct SessionSpec {
     pub protocol: ProtocolKind,
     /// Who drives: a person at the devices, or the scripted operators.
     pub operator: OperatorChoice,
-    /// How the correction protocols' policy behaves.
-    pub policy: PolicyConfig,
+    /// The policy of the protocols where a policy drives: the scripted expert (with its
+    /// noise and injected failure), a policy file or a policy server.
+    pub policy: PolicyChoice,
     /// A runtime monitor to run at every step (`NAME.monitor.json`).
     pub monitor: Option<PathBuf>,
     /// The dataset folder episodes are recorded into.
@@ -59,7 +61,7 @@ impl Default for SessionSpec {
             seed: 0,
             protocol: ProtocolKind::Demo,
             operator: OperatorChoice::Human,
-            policy: PolicyConfig::default(),
+            policy: PolicyChoice::default(),
             monitor: None,
             dataset: PathBuf::from("datasets/demo"),
             write: WriteConfig::default(),
@@ -76,6 +78,17 @@ pub enum SpecError {
     /// The protocol's operators cannot be made.
     #[error(transparent)]
     Operators(#[from] OperatorError),
+    /// The learned policy cannot be loaded, reached or run on this robot and task.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// The protocol has no place for the chosen policy.
+    #[error(
+        "the {protocol} protocol runs no policy: choose demo to watch the policy drive, or a DAgger protocol to correct it"
+    )]
+    NoPolicyPlace {
+        /// The protocol.
+        protocol: &'static str,
+    },
     /// The monitor cannot be loaded, or was fitted for another robot, task or state.
     #[error(transparent)]
     Monitor(#[from] MonitorError),
@@ -129,15 +142,27 @@ impl SessionSpec {
     }
 
     /// The protocol's operators on `env`: `devices` are the person's (none headless, where
-    /// only the scripted operators exist).
+    /// only the scripted operators exist). A learned policy takes the policy's place (in
+    /// plain demos it drives alone: an evaluation to watch).
     pub fn operators(&self, env: &Env, devices: Option<&InputHub>) -> Result<Operators, SpecError> {
-        Ok(Operators::for_protocol(
+        let mut operators = Operators::for_protocol(
             self.protocol,
             self.operator,
             env,
             devices,
-            &self.policy,
-        )?)
+            &self.policy.scripted(),
+        )?;
+        if self.policy.is_learned() {
+            if self.protocol == ProtocolKind::Vbt {
+                return Err(SpecError::NoPolicyPlace {
+                    protocol: self.protocol.name(),
+                });
+            }
+            if let Some(policy) = self.policy.start(env)? {
+                operators.policy = Some(Box::new(policy));
+            }
+        }
+        Ok(operators)
     }
 
     /// The chosen monitor, checked against `env`'s robot, task and state (`None` without

@@ -6,7 +6,9 @@
     reason = "a test stops at the first thing that is not as it should be"
 )]
 
-use std::path::Path;
+pub mod onnx;
+
+use std::path::{Path, PathBuf};
 
 use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::OperatorChoice;
@@ -45,4 +47,49 @@ pub fn record(dir: &Path, task: TaskKind, protocol: ProtocolKind, seed: u64) -> 
     let (mut engine, _) = spec.engine(None, None).expect("the task builds");
     let (dataset, _) = spec.open_dataset().expect("the dataset folder opens");
     record_episode(&mut engine, &dataset, &spec.write, |_, _| {}).expect("the episode records")
+}
+
+/// Writes an ONNX twist policy for the built-in arm at lift into `dir` (`NAME.policy.json`
+/// beside `NAME.onnx`): the action `features · weights + bias` of the unnormalised state and
+/// the cube's offset from the tool (`weights` is `width × 9`, `width` that state's width, or
+/// another to write a model that does not fit its manifest). Returns the manifest's path.
+pub fn write_onnx_policy(dir: &Path, name: &str, weights: &[f32], bias: &[f32; 9]) -> PathBuf {
+    let env = tandem_sim::env::Env::new(tandem_sim::env::EnvConfig::new(TaskKind::Lift, 0))
+        .expect("the task builds");
+    let state = env.observation().to_vector().len();
+    let width = state + 3;
+    let mut names = tandem_monitor::features::obs_names(state);
+    names.extend(["cube_dx", "cube_dy", "cube_dz"].map(String::from));
+    onnx::write_affine(&dir.join(format!("{name}.onnx")), "actions", weights, bias);
+    let manifest = serde_json::json!({
+        "format_version": 1,
+        "features": {
+            "source": "obs_state+objects",
+            "names": names,
+            "objects": ["cube"],
+            "robot": env.description().name,
+            "task": "lift",
+            "mean": vec![0.0; width],
+            "std": vec![1.0; width],
+        },
+        "history": 1,
+        "actions": {"layout": "twist", "frame": "world", "horizon": 1},
+        "control_hz": env.config().control_hz,
+        "model": {"onnx": {"file": format!("{name}.onnx")}},
+    });
+    let path = dir.join(format!("{name}.policy.json"));
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&manifest).expect("json"),
+    )
+    .expect("writes the manifest");
+    path
+}
+
+/// The state width of the built-in arm at lift with the cube's offset (what
+/// [`write_onnx_policy`]'s policies read).
+pub fn lift_policy_width() -> usize {
+    let env = tandem_sim::env::Env::new(tandem_sim::env::EnvConfig::new(TaskKind::Lift, 0))
+        .expect("the task builds");
+    env.observation().to_vector().len() + 3
 }

@@ -4,32 +4,43 @@
 use clap::Args;
 use strum::IntoEnumIterator;
 use tandem_episode::ChunkCompression;
+use tandem_policy::PolicyChoice;
 use tandem_protocols::operator::{OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::{Notice, SessionSpec};
 use tandem_sim::env::RobotChoice;
 use tandem_sim::task::{FailureReason, TaskKind};
 
-/// The DAgger protocols' policy: the task's scripted expert with noise and an injected
-/// failure it does not recover from (in plain demos, the expert's noise and failure).
-#[derive(Args, Clone, Copy, Debug, Default)]
+/// The policy of the protocols where a policy drives: a learned one (a policy file or a
+/// policy server), or the task's scripted expert with noise and an injected failure it does
+/// not recover from (in plain demos, the expert's noise and failure).
+#[derive(Args, Clone, Debug, Default)]
 pub struct PolicyArgs {
-    /// Noise on the policy's linear command (m/s, standard deviation; default 0.02 in the
-    /// DAgger protocols, 0 in demos).
-    #[arg(long = "policy-noise", alias = "noise", value_parser = parse_noise)]
+    /// A learned policy: a policy file (`NAME.policy.json`, or `NAME.onnx` with its manifest
+    /// beside it) or a policy server (`ws://HOST:PORT`, openpi's protocol). It drives under
+    /// hg-dagger, dagger-label and robot-gated, and alone in demo (an evaluation to watch).
+    /// Without it, the task's scripted expert is the policy.
+    #[arg(long, value_name = "FILE|ws://HOST:PORT")]
+    pub policy: Option<String>,
+    /// Noise on the scripted policy's linear command (m/s, standard deviation; default 0.02
+    /// in the DAgger protocols, 0 in demos).
+    #[arg(long = "policy-noise", alias = "noise", value_parser = parse_noise, conflicts_with = "policy")]
     pub noise: Option<f32>,
-    /// Failure the policy produces (default in the DAgger protocols: missed_grasp for lift,
-    /// missed_handle for door; in demos the expert then recovers).
-    #[arg(long = "policy-inject", alias = "inject", value_parser = parse_failure)]
+    /// Failure the scripted policy produces (default in the DAgger protocols: missed_grasp
+    /// for lift, missed_handle for door; in demos the expert then recovers).
+    #[arg(long = "policy-inject", alias = "inject", value_parser = parse_failure, conflicts_with = "policy")]
     pub inject: Option<FailureReason>,
 }
 
 impl PolicyArgs {
-    /// The policy's configuration.
-    pub fn config(&self) -> PolicyConfig {
-        PolicyConfig {
-            noise: self.noise,
-            inject: self.inject,
+    /// The policy chosen.
+    pub fn choice(&self) -> PolicyChoice {
+        match &self.policy {
+            Some(named) => PolicyChoice::named(named),
+            None => PolicyChoice::Scripted(PolicyConfig {
+                noise: self.noise,
+                inject: self.inject,
+            }),
         }
     }
 }
@@ -79,7 +90,7 @@ impl Headless {
             seed,
             protocol: self.protocol,
             operator: OperatorChoice::Expert,
-            policy: self.policy.config(),
+            policy: self.policy.choice(),
             monitor: self.monitor.clone(),
             ..SessionSpec::default()
         }

@@ -104,6 +104,10 @@ enum BenchTarget {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
+    /// What a learned policy costs the loop: the WebSocket round trip (state only, two
+    /// 224×224 images), in-process inference per step, the control loop's overruns with a
+    /// 100 ms server, and `eval --jobs 2` against `--jobs 1`.
+    Policy(super::bench_policy::BenchPolicyArgs),
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -121,6 +125,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             protocol: None,
         } => bench_sim(episodes, cameras.then_some(depth)),
         BenchTarget::Rewind => bench_rewind(),
+        BenchTarget::Policy(args) => super::bench_policy::run(args),
         BenchTarget::Seek { gb, seeks, dir } => super::bench_record::seek(gb, seeks, &dir),
         BenchTarget::Record {
             steps,

@@ -21,6 +21,7 @@ use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, fit};
 use tandem_monitor::returns::{ReturnSpec, returns};
 use tandem_monitor::runtime::RuntimeMonitor;
+use tandem_policy::PolicyChoice;
 use tandem_protocols::operator::{DAGGER_POLICY_NOISE, OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
@@ -217,7 +218,7 @@ fn collect(
         seed,
         protocol,
         operator: OperatorChoice::Expert,
-        policy: *policy,
+        policy: PolicyChoice::Scripted(*policy),
         dataset: dir.to_path_buf(),
         ..SessionSpec::default()
     };

@@ -210,8 +210,8 @@ fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow
 /// the playhead put at `seeks` steps spread over it: each camera's image found by seeking, and the
 /// scene posed from `/tf`.
 pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
+    use tandem_protocols::stats::Rolling;
     use tandem_session::playback::Playback;
-    use tandem_session::stats::Rolling;
 
     let stream = Stream::of_expert()?;
     let frames = stream.frames(test_pattern::CAMERA_NOISE);

@@ -3,10 +3,14 @@
 pub mod args;
 mod bench;
 mod bench_monitor;
+mod bench_policy;
 mod bench_record;
 mod episode;
 mod episodes;
+mod eval;
+mod jobs;
 mod monitor;
+mod policy;
 mod record;
 mod robot;
 mod run;
@@ -30,12 +34,16 @@ enum Command {
     Run(run::RunArgs),
     /// Record episodes headless into a dataset folder (any protocol, scripted operators).
     Record(record::RecordArgs),
+    /// Let a policy drive alone over a range of seeds: its success rate, failures, lengths.
+    Eval(eval::EvalArgs),
     /// List a dataset folder's episodes, with totals.
     Episodes(episodes::EpisodesArgs),
     /// Show, recover or relabel one episode file.
     Episode(episode::EpisodeArgs),
     /// Fit, evaluate or show a runtime monitor.
     Monitor(monitor::MonitorArgs),
+    /// Fit a policy by behaviour cloning, show a policy file, or serve it over openpi's WebSocket protocol.
+    Policy(policy::PolicyArgs),
     /// Inspect an operator's URDF (its profile, inferred or read) or check how it drives.
     Robot(robot::RobotArgs),
     /// Measure performance figures.
@@ -55,9 +63,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         None => crate::gui::run(cli.gui),
         Some(Command::Run(args)) => run::run(args),
         Some(Command::Record(args)) => record::run(args),
+        Some(Command::Eval(args)) => eval::run(args),
         Some(Command::Episodes(args)) => episodes::run(args),
         Some(Command::Episode(args)) => episode::run(args),
         Some(Command::Monitor(args)) => monitor::run(args),
+        Some(Command::Policy(args)) => policy::run(args),
         Some(Command::Robot(args)) => robot::run(args),
         Some(Command::Bench(args)) => bench::run(args),
     }

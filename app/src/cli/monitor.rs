@@ -229,7 +229,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
 }
 
 /// Every episode of a dataset folder, with a progress bar.
-fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
+pub(super) fn load_dataset(dir: &Path) -> anyhow::Result<Vec<EpisodeData>> {
     let bar = reading_bar();
     let episodes = load_folder(dir, |done, of| {
         bar.set_length(of as u64);

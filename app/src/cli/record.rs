@@ -9,7 +9,7 @@ use clap::Args;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
-use tandem_session::headless::record_episode;
+use tandem_session::headless::{RecordedEpisode, record_episode};
 
 use super::args::{Headless, parse_compression, parse_speed, say};
 use crate::render_feed::{CameraPacing, RenderedFeed};
@@ -46,6 +46,9 @@ pub struct RecordArgs {
     /// Also write a JSON report of what was recorded (for checking consumers).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Parallel jobs, each recording a contiguous range of the seeds into the dataset.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    jobs: u64,
 }
 
 /// Where `tandem record` takes its images from.
@@ -56,7 +59,7 @@ pub enum CameraChoice {
     TestPattern,
 }
 
-fn parse_cameras(text: &str) -> Result<CameraChoice, String> {
+pub(super) fn parse_cameras(text: &str) -> Result<CameraChoice, String> {
     match text {
         "none" => Ok(CameraChoice::None),
         "rendered" => Ok(CameraChoice::Rendered { depth: false }),
@@ -70,7 +73,7 @@ fn parse_cameras(text: &str) -> Result<CameraChoice, String> {
 
 impl CameraChoice {
     /// The feed, or `None` for state-only recordings.
-    fn feed(self) -> anyhow::Result<Option<Box<dyn CameraFeed>>> {
+    pub(super) fn feed(self) -> anyhow::Result<Option<Box<dyn CameraFeed>>> {
         Ok(match self {
             CameraChoice::None => None,
             CameraChoice::Rendered { depth } => Some(Box::new(
@@ -83,14 +86,7 @@ impl CameraChoice {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<()> {
-    let last_seed = args.seed.checked_add(args.episodes - 1).with_context(|| {
-        format!(
-            "--seed {} with --episodes {} runs past the largest seed ({})",
-            args.seed,
-            args.episodes,
-            u64::MAX
-        )
-    })?;
+    let seeds = super::jobs::seeds(args.seed, args.episodes)?;
     let mut spec = args.scenario.spec(args.seed);
     spec.dataset = args.out.clone();
     spec.write = WriteConfig {
@@ -100,10 +96,11 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         },
         ..WriteConfig::default()
     };
-    // The robot and the monitor first: one that cannot do the task leaves the dataset
-    // untouched.
-    let (mut engine, notices) = spec.engine(None, args.cameras.feed()?)?;
+    // The robot, the policy and the monitor first: one that cannot do the task leaves the
+    // dataset untouched.
+    let (first, notices) = spec.engine(None, None)?;
     say(&notices);
+    drop(first);
     let (dataset, notices) = spec.open_dataset()?;
     say(&notices);
     let bar = ProgressBar::new(args.episodes);
@@ -111,88 +108,126 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes · {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut report = Vec::new();
-    let (mut successes, mut bytes) = (0u64, 0u64);
+    let successes = std::sync::atomic::AtomicU64::new(0);
     let started = Instant::now();
-    for seed in args.seed..=last_seed {
-        engine
-            .reset(seed)
-            .with_context(|| format!("resetting to seed {seed}"))?;
-        let period = Duration::from_secs_f64(f64::from(engine.env().control_period()));
-        let episode_start = Instant::now();
-        let speed = args.speed;
-        let recorded = record_episode(&mut engine, &dataset, &spec.write, |_, record| {
-            if speed > 0.0 {
-                let due = period.mul_f64(f64::from(record.step + 1) / speed);
-                if let Some(wait) = due.checked_sub(episode_start.elapsed()) {
-                    std::thread::sleep(wait);
-                }
-            }
-        })
-        .with_context(|| format!("recording the episode of seed {seed}"))?;
-        let outcome = &recorded.file.outcome;
-        successes += outcome.success as u64;
-        bytes += recorded.file.file_bytes;
-        bar.suspend(|| {
-            println!(
-                "{}  {:<9} {:<16} {:>4} steps  {:>2} interventions  {:>9}{}",
-                recorded.file.path.display(),
-                outcome.termination.name(),
-                outcome.failure_reason,
-                outcome.num_steps,
-                outcome.num_interventions,
-                HumanBytes(recorded.file.file_bytes).to_string(),
-                match outcome.checks.get("vbt_valid") {
-                    Some(valid) => format!(
-                        "  vbt_valid {valid}{}",
-                        outcome
-                            .checks
-                            .get("near_miss_m")
-                            .map(|d| format!(" · near miss {d} m"))
-                            .unwrap_or_default()
-                    ),
-                    None => String::new(),
-                }
-            )
-        });
-        bar.inc(1);
-        bar.set_message(format!("{successes} succeeded"));
-        let cameras: Vec<String> = engine
-            .cameras()
-            .map(|f| {
-                f.cameras(engine.env())
-                    .into_iter()
-                    .map(|c| c.name)
-                    .collect()
-            })
-            .unwrap_or_default();
-        report.push(serde_json::json!({
-            "path": recorded.file.path,
-            "episode_id": recorded.file.path.file_stem().map(|s| s.to_string_lossy().into_owned()),
-            "protocol": args.scenario.protocol.name(),
-            "success": outcome.success,
-            "termination": outcome.termination.name(),
-            "failure_reason": outcome.failure_reason,
-            "num_steps": outcome.num_steps,
-            "num_interventions": outcome.num_interventions,
-            "total_reward": outcome.total_reward,
-            "checks": outcome.checks,
-            "final_obs_state": recorded.summary.final_obs_state,
-            "cameras": cameras,
-            "images_per_camera": recorded.images,
-        }));
-    }
+    let recorded = super::jobs::run(seeds, args.jobs as usize, |range| {
+        let mut spec = spec.clone();
+        spec.seed = range.start;
+        let (mut engine, _) = spec.engine(None, args.cameras.feed()?)?;
+        let mut recorded = Vec::new();
+        for seed in range {
+            let episode = record_one(&mut engine, &dataset, &spec, seed, args.speed)?;
+            let succeeded = successes.fetch_add(
+                u64::from(episode.file.outcome.success),
+                std::sync::atomic::Ordering::Relaxed,
+            ) + u64::from(episode.file.outcome.success);
+            bar.suspend(|| println!("{}", line(&episode)));
+            bar.inc(1);
+            bar.set_message(format!("{succeeded} succeeded"));
+            let cameras: Vec<String> = engine
+                .cameras()
+                .map(|f| {
+                    f.cameras(engine.env())
+                        .into_iter()
+                        .map(|c| c.name)
+                        .collect()
+                })
+                .unwrap_or_default();
+            recorded.push((episode, cameras));
+        }
+        Ok(recorded)
+    })?;
     bar.finish_and_clear();
+    let bytes: u64 = recorded.iter().map(|(e, _)| e.file.file_bytes).sum();
     println!(
-        "{} episodes, {successes} succeeded, {} in {:.1} s → {}",
+        "{} episodes, {} succeeded, {} in {:.1} s → {}",
         args.episodes,
+        successes.into_inner(),
         HumanBytes(bytes),
         started.elapsed().as_secs_f64(),
         args.out.display()
     );
     if let Some(path) = &args.report {
+        let report: Vec<serde_json::Value> = recorded
+            .iter()
+            .map(|(episode, cameras)| report_entry(episode, cameras, args.scenario.protocol))
+            .collect();
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// Records the episode of `seed` with `engine`, paced at `speed` × real time (0: as fast as
+/// possible).
+fn record_one(
+    engine: &mut tandem_protocols::engine::Engine,
+    dataset: &tandem_session::dataset::Dataset,
+    spec: &tandem_session::SessionSpec,
+    seed: u64,
+    speed: f64,
+) -> anyhow::Result<RecordedEpisode> {
+    engine
+        .reset(seed)
+        .with_context(|| format!("resetting to seed {seed}"))?;
+    let period = Duration::from_secs_f64(f64::from(engine.env().control_period()));
+    let episode_start = Instant::now();
+    record_episode(engine, dataset, &spec.write, |_, record| {
+        if speed > 0.0 {
+            let due = period.mul_f64(f64::from(record.step + 1) / speed);
+            if let Some(wait) = due.checked_sub(episode_start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+    })
+    .with_context(|| format!("recording the episode of seed {seed}"))
+}
+
+/// The line `record` prints for a recorded episode.
+fn line(episode: &RecordedEpisode) -> String {
+    let outcome = &episode.file.outcome;
+    format!(
+        "{}  {:<9} {:<16} {:>4} steps  {:>2} interventions  {:>9}{}",
+        episode.file.path.display(),
+        outcome.termination.name(),
+        outcome.failure_reason,
+        outcome.num_steps,
+        outcome.num_interventions,
+        HumanBytes(episode.file.file_bytes).to_string(),
+        match outcome.checks.get("vbt_valid") {
+            Some(valid) => format!(
+                "  vbt_valid {valid}{}",
+                outcome
+                    .checks
+                    .get("near_miss_m")
+                    .map(|d| format!(" · near miss {d} m"))
+                    .unwrap_or_default()
+            ),
+            None => String::new(),
+        }
+    )
+}
+
+/// The report's entry of a recorded episode (what consumers check the file against).
+fn report_entry(
+    episode: &RecordedEpisode,
+    cameras: &[String],
+    protocol: tandem_protocols::protocol::ProtocolKind,
+) -> serde_json::Value {
+    let outcome = &episode.file.outcome;
+    serde_json::json!({
+        "path": episode.file.path,
+        "episode_id": episode.file.path.file_stem().map(|s| s.to_string_lossy().into_owned()),
+        "protocol": protocol.name(),
+        "success": outcome.success,
+        "termination": outcome.termination.name(),
+        "failure_reason": outcome.failure_reason,
+        "num_steps": outcome.num_steps,
+        "num_interventions": outcome.num_interventions,
+        "total_reward": outcome.total_reward,
+        "checks": outcome.checks,
+        "final_obs_state": episode.summary.final_obs_state,
+        "cameras": cameras,
+        "images_per_camera": episode.images,
+    })
 }

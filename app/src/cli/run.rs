@@ -20,8 +20,9 @@ pub struct RunArgs {
     /// Seed of the randomised reset.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// After an injected failure, stop instead of recovering (plain demos).
-    #[arg(long)]
+    /// After an injected failure, stop instead of recovering (plain demos, the scripted
+    /// expert).
+    #[arg(long, conflicts_with = "policy")]
     no_recover: bool,
     /// Print every Nth control step (1 = every step).
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
@@ -47,7 +48,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         env.config().physics_dt * 1000.0
     );
     if args.no_recover && args.scenario.protocol == ProtocolKind::Demo {
-        let mut config = args.scenario.policy.config().expert(
+        let mut config = args.scenario.policy.choice().scripted().expert(
             args.scenario.protocol,
             args.scenario.task,
             args.seed,

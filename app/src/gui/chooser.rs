@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use egui_file::FileDialog;
 use strum::IntoEnumIterator;
+use tandem_policy::PolicyChoice;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::runner::SessionView;
@@ -54,6 +55,12 @@ pub struct Chooser {
     pub urdf_path: String,
     /// The "Open URDF…" file dialog while it is open.
     urdf_dialog: Option<FileDialog>,
+    /// The policy chosen.
+    pub policy: PolicyChoice,
+    /// The policy's URL or file as typed (Enter runs it), or as last picked.
+    pub policy_text: String,
+    /// The "Load policy…" file dialog while it is open.
+    policy_dialog: Option<FileDialog>,
 }
 
 impl Chooser {
@@ -67,6 +74,13 @@ impl Chooser {
             protocol: spec.protocol,
             urdf_path: String::new(),
             urdf_dialog: None,
+            policy: spec.policy.clone(),
+            policy_text: match &spec.policy {
+                PolicyChoice::Scripted(_) => String::new(),
+                PolicyChoice::File(path) => path.display().to_string(),
+                PolicyChoice::Server(url) => url.clone(),
+            },
+            policy_dialog: None,
         };
         chooser.follow(spec);
         chooser
@@ -81,13 +95,14 @@ impl Chooser {
         self
     }
 
-    /// Shows what `applied` runs (after a change was refused): the task, robot, protocol
-    /// and operator. A typed URDF path stays, to be corrected.
+    /// Shows what `applied` runs (after a change was refused): the task, robot, protocol,
+    /// operator and policy. A typed URDF path or policy stays, to be corrected.
     pub fn follow(&mut self, applied: &SessionSpec) {
         self.task = applied.task;
         self.robot = applied.robot.clone();
         self.operator = applied.operator;
         self.protocol = applied.protocol;
+        self.policy = applied.policy.clone();
         if let RobotChoice::Urdf { path, .. } = &self.robot
             && self.urdf_path.is_empty()
         {
@@ -104,6 +119,7 @@ impl Chooser {
             seed: self.seed,
             protocol: self.protocol,
             operator: self.operator,
+            policy: self.policy.clone(),
             ..applied.clone()
         }
     }
@@ -156,6 +172,13 @@ impl Chooser {
             ui.separator();
             monitor_buttons(ui, view, locked, &mut action);
         });
+        if let Some(path) = super::show_file_dialog(&mut self.policy_dialog, ui.ctx()) {
+            self.policy_text = path.display().to_string();
+            if !locked {
+                self.policy = PolicyChoice::File(path);
+                action = ChooserAction::Configure;
+            }
+        }
         if let Some(path) = self.show_urdf_dialog(ui.ctx()) {
             if locked {
                 // Picked while an episode is open: it waits in the field (Enter loads it).
@@ -260,6 +283,71 @@ impl Chooser {
         if self.operator != before {
             *action = ChooserAction::Configure;
         }
+        ui.separator();
+        self.policy_controls(ui, action);
+    }
+
+    /// The policy of the protocols where a policy drives: a server's URL typed and Enter,
+    /// a policy file picked, or back to the scripted expert.
+    fn policy_controls(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
+        ui.label("Policy");
+        let field = ui
+            .add(
+                egui::TextEdit::singleline(&mut self.policy_text)
+                    .hint_text("scripted expert · ws://host:port")
+                    .desired_width(150.0),
+            )
+            .on_hover_text(
+                "Enter runs this policy: a server (ws://HOST:PORT, openpi's protocol) or a policy file (NAME.policy.json)",
+            );
+        if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+            let text = self.policy_text.trim();
+            self.policy = if text.is_empty() {
+                PolicyChoice::default()
+            } else {
+                PolicyChoice::named(text)
+            };
+            *action = ChooserAction::Configure;
+        }
+        if ui
+            .button("Load policy…")
+            .on_hover_text("pick a policy file (NAME.policy.json, or NAME.onnx with its manifest)")
+            .clicked()
+        {
+            self.open_policy_dialog();
+        }
+        if self.policy.is_learned()
+            && ui
+                .button("Scripted policy")
+                .on_hover_text("back to the task's scripted expert as the policy")
+                .clicked()
+        {
+            self.policy = PolicyChoice::default();
+            self.policy_text.clear();
+            *action = ChooserAction::Configure;
+        }
+    }
+
+    /// Opens the file dialog on policy files, in the typed path's folder or the working one.
+    fn open_policy_dialog(&mut self) {
+        let typed = PathBuf::from(self.policy_text.trim());
+        let folder = typed
+            .parent()
+            .filter(|p| p.is_dir())
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."));
+        let folder = folder.canonicalize().unwrap_or(folder);
+        let mut dialog = FileDialog::open_file()
+            .title("Load policy")
+            .initial_path(folder)
+            .show_new_folder(false)
+            .show_rename(false)
+            .show_files_filter(Box::new(|path: &Path| {
+                let name = path.to_string_lossy();
+                name.ends_with(".policy.json") || name.ends_with(".onnx")
+            }));
+        dialog.open();
+        self.policy_dialog = Some(dialog);
     }
 }
 

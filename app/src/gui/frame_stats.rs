@@ -2,8 +2,8 @@
 
 use std::time::Instant;
 
+use tandem_protocols::stats::Rolling;
 use tandem_session::runner::LoopStats;
-use tandem_session::stats::Rolling;
 
 /// Frames shown in the HUD's plot.
 const PLOT_FRAMES: usize = 240;

@@ -6,6 +6,7 @@ use egui_plot::{HLine, Line, LineStyle, Plot};
 use tandem_command::{CommandFrame, GripperCommand};
 use tandem_input::hub::Mappings;
 use tandem_input::mapping::{ButtonRole, Mapping};
+use tandem_protocols::operator::PolicyState;
 use tandem_protocols::protocol::{Driver, ProtocolStatus, Tone};
 use tandem_session::SessionState;
 use tandem_session::runner::SessionView;
@@ -31,6 +32,7 @@ const SUCCEED: egui::Color32 = egui::Color32::from_rgb(60, 175, 80);
 pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings: &Mappings) {
     ui.heading(format!("{} · {}", view.task.name(), view.robot));
     protocol_panel(ui, view, mappings);
+    policy_panel(ui, view);
     session_panel(ui, view);
     ui.separator();
     recording_panel(ui, view);
@@ -38,6 +40,46 @@ pub fn show(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats, mappings
     task_panel(ui, view);
     ui.separator();
     timing_panel(ui, view, frames);
+}
+
+/// A learned policy: where it runs, its round trips, where the step is in its chunk, and a
+/// banner while it is lost or its answers are refused.
+fn policy_panel(ui: &mut egui::Ui, view: &SessionView) {
+    let Some(report) = view.last.policy.as_ref().and_then(|p| p.policy.as_ref()) else {
+        return;
+    };
+    match &report.state {
+        PolicyState::Answering => {}
+        PolicyState::Lost(why) => {
+            ui.label(
+                egui::RichText::new("POLICY LOST · holding still")
+                    .size(18.0)
+                    .strong()
+                    .color(egui::Color32::WHITE)
+                    .background_color(super::monitor_panel::ALARM),
+            );
+            ui.colored_label(ui.visuals().warn_fg_color, why);
+        }
+        PolicyState::Refused(why) => {
+            ui.colored_label(ui.visuals().warn_fg_color, format!("Refused: {why}"));
+        }
+    }
+    egui::Grid::new("policy").num_columns(2).show(ui, |ui| {
+        ui.label("Policy");
+        ui.label(&report.source);
+        ui.end_row();
+        ui.label("Round trip");
+        let (p50, p99) = report.round_trip_ms;
+        ui.label(format!("p50 {p50:.1} ms · p99 {p99:.1} ms"));
+        ui.end_row();
+        ui.label("Chunk");
+        ui.label(match report.chunk {
+            Some((i, n)) => format!("action {} of {n}", i + 1),
+            None => "late: holding still".to_string(),
+        });
+        ui.end_row();
+    });
+    ui.separator();
 }
 
 /// The seed, step, operator and device, command frame, gripper and the driver's sub-task;

@@ -161,7 +161,7 @@ impl GuiArgs {
             seed: self.seed,
             protocol: self.protocol,
             operator: self.operator,
-            policy: self.policy.config(),
+            policy: self.policy.choice(),
             monitor: self.monitor.clone(),
             dataset: self.out.clone(),
             write: tandem_episode::WriteConfig::default(),

@@ -491,7 +491,7 @@ impl ReplayPanel {
         if let Some(marker) = hovered_marker {
             let text = format!(
                 "{}{}",
-                marker_name(marker.kind),
+                EventKind::describe(marker.kind),
                 if marker.message.is_empty() {
                     String::new()
                 } else {
@@ -606,22 +606,9 @@ fn marker_colour(kind: EventKind) -> egui::Color32 {
         EventKind::HandBack => egui::Color32::from_rgb(90, 190, 90),
         EventKind::HelpRequest => egui::Color32::from_rgb(255, 210, 40),
         EventKind::Rewind => egui::Color32::from_rgb(90, 200, 230),
+        EventKind::PolicyLost | EventKind::PolicyError => egui::Color32::from_rgb(200, 80, 160),
+        EventKind::PolicyBack => egui::Color32::from_rgb(160, 120, 220),
         _ => egui::Color32::GRAY,
-    }
-}
-
-/// An event kind's name as the timeline's tooltip says it.
-fn marker_name(kind: EventKind) -> &'static str {
-    match kind {
-        EventKind::PhaseChange => "phase change",
-        EventKind::Takeover => "takeover",
-        EventKind::HandBack => "hand back",
-        EventKind::HelpRequest => "help request",
-        EventKind::Alarm => "alarm",
-        EventKind::Failure => "failure",
-        EventKind::Backpressure => "backpressure",
-        EventKind::OperatorStop => "operator stop",
-        EventKind::Rewind => "rewind",
     }
 }
 

@@ -70,6 +70,8 @@ pub fn step(i: u32, n: u32) -> Step {
         command_frame: "world".into(),
         policy_action: Some(vec![0.5; 9]),
         human_action: intervention.then(|| vec![-0.25; 9]),
+        policy_latency_ms: None,
+        policy_late: false,
         reward: if i + 1 == n { 1.0 } else { -0.01 },
         phase: if i < n / 2 {
             "fail".into()

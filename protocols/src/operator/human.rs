@@ -50,6 +50,7 @@ impl Operator for HumanOperator {
             held: input.mapped.held.map(str::to_string),
             device,
             pause: input.disconnected,
+            ..OperatorAction::default()
         }
     }
 

@@ -16,6 +16,7 @@ pub mod scripted;
 use std::collections::BTreeMap;
 
 use tandem_command::TeleopCommand;
+use tandem_episode::{CameraFrame, EventKind};
 use tandem_input::hub::InputHub;
 use tandem_sim::env::Env;
 use tandem_sim::expert::{ExpertConfig, ExpertError};
@@ -70,6 +71,39 @@ pub struct OperatorAction {
     /// The operator cannot drive (the device was unplugged): the episode waits, nothing is
     /// stepped or recorded, until it is back.
     pub pause: bool,
+    /// A learned policy's report on the step (its latency, whether it was late, its state).
+    pub policy: Option<PolicyReport>,
+    /// Events the operator marks at the step (a learned policy lost, back, refused).
+    pub events: Vec<(EventKind, String)>,
+}
+
+/// What a learned policy says of one step: recorded with it, shown in the HUD.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyReport {
+    /// The round trip behind the step's action (ms), or how long the step waited for one.
+    pub latency_ms: Option<f32>,
+    /// No action was there in time: the policy proposes holding still.
+    pub late: bool,
+    /// Where the step's action is in its chunk: (index, chunk length).
+    pub chunk: Option<(usize, usize)>,
+    /// The round trips' median and 99th percentile (ms).
+    pub round_trip_ms: (f64, f64),
+    /// Whether it answers.
+    pub state: PolicyState,
+    /// Its file or URL.
+    pub source: String,
+}
+
+/// Whether a learned policy answers, for the HUD's banner.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum PolicyState {
+    /// It answers.
+    #[default]
+    Answering,
+    /// It stopped answering (why): the robot holds until it is back.
+    Lost(String),
+    /// Its last answer was refused (why).
+    Refused(String),
 }
 
 /// What an operator is told about the step it proposes a command for.
@@ -82,6 +116,8 @@ pub struct OperatorContext<'a> {
     pub in_control: bool,
     /// Failures the task detected in this episode so far, with their step.
     pub failures: &'a [(u32, FailureReason)],
+    /// The newest image of every camera (a visuomotor policy reads them).
+    pub images: &'a BTreeMap<String, CameraFrame>,
 }
 
 /// A proposer of commands.

@@ -1,0 +1,194 @@
+//! `tandem policy show|serve`: a policy file's manifest, and the policy served over openpi's
+//! WebSocket protocol (for another machine's Tandem, or any openpi client).
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use tandem_policy::fit::{FitConfig, fit};
+use tandem_policy::manifest::MANIFEST_EXTENSION;
+use tandem_policy::server::serve_file;
+use tandem_policy::source::{FilePolicy, PolicySource};
+
+/// Options of `tandem policy`.
+#[derive(Args, Debug)]
+pub struct PolicyArgs {
+    #[command(subcommand)]
+    action: PolicyAction,
+}
+
+#[derive(Subcommand, Debug)]
+enum PolicyAction {
+    /// Fits the built-in MLP by behaviour cloning on the steps an expert drove or labelled
+    /// in the datasets (demos, VBT's recovery and success, the human's corrections and
+    /// labels); writes `NAME.policy.json` and `NAME.safetensors`.
+    Fit {
+        /// Dataset folders (of one robot and task).
+        #[arg(required = true)]
+        datasets: Vec<PathBuf>,
+        /// The policy file to write (`NAME.policy.json`).
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Passes over the training steps.
+        #[arg(long, default_value_t = FitConfig::default().epochs)]
+        epochs: usize,
+        /// Hidden layer widths, comma-separated.
+        #[arg(long, default_value = "128,128", value_parser = parse_hidden)]
+        hidden: Vec<usize>,
+        /// How much more a human's intervention step counts than a demonstration step
+        /// (HG-DAgger and IWR weigh corrections up).
+        #[arg(long, default_value_t = 1.0)]
+        weight_interventions: f32,
+        /// Learn only from episodes that succeeded.
+        #[arg(long)]
+        successes_only: bool,
+        /// Seed of the initialisation and the batches (the fit is deterministic for it).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// What a policy file reads, how its actions are executed and where it came from.
+    Show {
+        /// The policy file (`NAME.policy.json`, or `NAME.onnx` with its manifest beside it).
+        policy: PathBuf,
+    },
+    /// Serves a policy file over openpi's WebSocket protocol until interrupted.
+    Serve {
+        /// The policy file.
+        policy: PathBuf,
+        /// Where to listen (`HOST:PORT`).
+        #[arg(long, default_value = "127.0.0.1:8000")]
+        address: String,
+    },
+}
+
+pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
+    match args.action {
+        PolicyAction::Fit {
+            datasets,
+            out,
+            epochs,
+            hidden,
+            weight_interventions,
+            successes_only,
+            seed,
+        } => {
+            let config = FitConfig {
+                hidden,
+                epochs,
+                seed,
+                weight_interventions,
+                successes_only,
+                ..FitConfig::default()
+            };
+            fit_policy(&datasets, &out, &config)
+        }
+        PolicyAction::Show { policy } => {
+            let file = FilePolicy::load(&policy)?;
+            let m = file.manifest();
+            let a = &m.actions;
+            println!("{}", policy.display());
+            println!(
+                "  reads {} features ({}) of {} at {} · history {} · {} Hz",
+                m.features.width(),
+                if m.features.objects.is_empty() {
+                    "the robot's state".to_string()
+                } else {
+                    format!("the robot's state and {}", m.features.objects.join(", "))
+                },
+                m.features.robot,
+                m.features.task,
+                m.history,
+                m.control_hz
+            );
+            println!(
+                "  actions: {} in the {} frame · chunks of {} · asked again every {} step(s){}",
+                a.layout.name(),
+                <&str>::from(a.frame),
+                a.horizon,
+                a.schedule.replan_steps,
+                a.schedule
+                    .ensemble_decay
+                    .map(|d| format!(" · temporal ensembling {d}"))
+                    .unwrap_or_default()
+            );
+            for (key, value) in file.describe() {
+                println!("  {key}: {value}");
+            }
+            let p = &m.provenance;
+            println!(
+                "  fitted by {} on {} ({} episodes)",
+                p.trainer,
+                p.datasets.join(", "),
+                p.episodes
+            );
+            for (name, value) in &p.figures {
+                println!("  {name}: {value:.4}");
+            }
+            Ok(())
+        }
+        PolicyAction::Serve { policy, address } => {
+            let file = FilePolicy::load(&policy)?;
+            let server = serve_file(&address, file)
+                .map_err(|e| anyhow::anyhow!("cannot listen on {address}: {e}"))?;
+            eprintln!("serving {} on {}", policy.display(), server.url());
+            server.wait();
+            Ok(())
+        }
+    }
+}
+
+/// `tandem policy fit`: reads the datasets, fits with a progress bar, writes the policy.
+pub fn fit_policy(datasets: &[PathBuf], out: &Path, config: &FitConfig) -> anyhow::Result<()> {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let Some(stem) = name.strip_suffix(&format!(".{MANIFEST_EXTENSION}")) else {
+        anyhow::bail!(
+            "{}: a policy file is named NAME.{MANIFEST_EXTENSION}",
+            out.display()
+        );
+    };
+    let mut episodes = Vec::new();
+    for dir in datasets {
+        episodes.extend(super::monitor::load_dataset(dir)?);
+    }
+    let bar = ProgressBar::new(config.epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("fitting {bar:30} {pos}/{len} epochs · loss {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let names: Vec<String> = datasets.iter().map(|d| d.display().to_string()).collect();
+    let started = std::time::Instant::now();
+    let fitted = fit(&episodes, config, stem, &names, |p| {
+        bar.set_position(p.done as u64);
+        bar.set_message(format!("{:.4}", p.loss));
+    })?;
+    bar.finish_and_clear();
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
+    }
+    fitted.save(out)?;
+    let figures = &fitted.manifest.provenance.figures;
+    println!(
+        "fitted a policy on {} expert steps ({} of them interventions) of {} episodes in {:.1} s, training MSE {:.4} -> {}",
+        figures.get("training_steps").copied().unwrap_or(0.0),
+        figures.get("intervention_steps").copied().unwrap_or(0.0),
+        episodes.len(),
+        started.elapsed().as_secs_f64(),
+        figures.get("training_mse").copied().unwrap_or(f64::NAN),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Hidden layer widths, `128,128`.
+fn parse_hidden(text: &str) -> Result<Vec<usize>, String> {
+    text.split(',')
+        .map(|w| match w.trim().parse::<usize>() {
+            Ok(n) if (1..=4096).contains(&n) => Ok(n),
+            _ => Err(format!("`{w}` is not a layer width from 1 to 4096")),
+        })
+        .collect()
+}

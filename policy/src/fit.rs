@@ -1,0 +1,322 @@
+//! Behaviour cloning from recorded episodes (`tandem policy fit`): the built-in MLP fitted
+//! on the steps an expert drove or labelled, written as a policy file the window, `run`,
+//! `record` and `eval` load like any other (`docs/policy-format.md`).
+//!
+//! What it learns from, per protocol: plain demos' executed actions; VBT's *recover* and
+//! *succeed* phases (not the deliberate failure); HG-DAgger's and robot-gated's intervention
+//! steps (the human's executed actions), weighted `weight_interventions` times as HG-DAgger /
+//! IWR do; DAgger labelling's `human_action` labels. A learned policy's step is never its
+//! own label (the scripted expert's demos are demonstrations). Each step's input is what the policy would have been shown: the state before the
+//! step (the previous step's `obs_state` and objects), so a file's first step is not used.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use tandem_command::{Action, CommandFrame};
+use tandem_episode::ActionSource;
+use tandem_monitor::data::EpisodeData;
+use tandem_monitor::features::FeatureSpec;
+use tandem_monitor::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
+
+use crate::PolicyError;
+use crate::action::{ActionLayout, ChunkSchedule};
+use crate::manifest::{ActionSpec, FORMAT_VERSION, Manifest, PolicyModel, Provenance};
+
+/// How to fit a policy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitConfig {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Passes over the training steps.
+    pub epochs: usize,
+    /// Rows per gradient step.
+    pub batch: usize,
+    /// AdamW's learning rate.
+    pub learning_rate: f64,
+    /// Seed of the initialisation and the batches.
+    pub seed: u64,
+    /// How much more an intervention step counts than a demonstration step.
+    pub weight_interventions: f32,
+    /// Only episodes that ended in success teach (their corrections included).
+    pub successes_only: bool,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![128, 128],
+            epochs: 60,
+            batch: 256,
+            learning_rate: 1e-3,
+            seed: 0,
+            weight_interventions: 1.0,
+            successes_only: false,
+        }
+    }
+}
+
+/// How far fitting has got, for a progress bar.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Epochs finished.
+    pub done: usize,
+    /// Epochs in all.
+    pub of: usize,
+    /// The last epoch's mean loss.
+    pub loss: f64,
+}
+
+/// A fitted policy, to be written with [`Fitted::save`].
+pub struct Fitted {
+    /// Its manifest.
+    pub manifest: Manifest,
+    /// Its network.
+    pub mlp: Mlp,
+}
+
+impl Fitted {
+    /// Writes the policy file at `path` (`NAME.policy.json`) and its weights beside it
+    /// (`NAME.safetensors`), the weights first, the manifest last and atomically, so a
+    /// manifest never names weights that are not all there.
+    pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
+        let PolicyModel::Mlp { weights, .. } = &self.manifest.model else {
+            return Err(PolicyError::BadFile {
+                path: path.to_path_buf(),
+                problem: "a fitted policy is an MLP".into(),
+            });
+        };
+        let target = path.parent().unwrap_or(Path::new(".")).join(weights);
+        let bytes = self.mlp.to_bytes().map_err(|e| PolicyError::BadFile {
+            path: target.clone(),
+            problem: e.to_string(),
+        })?;
+        crate::write_atomically(&target, &bytes).map_err(|e| PolicyError::BadFile {
+            path: target.clone(),
+            problem: format!("cannot write it: {e}"),
+        })?;
+        self.manifest.write(path)
+    }
+}
+
+/// The training rows of one episode: each input (the state before the step), its action and
+/// its weight.
+fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<(Vec<f32>, Vec<f32>, f32, CommandFrame)> {
+    let protocol = episode.info.protocol.as_str();
+    // A learned policy's own steps (an evaluation recorded as a demo) are not an expert's.
+    let learned = episode.info.policy.contains_key("source");
+    let mut rows = Vec::new();
+    for (i, step) in episode.steps.iter().enumerate().skip(1) {
+        let (action, weight) = match protocol {
+            "dagger_label" => match &step.human_action {
+                Some(label) => (label.clone(), 1.0),
+                None => continue,
+            },
+            "vbt" if !matches!(step.phase.as_str(), "recover" | "succeed") => continue,
+            "hg_dagger" | "robot_gated" => {
+                if !step.intervention {
+                    continue;
+                }
+                (step.action.clone(), config.weight_interventions)
+            }
+            _ if step.action_source == ActionSource::Idle => continue,
+            _ if step.action_source == ActionSource::Policy && learned => continue,
+            _ => (step.action.clone(), 1.0),
+        };
+        if action.len() != Action::LEN || !action.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let frame = step.command_frame.parse().unwrap_or_default();
+        rows.push((episode.states[i - 1].clone(), action, weight, frame));
+    }
+    rows
+}
+
+/// Fits a policy on `episodes` (all of one robot and task, with their objects in `/tf`);
+/// `stem` names its weights file, `datasets` are recorded as provenance. Refused, with the
+/// reason, when no step was driven or labelled by an expert.
+pub fn fit(
+    episodes: &[EpisodeData],
+    config: &FitConfig,
+    stem: &str,
+    datasets: &[String],
+    mut progress: impl FnMut(Progress),
+) -> Result<Fitted, PolicyError> {
+    let refused = |why: String| PolicyError::Unsuitable(why);
+    let first = episodes
+        .first()
+        .ok_or_else(|| refused("no episodes to fit on".into()))?;
+    let (robot, task) = (first.info.robot.clone(), first.info.task.clone());
+    if let Some(other) = episodes
+        .iter()
+        .find(|e| e.info.robot != robot || e.info.task != task)
+    {
+        return Err(refused(format!(
+            "{} is {} at {}, the others {robot} at {task}: fit one robot and task at a time",
+            other.path.display(),
+            other.info.robot,
+            other.info.task
+        )));
+    }
+    let objects = first.objects.clone();
+    if objects.is_empty() {
+        return Err(refused(format!(
+            "{}: its /tf does not hold the task's objects at every step",
+            first.path.display()
+        )));
+    }
+    let mut all = Vec::new();
+    for episode in episodes {
+        if config.successes_only && !episode.outcome.success {
+            continue;
+        }
+        if episode.objects != objects {
+            return Err(refused(format!(
+                "{}: its /tf holds the objects {:?}, the others {objects:?}",
+                episode.path.display(),
+                episode.objects
+            )));
+        }
+        all.extend(rows(episode, config));
+    }
+    if all.is_empty() {
+        return Err(refused(
+            "no step was driven or labelled by an expert (plain demos, VBT's recover and succeed phases, the human's corrections or labels): nothing to learn from".into(),
+        ));
+    }
+    let frames: BTreeSet<&str> = all.iter().map(|r| <&str>::from(r.3)).collect();
+    if frames.len() > 1 {
+        return Err(refused(format!(
+            "the expert's steps command in several frames ({frames:?}): one policy outputs twists in one frame"
+        )));
+    }
+    let frame = all[0].3;
+    let features = FeatureSpec::fit(all.iter().map(|r| r.0.as_slice()), &robot, &task, &objects)
+        .map_err(|e| refused(e.to_string()))?;
+    let (action_mean, action_std) = moments(all.iter().map(|r| r.1.as_slice()), Action::LEN);
+    let xs: Vec<f32> = all.iter().flat_map(|r| features.normalise(&r.0)).collect();
+    let ys: Vec<f32> = all
+        .iter()
+        .flat_map(|r| {
+            r.1.iter()
+                .zip(action_mean.iter().zip(&action_std))
+                .map(|(v, (m, s))| (v - m) / s)
+        })
+        .collect();
+    let weights: Vec<f32> = all.iter().map(|r| r.2).collect();
+    let width = features.width();
+    let mut mlp = Mlp::new(width, &config.hidden, Action::LEN, config.seed);
+    let loss = train(&mut mlp, &xs, &ys, &weights, width, config, &mut progress);
+    let mut figures = BTreeMap::from([
+        ("training_mse".to_string(), loss),
+        ("training_steps".to_string(), all.len() as f64),
+    ]);
+    figures.insert(
+        "intervention_steps".into(),
+        all.iter().filter(|r| r.2 != 1.0).count() as f64,
+    );
+    let parameters = BTreeMap::from([
+        ("seed".to_string(), config.seed.into()),
+        ("epochs".to_string(), config.epochs.into()),
+        ("hidden".to_string(), serde_json::json!(config.hidden)),
+        (
+            "weight_interventions".to_string(),
+            f64::from(config.weight_interventions).into(),
+        ),
+        ("successes_only".to_string(), config.successes_only.into()),
+    ]);
+    let manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        features,
+        history: 1,
+        actions: ActionSpec {
+            layout: ActionLayout::Twist,
+            frame,
+            horizon: 1,
+            schedule: ChunkSchedule::default(),
+            mean: action_mean,
+            std: action_std,
+        },
+        control_hz: first.info.control_hz,
+        model: PolicyModel::Mlp {
+            weights: format!("{stem}.safetensors"),
+            hidden: config.hidden.clone(),
+        },
+        provenance: Provenance {
+            datasets: datasets.to_vec(),
+            episodes: episodes.len(),
+            parameters,
+            figures,
+            trainer: concat!("tandem ", env!("CARGO_PKG_VERSION")).into(),
+        },
+    };
+    Ok(Fitted { manifest, mlp })
+}
+
+/// The mean and standard deviation (1 where it is 0) of `width`-entry rows.
+fn moments<'a>(rows: impl Iterator<Item = &'a [f32]>, width: usize) -> (Vec<f32>, Vec<f32>) {
+    let (mut sum, mut sq, mut n) = (vec![0.0f64; width], vec![0.0f64; width], 0.0f64);
+    for row in rows {
+        for (i, &v) in row.iter().enumerate().take(width) {
+            sum[i] += f64::from(v);
+            sq[i] += f64::from(v) * f64::from(v);
+        }
+        n += 1.0;
+    }
+    let mean: Vec<f32> = sum.iter().map(|s| (s / n.max(1.0)) as f32).collect();
+    let std = sq
+        .iter()
+        .zip(&sum)
+        .map(|(q, s)| {
+            let variance = (q / n.max(1.0) - (s / n.max(1.0)).powi(2)).max(0.0);
+            let std = variance.sqrt() as f32;
+            if std > 1e-6 { std } else { 1.0 }
+        })
+        .collect();
+    (mean, std)
+}
+
+/// Trains `mlp` with AdamW on shuffled weighted batches; the last epoch's mean loss.
+fn train(
+    mlp: &mut Mlp,
+    xs: &[f32],
+    ys: &[f32],
+    weights: &[f32],
+    width: usize,
+    config: &FitConfig,
+    progress: &mut impl FnMut(Progress),
+) -> f64 {
+    let n = weights.len();
+    let mut trainer = Trainer::new(mlp, AdamW::new(config.learning_rate, 1e-4), Loss::Mse);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+    let mut order: Vec<usize> = (0..n).collect();
+    let batch = config.batch.max(1);
+    let (mut bx, mut by, mut bw) = (Vec::new(), Vec::new(), Vec::new());
+    let mut last = 0.0;
+    for epoch in 0..config.epochs {
+        order.shuffle(&mut rng);
+        let mut total = 0.0;
+        let mut batches = 0;
+        for chunk in order.chunks(batch) {
+            bx.clear();
+            by.clear();
+            bw.clear();
+            for &r in chunk {
+                bx.extend_from_slice(&xs[r * width..(r + 1) * width]);
+                by.extend_from_slice(&ys[r * Action::LEN..(r + 1) * Action::LEN]);
+                bw.push(weights[r]);
+            }
+            total +=
+                f64::from(trainer.step(mlp, &bx, chunk.len(), Targets::Values(&by), Some(&bw)));
+            batches += 1;
+        }
+        last = total / f64::from(batches.max(1));
+        progress(Progress {
+            done: epoch + 1,
+            of: config.epochs,
+            loss: last,
+        });
+    }
+    last
+}

@@ -1,0 +1,213 @@
+//! A policy file: `NAME.policy.json` (the manifest: what the policy reads, how its actions
+//! are laid out and scheduled, the model's file, provenance) beside its model (an ONNX file,
+//! or the built-in MLP's safetensors). Every problem on loading names the file and what is
+//! wrong (`docs/policy-format.md` documents the format field by field).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tandem_command::CommandFrame;
+use tandem_monitor::features::FeatureSpec;
+
+use crate::PolicyError;
+use crate::action::{ActionLayout, ChunkSchedule};
+use crate::observation::ObservationSpec;
+
+/// The manifest's format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Extension of a manifest.
+pub const MANIFEST_EXTENSION: &str = "policy.json";
+
+/// The largest chunk a policy file may declare (steps).
+pub const MAX_HORIZON: usize = 1024;
+
+/// The model behind a policy file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyModel {
+    /// An ONNX model (input `features`, float32 `[1, width]` or `[1, history, width]`;
+    /// output `actions`, float32 `[1, horizon, action width]`, `[horizon, action width]` or
+    /// `[1, action width]`).
+    Onnx {
+        /// The model file, beside the manifest.
+        file: String,
+    },
+    /// The built-in MLP (`tandem policy fit`): weights in safetensors.
+    Mlp {
+        /// The weights file, beside the manifest.
+        weights: String,
+        /// Hidden layer widths.
+        hidden: Vec<usize>,
+    },
+}
+
+/// How a policy's outputs become actions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionSpec {
+    /// How each action row is laid out.
+    pub layout: ActionLayout,
+    /// The frame a twist is in.
+    #[serde(default)]
+    pub frame: CommandFrame,
+    /// Rows per chunk (H).
+    pub horizon: usize,
+    /// How the chunks are executed.
+    #[serde(default)]
+    pub schedule: ChunkSchedule,
+    /// The model's outputs are standardised: an action entry is `output · std + mean` (one
+    /// of each per entry of a row; empty: the outputs are the actions).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mean: Vec<f32>,
+    /// See `mean`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub std: Vec<f32>,
+}
+
+impl ActionSpec {
+    /// A row of the model's outputs as actions.
+    pub fn denormalise(&self, row: &mut [f32]) {
+        if self.mean.len() == row.len() && self.std.len() == row.len() {
+            for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+                *v = *v * s + m;
+            }
+        }
+    }
+}
+
+/// Where a policy came from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The dataset folders it was fitted on.
+    #[serde(default)]
+    pub datasets: Vec<String>,
+    /// Episodes it was fitted on.
+    #[serde(default)]
+    pub episodes: usize,
+    /// The fitting parameters.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    /// Training figures.
+    #[serde(default)]
+    pub figures: BTreeMap<String, f64>,
+    /// What fitted it (`tandem <version>`, or a script).
+    #[serde(default)]
+    pub trainer: String,
+}
+
+/// A policy's manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// The format's version.
+    pub format_version: u32,
+    /// The features it reads (the monitors' feature specification: names, the robot and
+    /// task fitted for, the normalisation).
+    pub features: FeatureSpec,
+    /// How many steps it sees at once (1: one step).
+    pub history: usize,
+    /// What its actions are.
+    pub actions: ActionSpec,
+    /// The control rate it was trained at (Hz).
+    pub control_hz: u32,
+    /// The model.
+    pub model: PolicyModel,
+    /// Where it came from.
+    #[serde(default)]
+    pub provenance: Provenance,
+}
+
+impl Manifest {
+    /// Reads and checks the manifest at `path` (its model is loaded by the source).
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let bad = |problem: String| PolicyError::BadFile {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let text = crate::read_small_file(path).map_err(bad)?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| bad(format!("not a policy manifest: {e}")))?;
+        if manifest.format_version != FORMAT_VERSION {
+            return Err(bad(format!(
+                "format_version {} (this build reads {FORMAT_VERSION})",
+                manifest.format_version
+            )));
+        }
+        if !manifest.features.is_consistent() {
+            return Err(bad(
+                "its features' mean and std do not match their names, or are not finite".into(),
+            ));
+        }
+        if !(1..=64).contains(&manifest.history) {
+            return Err(bad(format!("history {} (1 to 64 steps)", manifest.history)));
+        }
+        let actions = &manifest.actions;
+        if !(1..=MAX_HORIZON).contains(&actions.horizon) {
+            return Err(bad(format!(
+                "horizon {} (1 to {MAX_HORIZON} steps)",
+                actions.horizon
+            )));
+        }
+        let replan = actions.schedule.replan_steps as usize;
+        if !(1..=actions.horizon).contains(&replan) {
+            return Err(bad(format!(
+                "replan_steps {replan} is not between 1 and the horizon {}",
+                actions.horizon
+            )));
+        }
+        let width = actions.layout.width();
+        let scale_ok = (actions.mean.is_empty() && actions.std.is_empty())
+            || (actions.mean.len() == width
+                && actions.std.len() == width
+                && actions
+                    .mean
+                    .iter()
+                    .chain(&actions.std)
+                    .all(|v| v.is_finite()));
+        if !scale_ok {
+            return Err(bad(format!(
+                "its action mean and std must be {width} finite numbers each (the {} layout), or absent",
+                actions.layout.name()
+            )));
+        }
+        if !(1..=500).contains(&manifest.control_hz) {
+            return Err(bad(format!(
+                "control_hz {} (1 to 500)",
+                manifest.control_hz
+            )));
+        }
+        Ok(manifest)
+    }
+
+    /// The file its model is in, beside the manifest at `path`.
+    pub fn model_path(&self, path: &Path) -> PathBuf {
+        let dir = path.parent().unwrap_or(Path::new("."));
+        match &self.model {
+            PolicyModel::Onnx { file } => dir.join(file),
+            PolicyModel::Mlp { weights, .. } => dir.join(weights),
+        }
+    }
+
+    /// What the policy reads, as the observer builds it.
+    pub fn observation(&self) -> ObservationSpec {
+        ObservationSpec {
+            objects: self.features.objects.clone(),
+            cameras: Vec::new(),
+            image_size: (0, 0),
+            history: self.history,
+        }
+    }
+
+    /// Writes the manifest (its model already beside it), atomically: a temporary file
+    /// synced, then renamed over `path`.
+    pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
+        let bad = |e: &dyn std::fmt::Display| PolicyError::BadFile {
+            path: path.to_path_buf(),
+            problem: format!("cannot write it: {e}"),
+        };
+        let text = serde_json::to_string_pretty(self).map_err(|e| bad(&e))? + "\n";
+        crate::write_atomically(path, text.as_bytes()).map_err(|e| bad(&e))
+    }
+}

@@ -1,0 +1,382 @@
+//! A learned policy in the loop, headless and in real time: a served policy drives
+//! HG-DAgger and its answers are what the episode records; a slow server is never waited
+//! on (late steps hold and are marked, the loop keeps its rate); a server that dies, or
+//! answers NaN, a wrong shape or an error, gives the documented events and the file reads;
+//! an ONNX policy drives, and one of the wrong width or for another task is refused naming
+//! the file.
+
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use tandem_episode::{EpisodeFile, EventKind, Step};
+use tandem_policy::server::{Answer, PolicyServer};
+use tandem_policy::wire::{NdArray, Value, reply_value};
+use tandem_policy::{PolicyChoice, PolicyError};
+use tandem_protocols::operator::OperatorChoice;
+use tandem_protocols::protocol::ProtocolKind;
+use tandem_session::SessionSpec;
+use tandem_session::headless::record_episode;
+use tandem_session::runner::SessionRunner;
+use tandem_session::{SessionRequest, SessionState};
+use tandem_sim::task::TaskKind;
+
+/// The action a test server answers to a state: a small twist that depends on the state's
+/// first entries, the gripper half open.
+fn answer_to(state: &[f32]) -> [f32; 9] {
+    [
+        0.05 * state[0].sin(),
+        0.05 * state[1].cos(),
+        -0.02,
+        0.0,
+        0.0,
+        0.1 * state[2].sin(),
+        0.04,
+        0.0,
+        0.0,
+    ]
+}
+
+/// The state an observation holds.
+fn state_of(observation: &Value) -> Vec<f32> {
+    let map = observation.as_map().expect("a map");
+    let (_, array) = map
+        .iter()
+        .find(|(k, _)| k.as_str() == Some("observation/state"))
+        .expect("observation/state");
+    NdArray::from_value(array)
+        .expect("an array")
+        .to_f32()
+        .expect("float32")
+}
+
+fn reply_to(observation: &Value) -> Value {
+    reply_value(&answer_to(&state_of(observation)), 1, 9, 0.1)
+}
+
+/// A server of [`answer_to`] that says what it serves, `fault` turning the n-th answer into
+/// something else.
+fn server(fault: impl Fn(usize, &Value) -> Option<Answer> + Send + 'static) -> PolicyServer {
+    let metadata = Value::Map(vec![
+        (Value::from("action_layout"), Value::from("twist")),
+        (Value::from("frame"), Value::from("world")),
+        (Value::from("task"), Value::from("lift")),
+    ]);
+    let mut n = 0;
+    PolicyServer::start(metadata, move |observation| {
+        n += 1;
+        fault(n, observation).unwrap_or_else(|| Answer::Reply(reply_to(observation)))
+    })
+    .expect("the server starts")
+}
+
+fn spec(protocol: ProtocolKind, policy: PolicyChoice, dir: &Path) -> SessionSpec {
+    SessionSpec {
+        task: TaskKind::Lift,
+        protocol,
+        operator: OperatorChoice::Expert,
+        policy,
+        dataset: dir.to_path_buf(),
+        ..SessionSpec::default()
+    }
+}
+
+/// Records one episode of `spec` headless; its file's steps and events.
+fn record(spec: &SessionSpec) -> (Vec<Step>, Vec<tandem_episode::Event>, EpisodeFile) {
+    let (mut engine, _) = spec.engine(None, None).expect("the engine builds");
+    let (dataset, _) = spec.open_dataset().expect("the dataset opens");
+    let recorded =
+        record_episode(&mut engine, &dataset, &spec.write, |_, _| {}).expect("the episode records");
+    let file = EpisodeFile::open(&recorded.file.path).expect("the file reads");
+    let steps = file.steps().expect("its steps read");
+    let events = file.events().expect("its events read");
+    (steps, events, file)
+}
+
+#[test]
+fn a_served_policy_drives_hg_dagger_and_its_answers_are_the_recorded_policy_actions() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let server = server(|_, _| None);
+    let spec = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server(server.url()),
+        dir.path(),
+    );
+    let (steps, _, file) = record(&spec);
+    assert_eq!(file.info.policy.get("url"), Some(&server.url()));
+    let mut checked = 0;
+    for pair in steps.windows(2) {
+        let (before, step) = (&pair[0], &pair[1]);
+        let proposed = step
+            .policy_action
+            .as_ref()
+            .expect("the policy's action, every step");
+        assert!(step.policy_latency_ms.is_some(), "step {}", step.step);
+        if step.policy_late {
+            continue;
+        }
+        // The policy was shown the state before the step: the previous step's.
+        let expected = answer_to(&before.obs_state);
+        for (got, want) in proposed.iter().zip(expected) {
+            assert!(
+                (got - want).abs() < 1e-5,
+                "step {}: {proposed:?} vs {expected:?}",
+                step.step
+            );
+        }
+        checked += 1;
+    }
+    assert!(
+        checked * 10 >= steps.len() * 9,
+        "{checked} of {} steps answered in time on localhost",
+        steps.len()
+    );
+}
+
+#[test]
+fn a_slow_server_is_never_waited_on_late_steps_hold_still_and_are_marked() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let server = server(|_, observation| {
+        std::thread::sleep(Duration::from_millis(300));
+        Some(Answer::Reply(reply_to(observation)))
+    });
+    let spec = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server(server.url()),
+        dir.path(),
+    );
+    let (mut session, _) = spec.build(None, None).expect("the session builds");
+    session.handle(SessionRequest::StartRecording);
+    let runner = SessionRunner::spawn(session, 1.0).expect("the session thread starts");
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let (stats, state) = {
+        let view = runner.view();
+        (view.stats.clone(), view.state.clone())
+    };
+    runner.request(SessionRequest::StopRecording);
+    std::thread::sleep(Duration::from_millis(200));
+    let part = match runner.view().state.clone() {
+        SessionState::Review {
+            part, suggested, ..
+        } => {
+            runner.request(SessionRequest::Keep {
+                part: part.clone(),
+                label: suggested,
+            });
+            part
+        }
+        other => panic!("not in review: {other:?} (was {state:?})"),
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    drop(runner);
+    assert_eq!(
+        stats.overruns, 0,
+        "the control loop kept its rate: {stats:?}"
+    );
+    assert!(stats.steps >= 50, "{stats:?}");
+    let path = part.with_extension("").with_extension("mcap");
+    let steps = EpisodeFile::open(&path)
+        .expect("reads")
+        .steps()
+        .expect("steps");
+    let late: Vec<&Step> = steps.iter().filter(|s| s.policy_late).collect();
+    assert!(
+        late.len() * 2 > steps.len(),
+        "a 300 ms policy at 20 Hz leaves most steps late: {} of {}",
+        late.len(),
+        steps.len()
+    );
+    for step in late {
+        let proposed = step.policy_action.as_ref().expect("proposed");
+        assert!(
+            proposed[..6]
+                .iter()
+                .chain(&proposed[7..])
+                .all(|v| *v == 0.0),
+            "a late step holds still: {proposed:?}"
+        );
+        assert!(step.policy_latency_ms.is_some_and(|ms| ms > 0.0));
+    }
+}
+
+#[test]
+fn a_server_that_dies_is_policy_lost_the_episode_goes_on_and_the_file_reads() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let answered = Arc::new(AtomicUsize::new(0));
+    let counter = answered.clone();
+    let server = server(move |n, _| {
+        counter.store(n, Ordering::Relaxed);
+        None
+    });
+    let url = server.url();
+    let spec = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server(url),
+        dir.path(),
+    );
+    let (mut engine, _) = spec.engine(None, None).expect("the engine builds");
+    let (dataset, _) = spec.open_dataset().expect("the dataset opens");
+    let mut server = Some(server);
+    let recorded = record_episode(&mut engine, &dataset, &spec.write, |_, record| {
+        // Killed after 30 answers: the listening socket closes with it.
+        if record.step == 30 {
+            server = None;
+        }
+    })
+    .expect("the episode records to its end");
+    assert!(server.is_none() && answered.load(Ordering::Relaxed) >= 25);
+    let file = EpisodeFile::open(&recorded.file.path).expect("the file reads");
+    let events = file.events().expect("events");
+    let lost = events
+        .iter()
+        .find(|e| e.kind == EventKind::PolicyLost)
+        .expect("a policy_lost event");
+    assert!(lost.step >= 30, "{lost:?}");
+    let steps = file.steps().expect("steps");
+    assert!(
+        steps.len() > 40,
+        "the episode went on: {} steps",
+        steps.len()
+    );
+    assert!(steps[35..].iter().all(|s| s.policy_late), "held while gone");
+}
+
+#[test]
+fn nan_a_wrong_shape_and_a_server_error_are_refused_with_the_reason() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let server = server(|n, _| match n {
+        10 => Some(Answer::Reply(reply_value(&[f32::NAN; 9], 1, 9, 0.1))),
+        20 => Some(Answer::Reply(reply_value(&[0.0; 7], 1, 7, 0.1))),
+        30 => Some(Answer::Error(
+            "Traceback (most recent call last):\nValueError: the model broke".into(),
+        )),
+        _ => None,
+    });
+    let spec = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server(server.url()),
+        dir.path(),
+    );
+    let (steps, events, _) = record(&spec);
+    let errors: Vec<&str> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::PolicyError)
+        .map(|e| e.message.as_str())
+        .collect();
+    assert!(errors.iter().any(|m| m.contains("NaN")), "{errors:?}");
+    assert!(errors.iter().any(|m| m.contains("7 entries")), "{errors:?}");
+    assert!(
+        errors
+            .iter()
+            .any(|m| m.contains("ValueError: the model broke")),
+        "{errors:?}"
+    );
+    // The server's error closed the connection; the policy came back on a new one.
+    assert!(steps.iter().rev().take(20).any(|s| !s.policy_late));
+}
+
+#[test]
+fn an_onnx_policy_drives_and_one_that_does_not_fit_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let width = tests::lift_policy_width();
+    // vx follows the cube's offset from the tool along x; the rest fixed.
+    let mut weights = vec![0.0; width * 9];
+    weights[(width - 3) * 9] = 0.5;
+    let bias = [0.0, 0.01, -0.01, 0.0, 0.0, 0.0, 0.06, 0.0, 0.0];
+    let policy = tests::write_onnx_policy(dir.path(), "affine", &weights, &bias);
+    let spec = spec(
+        ProtocolKind::Demo,
+        PolicyChoice::File(policy.clone()),
+        &dir.path().join("data"),
+    );
+    let (steps, _, file) = record(&spec);
+    assert_eq!(
+        file.info.policy.get("source").map(String::as_str),
+        Some("onnx")
+    );
+    assert_eq!(
+        file.info.policy.get("model_sha256").map(String::len),
+        Some(64)
+    );
+    let driven = steps.iter().filter(|s| !s.policy_late).count();
+    assert!(
+        driven * 10 >= steps.len() * 9,
+        "{driven} of {}",
+        steps.len()
+    );
+    let step = steps
+        .iter()
+        .find(|s| !s.policy_late)
+        .expect("a step in time");
+    let action = step.policy_action.as_ref().expect("proposed");
+    assert!(
+        (action[1] - 0.01).abs() < 1e-6 && (action[6] - 0.06).abs() < 1e-6,
+        "{action:?}"
+    );
+
+    // A model whose input is one feature wider than its manifest says.
+    let wider = vec![0.0; (width + 1) * 9];
+    let wrong = tests::write_onnx_policy(dir.path(), "wrong", &wider, &bias);
+    let spec = SessionSpec {
+        policy: PolicyChoice::File(wrong),
+        ..spec
+    };
+    let error = spec.engine(None, None).err().expect("refused").to_string();
+    assert!(
+        error.contains("wrong.onnx") && error.contains("shape"),
+        "{error}"
+    );
+
+    // A policy fitted for lift is refused for door.
+    let door = SessionSpec {
+        task: TaskKind::Door,
+        policy: PolicyChoice::File(policy),
+        ..spec
+    };
+    let error = door.engine(None, None).err().expect("refused").to_string();
+    assert!(
+        error.contains("affine.policy.json") && error.contains("lift") && error.contains("door"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_server_that_cannot_be_reached_or_serves_another_task_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let nowhere = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server("ws://127.0.0.1:9".into()),
+        dir.path(),
+    );
+    let error = nowhere.engine(None, None).err().expect("refused");
+    assert!(error.to_string().contains("ws://127.0.0.1:9"), "{error}");
+    let metadata = Value::Map(vec![(Value::from("task"), Value::from("door"))]);
+    let server = PolicyServer::start(metadata, |_| Answer::Drop).expect("starts");
+    let door_server = spec(
+        ProtocolKind::HgDagger,
+        PolicyChoice::Server(server.url()),
+        dir.path(),
+    );
+    match door_server.engine(None, None) {
+        Err(tandem_session::SpecError::Policy(PolicyError::Mismatch { problem, .. })) => {
+            assert!(
+                problem.contains("door") && problem.contains("lift"),
+                "{problem}"
+            );
+        }
+        other => panic!("not refused as a mismatch: {:?}", other.err()),
+    }
+    assert!(
+        !dir.path().join("dataset.json").exists(),
+        "nothing was written"
+    );
+}
