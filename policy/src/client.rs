@@ -150,6 +150,14 @@ impl PolicyClient {
     }
 }
 
+impl Drop for PolicyClient {
+    /// Closes the connection politely (a server sees a close, not a broken connection).
+    fn drop(&mut self) {
+        let _ = self.socket.close(None);
+        let _ = self.socket.flush();
+    }
+}
+
 /// Whether an I/O error is a read timeout (EAGAIN on Unix, `TimedOut` on Windows).
 fn timed_out(e: &std::io::Error) -> bool {
     matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut)
