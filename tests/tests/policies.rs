@@ -380,3 +380,61 @@ fn a_server_that_cannot_be_reached_or_serves_another_task_is_refused_before_anyt
         "nothing was written"
     );
 }
+
+#[test]
+fn chunks_are_replanned_histories_stacked_and_displacements_executed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // Chunks of 5 displacements, asked for again every 5 steps, shown 4 steps at once: the
+    // i-th row moves 2i mm along x.
+    let metadata = Value::Map(vec![
+        (Value::from("action_layout"), Value::from("displacement")),
+        (Value::from("frame"), Value::from("world")),
+        (Value::from("replan_steps"), Value::from(5u64)),
+        (Value::from("history"), Value::from(4u64)),
+    ]);
+    let shapes = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen = shapes.clone();
+    let server = PolicyServer::start(metadata, move |observation| {
+        let map = observation.as_map().expect("a map");
+        let (_, state) = map
+            .iter()
+            .find(|(k, _)| k.as_str() == Some("observation/state"))
+            .expect("observation/state");
+        let shape = NdArray::from_value(state).expect("array").shape;
+        seen.lock().expect("lock").push(shape);
+        let rows: Vec<f32> = (0..5)
+            .flat_map(|i| [0.002 * i as f32, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        Answer::Reply(reply_value(&rows, 5, 5, 0.1))
+    })
+    .expect("starts");
+    let spec = spec(
+        ProtocolKind::DaggerLabel,
+        PolicyChoice::Server(server.url()),
+        dir.path(),
+    );
+    let (steps, _, _) = record(&spec);
+    let shapes = shapes.lock().expect("lock").clone();
+    assert!(
+        shapes.iter().all(|s| s.len() == 2 && s[0] == 4),
+        "{shapes:?}"
+    );
+    assert!(
+        shapes.len() * 5 <= steps.len() + 5 && shapes.len() * 5 + 10 >= steps.len(),
+        "asked once every 5 steps: {} requests for {} steps",
+        shapes.len(),
+        steps.len()
+    );
+    let period = 1.0 / 20.0;
+    let in_time: Vec<&Step> = steps.iter().filter(|s| !s.policy_late).collect();
+    assert!(!in_time.is_empty());
+    for step in in_time {
+        let vx = step.policy_action.as_ref().expect("proposed")[0];
+        let row = (vx * period / 0.002).round();
+        assert!(
+            (0.0..5.0).contains(&row) && (vx - row * 0.002 / period).abs() < 1e-4,
+            "step {}: vx {vx} is no row of the chunk",
+            step.step
+        );
+    }
+}

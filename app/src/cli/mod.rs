@@ -5,6 +5,7 @@ mod bench;
 mod bench_monitor;
 mod bench_policy;
 mod bench_record;
+mod dagger;
 mod episode;
 mod episodes;
 mod eval;
@@ -36,6 +37,9 @@ enum Command {
     Record(record::RecordArgs),
     /// Let a policy drive alone over a range of seeds: its success rate, failures, lengths.
     Eval(eval::EvalArgs),
+    /// The DAgger loop headless: demos, then rounds of the policy corrected, the data
+    /// aggregated and the policy fitted again, each evaluated on held-out seeds.
+    Dagger(dagger::DaggerArgs),
     /// List a dataset folder's episodes, with totals.
     Episodes(episodes::EpisodesArgs),
     /// Show, recover or relabel one episode file.
@@ -64,6 +68,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Run(args)) => run::run(args),
         Some(Command::Record(args)) => record::run(args),
         Some(Command::Eval(args)) => eval::run(args),
+        Some(Command::Dagger(args)) => dagger::run(args),
         Some(Command::Episodes(args)) => episodes::run(args),
         Some(Command::Episode(args)) => episode::run(args),
         Some(Command::Monitor(args)) => monitor::run(args),

@@ -160,7 +160,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
 
 /// Records the episode of `seed` with `engine`, paced at `speed` × real time (0: as fast as
 /// possible).
-fn record_one(
+pub(super) fn record_one(
     engine: &mut tandem_protocols::engine::Engine,
     dataset: &tandem_session::dataset::Dataset,
     spec: &tandem_session::SessionSpec,

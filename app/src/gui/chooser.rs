@@ -171,6 +171,8 @@ impl Chooser {
             session_buttons(ui, view, &mut action);
             ui.separator();
             monitor_buttons(ui, view, locked, &mut action);
+            ui.separator();
+            ui.add_enabled_ui(!locked, |ui| self.policy_controls(ui, &mut action));
         });
         if let Some(path) = super::show_file_dialog(&mut self.policy_dialog, ui.ctx()) {
             self.policy_text = path.display().to_string();
@@ -283,8 +285,6 @@ impl Chooser {
         if self.operator != before {
             *action = ChooserAction::Configure;
         }
-        ui.separator();
-        self.policy_controls(ui, action);
     }
 
     /// The policy of the protocols where a policy drives: a server's URL typed and Enter,
