@@ -399,6 +399,7 @@ impl Engine {
     ) -> (Option<OperatorAction>, Option<OperatorAction>) {
         let last_source = self.last_source;
         let images = &self.latest_images;
+        let last_command = self.last.driver.command;
         let propose = |operator: &mut Box<dyn Operator>, env: &Env, source: ActionSource| {
             operator.act(&OperatorContext {
                 env,
@@ -406,6 +407,7 @@ impl Engine {
                 in_control: last_source == source,
                 failures,
                 images,
+                last_command,
             })
         };
         let policy = self
@@ -596,6 +598,7 @@ impl Engine {
                     in_control: true,
                     failures,
                     images: &self.latest_images,
+                    last_command: self.last.driver.command,
                 });
                 // What the first proposal of the step marked is not lost with it.
                 if let Some(first) = policy.take() {

@@ -118,6 +118,8 @@ pub struct OperatorContext<'a> {
     pub failures: &'a [(u32, FailureReason)],
     /// The newest image of every camera (a visuomotor policy reads them).
     pub images: &'a BTreeMap<String, CameraFrame>,
+    /// The command executed in the previous step (what a person watching saw the robot do).
+    pub last_command: TeleopCommand,
 }
 
 /// A proposer of commands.

@@ -7,8 +7,9 @@
 //!   task's predicates see a failure coming (or one has happened), drives until the step the
 //!   failure threatened is behind, and hands back.
 
+use tandem_command::GripperCommand;
 use tandem_sim::env::Env;
-use tandem_sim::expert::{Expert, ExpertConfig, ExpertError};
+use tandem_sim::expert::{Expert, ExpertAction, ExpertConfig, ExpertError};
 
 use super::{Operator, OperatorAction, OperatorContext, OperatorRequest, default_policy_failure};
 
@@ -94,14 +95,37 @@ impl Operator for ScriptedVbt {
     }
 }
 
-/// A scripted human watching a policy: takes over before (or at) its failure, corrects it
-/// with a clean expert, and hands back once the threatened step is done.
+/// How far the policy's executed motion may be from what the corrector would command before
+/// it counts as going astray: this share of the corrector's speed, plus
+/// [`ASTRAY_FLOOR_M_S`] (a policy that stalls where the corrector would creep counts too).
+const ASTRAY_SHARE: f32 = 0.5;
+
+/// See [`ASTRAY_SHARE`] (tool m/s, in the world).
+const ASTRAY_FLOOR_M_S: f32 = 0.03;
+
+/// Steps in a row the policy may go astray before the corrector takes over (0.5 s at 20 Hz).
+const ASTRAY_STEPS: u32 = 10;
+
+/// Steps a corrector that took over for a policy gone astray drives before it may hand back
+/// (also when the threatened step is not done yet).
+const ASTRAY_CORRECTION_STEPS: u32 = 30;
+
+/// A scripted human watching a policy: takes over before (or at) its failure, or when the
+/// policy's motion goes astray from what a clean expert would do for half a second (a
+/// learned policy wandering, stalling, or hovering with the gripper open, far from any
+/// failure predicate), corrects it with a
+/// clean expert, and hands back once the threatened step is done (or, after going astray,
+/// once it has driven a while).
 pub struct ScriptedCorrector {
     expert: Expert,
     /// It wants control (it presses the takeover button on the edges, and holds it).
     wants_control: bool,
     /// The number of task failures it has already reacted to.
     failures_seen: usize,
+    /// Steps in a row the policy has gone astray.
+    astray: u32,
+    /// Steps driven since it took over for a policy gone astray (`None`: it did not).
+    correcting: Option<u32>,
 }
 
 impl ScriptedCorrector {
@@ -111,6 +135,8 @@ impl ScriptedCorrector {
             expert: Expert::new(env, Self::config(env))?,
             wants_control: false,
             failures_seen: 0,
+            astray: 0,
+            correcting: None,
         })
     }
 
@@ -133,18 +159,34 @@ impl Operator for ScriptedCorrector {
         self.failures_seen = context.failures.len();
         let mut requests = Vec::new();
         let asked = context.protocol.help_requested;
-        if !self.wants_control && (asked || env.failure_imminent() || new_failure) {
+        // While it watches, what it would do is planned afresh from the state the policy
+        // leaves: its label, and what the policy going astray is measured against.
+        let advice = (!context.in_control)
+            .then(|| Expert::resume(env, Self::config(env)).ok())
+            .flatten()
+            .map(|mut expert| expert.act(env));
+        let astray = !self.wants_control && self.went_astray(context, advice.as_ref());
+        if !self.wants_control && (asked || env.failure_imminent() || new_failure || astray) {
             // Take over, planning from the state the policy leaves.
             if let Ok(expert) = Expert::resume(env, Self::config(env)) {
                 self.expert = expert;
             }
             self.wants_control = true;
+            self.correcting = astray.then_some(0);
             requests.push(OperatorRequest::Takeover);
-        } else if self.wants_control && context.in_control && env.critical_step_done() {
+        } else if self.wants_control && context.in_control && self.may_hand_back(env) {
             self.wants_control = false;
+            self.correcting = None;
+            self.astray = 0;
             requests.push(OperatorRequest::Takeover);
         }
-        let action = self.expert.act(env);
+        if let Some(steps) = &mut self.correcting {
+            *steps += 1;
+        }
+        let action = match advice {
+            Some(advice) if !context.in_control => advice,
+            _ => self.expert.act(env),
+        };
         OperatorAction {
             command: action.command,
             phase: action.phase.to_string(),
@@ -163,5 +205,53 @@ impl Operator for ScriptedCorrector {
         }
         self.wants_control = false;
         self.failures_seen = 0;
+        self.astray = 0;
+        self.correcting = None;
+    }
+}
+
+impl ScriptedCorrector {
+    /// Whether the policy's motion has gone astray for [`ASTRAY_STEPS`] steps in a row: the
+    /// tool's motion further from the `advice` of a clean expert planning from the state the
+    /// policy leaves than [`ASTRAY_SHARE`] allows, or the gripper opening where it would
+    /// close (or closing where it would open).
+    fn went_astray(&mut self, context: &OperatorContext, advice: Option<&ExpertAction>) -> bool {
+        let env = context.env;
+        let Some(wanted) = advice.map(|a| a.command) else {
+            self.astray = 0;
+            return false;
+        };
+        if context.protocol.driver != crate::protocol::Driver::Policy {
+            self.astray = 0;
+            return false;
+        }
+        let (done, _) = env.command_in_world(&context.last_command);
+        let (want, _) = env.command_in_world(&wanted);
+        let gripper = opens(wanted.gripper).is_some_and(|open| {
+            opens(context.last_command.gripper).is_some_and(|done| done != open)
+        });
+        if (done - want).length() > ASTRAY_SHARE * want.length() + ASTRAY_FLOOR_M_S || gripper {
+            self.astray += 1;
+        } else {
+            self.astray = 0;
+        }
+        self.astray >= ASTRAY_STEPS
+    }
+
+    /// Whether it may give control back: the threatened step is done, or, after taking over
+    /// for a policy gone astray, it has driven [`ASTRAY_CORRECTION_STEPS`].
+    fn may_hand_back(&self, env: &Env) -> bool {
+        env.critical_step_done() && self.correcting.is_none_or(|s| s >= ASTRAY_CORRECTION_STEPS)
+    }
+}
+
+/// Whether a gripper command opens (`true`) or closes (`false`) the gripper; `None` when it
+/// holds.
+fn opens(command: GripperCommand) -> Option<bool> {
+    match command {
+        GripperCommand::Hold => None,
+        GripperCommand::Open => Some(true),
+        GripperCommand::Close => Some(false),
+        GripperCommand::Opening(fraction) => Some(fraction >= 0.5),
     }
 }

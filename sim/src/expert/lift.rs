@@ -34,6 +34,21 @@ enum Phase {
     Done,
 }
 
+/// The grasp yaw: the cube's yaw plus the multiple of 90° closest to the tool's yaw (the
+/// fingers across two faces, turning the tool as little as it can).
+fn grasp_yaw(tool: Rotation, cube: Rotation) -> f32 {
+    let tool_yaw = crate::robot::yaw_of(tool);
+    let cube_yaw = crate::robot::yaw_of(cube);
+    let quarter = std::f32::consts::FRAC_PI_2;
+    let k = ((tool_yaw - cube_yaw) / quarter).round();
+    cube_yaw + k * quarter
+}
+
+/// The tool pointing down with this yaw.
+fn down(yaw: f32) -> Rotation {
+    Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
+}
+
 /// The scripted `lift` expert.
 #[derive(Clone, Debug)]
 pub struct LiftExpert {
@@ -74,9 +89,17 @@ impl LiftExpert {
         let closed = env
             .gripper()
             .is_some_and(|g| g.width_target() < g.max_width - 1e-3);
+        // Open and right above the cube: the descent goes on from here (turning the fingers
+        // to the faces on the way down).
+        let over = (tcp.translation.truncate() - cube.translation.truncate()).length() < 0.012
+            && tcp.translation.z > cube.translation.z;
         if in_hand {
             self.grasp = Some((tcp.translation, crate::robot::yaw_of(tcp.rotation)));
             self.script.set(Phase::Lift);
+        } else if low && over && !closed {
+            let point = Vector::new(cube.translation.x, cube.translation.y, cube.translation.z);
+            self.grasp = Some((point, grasp_yaw(tcp.rotation, cube.rotation)));
+            self.script.set(Phase::Descend);
         } else if low || closed {
             self.script.set(Phase::Release);
         }
@@ -96,15 +119,8 @@ impl LiftExpert {
         let tcp = env.tcp_pose();
         let cube = task.cube_pose(env.world());
         let cube_height = cube.translation.z - CUBE_HALF;
-        // Grasp yaw: the cube yaw plus a multiple of 90° closest to the tool's current yaw.
         let tool_yaw = crate::robot::yaw_of(tcp.rotation);
-        let cube_yaw = crate::robot::yaw_of(cube.rotation);
-        let quarter = std::f32::consts::FRAC_PI_2;
-        let k = ((tool_yaw - cube_yaw) / quarter).round();
-        let yaw = cube_yaw + k * quarter;
-        let down = |yaw: f32| {
-            Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
-        };
+        let yaw = grasp_yaw(tcp.rotation, cube.rotation);
         let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
 
         let mut gripper = GripperCommand::Hold;
