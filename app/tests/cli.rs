@@ -405,3 +405,101 @@ fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
         "{stderr}"
     );
 }
+
+/// The DAgger loop headless, and the behaviour cloning trainer a user points at its rounds:
+/// every round's folder holds its episodes and a policy that `eval` drives; a fit is the
+/// same from the same seed; rollouts nobody corrected teach nothing; a lift policy is
+/// refused for the door, naming its file.
+#[test]
+fn the_dagger_loop_writes_rounds_whose_policies_load_and_fit_refuses_what_teaches_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("loop");
+    let json = dir.path().join("rounds.json");
+    let (o, j) = (out.display().to_string(), json.display().to_string());
+    let (ok, shown, stderr) = run(&[
+        "dagger",
+        "--rounds",
+        "1",
+        "--demos",
+        "2",
+        "--episodes-per-round",
+        "2",
+        "--eval-episodes",
+        "1",
+        "--steps",
+        "100",
+        "--out",
+        &o,
+        "--json",
+        &j,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(shown.contains("held-out"), "the table: {shown}");
+    let text = std::fs::read_to_string(&json).expect("the summary");
+    let rounds: Vec<serde_json::Value> = serde_json::from_str(&text).expect("JSON");
+    assert_eq!(rounds.len(), 2, "round 0 (demos) and round 1");
+    let labelled = |r: &serde_json::Value| r["labelled_steps_so_far"].as_u64().expect("steps");
+    assert_eq!(rounds[0]["human_steps"], 0, "demos are not corrections");
+    assert!(labelled(&rounds[0]) > 0);
+    assert!(
+        labelled(&rounds[1]) >= labelled(&rounds[0]),
+        "round 1 aggregates round 0's data: {text}"
+    );
+    for round in ["round-0", "round-1"] {
+        let folder = out.join(round);
+        assert!(folder.join("round.json").is_file(), "{round}");
+        assert!(folder.join("policy.policy.json").is_file(), "{round}");
+        assert!(!episodes_in(&folder.join("episodes")).is_empty(), "{round}");
+    }
+
+    // A round folder is not a dataset folder: the refusal points at its episodes.
+    let bc = dir.path().join("bc.policy.json");
+    let b = bc.display().to_string();
+    let round0 = out.join("round-0").display().to_string();
+    let (ok, _, stderr) = run(&["policy", "fit", &round0, "-o", &b]);
+    assert!(!ok && stderr.contains("round-0/episodes"), "{stderr}");
+
+    // Fitted twice from one seed: the same weights.
+    let episodes0 = format!("{round0}/episodes");
+    let episodes1 = out.join("round-1").join("episodes").display().to_string();
+    let fit = |path: &str| {
+        run(&[
+            "policy", "fit", &episodes0, &episodes1, "--hidden", "32,32", "--steps", "50",
+            "--seed", "3", "-o", path,
+        ])
+    };
+    let (ok, shown, stderr) = fit(&b);
+    assert!(ok, "{stderr}");
+    assert!(shown.contains("fitted a policy on"), "{shown}");
+    let again = dir.path().join("again.policy.json");
+    let (ok, _, stderr) = fit(&again.display().to_string());
+    assert!(ok, "{stderr}");
+    let weights = |name: &str| std::fs::read(dir.path().join(name)).expect("weights");
+    assert_eq!(weights("bc.safetensors"), weights("again.safetensors"));
+    let (ok, shown, stderr) = run(&["policy", "show", &b]);
+    assert!(ok, "{stderr}");
+    assert!(shown.contains("inputs: tcp_x"), "{shown}");
+    assert!(shown.contains("gripper: open"), "{shown}");
+
+    // The fitted policy drives alone; its own rollouts teach nothing.
+    let rollouts = dir.path().join("rollouts").display().to_string();
+    let (ok, shown, stderr) = run(&[
+        "eval",
+        "--policy",
+        &b,
+        "--episodes",
+        "1",
+        "--out",
+        &rollouts,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(shown.contains("success"), "{shown}");
+    let (ok, _, stderr) = run(&["policy", "fit", &rollouts, "-o", &b]);
+    assert!(!ok && stderr.contains("nothing to learn from"), "{stderr}");
+    assert!(bc.is_file(), "a refused fit leaves the policy there was");
+    let (ok, _, stderr) = run(&["eval", "--policy", &b, "--task", "door", "--episodes", "1"]);
+    assert!(
+        !ok && stderr.contains("bc.policy.json") && stderr.contains("door"),
+        "{stderr}"
+    );
+}

@@ -281,8 +281,17 @@ pub fn load_folder(
     let files = episode_files(dir)
         .map_err(|e| MonitorError::NoData(format!("{}: cannot list it: {e}", dir.display())))?;
     if files.is_empty() {
+        let inner = dir.join("episodes");
+        let hint = if inner.is_dir() {
+            format!(
+                " (a `tandem dagger` round keeps them in {})",
+                inner.display()
+            )
+        } else {
+            String::new()
+        };
         return Err(MonitorError::NoData(format!(
-            "{}: no episodes",
+            "{}: no episodes (*.mcap){hint}",
             dir.display()
         )));
     }

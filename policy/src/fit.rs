@@ -10,27 +10,30 @@
 //! step (the previous step's `obs_state` and objects), so a file's first step is not used.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use tandem_command::{Action, CommandFrame};
 use tandem_episode::ActionSource;
-use tandem_monitor::data::EpisodeData;
+use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::features::FeatureSpec;
 use tandem_monitor::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
 
 use crate::PolicyError;
 use crate::action::{ActionLayout, ChunkSchedule};
-use crate::manifest::{ActionSpec, FORMAT_VERSION, Manifest, PolicyModel, Provenance};
+use crate::manifest::{
+    ActionSpec, FORMAT_VERSION, MANIFEST_EXTENSION, Manifest, PolicyModel, Provenance,
+};
 
 /// How to fit a policy.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitConfig {
     /// Hidden layer widths.
     pub hidden: Vec<usize>,
-    /// Passes over the training steps.
-    pub epochs: usize,
+    /// Gradient steps (batches), however many passes over the training rows they make: a
+    /// small first round is trained as long as a large last one.
+    pub steps: usize,
     /// Rows per gradient step.
     pub batch: usize,
     /// AdamW's learning rate.
@@ -47,7 +50,7 @@ impl Default for FitConfig {
     fn default() -> Self {
         Self {
             hidden: vec![128, 128],
-            epochs: 60,
+            steps: 2000,
             batch: 256,
             learning_rate: 1e-3,
             seed: 0,
@@ -60,11 +63,11 @@ impl Default for FitConfig {
 /// How far fitting has got, for a progress bar.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Progress {
-    /// Epochs finished.
+    /// Gradient steps done.
     pub done: usize,
-    /// Epochs in all.
+    /// Gradient steps in all.
     pub of: usize,
-    /// The last epoch's mean loss.
+    /// The mean loss over the last pass.
     pub loss: f64,
 }
 
@@ -100,9 +103,22 @@ impl Fitted {
     }
 }
 
-/// The training rows of one episode: each input (the state before the step), its action and
-/// its weight.
-fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<(Vec<f32>, Vec<f32>, f32, CommandFrame)> {
+/// One step an expert drove or labelled, as a training row.
+struct Row {
+    /// The state before the step (what the policy would have been shown).
+    state: Vec<f32>,
+    /// The expert's action.
+    action: Vec<f32>,
+    /// How much it counts.
+    weight: f32,
+    /// It was a human's correction of a policy (HG-DAgger, robot-gated).
+    intervention: bool,
+    /// The frame its twist is in.
+    frame: CommandFrame,
+}
+
+/// The training rows of one episode.
+fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<Row> {
     let protocol = episode.info.protocol.as_str();
     // A learned policy's own steps (an evaluation recorded as a demo) are not an expert's.
     let learned = episode.info.policy.contains_key("source");
@@ -128,21 +144,29 @@ fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<(Vec<f32>, Vec<f32>, f
             continue;
         }
         let frame = step.command_frame.parse().unwrap_or_default();
-        rows.push((episode.states[i - 1].clone(), action, weight, frame));
+        rows.push(Row {
+            state: episode.states[i - 1].clone(),
+            action,
+            weight,
+            intervention: step.intervention && matches!(protocol, "hg_dagger" | "robot_gated"),
+            frame,
+        });
     }
     rows
 }
 
-/// Fits a policy on `episodes` (all of one robot and task, with their objects in `/tf`);
-/// `stem` names its weights file, `datasets` are recorded as provenance. Refused, with the
-/// reason, when no step was driven or labelled by an expert.
-pub fn fit(
-    episodes: &[EpisodeData],
-    config: &FitConfig,
-    stem: &str,
-    datasets: &[String],
-    mut progress: impl FnMut(Progress),
-) -> Result<Fitted, PolicyError> {
+/// What a fit learns from: the rows of episodes of one robot, task and set of objects.
+struct Training {
+    robot: String,
+    task: String,
+    objects: Vec<String>,
+    control_hz: u32,
+    rows: Vec<Row>,
+}
+
+/// The training rows of `episodes`, checked to be of one robot, task and set of objects, or
+/// the reason they cannot be fitted on.
+fn training_rows(episodes: &[EpisodeData], config: &FitConfig) -> Result<Training, PolicyError> {
     let refused = |why: String| PolicyError::Unsuitable(why);
     let first = episodes
         .first()
@@ -181,31 +205,82 @@ pub fn fit(
         all.extend(rows(episode, config));
     }
     if all.is_empty() {
-        return Err(refused(
-            "no step was driven or labelled by an expert (plain demos, VBT's recover and succeed phases, the human's corrections or labels): nothing to learn from".into(),
-        ));
+        return Err(refused(format!(
+            "none of the {} episodes has a step driven or labelled by an expert (plain demos, VBT's recover and succeed phases, the human's corrections or labels){}: nothing to learn from",
+            episodes.len(),
+            if config.successes_only {
+                " in a successful episode"
+            } else {
+                ""
+            }
+        )));
     }
-    let frames: BTreeSet<&str> = all.iter().map(|r| <&str>::from(r.3)).collect();
+    let frames: BTreeSet<&str> = all.iter().map(|r| <&str>::from(r.frame)).collect();
     if frames.len() > 1 {
         return Err(refused(format!(
             "the expert's steps command in several frames ({frames:?}): one policy outputs twists in one frame"
         )));
     }
-    let frame = all[0].3;
-    let features = FeatureSpec::fit(all.iter().map(|r| r.0.as_slice()), &robot, &task, &objects)
-        .map_err(|e| refused(e.to_string()))?;
-    let (action_mean, action_std) = moments(all.iter().map(|r| r.1.as_slice()), Action::LEN);
-    let xs: Vec<f32> = all.iter().flat_map(|r| features.normalise(&r.0)).collect();
+    Ok(Training {
+        robot,
+        task,
+        objects,
+        control_hz: first.info.control_hz,
+        rows: all,
+    })
+}
+
+/// Fits a policy on `episodes` (all of one robot and task, with their objects in `/tf`);
+/// `stem` names its weights file, `datasets` are recorded as provenance. Refused, with the
+/// reason, when no step was driven or labelled by an expert.
+pub fn fit(
+    episodes: &[EpisodeData],
+    config: &FitConfig,
+    stem: &str,
+    datasets: &[String],
+    mut progress: impl FnMut(Progress),
+) -> Result<Fitted, PolicyError> {
+    let Training {
+        robot,
+        task,
+        objects,
+        control_hz,
+        rows: all,
+    } = training_rows(episodes, config)?;
+    let frame = all[0].frame;
+    let features = FeatureSpec::fit(
+        all.iter().map(|r| r.state.as_slice()),
+        &robot,
+        &task,
+        &objects,
+    )
+    .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
+    // Where the tool is, how open, and where the objects are from it: what the expert's
+    // commands depend on; the joints' angles and speeds would let a few demos be memorised.
+    let picks = features.task_space();
+    let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
+    let (action_mean, action_std) = moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
+    let xs: Vec<f32> = all
+        .iter()
+        .flat_map(|r| {
+            let normalised = features.normalise(&r.state);
+            picks
+                .iter()
+                .map(move |&i| normalised[i])
+                .collect::<Vec<_>>()
+        })
+        .collect();
     let ys: Vec<f32> = all
         .iter()
         .flat_map(|r| {
-            r.1.iter()
+            r.action
+                .iter()
                 .zip(action_mean.iter().zip(&action_std))
                 .map(|(v, (m, s))| (v - m) / s)
         })
         .collect();
-    let weights: Vec<f32> = all.iter().map(|r| r.2).collect();
-    let width = features.width();
+    let weights: Vec<f32> = all.iter().map(|r| r.weight).collect();
+    let width = inputs.len();
     let mut mlp = Mlp::new(width, &config.hidden, Action::LEN, config.seed);
     let loss = train(&mut mlp, &xs, &ys, &weights, width, config, &mut progress);
     let mut figures = BTreeMap::from([
@@ -214,11 +289,11 @@ pub fn fit(
     ]);
     figures.insert(
         "intervention_steps".into(),
-        all.iter().filter(|r| r.2 != 1.0).count() as f64,
+        all.iter().filter(|r| r.intervention).count() as f64,
     );
     let parameters = BTreeMap::from([
         ("seed".to_string(), config.seed.into()),
-        ("epochs".to_string(), config.epochs.into()),
+        ("steps".to_string(), config.steps.into()),
         ("hidden".to_string(), serde_json::json!(config.hidden)),
         (
             "weight_interventions".to_string(),
@@ -229,6 +304,7 @@ pub fn fit(
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         features,
+        inputs,
         history: 1,
         actions: ActionSpec {
             layout: ActionLayout::Twist,
@@ -237,8 +313,9 @@ pub fn fit(
             schedule: ChunkSchedule::default(),
             mean: action_mean,
             std: action_std,
+            binary_gripper: binary_gripper(all.iter().map(|r| r.action[Action::GRIPPER])),
         },
-        control_hz: first.info.control_hz,
+        control_hz,
         model: PolicyModel::Mlp {
             weights: format!("{stem}.safetensors"),
             hidden: config.hidden.clone(),
@@ -252,6 +329,87 @@ pub fn fit(
         },
     };
     Ok(Fitted { manifest, mlp })
+}
+
+/// What [`fit_folders`] is doing, for a progress bar.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FitStage {
+    /// Reading the episodes: files read, of how many (over all folders).
+    Reading {
+        /// Files read.
+        done: usize,
+        /// Files in all.
+        of: usize,
+    },
+    /// Fitting.
+    Fitting(Progress),
+}
+
+/// Fits a policy on the episodes of `folders` and writes it at `out` (`NAME.policy.json`,
+/// its weights beside it as `NAME.safetensors`); the fitted policy. Every refusal names the
+/// file or folder and the reason; nothing is written unless the fit succeeds.
+pub fn fit_folders(
+    folders: &[PathBuf],
+    out: &Path,
+    config: &FitConfig,
+    progress: impl Fn(FitStage) + Sync,
+) -> Result<Fitted, PolicyError> {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let Some(stem) = name
+        .strip_suffix(&format!(".{MANIFEST_EXTENSION}"))
+        .filter(|s| !s.is_empty())
+    else {
+        return Err(PolicyError::BadFile {
+            path: out.to_path_buf(),
+            problem: format!("a policy file is named NAME.{MANIFEST_EXTENSION}"),
+        });
+    };
+    let mut episodes = Vec::new();
+    let mut before = 0;
+    for folder in folders {
+        let read = load_folder(folder, |done, of| {
+            progress(FitStage::Reading {
+                done: before + done,
+                of: before + of,
+            });
+        })
+        .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
+        before += read.len();
+        episodes.extend(read);
+    }
+    let names: Vec<String> = folders.iter().map(|d| d.display().to_string()).collect();
+    let fitted = fit(&episodes, config, stem, &names, |p| {
+        progress(FitStage::Fitting(p));
+    })?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| PolicyError::BadFile {
+            path: dir.to_path_buf(),
+            problem: format!("cannot create the folder: {e}"),
+        })?;
+    }
+    fitted.save(out)?;
+    Ok(fitted)
+}
+
+/// The open width of an expert whose gripper targets were all either closed (0) or one
+/// open width (it opened and closed, never went between): the fitted policy's gripper is
+/// then open or closed too ([`ActionSpec::binary_gripper`]).
+fn binary_gripper(targets: impl Iterator<Item = f32>) -> Option<f32> {
+    let mut open: Option<f32> = None;
+    for target in targets {
+        if target == 0.0 {
+            continue;
+        }
+        match open {
+            None => open = Some(target),
+            Some(width) if (width - target).abs() <= 1e-6 => {}
+            Some(_) => return None,
+        }
+    }
+    open
 }
 
 /// The mean and standard deviation (1 where it is 0) of `width`-entry rows.
@@ -277,7 +435,8 @@ fn moments<'a>(rows: impl Iterator<Item = &'a [f32]>, width: usize) -> (Vec<f32>
     (mean, std)
 }
 
-/// Trains `mlp` with AdamW on shuffled weighted batches; the last epoch's mean loss.
+/// Trains `mlp` with AdamW on shuffled weighted batches for [`FitConfig::steps`] gradient
+/// steps, pass after pass over the rows; the last pass's mean loss.
 fn train(
     mlp: &mut Mlp,
     xs: &[f32],
@@ -294,11 +453,12 @@ fn train(
     let batch = config.batch.max(1);
     let (mut bx, mut by, mut bw) = (Vec::new(), Vec::new(), Vec::new());
     let mut last = 0.0;
-    for epoch in 0..config.epochs {
+    let mut done = 0;
+    while done < config.steps {
         order.shuffle(&mut rng);
         let mut total = 0.0;
         let mut batches = 0;
-        for chunk in order.chunks(batch) {
+        for chunk in order.chunks(batch).take(config.steps - done) {
             bx.clear();
             by.clear();
             bw.clear();
@@ -311,10 +471,11 @@ fn train(
                 f64::from(trainer.step(mlp, &bx, chunk.len(), Targets::Values(&by), Some(&bw)));
             batches += 1;
         }
-        last = total / f64::from(batches.max(1));
+        done += batches;
+        last = total / batches.max(1) as f64;
         progress(Progress {
-            done: epoch + 1,
-            of: config.epochs,
+            done,
+            of: config.steps,
             loss: last,
         });
     }

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use tandem_command::CommandFrame;
+use tandem_command::{Action, CommandFrame};
 use tandem_monitor::features::FeatureSpec;
 
 use crate::PolicyError;
@@ -64,15 +64,27 @@ pub struct ActionSpec {
     /// See `mean`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub std: Vec<f32>,
+    /// The open width (m) of a twist policy whose gripper is open or closed, never between:
+    /// a width target below half of it closes (0), any other opens (this width). Behaviour
+    /// cloning of an expert that only opens and closes regresses to targets between the two,
+    /// which would leave the fingers half shut; absent: targets are used as they come.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub binary_gripper: Option<f32>,
 }
 
 impl ActionSpec {
-    /// A row of the model's outputs as actions.
+    /// A row of the model's outputs as actions: destandardised, and the gripper's target
+    /// snapped to open or closed for a [`binary_gripper`](Self::binary_gripper).
     pub fn denormalise(&self, row: &mut [f32]) {
         if self.mean.len() == row.len() && self.std.len() == row.len() {
             for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.std) {
                 *v = *v * s + m;
             }
+        }
+        if let (Some(open), ActionLayout::Twist) = (self.binary_gripper, self.layout)
+            && let Some(target) = row.get_mut(Action::GRIPPER)
+        {
+            *target = if *target < open / 2.0 { 0.0 } else { open };
         }
     }
 }
@@ -106,6 +118,12 @@ pub struct Manifest {
     /// The features it reads (the monitors' feature specification: names, the robot and
     /// task fitted for, the normalisation).
     pub features: FeatureSpec,
+    /// The features the model reads, by name and in this order, from `features` (each step
+    /// of a history alike); empty: all of them. A fitted policy reads the task-space ones
+    /// (where the tool is, how open, where the objects are from it), not the joints' angles
+    /// and speeds, so that a few demonstrations generalise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<String>,
     /// How many steps it sees at once (1: one step).
     pub history: usize,
     /// What its actions are.
@@ -138,6 +156,24 @@ impl Manifest {
         if !manifest.features.is_consistent() {
             return Err(bad(
                 "its features' mean and std do not match their names, or are not finite".into(),
+            ));
+        }
+        if let Some(unknown) = manifest
+            .inputs
+            .iter()
+            .find(|name| !manifest.features.names.contains(name))
+        {
+            return Err(bad(format!(
+                "its inputs name `{unknown}`, which is not one of its features"
+            )));
+        }
+        if manifest
+            .actions
+            .binary_gripper
+            .is_some_and(|w| !(w.is_finite() && w > 0.0))
+        {
+            return Err(bad(
+                "its binary_gripper width must be a positive number (m)".into(),
             ));
         }
         if !(1..=64).contains(&manifest.history) {
@@ -179,6 +215,33 @@ impl Manifest {
             )));
         }
         Ok(manifest)
+    }
+
+    /// The model's input from an observation's features (one step after another): each step
+    /// standardised, and only the [`inputs`](Self::inputs) kept, in their order.
+    pub fn model_input(&self, features: &[f32]) -> Vec<f32> {
+        let normalised = self.features.normalise_steps(features);
+        if self.inputs.is_empty() {
+            return normalised;
+        }
+        let picks: Vec<usize> = self
+            .inputs
+            .iter()
+            .filter_map(|name| self.features.names.iter().position(|n| n == name))
+            .collect();
+        normalised
+            .chunks(self.features.width().max(1))
+            .flat_map(|step| picks.iter().filter_map(|&i| step.get(i).copied()))
+            .collect()
+    }
+
+    /// Entries of the model's input per step.
+    pub fn input_width(&self) -> usize {
+        if self.inputs.is_empty() {
+            self.features.width()
+        } else {
+            self.inputs.len()
+        }
     }
 
     /// The file its model is in, beside the manifest at `path`.

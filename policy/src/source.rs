@@ -78,7 +78,7 @@ impl FilePolicy {
         };
         let bytes = std::fs::read(&model_path).map_err(|e| bad(format!("cannot read it: {e}")))?;
         let sha256 = crate::sha256_hex(&bytes);
-        let width = manifest.features.width();
+        let width = manifest.input_width();
         let inputs = width * manifest.history;
         let outputs = manifest.actions.horizon * manifest.actions.layout.width();
         let model = match &manifest.model {
@@ -169,10 +169,7 @@ impl PolicySource for FilePolicy {
     }
 
     fn infer(&mut self, observation: &Observation) -> Result<Vec<Vec<f32>>, PolicyError> {
-        let features = self
-            .manifest
-            .features
-            .normalise_steps(&observation.features());
+        let features = self.manifest.model_input(&observation.features());
         let actions = &self.manifest.actions;
         let width = actions.layout.width();
         let values = match &self.model {

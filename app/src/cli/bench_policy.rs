@@ -228,6 +228,7 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         features,
+        inputs: Vec::new(),
         history: 1,
         actions: ActionSpec {
             layout: ActionLayout::Twist,
@@ -236,6 +237,7 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
             schedule: ChunkSchedule::default(),
             mean: Vec::new(),
             std: Vec::new(),
+            binary_gripper: None,
         },
         control_hz: env.config().control_hz,
         model: PolicyModel::Mlp {

@@ -60,9 +60,9 @@ pub struct DaggerArgs {
     /// Parallel jobs for recording and evaluating.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub jobs: u64,
-    /// Passes over the training steps of each fit.
-    #[arg(long, default_value_t = FitConfig::default().epochs)]
-    pub epochs: usize,
+    /// Gradient steps of each fit.
+    #[arg(long, default_value_t = FitConfig::default().steps)]
+    pub steps: usize,
     /// How much more a human's intervention step counts than a demonstration step.
     #[arg(long, default_value_t = 1.0)]
     pub weight_interventions: f32,
@@ -187,7 +187,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
             episodes.extend(super::monitor::load_dataset(folder)?);
         }
         let config = FitConfig {
-            epochs: args.epochs,
+            steps: args.steps,
             weight_interventions: args.weight_interventions,
             seed: u64::from(round),
             ..FitConfig::default()

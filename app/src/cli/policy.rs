@@ -1,12 +1,11 @@
-//! `tandem policy show|serve`: a policy file's manifest, and the policy served over openpi's
+//! `tandem policy fit|show|serve`: behaviour cloning from episodes, a policy file's manifest, and the policy served over openpi's
 //! WebSocket protocol (for another machine's Tandem, or any openpi client).
 
 use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use tandem_policy::fit::{FitConfig, fit};
-use tandem_policy::manifest::MANIFEST_EXTENSION;
+use tandem_policy::fit::{FitConfig, FitStage, fit_folders};
 use tandem_policy::server::serve_file;
 use tandem_policy::source::{FilePolicy, PolicySource};
 
@@ -29,11 +28,11 @@ enum PolicyAction {
         /// The policy file to write (`NAME.policy.json`).
         #[arg(short, long)]
         out: PathBuf,
-        /// Passes over the training steps.
-        #[arg(long, default_value_t = FitConfig::default().epochs)]
-        epochs: usize,
+        /// Gradient steps (batches of 256 rows), however large the dataset.
+        #[arg(long, default_value_t = FitConfig::default().steps)]
+        steps: usize,
         /// Hidden layer widths, comma-separated.
-        #[arg(long, default_value = "128,128", value_parser = parse_hidden)]
+        #[arg(long, default_value = "128,128", value_delimiter = ',', value_parser = parse_width)]
         hidden: Vec<usize>,
         /// How much more a human's intervention step counts than a demonstration step
         /// (HG-DAgger and IWR weigh corrections up).
@@ -66,7 +65,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
         PolicyAction::Fit {
             datasets,
             out,
-            epochs,
+            steps,
             hidden,
             weight_interventions,
             successes_only,
@@ -74,7 +73,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
         } => {
             let config = FitConfig {
                 hidden,
-                epochs,
+                steps,
                 seed,
                 weight_interventions,
                 successes_only,
@@ -89,7 +88,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
             println!("{}", policy.display());
             println!(
                 "  reads {} features ({}) of {} at {} · history {} · {} Hz",
-                m.features.width(),
+                m.input_width(),
                 if m.features.objects.is_empty() {
                     "the robot's state".to_string()
                 } else {
@@ -111,6 +110,12 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
                     .map(|d| format!(" · temporal ensembling {d}"))
                     .unwrap_or_default()
             );
+            if !m.inputs.is_empty() {
+                println!("  inputs: {}", m.inputs.join(", "));
+            }
+            if let Some(open) = a.binary_gripper {
+                println!("  gripper: open ({open} m) or closed");
+            }
             for (key, value) in file.describe() {
                 println!("  {key}: {value}");
             }
@@ -139,56 +144,43 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
 
 /// `tandem policy fit`: reads the datasets, fits with a progress bar, writes the policy.
 pub fn fit_policy(datasets: &[PathBuf], out: &Path, config: &FitConfig) -> anyhow::Result<()> {
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let Some(stem) = name.strip_suffix(&format!(".{MANIFEST_EXTENSION}")) else {
-        anyhow::bail!(
-            "{}: a policy file is named NAME.{MANIFEST_EXTENSION}",
-            out.display()
-        );
+    let bar = ProgressBar::new(0);
+    let style = |template| {
+        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar())
     };
-    let mut episodes = Vec::new();
-    for dir in datasets {
-        episodes.extend(super::monitor::load_dataset(dir)?);
-    }
-    let bar = ProgressBar::new(config.epochs as u64);
-    bar.set_style(
-        ProgressStyle::with_template("fitting {bar:30} {pos}/{len} epochs · loss {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let names: Vec<String> = datasets.iter().map(|d| d.display().to_string()).collect();
     let started = std::time::Instant::now();
-    let fitted = fit(&episodes, config, stem, &names, |p| {
-        bar.set_position(p.done as u64);
-        bar.set_message(format!("{:.4}", p.loss));
+    let fitted = fit_folders(datasets, out, config, |stage| match stage {
+        FitStage::Reading { done, of } => {
+            bar.set_style(style("reading {bar:30} {pos}/{len} episodes"));
+            bar.set_length(of as u64);
+            bar.set_position(done as u64);
+        }
+        FitStage::Fitting(p) => {
+            bar.set_style(style("fitting {bar:30} {pos}/{len} steps · loss {msg}"));
+            bar.set_length(p.of as u64);
+            bar.set_position(p.done as u64);
+            bar.set_message(format!("{:.4}", p.loss));
+        }
     })?;
     bar.finish_and_clear();
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
-    }
-    fitted.save(out)?;
-    let figures = &fitted.manifest.provenance.figures;
+    let provenance = &fitted.manifest.provenance;
+    let figure = |name: &str| provenance.figures.get(name).copied().unwrap_or(f64::NAN);
     println!(
         "fitted a policy on {} expert steps ({} of them interventions) of {} episodes in {:.1} s, training MSE {:.4} -> {}",
-        figures.get("training_steps").copied().unwrap_or(0.0),
-        figures.get("intervention_steps").copied().unwrap_or(0.0),
-        episodes.len(),
+        figure("training_steps"),
+        figure("intervention_steps"),
+        provenance.episodes,
         started.elapsed().as_secs_f64(),
-        figures.get("training_mse").copied().unwrap_or(f64::NAN),
+        figure("training_mse"),
         out.display()
     );
     Ok(())
 }
 
-/// Hidden layer widths, `128,128`.
-fn parse_hidden(text: &str) -> Result<Vec<usize>, String> {
-    text.split(',')
-        .map(|w| match w.trim().parse::<usize>() {
-            Ok(n) if (1..=4096).contains(&n) => Ok(n),
-            _ => Err(format!("`{w}` is not a layer width from 1 to 4096")),
-        })
-        .collect()
+/// One hidden layer's width (of `--hidden 128,128`).
+fn parse_width(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if (1..=4096).contains(&n) => Ok(n),
+        _ => Err(format!("`{text}` is not a layer width from 1 to 4096")),
+    }
 }
