@@ -1021,3 +1021,70 @@ fn a_policy_file_loaded_from_the_bar_drives_hg_dagger_and_the_hud_shows_its_roun
     harness.step();
     assert!(harness.query_by_label("Round trip").is_none());
 }
+
+#[test]
+fn fit_policy_fits_on_the_dataset_off_the_ui_thread_deploys_it_and_opens_the_next_round() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let dataset = dir.path().join("dataset");
+    for seed in 0..2 {
+        tests::record(&dataset, TaskKind::Lift, ProtocolKind::Demo, seed);
+    }
+    let mut harness = harness(GuiArgs {
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    assert_eq!(harness.state().view().round, 0);
+    harness.get_by_label("Fit policy").click();
+    // The fit runs on its own thread: the bar shows its progress, the session goes on.
+    harness.step();
+    harness.step();
+    harness.get_by_label_contains("fitting:");
+    let fitted = dataset.join("policy-round-0.policy.json");
+    wait_until(
+        &mut harness,
+        60.0,
+        "the fitted policy to drive round 1",
+        |app| {
+            let view = app.view();
+            let drives = view
+                .last
+                .policy
+                .as_ref()
+                .and_then(|p| p.policy.as_ref())
+                .is_some_and(|r| r.source.contains("policy-round-0.policy.json"));
+            view.round == 1 && drives && view.protocol.driver == Driver::Policy
+        },
+    );
+    assert!(
+        fitted.is_file(),
+        "the policy is written beside the episodes"
+    );
+    let spec = harness.state().view().spec.clone().expect("a spec");
+    assert_eq!(spec.protocol, ProtocolKind::HgDagger, "demos → HG-DAgger");
+    assert!(
+        harness
+            .state()
+            .notices()
+            .any(|n| !n.error && n.text.contains("fitted") && n.text.contains("round 1")),
+        "the fit is said"
+    );
+    harness.step();
+    // The HUD shows the round; the episodes recorded now are of round 1.
+    harness.get_by_label("Round");
+    harness.get_by_label("Fit policy");
+    click_record_and_wait(&mut harness, 5);
+    harness.get_by_label("Stop recording").click();
+    wait_until(&mut harness, 10.0, "the review", |app| {
+        matches!(app.view().state, SessionState::Review { .. })
+    });
+    harness.step();
+    harness.get_by_label("Keep (Y)").click();
+    wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
+        !app.view().saved.is_empty()
+    });
+    let saved = harness.state().view().saved[0].clone();
+    let file = EpisodeFile::open(&saved.path).expect("the episode opens");
+    assert_eq!(file.info.round, 1);
+    assert_eq!(file.info.protocol, "hg_dagger");
+}

@@ -18,6 +18,8 @@ pub enum Column {
     Robot,
     /// The protocol.
     Protocol,
+    /// The collection round.
+    Round,
     /// Who drove.
     Operator,
     /// How it ended (termination).
@@ -47,6 +49,8 @@ pub struct RowFilter {
     pub termination: Option<Termination>,
     /// Only this protocol.
     pub protocol: Option<String>,
+    /// Only this collection round.
+    pub round: Option<u32>,
     /// Only this failure reason.
     pub reason: Option<String>,
     /// Only this operator.
@@ -61,6 +65,7 @@ impl RowFilter {
         let text = self.text.trim().to_lowercase();
         self.termination.is_none_or(|t| row.termination == t)
             && self.protocol.as_ref().is_none_or(|p| &row.protocol == p)
+            && self.round.is_none_or(|r| row.round == r)
             && self
                 .reason
                 .as_ref()
@@ -92,6 +97,7 @@ fn compare(a: &EpisodeRow, b: &EpisodeRow, column: Column) -> Ordering {
         Column::Task => a.task.cmp(&b.task),
         Column::Robot => a.robot.cmp(&b.robot),
         Column::Protocol => a.protocol.cmp(&b.protocol),
+        Column::Round => a.round.cmp(&b.round),
         Column::Operator => a.operator.cmp(&b.operator),
         Column::Outcome => a.termination.name().cmp(b.termination.name()),
         Column::Reason => a.failure_reason.cmp(&b.failure_reason),
@@ -167,6 +173,8 @@ mod tests {
             robot: "arm7".into(),
             start_time_ns: 0,
             protocol: protocol.into(),
+            // The VBT episode is of a later round.
+            round: u32::from(protocol == "vbt"),
             operator: "ana".into(),
             success: termination == Termination::Success,
             termination,
@@ -223,6 +231,16 @@ mod tests {
             ..RowFilter::default()
         };
         assert_eq!(select(&listing, &demos, Column::Id, false), vec![0, 3]);
+        let round_1 = RowFilter {
+            round: Some(1),
+            ..RowFilter::default()
+        };
+        assert_eq!(select(&listing, &round_1, Column::Id, false), vec![2]);
+        assert_eq!(
+            select(&listing, &all, Column::Round, true)[0],
+            2,
+            "the later round first"
+        );
         let text = RowFilter {
             text: "VB".into(),
             ..RowFilter::default()

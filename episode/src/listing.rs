@@ -93,6 +93,8 @@ pub struct EpisodeRow {
     pub start_time_ns: u64,
     /// Protocol name, from the `episode` record.
     pub protocol: String,
+    /// The collection round (DAgger rounds; 0 for demos).
+    pub round: u32,
     /// Who drove, from the `episode` record.
     pub operator: String,
     /// Whether the current label is a success.
@@ -137,6 +139,7 @@ impl EpisodeRow {
             robot: file.info.robot.clone(),
             start_time_ns: file.info.start_time_ns,
             protocol: file.info.protocol.clone(),
+            round: file.info.round,
             operator: file.info.operator.clone(),
             success: file.outcome.success,
             termination: file.outcome.termination,

@@ -25,6 +25,17 @@ pub struct Dataset {
     pub description_problem: Option<DescriptionError>,
 }
 
+/// Why a dataset's round could not be moved on.
+#[derive(Debug, thiserror::Error)]
+pub enum RoundError {
+    /// Its `dataset.json` cannot be read.
+    #[error("the next round cannot start: {0} (fix or delete the file)")]
+    Unreadable(#[from] DescriptionError),
+    /// Its `dataset.json` cannot be written.
+    #[error("the next round cannot start: {0}")]
+    Write(#[from] WriteError),
+}
+
 impl Dataset {
     /// Opens (creating it if needed) the folder `dir`, recovers any interrupted recording in
     /// it and writes its `dataset.json` if it has none. Returns the recoveries made. A
@@ -72,6 +83,25 @@ impl Dataset {
             },
             recoveries,
         ))
+    }
+
+    /// Moves the dataset on to its next collection round in its `dataset.json` (the rest
+    /// of the description kept); the new round. Refused, leaving the file as it is, when
+    /// the description cannot be read (the operator's notes are not overwritten).
+    pub fn next_round(&mut self) -> Result<u32, RoundError> {
+        let mut description =
+            DatasetDescription::read(&self.dir)?.unwrap_or_else(|| DatasetDescription {
+                name: self.name.clone(),
+                task: String::new(),
+                protocol: String::new(),
+                round: self.round,
+                notes: String::new(),
+            });
+        description.round = description.round.max(self.round) + 1;
+        description.write(&self.dir)?;
+        self.round = description.round;
+        self.description_problem = None;
+        Ok(self.round)
     }
 
     /// The `episode` record of a new episode of `engine` (as reset), starting now, with

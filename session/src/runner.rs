@@ -109,6 +109,8 @@ pub struct SessionView {
     pub saved: Arc<Vec<FinishedEpisode>>,
     /// The dataset folder episodes go to.
     pub dataset: std::path::PathBuf,
+    /// The collection round the episodes recorded now are (the dataset's `round`).
+    pub round: u32,
     /// A rewound take's file is still being given the steps before the rewind.
     pub copying_prefix: bool,
 }
@@ -144,6 +146,7 @@ impl SessionView {
             notices,
             saved: session.saved.clone(),
             dataset: session.dataset().dir.clone(),
+            round: session.dataset().round,
             copying_prefix: session.copying_prefix(),
         }
     }

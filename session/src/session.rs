@@ -120,6 +120,9 @@ pub enum SessionRequest {
     },
     /// Start over from this seed, or the next one.
     Reset(Option<u64>),
+    /// Move the dataset on to its next collection round (a policy was fitted on the rounds
+    /// so far): the episodes recorded from now on are of that round.
+    NextRound,
     /// Put the world back this many seconds (at most [`crate::REWIND_HISTORY_S`]). While
     /// recording, the rewound take goes on as an episode of its own, branched from the take
     /// before the rewind (which is closed as `abort`, reason `rewound`).
@@ -375,6 +378,25 @@ impl Session {
         self.seed_recorded = false;
     }
 
+    /// Moves the dataset on to its next round, unless an episode is open (it would be
+    /// recorded as one round and kept as the next).
+    fn next_round(&mut self) {
+        if self.has_episode_open() {
+            self.notice(
+                true,
+                "finish the current recording before the next round starts".into(),
+            );
+            return;
+        }
+        match self.dataset.next_round() {
+            Ok(round) => self.notice(
+                false,
+                format!("round {round}: the episodes recorded from now on are of round {round}"),
+            ),
+            Err(e) => self.notice(true, e.to_string()),
+        }
+    }
+
     /// Acts on a request.
     pub fn handle(&mut self, request: SessionRequest) {
         match request {
@@ -398,6 +420,7 @@ impl Session {
                     self.discard();
                 }
             }
+            SessionRequest::NextRound => self.next_round(),
             SessionRequest::Rewind(seconds) => self.rewind(seconds),
             SessionRequest::Reset(seed) => {
                 if self.has_episode_open() {

@@ -3,7 +3,8 @@
 //! on (late steps hold and are marked, the loop keeps its rate); a server that dies, or
 //! answers NaN, a wrong shape or an error, gives the documented events and the file reads;
 //! an ONNX policy drives, and one of the wrong width or for another task is refused naming
-//! the file.
+//! the file; the dataset moves on to the next DAgger round between episodes, never during
+//! one.
 
 #![expect(
     clippy::expect_used,
@@ -437,4 +438,50 @@ fn chunks_are_replanned_histories_stacked_and_displacements_executed() {
             step.step
         );
     }
+}
+
+#[test]
+fn the_next_round_is_recorded_in_the_dataset_and_its_episodes_and_waits_for_an_open_take() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let spec = spec(ProtocolKind::HgDagger, PolicyChoice::default(), dir.path());
+    let (mut session, _) = spec.build(None, None).expect("the session builds");
+    assert_eq!(session.dataset().round, 0);
+    session.handle(SessionRequest::NextRound);
+    assert_eq!(session.dataset().round, 1);
+    assert!(
+        session
+            .take_notices()
+            .iter()
+            .any(|n| !n.error && n.text.contains("round 1"))
+    );
+    session.handle(SessionRequest::StartRecording);
+    for _ in 0..5 {
+        session.step();
+    }
+    // Mid-take: refused, said, the take stays of round 1.
+    session.handle(SessionRequest::NextRound);
+    assert_eq!(session.dataset().round, 1);
+    assert!(
+        session
+            .take_notices()
+            .iter()
+            .any(|n| n.error && n.text.contains("finish the current recording"))
+    );
+    session.handle(SessionRequest::StopRecording);
+    let SessionState::Review {
+        part, suggested, ..
+    } = session.state()
+    else {
+        panic!("not in review: {:?}", session.state());
+    };
+    session.handle(SessionRequest::Keep {
+        part,
+        label: suggested,
+    });
+    let kept = EpisodeFile::open(&session.saved()[0].path).expect("the episode opens");
+    assert_eq!(kept.info.round, 1);
+    drop(session);
+    // The round is the dataset's: a session opened on it later goes on recording round 1.
+    let (dataset, _) = spec.open_dataset().expect("the dataset reopens");
+    assert_eq!(dataset.round, 1);
 }

@@ -11,9 +11,10 @@ use tandem_devices::Readers;
 use tandem_input::hub::{DeviceKind, InputHub, Mappings};
 use tandem_input::keyboard::{KEYBOARD_ID, keyboard_state};
 use tandem_job::Job;
+use tandem_policy::PolicyChoice;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::operator::OperatorChoice;
-use tandem_protocols::protocol::Driver;
+use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_render::Gpu;
 use tandem_session::runner::{SessionRunner, SessionView};
 use tandem_session::spec::ConfigureError;
@@ -29,6 +30,7 @@ use super::evaluation_panel::EvaluationPanel;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
 use super::monitor_panel::MonitorPanel;
+use super::policy_fit::PolicyFit;
 use super::replay::{ReplayAction, ReplayPanel};
 use super::review::ReviewForm;
 use super::robot_error::{RobotErrorAnswer, RobotErrorDialog};
@@ -56,6 +58,7 @@ pub struct TandemApp {
     /// A change of the bar being built on the session thread, until it answers.
     configuring: Option<Job<Result<(), ConfigureError>>>,
     evaluation: EvaluationPanel,
+    policy_fit: PolicyFit,
     browser: EpisodeBrowser,
     /// An episode being replayed (the live session runs on behind it, undriven).
     replay: Option<ReplayPanel>,
@@ -146,6 +149,7 @@ impl TandemApp {
             monitor: MonitorPanel::default(),
             configuring: None,
             evaluation: EvaluationPanel::default(),
+            policy_fit: PolicyFit::default(),
             browser,
             replay: None,
             replay_opening: None,
@@ -272,6 +276,7 @@ impl TandemApp {
             self.viewport.set_task(self.view.task);
         }
         self.take_configured();
+        self.take_fitted_policy();
         if !self.runner.is_running() {
             self.push_error("the session thread stopped; see the log".into());
         }
@@ -418,6 +423,56 @@ impl TandemApp {
         }
     }
 
+    /// A policy fitted from the bar, once no episode is open: the dataset moves on to its
+    /// next round and the policy drives it (under HG-DAgger if the protocol ran none).
+    fn take_fitted_policy(&mut self) {
+        if self.view.has_episode_open() {
+            return;
+        }
+        let fitted = match self.policy_fit.poll() {
+            None => return,
+            Some(Ok(fitted)) => fitted,
+            Some(Err(e)) => {
+                self.push_error(e);
+                return;
+            }
+        };
+        self.runner.request(SessionRequest::NextRound);
+        self.chooser.policy_text = fitted.path.display().to_string();
+        self.chooser.policy = PolicyChoice::File(fitted.path.clone());
+        let protocol = if self.chooser.protocol.needs_policy() {
+            self.chooser.protocol
+        } else {
+            ProtocolKind::HgDagger
+        };
+        self.chooser.protocol = protocol;
+        self.configure(None);
+        self.notices.push((
+            Instant::now(),
+            Notice {
+                error: false,
+                text: format!(
+                    "fitted {} on {} expert steps of {} episodes; it drives round {} under {}",
+                    fitted.path.display(),
+                    fitted.steps,
+                    fitted.episodes,
+                    self.view.round + 1,
+                    protocol.label()
+                ),
+            },
+        ));
+    }
+
+    /// The chooser's bar at the top, and what it asks for; `locked` while an episode is open.
+    fn top_bar(&mut self, ui: &mut egui::Ui, frame: egui::Frame, locked: bool) {
+        let (chooser, view, fit) = (&mut self.chooser, &self.view, &self.policy_fit);
+        let action = egui::Panel::top("chooser")
+            .frame(frame)
+            .show(ui, |ui| chooser.show(ui, view, locked, fit))
+            .inner;
+        self.act_on(action);
+    }
+
     fn act_on(&mut self, action: ChooserAction) {
         match action {
             ChooserAction::None => {}
@@ -448,6 +503,7 @@ impl TandemApp {
                     self.evaluation.open_dialog(&monitor.path, &folder);
                 }
             }
+            ChooserAction::FitPolicy => self.policy_fit.start(&self.view.dataset, self.view.round),
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
             ChooserAction::ToggleBrowser => self.browser.toggle(),
         }
@@ -564,11 +620,7 @@ impl eframe::App for TandemApp {
         // Panels are not filled: the window's clear colour is their background, so a software
         // rasteriser shades each pixel once less.
         let unfilled = egui::Frame::side_top_panel(ui.style()).fill(egui::Color32::TRANSPARENT);
-        let action = egui::Panel::top("chooser")
-            .frame(unfilled)
-            .show(ui, |ui| self.chooser.show(ui, &self.view, recording_busy))
-            .inner;
-        self.act_on(action);
+        self.top_bar(ui, unfilled, recording_busy);
 
         egui::Panel::bottom("notices")
             .frame(unfilled)

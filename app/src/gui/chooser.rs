@@ -16,6 +16,8 @@ use tandem_sim::assets::assets_dir;
 use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
 
+use super::policy_fit::PolicyFit;
+
 /// What the bar asks the app to do this frame.
 #[derive(Debug)]
 pub enum ChooserAction {
@@ -32,6 +34,8 @@ pub enum ChooserAction {
     UnloadMonitor,
     /// Evaluate the loaded monitor over a dataset folder.
     EvaluateMonitor,
+    /// Fit a policy on the dataset's episodes, deploy it and open the next round.
+    FitPolicy,
     /// Show or hide the key map.
     ToggleHelp,
     /// Show or hide the episode browser.
@@ -160,7 +164,13 @@ impl Chooser {
     }
 
     /// Draws the bar; `locked` while an episode is recorded or reviewed.
-    pub fn show(&mut self, ui: &mut egui::Ui, view: &SessionView, locked: bool) -> ChooserAction {
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        view: &SessionView,
+        locked: bool,
+        fit: &PolicyFit,
+    ) -> ChooserAction {
         let mut action = ChooserAction::None;
         ui.horizontal_wrapped(|ui| {
             // A button that does not fit the row goes to the next one whole, rather than
@@ -172,7 +182,9 @@ impl Chooser {
             ui.separator();
             monitor_buttons(ui, view, locked, &mut action);
             ui.separator();
-            ui.add_enabled_ui(!locked, |ui| self.policy_controls(ui, &mut action));
+            ui.add_enabled_ui(!locked, |ui| {
+                self.policy_controls(ui, view, fit, &mut action)
+            });
         });
         if let Some(path) = super::show_file_dialog(&mut self.policy_dialog, ui.ctx()) {
             self.policy_text = path.display().to_string();
@@ -288,8 +300,15 @@ impl Chooser {
     }
 
     /// The policy of the protocols where a policy drives: a server's URL typed and Enter,
-    /// a policy file picked, or back to the scripted expert.
-    fn policy_controls(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
+    /// a policy file picked, one fitted on the dataset (the DAgger loop's next round), or
+    /// back to the scripted expert.
+    fn policy_controls(
+        &mut self,
+        ui: &mut egui::Ui,
+        view: &SessionView,
+        fit: &PolicyFit,
+        action: &mut ChooserAction,
+    ) {
         ui.label("Policy");
         let field = ui
             .add(
@@ -315,6 +334,18 @@ impl Chooser {
             .clicked()
         {
             self.open_policy_dialog();
+        }
+        if fit.is_running() {
+            fit.show_progress(ui);
+        } else if ui
+            .button("Fit policy")
+            .on_hover_text(format!(
+                "behaviour cloning on the dataset's episodes (demos, VBT's recoveries, the human's corrections and labels): the policy of round {} drives next",
+                view.round + 1
+            ))
+            .clicked()
+        {
+            *action = ChooserAction::FitPolicy;
         }
         if self.policy.is_learned()
             && ui

@@ -89,6 +89,11 @@ fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
         ui.label("Seed");
         ui.label(view.seed.to_string());
         ui.end_row();
+        ui.label("Round");
+        ui.label(view.round.to_string()).on_hover_text(
+            "the DAgger round the episodes recorded now belong to (Fit policy opens the next)",
+        );
+        ui.end_row();
         ui.label("Step");
         ui.label(format!(
             "{} / {}  ({:.1} s)",

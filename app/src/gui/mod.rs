@@ -30,6 +30,7 @@ mod hud;
 mod keys;
 mod label_editor;
 mod monitor_panel;
+mod policy_fit;
 mod replay;
 mod review;
 mod robot_error;

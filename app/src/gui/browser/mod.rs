@@ -25,6 +25,7 @@ fn width(column: Column) -> f32 {
     match column {
         Column::Id => 190.0,
         Column::Task | Column::Steps | Column::Revision | Column::Replay => 48.0,
+        Column::Round => 40.0,
         Column::Robot | Column::Operator => 80.0,
         Column::Protocol | Column::Outcome => 90.0,
         Column::Date => 116.0,
@@ -281,6 +282,25 @@ impl EpisodeBrowser {
                     ui.selectable_value(&mut self.filter.termination, None, "any outcome");
                     for t in Termination::iter() {
                         ui.selectable_value(&mut self.filter.termination, Some(t), t.name());
+                    }
+                });
+            let mut rounds: Vec<u32> = listing.episodes().map(|r| r.round).collect();
+            rounds.sort_unstable();
+            rounds.dedup();
+            egui::ComboBox::from_id_salt("filter round")
+                .selected_text(
+                    self.filter
+                        .round
+                        .map_or("any round".into(), |r| format!("round {r}")),
+                )
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut self.filter.round, None, "any round");
+                    for round in rounds {
+                        ui.selectable_value(
+                            &mut self.filter.round,
+                            Some(round),
+                            format!("round {round}"),
+                        );
                     }
                 });
             for (name, field, choice) in [
@@ -568,6 +588,7 @@ fn cell(row: &EpisodeRow, column: Column) -> String {
         Column::Task => row.task.clone(),
         Column::Robot => row.robot.clone(),
         Column::Protocol => row.protocol.clone(),
+        Column::Round => row.round.to_string(),
         Column::Operator => row.operator.clone(),
         Column::Outcome => row.termination.name().to_string(),
         Column::Reason => row.failure_reason.clone(),
