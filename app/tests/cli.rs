@@ -503,3 +503,48 @@ fn the_dagger_loop_writes_rounds_whose_policies_load_and_fit_refuses_what_teache
         "{stderr}"
     );
 }
+
+#[test]
+fn bench_dagger_sets_the_rounds_against_behaviour_cloning_on_as_many_labelled_steps() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let json = dir.path().join("bench.json");
+    let (ok, shown, stderr) = run(&[
+        "bench",
+        "dagger",
+        "--tasks",
+        "lift",
+        "--rounds",
+        "1",
+        "--demos",
+        "2",
+        "--episodes-per-round",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--steps",
+        "50",
+        "--jobs",
+        "1",
+        "--json",
+        &json.display().to_string(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        shown.contains("dagger  round 0:") && shown.contains("bc "),
+        "{shown}"
+    );
+    let text = std::fs::read_to_string(&json).expect("the figures");
+    let figures: Vec<serde_json::Value> = serde_json::from_str(&text).expect("JSON");
+    let lift = &figures[0];
+    let rounds = lift["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2);
+    let last = rounds[1]["labelled_steps_so_far"]
+        .as_u64()
+        .expect("labelled");
+    let bc = lift["bc_labelled_steps"].as_u64().expect("bc labelled");
+    // Whole demos: at least as many labelled steps, less than one demo more.
+    assert!(
+        bc >= last && bc < last + 200,
+        "bc {bc} against the loop's {last}"
+    );
+}

@@ -215,12 +215,7 @@ fn training_rows(episodes: &[EpisodeData], config: &FitConfig) -> Result<Trainin
             }
         )));
     }
-    let frames: BTreeSet<&str> = all.iter().map(|r| <&str>::from(r.frame)).collect();
-    if frames.len() > 1 {
-        return Err(refused(format!(
-            "the expert's steps command in several frames ({frames:?}): one policy outputs twists in one frame"
-        )));
-    }
+    one_frame(&mut all).map_err(refused)?;
     Ok(Training {
         robot,
         task,
@@ -228,6 +223,29 @@ fn training_rows(episodes: &[EpisodeData], config: &FitConfig) -> Result<Trainin
         control_hz: first.info.control_hz,
         rows: all,
     })
+}
+
+/// Puts every row in the one frame the moving rows command in, or says in which several
+/// they do. A row that holds still commands nothing in any frame (a takeover's first step
+/// is a hold in the device's default frame), so only the moving rows must agree.
+fn one_frame(rows: &mut [Row]) -> Result<(), String> {
+    let moving =
+        |r: &Row| (r.action.iter().enumerate()).any(|(i, v)| i != Action::GRIPPER && *v != 0.0);
+    let frames: BTreeSet<&str> = (rows.iter().filter(|r| moving(r)))
+        .map(|r| <&str>::from(r.frame))
+        .collect();
+    if frames.len() > 1 {
+        return Err(format!(
+            "the expert's steps command in several frames ({}): one policy outputs twists in one frame",
+            frames.into_iter().collect::<Vec<_>>().join(", ")
+        ));
+    }
+    if let Some(frame) = rows.iter().find(|r| moving(r)).map(|r| r.frame) {
+        for row in rows {
+            row.frame = frame;
+        }
+    }
+    Ok(())
 }
 
 /// Fits a policy on `episodes` (all of one robot and task, with their objects in `/tf`);
@@ -255,9 +273,7 @@ pub fn fit(
         &objects,
     )
     .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
-    // Where the tool is, how open, and where the objects are from it: what the expert's
-    // commands depend on; the joints' angles and speeds would let a few demos be memorised.
-    let picks = features.task_space();
+    let picks = policy_inputs(&features);
     let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
     let (action_mean, action_std) = moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
     let xs: Vec<f32> = all
@@ -329,6 +345,21 @@ pub fn fit(
         },
     };
     Ok(Fitted { manifest, mlp })
+}
+
+/// The name of the gripper's measured opening among the state's features (`obs_names`).
+const GRIPPER_WIDTH: &str = "gripper_width";
+
+/// The features a fitted policy reads: where the tool is and where the objects are from it,
+/// what the expert's commands depend on. Not the joints' angles and speeds (they let a few
+/// demos be memorised), nor the gripper's measured opening: with it the policy copies the
+/// gripper's state ("open, so keep it open") and never starts to close, the copycat problem
+/// of behaviour cloning (on lift, 10 demos: 50 % held-out with it; the rounds after stay
+/// below 50 % with it and reach 86–90 % without).
+fn policy_inputs(features: &FeatureSpec) -> Vec<usize> {
+    let mut picks = features.task_space();
+    picks.retain(|&i| features.names[i] != GRIPPER_WIDTH);
+    picks
 }
 
 /// What [`fit_folders`] is doing, for a progress bar.
@@ -480,4 +511,44 @@ fn train(
         });
     }
     last
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(action: [f32; Action::LEN], frame: CommandFrame) -> Row {
+        Row {
+            state: Vec::new(),
+            action: action.to_vec(),
+            weight: 1.0,
+            intervention: false,
+            frame,
+        }
+    }
+
+    #[test]
+    fn a_hold_in_another_frame_joins_the_moving_rows_frame_but_two_moving_frames_are_refused() {
+        let mut moving = [0.0; Action::LEN];
+        moving[0] = 0.1;
+        let mut hold = [0.0; Action::LEN];
+        hold[Action::GRIPPER] = 0.08;
+        let mut rows = vec![
+            row(hold, CommandFrame::Base),
+            row(moving, CommandFrame::World),
+            row(moving, CommandFrame::World),
+        ];
+        assert_eq!(one_frame(&mut rows), Ok(()));
+        assert!(rows.iter().all(|r| r.frame == CommandFrame::World));
+        rows.push(row(moving, CommandFrame::Tool));
+        let refused = one_frame(&mut rows).expect_err("two frames");
+        assert!(refused.contains("tool, world"), "{refused}");
+    }
+
+    #[test]
+    fn a_gripper_only_opened_and_closed_is_binary_and_one_in_between_is_not() {
+        assert_eq!(binary_gripper([0.08, 0.0, 0.08].into_iter()), Some(0.08));
+        assert_eq!(binary_gripper([0.08, 0.04, 0.0].into_iter()), None);
+        assert_eq!(binary_gripper([0.0, 0.0].into_iter()), None);
+    }
 }

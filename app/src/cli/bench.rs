@@ -108,6 +108,9 @@ enum BenchTarget {
     /// 224×224 images), in-process inference per step, the control loop's overruns with a
     /// 100 ms server, and `eval --jobs 2` against `--jobs 1`.
     Policy(super::bench_policy::BenchPolicyArgs),
+    /// What the DAgger rounds buy: the loop of `tandem dagger` on each task against
+    /// behaviour cloning on as many human-labelled steps of demos, on held-out seeds.
+    Dagger(super::bench_dagger::BenchDaggerArgs),
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -126,6 +129,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         } => bench_sim(episodes, cameras.then_some(depth)),
         BenchTarget::Rewind => bench_rewind(),
         BenchTarget::Policy(args) => super::bench_policy::run(args),
+        BenchTarget::Dagger(args) => super::bench_dagger::run(args),
         BenchTarget::Seek { gb, seeks, dir } => super::bench_record::seek(gb, seeks, &dir),
         BenchTarget::Record {
             steps,

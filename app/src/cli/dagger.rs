@@ -52,7 +52,7 @@ pub struct DaggerArgs {
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..))]
     pub eval_episodes: u64,
     /// Seed of the first held-out episode (far from the training seeds).
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = Self::HELD_OUT_SEED)]
     pub eval_seed: u64,
     /// Seed of the first training episode.
     #[arg(long, default_value_t = 0)]
@@ -69,6 +69,11 @@ pub struct DaggerArgs {
     /// Also write the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+impl DaggerArgs {
+    /// The first held-out seed by default: far from the training seeds of any loop.
+    pub const HELD_OUT_SEED: u64 = 100_000;
 }
 
 /// What one round gave.

@@ -2,6 +2,7 @@
 
 pub mod args;
 mod bench;
+mod bench_dagger;
 mod bench_monitor;
 mod bench_policy;
 mod bench_record;
