@@ -2,6 +2,7 @@
 
 mod common;
 
+use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::{FailureReason, TaskKind};
 
@@ -105,4 +106,29 @@ fn an_unknown_failure_for_the_task_is_an_error() {
     let error =
         tandem_sim::expert::Expert::new(&env, config).expect_err("lift cannot miss a handle");
     assert!(error.to_string().contains("missed_handle"), "{error}");
+}
+
+#[test]
+fn a_door_expert_taking_over_while_the_base_drives_through_goes_on_driving() {
+    let mut env = common::env(TaskKind::Door, 3);
+    let config = ExpertConfig::default();
+    let mut expert = Expert::new(&env, config.clone()).expect("expert");
+    let mut through = 0;
+    for _ in 0..1500 {
+        let action = expert.act(&env);
+        if action.phase == "through" {
+            through += 1;
+            if through == 20 {
+                break;
+            }
+        }
+        env.step(&action.command);
+    }
+    assert_eq!(through, 20, "the expert reached the door and drove through");
+    // Resumed there (a human taking over from a policy at this state): no stop to retract
+    // the arm from a lever it left long ago.
+    let mut resumed = Expert::resume(&env, config).expect("resumed");
+    let action = resumed.act(&env);
+    assert_eq!(action.phase, "through");
+    assert!(action.command.base[0] > 0.2, "{:?}", action.command.base);
 }

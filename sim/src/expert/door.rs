@@ -69,7 +69,15 @@ impl DoorExpert {
         let door_angle = task.door_angle(world);
         let at_door = tcp.x > -0.3 && tcp.z < task.lever_pivot.z + 0.03;
         if door_angle > 0.25 {
-            self.script.set(Phase::Retract);
+            // Off the lever already (a takeover while the base drives through): go on
+            // through, the arm held where it is, rather than stopping the base to retract.
+            if tcp.z > task.lever_pivot.z + 0.05 {
+                let down = Rotation::from_rotation_x(std::f32::consts::PI);
+                self.tool_in_base = Some(base.inverse() * Pose::from_parts(tcp, down));
+                self.script.set(Phase::Through);
+            } else {
+                self.script.set(Phase::Retract);
+            }
         } else if !task.is_latched() {
             self.script.set(Phase::Push);
         } else if at_door {
