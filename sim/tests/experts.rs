@@ -132,3 +132,32 @@ fn a_door_expert_taking_over_while_the_base_drives_through_goes_on_driving() {
     assert_eq!(action.phase, "through");
     assert!(action.command.base[0] > 0.2, "{:?}", action.command.base);
 }
+
+/// Runs the expert on `task` from `seed` until its phase is `phase`; the env there.
+fn run_until(task: TaskKind, seed: u64, phase: &str) -> tandem_sim::env::Env {
+    let mut env = common::env(task, seed);
+    let mut expert = Expert::new(&env, ExpertConfig::default()).expect("expert");
+    for _ in 0..1500 {
+        let action = expert.act(&env);
+        if action.phase == phase {
+            return env;
+        }
+        env.step(&action.command);
+    }
+    panic!("the {task:?} expert never reached `{phase}`");
+}
+
+#[test]
+fn a_lift_expert_resumed_above_the_cube_descends_and_at_the_grasp_point_closes() {
+    // Resumed afresh at every step (DAgger labelling's labels), the expert must still move on
+    // from the hover point and close at the bottom, not hover forever.
+    for (reached, next) in [("descend", "descend"), ("close", "close")] {
+        let env = run_until(TaskKind::Lift, 5, reached);
+        let mut resumed = Expert::resume(&env, ExpertConfig::default()).expect("resumed");
+        assert_eq!(
+            resumed.act(&env).phase,
+            next,
+            "resumed where `{reached}` began"
+        );
+    }
+}

@@ -89,17 +89,25 @@ impl LiftExpert {
         let closed = env
             .gripper()
             .is_some_and(|g| g.width_target() < g.max_width - 1e-3);
-        // Open and right above the cube: the descent goes on from here (turning the fingers
-        // to the faces on the way down).
+        // Open and right above the cube, at the hover height or below: the descent goes on
+        // from here (turning the fingers to the faces on the way down), or, at the grasp
+        // point already, the fingers close. (A resumed expert starts with no steps in its
+        // phase, so these are decided by the state, not by time spent in the phase before.)
         let over = (tcp.translation.truncate() - cube.translation.truncate()).length() < 0.012
-            && tcp.translation.z > cube.translation.z;
+            && tcp.translation.z > cube.translation.z
+            && tcp.translation.z < cube.translation.z + HOVER + 0.012;
         if in_hand {
             self.grasp = Some((tcp.translation, crate::robot::yaw_of(tcp.rotation)));
             self.script.set(Phase::Lift);
-        } else if low && over && !closed {
-            let point = Vector::new(cube.translation.x, cube.translation.y, cube.translation.z);
+        } else if over && !closed {
+            let point = cube.translation;
             self.grasp = Some((point, grasp_yaw(tcp.rotation, cube.rotation)));
-            self.script.set(Phase::Descend);
+            let at_grasp = (tcp.translation - (point + Vector::Z * 0.005)).length() < 0.006;
+            self.script.set(if at_grasp {
+                Phase::Close
+            } else {
+                Phase::Descend
+            });
         } else if low || closed {
             self.script.set(Phase::Release);
         }
