@@ -141,7 +141,21 @@ fn hg_dagger_episode_is_corrected(task: TaskKind, seed: u64) {
     let ratio: f64 = file.outcome.checks["intervention_ratio"]
         .parse()
         .expect("a ratio");
-    assert!(ratio > 0.0);
+    // α is the human's share of the driven steps (issue 27 found human ÷ policy).
+    let human = steps
+        .iter()
+        .filter(|s| s.action_source == ActionSource::Human)
+        .count();
+    let policy = steps
+        .iter()
+        .filter(|s| s.action_source == ActionSource::Policy)
+        .count();
+    let share = human as f64 / (human + policy) as f64;
+    assert!(ratio > 0.0 && ratio < 1.0, "{ratio}");
+    assert!(
+        (ratio - share).abs() < 1e-3,
+        "α {ratio}, human share {share}"
+    );
 }
 
 #[test]

@@ -299,13 +299,14 @@ impl ProtocolStatus {
         self.failure_detected |= facts.status.failure.is_some();
     }
 
-    /// Seed 002's intervention ratio α: human steps over policy steps (0 before any policy
-    /// step).
+    /// Seed 002's intervention ratio α (ThriftyDAgger's): the human's share of the steps
+    /// someone drove, interventions over all robot actions (0 before any step).
     pub fn intervention_ratio(&self) -> f64 {
-        if self.policy_steps == 0 {
+        let driven = self.human_steps + self.policy_steps;
+        if driven == 0 {
             0.0
         } else {
-            f64::from(self.human_steps) / f64::from(self.policy_steps)
+            f64::from(self.human_steps) / f64::from(driven)
         }
     }
 }
