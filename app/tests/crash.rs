@@ -96,10 +96,17 @@ fn a_recording_killed_at_random_moments_loses_at_most_the_last_second() {
                     assert_eq!(recovery.outcome.termination, Termination::Interrupted);
                 }
                 // Killed before its first step reached the disk: nothing to keep, and the
-                // part is gone rather than counted as a 0-step episode.
-                Err(RecoverError::Empty { path }) => {
+                // part is in the trash rather than counted as a 0-step episode.
+                Err(RecoverError::Empty { path, trashed, .. }) => {
                     interrupted += 1;
-                    assert!(!path.exists(), "trial {trial}: the empty part is removed");
+                    assert!(
+                        !path.exists(),
+                        "trial {trial}: the empty part left the dataset"
+                    );
+                    assert!(
+                        trashed.is_file(),
+                        "trial {trial}: the empty part is in the trash"
+                    );
                 }
                 Err(e) => panic!("trial {trial}: {e}"),
             }

@@ -5,7 +5,9 @@
 //! The part file is removed only after the repaired file is synced and linked into place, so
 //! there is always one whole copy on disk. A part that a recorder (or another recovery) still
 //! holds locked is left alone. A part in which no step was recorded (a recording killed as
-//! it started, a disk full at its first write) holds nothing to keep and is removed.
+//! it started, a disk full at its first write, or a file that is no episode at all) can
+//! never become an episode: it is moved to the dataset's `.trash/`, never deleted, and the
+//! error says why.
 //!
 //! A finished `.mcap` that is damaged (a copy cut short, a corrupt chunk) is repaired the same
 //! way into `<id>.recovered.mcap` beside it; the damaged original is kept.
@@ -86,12 +88,16 @@ pub enum RecoverError {
         /// The part file.
         path: PathBuf,
     },
-    /// No step was recorded in the part (a recording that died as it started), so it was
-    /// removed: it could never become an episode.
-    #[error("{}: no step was recorded in it (a recording that died as it started); removed", path.display())]
+    /// No step can be read from the part (a recording that died as it started, or a file
+    /// that is no episode), so it was moved to the trash: it could never become an episode.
+    #[error("{}: no step can be read from it ({why}); moved to {}", path.display(), trashed.display())]
     Empty {
         /// The part file.
         path: PathBuf,
+        /// What was found instead of steps.
+        why: &'static str,
+        /// Where it is now.
+        trashed: PathBuf,
     },
     /// Not one step can be read from a damaged finished episode: nothing to recover (the
     /// file is left as it is).
@@ -255,34 +261,33 @@ fn repair_finished(episode: &Path, id: &str) -> Result<Recovery, RecoverError> {
     })
 }
 
-/// Copies what can be read of `part` into `temp`, labelled interrupted. A part in which no
-/// step was recorded is removed when `remove_empty` (it can never become an episode).
+/// Copies what can be read of `part` into `temp`, labelled interrupted. A part from which
+/// no step can be read is moved to the trash when `trash_empty` (it can never become an
+/// episode, and left in place it would fail every listing).
 fn write_recovered(
     part: &Path,
     temp: &Path,
-    remove_empty: bool,
+    trash_empty: bool,
 ) -> Result<(PathBuf, Recovery), RecoverError> {
-    let empty = || {
+    let empty = |why: &'static str| {
         let path = part.to_path_buf();
-        if !remove_empty {
+        if !trash_empty {
             return Err(RecoverError::NothingToRecover { path });
         }
-        // Nothing was recorded: removing it loses nothing and stops it failing forever.
-        let _ = fs::remove_file(part);
-        let _ = sync_parent(part);
-        Err(RecoverError::Empty { path })
+        let trashed = super::trash::move_to_trash(part)?;
+        Err(RecoverError::Empty { path, why, trashed })
     };
     let size = fs::metadata(part).map(|m| m.len()).unwrap_or(0);
     if size == 0 {
-        return empty();
+        return empty("it is empty");
     }
     let copy = match rewrite::copy(part, temp, Tolerance::StopAtDamage) {
-        Err(CopyError::NoRecords { .. }) => return empty(),
+        Err(CopyError::NoRecords { .. }) => return empty("not one MCAP record"),
         copied => copied?,
     };
     if copy.totals.num_steps == 0 && copy.labels.is_empty() {
         let _ = fs::remove_file(temp);
-        return empty();
+        return empty("no step was recorded in it");
     }
     let Some(episode) = &copy.episode_record else {
         return Err(RecoverError::NoEpisode {

@@ -31,6 +31,19 @@ pub fn discard(path: &Path) -> Result<PathBuf, WriteError> {
             std::io::Error::other("another process is writing it"),
         ));
     }
+    let target = move_to_trash(path)?;
+    drop(file);
+    Ok(target)
+}
+
+/// Moves `path` into its folder's trash (the caller holds the file's lock, or nobody can);
+/// where it went.
+pub(crate) fn move_to_trash(path: &Path) -> Result<PathBuf, WriteError> {
+    let io = |action: &'static str, cause: std::io::Error| WriteError::Io {
+        path: path.to_path_buf(),
+        action,
+        cause,
+    };
     let dir = path.parent().unwrap_or(Path::new("."));
     let trash = trash_dir(dir);
     fs::create_dir_all(&trash).map_err(|e| io("creating the trash folder", e))?;
@@ -39,8 +52,7 @@ pub fn discard(path: &Path) -> Result<PathBuf, WriteError> {
     if let Some(folder) = target.parent() {
         fs::create_dir_all(folder).map_err(|e| io("creating the trash folder", e))?;
     }
-    fs::rename(path, &target).map_err(|e| io("moving the episode to the trash", e))?;
-    drop(file);
+    fs::rename(path, &target).map_err(|e| io("moving the file to the trash", e))?;
     sync_parent(path)?;
     sync_parent(&target)?;
     Ok(target)

@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use tandem_episode::{
     EpisodeFile, EpisodeWriter, LabelEdit, Listing, ListingProblem, RecoverError, Termination,
-    WriteConfig, recover, recover_folder, relabel,
+    WriteConfig, recover, recover_folder, relabel, trash,
 };
 
 const N: u32 = 20;
@@ -96,7 +96,7 @@ fn a_relabel_keeps_the_files_permissions() {
 }
 
 #[test]
-fn parts_in_which_no_step_was_recorded_are_removed_by_recovery() {
+fn parts_from_which_no_step_can_be_read_go_to_the_trash_never_deleted() {
     let dir = tempfile::tempdir().expect("tempdir");
     // The disk filled just as an episode started: an empty part.
     let empty = dir.path().join("empty.mcap.part");
@@ -114,17 +114,36 @@ fn parts_in_which_no_step_was_recorded_are_removed_by_recovery() {
     // Cut inside the MCAP header.
     let cut = dir.path().join("cut.mcap.part");
     fs::write(&cut, &fs::read(&early).expect("read")[..12]).expect("write");
+    // Not episodes at all: a README renamed, random bytes.
+    let readme = dir.path().join("readme.mcap.part");
+    fs::write(&readme, b"# My notes\nkeep these\n").expect("write");
+    let noise = dir.path().join("noise.mcap.part");
+    let random: Vec<u8> = (0..100_000u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    fs::write(&noise, &random).expect("write");
+    let before: Vec<(String, Vec<u8>)> = [&empty, &early, &cut, &readme, &noise]
+        .iter()
+        .map(|p| {
+            let name = p.file_name().expect("name").to_string_lossy().into_owned();
+            (name, fs::read(p).expect("read"))
+        })
+        .collect();
 
     let results = recover_folder(dir.path()).expect("recover");
-    assert_eq!(results.len(), 3);
+    assert_eq!(results.len(), 5);
     for result in &results {
-        assert!(
-            matches!(result, Err(RecoverError::Empty { .. })),
-            "{result:?}"
-        );
+        let Err(e @ RecoverError::Empty { trashed, .. }) = result else {
+            panic!("{result:?}");
+        };
+        assert!(e.to_string().contains("moved to"), "{e}");
+        assert!(trashed.starts_with(trash::trash_dir(dir.path())), "{e}");
     }
-    for path in [&empty, &early, &cut] {
-        assert!(!path.exists(), "{} is removed", path.display());
+    // Out of the dataset, in its trash with every byte.
+    for (name, bytes) in &before {
+        assert!(!dir.path().join(name).exists(), "{name} left the dataset");
+        let trashed = trash::trash_dir(dir.path()).join(name);
+        assert_eq!(&fs::read(&trashed).expect("in the trash"), bytes, "{name}");
     }
     let listing = Listing::read(dir.path()).expect("listing");
     assert!(

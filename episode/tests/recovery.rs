@@ -54,11 +54,11 @@ fn a_part_cut_anywhere_recovers_to_a_prefix_of_its_steps() {
                 );
             }
             Err(e @ RecoverError::Empty { .. }) => {
-                // No step had reached the disk: nothing to keep, and the part is removed so
-                // that it never counts as an episode.
+                // No step had reached the disk: nothing to keep, and the part goes to the
+                // trash so that it never counts as an episode.
                 assert!(e.to_string().contains("ep.mcap.part"), "{e}");
                 assert_eq!(previous, 0, "only a cut before the first step is empty");
-                assert!(!cut_part.exists(), "an empty part is removed");
+                assert!(!cut_part.exists(), "an empty part leaves the dataset");
             }
             Err(e) => {
                 assert!(e.to_string().contains("ep.mcap.part"), "{e}");
