@@ -1,4 +1,10 @@
-//! Expert success rates, failure detection under the right name, and recovery.
+//! Expert success rates, failure detection under the right name, recovery, and resuming
+//! from a state another driver left.
+
+#![expect(
+    clippy::expect_used,
+    reason = "a test stops at the first thing that is not as it should be"
+)]
 
 mod common;
 
@@ -112,7 +118,7 @@ fn an_unknown_failure_for_the_task_is_an_error() {
 fn a_door_expert_taking_over_while_the_base_drives_through_goes_on_driving() {
     let mut env = common::env(TaskKind::Door, 3);
     let config = ExpertConfig::default();
-    let mut expert = Expert::new(&env, config.clone()).expect("expert");
+    let mut expert = Expert::new(&env, config).expect("expert");
     let mut through = 0;
     for _ in 0..1500 {
         let action = expert.act(&env);
