@@ -41,7 +41,7 @@ pub use schema::{
     RobotDescriptionMessage, SCHEMA_VERSION, Step, StepClass, StepLabel, StepTotals, Termination,
 };
 pub use writer::{
-    CalibrationFrame, CameraFrame, ChunkCompression, EPISODE_EXTENSION, EpisodeMessage,
+    CalibrationFrame, CameraFrame, ChunkCompression, DISCARDED, EPISODE_EXTENSION, EpisodeMessage,
     EpisodeWriter, FinishedEpisode, ImageKind, Label, PART_EXTENSION, RobotFile, StepFrame,
     WriteConfig, WriteError, sim_time_ns,
 };

@@ -176,6 +176,9 @@ pub enum EpisodeMessage {
     Monitor(MonitorSample),
 }
 
+/// The failure reason of an episode the operator discarded (it is in the trash).
+pub const DISCARDED: &str = "discarded";
+
 /// The operator's or the task's verdict, turned into the [`Outcome`] when the file is finished.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Label {
@@ -578,12 +581,23 @@ impl EpisodeWriter {
         let _ = self.sync_handle.sync_data();
     }
 
-    /// Moves the part file to the dataset's trash (the operator discarded the episode; it is
-    /// never deleted, and `tandem episode recover` reads it back) and returns where it went.
+    /// Finishes the episode labelled as discarded (an abort, reason [`DISCARDED`]) and moves
+    /// it to the dataset's trash: the operator discarded it; it is never deleted, the trash
+    /// holds finished episodes only, and restoring one gives a file every reader opens.
+    /// Returns where it went. If it cannot be finished (a full disk), the part file goes to
+    /// the trash as it is, for `tandem episode recover` to read back.
     pub fn discard(self) -> Result<PathBuf, WriteError> {
-        let path = self.part_path.clone();
-        self.abandon();
-        super::trash::discard(&path)
+        let part = self.part_path.clone();
+        let label = Label {
+            success: false,
+            termination: Termination::Abort,
+            failure_reason: DISCARDED.into(),
+            labeler: "operator".into(),
+        };
+        match self.finish(&label, &BTreeMap::new()) {
+            Ok(finished) => super::trash::discard(&finished.path),
+            Err(_) => super::trash::discard(&part),
+        }
     }
 
     fn timestamp(&self, t: f64) -> foxglove::messages::Timestamp {

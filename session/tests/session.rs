@@ -196,12 +196,18 @@ fn a_stopped_recording_suggests_abort_and_a_discarded_one_goes_to_the_trash() {
     session.handle(SessionRequest::Discard { part: part.clone() });
     assert!(!part.exists(), "the part left the dataset");
     assert!(episodes(dir.path()).is_empty());
+    // Kept in the trash, never deleted, as a finished episode labelled discarded (the trash
+    // holds no part files).
     let trashed = tandem_episode::trash::trashed(&dir.path().join("data"));
+    let finished = part.with_extension("").with_extension("mcap");
     assert_eq!(
         trashed.iter().map(|p| p.file_name()).collect::<Vec<_>>(),
-        vec![part.file_name()],
-        "kept in the trash, never deleted"
+        vec![finished.file_name()],
     );
+    let discarded = EpisodeFile::open(&trashed[0]).expect("the discarded episode opens");
+    assert_eq!(discarded.outcome.failure_reason, tandem_episode::DISCARDED);
+    assert_eq!(discarded.outcome.termination.name(), "abort");
+    assert_eq!(discarded.outcome.num_steps, 10);
     assert!(matches!(session.state(), SessionState::Practice));
 
     // Kept instead, the stop is an event in the file.
