@@ -105,6 +105,7 @@ fn starts_on_lift_with_the_built_in_arm_and_shows_it() {
     assert!(!view.visuals.is_empty(), "the scene has something to draw");
     harness.get_by_label("lift · arm7");
     harness.get_by_label("Record");
+    harness.get_by_label("YOU DRIVE");
     wait_until(&mut harness, 10.0, "the first camera images", |app| {
         app.view().images.contains_key("overhead") && app.view().images.contains_key("wrist")
     });
@@ -237,6 +238,8 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut harness = expert_harness(dir.path());
     harness.step();
+    // The expert drives, not the person at the window.
+    harness.get_by_label("SCRIPTED OPERATOR DRIVES");
     click_record_and_wait(&mut harness, 20);
     harness.get_by_label("Stop recording").click();
     wait_until(&mut harness, 10.0, "the review", |app| {

@@ -55,7 +55,7 @@ pub struct Headless {
     /// Who drives: only `expert` (the scripted operators) headless.
     #[arg(long, default_value = "expert", value_parser = ["expert"])]
     pub operator: String,
-    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    /// Collection protocol: demo, vbt, hg-dagger, dagger-label or robot-gated.
     #[arg(long, default_value = "demo", value_parser = parse_protocol)]
     pub protocol: ProtocolKind,
     /// The expert's (or the DAgger policy's) noise and injected failure.

@@ -6,7 +6,7 @@ use egui_plot::{HLine, Line, LineStyle, Plot};
 use tandem_command::{CommandFrame, GripperCommand};
 use tandem_input::hub::Mappings;
 use tandem_input::mapping::{ButtonRole, Mapping};
-use tandem_protocols::operator::PolicyState;
+use tandem_protocols::operator::{OperatorChoice, PolicyState};
 use tandem_protocols::protocol::{Driver, ProtocolStatus, Tone};
 use tandem_session::SessionState;
 use tandem_session::runner::SessionView;
@@ -272,8 +272,20 @@ fn timing_panel(ui: &mut egui::Ui, view: &SessionView, frames: &FrameStats) {
 fn protocol_panel(ui: &mut egui::Ui, view: &SessionView, mappings: &Mappings) {
     let status = &view.protocol;
     ui.label(egui::RichText::new(format!("Protocol: {}", status.kind.label())).strong());
+    // A scripted operator (the expert of a demo, the scripted human) is neither the person
+    // at the window nor a policy.
+    let (scripted, learned) = view.spec.as_ref().map_or((false, false), |s| {
+        (s.operator != OperatorChoice::Human, s.policy.is_learned())
+    });
+    let scripted_drives = scripted
+        && match status.driver {
+            Driver::Human => true,
+            Driver::Policy => !status.kind.needs_policy() && !learned,
+            Driver::Nobody => false,
+        };
     let (text, colour) = match (status.driver, status.labelling) {
         (_, true) => ("LABELLING · the policy drives", LABELLING),
+        _ if scripted_drives => ("SCRIPTED OPERATOR DRIVES", HUMAN),
         (Driver::Human, _) if view.has_policy => ("HUMAN DRIVES", HUMAN),
         (Driver::Human, _) => ("YOU DRIVE", HUMAN),
         (Driver::Policy, _) => ("POLICY DRIVES", POLICY),

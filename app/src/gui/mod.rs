@@ -61,7 +61,7 @@ pub struct GuiArgs {
     /// demos, a scripted VBT operator, a scripted corrector of the DAgger policy).
     #[arg(long, default_value = "human", value_parser = parse_operator)]
     pub operator: OperatorChoice,
-    /// Collection protocol: demo, vbt, hg-dagger or dagger-label.
+    /// Collection protocol: demo, vbt, hg-dagger, dagger-label or robot-gated.
     #[arg(long, default_value = "demo", value_parser = parse_protocol)]
     pub protocol: ProtocolKind,
     /// An episode file to open for replay (as the browser's "Replay" does).
