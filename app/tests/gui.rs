@@ -967,6 +967,15 @@ fn r_while_recording_goes_on_as_a_branch_and_trashes_the_take_before_it() {
     );
     let at = origin.step as usize;
     assert_eq!(own[..at], theirs[..at]);
+    // `tandem episode show` says where it branched off.
+    let shown = common::tandem()
+        .args(["episode", "show"])
+        .arg(&saved)
+        .output()
+        .expect("run tandem episode show");
+    let shown = String::from_utf8_lossy(&shown.stdout);
+    let line = format!("branch     of {} at step {}", origin.of, origin.step);
+    assert!(shown.contains(&line), "{shown}");
 }
 
 #[test]

@@ -242,6 +242,15 @@ fn show(path: &Path, steps: bool) -> anyhow::Result<()> {
         i.operator, i.control_hz, i.cameras
     );
     println!("  instruction \"{}\"", i.instruction);
+    if let Some(branch) = &i.branch {
+        println!(
+            "  branch     of {} at step {} (its steps before are the parent's)",
+            branch.of, branch.step
+        );
+    }
+    if let Some(source) = &i.robot_source {
+        println!("  robot from {source}");
+    }
     let o = &episode.outcome;
     println!(
         "  outcome    {} {} · {} steps · {} interventions · reward {} · by {} (revision {})",
