@@ -845,6 +845,10 @@ fn an_episode_replayed_from_the_browser_scrubs_to_its_recorded_poses_and_drives_
     });
     let replay = harness.state().replay().expect("the replay is open");
     assert_eq!(replay.index(), 0);
+    // The bar counts the recorded steps as the details panel and the file do: from 0.
+    harness.step();
+    let last = recorded.file.outcome.num_steps - 1;
+    harness.get_by_label_contains(&format!("step 0 / {last} ·"));
     // The cube drawn where the file's /tf has it, at the playhead.
     let file = EpisodeFile::open(&recorded.file.path).expect("opens");
     let tf = file

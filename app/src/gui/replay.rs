@@ -367,20 +367,18 @@ impl ReplayPanel {
             if ui.button("+").on_hover_text("faster (Up)").clicked() {
                 self.head.faster();
             }
-            let t = self
-                .playback
-                .steps
-                .get(self.head.index)
-                .map_or(0.0, |s| s.t);
-            let total = self.playback.steps.last().map_or(0.0, |s| s.t);
-            if len == 0 {
-                ui.monospace("no steps");
-            } else {
-                ui.monospace(format!(
-                    "step {} / {} · {t:.2} s of {total:.2} s",
-                    self.head.index + 1,
-                    len
-                ));
+            // The recorded step numbers, as the details panel and the file show them.
+            let steps = &self.playback.steps;
+            match (steps.get(self.head.index), steps.last()) {
+                (Some(now), Some(last)) => {
+                    ui.monospace(format!(
+                        "step {} / {} · {:.2} s of {:.2} s",
+                        now.step, last.step, now.t, last.t
+                    ));
+                }
+                _ => {
+                    ui.monospace("no steps");
+                }
             }
             ui.separator();
             for kind in <PlotKind as strum::IntoEnumIterator>::iter() {
