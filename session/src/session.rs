@@ -504,6 +504,20 @@ impl Session {
                             self.start_recording();
                         }
                     }
+                    // Practice that ran out of steps starts again from its reset, said, so
+                    // someone trying the keys is never left at a dead end; a success or a
+                    // failure stays on screen until reset.
+                    _ if ending == Ending::Timeout => {
+                        let seed = self.env().config().seed;
+                        let limit = self.env().max_steps();
+                        self.reset(seed);
+                        self.notice(
+                            false,
+                            format!(
+                                "practice ran its {limit} steps without recording: the scene is reset (Enter records an episode)"
+                            ),
+                        );
+                    }
                     _ => self.stage = Stage::Idle(Some(ending)),
                 }
             }

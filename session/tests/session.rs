@@ -348,3 +348,37 @@ fn rewind_in_practice_puts_the_world_back() {
     session.handle(SessionRequest::Rewind(60.0));
     assert_eq!(session.env().step_index(), 1);
 }
+
+#[test]
+fn practice_that_runs_out_of_steps_starts_again_and_says_so() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 3);
+    session.set_operators(human(IDLE));
+    let limit = session.env().max_steps();
+    for _ in 0..limit {
+        session.step();
+    }
+    // Not left at "Episode over: timeout": the scene is back at its reset, same seed.
+    assert!(
+        matches!(session.state(), SessionState::Practice),
+        "{:?}",
+        session.state()
+    );
+    assert_eq!(session.env().step_index(), 0);
+    assert_eq!(session.env().config().seed, 3);
+    assert!(
+        session
+            .take_notices()
+            .iter()
+            .any(|n| n.text.contains("practice ran its") && !n.error)
+    );
+    // A recording is not cut short that way: it ends in review.
+    session.handle(SessionRequest::StartRecording);
+    step_until(&mut session, limit + 5, |s| {
+        matches!(s.state(), SessionState::Review { .. })
+    });
+    assert!(
+        episodes(dir.path()).is_empty(),
+        "nothing kept without a keep"
+    );
+}
