@@ -685,6 +685,34 @@ fn evaluate_shows_the_loaded_monitor_over_a_picked_folder_as_a_heatmap_and_figur
     harness.step();
     harness.step();
     harness.get_by_label_contains("at the chosen cell");
+
+    // A folder typed into the dialog's name field and Enter is the one evaluated (egui_file
+    // itself would evaluate the folder it shows).
+    let elsewhere = dir.path().join("elsewhere");
+    for seed in [7, 8] {
+        tests::record(&elsewhere, TaskKind::Lift, ProtocolKind::Demo, seed);
+    }
+    harness.get_by_label("Evaluate…").click();
+    harness.step();
+    harness.step();
+    let name_field = harness
+        .get_all_by_role(Role::TextInput)
+        .last()
+        .expect("the dialog's name field");
+    name_field.focus();
+    name_field.type_text(&elsewhere.display().to_string());
+    harness.step();
+    harness.key_press(egui::Key::Enter);
+    let start = Instant::now();
+    while harness.query_by_label_contains("over 2 episodes").is_none() {
+        assert!(
+            start.elapsed().as_secs() < 30,
+            "the typed folder was not evaluated"
+        );
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    harness.get_by_label_contains(&format!("dataset {}", elsewhere.display()));
 }
 
 /// An episode's id: its file's name without `.mcap`.

@@ -4,6 +4,7 @@
 //! figures at the monitor's own rule, the lead times and Sirius's IOU / DCI / ROHE.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
 use egui_file::FileDialog;
@@ -33,6 +34,9 @@ struct Finished {
 #[derive(Default)]
 pub struct EvaluationPanel {
     dialog: Option<FileDialog>,
+    /// What is typed in the dialog's name field (egui_file's folder dialog picks the folder
+    /// it shows and ignores a typed path; its name filter sees the text, so it keeps it here).
+    typed: Arc<Mutex<String>>,
     /// The monitor the dialog was opened for.
     monitor: Option<PathBuf>,
     running: Option<Running>,
@@ -42,11 +46,17 @@ pub struct EvaluationPanel {
 impl EvaluationPanel {
     /// Opens the folder dialog to evaluate `monitor` over a dataset, starting in `folder`.
     pub fn open_dialog(&mut self, monitor: &Path, folder: &Path) {
+        self.typed = Arc::new(Mutex::new(String::new()));
+        let typed = Arc::clone(&self.typed);
         let mut dialog = FileDialog::select_folder()
             .title("Evaluate the monitor over a dataset folder")
             .initial_path(folder.to_path_buf())
             .show_new_folder(false)
-            .show_rename(false);
+            .show_rename(false)
+            .filename_filter(Box::new(move |name: &str| {
+                name.clone_into(&mut typed.lock().unwrap_or_else(PoisonError::into_inner));
+                true
+            }));
         dialog.open();
         self.dialog = Some(dialog);
         self.monitor = Some(monitor.to_path_buf());
@@ -55,11 +65,25 @@ impl EvaluationPanel {
     /// Shows the dialog, starts the evaluation of the folder picked, collects a finished
     /// one, and draws the result's window.
     pub fn show(&mut self, ctx: &egui::Context) {
-        if let (Some(dataset), Some(monitor)) = (
+        if let (Some(shown), Some(monitor)) = (
             super::show_file_dialog(&mut self.dialog, ctx),
             self.monitor.clone(),
         ) {
-            self.start(monitor, dataset);
+            let typed = self
+                .typed
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .clone();
+            match typed_folder(shown, &typed) {
+                Ok(dataset) => self.start(monitor, dataset),
+                Err(problem) => {
+                    self.finished = Some(Finished {
+                        dataset: PathBuf::from(typed.trim()),
+                        result: Err(problem),
+                        chosen: None,
+                    });
+                }
+            }
         }
         if let Some(outcome) = self.running.as_mut().and_then(|r| r.job.poll())
             && let Some(running) = self.running.take()
@@ -231,4 +255,24 @@ fn heat(f1: f64) -> egui::Color32 {
         (0.95 - 0.75 * (t - 0.5) * 2.0, 0.6 + 0.05 * (t - 0.5) * 2.0)
     };
     egui::Color32::from_rgb((r * 255.0) as u8, (g * 255.0) as u8, 40)
+}
+
+/// The folder the dialog picked, or the one typed in its name field: a path typed there
+/// (absolute, or relative to the folder shown) wins over the folder shown; the name of the
+/// entry clicked is the folder picked.
+fn typed_folder(shown: PathBuf, typed: &str) -> Result<PathBuf, String> {
+    let typed = typed.trim();
+    if typed.is_empty() || shown.ends_with(typed) {
+        return Ok(shown);
+    }
+    let candidate = if Path::new(typed).is_absolute() {
+        PathBuf::from(typed)
+    } else {
+        shown.join(typed)
+    };
+    if candidate.is_dir() {
+        Ok(candidate)
+    } else {
+        Err(format!("{}: no such folder", candidate.display()))
+    }
 }
