@@ -163,6 +163,13 @@ fn scripted_episode(
         .map(|e| e.path())
         .find(|p| p.extension().is_some_and(|e| e == "mcap"))
         .expect("one episode kept");
+    // The `--episodes` exit leaves no take it started unfinished.
+    let parts: Vec<_> = std::fs::read_dir(&data)
+        .expect("the dataset folder")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".part"))
+        .collect();
+    assert!(parts.is_empty(), "{protocol}: {parts:?}");
     let image = image::open(&shot).expect("the screenshot").to_rgb8();
     (episode, image)
 }

@@ -161,6 +161,9 @@ pub struct Session {
     pub(crate) notices: Vec<Notice>,
     pub(crate) saved: Arc<Vec<FinishedEpisode>>,
     unattended: bool,
+    /// Unattended collection stops once this many episodes are kept (`--episodes N`): no
+    /// take is started that the exit would leave unfinished.
+    episode_limit: Option<usize>,
     /// An episode of the current seed was recorded (the next recording takes the next seed).
     seed_recorded: bool,
     /// The moments to rewind to.
@@ -192,6 +195,7 @@ impl Session {
             notices: Vec::new(),
             saved: Arc::default(),
             unattended: false,
+            episode_limit: None,
             seed_recorded: false,
             history: History::default(),
             keep_rewound: false,
@@ -223,6 +227,11 @@ impl Session {
     /// suggested label and the next recording starts at once.
     pub fn set_unattended(&mut self, unattended: bool) {
         self.unattended = unattended;
+    }
+
+    /// Unattended collection starts no recording once `limit` episodes are kept.
+    pub fn set_episode_limit(&mut self, limit: Option<usize>) {
+        self.episode_limit = limit;
     }
 
     /// The step engine.
@@ -501,7 +510,9 @@ impl Session {
                         self.review(Some(ending));
                         if self.unattended {
                             self.keep(suggested_label(ending, "task"));
-                            self.start_recording();
+                            if self.episode_limit.is_none_or(|n| self.saved.len() < n) {
+                                self.start_recording();
+                            }
                         }
                     }
                     // Practice that ran out of steps starts again from its reset, said, so

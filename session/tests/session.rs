@@ -260,6 +260,28 @@ fn unattended_collection_records_consecutive_seeds() {
     assert!(matches!(session.state(), SessionState::Recording { .. }));
 }
 
+#[test]
+fn unattended_collection_with_a_limit_starts_no_take_after_the_last() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut session = session(dir.path(), 10);
+    session.set_unattended(true);
+    session.set_episode_limit(Some(2));
+    session.handle(SessionRequest::StartRecording);
+    step_until(&mut session, 1200, |s| s.saved().len() >= 2);
+    for _ in 0..20 {
+        session.step();
+    }
+    assert_eq!(session.saved().len(), 2);
+    // Nothing open for an exit to leave behind as a part file.
+    assert!(!session.has_episode_open(), "{:?}", session.state());
+    let parts: Vec<_> = std::fs::read_dir(dir.path().join("data"))
+        .expect("the dataset")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".mcap.part"))
+        .collect();
+    assert!(parts.is_empty(), "{parts:?}");
+}
+
 /// A human operator holding still: at the keyboard, or with an unplugged gamepad (which
 /// pauses the episode).
 struct StillHuman {

@@ -126,6 +126,7 @@ impl TandemApp {
         notices.extend(said);
         session.set_cameras(camera_feed(&args, &gpu, &mut notices))?;
         session.set_unattended(args.keep_all);
+        session.set_episode_limit(args.episodes);
         session.set_keep_rewound(args.keep_rewound);
         if args.record && robot_error.is_none() {
             session.handle(SessionRequest::StartRecording);
