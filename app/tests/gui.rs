@@ -976,10 +976,22 @@ fn r_while_recording_goes_on_as_a_branch_and_trashes_the_take_before_it() {
         "three seconds recorded",
         |app| matches!(app.view().state, SessionState::Recording { steps, .. } if steps >= 60),
     );
+    let pressed = Instant::now();
     harness.key_press(egui::Key::R);
     wait_until(&mut harness, 10.0, "the rewind", |app| {
         app.notices().any(|n| n.text.contains("is in the trash"))
     });
+    // The REC timer is the take's own time, rewound with it: behind the wall clock.
+    let (time, steps) = match harness.state().view().state {
+        SessionState::Recording { steps, .. } => (harness.state().view().time, steps),
+        ref other => panic!("not recording: {other:?}"),
+    };
+    harness.get_by_label(&format!("REC  {time:.1} s · {steps} steps"));
+    let since_start = 3.0 + pressed.elapsed().as_secs_f64();
+    assert!(
+        time < since_start - 1.5,
+        "{time} s recorded after {since_start} s"
+    );
     // Recording goes on, and the take the expert finishes is kept: the branch.
     wait_until(&mut harness, 60.0, "the branch kept", |app| {
         !app.view().saved.is_empty()

@@ -155,13 +155,12 @@ fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
 fn recording_panel(ui: &mut egui::Ui, view: &SessionView) {
     ui.strong("Recording");
     match &view.state {
-        SessionState::Recording { steps, started } => {
+        SessionState::Recording { steps, .. } => {
+            // The take's own time (what the file holds), not the wall clock: a rewind takes it
+            // back, a pause does not run it on.
             ui.colored_label(
                 egui::Color32::from_rgb(220, 50, 50),
-                format!(
-                    "REC  {:.1} s · {steps} steps",
-                    started.elapsed().as_secs_f32()
-                ),
+                format!("REC  {:.1} s · {steps} steps", view.time),
             );
             if view.copying_prefix {
                 ui.horizontal(|ui| {
