@@ -16,6 +16,10 @@ use crate::model::{KNN_DIMS, Knn, load_points, save_points};
 use crate::onnx::Onnx;
 use crate::rules::{Outputs, Rule};
 
+/// The longest history a monitor reads (steps; 50 s at 20 Hz): a manifest asking for more
+/// is refused before anything is sized by it.
+pub const MAX_HISTORY: usize = 1000;
+
 /// The manifest's format version this build reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
 
@@ -163,8 +167,11 @@ impl MonitorFile {
                 "its features' mean and std do not match their names, or are not finite".into(),
             ));
         }
-        if manifest.history == 0 {
-            return Err(bad("history must be at least 1 step".into()));
+        if !(1..=MAX_HISTORY).contains(&manifest.history) {
+            return Err(bad(format!(
+                "history {} (1 to {MAX_HISTORY} steps)",
+                manifest.history
+            )));
         }
         let dir = path.parent().unwrap_or(Path::new("."));
         let beside = |file: &str| -> Result<PathBuf, MonitorError> {

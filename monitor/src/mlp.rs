@@ -33,6 +33,15 @@ pub enum MlpError {
         /// What is wrong with it.
         problem: String,
     },
+    /// The shape asked for needs more weights than the file holds (a manifest's `history`
+    /// or `hidden` out of all proportion): refused before anything is allocated.
+    #[error("a network of widths {widths:?} needs more weights than the file's {held}")]
+    TooLarge {
+        /// The layer widths asked for (inputs, hidden..., outputs).
+        widths: Vec<usize>,
+        /// The f32 values the file can hold.
+        held: usize,
+    },
 }
 
 /// Where one layer's weight (`[out, in]`, row-major) and bias sit in the flat parameters.
@@ -246,6 +255,14 @@ impl Mlp {
         outputs: usize,
     ) -> Result<Self, MlpError> {
         let file = SafeTensors::deserialize(bytes)?;
+        let widths: Vec<usize> = [&[inputs][..], hidden, &[outputs]].concat();
+        let held = bytes.len() / 4;
+        let needed = widths.windows(2).try_fold(0usize, |sum, w| {
+            w[0].checked_mul(w[1])?.checked_add(w[1])?.checked_add(sum)
+        });
+        if needed.is_none_or(|n| n > held) {
+            return Err(MlpError::TooLarge { widths, held });
+        }
         let mut mlp = Self::zeroed(inputs, hidden, outputs);
         for t in mlp.tensors() {
             let bad = |problem: String| MlpError::BadTensor {
@@ -792,6 +809,19 @@ mod tests {
         let bytes = mlp.to_bytes().unwrap();
         let wider = Mlp::from_bytes(&bytes, 3, &[5], 2).unwrap_err().to_string();
         assert_eq!(wider, "tensor layer0.weight has shape [4, 3], not [5, 3]");
+        // A manifest's `hidden` or `history` out of all proportion is refused before any
+        // allocation (it aborted the process asking for terabytes), also where the product
+        // overflows.
+        for (inputs, hidden) in [
+            (3, vec![1_000_000_000]),
+            (3 * 1_000_000_000, vec![4]),
+            (usize::MAX, vec![4]),
+        ] {
+            assert!(matches!(
+                Mlp::from_bytes(&bytes, inputs, &hidden, 2),
+                Err(MlpError::TooLarge { .. })
+            ));
+        }
         for broken in [&bytes[..bytes.len() - 1], &bytes[..5], b"not a file at all"] {
             assert!(matches!(
                 Mlp::from_bytes(broken, 3, &[4], 2),

@@ -266,6 +266,12 @@ fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
             text.replacen('{', "{\"colour\": \"blue\",", 1),
             "colour",
         ),
+        (
+            // It aborted the process, asking for terabytes.
+            "history",
+            text.replace("\"history\": 1", "\"history\": 1000000000"),
+            "history 1000000000 (1 to 1000 steps)",
+        ),
     ] {
         let path = models.path().join(format!("{name}.monitor.json"));
         std::fs::write(&path, broken).expect("write");
