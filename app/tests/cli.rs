@@ -548,3 +548,68 @@ fn bench_dagger_sets_the_rounds_against_behaviour_cloning_on_as_many_labelled_st
         "bc {bc} against the loop's {last}"
     );
 }
+
+/// A FIFO named as a URDF, a monitor, a policy or a dataset description is refused at once,
+/// naming the file and saying what it is (each blocked for ever), and `/dev/zero` as a URDF
+/// is not read until memory runs out.
+#[cfg(unix)]
+#[test]
+fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).expect("mkdir");
+    let fifo = |path: &Path| {
+        let made = std::process::Command::new("mkfifo")
+            .arg(path)
+            .status()
+            .expect("mkfifo");
+        assert!(made.success());
+        path.display().to_string()
+    };
+    let urdf = fifo(&dir.path().join("robot.urdf"));
+    let monitor = fifo(&dir.path().join("m.monitor.json"));
+    let policy = fifo(&dir.path().join("p.policy.json"));
+    fifo(&data.join("dataset.json"));
+    let d = data.display().to_string();
+    for (args, named, what) in [
+        (vec!["robot", "inspect", &urdf], urdf.as_str(), "a FIFO"),
+        (
+            vec!["monitor", "show", &monitor],
+            monitor.as_str(),
+            "a FIFO",
+        ),
+        (vec!["policy", "show", &policy], policy.as_str(), "a FIFO"),
+        (
+            vec!["robot", "inspect", "/dev/zero"],
+            "/dev/zero",
+            "a device",
+        ),
+        (
+            vec![
+                "record",
+                "--cameras",
+                "none",
+                "--episodes",
+                "1",
+                "--out",
+                &d,
+            ],
+            "dataset.json",
+            "a FIFO",
+        ),
+    ] {
+        // A bound, in case it blocks again: `timeout` ends it with status 124.
+        let output = std::process::Command::new("timeout")
+            .arg("60")
+            .arg(env!("CARGO_BIN_EXE_tandem"))
+            .args(&args)
+            .output()
+            .expect("run tandem");
+        assert_ne!(output.status.code(), Some(124), "{args:?} blocked");
+        let said = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            said.contains(named) && said.contains(what),
+            "{args:?}: {said}"
+        );
+    }
+}

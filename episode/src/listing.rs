@@ -39,6 +39,12 @@ impl DatasetDescription {
             path: path.clone(),
             message,
         };
+        // A FIFO or a device under that name would block the read for ever.
+        match super::reader::not_a_file(&path) {
+            Ok(Some(kind)) => return Err(error(format!("not a regular file ({kind})"))),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            _ => {}
+        }
         match fs::read_to_string(&path) {
             Ok(text) => serde_json::from_str(&text)
                 .map(Some)

@@ -16,6 +16,9 @@ use crate::model::{KNN_DIMS, Knn, load_points, save_points};
 use crate::onnx::Onnx;
 use crate::rules::{Outputs, Rule};
 
+/// The largest monitor manifest read (bytes).
+const MAX_MANIFEST_BYTES: u64 = 16 << 20;
+
 /// The longest history a monitor reads (steps; 50 s at 20 Hz): a manifest asking for more
 /// is refused before anything is sized by it.
 pub const MAX_HISTORY: usize = 1000;
@@ -152,8 +155,8 @@ impl MonitorFile {
             path: path.to_path_buf(),
             problem,
         };
-        let text =
-            std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read it: {e}")))?;
+        let text = tandem_sim::files::read_text(path, MAX_MANIFEST_BYTES)
+            .map_err(|e| bad(format!("cannot read it: {e}")))?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|e| bad(format!("not a monitor manifest: {e}")))?;
         if manifest.format_version != FORMAT_VERSION {

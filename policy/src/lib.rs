@@ -23,7 +23,6 @@ pub mod server;
 pub mod source;
 pub mod wire;
 
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use tandem_protocols::operator::PolicyConfig;
@@ -141,24 +140,8 @@ const MAX_MANIFEST_BYTES: u64 = 16 << 20;
 /// The text of a small file at `path`: refused if it is not a regular file (a FIFO would
 /// block for ever, a device never end) or is larger than a manifest can be.
 pub(crate) fn read_small_file(path: &Path) -> Result<String, String> {
-    let file = std::fs::File::open(path).map_err(|e| format!("cannot read it: {e}"))?;
-    let meta = file
-        .metadata()
-        .map_err(|e| format!("cannot read it: {e}"))?;
-    if !meta.is_file() {
-        return Err("not a regular file".into());
-    }
-    if meta.len() > MAX_MANIFEST_BYTES {
-        return Err(format!(
-            "{} bytes: larger than a manifest can be ({MAX_MANIFEST_BYTES})",
-            meta.len()
-        ));
-    }
-    let mut text = String::new();
-    file.take(MAX_MANIFEST_BYTES)
-        .read_to_string(&mut text)
-        .map_err(|e| format!("cannot read it: {e}"))?;
-    Ok(text)
+    tandem_sim::files::read_text(path, MAX_MANIFEST_BYTES)
+        .map_err(|e| format!("cannot read it: {e}"))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it.

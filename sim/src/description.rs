@@ -283,10 +283,12 @@ impl JointDescription {
 impl RobotDescription {
     /// Reads and validates a URDF file; meshes are resolved relative to it (see [`resolve_uri`]).
     pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| UrdfError::Read {
-            file: path.to_path_buf(),
-            cause,
-        })?;
+        let text = crate::files::read_text(path, crate::files::MAX_DESCRIPTION_BYTES).map_err(
+            |cause| UrdfError::Read {
+                file: path.to_path_buf(),
+                cause,
+            },
+        )?;
         Self::from_str_at(&text, path)
     }
 

@@ -18,6 +18,7 @@ pub mod control;
 pub mod description;
 pub mod env;
 pub mod expert;
+pub mod files;
 pub mod mesh;
 pub mod profile;
 pub mod robot;

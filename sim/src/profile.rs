@@ -140,7 +140,8 @@ impl RobotProfile {
             file: path.to_path_buf(),
             problem,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let text = crate::files::read_text(path, crate::files::MAX_DESCRIPTION_BYTES)
+            .map_err(|e| bad(format!("cannot read: {e}")))?;
         Self::parse(&text, path)
     }
 
@@ -632,7 +633,8 @@ fn srdf_home(
         file: path.to_path_buf(),
         problem,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    let text = crate::files::read_text(path, crate::files::MAX_DESCRIPTION_BYTES)
+        .map_err(|e| bad(format!("cannot read: {e}")))?;
     let doc = roxmltree::Document::parse(&text).map_err(|e| {
         bad(format!(
             "line {}, column {}: not well-formed XML: {e}",
