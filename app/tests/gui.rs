@@ -792,6 +792,8 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
     step_frames(&mut harness, 5);
     let file = tandem_episode::EpisodeFile::open(&failing.file.path).expect("still readable");
     assert!(file.outcome.success, "{:?}", file.outcome);
+    // The editor brought the termination along: the label does not contradict itself.
+    assert_eq!(file.outcome.termination.name(), "success");
     assert_eq!(file.outcome.revision, 2);
     assert_eq!(file.revisions.len(), 1, "the first label is kept");
     // The browser shows the earlier label.

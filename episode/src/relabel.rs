@@ -45,6 +45,15 @@ pub enum RelabelError {
     /// The edit names no labeler.
     #[error("a relabel needs the labeler's name")]
     NoLabeler,
+    /// The edit's outcome and termination contradict each other (a success ends in
+    /// `success`, anything else is not one).
+    #[error("outcome {} with termination {}: a success terminates in success, and only a success does", if *success { "success" } else { "failure" }, termination.name())]
+    Contradiction {
+        /// The outcome asked for.
+        success: bool,
+        /// The termination asked for.
+        termination: Termination,
+    },
     /// Another relabel or a recording holds the file's lock.
     #[error("{}: another relabel or a recording holds it; try again", path.display())]
     InUse {
@@ -59,11 +68,31 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
     if edit.labeler.trim().is_empty() {
         return Err(RelabelError::NoLabeler);
     }
+    if let (Some(success), Some(termination)) = (edit.success, edit.termination)
+        && success != (termination == Termination::Success)
+    {
+        return Err(RelabelError::Contradiction {
+            success,
+            termination,
+        });
+    }
     rewrite_in_place(path, |episode| {
         let current = episode.outcome.clone();
+        // One of the two given: the other follows it (a failure keeps how it ended unless
+        // that was a success).
+        let (success, termination) = match (edit.success, edit.termination) {
+            (Some(success), Some(termination)) => (success, termination),
+            (Some(true), None) => (true, Termination::Success),
+            (Some(false), None) if current.termination == Termination::Success => {
+                (false, Termination::Failure)
+            }
+            (Some(false), None) => (false, current.termination),
+            (None, Some(termination)) => (termination == Termination::Success, termination),
+            (None, None) => (current.success, current.termination),
+        };
         let next = Outcome {
-            success: edit.success.unwrap_or(current.success),
-            termination: edit.termination.unwrap_or(current.termination),
+            success,
+            termination,
             failure_reason: edit
                 .failure_reason
                 .clone()

@@ -153,6 +153,45 @@ fn relabelling_keeps_every_earlier_label_and_all_data() {
     );
     let refused = relabel(&finished.path, &LabelEdit::default());
     assert!(refused.is_err(), "a relabel without a labeler is refused");
+
+    // A success that terminates in failure is refused, the file unchanged; one of the two
+    // alone brings the other along.
+    let contradiction = relabel(
+        &finished.path,
+        &LabelEdit {
+            success: Some(true),
+            termination: Some(Termination::Failure),
+            labeler: "carol".into(),
+            ..LabelEdit::default()
+        },
+    )
+    .expect_err("contradictory")
+    .to_string();
+    assert!(
+        contradiction.contains("outcome success with termination failure"),
+        "{contradiction}"
+    );
+    assert_eq!(
+        EpisodeFile::open(&finished.path).expect("open").outcome,
+        second
+    );
+    let success = LabelEdit {
+        success: Some(true),
+        labeler: "carol".into(),
+        ..LabelEdit::default()
+    };
+    let now = relabel(&finished.path, &success).expect("relabel");
+    assert_eq!((now.success, now.termination), (true, Termination::Success));
+    let timeout = LabelEdit {
+        termination: Some(Termination::Timeout),
+        labeler: "carol".into(),
+        ..LabelEdit::default()
+    };
+    let now = relabel(&finished.path, &timeout).expect("relabel");
+    assert_eq!(
+        (now.success, now.termination),
+        (false, Termination::Timeout)
+    );
 }
 
 #[test]

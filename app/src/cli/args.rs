@@ -120,12 +120,16 @@ pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
     })
 }
 
-/// A noise level: a finite, non-negative speed.
+/// The largest noise a scripted policy takes (m/s, standard deviation): above the arm's
+/// fastest commanded motion, far below numbers that only make nonsense actions.
+const MAX_NOISE: f32 = 1.0;
+
+/// A noise level: a speed from 0 to [`MAX_NOISE`].
 pub fn parse_noise(text: &str) -> Result<f32, String> {
     match text.parse::<f32>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(v) if (0.0..=MAX_NOISE).contains(&v) => Ok(v),
         _ => Err(format!(
-            "noise must be a non-negative number of m/s, got `{text}`"
+            "noise must be from 0 to {MAX_NOISE} m/s, got `{text}`"
         )),
     }
 }
@@ -168,9 +172,10 @@ mod tests {
 
     #[test]
     fn bad_numbers_are_refused_when_parsed() {
-        for bad in ["nan", "inf", "-1", "x"] {
+        for bad in ["nan", "inf", "-1", "x", "1.8e19", "1.01"] {
             assert!(parse_noise(bad).is_err(), "{bad}");
         }
+        assert_eq!(parse_noise("0.02"), Ok(0.02));
         for bad in ["1e-25", "1e-300", "nan", "-1", "1e9"] {
             assert!(parse_speed(bad).is_err(), "{bad}");
         }

@@ -6,11 +6,22 @@ use tandem_episode::{Label, Termination};
 use tandem_sim::task::FailureReason;
 
 /// Edits `label` in place; `reasons` are the failure names offered beside the typed field.
+/// The outcome and the termination follow each other (a success terminates in success, and
+/// only a success does), so no label contradicts itself.
 pub fn edit_label(ui: &mut egui::Ui, id: &str, label: &mut Label, reasons: &[FailureReason]) {
     ui.horizontal(|ui| {
         ui.label("Outcome");
-        ui.radio_value(&mut label.success, true, "success");
-        ui.radio_value(&mut label.success, false, "failure");
+        let success = ui
+            .radio_value(&mut label.success, true, "success")
+            .changed();
+        let failure = ui
+            .radio_value(&mut label.success, false, "failure")
+            .changed();
+        if success {
+            label.termination = Termination::Success;
+        } else if failure && label.termination == Termination::Success {
+            label.termination = Termination::Failure;
+        }
     });
     ui.horizontal(|ui| {
         ui.label("Termination");
@@ -18,7 +29,12 @@ pub fn edit_label(ui: &mut egui::Ui, id: &str, label: &mut Label, reasons: &[Fai
             .selected_text(label.termination.name())
             .show_ui(ui, |ui| {
                 for t in Termination::iter() {
-                    ui.selectable_value(&mut label.termination, t, t.name());
+                    if ui
+                        .selectable_value(&mut label.termination, t, t.name())
+                        .changed()
+                    {
+                        label.success = t == Termination::Success;
+                    }
                 }
             });
     });
