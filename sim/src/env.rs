@@ -68,6 +68,17 @@ pub enum EnvError {
         /// The missing link or joint.
         name: String,
     },
+    /// A camera of the robot's profile has the name of one of the task's cameras (two
+    /// viewpoints would interleave on one topic).
+    #[error(
+        "{file}: the robot's camera `{name}` has the name of one of the task's cameras; rename it"
+    )]
+    CameraName {
+        /// The URDF file.
+        file: std::path::PathBuf,
+        /// The camera's name.
+        name: String,
+    },
     /// The control period is not a whole number of physics steps, or is outside 1-500 Hz.
     #[error(
         "control rate {hz} Hz is not a whole number of {dt} s physics steps (or is outside 1-500 Hz)"
@@ -319,6 +330,18 @@ impl Env {
         }
         let (world, robot, task, arm, gripper, finger_colliders) =
             Self::build_scene(&config, &description, &setup, tcp_link)?;
+        let scene = task.scene_cameras();
+        if let Some(name) = setup
+            .cameras
+            .iter()
+            .map(|(name, _)| name)
+            .find(|name| scene.iter().any(|c| &c.name == *name))
+        {
+            return Err(EnvError::CameraName {
+                file: description.source.clone(),
+                name: name.clone(),
+            });
+        }
         Ok(Self {
             config,
             description,

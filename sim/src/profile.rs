@@ -227,6 +227,15 @@ impl RobotProfile {
             }
         }
         for (camera, link) in &self.cameras {
+            let named = !camera.is_empty()
+                && camera
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            if !named {
+                return Err(mismatch(format!(
+                    "camera `{camera}`: a camera's name is letters, digits, `_` and `-` (it names the topic /camera/NAME/image)"
+                )));
+            }
             if d.link_index(link).is_none() {
                 return Err(mismatch(format!(
                     "camera `{camera}`: `{link}` is not a link of the robot"

@@ -477,6 +477,24 @@ fn a_profile_beside_the_urdf_or_an_srdf_says_what_inference_would_guess() {
         message.contains("panda.tandem.toml") && message.contains("`palm` is not a link"),
         "{message}"
     );
+    // A camera's name becomes a topic: an empty one, or the task's own camera's, is refused.
+    for (name, problem) in [
+        ("", "a camera's name is letters"),
+        ("a/b", "a camera's name is letters"),
+        ("overhead", "has the name of one of the task's cameras"),
+    ] {
+        let mut cameras = written.clone();
+        cameras.cameras.insert(name.to_string(), "hand".to_string());
+        std::fs::write(&profile, cameras.to_toml()).expect("write");
+        let message = match LoadedRobot::load(&path, None) {
+            Err(e) => e.to_string(),
+            Ok(_) => Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&path), 0)
+                .err()
+                .expect("refused")
+                .to_string(),
+        };
+        assert!(message.contains(problem), "`{name}`: {message}");
+    }
     std::fs::write(&profile, "tcp_link = 3\n").expect("write");
     let message = LoadedRobot::load(&path, None)
         .err()
