@@ -23,6 +23,10 @@ pub struct Dataset {
     /// Why its `dataset.json` could not be read, if it could not: recording goes on (round
     /// 0) and the file is left for the operator to fix.
     pub description_problem: Option<DescriptionError>,
+    /// The task its `dataset.json` declares, when it is not the one being recorded (the
+    /// episodes go in anyway, each naming its own; the operator is told). Protocols may mix:
+    /// a DAgger dataset holds demos and corrections.
+    pub declared_task: Option<String>,
 }
 
 /// Why a dataset's round could not be moved on.
@@ -56,8 +60,14 @@ impl Dataset {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "dataset".into());
         let mut description_problem = None;
+        let mut declared_task = None;
         let round = match DatasetDescription::read(dir) {
-            Ok(Some(description)) => description.round,
+            Ok(Some(description)) => {
+                if !description.task.is_empty() && description.task != task {
+                    declared_task = Some(description.task.clone());
+                }
+                description.round
+            }
             Err(problem) => {
                 description_problem = Some(problem);
                 0
@@ -80,6 +90,7 @@ impl Dataset {
                 name,
                 round,
                 description_problem,
+                declared_task,
             },
             recoveries,
         ))

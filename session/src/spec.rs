@@ -240,6 +240,16 @@ impl SessionSpec {
                 ),
             });
         }
+        if let Some(declared) = &dataset.declared_task {
+            notices.push(Notice {
+                error: true,
+                text: format!(
+                    "{}: its dataset.json declares the {declared} task; recording {} episodes into it anyway (each file names its own task)",
+                    self.dataset.display(),
+                    self.task.name()
+                ),
+            });
+        }
         Ok((dataset, notices))
     }
 

@@ -404,3 +404,29 @@ fn practice_that_runs_out_of_steps_starts_again_and_says_so() {
         "nothing kept without a keep"
     );
 }
+
+#[test]
+fn a_dataset_declaring_another_task_is_said_and_the_episodes_still_go_in() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("data");
+    let (dataset, _) = Dataset::open(&data, "door", "vbt").expect("dataset");
+    assert_eq!(dataset.declared_task, None, "it declares what it was created for");
+    // Opened again for lift demos: said, not refused; another protocol alone is not (a
+    // DAgger dataset holds demos and corrections).
+    let (dataset, _) = Dataset::open(&data, "lift", "demo").expect("dataset");
+    assert_eq!(dataset.declared_task.as_deref(), Some("door"));
+    let (dataset, _) = Dataset::open(&data, "door", "hg_dagger").expect("dataset");
+    assert_eq!(dataset.declared_task, None);
+    let spec = tandem_session::SessionSpec {
+        task: TaskKind::Lift,
+        dataset: data,
+        ..tandem_session::SessionSpec::default()
+    };
+    let (_, notices) = spec.open_dataset().expect("opens");
+    assert!(
+        notices
+            .iter()
+            .any(|n| n.text.contains("declares the door task") && n.text.contains("lift")),
+        "{notices:?}"
+    );
+}
