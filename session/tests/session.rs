@@ -410,7 +410,10 @@ fn a_dataset_declaring_another_task_is_said_and_the_episodes_still_go_in() {
     let dir = tempfile::tempdir().expect("tempdir");
     let data = dir.path().join("data");
     let (dataset, _) = Dataset::open(&data, "door", "vbt").expect("dataset");
-    assert_eq!(dataset.declared_task, None, "it declares what it was created for");
+    assert_eq!(
+        dataset.declared_task, None,
+        "it declares what it was created for"
+    );
     // Opened again for lift demos: said, not refused; another protocol alone is not (a
     // DAgger dataset holds demos and corrections).
     let (dataset, _) = Dataset::open(&data, "lift", "demo").expect("dataset");
