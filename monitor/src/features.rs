@@ -180,6 +180,15 @@ impl FeatureSpec {
         })
     }
 
+    /// What the features are, in words (`the robot's state and cube`), for `show` commands.
+    pub fn describe(&self) -> String {
+        if self.objects.is_empty() {
+            "the robot's state".to_string()
+        } else {
+            format!("the robot's state and {}", self.objects.join(", "))
+        }
+    }
+
     /// Number of features.
     pub fn width(&self) -> usize {
         self.names.len()

@@ -139,6 +139,18 @@ impl RobotChoice {
             profile: None,
         }
     }
+
+    /// What `--urdf` and `--robot-profile` choose: the URDF with that profile, or the
+    /// task's built-in robot when no URDF is given.
+    pub fn from_options(urdf: Option<&std::path::Path>, profile: Option<&std::path::Path>) -> Self {
+        match urdf {
+            Some(path) => RobotChoice::Urdf {
+                path: path.to_path_buf(),
+                profile: profile.map(std::path::Path::to_path_buf),
+            },
+            None => RobotChoice::Builtin,
+        }
+    }
 }
 
 /// An operator's robot loaded and checked for a task: its description and resolved profile.

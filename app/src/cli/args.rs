@@ -80,13 +80,7 @@ impl Headless {
     pub fn spec(&self, seed: u64) -> SessionSpec {
         SessionSpec {
             task: self.task,
-            robot: match &self.urdf {
-                Some(path) => RobotChoice::Urdf {
-                    path: path.clone(),
-                    profile: self.robot_profile.clone(),
-                },
-                None => RobotChoice::Builtin,
-            },
+            robot: RobotChoice::from_options(self.urdf.as_deref(), self.robot_profile.as_deref()),
             seed,
             protocol: self.protocol,
             operator: OperatorChoice::Expert,

@@ -115,13 +115,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let seeds = super::jobs::seeds(args.seed, args.episodes)?;
     let spec = SessionSpec {
         task: args.task,
-        robot: match &args.urdf {
-            Some(path) => RobotChoice::Urdf {
-                path: path.clone(),
-                profile: args.robot_profile.clone(),
-            },
-            None => RobotChoice::Builtin,
-        },
+        robot: RobotChoice::from_options(args.urdf.as_deref(), args.robot_profile.as_deref()),
         seed: args.seed,
         protocol: ProtocolKind::Demo,
         operator: OperatorChoice::Expert,

@@ -203,11 +203,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                 "  kind {} · {} features ({}) of {} at {} · history {} · {} Hz",
                 <&str>::from(m.kind),
                 m.features.width(),
-                if m.features.objects.is_empty() {
-                    "the robot's state".to_string()
-                } else {
-                    format!("the robot's state and {}", m.features.objects.join(", "))
-                },
+                m.features.describe(),
                 m.features.robot,
                 m.features.task,
                 m.history,

@@ -89,11 +89,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
             println!(
                 "  reads {} features ({}) of {} at {} · history {} · {} Hz",
                 m.input_width(),
-                if m.features.objects.is_empty() {
-                    "the robot's state".to_string()
-                } else {
-                    format!("the robot's state and {}", m.features.objects.join(", "))
-                },
+                m.features.describe(),
                 m.features.robot,
                 m.features.task,
                 m.history,

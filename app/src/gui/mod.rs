@@ -152,13 +152,7 @@ impl GuiArgs {
     pub fn spec(&self) -> SessionSpec {
         SessionSpec {
             task: self.task,
-            robot: match &self.urdf {
-                Some(path) => RobotChoice::Urdf {
-                    path: path.clone(),
-                    profile: self.robot_profile.clone(),
-                },
-                None => RobotChoice::Builtin,
-            },
+            robot: RobotChoice::from_options(self.urdf.as_deref(), self.robot_profile.as_deref()),
             seed: self.seed,
             protocol: self.protocol,
             operator: self.operator,
