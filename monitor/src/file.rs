@@ -113,6 +113,11 @@ pub struct Manifest {
     pub control_hz: u32,
     /// The model.
     pub model: ModelFile,
+    /// SHA-256 of the built-in model's weights file as saved with this manifest: the two are
+    /// one unit, so weights left by a save that was cut short are refused, not run with the
+    /// wrong manifest. Absent in manifests other trainers write (not checked then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
     /// Where it came from.
     pub provenance: Provenance,
 }
@@ -198,6 +203,7 @@ impl MonitorFile {
                     }
                 };
                 let file = beside(weights)?;
+                check_weights(&file, manifest.weights_sha256.as_deref()).map_err(bad)?;
                 Model::Mlp(
                     Mlp::load(&file, n * manifest.history, hidden, outputs).map_err(|e| {
                         bad(format!(
@@ -214,6 +220,7 @@ impl MonitorFile {
                     )));
                 }
                 let file = beside(points)?;
+                check_weights(&file, manifest.weights_sha256.as_deref()).map_err(bad)?;
                 let points =
                     load_points(&file).map_err(|e| bad(format!("{}: {e}", file.display())))?;
                 Model::Knn(
@@ -301,24 +308,59 @@ pub fn save(path: &Path, manifest: &Manifest, weights: &Weights) -> Result<(), M
         problem: format!("cannot write it: {e}"),
     };
     let dir = path.parent().unwrap_or(Path::new("."));
-    match (&manifest.model, weights) {
+    // The weights first, then the manifest naming their hash: each written whole, and a
+    // save cut short between the two leaves a pair that is refused, never one that runs.
+    let mut manifest = manifest.clone();
+    let written = match (&manifest.model, weights) {
         (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(mlp)) => {
             let target = dir.join(file);
             mlp.save(&target).map_err(|e| io(&target, &e))?;
+            Some(target)
         }
         (ModelFile::Knn { points: file, .. }, Weights::Knn(points)) => {
             let target = dir.join(file);
             save_points(&target, points).map_err(|e| io(&target, &e))?;
+            Some(target)
         }
-        (ModelFile::Onnx { .. }, Weights::External) => {}
+        (ModelFile::Onnx { .. }, Weights::External) => None,
         _ => {
             return Err(MonitorError::BadFile {
                 path: path.to_path_buf(),
                 problem: "the weights do not match the model the manifest names".into(),
             });
         }
+    };
+    if let Some(target) = written {
+        let bytes = std::fs::read(&target).map_err(|e| io(&target, &e))?;
+        manifest.weights_sha256 = Some(sha256_hex(&bytes));
     }
     manifest.write(path)
+}
+
+/// The SHA-256 of `bytes`, in hex.
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Refuses the weights file at `file` if the manifest names another hash for it.
+fn check_weights(file: &Path, expected: Option<&str>) -> Result<(), String> {
+    let Some(expected) = expected else {
+        return Ok(());
+    };
+    let bytes =
+        std::fs::read(file).map_err(|e| format!("{}: cannot read it: {e}", file.display()))?;
+    if sha256_hex(&bytes) == expected {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: not the weights this manifest was saved with (a save was cut short, or the file was replaced); fit again",
+            file.display()
+        ))
+    }
 }
 
 impl Manifest {
@@ -328,8 +370,10 @@ impl Manifest {
             path: path.to_path_buf(),
             problem: format!("cannot write it: {e}"),
         };
-        let text = serde_json::to_string_pretty(self).map_err(|e| io(&e))?;
-        std::fs::write(path, text + "\n").map_err(|e| io(&e))
+        let text = serde_json::to_string_pretty(self).map_err(|e| io(&e))? + "\n";
+        // All or nothing: a full disk or a kill leaves the previous manifest, never half of
+        // this one.
+        tandem_sim::files::write_atomically(path, text.as_bytes()).map_err(|e| io(&e))
     }
 }
 

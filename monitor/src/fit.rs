@@ -177,6 +177,7 @@ pub fn fit(
             rule: config.rule.clone().unwrap_or(default_rule),
             control_hz,
             model,
+            weights_sha256: None,
             provenance: Provenance {
                 dataset: dataset.into(),
                 dataset_hash: dataset_hash(episodes),

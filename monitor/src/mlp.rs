@@ -242,7 +242,7 @@ impl Mlp {
             path: path.into(),
             source,
         };
-        std::fs::write(path, self.to_bytes()?).map_err(io)
+        tandem_sim::files::write_atomically(path, &self.to_bytes()?).map_err(io)
     }
 
     /// A network of this shape with the weights in `bytes` (safetensors); refuses a missing

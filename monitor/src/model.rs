@@ -61,7 +61,7 @@ pub fn save_points(path: &Path, points: &[[f32; KNN_DIMS]]) -> Result<(), String
     let view = TensorView::new(Dtype::F32, vec![points.len(), KNN_DIMS], &bytes)
         .map_err(|e| e.to_string())?;
     let data = safetensors::serialize([(POINTS, view)], None).map_err(|e| e.to_string())?;
-    std::fs::write(path, data).map_err(|e| format!("cannot write it: {e}"))
+    tandem_sim::files::write_atomically(path, &data).map_err(|e| format!("cannot write it: {e}"))
 }
 
 /// Reads the points [`save_points`] wrote; refuses another shape, dtype or a value that is

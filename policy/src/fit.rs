@@ -95,7 +95,7 @@ impl Fitted {
             path: target.clone(),
             problem: e.to_string(),
         })?;
-        crate::write_atomically(&target, &bytes).map_err(|e| PolicyError::BadFile {
+        tandem_sim::files::write_atomically(&target, &bytes).map_err(|e| PolicyError::BadFile {
             path: target.clone(),
             problem: format!("cannot write it: {e}"),
         })?;

@@ -144,27 +144,6 @@ pub(crate) fn read_small_file(path: &Path) -> Result<String, String> {
         .map_err(|e| format!("cannot read it: {e}"))
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let temp = path.with_file_name(format!(".{name}.tmp"));
-    let mut file = std::fs::File::create(&temp)?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    drop(file);
-    std::fs::rename(&temp, path)?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
-        && let Ok(dir) = std::fs::File::open(dir)
-    {
-        let _ = dir.sync_all();
-    }
-    Ok(())
-}
-
 /// The SHA-256 of `bytes`, in hex (the episode records its policy's).
 pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;

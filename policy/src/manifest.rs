@@ -271,6 +271,6 @@ impl Manifest {
             problem: format!("cannot write it: {e}"),
         };
         let text = serde_json::to_string_pretty(self).map_err(|e| bad(&e))? + "\n";
-        crate::write_atomically(path, text.as_bytes()).map_err(|e| bad(&e))
+        tandem_sim::files::write_atomically(path, text.as_bytes()).map_err(|e| bad(&e))
     }
 }

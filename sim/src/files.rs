@@ -1,6 +1,7 @@
 //! Reading the files a user names (URDFs, profiles, SRDFs, manifests): only a regular file
 //! is opened, since opening a FIFO blocks until a writer comes and a device never ends, and
-//! no more than a bound is read.
+//! no more than a bound is read. Writing the files a fit produces (manifests, weights): all
+//! or nothing, so a full disk or a kill never leaves half a file where the last one was.
 
 use std::fs::FileType;
 use std::io::{self, Read};
@@ -32,6 +33,28 @@ pub fn read_text(path: &Path, max_bytes: u64) -> io::Result<String> {
     Ok(text)
 }
 
+/// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it,
+/// the folder synced.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let temp = path.with_file_name(format!(".{name}.tmp"));
+    let mut file = std::fs::File::create(&temp)?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    drop(file);
+    std::fs::rename(&temp, path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+        && let Ok(dir) = std::fs::File::open(dir)
+    {
+        let _ = dir.sync_all();
+    }
+    Ok(())
+}
+
 /// What a file system object that is not a regular file is.
 fn describe(kind: FileType) -> &'static str {
     #[cfg(unix)]
@@ -57,6 +80,25 @@ fn describe(kind: FileType) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_atomic_write_replaces_the_file_whole_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let file = dir.path().join("m.monitor.json");
+        std::fs::write(&file, "old").expect("write");
+        write_atomically(&file, b"new").expect("write");
+        assert_eq!(std::fs::read_to_string(&file).expect("read"), "new");
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .expect("ls")
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("m.monitor.json")]);
+        // A write that cannot happen leaves what was there.
+        let blocked = dir.path().join("m.monitor.json").join("inside");
+        assert!(write_atomically(&blocked, b"x").is_err());
+        assert_eq!(std::fs::read_to_string(&file).expect("read"), "new");
+    }
 
     #[test]
     fn only_a_regular_file_of_bounded_size_is_read() {

@@ -281,4 +281,19 @@ fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
             "{name}: {error}"
         );
     }
+
+    // The manifest and its weights are one unit: weights other than those it was saved with
+    // (a save cut short between the two files, a copy from another fit) are refused.
+    assert!(text.contains("weights_sha256"), "{text}");
+    let points = models.path().join("novelty.knn.safetensors");
+    let mut bytes = std::fs::read(&points).expect("read");
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&points, bytes).expect("write");
+    let error = MonitorFile::load(&manifest).err().expect("refused").to_string();
+    assert!(
+        error.contains("novelty.knn.safetensors")
+            && error.contains("not the weights this manifest was saved with"),
+        "{error}"
+    );
 }
