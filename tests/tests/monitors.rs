@@ -290,7 +290,10 @@ fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
     let last = bytes.len() - 1;
     bytes[last] ^= 1;
     std::fs::write(&points, bytes).expect("write");
-    let error = MonitorFile::load(&manifest).err().expect("refused").to_string();
+    let error = MonitorFile::load(&manifest)
+        .err()
+        .expect("refused")
+        .to_string();
     assert!(
         error.contains("novelty.knn.safetensors")
             && error.contains("not the weights this manifest was saved with"),
