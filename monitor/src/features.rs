@@ -262,6 +262,16 @@ impl FeatureSpec {
             && self.mean.iter().all(|v| v.is_finite())
             && self.std.iter().all(|v| v.is_finite() && *v > 0.0)
     }
+
+    /// [`Self::is_consistent`] as a manifest loader says it: the reason a manifest's
+    /// features are refused (monitors' and policies' alike).
+    pub fn check_consistent(&self) -> Result<(), String> {
+        if self.is_consistent() {
+            Ok(())
+        } else {
+            Err("its features' mean and std do not match their names, or are not finite".into())
+        }
+    }
 }
 
 #[cfg(test)]

@@ -170,11 +170,7 @@ impl MonitorFile {
                 manifest.format_version
             )));
         }
-        if !manifest.features.is_consistent() {
-            return Err(bad(
-                "its features' mean and std do not match their names, or are not finite".into(),
-            ));
-        }
+        manifest.features.check_consistent().map_err(bad)?;
         if !(1..=MAX_HISTORY).contains(&manifest.history) {
             return Err(bad(format!(
                 "history {} (1 to {MAX_HISTORY} steps)",

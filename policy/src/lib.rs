@@ -134,16 +134,6 @@ impl PolicyChoice {
     }
 }
 
-/// The largest policy manifest read (bytes): a manifest is a few kilobytes.
-const MAX_MANIFEST_BYTES: u64 = 16 << 20;
-
-/// The text of a small file at `path`: refused if it is not a regular file (a FIFO would
-/// block for ever, a device never end) or is larger than a manifest can be.
-pub(crate) fn read_small_file(path: &Path) -> Result<String, String> {
-    tandem_sim::files::read_text(path, MAX_MANIFEST_BYTES)
-        .map_err(|e| format!("cannot read it: {e}"))
-}
-
 /// The SHA-256 of `bytes`, in hex (the episode records its policy's).
 pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;

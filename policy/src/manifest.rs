@@ -137,6 +137,9 @@ pub struct Manifest {
     pub provenance: Provenance,
 }
 
+/// The largest policy manifest read (bytes): a manifest is a few kilobytes.
+const MAX_MANIFEST_BYTES: u64 = 16 << 20;
+
 impl Manifest {
     /// Reads and checks the manifest at `path` (its model is loaded by the source).
     pub fn load(path: &Path) -> Result<Self, PolicyError> {
@@ -144,7 +147,8 @@ impl Manifest {
             path: path.to_path_buf(),
             problem,
         };
-        let text = crate::read_small_file(path).map_err(bad)?;
+        let text = tandem_sim::files::read_text(path, MAX_MANIFEST_BYTES)
+            .map_err(|e| bad(format!("cannot read it: {e}")))?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|e| bad(format!("not a policy manifest: {e}")))?;
         if manifest.format_version != FORMAT_VERSION {
@@ -153,11 +157,7 @@ impl Manifest {
                 manifest.format_version
             )));
         }
-        if !manifest.features.is_consistent() {
-            return Err(bad(
-                "its features' mean and std do not match their names, or are not finite".into(),
-            ));
-        }
+        manifest.features.check_consistent().map_err(bad)?;
         if let Some(unknown) = manifest
             .inputs
             .iter()
