@@ -373,11 +373,29 @@ fn episode_verify_replays_a_folder_and_says_what_it_cannot_replay() {
     assert!(!ok && stderr.contains("junk.mcap"), "{stderr}");
 }
 
+/// A monitor's rule is calibrated at fit time when the episodes hold both outcomes; on
+/// successes alone the seed's thresholds stay, with a warning in `fit` and in `show`.
 #[test]
 fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path().display().to_string();
+    let manifest = dir.path().join("t.monitor.json").display().to_string();
     for protocol in ["demo", "dagger-label"] {
+        if protocol == "dagger-label" {
+            let (ok, shown, stderr) =
+                run(&["monitor", "fit", &d, "--kind", "value", "-o", &manifest]);
+            assert!(
+                ok && stderr.contains("warning: the rule is not calibrated")
+                    && shown.contains("Bcva { epsilon: -0.15, nu_s: 2.0 }"),
+                "{shown}{stderr}"
+            );
+            let (ok, shown, stderr) = run(&["monitor", "show", &manifest]);
+            assert!(
+                ok && shown.contains("uncalibrated: 0 episodes hold a failed stretch")
+                    && stderr.contains("warning"),
+                "{shown}{stderr}"
+            );
+        }
         let (ok, _, stderr) = run(&[
             "record",
             "--protocol",
@@ -391,7 +409,13 @@ fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
         ]);
         assert!(ok, "{stderr}");
     }
-    let manifest = dir.path().join("t.monitor.json").display().to_string();
+    let (ok, shown, stderr) = run(&["monitor", "fit", &d, "--kind", "value", "-o", &manifest]);
+    assert!(
+        ok && shown.contains(
+            "calibrated for ≤ 10 % false alarms on 2 failed + 2 successful stretches (2-fold)"
+        ) && !stderr.contains("warning"),
+        "{shown}{stderr}"
+    );
     // A failure monitor has no novelty: its rule asks on risk alone (δ_h is null).
     let (ok, shown, stderr) = run(&[
         "monitor", "fit", &d, "--kind", "failure", "--budget", "0.1", "-o", &manifest,

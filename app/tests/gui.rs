@@ -610,6 +610,8 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
         app.view().monitor.as_deref() == Some("wary") && !app.view().monitor_samples.is_empty()
     });
     harness.get_by_label("Monitor: wary");
+    // The chart says where its threshold is and that nobody calibrated it.
+    harness.get_by_label("dashed: α = 0.00 · the rule was given, not calibrated");
 
     // Nobody touches the devices: the policy drives until the alarm, then waits for help.
     wait_until(
@@ -647,6 +649,35 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
         "{error}"
     );
     assert!(harness.query_by_label("Unload wary").is_none());
+}
+
+#[test]
+fn the_chart_draws_the_calibrated_threshold_and_says_how_it_was_chosen() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let monitor = common::calibrated_monitor(&dir.path().join("dataset"));
+    let mut harness = harness(GuiArgs {
+        monitor: Some(monitor),
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    wait_until(&mut harness, 10.0, "the monitor's first samples", |app| {
+        !app.view().monitor_samples.is_empty()
+    });
+    harness.step();
+    let file = harness
+        .state()
+        .view()
+        .monitor_file
+        .clone()
+        .expect("the monitor's file");
+    let calibration = file.calibration.expect("a calibration record").summary();
+    assert!(
+        calibration
+            .starts_with("calibrated for ≤ 10 % false alarms on 2 failed + 2 successful stretches"),
+        "{calibration}"
+    );
+    let (name, at) = file.rule.chart_threshold(file.kind);
+    harness.get_by_label(&format!("dashed: {name} = {at:.2} · {calibration}"));
 }
 
 #[test]

@@ -26,6 +26,10 @@ pub struct Trace {
     pub success: bool,
     /// The step by which it had gone wrong (failures only).
     pub failure_step: Option<u32>,
+    /// How far ahead of `failure_step` an alarm must come to count as a timely warning (s):
+    /// a second before a failure; before a human's takeover that ends a stretch, since the
+    /// human took over as the failure began.
+    pub warn_ahead_s: f64,
     /// The monitor's outputs, per step.
     pub outputs: Vec<Outputs>,
     /// Steps labelled `failure` by the human's derived labels.
@@ -51,6 +55,7 @@ pub fn trace(monitor: &MonitorFile, episode: &EpisodeData) -> Result<Trace, Moni
     Ok(Trace {
         success: episode.outcome.success,
         failure_step: episode.failure_step(),
+        warn_ahead_s: WARN_AHEAD_S,
         outputs,
         human_failure: episode
             .classes
@@ -61,6 +66,59 @@ pub fn trace(monitor: &MonitorFile, episode: &EpisodeData) -> Result<Trace, Moni
         total_reward: episode.outcome.total_reward,
         hz: f64::from(episode.info.control_hz.max(1)),
     })
+}
+
+/// How long before a failure an alarm must come to count as a timely warning (s).
+pub const WARN_AHEAD_S: f64 = 1.0;
+
+/// The monitor's traces of an episode's stretches ([`EpisodeData::segments`]), the rule
+/// starting afresh on each: a failed stretch is a failing trace that had gone wrong by the
+/// task's first detected failure inside it, else by its last step; a successful stretch is a
+/// successful trace. Calibration judges rules on these, since a VBT or correction episode
+/// holds a failure and a success in one file.
+pub fn segment_traces(
+    monitor: &MonitorFile,
+    episode: &EpisodeData,
+) -> Result<Vec<Trace>, MonitorError> {
+    let whole = trace(monitor, episode)?;
+    let detected = episode
+        .first_failure
+        .and_then(|step| episode.steps.iter().position(|s| s.step == step));
+    let segments = episode.segments();
+    let last = segments.len().saturating_sub(1);
+    Ok(segments
+        .iter()
+        .enumerate()
+        .map(|(i, segment)| {
+            let range = segment.start..segment.end;
+            let detected_here = detected.filter(|at| range.contains(at));
+            let failure_step = (!segment.success)
+                .then(|| (detected_here.unwrap_or(segment.end - 1) - segment.start) as u32);
+            // A failed stretch that a takeover ends, before any detected failure.
+            let taken_over = !segment.success
+                && detected_here.is_none()
+                && episode
+                    .steps
+                    .get(segment.end)
+                    .is_some_and(|s| s.intervention);
+            let start = segment.start as u32;
+            Trace {
+                success: segment.success,
+                failure_step,
+                warn_ahead_s: if taken_over { 0.0 } else { WARN_AHEAD_S },
+                outputs: whole.outputs[range.clone()].to_vec(),
+                human_failure: whole.human_failure[range.clone()].to_vec(),
+                takeovers: whole
+                    .takeovers
+                    .iter()
+                    .filter(|&&t| range.contains(&(t as usize)))
+                    .map(|t| t - start)
+                    .collect(),
+                total_reward: if i == last { whole.total_reward } else { 0.0 },
+                hz: whole.hz,
+            }
+        })
+        .collect())
 }
 
 /// The rule's alarms along a trace.
@@ -151,8 +209,9 @@ pub struct RuleFigures {
     pub lead_times_s: Vec<f64>,
     /// The median lead time (s), over alarmed failures.
     pub median_lead_s: Option<f64>,
-    /// Failures whose first alarm came at least a second before the failure, over all
-    /// failures.
+    /// Failures whose first alarm came in time, over all failures: at least a second
+    /// before the failure (a stretch a takeover ends: before the takeover; see
+    /// [`Trace::warn_ahead_s`]).
     pub recall_1s_ahead: f64,
 }
 
@@ -197,7 +256,7 @@ pub fn figures(rule: &Rule, traces: &[Trace]) -> RuleFigures {
                 failures += 1;
                 let end = trace.failure_step.map_or(alarms.len(), |s| s as usize);
                 let lead = (end as f64 - at as f64) / trace.hz;
-                early += u32::from(lead >= 1.0);
+                early += u32::from(lead >= trace.warn_ahead_s);
                 lead_times_s.push(lead);
             }
         }
@@ -439,6 +498,7 @@ mod tests {
         Trace {
             success,
             failure_step,
+            warn_ahead_s: WARN_AHEAD_S,
             outputs: values
                 .iter()
                 .map(|&v| Outputs {

@@ -164,6 +164,7 @@ impl FeatureSpec {
         for object in objects {
             names.extend(["dx", "dy", "dz"].map(|axis| format!("{object}_{axis}")));
         }
+
         Ok(Self {
             source: if objects.is_empty() {
                 SOURCE_OBS
@@ -244,6 +245,36 @@ impl FeatureSpec {
                     || *i >= offsets
             })
             .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// The indices of every feature but the velocities (the joints' `qd<i>`, the base's
+    /// `base_v` and `base_w`): what the built-in MLP monitors read. A robot held still, as
+    /// robot-gated DAgger holds it while it waits for help, then reads as the same pose in
+    /// motion; with the velocities a value monitor read zero speed, rare in training, as
+    /// safety (and `bench monitor`'s held-out false alarms were higher with them).
+    pub fn without_velocities(&self) -> Vec<usize> {
+        self.names
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| !(n.starts_with("qd") || *n == "base_v" || *n == "base_w"))
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// The indices of the features `names` (empty: all, in order); an error names one that is
+    /// not a feature.
+    pub fn indices_of(&self, names: &[String]) -> Result<Vec<usize>, String> {
+        if names.is_empty() {
+            return Ok((0..self.width()).collect());
+        }
+        names
+            .iter()
+            .map(|name| {
+                self.names.iter().position(|n| n == name).ok_or_else(|| {
+                    format!("its MLP reads `{name}`, which is not one of its features")
+                })
+            })
             .collect()
     }
 

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::MonitorError;
+use crate::calibrate::Calibration;
 use crate::features::FeatureSpec;
 use crate::mlp::Mlp;
 use crate::model::{KNN_DIMS, Knn, load_points, save_points};
@@ -62,6 +63,10 @@ pub enum ModelFile {
         weights: String,
         /// Hidden layer widths.
         hidden: Vec<usize>,
+        /// The features it reads, by name, in order (empty: all of them): the built-in
+        /// monitors leave out the velocities ([`FeatureSpec::without_velocities`]).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        inputs: Vec<String>,
     },
     /// Built-in nearest neighbours (the known-good points in safetensors, tensor `points`).
     Knn {
@@ -118,14 +123,19 @@ pub struct Manifest {
     /// wrong manifest. Absent in manifests other trainers write (not checked then).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights_sha256: Option<String>,
+    /// How the rule was chosen: calibrated at fit time for a false-alarm budget (with the
+    /// validation figures), or why the default thresholds were kept. Absent: the rule was
+    /// given (`--budget`, another trainer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<Calibration>,
     /// Where it came from.
     pub provenance: Provenance,
 }
 
 /// A loaded model.
 pub enum Model {
-    /// A built-in MLP.
-    Mlp(Mlp),
+    /// A built-in MLP and the features it reads (indices, in order).
+    Mlp(Mlp, Vec<usize>),
     /// Built-in nearest neighbours.
     Knn(Knn),
     /// An ONNX model.
@@ -188,7 +198,12 @@ impl MonitorFile {
         };
         let n = manifest.features.width();
         let model = match &manifest.model {
-            ModelFile::Mlp { weights, hidden } => {
+            ModelFile::Mlp {
+                weights,
+                hidden,
+                inputs,
+            } => {
+                let inputs = manifest.features.indices_of(inputs).map_err(bad)?;
                 let outputs = match manifest.kind {
                     MonitorKind::Value => 1,
                     MonitorKind::Failure => 3,
@@ -200,13 +215,15 @@ impl MonitorFile {
                 };
                 let file = beside(weights)?;
                 check_weights(&file, manifest.weights_sha256.as_deref()).map_err(bad)?;
+                let reads = inputs.len();
                 Model::Mlp(
-                    Mlp::load(&file, n * manifest.history, hidden, outputs).map_err(|e| {
+                    Mlp::load(&file, reads * manifest.history, hidden, outputs).map_err(|e| {
                         bad(format!(
-                            "{}: weights that do not fit {n} features: {e}",
+                            "{}: weights that do not fit {reads} features: {e}",
                             file.display()
                         ))
                     })?,
+                    inputs,
                 )
             }
             ModelFile::Knn { points, dims } => {
@@ -239,6 +256,25 @@ impl MonitorFile {
         })
     }
 
+    /// A monitor held in memory from a fit's manifest and weights, without files (calibration
+    /// runs its folds' models so); `None` for weights kept elsewhere or an empty index.
+    pub fn in_memory(manifest: Manifest, weights: &Weights) -> Option<Self> {
+        let model = match (weights, &manifest.model) {
+            (Weights::Mlp(mlp), ModelFile::Mlp { inputs, .. }) => {
+                Model::Mlp(mlp.clone(), manifest.features.indices_of(inputs).ok()?)
+            }
+            (Weights::Knn(points), ModelFile::Knn { dims, .. }) => {
+                Model::Knn(Knn::new(points.clone(), dims.clone())?)
+            }
+            _ => return None,
+        };
+        Some(Self {
+            path: PathBuf::from("<being fitted>"),
+            manifest,
+            model,
+        })
+    }
+
     /// Refuses a monitor fitted for another robot, task or state width, naming both.
     pub fn check(&self, robot: &str, task: &str, width: usize) -> Result<(), MonitorError> {
         self.manifest
@@ -257,15 +293,20 @@ impl MonitorFile {
             problem,
         };
         match &self.model {
-            Model::Mlp(mlp) => {
-                if features.len() != mlp.inputs() {
+            Model::Mlp(mlp, inputs) => {
+                let width = self.manifest.features.width().max(1);
+                let read: Vec<f32> = features
+                    .chunks(width)
+                    .flat_map(|step| inputs.iter().filter_map(|&i| step.get(i).copied()))
+                    .collect();
+                if read.len() != mlp.inputs() || !features.len().is_multiple_of(width) {
                     return Err(failed(format!(
-                        "its MLP takes {} features, given {}",
-                        mlp.inputs(),
+                        "its MLP takes {} of {width} features per step, given {}",
+                        inputs.len(),
                         features.len()
                     )));
                 }
-                let raw = mlp.forward_one(features);
+                let raw = mlp.forward_one(&read);
                 Ok(match self.manifest.kind {
                     MonitorKind::Value => Outputs {
                         value: raw.first().map(|v| f64::from(v.tanh())),

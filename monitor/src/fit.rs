@@ -8,6 +8,9 @@
 //! - **novelty**: nearest neighbours to the task-space states of successful episodes, with α
 //!   the 99th percentile of held-out successful states' distances, under Sirius's rule on
 //!   novelty alone.
+//!
+//! Each kind's rule is then calibrated on cross-fitted validation stretches for a false-alarm
+//! budget ([`crate::calibrate`]); the seed's thresholds stay only when it cannot be.
 
 use std::collections::BTreeMap;
 
@@ -16,9 +19,13 @@ use rand::{Rng, SeedableRng};
 use tandem_episode::StepClass;
 
 use crate::MonitorError;
+use crate::calibrate::{Calibration, DEFAULT_FALSE_ALARMS, assign_folds, candidates, choose};
 use crate::data::EpisodeData;
+use crate::eval::segment_traces;
 use crate::features::FeatureSpec;
-use crate::file::{FORMAT_VERSION, Manifest, ModelFile, MonitorKind, Provenance, Weights};
+use crate::file::{
+    FORMAT_VERSION, Manifest, ModelFile, MonitorFile, MonitorKind, Provenance, Weights,
+};
 use crate::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
 use crate::model::{KNN_DIMS, Knn, knn_point};
 use crate::returns::{ReturnSpec, returns};
@@ -41,8 +48,11 @@ pub struct FitConfig {
     pub learning_rate: f64,
     /// Seed of the initialisation, the batches and the held-out split.
     pub seed: u64,
-    /// The rule to store; `None`: the kind's default.
+    /// The rule to store as given, uncalibrated; `None`: the kind's rule, calibrated.
     pub rule: Option<Rule>,
+    /// The false-alarm budget the rule is calibrated for (a share of successful stretches);
+    /// `None`: keep the kind's default thresholds without calibrating.
+    pub false_alarms: Option<f64>,
     /// Read where the task's objects are from the tool besides the robot's state (the
     /// default); `false`: the robot's state alone.
     pub objects: bool,
@@ -60,6 +70,7 @@ impl FitConfig {
             learning_rate: 3e-3,
             seed: 0,
             rule: None,
+            false_alarms: Some(DEFAULT_FALSE_ALARMS),
             objects: true,
         }
     }
@@ -79,6 +90,13 @@ pub enum Progress {
     },
     /// The nearest-neighbour index is being built.
     Index,
+    /// The rule is being calibrated: the model of part `fold` of `of` is being fitted.
+    Calibrating {
+        /// The part (1-based).
+        fold: usize,
+        /// Parts in all.
+        of: usize,
+    },
 }
 
 /// A fitted monitor, to be saved with [`crate::file::save`].
@@ -147,20 +165,8 @@ pub fn fit(
         .map(|steps| steps.iter().map(|s| spec.normalise(s)).collect())
         .collect();
     let control_hz = first.info.control_hz;
-    let mut training = Training {
-        episodes,
-        inputs: &inputs,
-        width: spec.width(),
-        config,
-        stem,
-        parameters: BTreeMap::from([("seed".into(), config.seed.into())]),
-        figures: BTreeMap::new(),
-    };
-    let (model, weights, default_rule) = match config.kind {
-        MonitorKind::Value => training.value(&mut progress)?,
-        MonitorKind::Failure => training.failure(&mut progress)?,
-        MonitorKind::Novelty => training.novelty(spec.task_space(), &mut progress)?,
-    };
+    let mut training = Training::new(episodes, &inputs, &spec, config, stem);
+    let (model, weights, default_rule) = training.model(spec.task_space(), &mut progress)?;
     let Training {
         mut parameters,
         figures,
@@ -168,26 +174,110 @@ pub fn fit(
     } = training;
     let kind: &'static str = config.kind.into();
     parameters.insert("kind".into(), kind.into());
-    Ok(Fitted {
-        manifest: Manifest {
-            format_version: FORMAT_VERSION,
-            kind: config.kind,
-            features: spec,
-            history: 1,
-            rule: config.rule.clone().unwrap_or(default_rule),
-            control_hz,
-            model,
-            weights_sha256: None,
-            provenance: Provenance {
-                dataset: dataset.into(),
-                dataset_hash: dataset_hash(episodes),
-                episodes: episodes.len(),
-                parameters,
-                figures,
-                trainer: concat!("tandem ", env!("CARGO_PKG_VERSION")).into(),
-            },
+    let mut manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        kind: config.kind,
+        features: spec,
+        history: 1,
+        rule: default_rule,
+        control_hz,
+        model,
+        weights_sha256: None,
+        calibration: None,
+        provenance: Provenance {
+            dataset: dataset.into(),
+            dataset_hash: dataset_hash(episodes),
+            episodes: episodes.len(),
+            parameters,
+            figures,
+            trainer: concat!("tandem ", env!("CARGO_PKG_VERSION")).into(),
         },
-        weights,
+    };
+    match (&config.rule, config.false_alarms) {
+        (Some(rule), _) => manifest.rule = rule.clone(),
+        (None, None) => {}
+        (None, Some(budget)) => {
+            let calibration = calibrate(
+                episodes,
+                &inputs,
+                &mut manifest,
+                config,
+                budget,
+                stem,
+                &mut progress,
+            )?;
+            manifest.calibration = Some(calibration);
+        }
+    }
+    Ok(Fitted { manifest, weights })
+}
+
+/// Calibrates `manifest`'s rule for a false-alarm `budget` by cross-fitting (see
+/// [`crate::calibrate`]): each part's model is fitted on the other parts' episodes, run on
+/// that part's stretches, and the kind's rules swept over all of them. The manifest keeps
+/// its default rule when the episodes cannot calibrate it (the calibration says why); a
+/// part's fit that fails is an error, as the whole fit's would be.
+fn calibrate(
+    episodes: &[EpisodeData],
+    inputs: &[Vec<Vec<f32>>],
+    manifest: &mut Manifest,
+    config: &FitConfig,
+    budget: f64,
+    stem: &str,
+    progress: &mut impl FnMut(Progress),
+) -> Result<Calibration, MonitorError> {
+    let (folds, fold_of) = match assign_folds(episodes, config.seed) {
+        Ok(assigned) => assigned,
+        Err(reason) => return Ok(Calibration::Uncalibrated { reason }),
+    };
+    let mut traces = Vec::new();
+    for fold in 0..folds {
+        progress(Progress::Calibrating {
+            fold: fold + 1,
+            of: folds,
+        });
+        let (train, validate): (Vec<usize>, Vec<usize>) =
+            (0..episodes.len()).partition(|&i| fold_of[i] != fold);
+        let part: Vec<EpisodeData> = train.iter().map(|&i| episodes[i].clone()).collect();
+        let part_inputs: Vec<Vec<Vec<f32>>> = train.iter().map(|&i| inputs[i].clone()).collect();
+        let mut training = Training::new(&part, &part_inputs, &manifest.features, config, stem);
+        let (model, weights, _) = training
+            .model(manifest.features.task_space(), &mut |_| {})
+            .map_err(|e| {
+                MonitorError::NoData(format!(
+                    "calibrating on part {} of {folds} ({} episodes): {e}",
+                    fold + 1,
+                    part.len()
+                ))
+            })?;
+        let mut fold_manifest = manifest.clone();
+        fold_manifest.model = model;
+        let Some(monitor) = MonitorFile::in_memory(fold_manifest, &weights) else {
+            return Ok(Calibration::Uncalibrated {
+                reason: format!("part {} of {folds} fitted no model", fold + 1),
+            });
+        };
+        for &i in &validate {
+            traces.extend(segment_traces(&monitor, &episodes[i])?);
+        }
+    }
+    let rules = candidates(manifest.kind, &manifest.rule);
+    let Some(chosen) = choose(&rules, &traces, budget) else {
+        return Ok(Calibration::Uncalibrated {
+            reason: "no rule to sweep".into(),
+        });
+    };
+    manifest.rule = chosen.rule.clone();
+    let failures = traces.iter().filter(|t| !t.success).count();
+    Ok(Calibration::Calibrated {
+        false_alarm_budget: budget,
+        folds,
+        failures,
+        successes: traces.len() - failures,
+        rules_tried: rules.len(),
+        recall_1s_ahead: chosen.recall_1s_ahead,
+        false_alarm_rate: chosen.false_alarm_rate,
+        median_lead_s: chosen.median_lead_s,
     })
 }
 
@@ -200,8 +290,9 @@ struct Training<'a> {
     episodes: &'a [EpisodeData],
     /// Every episode's steps, normalised.
     inputs: &'a [Vec<Vec<f32>>],
-    /// Features per step.
-    width: usize,
+    /// What the MLPs read of every step's features, and those features' names.
+    mlp_inputs: Vec<usize>,
+    mlp_names: Vec<String>,
     config: &'a FitConfig,
     /// What the weight files are named after.
     stem: &'a str,
@@ -211,7 +302,41 @@ struct Training<'a> {
     figures: BTreeMap<String, f64>,
 }
 
-impl Training<'_> {
+impl<'a> Training<'a> {
+    /// Training `config`'s kind on `episodes` and their normalised `inputs`.
+    fn new(
+        episodes: &'a [EpisodeData],
+        inputs: &'a [Vec<Vec<f32>>],
+        spec: &FeatureSpec,
+        config: &'a FitConfig,
+        stem: &'a str,
+    ) -> Self {
+        let mlp_inputs = spec.without_velocities();
+        Self {
+            episodes,
+            inputs,
+            mlp_names: mlp_inputs.iter().map(|&i| spec.names[i].clone()).collect(),
+            mlp_inputs,
+            config,
+            stem,
+            parameters: BTreeMap::from([("seed".into(), config.seed.into())]),
+            figures: BTreeMap::new(),
+        }
+    }
+
+    /// The model of the config's kind (novelty reads the task-space features `dims`).
+    fn model(
+        &mut self,
+        dims: Vec<usize>,
+        progress: &mut impl FnMut(Progress),
+    ) -> Result<FittedModel, MonitorError> {
+        match self.config.kind {
+            MonitorKind::Value => self.value(progress),
+            MonitorKind::Failure => self.failure(progress),
+            MonitorKind::Novelty => self.novelty(dims, progress),
+        }
+    }
+
     /// The value MLP, regressing BCVA's returns under BCVA's rule.
     fn value(&mut self, progress: &mut impl FnMut(Progress)) -> Result<FittedModel, MonitorError> {
         let config = self.config;
@@ -220,7 +345,7 @@ impl Training<'_> {
             .inputs
             .iter()
             .zip(&targets)
-            .flat_map(|(x, g)| x.iter().cloned().zip(g.iter().copied()))
+            .flat_map(|(x, g)| x.iter().map(|row| self.mlp_row(row)).zip(g.iter().copied()))
             .unzip();
         if xs.is_empty() {
             return Err(MonitorError::NoData(
@@ -235,7 +360,7 @@ impl Training<'_> {
             "distance_stats".into(),
             serde_json::to_value(stats).unwrap_or_default(),
         );
-        let mut mlp = Mlp::new(self.width, &config.hidden, 1, config.seed);
+        let mut mlp = Mlp::new(self.mlp_inputs.len(), &config.hidden, 1, config.seed);
         let loss = train(&mut mlp, &xs, Target::Value(&ys), config, progress)?;
         self.figures.insert("training_mse".into(), loss);
         Ok((self.mlp_file(), Weights::Mlp(mlp), Rule::bcva_default()))
@@ -253,7 +378,7 @@ impl Training<'_> {
             .zip(self.inputs)
             .flat_map(|(e, x)| {
                 x.iter()
-                    .cloned()
+                    .map(|row| self.mlp_row(row))
                     .zip(e.training_classes().into_iter().map(class_index))
             })
             .unzip();
@@ -266,7 +391,7 @@ impl Training<'_> {
                 "no step is labelled failure: record correction protocols (hg-dagger, dagger-label), VBT episodes or failed episodes to fit a failure classifier".into(),
             ));
         }
-        let mut mlp = Mlp::new(self.width, &config.hidden, 3, config.seed);
+        let mut mlp = Mlp::new(self.mlp_inputs.len(), &config.hidden, 3, config.seed);
         let loss = train(&mut mlp, &xs, Target::Class(&ys), config, progress)?;
         self.figures.insert("training_cross_entropy".into(), loss);
         Ok((
@@ -338,11 +463,17 @@ impl Training<'_> {
         Ok((file, Weights::Knn(points), rule))
     }
 
+    /// What an MLP reads of one step's features.
+    fn mlp_row(&self, features: &[f32]) -> Vec<f32> {
+        self.mlp_inputs.iter().map(|&i| features[i]).collect()
+    }
+
     /// An MLP's entry in the manifest.
     fn mlp_file(&self) -> ModelFile {
         ModelFile::Mlp {
             weights: format!("{}.safetensors", self.stem),
             hidden: self.config.hidden.clone(),
+            inputs: self.mlp_names.clone(),
         }
     }
 }

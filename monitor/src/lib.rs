@@ -8,11 +8,13 @@
 //! - [`model`]: the built-in nearest neighbours (kiddo);
 //! - [`onnx`]: external ONNX models (rten);
 //! - [`fit`]: fitting the built-in value, failure and novelty monitors;
+//! - [`calibrate`]: choosing the ask-for-help rule at fit time for a false-alarm budget;
 //! - [`file`](mod@file): the monitor file (manifest and weights) and loading it;
 //! - [`rules`]: the ask-for-help rules (BCVA, Sirius, ThriftyDAgger);
 //! - [`runtime`]: a monitor file as the step engine's hook;
 //! - [`eval`]: evaluating a monitor over recorded episodes.
 
+pub mod calibrate;
 pub mod data;
 pub mod eval;
 pub mod features;

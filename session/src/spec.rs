@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use tandem_episode::{RecoverError, Recovery, WriteConfig, WriteError};
 use tandem_input::hub::InputHub;
 use tandem_monitor::MonitorError;
+use tandem_monitor::calibrate::Calibration;
 use tandem_monitor::file::{MonitorFile, MonitorKind};
 use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
@@ -111,6 +112,8 @@ pub struct MonitorInfo {
     pub kind: MonitorKind,
     /// Its ask-for-help rule.
     pub rule: Rule,
+    /// How the rule was chosen (`None`: given, not calibrated).
+    pub calibration: Option<Calibration>,
 }
 
 /// A monitor loaded for a session: the engine's hook, and what the window shows of it.
@@ -184,9 +187,21 @@ impl SessionSpec {
             path: path.clone(),
             kind: file.manifest.kind,
             rule: file.manifest.rule.clone(),
+            calibration: file.manifest.calibration.clone(),
         };
+        // A rule that may cry wolf or never ask is said before anyone relies on it.
+        let notices = info
+            .calibration
+            .as_ref()
+            .and_then(Calibration::warning)
+            .map(|warning| Notice {
+                error: false,
+                text: format!("{}: {warning}", path.display()),
+            })
+            .into_iter()
+            .collect();
         let runtime = RuntimeMonitor::new(file, env)?;
-        Ok((Some(LoadedMonitor { runtime, info }), Vec::new()))
+        Ok((Some(LoadedMonitor { runtime, info }), notices))
     }
 
     /// The step engine of this spec: its environment, protocol, operators (`devices` for a

@@ -11,6 +11,7 @@
 use std::path::Path;
 
 use tandem_episode::{EpisodeFile, EventKind, WriteConfig};
+use tandem_monitor::calibrate::Calibration;
 use tandem_monitor::data::{episode_files, load};
 use tandem_monitor::eval::{evaluate, thrifty_for_budget, trace};
 use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
@@ -123,6 +124,67 @@ fn fitted_monitors_tell_failing_rollouts_from_clean_ones_on_new_seeds() {
     );
 }
 
+/// The stored rule is the one calibrated on cross-fitted validation stretches, within the
+/// false-alarm budget, and it is what evaluation uses; the value monitor reads a robot held
+/// still (robot-gated DAgger waiting for help) as the same pose in motion, not as safety.
+#[test]
+fn a_fitted_rule_is_calibrated_within_its_budget_and_a_held_robot_reads_as_its_pose() {
+    let train = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    collect(
+        train.path(),
+        &[ProtocolKind::Vbt, ProtocolKind::HgDagger],
+        300,
+        6,
+    );
+    let episodes = load(&episode_files(train.path()).expect("ls"), |_| {}).expect("load");
+    let value = MonitorFile::load(&fitted(train.path(), MonitorKind::Value, models.path()))
+        .expect("the value monitor loads");
+    let Some(Calibration::Calibrated {
+        false_alarm_budget,
+        false_alarm_rate,
+        recall_1s_ahead,
+        failures,
+        successes,
+        folds,
+        ..
+    }) = value.manifest.calibration.clone()
+    else {
+        panic!("not calibrated: {:?}", value.manifest.calibration)
+    };
+    assert_eq!((false_alarm_budget, folds), (0.1, 4));
+    assert!(false_alarm_rate <= false_alarm_budget, "{false_alarm_rate}");
+    assert!(recall_1s_ahead > 0.5, "{recall_1s_ahead}");
+    // Every VBT episode fails then succeeds; every HG-DAgger one is taken over, then succeeds.
+    assert!(failures >= 12 && successes >= 12, "{failures} {successes}");
+    let e = evaluate(&value, &episodes).expect("evaluate");
+    assert_eq!(e.at_rule.rule, value.manifest.rule);
+
+    // The fastest step of the training set, and the same pose held still.
+    let features = &value.manifest.features;
+    let speeds: Vec<usize> = (0..features.width())
+        .filter(|&i| features.names[i].starts_with("qd"))
+        .collect();
+    let states = episodes[0].states_for(&features.objects).expect("states");
+    let speed = |s: &[f32]| speeds.iter().map(|&i| s[i].abs()).sum::<f32>();
+    let moving = states
+        .iter()
+        .max_by(|a, b| speed(a).total_cmp(&speed(b)))
+        .expect("a step");
+    assert!(speed(moving) > 0.1, "the robot moves: {}", speed(moving));
+    let mut held = moving.to_vec();
+    for &i in &speeds {
+        held[i] = 0.0;
+    }
+    let v = |s: &[f32]| {
+        value
+            .outputs(&features.normalise(s))
+            .expect("outputs")
+            .value
+    };
+    assert_eq!(v(moving), v(&held));
+}
+
 #[test]
 fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help() {
     let train = tempfile::tempdir().expect("tempdir");
@@ -138,6 +200,10 @@ fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help()
         10,
     );
     let manifest = fitted(train.path(), MonitorKind::Failure, models.path());
+    // The rule calibrated at fit time: K of the last 10 steps (20 Hz, as recorded).
+    let Rule::Sirius { k, .. } = MonitorFile::load(&manifest).expect("load").manifest.rule else {
+        panic!("a failure classifier's rule is Sirius's")
+    };
 
     let data = tempfile::tempdir().expect("tempdir");
     let (dataset, _) = Dataset::open(data.path(), "lift", "robot_gated").expect("dataset");
@@ -161,7 +227,7 @@ fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help()
         assert!(
             samples
                 .iter()
-                .all(|s| s.failure_probability.is_some() && s.needed == Some(5))
+                .all(|s| s.failure_probability.is_some() && s.needed == Some(k))
         );
         assert_eq!(file.info.protocol_params["monitor"], "failure");
         let events = file.events().expect("events");

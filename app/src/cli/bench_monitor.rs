@@ -3,9 +3,11 @@
 //! episodes, success-only demos, HG-DAgger rounds); each built-in monitor is fitted on each
 //! and evaluated on held-out policy rollouts (new seeds: the noisy policy with an injected
 //! failure it does not recover from, and the same noise without one). Printed per training
-//! set and monitor: the failures flagged at least 1 s ahead, the false alarms on successful
-//! rollouts and the median lead, at the monitor's own rule and at the best threshold of its
-//! grid that keeps false alarms at or below 10 % (chosen on the held-out set: optimistic).
+//! set and monitor (and on the VBT and HG-DAgger sets together): the failures flagged at
+//! least 1 s ahead, the false alarms on successful rollouts and the median lead, at the
+//! monitor's stored rule (calibrated at fit time for 10 % false alarms: the figure a user
+//! gets) and, as a ceiling only, at the best threshold of its held-out grid that keeps false
+//! alarms at or below 10 % (chosen on the held-out set: optimistic).
 //! Then the speed figures: loading and deriving returns, fitting, loading a monitor file and
 //! inference per step.
 
@@ -15,6 +17,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde_json::json;
 use tandem_episode::WriteConfig;
+use tandem_monitor::calibrate::Calibration;
 use tandem_monitor::data::{EpisodeData, episode_files, load};
 use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate};
 use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
@@ -86,6 +89,9 @@ const TRAINING_SETS: [TrainingSet; 3] = [
     },
 ];
 
+/// The training sets also fitted together, as the goal asks.
+const COMBINED: [&str; 2] = ["vbt", "hg-dagger"];
+
 const KINDS: [MonitorKind; 3] = [
     MonitorKind::Value,
     MonitorKind::Failure,
@@ -145,11 +151,12 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         test.len() - failures
     );
     println!(
-        "  {:<13} {:<8} {:>10} {:>7} {:>7} │ {:>10} {:>7} {:>7}  best grid cell (false alarms ≤ 10 %)",
+        "  {:<13} {:<8} {:>10} {:>7} {:>7} │ {:>10} {:>7} {:>7}  stored (calibrated) rule │ ceiling: best held-out grid cell (false alarms ≤ 10 %)",
         "training set", "monitor", "≥1 s ahead", "false", "lead", "≥1 s ahead", "false", "lead"
     );
     let mut sets = Vec::new();
     let mut all_files = Vec::new();
+    let mut combined = Vec::new();
     for set in &TRAINING_SETS {
         let dir = root.join(set.name);
         let expert = PolicyConfig {
@@ -166,33 +173,17 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         )?;
         let train = read(&dir, |e| !set.successes_only || e.outcome.success)?;
         all_files.extend(train.iter().map(|e| e.path.clone()));
-        let mut monitors = Vec::new();
-        for kind in KINDS {
-            let label = format!("  {:<13} {:<8}", set.name, <&str>::from(kind));
-            let figures = match fit_and_evaluate(&train, &bench.config(kind), &dir, &test) {
-                Ok(e) => {
-                    let best = best_within_target(&e);
-                    println!("{label} {} │ {}", row(Some(&e.at_rule)), row(best));
-                    json!({
-                        "monitor": <&str>::from(kind),
-                        "at_rule": e.at_rule,
-                        "best_within_false_alarm_target": best,
-                    })
-                }
-                Err(e) => {
-                    println!("{label} cannot fit: {e}");
-                    json!({ "monitor": <&str>::from(kind), "error": e.to_string() })
-                }
-            };
-            monitors.push(figures);
+        sets.push(bench_set(bench, set.name, &train, steps, &dir, &test));
+        if COMBINED.contains(&set.name) {
+            combined.extend(train);
         }
-        sets.push(json!({
-            "training_set": set.name,
-            "episodes": train.len(),
-            "steps": steps,
-            "monitors": monitors,
-        }));
     }
+    // The goal: a monitor fitted on the app's VBT and HG-DAgger data together.
+    let name = "vbt+hg-dagger";
+    let dir = root.join(name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let steps = combined.iter().map(|e| e.steps.len() as u64).sum();
+    sets.push(bench_set(bench, name, &combined, steps, &dir, &test));
     let speed = speed(bench, task, &root, &all_files, &test)?;
     Ok(json!({
         "task": task.name(),
@@ -200,6 +191,45 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         "training_sets": sets,
         "speed": speed,
     }))
+}
+
+/// Fits every kind on one training set, evaluates each at its stored (calibrated) rule and at
+/// the held-out grid's best cell, prints a row per kind and returns the figures.
+fn bench_set(
+    bench: &MonitorBench,
+    name: &str,
+    train: &[EpisodeData],
+    steps: u64,
+    dir: &Path,
+    test: &[EpisodeData],
+) -> serde_json::Value {
+    let mut monitors = Vec::new();
+    for kind in KINDS {
+        let label = format!("  {name:<13} {:<8}", <&str>::from(kind));
+        let figures = match fit_and_evaluate(train, &bench.config(kind), dir, test) {
+            Ok((e, calibration)) => {
+                let best = best_within_target(&e);
+                println!("{label} {} │ {}", row(Some(&e.at_rule)), row(best));
+                json!({
+                    "monitor": <&str>::from(kind),
+                    "calibration": calibration,
+                    "at_rule": e.at_rule,
+                    "best_within_false_alarm_target": best,
+                })
+            }
+            Err(e) => {
+                println!("{label} cannot fit: {e}");
+                json!({ "monitor": <&str>::from(kind), "error": e.to_string() })
+            }
+        };
+        monitors.push(figures);
+    }
+    json!({
+        "training_set": name,
+        "episodes": train.len(),
+        "steps": steps,
+        "monitors": monitors,
+    })
 }
 
 /// Records episodes of `protocol` from the seeds in order into `dir`: all of them, or, with
@@ -254,16 +284,19 @@ fn read(dir: &Path, keep: impl Fn(&EpisodeData) -> bool) -> anyhow::Result<Vec<E
     Ok(episodes)
 }
 
+/// Fits, saves and loads a monitor as `monitor fit` does, and evaluates it on `test`; with how
+/// its rule was calibrated.
 fn fit_and_evaluate(
     train: &[EpisodeData],
     config: &FitConfig,
     dir: &Path,
     test: &[EpisodeData],
-) -> anyhow::Result<Evaluation> {
+) -> anyhow::Result<(Evaluation, Option<Calibration>)> {
     let manifest = manifest_path(dir, config.kind);
     let fitted = fit(train, config, &stem(&manifest), "bench", |_| {})?;
     save(&manifest, &fitted.manifest, &fitted.weights)?;
-    Ok(evaluate(&MonitorFile::load(&manifest)?, test)?)
+    let monitor = MonitorFile::load(&manifest)?;
+    Ok((evaluate(&monitor, test)?, monitor.manifest.calibration))
 }
 
 fn manifest_path(dir: &Path, kind: MonitorKind) -> PathBuf {

@@ -7,9 +7,10 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use tandem_monitor::calibrate::DEFAULT_FALSE_ALARMS;
 use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate_folder, thrifty_for_budget};
-use tandem_monitor::file::{MANIFEST_EXTENSION, MonitorFile, MonitorKind, save, stem};
+use tandem_monitor::file::{MANIFEST_EXTENSION, Manifest, MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, Progress, fit};
 use tandem_monitor::returns::{Distance, ReturnSpec};
 use tandem_protocols::protocol::robot_gated::RobotGatedParams;
@@ -55,6 +56,14 @@ enum MonitorAction {
         /// risk over the dataset, return below the median risk when the actions agree.
         #[arg(long, value_parser = parse_budget)]
         budget: Option<f64>,
+        /// Calibrate the rule for at most this share of false alarms on successful
+        /// stretches, on cross-fitted validation parts of the episodes.
+        #[arg(long, default_value_t = DEFAULT_FALSE_ALARMS, value_parser = parse_false_alarms, conflicts_with = "seed_thresholds")]
+        false_alarms: f64,
+        /// Keep the seed's default thresholds (BCVA ε = −0.15 for 2 s; Sirius K = 5 of 10,
+        /// β = 0.6) instead of calibrating them.
+        #[arg(long)]
+        seed_thresholds: bool,
     },
     /// Evaluate a monitor over a dataset folder: confusion matrices over a threshold grid,
     /// lead times, IOU / DCI against the human's labels, ROHE.
@@ -78,6 +87,15 @@ enum MonitorAction {
 fn parse_kind(text: &str) -> Result<MonitorKind, String> {
     text.parse()
         .map_err(|_| format!("unknown monitor kind `{text}` (known: value, failure, novelty)"))
+}
+
+fn parse_false_alarms(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(share) if (0.0..1.0).contains(&share) => Ok(share),
+        _ => Err(format!(
+            "the false-alarm budget is a share of successful stretches in [0, 1), got `{text}`"
+        )),
+    }
 }
 
 fn parse_budget(text: &str) -> Result<f64, String> {
@@ -118,6 +136,8 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             seed,
             robot_only,
             budget,
+            false_alarms,
+            seed_thresholds,
         } => {
             let episodes = load_dataset(&dataset)?;
             let mut config = FitConfig::new(kind);
@@ -125,6 +145,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             config.epochs = epochs;
             config.seed = seed;
             config.objects = !robot_only;
+            config.false_alarms = (!seed_thresholds && budget.is_none()).then_some(false_alarms);
             anyhow::ensure!(
                 out.to_string_lossy()
                     .ends_with(&format!(".{MANIFEST_EXTENSION}")),
@@ -148,6 +169,9 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                         bar.set_message(format!("loss {loss:.4}"));
                     }
                     Progress::Index => bar.set_message("building the neighbour index"),
+                    Progress::Calibrating { fold, of } => {
+                        bar.set_message(format!("calibrating the rule: part {fold} of {of}"))
+                    }
                 },
             )?;
             bar.finish_and_clear();
@@ -175,6 +199,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                 println!("  {name}: {value:.4}");
             }
             println!("  rule: {:?}", manifest.rule);
+            print_calibration(&manifest);
             Ok(())
         }
         MonitorAction::Eval {
@@ -195,32 +220,49 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        MonitorAction::Show { monitor } => {
-            let file = MonitorFile::load(&monitor)?;
-            let m = &file.manifest;
-            println!("{}", monitor.display());
-            println!(
-                "  kind {} · {} features ({}) of {} at {} · history {} · {} Hz",
-                <&str>::from(m.kind),
-                m.features.width(),
-                m.features.describe(),
-                m.features.robot,
-                m.features.task,
-                m.history,
-                m.control_hz
-            );
-            println!("  rule {:?}", m.rule);
-            println!("  model {:?}", m.model);
-            let p = &m.provenance;
-            println!(
-                "  fitted by {} on {} ({} episodes, hash {})",
-                p.trainer, p.dataset, p.episodes, p.dataset_hash
-            );
-            for (name, value) in &p.figures {
-                println!("  {name}: {value:.4}");
+        MonitorAction::Show { monitor } => show(&monitor),
+    }
+}
+
+/// `tandem monitor show`: what a monitor file holds, and how its rule was chosen.
+fn show(monitor: &Path) -> anyhow::Result<()> {
+    let file = MonitorFile::load(monitor)?;
+    let m = &file.manifest;
+    println!("{}", monitor.display());
+    println!(
+        "  kind {} · {} features ({}) of {} at {} · history {} · {} Hz",
+        <&str>::from(m.kind),
+        m.features.width(),
+        m.features.describe(),
+        m.features.robot,
+        m.features.task,
+        m.history,
+        m.control_hz
+    );
+    println!("  rule {:?}", m.rule);
+    print_calibration(m);
+    println!("  model {:?}", m.model);
+    let p = &m.provenance;
+    println!(
+        "  fitted by {} on {} ({} episodes, hash {})",
+        p.trainer, p.dataset, p.episodes, p.dataset_hash
+    );
+    for (name, value) in &p.figures {
+        println!("  {name}: {value:.4}");
+    }
+    Ok(())
+}
+
+/// How the manifest's rule was chosen, and the warning a user must see before deploying it.
+fn print_calibration(manifest: &Manifest) {
+    match &manifest.calibration {
+        Some(calibration) => {
+            println!("  {}", calibration.summary());
+            if let Some(warning) = calibration.warning() {
+                eprintln!("warning: {warning}");
             }
-            Ok(())
         }
+        None => println!("  the rule was given, not calibrated"),
     }
 }
 

@@ -87,6 +87,15 @@ impl MonitorPanel {
             .monitor_file
             .as_ref()
             .map(|file| file.rule.chart_threshold(file.kind));
+        if let (Some(file), Some((name, at))) = (&view.monitor_file, threshold) {
+            // Where the dashed line is and how it was chosen: calibrated for a false-alarm
+            // budget, or the seed's defaults (then with the reason).
+            let how = file
+                .calibration
+                .as_ref()
+                .map_or("the rule was given, not calibrated".into(), |c| c.summary());
+            ui.weak(format!("dashed: {name} = {at:.2} · {how}"));
+        }
         let outputs = output_series(samples);
         let alarms: Vec<f64> = samples
             .iter()

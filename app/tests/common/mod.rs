@@ -52,6 +52,29 @@ pub fn wary_monitor(dir: &Path) -> PathBuf {
     )
     .expect("fit");
     fitted.manifest.rule = Rule::sirius_default(Some(0.0));
+    fitted.manifest.calibration = None;
+    save(&manifest, &fitted.manifest, &fitted.weights).expect("save");
+    manifest
+}
+
+/// A lift value monitor fitted with its defaults on two demos and two failing policy
+/// rollouts, saved as `dir/calibrated.monitor.json`: its rule calibrated at fit time.
+pub fn calibrated_monitor(dir: &Path) -> PathBuf {
+    let data = dir.join("calibration-data");
+    for seed in 0..2 {
+        tests::record(&data, TaskKind::Lift, ProtocolKind::Demo, seed);
+        tests::record(&data, TaskKind::Lift, ProtocolKind::DaggerLabel, seed);
+    }
+    let episodes = load(&episode_files(&data).expect("ls"), |_| {}).expect("load");
+    let manifest = dir.join("calibrated.monitor.json");
+    let fitted = fit(
+        &episodes,
+        &FitConfig::new(MonitorKind::Value),
+        &stem(&manifest),
+        "calibration-data",
+        |_| {},
+    )
+    .expect("fit");
     save(&manifest, &fitted.manifest, &fitted.weights).expect("save");
     manifest
 }
