@@ -150,7 +150,8 @@ impl EpisodeData {
     }
 
     /// The step classes a failure classifier learns: the file's, and in a VBT episode the
-    /// last [`Self::label_window`] steps of its deliberate failure `failure` (the file's
+    /// last [`VBT_FAILURE_WINDOW_S`] (or [`Self::label_window`] steps, if longer) of its
+    /// deliberate failure `failure` (the file's
     /// labels already blame the end of a failed episode and the policy's steps before each
     /// takeover; VBT's steps are all the human's).
     pub fn training_classes(&self) -> Vec<StepClass> {
@@ -159,9 +160,12 @@ impl EpisodeData {
             return classes;
         }
         let n = classes.len();
+        let window = self
+            .label_window
+            .max((VBT_FAILURE_WINDOW_S * f64::from(self.info.control_hz)).round() as usize);
         for segment in self.segments() {
             if !segment.success && segment.end < n {
-                let from = segment.end.saturating_sub(self.label_window);
+                let from = segment.end.saturating_sub(window);
                 for class in &mut classes[from..segment.end] {
                     *class = StepClass::Failure;
                 }
@@ -220,6 +224,11 @@ fn object_states(
     }
     Ok((names.iter().map(|n| n.to_string()).collect(), states))
 }
+
+/// How long before a VBT episode's detected failure its steps are `failure` for the
+/// classifier (s), at least: longer than the lead a timely warning needs (1 s) plus Sirius's
+/// K of P window (0.25 s at K = 5), or the classifier could only ever fire too late.
+const VBT_FAILURE_WINDOW_S: f64 = 2.0;
 
 /// The protocol whose episodes hold a deliberate failure before their outcome.
 const VBT: &str = "vbt";

@@ -322,8 +322,21 @@ mod tests {
         };
         let (g, _) = returns(std::slice::from_ref(&vbt), &spec, None);
         assert_eq!(g[0], [-0.25, -0.5, -1.0, 0.25, 0.5, 1.0]);
-        // The classifier learns the last `label_window` steps of the failure as `failure`.
+        // The classifier learns the last 2 s of the failure as `failure` (all of it at 20 Hz),
+        // or the last `label_window` steps where that is longer (at 1 Hz).
         use StepClass::{Failure, Intervention};
+        assert_eq!(
+            vbt.training_classes(),
+            [
+                Failure,
+                Failure,
+                Failure,
+                Intervention,
+                Intervention,
+                Intervention
+            ]
+        );
+        vbt.info.control_hz = 1;
         assert_eq!(
             vbt.training_classes(),
             [
