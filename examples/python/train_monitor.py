@@ -5,8 +5,11 @@ It reads the MCAP episodes with PyPI packages only (through read_episode.py), co
 returns with the time distance, G(s_j) = gamma^(n-1-j) * r (r = +1 for a success, -1 for a
 failure or timeout; aborted and interrupted episodes have no label to learn from; a VBT
 episode's deliberate failure and the policy's drive up to a takeover count as failures of
-their own), standardises
-obs_state by the training set's statistics, fits a small MLP value regressor (scikit-learn),
+their own), reads the same features as the app's built-in monitors (obs_state, then each of
+the task's objects' offset from the tool, from /tf; the MLP leaves out the velocities),
+standardises them by the training set's statistics, fits a small MLP value regressor
+(scikit-learn), calibrates BCVA's rule for a false-alarm budget on cross-fitted validation
+stretches exactly as `tandem monitor fit` does (docs/monitor-format.md, "Calibration"),
 exports it to ONNX (skl2onnx: input `features` float32 [batch, n], output `value`), and writes
 NAME.monitor.json next to NAME.onnx under the contract of docs/monitor-format.md:
 
@@ -82,6 +85,116 @@ def segments(episode):
     return parts + [(start, n, r)]
 
 
+def features(episode):
+    """Every step's features and their names, as the app's monitors read them: obs_state,
+    then each of the task's objects' position minus the tool's (`<object>_dx`, `_dy`, `_dz`)
+    when /tf holds them at every step; and the objects read."""
+    state = np.asarray(episode["obs_state"], dtype=np.float32)
+    names = feature_names(state.shape[1])
+    objects = episode["objects"]
+    if not objects or any(len(v) != len(state) for v in objects.values()):
+        return state, names, []
+    tcp = state[:, [names.index("tcp_x"), names.index("tcp_y"), names.index("tcp_z")]]
+    offsets = [objects[n] - tcp for n in objects]
+    extra = [f"{n}_{axis}" for n in objects for axis in ("dx", "dy", "dz")]
+    return np.concatenate([state] + offsets, axis=1), names + extra, list(objects)
+
+
+def without_velocities(names):
+    """The features the MLP reads: all but the joints' and base's velocities (as the app's)."""
+    return [i for i, n in enumerate(names) if not (n.startswith("qd") or n in ("base_v", "base_w"))]
+
+
+# Calibration, as tandem_monitor::calibrate does it.
+FOLDS = 4
+WARN_AHEAD_S = 1.0
+
+
+def stretches(episode):
+    """The validation traces of an episode's stretches: (start, end, success, failure index
+    relative to start or None, the lead a timely warning needs in s)."""
+    detected = [
+        e["step"]
+        for e in episode["events"]
+        if e["kind"] == "failure" and not e["message"].startswith("far miss")
+    ]
+    at = np.flatnonzero(episode["step"] == detected[0]) if detected else []
+    detected = int(at[0]) if len(at) else None
+    h = episode["intervention"]
+    out = []
+    for start, end, r in segments(episode):
+        if r > 0:
+            out.append((start, end, True, None, WARN_AHEAD_S))
+            continue
+        inside = detected if detected is not None and start <= detected < end else None
+        taken_over = inside is None and end < len(h) and bool(h[end])
+        fail = (inside if inside is not None else end - 1) - start
+        out.append((start, end, False, fail, 0.0 if taken_over else WARN_AHEAD_S))
+    return out
+
+
+def bcva_figures(epsilon, nu_s, traces, hz):
+    """(failures flagged in time, false alarms over successes) of BCVA's rule on `traces`."""
+    needed = max(1, int(round(nu_s * hz)))
+    caught = failures = alarms = successes = 0
+    for values, success, fail, ahead in traces:
+        low = values < epsilon
+        run, first = 0, None
+        for i, v in enumerate(low):
+            run = run + 1 if v else 0
+            if run >= needed:
+                first = i
+                break
+        if success:
+            successes += 1
+            alarms += first is not None
+        else:
+            failures += 1
+            caught += first is not None and (fail - first) / hz >= ahead
+    return (caught / failures if failures else 0.0, alarms / successes if successes else 0.0)
+
+
+def calibrate(fit, data, hz, budget, seed):
+    """Cross-fits `fit` (episode indices -> model) over `data` (per episode: features,
+    stretches) and chooses BCVA's rule; (rule, calibration record) or (None, reason)."""
+    has = [(any(not s[2] for s in st), any(s[2] for s in st)) for _, st in data]
+    failing, succeeding = sum(f for f, _ in has), sum(s for _, s in has)
+    if failing < 2 or succeeding < 2:
+        return None, (f"{failing} episodes hold a failed stretch and {succeeding} a successful one; "
+                      "calibration needs 2 of each")
+    folds = min(FOLDS, failing, succeeding)
+    order = np.random.default_rng(seed).permutation(len(data))
+    rank = {(True, True): 0, (True, False): 1, (False, True): 2, (False, False): 3}
+    order = sorted(order, key=lambda i: rank[has[i]])
+    fold = np.zeros(len(data), dtype=int)
+    for turn, i in enumerate(order):
+        fold[i] = turn % folds
+    traces = []
+    for k in range(folds):
+        model = fit([i for i in range(len(data)) if fold[i] != k])
+        for i in np.flatnonzero(fold == k):
+            x, st = data[i]
+            v = model(x)
+            traces += [(v[a:b], ok, f, ahead) for a, b, ok, f, ahead in st]
+    # From the most reluctant rule to the readiest, as the app sweeps them.
+    rules = [(-0.95 + 0.05 * i, nu) for i in range(30) for nu in (3.0, 2.0, 1.5, 1.0, 0.5, 0.25, 0.1)]
+    scored = [(r, bcva_figures(r[0], r[1], traces, hz)) for r in rules]
+    within = [(r, f) for r, f in scored if f[1] <= budget + 1e-9]
+    if not within:
+        (rule, (recall, fa)) = min(scored, key=lambda rf: (rf[1][1], -rf[1][0]))
+    else:
+        best = max(f[0] for _, f in within)
+        ties = [(r, f) for r, f in within if f[0] >= best - 1e-9]
+        longest = max(r[1] for r, _ in ties)
+        (rule, (recall, fa)) = [(r, f) for r, f in ties if r[1] >= longest][0]
+    failures = sum(1 for t in traces if not t[1])
+    return rule, {
+        "status": "calibrated", "false_alarm_budget": budget, "folds": folds,
+        "failures": failures, "successes": len(traces) - failures, "rules_tried": len(rules),
+        "recall_1s_ahead": recall, "false_alarm_rate": fa, "median_lead_s": None,
+    }
+
+
 def returns(episode, gamma):
     """BCVA's returns under the time distance, or None for an unlabelled episode."""
     parts = segments(episode)
@@ -99,6 +212,8 @@ def main():
     parser.add_argument("--out", required=True, help="the manifest to write, NAME.monitor.json")
     parser.add_argument("--gamma", type=float, default=0.98, help="discount per step")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--false-alarms", type=float, default=0.1,
+                        help="calibrate the rule for at most this share of false alarms")
     args = parser.parse_args()
     if not args.out.endswith(".monitor.json"):
         sys.exit(f"{args.out}: a monitor manifest is named NAME.monitor.json")
@@ -117,12 +232,18 @@ def main():
     if len(robots) != 1:
         sys.exit(f"{args.dataset}: episodes of several robots or tasks {sorted(robots)}")
     (robot, task), = robots
-    xs, ys = [], []
+    xs, ys, stretch_lists = [], [], []
+    names, objects = None, []
     for e in episodes:
         g = returns(e, args.gamma)
         if g is not None:
-            xs.append(e["obs_state"])
+            x, names_e, objects_e = features(e)
+            if names is not None and names_e != names:
+                sys.exit(f"{args.dataset}: episodes with different features ({names_e} and {names})")
+            names, objects = names_e, objects_e
+            xs.append(x)
             ys.append(g)
+            stretch_lists.append(stretches(e))
     if not xs:
         sys.exit(f"{args.dataset}: no episode is labelled a success or a failure")
     x = np.concatenate(xs).astype(np.float32)
@@ -130,11 +251,37 @@ def main():
     mean = x.mean(axis=0)
     std = x.std(axis=0)
     std[std < 1e-6] = 1.0
-    z = (x - mean) / std
+    reads = without_velocities(names)
+    zs = [((xe - mean) / std).astype(np.float32) for xe in xs]
 
-    model = MLPRegressor(hidden_layer_sizes=(64, 64), max_iter=300, random_state=args.seed)
-    model.fit(z, y)
-    r2 = float(model.score(z, y))
+    def fit(chosen):
+        """An MLP regressing the returns of the episodes `chosen`."""
+        model = MLPRegressor(hidden_layer_sizes=(64, 64), max_iter=300, random_state=args.seed)
+        model.fit(np.concatenate([zs[i] for i in chosen])[:, reads],
+                  np.concatenate([ys[i] for i in chosen]))
+        return model
+
+    def values_of(chosen):
+        """V(s) of standardised features by a model fitted on the episodes `chosen`."""
+        model = fit(chosen)
+        return lambda z: model.predict(z[:, reads])
+
+    hz = float(episodes[0]["episode"]["control_hz"])
+    rule, calibration = calibrate(
+        values_of, list(zip(zs, stretch_lists)), hz, args.false_alarms, args.seed)
+    if rule is None:
+        print(f"warning: the rule is not calibrated ({calibration}): the seed's thresholds are kept",
+              file=sys.stderr)
+        calibration = {"status": "uncalibrated", "reason": calibration}
+        rule = (-0.15, 2.0)
+    model = fit(range(len(zs)))
+    z = np.concatenate(zs)
+    r2 = float(model.score(z[:, reads], y))
+    # The ONNX model takes every feature; the velocities' first-layer weights are zero.
+    first = np.zeros((len(names), model.coefs_[0].shape[1]), dtype=model.coefs_[0].dtype)
+    first[reads] = model.coefs_[0]
+    model.coefs_[0] = first
+    model.n_features_in_ = len(names)
 
     width = x.shape[1]
     onnx_model = convert_sklearn(
@@ -152,15 +299,17 @@ def main():
         "format_version": 1,
         "kind": "value",
         "features": {
-            "source": "obs_state",
-            "names": feature_names(width),
+            "source": "obs_state+objects" if objects else "obs_state",
+            "names": names,
+            **({"objects": objects} if objects else {}),
             "robot": robot,
             "task": task,
             "mean": [float(v) for v in mean],
             "std": [float(v) for v in std],
         },
         "history": 1,
-        "rule": {"bcva": {"epsilon": -0.15, "nu_s": 2.0}},
+        "rule": {"bcva": {"epsilon": float(rule[0]), "nu_s": float(rule[1])}},
+        "calibration": calibration,
         "control_hz": int(episodes[0]["episode"]["control_hz"]),
         "model": {"onnx": {"file": f"{name}.onnx"}},
         "provenance": {
@@ -177,7 +326,8 @@ def main():
         json.dump(manifest, f, indent=2)
         f.write("\n")
     print(f"trained a value monitor on {len(xs)} labelled episodes ({len(y)} steps), "
-          f"R^2 {r2:.3f} -> {args.out} and {name}.onnx")
+          f"R^2 {r2:.3f}, rule eps {rule[0]:.2f} for {rule[1]} s ({calibration['status']}) "
+          f"-> {args.out} and {name}.onnx")
 
 
 if __name__ == "__main__":
