@@ -181,6 +181,25 @@ impl MonitorFile {
             )));
         }
         manifest.features.check_consistent().map_err(bad)?;
+        manifest.rule.check().map_err(bad)?;
+        if manifest.control_hz == 0 {
+            return Err(bad(
+                "control_hz 0: the rule's step counts need the control rate".into(),
+            ));
+        }
+        if matches!(manifest.model, ModelFile::Knn { .. })
+            != (manifest.kind == MonitorKind::Novelty)
+            && !matches!(manifest.model, ModelFile::Onnx { .. })
+        {
+            return Err(bad(format!(
+                "a {} monitor whose model is {}: nearest neighbours measure novelty, an MLP values or classifies",
+                <&str>::from(manifest.kind),
+                match manifest.model {
+                    ModelFile::Knn { .. } => "nearest neighbours",
+                    _ => "an MLP",
+                }
+            )));
+        }
         if !(1..=MAX_HISTORY).contains(&manifest.history) {
             return Err(bad(format!(
                 "history {} (1 to {MAX_HISTORY} steps)",

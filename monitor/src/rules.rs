@@ -93,6 +93,54 @@ impl Rule {
         }
     }
 
+    /// Refuses thresholds no rule can run on: a non-finite threshold, a duration that is not
+    /// positive, a K-of-P window with K of 0 or above P; the problem in words.
+    pub fn check(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "its rule's {name} is {v}, not a number it can compare to"
+                ))
+            }
+        };
+        match self {
+            Self::Bcva { epsilon, nu_s } => {
+                finite("epsilon", *epsilon)?;
+                finite("nu_s", *nu_s)?;
+                if *nu_s <= 0.0 {
+                    return Err(format!("its rule's nu_s is {nu_s} s: it must be positive"));
+                }
+            }
+            Self::Sirius { beta, alpha, k, p } => {
+                finite("beta", *beta)?;
+                if let Some(a) = alpha {
+                    finite("alpha", *a)?;
+                }
+                if *k == 0 || k > p {
+                    return Err(format!(
+                        "its rule asks for k = {k} of the last p = {p} steps: k must be 1 to p"
+                    ));
+                }
+            }
+            Self::Thrifty {
+                delta_h,
+                beta_h,
+                delta_r,
+                beta_r,
+            } => {
+                if let Some(d) = delta_h {
+                    finite("delta_h", *d)?;
+                }
+                finite("beta_h", *beta_h)?;
+                finite("delta_r", *delta_r)?;
+                finite("beta_r", *beta_r)?;
+            }
+        }
+        Ok(())
+    }
+
     /// The rule's name.
     pub fn name(&self) -> &'static str {
         match self {
@@ -272,6 +320,32 @@ pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn thresholds_no_rule_can_run_on_are_refused() {
+        assert!(Rule::bcva_default().check().is_ok());
+        let never = Rule::Bcva {
+            epsilon: -0.15,
+            nu_s: -1.0,
+        };
+        assert!(never.check().is_err_and(|e| e.contains("nu_s is -1")));
+        let nan = Rule::Bcva {
+            epsilon: f64::NAN,
+            nu_s: 2.0,
+        };
+        assert!(nan.check().is_err_and(|e| e.contains("epsilon is NaN")));
+        let none_needed = Rule::Sirius {
+            beta: 0.6,
+            alpha: None,
+            k: 0,
+            p: 10,
+        };
+        assert!(
+            none_needed
+                .check()
+                .is_err_and(|e| e.contains("k must be 1 to p"))
+        );
+    }
 
     fn value(v: f64) -> Outputs {
         Outputs {

@@ -338,6 +338,21 @@ fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
             text.replace("\"history\": 1", "\"history\": 1000000000"),
             "history 1000000000 (1 to 1000 steps)",
         ),
+        (
+            "window",
+            text.replace("\"k\": 5", "\"k\": 11"),
+            "k = 11 of the last p = 10 steps",
+        ),
+        (
+            "rate",
+            text.replace("\"control_hz\": 20", "\"control_hz\": 0"),
+            "control_hz 0",
+        ),
+        (
+            "kind",
+            text.replace("\"kind\": \"novelty\"", "\"kind\": \"value\""),
+            "a value monitor whose model is nearest neighbours",
+        ),
     ] {
         let path = models.path().join(format!("{name}.monitor.json"));
         std::fs::write(&path, broken).expect("write");
