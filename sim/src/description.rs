@@ -193,6 +193,47 @@ pub struct GeometryInstance {
     pub rgba: [f32; 4],
 }
 
+/// The largest collision or visual shape dimension accepted (m): the physics' contact code
+/// fails on absurd sizes (a cylinder 10²⁰ m long), and no robot part is a kilometre long.
+const MAX_SHAPE_M: f64 = 1000.0;
+
+/// The deepest element nesting a URDF may have (a real one is about five deep).
+const MAX_XML_DEPTH: usize = 256;
+
+/// Where the first element nested more than `max` deep starts in XML `text` (byte offset), if
+/// one is: a scan of the tags alone (comments, processing instructions, CDATA and declarations
+/// skipped), without building anything, so it cannot itself run out of stack.
+fn too_deep(text: &str, max: usize) -> Option<usize> {
+    let bytes = text.as_bytes();
+    let (mut at, mut depth) = (0usize, 0usize);
+    while let Some(offset) = text[at..].find('<') {
+        let start = at + offset;
+        let rest = &text[start..];
+        let skip_to = |end: &str| rest.find(end).map(|i| start + i + end.len());
+        let next = if rest.starts_with("<!--") {
+            skip_to("-->")
+        } else if rest.starts_with("<![CDATA[") {
+            skip_to("]]>")
+        } else if rest.starts_with("<?") || rest.starts_with("<!") {
+            skip_to(">")
+        } else if rest.starts_with("</") {
+            depth = depth.saturating_sub(1);
+            skip_to(">")
+        } else {
+            let end = skip_to(">")?;
+            if bytes.get(end.wrapping_sub(2)) != Some(&b'/') {
+                depth += 1;
+                if depth > max {
+                    return Some(start);
+                }
+            }
+            Some(end)
+        };
+        at = next?;
+    }
+    None
+}
+
 /// Geometry in the link frame. Cylinders and capsules are along their local z axis, as in URDF.
 #[derive(Clone, Debug)]
 pub enum Shape {
@@ -296,6 +337,17 @@ impl RobotDescription {
     pub fn from_str_at(text: &str, path: &Path) -> Result<Self, UrdfError> {
         let file = path.to_path_buf();
         let text = &crate::xacro::expand(text, path)?;
+        // The XML and URDF parsers recurse into every element: nesting far deeper than any
+        // robot's (a URDF is about five deep) would overflow their stacks.
+        if let Some(at) = too_deep(text, MAX_XML_DEPTH) {
+            return Err(UrdfError::Xml {
+                file,
+                line: u32::try_from(crate::xacro::line_of(text, at)).unwrap_or(u32::MAX),
+                column: u32::try_from(at - text[..at].rfind('\n').map_or(0, |n| n + 1) + 1)
+                    .unwrap_or(u32::MAX),
+                message: format!("elements nested more than {MAX_XML_DEPTH} deep"),
+            });
+        }
         if let Err(e) = roxmltree::Document::parse(text) {
             let at = e.pos();
             return Err(UrdfError::Xml {
@@ -655,12 +707,12 @@ impl Builder {
 
     fn shape(&self, link: &str, geometry: &urdf_rs::Geometry) -> Result<Shape, UrdfError> {
         let positive = |what: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+            if v.is_finite() && v > 0.0 && v <= MAX_SHAPE_M {
                 Ok(v as f32)
             } else {
                 Err(self.invalid(
                     format!("link `{link}` geometry"),
-                    &format!("{what} must be positive, got {v}"),
+                    &format!("{what} must be positive and at most {MAX_SHAPE_M} m, got {v}"),
                 ))
             }
         };

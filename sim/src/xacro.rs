@@ -109,7 +109,7 @@ fn find_outside(text: &str, pattern: &str, comments: &[std::ops::Range<usize>]) 
 }
 
 /// The 1-based line of byte offset `at`.
-fn line_of(text: &str, at: usize) -> usize {
+pub(crate) fn line_of(text: &str, at: usize) -> usize {
     text[..at].bytes().filter(|&b| b == b'\n').count() + 1
 }
 

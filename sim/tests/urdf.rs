@@ -116,6 +116,27 @@ fn broken_xml_names_the_file_and_the_line() {
 }
 
 #[test]
+fn nesting_deep_enough_to_overflow_the_parsers_is_refused_with_the_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("deep.urdf");
+    let depth = 20_000;
+    let text = format!(
+        "<?xml version=\"1.0\"?>\n<!-- <a><a><a> -->\n<robot name=\"r\"><link name=\"a\"/>{}{}</robot>",
+        "<x>".repeat(depth),
+        "</x>".repeat(depth)
+    );
+    std::fs::write(&path, text).expect("write");
+    let error = RobotDescription::from_file(&path).expect_err("refused");
+    let message = error.to_string();
+    assert!(
+        matches!(error, UrdfError::Xml { line: 3, .. })
+            && message.contains("deep.urdf")
+            && message.contains("nested more than 256 deep"),
+        "{message}"
+    );
+}
+
+#[test]
 fn missing_mesh_names_the_link_and_the_uri() {
     let error = load_error("missing_mesh.urdf");
     assert!(matches!(error, UrdfError::MeshNotFound { .. }), "{error:?}");
@@ -210,6 +231,12 @@ fn numbers_that_would_poison_the_physics_name_the_element() {
             robot(r#"xyz="0 0 0""#, "0.1").replace(r#"upper="1""#, r#"upper="1e39""#),
             "joint `j`",
             "limit lower -1 must be finite",
+        ),
+        (
+            // It panicked in the contact code of the physics.
+            robot(r#"xyz="0 0 0""#, "0.1").replace("0.1 0.1 0.1", "0.1 1e20 0.1"),
+            "link `tip` geometry",
+            "at most 1000 m, got 100000000000000000000",
         ),
     ];
     for (i, (text, element, problem)) in cases.iter().enumerate() {
