@@ -598,7 +598,9 @@ impl Builder {
         link: &urdf_rs::Link,
         materials: &HashMap<&str, [f32; 4]>,
     ) -> Result<LinkDescription, UrdfError> {
-        let inertial = if link.inertial.mass.value > 0.0 {
+        // Zero (or none) is "no mass given"; anything else must be a real mass (NaN became the
+        // placeholder mass before).
+        let inertial = if link.inertial.mass.value != 0.0 {
             let i = &link.inertial.inertia;
             let inertial = Inertial {
                 origin: self.pose(&link.inertial.origin, || {
@@ -611,12 +613,15 @@ impl Builder {
                     [i.ixz as f32, i.iyz as f32, i.izz as f32],
                 ],
             };
-            if !inertial.mass.is_finite()
+            if !(inertial.mass.is_finite() && inertial.mass > 0.0)
                 || inertial.inertia.iter().flatten().any(|v| !v.is_finite())
             {
                 return Err(self.invalid(
                     format!("link `{}` <inertial>", link.name),
-                    "mass and inertia must be finite",
+                    &format!(
+                        "mass {} must be positive and finite, and the inertia finite",
+                        link.inertial.mass.value
+                    ),
                 ));
             }
             Some(inertial)
@@ -805,6 +810,17 @@ impl Builder {
                 f32::INFINITY
             }
         };
+        for (what, v) in [
+            ("effort", joint.limit.effort),
+            ("velocity", joint.limit.velocity),
+        ] {
+            if v.is_nan() || v < 0.0 {
+                return Err(self.invalid(
+                    element(),
+                    &format!("limit {what} {v} must not be negative (0 or none: unlimited)"),
+                ));
+            }
+        }
         let damping = joint.dynamics.as_ref().map_or(0.0, |d| d.damping as f32);
         if !(damping.is_finite() && damping >= 0.0) {
             return Err(self.invalid(

@@ -233,6 +233,24 @@ fn numbers_that_would_poison_the_physics_name_the_element() {
             "limit lower -1 must be finite",
         ),
         (
+            robot(r#"xyz="0 0 0""#, "0.1").replace(r#"effort="1""#, r#"effort="nan""#),
+            "joint `j`",
+            "limit effort NaN must not be negative",
+        ),
+        (
+            robot(r#"xyz="0 0 0""#, "0.1").replace(r#"velocity="1""#, r#"velocity="-2""#),
+            "joint `j`",
+            "limit velocity -2 must not be negative",
+        ),
+        (
+            robot(r#"xyz="0 0 0""#, "0.1").replace(
+                "<link name=\"base\"/>",
+                "<link name=\"base\"><inertial><mass value=\"nan\"/><inertia ixx=\"1\" ixy=\"0\" ixz=\"0\" iyy=\"1\" iyz=\"0\" izz=\"1\"/></inertial></link>",
+            ),
+            "link `base` <inertial>",
+            "mass NaN must be positive and finite",
+        ),
+        (
             // It panicked in the contact code of the physics.
             robot(r#"xyz="0 0 0""#, "0.1").replace("0.1 0.1 0.1", "0.1 1e20 0.1"),
             "link `tip` geometry",
