@@ -249,25 +249,10 @@ fn persistence(rule: &Rule) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rules::Outputs;
 
     fn trace(success: bool, values: &[f64]) -> Trace {
-        Trace {
-            success,
-            failure_step: (!success).then(|| values.len() as u32 - 1),
-            warn_ahead_s: crate::eval::WARN_AHEAD_S,
-            outputs: values
-                .iter()
-                .map(|&v| Outputs {
-                    value: Some(v),
-                    ..Outputs::default()
-                })
-                .collect(),
-            human_failure: vec![false; values.len()],
-            takeovers: Vec::new(),
-            total_reward: 0.0,
-            hz: 20.0,
-        }
+        let end = (!success).then(|| values.len() as u32 - 1);
+        crate::eval::tests::value_trace(success, values, end, 20.0)
     }
 
     #[test]

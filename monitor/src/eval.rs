@@ -491,10 +491,16 @@ pub fn evaluate(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn trace(success: bool, values: &[f64], failure_step: Option<u32>) -> Trace {
+    /// A value monitor's trace of `values` at `hz` (the calibration tests' too).
+    pub(crate) fn value_trace(
+        success: bool,
+        values: &[f64],
+        failure_step: Option<u32>,
+        hz: f64,
+    ) -> Trace {
         Trace {
             success,
             failure_step,
@@ -509,8 +515,12 @@ mod tests {
             human_failure: vec![false; values.len()],
             takeovers: Vec::new(),
             total_reward: if success { 1.0 } else { 0.0 },
-            hz: 2.0,
+            hz,
         }
+    }
+
+    fn trace(success: bool, values: &[f64], failure_step: Option<u32>) -> Trace {
+        value_trace(success, values, failure_step, 2.0)
     }
 
     #[test]
