@@ -108,6 +108,7 @@ def without_velocities(names):
 # Calibration, as tandem_monitor::calibrate does it.
 FOLDS = 4
 WARN_AHEAD_S = 1.0
+RECALL_TOLERANCE = 0.1
 
 
 def stretches(episode):
@@ -183,10 +184,14 @@ def calibrate(fit, data, hz, budget, seed):
     if not within:
         (rule, (recall, fa)) = min(scored, key=lambda rf: (rf[1][1], -rf[1][0]))
     else:
+        # A rule that waits longer may flag RECALL_TOLERANCE fewer; of those that wait
+        # longest, one that flags the most, and of these the most reluctant (the first).
         best = max(f[0] for _, f in within)
-        ties = [(r, f) for r, f in within if f[0] >= best - 1e-9]
-        longest = max(r[1] for r, _ in ties)
-        (rule, (recall, fa)) = [(r, f) for r, f in ties if r[1] >= longest][0]
+        close = [(r, f) for r, f in within if f[0] >= best - RECALL_TOLERANCE - 1e-9]
+        longest = max(r[1] for r, _ in close)
+        waiting = [(r, f) for r, f in close if r[1] >= longest]
+        most = max(f[0] for _, f in waiting)
+        (rule, (recall, fa)) = [(r, f) for r, f in waiting if f[0] >= most - 1e-9][0]
     failures = sum(1 for t in traces if not t[1])
     return rule, {
         "status": "calibrated", "false_alarm_budget": budget, "folds": folds,

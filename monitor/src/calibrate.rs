@@ -25,6 +25,13 @@ pub const DEFAULT_FALSE_ALARMS: f64 = 0.1;
 /// Parts the episodes are cross-fitted in (fewer when fewer episodes hold each outcome).
 pub const FOLDS: usize = 4;
 
+/// How much validation recall (a share of failed stretches) a rule that waits longer may
+/// give up against the best: a longer ν or K ignores the short dips of a noisy rollout that
+/// the cleaner validation stretches do not show. `bench monitor` on lift, VBT + HG-DAgger:
+/// with no tolerance the stored value rule (ν = 1 s) alarmed on 100 % of held-out successes,
+/// with 0.1 (ν = 1.5 s) on 0 %, flagging all the failures a second ahead.
+const RECALL_TOLERANCE: f64 = 0.1;
+
 /// Episodes of each outcome calibration needs (one per part at the fewest parts, two).
 const MIN_PER_OUTCOME: usize = 2;
 
@@ -193,13 +200,15 @@ pub fn candidates(kind: MonitorKind, default: &Rule) -> Vec<Rule> {
 }
 
 /// The rule of `candidates` (ordered from the most reluctant to the readiest) that flags the
-/// most failed `traces` at least a second ahead with false alarms on at most `budget` of the
-/// successful ones; among rules that tie, those that wait longest ([`persistence`]), and of
-/// these the most reluctant threshold. The validation stretches are cleaner than a policy's
+/// most failed `traces` in time with false alarms on at most `budget` of the successful ones,
+/// preferring a rule that waits longer ([`persistence`]) when it flags at most
+/// [`RECALL_TOLERANCE`] fewer; of the rules that wait longest, one that flags the most, and
+/// of these the most reluctant threshold. The validation stretches are cleaner than a policy's
 /// rollouts (`bench monitor`: noisy successful rollouts dip lower than any validation
 /// success), so the margin is kept on the side of false alarms: on held-out lift rollouts
-/// the most reluctant tie gave 15–20 % false alarms where the middle one gave 45–100 %. When none meets the budget: the one with the fewest false
-/// alarms. `None` without candidates.
+/// the most reluctant tie gave 15–20 % false alarms where the middle one gave 45–100 %.
+/// When none meets the budget: the one with the fewest false alarms. `None` without
+/// candidates.
 pub fn choose(candidates: &[Rule], traces: &[Trace], budget: f64) -> Option<RuleFigures> {
     let all: Vec<RuleFigures> = candidates.iter().map(|r| figures(r, traces)).collect();
     let within: Vec<&RuleFigures> = all
@@ -220,19 +229,28 @@ pub fn choose(candidates: &[Rule], traces: &[Trace], budget: f64) -> Option<Rule
         .iter()
         .map(|f| f.recall_1s_ahead)
         .fold(f64::NEG_INFINITY, f64::max);
-    let ties: Vec<&&RuleFigures> = within
+    // The rules close enough to the best; of them, those that wait longest.
+    let close: Vec<&&RuleFigures> = within
         .iter()
-        .filter(|f| f.recall_1s_ahead >= best - 1e-9)
+        .filter(|f| f.recall_1s_ahead >= best - RECALL_TOLERANCE - 1e-9)
         .collect();
-    let longest = ties
+    let longest = close
         .iter()
         .map(|f| persistence(&f.rule))
         .fold(f64::NEG_INFINITY, f64::max);
-    let ties: Vec<&&&RuleFigures> = ties
-        .iter()
+    let waiting: Vec<&&RuleFigures> = close
+        .into_iter()
         .filter(|f| persistence(&f.rule) >= longest)
         .collect();
-    ties.first().map(|f| (***f).clone())
+    // Of these, the ones that flag the most; of those, the most reluctant (the first).
+    let most = waiting
+        .iter()
+        .map(|f| f.recall_1s_ahead)
+        .fold(f64::NEG_INFINITY, f64::max);
+    waiting
+        .into_iter()
+        .find(|f| f.recall_1s_ahead >= most - 1e-9)
+        .map(|f| (*f).clone())
 }
 
 /// How long a rule's condition must persist before it alarms (BCVA's ν, Sirius's K): a
