@@ -215,8 +215,8 @@ pub fn fit(
 /// Calibrates `manifest`'s rule for a false-alarm `budget` by cross-fitting (see
 /// [`crate::calibrate`]): each part's model is fitted on the other parts' episodes, run on
 /// that part's stretches, and the kind's rules swept over all of them. The manifest keeps
-/// its default rule when the episodes cannot calibrate it (the calibration says why); a
-/// part's fit that fails is an error, as the whole fit's would be.
+/// its default rule when the episodes cannot calibrate it, or a part's model cannot be
+/// fitted (the calibration says why).
 fn calibrate(
     episodes: &[EpisodeData],
     inputs: &[Vec<Vec<f32>>],
@@ -241,15 +241,20 @@ fn calibrate(
         let part: Vec<EpisodeData> = train.iter().map(|&i| episodes[i].clone()).collect();
         let part_inputs: Vec<Vec<Vec<f32>>> = train.iter().map(|&i| inputs[i].clone()).collect();
         let mut training = Training::new(&part, &part_inputs, &manifest.features, config, stem);
-        let (model, weights, _) = training
-            .model(manifest.features.task_space(), &mut |_| {})
-            .map_err(|e| {
-                MonitorError::NoData(format!(
-                    "calibrating on part {} of {folds} ({} episodes): {e}",
-                    fold + 1,
-                    part.len()
-                ))
-            })?;
+        let (model, weights, _) = match training.model(manifest.features.task_space(), &mut |_| {})
+        {
+            Ok(fitted) => fitted,
+            // The whole set fitted, so the monitor stands; only its rule cannot be chosen.
+            Err(e) => {
+                return Ok(Calibration::Uncalibrated {
+                    reason: format!(
+                        "the model of part {} of {folds} ({} episodes) could not be fitted: {e}",
+                        fold + 1,
+                        part.len()
+                    ),
+                });
+            }
+        };
         let mut fold_manifest = manifest.clone();
         fold_manifest.model = model;
         let Some(monitor) = MonitorFile::in_memory(fold_manifest, &weights) else {
