@@ -428,6 +428,17 @@ fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
         !ok && stderr.contains("share of steps in (0, 1)"),
         "{stderr}"
     );
+    // A copied episode is refused, naming both files, rather than learnt from twice.
+    let first = episodes_in(dir.path()).remove(0);
+    let copy = dir.path().join("copy.mcap");
+    std::fs::copy(&first, &copy).expect("copy");
+    let (ok, _, stderr) = run(&["monitor", "fit", &d, "--kind", "value", "-o", &manifest]);
+    assert!(
+        !ok && stderr.contains("copy.mcap")
+            && stderr.contains(&first.display().to_string())
+            && stderr.contains("are the same episode"),
+        "{stderr}"
+    );
 }
 
 /// The DAgger loop headless, and the behaviour cloning trainer a user points at its rounds:

@@ -143,6 +143,18 @@ pub fn fit(
             other.info.task
         )));
     }
+    // A copied file would be learnt from twice and hashed as two episodes.
+    let mut seen: BTreeMap<&str, &std::path::Path> = BTreeMap::new();
+    for e in episodes {
+        if let Some(first) = seen.insert(&e.info.episode_id, &e.path) {
+            return Err(MonitorError::NoData(format!(
+                "{} and {} are the same episode (id {}): keep one of them",
+                first.display(),
+                e.path.display(),
+                e.info.episode_id
+            )));
+        }
+    }
     let objects = if config.objects {
         if first.objects.is_empty() {
             return Err(MonitorError::NoData(format!(
