@@ -164,7 +164,6 @@ impl FeatureSpec {
         for object in objects {
             names.extend(["dx", "dy", "dz"].map(|axis| format!("{object}_{axis}")));
         }
-
         Ok(Self {
             source: if objects.is_empty() {
                 SOURCE_OBS

@@ -187,17 +187,12 @@ impl MonitorFile {
                 "control_hz 0: the rule's step counts need the control rate".into(),
             ));
         }
-        if matches!(manifest.model, ModelFile::Knn { .. })
-            != (manifest.kind == MonitorKind::Novelty)
-            && !matches!(manifest.model, ModelFile::Onnx { .. })
+        // (An MLP labelled novelty is refused where its outputs are sized, below.)
+        if matches!(manifest.model, ModelFile::Knn { .. }) && manifest.kind != MonitorKind::Novelty
         {
             return Err(bad(format!(
-                "a {} monitor whose model is {}: nearest neighbours measure novelty, an MLP values or classifies",
-                <&str>::from(manifest.kind),
-                match manifest.model {
-                    ModelFile::Knn { .. } => "nearest neighbours",
-                    _ => "an MLP",
-                }
+                "a {} monitor whose model is nearest neighbours, which measure novelty",
+                <&str>::from(manifest.kind)
             )));
         }
         if !(1..=MAX_HISTORY).contains(&manifest.history) {
