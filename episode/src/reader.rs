@@ -545,6 +545,34 @@ impl EpisodeFile {
         }))
     }
 
+    /// Calls `f` on every image of `camera`, in log-time order, one decoded at a time: an
+    /// exporter reads a long camera stream without holding it in memory. `f` returning
+    /// `Break` stops the read.
+    pub fn for_each_image(
+        &self,
+        camera: &str,
+        kind: ImageKind,
+        mut f: impl FnMut(StoredImage) -> ControlFlow<()>,
+    ) -> Result<(), ReadError> {
+        let topic = match kind {
+            ImageKind::Color => topic::camera_image(camera),
+            ImageKind::Depth => topic::camera_depth(camera),
+        };
+        let start = self.info.start_time_ns;
+        self.visit(IndexedReaderOptions::new(), &[&topic], |header, data| {
+            let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
+                topic: topic.clone(),
+                sequence: header.sequence,
+                message: e.to_string(),
+            })?;
+            Ok(f(StoredImage {
+                t: header.log_time.saturating_sub(start) as f64 * 1e-9,
+                step: header.sequence,
+                image,
+            }))
+        })
+    }
+
     fn first_message(
         &self,
         options: IndexedReaderOptions,

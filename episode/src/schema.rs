@@ -685,3 +685,42 @@ impl StepTotals {
         self.last_intervention = step.intervention;
     }
 }
+
+/// Entries of `obs_state` after the joints: TCP position (3), quaternion (4), gripper (1).
+const OBS_TOOL_ENTRIES: usize = 8;
+/// Entries a mobile base adds at the end of `obs_state`.
+const OBS_BASE_ENTRIES: usize = 5;
+
+/// The names of an `obs_state` of `width` entries, in order: `q0` … (joint positions, URDF
+/// order), `qd0` … (velocities), `tcp_x` … `tcp_qw`, `gripper_width`, and a mobile base's
+/// `base_x`, `base_y`, `base_yaw`, `base_v`, `base_w`: what monitors and exporters call them.
+/// A width that fits no such layout (a damaged or foreign file) is named `s0` … instead.
+pub fn obs_state_names(width: usize) -> Vec<String> {
+    if width < OBS_TOOL_ENTRIES {
+        return (0..width).map(|i| format!("s{i}")).collect();
+    }
+    let mobile = width >= OBS_TOOL_ENTRIES + OBS_BASE_ENTRIES && (width - OBS_TOOL_ENTRIES) % 2 == 1;
+    let joints = (width - OBS_TOOL_ENTRIES - if mobile { OBS_BASE_ENTRIES } else { 0 }) / 2;
+    let mut names: Vec<String> = (0..joints).map(|i| format!("q{i}")).collect();
+    names.extend((0..joints).map(|i| format!("qd{i}")));
+    names.extend(
+        [
+            "tcp_x",
+            "tcp_y",
+            "tcp_z",
+            "tcp_qx",
+            "tcp_qy",
+            "tcp_qz",
+            "tcp_qw",
+            "gripper_width",
+        ]
+        .map(String::from),
+    );
+    if mobile {
+        names.extend(["base_x", "base_y", "base_yaw", "base_v", "base_w"].map(String::from));
+    }
+    if names.len() != width {
+        return (0..width).map(|i| format!("s{i}")).collect();
+    }
+    names
+}

@@ -50,30 +50,8 @@ pub struct FeatureSpec {
     pub std: Vec<f32>,
 }
 
-/// The feature names of an `obs_state` of `width` entries.
-pub fn obs_names(width: usize) -> Vec<String> {
-    let mobile = width >= TOOL_FEATURES + BASE_FEATURES && (width - TOOL_FEATURES) % 2 == 1;
-    let joints = (width - TOOL_FEATURES - if mobile { BASE_FEATURES } else { 0 }) / 2;
-    let mut names: Vec<String> = (0..joints).map(|i| format!("q{i}")).collect();
-    names.extend((0..joints).map(|i| format!("qd{i}")));
-    names.extend(
-        [
-            "tcp_x",
-            "tcp_y",
-            "tcp_z",
-            "tcp_qx",
-            "tcp_qy",
-            "tcp_qz",
-            "tcp_qw",
-            "gripper_width",
-        ]
-        .map(String::from),
-    );
-    if mobile {
-        names.extend(["base_x", "base_y", "base_yaw", "base_v", "base_w"].map(String::from));
-    }
-    names
-}
+/// The feature names of an `obs_state` of `width` entries (the episode format's layout).
+pub use tandem_episode::schema::obs_state_names as obs_names;
 
 /// Where each of the task's objects `names` is in `env` (world, m), or `None` if one is
 /// missing: what [`task_state`] reads live.

@@ -10,6 +10,7 @@ mod dagger;
 mod episode;
 mod episodes;
 mod eval;
+mod export;
 mod jobs;
 mod monitor;
 mod policy;
@@ -45,6 +46,8 @@ enum Command {
     Episodes(episodes::EpisodesArgs),
     /// Show, recover or relabel one episode file.
     Episode(episode::EpisodeArgs),
+    /// Write episodes as a dataset policy trainers read (LeRobot v3).
+    Export(export::ExportArgs),
     /// Fit, evaluate or show a runtime monitor.
     Monitor(monitor::MonitorArgs),
     /// Fit a policy by behaviour cloning, show a policy file, or serve it over openpi's WebSocket protocol.
@@ -72,6 +75,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Dagger(args)) => dagger::run(args),
         Some(Command::Episodes(args)) => episodes::run(args),
         Some(Command::Episode(args)) => episode::run(args),
+        Some(Command::Export(args)) => export::run(args),
         Some(Command::Monitor(args)) => monitor::run(args),
         Some(Command::Policy(args)) => policy::run(args),
         Some(Command::Robot(args)) => robot::run(args),

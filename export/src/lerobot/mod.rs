@@ -1,0 +1,615 @@
+//! A LeRobot v3.0 dataset from episode files (`tandem export lerobot`).
+//!
+//! The layout LeRobot 0.4-0.6's `LeRobotDataset` loads:
+//!
+//! - `meta/info.json`: version, rate, features (dtype, shape, names; video info), totals,
+//!   path templates, robot type, splits;
+//! - `meta/tasks.parquet`: one row per task (the episodes' instructions), the string as
+//!   pandas' index `task`;
+//! - `meta/episodes/chunk-000/file-000.parquet`: one row per episode, where its rows and
+//!   frames are (`dataset_to_index` exclusive) and its statistics (`stats/<feature>/<stat>`);
+//! - `meta/stats.json`: every numeric feature's statistics over the dataset;
+//! - `data/chunk-XXX/file-YYY.parquet`: one row per step, exactly the declared features
+//!   (LeRobot's loader refuses an undeclared column);
+//! - `videos/observation.images.<camera>/chunk-XXX/file-YYY.mp4`: each RGB camera as H.264,
+//!   episodes one after another (each from a keyframe, frame `k` of the file at `k / fps`).
+//!
+//! Everything is written into a hidden sibling folder renamed to the output only once
+//! complete, so an interrupted export leaves no dataset that looks finished. The same
+//! episodes give the same bytes.
+
+mod meta;
+mod rows;
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use tandem_episode::{EpisodeFile, ImageKind};
+
+use crate::ExportError;
+use crate::stats::FeatureStats;
+use crate::table::TableWriter;
+use crate::video::{VideoSettings, VideoWriter};
+pub use rows::Feature;
+
+/// Files per chunk folder (LeRobot's `chunks_size`).
+pub const CHUNK_SIZE: usize = 1000;
+/// A data file is closed after the episode that takes it past this size (LeRobot's
+/// `data_files_size_in_mb`).
+pub const DATA_FILE_MB: u64 = 100;
+/// A video file is closed after the episode that takes it past this size (LeRobot's
+/// `video_files_size_in_mb`).
+pub const VIDEO_FILE_MB: u64 = 200;
+
+/// How to write the dataset.
+#[derive(Clone, Debug)]
+pub struct LerobotOptions {
+    /// The dataset folder to create (it must not exist).
+    pub out: PathBuf,
+    /// How camera streams are encoded (`fps` is taken from the episodes).
+    pub video: VideoSettings,
+}
+
+/// What an export wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LerobotSummary {
+    /// Episodes written.
+    pub episodes: usize,
+    /// Rows (frames) written.
+    pub frames: usize,
+    /// Distinct tasks.
+    pub tasks: usize,
+    /// The cameras written as videos.
+    pub cameras: Vec<String>,
+    /// Rows whose camera frame repeats an earlier one (the camera had no image of that step),
+    /// over all cameras.
+    pub repeated_frames: usize,
+    /// Depth streams not exported (LeRobot's RGB videos cannot hold them losslessly).
+    pub depth_streams_skipped: usize,
+    /// Bytes written in all.
+    pub bytes: u64,
+}
+
+/// Progress of an export, for a progress bar.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    /// Episodes written.
+    pub done: usize,
+    /// Episodes to write.
+    pub total: usize,
+}
+
+/// The dataset-wide facts every episode must agree on.
+struct Shape {
+    fps: u32,
+    robot: String,
+    state_width: usize,
+    cameras: Vec<String>,
+}
+
+impl Shape {
+    fn of(episodes: &[EpisodeFile]) -> Result<Shape, ExportError> {
+        let first = &episodes[0];
+        let state_width = first
+            .steps()?
+            .first()
+            .map(|s| s.obs_state.len())
+            .ok_or_else(|| ExportError::Mismatch {
+                path: first.path().to_path_buf(),
+                message: "the episode holds no step".to_string(),
+            })?;
+        let shape = Shape {
+            fps: first.info.control_hz,
+            robot: first.info.robot.clone(),
+            state_width,
+            cameras: first.info.cameras.clone(),
+        };
+        if shape.fps == 0 {
+            return Err(ExportError::Mismatch {
+                path: first.path().to_path_buf(),
+                message: "control_hz is 0".to_string(),
+            });
+        }
+        for e in &episodes[1..] {
+            let differs = |what: &str, theirs: String, ours: String| ExportError::Mismatch {
+                path: e.path().to_path_buf(),
+                message: format!(
+                    "its {what} is {theirs}, the dataset's (from {}) {ours}: export them separately",
+                    first.path().display()
+                ),
+            };
+            if e.info.control_hz != shape.fps {
+                return Err(differs(
+                    "control rate",
+                    format!("{} Hz", e.info.control_hz),
+                    format!("{} Hz", shape.fps),
+                ));
+            }
+            if e.info.robot != shape.robot {
+                return Err(differs("robot", e.info.robot.clone(), shape.robot.clone()));
+            }
+            if e.info.cameras != shape.cameras {
+                return Err(differs(
+                    "camera set",
+                    format!("{:?}", e.info.cameras),
+                    format!("{:?}", shape.cameras),
+                ));
+            }
+        }
+        Ok(shape)
+    }
+}
+
+/// One camera's video stream over the dataset: the open file and where it is.
+struct CameraStream {
+    name: String,
+    key: String,
+    size: Option<(u32, u32)>,
+    writer: Option<VideoWriter>,
+    /// Files closed so far (the open one's number).
+    file_number: usize,
+    histograms: [[u64; 256]; 3],
+    frames: i64,
+}
+
+/// Where one episode's frames of one camera went.
+struct CameraPlacement {
+    chunk: usize,
+    file: usize,
+    from_timestamp: f64,
+    to_timestamp: f64,
+    stats: FeatureStats,
+}
+
+/// Writes the LeRobot v3.0 dataset of `episodes` (in order) to `options.out`.
+pub fn export(
+    episodes: &[EpisodeFile],
+    options: &LerobotOptions,
+    mut progress: impl FnMut(Progress),
+) -> Result<LerobotSummary, ExportError> {
+    if episodes.is_empty() {
+        return Err(ExportError::Usage("no episode to export".to_string()));
+    }
+    let out = &options.out;
+    if out.exists() {
+        return Err(ExportError::Usage(format!(
+            "{} exists: choose a new folder (an export never writes into an existing one)",
+            out.display()
+        )));
+    }
+    let staging = staging_dir(out)?;
+    match write_all(episodes, options, &staging, &mut progress) {
+        Ok(summary) => {
+            fs::rename(&staging, out).map_err(|e| ExportError::io(out, e))?;
+            Ok(summary)
+        }
+        Err(e) => {
+            // Nothing half-written stays behind; the episodes were only read.
+            let _ = fs::remove_dir_all(&staging);
+            Err(e)
+        }
+    }
+}
+
+/// The hidden sibling folder an export is written in, emptied of an earlier interrupted one.
+fn staging_dir(out: &Path) -> Result<PathBuf, ExportError> {
+    let name = out
+        .file_name()
+        .ok_or_else(|| ExportError::Usage(format!("{}: not a folder name", out.display())))?;
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty());
+    let parent = parent.unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return Err(ExportError::Usage(format!(
+            "{}: its parent folder does not exist",
+            out.display()
+        )));
+    }
+    let staging = parent.join(format!(".{}.partial", name.to_string_lossy()));
+    if staging.exists() {
+        fs::remove_dir_all(&staging).map_err(|e| ExportError::io(&staging, e))?;
+    }
+    fs::create_dir_all(&staging).map_err(|e| ExportError::io(&staging, e))?;
+    Ok(staging)
+}
+
+fn write_all(
+    episodes: &[EpisodeFile],
+    options: &LerobotOptions,
+    root: &Path,
+    progress: &mut impl FnMut(Progress),
+) -> Result<LerobotSummary, ExportError> {
+    let shape = Shape::of(episodes)?;
+    let video = VideoSettings {
+        fps: shape.fps,
+        ..options.video
+    };
+    let tasks = task_list(episodes);
+    // The optional action columns exist when some episode's metadata says a policy ran or a
+    // human was recorded; decided from the steps themselves, read once more below.
+    let (mut policy_action, mut human_action) = (false, false);
+    for e in episodes {
+        for s in e.steps()? {
+            policy_action |= s.policy_action.is_some();
+            human_action |= s.human_action.is_some();
+        }
+    }
+    let features = rows::features(shape.state_width, policy_action, human_action);
+    let mut cameras: Vec<CameraStream> = shape
+        .cameras
+        .iter()
+        .map(|name| CameraStream {
+            name: name.clone(),
+            key: format!("observation.images.{name}"),
+            size: None,
+            writer: None,
+            file_number: 0,
+            histograms: [[0; 256]; 3],
+            frames: 0,
+        })
+        .collect();
+    let mut data: Option<TableWriter> = None;
+    let mut data_file_number = 0usize;
+    let mut data_file_bytes = 0u64;
+    let mut all_rows: BTreeMap<&'static str, (usize, Vec<f32>)> = BTreeMap::new();
+    let mut episode_rows = Vec::new();
+    let mut repeated_frames = 0;
+    let mut depth_streams_skipped = 0;
+    let mut index = 0i64;
+    for (e, episode) in episodes.iter().enumerate() {
+        let task_index = tasks
+            .iter()
+            .position(|t| *t == task_of(episode))
+            .unwrap_or(0) as i64;
+        let at = rows::Placement {
+            episode_index: e as i64,
+            first_index: index,
+            task_index,
+            fps: shape.fps,
+        };
+        let table = rows::read(episode, &features, at)?;
+        if data.is_none() {
+            let path = root.join(data_path(data_file_number));
+            create_parent(&path)?;
+            data = Some(TableWriter::create(&path, &table.columns, Vec::new())?);
+        }
+        let (data_chunk, data_file) = chunk_of(data_file_number);
+        if let Some(writer) = data.as_mut() {
+            writer.write(table.len, &table.columns)?;
+        }
+        data_file_bytes += (table.len * row_bytes(&features)) as u64;
+        if data_file_bytes > DATA_FILE_MB << 20 {
+            if let Some(writer) = data.take() {
+                writer.finish()?;
+            }
+            data_file_number += 1;
+            data_file_bytes = 0;
+        }
+        for column in &table.columns {
+            if let Some(s) = table.stats.iter().find(|(n, _)| *n == column.name) {
+                let width = s.1.min.len();
+                let entry = all_rows.entry(s.0).or_insert((width, Vec::new()));
+                if let crate::table::Values::F32(v) = &column.values {
+                    entry.1.extend_from_slice(v);
+                } else {
+                    entry.1.extend(numeric_values(&column.values));
+                }
+            }
+        }
+        let mut placements = Vec::new();
+        for camera in &mut cameras {
+            let (placement, repeated) = write_camera(episode, camera, table.len, root, video)?;
+            repeated_frames += repeated;
+            placements.push(placement);
+        }
+        depth_streams_skipped += episode
+            .topics()
+            .iter()
+            .filter(|t| t.topic.ends_with("/depth"))
+            .count();
+        episode_rows.push(meta::EpisodeRow {
+            episode_index: e as i64,
+            task: tasks[task_index as usize].clone(),
+            length: table.len as i64,
+            data_chunk,
+            data_file,
+            from_index: index,
+            to_index: index + table.len as i64,
+            cameras: placements
+                .into_iter()
+                .map(|p| meta::CameraRow {
+                    chunk: p.chunk,
+                    file: p.file,
+                    from_timestamp: p.from_timestamp,
+                    to_timestamp: p.to_timestamp,
+                    stats: p.stats,
+                })
+                .collect(),
+            stats: table.stats,
+            episode_id: episode.info.episode_id.clone(),
+            protocol: episode.info.protocol.clone(),
+            success: episode.outcome.success,
+            seed: episode.info.seed,
+        });
+        index += table.len as i64;
+        progress(Progress {
+            done: e + 1,
+            total: episodes.len(),
+        });
+    }
+    if let Some(writer) = data.take() {
+        writer.finish()?;
+    }
+    let mut dataset_stats: Vec<(String, FeatureStats)> = all_rows
+        .into_iter()
+        .map(|(name, (width, values))| (name.to_string(), FeatureStats::of_vectors(&values, width)))
+        .collect();
+    let mut camera_info = Vec::new();
+    for camera in cameras {
+        if let Some(writer) = camera.writer {
+            writer.finish()?;
+        }
+        dataset_stats.push((
+            camera.key.clone(),
+            FeatureStats::of_histograms(&camera.histograms, camera.frames),
+        ));
+        let (width, height) = camera.size.unwrap_or((0, 0));
+        camera_info.push(meta::CameraInfo {
+            key: camera.key,
+            width,
+            height,
+        });
+    }
+    let frames = index as usize;
+    meta::write_tasks(root, &tasks)?;
+    meta::write_episodes(root, &episode_rows, &features, &camera_info)?;
+    meta::write_stats(root, &dataset_stats)?;
+    meta::write_info(
+        root,
+        &meta::Info {
+            robot_type: &shape.robot,
+            fps: shape.fps,
+            episodes: episodes.len(),
+            frames,
+            tasks: tasks.len(),
+            features: &features,
+            cameras: &camera_info,
+            video,
+        },
+    )?;
+    Ok(LerobotSummary {
+        episodes: episodes.len(),
+        frames,
+        tasks: tasks.len(),
+        cameras: shape.cameras,
+        repeated_frames,
+        depth_streams_skipped,
+        bytes: folder_bytes(root),
+    })
+}
+
+/// Writes `episode`'s frames of `camera`, one per row: the image of each step, or where a
+/// step has none the latest earlier one (the first image before it). Returns where they went
+/// and how many rows repeat a frame.
+fn write_camera(
+    episode: &EpisodeFile,
+    camera: &mut CameraStream,
+    rows: usize,
+    root: &Path,
+    video: VideoSettings,
+) -> Result<(CameraPlacement, usize), ExportError> {
+    let path = episode.path();
+    let mismatch = |message: String| ExportError::Mismatch {
+        path: path.to_path_buf(),
+        message,
+    };
+    if camera
+        .writer
+        .as_ref()
+        .is_some_and(|w| w.bytes() > VIDEO_FILE_MB << 20)
+    {
+        if let Some(writer) = camera.writer.take() {
+            writer.finish()?;
+        }
+        camera.file_number += 1;
+    }
+    let mut histograms = [[0u64; 256]; 3];
+    let mut next_row = 0usize;
+    let mut last: Option<Vec<u8>> = None;
+    let mut repeated = 0usize;
+    let mut failure: Option<ExportError> = None;
+    let mut from_timestamp = None;
+    let mut push = |camera: &mut CameraStream, rgb: &[u8], count: usize| -> Result<(), ExportError> {
+        let writer = match camera.writer.as_mut() {
+            Some(w) => w,
+            None => {
+                let (w, h) = camera.size.unwrap_or((0, 0));
+                let file = root.join(video_path(&camera.key, camera.file_number));
+                create_parent(&file)?;
+                camera.writer.insert(VideoWriter::new(&file, w as usize, h as usize, video)?)
+            }
+        };
+        if from_timestamp.is_none() {
+            from_timestamp = Some(writer.next_timestamp());
+            writer.start_episode();
+        }
+        for _ in 0..count {
+            writer.push(rgb)?;
+        }
+        Ok(())
+    };
+    let name = camera.name.clone();
+    episode.for_each_image(&name, ImageKind::Color, |stored| {
+        let step = stored.step as usize;
+        if step < next_row || step >= rows {
+            return ControlFlow::Continue(());
+        }
+        let result = (|| {
+            let rgb = packed_rgb(&stored.image).map_err(|m| {
+                mismatch(format!("camera `{}`, step {step}: {m}", camera.name))
+            })?;
+            let size = (stored.image.width, stored.image.height);
+            match camera.size {
+                None => camera.size = Some(size),
+                Some(s) if s != size => {
+                    return Err(mismatch(format!(
+                        "camera `{}` is {}×{} at step {step}, the dataset's {}×{}",
+                        camera.name, size.0, size.1, s.0, s.1
+                    )));
+                }
+                Some(_) => {}
+            }
+            for (i, v) in rgb.iter().enumerate() {
+                histograms[i % 3][*v as usize] += 1;
+            }
+            // Rows before this image: the previous image, or this one before the first.
+            let gap = step - next_row;
+            match &last {
+                Some(previous) => push(camera, previous, gap)?,
+                None => push(camera, &rgb, gap)?,
+            }
+            repeated += gap;
+            push(camera, &rgb, 1)?;
+            next_row = step + 1;
+            last = Some(rgb);
+            Ok(())
+        })();
+        match result {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                failure = Some(e);
+                ControlFlow::Break(())
+            }
+        }
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let Some(previous) = last else {
+        return Err(mismatch(format!(
+            "camera `{}` has no image: the dataset's other episodes have it",
+            camera.name
+        )));
+    };
+    let tail = rows - next_row;
+    push(camera, &previous, tail)?;
+    repeated += tail;
+    let frames = (rows - repeated) as i64;
+    for (c, h) in histograms.iter().enumerate() {
+        for (v, n) in h.iter().enumerate() {
+            camera.histograms[c][v] += n;
+        }
+    }
+    camera.frames += frames;
+    let from = from_timestamp.unwrap_or(0.0);
+    let (chunk, file) = chunk_of(camera.file_number);
+    Ok((
+        CameraPlacement {
+            chunk,
+            file,
+            from_timestamp: from,
+            to_timestamp: from + rows as f64 / f64::from(video.fps),
+            stats: FeatureStats::of_histograms(&histograms, frames),
+        },
+        repeated,
+    ))
+}
+
+/// An `rgb8` image's pixels without row padding.
+fn packed_rgb(image: &foxglove::messages::RawImage) -> Result<Vec<u8>, String> {
+    if image.encoding != "rgb8" {
+        return Err(format!("encoding `{}`, not rgb8", image.encoding));
+    }
+    let (w, h, step) = (
+        image.width as usize,
+        image.height as usize,
+        image.step as usize,
+    );
+    if step < w * 3 || image.data.len() < step * h {
+        return Err(format!(
+            "{} bytes cannot hold {w}×{h} rgb8 rows of {step} bytes",
+            image.data.len()
+        ));
+    }
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for row in image.data.chunks(step).take(h) {
+        rgb.extend_from_slice(&row[..w * 3]);
+    }
+    Ok(rgb)
+}
+
+fn numeric_values(values: &crate::table::Values) -> Vec<f32> {
+    use crate::table::Values;
+    match values {
+        Values::F32(v) => v.clone(),
+        Values::F64(v) => v.iter().map(|x| *x as f32).collect(),
+        Values::I64(v) => v.iter().map(|x| *x as f32).collect(),
+        Values::Bool(v) => v.iter().map(|x| f32::from(u8::from(*x))).collect(),
+        Values::Str(_) => Vec::new(),
+    }
+}
+
+/// The episode's task string: its language instruction, or the task's name without one.
+fn task_of(episode: &EpisodeFile) -> String {
+    if episode.info.instruction.is_empty() {
+        episode.info.task.clone()
+    } else {
+        episode.info.instruction.clone()
+    }
+}
+
+/// The distinct tasks, in order of first appearance.
+fn task_list(episodes: &[EpisodeFile]) -> Vec<String> {
+    let mut tasks: Vec<String> = Vec::new();
+    for e in episodes {
+        let t = task_of(e);
+        if !tasks.contains(&t) {
+            tasks.push(t);
+        }
+    }
+    tasks
+}
+
+/// A file number's chunk and index within it.
+fn chunk_of(number: usize) -> (usize, usize) {
+    (number / CHUNK_SIZE, number % CHUNK_SIZE)
+}
+
+/// The data file of a number, as `info.json`'s `data_path` template makes it.
+fn data_path(number: usize) -> String {
+    let (chunk, file) = chunk_of(number);
+    format!("data/chunk-{chunk:03}/file-{file:03}.parquet")
+}
+
+/// A camera's video file of a number, as `info.json`'s `video_path` template makes it.
+fn video_path(key: &str, number: usize) -> String {
+    let (chunk, file) = chunk_of(number);
+    format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4")
+}
+
+fn create_parent(path: &Path) -> Result<(), ExportError> {
+    match path.parent() {
+        Some(dir) => fs::create_dir_all(dir).map_err(|e| ExportError::io(dir, e)),
+        None => Ok(()),
+    }
+}
+
+/// A row's size in the data table, roughly (for closing files near their size).
+fn row_bytes(features: &[Feature]) -> usize {
+    features.iter().map(|f| 4 * f.width.max(1)).sum()
+}
+
+/// Bytes of every file under `dir`.
+fn folder_bytes(dir: &Path) -> u64 {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => folder_bytes(&e.path()),
+            _ => e.metadata().map_or(0, |m| m.len()),
+        })
+        .sum()
+}

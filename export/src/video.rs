@@ -1,0 +1,371 @@
+//! H.264 video files: RGB frames encoded with OpenH264 and muxed into MP4.
+//!
+//! One [`VideoWriter`] per file; frames arrive at a constant rate, so frame `k` is shown at
+//! `k / fps` exactly (the MP4 time scale is a multiple of the rate), which is what LeRobot's
+//! decoders look frames up by. There are no B-frames (OpenH264's baseline profile), an IDR frame
+//! starts every episode ([`VideoWriter::start_episode`]) and every `keyframe_interval` frames,
+//! and the encoder runs on one thread, so the same frames give the same bytes.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use bytes::Bytes;
+use mp4::{AvcConfig, MediaConfig, Mp4Config, Mp4Sample, Mp4Writer, TrackConfig, TrackType};
+use openh264::{OpenH264API, Timestamp};
+use openh264::encoder::{
+    Complexity, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, QpRange,
+    RateControlMode, VuiConfig,
+};
+use openh264::formats::{RgbSliceU8, YUVBuffer};
+
+use crate::ExportError;
+
+/// MP4 ticks per frame: the track's time scale is `fps × TICKS_PER_FRAME`.
+const TICKS_PER_FRAME: u32 = 1000;
+
+/// The default quantiser (measured on the built-in cameras by `tandem bench export`).
+pub const DEFAULT_QP: u8 = 24;
+
+/// How the frames are encoded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VideoSettings {
+    /// Frames per second (the episodes' control rate).
+    pub fps: u32,
+    /// Frames between keyframes within an episode (seeking decodes from the previous one).
+    pub keyframe_interval: u32,
+    /// The quantiser of every frame (0-51; lower keeps more detail and takes more bytes):
+    /// constant quality, with no rate control that could drop a frame.
+    pub qp: u8,
+}
+
+impl VideoSettings {
+    /// The defaults at `fps`: a keyframe a second, quantiser [`DEFAULT_QP`].
+    pub fn at(fps: u32) -> Self {
+        VideoSettings {
+            fps,
+            keyframe_interval: fps.max(1),
+            qp: DEFAULT_QP,
+        }
+    }
+}
+
+/// An MP4 file of one camera being written, frame by frame.
+pub struct VideoWriter {
+    path: PathBuf,
+    width: usize,
+    height: usize,
+    settings: VideoSettings,
+    encoder: Encoder,
+    yuv: YUVBuffer,
+    /// Opened at the first frame, whose parameter sets the track's configuration needs.
+    mp4: Option<Mp4Writer<BufWriter<File>>>,
+    frames: u64,
+    bytes: u64,
+}
+
+impl VideoWriter {
+    /// A writer of `width` × `height` RGB frames into `path` (created at the first frame).
+    /// Both sides must be even (4:2:0 chroma).
+    pub fn new(
+        path: &Path,
+        width: usize,
+        height: usize,
+        settings: VideoSettings,
+    ) -> Result<Self, ExportError> {
+        if width == 0 || height == 0 || width % 2 == 1 || height % 2 == 1 {
+            return Err(ExportError::Video {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{width}×{height} images cannot be encoded as H.264 4:2:0 (both sides must be even and non-zero)"
+                ),
+            });
+        }
+        let qp = settings.qp.min(51);
+        let config = EncoderConfig::new()
+            .skip_frames(false)
+            .max_frame_rate(FrameRate::from_hz(settings.fps as f32))
+            .rate_control_mode(RateControlMode::Off)
+            .complexity(Complexity::Medium)
+            .qp(QpRange::new(qp, qp))
+            .intra_frame_period(IntraFramePeriod::from_num_frames(settings.keyframe_interval))
+            .scene_change_detect(false)
+            .num_threads(1)
+            // OpenH264's RGB conversion is BT.601, limited range.
+            .vui(VuiConfig::bt601());
+        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
+            .map_err(|e| ExportError::Video {
+                path: path.to_path_buf(),
+                message: format!("the H.264 encoder did not start: {e}"),
+            })?;
+        Ok(VideoWriter {
+            path: path.to_path_buf(),
+            width,
+            height,
+            settings,
+            encoder,
+            yuv: YUVBuffer::new(width, height),
+            mp4: None,
+            frames: 0,
+            bytes: 0,
+        })
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Bytes of encoded video written so far.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// The time at which the next frame is shown (s from the file's start).
+    pub fn next_timestamp(&self) -> f64 {
+        self.frames as f64 / f64::from(self.settings.fps)
+    }
+
+    /// Makes the next frame a keyframe: an episode starts there, and decoding it needs no
+    /// earlier frame.
+    pub fn start_episode(&mut self) {
+        self.encoder.force_intra_frame();
+    }
+
+    /// Encodes one frame of tightly packed `rgb8` pixels (`width × height × 3` bytes).
+    pub fn push(&mut self, rgb: &[u8]) -> Result<(), ExportError> {
+        if rgb.len() != self.width * self.height * 3 {
+            return Err(self.error(format!(
+                "a frame of {} bytes is not {}×{} rgb8",
+                rgb.len(),
+                self.width,
+                self.height
+            )));
+        }
+        self.yuv
+            .read_rgb8(RgbSliceU8::new(rgb, (self.width, self.height)));
+        let stream = self
+            .encoder
+            .encode_at(
+                &self.yuv,
+                Timestamp::from_millis(self.frames * 1000 / u64::from(self.settings.fps)),
+            )
+            .map_err(|e| ExportError::Video {
+                path: self.path.clone(),
+                message: format!("frame {}: {e}", self.frames),
+            })?;
+        let keyframe = matches!(stream.frame_type(), FrameType::IDR | FrameType::I);
+        let mut sps = None;
+        let mut pps = None;
+        let mut sample = Vec::new();
+        for l in 0..stream.num_layers() {
+            let Some(layer) = stream.layer(l) else {
+                continue;
+            };
+            for n in 0..layer.nal_count() {
+                let Some(nal) = layer.nal_unit(n).map(strip_start_code) else {
+                    continue;
+                };
+                match nal.first().map(|b| b & 0x1f) {
+                    Some(7) => sps = Some(nal.to_vec()),
+                    Some(8) => pps = Some(nal.to_vec()),
+                    Some(_) => {
+                        // AVCC: each NAL unit behind its 4-byte big-endian length.
+                        sample.extend_from_slice(&(nal.len() as u32).to_be_bytes());
+                        sample.extend_from_slice(nal);
+                    }
+                    None => {}
+                }
+            }
+        }
+        if sample.is_empty() {
+            return Err(self.error(format!(
+                "frame {}: the encoder produced no picture",
+                self.frames
+            )));
+        }
+        if self.mp4.is_none() {
+            let (Some(sps), Some(pps)) = (sps, pps) else {
+                return Err(self.error("the first frame carries no SPS / PPS".to_string()));
+            };
+            self.mp4 = Some(self.open(sps, pps)?);
+        }
+        let ticks = u64::from(TICKS_PER_FRAME);
+        let sample = Mp4Sample {
+            start_time: self.frames * ticks,
+            duration: TICKS_PER_FRAME,
+            rendering_offset: 0,
+            is_sync: keyframe,
+            bytes: Bytes::from(sample),
+        };
+        self.bytes += sample.bytes.len() as u64;
+        let path = self.path.clone();
+        if let Some(mp4) = self.mp4.as_mut() {
+            mp4.write_sample(1, &sample)
+                .map_err(|e| ExportError::Video {
+                    path,
+                    message: e.to_string(),
+                })?;
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    fn open(&self, sps: Vec<u8>, pps: Vec<u8>) -> Result<Mp4Writer<BufWriter<File>>, ExportError> {
+        let file = File::create(&self.path).map_err(|e| ExportError::io(&self.path, e))?;
+        let brand = |s: &str| s.parse().map_err(|e: mp4::Error| self.error(e.to_string()));
+        let config = Mp4Config {
+            major_brand: brand("isom")?,
+            minor_version: 512,
+            compatible_brands: vec![brand("isom")?, brand("iso2")?, brand("avc1")?, brand("mp41")?],
+            timescale: self.settings.fps * TICKS_PER_FRAME,
+        };
+        let mut mp4 = Mp4Writer::write_start(BufWriter::new(file), &config)
+            .map_err(|e| self.error(e.to_string()))?;
+        let track = TrackConfig {
+            track_type: TrackType::Video,
+            timescale: self.settings.fps * TICKS_PER_FRAME,
+            language: "und".to_string(),
+            media_conf: MediaConfig::AvcConfig(AvcConfig {
+                width: self.width as u16,
+                height: self.height as u16,
+                seq_param_set: sps,
+                pic_param_set: pps,
+            }),
+        };
+        mp4.add_track(&track).map_err(|e| self.error(e.to_string()))?;
+        Ok(mp4)
+    }
+
+    /// Finishes the file (its index) and flushes it to disk. A writer that saw no frame
+    /// writes no file.
+    pub fn finish(self) -> Result<(), ExportError> {
+        let Some(mut mp4) = self.mp4 else {
+            return Ok(());
+        };
+        let path = self.path;
+        let fail = |message: String| ExportError::Video {
+            path: path.clone(),
+            message,
+        };
+        mp4.write_end().map_err(|e| fail(e.to_string()))?;
+        let file = mp4
+            .into_writer()
+            .into_inner()
+            .map_err(|e| ExportError::io(&path, e.into_error()))?;
+        file.sync_all().map_err(|e| ExportError::io(&path, e))
+    }
+
+    fn error(&self, message: String) -> ExportError {
+        ExportError::Video {
+            path: self.path.clone(),
+            message,
+        }
+    }
+}
+
+/// A NAL unit without its Annex B start code.
+fn strip_start_code(nal: &[u8]) -> &[u8] {
+    if nal.starts_with(&[0, 0, 0, 1]) {
+        &nal[4..]
+    } else if nal.starts_with(&[0, 0, 1]) {
+        &nal[3..]
+    } else {
+        nal
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use openh264::decoder::Decoder;
+    use openh264::formats::YUVSource;
+
+    /// A moving gradient with a square: enough structure to measure the encoder's loss.
+    fn frame(width: usize, height: usize, k: usize) -> Vec<u8> {
+        let mut rgb = vec![0u8; width * height * 3];
+        for y in 0..height {
+            for x in 0..width {
+                let i = 3 * (y * width + x);
+                // A grey square moving over smooth colour gradients.
+                let inside = (x + width - 2 * k % width) % width < 16 && y > 8 && y < 24;
+                let lift = if inside { 60 } else { 0 };
+                rgb[i] = (x * 150 / width + lift) as u8;
+                rgb[i + 1] = (y * 150 / height + lift) as u8;
+                rgb[i + 2] = (60 + k + lift) as u8;
+            }
+        }
+        rgb
+    }
+
+    fn psnr(a: &[u8], b: &[u8]) -> f64 {
+        let mse = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
+            .sum::<f64>()
+            / a.len() as f64;
+        10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
+    }
+
+    #[test]
+    fn frames_come_back_close_and_the_file_is_deterministic() {
+        let (w, h) = (64, 48);
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str| {
+            let path = dir.path().join(name);
+            let settings = VideoSettings {
+                qp: 16,
+                ..VideoSettings::at(20)
+            };
+            let mut video = VideoWriter::new(&path, w, h, settings).unwrap();
+            video.start_episode();
+            for k in 0..30 {
+                video.push(&frame(w, h, k)).unwrap();
+            }
+            assert_eq!(video.frames(), 30);
+            video.finish().unwrap();
+            std::fs::read(path).unwrap()
+        };
+        let (a, b) = (write("a.mp4"), write("b.mp4"));
+        assert_eq!(a, b, "the same frames gave different files");
+
+        // Read the samples back out of the MP4 and decode them.
+        let size = a.len() as u64;
+        let mut reader = mp4::Mp4Reader::read_header(std::io::Cursor::new(a), size).unwrap();
+        let track = reader.tracks().get(&1).unwrap();
+        assert_eq!(track.sample_count(), 30);
+        let sps = track.sequence_parameter_set().unwrap().to_vec();
+        let pps = track.picture_parameter_set().unwrap().to_vec();
+        let mut decoder = Decoder::new().unwrap();
+        let mut annexb = |nal: &[u8]| [&[0u8, 0, 0, 1][..], nal].concat();
+        decoder.decode(&annexb(&sps)).ok();
+        decoder.decode(&annexb(&pps)).ok();
+        for k in 0..30u32 {
+            let sample = reader.read_sample(1, k + 1).unwrap().unwrap();
+            assert_eq!(sample.start_time, u64::from(k) * 1000, "frame {k} is not at k/fps");
+            assert_eq!(sample.is_sync, k % 20 == 0, "frame {k}");
+            let mut stream = Vec::new();
+            let mut rest = &sample.bytes[..];
+            while rest.len() >= 4 {
+                let n = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;
+                stream.extend(annexb(&rest[4..4 + n]));
+                rest = &rest[4 + n..];
+            }
+            let picture = decoder.decode(&stream).unwrap().unwrap();
+            let mut rgb = vec![0u8; w * h * 3];
+            assert_eq!(picture.dimensions(), (w, h));
+            picture.write_rgb8(&mut rgb);
+            let p = psnr(&rgb, &frame(w, h, k as usize));
+            assert!(p > 34.0, "frame {k}: PSNR {p:.1} dB");
+        }
+    }
+
+    #[test]
+    fn odd_sizes_are_refused_by_name() {
+        let e = VideoWriter::new(Path::new("x.mp4"), 63, 48, VideoSettings::at(20))
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("x.mp4") && e.to_string().contains("even"), "{e}");
+    }
+}
