@@ -699,7 +699,8 @@ pub fn obs_state_names(width: usize) -> Vec<String> {
     if width < OBS_TOOL_ENTRIES {
         return (0..width).map(|i| format!("s{i}")).collect();
     }
-    let mobile = width >= OBS_TOOL_ENTRIES + OBS_BASE_ENTRIES && (width - OBS_TOOL_ENTRIES) % 2 == 1;
+    let mobile =
+        width >= OBS_TOOL_ENTRIES + OBS_BASE_ENTRIES && (width - OBS_TOOL_ENTRIES) % 2 == 1;
     let joints = (width - OBS_TOOL_ENTRIES - if mobile { OBS_BASE_ENTRIES } else { 0 }) / 2;
     let mut names: Vec<String> = (0..joints).map(|i| format!("q{i}")).collect();
     names.extend((0..joints).map(|i| format!("qd{i}")));

@@ -127,7 +127,10 @@ impl FeatureStats {
         for (q, (_, name)) in QUANTILES.iter().enumerate() {
             entries.push((name, &self.quantiles[q]));
         }
-        if entries.iter().any(|(_, v)| v.iter().any(|x| !x.is_finite())) {
+        if entries
+            .iter()
+            .any(|(_, v)| v.iter().any(|x| !x.is_finite()))
+        {
             return None;
         }
         let mut map = Map::new();

@@ -195,12 +195,9 @@ impl TableWriter {
             .set_key_value_metadata(metadata)
             .build();
         let file = File::create(path).map_err(|e| ExportError::io(path, e))?;
-        let writer = SerializedFileWriter::new(
-            BufWriter::new(file),
-            Arc::new(schema),
-            Arc::new(properties),
-        )
-        .map_err(bad)?;
+        let writer =
+            SerializedFileWriter::new(BufWriter::new(file), Arc::new(schema), Arc::new(properties))
+                .map_err(bad)?;
         Ok(TableWriter {
             writer,
             names: schema_of.iter().map(|c| c.name.clone()).collect(),
@@ -329,7 +326,11 @@ mod tests {
         let path = dir.path().join("t.parquet");
         let columns = vec![
             Column::scalar("index", Values::I64(vec![0, 1])),
-            Column::list("observation.state", &[2], Values::F32(vec![1.0, 2.0, 3.0, 4.0])),
+            Column::list(
+                "observation.state",
+                &[2],
+                Values::F32(vec![1.0, 2.0, 3.0, 4.0]),
+            ),
             Column::scalar("phase", Values::Str(vec!["fail".into(), "recover".into()])),
         ];
         write_table(&path, 2, &columns, vec![]).unwrap();

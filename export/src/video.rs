@@ -12,12 +12,12 @@ use std::path::{Path, PathBuf};
 
 use bytes::Bytes;
 use mp4::{AvcConfig, MediaConfig, Mp4Config, Mp4Sample, Mp4Writer, TrackConfig, TrackType};
-use openh264::{OpenH264API, Timestamp};
 use openh264::encoder::{
     Complexity, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, QpRange,
     RateControlMode, VuiConfig,
 };
 use openh264::formats::{RgbSliceU8, YUVBuffer};
+use openh264::{OpenH264API, Timestamp};
 
 use crate::ExportError;
 
@@ -88,15 +88,19 @@ impl VideoWriter {
             .rate_control_mode(RateControlMode::Off)
             .complexity(Complexity::Medium)
             .qp(QpRange::new(qp, qp))
-            .intra_frame_period(IntraFramePeriod::from_num_frames(settings.keyframe_interval))
+            .intra_frame_period(IntraFramePeriod::from_num_frames(
+                settings.keyframe_interval,
+            ))
             .scene_change_detect(false)
             .num_threads(1)
             // OpenH264's RGB conversion is BT.601, limited range.
             .vui(VuiConfig::bt601());
-        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
-            .map_err(|e| ExportError::Video {
-                path: path.to_path_buf(),
-                message: format!("the H.264 encoder did not start: {e}"),
+        let encoder =
+            Encoder::with_api_config(OpenH264API::from_source(), config).map_err(|e| {
+                ExportError::Video {
+                    path: path.to_path_buf(),
+                    message: format!("the H.264 encoder did not start: {e}"),
+                }
             })?;
         Ok(VideoWriter {
             path: path.to_path_buf(),
@@ -217,7 +221,12 @@ impl VideoWriter {
         let config = Mp4Config {
             major_brand: brand("isom")?,
             minor_version: 512,
-            compatible_brands: vec![brand("isom")?, brand("iso2")?, brand("avc1")?, brand("mp41")?],
+            compatible_brands: vec![
+                brand("isom")?,
+                brand("iso2")?,
+                brand("avc1")?,
+                brand("mp41")?,
+            ],
             timescale: self.settings.fps * TICKS_PER_FRAME,
         };
         let mut mp4 = Mp4Writer::write_start(BufWriter::new(file), &config)
@@ -233,7 +242,8 @@ impl VideoWriter {
                 pic_param_set: pps,
             }),
         };
-        mp4.add_track(&track).map_err(|e| self.error(e.to_string()))?;
+        mp4.add_track(&track)
+            .map_err(|e| self.error(e.to_string()))?;
         Ok(mp4)
     }
 
@@ -343,7 +353,11 @@ mod tests {
         decoder.decode(&annexb(&pps)).ok();
         for k in 0..30u32 {
             let sample = reader.read_sample(1, k + 1).unwrap().unwrap();
-            assert_eq!(sample.start_time, u64::from(k) * 1000, "frame {k} is not at k/fps");
+            assert_eq!(
+                sample.start_time,
+                u64::from(k) * 1000,
+                "frame {k} is not at k/fps"
+            );
             assert_eq!(sample.is_sync, k % 20 == 0, "frame {k}");
             let mut stream = Vec::new();
             let mut rest = &sample.bytes[..];
@@ -366,6 +380,9 @@ mod tests {
         let e = VideoWriter::new(Path::new("x.mp4"), 63, 48, VideoSettings::at(20))
             .err()
             .unwrap();
-        assert!(e.to_string().contains("x.mp4") && e.to_string().contains("even"), "{e}");
+        assert!(
+            e.to_string().contains("x.mp4") && e.to_string().contains("even"),
+            "{e}"
+        );
     }
 }

@@ -11,8 +11,10 @@ use tandem_export::video::{DEFAULT_QP, VideoSettings};
 
 /// Options of `tandem export`.
 #[derive(Args, Debug)]
-#[command(after_help = "robomimic / Sirius HDF5 is written by the Python example: \
-    python3 examples/python/export_robomimic.py DATASET -o FILE.hdf5 (needs h5py)")]
+#[command(
+    after_help = "robomimic / Sirius HDF5 is written by the Python example: \
+    python3 examples/python/export_robomimic.py DATASET -o FILE.hdf5 (needs h5py)"
+)]
 pub struct ExportArgs {
     #[command(subcommand)]
     format: ExportFormat,
@@ -107,7 +109,10 @@ fn run_lerobot(args: LerobotArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64()
     );
     if selected.filtered_out > 0 {
-        println!("{} episode(s) left out by the filters", selected.filtered_out);
+        println!(
+            "{} episode(s) left out by the filters",
+            selected.filtered_out
+        );
     }
     if summary.repeated_frames > 0 {
         println!(

@@ -139,7 +139,12 @@ pub fn write_episodes(
     for feature in features {
         let per_episode: Option<Vec<&FeatureStats>> = rows
             .iter()
-            .map(|r| r.stats.iter().find(|(n, _)| *n == feature.name).map(|(_, s)| s))
+            .map(|r| {
+                r.stats
+                    .iter()
+                    .find(|(n, _)| *n == feature.name)
+                    .map(|(_, s)| s)
+            })
             .collect();
         if let Some(s) = per_episode {
             stat_features.push((feature.name.to_string(), s));
@@ -154,7 +159,11 @@ pub fn write_episodes(
     for (name, per_episode) in &stat_features {
         let image = per_episode.first().is_some_and(|s| s.image);
         let width = per_episode.first().map_or(0, |s| s.min.len());
-        let shape: Vec<usize> = if image { vec![width, 1, 1] } else { vec![width] };
+        let shape: Vec<usize> = if image {
+            vec![width, 1, 1]
+        } else {
+            vec![width]
+        };
         let names: Vec<&str> = per_episode
             .first()
             .map(|s| s.entries().into_iter().map(|(n, _)| n).collect())

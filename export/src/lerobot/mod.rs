@@ -420,25 +420,28 @@ fn write_camera(
     let mut repeated = 0usize;
     let mut failure: Option<ExportError> = None;
     let mut from_timestamp = None;
-    let mut push = |camera: &mut CameraStream, rgb: &[u8], count: usize| -> Result<(), ExportError> {
-        let writer = match camera.writer.as_mut() {
-            Some(w) => w,
-            None => {
-                let (w, h) = camera.size.unwrap_or((0, 0));
-                let file = root.join(video_path(&camera.key, camera.file_number));
-                create_parent(&file)?;
-                camera.writer.insert(VideoWriter::new(&file, w as usize, h as usize, video)?)
+    let mut push =
+        |camera: &mut CameraStream, rgb: &[u8], count: usize| -> Result<(), ExportError> {
+            let writer = match camera.writer.as_mut() {
+                Some(w) => w,
+                None => {
+                    let (w, h) = camera.size.unwrap_or((0, 0));
+                    let file = root.join(video_path(&camera.key, camera.file_number));
+                    create_parent(&file)?;
+                    camera
+                        .writer
+                        .insert(VideoWriter::new(&file, w as usize, h as usize, video)?)
+                }
+            };
+            if from_timestamp.is_none() {
+                from_timestamp = Some(writer.next_timestamp());
+                writer.start_episode();
             }
+            for _ in 0..count {
+                writer.push(rgb)?;
+            }
+            Ok(())
         };
-        if from_timestamp.is_none() {
-            from_timestamp = Some(writer.next_timestamp());
-            writer.start_episode();
-        }
-        for _ in 0..count {
-            writer.push(rgb)?;
-        }
-        Ok(())
-    };
     let name = camera.name.clone();
     episode.for_each_image(&name, ImageKind::Color, |stored| {
         let step = stored.step as usize;
@@ -446,9 +449,8 @@ fn write_camera(
             return ControlFlow::Continue(());
         }
         let result = (|| {
-            let rgb = packed_rgb(&stored.image).map_err(|m| {
-                mismatch(format!("camera `{}`, step {step}: {m}", camera.name))
-            })?;
+            let rgb = packed_rgb(&stored.image)
+                .map_err(|m| mismatch(format!("camera `{}`, step {step}: {m}", camera.name)))?;
             let size = (stored.image.width, stored.image.height);
             match camera.size {
                 None => camera.size = Some(size),
