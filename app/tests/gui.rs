@@ -871,6 +871,55 @@ fn the_episode_browser_sorts_filters_relabels_and_discards_with_undo() {
 }
 
 #[test]
+fn export_lerobot_writes_the_episodes_the_filters_show_beside_the_dataset() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("dataset");
+    let demo = tests::record(&data, TaskKind::Lift, ProtocolKind::Demo, 3);
+    tests::record(&data, TaskKind::Lift, ProtocolKind::DaggerLabel, 4);
+    let mut harness = browser_harness(dir.path());
+    harness.get_by_label("Export LeRobot… (2 episodes)");
+    // Only the successes: the filter chooses what is exported.
+    harness.get_by_value("any outcome").click();
+    step_frames(&mut harness, 2);
+    harness
+        .get_all_by_label("success")
+        .find(|n| n.accesskit_node().role() != Role::Label)
+        .expect("the menu's item")
+        .click();
+    step_frames(&mut harness, 2);
+    harness.get_by_label("Export LeRobot… (1 episodes)").click();
+    let start = Instant::now();
+    while harness
+        .query_by_label_contains("as LeRobot v3.0 to")
+        .is_none()
+    {
+        harness.step();
+        assert!(
+            start.elapsed().as_secs_f64() < 30.0,
+            "no message of the export: {:?}",
+            labels_containing(&harness, "export")
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let out = dir.path().join("dataset-lerobot");
+    harness.get_by_label_contains(&format!(
+        "exported 1 episodes ({} frames",
+        demo.file.outcome.num_steps
+    ));
+    let info: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("meta/info.json")).expect("the dataset's info.json"),
+    )
+    .expect("JSON");
+    assert_eq!(info["total_episodes"], 1);
+    assert_eq!(info["total_frames"], demo.file.outcome.num_steps);
+    // A second export goes to a new folder, never into the first.
+    harness.get_by_label("Export LeRobot… (1 episodes)").click();
+    wait_until(&mut harness, 30.0, "the second export", |_| {
+        dir.path().join("dataset-lerobot-2/meta/info.json").exists()
+    });
+}
+
+#[test]
 fn r_rewinds_the_world_two_seconds_in_practice() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut harness = expert_harness(dir.path());

@@ -144,7 +144,7 @@ impl Column {
                 let mut level = 0;
                 for (j, &dim) in self.shape.iter().enumerate() {
                     stride /= dim.max(1);
-                    if k % stride == 0 && (k / stride) % dim.max(1) != 0 {
+                    if k.is_multiple_of(stride) && !(k / stride).is_multiple_of(dim.max(1)) {
                         level = j + 1;
                         break;
                     }

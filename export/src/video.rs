@@ -348,7 +348,7 @@ mod tests {
         let sps = track.sequence_parameter_set().unwrap().to_vec();
         let pps = track.picture_parameter_set().unwrap().to_vec();
         let mut decoder = Decoder::new().unwrap();
-        let mut annexb = |nal: &[u8]| [&[0u8, 0, 0, 1][..], nal].concat();
+        let annexb = |nal: &[u8]| [&[0u8, 0, 0, 1][..], nal].concat();
         decoder.decode(&annexb(&sps)).ok();
         decoder.decode(&annexb(&pps)).ok();
         for k in 0..30u32 {

@@ -2,6 +2,11 @@
 //! bytes and of a failed export. (CI reads the dataset back with pyarrow, HF datasets and
 //! PyPI `av`: `tests/python/check_lerobot.py`.)
 
+#![expect(
+    clippy::unwrap_used,
+    reason = "the helpers stop at the first thing that is not as it should be"
+)]
+
 use std::fs;
 use std::path::{Path, PathBuf};
 

@@ -87,6 +87,10 @@ struct Shape {
     robot: String,
     state_width: usize,
     cameras: Vec<String>,
+    /// Some step of some episode holds the policy's proposal (the column exists).
+    policy_action: bool,
+    /// Some step of some episode holds the human's command.
+    human_action: bool,
 }
 
 impl Shape {
@@ -105,12 +109,21 @@ impl Shape {
             robot: first.info.robot.clone(),
             state_width,
             cameras: first.info.cameras.clone(),
+            policy_action: false,
+            human_action: false,
         };
         if shape.fps == 0 {
             return Err(ExportError::Mismatch {
                 path: first.path().to_path_buf(),
                 message: "control_hz is 0".to_string(),
             });
+        }
+        let mut shape = shape;
+        for e in episodes {
+            for s in e.steps()? {
+                shape.policy_action |= s.policy_action.is_some();
+                shape.human_action |= s.human_action.is_some();
+            }
         }
         for e in &episodes[1..] {
             let differs = |what: &str, theirs: String, ours: String| ExportError::Mismatch {
@@ -154,13 +167,92 @@ struct CameraStream {
     frames: i64,
 }
 
-/// Where one episode's frames of one camera went.
-struct CameraPlacement {
-    chunk: usize,
-    file: usize,
-    from_timestamp: f64,
-    to_timestamp: f64,
-    stats: FeatureStats,
+impl CameraStream {
+    fn new(name: &str) -> Self {
+        CameraStream {
+            name: name.to_string(),
+            key: format!("observation.images.{name}"),
+            size: None,
+            writer: None,
+            file_number: 0,
+            histograms: [[0; 256]; 3],
+            frames: 0,
+        }
+    }
+}
+
+/// The data table's files: the open one, rolled over past [`DATA_FILE_MB`].
+struct DataFiles {
+    writer: Option<TableWriter>,
+    number: usize,
+    bytes: u64,
+}
+
+impl DataFiles {
+    /// Writes one episode's rows; returns the chunk and file they went into.
+    fn write(
+        &mut self,
+        root: &Path,
+        table: &rows::EpisodeRows,
+    ) -> Result<(usize, usize), ExportError> {
+        let writer = match self.writer.as_mut() {
+            Some(w) => w,
+            None => {
+                let path = root.join(data_path(self.number));
+                create_parent(&path)?;
+                self.writer
+                    .insert(TableWriter::create(&path, &table.columns, Vec::new())?)
+            }
+        };
+        writer.write(table.len, &table.columns)?;
+        let at = chunk_of(self.number);
+        self.bytes += (table.len * table.row_bytes()) as u64;
+        if self.bytes > DATA_FILE_MB << 20 {
+            self.finish()?;
+            self.number += 1;
+            self.bytes = 0;
+        }
+        Ok(at)
+    }
+
+    fn finish(&mut self) -> Result<(), ExportError> {
+        match self.writer.take() {
+            Some(w) => w.finish(),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Every numeric feature's values over the dataset, for its statistics.
+#[derive(Default)]
+struct DatasetValues {
+    features: BTreeMap<&'static str, (usize, Vec<f32>)>,
+}
+
+impl DatasetValues {
+    fn add(&mut self, table: &rows::EpisodeRows) {
+        for column in &table.columns {
+            let Some((name, stats)) = table.stats.iter().find(|(n, _)| *n == column.name) else {
+                continue;
+            };
+            let entry = self
+                .features
+                .entry(name)
+                .or_insert((stats.min.len(), Vec::new()));
+            entry
+                .1
+                .extend(rows::numeric(&column.values).unwrap_or_default());
+        }
+    }
+
+    fn stats(self) -> Vec<(String, FeatureStats)> {
+        self.features
+            .into_iter()
+            .map(|(name, (width, values))| {
+                (name.to_string(), FeatureStats::of_vectors(&values, width))
+            })
+            .collect()
+    }
 }
 
 /// Writes the LeRobot v3.0 dataset of `episodes` (in order) to `options.out`.
@@ -191,6 +283,23 @@ pub fn export(
             Err(e)
         }
     }
+}
+
+/// Where the window exports the dataset folder `dataset` to: `<dataset>-lerobot` beside it,
+/// or `-lerobot-2`, `-lerobot-3`… if taken (an export never writes into an existing folder).
+pub fn free_output(dataset: &Path) -> PathBuf {
+    let name = dataset.file_name().map_or_else(
+        || "dataset".to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let parent = dataset.parent().unwrap_or(Path::new("."));
+    let mut candidate = parent.join(format!("{name}-lerobot"));
+    let mut n = 2;
+    while candidate.exists() {
+        candidate = parent.join(format!("{name}-lerobot-{n}"));
+        n += 1;
+    }
+    candidate
 }
 
 /// The hidden sibling folder an export is written in, emptied of an earlier interrupted one.
@@ -226,42 +335,22 @@ fn write_all(
         ..options.video
     };
     let tasks = task_list(episodes);
-    // The optional action columns exist when some episode's metadata says a policy ran or a
-    // human was recorded; decided from the steps themselves, read once more below.
-    let (mut policy_action, mut human_action) = (false, false);
-    for e in episodes {
-        for s in e.steps()? {
-            policy_action |= s.policy_action.is_some();
-            human_action |= s.human_action.is_some();
-        }
-    }
-    let features = rows::features(shape.state_width, policy_action, human_action);
-    let mut cameras: Vec<CameraStream> = shape
-        .cameras
-        .iter()
-        .map(|name| CameraStream {
-            name: name.clone(),
-            key: format!("observation.images.{name}"),
-            size: None,
-            writer: None,
-            file_number: 0,
-            histograms: [[0; 256]; 3],
-            frames: 0,
-        })
-        .collect();
-    let mut data: Option<TableWriter> = None;
-    let mut data_file_number = 0usize;
-    let mut data_file_bytes = 0u64;
-    let mut all_rows: BTreeMap<&'static str, (usize, Vec<f32>)> = BTreeMap::new();
+    let features = rows::features(shape.state_width, shape.policy_action, shape.human_action);
+    let mut cameras: Vec<CameraStream> =
+        shape.cameras.iter().map(|c| CameraStream::new(c)).collect();
+    let mut data = DataFiles {
+        writer: None,
+        number: 0,
+        bytes: 0,
+    };
+    let mut values = DatasetValues::default();
     let mut episode_rows = Vec::new();
     let mut repeated_frames = 0;
     let mut depth_streams_skipped = 0;
     let mut index = 0i64;
     for (e, episode) in episodes.iter().enumerate() {
-        let task_index = tasks
-            .iter()
-            .position(|t| *t == task_of(episode))
-            .unwrap_or(0) as i64;
+        let task = task_of(episode);
+        let task_index = tasks.iter().position(|t| *t == task).unwrap_or(0) as i64;
         let at = rows::Placement {
             episode_index: e as i64,
             first_index: index,
@@ -269,34 +358,8 @@ fn write_all(
             fps: shape.fps,
         };
         let table = rows::read(episode, &features, at)?;
-        if data.is_none() {
-            let path = root.join(data_path(data_file_number));
-            create_parent(&path)?;
-            data = Some(TableWriter::create(&path, &table.columns, Vec::new())?);
-        }
-        let (data_chunk, data_file) = chunk_of(data_file_number);
-        if let Some(writer) = data.as_mut() {
-            writer.write(table.len, &table.columns)?;
-        }
-        data_file_bytes += (table.len * row_bytes(&features)) as u64;
-        if data_file_bytes > DATA_FILE_MB << 20 {
-            if let Some(writer) = data.take() {
-                writer.finish()?;
-            }
-            data_file_number += 1;
-            data_file_bytes = 0;
-        }
-        for column in &table.columns {
-            if let Some(s) = table.stats.iter().find(|(n, _)| *n == column.name) {
-                let width = s.1.min.len();
-                let entry = all_rows.entry(s.0).or_insert((width, Vec::new()));
-                if let crate::table::Values::F32(v) = &column.values {
-                    entry.1.extend_from_slice(v);
-                } else {
-                    entry.1.extend(numeric_values(&column.values));
-                }
-            }
-        }
+        let (data_chunk, data_file) = data.write(root, &table)?;
+        values.add(&table);
         let mut placements = Vec::new();
         for camera in &mut cameras {
             let (placement, repeated) = write_camera(episode, camera, table.len, root, video)?;
@@ -310,22 +373,13 @@ fn write_all(
             .count();
         episode_rows.push(meta::EpisodeRow {
             episode_index: e as i64,
-            task: tasks[task_index as usize].clone(),
+            task,
             length: table.len as i64,
             data_chunk,
             data_file,
             from_index: index,
             to_index: index + table.len as i64,
-            cameras: placements
-                .into_iter()
-                .map(|p| meta::CameraRow {
-                    chunk: p.chunk,
-                    file: p.file,
-                    from_timestamp: p.from_timestamp,
-                    to_timestamp: p.to_timestamp,
-                    stats: p.stats,
-                })
-                .collect(),
+            cameras: placements,
             stats: table.stats,
             episode_id: episode.info.episode_id.clone(),
             protocol: episode.info.protocol.clone(),
@@ -338,13 +392,8 @@ fn write_all(
             total: episodes.len(),
         });
     }
-    if let Some(writer) = data.take() {
-        writer.finish()?;
-    }
-    let mut dataset_stats: Vec<(String, FeatureStats)> = all_rows
-        .into_iter()
-        .map(|(name, (width, values))| (name.to_string(), FeatureStats::of_vectors(&values, width)))
-        .collect();
+    data.finish()?;
+    let mut dataset_stats = values.stats();
     let mut camera_info = Vec::new();
     for camera in cameras {
         if let Some(writer) = camera.writer {
@@ -398,7 +447,7 @@ fn write_camera(
     rows: usize,
     root: &Path,
     video: VideoSettings,
-) -> Result<(CameraPlacement, usize), ExportError> {
+) -> Result<(meta::CameraRow, usize), ExportError> {
     let path = episode.path();
     let mismatch = |message: String| ExportError::Mismatch {
         path: path.to_path_buf(),
@@ -507,7 +556,7 @@ fn write_camera(
     let from = from_timestamp.unwrap_or(0.0);
     let (chunk, file) = chunk_of(camera.file_number);
     Ok((
-        CameraPlacement {
+        meta::CameraRow {
             chunk,
             file,
             from_timestamp: from,
@@ -539,17 +588,6 @@ fn packed_rgb(image: &foxglove::messages::RawImage) -> Result<Vec<u8>, String> {
         rgb.extend_from_slice(&row[..w * 3]);
     }
     Ok(rgb)
-}
-
-fn numeric_values(values: &crate::table::Values) -> Vec<f32> {
-    use crate::table::Values;
-    match values {
-        Values::F32(v) => v.clone(),
-        Values::F64(v) => v.iter().map(|x| *x as f32).collect(),
-        Values::I64(v) => v.iter().map(|x| *x as f32).collect(),
-        Values::Bool(v) => v.iter().map(|x| f32::from(u8::from(*x))).collect(),
-        Values::Str(_) => Vec::new(),
-    }
 }
 
 /// The episode's task string: its language instruction, or the task's name without one.
@@ -595,11 +633,6 @@ fn create_parent(path: &Path) -> Result<(), ExportError> {
         Some(dir) => fs::create_dir_all(dir).map_err(|e| ExportError::io(dir, e)),
         None => Ok(()),
     }
-}
-
-/// A row's size in the data table, roughly (for closing files near their size).
-fn row_bytes(features: &[Feature]) -> usize {
-    features.iter().map(|f| 4 * f.width.max(1)).sum()
 }
 
 /// Bytes of every file under `dir`.

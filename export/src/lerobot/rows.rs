@@ -33,6 +33,16 @@ pub struct EpisodeRows {
     pub stats: Vec<(&'static str, FeatureStats)>,
 }
 
+impl EpisodeRows {
+    /// A row's size in the data table, roughly (for closing files near their size).
+    pub fn row_bytes(&self) -> usize {
+        self.columns
+            .iter()
+            .map(|c| 4 * c.shape.iter().product::<usize>().max(1))
+            .sum()
+    }
+}
+
 /// What the data table holds, for a state of `state_width` entries; the policy's and the
 /// human's actions only when some episode recorded them.
 pub fn features(state_width: usize, policy_action: bool, human_action: bool) -> Vec<Feature> {
@@ -208,7 +218,7 @@ pub fn read(
 }
 
 /// The values as floats for their statistics (`None` for strings).
-fn numeric(values: &Values) -> Option<Vec<f32>> {
+pub(crate) fn numeric(values: &Values) -> Option<Vec<f32>> {
     match values {
         Values::F32(v) => Some(v.clone()),
         Values::F64(v) => Some(v.iter().map(|x| *x as f32).collect()),

@@ -5,6 +5,7 @@
 //! `.trash/`, with undo, and the trash listed to restore from. The file work is
 //! [`files`]', on threads of its own.
 
+mod export;
 mod files;
 
 use std::path::{Path, PathBuf};
@@ -78,6 +79,8 @@ pub struct EpisodeBrowser {
     history_reading: Option<Job<(PathBuf, usize, Vec<Outcome>)>>,
     /// An episode the operator asked to replay, until the app takes it.
     replay_request: Option<PathBuf>,
+    /// "Export LeRobot…": the shown episodes as a LeRobot dataset.
+    export: export::LerobotExport,
 }
 
 impl EpisodeBrowser {
@@ -104,6 +107,7 @@ impl EpisodeBrowser {
             history: None,
             history_reading: None,
             replay_request: None,
+            export: export::LerobotExport::default(),
         }
     }
 
@@ -193,6 +197,22 @@ impl EpisodeBrowser {
             }
             self.refresh();
         }
+        if let Some(exported) = self.export.poll() {
+            self.message = Some(match exported {
+                Ok((out, summary)) => (
+                    false,
+                    format!(
+                        "exported {} episodes ({} frames, {} camera video(s), {}) as LeRobot v3.0 to {}",
+                        summary.episodes,
+                        summary.frames,
+                        summary.cameras.len(),
+                        HumanBytes(summary.bytes),
+                        out.display()
+                    ),
+                ),
+                Err(e) => (true, e),
+            });
+        }
         if let Some(read) = self.history_reading.as_mut().and_then(Job::poll) {
             self.history_reading = None;
             self.history = read.ok();
@@ -258,12 +278,37 @@ impl EpisodeBrowser {
             _ => select(&listing, &self.filter, self.sort.0, self.sort.1),
         };
         totals(ui, &listing, &shown);
+        self.export_row(ui, &listing, &shown);
         ui.separator();
         self.table(ui, &listing, &shown, labeler);
         ui.separator();
         self.details(ui, &listing, reasons);
         self.shown = Some((key, shown));
         self.listing = Some(listing);
+    }
+
+    /// "Export LeRobot…" for the readable episodes the filters show.
+    fn export_row(&mut self, ui: &mut egui::Ui, listing: &Listing, shown: &[usize]) {
+        ui.horizontal(|ui| {
+            let readable = shown.iter().filter(|&&i| listing.rows[i].1.is_ok()).count();
+            let button = egui::Button::new(format!("Export LeRobot… ({readable} episodes)"));
+            if ui
+                .add_enabled(readable > 0 && !self.export.is_running(), button)
+                .on_hover_text(
+                    "write the episodes shown (the filters choose them) as a LeRobot v3.0 \
+                     dataset in a new folder beside this one: parquet tables and H.264 videos",
+                )
+                .clicked()
+            {
+                let files = shown
+                    .iter()
+                    .filter(|&&i| listing.rows[i].1.is_ok())
+                    .map(|&i| listing.rows[i].0.clone())
+                    .collect();
+                self.export.start(files, &self.dir);
+            }
+            self.export.show_progress(ui);
+        });
     }
 
     fn filters(&mut self, ui: &mut egui::Ui, listing: &Listing) {
