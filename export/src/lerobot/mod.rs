@@ -129,7 +129,7 @@ impl Shape {
             let differs = |what: &str, theirs: String, ours: String| ExportError::Mismatch {
                 path: e.path().to_path_buf(),
                 message: format!(
-                    "its {what} is {theirs}, the dataset's (from {}) {ours}: export them separately",
+                    "its {what} is {theirs}, the dataset's (from {}) {ours}: export them separately (the filters tell them apart)",
                     first.path().display()
                 ),
             };
@@ -144,10 +144,17 @@ impl Shape {
                 return Err(differs("robot", e.info.robot.clone(), shape.robot.clone()));
             }
             if e.info.cameras != shape.cameras {
+                let names = |c: &[String]| {
+                    if c.is_empty() {
+                        "none (state only)".to_string()
+                    } else {
+                        c.join(", ")
+                    }
+                };
                 return Err(differs(
                     "camera set",
-                    format!("{:?}", e.info.cameras),
-                    format!("{:?}", shape.cameras),
+                    names(&e.info.cameras),
+                    names(&shape.cameras),
                 ));
             }
         }
