@@ -11,9 +11,11 @@
 //!   [`derive_labels`]); [`Listing`] lists a dataset folder; [`trash`] holds what was
 //!   discarded, to restore; [`copy_prefix`] starts a rewound take's file with its parent's
 //!   steps.
+//! - [`h264`]: camera streams as H.264 (OpenH264), encoded by the writer, decoded by the reader.
 
 mod branch;
 pub mod browse;
+pub mod h264;
 pub mod labels;
 mod listing;
 mod queued_writer;

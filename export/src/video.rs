@@ -12,20 +12,15 @@ use std::path::{Path, PathBuf};
 
 use bytes::Bytes;
 use mp4::{AvcConfig, MediaConfig, Mp4Config, Mp4Sample, Mp4Writer, TrackConfig, TrackType};
-use openh264::encoder::{
-    Complexity, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, QpRange,
-    RateControlMode, VuiConfig,
-};
-use openh264::formats::{RgbSliceU8, YUVBuffer};
-use openh264::{OpenH264API, Timestamp};
+use tandem_episode::h264::{self, H264Encoder, H264Settings};
 
 use crate::ExportError;
 
 /// MP4 ticks per frame: the track's time scale is `fps × TICKS_PER_FRAME`.
 const TICKS_PER_FRAME: u32 = 1000;
 
-/// The default quantiser (measured on the built-in cameras by `tandem bench export`).
-pub const DEFAULT_QP: u8 = 24;
+/// The default quantiser (the episode writer's).
+pub use tandem_episode::h264::DEFAULT_QP;
 
 /// How the frames are encoded.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,10 +37,11 @@ pub struct VideoSettings {
 impl VideoSettings {
     /// The defaults at `fps`: a keyframe a second, quantiser [`DEFAULT_QP`].
     pub fn at(fps: u32) -> Self {
+        let h264 = H264Settings::at(fps);
         VideoSettings {
             fps,
-            keyframe_interval: fps.max(1),
-            qp: DEFAULT_QP,
+            keyframe_interval: h264.keyframe_interval,
+            qp: h264.qp,
         }
     }
 }
@@ -56,8 +52,7 @@ pub struct VideoWriter {
     width: usize,
     height: usize,
     settings: VideoSettings,
-    encoder: Encoder,
-    yuv: YUVBuffer,
+    encoder: H264Encoder,
     /// Opened at the first frame, whose parameter sets the track's configuration needs.
     mp4: Option<Mp4Writer<BufWriter<File>>>,
     frames: u64,
@@ -73,42 +68,22 @@ impl VideoWriter {
         height: usize,
         settings: VideoSettings,
     ) -> Result<Self, ExportError> {
-        if width == 0 || height == 0 || width % 2 == 1 || height % 2 == 1 {
-            return Err(ExportError::Video {
+        let h264 = H264Settings {
+            keyframe_interval: settings.keyframe_interval,
+            qp: settings.qp,
+        };
+        let encoder = H264Encoder::new(width, height, settings.fps, h264).map_err(|message| {
+            ExportError::Video {
                 path: path.to_path_buf(),
-                message: format!(
-                    "{width}×{height} images cannot be encoded as H.264 4:2:0 (both sides must be even and non-zero)"
-                ),
-            });
-        }
-        let qp = settings.qp.min(51);
-        let config = EncoderConfig::new()
-            .skip_frames(false)
-            .max_frame_rate(FrameRate::from_hz(settings.fps as f32))
-            .rate_control_mode(RateControlMode::Off)
-            .complexity(Complexity::Medium)
-            .qp(QpRange::new(qp, qp))
-            .intra_frame_period(IntraFramePeriod::from_num_frames(
-                settings.keyframe_interval,
-            ))
-            .scene_change_detect(false)
-            .num_threads(1)
-            // OpenH264's RGB conversion is BT.601, limited range.
-            .vui(VuiConfig::bt601());
-        let encoder =
-            Encoder::with_api_config(OpenH264API::from_source(), config).map_err(|e| {
-                ExportError::Video {
-                    path: path.to_path_buf(),
-                    message: format!("the H.264 encoder did not start: {e}"),
-                }
-            })?;
+                message,
+            }
+        })?;
         Ok(VideoWriter {
             path: path.to_path_buf(),
             width,
             height,
             settings,
             encoder,
-            yuv: YUVBuffer::new(width, height),
             mp4: None,
             frames: 0,
             bytes: 0,
@@ -133,53 +108,29 @@ impl VideoWriter {
     /// Makes the next frame a keyframe: an episode starts there, and decoding it needs no
     /// earlier frame.
     pub fn start_episode(&mut self) {
-        self.encoder.force_intra_frame();
+        self.encoder.force_keyframe();
     }
 
     /// Encodes one frame of tightly packed `rgb8` pixels (`width × height × 3` bytes).
     pub fn push(&mut self, rgb: &[u8]) -> Result<(), ExportError> {
-        if rgb.len() != self.width * self.height * 3 {
-            return Err(self.error(format!(
-                "a frame of {} bytes is not {}×{} rgb8",
-                rgb.len(),
-                self.width,
-                self.height
-            )));
-        }
-        self.yuv
-            .read_rgb8(RgbSliceU8::new(rgb, (self.width, self.height)));
-        let stream = self
+        let frame = self
             .encoder
-            .encode_at(
-                &self.yuv,
-                Timestamp::from_millis(self.frames * 1000 / u64::from(self.settings.fps)),
-            )
-            .map_err(|e| ExportError::Video {
-                path: self.path.clone(),
-                message: format!("frame {}: {e}", self.frames),
-            })?;
-        let keyframe = matches!(stream.frame_type(), FrameType::IDR | FrameType::I);
+            .encode(rgb)
+            .map_err(|message| self.error(message))?;
+        let keyframe = frame.keyframe;
         let mut sps = None;
         let mut pps = None;
         let mut sample = Vec::new();
-        for l in 0..stream.num_layers() {
-            let Some(layer) = stream.layer(l) else {
-                continue;
-            };
-            for n in 0..layer.nal_count() {
-                let Some(nal) = layer.nal_unit(n).map(strip_start_code) else {
-                    continue;
-                };
-                match nal.first().map(|b| b & 0x1f) {
-                    Some(7) => sps = Some(nal.to_vec()),
-                    Some(8) => pps = Some(nal.to_vec()),
-                    Some(_) => {
-                        // AVCC: each NAL unit behind its 4-byte big-endian length.
-                        sample.extend_from_slice(&(nal.len() as u32).to_be_bytes());
-                        sample.extend_from_slice(nal);
-                    }
-                    None => {}
+        for nal in h264::nal_units(&frame.annex_b) {
+            match h264::nal_type(nal) {
+                Some(7) => sps = Some(nal.to_vec()),
+                Some(8) => pps = Some(nal.to_vec()),
+                Some(_) => {
+                    // AVCC: each NAL unit behind its 4-byte big-endian length.
+                    sample.extend_from_slice(&(nal.len() as u32).to_be_bytes());
+                    sample.extend_from_slice(nal);
                 }
+                None => {}
             }
         }
         if sample.is_empty() {
@@ -266,7 +217,8 @@ impl VideoWriter {
         file.sync_all().map_err(|e| ExportError::io(&path, e))
     }
 
-    fn error(&self, message: String) -> ExportError {
+    fn error(&self, message: impl Into<String>) -> ExportError {
+        let message = message.into();
         ExportError::Video {
             path: self.path.clone(),
             message,
@@ -274,38 +226,19 @@ impl VideoWriter {
     }
 }
 
-/// A NAL unit without its Annex B start code.
-fn strip_start_code(nal: &[u8]) -> &[u8] {
-    if nal.starts_with(&[0, 0, 0, 1]) {
-        &nal[4..]
-    } else if nal.starts_with(&[0, 0, 1]) {
-        &nal[3..]
-    } else {
-        nal
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use openh264::decoder::Decoder;
-    use openh264::formats::YUVSource;
+    use tandem_episode::h264::H264Decoder;
 
-    /// A moving gradient with a square: enough structure to measure the encoder's loss.
+    /// Gradients drifting with `k` (frames of 64 × 48).
     fn frame(width: usize, height: usize, k: usize) -> Vec<u8> {
-        let mut rgb = vec![0u8; width * height * 3];
-        for y in 0..height {
-            for x in 0..width {
-                let i = 3 * (y * width + x);
-                // A grey square moving over smooth colour gradients.
-                let inside = (x + width - 2 * k % width) % width < 16 && y > 8 && y < 24;
-                let lift = if inside { 60 } else { 0 };
-                rgb[i] = (x * 150 / width + lift) as u8;
-                rgb[i + 1] = (y * 150 / height + lift) as u8;
-                rgb[i + 2] = (60 + k + lift) as u8;
-            }
-        }
-        rgb
+        (0..width * height)
+            .flat_map(|i| {
+                let (x, y) = (i % width, i / width);
+                [(2 * x + k) as u8, (3 * y) as u8, 100]
+            })
+            .collect()
     }
 
     fn psnr(a: &[u8], b: &[u8]) -> f64 {
@@ -347,10 +280,14 @@ mod tests {
         assert_eq!(track.sample_count(), 30);
         let sps = track.sequence_parameter_set().unwrap().to_vec();
         let pps = track.picture_parameter_set().unwrap().to_vec();
-        let mut decoder = Decoder::new().unwrap();
+        let mut decoder = H264Decoder::new().unwrap();
         let annexb = |nal: &[u8]| [&[0u8, 0, 0, 1][..], nal].concat();
-        decoder.decode(&annexb(&sps)).ok();
-        decoder.decode(&annexb(&pps)).ok();
+        assert!(
+            decoder
+                .decode(&[annexb(&sps), annexb(&pps)].concat())
+                .unwrap()
+                .is_none()
+        );
         for k in 0..30u32 {
             let sample = reader.read_sample(1, k + 1).unwrap().unwrap();
             assert_eq!(
@@ -367,10 +304,8 @@ mod tests {
                 rest = &rest[4 + n..];
             }
             let picture = decoder.decode(&stream).unwrap().unwrap();
-            let mut rgb = vec![0u8; w * h * 3];
-            assert_eq!(picture.dimensions(), (w, h));
-            picture.write_rgb8(&mut rgb);
-            let p = psnr(&rgb, &frame(w, h, k as usize));
+            assert_eq!((picture.width, picture.height), (w, h));
+            let p = psnr(&picture.rgb, &frame(w, h, k as usize));
             assert!(p > 34.0, "frame {k}: PSNR {p:.1} dB");
         }
     }
