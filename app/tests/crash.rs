@@ -185,7 +185,7 @@ fn a_file_size_limit_stops_the_recording_with_an_error_and_the_part_recovers() {
     );
     let reference = reference(SEED);
     assert_eq!(steps[..], reference[..steps.len()]);
-    assert!(file.message_count("/camera/overhead/image") > 0);
+    assert!(file.image_count("overhead") > 0);
 }
 
 /// A small tmpfs mounted for a test, unmounted on drop.

@@ -263,7 +263,7 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
         "stopped by the operator"
     );
     for camera in ["overhead", "wrist"] {
-        let images = file.message_count(&topic::camera_image(camera));
+        let images = file.image_count(camera);
         assert_eq!(images, steps, "{camera}: one image per step");
     }
     let image = file

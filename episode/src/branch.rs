@@ -7,14 +7,14 @@
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
-use foxglove::messages::{FrameTransforms, JointStates, PoseInFrame, RawImage};
+use foxglove::messages::{CompressedVideo, FrameTransforms, JointStates, PoseInFrame, RawImage};
 use mcap::sans_io::IndexedReaderOptions;
 use prost::Message as _;
 
 use super::queued_writer::{QueuedWriter, WriterStopped};
 use super::reader::{EpisodeFile, ReadError, ReadProblem};
 use super::schema::{Event, MonitorSample, Step, topic};
-use super::writer::{CameraFrame, EpisodeMessage, ImageKind, StepFrame, WriteError};
+use super::writer::{CameraFrame, EpisodeMessage, ImageKind, StepFrame, VideoFrame, WriteError};
 
 /// Why a branch could not be started from its parent.
 #[derive(Debug, thiserror::Error)]
@@ -116,10 +116,17 @@ pub fn copy_prefix(
     }
     // Every camera's images in one pass, in log-time order (each pass decompresses every
     // chunk), up to the first of the branch's own steps.
+    // An H.264 stream is copied frame by frame as it was encoded; the branch's own frames
+    // start a stream of their own at a keyframe.
     let mut topics: Vec<(String, String, ImageKind)> = Vec::new();
     for camera in &parent.info.cameras {
         topics.push((
             topic::camera_image(camera),
+            camera.clone(),
+            ImageKind::Color,
+        ));
+        topics.push((
+            topic::camera_video(camera),
             camera.clone(),
             ImageKind::Color,
         ));
@@ -138,6 +145,17 @@ pub fn copy_prefix(
             Some((*id, (camera.clone(), *kind)))
         })
         .collect();
+    let video_channels: Vec<u16> = parent
+        .summary()
+        .channels
+        .iter()
+        .filter(|(_, c)| {
+            c.schema
+                .as_ref()
+                .is_some_and(|s| s.name == "foxglove.CompressedVideo")
+        })
+        .map(|(id, _)| *id)
+        .collect();
     let names: Vec<&str> = topics.iter().map(|(t, _, _)| t.as_str()).collect();
     let mut failed = None;
     parent.visit(IndexedReaderOptions::new(), &names, |header, data| {
@@ -147,19 +165,33 @@ pub fn copy_prefix(
         let Some((camera, kind)) = of_channel.get(&header.channel_id) else {
             return Ok(ControlFlow::Continue(()));
         };
-        let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
+        let bad = |e: prost::DecodeError| ReadProblem::Message {
             topic: format!("/camera/{camera}"),
             sequence: header.sequence,
             message: e.to_string(),
-        })?;
-        let frame = CameraFrame {
-            camera: camera.clone(),
-            kind: *kind,
-            step: header.sequence,
-            t: header.log_time.saturating_sub(parent.info.start_time_ns) as f64 * 1e-9,
-            image,
         };
-        if let Err(e) = writer.send_copied(EpisodeMessage::Image(Box::new(frame))) {
+        let t = header.log_time.saturating_sub(parent.info.start_time_ns) as f64 * 1e-9;
+        let step = header.sequence;
+        let camera = camera.clone();
+        let message = if video_channels.contains(&header.channel_id) {
+            let video = CompressedVideo::decode(data).map_err(bad)?;
+            EpisodeMessage::Video(Box::new(VideoFrame {
+                camera,
+                step,
+                t,
+                video,
+            }))
+        } else {
+            let image = RawImage::decode(data).map_err(bad)?;
+            EpisodeMessage::Image(Box::new(CameraFrame {
+                camera,
+                kind: *kind,
+                step,
+                t,
+                image,
+            }))
+        };
+        if let Err(e) = writer.send_copied(message) {
             failed = Some(e);
             return Ok(ControlFlow::Break(()));
         }

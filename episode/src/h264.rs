@@ -136,9 +136,11 @@ impl H264Encoder {
     }
 }
 
-/// An H.264 decoder of one stream, fed access units in order from a keyframe.
+/// An H.264 decoder of one stream, fed access units in order: those before its first
+/// keyframe are skipped (they cannot be decoded alone).
 pub struct H264Decoder {
     decoder: openh264::decoder::Decoder,
+    started: bool,
 }
 
 /// A decoded frame: its size and tightly packed `rgb8` pixels.
@@ -156,12 +158,22 @@ impl H264Decoder {
     /// A decoder with no state (the next access unit must be a keyframe).
     pub fn new() -> Result<Self, String> {
         openh264::decoder::Decoder::new()
-            .map(|decoder| H264Decoder { decoder })
+            .map(|decoder| H264Decoder {
+                decoder,
+                started: false,
+            })
             .map_err(|e| format!("the H.264 decoder did not start: {e}"))
     }
 
-    /// Decodes one access unit (Annex B); `None` if it holds no picture.
+    /// Decodes one access unit (Annex B); `None` if it holds no picture or comes before the
+    /// stream's first keyframe.
     pub fn decode(&mut self, annex_b: &[u8]) -> Result<Option<DecodedFrame>, String> {
+        if !self.started {
+            if !is_keyframe(annex_b) {
+                return Ok(None);
+            }
+            self.started = true;
+        }
         let picture = self
             .decoder
             .decode(annex_b)
@@ -263,8 +275,10 @@ mod tests {
                 "{k}: {types:?}"
             );
         }
-        // Decoding from the second keyframe needs nothing before it.
+        // Decoding from the second keyframe needs nothing before it; frames before a
+        // keyframe are skipped.
         let mut decoder = H264Decoder::new().unwrap();
+        assert_eq!(decoder.decode(&frames[9].annex_b).unwrap(), None);
         for (k, f) in frames.iter().enumerate().skip(10) {
             let picture = decoder
                 .decode(&f.annex_b)

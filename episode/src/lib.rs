@@ -45,5 +45,5 @@ pub use schema::{
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, DISCARDED, EPISODE_EXTENSION, EpisodeMessage,
     EpisodeWriter, FinishedEpisode, ImageKind, Label, PART_EXTENSION, RobotFile, StepFrame,
-    WriteConfig, WriteError, sim_time_ns,
+    VideoCodec, VideoFrame, WriteConfig, WriteError, sim_time_ns,
 };

@@ -9,7 +9,7 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use foxglove::messages::RawImage;
+use foxglove::messages::{CompressedVideo, RawImage};
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
     SummaryReaderOptions, indexed_reader::ReadOrder,
@@ -17,6 +17,7 @@ use mcap::sans_io::{
 use prost::Message as _;
 use serde::de::DeserializeOwned;
 
+use super::h264::{H264Decoder, is_keyframe};
 use super::labels::LabelRule;
 use super::schema::{
     EpisodeInfo, Event, MetadataError, MonitorSample, Outcome, ReplayCheck, Step, StepLabel,
@@ -501,17 +502,15 @@ impl EpisodeFile {
     }
 
     /// The image of `camera` closest in time to `t` (s of simulation time), found through the
-    /// chunk index: only the chunks around `t` are read.
+    /// chunk index: only the chunks around `t` are read. An H.264 stream is decoded from the
+    /// keyframe before that image (at most a keyframe interval of frames).
     pub fn image_near(
         &self,
         camera: &str,
         kind: ImageKind,
         t: f64,
     ) -> Result<Option<StoredImage>, ReadError> {
-        let topic = match kind {
-            ImageKind::Color => topic::camera_image(camera),
-            ImageKind::Depth => topic::camera_depth(camera),
-        };
+        let topic = self.image_topic(camera, kind);
         let target = self.info.start_time_ns.saturating_add(sim_time_ns(t));
         let after = self.first_message(IndexedReaderOptions::new().starting_at(target), &topic)?;
         let before = self.first_message(
@@ -531,6 +530,9 @@ impl EpisodeFile {
         let Some((header, data)) = nearest else {
             return Ok(None);
         };
+        if self.is_video(&topic) {
+            return self.decode_video_at(&topic, &header);
+        }
         let image = RawImage::decode(data.as_slice()).map_err(|e| {
             self.err(ReadProblem::Message {
                 topic: topic.clone(),
@@ -538,39 +540,128 @@ impl EpisodeFile {
                 message: e.to_string(),
             })
         })?;
-        Ok(Some(StoredImage {
-            t: header.log_time.saturating_sub(self.info.start_time_ns) as f64 * 1e-9,
-            step: header.sequence,
-            image,
-        }))
+        Ok(Some(self.stored(&header, image)))
     }
 
-    /// Calls `f` on every image of `camera`, in log-time order, one decoded at a time: an
-    /// exporter reads a long camera stream without holding it in memory. `f` returning
-    /// `Break` stops the read.
+    /// Calls `f` on every image of `camera`, in log-time order, one decoded at a time (an
+    /// H.264 stream through one decoder): an exporter reads a long camera stream without
+    /// holding it in memory. `f` returning `Break` stops the read.
     pub fn for_each_image(
         &self,
         camera: &str,
         kind: ImageKind,
         mut f: impl FnMut(StoredImage) -> ControlFlow<()>,
     ) -> Result<(), ReadError> {
-        let topic = match kind {
-            ImageKind::Color => topic::camera_image(camera),
-            ImageKind::Depth => topic::camera_depth(camera),
-        };
-        let start = self.info.start_time_ns;
+        let topic = self.image_topic(camera, kind);
+        let video = self.is_video(&topic);
+        let mut decoder = None;
         self.visit(IndexedReaderOptions::new(), &[&topic], |header, data| {
-            let image = RawImage::decode(data).map_err(|e| ReadProblem::Message {
-                topic: topic.clone(),
+            let image = if video {
+                let decoder = match decoder.as_mut() {
+                    Some(d) => d,
+                    None => decoder.insert(H264Decoder::new().map_err(|message| {
+                        ReadProblem::Message {
+                            topic: topic.clone(),
+                            sequence: header.sequence,
+                            message,
+                        }
+                    })?),
+                };
+                match decode_frame(decoder, &topic, header, data)? {
+                    Some(image) => image,
+                    None => return Ok(ControlFlow::Continue(())),
+                }
+            } else {
+                RawImage::decode(data).map_err(|e| ReadProblem::Message {
+                    topic: topic.clone(),
+                    sequence: header.sequence,
+                    message: e.to_string(),
+                })?
+            };
+            Ok(f(self.stored(header, image)))
+        })
+    }
+
+    /// How many RGB images of `camera` the file holds (raw or H.264).
+    pub fn image_count(&self, camera: &str) -> u64 {
+        self.message_count(&self.image_topic(camera, ImageKind::Color))
+    }
+
+    /// The topic `camera`'s images of `kind` are on: its H.264 stream where the file has one.
+    fn image_topic(&self, camera: &str, kind: ImageKind) -> String {
+        match kind {
+            ImageKind::Color => {
+                let video = topic::camera_video(camera);
+                if self.is_video(&video) {
+                    video
+                } else {
+                    topic::camera_image(camera)
+                }
+            }
+            ImageKind::Depth => topic::camera_depth(camera),
+        }
+    }
+
+    /// Whether `topic` is a channel of this file holding `foxglove.CompressedVideo`.
+    fn is_video(&self, topic: &str) -> bool {
+        self.summary.channels.values().any(|c| {
+            c.topic == topic
+                && c.schema
+                    .as_ref()
+                    .is_some_and(|s| s.name == "foxglove.CompressedVideo")
+        })
+    }
+
+    /// Decodes the H.264 frame `header` names: reads back to the keyframe before it, then
+    /// decodes forward.
+    fn decode_video_at(
+        &self,
+        topic: &str,
+        target: &mcap::records::MessageHeader,
+    ) -> Result<Option<StoredImage>, ReadError> {
+        let mut frames: Vec<(mcap::records::MessageHeader, Vec<u8>)> = Vec::new();
+        let options = IndexedReaderOptions::new()
+            .ending_before(target.log_time.saturating_add(1))
+            .with_order(ReadOrder::ReverseLogTime);
+        self.visit(options, &[topic], |header, data| {
+            let video = CompressedVideo::decode(data).map_err(|e| ReadProblem::Message {
+                topic: topic.to_string(),
                 sequence: header.sequence,
                 message: e.to_string(),
             })?;
-            Ok(f(StoredImage {
-                t: header.log_time.saturating_sub(start) as f64 * 1e-9,
-                step: header.sequence,
-                image,
-            }))
-        })
+            let key = is_keyframe(&video.data);
+            frames.push((*header, data.to_vec()));
+            Ok(if key {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            })
+        })?;
+        frames.reverse();
+        let mut decoder = H264Decoder::new().map_err(|message| {
+            self.err(ReadProblem::Message {
+                topic: topic.to_string(),
+                sequence: target.sequence,
+                message,
+            })
+        })?;
+        let mut last = None;
+        for (header, data) in &frames {
+            if let Some(image) =
+                decode_frame(&mut decoder, topic, header, data).map_err(|p| self.err(p))?
+            {
+                last = Some(self.stored(header, image));
+            }
+        }
+        Ok(last)
+    }
+
+    fn stored(&self, header: &mcap::records::MessageHeader, image: RawImage) -> StoredImage {
+        StoredImage {
+            t: header.log_time.saturating_sub(self.info.start_time_ns) as f64 * 1e-9,
+            step: header.sequence,
+            image,
+        }
     }
 
     fn first_message(
@@ -698,4 +789,38 @@ fn read_range(
     file.seek(SeekFrom::Start(offset))?;
     file.read_exact(&mut buffer)?;
     Ok(buffer)
+}
+
+/// One `foxglove.CompressedVideo` message through `decoder`: the picture as `rgb8`, or `None`
+/// where the stream has none yet (frames before the first keyframe).
+fn decode_frame(
+    decoder: &mut H264Decoder,
+    topic: &str,
+    header: &mcap::records::MessageHeader,
+    data: &[u8],
+) -> Result<Option<RawImage>, ReadProblem> {
+    let problem = |message: String| ReadProblem::Message {
+        topic: topic.to_string(),
+        sequence: header.sequence,
+        message,
+    };
+    let video = CompressedVideo::decode(data).map_err(|e| problem(e.to_string()))?;
+    if video.format != "h264" {
+        return Err(problem(format!(
+            "video format `{}`, not h264",
+            video.format
+        )));
+    }
+    let Some(frame) = decoder.decode(&video.data).map_err(problem)? else {
+        return Ok(None);
+    };
+    Ok(Some(RawImage {
+        timestamp: video.timestamp,
+        frame_id: video.frame_id,
+        width: frame.width as u32,
+        height: frame.height as u32,
+        encoding: "rgb8".to_string(),
+        step: frame.width as u32 * 3,
+        data: frame.rgb.into(),
+    }))
 }

@@ -12,12 +12,13 @@ use serde::{Deserialize, Serialize};
 use strum::IntoEnumIterator;
 
 /// Version of this contract, written into the `episode` metadata record.
-pub const SCHEMA_VERSION: &str = "4";
+pub const SCHEMA_VERSION: &str = "5";
 
 /// Versions this build reads: version 1 lacks the round, the policy and the derived labels,
 /// which read as round 0, no policy and no labels; version 2 lacks branches (`rewind`
-/// events, `branch_of`) and operators' robots' `robot_source` and profile.
-pub const READABLE_VERSIONS: [&str; 4] = ["1", "2", "3", "4"];
+/// events, `branch_of`) and operators' robots' `robot_source` and profile; version 4 has
+/// no H.264 camera streams (`/camera/<name>/video`).
+pub const READABLE_VERSIONS: [&str; 5] = ["1", "2", "3", "4", "5"];
 
 /// Topic names (`docs/episode-format.md`).
 pub mod topic {
@@ -42,6 +43,11 @@ pub mod topic {
     /// `foxglove.RawImage` rgb8 of one camera.
     pub fn camera_image(camera: &str) -> String {
         format!("/camera/{camera}/image")
+    }
+
+    /// `foxglove.CompressedVideo` H.264 of one camera (in place of its `image` topic).
+    pub fn camera_video(camera: &str) -> String {
+        format!("/camera/{camera}/video")
     }
 
     /// `foxglove.RawImage` 32FC1 depth in metres of one camera.

@@ -11,9 +11,12 @@ use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
 use foxglove::Encode;
-use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
+use foxglove::messages::{
+    CameraCalibration, CompressedVideo, FrameTransforms, JointStates, PoseInFrame, RawImage,
+};
 use serde::Serialize;
 
+use super::h264::{H264Encoder, H264Settings};
 use super::labels::{self, LabelRule, StepDriver};
 use super::schema::{
     EpisodeInfo, Event, MonitorSample, Outcome, PROFILE_MEDIA_TYPE, RobotDescriptionMessage, Step,
@@ -77,6 +80,34 @@ pub struct WriteConfig {
     pub queue_capacity: usize,
     /// How `/episode/labels` is derived when the episode is finished.
     pub labels: LabelRule,
+    /// How RGB camera images are stored.
+    pub video: VideoCodec,
+}
+
+/// How an episode stores its RGB camera images.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VideoCodec {
+    /// `foxglove.RawImage` rgb8 on `/camera/<name>/image`: lossless, about 2.1 GB per hour of
+    /// two 640×360 cameras at 20 Hz.
+    Raw,
+    /// `foxglove.CompressedVideo` H.264 on `/camera/<name>/video`, encoded on the writer
+    /// thread: about 0.2 GB per hour of the same cameras, 39 dB PSNR (the default).
+    H264 {
+        /// The quantiser of every frame (0-51).
+        qp: u8,
+        /// Frames between keyframes (`None`: one a second at the episode's control rate).
+        keyframe_interval: Option<u32>,
+    },
+}
+
+impl Default for VideoCodec {
+    /// H.264 at the default quantiser, a keyframe a second.
+    fn default() -> Self {
+        VideoCodec::H264 {
+            qp: crate::h264::DEFAULT_QP,
+            keyframe_interval: None,
+        }
+    }
 }
 
 impl Default for WriteConfig {
@@ -87,6 +118,7 @@ impl Default for WriteConfig {
             sync_interval: std::time::Duration::from_secs(1),
             queue_capacity: 256,
             labels: LabelRule::default(),
+            video: VideoCodec::default(),
         }
     }
 }
@@ -148,6 +180,19 @@ pub struct CameraFrame {
     pub image: RawImage,
 }
 
+/// One encoded frame of a camera's H.264 stream.
+#[derive(Clone, Debug)]
+pub struct VideoFrame {
+    /// Name of the camera.
+    pub camera: String,
+    /// Control step the frame belongs to (the MCAP `sequence`).
+    pub step: u32,
+    /// Simulation time (s).
+    pub t: f64,
+    /// The frame (timestamp set by the writer).
+    pub video: CompressedVideo,
+}
+
 /// A camera's intrinsics, recorded once and again when they change.
 #[derive(Clone, Debug)]
 pub struct CalibrationFrame {
@@ -168,6 +213,9 @@ pub enum EpisodeMessage {
     Step(Box<StepFrame>),
     /// One camera image.
     Image(Box<CameraFrame>),
+    /// One frame of a camera's H.264 stream as already encoded (a rewound take's copy of its
+    /// parent's), written as it is.
+    Video(Box<VideoFrame>),
     /// A camera's intrinsics, for `/camera/<name>/calibration`.
     Calibration(Box<CalibrationFrame>),
     /// An entry of `/episode/events`.
@@ -318,6 +366,11 @@ pub struct EpisodeWriter {
     payload_bytes: u64,
     messages: u64,
     buffer: Vec<u8>,
+    /// How RGB images are stored, and the H.264 settings at this episode's rate.
+    video: Option<H264Settings>,
+    /// One encoder per camera (H.264 only), made at its first frame.
+    encoders: HashMap<String, H264Encoder>,
+    control_hz: u32,
 }
 
 impl EpisodeWriter {
@@ -407,6 +460,19 @@ impl EpisodeWriter {
             payload_bytes: 0,
             messages: 0,
             buffer: Vec::new(),
+            video: match config.video {
+                VideoCodec::Raw => None,
+                VideoCodec::H264 {
+                    qp,
+                    keyframe_interval,
+                } => Some(H264Settings {
+                    qp,
+                    keyframe_interval: keyframe_interval
+                        .unwrap_or(H264Settings::at(info.control_hz).keyframe_interval),
+                }),
+            },
+            encoders: HashMap::new(),
+            control_hz: info.control_hz,
         };
         writer.write_metadata(record::EPISODE, info.to_metadata())?;
         if let Some(robot) = robot {
@@ -463,12 +529,27 @@ impl EpisodeWriter {
                     t,
                     mut image,
                 } = *frame;
+                if kind == ImageKind::Color
+                    && let Some(settings) = self.video
+                {
+                    return self.write_video(&camera, step, t, &image, settings);
+                }
                 let topic = match kind {
                     ImageKind::Color => topic::camera_image(&camera),
                     ImageKind::Depth => topic::camera_depth(&camera),
                 };
                 image.timestamp = Some(self.timestamp(t));
                 self.write_protobuf(&topic, step, t, &image)
+            }
+            EpisodeMessage::Video(frame) => {
+                let VideoFrame {
+                    camera,
+                    step,
+                    t,
+                    mut video,
+                } = *frame;
+                video.timestamp = Some(self.timestamp(t));
+                self.write_protobuf(&topic::camera_video(&camera), step, t, &video)
             }
             EpisodeMessage::Calibration(frame) => {
                 let mut calibration = frame.calibration;
@@ -483,6 +564,42 @@ impl EpisodeWriter {
                 self.write_json(topic::MONITOR, sample.step, sample.t, &sample)
             }
         }
+    }
+
+    /// Encodes an RGB image as the next frame of its camera's H.264 stream (a camera whose
+    /// size changes starts a new stream, at a keyframe).
+    fn write_video(
+        &mut self,
+        camera: &str,
+        step: u32,
+        t: f64,
+        image: &RawImage,
+        settings: H264Settings,
+    ) -> Result<(), WriteError> {
+        let topic = topic::camera_video(camera);
+        let refuse = |message: String| WriteError::Encode {
+            path: self.part_path.clone(),
+            topic: topic.clone(),
+            message,
+        };
+        let rgb = packed_rgb(image).map_err(&refuse)?;
+        let size = (image.width as usize, image.height as usize);
+        if self.encoders.get(camera).is_none_or(|e| e.size() != size) {
+            let encoder =
+                H264Encoder::new(size.0, size.1, self.control_hz, settings).map_err(&refuse)?;
+            self.encoders.insert(camera.to_string(), encoder);
+        }
+        let frame = match self.encoders.get_mut(camera) {
+            Some(encoder) => encoder.encode(&rgb).map_err(&refuse)?,
+            None => return Err(refuse("no encoder".to_string())),
+        };
+        let video = CompressedVideo {
+            timestamp: Some(self.timestamp(t)),
+            frame_id: camera.to_string(),
+            data: frame.annex_b.into(),
+            format: "h264".to_string(),
+        };
+        self.write_protobuf(&topic, step, t, &video)
     }
 
     fn write_step(&mut self, frame: StepFrame) -> Result<(), WriteError> {
@@ -743,6 +860,32 @@ impl EpisodeWriter {
 }
 
 /// MCAP writer options of every episode file Tandem writes.
+/// An `rgb8` image's pixels without row padding.
+pub(crate) fn packed_rgb(image: &RawImage) -> Result<Vec<u8>, String> {
+    if image.encoding != "rgb8" {
+        return Err(format!("encoding `{}`, not rgb8", image.encoding));
+    }
+    let (w, h, step) = (
+        image.width as usize,
+        image.height as usize,
+        image.step as usize,
+    );
+    if step < w * 3 || image.data.len() < step * h {
+        return Err(format!(
+            "{} bytes cannot hold {w}×{h} rgb8 rows of {step} bytes",
+            image.data.len()
+        ));
+    }
+    if step == w * 3 {
+        return Ok(image.data[..w * h * 3].to_vec());
+    }
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for row in image.data.chunks(step).take(h) {
+        rgb.extend_from_slice(&row[..w * 3]);
+    }
+    Ok(rgb)
+}
+
 pub(crate) fn mcap_options(config: &WriteConfig) -> mcap::WriteOptions {
     mcap::WriteOptions::new()
         .compression(config.compression.mcap())

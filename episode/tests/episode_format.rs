@@ -7,7 +7,7 @@ use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseIn
 use strum::IntoEnumIterator;
 use tandem_episode::{
     ChunkCompression, EpisodeFile, EpisodeMessage, ImageKind, SCHEMA_VERSION, Termination,
-    WriteConfig, schema::topic,
+    VideoCodec, WriteConfig, schema::topic,
 };
 
 const N: u32 = 40;
@@ -23,6 +23,7 @@ fn every_field_of_every_topic_round_trips() {
         let config = WriteConfig {
             compression,
             chunk_size: 32 << 10,
+            video: VideoCodec::Raw,
             ..WriteConfig::default()
         };
         let finished = common::write_episode(dir.path(), "ep", N, &config);
@@ -243,11 +244,92 @@ fn json_topics_carry_a_json_schema_and_the_episode_its_version() {
     assert_eq!(raw.metadata["schema_version"], SCHEMA_VERSION);
 }
 
+/// Mean absolute difference of two images' bytes.
+fn difference(a: &[u8], b: &[u8]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(x.abs_diff(*y)))
+        .sum::<f64>()
+        / a.len() as f64
+}
+
+#[test]
+fn an_h264_stream_is_sought_from_its_keyframes_and_read_in_order() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = WriteConfig {
+        chunk_size: 4 << 10,
+        video: VideoCodec::H264 {
+            qp: 10,
+            keyframe_interval: Some(7),
+        },
+        ..WriteConfig::default()
+    };
+    let finished = common::write_episode(dir.path(), "ep", N, &config);
+    let file = EpisodeFile::open(&finished.path).expect("open");
+    let topics: Vec<(String, String)> = file
+        .topics()
+        .into_iter()
+        .map(|t| (t.topic, t.schema))
+        .collect();
+    assert!(topics.contains(&(
+        topic::camera_video("overhead"),
+        "foxglove.CompressedVideo".to_string()
+    )));
+    assert!(
+        !topics
+            .iter()
+            .any(|(t, _)| *t == topic::camera_image("overhead"))
+    );
+    // Depth stays lossless.
+    assert!(topics.contains(&(
+        topic::camera_depth(common::CAMERAS[0]),
+        "foxglove.RawImage".to_string()
+    )));
+    // Every frame, sought alone (from the keyframe before it), is its own image.
+    for want in [0, 1, 6, 7, 8, 13, 19, N - 1] {
+        let t = f64::from(want + 1) * 0.05;
+        let found = file
+            .image_near("overhead", ImageKind::Color, t)
+            .expect("read")
+            .expect("an image");
+        assert_eq!(found.step, want);
+        assert_eq!(
+            (
+                found.image.width,
+                found.image.height,
+                found.image.encoding.as_str()
+            ),
+            (32, 18, "rgb8")
+        );
+        let own = difference(
+            &found.image.data,
+            &common::image(1, want, ImageKind::Color).data,
+        );
+        let other = difference(
+            &found.image.data,
+            &common::image(1, want + 1, ImageKind::Color).data,
+        );
+        assert!(
+            own < other / 2.0,
+            "step {want}: {own:.1} from its frame, {other:.1} from the next"
+        );
+    }
+    // Read in order, through one decoder: every frame, in order.
+    let mut steps = Vec::new();
+    file.for_each_image("overhead", ImageKind::Color, |image| {
+        steps.push(image.step);
+        std::ops::ControlFlow::Continue(())
+    })
+    .expect("read");
+    assert_eq!(steps, (0..N).collect::<Vec<_>>());
+}
+
 #[test]
 fn the_image_nearest_a_time_is_found_through_the_index() {
     let dir = tempfile::tempdir().expect("tempdir");
     let config = WriteConfig {
         chunk_size: 4 << 10,
+        video: VideoCodec::Raw,
         ..WriteConfig::default()
     };
     let finished = common::write_episode(dir.path(), "ep", N, &config);

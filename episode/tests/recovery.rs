@@ -48,6 +48,14 @@ fn a_part_cut_anywhere_recovers_to_a_prefix_of_its_steps() {
                 assert_eq!(file.outcome.num_steps as usize, steps.len());
                 assert!(steps.len() >= previous, "a longer file never recovers less");
                 previous = steps.len();
+                // The camera streams (H.264, the default) decode to their last whole frame.
+                let mut decoded = 0;
+                file.for_each_image("wrist", ImageKind::Color, |_| {
+                    decoded += 1;
+                    std::ops::ControlFlow::Continue(())
+                })
+                .expect("the recovered H.264 stream decodes");
+                assert_eq!(decoded, file.image_count("wrist"), "cut at {cut}");
                 assert!(
                     !cut_part.exists(),
                     "the part is removed once the repair is on disk"
@@ -89,7 +97,7 @@ fn a_finished_but_unrenamed_part_keeps_its_label_as_a_revision() {
     assert_eq!(file.outcome.revision, 2);
     assert_eq!(file.revisions.len(), 1);
     assert_eq!(file.revisions[0].termination, Termination::Success);
-    assert_eq!(file.message_count("/camera/wrist/image"), u64::from(N));
+    assert_eq!(file.image_count("wrist"), u64::from(N));
 }
 
 #[test]
@@ -319,7 +327,7 @@ fn a_full_queue_makes_the_sender_wait_and_is_recorded() {
         "every wait is in the file"
     );
     assert_eq!(
-        file.message_count("/camera/overhead/image"),
+        file.image_count("overhead"),
         u64::from(n),
         "nothing dropped"
     );

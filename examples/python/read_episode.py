@@ -53,8 +53,29 @@ def read_episode(path, camera=None):
         monitor = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/monitor"])]
         images, image_steps, image_times = [], [], []
         if camera is not None:
-            topic = f"/camera/{camera}/image"
-            for _, _, message, image in reader.iter_decoded_messages(topics=[topic]):
+            topics = {c.topic for c in reader.get_summary().channels.values()}
+            video = f"/camera/{camera}/video"
+            if video in topics:
+                # H.264 (foxglove.CompressedVideo, Annex B, one frame per message), decoded
+                # by FFmpeg through PyPI `av` (needed only for such episodes).
+                import av
+
+                codec = av.CodecContext.create("h264", "r")
+                pending = []  # (step, log time) of the frames sent, in order
+                for _, _, message, frame in reader.iter_decoded_messages(topics=[video]):
+                    assert frame.format == "h264", frame.format
+                    pending.append((message.sequence, message.log_time))
+                    for picture in codec.decode(av.Packet(frame.data)):
+                        step, time = pending.pop(0)
+                        images.append(picture.to_ndarray(format="rgb24"))
+                        image_steps.append(step)
+                        image_times.append(time)
+                for picture in codec.decode(None):
+                    step, time = pending.pop(0)
+                    images.append(picture.to_ndarray(format="rgb24"))
+                    image_steps.append(step)
+                    image_times.append(time)
+            for _, _, message, image in reader.iter_decoded_messages(topics=[f"/camera/{camera}/image"]):
                 assert image.encoding == "rgb8", image.encoding
                 pixels = np.frombuffer(image.data, dtype=np.uint8)
                 pixels = pixels.reshape(image.height, image.step)[:, : image.width * 3]

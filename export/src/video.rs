@@ -282,12 +282,6 @@ mod tests {
         let pps = track.picture_parameter_set().unwrap().to_vec();
         let mut decoder = H264Decoder::new().unwrap();
         let annexb = |nal: &[u8]| [&[0u8, 0, 0, 1][..], nal].concat();
-        assert!(
-            decoder
-                .decode(&[annexb(&sps), annexb(&pps)].concat())
-                .unwrap()
-                .is_none()
-        );
         for k in 0..30u32 {
             let sample = reader.read_sample(1, k + 1).unwrap().unwrap();
             assert_eq!(
@@ -296,7 +290,12 @@ mod tests {
                 "frame {k} is not at k/fps"
             );
             assert_eq!(sample.is_sync, k % 20 == 0, "frame {k}");
-            let mut stream = Vec::new();
+            // The MP4's parameter sets before each keyframe, as an Annex B stream has them.
+            let mut stream = if sample.is_sync {
+                [annexb(&sps), annexb(&pps)].concat()
+            } else {
+                Vec::new()
+            };
             let mut rest = &sample.bytes[..];
             while rest.len() >= 4 {
                 let n = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;

@@ -155,7 +155,7 @@ fn an_episode_the_task_ends_is_reviewed_with_its_suggested_label_and_kept() {
     assert_eq!(recorded.iter().filter(|s| s.reward > 0.0).count(), 1);
     for camera in ["overhead", "wrist"] {
         assert_eq!(
-            file.message_count(&topic::camera_image(camera)),
+            file.image_count(camera),
             steps as u64,
             "{camera}"
         );

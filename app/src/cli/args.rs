@@ -138,6 +138,36 @@ pub fn parse_speed(text: &str) -> Result<f64, String> {
     }
 }
 
+/// How the camera images of recorded episodes are stored (the window's and `record`'s
+/// `--video`, `--qp`, `--keyframe-interval`).
+#[derive(clap::Args, Clone, Debug, PartialEq)]
+pub struct VideoArgs {
+    /// RGB camera images as `h264` (H.264 video, `foxglove.CompressedVideo`: a tenth of the
+    /// size or less, decoded by every reader) or `raw` (lossless `foxglove.RawImage`).
+    #[arg(long, default_value = "h264", value_parser = ["h264", "raw"])]
+    pub video: String,
+    /// H.264 quantiser of every frame, 0-51 (lower: closer to the rendered frames, larger).
+    #[arg(long, default_value_t = tandem_episode::h264::DEFAULT_QP, value_parser = clap::value_parser!(u8).range(0..=51))]
+    pub qp: u8,
+    /// Frames between H.264 keyframes (a seek decodes from the previous one); default one a
+    /// second at the control rate.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub keyframe_interval: Option<u32>,
+}
+
+impl VideoArgs {
+    /// The episode writer's setting.
+    pub fn codec(&self) -> tandem_episode::VideoCodec {
+        match self.video.as_str() {
+            "raw" => tandem_episode::VideoCodec::Raw,
+            _ => tandem_episode::VideoCodec::H264 {
+                qp: self.qp,
+                keyframe_interval: self.keyframe_interval,
+            },
+        }
+    }
+}
+
 /// A chunk compression by name.
 pub fn parse_compression(text: &str) -> Result<ChunkCompression, String> {
     text.parse()

@@ -11,7 +11,7 @@ use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_session::headless::{RecordedEpisode, record_episode};
 
-use super::args::{Headless, parse_compression, parse_speed, say};
+use super::args::{Headless, VideoArgs, parse_compression, parse_speed, say};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// Options of `tandem record`.
@@ -35,6 +35,9 @@ pub struct RecordArgs {
     /// Chunk compression: lz4, zstd or none.
     #[arg(long, default_value = "lz4", value_parser = parse_compression)]
     compression: ChunkCompression,
+    /// How camera images are stored.
+    #[command(flatten)]
+    video: VideoArgs,
     /// Camera images of every task camera: `rendered` (the app's renderer, headless),
     /// `rendered+depth` (with depth images in metres), `test-pattern` (synthetic frames, not
     /// renders) or `none`.
@@ -91,6 +94,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     spec.dataset = args.out.clone();
     spec.write = WriteConfig {
         compression: args.compression,
+        video: args.video.codec(),
         labels: LabelRule {
             pre_intervention_steps: args.pre_intervention,
         },
