@@ -182,20 +182,23 @@ pub fn pixel_distances(
     camera: &str,
 ) -> Result<Vec<f64>, tandem_episode::ReadError> {
     let file = tandem_episode::EpisodeFile::open(&episode.path)?;
-    let topic = tandem_episode::schema::topic::camera_image(camera);
-    let images: Vec<(u64, foxglove::messages::RawImage)> = file.protobuf_messages(&topic)?;
+    // Raw or H.264, each image as the step it belongs to saw it.
+    let mut images = Vec::new();
+    file.for_each_image(camera, tandem_episode::ImageKind::Color, |stored| {
+        images.push((stored.step, stored.image.data));
+        std::ops::ControlFlow::Continue(())
+    })?;
     let mut images = images.into_iter().peekable();
     let mut current: Option<bytes::Bytes> = None;
     let mut previous: Option<bytes::Bytes> = None;
     let mut distances = Vec::with_capacity(episode.steps.len().saturating_sub(1));
     for (i, step) in episode.steps.iter().enumerate() {
-        let time = episode.info.start_time_ns + tandem_episode::sim_time_ns(step.t);
         while let Some((at, _)) = images.peek() {
-            if *at > time {
+            if *at > step.step {
                 break;
             }
             if let Some((_, image)) = images.next() {
-                current = Some(image.data);
+                current = Some(image);
             }
         }
         if i > 0 {

@@ -142,10 +142,10 @@ pub fn parse_speed(text: &str) -> Result<f64, String> {
 /// `--video`, `--qp`, `--keyframe-interval`).
 #[derive(clap::Args, Clone, Debug, PartialEq)]
 pub struct VideoArgs {
-    /// RGB camera images as `h264` (H.264 video, `foxglove.CompressedVideo`: a tenth of the
-    /// size or less, decoded by every reader) or `raw` (lossless `foxglove.RawImage`).
-    #[arg(long, default_value = "h264", value_parser = ["h264", "raw"])]
-    pub video: String,
+    /// RGB camera images as H.264 video (`foxglove.CompressedVideo`: a tenth of the size,
+    /// decoded by every reader) or raw (lossless `foxglove.RawImage`).
+    #[arg(long, value_enum, default_value_t = VideoChoice::H264)]
+    pub video: VideoChoice,
     /// H.264 quantiser of every frame, 0-51 (lower: closer to the rendered frames, larger).
     #[arg(long, default_value_t = tandem_episode::h264::DEFAULT_QP, value_parser = clap::value_parser!(u8).range(0..=51))]
     pub qp: u8,
@@ -155,12 +155,31 @@ pub struct VideoArgs {
     pub keyframe_interval: Option<u32>,
 }
 
+/// `--video`: how RGB camera images are stored.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VideoChoice {
+    /// H.264 video.
+    H264,
+    /// Lossless raw images.
+    Raw,
+}
+
+impl Default for VideoArgs {
+    fn default() -> Self {
+        VideoArgs {
+            video: VideoChoice::H264,
+            qp: tandem_episode::h264::DEFAULT_QP,
+            keyframe_interval: None,
+        }
+    }
+}
+
 impl VideoArgs {
     /// The episode writer's setting.
     pub fn codec(&self) -> tandem_episode::VideoCodec {
-        match self.video.as_str() {
-            "raw" => tandem_episode::VideoCodec::Raw,
-            _ => tandem_episode::VideoCodec::H264 {
+        match self.video {
+            VideoChoice::Raw => tandem_episode::VideoCodec::Raw,
+            VideoChoice::H264 => tandem_episode::VideoCodec::H264 {
                 qp: self.qp,
                 keyframe_interval: self.keyframe_interval,
             },

@@ -46,7 +46,7 @@ use tandem_session::SessionSpec;
 use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
 
-use crate::cli::args::{PolicyArgs, parse_operator, parse_protocol, parse_task};
+use crate::cli::args::{PolicyArgs, VideoArgs, parse_operator, parse_protocol, parse_task};
 
 /// Options of the window (`tandem` with no subcommand).
 #[derive(Args, Clone, Debug)]
@@ -92,6 +92,9 @@ pub struct GuiArgs {
     /// Do not render the task cameras.
     #[arg(long)]
     pub no_cameras: bool,
+    /// How the recorded camera images are stored.
+    #[command(flatten)]
+    pub video: VideoArgs,
     /// Start recording an episode at launch.
     #[arg(long)]
     pub record: bool,
@@ -135,6 +138,7 @@ impl Default for GuiArgs {
             robot_profile: None,
             no_devices: false,
             no_cameras: false,
+            video: VideoArgs::default(),
             record: false,
             keep_all: false,
             keep_rewound: false,
@@ -159,7 +163,10 @@ impl GuiArgs {
             policy: self.policy.choice(),
             monitor: self.monitor.clone(),
             dataset: self.out.clone(),
-            write: tandem_episode::WriteConfig::default(),
+            write: tandem_episode::WriteConfig {
+                video: self.video.codec(),
+                ..tandem_episode::WriteConfig::default()
+            },
         }
     }
 }
