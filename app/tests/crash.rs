@@ -160,6 +160,9 @@ fn a_file_size_limit_stops_the_recording_with_an_error_and_the_part_recovers() {
             "2",
             "--cameras",
             "test-pattern",
+            // Raw images fill the limit within an episode (H.264 would take far longer).
+            "--video",
+            "raw",
             "--seed",
         ])
         .arg(SEED.to_string())
@@ -238,6 +241,9 @@ fn a_full_disk_stops_the_recording_with_its_cause_and_earlier_episodes_are_untou
             "3",
             "--cameras",
             "test-pattern",
+            // Raw images fill the limit within an episode (H.264 would take far longer).
+            "--video",
+            "raw",
             "--seed",
         ])
         .arg((SEED + 1).to_string())

@@ -114,6 +114,18 @@ pub fn copy_prefix(
         }
         prefix.steps += 1;
     }
+    prefix.color_images = copy_images(parent, before_step, writer)?;
+    Ok(prefix)
+}
+
+/// Sends `parent`'s images of the steps before `before_step` to `writer`; returns how many
+/// colour images (raw or H.264 frames) it sent.
+fn copy_images(
+    parent: &EpisodeFile,
+    before_step: u32,
+    writer: &mut QueuedWriter,
+) -> Result<u64, BranchError> {
+    let mut color_images = 0;
     // Every camera's images in one pass, in log-time order (each pass decompresses every
     // chunk), up to the first of the branch's own steps.
     // An H.264 stream is copied frame by frame as it was encoded; the branch's own frames
@@ -196,12 +208,12 @@ pub fn copy_prefix(
             return Ok(ControlFlow::Break(()));
         }
         if *kind == ImageKind::Color {
-            prefix.color_images += 1;
+            color_images += 1;
         }
         Ok(ControlFlow::Continue(()))
     })?;
     if let Some(e) = failed {
         return Err(e.into());
     }
-    Ok(prefix)
+    Ok(color_images)
 }

@@ -34,7 +34,9 @@ pub use listing::{
     ListingTotals, episode_files,
 };
 pub use queued_writer::{QueueStats, QueuedWriter, WriterStopped};
-pub use reader::{EpisodeFile, ReadError, ReadProblem, StoredImage, TopicInfo, TopicMessages};
+pub use reader::{
+    EpisodeFile, ReadError, ReadProblem, StoredImage, StoredVideoFrame, TopicInfo, TopicMessages,
+};
 pub use recover::{RecoverError, Recovery, recover, recover_folder};
 pub use relabel::{LabelEdit, RelabelError, derive_labels, record_replay_check, relabel};
 pub use rewrite::CopyError;
@@ -45,5 +47,5 @@ pub use schema::{
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, DISCARDED, EPISODE_EXTENSION, EpisodeMessage,
     EpisodeWriter, FinishedEpisode, ImageKind, Label, PART_EXTENSION, RobotFile, StepFrame,
-    VideoCodec, VideoFrame, WriteConfig, WriteError, sim_time_ns,
+    VideoCodec, VideoFrame, WriteConfig, WriteError, packed_rgb, sim_time_ns,
 };

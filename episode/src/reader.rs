@@ -218,6 +218,15 @@ pub struct StoredImage {
     pub image: RawImage,
 }
 
+/// One frame of a camera's H.264 stream, as recorded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredVideoFrame {
+    /// The control step it belongs to.
+    pub step: u32,
+    /// The access unit, Annex B.
+    pub annex_b: Vec<u8>,
+}
+
 /// An opened episode: its summary, metadata and labels (the data is read on demand).
 #[derive(Clone, Debug)]
 pub struct EpisodeFile {
@@ -580,6 +589,36 @@ impl EpisodeFile {
             };
             Ok(f(self.stored(header, image)))
         })
+    }
+
+    /// `camera`'s H.264 stream as recorded, frame by frame (`None` if its images are raw):
+    /// what an exporter remuxes without decoding.
+    pub fn video_frames(&self, camera: &str) -> Result<Option<Vec<StoredVideoFrame>>, ReadError> {
+        let topic = topic::camera_video(camera);
+        if !self.is_video(&topic) {
+            return Ok(None);
+        }
+        let mut frames = Vec::new();
+        self.visit(IndexedReaderOptions::new(), &[&topic], |header, data| {
+            let video = CompressedVideo::decode(data).map_err(|e| ReadProblem::Message {
+                topic: topic.clone(),
+                sequence: header.sequence,
+                message: e.to_string(),
+            })?;
+            if video.format != "h264" {
+                return Err(ReadProblem::Message {
+                    topic: topic.clone(),
+                    sequence: header.sequence,
+                    message: format!("video format `{}`, not h264", video.format),
+                });
+            }
+            frames.push(StoredVideoFrame {
+                step: header.sequence,
+                annex_b: video.data.to_vec(),
+            });
+            Ok(ControlFlow::Continue(()))
+        })?;
+        Ok(Some(frames))
     }
 
     /// How many RGB images of `camera` the file holds (raw or H.264).

@@ -860,8 +860,8 @@ impl EpisodeWriter {
 }
 
 /// MCAP writer options of every episode file Tandem writes.
-/// An `rgb8` image's pixels without row padding.
-pub(crate) fn packed_rgb(image: &RawImage) -> Result<Vec<u8>, String> {
+/// An `rgb8` image's pixels without row padding (what an encoder takes).
+pub fn packed_rgb(image: &RawImage) -> Result<Vec<u8>, String> {
     if image.encoding != "rgb8" {
         return Err(format!("encoding `{}`, not rgb8", image.encoding));
     }

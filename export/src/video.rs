@@ -46,6 +46,16 @@ impl VideoSettings {
     }
 }
 
+/// Where a file's frames come from. One MP4 track has one set of parameter sets, so a file
+/// holds frames of one origin only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Origin {
+    /// Encoded here from RGB frames.
+    Encoded,
+    /// An episode's own H.264 stream, remuxed without re-encoding.
+    Remuxed,
+}
+
 /// An MP4 file of one camera being written, frame by frame.
 pub struct VideoWriter {
     path: PathBuf,
@@ -55,6 +65,8 @@ pub struct VideoWriter {
     encoder: H264Encoder,
     /// Opened at the first frame, whose parameter sets the track's configuration needs.
     mp4: Option<Mp4Writer<BufWriter<File>>>,
+    /// The first frame's origin and the track's SPS and PPS.
+    track: Option<(Origin, Vec<u8>, Vec<u8>)>,
     frames: u64,
     bytes: u64,
 }
@@ -85,6 +97,7 @@ impl VideoWriter {
             settings,
             encoder,
             mp4: None,
+            track: None,
             frames: 0,
             bytes: 0,
         })
@@ -111,17 +124,42 @@ impl VideoWriter {
         self.encoder.force_keyframe();
     }
 
+    /// Whether frames of `origin` with these parameter sets (`None`: the encoder's) can go on
+    /// in this file: it has none yet, or its own are the same.
+    pub fn can_continue(&self, origin: Origin, params: Option<(&[u8], &[u8])>) -> bool {
+        match &self.track {
+            None => true,
+            Some((o, sps, pps)) => {
+                *o == origin
+                    && params.is_none_or(|(s, p)| s == sps.as_slice() && p == pps.as_slice())
+            }
+        }
+    }
+
     /// Encodes one frame of tightly packed `rgb8` pixels (`width × height × 3` bytes).
     pub fn push(&mut self, rgb: &[u8]) -> Result<(), ExportError> {
         let frame = self
             .encoder
             .encode(rgb)
             .map_err(|message| self.error(message))?;
-        let keyframe = frame.keyframe;
+        self.write_unit(&frame.annex_b, frame.keyframe, Origin::Encoded)
+    }
+
+    /// Writes one access unit of an episode's own H.264 stream as it is (Annex B).
+    pub fn push_encoded(&mut self, annex_b: &[u8]) -> Result<(), ExportError> {
+        self.write_unit(annex_b, h264::is_keyframe(annex_b), Origin::Remuxed)
+    }
+
+    fn write_unit(
+        &mut self,
+        annex_b: &[u8],
+        keyframe: bool,
+        origin: Origin,
+    ) -> Result<(), ExportError> {
         let mut sps = None;
         let mut pps = None;
         let mut sample = Vec::new();
-        for nal in h264::nal_units(&frame.annex_b) {
+        for nal in h264::nal_units(annex_b) {
             match h264::nal_type(nal) {
                 Some(7) => sps = Some(nal.to_vec()),
                 Some(8) => pps = Some(nal.to_vec()),
@@ -134,16 +172,25 @@ impl VideoWriter {
             }
         }
         if sample.is_empty() {
-            return Err(self.error(format!(
-                "frame {}: the encoder produced no picture",
-                self.frames
-            )));
+            return Err(self.error(format!("frame {}: holds no picture", self.frames)));
         }
-        if self.mp4.is_none() {
-            let (Some(sps), Some(pps)) = (sps, pps) else {
-                return Err(self.error("the first frame carries no SPS / PPS".to_string()));
-            };
-            self.mp4 = Some(self.open(sps, pps)?);
+        match (&self.track, sps, pps) {
+            (None, Some(sps), Some(pps)) => {
+                self.mp4 = Some(self.open(sps.clone(), pps.clone())?);
+                self.track = Some((origin, sps, pps));
+            }
+            (None, _, _) => {
+                return Err(self.error("the first frame carries no SPS / PPS"));
+            }
+            (Some(_), sps, pps) => {
+                let params = sps.as_deref().zip(pps.as_deref());
+                if !self.can_continue(origin, params) {
+                    return Err(self.error(format!(
+                        "frame {}: its stream's parameters differ from the file's",
+                        self.frames
+                    )));
+                }
+            }
         }
         let ticks = u64::from(TICKS_PER_FRAME);
         let sample = Mp4Sample {

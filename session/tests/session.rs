@@ -154,11 +154,7 @@ fn an_episode_the_task_ends_is_reviewed_with_its_suggested_label_and_kept() {
     );
     assert_eq!(recorded.iter().filter(|s| s.reward > 0.0).count(), 1);
     for camera in ["overhead", "wrist"] {
-        assert_eq!(
-            file.image_count(camera),
-            steps as u64,
-            "{camera}"
-        );
+        assert_eq!(file.image_count(camera), steps as u64, "{camera}");
     }
 }
 

@@ -18,20 +18,21 @@
 //! complete, so an interrupted export leaves no dataset that looks finished. The same
 //! episodes give the same bytes.
 
+mod camera;
 mod meta;
 mod rows;
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use tandem_episode::{EpisodeFile, ImageKind};
+use tandem_episode::EpisodeFile;
 
 use crate::ExportError;
 use crate::stats::FeatureStats;
 use crate::table::TableWriter;
-use crate::video::{VideoSettings, VideoWriter};
+use crate::video::VideoSettings;
+use camera::CameraStream;
 pub use rows::Feature;
 
 /// Files per chunk folder (LeRobot's `chunks_size`).
@@ -159,32 +160,6 @@ impl Shape {
             }
         }
         Ok(shape)
-    }
-}
-
-/// One camera's video stream over the dataset: the open file and where it is.
-struct CameraStream {
-    name: String,
-    key: String,
-    size: Option<(u32, u32)>,
-    writer: Option<VideoWriter>,
-    /// Files closed so far (the open one's number).
-    file_number: usize,
-    histograms: [[u64; 256]; 3],
-    frames: i64,
-}
-
-impl CameraStream {
-    fn new(name: &str) -> Self {
-        CameraStream {
-            name: name.to_string(),
-            key: format!("observation.images.{name}"),
-            size: None,
-            writer: None,
-            file_number: 0,
-            histograms: [[0; 256]; 3],
-            frames: 0,
-        }
     }
 }
 
@@ -369,7 +344,7 @@ fn write_all(
         values.add(&table);
         let mut placements = Vec::new();
         for camera in &mut cameras {
-            let (placement, repeated) = write_camera(episode, camera, table.len, root, video)?;
+            let (placement, repeated) = camera.write_episode(episode, table.len, root, video)?;
             repeated_frames += repeated;
             placements.push(placement);
         }
@@ -443,158 +418,6 @@ fn write_all(
         depth_streams_skipped,
         bytes: folder_bytes(root),
     })
-}
-
-/// Writes `episode`'s frames of `camera`, one per row: the image of each step, or where a
-/// step has none the latest earlier one (the first image before it). Returns where they went
-/// and how many rows repeat a frame.
-fn write_camera(
-    episode: &EpisodeFile,
-    camera: &mut CameraStream,
-    rows: usize,
-    root: &Path,
-    video: VideoSettings,
-) -> Result<(meta::CameraRow, usize), ExportError> {
-    let path = episode.path();
-    let mismatch = |message: String| ExportError::Mismatch {
-        path: path.to_path_buf(),
-        message,
-    };
-    if camera
-        .writer
-        .as_ref()
-        .is_some_and(|w| w.bytes() > VIDEO_FILE_MB << 20)
-    {
-        if let Some(writer) = camera.writer.take() {
-            writer.finish()?;
-        }
-        camera.file_number += 1;
-    }
-    let mut histograms = [[0u64; 256]; 3];
-    let mut next_row = 0usize;
-    let mut last: Option<Vec<u8>> = None;
-    let mut repeated = 0usize;
-    let mut failure: Option<ExportError> = None;
-    let mut from_timestamp = None;
-    let mut push =
-        |camera: &mut CameraStream, rgb: &[u8], count: usize| -> Result<(), ExportError> {
-            let writer = match camera.writer.as_mut() {
-                Some(w) => w,
-                None => {
-                    let (w, h) = camera.size.unwrap_or((0, 0));
-                    let file = root.join(video_path(&camera.key, camera.file_number));
-                    create_parent(&file)?;
-                    camera
-                        .writer
-                        .insert(VideoWriter::new(&file, w as usize, h as usize, video)?)
-                }
-            };
-            if from_timestamp.is_none() {
-                from_timestamp = Some(writer.next_timestamp());
-                writer.start_episode();
-            }
-            for _ in 0..count {
-                writer.push(rgb)?;
-            }
-            Ok(())
-        };
-    let name = camera.name.clone();
-    episode.for_each_image(&name, ImageKind::Color, |stored| {
-        let step = stored.step as usize;
-        if step < next_row || step >= rows {
-            return ControlFlow::Continue(());
-        }
-        let result = (|| {
-            let rgb = packed_rgb(&stored.image)
-                .map_err(|m| mismatch(format!("camera `{}`, step {step}: {m}", camera.name)))?;
-            let size = (stored.image.width, stored.image.height);
-            match camera.size {
-                None => camera.size = Some(size),
-                Some(s) if s != size => {
-                    return Err(mismatch(format!(
-                        "camera `{}` is {}×{} at step {step}, the dataset's {}×{}",
-                        camera.name, size.0, size.1, s.0, s.1
-                    )));
-                }
-                Some(_) => {}
-            }
-            for (i, v) in rgb.iter().enumerate() {
-                histograms[i % 3][*v as usize] += 1;
-            }
-            // Rows before this image: the previous image, or this one before the first.
-            let gap = step - next_row;
-            match &last {
-                Some(previous) => push(camera, previous, gap)?,
-                None => push(camera, &rgb, gap)?,
-            }
-            repeated += gap;
-            push(camera, &rgb, 1)?;
-            next_row = step + 1;
-            last = Some(rgb);
-            Ok(())
-        })();
-        match result {
-            Ok(()) => ControlFlow::Continue(()),
-            Err(e) => {
-                failure = Some(e);
-                ControlFlow::Break(())
-            }
-        }
-    })?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    let Some(previous) = last else {
-        return Err(mismatch(format!(
-            "camera `{}` has no image: the dataset's other episodes have it",
-            camera.name
-        )));
-    };
-    let tail = rows - next_row;
-    push(camera, &previous, tail)?;
-    repeated += tail;
-    let frames = (rows - repeated) as i64;
-    for (c, h) in histograms.iter().enumerate() {
-        for (v, n) in h.iter().enumerate() {
-            camera.histograms[c][v] += n;
-        }
-    }
-    camera.frames += frames;
-    let from = from_timestamp.unwrap_or(0.0);
-    let (chunk, file) = chunk_of(camera.file_number);
-    Ok((
-        meta::CameraRow {
-            chunk,
-            file,
-            from_timestamp: from,
-            to_timestamp: from + rows as f64 / f64::from(video.fps),
-            stats: FeatureStats::of_histograms(&histograms, frames),
-        },
-        repeated,
-    ))
-}
-
-/// An `rgb8` image's pixels without row padding.
-fn packed_rgb(image: &foxglove::messages::RawImage) -> Result<Vec<u8>, String> {
-    if image.encoding != "rgb8" {
-        return Err(format!("encoding `{}`, not rgb8", image.encoding));
-    }
-    let (w, h, step) = (
-        image.width as usize,
-        image.height as usize,
-        image.step as usize,
-    );
-    if step < w * 3 || image.data.len() < step * h {
-        return Err(format!(
-            "{} bytes cannot hold {w}×{h} rgb8 rows of {step} bytes",
-            image.data.len()
-        ));
-    }
-    let mut rgb = Vec::with_capacity(w * h * 3);
-    for row in image.data.chunks(step).take(h) {
-        rgb.extend_from_slice(&row[..w * 3]);
-    }
-    Ok(rgb)
 }
 
 /// The episode's task string: its language instruction, or the task's name without one.
