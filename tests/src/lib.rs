@@ -10,6 +10,7 @@ pub mod onnx;
 
 use std::path::{Path, PathBuf};
 
+use tandem_episode::VideoCodec;
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::operator::OperatorChoice;
@@ -41,21 +42,23 @@ pub fn engine(task: TaskKind, protocol: ProtocolKind, seed: u64) -> Engine {
 
 /// Records one episode of `task` under `protocol` from `seed` into `dir`.
 pub fn record(dir: &Path, task: TaskKind, protocol: ProtocolKind, seed: u64) -> RecordedEpisode {
-    record_with_cameras(dir, task, protocol, seed, None)
+    record_with_cameras(dir, task, protocol, seed, None, VideoCodec::default())
 }
 
-/// Records one episode as [`record`] does, with the images of `cameras`.
+/// Records one episode as [`record`] does, with the images of `cameras` stored as `video`.
 pub fn record_with_cameras(
     dir: &Path,
     task: TaskKind,
     protocol: ProtocolKind,
     seed: u64,
     cameras: Option<Box<dyn CameraFeed>>,
+    video: VideoCodec,
 ) -> RecordedEpisode {
-    let spec = SessionSpec {
+    let mut spec = SessionSpec {
         dataset: dir.to_path_buf(),
         ..spec(task, protocol, seed)
     };
+    spec.write.video = video;
     let (mut engine, _) = spec.engine(None, cameras).expect("the task builds");
     let (dataset, _) = spec.open_dataset().expect("the dataset folder opens");
     record_episode(&mut engine, &dataset, &spec.write, |_, _| {}).expect("the episode records")

@@ -10,11 +10,11 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use tandem_episode::EpisodeFile;
+use tandem_episode::{EpisodeFile, VideoCodec};
 use tandem_export::lerobot::{LerobotOptions, export};
 use tandem_export::select::Selection;
 use tandem_export::video::VideoSettings;
-use tandem_protocols::camera_feed::TestPatternFeed;
+use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::task::TaskKind;
 use tests::record_with_cameras;
@@ -47,22 +47,41 @@ fn options(out: PathBuf) -> LerobotOptions {
     }
 }
 
+/// A demo and an HG-DAgger episode of lift with test-pattern cameras, stored as `video`.
+fn recorded_as(dir: &Path, video: VideoCodec) -> Vec<PathBuf> {
+    [(ProtocolKind::Demo, 3), (ProtocolKind::HgDagger, 4)]
+        .into_iter()
+        .map(|(protocol, seed)| {
+            let feed = Some(Box::new(TestPatternFeed) as Box<dyn CameraFeed>);
+            record_with_cameras(dir, TaskKind::Lift, protocol, seed, feed, video)
+                .file
+                .path
+        })
+        .collect()
+}
+
 fn recorded(dir: &Path) -> Vec<PathBuf> {
-    let demo = record_with_cameras(
-        dir,
-        TaskKind::Lift,
-        ProtocolKind::Demo,
-        3,
-        Some(Box::new(TestPatternFeed)),
-    );
-    let hg = record_with_cameras(
-        dir,
-        TaskKind::Lift,
-        ProtocolKind::HgDagger,
-        4,
-        Some(Box::new(TestPatternFeed)),
-    );
-    vec![demo.file.path, hg.file.path]
+    recorded_as(dir, VideoCodec::default())
+}
+
+/// The NAL units of every sample of an MP4 file's first track (its AVCC length prefixes
+/// taken off).
+fn mp4_units(path: &Path) -> Vec<Vec<u8>> {
+    let bytes = fs::read(path).unwrap();
+    let size = bytes.len() as u64;
+    let mut reader = mp4::Mp4Reader::read_header(std::io::Cursor::new(bytes), size).unwrap();
+    let count = reader.tracks()[&1].sample_count();
+    let mut units = Vec::new();
+    for k in 1..=count {
+        let sample = reader.read_sample(1, k).unwrap().unwrap();
+        let mut rest = &sample.bytes[..];
+        while rest.len() >= 4 {
+            let n = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;
+            units.push(rest[4..4 + n].to_vec());
+            rest = &rest[4 + n..];
+        }
+    }
+    units
 }
 
 #[test]
@@ -101,6 +120,59 @@ fn the_same_episodes_export_to_the_same_bytes_with_every_step_and_frame() {
         info["features"]["policy_action"].is_object(),
         "HG-DAgger's policy actions are exported"
     );
+}
+
+#[test]
+fn h264_episodes_are_remuxed_as_recorded_and_raw_ones_encoded() {
+    let dir = tempfile::tempdir().unwrap();
+    let h264 = recorded_as(&dir.path().join("h264"), VideoCodec::default());
+    let raw = recorded_as(&dir.path().join("raw"), VideoCodec::Raw);
+    let export_of = |paths: &[PathBuf], out: &str| {
+        let episodes: Vec<EpisodeFile> = paths
+            .iter()
+            .map(|p| EpisodeFile::open(p).unwrap())
+            .collect();
+        export(&episodes, &options(dir.path().join(out)), |_| {}).unwrap();
+        episodes
+    };
+    let episodes = export_of(&h264, "from-h264");
+    // The video's frames are the episodes' own, unit for unit (parameter sets aside).
+    let mut recorded = Vec::new();
+    for e in &episodes {
+        for frame in e
+            .video_frames("overhead")
+            .unwrap()
+            .expect("an H.264 stream")
+        {
+            recorded.extend(
+                tandem_episode::h264::nal_units(&frame.annex_b)
+                    .into_iter()
+                    .filter(|u| !matches!(tandem_episode::h264::nal_type(u), Some(7 | 8)))
+                    .map(<[u8]>::to_vec),
+            );
+        }
+    }
+    let video = dir
+        .path()
+        .join("from-h264/videos/observation.images.overhead/chunk-000/file-000.mp4");
+    assert_eq!(mp4_units(&video), recorded, "the recorded stream, remuxed");
+    // Raw episodes are encoded: a stream of the same frames, not the same bytes.
+    export_of(&raw, "from-raw");
+    let encoded = mp4_units(
+        &dir.path()
+            .join("from-raw/videos/observation.images.overhead/chunk-000/file-000.mp4"),
+    );
+    assert!(!encoded.is_empty());
+    let steps: usize = episodes.iter().map(|e| e.steps().unwrap().len()).sum();
+    let samples = {
+        let bytes = fs::read(&video).unwrap();
+        let size = bytes.len() as u64;
+        mp4::Mp4Reader::read_header(std::io::Cursor::new(bytes), size)
+            .unwrap()
+            .tracks()[&1]
+            .sample_count() as usize
+    };
+    assert_eq!(samples, steps, "a frame per row");
 }
 
 #[test]
