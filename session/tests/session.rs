@@ -9,7 +9,6 @@
 use std::path::{Path, PathBuf};
 
 use tandem_command::TeleopCommand;
-use tandem_episode::schema::topic;
 use tandem_episode::{ActionSource, EpisodeFile, EventKind, Label, Termination, WriteConfig};
 use tandem_protocols::camera_feed::TestPatternFeed;
 use tandem_protocols::engine::Engine;

@@ -5,7 +5,6 @@
 
 use std::path::Path;
 
-use tandem_episode::schema::topic;
 use tandem_episode::{Branch, EpisodeFile, EventKind, Termination, WriteConfig, trash};
 use tandem_protocols::camera_feed::TestPatternFeed;
 use tandem_protocols::protocol::ProtocolKind;
@@ -115,17 +114,8 @@ fn a_take_rewound_while_recording_becomes_a_branch_holding_its_parent_s_steps() 
         assert_eq!(step.step as usize, i);
     }
     assert_eq!(branch.outcome.num_steps as usize, own.len());
-    // The images too: the parent's before step 40, one per step and camera.
     for camera in &branch.info.cameras {
-        let name = topic::camera_image(camera);
-        let mine = branch
-            .protobuf_messages::<foxglove::messages::RawImage>(&name)
-            .expect("images");
-        let parents = parent
-            .protobuf_messages::<foxglove::messages::RawImage>(&name)
-            .expect("images");
-        assert_eq!(mine.len(), own.len(), "{camera}");
-        assert_eq!(mine[..40], parents[..40], "{camera}");
+        frames_are_the_parents_then_its_own(&parent, &branch, camera, own.len());
     }
     let marks: Vec<u32> = branch
         .events()
@@ -210,4 +200,37 @@ fn a_branch_whose_parent_lacks_the_steps_fails_and_can_still_be_discarded() {
     recorder.discard().expect("discarded");
     assert!(!part.exists(), "the branch's part file is removed");
     assert!(parent.file.path.exists(), "the parent is untouched");
+}
+
+/// A branch's H.264 frames of `camera` (the default storage): the parent's before step 40 as
+/// they were encoded, then its own from a keyframe, one per step, all decoding.
+#[expect(clippy::expect_used, reason = "a test helper stops at the first thing amiss")]
+fn frames_are_the_parents_then_its_own(
+    parent: &EpisodeFile,
+    branch: &EpisodeFile,
+    camera: &str,
+    steps: usize,
+) {
+    let mine = branch
+        .video_frames(camera)
+        .expect("frames")
+        .expect("an H.264 stream");
+    let parents = parent
+        .video_frames(camera)
+        .expect("frames")
+        .expect("an H.264 stream");
+    assert_eq!(mine.len(), steps, "{camera}");
+    assert_eq!(mine[..40], parents[..40], "{camera}");
+    assert!(
+        tandem_episode::h264::is_keyframe(&mine[40].annex_b),
+        "{camera}: the branch's own frames start at a keyframe"
+    );
+    let mut decoded = 0;
+    branch
+        .for_each_image(camera, tandem_episode::ImageKind::Color, |_| {
+            decoded += 1;
+            std::ops::ControlFlow::Continue(())
+        })
+        .expect("the branch's stream decodes");
+    assert_eq!(decoded, steps, "{camera}");
 }

@@ -1,7 +1,9 @@
-//! `tandem bench record`: the episode writer's throughput with two 640×360 rgb8 cameras at
-//! 20 Hz plus state, for each chunk compression and two kinds of frames; the time to finish an
-//! episode and to open it and seek to an image; the file size against the payload; a paced
-//! live run counting waits and late steps; and the time to list a 10,000-episode folder.
+//! `tandem bench record`: the episode writer's throughput with two 640×360 cameras at 20 Hz
+//! plus state, for raw images under each chunk compression and for H.264 video, on the
+//! built-in cameras' renders with and without sensor noise; the bytes per hour of robot time
+//! and the video's PSNR against the frames it was given; the time to finish an episode and to
+//! open it and seek to an image; a paced live run counting waits and late steps; and the time
+//! to list a 10,000-episode folder.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -12,8 +14,9 @@ use foxglove::messages::RawImage;
 use tandem_episode::{
     CameraFrame, ChunkCompression, EpisodeFile, EpisodeInfo, EpisodeMessage, EpisodeWriter,
     FinishedEpisode, ImageKind, Label, Listing, QueuedWriter, RobotFile, StepFrame, Termination,
-    WriteConfig,
+    VideoCodec, WriteConfig,
 };
+use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::capture;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::test_pattern;
@@ -52,11 +55,14 @@ pub fn run(bench: RecordBench) -> anyhow::Result<()> {
     listing(&stream, bench.listing, bench.dir)
 }
 
-/// The messages of one recorded control step, repeated with new indices.
+/// The messages of one recorded control step, repeated with new indices; the built-in
+/// cameras' renders of the expert's first steps, cycled through.
 struct Stream {
     robot: RobotFile,
     cameras: Vec<CameraSpec>,
     state: StepFrame,
+    /// Per camera, [`FRAMES`] rendered frames (`None`: no GPU adapter, with the reason).
+    renders: Result<Vec<Vec<RawImage>>, String>,
 }
 
 impl Stream {
@@ -73,11 +79,38 @@ impl Stream {
             .record
             .context("the expert's first step was not taken")?;
         let env = engine.env();
+        let (robot, cameras, state) = (
+            capture::robot_file(env),
+            env.cameras(),
+            capture::step_frame(env, &record),
+        );
         Ok(Self {
-            robot: capture::robot_file(env),
-            cameras: env.cameras(),
-            state: capture::step_frame(env, &record),
+            renders: renders(&spec, cameras.len()),
+            robot,
+            cameras,
+            state,
         })
+    }
+
+    /// The renders with uniform sensor noise of ±`noise` levels added (as a camera's).
+    fn rendered(&self, noise: u8) -> Option<Vec<Vec<RawImage>>> {
+        let mut frames = self.renders.as_ref().ok()?.clone();
+        let mut state = 0x9e37_79b9u32;
+        for image in frames.iter_mut().flatten() {
+            if noise == 0 {
+                break;
+            }
+            let mut data = image.data.to_vec();
+            for v in &mut data {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                let d = (state % (2 * u32::from(noise) + 1)) as i32 - i32::from(noise);
+                *v = (i32::from(*v) + d).clamp(0, 255) as u8;
+            }
+            image.data = data.into();
+        }
+        Some(frames)
     }
 
     fn frames(&self, noise: u8) -> Vec<Vec<RawImage>> {
@@ -118,7 +151,55 @@ impl Stream {
     }
 }
 
-/// Unpaced runs: the writer's sustained rate, per compression and frame kind.
+/// [`FRAMES`] renders of each of the built-in cameras, the expert driving lift.
+fn renders(spec: &SessionSpec, cameras: usize) -> Result<Vec<Vec<RawImage>>, String> {
+    use crate::render_feed::{CameraPacing, RenderedFeed};
+    let mut feed = RenderedFeed::headless(false, CameraPacing::Burst).map_err(|e| e.to_string())?;
+    let (mut engine, _) = spec.engine(None, None).map_err(|e| e.to_string())?;
+    let mut frames: Vec<Vec<RawImage>> = vec![Vec::new(); cameras];
+    let mut names: Vec<String> = engine.env().cameras().into_iter().map(|c| c.name).collect();
+    names.truncate(cameras);
+    for step in 0..FRAMES as u32 {
+        let t = engine.step(None).record.map_or(0.0, |r| r.t);
+        let mut got = feed
+            .capture(engine.env(), step, t)
+            .map_err(|e| e.to_string())?;
+        if step + 1 == FRAMES as u32 {
+            got.extend(feed.flush().map_err(|e| e.to_string())?);
+        }
+        for frame in got {
+            if frame.kind == ImageKind::Color
+                && let Some(c) = names.iter().position(|n| *n == frame.camera)
+            {
+                frames[c].push(frame.image);
+            }
+        }
+    }
+    if frames.iter().any(Vec::is_empty) {
+        return Err("the renderer returned no frame of a camera".to_string());
+    }
+    Ok(frames)
+}
+
+/// The worst PSNR (dB) of `camera`'s images in `finished` against the frames sent for them.
+fn worst_psnr(finished: &FinishedEpisode, camera: &str, sent: &[RawImage]) -> anyhow::Result<f64> {
+    let file = EpisodeFile::open(&finished.path)?;
+    let mut worst = f64::INFINITY;
+    file.for_each_image(camera, ImageKind::Color, |stored| {
+        let original = &sent[stored.step as usize % sent.len()].data;
+        let mse = original
+            .iter()
+            .zip(stored.image.data.iter())
+            .map(|(a, b)| (f64::from(*a) - f64::from(*b)).powi(2))
+            .sum::<f64>()
+            / original.len().max(1) as f64;
+        worst = worst.min(10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10());
+        std::ops::ControlFlow::Continue(())
+    })?;
+    Ok(worst)
+}
+
+/// Unpaced runs: the writer's sustained rate, per storage and frame kind.
 fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
     let c = &stream.cameras[0];
     println!(
@@ -127,27 +208,44 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
         c.width,
         c.height
     );
+    if let Err(why) = &stream.renders {
+        println!("no renders ({why}): the test pattern's synthetic frames stand in");
+    }
     println!(
-        "{:<18} {:<7} {:>7} {:>8} {:>10} {:>9} {:>11} {:>7} {:>11}",
+        "{:<20} {:<11} {:>7} {:>8} {:>10} {:>9} {:>7} {:>7} {:>10} {:>7}",
         "frames",
-        "chunks",
+        "storage",
         "MB/s",
         "msgs/s",
         "finish ms",
         "seek ms",
-        "file/payl.",
         "waits",
-        "episode MB"
+        "GB/h",
+        "episode MB",
+        "PSNR dB"
     );
-    for (frames_name, noise) in [
-        ("render (clean)", test_pattern::RENDER_NOISE),
-        ("camera (±3 noise)", test_pattern::CAMERA_NOISE),
-    ] {
-        let frames = stream.frames(noise);
-        for compression in ChunkCompression::iter() {
+    let kinds = [
+        ("render", test_pattern::RENDER_NOISE),
+        ("render ±3 noise", test_pattern::CAMERA_NOISE),
+    ];
+    let storages: Vec<(String, ChunkCompression, VideoCodec)> = ChunkCompression::iter()
+        .map(|c| (format!("raw {}", c.name()), c, VideoCodec::Raw))
+        .chain([(
+            "h264 lz4".to_string(),
+            ChunkCompression::Lz4,
+            VideoCodec::default(),
+        )])
+        .collect();
+    for (kind, noise) in kinds {
+        let (frames, frames_name) = match stream.rendered(noise) {
+            Some(frames) => (frames, kind.to_string()),
+            None => (stream.frames(noise), format!("pattern ±{noise}")),
+        };
+        for (storage, compression, video) in &storages {
             let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
             let config = WriteConfig {
-                compression,
+                compression: *compression,
+                video: *video,
                 ..WriteConfig::default()
             };
             let info = info(&format!("bench-{}", compression.name()), &stream.cameras);
@@ -170,23 +268,67 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
             let finished = recorder.finish(label(), Default::default())?;
             let finish_ms = finishing.elapsed().as_secs_f64() * 1e3;
             let seek_ms = open_and_seek(&finished, &stream.cameras[0].name, steps)?;
+            let psnr = match video {
+                VideoCodec::Raw => "lossless".to_string(),
+                VideoCodec::H264 { .. } => {
+                    format!(
+                        "{:.1}",
+                        worst_psnr(&finished, &stream.cameras[0].name, &frames[0])?
+                    )
+                }
+            };
+            let robot_hours = f64::from(steps) * PERIOD_S / 3600.0;
             println!(
-                "{:<18} {:<7} {:>7.0} {:>8.0} {:>10.1} {:>9.1} {:>11.3} {:>7} {:>11.1}",
+                "{:<20} {:<11} {:>7.0} {:>8.0} {:>10.1} {:>9.1} {:>7} {:>7.2} {:>10.1} {:>7}",
                 frames_name,
-                compression.name(),
+                storage,
                 finished.payload_bytes as f64 / 1e6 / seconds,
                 finished.messages as f64 / seconds,
                 finish_ms,
                 seek_ms,
-                finished.file_bytes as f64 / finished.payload_bytes as f64,
                 waits,
-                finished.file_bytes as f64 / 1e6
+                finished.file_bytes as f64 / 1e9 / robot_hours,
+                finished.file_bytes as f64 / 1e6,
+                psnr
             );
         }
     }
     println!(
-        "(MB/s: encoded payload per wall second; seek: open the file and read the image nearest \
-         mid-episode; waits: messages that found the queue full because the feeder outruns the writer)"
+        "(MB/s: payload written per wall second, H.264 after encoding; seek: open the file and \
+         read the image nearest mid-episode (H.264: decoded from its keyframe); waits: messages \
+         that found the queue full because the feeder outruns the writer; GB/h: file bytes per \
+         hour of robot time; PSNR: the worst frame of the first camera against the frame sent)"
+    );
+    encode_time(stream)?;
+    Ok(())
+}
+
+/// H.264 encoding alone: milliseconds per frame of the first camera's renders.
+fn encode_time(stream: &Stream) -> anyhow::Result<()> {
+    use tandem_episode::h264::{H264Encoder, H264Settings};
+    let frames = match stream.rendered(0) {
+        Some(f) => f,
+        None => stream.frames(0),
+    };
+    let first = &frames[0];
+    let (w, h) = (first[0].width as usize, first[0].height as usize);
+    let mut encoder =
+        H264Encoder::new(w, h, 20, H264Settings::at(20)).map_err(|e| anyhow::anyhow!(e))?;
+    let packed: Vec<Vec<u8>> = first
+        .iter()
+        .map(|i| tandem_episode::packed_rgb(i).map_err(|e| anyhow::anyhow!(e)))
+        .collect::<Result<_, _>>()?;
+    let rounds = 5;
+    let started = Instant::now();
+    for _ in 0..rounds {
+        for frame in &packed {
+            encoder.encode(frame).map_err(|e| anyhow::anyhow!(e))?;
+        }
+    }
+    let per_frame = started.elapsed().as_secs_f64() * 1e3 / (rounds * packed.len()) as f64;
+    println!(
+        "h264 encode: {per_frame:.2} ms per {w}×{h} frame on one thread ({:.0} % of a core for 2 cameras at 20 Hz)",
+        per_frame * 2.0 * 20.0 / 10.0
     );
     Ok(())
 }
@@ -206,7 +348,7 @@ fn open_and_seek(finished: &FinishedEpisode, camera: &str, steps: u32) -> anyhow
 }
 
 /// `tandem bench seek`: an episode of at least `gigabytes` (two 640×360 cameras with camera
-/// noise, lz4, a real step's state repeated) opened for replay as the browser opens it, then
+/// noise as raw images, lz4, a real step's state repeated) opened for replay as the browser opens it, then
 /// the playhead put at `seeks` steps spread over it: each camera's image found by seeking, and the
 /// scene posed from `/tf`.
 pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
@@ -217,7 +359,13 @@ pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
     let frames = stream.frames(test_pattern::CAMERA_NOISE);
     let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
     let info = info("bench-seek", &stream.cameras);
-    let mut recorder = QueuedWriter::start(work.path(), &info, None, &WriteConfig::default())?;
+    // Raw images: a gigabyte of H.264 would be five hours of robot time to encode (its seeks
+    // are timed in `bench record`'s table).
+    let config = WriteConfig {
+        video: VideoCodec::Raw,
+        ..WriteConfig::default()
+    };
+    let mut recorder = QueuedWriter::start(work.path(), &info, None, &config)?;
     let target = (gigabytes * 1e9) as u64;
     let started = Instant::now();
     let mut steps = 0;
@@ -286,7 +434,9 @@ pub fn seek(gigabytes: f64, seeks: usize, dir: &Path) -> anyhow::Result<()> {
 /// A run paced at 20 Hz, as a live session feeds the recorder: waits and late steps.
 fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
     let work = tempfile::tempdir_in(dir).context("creating a scratch folder")?;
-    let frames = stream.frames(test_pattern::CAMERA_NOISE);
+    let frames = stream
+        .rendered(test_pattern::CAMERA_NOISE)
+        .unwrap_or_else(|| stream.frames(test_pattern::CAMERA_NOISE));
     let mut recorder = QueuedWriter::start(
         work.path(),
         &info("bench-live", &stream.cameras),
@@ -311,7 +461,7 @@ fn live(stream: &Stream, seconds: u32, dir: &Path) -> anyhow::Result<()> {
     let waits = recorder.stats().backpressure_events;
     let finished = recorder.finish(label(), Default::default())?;
     println!(
-        "live: {seconds} s at 20 Hz, 2 cameras with ±3 noise, lz4: {waits} waits, {late} late steps, \
+        "live: {seconds} s at 20 Hz, 2 cameras with ±3 noise, the default (H.264, lz4): {waits} waits, {late} late steps, \
          longest hand-off {:.2} ms, {:.0} MB written",
         worst.as_secs_f64() * 1e3,
         finished.file_bytes as f64 / 1e6
