@@ -271,6 +271,41 @@ fn the_record_button_records_a_valid_episode_with_steps_and_images() {
         .expect("reading an image")
         .expect("an overhead image");
     assert_eq!((image.image.width, image.image.height), (640, 360));
+    // The default: H.264 video.
+    assert!(file.video_frames("overhead").expect("read").is_some());
+}
+
+#[test]
+fn the_video_choice_in_the_bar_stores_the_next_recording_raw() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = expert_harness(dir.path());
+    harness.step();
+    harness.get_by_value("H.264").click();
+    step_frames(&mut harness, 2);
+    harness
+        .get_all_by_label("raw")
+        .find(|n| n.accesskit_node().role() != Role::Label)
+        .expect("the menu's item")
+        .click();
+    wait_until(&mut harness, 10.0, "the session to take the change", |app| {
+        app.view()
+            .spec
+            .as_ref()
+            .is_some_and(|s| s.write.video == tandem_episode::VideoCodec::Raw)
+    });
+    click_record_and_wait(&mut harness, 5);
+    harness.get_by_label("Stop recording").click();
+    wait_until(&mut harness, 10.0, "the review", |app| {
+        matches!(app.view().state, SessionState::Review { .. })
+    });
+    harness.step();
+    harness.get_by_label("Keep (Y)").click();
+    wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
+        !app.view().saved.is_empty()
+    });
+    let file = EpisodeFile::open(&harness.state().view().saved[0].path).expect("opens");
+    assert!(file.video_frames("overhead").expect("read").is_none(), "no H.264 stream");
+    assert!(file.message_count(&topic::camera_image("overhead")) > 5, "raw images");
 }
 
 /// The window manager's close button: one frame with a close request.

@@ -212,9 +212,10 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
         println!("no renders ({why}): the test pattern's synthetic frames stand in");
     }
     println!(
-        "{:<20} {:<11} {:>7} {:>8} {:>10} {:>9} {:>7} {:>7} {:>10} {:>7}",
+        "{:<20} {:<11} {:>7} {:>7} {:>8} {:>10} {:>9} {:>7} {:>7} {:>10} {:>7}",
         "frames",
         "storage",
+        "steps/s",
         "MB/s",
         "msgs/s",
         "finish ms",
@@ -279,9 +280,10 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
             };
             let robot_hours = f64::from(steps) * PERIOD_S / 3600.0;
             println!(
-                "{:<20} {:<11} {:>7.0} {:>8.0} {:>10.1} {:>9.1} {:>7} {:>7.2} {:>10.1} {:>7}",
+                "{:<20} {:<11} {:>7.0} {:>7.0} {:>8.0} {:>10.1} {:>9.1} {:>7} {:>7.2} {:>10.1} {:>7}",
                 frames_name,
                 storage,
+                f64::from(steps) / seconds,
                 finished.payload_bytes as f64 / 1e6 / seconds,
                 finished.messages as f64 / seconds,
                 finish_ms,
@@ -294,7 +296,8 @@ fn throughput(stream: &Stream, steps: u32, dir: &Path) -> anyhow::Result<()> {
         }
     }
     println!(
-        "(MB/s: payload written per wall second, H.264 after encoding; seek: open the file and \
+        "(steps/s: control steps the writer takes per wall second, 20 being real time; MB/s: \
+         payload written per wall second, H.264 after encoding; seek: open the file and \
          read the image nearest mid-episode (H.264: decoded from its keyframe); waits: messages \
          that found the queue full because the feeder outruns the writer; GB/h: file bytes per \
          hour of robot time; PSNR: the worst frame of the first camera against the frame sent)"

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use egui_file::FileDialog;
 use strum::IntoEnumIterator;
+use tandem_episode::{VideoCodec, WriteConfig};
 use tandem_policy::PolicyChoice;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
@@ -65,6 +66,8 @@ pub struct Chooser {
     pub policy_text: String,
     /// The "Load policy…" file dialog while it is open.
     policy_dialog: Option<FileDialog>,
+    /// How the next recordings store their camera images.
+    pub video: VideoCodec,
 }
 
 impl Chooser {
@@ -85,6 +88,7 @@ impl Chooser {
                 PolicyChoice::Server(url) => url.clone(),
             },
             policy_dialog: None,
+            video: spec.write.video,
         };
         chooser.follow(spec);
         chooser
@@ -102,6 +106,7 @@ impl Chooser {
     /// Shows what `applied` runs (after a change was refused): the task, robot, protocol,
     /// operator and policy. A typed URDF path or policy stays, to be corrected.
     pub fn follow(&mut self, applied: &SessionSpec) {
+        self.video = applied.write.video;
         self.task = applied.task;
         self.robot = applied.robot.clone();
         self.operator = applied.operator;
@@ -124,6 +129,10 @@ impl Chooser {
             protocol: self.protocol,
             operator: self.operator,
             policy: self.policy.clone(),
+            write: WriteConfig {
+                video: self.video,
+                ..applied.write.clone()
+            },
             ..applied.clone()
         }
     }
@@ -185,6 +194,8 @@ impl Chooser {
             ui.add_enabled_ui(!locked, |ui| {
                 self.policy_controls(ui, view, fit, &mut action)
             });
+            ui.separator();
+            ui.add_enabled_ui(!locked, |ui| self.video_choice(ui, &mut action));
         });
         if let Some(path) = super::show_file_dialog(&mut self.policy_dialog, ui.ctx()) {
             self.policy_text = path.display().to_string();
@@ -295,6 +306,33 @@ impl Chooser {
                 }
             });
         if self.operator != before {
+            *action = ChooserAction::Configure;
+        }
+    }
+
+    /// How the next recordings store their camera images: H.264 (the default) or raw.
+    fn video_choice(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
+        let name = |v: VideoCodec| match v {
+            VideoCodec::Raw => "raw",
+            VideoCodec::H264 { .. } => "H.264",
+        };
+        let h264 = match self.video {
+            VideoCodec::H264 { .. } => self.video,
+            VideoCodec::Raw => VideoCodec::default(),
+        };
+        let before = self.video;
+        ui.label("Video");
+        egui::ComboBox::from_id_salt("video")
+            .selected_text(name(self.video))
+            .show_ui(ui, |ui| {
+                ui.selectable_value(&mut self.video, h264, "H.264")
+                    .on_hover_text("camera images as H.264 video: about 0.1 GB per hour of two cameras, 39-41 dB PSNR");
+                ui.selectable_value(&mut self.video, VideoCodec::Raw, "raw")
+                    .on_hover_text("lossless raw images: 2.5 GB per hour of two rendered cameras, 95 GB with sensor noise");
+            })
+            .response
+            .on_hover_text("how the next recordings store their camera images");
+        if self.video != before {
             *action = ChooserAction::Configure;
         }
     }
