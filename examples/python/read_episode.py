@@ -3,9 +3,10 @@ phases, interventions, the policy's and the human's actions, the derived step cl
 (normal / intervention / failure), events, the monitor's samples and one camera as numpy arrays, with CRC
 validation on.
 
-Needs only the PyPI packages `mcap`, `mcap-protobuf-support` and `numpy`:
+Needs only the PyPI packages `mcap`, `mcap-protobuf-support` and `numpy`, and `av` (FFmpeg)
+to decode a camera recorded as H.264 (the default; `--video raw` episodes need no decoder):
 
-    pip install mcap mcap-protobuf-support numpy
+    pip install mcap mcap-protobuf-support numpy av
     python3 examples/python/read_episode.py datasets/demo/lift-00000-....mcap
 
 With `--report report.json` (written by `tandem record --report`), it also checks that what
