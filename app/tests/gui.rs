@@ -287,12 +287,17 @@ fn the_video_choice_in_the_bar_stores_the_next_recording_raw() {
         .find(|n| n.accesskit_node().role() != Role::Label)
         .expect("the menu's item")
         .click();
-    wait_until(&mut harness, 10.0, "the session to take the change", |app| {
-        app.view()
-            .spec
-            .as_ref()
-            .is_some_and(|s| s.write.video == tandem_episode::VideoCodec::Raw)
-    });
+    wait_until(
+        &mut harness,
+        10.0,
+        "the session to take the change",
+        |app| {
+            app.view()
+                .spec
+                .as_ref()
+                .is_some_and(|s| s.write.video == tandem_episode::VideoCodec::Raw)
+        },
+    );
     click_record_and_wait(&mut harness, 5);
     harness.get_by_label("Stop recording").click();
     wait_until(&mut harness, 10.0, "the review", |app| {
@@ -304,8 +309,14 @@ fn the_video_choice_in_the_bar_stores_the_next_recording_raw() {
         !app.view().saved.is_empty()
     });
     let file = EpisodeFile::open(&harness.state().view().saved[0].path).expect("opens");
-    assert!(file.video_frames("overhead").expect("read").is_none(), "no H.264 stream");
-    assert!(file.message_count(&topic::camera_image("overhead")) > 5, "raw images");
+    assert!(
+        file.video_frames("overhead").expect("read").is_none(),
+        "no H.264 stream"
+    );
+    assert!(
+        file.message_count(&topic::camera_image("overhead")) > 5,
+        "raw images"
+    );
 }
 
 /// The window manager's close button: one frame with a close request.

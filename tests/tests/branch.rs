@@ -204,7 +204,10 @@ fn a_branch_whose_parent_lacks_the_steps_fails_and_can_still_be_discarded() {
 
 /// A branch's H.264 frames of `camera` (the default storage): the parent's before step 40 as
 /// they were encoded, then its own from a keyframe, one per step, all decoding.
-#[expect(clippy::expect_used, reason = "a test helper stops at the first thing amiss")]
+#[expect(
+    clippy::expect_used,
+    reason = "a test helper stops at the first thing amiss"
+)]
 fn frames_are_the_parents_then_its_own(
     parent: &EpisodeFile,
     branch: &EpisodeFile,

@@ -68,6 +68,8 @@ pub struct Chooser {
     policy_dialog: Option<FileDialog>,
     /// How the next recordings store their camera images.
     pub video: VideoCodec,
+    /// The H.264 settings the Video choice returns to from raw (the command line's).
+    h264: VideoCodec,
 }
 
 impl Chooser {
@@ -89,6 +91,10 @@ impl Chooser {
             },
             policy_dialog: None,
             video: spec.write.video,
+            h264: match spec.write.video {
+                VideoCodec::Raw => VideoCodec::default(),
+                h264 => h264,
+            },
         };
         chooser.follow(spec);
         chooser
@@ -107,6 +113,9 @@ impl Chooser {
     /// operator and policy. A typed URDF path or policy stays, to be corrected.
     pub fn follow(&mut self, applied: &SessionSpec) {
         self.video = applied.write.video;
+        if let VideoCodec::H264 { .. } = applied.write.video {
+            self.h264 = applied.write.video;
+        }
         self.task = applied.task;
         self.robot = applied.robot.clone();
         self.operator = applied.operator;
@@ -316,10 +325,7 @@ impl Chooser {
             VideoCodec::Raw => "raw",
             VideoCodec::H264 { .. } => "H.264",
         };
-        let h264 = match self.video {
-            VideoCodec::H264 { .. } => self.video,
-            VideoCodec::Raw => VideoCodec::default(),
-        };
+        let h264 = self.h264;
         let before = self.video;
         ui.label("Video");
         egui::ComboBox::from_id_salt("video")
