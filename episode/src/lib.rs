@@ -47,5 +47,5 @@ pub use schema::{
 pub use writer::{
     CalibrationFrame, CameraFrame, ChunkCompression, DISCARDED, EPISODE_EXTENSION, EpisodeMessage,
     EpisodeWriter, FinishedEpisode, ImageKind, Label, PART_EXTENSION, RobotFile, StepFrame,
-    VideoCodec, VideoFrame, WriteConfig, WriteError, packed_rgb, sim_time_ns,
+    VideoCodec, VideoFrame, WriteConfig, WriteError, depth_in_millimetres, packed_rgb, sim_time_ns,
 };

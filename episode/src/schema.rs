@@ -50,7 +50,8 @@ pub mod topic {
         format!("/camera/{camera}/video")
     }
 
-    /// `foxglove.RawImage` 32FC1 depth in metres of one camera.
+    /// `foxglove.RawImage` depth of one camera: `16UC1` millimetres (the default storage) or
+    /// `32FC1` metres (raw storage).
     pub fn camera_depth(camera: &str) -> String {
         format!("/camera/{camera}/depth")
     }

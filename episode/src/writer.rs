@@ -87,11 +87,13 @@ pub struct WriteConfig {
 /// How an episode stores its RGB camera images.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VideoCodec {
-    /// `foxglove.RawImage` rgb8 on `/camera/<name>/image`: lossless, about 2.1 GB per hour of
-    /// two 640×360 cameras at 20 Hz.
+    /// `foxglove.RawImage` rgb8 on `/camera/<name>/image`, and depth as `32FC1` metres:
+    /// lossless, 2.5 GB per hour of two rendered 640×360 cameras at 20 Hz (95 GB with sensor
+    /// noise; depth adds about 60 GB).
     Raw,
     /// `foxglove.CompressedVideo` H.264 on `/camera/<name>/video`, encoded on the writer
-    /// thread: about 0.2 GB per hour of the same cameras, 39 dB PSNR (the default).
+    /// thread: 0.12 GB per hour of the same cameras, 39-41 dB PSNR (the default); depth as
+    /// `16UC1` millimetres (see [`depth_in_millimetres`]).
     H264 {
         /// The quantiser of every frame (0-51).
         qp: u8,
@@ -529,10 +531,22 @@ impl EpisodeWriter {
                     t,
                     mut image,
                 } = *frame;
-                if kind == ImageKind::Color
-                    && let Some(settings) = self.video
-                {
-                    return self.write_video(&camera, step, t, &image, settings);
+                if let Some(settings) = self.video {
+                    match kind {
+                        ImageKind::Color => {
+                            return self.write_video(&camera, step, t, &image, settings);
+                        }
+                        ImageKind::Depth if image.encoding == "32FC1" => {
+                            image = depth_in_millimetres(&image).map_err(|message| {
+                                WriteError::Encode {
+                                    path: self.part_path.clone(),
+                                    topic: topic::camera_depth(&camera),
+                                    message,
+                                }
+                            })?;
+                        }
+                        ImageKind::Depth => {}
+                    }
                 }
                 let topic = match kind {
                     ImageKind::Color => topic::camera_image(&camera),
@@ -860,6 +874,45 @@ impl EpisodeWriter {
 }
 
 /// MCAP writer options of every episode file Tandem writes.
+/// A `32FC1` depth image in metres as `16UC1` millimetres (rounded; 0, no hit, stays 0, and
+/// anything past 65.535 m or not finite is 0 too): what the compact storage records, a
+/// thirtieth of the raw floats' size under lz4 at most 0.5 mm from them.
+pub fn depth_in_millimetres(image: &RawImage) -> Result<RawImage, String> {
+    let (w, h, step) = (
+        image.width as usize,
+        image.height as usize,
+        image.step as usize,
+    );
+    if step < w * 4 || image.data.len() < step * h {
+        return Err(format!(
+            "{} bytes cannot hold {w}×{h} 32FC1 rows of {step} bytes",
+            image.data.len()
+        ));
+    }
+    let mut data = Vec::with_capacity(w * h * 2);
+    for row in image.data.chunks(step).take(h) {
+        for px in row[..w * 4].chunks_exact(4) {
+            let metres = f32::from_le_bytes([px[0], px[1], px[2], px[3]]);
+            let mm = (metres * 1000.0).round();
+            let mm = if mm.is_finite() && (0.0..=65535.0).contains(&mm) {
+                mm as u16
+            } else {
+                0
+            };
+            data.extend_from_slice(&mm.to_le_bytes());
+        }
+    }
+    Ok(RawImage {
+        timestamp: image.timestamp,
+        frame_id: image.frame_id.clone(),
+        width: image.width,
+        height: image.height,
+        encoding: "16UC1".to_string(),
+        step: image.width * 2,
+        data: data.into(),
+    })
+}
+
 /// An `rgb8` image's pixels without row padding (what an encoder takes).
 pub fn packed_rgb(image: &RawImage) -> Result<Vec<u8>, String> {
     if image.encoding != "rgb8" {
@@ -965,4 +1018,60 @@ pub(crate) fn sync_parent(path: &Path) -> Result<(), WriteError> {
             action: "syncing the folder",
             cause: source,
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_goes_to_millimetres_with_no_hit_and_nonsense_at_zero() {
+        let metres = [
+            0.0f32,
+            1.25,
+            0.0004,
+            2.0006,
+            f32::NAN,
+            70.0,
+            -1.0,
+            f32::INFINITY,
+        ];
+        // Two rows of four, each row padded by four bytes.
+        let mut data = Vec::new();
+        for row in metres.chunks(4) {
+            for m in row {
+                data.extend_from_slice(&m.to_le_bytes());
+            }
+            data.extend_from_slice(&[9, 9, 9, 9]);
+        }
+        let image = RawImage {
+            timestamp: None,
+            frame_id: "wrist".into(),
+            width: 4,
+            height: 2,
+            encoding: "32FC1".into(),
+            step: 20,
+            data: data.into(),
+        };
+        let mm = depth_in_millimetres(&image).unwrap();
+        assert_eq!(
+            (mm.encoding.as_str(), mm.step, mm.width, mm.height),
+            ("16UC1", 8, 4, 2)
+        );
+        let values: Vec<u16> = mm
+            .data
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        assert_eq!(values, vec![0, 1250, 0, 2001, 0, 0, 0, 0]);
+        let short = RawImage {
+            data: vec![0; 10].into(),
+            ..image
+        };
+        assert!(
+            depth_in_millimetres(&short)
+                .unwrap_err()
+                .contains("cannot hold")
+        );
+    }
 }

@@ -285,6 +285,14 @@ fn an_h264_stream_is_sought_from_its_keyframes_and_read_in_order() {
         topic::camera_depth(common::CAMERAS[0]),
         "foxglove.RawImage".to_string()
     )));
+    let depth = file
+        .image_near(common::CAMERAS[0], ImageKind::Depth, 0.5)
+        .expect("read")
+        .expect("a depth image");
+    assert_eq!(
+        (depth.image.encoding.as_str(), depth.image.step),
+        ("16UC1", 32 * 2)
+    );
     // Every frame, sought alone (from the keyframe before it), is its own image.
     for want in [0, 1, 6, 7, 8, 13, 19, N - 1] {
         let t = f64::from(want + 1) * 0.05;
