@@ -61,16 +61,16 @@ impl CameraStream {
         root: &Path,
         video: VideoSettings,
     ) -> Result<&mut VideoWriter, ExportError> {
-        if self.writer.is_none() {
-            let (w, h) = self.size.unwrap_or((0, 0));
-            let file = root.join(video_path(&self.key, self.file_number));
-            create_parent(&file)?;
-            self.writer = Some(VideoWriter::new(&file, w as usize, h as usize, video)?);
-        }
-        match self.writer.as_mut() {
-            Some(w) => Ok(w),
-            None => unreachable!("opened above"),
-        }
+        let writer = match self.writer.take() {
+            Some(w) => w,
+            None => {
+                let (w, h) = self.size.unwrap_or((0, 0));
+                let file = root.join(video_path(&self.key, self.file_number));
+                create_parent(&file)?;
+                VideoWriter::new(&file, w as usize, h as usize, video)?
+            }
+        };
+        Ok(self.writer.insert(writer))
     }
 
     /// Writes `episode`'s frames, one per row: its own H.264 stream remuxed where it has one
