@@ -57,6 +57,19 @@ fn click_record_and_wait(harness: &mut Harness<'static, TandemApp>, steps: u32) 
     );
 }
 
+/// Stops the recording, and keeps the episode at its review; returns once it is saved.
+fn stop_and_keep(harness: &mut Harness<'static, TandemApp>) {
+    harness.get_by_label("Stop recording").click();
+    wait_until(harness, 10.0, "the review", |app| {
+        matches!(app.view().state, SessionState::Review { .. })
+    });
+    harness.step();
+    harness.get_by_label("Keep (Y)").click();
+    wait_until(harness, 10.0, "the episode to be saved", |app| {
+        !app.view().saved.is_empty()
+    });
+}
+
 /// Steps the UI (the session runs in real time on its own thread) until `done` holds.
 fn wait_until(
     harness: &mut Harness<'static, TandemApp>,
@@ -299,15 +312,7 @@ fn the_video_choice_in_the_bar_stores_the_next_recording_raw() {
         },
     );
     click_record_and_wait(&mut harness, 5);
-    harness.get_by_label("Stop recording").click();
-    wait_until(&mut harness, 10.0, "the review", |app| {
-        matches!(app.view().state, SessionState::Review { .. })
-    });
-    harness.step();
-    harness.get_by_label("Keep (Y)").click();
-    wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
-        !app.view().saved.is_empty()
-    });
+    stop_and_keep(&mut harness);
     let file = EpisodeFile::open(&harness.state().view().saved[0].path).expect("opens");
     assert!(
         file.video_frames("overhead").expect("read").is_none(),
@@ -1258,15 +1263,7 @@ fn fit_policy_fits_on_the_dataset_off_the_ui_thread_deploys_it_and_opens_the_nex
     harness.get_by_label("Round");
     harness.get_by_label("Fit policy");
     click_record_and_wait(&mut harness, 5);
-    harness.get_by_label("Stop recording").click();
-    wait_until(&mut harness, 10.0, "the review", |app| {
-        matches!(app.view().state, SessionState::Review { .. })
-    });
-    harness.step();
-    harness.get_by_label("Keep (Y)").click();
-    wait_until(&mut harness, 10.0, "the episode to be saved", |app| {
-        !app.view().saved.is_empty()
-    });
+    stop_and_keep(&mut harness);
     let saved = harness.state().view().saved[0].clone();
     let file = EpisodeFile::open(&saved.path).expect("the episode opens");
     assert_eq!(file.info.round, 1);

@@ -221,6 +221,18 @@ pub fn is_keyframe(annex_b: &[u8]) -> bool {
     nal_units(annex_b).iter().any(|u| nal_type(u) == Some(5))
 }
 
+/// The peak signal-to-noise ratio (dB) of 8-bit `decoded` against `original`: how close a
+/// decoded frame is to what was encoded (the codec's figure, in tests and `bench record`).
+pub fn psnr(original: &[u8], decoded: &[u8]) -> f64 {
+    let mse = original
+        .iter()
+        .zip(decoded)
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
+        .sum::<f64>()
+        / original.len().max(1) as f64;
+    10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,16 +251,6 @@ mod tests {
             }
         }
         rgb
-    }
-
-    fn psnr(a: &[u8], b: &[u8]) -> f64 {
-        let mse = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
-            .sum::<f64>()
-            / a.len() as f64;
-        10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
     }
 
     #[test]

@@ -878,20 +878,9 @@ impl EpisodeWriter {
 /// anything past 65.535 m or not finite is 0 too): what the compact storage records, a
 /// thirtieth of the raw floats' size under lz4 at most 0.5 mm from them.
 pub fn depth_in_millimetres(image: &RawImage) -> Result<RawImage, String> {
-    let (w, h, step) = (
-        image.width as usize,
-        image.height as usize,
-        image.step as usize,
-    );
-    if step < w * 4 || image.data.len() < step * h {
-        return Err(format!(
-            "{} bytes cannot hold {w}×{h} 32FC1 rows of {step} bytes",
-            image.data.len()
-        ));
-    }
-    let mut data = Vec::with_capacity(w * h * 2);
-    for row in image.data.chunks(step).take(h) {
-        for px in row[..w * 4].chunks_exact(4) {
+    let mut data = Vec::with_capacity(image.width as usize * image.height as usize * 2);
+    for row in pixel_rows(image, 4)? {
+        for px in row.chunks_exact(4) {
             let metres = f32::from_le_bytes([px[0], px[1], px[2], px[3]]);
             let mm = (metres * 1000.0).round();
             let mm = if mm.is_finite() && (0.0..=65535.0).contains(&mm) {
@@ -918,25 +907,36 @@ pub fn packed_rgb(image: &RawImage) -> Result<Vec<u8>, String> {
     if image.encoding != "rgb8" {
         return Err(format!("encoding `{}`, not rgb8", image.encoding));
     }
+    let mut rgb = Vec::with_capacity(image.width as usize * image.height as usize * 3);
+    for row in pixel_rows(image, 3)? {
+        rgb.extend_from_slice(row);
+    }
+    Ok(rgb)
+}
+
+/// The rows of `image`'s pixels of `bytes_per_pixel`, without the padding after them, or why
+/// its data cannot hold them.
+fn pixel_rows(
+    image: &RawImage,
+    bytes_per_pixel: usize,
+) -> Result<impl Iterator<Item = &[u8]>, String> {
     let (w, h, step) = (
         image.width as usize,
         image.height as usize,
         image.step as usize,
     );
-    if step < w * 3 || image.data.len() < step * h {
+    if step < w * bytes_per_pixel || image.data.len() < step * h {
         return Err(format!(
-            "{} bytes cannot hold {w}×{h} rgb8 rows of {step} bytes",
-            image.data.len()
+            "{} bytes cannot hold {w}×{h} {} rows of {step} bytes",
+            image.data.len(),
+            image.encoding
         ));
     }
-    if step == w * 3 {
-        return Ok(image.data[..w * h * 3].to_vec());
-    }
-    let mut rgb = Vec::with_capacity(w * h * 3);
-    for row in image.data.chunks(step).take(h) {
-        rgb.extend_from_slice(&row[..w * 3]);
-    }
-    Ok(rgb)
+    Ok(image
+        .data
+        .chunks(step.max(1))
+        .take(h)
+        .map(move |row| &row[..w * bytes_per_pixel]))
 }
 
 pub(crate) fn mcap_options(config: &WriteConfig) -> mcap::WriteOptions {

@@ -276,7 +276,7 @@ impl VideoWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tandem_episode::h264::H264Decoder;
+    use tandem_episode::h264::{H264Decoder, psnr};
 
     /// Gradients drifting with `k` (frames of 64 × 48).
     fn frame(width: usize, height: usize, k: usize) -> Vec<u8> {
@@ -286,16 +286,6 @@ mod tests {
                 [(2 * x + k) as u8, (3 * y) as u8, 100]
             })
             .collect()
-    }
-
-    fn psnr(a: &[u8], b: &[u8]) -> f64 {
-        let mse = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
-            .sum::<f64>()
-            / a.len() as f64;
-        10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
     }
 
     #[test]

@@ -187,13 +187,7 @@ fn worst_psnr(finished: &FinishedEpisode, camera: &str, sent: &[RawImage]) -> an
     let mut worst = f64::INFINITY;
     file.for_each_image(camera, ImageKind::Color, |stored| {
         let original = &sent[stored.step as usize % sent.len()].data;
-        let mse = original
-            .iter()
-            .zip(stored.image.data.iter())
-            .map(|(a, b)| (f64::from(*a) - f64::from(*b)).powi(2))
-            .sum::<f64>()
-            / original.len().max(1) as f64;
-        worst = worst.min(10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10());
+        worst = worst.min(tandem_episode::h264::psnr(original, &stored.image.data));
         std::ops::ControlFlow::Continue(())
     })?;
     Ok(worst)

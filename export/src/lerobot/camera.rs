@@ -149,9 +149,7 @@ impl CameraStream {
                 })?;
             let size = (picture.width as u32, picture.height as u32);
             self.check_size(size, frame.step).map_err(&mismatch)?;
-            for (i, v) in picture.rgb.iter().enumerate() {
-                histograms[i % 3][*v as usize] += 1;
-            }
+            count_pixels(&mut histograms, &picture.rgb);
             let writer = self.writer(root, video)?;
             from.get_or_insert(writer.next_timestamp());
             writer.push_encoded(&frame.annex_b)?;
@@ -187,9 +185,9 @@ impl CameraStream {
         frames: usize,
         video: VideoSettings,
     ) -> CameraRow {
-        for (c, h) in histograms.iter().enumerate() {
-            for (v, n) in h.iter().enumerate() {
-                self.histograms[c][v] += n;
+        for (mine, theirs) in self.histograms.iter_mut().zip(histograms) {
+            for (m, n) in mine.iter_mut().zip(theirs) {
+                *m += n;
             }
         }
         self.frames += frames as i64;
@@ -201,6 +199,13 @@ impl CameraStream {
             to_timestamp: from + rows as f64 / f64::from(video.fps),
             stats: FeatureStats::of_histograms(histograms, frames as i64),
         }
+    }
+}
+
+/// Adds packed `rgb8` pixels to per-channel histograms.
+fn count_pixels(histograms: &mut [[u64; 256]; 3], rgb: &[u8]) {
+    for (i, v) in rgb.iter().enumerate() {
+        histograms[i % 3][*v as usize] += 1;
     }
 }
 
@@ -257,9 +262,7 @@ fn encode(
             camera
                 .check_size((stored.image.width, stored.image.height), stored.step)
                 .map_err(&mismatch)?;
-            for (i, v) in rgb.iter().enumerate() {
-                histograms[i % 3][*v as usize] += 1;
-            }
+            count_pixels(&mut histograms, &rgb);
             // Rows before this image: the previous image, or this one before the first.
             let gap = step - next_row;
             push(camera, last.as_deref().unwrap_or(&rgb), gap)?;
