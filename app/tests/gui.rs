@@ -1065,11 +1065,24 @@ fn an_episode_replayed_from_the_browser_scrubs_to_its_recorded_poses_and_drives_
         (tool_after - tool_before).length() < 0.005,
         "the live robot moved while replaying: {tool_before:?} → {tool_after:?}"
     );
-    // The timeline's plots are there, and Close replay goes back to the live session.
+    // The timeline's plots are there, and Esc goes back to the live session and to the
+    // browser the replay was opened from.
     harness.get_by_label("Actions");
-    harness.get_by_label("Close replay").click();
+    assert!(
+        harness.query_by_label("▶ Replay").is_none(),
+        "the browser gave way"
+    );
+    harness.key_press(egui::Key::Escape);
     step_frames(&mut harness, 2);
     assert!(harness.state().replay().is_none());
+    harness.get_by_label("▶ Replay");
+    assert!(
+        harness
+            .state()
+            .notices()
+            .all(|n| !n.text.contains("replaying")),
+        "no notice about a replay that is closed"
+    );
 }
 
 #[test]
@@ -1268,4 +1281,96 @@ fn fit_policy_fits_on_the_dataset_off_the_ui_thread_deploys_it_and_opens_the_nex
     let file = EpisodeFile::open(&saved.path).expect("the episode opens");
     assert_eq!(file.info.round, 1);
     assert_eq!(file.info.protocol, "hg_dagger");
+}
+
+/// The window at `size` (logical points) on `dir`'s dataset, the expert driving.
+fn sized_harness(dir: &std::path::Path, size: egui::Vec2) -> Harness<'static, TandemApp> {
+    let args = GuiArgs {
+        operator: OperatorChoice::Expert,
+        no_cameras: true,
+        ..args(dir)
+    };
+    Harness::builder()
+        .with_size(size)
+        .wgpu()
+        .build_eframe(move |cc| TandemApp::new(cc, args).expect("the app starts"))
+}
+
+#[test]
+fn the_layout_fits_1280x720_and_1920x1080_buttons_stay_put_and_notices_overlay() {
+    for size in [egui::vec2(1280.0, 720.0), egui::vec2(1920.0, 1080.0)] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut harness = sized_harness(dir.path(), size);
+        step_frames(&mut harness, 3);
+        let screen = egui::Rect::from_min_size(egui::Pos2::ZERO, size);
+        // The bar: two rows at most, every button on screen.
+        let buttons = [
+            "Record",
+            "Keys (H)",
+            "Episodes… (B)",
+            "Open URDF…",
+            "Reset",
+            "Load monitor…",
+            "Load policy…",
+            "Fit policy",
+        ];
+        let before: Vec<egui::Rect> = buttons
+            .iter()
+            .map(|b| harness.get_by_label(b).rect())
+            .collect();
+        for (name, rect) in buttons.iter().zip(&before) {
+            assert!(
+                screen.contains_rect(*rect) && rect.max.y < 80.0,
+                "{size:?}: {name} at {rect:?}"
+            );
+        }
+        let seed_before = harness.state().view().seed;
+        // Record becomes Stop recording; nothing after it moves.
+        harness.get_by_label("Record").click();
+        wait_until(&mut harness, 20.0, "recording", |app| {
+            app.view().has_episode_open()
+        });
+        step_frames(&mut harness, 2);
+        assert_eq!(
+            harness.get_by_label("Stop recording").rect(),
+            before[0],
+            "{size:?}"
+        );
+        for (name, rect) in buttons.iter().zip(&before).skip(1) {
+            assert_eq!(harness.get_by_label(name).rect(), *rect, "{size:?}: {name}");
+        }
+        // A kept episode's notices are toasts over the viewport: right of the HUD, above
+        // the window's bottom edge, and the HUD's figures keep their place.
+        let timing = harness.get_by_label("Timing").rect();
+        harness.get_by_label("Stop recording").click();
+        step_frames(&mut harness, 3);
+        harness.key_press(egui::Key::Y);
+        wait_until(&mut harness, 20.0, "the episode kept", |app| {
+            app.view().seed != seed_before
+        });
+        step_frames(&mut harness, 3);
+        let saved = harness.get_by_label_contains("saved ").rect();
+        let hud = harness.get_by_label("Recording").rect();
+        assert!(
+            saved.min.x > hud.max.x && screen.contains_rect(saved),
+            "{size:?}: the notice at {saved:?}"
+        );
+        assert_eq!(harness.get_by_label("Timing").rect(), timing, "{size:?}");
+        // The key map fits the window: taller than 720 points, it scrolls.
+        harness.key_press(egui::Key::H);
+        step_frames(&mut harness, 3);
+        let first = harness.get_by_label("W / S").rect();
+        assert!(
+            screen.contains_rect(first) && first.min.y > 40.0,
+            "{size:?}: the key map at {first:?}, under the bar"
+        );
+        let last = harness.get_by_label("wheel");
+        last.scroll_to_me();
+        step_frames(&mut harness, 3);
+        let last = harness.get_by_label("wheel").rect();
+        assert!(
+            screen.contains_rect(last),
+            "{size:?}: the key map's last rows at {last:?}"
+        );
+    }
 }

@@ -1,7 +1,8 @@
 //! The real window under Xvfb: it starts, renders, lets the expert drive for a few seconds,
-//! saves a screenshot that shows the scene, writes its timing figures and exits cleanly; and
-//! it runs whole VBT and HG-DAgger episodes with the scripted operators, and a robot-gated
-//! one whose monitor asks for help.
+//! saves a screenshot that shows the scene, writes its timing figures and exits cleanly
+//! (`--frames` and SIGTERM with a take open finish it, leaving no part file); and it runs
+//! whole VBT and HG-DAgger episodes with the scripted operators, and a robot-gated one whose
+//! monitor asks for help.
 
 #![expect(
     clippy::expect_used,
@@ -119,6 +120,109 @@ fn the_window_renders_the_expert_driving_and_exits_cleanly() {
         previews_px > 30_000,
         "no camera images in the cameras panel ({previews_px} table pixels)"
     );
+}
+
+/// The dataset a window left when it closed with a take open: that take, the newest
+/// episode, finished as `abort` (reason `closed`) with its steps, and no part or rewrite
+/// left anywhere.
+fn assert_closed_cleanly(data: &std::path::Path) {
+    let episodes = common::episodes_in(data);
+    let newest = episodes.last().expect("an episode");
+    let file = tandem_episode::EpisodeFile::open(newest).expect("the closed take opens");
+    assert_eq!(file.outcome.failure_reason, "closed", "{:?}", file.outcome);
+    assert!(file.outcome.num_steps > 0);
+    let left: Vec<_> = [data.to_path_buf(), data.join(".trash")]
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            let name = p.to_string_lossy();
+            name.ends_with(".part") || name.ends_with(".relabel")
+        })
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[test]
+fn frames_running_out_and_sigterm_close_the_window_and_finish_the_open_take() {
+    let xvfb = Xvfb::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // `--frames` runs out while the take is recorded (or in review, if the expert was quick).
+    let data = dir.path().join("frames");
+    let output = Command::new(env!("CARGO_BIN_EXE_tandem"))
+        .env("DISPLAY", &xvfb.display)
+        .env_remove("WAYLAND_DISPLAY")
+        .args([
+            "--operator",
+            "expert",
+            "--no-devices",
+            "--no-cameras",
+            "--record",
+        ])
+        .args(["--frames", "60"])
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .expect("run tandem");
+    assert!(
+        output.status.success(),
+        "tandem exited with {}: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_closed_cleanly(&data);
+
+    // SIGTERM while recording.
+    let data = dir.path().join("sigterm");
+    let child = Command::new(env!("CARGO_BIN_EXE_tandem"))
+        .env("DISPLAY", &xvfb.display)
+        .env_remove("WAYLAND_DISPLAY")
+        .args([
+            "--operator",
+            "expert",
+            "--no-devices",
+            "--no-cameras",
+            "--record",
+        ])
+        .arg("--out")
+        .arg(&data)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run tandem");
+    // Recording: its part file has grown past its header.
+    let started = std::time::Instant::now();
+    let recording = || {
+        std::fs::read_dir(&data)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| {
+                e.file_name().to_string_lossy().ends_with(".mcap.part")
+                    && e.metadata().is_ok_and(|m| m.len() > 4096)
+            })
+    };
+    while !recording() {
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "the window never started recording"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    let pid = libc::pid_t::try_from(child.id()).expect("a pid");
+    // SAFETY: sending a signal to the child this test started and has not reaped.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let output = child.wait_with_output().expect("tandem exits");
+    assert!(
+        output.status.success(),
+        "tandem exited with {} after SIGTERM: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_closed_cleanly(&data);
 }
 
 /// Runs the window with the scripted operators under `protocol` until one episode is kept,

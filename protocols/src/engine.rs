@@ -250,6 +250,12 @@ impl Engine {
             .unwrap_or_default()
     }
 
+    /// The step at which the episode times out: the task's limit, plus the steps held waiting
+    /// for help (which do not count).
+    pub fn step_limit(&self) -> u32 {
+        self.env.max_steps().saturating_add(self.tracker.held)
+    }
+
     /// Every failure the task detected in this episode, with its step.
     pub fn failures(&self) -> &[(u32, FailureReason)] {
         &self.tracker.failures
@@ -518,6 +524,9 @@ impl Engine {
 
         let task_status = self.env.step(&command);
         let taken = self.env.step_index();
+        if arbitration.waiting_for_help {
+            self.tracker.hold();
+        }
         let ending =
             self.tracker
                 .observe(taken, task_status, executed.give_up, self.env.max_steps());

@@ -262,3 +262,40 @@ proptest! {
         }
     }
 }
+
+/// A moment where the human only presses (or not) next phase, and the task reports `failure`.
+fn press(next_phase: bool, failure: Option<FailureReason>) -> Moment {
+    Moment {
+        next_phase,
+        takeover_press: false,
+        takeover_held: false,
+        moving: false,
+        failure,
+        success: false,
+    }
+}
+
+#[test]
+fn vbt_shows_the_near_miss_band_while_failing_and_forgets_a_refusal_once_it_no_longer_applies() {
+    let mut vbt = Vbt::new(VbtParams::default());
+    // Next phase before any failure: refused, with the near-miss band on.
+    run(&mut vbt, &[press(true, None)], false);
+    let status = vbt.status();
+    assert!(status.refused.is_some());
+    assert_eq!(status.near_miss_band, Some(0.05));
+    // The failure is detected: the refusal no longer applies and goes; so does the band.
+    let mut vbt = Vbt::new(VbtParams::default());
+    run(
+        &mut vbt,
+        &[
+            press(true, None),
+            press(false, None),
+            press(false, Some(FailureReason::MissedGrasp)),
+        ],
+        false,
+    );
+    let status = vbt.status();
+    assert_eq!(status.refused, None, "{status:?}");
+    assert_eq!(status.near_miss_band, None);
+    assert!(status.failure_detected);
+}

@@ -62,6 +62,18 @@ impl Lines {
         }
     }
 
+    /// A horizontal circle of `radius` around `centre` (a shadow on a table), as 24 segments.
+    pub fn ring(&mut self, centre: Vector, radius: f32, color: [f32; 4]) {
+        const SEGMENTS: usize = 24;
+        let at = |i: usize| {
+            let a = i as f32 / SEGMENTS as f32 * std::f32::consts::TAU;
+            centre + Vector::new(a.cos(), a.sin(), 0.0) * radius
+        };
+        for i in 0..SEGMENTS {
+            self.segment(at(i), at(i + 1), color);
+        }
+    }
+
     /// The axes of a frame, `length` long.
     pub fn axes(&mut self, pose: Pose, length: f32) {
         for (axis, rgba) in [Vector::X, Vector::Y, Vector::Z].into_iter().zip(AXIS_RGBA) {

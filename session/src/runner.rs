@@ -9,6 +9,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tandem_episode::{CameraFrame, FinishedEpisode, MonitorSample};
+use tandem_sim::env::Target;
 use tandem_sim::rollout::Ending;
 use tandem_sim::scene::{self, Visual};
 use tandem_sim::task::{FailureReason, TaskKind};
@@ -65,7 +66,8 @@ pub struct SessionView {
     pub seed: u64,
     /// Control steps taken in this episode.
     pub step: u32,
-    /// The step limit.
+    /// The step at which the episode times out (the task's limit plus the steps held waiting
+    /// for help).
     pub max_steps: u32,
     /// Simulated time of this episode (s).
     pub time: f64,
@@ -97,6 +99,10 @@ pub struct SessionView {
     pub gripper_width: f32,
     /// Height of the floor (m).
     pub floor_z: f32,
+    /// Height of the surface the work is done over (m), where the tool's shadow falls.
+    pub surface_z: f32,
+    /// Where the tool is relative to the task's target.
+    pub target: Option<Target>,
     /// What there is to draw, posed in the world.
     pub visuals: Arc<Vec<Visual>>,
     /// The newest image of every camera.
@@ -124,7 +130,7 @@ impl SessionView {
             instruction: env.task().instruction().to_string(),
             seed: env.config().seed,
             step: env.step_index(),
-            max_steps: env.max_steps(),
+            max_steps: session.engine().step_limit(),
             time: env.time(),
             operator: session.engine().operator_name(),
             has_policy: session.engine().has_policy(),
@@ -140,6 +146,8 @@ impl SessionView {
             command_world: env.command_in_world(&session.engine().last_step().driver.command),
             gripper_width: env.gripper_width(),
             floor_z: env.task().floor_height(),
+            surface_z: env.task().work_surface_height(),
+            target: env.target(),
             visuals: Arc::new(scene::visuals(env)),
             images: session.engine().latest_images().clone(),
             stats,
@@ -244,8 +252,8 @@ impl SessionRunner {
         self.thread.as_ref().is_some_and(|t| !t.is_finished())
     }
 
-    /// Stops the thread and returns the session (an unfinished recording stays a `.part`
-    /// file, recovered the next time the dataset is opened).
+    /// Stops the thread and returns the session, closed ([`Session::close`]: an open take
+    /// is finished in the dataset, the determinism checks are waited for).
     pub fn stop(mut self) -> Option<Session> {
         self.shutdown()
     }
@@ -255,7 +263,9 @@ impl SessionRunner {
         // Closing the channel ends the loop.
         let (closed, _) = mpsc::channel();
         self.requests = closed;
-        thread.join().ok()
+        let mut session = thread.join().ok()?;
+        session.close();
+        Some(session)
     }
 }
 

@@ -132,6 +132,10 @@ pub enum SessionRequest {
 /// The failure reason of a take closed by a rewind while recording.
 pub const REWOUND: &str = "rewound";
 
+/// The failure reason of a take the session finished because it closed (the window, a
+/// signal, the end of a scripted run) before the operator kept or discarded it.
+pub const CLOSED: &str = "closed";
+
 /// A message for the operator: what was saved, what went wrong.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Notice {
@@ -507,7 +511,7 @@ impl Session {
             if let Some(ending) = record.ending {
                 match self.stage {
                     Stage::Recording { .. } => {
-                        self.review(Some(ending));
+                        self.review(Some(ending), "");
                         if self.unattended {
                             self.keep(suggested_label(ending, "task"));
                             if self.episode_limit.is_none_or(|n| self.saved.len() < n) {
@@ -587,12 +591,35 @@ impl Session {
 
     fn stop_recording(&mut self) {
         if matches!(self.stage, Stage::Recording { .. }) {
-            self.review(None);
+            self.review(None, "stopped by the operator");
         }
     }
 
-    /// Ends the recording's stepping and waits for the operator's verdict.
-    fn review(&mut self, ending: Option<Ending>) {
+    /// The session ends (the window closes, a signal, the end of a scripted run): an open
+    /// take is finished in the dataset labelled `abort` (reason `closed`) with every step
+    /// recorded, and the determinism checks still running are waited for, so a clean exit
+    /// leaves no `.mcap.part` and no `.mcap.relabel` behind.
+    pub fn close(&mut self) {
+        if matches!(self.stage, Stage::Recording { .. }) {
+            self.review(None, "the session closed while recording");
+        }
+        if matches!(self.stage, Stage::Review { .. }) {
+            self.keep(Label {
+                success: false,
+                termination: Termination::Abort,
+                failure_reason: CLOSED.into(),
+                labeler: "session".into(),
+            });
+        }
+        let checked = self.replays.wait();
+        for notice in checked {
+            self.notice(notice.error, notice.text);
+        }
+    }
+
+    /// Ends the recording's stepping and waits for the operator's verdict; without an
+    /// `ending` the take was stopped, and an event says why (`stopped_because`).
+    fn review(&mut self, ending: Option<Ending>, stopped_because: &str) {
         if !matches!(self.stage, Stage::Recording { .. }) {
             return;
         }
@@ -633,7 +660,7 @@ impl Session {
                 last_step,
                 time,
                 EventKind::OperatorStop,
-                "stopped by the operator".into(),
+                stopped_because.into(),
             )
         {
             problems.push(e.to_string());

@@ -428,3 +428,63 @@ fn a_dataset_declaring_another_task_is_said_and_the_episodes_still_go_in() {
         "{notices:?}"
     );
 }
+
+/// The files of the dataset folder (and its trash) whose names end in `suffix`.
+fn files_ending(dir: &Path, suffix: &str) -> Vec<PathBuf> {
+    [dir.join("data"), dir.join("data").join(".trash")]
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(suffix))
+        .collect()
+}
+
+#[test]
+fn closing_finishes_an_open_take_as_abort_and_waits_for_the_checks() {
+    for in_review in [false, true] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut session = session(dir.path(), 12);
+        // A kept episode, whose determinism check (a rewrite beside it) is still running.
+        session.handle(SessionRequest::StartRecording);
+        step_until(
+            &mut session,
+            40,
+            |s| matches!(s.state(), SessionState::Recording { steps, .. } if steps >= 30),
+        );
+        stop_and_keep_aborted(&mut session);
+        // The next take, open when the session closes.
+        session.handle(SessionRequest::StartRecording);
+        step_until(
+            &mut session,
+            40,
+            |s| matches!(s.state(), SessionState::Recording { steps, .. } if steps >= 20),
+        );
+        if in_review {
+            session.handle(SessionRequest::StopRecording);
+        }
+        session.close();
+
+        assert!(!session.has_episode_open(), "{:?}", session.state());
+        assert_eq!(session.saved().len(), 2);
+        let closed = EpisodeFile::open(&session.saved()[1].path).expect("the closed take opens");
+        assert_eq!(closed.outcome.termination, Termination::Abort);
+        assert_eq!(closed.outcome.failure_reason, tandem_session::CLOSED);
+        assert!(closed.outcome.num_steps >= 20, "{:?}", closed.outcome);
+        assert_eq!(
+            closed.steps().expect("steps").len() as u32,
+            closed.outcome.num_steps
+        );
+        for suffix in [".mcap.part", ".mcap.relabel"] {
+            assert_eq!(files_ending(dir.path(), suffix), Vec::<PathBuf>::new());
+        }
+        // Both checks ran to the end and said so.
+        let said: Vec<String> = session.take_notices().into_iter().map(|n| n.text).collect();
+        let checked = said
+            .iter()
+            .filter(|t| t.contains("replays exactly"))
+            .count();
+        assert_eq!(checked, 2, "{said:?}");
+    }
+}

@@ -256,6 +256,19 @@ impl EnvSnapshot {
     }
 }
 
+/// The tool's way to the task's target, for an operator who cannot judge depth on a screen:
+/// the HUD says the distance, the viewport draws the line (VBT's deliberate near miss is
+/// made by it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Target {
+    /// What the target is (`cube`, `lever`).
+    pub name: &'static str,
+    /// The point of its surface nearest the tool centre point (world frame).
+    pub point: Vector,
+    /// The tool centre point's distance to it (m; 0 inside it).
+    pub distance: f32,
+}
+
 /// A running task: world, robot, controllers and predicate state.
 pub struct Env {
     config: EnvConfig,
@@ -547,6 +560,18 @@ impl Env {
     pub fn critical_step_done(&self) -> bool {
         self.task
             .critical_step_done(&self.world, &self.robot_view())
+    }
+
+    /// Where the tool is relative to the task's target (see [`Target`]).
+    pub fn target(&self) -> Option<Target> {
+        let (name, collider) = self.task.target();
+        let tcp = self.tcp_pose().translation;
+        let point = self.world.nearest_point(collider, tcp)?;
+        Some(Target {
+            name,
+            point,
+            distance: (point - tcp).length(),
+        })
     }
 
     fn robot_view(&self) -> RobotView<'_> {

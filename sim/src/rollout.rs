@@ -50,6 +50,9 @@ pub struct StepReport<'a> {
 pub struct EpisodeTracker {
     /// Every failure the task detected so far, with its step.
     pub failures: Vec<(u32, FailureReason)>,
+    /// Steps the robot was held still waiting for help (robot-gated DAgger): they do not
+    /// count toward the step limit, so a late answer does not end the episode as a timeout.
+    pub held: u32,
 }
 
 impl EpisodeTracker {
@@ -71,11 +74,16 @@ impl EpisodeTracker {
             Some(Ending::Failure(f))
         } else if give_up {
             Some(self.ending_so_far())
-        } else if step >= max_steps {
+        } else if step.saturating_sub(self.held) >= max_steps {
             Some(Ending::Timeout)
         } else {
             None
         }
+    }
+
+    /// Counts a step the robot was held still waiting for help (see [`Self::held`]).
+    pub fn hold(&mut self) {
+        self.held += 1;
     }
 
     /// How the episode would be labelled if it stopped now without success: its first

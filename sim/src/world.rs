@@ -221,6 +221,18 @@ impl World {
         )
     }
 
+    /// The point of a collider's surface nearest `point` (`point` itself inside it); `None`
+    /// for a collider that is not in the world.
+    pub fn nearest_point(&self, collider: ColliderHandle, point: Vector) -> Option<Vector> {
+        let collider = self.colliders.get(collider)?;
+        Some(
+            collider
+                .shape()
+                .project_point(collider.position(), point, true)
+                .point,
+        )
+    }
+
     /// Magnitude of the contact force between two colliders over the last step (N).
     pub fn contact_force(&self, a: ColliderHandle, b: ColliderHandle) -> f32 {
         self.narrow_phase

@@ -4,7 +4,6 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
 
 use anyhow::Context as _;
 use tandem_devices::Readers;
@@ -34,15 +33,13 @@ use super::policy_fit::PolicyFit;
 use super::replay::{ReplayAction, ReplayPanel};
 use super::review::ReviewForm;
 use super::robot_error::{RobotErrorAnswer, RobotErrorDialog};
+use super::toasts::Toasts;
 use super::viewport::Viewport;
 use super::{GuiArgs, devices_panel, help, hud};
 use crate::render_feed::{CameraPacing, RenderedFeed};
 
 /// How far R rewinds the world (s).
 const REWIND_SECONDS: f32 = 2.0;
-
-/// Notices kept on screen.
-const NOTICES_SHOWN: usize = 6;
 
 /// The Tandem window.
 pub struct TandemApp {
@@ -65,13 +62,15 @@ pub struct TandemApp {
     /// An episode being read for replay, on a thread of its own (a 1 GB file takes a
     /// second or two).
     replay_opening: Option<(PathBuf, Job<Result<ReplayPanel, String>>)>,
+    /// The replay was opened from the episode browser, which comes back when it closes.
+    replay_from_browser: bool,
     chooser: Chooser,
     review: ReviewForm,
     close_prompt: ClosePrompt,
     /// A robot that failed to load, until the operator answers.
     robot_error: Option<RobotErrorDialog>,
     help_open: bool,
-    notices: Vec<(Instant, Notice)>,
+    notices: Toasts,
     frames: FrameStats,
     held_keys: BTreeSet<String>,
     /// Keys pressed for a text field or the close prompt, kept from driving until released.
@@ -135,7 +134,6 @@ impl TandemApp {
         let browser = EpisodeBrowser::new(&args.out);
         let view = runner.view().clone();
         let viewport = Viewport::new(&render_state, view.task);
-        let now = Instant::now();
         let replay_path = args.replay.clone();
         let mut app = Self {
             chooser: Chooser::new(&spec).with_urdf_path(args.urdf.as_deref()),
@@ -154,11 +152,16 @@ impl TandemApp {
             browser,
             replay: None,
             replay_opening: None,
+            replay_from_browser: false,
             review: ReviewForm::default(),
             close_prompt: ClosePrompt::default(),
             robot_error: robot_error.map(RobotErrorDialog::at_launch),
             help_open: false,
-            notices: notices.into_iter().map(|n| (now, n)).collect(),
+            notices: {
+                let mut toasts = Toasts::default();
+                notices.into_iter().for_each(|n| toasts.push(n));
+                toasts
+            },
             frames: FrameStats::default(),
             held_keys: BTreeSet::new(),
             keys_for_widgets: BTreeSet::new(),
@@ -199,9 +202,9 @@ impl TandemApp {
         let Some(opened) = self.replay_opening.as_mut().and_then(|(_, job)| job.poll()) else {
             return;
         };
-        let Some((path, _)) = self.replay_opening.take() else {
+        if self.replay_opening.take().is_none() {
             return;
-        };
+        }
         let opened = opened.unwrap_or_else(|lost| Err(lost.to_string()));
         if self.view.has_episode_open() {
             self.push_error(
@@ -214,13 +217,9 @@ impl TandemApp {
                 if let Ok(task) = replay.playback().info().task.parse() {
                     self.viewport.set_task(task);
                 }
-                self.notices.push((
-                    Instant::now(),
-                    Notice {
-                        error: false,
-                        text: format!("replaying {} (Space plays, Esc closes)", path.display()),
-                    },
-                ));
+                // The replay's bar says its keys; closing it goes back to the browser it was
+                // opened from.
+                self.replay_from_browser = self.browser.open;
                 self.browser.open = false;
                 self.replay = Some(replay);
             }
@@ -232,6 +231,9 @@ impl TandemApp {
     fn close_replay(&mut self) {
         if self.replay.take().is_some() {
             self.viewport.set_task(self.view.task);
+            if std::mem::take(&mut self.replay_from_browser) {
+                self.browser.open = true;
+            }
         }
     }
 
@@ -247,7 +249,7 @@ impl TandemApp {
 
     /// Notices on screen, newest last.
     pub fn notices(&self) -> impl Iterator<Item = &Notice> {
-        self.notices.iter().map(|(_, n)| n)
+        self.notices.iter()
     }
 
     /// Refreshes the view from the session thread and collects notices.
@@ -258,18 +260,11 @@ impl TandemApp {
             let view = shared.clone();
             (view, notices)
         };
-        let now = Instant::now();
         for notice in fresh.1.drain(..) {
-            self.notices.push((now, notice));
+            self.notices.push(notice);
         }
         for problem in self.hub.take_problems() {
-            self.notices.push((
-                now,
-                Notice {
-                    error: true,
-                    text: problem,
-                },
-            ));
+            self.notices.error(problem);
         }
         let task_before = self.view.task;
         self.view = fresh.0;
@@ -284,11 +279,7 @@ impl TandemApp {
     }
 
     fn push_error(&mut self, text: String) {
-        if self.notices.last().is_some_and(|(_, n)| n.text == text) {
-            return;
-        }
-        self.notices
-            .push((Instant::now(), Notice { error: true, text }));
+        self.notices.error(text);
     }
 
     /// The keyboard as a device, unless a text field has the keys. A key pressed and
@@ -448,30 +439,26 @@ impl TandemApp {
         };
         self.chooser.protocol = protocol;
         self.configure(None);
-        self.notices.push((
-            Instant::now(),
-            Notice {
-                error: false,
-                text: format!(
-                    "fitted {} on {} expert steps of {} episodes; it drives round {} under {}",
-                    fitted.path.display(),
-                    fitted.steps,
-                    fitted.episodes,
-                    self.view.round + 1,
-                    protocol.label()
-                ),
-            },
+        self.notices.info(format!(
+            "fitted {} on {} expert steps of {} episodes; it drives round {} under {}",
+            fitted.path.display(),
+            fitted.steps,
+            fitted.episodes,
+            self.view.round + 1,
+            protocol.label()
         ));
     }
 
     /// The chooser's bar at the top, and what it asks for; `locked` while an episode is open.
-    fn top_bar(&mut self, ui: &mut egui::Ui, frame: egui::Frame, locked: bool) {
+    /// Returns the window's area below it, where the floating windows stay (they never cover
+    /// the bar's buttons).
+    fn top_bar(&mut self, ui: &mut egui::Ui, frame: egui::Frame, locked: bool) -> egui::Rect {
         let (chooser, view, fit) = (&mut self.chooser, &self.view, &self.policy_fit);
-        let action = egui::Panel::top("chooser")
+        let bar = egui::Panel::top("chooser")
             .frame(frame)
-            .show(ui, |ui| chooser.show(ui, view, locked, fit))
-            .inner;
-        self.act_on(action);
+            .show(ui, |ui| chooser.show(ui, view, locked, fit));
+        self.act_on(bar.inner);
+        ui.ctx().content_rect().with_min_y(bar.response.rect.max.y)
     }
 
     fn act_on(&mut self, action: ChooserAction) {
@@ -601,6 +588,12 @@ impl eframe::App for TandemApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
         release_widget_focus(ctx);
         self.sync();
+        if super::signals::close_requested() && !matches!(self.exit, ExitState::Closing) {
+            // A clean close: the session finishes the open take as it shuts down.
+            self.exit = ExitState::Closing;
+            self.close_prompt.allow_close();
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        }
         self.close_prompt.intercept(ctx, &self.view);
         self.read_keyboard(ctx);
     }
@@ -621,20 +614,7 @@ impl eframe::App for TandemApp {
         // Panels are not filled: the window's clear colour is their background, so a software
         // rasteriser shades each pixel once less.
         let unfilled = egui::Frame::side_top_panel(ui.style()).fill(egui::Color32::TRANSPARENT);
-        self.top_bar(ui, unfilled, recording_busy);
-
-        egui::Panel::bottom("notices")
-            .frame(unfilled)
-            .resizable(false)
-            .show(ui, |ui| {
-                if let Some((path, _)) = &self.replay_opening {
-                    ui.horizontal(|ui| {
-                        ui.spinner();
-                        ui.label(format!("reading {} for replay…", path.display()));
-                    });
-                }
-                show_notices(ui, &self.notices)
-            });
+        let below_bar = self.top_bar(ui, unfilled, recording_busy);
 
         if let Some(replay) = &mut self.replay {
             let action = egui::Panel::bottom("replay")
@@ -652,7 +632,11 @@ impl eframe::App for TandemApp {
             .frame(unfilled)
             .resizable(true)
             .default_size(300.0)
+            .size_range(260.0..=520.0)
             .show(ui, |ui| {
+                // The scroll bar takes a column of its own instead of floating over the
+                // figures.
+                ui.spacing_mut().scroll = egui::style::ScrollStyle::solid();
                 egui::ScrollArea::vertical().show(ui, |ui| {
                     if let Some(replay) = &self.replay {
                         replay.details(ui);
@@ -696,7 +680,7 @@ impl eframe::App for TandemApp {
                 });
         }
 
-        egui::CentralPanel::default()
+        let viewport = egui::CentralPanel::default()
             .frame(egui::Frame::central_panel(ui.style()).fill(egui::Color32::TRANSPARENT))
             .show(ui, |ui| match &self.replay {
                 Some(replay) => self.viewport.show_replay(
@@ -706,7 +690,19 @@ impl eframe::App for TandemApp {
                     replay.index(),
                 ),
                 None => self.viewport.show(ui, &self.view),
-            });
+            })
+            .response
+            .rect;
+        let busy = self
+            .replay_opening
+            .as_ref()
+            .map(|(path, _)| format!("reading {} for replay…", path.display()));
+        self.notices.show(
+            &ctx,
+            viewport,
+            busy.as_deref(),
+            "Press H for the key map. Enter starts and stops recording.",
+        );
 
         // The close prompt, once up, stays above the review it asks about.
         if !self.close_prompt.is_open()
@@ -717,9 +713,10 @@ impl eframe::App for TandemApp {
         if let Some(request) = self.close_prompt.show(&ctx, &self.view) {
             self.runner.request(request);
         }
-        self.evaluation.show(&ctx);
+        self.evaluation.show(&ctx, below_bar);
         self.browser.show(
             &ctx,
+            below_bar,
             self.view.saved.len(),
             self.view.task,
             &self.view.operator,
@@ -729,7 +726,7 @@ impl eframe::App for TandemApp {
         }
         self.show_robot_error(&ctx);
         if self.help_open {
-            help::show(&ctx, self.hub.mappings(), &mut self.help_open);
+            help::show(&ctx, below_bar, self.hub.mappings(), &mut self.help_open);
         }
         self.finish_frame(&ctx);
         ctx.request_repaint();
@@ -797,23 +794,6 @@ fn release_widget_focus(ctx: &egui::Context) {
         && let Some(id) = ctx.memory(|m| m.focused())
     {
         ctx.memory_mut(|m| m.surrender_focus(id));
-    }
-}
-
-fn show_notices(ui: &mut egui::Ui, notices: &[(Instant, Notice)]) {
-    if notices.is_empty() {
-        ui.weak("Press H for the key map. Enter starts and stops recording.");
-        return;
-    }
-    let start = notices.len().saturating_sub(NOTICES_SHOWN);
-    for (at, notice) in &notices[start..] {
-        let age = at.elapsed().as_secs();
-        let text = format!("{}  ({age} s ago)", notice.text);
-        if notice.error {
-            ui.colored_label(ui.visuals().error_fg_color, text);
-        } else {
-            ui.label(text);
-        }
     }
 }
 

@@ -190,21 +190,27 @@ impl Chooser {
         fit: &PolicyFit,
     ) -> ChooserAction {
         let mut action = ChooserAction::None;
+        // Two rows whose contents do not depend on the session's state before the controls
+        // that change (the record button keeps its width), so nothing jumps between rows:
+        // the session and the scene first, then who drives and what watches.
+        // A button that does not fit its row goes to the next line whole, rather than
+        // wrapping its label into a tall narrow column.
+        ui.style_mut().wrap_mode = Some(egui::TextWrapMode::Extend);
         ui.horizontal_wrapped(|ui| {
-            // A button that does not fit the row goes to the next one whole, rather than
-            // wrapping its label into a tall narrow column.
-            ui.style_mut().wrap_mode = Some(egui::TextWrapMode::Extend);
-            ui.add_enabled_ui(!locked, |ui| self.scenario(ui, &mut action));
-            ui.separator();
             session_buttons(ui, view, &mut action);
+            ui.separator();
+            ui.add_enabled_ui(!locked, |ui| self.scene(ui, &mut action));
+            ui.separator();
+            ui.add_enabled_ui(!locked, |ui| self.video_choice(ui, &mut action));
+        });
+        ui.horizontal_wrapped(|ui| {
+            ui.add_enabled_ui(!locked, |ui| self.drivers(ui, &mut action));
             ui.separator();
             monitor_buttons(ui, view, locked, &mut action);
             ui.separator();
             ui.add_enabled_ui(!locked, |ui| {
                 self.policy_controls(ui, view, fit, &mut action)
             });
-            ui.separator();
-            ui.add_enabled_ui(!locked, |ui| self.video_choice(ui, &mut action));
         });
         if let Some(path) = super::show_file_dialog(&mut self.policy_dialog, ui.ctx()) {
             self.policy_text = path.display().to_string();
@@ -229,9 +235,8 @@ impl Chooser {
         action
     }
 
-    /// The task, robot, seed, protocol and operator choices (locked while an episode is
-    /// open).
-    fn scenario(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
+    /// The task, robot and seed (locked while an episode is open).
+    fn scene(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
         ui.label("Task");
         let before = self.task;
         egui::ComboBox::from_id_salt("task")
@@ -288,7 +293,10 @@ impl Chooser {
         if ui.button("Reset").on_hover_text("Backspace").clicked() {
             *action = ChooserAction::Request(SessionRequest::Reset(Some(self.seed)));
         }
-        ui.separator();
+    }
+
+    /// The protocol and who drives (locked while an episode is open).
+    fn drivers(&mut self, ui: &mut egui::Ui, action: &mut ChooserAction) {
         ui.label("Protocol");
         let before = self.protocol;
         egui::ComboBox::from_id_salt("protocol")
@@ -358,7 +366,7 @@ impl Chooser {
             .add(
                 egui::TextEdit::singleline(&mut self.policy_text)
                     .hint_text("scripted expert · ws://host:port")
-                    .desired_width(150.0),
+                    .desired_width(130.0),
             )
             .on_hover_text(
                 "Enter runs this policy: a server (ws://HOST:PORT, openpi's protocol) or a policy file (NAME.policy.json)",
@@ -435,7 +443,9 @@ fn session_buttons(ui: &mut egui::Ui, view: &SessionView, action: &mut ChooserAc
         ("Record", SessionRequest::StartRecording)
     };
     let enabled = !matches!(view.state, SessionState::Review { .. });
-    let button = egui::Button::new(egui::RichText::new(label).strong());
+    // As wide as its longest label, so the buttons after it never move.
+    let button =
+        egui::Button::new(egui::RichText::new(label).strong()).min_size(egui::vec2(112.0, 0.0));
     if ui
         .add_enabled(enabled, button)
         .on_hover_text("Enter: start or stop recording an episode")

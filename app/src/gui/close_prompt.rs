@@ -1,6 +1,6 @@
 //! The question asked when the window is closed while an episode is open: stop and review
-//! it, close anyway (its part file is recovered as `interrupted` the next time the dataset
-//! opens, with every step written so far), or go back to it.
+//! it, close anyway (the session finishes it in the dataset labelled `abort`, reason
+//! `closed`, with every step recorded; relabel it in the browser later), or go back to it.
 
 use tandem_session::runner::SessionView;
 use tandem_session::{SessionRequest, SessionState};
@@ -59,8 +59,8 @@ impl ClosePrompt {
                 None => "The recorded episode has not been kept or discarded yet.".to_string(),
             });
             ui.label(
-                "Closing now leaves it in the dataset as an `interrupted` episode, \
-                 recovered with every step written the next time the dataset is opened.",
+                "Closing now keeps it in the dataset labelled `abort` (reason `closed`) \
+                 with every step recorded; the episode browser can relabel it later.",
             );
             ui.separator();
             ui.horizontal(|ui| {

@@ -63,8 +63,8 @@ impl EvaluationPanel {
     }
 
     /// Shows the dialog, starts the evaluation of the folder picked, collects a finished
-    /// one, and draws the result's window.
-    pub fn show(&mut self, ctx: &egui::Context) {
+    /// one, and draws the result's window within `area`.
+    pub fn show(&mut self, ctx: &egui::Context, area: egui::Rect) {
         if let (Some(shown), Some(monitor)) = (
             super::show_file_dialog(&mut self.dialog, ctx),
             self.monitor.clone(),
@@ -95,7 +95,7 @@ impl EvaluationPanel {
                 chosen: None,
             });
         }
-        self.window(ctx);
+        self.window(ctx, area);
     }
 
     fn start(&mut self, monitor: PathBuf, dataset: PathBuf) {
@@ -111,13 +111,14 @@ impl EvaluationPanel {
         });
     }
 
-    fn window(&mut self, ctx: &egui::Context) {
+    fn window(&mut self, ctx: &egui::Context, area: egui::Rect) {
         if self.running.is_none() && self.finished.is_none() {
             return;
         }
         let mut open = true;
         egui::Window::new("Monitor evaluation")
             .open(&mut open)
+            .constrain_to(area)
             .default_width(520.0)
             .show(ctx, |ui| {
                 if let Some(running) = &self.running {

@@ -4,13 +4,17 @@
 use tandem_input::hub::Mappings;
 use tandem_input::mapping::{AxisTarget, ButtonRole};
 
-/// Shows the key map window while `open`.
-pub fn show(ctx: &egui::Context, mappings: &Mappings, open: &mut bool) {
+/// Shows the key map window while `open`, within `area`: never taller than it (it scrolls).
+pub fn show(ctx: &egui::Context, area: egui::Rect, mappings: &Mappings, open: &mut bool) {
     let keyboard = &mappings.keyboard;
+    let room = area.shrink(8.0);
     egui::Window::new("Keys")
         .open(open)
         .collapsible(false)
         .resizable(false)
+        .constrain_to(room)
+        .max_height(room.height() - 40.0)
+        .vscroll(true)
         .show(ctx, |ui| {
             egui::Grid::new("keys")
                 .num_columns(2)

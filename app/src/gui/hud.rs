@@ -131,6 +131,11 @@ fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
         };
         ui.label(format!("{:.1} mm · {command}", view.gripper_width * 1000.0));
         ui.end_row();
+        if let Some(target) = view.target {
+            ui.label(format!("To the {}", target.name));
+            target_distance(ui, target.distance, view.protocol.near_miss_band);
+            ui.end_row();
+        }
         if !view.last.driver.phase.is_empty() {
             ui.label("Sub-task");
             ui.label(&view.last.driver.phase);
@@ -151,6 +156,26 @@ fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
     }
 }
 
+/// The tool's distance to the task's target; while VBT's failure is to be made, coloured
+/// by whether a grasp or press here would be a near miss (within the band) or a far one.
+fn target_distance(ui: &mut egui::Ui, distance: f32, band: Option<f32>) {
+    let text = format!("{:.1} cm", distance * 100.0);
+    match band {
+        Some(band) if distance <= band => ui.colored_label(
+            SUCCEED,
+            format!("{text} · in the near-miss band (≤ {:.0} cm)", band * 100.0),
+        ),
+        Some(band) => ui.colored_label(
+            RECOVER,
+            format!(
+                "{text} · outside the near-miss band (≤ {:.0} cm)",
+                band * 100.0
+            ),
+        ),
+        None => ui.label(text),
+    };
+}
+
 /// What is being recorded, and what was kept where.
 fn recording_panel(ui: &mut egui::Ui, view: &SessionView) {
     ui.strong("Recording");
@@ -163,7 +188,8 @@ fn recording_panel(ui: &mut egui::Ui, view: &SessionView) {
                 format!("REC  {:.1} s · {steps} steps", view.time),
             );
             if view.copying_prefix {
-                ui.horizontal(|ui| {
+                // Wrapped, so the text never widens the panel.
+                ui.horizontal_wrapped(|ui| {
                     ui.spinner();
                     ui.weak("copying the steps before the rewind into this take's file");
                 });

@@ -211,14 +211,36 @@ impl CallbackTrait for ScenePaint {
     }
 }
 
-/// Grid, TCP frame and the commanded motion.
+/// Grid, TCP frame, the commanded motion and the depth cues: the tool's drop line and
+/// shadow on the work surface, and the line to the nearest point of the task's target (green
+/// inside VBT's near-miss band while the failure is to be made).
 fn overlay(view: &SessionView) -> Lines {
     let mut lines = Lines::default();
     lines.grid(3.0, 0.25, view.floor_z + 0.001);
     lines.axes(view.tcp, 0.08);
+    let tcp = view.tcp.translation;
+    let foot = Vector::new(tcp.x, tcp.y, view.surface_z + 0.002);
+    if tcp.z > foot.z {
+        lines.segment(tcp, foot, [0.9, 0.9, 0.9, 0.7]);
+    }
+    lines.ring(foot, 0.02, [0.05, 0.05, 0.05, 0.9]);
+    lines.ring(foot, 0.01, [0.05, 0.05, 0.05, 0.9]);
+    if let Some(target) = view.target {
+        lines.segment(tcp, target.point, target_colour(view, target.distance));
+    }
     let (linear, angular) = view.command_world;
     // 1 m/s draws as 1 m: a keyboard's 0.15 m/s is a 15 cm arrow.
     lines.arrow(view.tcp.translation, linear, [1.0, 0.85, 0.1, 1.0]);
     lines.arrow(view.tcp.translation, angular * 0.15, [0.9, 0.2, 0.9, 1.0]);
     lines
+}
+
+/// The colour of the line to the target: green inside VBT's near-miss band while the
+/// failure is to be made, amber outside it, cyan otherwise.
+fn target_colour(view: &SessionView, distance: f32) -> [f32; 4] {
+    match view.protocol.near_miss_band {
+        Some(band) if distance <= band => [0.2, 0.9, 0.3, 1.0],
+        Some(_) => [1.0, 0.6, 0.1, 1.0],
+        None => [0.2, 0.8, 0.9, 0.9],
+    }
 }

@@ -119,6 +119,9 @@ pub struct Arbitration {
     pub events: Vec<(EventKind, String)>,
     /// The episode waits: nothing is stepped or recorded (a needed device is gone).
     pub pause: Option<String>,
+    /// The robot holds still waiting for the human's help: the step is recorded but does not
+    /// count toward the task's step limit.
+    pub waiting_for_help: bool,
 }
 
 impl Arbitration {
@@ -130,6 +133,7 @@ impl Arbitration {
             record_human: source == ActionSource::Human,
             events: Vec::new(),
             pause: None,
+            waiting_for_help: false,
         }
     }
 }
@@ -280,6 +284,9 @@ pub struct ProtocolStatus {
     pub flagged: BTreeSet<String>,
     /// The near miss of a VBT episode's failed attempt, once measured.
     pub near_miss: Option<NearMiss>,
+    /// While VBT's deliberate failure is still to be made: an attempt this near the task's
+    /// target (m) is a near miss (the HUD colours the tool's distance to the target by it).
+    pub near_miss_band: Option<f32>,
     /// A failure the task detected in this episode and the protocol took note of.
     pub failure_detected: bool,
     /// The robot holds still and asks for help (robot-gated DAgger).

@@ -157,6 +157,7 @@ impl Protocol for RobotGated {
             .human
             .is_some_and(|h| source == ActionSource::Human || self.gate.moving(h));
         arbitration.pause = human_pause(proposals);
+        arbitration.waiting_for_help = self.gate.human.is_none() && self.asking.is_some();
         arbitration.events = events;
         self.status.driver = source.into();
         self.status.help_requested = self.asking.is_some();
@@ -206,5 +207,88 @@ impl Protocol for RobotGated {
         let mut status = self.status.clone();
         status.checks = intervention_checks(&status);
         status
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tandem_episode::MonitorSample;
+    use tandem_sim::env::{Env, EnvConfig};
+    use tandem_sim::rollout::Ending;
+    use tandem_sim::task::TaskKind;
+
+    use super::{RobotGated, RobotGatedParams};
+    use crate::engine::{Engine, StepRecord};
+    use crate::monitor::Monitor;
+    use crate::operator::{Operator, OperatorAction, OperatorContext, Operators};
+    use crate::protocol::Protocol;
+    use crate::protocol::hg_dagger::HgDagger;
+    use crate::protocol::takeover::TakeoverParams;
+
+    /// A policy, or a human who never answers: always proposes to hold still.
+    struct Still;
+
+    impl Operator for Still {
+        fn name(&self) -> String {
+            "still".into()
+        }
+        fn act(&mut self, _context: &OperatorContext) -> OperatorAction {
+            OperatorAction::default()
+        }
+        fn reset(&mut self, _env: &Env) {}
+    }
+
+    /// A monitor whose rule fires on every step.
+    struct AlwaysAlarms;
+
+    impl Monitor for AlwaysAlarms {
+        fn name(&self) -> String {
+            "always".into()
+        }
+        fn reset(&mut self, _env: &Env) {}
+        fn observe(&mut self, _env: &Env, step: &StepRecord) -> Option<MonitorSample> {
+            Some(MonitorSample {
+                step: step.step,
+                t: step.t,
+                value: Some(-1.0),
+                failure_probability: None,
+                novelty: None,
+                alarm: true,
+                count: None,
+                needed: None,
+                may_return: None,
+            })
+        }
+    }
+
+    /// Steps an engine of `protocol` on lift (its step limit, the task's, is returned too),
+    /// whose monitor always alarms and whose human never answers; the step at which it ended,
+    /// if it did within `steps`.
+    fn ends_at(protocol: Box<dyn Protocol>, steps: u32) -> (u32, Option<(u32, Ending)>) {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
+        let operators = Operators {
+            policy: Some(Box::new(Still)),
+            human: Some(Box::new(Still)),
+        };
+        let mut engine = Engine::new(env, protocol, operators);
+        engine.set_monitor(Box::new(AlwaysAlarms));
+        let limit = engine.env().max_steps();
+        let ended = (0..steps).find_map(|_| {
+            let record = engine.step(None).record.expect("nothing pauses");
+            record.ending.map(|e| (record.step, e))
+        });
+        (limit, ended)
+    }
+
+    #[test]
+    fn steps_held_waiting_for_help_do_not_count_toward_the_step_limit() {
+        // The robot asks after its first step and waits: well past the limit it still waits.
+        let gated = Box::new(RobotGated::new(RobotGatedParams::default()));
+        let (limit, ended) = ends_at(gated, 460);
+        assert_eq!(limit, 400);
+        assert_eq!(ended, None);
+        // The same still policy under HG-DAgger (no request, nothing held) times out.
+        let hg = Box::new(HgDagger::new(TakeoverParams::default()));
+        assert_eq!(ends_at(hg, 460).1, Some((limit - 1, Ending::Timeout)));
     }
 }

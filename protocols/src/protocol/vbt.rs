@@ -177,10 +177,7 @@ impl Vbt {
                 )),
             },
             VbtPhase::Recover => {
-                let open = env
-                    .gripper()
-                    .is_none_or(|g| g.width_target() >= 0.9 * g.max_width);
-                if open || self.task == TaskKind::Door {
+                if self.let_go(env) {
                     self.enter(VbtPhase::Succeed, "recovered".to_string());
                     None
                 } else {
@@ -192,6 +189,28 @@ impl Vbt {
             }
         };
         self.refused = refused;
+    }
+
+    /// Whether recovering has started as it must, by letting go (the gripper opened; the
+    /// door's tool has nothing to let go of).
+    fn let_go(&self, env: &Env) -> bool {
+        self.task == TaskKind::Door
+            || env
+                .gripper()
+                .is_none_or(|g| g.width_target() >= 0.9 * g.max_width)
+    }
+
+    /// A refused press is said while it applies: once the failure is detected (fail) or the
+    /// gripper opened (recover), the press would be taken, and the refusal goes.
+    fn forget_stale_refusal(&mut self, env: &Env) {
+        let applies = match self.phase {
+            VbtPhase::Fail => self.failure.is_none(),
+            VbtPhase::Recover => !self.let_go(env),
+            VbtPhase::Succeed => true,
+        };
+        if !applies {
+            self.refused = None;
+        }
     }
 
     fn enter(&mut self, phase: VbtPhase, why: String) {
@@ -256,6 +275,8 @@ impl Vbt {
         self.status.next = self.next_hint();
         self.status.refused = self.refused.clone();
         self.status.failure_detected = self.failure.is_some();
+        self.status.near_miss_band = (self.phase == VbtPhase::Fail && self.failure.is_none())
+            .then(|| self.near_miss_threshold());
     }
 }
 
@@ -317,6 +338,7 @@ impl Protocol for Vbt {
         arbitration.pause = human_pause(proposals);
         arbitration.events = std::mem::take(&mut self.pending);
         self.status.driver = arbitration.source.into();
+        self.forget_stale_refusal(env);
         self.refresh_status();
         arbitration
     }
@@ -364,6 +386,7 @@ impl Protocol for Vbt {
             )),
             None => {}
         }
+        self.forget_stale_refusal(facts.env);
         self.refresh_status();
         Judgement {
             reward,

@@ -335,6 +335,24 @@ impl Task {
         PrivilegedState { objects, values }
     }
 
+    /// The object the tool must reach (lift: the cube; door: the lever), by name, with its
+    /// collider: the window says how far the tool is from it and draws the line to it.
+    pub fn target(&self) -> (&'static str, ColliderHandle) {
+        match self {
+            Task::Lift(task) => ("cube", task.cube_collider),
+            Task::Door(task) => ("lever", task.lever_collider),
+        }
+    }
+
+    /// Height (m) of the surface the work is done over (lift: the table top; door: the
+    /// floor), where the window drops the tool's shadow.
+    pub fn work_surface_height(&self) -> f32 {
+        match self {
+            Task::Lift(_) => 0.0,
+            Task::Door(_) => self.floor_height(),
+        }
+    }
+
     /// Fixed cameras of the scene (robot-mounted cameras come from the robot setup).
     pub fn scene_cameras(&self) -> Vec<CameraSpec> {
         match self {

@@ -132,10 +132,17 @@ impl EpisodeBrowser {
         }));
     }
 
-    /// Draws the window. `saved` is how many episodes the session has kept (a change lists
+    /// Draws the window, within `area`. `saved` is how many episodes the session has kept (a change lists
     /// the folder again); `task` gives the failure names offered when relabelling, and
     /// `labeler` the name a relabel is made under (the operator's, editable).
-    pub fn show(&mut self, ctx: &egui::Context, saved: usize, task: TaskKind, labeler: &str) {
+    pub fn show(
+        &mut self,
+        ctx: &egui::Context,
+        area: egui::Rect,
+        saved: usize,
+        task: TaskKind,
+        labeler: &str,
+    ) {
         if !self.open {
             return;
         }
@@ -147,6 +154,7 @@ impl EpisodeBrowser {
         let mut open = self.open;
         egui::Window::new("Episodes")
             .open(&mut open)
+            .constrain_to(area)
             .default_size([1000.0, 560.0])
             .show(ctx, |ui| self.contents(ui, task.failure_modes(), labeler));
         self.open = open;
