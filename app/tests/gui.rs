@@ -1374,3 +1374,57 @@ fn the_layout_fits_1280x720_and_1920x1080_buttons_stay_put_and_notices_overlay()
         );
     }
 }
+
+#[test]
+fn position_control_chosen_in_the_device_panel_holds_the_tool_at_the_sticks_offset() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut harness = harness(args(dir.path()));
+    harness.step();
+    let hub = harness.state().hub().clone();
+    // The pad at rest in the hand (deadman held), then chosen to drive by position.
+    let publish = |stick: f32| {
+        let mut pad = tandem_input::teleop::DeviceState::connected();
+        pad.axes.insert("left_stick_y".into(), stick);
+        pad.buttons.insert("left_bumper".into(), true);
+        hub.publish(
+            "gamepad:0",
+            tandem_input::hub::DeviceKind::Gamepad,
+            "Test Pad",
+            pad,
+        );
+    };
+    publish(0.0);
+    step_frames(&mut harness, 3);
+    // The device panel is below the HUD: scrolled to, as a person would.
+    harness.get_by_label("position").scroll_to_me();
+    step_frames(&mut harness, 3);
+    harness.get_by_label("position").click();
+    step_frames(&mut harness, 2);
+    let (entries, _, _) = hub.snapshot();
+    assert_eq!(
+        entries.iter().find(|e| e.id == "gamepad:0").map(|e| e.mode),
+        Some(tandem_input::mapping::ControlMode::Position)
+    );
+    let start = harness.state().view().tcp.translation;
+    // Full stick: the tool goes the reach (15 cm) forward and stays there.
+    publish(1.0);
+    let reach = hub.mappings().gamepad.reach.linear;
+    wait_until(
+        &mut harness,
+        20.0,
+        "the tool at the stick's offset",
+        |app| ((app.view().tcp.translation - start).length() - reach).abs() < 0.01,
+    );
+    let there = harness.state().view().tcp.translation;
+    step_frames(&mut harness, 25);
+    let later = harness.state().view().tcp.translation;
+    assert!(
+        (later - there).length() < 0.01,
+        "held at the offset: {there:?} → {later:?}"
+    );
+    // Stick released: back to where it started.
+    publish(0.0);
+    wait_until(&mut harness, 20.0, "the tool back at its anchor", |app| {
+        (app.view().tcp.translation - start).length() < 0.01
+    });
+}

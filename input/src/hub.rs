@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use std::path::Path;
 
-use crate::mapping::{ButtonRole, Mapping, MappingError};
+use crate::mapping::{ButtonRole, ControlMode, Mapping, MappingError};
 use crate::teleop::{DeviceState, MappedInput, ModeAction, Teleop};
 
 /// The kinds of device, each with its own mapping (named in lower case, as recorded).
@@ -122,6 +122,8 @@ pub struct DeviceEntry {
     pub detail: String,
     /// Operator adjustment of a measured resting deadzone (1 = as measured).
     pub deadzone_scale: f32,
+    /// How it drives the tool (its mapping's mode until the device panel changes it).
+    pub mode: ControlMode,
     /// Buttons pressed since the session last read the device, so a tap shorter than a
     /// control period is not lost.
     pressed_since_read: std::collections::BTreeSet<String>,
@@ -137,6 +139,9 @@ struct Devices {
     /// Problems readers reported (a device that failed to open), for the UI.
     problems: Vec<String>,
 }
+
+/// One device as the session reads it: its id, kind, control mode and state.
+type ReadState = (String, DeviceKind, ControlMode, DeviceState);
 
 /// The shared device table.
 #[derive(Clone)]
@@ -192,6 +197,7 @@ impl InputHub {
                 last_active: None,
                 detail: String::new(),
                 deadzone_scale: 1.0,
+                mode: mapping.mode,
                 recalibrate: false,
                 pressed_since_read: Default::default(),
             });
@@ -224,6 +230,14 @@ impl InputHub {
     pub fn set_deadzone_scale(&self, id: &str, scale: f32) {
         if let Some(entry) = self.lock().entries.get_mut(id) {
             entry.deadzone_scale = scale.clamp(0.0, 10.0);
+        }
+    }
+
+    /// Drives the tool by velocity or position with this device from now on (the device
+    /// panel's choice).
+    pub fn set_mode(&self, id: &str, mode: ControlMode) {
+        if let Some(entry) = self.lock().entries.get_mut(id) {
+            entry.mode = mode;
         }
     }
 
@@ -311,7 +325,7 @@ impl InputHub {
 
     /// Every device's state for the session's read: buttons pressed since the last read
     /// show as pressed even if already released.
-    fn read_states(&self) -> (Vec<(String, DeviceKind, DeviceState)>, Option<String>) {
+    fn read_states(&self) -> (Vec<ReadState>, Option<String>) {
         let mut devices = self.lock();
         let states = devices
             .entries
@@ -323,7 +337,7 @@ impl InputHub {
                         state.buttons.insert(button, true);
                     }
                 }
-                (e.id.clone(), e.kind, state)
+                (e.id.clone(), e.kind, e.mode, state)
             })
             .collect();
         (states, devices.active.clone())
@@ -361,7 +375,7 @@ impl HubTeleop {
         let mut actions: Vec<ModeAction> = Vec::new();
         let mut takeover_held = false;
         let mut chosen: Option<(MappedInput, String, DeviceKind, bool)> = None;
-        for (id, kind, state) in states {
+        for (id, kind, mode, state) in states {
             let connected = state.connected;
             let mapping = self.hub.mappings.of(kind).clone();
             let teleop = self
@@ -369,6 +383,7 @@ impl HubTeleop {
                 .entry(id.clone())
                 .or_insert_with(|| Teleop::new(mapping));
             teleop.set_gripper_closed(self.gripper_closed);
+            teleop.set_mode(mode);
             let mapped = teleop.update(&state);
             takeover_held |= mapped.takeover_held;
             if active.as_deref() == Some(id.as_str()) {
@@ -397,6 +412,7 @@ impl HubTeleop {
             None => HubInput {
                 mapped: MappedInput {
                     command: Default::default(),
+                    offset: None,
                     actions,
                     held: Some("no input device"),
                     takeover_held,

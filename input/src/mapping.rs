@@ -52,6 +52,57 @@ pub enum ButtonRole {
     NextPhase,
     /// Take control from the policy (held or toggled, as the protocol says), or hand it back.
     Takeover,
+    /// Position control's clutch: while held, the tool holds still and the device can come
+    /// back to centre; let go, the device moves the tool on from there (to reach farther than
+    /// one deflection goes).
+    Clutch,
+}
+
+/// How a device's deflection drives the tool (seed 003: position vs velocity control).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlMode {
+    /// Deflection sets the tool's velocity (the limits at full deflection): let go and it
+    /// stops where it is.
+    #[default]
+    Velocity,
+    /// Deflection sets the tool's offset from an anchor taken when the mode engages (the
+    /// reach at full deflection): let go and it goes back to the anchor. Holding the clutch
+    /// button moves the anchor with the device. Recorded as the twist that moves the tool
+    /// there, as in velocity mode.
+    Position,
+}
+
+impl ControlMode {
+    /// Both modes, for choosers.
+    pub const ALL: [ControlMode; 2] = [ControlMode::Velocity, ControlMode::Position];
+
+    /// Its name in mappings and the device panel.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControlMode::Velocity => "velocity",
+            ControlMode::Position => "position",
+        }
+    }
+}
+
+/// How far full deflection moves the tool from its anchor in position control.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reach {
+    /// Tool translation (m).
+    pub linear: f32,
+    /// Tool rotation (rad).
+    pub angular: f32,
+}
+
+impl Default for Reach {
+    fn default() -> Self {
+        Self {
+            linear: 0.15,
+            angular: 0.6,
+        }
+    }
 }
 
 /// One axis of a mapping.
@@ -120,9 +171,16 @@ pub struct Mapping {
     /// Whether a `deadman` button must be held for anything to move.
     #[serde(default)]
     pub require_deadman: bool,
-    /// Top speeds the axes scale to.
+    /// Top speeds the axes scale to (velocity control), and the fastest the tool goes to
+    /// its target (position control).
     #[serde(default)]
     pub limits: Limits,
+    /// How the deflection drives the tool (the device panel can change it).
+    #[serde(default)]
+    pub mode: ControlMode,
+    /// Position control's reach at full deflection.
+    #[serde(default)]
+    pub reach: Reach,
     /// The mapped axes.
     #[serde(default)]
     pub axes: Vec<AxisMapping>,
@@ -187,6 +245,9 @@ pub enum MappingProblem {
     /// A speed limit is negative or not a number.
     #[error("limits must be non-negative numbers")]
     Limits,
+    /// Position control's reach is not a positive number, or absurdly far.
+    #[error("reach must be positive: at most 1 m (linear) and π rad (angular)")]
+    Reach,
     /// `require_deadman` without a deadman button.
     #[error("require_deadman is set but no button has the `deadman` role")]
     NoDeadman,
@@ -226,6 +287,8 @@ impl Mapping {
             name: name.to_string(),
             require_deadman: false,
             limits: Limits::default(),
+            mode: ControlMode::default(),
+            reach: Reach::default(),
             axes: Vec::new(),
             buttons: Vec::new(),
         }
@@ -265,6 +328,11 @@ impl Mapping {
             .any(|v| !v.is_finite() || *v < 0.0)
         {
             return Err(MappingProblem::Limits);
+        }
+        let r = &self.reach;
+        let within = |v: f32, most: f32| v.is_finite() && v > 0.0 && v <= most;
+        if !within(r.linear, 1.0) || !within(r.angular, std::f32::consts::PI) {
+            return Err(MappingProblem::Reach);
         }
         if self.require_deadman && !self.buttons.iter().any(|b| b.role == ButtonRole::Deadman) {
             return Err(MappingProblem::NoDeadman);

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
-use crate::mapping::{AxisTarget, ButtonRole, Mapping, shape};
+use crate::mapping::{AxisTarget, ButtonRole, ControlMode, Mapping, shape};
 
 /// What a device reports at one moment: normalised axes in [-1, 1] and buttons, by name.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -55,11 +55,30 @@ pub enum ModeAction {
     Takeover,
 }
 
+/// Position control's input of one control step: where the deflection puts the tool
+/// relative to its anchor (the operator turns it into the twist that gets it there).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ToolOffset {
+    /// Translation from the anchor (m), in `frame`.
+    pub linear: [f32; 3],
+    /// Rotation from the anchor (rad, as a rotation vector), in `frame`.
+    pub angular: [f32; 3],
+    /// The frame the offset is expressed in.
+    pub frame: CommandFrame,
+    /// The clutch is held: the tool holds still and its pose becomes the anchor of the
+    /// deflection, so the device can come back to centre without moving it.
+    pub clutch: bool,
+}
+
 /// The mapped command of one control step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MappedInput {
-    /// The command for the robot.
+    /// The command for the robot (in position control its twist is zero: `offset` says
+    /// where the tool should be).
     pub command: TeleopCommand,
+    /// Position control's offset from the anchor; `None` in velocity control and whenever
+    /// the robot is held (deadman released, device gone), which lets go of the anchor.
+    pub offset: Option<ToolOffset>,
     /// Mode actions the buttons asked for.
     pub actions: Vec<ModeAction>,
     /// Why the robot is held still, if it is (shown in the HUD).
@@ -72,6 +91,7 @@ pub struct MappedInput {
 #[derive(Clone, Debug)]
 pub struct Teleop {
     mapping: Mapping,
+    mode: ControlMode,
     frame: CommandFrame,
     gripper_closed: bool,
     previous: BTreeMap<String, bool>,
@@ -81,6 +101,7 @@ impl Teleop {
     /// A teleop layer for `mapping`, in the default command frame with the gripper toggle open.
     pub fn new(mapping: Mapping) -> Self {
         Self {
+            mode: mapping.mode,
             mapping,
             frame: CommandFrame::default(),
             gripper_closed: false,
@@ -91,6 +112,16 @@ impl Teleop {
     /// The mapping in use.
     pub fn mapping(&self) -> &Mapping {
         &self.mapping
+    }
+
+    /// How the deflection drives the tool now (the mapping's mode unless changed).
+    pub fn mode(&self) -> ControlMode {
+        self.mode
+    }
+
+    /// Drives the tool by velocity or by position from now on.
+    pub fn set_mode(&mut self, mode: ControlMode) {
+        self.mode = mode;
     }
 
     /// Whether the gripper toggle is in its closed state.
@@ -114,6 +145,7 @@ impl Teleop {
             self.previous.clear();
             return MappedInput {
                 command: self.still(),
+                offset: None,
                 actions: Vec::new(),
                 held: Some("device disconnected"),
                 takeover_held: false,
@@ -121,6 +153,7 @@ impl Teleop {
         }
         let mut actions = Vec::new();
         let mut gripper = GripperCommand::Hold;
+        let mut clutch = false;
         let deadman = self
             .mapping
             .buttons
@@ -162,6 +195,7 @@ impl Teleop {
                 ButtonRole::Reset if pressed => actions.push(ModeAction::Reset),
                 ButtonRole::NextPhase if pressed => actions.push(ModeAction::NextPhase),
                 ButtonRole::Takeover if pressed => actions.push(ModeAction::Takeover),
+                ButtonRole::Clutch if now => clutch = true,
                 _ => {}
             }
         }
@@ -179,12 +213,19 @@ impl Teleop {
         if !may_move {
             return MappedInput {
                 command: self.still(),
+                offset: None,
                 actions,
                 held: Some("deadman released"),
                 takeover_held,
             };
         }
         let limits = self.mapping.limits;
+        // Full deflection is the top speed in velocity control, the reach in position
+        // control (where the twist is then the operator's to compute).
+        let (linear, angular) = match self.mode {
+            ControlMode::Velocity => (limits.linear, limits.angular),
+            ControlMode::Position => (self.mapping.reach.linear, self.mapping.reach.angular),
+        };
         let mut command = TeleopCommand {
             gripper,
             ..self.still()
@@ -193,12 +234,12 @@ impl Teleop {
             let value = state.axes.get(&axis.axis).copied().unwrap_or(0.0);
             let v = shape(value, axis);
             match axis.target {
-                AxisTarget::LinearX => command.linear[0] += v * limits.linear,
-                AxisTarget::LinearY => command.linear[1] += v * limits.linear,
-                AxisTarget::LinearZ => command.linear[2] += v * limits.linear,
-                AxisTarget::AngularX => command.angular[0] += v * limits.angular,
-                AxisTarget::AngularY => command.angular[1] += v * limits.angular,
-                AxisTarget::AngularZ => command.angular[2] += v * limits.angular,
+                AxisTarget::LinearX => command.linear[0] += v * linear,
+                AxisTarget::LinearY => command.linear[1] += v * linear,
+                AxisTarget::LinearZ => command.linear[2] += v * linear,
+                AxisTarget::AngularX => command.angular[0] += v * angular,
+                AxisTarget::AngularY => command.angular[1] += v * angular,
+                AxisTarget::AngularZ => command.angular[2] += v * angular,
                 AxisTarget::BaseForward => command.base[0] += v * limits.base_forward,
                 AxisTarget::BaseYaw => command.base[1] += v * limits.base_yaw,
                 AxisTarget::GripperWidth if value.is_finite() => {
@@ -208,8 +249,15 @@ impl Teleop {
                 AxisTarget::GripperWidth => {}
             }
         }
+        let offset = (self.mode == ControlMode::Position).then(|| ToolOffset {
+            linear: std::mem::take(&mut command.linear),
+            angular: std::mem::take(&mut command.angular),
+            frame: command.frame,
+            clutch,
+        });
         MappedInput {
             command,
+            offset,
             actions,
             held: None,
             takeover_held,

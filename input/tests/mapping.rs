@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
-use tandem_input::mapping::{AxisMapping, AxisTarget, Mapping, shape};
+use tandem_input::mapping::{AxisMapping, AxisTarget, ControlMode, Mapping, shape};
 use tandem_input::teleop::{DeviceState, ModeAction, Teleop};
 
 fn axis(deadzone: f32, expo: f32, gain: f32, invert: bool) -> AxisMapping {
@@ -210,4 +210,50 @@ fn the_shipped_mappings_name_only_inputs_their_devices_have() {
     assert!(!tandem_input::spacemouse::is_input_name("button32"));
     assert!(!tandem_input::spacemouse::is_input_name("button01"));
     assert!(tandem_input::spacemouse::is_input_name("button1"));
+}
+
+#[test]
+fn position_mode_gives_the_offset_at_the_reach_and_a_held_clutch_and_refuses_a_bad_reach() {
+    let mut mapping = gamepad();
+    assert_eq!(mapping.mode, ControlMode::Velocity, "the shipped default");
+    mapping.mode = ControlMode::Position;
+    let reach = mapping.reach;
+    let mut teleop = Teleop::new(mapping);
+    let mut state = DeviceState::connected();
+    state.buttons.insert("left_bumper".into(), true);
+    state.axes.insert("left_stick_y".into(), 1.0);
+    let mapped = teleop.update(&state);
+    let offset = mapped.offset.expect("position control gives an offset");
+    assert!(
+        (offset.linear[0].abs() - reach.linear).abs() < 1e-6,
+        "{offset:?}"
+    );
+    assert_eq!(mapped.command.linear, [0.0; 3], "no twist of its own");
+    assert!(!offset.clutch);
+    state.buttons.insert("east".into(), true);
+    assert!(teleop.update(&state).offset.expect("offset").clutch);
+    assert!(
+        teleop.update(&state).offset.expect("offset").clutch,
+        "held, not pressed"
+    );
+    // The deadman released: held still, no offset, so the anchor goes.
+    state.buttons.insert("left_bumper".into(), false);
+    assert_eq!(teleop.update(&state).offset, None);
+    // Back to velocity control: the speed at full deflection, no offset.
+    teleop.set_mode(ControlMode::Velocity);
+    state.buttons.insert("left_bumper".into(), true);
+    let mapped = teleop.update(&state);
+    assert_eq!(mapped.offset, None);
+    assert!(mapped.command.linear[0].abs() > 0.0);
+
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/devices/gamepad.toml"),
+    )
+    .expect("read");
+    let position = Mapping::parse(&text.replace("mode = \"velocity\"", "mode = \"position\""))
+        .expect("position mode parses");
+    assert_eq!(position.mode, ControlMode::Position);
+    let far = text.replace("linear = 0.15", "linear = 40");
+    let error = Mapping::parse(&far).expect_err("a 40 m reach").to_string();
+    assert!(error.contains("reach"), "{error}");
 }

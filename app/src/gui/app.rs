@@ -631,13 +631,14 @@ impl eframe::App for TandemApp {
         egui::Panel::left("hud")
             .frame(unfilled)
             .resizable(true)
-            .default_size(300.0)
+            .default_size(320.0)
             .size_range(260.0..=520.0)
             .show(ui, |ui| {
                 // The scroll bar takes a column of its own instead of floating over the
-                // figures.
+                // figures; a line wider than the panel scrolls rather than widening it for
+                // good (the panel keeps the width it was given).
                 ui.spacing_mut().scroll = egui::style::ScrollStyle::solid();
-                egui::ScrollArea::vertical().show(ui, |ui| {
+                egui::ScrollArea::both().show(ui, |ui| {
                     if let Some(replay) = &self.replay {
                         replay.details(ui);
                         return;

@@ -1,7 +1,9 @@
-//! Every device the hub knows: its live axes and buttons, and which one drives the robot
-//! (the last one moved, or the one pinned here).
+//! Every device the hub knows: its live axes and buttons, how it drives the tool (velocity
+//! or position control), and which one drives the robot (the last one moved, or the one
+//! pinned here).
 
-use tandem_input::hub::{DeviceKind, InputHub};
+use tandem_input::hub::{DeviceEntry, DeviceKind, InputHub};
+use tandem_input::mapping::ControlMode;
 
 /// `human`: whether a person drives (otherwise the expert does and no device drives).
 pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
@@ -38,6 +40,9 @@ pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
             }
         });
         ui.weak(format!("{} · {}", device.id, device.detail));
+        if device.kind != DeviceKind::Keyboard {
+            control_mode(ui, hub, device);
+        }
         // The keyboard's many key-pair axes stay folded unless asked for: the panel is
         // redrawn every frame.
         let open = device.kind != DeviceKind::Keyboard;
@@ -92,4 +97,28 @@ pub fn show(ui: &mut egui::Ui, hub: &InputHub, human: bool) {
     if let Some(pin) = pin {
         hub.pin(pin.as_deref());
     }
+}
+
+/// The device's control mode: velocity (deflection is speed) or position (deflection is the
+/// tool's offset from where it was when the mode engaged).
+fn control_mode(ui: &mut egui::Ui, hub: &InputHub, device: &DeviceEntry) {
+    ui.horizontal(|ui| {
+        ui.label("Control");
+        for mode in ControlMode::ALL {
+            let hint = match mode {
+                ControlMode::Velocity => "deflection sets the tool's speed; let go and it stops",
+                ControlMode::Position => {
+                    "deflection sets the tool's offset from where it was when this was chosen; \
+                     let go and it goes back there (hold the clutch to re-centre the device)"
+                }
+            };
+            if ui
+                .selectable_label(device.mode == mode, mode.name())
+                .on_hover_text(hint)
+                .clicked()
+            {
+                hub.set_mode(&device.id, mode);
+            }
+        }
+    });
 }

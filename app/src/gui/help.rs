@@ -89,5 +89,6 @@ pub fn button_meaning(role: ButtonRole) -> &'static str {
         ButtonRole::Reset => "reset the task",
         ButtonRole::NextPhase => "next protocol phase (VBT: fail, recover, succeed)",
         ButtonRole::Takeover => "take over from the policy / hand back (DAgger)",
+        ButtonRole::Clutch => "clutch (position control: hold, let the device re-centre)",
     }
 }

@@ -4,6 +4,7 @@
 //!
 //! - [`expert`]: the task's scripted expert as the policy (with noise and injected failures);
 //! - [`human`]: a person at the devices, through the input hub;
+//! - [`position`]: position control of the tool for a person's device (anchor + offset);
 //! - [`scripted`]: scripted humans for headless runs and tests: a VBT operator that fails,
 //!   recovers and succeeds pressing the phase button itself, and a corrector that takes over
 //!   from a failing policy;
@@ -11,6 +12,7 @@
 
 pub mod expert;
 pub mod human;
+pub mod position;
 pub mod scripted;
 
 use std::collections::BTreeMap;
