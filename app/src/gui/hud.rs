@@ -160,20 +160,20 @@ fn session_panel(ui: &mut egui::Ui, view: &SessionView) {
 /// by whether a grasp or press here would be a near miss (within the band) or a far one.
 fn target_distance(ui: &mut egui::Ui, distance: f32, band: Option<f32>) {
     let text = format!("{:.1} cm", distance * 100.0);
-    match band {
-        Some(band) if distance <= band => ui.colored_label(
-            SUCCEED,
-            format!("{text} · in the near-miss band (≤ {:.0} cm)", band * 100.0),
-        ),
-        Some(band) => ui.colored_label(
-            RECOVER,
-            format!(
-                "{text} · outside the near-miss band (≤ {:.0} cm)",
-                band * 100.0
-            ),
-        ),
-        None => ui.label(text),
+    let Some(band) = band else {
+        ui.label(text);
+        return;
     };
+    let (colour, verdict) = if distance <= band {
+        (SUCCEED, "near miss here")
+    } else {
+        (RECOVER, "too far")
+    };
+    ui.colored_label(colour, format!("{text} · {verdict}"))
+        .on_hover_text(format!(
+            "a grasp or press within {:.0} cm of the target is a near miss (VBT's fail phase)",
+            band * 100.0
+        ));
 }
 
 /// What is being recorded, and what was kept where.

@@ -78,7 +78,10 @@ impl Toasts {
                     });
                 }
                 if live.is_empty() && busy.is_none() {
-                    ui.weak(hint);
+                    // Framed like a toast: bare text is lost over a light scene.
+                    toast(ui, 0.8, |ui| {
+                        ui.weak(hint);
+                    });
                 }
                 for &(i, opacity) in &live {
                     let (_, notice) = &self.said[i];
