@@ -681,29 +681,28 @@ impl eframe::App for TandemApp {
                 });
         }
 
-        let viewport = egui::CentralPanel::default()
-            .frame(egui::Frame::central_panel(ui.style()).fill(egui::Color32::TRANSPARENT))
-            .show(ui, |ui| match &self.replay {
-                Some(replay) => self.viewport.show_replay(
-                    ui,
-                    replay.playback(),
-                    replay.visuals(),
-                    replay.index(),
-                ),
-                None => self.viewport.show(ui, &self.view),
-            })
-            .response
-            .rect;
         let busy = self
             .replay_opening
             .as_ref()
             .map(|(path, _)| format!("reading {} for replay…", path.display()));
-        self.notices.show(
-            &ctx,
-            viewport,
-            busy.as_deref(),
-            "Press H for the key map. Enter starts and stops recording.",
-        );
+        egui::CentralPanel::default()
+            .frame(egui::Frame::central_panel(ui.style()).fill(egui::Color32::TRANSPARENT))
+            .show(ui, |ui| {
+                match &self.replay {
+                    Some(replay) => self.viewport.show_replay(
+                        ui,
+                        replay.playback(),
+                        replay.visuals(),
+                        replay.index(),
+                    ),
+                    None => self.viewport.show(ui, &self.view),
+                }
+                self.notices.show(
+                    ui,
+                    busy.as_deref(),
+                    "Press H for the key map. Enter starts and stops recording.",
+                );
+            });
 
         // The close prompt, once up, stays above the review it asks about.
         if !self.close_prompt.is_open()

@@ -1,5 +1,5 @@
-//! Notices as toasts: drawn over the bottom of the 3D viewport, newest last, each fading out
-//! after a while (errors stay longer), so they never resize a panel and a notice that no
+//! Notices as toasts: painted over the bottom of the 3D viewport, newest last, each fading
+//! out after a while (errors stay longer), so they never resize a panel and a notice that no
 //! longer applies does not stay on screen. Every notice is kept for tests and the log.
 
 use std::time::{Duration, Instant};
@@ -48,72 +48,105 @@ impl Toasts {
         self.push(Notice { error: false, text });
     }
 
-    /// Draws the toasts still on screen over the bottom-left corner of `over` (with `busy`,
-    /// a spinner line for work in progress, above them); `hint` when nothing is said.
-    pub fn show(&mut self, ctx: &egui::Context, over: egui::Rect, busy: Option<&str>, hint: &str) {
+    /// Paints the toasts still on screen over the bottom-left corner of `ui`'s area (the
+    /// viewport's panel, after the scene: the same layer, so a software rasteriser pays for
+    /// no extra pass), with `busy`, a line for work in progress, above them; `hint` when
+    /// nothing is said. A click on a toast closes it and those before it.
+    pub fn show(&mut self, ui: &mut egui::Ui, busy: Option<&str>, hint: &str) {
         let now = Instant::now();
         let start = self.said.len().saturating_sub(SHOWN).max(self.dismissed);
-        let live: Vec<(usize, f32)> = (start..self.said.len())
-            .filter_map(|i| {
-                let (at, notice) = &self.said[i];
-                let life = if notice.error { ERROR_FOR } else { INFO_FOR };
-                let left = life.checked_sub(now.saturating_duration_since(*at))?;
-                Some((i, (left.as_secs_f32() / FADE.as_secs_f32()).min(1.0)))
-            })
-            .collect();
-        let mut close = false;
-        egui::Area::new(egui::Id::unique("toasts"))
-            .order(egui::Order::Foreground)
-            .pivot(egui::Align2::LEFT_BOTTOM)
-            .fixed_pos(over.left_bottom() + egui::vec2(8.0, -8.0))
-            .constrain_to(over)
-            .show(ctx, |ui| {
-                ui.set_max_width((over.width() - 16.0).clamp(120.0, 720.0));
-                if let Some(busy) = busy {
-                    toast(ui, 1.0, |ui| {
-                        ui.horizontal_wrapped(|ui| {
-                            ui.spinner();
-                            ui.label(busy);
-                        });
-                    });
-                }
-                if live.is_empty() && busy.is_none() {
-                    // Framed like a toast: bare text is lost over a light scene.
-                    toast(ui, 0.8, |ui| {
-                        ui.weak(hint);
-                    });
-                }
-                for &(i, opacity) in &live {
-                    let (_, notice) = &self.said[i];
-                    toast(ui, opacity, |ui| {
-                        ui.horizontal_top(|ui| {
-                            close |= ui.small_button("×").on_hover_text("close").clicked();
-                            let text = egui::RichText::new(&notice.text);
-                            let text = if notice.error {
-                                text.color(ui.visuals().error_fg_color)
-                            } else {
-                                text
-                            };
-                            ui.add(egui::Label::new(text).wrap());
-                        });
-                    });
-                }
+        let mut lines: Vec<Toast> = Vec::new();
+        let text = ui.visuals().text_color();
+        if let Some(busy) = busy {
+            lines.push(Toast {
+                index: None,
+                text: format!("⏳ {busy}"),
+                colour: text,
+                opacity: 1.0,
             });
-        if close {
-            self.dismissed = self.said.len();
         }
-        if !live.is_empty() {
-            // Fade and expire on time, also when nothing else repaints.
-            ctx.request_repaint_after(Duration::from_millis(100));
+        for i in start..self.said.len() {
+            let (at, notice) = &self.said[i];
+            let life = if notice.error { ERROR_FOR } else { INFO_FOR };
+            let Some(left) = life.checked_sub(now.saturating_duration_since(*at)) else {
+                continue;
+            };
+            let colour = if notice.error {
+                ui.visuals().error_fg_color
+            } else {
+                text
+            };
+            let opacity = (left.as_secs_f32() / FADE.as_secs_f32()).min(1.0);
+            lines.push(Toast {
+                index: Some(i),
+                text: notice.text.clone(),
+                colour,
+                opacity,
+            });
+        }
+        if lines.is_empty() {
+            lines.push(Toast {
+                index: None,
+                text: hint.to_string(),
+                colour: ui.visuals().weak_text_color(),
+                opacity: 0.8,
+            });
+        }
+        let area = ui.max_rect();
+        let wrap = (area.width() - 32.0).clamp(120.0, 720.0);
+        let font = egui::TextStyle::Body.resolve(ui.style());
+        let fill = ui.visuals().window_fill;
+        let stroke = ui.visuals().window_stroke;
+        let mut bottom = area.bottom() - 8.0;
+        let mut closed = None;
+        // Newest at the bottom, older ones above.
+        for toast in lines.into_iter().rev() {
+            let galley = ui.painter().layout(
+                toast.text,
+                font.clone(),
+                toast.colour.gamma_multiply(toast.opacity),
+                wrap,
+            );
+            let size = galley.size() + egui::vec2(12.0, 8.0);
+            let rect =
+                egui::Rect::from_min_size(egui::pos2(area.left() + 8.0, bottom - size.y), size);
+            let painter = ui.painter();
+            painter.rect(
+                rect,
+                4.0,
+                fill.gamma_multiply(toast.opacity),
+                stroke,
+                egui::StrokeKind::Inside,
+            );
+            let said = galley.text().to_string();
+            painter.galley(rect.min + egui::vec2(6.0, 4.0), galley, toast.colour);
+            let id = ui.scope_id().with(("toast", toast.index));
+            let sense = if toast.index.is_some() {
+                egui::Sense::click()
+            } else {
+                egui::Sense::hover()
+            };
+            let response = ui.interact(rect, id, sense);
+            response.widget_info(|| egui::WidgetInfo::labeled(egui::Role::Label, true, &said));
+            if let Some(index) = toast.index
+                && response.on_hover_text("click to close").clicked()
+            {
+                closed = Some(index);
+            }
+            bottom = rect.top() - 4.0;
+        }
+        if let Some(index) = closed {
+            self.dismissed = self.dismissed.max(index + 1);
         }
     }
 }
 
-/// One toast: a framed box at `opacity`.
-fn toast(ui: &mut egui::Ui, opacity: f32, add: impl FnOnce(&mut egui::Ui)) {
-    ui.scope(|ui| {
-        ui.set_opacity(opacity);
-        egui::Frame::popup(ui.style()).show(ui, add);
-    });
-    ui.add_space(4.0);
+/// One line painted over the viewport.
+struct Toast {
+    /// The notice it shows (`None`: the hint or the busy line, which cannot be closed).
+    index: Option<usize>,
+    text: String,
+    colour: egui::Color32,
+    /// 1 while shown, down to 0 as it fades out.
+    opacity: f32,
 }
