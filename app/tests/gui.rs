@@ -563,10 +563,10 @@ fn a_typed_urdf_path_and_enter_drive_that_robot() {
     );
 }
 
-/// A gamepad called "Test Pad" with its deadman held and the left stick pushed forward.
-fn push_gamepad(hub: &tandem_input::hub::InputHub) {
+/// A gamepad called "Test Pad" with its deadman held and the left stick at `stick`.
+fn push_gamepad(hub: &tandem_input::hub::InputHub, stick: f32) {
     let mut pad = tandem_input::teleop::DeviceState::connected();
-    pad.axes.insert("left_stick_y".into(), 0.8);
+    pad.axes.insert("left_stick_y".into(), stick);
     pad.buttons.insert("left_bumper".into(), true);
     hub.publish(
         "gamepad:0",
@@ -582,7 +582,7 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
     let mut harness = harness(args(dir.path()));
     harness.step();
     let hub = harness.state().hub().clone();
-    push_gamepad(&hub);
+    push_gamepad(&hub, 0.8);
     wait_until(&mut harness, 10.0, "the gamepad to drive", |app| {
         app.view().last.driver.device == "gamepad:0" && app.view().last.driver.command.is_moving()
     });
@@ -604,7 +604,7 @@ fn a_gamepad_appears_in_the_device_panel_drives_and_unplugging_it_holds_the_robo
     assert_eq!(harness.state().view().step, paused_at, "the episode waits");
 
     // Plugged back in and moved: the episode resumes.
-    push_gamepad(&hub);
+    push_gamepad(&hub, 0.8);
     wait_until(&mut harness, 10.0, "the episode to resume", |app| {
         app.view().step > paused_at + 2
     });
@@ -1382,17 +1382,7 @@ fn position_control_chosen_in_the_device_panel_holds_the_tool_at_the_sticks_offs
     harness.step();
     let hub = harness.state().hub().clone();
     // The pad at rest in the hand (deadman held), then chosen to drive by position.
-    let publish = |stick: f32| {
-        let mut pad = tandem_input::teleop::DeviceState::connected();
-        pad.axes.insert("left_stick_y".into(), stick);
-        pad.buttons.insert("left_bumper".into(), true);
-        hub.publish(
-            "gamepad:0",
-            tandem_input::hub::DeviceKind::Gamepad,
-            "Test Pad",
-            pad,
-        );
-    };
+    let publish = |stick: f32| push_gamepad(&hub, stick);
     publish(0.0);
     step_frames(&mut harness, 3);
     // The device panel is below the HUD: scrolled to, as a person would.

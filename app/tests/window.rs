@@ -145,13 +145,11 @@ fn assert_closed_cleanly(data: &std::path::Path) {
     assert!(left.is_empty(), "left behind: {left:?}");
 }
 
-#[test]
-fn frames_running_out_and_sigterm_close_the_window_and_finish_the_open_take() {
-    let xvfb = Xvfb::start();
-    let dir = tempfile::tempdir().expect("tempdir");
-    // `--frames` runs out while the take is recorded (or in review, if the expert was quick).
-    let data = dir.path().join("frames");
-    let output = Command::new(env!("CARGO_BIN_EXE_tandem"))
+/// The window on `xvfb`, the expert recording into `data` from the start (no devices, no
+/// cameras), not yet run.
+fn recording_window(xvfb: &Xvfb, data: &std::path::Path) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_tandem"));
+    command
         .env("DISPLAY", &xvfb.display)
         .env_remove("WAYLAND_DISPLAY")
         .args([
@@ -161,9 +159,19 @@ fn frames_running_out_and_sigterm_close_the_window_and_finish_the_open_take() {
             "--no-cameras",
             "--record",
         ])
-        .args(["--frames", "60"])
         .arg("--out")
-        .arg(&data)
+        .arg(data);
+    command
+}
+
+#[test]
+fn frames_running_out_and_sigterm_close_the_window_and_finish_the_open_take() {
+    let xvfb = Xvfb::start();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // `--frames` runs out while the take is recorded (or in review, if the expert was quick).
+    let data = dir.path().join("frames");
+    let output = recording_window(&xvfb, &data)
+        .args(["--frames", "60"])
         .output()
         .expect("run tandem");
     assert!(
@@ -176,18 +184,7 @@ fn frames_running_out_and_sigterm_close_the_window_and_finish_the_open_take() {
 
     // SIGTERM while recording.
     let data = dir.path().join("sigterm");
-    let child = Command::new(env!("CARGO_BIN_EXE_tandem"))
-        .env("DISPLAY", &xvfb.display)
-        .env_remove("WAYLAND_DISPLAY")
-        .args([
-            "--operator",
-            "expert",
-            "--no-devices",
-            "--no-cameras",
-            "--record",
-        ])
-        .arg("--out")
-        .arg(&data)
+    let child = recording_window(&xvfb, &data)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

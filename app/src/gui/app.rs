@@ -157,11 +157,7 @@ impl TandemApp {
             close_prompt: ClosePrompt::default(),
             robot_error: robot_error.map(RobotErrorDialog::at_launch),
             help_open: false,
-            notices: {
-                let mut toasts = Toasts::default();
-                notices.into_iter().for_each(|n| toasts.push(n));
-                toasts
-            },
+            notices: notices.into_iter().collect(),
             frames: FrameStats::default(),
             held_keys: BTreeSet::new(),
             keys_for_widgets: BTreeSet::new(),
@@ -182,7 +178,8 @@ impl TandemApp {
     /// recorded: the keys that would drive it are the player's).
     pub fn open_replay(&mut self, path: &Path) {
         if self.view.has_episode_open() {
-            self.push_error("finish the episode being recorded before replaying another".into());
+            self.notices
+                .error("finish the episode being recorded before replaying another".into());
             return;
         }
         let file = path.to_path_buf();
@@ -207,9 +204,8 @@ impl TandemApp {
         }
         let opened = opened.unwrap_or_else(|lost| Err(lost.to_string()));
         if self.view.has_episode_open() {
-            self.push_error(
-                "a recording started while the episode was read; not replaying it".into(),
-            );
+            self.notices
+                .error("a recording started while the episode was read; not replaying it".into());
             return;
         }
         match opened {
@@ -223,7 +219,7 @@ impl TandemApp {
                 self.browser.open = false;
                 self.replay = Some(replay);
             }
-            Err(e) => self.push_error(e),
+            Err(e) => self.notices.error(e),
         }
     }
 
@@ -247,39 +243,33 @@ impl TandemApp {
         &self.hub
     }
 
-    /// Notices on screen, newest last.
+    /// Every notice said, newest last (on screen or faded).
     pub fn notices(&self) -> impl Iterator<Item = &Notice> {
         self.notices.iter()
     }
 
     /// Refreshes the view from the session thread and collects notices.
     fn sync(&mut self) {
-        let mut fresh = {
+        let (view, notices) = {
             let mut shared = self.runner.view();
             let notices = std::mem::take(&mut shared.notices);
-            let view = shared.clone();
-            (view, notices)
+            (shared.clone(), notices)
         };
-        for notice in fresh.1.drain(..) {
-            self.notices.push(notice);
-        }
+        self.notices.extend(notices);
         for problem in self.hub.take_problems() {
             self.notices.error(problem);
         }
         let task_before = self.view.task;
-        self.view = fresh.0;
+        self.view = view;
         if self.view.task != task_before && self.replay.is_none() {
             self.viewport.set_task(self.view.task);
         }
         self.take_configured();
         self.take_fitted_policy();
         if !self.runner.is_running() {
-            self.push_error("the session thread stopped; see the log".into());
+            self.notices
+                .error("the session thread stopped; see the log".into());
         }
-    }
-
-    fn push_error(&mut self, text: String) {
-        self.notices.error(text);
     }
 
     /// The keyboard as a device, unless a text field has the keys. A key pressed and
@@ -378,7 +368,8 @@ impl TandemApp {
     /// [`Self::take_configured`].
     fn configure(&mut self, monitor: Option<Option<PathBuf>>) {
         let Some(applied) = &self.view.spec else {
-            self.push_error("this session was not built from a spec; it cannot be changed".into());
+            self.notices
+                .error("this session was not built from a spec; it cannot be changed".into());
             return;
         };
         let mut spec = self.chooser.spec(applied);
@@ -400,7 +391,7 @@ impl TandemApp {
             Ok(Ok(())) => return,
             Ok(Err(e)) => e,
             Err(lost) => {
-                self.push_error(lost.to_string());
+                self.notices.error(lost.to_string());
                 return;
             }
         };
@@ -411,7 +402,7 @@ impl TandemApp {
             ConfigureError::Build(SpecError::Robot(e)) => {
                 self.robot_error = Some(RobotErrorDialog::on_switch(format!("{e:#}")));
             }
-            other => self.push_error(format!("{other:#}")),
+            other => self.notices.error(format!("{other:#}")),
         }
     }
 
@@ -425,7 +416,7 @@ impl TandemApp {
             None => return,
             Some(Ok(fitted)) => fitted,
             Some(Err(e)) => {
-                self.push_error(e);
+                self.notices.error(e);
                 return;
             }
         };
@@ -653,9 +644,8 @@ impl eframe::App for TandemApp {
 
         if let Some(path) = self.monitor.show_dialog(&ctx) {
             if recording_busy {
-                self.push_error(
-                    "a monitor is loaded between episodes, not into an open one".into(),
-                );
+                self.notices
+                    .error("a monitor is loaded between episodes, not into an open one".into());
             } else {
                 self.configure(Some(Some(path)));
             }

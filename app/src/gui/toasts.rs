@@ -19,7 +19,7 @@ const FADE: Duration = Duration::from_secs(1);
 #[derive(Default)]
 pub struct Toasts {
     said: Vec<(Instant, Notice)>,
-    /// Notices at and before this index were closed by the operator.
+    /// Notices before this index were closed by the operator.
     dismissed: usize,
 }
 
@@ -49,9 +49,8 @@ impl Toasts {
     }
 
     /// Paints the toasts still on screen over the bottom-left corner of `ui`'s area (the
-    /// viewport's panel, after the scene: the same layer, so a software rasteriser pays for
-    /// no extra pass), with `busy`, a line for work in progress, above them; `hint` when
-    /// nothing is said. A click on a toast closes it and those before it.
+    /// viewport's panel, after the scene, in its layer), with `busy`, a line for work in
+    /// progress, above them; `hint` when nothing is said. A click on a toast closes it and those before it.
     pub fn show(&mut self, ui: &mut egui::Ui, busy: Option<&str>, hint: &str) {
         let now = Instant::now();
         let start = self.said.len().saturating_sub(SHOWN).max(self.dismissed);
@@ -138,6 +137,20 @@ impl Toasts {
         if let Some(index) = closed {
             self.dismissed = self.dismissed.max(index + 1);
         }
+    }
+}
+
+impl Extend<Notice> for Toasts {
+    fn extend<I: IntoIterator<Item = Notice>>(&mut self, notices: I) {
+        notices.into_iter().for_each(|n| self.push(n));
+    }
+}
+
+impl FromIterator<Notice> for Toasts {
+    fn from_iter<I: IntoIterator<Item = Notice>>(notices: I) -> Self {
+        let mut toasts = Self::default();
+        toasts.extend(notices);
+        toasts
     }
 }
 

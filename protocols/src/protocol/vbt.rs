@@ -338,7 +338,6 @@ impl Protocol for Vbt {
         arbitration.pause = human_pause(proposals);
         arbitration.events = std::mem::take(&mut self.pending);
         self.status.driver = arbitration.source.into();
-        self.forget_stale_refusal(env);
         self.refresh_status();
         arbitration
     }
