@@ -18,6 +18,7 @@ pub mod browse;
 pub mod h264;
 pub mod labels;
 mod listing;
+mod lock;
 mod queued_writer;
 mod reader;
 mod recover;

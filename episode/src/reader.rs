@@ -321,28 +321,11 @@ impl EpisodeFile {
     /// Reads the whole file record by record, checking every chunk's CRC and the data
     /// section's: the listing's summaries alone do not notice a corrupted chunk.
     pub fn verify(path: &Path) -> Result<(), ReadError> {
-        let err = |problem: ReadProblem| ReadError {
+        let mut file = open_regular(path)?;
+        for_each_record_checked(&mut file, |_, _| Ok(())).map_err(|problem| ReadError {
             path: path.to_path_buf(),
             problem,
-        };
-        let mut file = open_regular(path)?;
-        let mut reader = mcap::sans_io::LinearReader::new_with_options(
-            mcap::sans_io::LinearReaderOptions::default()
-                .with_validate_chunk_crcs(true)
-                .with_validate_data_section_crc(true)
-                .with_validate_summary_section_crc(true)
-                .with_record_length_limit(RECORD_LIMIT),
-        );
-        while let Some(event) = reader.next_event() {
-            match event.map_err(|e| err(e.into()))? {
-                mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
-                    let read = file.read(reader.insert(n)).map_err(|e| err(e.into()))?;
-                    reader.notify_read(read);
-                }
-                mcap::sans_io::LinearReadEvent::Record { .. } => {}
-            }
-        }
-        Ok(())
+        })
     }
 
     /// The file.
@@ -480,30 +463,52 @@ impl EpisodeFile {
         self.read_topics(&[topic])?.protobuf(topic)
     }
 
-    /// Every message of `topics`, undecoded, read in one pass over the file. The state
-    /// topics share chunks with the images, so each pass decompresses every chunk: read
+    /// Every message of `topics`, undecoded, in log-time order, read in one pass over the
+    /// whole file that checks every chunk's CRC and the data section's (as
+    /// [`Self::verify`]): what trains a monitor, evaluates one or is replayed never comes
+    /// from a damaged chunk, even an uncompressed one whose bytes still decode. The state
+    /// topics share chunks with the images, so a pass decompresses every chunk anyway: read
     /// together, a replay's topics cost one pass instead of one each.
     pub fn read_topics(&self, topics: &[&str]) -> Result<TopicMessages, ReadError> {
-        let mut messages: BTreeMap<String, Vec<RawMessage>> = BTreeMap::new();
-        let names: BTreeMap<u16, &str> = self
+        let wanted: BTreeMap<u16, &str> = self
             .summary
             .channels
             .iter()
+            .filter(|(_, c)| topics.contains(&c.topic.as_str()))
             .map(|(id, c)| (*id, c.topic.as_str()))
             .collect();
-        self.visit(IndexedReaderOptions::new(), topics, |header, data| {
-            if let Some(topic) = names.get(&header.channel_id) {
-                messages
-                    .entry(topic.to_string())
-                    .or_default()
-                    .push(RawMessage {
-                        sequence: header.sequence,
-                        log_time: header.log_time,
-                        data: data.to_vec(),
-                    });
-            }
-            Ok(ControlFlow::Continue(()))
-        })?;
+        let mut messages: BTreeMap<String, Vec<RawMessage>> = BTreeMap::new();
+        if !wanted.is_empty() {
+            let mut file = self.handle()?;
+            file.seek(SeekFrom::Start(0))
+                .map_err(|e| self.err(e.into()))?;
+            for_each_record_checked(&mut file, |opcode, data| {
+                if opcode != mcap::records::op::MESSAGE {
+                    return Ok(());
+                }
+                let mcap::records::Record::Message { header, data } =
+                    mcap::parse_record(opcode, data)?
+                else {
+                    return Ok(());
+                };
+                if let Some(topic) = wanted.get(&header.channel_id) {
+                    messages
+                        .entry(topic.to_string())
+                        .or_default()
+                        .push(RawMessage {
+                            sequence: header.sequence,
+                            log_time: header.log_time,
+                            data: data.into_owned(),
+                        });
+                }
+                Ok(())
+            })
+            .map_err(|p| self.err(p))?;
+        }
+        for list in messages.values_mut() {
+            // Stable: messages of one time keep the order they were written in.
+            list.sort_by_key(|m| m.log_time);
+        }
         Ok(TopicMessages {
             path: self.path.clone(),
             messages,
@@ -773,6 +778,32 @@ impl EpisodeFile {
             problem,
         }
     }
+}
+
+/// Hands every record of `file` (from where it is, the start) to `f` in file order, the
+/// chunks' contents in place of the chunks, checking every chunk's CRC and the data and
+/// summary sections'.
+fn for_each_record_checked(
+    file: &mut File,
+    mut f: impl FnMut(u8, &[u8]) -> Result<(), ReadProblem>,
+) -> Result<(), ReadProblem> {
+    let mut reader = mcap::sans_io::LinearReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(RECORD_LIMIT),
+    );
+    while let Some(event) = reader.next_event() {
+        match event? {
+            mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
+                let read = file.read(reader.insert(n))?;
+                reader.notify_read(read);
+            }
+            mcap::sans_io::LinearReadEvent::Record { opcode, data } => f(opcode, data)?,
+        }
+    }
+    Ok(())
 }
 
 /// Reads the summary section, if the file has one.

@@ -239,7 +239,9 @@ fn same_file(a: &Path, b: &Path) -> bool {
 /// A finished episode that does not read whole, repaired into `<id>.recovered.mcap`; the
 /// original stays.
 fn repair_finished(episode: &Path, id: &str) -> Result<Recovery, RecoverError> {
-    if super::EpisodeFile::open(episode).is_ok() {
+    // Whole: its summary opens and every chunk's CRC holds (a changed byte in an
+    // uncompressed chunk decodes, and only the CRC tells).
+    if super::EpisodeFile::open(episode).is_ok() && super::EpisodeFile::verify(episode).is_ok() {
         return Err(RecoverError::Whole {
             path: episode.to_path_buf(),
         });

@@ -12,7 +12,8 @@ use super::labels::LabelRule;
 use super::reader::{EpisodeFile, ReadError, ReadProblem, not_a_file};
 use super::rewrite::{self, CopyError, Labelling, Tolerance};
 use super::schema::{Outcome, ReplayCheck, Termination, record};
-use super::writer::{WriteError, sync_parent, try_lock};
+use super::lock::{EpisodeLock, LOCK_WAIT};
+use super::writer::{WriteError, sync_parent};
 
 /// Extension of the temporary file a relabel writes.
 pub(crate) const RELABEL_EXTENSION: &str = "mcap.relabel";
@@ -54,11 +55,21 @@ pub enum RelabelError {
         /// The termination asked for.
         termination: Termination,
     },
-    /// Another relabel or a recording holds the file's lock.
-    #[error("{}: another relabel or a recording holds it; try again", path.display())]
+    /// Another change to the episode (a relabel, a replay check's record, a discard) held
+    /// its lock longer than a relabel waits.
+    #[error("{}: another change to it (a relabel, a replay check) held it for over {} s; try again", path.display(), LOCK_WAIT.as_secs())]
     InUse {
         /// The episode file.
         path: std::path::PathBuf,
+    },
+    /// The episode is a link to a file in another folder: rewriting it there would change
+    /// another dataset behind the user's back.
+    #[error("{}: a link to {}, outside this dataset's folder; relabel it in its own dataset, or copy it here", link.display(), target.display())]
+    OutsideDataset {
+        /// The link given.
+        link: std::path::PathBuf,
+        /// The file it points to.
+        target: std::path::PathBuf,
     },
 }
 
@@ -76,7 +87,7 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
             termination,
         });
     }
-    rewrite_in_place(path, |episode| {
+    rewrite_in_place(path, true, |episode| {
         let current = episode.outcome.clone();
         // One of the two given: the other follows it (a failure keeps how it ended unless
         // that was a success).
@@ -125,7 +136,7 @@ pub fn relabel(path: &Path, edit: &LabelEdit) -> Result<Outcome, RelabelError> {
 /// Derives the episode's `/episode/labels` again under `rule` (a new revision of its
 /// `labels` record); the outcome and its revisions are unchanged. Returns the outcome.
 pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelError> {
-    rewrite_in_place(path, |episode| {
+    rewrite_in_place(path, true, |episode| {
         (
             current_label_records(episode),
             rule,
@@ -137,7 +148,7 @@ pub fn derive_labels(path: &Path, rule: LabelRule) -> Result<Outcome, RelabelErr
 /// Writes a determinism check's result into the episode (a `replay_check` record after any
 /// earlier one; labels and outcome unchanged). Returns the outcome.
 pub fn record_replay_check(path: &Path, check: &ReplayCheck) -> Result<Outcome, RelabelError> {
-    rewrite_in_place(path, |episode| {
+    rewrite_in_place(path, false, |episode| {
         let mut records = current_label_records(episode);
         records.push(Metadata {
             name: record::REPLAY_CHECK.into(),
@@ -166,13 +177,15 @@ fn current_label_records(episode: &EpisodeFile) -> Vec<Metadata> {
 }
 
 /// Rewrites the episode at `path` with the label records and label rule `edit` decides from
-/// the episode as it is, under the file's lock, and renames the result over it.
+/// the episode as it is, under the episode's lock, and renames the result over it; the
+/// labels' revision goes up when `labels_change`.
 ///
-/// A link is followed: its target is rewritten in place (next to the target) and the link
-/// stays a link. The file's permissions (and owner, where permitted) are kept. Anything but
+/// A link to a file in the same folder is followed: its target is rewritten in place and
+/// the link stays a link; a link out of the folder is refused. The file's permissions (and owner, where permitted) are kept. Anything but
 /// a regular file is refused before it is opened.
 fn rewrite_in_place(
     link: &Path,
+    labels_change: bool,
     edit: impl FnOnce(&EpisodeFile) -> (Vec<Metadata>, LabelRule, Outcome),
 ) -> Result<Outcome, RelabelError> {
     let io = |path: &Path, action: &'static str| {
@@ -190,19 +203,33 @@ fn rewrite_in_place(
             problem: ReadProblem::NotAFile(kind),
         }));
     }
+    let folder = |p: &Path| p.parent().and_then(|d| fs::canonicalize(d).ok());
+    if folder(link) != folder(path) {
+        return Err(RelabelError::OutsideDataset {
+            link: link.to_path_buf(),
+            target: path.clone(),
+        });
+    }
     let kept = fs::metadata(path).map_err(io(path, "reading its permissions"))?;
-    // Held until the new file has replaced the old one: one relabel at a time per file.
-    let lock = fs::File::open(path).map_err(io(path, "opening"))?;
-    if !try_lock(&lock, path)? {
+    // Held until the new file has replaced the old one: one change at a time per episode.
+    let Some(_lock) = EpisodeLock::acquire(path, LOCK_WAIT)? else {
         return Err(RelabelError::InUse {
             path: path.to_path_buf(),
         });
-    }
+    };
     let episode = EpisodeFile::open(path)?;
     let (labels, rule, outcome) = edit(&episode);
     let labelling = Labelling {
         rule,
-        revision: episode.labels_rule.map_or(1, |(_, r)| r.saturating_add(1)),
+        // A file written before labels were gets its first; otherwise only a change to
+        // the labels (not a replay check's record) is a new revision.
+        revision: episode.labels_rule.map_or(1, |(_, r)| {
+            if labels_change {
+                r.saturating_add(1)
+            } else {
+                r
+            }
+        }),
         success: outcome.success,
     };
     let temp = path.with_extension(RELABEL_EXTENSION);

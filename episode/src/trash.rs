@@ -5,6 +5,7 @@
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
+use super::lock::{EpisodeLock, LOCK_WAIT};
 use super::writer::{WriteError, sync_parent, try_lock};
 
 /// The trash folder's name inside a dataset folder.
@@ -17,7 +18,7 @@ pub fn trash_dir(dir: &Path) -> PathBuf {
 
 /// Moves the episode file at `path` into its folder's trash and returns where it went (a
 /// name already in the trash goes to `.trash/2/`, `.trash/3/`..., keeping its name). A file
-/// another process holds (a recording, a relabel) is refused.
+/// another process writes (a recording) is refused; a relabel under way is waited for.
 pub fn discard(path: &Path) -> Result<PathBuf, WriteError> {
     let io = |action: &'static str, cause: std::io::Error| WriteError::Io {
         path: path.to_path_buf(),
@@ -31,7 +32,16 @@ pub fn discard(path: &Path) -> Result<PathBuf, WriteError> {
             std::io::Error::other("another process is writing it"),
         ));
     }
+    // A relabel renaming its copy over the file after it went to the trash would bring
+    // the episode back: wait for one under way.
+    let Some(lock) = EpisodeLock::acquire(path, LOCK_WAIT)? else {
+        return Err(io(
+            "discarding",
+            std::io::Error::other("another change to it (a relabel) does not finish"),
+        ));
+    };
     let target = move_to_trash(path)?;
+    drop(lock);
     drop(file);
     Ok(target)
 }

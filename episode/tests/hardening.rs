@@ -41,10 +41,11 @@ fn within<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Send + 'st
 
 #[cfg(unix)]
 #[test]
-fn an_episode_behind_a_link_is_listed_and_relabelled_at_its_target() {
+fn an_episode_behind_a_link_is_listed_and_relabelled_only_inside_its_dataset() {
     let store = tempfile::tempdir().expect("tempdir");
     let data = tempfile::tempdir().expect("tempdir");
     let real = common::write_episode(store.path(), "real", N, &WriteConfig::default()).path;
+    let before = fs::read(&real).expect("read");
     let link = data.path().join("linked.mcap");
     std::os::unix::fs::symlink(&real, &link).expect("symlink");
     let listing = Listing::read(data.path()).expect("listing");
@@ -54,9 +55,22 @@ fn an_episode_behind_a_link_is_listed_and_relabelled_at_its_target() {
         Some(real.as_path())
     );
 
-    relabel(&link, &edit("tester")).expect("relabel through the link");
+    // Relabelling through it would rewrite another folder's file: refused, nothing changed.
+    let refused = relabel(&link, &edit("tester"))
+        .expect_err("a link out of the dataset is not relabelled")
+        .to_string();
     assert!(
-        fs::symlink_metadata(&link)
+        refused.contains("linked.mcap") && refused.contains("outside this dataset"),
+        "{refused}"
+    );
+    assert_eq!(fs::read(&real).expect("read"), before, "the target unchanged");
+
+    // A link to an episode of the same folder is followed, and stays a link.
+    let alias = store.path().join("alias.mcap");
+    std::os::unix::fs::symlink(&real, &alias).expect("symlink");
+    relabel(&alias, &edit("tester")).expect("relabel through the link");
+    assert!(
+        fs::symlink_metadata(&alias)
             .expect("link")
             .file_type()
             .is_symlink(),
@@ -68,11 +82,62 @@ fn an_episode_behind_a_link_is_listed_and_relabelled_at_its_target() {
         "the target has the new label"
     );
     assert_eq!(target.revisions.len(), 1);
-    assert!(
-        !store.path().join("real.mcap.relabel").exists()
-            && !data.path().join("linked.mcap.relabel").exists(),
-        "no temporary left"
+    let leftovers: Vec<_> = fs::read_dir(store.path())
+        .expect("ls")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("relabel") || n.ends_with(".lock"))
+        .collect();
+    assert!(leftovers.is_empty(), "no temporary or lock left: {leftovers:?}");
+}
+
+#[test]
+fn concurrent_relabels_wait_for_each_other_and_none_is_lost() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = common::write_episode(dir.path(), "ep", N, &WriteConfig::default()).path;
+    let first = EpisodeFile::open(&path).expect("opens").outcome.revision;
+    let labelers: Vec<String> = (0..6).map(|i| format!("labeler{i}")).collect();
+    std::thread::scope(|scope| {
+        for labeler in &labelers {
+            let path = &path;
+            scope.spawn(move || relabel(path, &edit(labeler)).expect("each relabel lands"));
+        }
+    });
+    let episode = EpisodeFile::open(&path).expect("opens");
+    let mut seen: Vec<String> = episode
+        .revisions
+        .iter()
+        .chain(std::iter::once(&episode.outcome))
+        .map(|o| o.labeler.clone())
+        .filter(|l| l.starts_with("labeler"))
+        .collect();
+    seen.sort();
+    assert_eq!(seen, labelers, "every relabel is in the history");
+    assert_eq!(
+        episode.outcome.revision,
+        first + labelers.len() as u32,
+        "one revision each"
     );
+}
+
+#[test]
+fn a_replay_check_record_is_no_new_labels_revision() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = common::write_episode(dir.path(), "ep", N, &WriteConfig::default()).path;
+    let before = EpisodeFile::open(&path).expect("opens").labels_rule;
+    let check = tandem_episode::ReplayCheck {
+        steps: N,
+        max_position_error_m: 0.0,
+        max_angle_error_rad: 0.0,
+        worst_step: 0,
+        passed: true,
+        tolerance_m: 1e-3,
+        tolerance_rad: 1e-3,
+    };
+    tandem_episode::record_replay_check(&path, &check).expect("recorded");
+    let after = EpisodeFile::open(&path).expect("opens");
+    assert_eq!(after.labels_rule, before, "the labels' revision unchanged");
+    assert!(after.replay_check.is_some());
 }
 
 #[cfg(unix)]
@@ -293,4 +358,52 @@ fn errors_name_each_cause_once() {
         error.source().is_none(),
         "{error}: the cause is in the message only"
     );
+}
+
+#[test]
+fn a_changed_digit_in_an_uncompressed_chunk_is_refused_by_every_reader_and_repaired() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = WriteConfig {
+        compression: tandem_episode::ChunkCompression::None,
+        chunk_size: 8 << 10,
+        ..WriteConfig::default()
+    };
+    let path = common::write_episode(dir.path(), "ep", 40, &config).path;
+    let mut bytes = fs::read(&path).expect("read");
+    // One digit of a step's `t` ("t":0.35 → 0.95): the JSON still decodes, only the
+    // chunk's CRC tells.
+    let at = bytes
+        .windows(8)
+        .position(|w| w == b"\"t\":0.35")
+        .expect("step 6 is in the file")
+        + 6;
+    bytes[at] = b'9';
+    fs::write(&path, bytes).expect("write");
+
+    let episode = EpisodeFile::open(&path).expect("the summary reads fine");
+    for (what, read) in [
+        ("steps", episode.steps().map(|s| s.len())),
+        ("events", episode.events().map(|e| e.len())),
+        ("labels", episode.labels().map(|l| l.len())),
+    ] {
+        let error = read.expect_err(what).to_string();
+        assert!(
+            error.contains("ep.mcap") && error.contains("CRC"),
+            "{what}: {error}"
+        );
+    }
+    EpisodeFile::verify(&path).expect_err("verify calls it damaged");
+
+    // `recover FILE` repairs it beside itself up to the damaged chunk, instead of calling it
+    // whole.
+    let recovery = recover(&path).expect("a damaged finished file is repaired");
+    assert_eq!(recovery.path, dir.path().join("ep.recovered.mcap"));
+    let repaired = EpisodeFile::open(&recovery.path).expect("the repair opens");
+    let steps = repaired.steps().expect("its steps read");
+    assert!(
+        !steps.is_empty() && steps.len() < 40 && steps.iter().all(|s| s.step < 6),
+        "{} steps, the changed one not among them",
+        steps.len()
+    );
+    EpisodeFile::verify(&recovery.path).expect("the repair is whole");
 }
