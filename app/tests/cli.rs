@@ -648,3 +648,84 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
         );
     }
 }
+
+#[test]
+fn a_monitor_that_stops_while_recording_keeps_the_episode_and_exits_non_zero() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let width = tests::lift_policy_width();
+    // Finite at the training mean, infinite once the arm's state sums large enough.
+    let manifest =
+        tests::write_onnx_monitor(dir.path(), "overflow", "value", &vec![1e38; width], &[0.0]);
+    let data = dir.path().join("data");
+    let (ok, shown, stderr) = run(&[
+        "record",
+        "--protocol",
+        "robot-gated",
+        "--episodes",
+        "3",
+        "--cameras",
+        "none",
+        "--monitor",
+        &manifest.display().to_string(),
+        "--out",
+        &data.display().to_string(),
+    ]);
+    assert!(!ok, "exit 0 with a monitor that stopped: {shown}{stderr}");
+    assert!(
+        stderr.contains("the monitor overflow stopped at step")
+            && stderr.contains("is kept")
+            && stderr.contains("inf"),
+        "{stderr}"
+    );
+    let kept = episodes_in(&data);
+    assert_eq!(
+        kept.len(),
+        1,
+        "the episode is kept, no more recorded: {kept:?}"
+    );
+}
+
+#[test]
+fn monitors_are_not_fitted_or_evaluated_on_an_episode_whose_crc_fails() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path().display().to_string();
+    let (ok, _, stderr) = run(&[
+        "record",
+        "--episodes",
+        "2",
+        "--cameras",
+        "none",
+        "--compression",
+        "none",
+        "--out",
+        &d,
+    ]);
+    assert!(ok, "{stderr}");
+    // One digit of one step's `t`: the JSON still decodes, only the CRC tells.
+    let damaged = episodes_in(dir.path()).remove(0);
+    let mut bytes = std::fs::read(&damaged).expect("read");
+    let at = bytes
+        .windows(6)
+        .position(|w| w == b"\"t\":0.")
+        .expect("a step's time")
+        + 6;
+    bytes[at] = if bytes[at] == b'9' { b'8' } else { b'9' };
+    std::fs::write(&damaged, bytes).expect("write");
+    let name = damaged.display().to_string();
+    let manifest = dir.path().join("v.monitor.json").display().to_string();
+    let (ok, _, stderr) = run(&["monitor", "fit", &d, "--kind", "novelty", "-o", &manifest]);
+    assert!(
+        !ok && stderr.contains(&name) && stderr.contains("CRC"),
+        "{stderr}"
+    );
+    assert!(!Path::new(&manifest).exists(), "nothing fitted");
+    let (ok, _, stderr) = run(&["episode", "verify", &name, "--no-write"]);
+    assert!(!ok && stderr.contains("CRC"), "{stderr}");
+    // Not called whole: repaired up to the damaged chunk, or (its first chunk) said so.
+    let (ok, shown, stderr) = run(&["episode", "recover", &name]);
+    assert!(
+        !stderr.contains("a whole episode")
+            && (ok || stderr.contains("not one step can be read from it")),
+        "{shown}{stderr}"
+    );
+}

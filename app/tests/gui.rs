@@ -703,6 +703,37 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
 }
 
 #[test]
+fn a_monitor_that_stops_midway_is_an_error_toast_and_the_robot_drives_on() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let width = tests::lift_policy_width();
+    // Finite at the training mean, infinite once the arm's state sums large enough.
+    let monitor =
+        tests::write_onnx_monitor(dir.path(), "overflow", "value", &vec![1e38; width], &[0.0]);
+    let mut harness = harness(GuiArgs {
+        protocol: ProtocolKind::RobotGated,
+        monitor: Some(monitor),
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    wait_until(&mut harness, 20.0, "the monitor to stop", |app| {
+        app.notices().any(|n| n.error && n.text.contains("stopped"))
+    });
+    let error = first_error(&harness);
+    assert!(
+        error.contains("the monitor overflow stopped at step") && error.contains("inf"),
+        "{error}"
+    );
+    harness.step();
+    harness.get_by_label_contains("the monitor overflow stopped at step");
+    // Nobody is asked for help by a monitor that says nothing: the policy drives on.
+    let step = harness.state().view().step;
+    wait_until(&mut harness, 10.0, "more steps", |app| {
+        app.view().step > step + 5
+    });
+    assert!(!harness.state().view().protocol.help_requested);
+}
+
+#[test]
 fn the_chart_draws_the_calibrated_threshold_and_says_how_it_was_chosen() {
     let dir = tempfile::tempdir().expect("tempdir");
     let monitor = common::calibrated_monitor(&dir.path().join("dataset"));

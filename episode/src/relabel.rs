@@ -9,10 +9,10 @@ use std::path::Path;
 use mcap::records::Metadata;
 
 use super::labels::LabelRule;
+use super::lock::{EpisodeLock, LOCK_WAIT};
 use super::reader::{EpisodeFile, ReadError, ReadProblem, not_a_file};
 use super::rewrite::{self, CopyError, Labelling, Tolerance};
 use super::schema::{Outcome, ReplayCheck, Termination, record};
-use super::lock::{EpisodeLock, LOCK_WAIT};
 use super::writer::{WriteError, sync_parent};
 
 /// Extension of the temporary file a relabel writes.

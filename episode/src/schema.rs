@@ -166,6 +166,10 @@ pub enum EventKind {
     PolicyBack,
     /// A learned policy's answer was refused (the message says why); the robot held.
     PolicyError,
+    /// The runtime monitor failed (the message says why: its model would not run, or gave
+    /// NaN or infinity) and says nothing for the rest of the episode: no `/monitor` sample
+    /// follows, so no alarm can come from it.
+    MonitorStopped,
 }
 
 impl EventKind {
@@ -184,6 +188,7 @@ impl EventKind {
             Self::PolicyLost => "policy lost",
             Self::PolicyBack => "policy back",
             Self::PolicyError => "policy answer refused",
+            Self::MonitorStopped => "monitor stopped",
         }
     }
 }

@@ -63,7 +63,11 @@ fn an_episode_behind_a_link_is_listed_and_relabelled_only_inside_its_dataset() {
         refused.contains("linked.mcap") && refused.contains("outside this dataset"),
         "{refused}"
     );
-    assert_eq!(fs::read(&real).expect("read"), before, "the target unchanged");
+    assert_eq!(
+        fs::read(&real).expect("read"),
+        before,
+        "the target unchanged"
+    );
 
     // A link to an episode of the same folder is followed, and stays a link.
     let alias = store.path().join("alias.mcap");
@@ -88,7 +92,10 @@ fn an_episode_behind_a_link_is_listed_and_relabelled_only_inside_its_dataset() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.contains("relabel") || n.ends_with(".lock"))
         .collect();
-    assert!(leftovers.is_empty(), "no temporary or lock left: {leftovers:?}");
+    assert!(
+        leftovers.is_empty(),
+        "no temporary or lock left: {leftovers:?}"
+    );
 }
 
 #[test]

@@ -300,8 +300,27 @@ impl MonitorFile {
             })
     }
 
-    /// The model's outputs for standardised features (the last `history` steps' worth).
+    /// The model's outputs for standardised features (the last `history` steps' worth); NaN
+    /// or infinity from the model is an error (a rule would never alarm on it).
     pub fn outputs(&self, features: &[f32]) -> Result<Outputs, MonitorError> {
+        let outputs = self.raw_outputs(features)?;
+        for (name, value) in [
+            ("value", outputs.value),
+            ("failure probability", outputs.failure_probability),
+            ("novelty", outputs.novelty),
+        ] {
+            if let Some(v) = value.filter(|v| !v.is_finite()) {
+                return Err(MonitorError::BadFile {
+                    path: self.path.clone(),
+                    problem: format!("its model gave {v} for the {name}"),
+                });
+            }
+        }
+        Ok(outputs)
+    }
+
+    /// The model's outputs as they come.
+    fn raw_outputs(&self, features: &[f32]) -> Result<Outputs, MonitorError> {
         let failed = |problem: String| MonitorError::BadFile {
             path: self.path.clone(),
             problem,

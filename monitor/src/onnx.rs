@@ -176,7 +176,25 @@ impl Onnx {
                 model.output_names().collect::<Vec<_>>().join(", ")
             ));
         }
-        Ok(Self { model })
+        let onnx = Self { model };
+        // One run at the training mean (standardised features all zero): a model that
+        // cannot run, gives outputs of the wrong width or NaN is refused now, not at the
+        // first step of a recording.
+        let outputs = onnx
+            .run(&vec![0.0; n * history])
+            .map_err(|e| format!("it does not run on the monitor's features: {e}"))?;
+        for (name, value) in [
+            ("value", outputs.value),
+            ("probs", outputs.failure_probability),
+            ("novelty", outputs.novelty),
+        ] {
+            if let Some(v) = value.filter(|v| !v.is_finite()) {
+                return Err(format!(
+                    "it gives {v} for `{name}` at the training mean (all features 0)"
+                ));
+            }
+        }
+        Ok(onnx)
     }
 
     /// The model's outputs for one step's features (the last `history` steps, oldest first,
@@ -184,10 +202,17 @@ impl Onnx {
     pub fn run(&self, features: &[f32]) -> Result<Outputs, String> {
         let mut out = Outputs::default();
         for output in self.model.run(features)? {
-            let first = output.values.first().map(|&v| f64::from(v));
+            let one = || match output.values.as_slice() {
+                &[v] => Ok(Some(f64::from(v))),
+                values => Err(format!(
+                    "`{}` has {} entries, not 1 (one number for the one row)",
+                    output.name,
+                    values.len()
+                )),
+            };
             match output.name.as_str() {
-                "value" => out.value = first,
-                "novelty" => out.novelty = first,
+                "value" => out.value = one()?,
+                "novelty" => out.novelty = one()?,
                 "probs" => {
                     if output.values.len() != 3 {
                         return Err(format!(

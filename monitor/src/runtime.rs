@@ -4,7 +4,7 @@
 
 use tandem_episode::MonitorSample;
 use tandem_protocols::engine::StepRecord;
-use tandem_protocols::monitor::{Monitor, MonitorMemory};
+use tandem_protocols::monitor::{Monitor, MonitorMemory, MonitorStopped};
 use tandem_sim::env::Env;
 
 use crate::MonitorError;
@@ -17,8 +17,9 @@ pub struct RuntimeMonitor {
     file: MonitorFile,
     state: RuleState,
     name: String,
-    /// The last problem running the model (reported once; the monitor then says nothing).
-    failed: Option<MonitorError>,
+    /// The model failed at a step (reported once, as [`MonitorStopped`]; the monitor then
+    /// says nothing).
+    stopped: bool,
 }
 
 impl RuntimeMonitor {
@@ -45,7 +46,7 @@ impl RuntimeMonitor {
             file,
             state,
             name,
-            failed: None,
+            stopped: false,
         })
     }
 
@@ -80,11 +81,17 @@ impl Monitor for RuntimeMonitor {
 
     fn reset(&mut self, _env: &Env) {
         self.state.reset();
+        // Each episode's file says for itself whether its monitor ran.
+        self.stopped = false;
     }
 
-    fn observe(&mut self, env: &Env, step: &StepRecord) -> Option<MonitorSample> {
-        if self.failed.is_some() {
-            return None;
+    fn observe(
+        &mut self,
+        env: &Env,
+        step: &StepRecord,
+    ) -> Result<Option<MonitorSample>, MonitorStopped> {
+        if self.stopped {
+            return Ok(None);
         }
         let objects = &self.file.manifest.features.objects;
         let assessed = if objects.is_empty() {
@@ -95,36 +102,38 @@ impl Monitor for RuntimeMonitor {
             let state = task_state(&step.obs_state, &positions);
             self.assess(&state)
         };
-        match assessed {
-            Ok((outputs, verdict)) => {
-                let may_return = match (
-                    &self.file.manifest.rule,
-                    &step.policy_action,
-                    &step.human_action,
-                ) {
-                    (Rule::Thrifty { .. }, Some(policy), Some(human)) => {
-                        let (policy, human) = (policy.to_array(), human.to_array());
-                        Some(self.state.may_return(&outputs, &policy, &human))
-                    }
-                    _ => None,
-                };
-                Some(MonitorSample {
-                    step: step.step,
-                    t: step.t,
-                    value: outputs.value,
-                    failure_probability: outputs.failure_probability,
-                    novelty: outputs.novelty,
-                    alarm: verdict.alarm,
-                    count: Some(verdict.count),
-                    needed: Some(verdict.needed),
-                    may_return,
-                })
-            }
+        let (outputs, verdict) = match assessed {
+            Ok(assessed) => assessed,
             Err(e) => {
-                tracing::error!("{e}; the monitor stops");
-                self.failed = Some(e);
-                None
+                self.stopped = true;
+                return Err(MonitorStopped {
+                    monitor: self.name.clone(),
+                    step: step.step,
+                    reason: e.to_string(),
+                });
             }
-        }
+        };
+        let may_return = match (
+            &self.file.manifest.rule,
+            &step.policy_action,
+            &step.human_action,
+        ) {
+            (Rule::Thrifty { .. }, Some(policy), Some(human)) => {
+                let (policy, human) = (policy.to_array(), human.to_array());
+                Some(self.state.may_return(&outputs, &policy, &human))
+            }
+            _ => None,
+        };
+        Ok(Some(MonitorSample {
+            step: step.step,
+            t: step.t,
+            value: outputs.value,
+            failure_probability: outputs.failure_probability,
+            novelty: outputs.novelty,
+            alarm: verdict.alarm,
+            count: Some(verdict.count),
+            needed: Some(verdict.needed),
+            may_return,
+        }))
     }
 }

@@ -16,7 +16,7 @@ use tandem_sim::rollout::{Ending, EpisodeTracker};
 use tandem_sim::task::{FailureReason, TaskStatus};
 
 use crate::camera_feed::{CameraError, CameraFeed};
-use crate::monitor::{Monitor, NoMonitor};
+use crate::monitor::{Monitor, MonitorStopped, NoMonitor};
 use crate::operator::{Operator, OperatorAction, OperatorContext, OperatorRequest, Operators};
 use crate::protocol::{Proposals, Protocol, ProtocolKind, ProtocolStatus, StepFacts};
 use crate::recorder::EpisodeRecorder;
@@ -111,6 +111,8 @@ pub struct EngineStep {
     pub camera_error: Option<CameraError>,
     /// Recording stopped: nothing more can be written to the episode.
     pub recording_error: Option<WriterStopped>,
+    /// The monitor stopped at this step (a `monitor_stopped` event in the step's record).
+    pub monitor_stopped: Option<MonitorStopped>,
 }
 
 /// The last step as the HUD shows it.
@@ -451,9 +453,18 @@ impl Engine {
     }
 
     /// What the monitor says of the step in `record`: its sample, the protocol's events on
-    /// it, and the strip chart's history.
-    fn observe(&mut self, record: &mut StepRecord) {
-        record.monitor = self.monitor.observe(&self.env, record);
+    /// it, and the strip chart's history; a monitor that stops is an event of the step.
+    fn observe(&mut self, record: &mut StepRecord, out: &mut EngineStep) {
+        record.monitor = match self.monitor.observe(&self.env, record) {
+            Ok(sample) => sample,
+            Err(stopped) => {
+                record
+                    .events
+                    .push((EventKind::MonitorStopped, stopped.reason.clone()));
+                out.monitor_stopped = Some(stopped);
+                None
+            }
+        };
         if let Some(sample) = &record.monitor {
             let events = self.protocol.monitored(sample);
             record.events.extend(events);
@@ -567,7 +578,7 @@ impl Engine {
             monitor: None,
             frames,
         };
-        self.observe(&mut record);
+        self.observe(&mut record, &mut out);
         if let Some(recorder) = recorder
             && let Err(e) = recorder.record(&self.env, &record)
         {

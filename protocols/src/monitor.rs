@@ -16,8 +16,13 @@ pub trait Monitor: Send {
     /// A new episode starts in `env`.
     fn reset(&mut self, env: &Env);
 
-    /// What it says about the step just taken (`None`: nothing this step).
-    fn observe(&mut self, env: &Env, step: &StepRecord) -> Option<MonitorSample>;
+    /// What it says about the step just taken (`Ok(None)`: nothing this step). An error
+    /// stops it for good: it is returned once, and the monitor says nothing after.
+    fn observe(
+        &mut self,
+        env: &Env,
+        step: &StepRecord,
+    ) -> Result<Option<MonitorSample>, MonitorStopped>;
 
     /// What it remembers between steps (its rule's counters), kept in the engine's rewind
     /// moments; `None` for a monitor that remembers nothing.
@@ -27,6 +32,19 @@ pub trait Monitor: Send {
 
     /// Goes back to what [`Monitor::memory`] returned (a rewind).
     fn recall(&mut self, _memory: &MonitorMemory) {}
+}
+
+/// Why a monitor stopped (its model would not run, or gave NaN): recorded as a
+/// `monitor_stopped` event, a notice in the window, a non-zero exit headless.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("the monitor {monitor} stopped at step {step}: {reason}")]
+pub struct MonitorStopped {
+    /// The monitor's name.
+    pub monitor: String,
+    /// The step it failed at.
+    pub step: u32,
+    /// What went wrong.
+    pub reason: String,
 }
 
 /// A monitor's memory between steps, opaque to the engine (each monitor downcasts its own).
@@ -43,7 +61,11 @@ impl Monitor for NoMonitor {
 
     fn reset(&mut self, _env: &Env) {}
 
-    fn observe(&mut self, _env: &Env, _step: &StepRecord) -> Option<MonitorSample> {
-        None
+    fn observe(
+        &mut self,
+        _env: &Env,
+        _step: &StepRecord,
+    ) -> Result<Option<MonitorSample>, MonitorStopped> {
+        Ok(None)
     }
 }

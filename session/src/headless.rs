@@ -9,6 +9,7 @@ use tandem_sim::task::FailureReason;
 use crate::dataset::Dataset;
 use tandem_protocols::camera_feed::CameraError;
 use tandem_protocols::engine::{Engine, StepRecord};
+use tandem_protocols::monitor::MonitorStopped;
 use tandem_protocols::recorder::{EpisodeRecorder, suggested_label};
 
 /// Why a headless episode failed.
@@ -39,6 +40,9 @@ pub struct RunSummary {
     pub failures: Vec<(u32, FailureReason)>,
     /// `obs_state` of the last step, for consumers to check against.
     pub final_obs_state: Vec<f32>,
+    /// The monitor stopped during the episode (recorded as an event; the episode ran on
+    /// without it). A headless command reports it and exits non-zero.
+    pub monitor_stopped: Option<MonitorStopped>,
 }
 
 /// One recorded episode.
@@ -59,8 +63,12 @@ pub fn run_episode(
     mut recorder: Option<&mut EpisodeRecorder>,
     mut on_step: impl FnMut(&Engine, &StepRecord),
 ) -> Result<RunSummary, HeadlessError> {
+    let mut monitor_stopped = None;
     loop {
         let step = engine.step(recorder.as_deref_mut());
+        if let Some(stopped) = step.monitor_stopped {
+            monitor_stopped = Some(stopped);
+        }
         if let Some(e) = step.recording_error {
             return Err(e.into());
         }
@@ -77,6 +85,7 @@ pub fn run_episode(
                 steps: record.step + 1,
                 failures: engine.failures().to_vec(),
                 final_obs_state: record.obs_state,
+                monitor_stopped,
             });
         }
     }

@@ -486,6 +486,7 @@ impl Session {
             requests,
             camera_error,
             recording_error,
+            monitor_stopped,
         } = {
             let recorder = match &mut self.stage {
                 Stage::Recording { recorder, .. } => Some(recorder),
@@ -495,6 +496,12 @@ impl Session {
         };
         if let Some(e) = camera_error {
             self.notice(true, format!("{e}; cameras switched off"));
+        }
+        if let Some(stopped) = monitor_stopped {
+            self.notice(
+                true,
+                format!("{stopped}; it says nothing more this episode (an event in the file)"),
+            );
         }
         if let Some(e) = recording_error {
             self.notice(true, format!("{e}; the steps written so far are kept"));

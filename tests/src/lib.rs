@@ -69,36 +69,73 @@ pub fn record_with_cameras(
 /// the cube's offset from the tool (`weights` is `width × 9`, `width` that state's width, or
 /// another to write a model that does not fit its manifest). Returns the manifest's path.
 pub fn write_onnx_policy(dir: &Path, name: &str, weights: &[f32], bias: &[f32; 9]) -> PathBuf {
+    let (features, control_hz) = lift_features();
+    onnx::write_affine(&dir.join(format!("{name}.onnx")), "actions", weights, bias);
+    let manifest = serde_json::json!({
+        "format_version": 1,
+        "features": features,
+        "history": 1,
+        "actions": {"layout": "twist", "frame": "world", "horizon": 1},
+        "control_hz": control_hz,
+        "model": {"onnx": {"file": format!("{name}.onnx")}},
+    });
+    write_manifest(&dir.join(format!("{name}.policy.json")), &manifest)
+}
+
+/// Writes an ONNX value monitor for the built-in arm at lift into `dir`
+/// (`NAME.monitor.json` beside `NAME.onnx`, BCVA's rule): the output `output` is
+/// `features · weights + bias` of the same features as [`write_onnx_policy`]'s (`weights`
+/// is `width × bias.len()`). Returns the manifest's path.
+pub fn write_onnx_monitor(
+    dir: &Path,
+    name: &str,
+    output: &str,
+    weights: &[f32],
+    bias: &[f32],
+) -> PathBuf {
+    let (features, control_hz) = lift_features();
+    onnx::write_affine(&dir.join(format!("{name}.onnx")), output, weights, bias);
+    let manifest = serde_json::json!({
+        "format_version": 1,
+        "kind": "value",
+        "features": features,
+        "history": 1,
+        "rule": {"bcva": {"epsilon": -0.5, "nu_s": 1.0}},
+        "control_hz": control_hz,
+        "model": {"onnx": {"file": format!("{name}.onnx")}},
+        "provenance": {
+            "dataset": "none", "dataset_hash": "0", "episodes": 0,
+            "parameters": {}, "figures": {}, "trainer": "tandem tests",
+        },
+    });
+    write_manifest(&dir.join(format!("{name}.monitor.json")), &manifest)
+}
+
+/// The manifests' `features` of the built-in arm at lift (the unnormalised state and the
+/// cube's offset from the tool), and the control rate.
+fn lift_features() -> (serde_json::Value, u32) {
     let env = tandem_sim::env::Env::new(tandem_sim::env::EnvConfig::new(TaskKind::Lift, 0))
         .expect("the task builds");
     let state = env.observation().to_vector().len();
     let width = state + 3;
     let mut names = tandem_monitor::features::obs_names(state);
     names.extend(["cube_dx", "cube_dy", "cube_dz"].map(String::from));
-    onnx::write_affine(&dir.join(format!("{name}.onnx")), "actions", weights, bias);
-    let manifest = serde_json::json!({
-        "format_version": 1,
-        "features": {
-            "source": "obs_state+objects",
-            "names": names,
-            "objects": ["cube"],
-            "robot": env.description().name,
-            "task": "lift",
-            "mean": vec![0.0; width],
-            "std": vec![1.0; width],
-        },
-        "history": 1,
-        "actions": {"layout": "twist", "frame": "world", "horizon": 1},
-        "control_hz": env.config().control_hz,
-        "model": {"onnx": {"file": format!("{name}.onnx")}},
+    let features = serde_json::json!({
+        "source": "obs_state+objects",
+        "names": names,
+        "objects": ["cube"],
+        "robot": env.description().name,
+        "task": "lift",
+        "mean": vec![0.0; width],
+        "std": vec![1.0; width],
     });
-    let path = dir.join(format!("{name}.policy.json"));
-    std::fs::write(
-        &path,
-        serde_json::to_string_pretty(&manifest).expect("json"),
-    )
-    .expect("writes the manifest");
-    path
+    (features, env.config().control_hz)
+}
+
+fn write_manifest(path: &Path, manifest: &serde_json::Value) -> PathBuf {
+    std::fs::write(path, serde_json::to_string_pretty(manifest).expect("json"))
+        .expect("writes the manifest");
+    path.to_path_buf()
 }
 
 /// The state width of the built-in arm at lift with the cube's offset (what

@@ -381,3 +381,81 @@ fn a_monitor_for_another_robot_or_a_broken_file_is_refused_with_its_name() {
         "{error}"
     );
 }
+
+#[test]
+fn an_onnx_monitor_that_cannot_run_is_refused_and_one_that_fails_midway_is_an_event() {
+    let models = tempfile::tempdir().expect("tempdir");
+    let dir = models.path();
+    let width = tests::lift_policy_width();
+    let zeros = vec![0.0; width];
+
+    // Refused when loaded, naming the file, never a panic: an output no node produces (one
+    // flipped bit in the node's output name), a `value` five wide, NaN at the mean.
+    let dangling = tests::write_onnx_monitor(dir, "dangling", "value", &zeros, &[0.0]);
+    let model = dir.join("dangling.onnx");
+    let mut bytes = std::fs::read(&model).expect("read");
+    let at = bytes
+        .windows(5)
+        .position(|w| w == b"value")
+        .expect("the node's output");
+    bytes[at + 4] ^= 0x03; // "value" → "valuf"
+    std::fs::write(&model, bytes).expect("write");
+    let wide = tests::write_onnx_monitor(dir, "wide", "value", &vec![0.0; width * 5], &[0.0; 5]);
+    let nan = tests::write_onnx_monitor(dir, "nan", "value", &zeros, &[f32::NAN]);
+    for (manifest, problem) in [
+        (&dangling, "dangling.onnx: not an ONNX model rten can read"),
+        (&wide, "`value` has 5 entries, not 1"),
+        (&nan, "gives NaN for `value`"),
+    ] {
+        let error = MonitorFile::load(manifest)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            error.contains(&manifest.display().to_string()) && error.contains(problem),
+            "{error}"
+        );
+    }
+
+    // Runs at the mean, overflows once the robot's state sums large enough: it stops at
+    // that step, which the file says in an event; the episode is recorded whole without it.
+    let overflowing =
+        tests::write_onnx_monitor(dir, "overflow", "value", &vec![1e38; width], &[0.0]);
+    let data = tempfile::tempdir().expect("tempdir");
+    let (dataset, _) = Dataset::open(data.path(), "lift", "robot_gated").expect("dataset");
+    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, 3);
+    let monitor = RuntimeMonitor::new(
+        MonitorFile::load(&overflowing).expect("it runs at the mean"),
+        engine.env(),
+    )
+    .expect("fits the lift arm");
+    engine.set_monitor(Box::new(monitor));
+    let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
+        .expect("the episode records without its monitor");
+    let stopped = recorded
+        .summary
+        .monitor_stopped
+        .expect("the monitor stopped");
+    assert!(stopped.reason.contains("inf"), "{stopped}");
+    let file = EpisodeFile::open(&recorded.file.path).expect("open");
+    let steps = file.steps().expect("steps");
+    assert_eq!(steps.len() as u32, recorded.summary.steps);
+    assert!(stopped.step + 1 < recorded.summary.steps, "{stopped}");
+    let samples = file.monitor().expect("monitor");
+    assert_eq!(
+        samples.len() as u32,
+        stopped.step,
+        "a sample on every step before, none after"
+    );
+    let events = file.events().expect("events");
+    let event = events
+        .iter()
+        .find(|e| e.kind == EventKind::MonitorStopped)
+        .expect("a monitor_stopped event");
+    assert_eq!(event.step, stopped.step);
+    assert!(
+        event.message.contains("overflow.monitor.json"),
+        "{}",
+        event.message
+    );
+}

@@ -126,6 +126,12 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                 std::sync::atomic::Ordering::Relaxed,
             ) + u64::from(episode.file.outcome.success);
             bar.suspend(|| println!("{}", line(&episode)));
+            if let Some(stopped) = &episode.summary.monitor_stopped {
+                anyhow::bail!(
+                    "{stopped}; {} is kept (a monitor_stopped event marks where), and no more episodes are recorded with it",
+                    episode.file.path.display()
+                );
+            }
             bar.inc(1);
             bar.set_message(format!("{succeeded} succeeded"));
             let cameras: Vec<String> = engine

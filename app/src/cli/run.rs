@@ -137,5 +137,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(why) = engine.env().divergence() {
         eprintln!("warning: {why}");
     }
+    if let Some(stopped) = summary.monitor_stopped {
+        anyhow::bail!("{stopped}; the episode ran on without it");
+    }
     Ok(())
 }

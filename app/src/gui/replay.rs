@@ -604,7 +604,9 @@ fn marker_colour(kind: EventKind) -> egui::Color32 {
         EventKind::HandBack => egui::Color32::from_rgb(90, 190, 90),
         EventKind::HelpRequest => egui::Color32::from_rgb(255, 210, 40),
         EventKind::Rewind => egui::Color32::from_rgb(90, 200, 230),
-        EventKind::PolicyLost | EventKind::PolicyError => egui::Color32::from_rgb(200, 80, 160),
+        EventKind::PolicyLost | EventKind::PolicyError | EventKind::MonitorStopped => {
+            egui::Color32::from_rgb(200, 80, 160)
+        }
         EventKind::PolicyBack => egui::Color32::from_rgb(160, 120, 220),
         _ => egui::Color32::GRAY,
     }

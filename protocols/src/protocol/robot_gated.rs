@@ -246,8 +246,12 @@ mod tests {
             "always".into()
         }
         fn reset(&mut self, _env: &Env) {}
-        fn observe(&mut self, _env: &Env, step: &StepRecord) -> Option<MonitorSample> {
-            Some(MonitorSample {
+        fn observe(
+            &mut self,
+            _env: &Env,
+            step: &StepRecord,
+        ) -> Result<Option<MonitorSample>, crate::monitor::MonitorStopped> {
+            Ok(Some(MonitorSample {
                 step: step.step,
                 t: step.t,
                 value: Some(-1.0),
@@ -257,7 +261,7 @@ mod tests {
                 count: None,
                 needed: None,
                 may_return: None,
-            })
+            }))
         }
     }
 
