@@ -1,4 +1,4 @@
-//! Reading the files a user names (URDFs, profiles, SRDFs, manifests): only a regular file
+//! Reading the files a user names (URDFs, profiles, SRDFs, meshes, manifests): only a regular file
 //! is opened, since opening a FIFO blocks until a writer comes and a device never ends, and
 //! no more than a bound is read. Writing the files a fit produces (manifests, weights): all
 //! or nothing, so a full disk or a kill never leaves half a file where the last one was.
@@ -10,9 +10,18 @@ use std::path::Path;
 /// Bound on a URDF, an SRDF or a profile (bytes): far above any robot's description.
 pub const MAX_DESCRIPTION_BYTES: u64 = 64 << 20;
 
+/// Bound on a mesh file (bytes): a binary STL of 5 million triangles.
+pub const MAX_MESH_BYTES: u64 = 256 << 20;
+
 /// The text of the regular file at `path`, of at most `max_bytes`; anything else (a FIFO, a
 /// device, a folder, a larger file) is an error saying what it is.
 pub fn read_text(path: &Path, max_bytes: u64) -> io::Result<String> {
+    String::from_utf8(read_bytes(path, max_bytes)?)
+        .map_err(|_| io::Error::new(io::ErrorKind::InvalidData, "not UTF-8 text"))
+}
+
+/// The bytes of the regular file at `path`, of at most `max_bytes`, as [`read_text`].
+pub fn read_bytes(path: &Path, max_bytes: u64) -> io::Result<Vec<u8>> {
     let kind = std::fs::metadata(path)?.file_type();
     if !kind.is_file() {
         return Err(io::Error::new(
@@ -28,9 +37,9 @@ pub fn read_text(path: &Path, max_bytes: u64) -> io::Result<String> {
             format!("{len} bytes, more than such a file can be ({max_bytes})"),
         ));
     }
-    let mut text = String::new();
-    file.take(max_bytes).read_to_string(&mut text)?;
-    Ok(text)
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.take(max_bytes).read_to_end(&mut bytes)?;
+    Ok(bytes)
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it,

@@ -46,8 +46,17 @@ pub fn load(path: &Path, scale: Vector) -> Result<TriangleMesh, String> {
 /// Loads each mesh in `path` with its colour, scaled per axis (visuals drawn in their
 /// file's colours). Meshes without triangles are left out; a file with none is an error.
 pub fn load_parts(path: &Path, scale: Vector) -> Result<Vec<MeshPart>, String> {
+    let bytes = read_mesh_file(path).map_err(|e| e.to_string())?;
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("stl"))
+    {
+        check_binary_stl(&bytes)?;
+    }
+    // An OBJ's material library goes through the same checks.
     let scene = mesh_loader::Loader::default()
-        .load(path)
+        .custom_reader(read_mesh_file)
+        .load_from_slice(&bytes, path)
         .map_err(|e| e.to_string())?;
     let mut parts = Vec::new();
     for (i, mesh) in scene.meshes.into_iter().enumerate() {
@@ -91,6 +100,40 @@ pub fn load_parts(path: &Path, scale: Vector) -> Result<Vec<MeshPart>, String> {
         return Err("the file contains no triangles".to_string());
     }
     Ok(parts)
+}
+
+/// A mesh file (or an OBJ's material library): a regular file of bounded size.
+fn read_mesh_file(path: &Path) -> std::io::Result<Vec<u8>> {
+    crate::files::read_bytes(path, crate::files::MAX_MESH_BYTES)
+}
+
+/// A binary STL's header claims a triangle count; a file holding fewer is cut short (or
+/// not an STL), however many triangles the loader would make of what is there. An ASCII
+/// STL (starting `solid` and holding no count) is left to the loader.
+fn check_binary_stl(bytes: &[u8]) -> Result<(), String> {
+    const HEADER: usize = 80;
+    const TRIANGLE: u64 = 50;
+    let ascii = bytes.trim_ascii_start().starts_with(b"solid") && bytes.is_ascii();
+    let Some(count) = bytes.get(HEADER..HEADER + 4) else {
+        return if ascii {
+            Ok(())
+        } else {
+            Err(format!("{} bytes, too short for an STL", bytes.len()))
+        };
+    };
+    if ascii {
+        return Ok(());
+    }
+    let claimed = u64::from(u32::from_le_bytes([count[0], count[1], count[2], count[3]]));
+    let held = (bytes.len() - HEADER - 4) as u64 / TRIANGLE;
+    if claimed > held {
+        return Err(format!(
+            "its header claims {claimed} triangles ({} bytes), but the file has {} bytes ({held} triangles): it is cut short",
+            HEADER as u64 + 4 + claimed * TRIANGLE,
+            bytes.len()
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -140,6 +183,49 @@ Kd 0.1 0.2 0.9
 
     fn close(a: Option<[f32; 4]>, b: [f32; 4]) -> bool {
         a.is_some_and(|a| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-3))
+    }
+
+    /// A binary STL of `held` triangles whose header claims `claimed`.
+    fn binary_stl(claimed: u32, held: u32) -> Vec<u8> {
+        let mut bytes = vec![0u8; 80];
+        bytes.extend(claimed.to_le_bytes());
+        for t in 0..held {
+            let mut facet = vec![0f32; 3];
+            let z = t as f32 * 0.01;
+            facet.extend([0.0, 0.0, z, 0.1, 0.0, z, 0.0, 0.1, z]);
+            bytes.extend(facet.iter().flat_map(|v| v.to_le_bytes()));
+            bytes.extend([0, 0]);
+        }
+        bytes
+    }
+
+    #[test]
+    fn a_binary_stl_cut_short_of_its_triangle_count_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let whole = dir.path().join("whole.stl");
+        std::fs::write(&whole, binary_stl(2, 2)).expect("write");
+        let mesh = load(&whole, Vector::new(1.0, 1.0, 1.0)).expect("a whole STL loads");
+        assert_eq!(mesh.triangles.len(), 2);
+        // The campaign's file: 4.29·10⁹ triangles claimed in 184 bytes.
+        let cut = dir.path().join("cut.stl");
+        std::fs::write(&cut, binary_stl(u32::MAX, 2)).expect("write");
+        assert_eq!(std::fs::metadata(&cut).expect("stat").len(), 184);
+        let error = load(&cut, Vector::new(1.0, 1.0, 1.0)).expect_err("refused");
+        assert!(
+            error.contains("claims 4294967295 triangles") && error.contains("cut short"),
+            "{error}"
+        );
+        #[cfg(unix)]
+        {
+            let fifo = dir.path().join("fifo.stl");
+            let made = std::process::Command::new("mkfifo")
+                .arg(&fifo)
+                .status()
+                .expect("mkfifo");
+            assert!(made.success());
+            let error = load(&fifo, Vector::new(1.0, 1.0, 1.0)).expect_err("refused");
+            assert!(error.contains("a FIFO"), "{error}");
+        }
     }
 
     #[test]
