@@ -605,6 +605,19 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
     let monitor = fifo(&dir.path().join("m.monitor.json"));
     let policy = fifo(&dir.path().join("p.policy.json"));
     fifo(&data.join("dataset.json"));
+    // Manifests that name a FIFO as their model.
+    let width = tests::lift_policy_width();
+    let onnx_policy = tests::write_onnx_policy(dir.path(), "fp", &vec![0.0; width * 9], &[0.0; 9])
+        .display()
+        .to_string();
+    let onnx_monitor =
+        tests::write_onnx_monitor(dir.path(), "fm", "value", &vec![0.0; width], &[0.0])
+            .display()
+            .to_string();
+    for model in ["fp.onnx", "fm.onnx"] {
+        std::fs::remove_file(dir.path().join(model)).expect("rm");
+        fifo(&dir.path().join(model));
+    }
     let d = data.display().to_string();
     for (args, named, what) in [
         (vec!["robot", "inspect", &urdf], urdf.as_str(), "a FIFO"),
@@ -614,6 +627,12 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
             "a FIFO",
         ),
         (vec!["policy", "show", &policy], policy.as_str(), "a FIFO"),
+        (vec!["policy", "show", &onnx_policy], "fp.onnx", "a FIFO"),
+        (
+            vec!["monitor", "show", &onnx_monitor],
+            "fm.onnx",
+            "not a regular file",
+        ),
         (
             vec!["robot", "inspect", "/dev/zero"],
             "/dev/zero",

@@ -206,6 +206,11 @@ impl MonitorFile {
             let p = dir.join(file);
             if p.is_file() {
                 Ok(p)
+            } else if p.exists() {
+                Err(bad(format!(
+                    "names {}, which is not a regular file (a FIFO, a folder, a device)",
+                    p.display()
+                )))
             } else {
                 Err(bad(format!("names {}, which is not there", p.display())))
             }
@@ -421,8 +426,8 @@ fn check_weights(file: &Path, expected: Option<&str>) -> Result<(), String> {
     let Some(expected) = expected else {
         return Ok(());
     };
-    let bytes =
-        std::fs::read(file).map_err(|e| format!("{}: cannot read it: {e}", file.display()))?;
+    let bytes = tandem_sim::files::read_bytes(file, tandem_sim::files::MAX_MODEL_BYTES)
+        .map_err(|e| format!("{}: cannot read it: {e}", file.display()))?;
     if sha256_hex(&bytes) == expected {
         Ok(())
     } else {

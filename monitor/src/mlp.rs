@@ -302,7 +302,9 @@ impl Mlp {
             path: path.into(),
             source,
         };
-        Self::from_bytes(&std::fs::read(path).map_err(io)?, inputs, hidden, outputs)
+        let bytes =
+            tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES).map_err(io)?;
+        Self::from_bytes(&bytes, inputs, hidden, outputs)
     }
 }
 

@@ -67,7 +67,8 @@ pub fn save_points(path: &Path, points: &[[f32; KNN_DIMS]]) -> Result<(), String
 /// Reads the points [`save_points`] wrote; refuses another shape, dtype or a value that is
 /// not finite.
 pub fn load_points(path: &Path) -> Result<Vec<[f32; KNN_DIMS]>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read it: {e}"))?;
+    let bytes = tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES)
+        .map_err(|e| format!("cannot read it: {e}"))?;
     let file =
         SafeTensors::deserialize(&bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
     let view = file

@@ -41,9 +41,11 @@ impl OnnxModel {
     /// when it cannot be read, has not exactly one input, or declares an input shape that
     /// `shape` does not fit.
     pub fn load(path: &Path, shape: &[usize]) -> Result<Self, String> {
+        let bytes = tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES)
+            .map_err(|e| format!("cannot read it: {e}"))?;
         // The parser and the optimiser are third-party code fed an outside file: a panic in
         // them is this file's fault, not a crash.
-        let loaded = std::panic::catch_unwind(|| Model::load_file(path))
+        let loaded = std::panic::catch_unwind(|| Model::load(bytes))
             .map_err(|_| "the ONNX reader failed on it (it is malformed)".to_string())?;
         let model = loaded.map_err(|e| format!("not an ONNX model rten can read: {e}"))?;
         let &[input] = model.input_ids() else {

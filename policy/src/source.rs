@@ -76,7 +76,8 @@ impl FilePolicy {
             path: model_path.clone(),
             problem,
         };
-        let bytes = std::fs::read(&model_path).map_err(|e| bad(format!("cannot read it: {e}")))?;
+        let bytes = tandem_sim::files::read_bytes(&model_path, tandem_sim::files::MAX_MODEL_BYTES)
+            .map_err(|e| bad(format!("cannot read it: {e}")))?;
         let sha256 = crate::sha256_hex(&bytes);
         let width = manifest.input_width();
         let inputs = width * manifest.history;

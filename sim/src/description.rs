@@ -200,6 +200,10 @@ const MAX_SHAPE_M: f64 = 1000.0;
 /// The deepest element nesting a URDF may have (a real one is about five deep).
 const MAX_XML_DEPTH: usize = 256;
 
+/// Links a description may have: a humanoid with hands has about a hundred; a chain of
+/// 10,000 took 88 s to build.
+const MAX_LINKS: usize = 1000;
+
 /// Where the first element nested more than `max` deep starts in XML `text` (byte offset), if
 /// one is: a scan of the tags alone (comments, processing instructions, CDATA and declarations
 /// skipped), without building anything, so it cannot itself run out of stack.
@@ -361,6 +365,15 @@ impl RobotDescription {
             file: file.clone(),
             message: e.to_string(),
         })?;
+        if robot.links.len() > MAX_LINKS {
+            return Err(UrdfError::Parse {
+                file,
+                message: format!(
+                    "{} links, more than a robot this simulator builds ({MAX_LINKS} at most)",
+                    robot.links.len()
+                ),
+            });
+        }
         Builder {
             file,
             dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),

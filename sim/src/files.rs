@@ -13,6 +13,10 @@ pub const MAX_DESCRIPTION_BYTES: u64 = 64 << 20;
 /// Bound on a mesh file (bytes): a binary STL of 5 million triangles.
 pub const MAX_MESH_BYTES: u64 = 256 << 20;
 
+/// Bound on a model's weights or graph (bytes): far above the small networks a monitor or
+/// a policy run in the control loop are.
+pub const MAX_MODEL_BYTES: u64 = 1 << 30;
+
 /// The text of the regular file at `path`, of at most `max_bytes`; anything else (a FIFO, a
 /// device, a folder, a larger file) is an error saying what it is.
 pub fn read_text(path: &Path, max_bytes: u64) -> io::Result<String> {

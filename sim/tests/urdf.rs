@@ -137,6 +137,35 @@ fn nesting_deep_enough_to_overflow_the_parsers_is_refused_with_the_line() {
 }
 
 #[test]
+fn a_chain_of_more_links_than_a_robot_has_is_refused_with_the_bound() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let chain = |links: usize| {
+        let mut text = String::from("<robot name=\"chain\"><link name=\"l0\"/>");
+        for i in 1..links {
+            text += &format!(
+                "<link name=\"l{i}\"><inertial><mass value=\"0.1\"/><inertia ixx=\"1e-4\" iyy=\"1e-4\" izz=\"1e-4\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/></inertial></link>\
+                 <joint name=\"j{i}\" type=\"fixed\"><parent link=\"l{}\"/><child link=\"l{i}\"/></joint>",
+                i - 1
+            );
+        }
+        text + "</robot>"
+    };
+    let path = dir.path().join("chain.urdf");
+    std::fs::write(&path, chain(10_000)).expect("write");
+    let message = RobotDescription::from_file(&path)
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        message.contains("chain.urdf")
+            && message.contains("10000 links")
+            && message.contains("1000 at most"),
+        "{message}"
+    );
+    std::fs::write(&path, chain(200)).expect("write");
+    RobotDescription::from_file(&path).expect("a long chain within the bound builds");
+}
+
+#[test]
 fn missing_mesh_names_the_link_and_the_uri() {
     let error = load_error("missing_mesh.urdf");
     assert!(matches!(error, UrdfError::MeshNotFound { .. }), "{error:?}");
