@@ -236,7 +236,14 @@ impl ArmController {
         let [lo, hi] = robot.joints()[self.arm_joints[k]].limits;
         let m = self.params.limit_margin;
         if lo.is_finite() && hi.is_finite() {
-            value.clamp(lo + m, hi - m)
+            // A range narrower than the two margins (a URDF's) holds its middle.
+            let (lo, hi) = if hi - lo > 2.0 * m {
+                (lo + m, hi - m)
+            } else {
+                let middle = 0.5 * (lo + hi);
+                (middle, middle)
+            };
+            value.clamp(lo, hi)
         } else {
             value
         }

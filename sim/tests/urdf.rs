@@ -1,12 +1,19 @@
-//! Loading URDFs: built-in robots, meshes in three formats, and a clear error per bad file.
+//! Loading URDFs: built-in robots, meshes in three formats, a clear error per bad file, and
+//! (proptest) no mutation of a good one that panics.
 
 #![expect(
     clippy::expect_used,
     reason = "a test stops at the first thing that is not as it should be"
 )]
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+
+use proptest::prelude::*;
+use tandem_command::TeleopCommand;
+use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::task::TaskKind;
 
 use tandem_sim::assets::BuiltinRobot;
 use tandem_sim::description::{RobotDescription, Shape, UrdfError};
@@ -303,4 +310,164 @@ fn numbers_that_would_poison_the_physics_name_the_element() {
     let path = dir.path().join("good.urdf");
     std::fs::write(&path, robot(r#"xyz="0 0 0.1""#, "0.1")).expect("write the fixture");
     RobotDescription::from_file(&path).expect("a sane robot loads");
+}
+
+// The hardening campaign's URDF mutations, kept running (proptest): the built-in arm's
+// description with absurd numbers (sizes of 1e20 and 1e300, NaN, infinities, negatives),
+// flipped bits, deleted spans, duplicated elements and deep nesting is either refused with
+// an error naming the file, or builds a scene whose physics steps. Never a panic, an abort
+// or a stack overflow.
+
+/// One change to the URDF's text.
+#[derive(Clone, Debug)]
+enum Mutation {
+    /// The `index`-th number of an attribute (modulo their count) becomes `value`.
+    Number { index: usize, value: &'static str },
+    /// One bit of one byte (modulo the length) flips.
+    Bit { at: usize, bit: u8 },
+    /// `len` bytes from `at` go.
+    Delete { at: usize, len: usize },
+    /// The `index`-th element that closes on one line is written twice.
+    Duplicate { index: usize },
+    /// `depth` unknown elements nest around the `index`-th tag.
+    Nest { index: usize, depth: usize },
+}
+
+/// The numbers that broke the solvers or the allocator.
+const ABSURD: [&str; 10] = [
+    "1e20",
+    "1e300",
+    "-1",
+    "0",
+    "NaN",
+    "inf",
+    "-inf",
+    "1e-30",
+    "4294967296",
+    "-1e20",
+];
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    prop_oneof![
+        6 => (any::<usize>(), prop::sample::select(&ABSURD[..]))
+            .prop_map(|(index, value)| Mutation::Number { index, value }),
+        1 => (any::<usize>(), 0u8..8).prop_map(|(at, bit)| Mutation::Bit { at, bit }),
+        1 => (any::<usize>(), 1usize..200).prop_map(|(at, len)| Mutation::Delete { at, len }),
+        1 => any::<usize>().prop_map(|index| Mutation::Duplicate { index }),
+        1 => (any::<usize>(), prop::sample::select(&[10usize, 300, 5000][..]))
+            .prop_map(|(index, depth)| Mutation::Nest { index, depth }),
+    ]
+}
+
+/// Byte offsets of the starts of every number inside an attribute's quotes.
+fn numbers(text: &[u8]) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    let mut quoted = false;
+    let mut i = 0;
+    while i < text.len() {
+        let c = text[i];
+        if c == b'"' {
+            quoted = !quoted;
+        } else if quoted && (c.is_ascii_digit() || c == b'-' || c == b'.') {
+            let start = i;
+            while i < text.len()
+                && matches!(text[i], b'0'..=b'9' | b'-' | b'.' | b'e' | b'E' | b'+')
+            {
+                i += 1;
+            }
+            spans.push((start, i));
+            continue;
+        }
+        i += 1;
+    }
+    spans
+}
+
+fn apply(text: &[u8], mutations: &[Mutation]) -> Vec<u8> {
+    let mut text = text.to_vec();
+    for m in mutations {
+        match *m {
+            Mutation::Number { index, value } => {
+                let spans = numbers(&text);
+                if let Some(&(start, end)) = spans.get(index % spans.len().max(1)) {
+                    text.splice(start..end, value.bytes());
+                }
+            }
+            Mutation::Bit { at, bit } => {
+                let len = text.len();
+                text[at % len] ^= 1 << bit;
+            }
+            Mutation::Delete { at, len } => {
+                let start = at % text.len();
+                let end = (start + len).min(text.len());
+                text.drain(start..end);
+            }
+            Mutation::Duplicate { index } => {
+                let lines: Vec<(usize, usize)> = text
+                    .split(|&c| c == b'\n')
+                    .scan(0, |at, line| {
+                        let span = (*at, *at + line.len());
+                        *at += line.len() + 1;
+                        Some(span)
+                    })
+                    .filter(|&(s, e)| {
+                        let line = &text[s..e];
+                        line.trim_ascii_start().starts_with(b"<") && line.ends_with(b">")
+                    })
+                    .collect();
+                if let Some(&(start, end)) = lines.get(index % lines.len().max(1)) {
+                    let copy = text[start..=end.min(text.len() - 1)].to_vec();
+                    text.splice(start..start, copy);
+                }
+            }
+            Mutation::Nest { index, depth } => {
+                let tags: Vec<usize> = (0..text.len()).filter(|&i| text[i] == b'<').collect();
+                if let Some(&at) = tags.get(index % tags.len().max(1)) {
+                    let wrapped = format!("{}{}", "<x>".repeat(depth), "</x>".repeat(depth));
+                    text.splice(at..at, wrapped.bytes());
+                }
+            }
+        }
+    }
+    text
+}
+
+/// Loads the text as the arm's URDF and, when it loads, builds the lift scene with it and
+/// steps it (the tool pushed down into the table, where contacts are computed).
+fn load_and_step(text: &str) -> Result<(), String> {
+    let path = BuiltinRobot::Arm7.urdf_path();
+    let description = RobotDescription::from_str_at(text, &path).map_err(|e| e.to_string())?;
+    let mut env = Env::with_robot(
+        EnvConfig::new(TaskKind::Lift, 0),
+        Arc::new(description),
+        BuiltinRobot::Arm7.setup(),
+    )
+    .map_err(|e| e.to_string())?;
+    let mut down = TeleopCommand::default();
+    down.linear[2] = -0.5;
+    for _ in 0..10 {
+        env.step(&down);
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    #[test]
+    fn a_mutated_description_is_refused_naming_the_file_or_builds_and_steps(
+        mutations in prop::collection::vec(mutation(), 1..4)
+    ) {
+        let original = std::fs::read(BuiltinRobot::Arm7.urdf_path()).expect("the arm's URDF");
+        let mutated = apply(&original, &mutations);
+        let Ok(text) = String::from_utf8(mutated) else {
+            // Not text: the reader refuses it before any parser (tested with the files).
+            return Ok(());
+        };
+        let outcome = catch_unwind(AssertUnwindSafe(|| load_and_step(&text)));
+        prop_assert!(outcome.is_ok(), "a panic on {mutations:?}");
+        if let Ok(Err(message)) = outcome {
+            prop_assert!(message.contains("arm7.urdf"), "{message}");
+        }
+    }
 }
