@@ -618,6 +618,11 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
         std::fs::remove_file(dir.path().join(model)).expect("rm");
         fifo(&dir.path().join(model));
     }
+    let profile = fifo(&dir.path().join("arm.profile.toml"));
+    let arm = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../assets/robots/arm7.urdf")
+        .display()
+        .to_string();
     let d = data.display().to_string();
     for (args, named, what) in [
         (vec!["robot", "inspect", &urdf], urdf.as_str(), "a FIFO"),
@@ -628,6 +633,11 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
         ),
         (vec!["policy", "show", &policy], policy.as_str(), "a FIFO"),
         (vec!["policy", "show", &onnx_policy], "fp.onnx", "a FIFO"),
+        (
+            vec!["run", "--urdf", &arm, "--robot-profile", &profile],
+            profile.as_str(),
+            "a FIFO",
+        ),
         (
             vec!["monitor", "show", &onnx_monitor],
             "fm.onnx",

@@ -99,15 +99,32 @@ fn an_episode_behind_a_link_is_listed_and_relabelled_only_inside_its_dataset() {
 }
 
 #[test]
-fn concurrent_relabels_wait_for_each_other_and_none_is_lost() {
+fn concurrent_changes_wait_for_each_other_and_none_is_lost() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = common::write_episode(dir.path(), "ep", N, &WriteConfig::default()).path;
-    let first = EpisodeFile::open(&path).expect("opens").outcome.revision;
+    let before = EpisodeFile::open(&path).expect("opens");
+    let (first, labels_first) = (
+        before.outcome.revision,
+        before.labels_rule.map(|(_, r)| r).expect("labels"),
+    );
     let labelers: Vec<String> = (0..6).map(|i| format!("labeler{i}")).collect();
+    // Six relabels, two derivations of the labels and two replay checks at once: each
+    // waits for the one before (the old lock made the losers fail, or lost an update).
     std::thread::scope(|scope| {
         for labeler in &labelers {
             let path = &path;
             scope.spawn(move || relabel(path, &edit(labeler)).expect("each relabel lands"));
+        }
+        for _ in 0..2 {
+            let path = &path;
+            scope.spawn(move || {
+                tandem_episode::derive_labels(path, tandem_episode::LabelRule::default())
+                    .expect("each derivation lands")
+            });
+            scope.spawn(move || {
+                tandem_episode::record_replay_check(path, &replay_check())
+                    .expect("each replay check lands")
+            });
         }
     });
     let episode = EpisodeFile::open(&path).expect("opens");
@@ -125,14 +142,23 @@ fn concurrent_relabels_wait_for_each_other_and_none_is_lost() {
         first + labelers.len() as u32,
         "one revision each"
     );
+    assert_eq!(
+        episode.labels_rule.map(|(_, r)| r),
+        Some(labels_first + labelers.len() as u32 + 2),
+        "a labels revision per relabel and derivation, none per replay check"
+    );
+    assert!(episode.replay_check.is_some());
+    let leftovers: Vec<_> = fs::read_dir(dir.path())
+        .expect("ls")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "ep.mcap")
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
-#[test]
-fn a_replay_check_record_is_no_new_labels_revision() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let path = common::write_episode(dir.path(), "ep", N, &WriteConfig::default()).path;
-    let before = EpisodeFile::open(&path).expect("opens").labels_rule;
-    let check = tandem_episode::ReplayCheck {
+fn replay_check() -> tandem_episode::ReplayCheck {
+    tandem_episode::ReplayCheck {
         steps: N,
         max_position_error_m: 0.0,
         max_angle_error_rad: 0.0,
@@ -140,8 +166,15 @@ fn a_replay_check_record_is_no_new_labels_revision() {
         passed: true,
         tolerance_m: 1e-3,
         tolerance_rad: 1e-3,
-    };
-    tandem_episode::record_replay_check(&path, &check).expect("recorded");
+    }
+}
+
+#[test]
+fn a_replay_check_record_is_no_new_labels_revision() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = common::write_episode(dir.path(), "ep", N, &WriteConfig::default()).path;
+    let before = EpisodeFile::open(&path).expect("opens").labels_rule;
+    tandem_episode::record_replay_check(&path, &replay_check()).expect("recorded");
     let after = EpisodeFile::open(&path).expect("opens");
     assert_eq!(after.labels_rule, before, "the labels' revision unchanged");
     assert!(after.replay_check.is_some());

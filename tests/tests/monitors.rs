@@ -459,3 +459,247 @@ fn an_onnx_monitor_that_cannot_run_is_refused_and_one_that_fails_midway_is_an_ev
         event.message
     );
 }
+
+/// One change to a manifest's text.
+#[derive(Clone, Debug)]
+enum ManifestMutation {
+    /// The `index`-th number (modulo their count) becomes `value`.
+    Number { index: usize, value: &'static str },
+    /// The `index`-th string value (modulo their count) becomes `value`.
+    Text { index: usize, value: &'static str },
+    /// `len` bytes from `at` go.
+    Delete { at: usize, len: usize },
+    /// The value of the field `key` (its first occurrence) becomes `value`.
+    Field {
+        key: &'static str,
+        value: &'static str,
+    },
+}
+
+/// The fields that size allocations, pick the rule or set the rate.
+const SIZING_FIELDS: [&str; 12] = [
+    "history",
+    "hidden",
+    "k",
+    "p",
+    "nu_s",
+    "epsilon",
+    "beta",
+    "alpha",
+    "control_hz",
+    "dims",
+    "format_version",
+    "inputs",
+];
+
+/// The numbers that aborted or broke the loaders and rules.
+const ABSURD_NUMBERS: [&str; 12] = [
+    "1000000000",
+    "18446744073709551616",
+    "-1",
+    "0",
+    "1e300",
+    "-1e300",
+    "1e-300",
+    "0.5",
+    "3",
+    "null",
+    "[]",
+    "[1000000000]",
+];
+
+/// Strings a manifest's fields may be turned into.
+const ODD_TEXTS: [&str; 8] = [
+    "value",
+    "failure",
+    "novelty",
+    "",
+    "../../etc/passwd",
+    "/dev/zero",
+    "mobile_arm",
+    "door",
+];
+
+/// Spans of the numbers and of the strings after a `:` in JSON `text`.
+fn json_spans(text: &str) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
+    let bytes = text.as_bytes();
+    let (mut numbers, mut strings) = (Vec::new(), Vec::new());
+    let mut i = 0;
+    let mut after_colon = false;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'"' => {
+                let start = i;
+                i += 1;
+                while i < bytes.len() && bytes[i] != b'"' {
+                    i += 1;
+                }
+                if after_colon {
+                    strings.push((start + 1, i));
+                }
+            }
+            b'-' | b'0'..=b'9' => {
+                let start = i;
+                while i + 1 < bytes.len()
+                    && matches!(bytes[i + 1], b'0'..=b'9' | b'-' | b'.' | b'e' | b'E' | b'+')
+                {
+                    i += 1;
+                }
+                numbers.push((start, i + 1));
+            }
+            b':' => after_colon = true,
+            b',' | b'{' | b'[' => after_colon = bytes[i] == b'[' && after_colon,
+            _ => {}
+        }
+        i += 1;
+    }
+    (numbers, strings)
+}
+
+fn mutate_manifest(text: &str, mutations: &[ManifestMutation]) -> String {
+    let mut text = text.to_string();
+    for m in mutations {
+        let (numbers, strings) = json_spans(&text);
+        let pick =
+            |spans: &[(usize, usize)], index: usize| spans.get(index % spans.len().max(1)).copied();
+        match *m {
+            ManifestMutation::Number { index, value } => {
+                if let Some((s, e)) = pick(&numbers, index) {
+                    text.replace_range(s..e, value);
+                }
+            }
+            ManifestMutation::Text { index, value } => {
+                if let Some((s, e)) = pick(&strings, index) {
+                    text.replace_range(s..e, value);
+                }
+            }
+            ManifestMutation::Field { key, value } => {
+                let Some(at) = text.find(&format!("\"{key}\":")) else {
+                    continue;
+                };
+                let start = at + key.len() + 3;
+                let rest = &text[start..];
+                let skip = rest.len() - rest.trim_start().len();
+                let value_start = start + skip;
+                // A number, `null`, or a flat array / object.
+                let end = match text.as_bytes().get(value_start) {
+                    Some(b'[') => text[value_start..].find(']').map(|e| value_start + e + 1),
+                    Some(b'{') => text[value_start..].find('}').map(|e| value_start + e + 1),
+                    _ => text[value_start..]
+                        .find([',', '\n', '}', ']'])
+                        .map(|e| value_start + e),
+                };
+                if let Some(end) = end {
+                    text.replace_range(value_start..end, value);
+                }
+            }
+            ManifestMutation::Delete { at, len } => {
+                let start = at % text.len();
+                let end = (start + len).min(text.len());
+                if text.is_char_boundary(start) && text.is_char_boundary(end) {
+                    text.replace_range(start..end, "");
+                }
+            }
+        }
+    }
+    text
+}
+
+fn manifest_mutation() -> impl proptest::strategy::Strategy<Value = ManifestMutation> {
+    use proptest::prelude::*;
+    prop_oneof![
+        5 => (any::<usize>(), prop::sample::select(&ABSURD_NUMBERS[..]))
+            .prop_map(|(index, value)| ManifestMutation::Number { index, value }),
+        2 => (any::<usize>(), prop::sample::select(&ODD_TEXTS[..]))
+            .prop_map(|(index, value)| ManifestMutation::Text { index, value }),
+        1 => (any::<usize>(), 1usize..40)
+            .prop_map(|(at, len)| ManifestMutation::Delete { at, len }),
+        5 => (prop::sample::select(&SIZING_FIELDS[..]), prop::sample::select(&ABSURD_NUMBERS[..]))
+            .prop_map(|(key, value)| ManifestMutation::Field { key, value }),
+    ]
+}
+
+/// The campaign's manifest mutations, kept running (proptest): a fitted MLP value monitor, a
+/// nearest-neighbour novelty monitor and an ONNX monitor, with absurd dimensions, rules,
+/// rates, kinds, names and cut spans, are refused naming the manifest, or load and run on
+/// the arm's states. Never a panic or an allocation abort (which would end the process).
+#[test]
+fn a_mutated_manifest_is_refused_naming_it_or_loads_and_runs() {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+
+    let train = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    collect(train.path(), &[ProtocolKind::Demo], 40, 2);
+    let episodes = load(&episode_files(train.path()).expect("ls"), |_| {}).expect("load");
+    let mut manifests = Vec::new();
+    for kind in [MonitorKind::Value, MonitorKind::Novelty] {
+        let manifest = models
+            .path()
+            .join(format!("{}.monitor.json", <&str>::from(kind)));
+        let config = FitConfig {
+            hidden: vec![8],
+            epochs: 1,
+            ..FitConfig::new(kind)
+        };
+        let f = fit(&episodes, &config, &stem(&manifest), "train", |_| {}).expect("fit");
+        save(&manifest, &f.manifest, &f.weights).expect("save");
+        manifests.push(manifest);
+    }
+    let width = tests::lift_policy_width();
+    manifests.push(tests::write_onnx_monitor(
+        models.path(),
+        "onnx",
+        "value",
+        &vec![0.01; width],
+        &[0.0],
+    ));
+    let texts: Vec<String> = manifests
+        .iter()
+        .map(|m| std::fs::read_to_string(m).expect("read"))
+        .collect();
+    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::Demo, 0);
+    let mut states = Vec::new();
+    for _ in 0..5 {
+        let step = engine.step(None);
+        states.push(step.record.expect("a step").obs_state);
+    }
+
+    let mut runner = TestRunner::new(Config {
+        cases: 128,
+        ..Config::default()
+    });
+    let strategy = (
+        0..texts.len(),
+        prop::collection::vec(manifest_mutation(), 1..4),
+    );
+    let mutated_path = models.path().join("mutated.monitor.json");
+    let result = runner.run(&strategy, |(which, mutations)| {
+        let text = mutate_manifest(&texts[which], &mutations);
+        std::fs::write(&mutated_path, &text).expect("write");
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let file = MonitorFile::load(&mutated_path).map_err(|e| e.to_string())?;
+            let mut monitor = RuntimeMonitor::new(file, engine.env()).map_err(|e| e.to_string())?;
+            for state in &states {
+                let mut state = state.clone();
+                state.extend([0.0, 0.0, 0.1]); // the cube's offset, for monitors that read it
+                if let Err(e) = monitor.assess(&state) {
+                    return Err(e.to_string());
+                }
+            }
+            Ok(())
+        }));
+        prop_assert!(
+            outcome.is_ok(),
+            "a panic on {mutations:?} of {}",
+            manifests[which].display()
+        );
+        if let Ok(Err(message)) = outcome {
+            prop_assert!(message.contains("mutated.monitor.json"), "{message}");
+        }
+        Ok(())
+    });
+    if let Err(failure) = result {
+        panic!("{failure}");
+    }
+}
