@@ -361,10 +361,16 @@ impl RobotDescription {
                 message: e.to_string(),
             });
         }
-        let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
+        // Third-party parsing of an outside file: a panic in it is the file's fault.
+        let robot = std::panic::catch_unwind(|| urdf_rs::read_from_string(text))
+            .map_err(|_| UrdfError::Parse {
+                file: file.clone(),
+                message: "the URDF reader failed on it (it is malformed)".into(),
+            })?
+            .map_err(|e| UrdfError::Parse {
+                file: file.clone(),
+                message: e.to_string(),
+            })?;
         if robot.links.len() > MAX_LINKS {
             return Err(UrdfError::Parse {
                 file,

@@ -489,8 +489,22 @@ impl Env {
         let finite = |x: f32| if x.is_finite() { x } else { 0.0 };
         self.robot
             .drive_base(&mut self.world, finite(v), finite(omega));
-        for _ in 0..self.substeps {
-            self.world.step();
+        // The solver is third-party code fed an operator's robot: a panic in it ends the
+        // episode as a divergence (the world rebuilt, as its state is unknown), not the app.
+        let world = &mut self.world;
+        let substeps = self.substeps;
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            for _ in 0..substeps {
+                world.step();
+            }
+        }));
+        if let Err(panic) = stepped {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            return self.diverged(format!("the physics solver failed ({message})"), false);
         }
         // Once per control step: rapier clamps speeds (400 m/s, about 390 rad/s), so a
         // blow-up is still finite a control period later, and is caught here.
@@ -500,29 +514,7 @@ impl Env {
                 .robot
                 .link_of_body(body)
                 .map_or("an object".to_string(), |link| format!("link `{link}`"));
-            if !finite {
-                // Past saving where it is: back to the start, so that nothing read from
-                // the world from now on is not a number.
-                // (It built before, from the same description and seed.)
-                let step = self.step;
-                if self.reset(self.config.seed).is_ok() {
-                    self.step = step;
-                }
-            }
-            self.step += 1;
-            self.divergence = Some(format!(
-                "the physics diverged at step {}: {what} reached {problem}{}",
-                self.step - 1,
-                if finite {
-                    "; the world was stopped there"
-                } else {
-                    "; the world was put back at its start"
-                }
-            ));
-            return TaskStatus {
-                success: false,
-                failure: Some(FailureReason::PhysicsDiverged),
-            };
+            return self.diverged(format!("{what} reached {problem}"), finite);
         }
         self.step += 1;
         let view = RobotView {
@@ -533,6 +525,34 @@ impl Env {
             finger_colliders: &self.finger_colliders,
         };
         self.task.evaluate(&mut self.world, &view)
+    }
+
+    /// Ends the episode as `physics_diverged` for `why`: the world stays stopped where it is
+    /// when its state is still finite, and is put back at its start otherwise.
+    fn diverged(&mut self, why: String, finite: bool) -> TaskStatus {
+        if !finite {
+            // Past saving where it is: back to the start, so that nothing read from the
+            // world from now on is not a number. (It built before, from the same
+            // description and seed.)
+            let step = self.step;
+            if self.reset(self.config.seed).is_ok() {
+                self.step = step;
+            }
+        }
+        self.step += 1;
+        self.divergence = Some(format!(
+            "the physics diverged at step {}: {why}{}",
+            self.step - 1,
+            if finite {
+                "; the world was stopped there"
+            } else {
+                "; the world was put back at its start"
+            }
+        ));
+        TaskStatus {
+            success: false,
+            failure: Some(FailureReason::PhysicsDiverged),
+        }
     }
 
     /// Why the physics stopped, once it has diverged (which link, how); the world is at

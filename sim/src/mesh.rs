@@ -54,10 +54,14 @@ pub fn load_parts(path: &Path, scale: Vector) -> Result<Vec<MeshPart>, String> {
         check_binary_stl(&bytes)?;
     }
     // An OBJ's material library goes through the same checks.
-    let scene = mesh_loader::Loader::default()
-        .custom_reader(read_mesh_file)
-        .load_from_slice(&bytes, path)
-        .map_err(|e| e.to_string())?;
+    // Third-party parsing of an outside file: a panic in it is the file's fault.
+    let scene = std::panic::catch_unwind(|| {
+        mesh_loader::Loader::default()
+            .custom_reader(read_mesh_file)
+            .load_from_slice(&bytes, path)
+    })
+    .map_err(|_| "the mesh reader failed on it (it is malformed)".to_string())?
+    .map_err(|e| e.to_string())?;
     let mut parts = Vec::new();
     for (i, mesh) in scene.meshes.into_iter().enumerate() {
         let count = mesh.vertices.len() as u32;

@@ -520,8 +520,11 @@ const ODD_TEXTS: [&str; 8] = [
     "door",
 ];
 
+/// Byte ranges `(start, end)` in a text.
+type Spans = Vec<(usize, usize)>;
+
 /// Spans of the numbers and of the strings after a `:` in JSON `text`.
-fn json_spans(text: &str) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
+fn json_spans(text: &str) -> (Spans, Spans) {
     let bytes = text.as_bytes();
     let (mut numbers, mut strings) = (Vec::new(), Vec::new());
     let mut i = 0;
