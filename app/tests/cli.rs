@@ -758,3 +758,80 @@ fn monitors_are_not_fitted_or_evaluated_on_an_episode_whose_crc_fails() {
         "{shown}{stderr}"
     );
 }
+
+#[test]
+fn a_signal_while_recording_keeps_the_episode_as_abort_and_records_no_more() {
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let data = dir.path().join("data");
+        // Paced at real time, so the signal comes in the first of five episodes.
+        let child = tandem()
+            .args([
+                "record",
+                "--episodes",
+                "5",
+                "--speed",
+                "1",
+                "--cameras",
+                "none",
+            ])
+            .arg("--out")
+            .arg(&data)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("run tandem");
+        let started = Instant::now();
+        let recording = || {
+            std::fs::read_dir(&data)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .any(|e| e.file_name().to_string_lossy().ends_with(".mcap.part"))
+        };
+        while !recording() {
+            assert!(started.elapsed().as_secs() < 60, "record never started");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_secs(1));
+        let pid = libc::pid_t::try_from(child.id()).expect("a pid");
+        // SAFETY: sending a signal to the child this test started and has not reaped.
+        assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
+        let output = child.wait_with_output().expect("tandem exits");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        // Ended by its own error (exit 1), not by the signal.
+        assert_eq!(output.status.code(), Some(1), "signal {signal}: {stderr}");
+        assert!(
+            stderr.contains("interrupted:") && stderr.contains("labelled abort (closed)"),
+            "signal {signal}: {stderr}"
+        );
+        let left: Vec<String> = std::fs::read_dir(&data)
+            .expect("ls")
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|name| name.contains(".mcap"))
+            .collect();
+        let kept = episodes_in(&data);
+        assert_eq!(
+            kept.len(),
+            1,
+            "signal {signal}: one episode, no part: {left:?}"
+        );
+        assert_eq!(left.len(), 1, "signal {signal}: nothing else: {left:?}");
+        let file = tandem_episode::EpisodeFile::open(&kept[0]).expect("the kept episode reads");
+        let outcome = &file.outcome;
+        assert_eq!(
+            (outcome.termination.name(), outcome.failure_reason.as_str()),
+            ("abort", "closed"),
+            "signal {signal}"
+        );
+        assert!(outcome.num_steps >= 10, "signal {signal}: {outcome:?}");
+        let events = file.events().expect("events");
+        assert!(
+            events
+                .iter()
+                .any(|e| e.kind == tandem_episode::EventKind::OperatorStop),
+            "signal {signal}: no operator_stop event in {events:?}"
+        );
+    }
+}

@@ -2,7 +2,9 @@
 //! (`tandem record`) or only run (`tandem run`, the benchmarks). Headless there is no one to
 //! wait for, so an episode that pauses for a device, or whose cameras fail, is an error.
 
-use tandem_episode::{FinishedEpisode, WriteConfig, WriteError, WriterStopped};
+use tandem_episode::{
+    EventKind, FinishedEpisode, Label, Termination, WriteConfig, WriteError, WriterStopped,
+};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::FailureReason;
 
@@ -29,11 +31,30 @@ pub enum HeadlessError {
     Paused(String),
 }
 
+/// What a headless run does after a step: go on, or end the episode where it stands (a
+/// signal asked the command to stop). A step callback that returns nothing goes on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Next {
+    /// Step on.
+    #[default]
+    Continue,
+    /// End the episode after this step.
+    Stop,
+}
+
+impl From<()> for Next {
+    fn from((): ()) -> Self {
+        Next::Continue
+    }
+}
+
 /// How a headless episode went.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSummary {
-    /// How it ended.
+    /// How it ended (if [`Self::stopped`], how it stood when it was stopped).
     pub ending: Ending,
+    /// The caller stopped it before the task ended it.
+    pub stopped: bool,
     /// Control steps taken.
     pub steps: u32,
     /// Every failure the task detected, with its step.
@@ -57,11 +78,12 @@ pub struct RecordedEpisode {
 }
 
 /// Steps `engine` (as reset) to the end of its episode, recording every step into `recorder`
-/// when given; `on_step` sees every step (to pace, print or count).
-pub fn run_episode(
+/// when given; `on_step` sees every step (to pace, print or count) and may stop the episode
+/// there ([`Next::Stop`]).
+pub fn run_episode<N: Into<Next>>(
     engine: &mut Engine,
     mut recorder: Option<&mut EpisodeRecorder>,
-    mut on_step: impl FnMut(&Engine, &StepRecord),
+    mut on_step: impl FnMut(&Engine, &StepRecord) -> N,
 ) -> Result<RunSummary, HeadlessError> {
     let mut monitor_stopped = None;
     loop {
@@ -78,26 +100,32 @@ pub fn run_episode(
         let Some(record) = step.record else {
             return Err(HeadlessError::Paused(step.paused.unwrap_or_default()));
         };
-        on_step(engine, &record);
-        if let Some(ending) = record.ending {
-            return Ok(RunSummary {
-                ending,
-                steps: record.step + 1,
-                failures: engine.failures().to_vec(),
-                final_obs_state: record.obs_state,
-                monitor_stopped,
-            });
-        }
+        let next = on_step(engine, &record).into();
+        let (ending, stopped) = match record.ending {
+            Some(ending) => (ending, false),
+            None if next == Next::Stop => (engine.ending_so_far(), true),
+            None => continue,
+        };
+        return Ok(RunSummary {
+            ending,
+            stopped,
+            steps: record.step + 1,
+            failures: engine.failures().to_vec(),
+            final_obs_state: record.obs_state,
+            monitor_stopped,
+        });
     }
 }
 
 /// Runs `engine` (as reset) to the end of its episode and records it into `dataset`, with
-/// the label the task suggests and the protocol's checks.
-pub fn record_episode(
+/// the label the task suggests and the protocol's checks. An episode `on_step` stops is kept
+/// with every step taken, labelled `abort` (reason [`crate::CLOSED`], as a window closed on
+/// a take), with an `operator_stop` event saying why.
+pub fn record_episode<N: Into<Next>>(
     engine: &mut Engine,
     dataset: &Dataset,
     config: &WriteConfig,
-    on_step: impl FnMut(&Engine, &StepRecord),
+    on_step: impl FnMut(&Engine, &StepRecord) -> N,
 ) -> Result<RecordedEpisode, HeadlessError> {
     let specs = engine
         .cameras()
@@ -112,7 +140,23 @@ pub fn record_episode(
     } else {
         recorder.images_per_camera()
     };
-    let file = recorder.finish(suggested_label(summary.ending, "task"), engine.checks())?;
+    let label = if summary.stopped {
+        recorder.event(
+            summary.steps - 1,
+            engine.env().time(),
+            EventKind::OperatorStop,
+            "the command was asked to stop (SIGINT or SIGTERM)".into(),
+        )?;
+        Label {
+            success: false,
+            termination: Termination::Abort,
+            failure_reason: crate::CLOSED.into(),
+            labeler: "session".into(),
+        }
+    } else {
+        suggested_label(summary.ending, "task")
+    };
+    let file = recorder.finish(label, engine.checks())?;
     Ok(RecordedEpisode {
         file,
         summary,

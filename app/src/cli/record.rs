@@ -9,7 +9,7 @@ use clap::Args;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
-use tandem_session::headless::{RecordedEpisode, record_episode};
+use tandem_session::headless::{Next, RecordedEpisode, record_episode};
 
 use super::args::{Headless, VideoArgs, parse_compression, parse_speed, say};
 use crate::render_feed::{CameraPacing, RenderedFeed};
@@ -89,6 +89,7 @@ impl CameraChoice {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<()> {
+    crate::signals::install().context("installing the SIGTERM / SIGINT handlers")?;
     let seeds = super::jobs::seeds(args.seed, args.episodes)?;
     let mut spec = args.scenario.spec(args.seed);
     spec.dataset = args.out.clone();
@@ -169,7 +170,8 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
 }
 
 /// Records the episode of `seed` with `engine`, paced at `speed` × real time (0: as fast as
-/// possible).
+/// possible). Once a signal asked to finish ([`crate::signals`], installed by `record`), the
+/// episode being recorded is kept as `abort` (reason `closed`) and an error names it.
 pub(super) fn record_one(
     engine: &mut tandem_protocols::engine::Engine,
     dataset: &tandem_session::dataset::Dataset,
@@ -177,20 +179,36 @@ pub(super) fn record_one(
     seed: u64,
     speed: f64,
 ) -> anyhow::Result<RecordedEpisode> {
+    if crate::signals::close_requested() {
+        anyhow::bail!("interrupted before the episode of seed {seed}: it was not recorded");
+    }
     engine
         .reset(seed)
         .with_context(|| format!("resetting to seed {seed}"))?;
     let period = Duration::from_secs_f64(f64::from(engine.env().control_period()));
     let episode_start = Instant::now();
-    record_episode(engine, dataset, &spec.write, |_, record| {
+    let episode = record_episode(engine, dataset, &spec.write, |_, record| {
         if speed > 0.0 {
             let due = period.mul_f64(f64::from(record.step + 1) / speed);
             if let Some(wait) = due.checked_sub(episode_start.elapsed()) {
                 std::thread::sleep(wait);
             }
         }
+        if crate::signals::close_requested() {
+            Next::Stop
+        } else {
+            Next::Continue
+        }
     })
-    .with_context(|| format!("recording the episode of seed {seed}"))
+    .with_context(|| format!("recording the episode of seed {seed}"))?;
+    if episode.summary.stopped {
+        anyhow::bail!(
+            "interrupted: {} is kept with its {} steps, labelled abort (closed); no more episodes are recorded",
+            episode.file.path.display(),
+            episode.summary.steps
+        );
+    }
+    Ok(episode)
 }
 
 /// The line `record` prints for a recorded episode.

@@ -579,7 +579,7 @@ impl eframe::App for TandemApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
         release_widget_focus(ctx);
         self.sync();
-        if super::signals::close_requested() && !matches!(self.exit, ExitState::Closing) {
+        if crate::signals::close_requested() && !matches!(self.exit, ExitState::Closing) {
             // A clean close: the session finishes the open take as it shuts down.
             self.exit = ExitState::Closing;
             self.close_prompt.allow_close();

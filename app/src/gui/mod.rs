@@ -15,7 +15,6 @@
 //! - [`review`]: the label confirmation of a recorded episode;
 //! - [`close_prompt`]: the question when the window is closed with an episode open;
 //! - [`help`]: the key map overlay;
-//! - [`signals`]: SIGTERM and SIGINT as requests to close cleanly;
 //! - [`toasts`]: notices drawn over the viewport, fading out;
 //! - [`frame_stats`]: frame-time figures, printed headless with `--stats`.
 
@@ -36,7 +35,6 @@ mod policy_fit;
 mod replay;
 mod review;
 mod robot_error;
-mod signals;
 mod toasts;
 mod viewport;
 
@@ -228,7 +226,7 @@ fn parse_size(text: &str) -> Result<(u32, u32), String> {
 
 /// Opens the window and runs until it is closed (or `--frames` are drawn).
 pub fn run(args: GuiArgs) -> anyhow::Result<()> {
-    signals::install().context("installing the SIGTERM / SIGINT handlers")?;
+    crate::signals::install().context("installing the SIGTERM / SIGINT handlers")?;
     let (width, height) = args.size;
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()

@@ -1,7 +1,9 @@
-//! SIGTERM and SIGINT as requests to close the window cleanly: the session then finishes what
-//! it started (an open take is kept labelled `abort`, reason `closed`; the determinism checks
-//! are waited for) instead of dying with a `.mcap.part` and a half-written rewrite behind it.
-//! A second signal while the first is being handled ends the process at once.
+//! SIGTERM and SIGINT as requests to finish cleanly, for the commands that record: the window's
+//! session then finishes what it started (an open take is kept labelled `abort`, reason
+//! `closed`; the determinism checks are waited for), and `tandem record` keeps the episode
+//! being recorded the same way and records no more, instead of dying with a
+//! `.mcap.part` and a half-written rewrite behind it. A second signal while the first is being
+//! handled ends the process at once. Other commands keep the default: a signal ends them.
 
 use std::sync::Arc;
 use std::sync::OnceLock;
@@ -26,7 +28,7 @@ pub fn install() -> std::io::Result<()> {
     Ok(())
 }
 
-/// Whether a signal asked the window to close.
+/// Whether a signal asked the process to finish.
 pub fn close_requested() -> bool {
     REQUESTED.get().is_some_and(|f| f.load(Ordering::Relaxed))
 }
