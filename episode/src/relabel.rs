@@ -223,13 +223,9 @@ fn rewrite_in_place(
         rule,
         // A file written before labels were gets its first; otherwise only a change to
         // the labels (not a replay check's record) is a new revision.
-        revision: episode.labels_rule.map_or(1, |(_, r)| {
-            if labels_change {
-                r.saturating_add(1)
-            } else {
-                r
-            }
-        }),
+        revision: episode
+            .labels_rule
+            .map_or(1, |(_, r)| r.saturating_add(u32::from(labels_change))),
         success: outcome.success,
     };
     let temp = path.with_extension(RELABEL_EXTENSION);

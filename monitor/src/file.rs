@@ -309,17 +309,11 @@ impl MonitorFile {
     /// or infinity from the model is an error (a rule would never alarm on it).
     pub fn outputs(&self, features: &[f32]) -> Result<Outputs, MonitorError> {
         let outputs = self.raw_outputs(features)?;
-        for (name, value) in [
-            ("value", outputs.value),
-            ("failure probability", outputs.failure_probability),
-            ("novelty", outputs.novelty),
-        ] {
-            if let Some(v) = value.filter(|v| !v.is_finite()) {
-                return Err(MonitorError::BadFile {
-                    path: self.path.clone(),
-                    problem: format!("its model gave {v} for the {name}"),
-                });
-            }
+        if let Some((name, v)) = outputs.first_non_finite() {
+            return Err(MonitorError::BadFile {
+                path: self.path.clone(),
+                problem: format!("its model gave {v} for the {name}"),
+            });
         }
         Ok(outputs)
     }

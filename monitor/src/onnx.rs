@@ -185,16 +185,10 @@ impl Onnx {
         let outputs = onnx
             .run(&vec![0.0; n * history])
             .map_err(|e| format!("it does not run on the monitor's features: {e}"))?;
-        for (name, value) in [
-            ("value", outputs.value),
-            ("probs", outputs.failure_probability),
-            ("novelty", outputs.novelty),
-        ] {
-            if let Some(v) = value.filter(|v| !v.is_finite()) {
-                return Err(format!(
-                    "it gives {v} for `{name}` at the training mean (all features 0)"
-                ));
-            }
+        if let Some((name, v)) = outputs.first_non_finite() {
+            return Err(format!(
+                "it gives {v} for `{name}` at the training mean (all features 0)"
+            ));
         }
         Ok(onnx)
     }

@@ -31,6 +31,18 @@ pub struct Outputs {
 }
 
 impl Outputs {
+    /// The first output that is NaN or infinite, with its name ("value", "failure
+    /// probability", "novelty"): a rule would never alarm on it.
+    pub fn first_non_finite(&self) -> Option<(&'static str, f64)> {
+        [
+            ("value", self.value),
+            ("failure probability", self.failure_probability),
+            ("novelty", self.novelty),
+        ]
+        .into_iter()
+        .find_map(|(name, v)| v.filter(|v| !v.is_finite()).map(|v| (name, v)))
+    }
+
     /// ThriftyDAgger's risk: the failure probability, else `(1 − V) / 2`.
     pub fn risk(&self) -> Option<f64> {
         self.failure_probability

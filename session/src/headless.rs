@@ -2,9 +2,7 @@
 //! (`tandem record`) or only run (`tandem run`, the benchmarks). Headless there is no one to
 //! wait for, so an episode that pauses for a device, or whose cameras fail, is an error.
 
-use tandem_episode::{
-    EventKind, FinishedEpisode, Label, Termination, WriteConfig, WriteError, WriterStopped,
-};
+use tandem_episode::{EventKind, FinishedEpisode, WriteConfig, WriteError, WriterStopped};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::FailureReason;
 
@@ -119,8 +117,8 @@ pub fn run_episode<N: Into<Next>>(
 
 /// Runs `engine` (as reset) to the end of its episode and records it into `dataset`, with
 /// the label the task suggests and the protocol's checks. An episode `on_step` stops is kept
-/// with every step taken, labelled `abort` (reason [`crate::CLOSED`], as a window closed on
-/// a take), with an `operator_stop` event saying why.
+/// with every step taken, labelled as a window closed on a take ([`crate::closed_label`]),
+/// with an `operator_stop` event saying why.
 pub fn record_episode<N: Into<Next>>(
     engine: &mut Engine,
     dataset: &Dataset,
@@ -147,12 +145,7 @@ pub fn record_episode<N: Into<Next>>(
             EventKind::OperatorStop,
             "the command was asked to stop (SIGINT or SIGTERM)".into(),
         )?;
-        Label {
-            success: false,
-            termination: Termination::Abort,
-            failure_reason: crate::CLOSED.into(),
-            labeler: "session".into(),
-        }
+        crate::closed_label()
     } else {
         suggested_label(summary.ending, "task")
     };

@@ -24,5 +24,7 @@ pub mod spec;
 pub mod verify;
 
 pub use rewind::REWIND_HISTORY_S;
-pub use session::{CLOSED, Notice, REWOUND, Session, SessionError, SessionRequest, SessionState};
+pub use session::{
+    CLOSED, Notice, REWOUND, Session, SessionError, SessionRequest, SessionState, closed_label,
+};
 pub use spec::{SessionSpec, SpecError};

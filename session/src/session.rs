@@ -136,6 +136,17 @@ pub const REWOUND: &str = "rewound";
 /// signal, the end of a scripted run) before the operator kept or discarded it.
 pub const CLOSED: &str = "closed";
 
+/// The label of a take finished because the session (or a headless command) closed before
+/// anyone judged it: `abort`, reason [`CLOSED`], by the session.
+pub fn closed_label() -> Label {
+    Label {
+        success: false,
+        termination: Termination::Abort,
+        failure_reason: CLOSED.into(),
+        labeler: "session".into(),
+    }
+}
+
 /// A message for the operator: what was saved, what went wrong.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Notice {
@@ -611,12 +622,7 @@ impl Session {
             self.review(None, "the session closed while recording");
         }
         if matches!(self.stage, Stage::Review { .. }) {
-            self.keep(Label {
-                success: false,
-                termination: Termination::Abort,
-                failure_reason: CLOSED.into(),
-                labeler: "session".into(),
-            });
+            self.keep(closed_label());
         }
         let checked = self.replays.wait();
         for notice in checked {
