@@ -681,10 +681,7 @@ fn special_files_given_as_inputs_are_refused_at_once_not_blocked_on() {
 #[test]
 fn a_monitor_that_stops_while_recording_keeps_the_episode_and_exits_non_zero() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let width = tests::lift_policy_width();
-    // Finite at the training mean, infinite once the arm's state sums large enough.
-    let manifest =
-        tests::write_onnx_monitor(dir.path(), "overflow", "value", &vec![1e38; width], &[0.0]);
+    let manifest = tests::overflowing_onnx_monitor(dir.path());
     let data = dir.path().join("data");
     let (ok, shown, stderr) = run(&[
         "record",

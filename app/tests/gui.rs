@@ -705,10 +705,7 @@ fn a_monitor_loaded_from_the_bar_charts_live_asks_for_help_and_is_unloaded_for_a
 #[test]
 fn a_monitor_that_stops_midway_is_an_error_toast_and_the_robot_drives_on() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let width = tests::lift_policy_width();
-    // Finite at the training mean, infinite once the arm's state sums large enough.
-    let monitor =
-        tests::write_onnx_monitor(dir.path(), "overflow", "value", &vec![1e38; width], &[0.0]);
+    let monitor = tests::overflowing_onnx_monitor(dir.path());
     let mut harness = harness(GuiArgs {
         protocol: ProtocolKind::RobotGated,
         monitor: Some(monitor),

@@ -91,7 +91,7 @@ fn describe(kind: FileType) -> &'static str {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -113,6 +113,17 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&file).expect("read"), "new");
     }
 
+    /// A FIFO at `path` (nobody writes to it: opening it to read would block).
+    #[cfg(unix)]
+    pub(crate) fn make_fifo(path: &Path) -> std::path::PathBuf {
+        let made = std::process::Command::new("mkfifo")
+            .arg(path)
+            .status()
+            .expect("mkfifo");
+        assert!(made.success(), "mkfifo {}", path.display());
+        path.to_path_buf()
+    }
+
     #[test]
     fn only_a_regular_file_of_bounded_size_is_read() {
         let dir = tempfile::tempdir().expect("tempdir");
@@ -130,12 +141,7 @@ mod tests {
         #[cfg(unix)]
         {
             // A FIFO nobody writes to: refused at once, not blocked on.
-            let fifo = dir.path().join("fifo.urdf");
-            let made = std::process::Command::new("mkfifo")
-                .arg(&fifo)
-                .status()
-                .expect("mkfifo");
-            assert!(made.success());
+            let fifo = make_fifo(&dir.path().join("fifo.urdf"));
             let error = read_text(&fifo, 100).expect_err("a FIFO").to_string();
             assert!(error.contains("a FIFO"), "{error}");
         }

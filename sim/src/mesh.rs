@@ -221,12 +221,7 @@ Kd 0.1 0.2 0.9
         );
         #[cfg(unix)]
         {
-            let fifo = dir.path().join("fifo.stl");
-            let made = std::process::Command::new("mkfifo")
-                .arg(&fifo)
-                .status()
-                .expect("mkfifo");
-            assert!(made.success());
+            let fifo = crate::files::tests::make_fifo(&dir.path().join("fifo.stl"));
             let error = load(&fifo, Vector::new(1.0, 1.0, 1.0)).expect_err("refused");
             assert!(error.contains("a FIFO"), "{error}");
         }

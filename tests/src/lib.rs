@@ -138,6 +138,19 @@ fn write_manifest(path: &Path, manifest: &serde_json::Value) -> PathBuf {
     path.to_path_buf()
 }
 
+/// An ONNX value monitor for the built-in arm at lift that runs at the training mean (so it
+/// loads) and gives infinity once the arm's state sums large enough, partway through an
+/// episode: a monitor that stops while it runs. Returns the manifest's path.
+pub fn overflowing_onnx_monitor(dir: &Path) -> PathBuf {
+    write_onnx_monitor(
+        dir,
+        "overflow",
+        "value",
+        &vec![1e38; lift_policy_width()],
+        &[0.0],
+    )
+}
+
 /// The state width of the built-in arm at lift with the cube's offset (what
 /// [`write_onnx_policy`]'s policies read).
 pub fn lift_policy_width() -> usize {

@@ -20,8 +20,22 @@ use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::dataset::Dataset;
-use tandem_session::headless::record_episode;
+use tandem_session::headless::{RecordedEpisode, record_episode};
 use tandem_sim::task::TaskKind;
+
+/// The lift episode of `seed` under robot-gated DAgger, watched by the monitor at
+/// `manifest` and recorded into `dataset` (a monitor that stops is in its summary).
+fn record_watched(manifest: &Path, dataset: &Dataset, seed: u64) -> RecordedEpisode {
+    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, seed);
+    let monitor = RuntimeMonitor::new(
+        MonitorFile::load(manifest).expect("the monitor loads"),
+        engine.env(),
+    )
+    .expect("the monitor fits the lift arm");
+    engine.set_monitor(Box::new(monitor));
+    record_episode(&mut engine, dataset, &WriteConfig::default(), |_, _| {})
+        .expect("the episode records")
+}
 
 /// Records `n` episodes of each protocol, from `seed` on, into `dir`.
 fn collect(dir: &Path, protocols: &[ProtocolKind], seed: u64, n: u64) {
@@ -209,13 +223,7 @@ fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help()
     let (dataset, _) = Dataset::open(data.path(), "lift", "robot_gated").expect("dataset");
     let mut asked = 0;
     for seed in 600..604 {
-        let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, seed);
-        let monitor =
-            RuntimeMonitor::new(MonitorFile::load(&manifest).expect("load"), engine.env())
-                .expect("the monitor fits the lift arm");
-        engine.set_monitor(Box::new(monitor));
-        let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
-            .expect("record");
+        let recorded = record_watched(&manifest, &dataset, seed);
         let file = EpisodeFile::open(&recorded.file.path).expect("open");
         let steps = file.steps().expect("steps");
         let samples = file.monitor().expect("monitor");
@@ -267,15 +275,7 @@ fn a_monitor_in_the_engine_writes_its_samples_and_makes_the_robot_ask_for_help()
     thrifty.write(&thrifty_path).expect("write");
     let mut judged = 0;
     for seed in 600..604 {
-        let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, seed);
-        let monitor = RuntimeMonitor::new(
-            MonitorFile::load(&thrifty_path).expect("load"),
-            engine.env(),
-        )
-        .expect("fits");
-        engine.set_monitor(Box::new(monitor));
-        let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
-            .expect("record");
+        let recorded = record_watched(&thrifty_path, &dataset, seed);
         let file = EpisodeFile::open(&recorded.file.path).expect("open");
         for (step, sample) in file
             .steps()
@@ -419,19 +419,10 @@ fn an_onnx_monitor_that_cannot_run_is_refused_and_one_that_fails_midway_is_an_ev
 
     // Runs at the mean, overflows once the robot's state sums large enough: it stops at
     // that step, which the file says in an event; the episode is recorded whole without it.
-    let overflowing =
-        tests::write_onnx_monitor(dir, "overflow", "value", &vec![1e38; width], &[0.0]);
+    let overflowing = tests::overflowing_onnx_monitor(dir);
     let data = tempfile::tempdir().expect("tempdir");
     let (dataset, _) = Dataset::open(data.path(), "lift", "robot_gated").expect("dataset");
-    let mut engine = tests::engine(TaskKind::Lift, ProtocolKind::RobotGated, 3);
-    let monitor = RuntimeMonitor::new(
-        MonitorFile::load(&overflowing).expect("it runs at the mean"),
-        engine.env(),
-    )
-    .expect("fits the lift arm");
-    engine.set_monitor(Box::new(monitor));
-    let recorded = record_episode(&mut engine, &dataset, &WriteConfig::default(), |_, _| {})
-        .expect("the episode records without its monitor");
+    let recorded = record_watched(&overflowing, &dataset, 3);
     let stopped = recorded
         .summary
         .monitor_stopped
