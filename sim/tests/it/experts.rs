@@ -6,7 +6,7 @@
     reason = "a test stops at the first thing that is not as it should be"
 )]
 
-mod common;
+use crate::common;
 
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::Ending;

@@ -1,6 +1,6 @@
 //! End-effector control: a held twist moves the tool by the commanded displacement.
 
-mod common;
+use crate::common;
 
 use rapier3d::prelude::*;
 use tandem_command::{CommandFrame, TeleopCommand};

@@ -1,6 +1,6 @@
 //! Joint motors reach their targets under gravity.
 
-mod common;
+use crate::common;
 
 use tandem_sim::task::TaskKind;
 

@@ -7,7 +7,7 @@
     reason = "a test stops at the first thing that is not as it should be"
 )]
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -1,7 +1,7 @@
 //! The episode file round trip: every field of every topic, metadata record and attachment
 //! comes back as written, through the summary and the indexes.
 
-mod common;
+use crate::common;
 
 use foxglove::messages::{CameraCalibration, FrameTransforms, JointStates, PoseInFrame, RawImage};
 use strum::IntoEnumIterator;

@@ -1,6 +1,6 @@
 //! The expert's grasp holds: lifted 10 cm and held 5 s with less than 5 mm slip.
 
-mod common;
+use crate::common;
 
 use tandem_command::TeleopCommand;
 use tandem_sim::expert::{Expert, ExpertConfig};

@@ -1,7 +1,7 @@
 //! Crash recovery, relabelling, listing and damaged files: nothing recorded is lost, nothing
 //! panics, every error names the file.
 
-mod common;
+use crate::common;
 
 use std::fs;
 use std::path::Path;

@@ -1,6 +1,6 @@
 //! Random operator commands never produce NaNs, panics or joints outside their limits.
 
-mod common;
+use crate::common;
 
 use rand::{Rng, SeedableRng};
 use strum::IntoEnumIterator;

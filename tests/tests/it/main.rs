@@ -1,0 +1,11 @@
+//! The crate's integration tests, one module per file in one binary: every test binary
+//! links the whole dependency tree, so one per crate keeps the test build short.
+
+mod branch;
+mod export;
+mod monitors;
+mod pipeline;
+mod playback;
+mod policies;
+mod protocols;
+mod replay;
