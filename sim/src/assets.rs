@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::Pose;
 use crate::profile::BaseKind;
 
 /// The `assets/` folder of this repository (robots, scenes, device mappings).
@@ -40,8 +41,10 @@ pub enum BuiltinRobot {
 /// What the simulator needs to know about a robot beyond its URDF.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobotSetup {
-    /// The link whose origin is the tool centre point.
+    /// The link whose origin is the tool centre point (moved by `tool_offset`).
     pub tcp_link: String,
+    /// Where the tool centre point is in `tcp_link`'s frame, when not at its origin.
+    pub tool_offset: Option<Pose>,
     /// The driver joint of a parallel gripper (the other finger mimics it).
     pub gripper_joint: Option<String>,
     /// Home posture: joint name and position, for the arm joints.
@@ -51,6 +54,8 @@ pub struct RobotSetup {
     pub cameras: Vec<(String, String)>,
     /// Whether the robot is bolted down or drives on a base.
     pub base: BaseKind,
+    /// Where the lift's cube starts, when not where the built-in arm has it.
+    pub lift_layout: Option<crate::task::lift::Layout>,
 }
 
 /// The Panda's "ready" posture: tool pointing down in front of the base.
@@ -90,6 +95,8 @@ impl BuiltinRobot {
         }
         RobotSetup {
             tcp_link: "tcp".to_string(),
+            tool_offset: None,
+            lift_layout: None,
             gripper_joint: Some("finger_joint1".to_string()),
             home,
             cameras,

@@ -189,28 +189,18 @@ impl ArmController {
             if error.norm() < 1e-5 {
                 break;
             }
-            let jjt = &j * j.transpose();
-            let manipulability = jjt.determinant().max(0.0).sqrt();
             let p = &self.params;
-            let singular = if manipulability < p.manipulability_threshold {
-                1.0 - manipulability / p.manipulability_threshold
+            let dq = if (1..6).contains(&n) {
+                // Fewer joints than a pose has freedoms (LeRobot's five-joint SO-100): the tool's
+                // position first, its orientation as well as what is left allows.
+                let jd = DMatrix::from_fn(6, n, |r, c| j[(r, c)]);
+                position_first(&jd, &error, p)
             } else {
-                0.0
+                self.full_pose_step(&j, &error, dt)
             };
-            let lambda2 = p.min_damping.powi(2) + (p.max_damping * singular).powi(2);
-            let Some(chol) = (jjt + Matrix6::identity() * lambda2).cholesky() else {
+            let Some(dq) = dq else {
                 return;
             };
-            // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, from one 6×6 inverse.
-            let jt_inv = j.transpose() * chol.inverse();
-            let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| jt_inv[(r, c)]);
-            let mut dq = &pinv * DVector::from_column_slice(error.as_slice());
-            let posture = DVector::from_fn(n, |k, _| {
-                self.home.get(k).map(|h| h - self.targets[k]).unwrap_or(0.0) * p.nullspace_gain * dt
-            });
-            let jd = DMatrix::from_fn(6, n, |r, c| j[(r, c)]);
-            let nullspace = DMatrix::<f32>::identity(n, n) - &pinv * jd;
-            dq += nullspace * posture;
             for k in 0..n {
                 let spec = &robot.joints()[self.arm_joints[k]];
                 let max_step = spec.max_velocity * dt;
@@ -221,6 +211,38 @@ impl ArmController {
             }
         }
         // Anti-windup: never let the desired pose run away from what the arm can reach.
+        self.limit_windup(world, robot);
+    }
+
+    /// One damped-least-squares step on the whole pose (six or more joints), with the
+    /// nullspace pulled towards the home posture.
+    fn full_pose_step(
+        &self,
+        j: &rapier3d::prelude::nalgebra::Matrix6xX<f32>,
+        error: &Vector6<f32>,
+        dt: f32,
+    ) -> Option<DVector<f32>> {
+        let n = self.arm_joints.len();
+        let jjt = j * j.transpose();
+        let manipulability = jjt.determinant().max(0.0).sqrt();
+        let p = &self.params;
+        let lambda2 = damping(manipulability, p);
+        let chol = (jjt + Matrix6::identity() * lambda2).cholesky()?;
+        // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, from one 6×6 inverse.
+        let jt_inv = j.transpose() * chol.inverse();
+        let pinv: DMatrix<f32> = DMatrix::from_fn(n, 6, |r, c| jt_inv[(r, c)]);
+        let mut dq = &pinv * DVector::from_column_slice(error.as_slice());
+        let posture = DVector::from_fn(n, |k, _| {
+            self.home.get(k).map(|h| h - self.targets[k]).unwrap_or(0.0) * p.nullspace_gain * dt
+        });
+        let jd = DMatrix::from_fn(6, n, |r, c| j[(r, c)]);
+        let nullspace = DMatrix::<f32>::identity(n, n) - &pinv * jd;
+        dq += nullspace * posture;
+        Some(dq)
+    }
+
+    /// Clamps the desired pose to within a step's reach of the pose the targets achieve.
+    fn limit_windup(&mut self, world: &World, robot: &Robot) {
         let achieved = self.target_tool_pose(world, robot);
         let lag = self.desired.translation - achieved.translation;
         self.desired.translation =
@@ -250,6 +272,51 @@ impl ArmController {
     }
 }
 
+/// The squared damping of a least-squares step at this manipulability: the minimum, rising
+/// towards the maximum as the manipulability falls below its threshold.
+fn damping(manipulability: f32, p: &IkParams) -> f32 {
+    let singular = if manipulability < p.manipulability_threshold {
+        1.0 - manipulability / p.manipulability_threshold
+    } else {
+        0.0
+    };
+    p.min_damping.powi(2) + (p.max_damping * singular).powi(2)
+}
+
+/// A damped pseudo-inverse `Aᵀ (A Aᵀ + λ² I)⁻¹` of a wide matrix `a` (rows ≤ columns).
+fn damped_pinv(a: &DMatrix<f32>, lambda2: f32) -> Option<DMatrix<f32>> {
+    let rows = a.nrows();
+    let inverse = (a * a.transpose() + DMatrix::identity(rows, rows) * lambda2).try_inverse()?;
+    Some(a.transpose() * inverse)
+}
+
+/// One least-squares step for an arm with fewer than six joints (the controller's, and the
+/// reach measured for a profile): the position error first
+/// (damped as the full solve is, on the position's manipulability), then the orientation
+/// error within the motions that leave the position alone.
+pub(crate) fn position_first(
+    j: &DMatrix<f32>,
+    error: &Vector6<f32>,
+    p: &IkParams,
+) -> Option<DVector<f32>> {
+    let n = j.ncols();
+    let jp = j.rows(0, 3).into_owned();
+    let jo = j.rows(3, 3).into_owned();
+    let e_lin = DVector::from_column_slice(&error.as_slice()[0..3]);
+    let e_ang = DVector::from_column_slice(&error.as_slice()[3..6]);
+    let manipulability = (&jp * jp.transpose()).determinant().max(0.0).sqrt();
+    let jp_pinv = damped_pinv(&jp, damping(manipulability, p))?;
+    let dq_position = &jp_pinv * e_lin;
+    // The motions that leave the position alone, from the exact pseudo-inverse (a damped
+    // one leaks orientation corrections into the position, which then stalls short).
+    let exact = jp.clone().pseudo_inverse(1e-6).ok()?;
+    let nullspace = DMatrix::<f32>::identity(n, n) - exact * &jp;
+    let jo_free = &jo * &nullspace;
+    let jo_pinv = damped_pinv(&jo_free, p.max_damping.powi(2))?;
+    let dq_orientation = &nullspace * (jo_pinv * (e_ang - &jo * &dq_position));
+    Some(dq_position + dq_orientation)
+}
+
 /// A parallel gripper driven through one (driver) joint; the other fingers follow by mimic.
 #[derive(Clone, Debug)]
 pub struct GripperController {
@@ -274,7 +341,8 @@ enum Opening {
     /// A revolute driver moving a linkage (UFactory's, Robotiq's grippers): the opening is
     /// the distance between the two finger pads less its value closed, tabulated over the
     /// driver's range from the description's kinematics: `(driver position, opening)`,
-    /// ordered by position, the opening changing steadily along it.
+    /// ordered by position, the opening changing steadily along it. A single revolute jaw
+    /// (an SO-100's) has the same table, read from the jaws' geometry ([`crate::jaw`]).
     Linkage(Vec<[f32; 2]>),
 }
 
@@ -303,6 +371,11 @@ impl GripperController {
             .map(|(i, _)| i)
             .collect();
         let opening = match description.joints[driver_description].kind {
+            JointKind::Revolute { .. }
+                if crate::jaw::is_single_jaw(description, driver_description) =>
+            {
+                Opening::Linkage(crate::jaw::measure(description, driver_description)?.table)
+            }
             JointKind::Revolute { .. } => Opening::Linkage(linkage_table(
                 description,
                 driver_description,

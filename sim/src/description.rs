@@ -422,6 +422,51 @@ impl RobotDescription {
         pose
     }
 
+    /// The description with a massless link fixed to `link` at `offset`, and its index: the
+    /// tool centre point a profile's `tool_offset` puts where the URDF has no link (named
+    /// `tandem_tool`, or with a number after it if the URDF has a link of that name).
+    pub fn with_tool_frame(&self, link: usize, offset: Pose) -> (Self, usize) {
+        let mut d = self.clone();
+        let name = std::iter::once("tandem_tool".to_string())
+            .chain((2..).map(|k| format!("tandem_tool_{k}")))
+            .find(|n| d.link_index(n).is_none())
+            .unwrap_or_default();
+        d.links.push(LinkDescription {
+            name: name.clone(),
+            inertial: None,
+            visuals: Vec::new(),
+            collisions: Vec::new(),
+        });
+        let child = d.links.len() - 1;
+        d.joints.push(JointDescription {
+            name: format!("{name}_joint"),
+            kind: JointKind::Fixed,
+            parent: link,
+            child,
+            origin: offset,
+            effort: f32::INFINITY,
+            velocity: f32::INFINITY,
+            damping: 0.0,
+            mimic: None,
+        });
+        (d, child)
+    }
+
+    /// Gives each of `links` that has no collision shape its visual ones to collide with (a
+    /// gripper's jaws drawn but left out of the URDF's collisions cannot hold anything), and
+    /// names the links it changed.
+    pub fn collide_as_drawn(&mut self, links: &[usize]) -> Vec<String> {
+        let mut changed = Vec::new();
+        for &l in links {
+            let link = &mut self.links[l];
+            if link.collisions.is_empty() && !link.visuals.is_empty() {
+                link.collisions = link.visuals.clone();
+                changed.push(link.name.clone());
+            }
+        }
+        changed
+    }
+
     /// Link indices from the root to `link`, inclusive.
     pub fn chain_to(&self, link: usize) -> Vec<usize> {
         let mut chain = vec![link];

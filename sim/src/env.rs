@@ -107,6 +107,17 @@ pub enum EnvError {
     /// A URDF robot was chosen without giving its path.
     #[error("no URDF file given: type or pick the path of a URDF file first")]
     NoUrdfPath,
+    /// The robot is too small for the task's object: its gripper opens less than the cube
+    /// is wide, or its tool reaches too little of the table.
+    #[error("{}: too small for the {task} task: {why}", file.display())]
+    TooSmall {
+        /// The URDF file.
+        file: std::path::PathBuf,
+        /// The task's name.
+        task: &'static str,
+        /// What falls short, with the figures.
+        why: String,
+    },
     /// The gripper cannot be driven as one (a linkage that does not open steadily).
     #[error("{}: {why}", file.display())]
     Gripper {
@@ -199,7 +210,32 @@ impl LoadedRobot {
         if task.needs_mobile_base() && self.profile.profile.base != BaseKind::Mobile {
             return Err(unsuitable("a mobile base"));
         }
+        if task == TaskKind::Lift
+            && let Some(layout) = &self.profile.profile.lift
+        {
+            check_lift_reach(&self.description.source, layout)?;
+        }
         Ok(())
+    }
+}
+
+/// Refuses a lift layout whose measured reach across the table is shorter than the cube,
+/// with the figures.
+fn check_lift_reach(
+    urdf: &std::path::Path,
+    layout: &crate::task::lift::Layout,
+) -> Result<(), EnvError> {
+    let cube = 2.0 * crate::task::lift::CUBE_HALF;
+    match layout.reach {
+        Some([near, far]) if far - near < cube => Err(EnvError::TooSmall {
+            file: urdf.to_path_buf(),
+            task: TaskKind::Lift.name(),
+            why: format!(
+                "pointing down at the cube's height its tool reaches only {near:.2}–{far:.2} m from its base, less than the {:.0} mm cube",
+                cube * 1000.0
+            ),
+        }),
+        _ => Ok(()),
     }
 }
 
@@ -280,7 +316,8 @@ pub struct Env {
     arm: ArmController,
     gripper: Option<GripperController>,
     tcp_link: usize,
-    finger_colliders: Vec<ColliderHandle>,
+    /// Each finger's colliders (a single jaw's fixed jaw is a finger too).
+    finger_colliders: Vec<Vec<ColliderHandle>>,
     substeps: u32,
     step: u32,
     divergence: Option<String>,
@@ -307,6 +344,9 @@ impl Env {
                 loaded.check_task(task)?;
                 let setup = loaded.profile.profile.setup();
                 let mut env = Self::with_robot(config, Arc::new(loaded.description), setup)?;
+                if task == TaskKind::Lift {
+                    env.check_gripper_fits_cube()?;
+                }
                 env.profile = Some(loaded.profile);
                 Ok(env)
             }
@@ -353,6 +393,7 @@ impl Env {
         for (_, link) in &setup.cameras {
             description.link_index(link).ok_or_else(|| missing(link))?;
         }
+        let (description, tcp_link) = Self::fitted_out(description, &setup, tcp_link);
         let (world, robot, task, arm, gripper, finger_colliders) =
             Self::build_scene(&config, &description, &setup, tcp_link)?;
         let scene = task.scene_cameras();
@@ -385,6 +426,56 @@ impl Env {
         })
     }
 
+    /// The description as the setup drives it: the tool point a profile offsets becomes a
+    /// link of its own (so the controller, the recorded frames and the views all use it),
+    /// and a gripper's links without collision shapes collide as drawn.
+    fn fitted_out(
+        description: Arc<RobotDescription>,
+        setup: &RobotSetup,
+        tcp_link: usize,
+    ) -> (Arc<RobotDescription>, usize) {
+        let gripper = setup
+            .gripper_joint
+            .as_deref()
+            .and_then(|g| description.joint_index(g))
+            .map(|g| crate::profile::gripper_links(&description, g))
+            .unwrap_or_default();
+        let bare = gripper
+            .iter()
+            .any(|&l| description.links[l].collisions.is_empty());
+        if setup.tool_offset.is_none() && !bare {
+            return (description, tcp_link);
+        }
+        let mut d = (*description).clone();
+        d.collide_as_drawn(&gripper);
+        match setup.tool_offset {
+            Some(offset) => {
+                let (d, tool) = d.with_tool_frame(tcp_link, offset);
+                (Arc::new(d), tool)
+            }
+            None => (Arc::new(d), tcp_link),
+        }
+    }
+
+    /// Refuses an operator's robot whose gripper opens less than the lift's cube is wide (with
+    /// 2 mm to spare). (Its reach is checked with the task, from the profile; `robot check`
+    /// builds the lift scene around any arm, to see how it drives.)
+    fn check_gripper_fits_cube(&self) -> Result<(), EnvError> {
+        let cube = 2.0 * crate::task::lift::CUBE_HALF;
+        match &self.gripper {
+            Some(g) if g.max_width < cube + 0.002 => Err(EnvError::TooSmall {
+                file: self.description.source.clone(),
+                task: TaskKind::Lift.name(),
+                why: format!(
+                    "its gripper opens {:.0} mm, and the cube is {:.0} mm wide",
+                    g.max_width * 1000.0,
+                    cube * 1000.0
+                ),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     #[allow(clippy::type_complexity)]
     fn build_scene(
         config: &EnvConfig,
@@ -398,13 +489,16 @@ impl Env {
             Task,
             ArmController,
             Option<GripperController>,
-            Vec<ColliderHandle>,
+            Vec<Vec<ColliderHandle>>,
         ),
         EnvError,
     > {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
         let mut world = World::new(config.physics_dt);
-        let (mut task, mount) = Task::build(config.task, &mut world, &mut rng);
+        let layout = setup
+            .lift_layout
+            .unwrap_or(crate::task::lift::Layout::BUILTIN);
+        let (mut task, mount) = Task::build(config.task, &mut world, &mut rng, &layout);
         let robot = Robot::build(&mut world, description.clone(), mount)?;
         // Home posture for the arm; every other joint at zero, the gripper open.
         let mut q = vec![0.0; robot.joints().len()];
@@ -441,18 +535,14 @@ impl Env {
         }
         robot.set_posture(&mut world, &q);
         let arm = ArmController::new(&world, &robot, tcp_link, &q, config.ik);
-        let finger_colliders = gripper
-            .as_ref()
+        let finger_colliders = setup
+            .gripper_joint
+            .as_deref()
+            .and_then(|g| description.joint_index(g))
             .map(|g| {
-                g.fingers
-                    .iter()
-                    .flat_map(|&f| {
-                        robot
-                            .link_colliders(
-                                robot.description.joints[robot.joints()[f].description_index].child,
-                            )
-                            .to_vec()
-                    })
+                crate::profile::gripper_links(description, g)
+                    .into_iter()
+                    .map(|link| robot.link_colliders(link).to_vec())
                     .collect()
             })
             .unwrap_or_default();

@@ -3,7 +3,8 @@
 //! - [`description`]: robots read from URDF and validated ([`mesh`] loads their meshes,
 //!   [`xacro`] expands what a URDF may still hold of xacro);
 //! - [`profile`]: what a robot needs beyond its URDF (tool, home, gripper, base), read from a
-//!   profile or inferred; [`robot_check`] drives the teleop pattern and reports it;
+//!   profile or inferred ([`jaw`] measures a single-jaw gripper); [`robot_check`] drives the
+//!   teleop pattern and reports it;
 //! - [`world`]: the rapier world, stepped at a fixed physics rate, with snapshots;
 //! - [`robot`]: a description built into the world as a multibody with joint motors;
 //! - [`control`]: the teleop command and the controllers that turn it into joint targets;
@@ -19,6 +20,7 @@ pub mod description;
 pub mod env;
 pub mod expert;
 pub mod files;
+pub mod jaw;
 pub mod mesh;
 pub mod profile;
 pub mod robot;

@@ -13,15 +13,21 @@ use rapier3d::prelude::nalgebra;
 use serde::{Deserialize, Serialize};
 
 use crate::assets::RobotSetup;
+use crate::control::IkParams;
 use crate::description::{JointKind, RobotDescription};
+use crate::task::lift::{CUBE_HALF, Layout};
 use crate::{Pose, Vector};
 
 /// A robot profile as written in `NAME.tandem.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotProfile {
-    /// The link whose origin is the tool centre point.
+    /// The link whose origin is the tool centre point (offset by `tool_offset`).
     pub tcp_link: String,
+    /// The tool centre point in `tcp_link`'s frame, where no link of the URDF sits there (a
+    /// single-jaw gripper's grasp point between its jaws); absent: `tcp_link`'s origin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_offset: Option<ToolOffset>,
     /// Home posture: joint name → position (rad or m). Joints not named start at zero.
     #[serde(default)]
     pub home: BTreeMap<String, f32>,
@@ -35,14 +41,49 @@ pub struct RobotProfile {
     /// x right, y down).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub cameras: BTreeMap<String, String>,
+    /// Where the lift task's cube starts, when the built-in region is out of the robot's
+    /// reach (inferred from the reach measured from the home posture).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift: Option<Layout>,
 }
 
-/// A parallel gripper: one joint drives it, the other fingers mimic it.
+/// A pose in a link's frame as a URDF `<origin>` writes it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolOffset {
+    /// Translation (m).
+    pub xyz: [f32; 3],
+    /// Roll, pitch, yaw (rad), applied about x, then y, then z (URDF's convention).
+    #[serde(default)]
+    pub rpy: [f32; 3],
+}
+
+impl ToolOffset {
+    /// The offset as a pose.
+    pub fn pose(&self) -> Pose {
+        let [r, p, y] = self.rpy;
+        Pose::from_parts(Vector::from(self.xyz), crate::description::rpy(r, p, y))
+    }
+
+    /// The offset of `pose`, rounded to 0.1 mm and 0.001 rad as a profile writes it.
+    pub fn of(pose: Pose) -> Self {
+        let (yaw, pitch, roll) = pose.rotation.to_euler(rapier3d::glamx::EulerRot::ZYX);
+        let round = |v: f32, unit: f32| (v / unit).round() * unit;
+        Self {
+            xyz: pose.translation.to_array().map(|v| round(v, 1e-4)),
+            rpy: [roll, pitch, yaw].map(|v| round(v, 1e-3)),
+        }
+    }
+}
+
+/// A gripper: one joint drives it, and the other fingers mimic it or are fixed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GripperProfile {
-    /// The driver joint: prismatic (its upper limit is open, its lower closed) or revolute
-    /// moving a linkage (open and closed are read from the fingers' kinematics).
+    /// The driver joint: prismatic (its upper limit is open, its lower closed), revolute
+    /// moving a linkage (open and closed are read from the fingers' kinematics), or one jaw,
+    /// revolute or prismatic, against a jaw fixed to its parent link (its opening read from
+    /// the jaws' geometry, see [`crate::jaw`]).
     pub joint: String,
 }
 
@@ -159,9 +200,12 @@ impl RobotProfile {
         let body = toml::to_string_pretty(self).unwrap_or_default();
         format!(
             "# Tandem robot profile: what the simulator needs beyond the URDF.\n\
-             # tcp_link: the tool centre point; [home]: joint = position (rad or m);\n\
-             # [gripper] joint: the driver, prismatic or a revolute linkage (other fingers mimic it);\n\
-             # base: fixed | mobile; [cameras]: name = optical-frame link.\n{body}"
+             # tcp_link: the tool centre point, [tool_offset] xyz, rpy: where it is in that link;\n\
+             # [home]: joint = position (rad or m);\n\
+             # [gripper] joint: the driver, prismatic, a revolute linkage (other fingers mimic it)\n\
+             # or a single jaw against a fixed one;\n\
+             # base: fixed | mobile; [cameras]: name = optical-frame link;\n\
+             # [lift] cube_x, cube_y: where the cube starts (m), when nearer than the built-in arm's.\n{body}"
         )
     }
 
@@ -169,6 +213,7 @@ impl RobotProfile {
     pub fn setup(&self) -> RobotSetup {
         RobotSetup {
             tcp_link: self.tcp_link.clone(),
+            tool_offset: self.tool_offset.map(|o| o.pose()),
             gripper_joint: self.gripper.as_ref().map(|g| g.joint.clone()),
             home: self.home.iter().map(|(j, q)| (j.clone(), *q)).collect(),
             cameras: self
@@ -177,6 +222,7 @@ impl RobotProfile {
                 .map(|(c, l)| (c.clone(), l.clone()))
                 .collect(),
             base: self.base,
+            lift_layout: self.lift,
         }
     }
 
@@ -255,10 +301,11 @@ impl ResolvedProfile {
         let file = explicit
             .map(Path::to_path_buf)
             .or_else(|| beside.is_file().then_some(beside));
-        let warnings = inertia_warnings(d);
+        let mut warnings = inertia_warnings(d);
         if let Some(file) = file {
             let profile = RobotProfile::load(&file)?;
             profile.check(d, &file)?;
+            warnings.extend(gripper_warnings(d, &profile));
             return Ok(Self {
                 profile,
                 source: ProfileSource::File(file),
@@ -278,6 +325,7 @@ impl ResolvedProfile {
         } else {
             None
         };
+        warnings.extend(gripper_warnings(d, &profile));
         Ok(Self {
             profile,
             source: ProfileSource::Inferred { srdf },
@@ -290,7 +338,20 @@ impl ResolvedProfile {
 /// A profile inferred from the URDF alone, and what was inferred from what.
 pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
     let mut notes = Vec::new();
-    let gripper = infer_gripper(d);
+    let (gripper, jaw) = match infer_gripper(d) {
+        Some(Gripper::Driver(g)) => (Some(g), None),
+        Some(Gripper::Jaw(g)) => match crate::jaw::measure(d, g) {
+            Ok(jaw) => (Some(g), Some(jaw)),
+            Err(why) => {
+                notes.push(format!(
+                    "gripper: joint `{}` looks like a single jaw, but {why}",
+                    d.joints[g].name
+                ));
+                (None, None)
+            }
+        },
+        None => (None, None),
+    };
     // A finger: carried by the driver or by one of its followers.
     let in_gripper = |link: usize| {
         gripper.is_some_and(|g| {
@@ -301,10 +362,16 @@ pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
         })
     };
     let wheels = wheel_joints(d);
-    let tcp = infer_tcp(d, gripper, &wheels, &in_gripper);
+    let (tcp, named) = infer_tcp(d, gripper, &wheels, &in_gripper);
     let tcp_name = d.links[tcp].name.clone();
-    notes.push(match gripper {
-        Some(g) => format!(
+    notes.push(match (gripper, &jaw) {
+        (Some(g), Some(jaw)) => format!(
+            "gripper: single jaw `{}` (revolute) against a jaw fixed to `{}`, opening {:.0} mm (measured from their geometry)",
+            d.joints[g].name,
+            d.links[d.joints[g].parent].name,
+            jaw.table.iter().map(|[_, w]| *w).fold(0.0, f32::max) * 1000.0
+        ),
+        (Some(g), None) => format!(
             "gripper: {} joint `{}`{}",
             match d.joints[g].kind {
                 JointKind::Revolute { .. } => "revolute (linkage)",
@@ -316,9 +383,16 @@ pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
                 n => format!(" with {n} mimic joint(s)"),
             }
         ),
-        None => "gripper: none (no prismatic finger, or revolute joint with mimic followers, after the wrist)".to_string(),
+        (None, _) => "gripper: none (no prismatic finger, revolute joint with mimic followers, or single jaw named like one, after the wrist)".to_string(),
     });
-    notes.push(format!("tcp_link: `{tcp_name}`"));
+    // A single jaw's tool point is between the jaws, where the URDF has no link.
+    let tool_offset = jaw.filter(|_| !named).map(|jaw| jaw.grasp);
+    notes.push(match tool_offset {
+        Some(_) => {
+            format!("tcp_link: `{tcp_name}`, offset to the middle of the jaws' gap (tool_offset)")
+        }
+        None => format!("tcp_link: `{tcp_name}`"),
+    });
     let base = if wheels.len() >= 2 {
         let names: Vec<&str> = wheels.iter().map(|&j| d.joints[j].name.as_str()).collect();
         notes.push(format!(
@@ -331,19 +405,51 @@ pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
         BaseKind::Fixed
     };
     let arm = arm_joints(d, tcp);
+    // The home posture is scored on the tool point itself.
+    let (tooled, tool) = match tool_offset {
+        Some(offset) => {
+            let (tooled, tool) = d.with_tool_frame(tcp, offset);
+            (std::borrow::Cow::Owned(tooled), tool)
+        }
+        None => (std::borrow::Cow::Borrowed(d), tcp),
+    };
     let home = if arm.is_empty() {
         notes.push("home: no arm joints between the root and the tool".to_string());
         BTreeMap::new()
     } else {
-        let (q, how) = infer_home(d, tcp, &arm);
+        let (q, how) = infer_home(&tooled, tool, &arm);
         notes.push(format!("home: {how}"));
         arm.iter()
             .zip(q)
             .map(|(&j, q)| (d.joints[j].name.clone(), q))
             .collect()
     };
+    let lift = (base == BaseKind::Fixed && !arm.is_empty())
+        .then(|| {
+            let q: Vec<f32> = arm
+                .iter()
+                .map(|&j| home.get(&d.joints[j].name).copied().unwrap_or(0.0))
+                .collect();
+            lift_layout(&tooled, tool, &arm, &q)
+        })
+        .flatten();
+    if let Some(layout) = &lift {
+        notes.push(format!(
+            "lift: the cube starts nearer the base (x {:.2}–{:.2} m, y {:.2}–{:.2} m): the tool reaches the table {} from it",
+            layout.cube_x[0],
+            layout.cube_x[1],
+            layout.cube_y[0],
+            layout.cube_y[1],
+            layout
+                .reach
+                .map(|[lo, hi]| format!("{lo:.2}–{hi:.2} m"))
+                .unwrap_or_default()
+        ));
+    }
     let profile = RobotProfile {
         tcp_link: tcp_name,
+        tool_offset: tool_offset.map(ToolOffset::of),
+        lift,
         home,
         gripper: gripper.map(|g| GripperProfile {
             joint: d.joints[g].name.clone(),
@@ -379,11 +485,54 @@ fn is_leaf(d: &RobotDescription, link: usize) -> bool {
         .any(|j| j.is_movable() && d.chain_to(j.child).contains(&link) && j.child != link)
 }
 
+/// An inferred gripper's driver joint.
+enum Gripper {
+    /// Fingers that move with the driver (prismatic, or a linkage of mimic joints).
+    Driver(usize),
+    /// One revolute jaw against a fixed one.
+    Jaw(usize),
+}
+
+/// Names of links or joints that say "this moves a jaw".
+const JAW_NAMES: [&str; 4] = ["jaw", "finger", "gripper", "grip"];
+
 /// A gripper's driver, below at least one other movable joint (after the wrist), mimicking
 /// none: a prismatic finger with nothing movable below it (a Panda hand), or a revolute
 /// joint that at least two others mimic with nothing below it but its followers (a
-/// linkage, as UFactory's and Robotiq's); the one with the most mimic followers first.
-fn infer_gripper(d: &RobotDescription) -> Option<usize> {
+/// linkage, as UFactory's and Robotiq's), the one with the most mimic followers first; else
+/// the one revolute joint with nothing movable below it whose name or child link's name says
+/// jaw, finger or gripper (a single jaw, LeRobot's SO-100: a hand has many such joints, and
+/// is no gripper).
+fn infer_gripper(d: &RobotDescription) -> Option<Gripper> {
+    let after_wrist = |j: &crate::description::JointDescription| {
+        d.chain_to(j.parent)
+            .iter()
+            .filter_map(|&l| d.parent_joint(l))
+            .any(|p| p.is_movable())
+    };
+    if let Some(driver) = infer_finger_driver(d, &after_wrist) {
+        return Some(Gripper::Driver(driver));
+    }
+    let named = |j: &crate::description::JointDescription| {
+        let names = [j.name.to_lowercase(), d.links[j.child].name.to_lowercase()];
+        names
+            .iter()
+            .any(|n| JAW_NAMES.iter().any(|jaw| n.contains(jaw)))
+    };
+    let mut jaws = (0..d.joints.len()).filter(|&j| {
+        crate::jaw::is_single_jaw(d, j) && after_wrist(&d.joints[j]) && named(&d.joints[j])
+    });
+    match (jaws.next(), jaws.next()) {
+        (Some(j), None) => Some(Gripper::Jaw(j)),
+        _ => None,
+    }
+}
+
+/// A driver whose fingers move with it: see [`infer_gripper`].
+fn infer_finger_driver(
+    d: &RobotDescription,
+    after_wrist: &dyn Fn(&crate::description::JointDescription) -> bool,
+) -> Option<usize> {
     let only_followers_below = |driver: usize| {
         d.joints.iter().enumerate().all(|(k, j)| {
             !j.is_movable()
@@ -403,14 +552,49 @@ fn infer_gripper(d: &RobotDescription) -> Option<usize> {
             } => mimics_of(d, *i) >= 2 && only_followers_below(*i),
             _ => false,
         })
-        .filter(|(_, j)| {
-            d.chain_to(j.parent)
-                .iter()
-                .filter_map(|&l| d.parent_joint(l))
-                .any(|p| p.is_movable())
-        })
+        .filter(|(_, j)| after_wrist(j))
         .max_by_key(|(i, _)| (mimics_of(d, *i), std::cmp::Reverse(*i)))
         .map(|(i, _)| i)
+}
+
+/// The links a gripper grips with: the driver's and its followers' child links, and for a
+/// single jaw the link its fixed jaw is part of.
+pub fn gripper_links(d: &RobotDescription, driver: usize) -> Vec<usize> {
+    let mut links: Vec<usize> = d
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(k, j)| *k == driver || j.mimic.is_some_and(|(t, _, _)| t == driver))
+        .map(|(_, j)| j.child)
+        .collect();
+    if crate::jaw::is_single_jaw(d, driver) {
+        links.push(d.joints[driver].parent);
+    }
+    links
+}
+
+/// Gripper links with no collision shapes: they collide as drawn (see
+/// [`RobotDescription::collide_as_drawn`]), which the operator should know.
+fn gripper_warnings(d: &RobotDescription, profile: &RobotProfile) -> Vec<String> {
+    let Some(driver) = profile
+        .gripper
+        .as_ref()
+        .and_then(|g| d.joint_index(&g.joint))
+    else {
+        return Vec::new();
+    };
+    let bare: Vec<String> = gripper_links(d, driver)
+        .into_iter()
+        .filter(|&l| d.links[l].collisions.is_empty() && !d.links[l].visuals.is_empty())
+        .map(|l| format!("`{}`", d.links[l].name))
+        .collect();
+    if bare.is_empty() {
+        return Vec::new();
+    }
+    vec![format!(
+        "gripper link(s) {} have no collision shapes: they collide as drawn (their visual shapes' convex hulls)",
+        bare.join(", ")
+    )]
 }
 
 /// Wheels: continuous joints whose child link is a leaf, not mimicking anything.
@@ -428,14 +612,16 @@ fn wheel_joints(d: &RobotDescription) -> Vec<usize> {
         .collect()
 }
 
-/// The tool link: a link named like one (outside the gripper's fingers), else the link the
-/// gripper hangs from, else the far end of the longest chain.
+/// The tool link, and whether it was named like one: a link named like one (outside the
+/// gripper's fingers), else the link the gripper hangs from, else the palm of a hand (the
+/// deepest link three or more movable chains start from), else the far end of the longest
+/// chain.
 fn infer_tcp(
     d: &RobotDescription,
     gripper: Option<usize>,
     wheels: &[usize],
     in_gripper: &dyn Fn(usize) -> bool,
-) -> usize {
+) -> (usize, bool) {
     let on_wheel = |link: usize| {
         wheels
             .iter()
@@ -450,14 +636,38 @@ fn infer_tcp(
             .map(|rank| (rank, std::cmp::Reverse(d.chain_to(l).len()), l))
     });
     if let Some((_, _, l)) = named.min() {
-        return l;
+        return (l, true);
     }
     if let Some(g) = gripper {
-        return d.joints[g].parent;
+        return (d.joints[g].parent, false);
     }
-    candidates
+    // A chain that moves: a joint from `link` with a movable joint in its subtree (a wheel's
+    // is the base's, not a finger's).
+    let moving_chains = |link: usize| {
+        d.joints
+            .iter()
+            .enumerate()
+            .filter(|(k, j)| j.parent == link && !wheels.contains(k))
+            .filter(|(_, j)| {
+                d.joints.iter().enumerate().any(|(k, below)| {
+                    below.is_movable()
+                        && !wheels.contains(&k)
+                        && d.chain_to(below.child).contains(&j.child)
+                })
+            })
+            .count()
+    };
+    let palm = candidates
+        .clone()
+        .filter(|&l| moving_chains(l) >= 3)
+        .max_by_key(|&l| (d.chain_to(l).len(), std::cmp::Reverse(l)));
+    if let Some(palm) = palm {
+        return (palm, false);
+    }
+    let far_end = candidates
         .max_by_key(|&l| (d.chain_to(l).len(), std::cmp::Reverse(l)))
-        .unwrap_or(0)
+        .unwrap_or(0);
+    (far_end, false)
 }
 
 /// The movable, non-mimic joints from the root to `tcp`, in order.
@@ -556,47 +766,150 @@ fn infer_home(d: &RobotDescription, tcp: usize, arm: &[usize]) -> (Vec<f32>, Str
 }
 
 /// How far the tool can jog from `q` in its worst direction of ±x, ±y, ±z (up to
-/// [`ROOM_M`]): damped least-squares steps within the joint limits, stopped when the motion
-/// leaves its line or the tool would go below the base.
+/// [`ROOM_M`]).
 fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q: &[f32]) -> f32 {
-    const STEP: f32 = 0.015;
-    let start = tool_pose(d, tcp, arm, q).translation;
-    let directions = [
+    [
         Vector::X,
         -Vector::X,
         Vector::Y,
         -Vector::Y,
         Vector::Z,
         -Vector::Z,
-    ];
-    directions
+    ]
+    .iter()
+    .map(|&dir| jog(d, tcp, arm, bounds, q, dir, ROOM_M).0)
+    .fold(f32::INFINITY, f32::min)
+}
+
+/// Jogs the tool from `q` along `dir` (a unit vector) by up to `distance` (m), its orientation
+/// held as the teleop controller holds it: damped least-squares steps within the joint
+/// limits, stopped when the motion leaves its line or the tool would go below the base.
+/// How far it went, and the posture it ended in.
+fn jog(
+    d: &RobotDescription,
+    tcp: usize,
+    arm: &[usize],
+    bounds: &[[f32; 2]],
+    q: &[f32],
+    dir: Vector,
+    distance: f32,
+) -> (f32, Vec<f32>) {
+    const STEP: f32 = 0.015;
+    let start = tool_pose(d, tcp, arm, q).translation;
+    let mut qk = q.to_vec();
+    let mut moved = 0.0f32;
+    // Whole steps, the last one shorter (a distance a hair over a whole number of steps
+    // takes no extra sliver of a step).
+    let steps = (distance / STEP - 1e-3).ceil().max(0.0) as usize;
+    for k in 1..=steps {
+        let step = (distance - (k - 1) as f32 * STEP).min(STEP);
+        let j = pose_jacobian(d, tcp, arm, &qk);
+        let twist = nalgebra::Vector6::new(dir.x, dir.y, dir.z, 0.0, 0.0, 0.0) * step;
+        let dq = if arm.len() < 6 {
+            // As the controller drives an arm this short: position first.
+            let j = nalgebra::DMatrix::from_fn(6, arm.len(), |r, c| j[(r, c)]);
+            let Some(dq) = crate::control::position_first(&j, &twist, &IkParams::default()) else {
+                break;
+            };
+            dq
+        } else {
+            let jjt = &j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
+            let Some(inverse) = jjt.try_inverse() else {
+                break;
+            };
+            j.transpose() * inverse * twist
+        };
+        let mut next = qk.clone();
+        for (k, v) in next.iter_mut().enumerate() {
+            *v = (*v + dq[k]).clamp(bounds[k][0], bounds[k][1]);
+        }
+        let p = tool_pose(d, tcp, arm, &next).translation;
+        let along = (p - start).dot(dir);
+        let off_line = ((p - start) - dir * along).length();
+        if p.z < 0.02 || along <= moved || off_line > 0.2 * along {
+            break;
+        }
+        moved = along;
+        qk = next;
+    }
+    (moved, qk)
+}
+
+/// Heights (m above the table) the lift's tool works at: the grasp, and the hover above it.
+const LIFT_HEIGHTS: [f32; 2] = [CUBE_HALF + 0.01, CUBE_HALF + 0.11];
+/// Room (m) kept between the cube's start region and the edge of the reach.
+const REACH_MARGIN: f32 = 0.03;
+
+/// The lift's cube region for a robot whose reach does not cover the built-in one: the tool
+/// is lowered from home `q` to the grasp and the hover heights and jogged towards and away
+/// from the base there (pointing down, as the expert works); the region is centred in the
+/// radial reach both heights share, as deep as it allows up to the built-in's 15 cm, up to
+/// twice as wide, every corner inside the reach. `None` when the built-in region is in
+/// reach.
+fn lift_layout(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Option<Layout> {
+    let bounds: Vec<[f32; 2]> = arm
         .iter()
-        .map(|&dir| {
-            let mut qk = q.to_vec();
-            let mut moved = 0.0f32;
-            for _ in 0..(ROOM_M / STEP).round() as usize {
-                // The tool's orientation held, as the teleop controller holds it.
-                let j = pose_jacobian(d, tcp, arm, &qk);
-                let jjt = &j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
-                let Some(inverse) = jjt.try_inverse() else {
-                    break;
-                };
-                let twist = nalgebra::Vector6::new(dir.x, dir.y, dir.z, 0.0, 0.0, 0.0);
-                let dq = j.transpose() * inverse * twist * STEP;
-                for (k, v) in qk.iter_mut().enumerate() {
-                    *v = (*v + dq[k]).clamp(bounds[k][0], bounds[k][1]);
-                }
-                let p = tool_pose(d, tcp, arm, &qk).translation;
-                let along = (p - start).dot(dir);
-                let off_line = ((p - start) - dir * along).length();
-                if p.z < 0.02 || along <= moved || off_line > 0.2 * along {
-                    break;
-                }
-                moved = along;
-            }
-            moved
-        })
-        .fold(f32::INFINITY, f32::min)
+        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
+        .collect();
+    let home = tool_pose(d, tcp, arm, q).translation;
+    let heading = Vector::new(home.x, home.y, 0.0).normalize_or(Vector::X);
+    let radius = |q: &[f32]| tool_pose(d, tcp, arm, q).translation.dot(heading);
+    let (mut lo, mut hi) = (0.0f32, f32::INFINITY);
+    for z in LIFT_HEIGHTS {
+        let dz = z - home.z;
+        let (went, at) = jog(d, tcp, arm, &bounds, q, Vector::Z * dz.signum(), dz.abs());
+        let r = radius(&at);
+        if went < dz.abs() - 0.015 {
+            // The tool cannot get down to the table in front of the base at all.
+            (lo, hi) = (r, r);
+            break;
+        }
+        let out = jog(d, tcp, arm, &bounds, &at, heading, 1.5).0;
+        let back = jog(d, tcp, arm, &bounds, &at, -heading, r).0;
+        lo = lo.max(r - back);
+        hi = hi.min(r + out);
+    }
+    let builtin = Layout::BUILTIN;
+    let far_corner = builtin.cube_x[1].hypot(builtin.cube_y[1]);
+    if lo <= builtin.cube_x[0] - REACH_MARGIN && hi >= far_corner + REACH_MARGIN {
+        return None;
+    }
+    // A box about the middle of the reach along the heading, deep along the axis nearer the
+    // heading (up to the built-in's 15 cm) and up to twice as wide across it, shrunk until
+    // every corner is inside the reach.
+    let centre = heading * (0.5 * (lo + hi));
+    let radial_is_x = heading.x.abs() >= heading.y.abs();
+    let mut deep =
+        ((hi - lo) / 2.0 - REACH_MARGIN).clamp(0.0, (builtin.cube_x[1] - builtin.cube_x[0]) / 2.0);
+    let mut wide = (2.0 * deep).min(builtin.cube_y[1]);
+    let inside = |deep: f32, wide: f32| {
+        let (hx, hy) = if radial_is_x {
+            (deep, wide)
+        } else {
+            (wide, deep)
+        };
+        [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)]
+            .iter()
+            .map(|&(sx, sy)| (centre.x + sx * hx).hypot(centre.y + sy * hy))
+            .all(|r| (lo + REACH_MARGIN / 2.0..=hi - REACH_MARGIN / 2.0).contains(&r))
+    };
+    while (deep > 0.0 || wide > 0.0) && !inside(deep, wide) {
+        wide = (wide - 0.005).max(0.0);
+        if wide == 0.0 {
+            deep = (deep - 0.005).max(0.0);
+        }
+    }
+    let (hx, hy) = if radial_is_x {
+        (deep, wide)
+    } else {
+        (wide, deep)
+    };
+    let round = |v: f32| (v * 1000.0).round() / 1000.0;
+    Some(Layout {
+        cube_x: [round(centre.x - hx), round(centre.x + hx)],
+        cube_y: [round(centre.y - hy), round(centre.y + hy)],
+        reach: Some([round(lo), round(hi.max(lo))]),
+    })
 }
 
 /// The tool pose's Jacobian at `q` by finite differences: rows 0-2 its position, rows 3-5

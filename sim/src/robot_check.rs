@@ -26,6 +26,10 @@ pub struct AxisCheck {
     pub achieved: f32,
     /// The share of the motion that went along the axis (1: a clean line).
     pub straightness: f32,
+    /// What stopped a tool push short of 90 % of the command: the joints at a limit (by
+    /// name), the links touching the scene, or a singularity; `None` when it went the
+    /// distance or nothing of these was found.
+    pub limited_by: Option<String>,
 }
 
 impl AxisCheck {
@@ -81,11 +85,15 @@ pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
         };
         hold(env, &command, steps, &mut divergence);
         let moved = env.tcp_pose().translation - start.translation;
+        let commanded = LINEAR_SPEED * PUSH_S;
         axes.push(AxisCheck {
             axis: name.to_string(),
-            commanded: LINEAR_SPEED * PUSH_S,
+            commanded,
             achieved: moved.dot(axis),
             straightness: straightness(moved.dot(axis), moved.length()),
+            limited_by: (moved.dot(axis) < SHORT * commanded)
+                .then(|| what_limits(env))
+                .flatten(),
         });
     }
     env.reset(seed)?;
@@ -102,6 +110,9 @@ pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
         commanded: ANGULAR_SPEED * PUSH_S,
         achieved: angle,
         straightness: straightness(angle, turned),
+        limited_by: (angle < SHORT * ANGULAR_SPEED * PUSH_S)
+            .then(|| what_limits(env))
+            .flatten(),
     });
     if env.robot().base_pose_2d(env.world()).is_some() {
         for (name, base) in [
@@ -126,6 +137,7 @@ pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
                     commanded: base[0] * PUSH_S,
                     achieved: forward,
                     straightness: straightness(forward, forward.hypot(sideways)),
+                    limited_by: None,
                 }
             } else {
                 AxisCheck {
@@ -136,6 +148,7 @@ pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
                         yaw - yaw0,
                         (yaw - yaw0).abs() + forward.hypot(sideways),
                     ),
+                    limited_by: None,
                 }
             });
         }
@@ -164,6 +177,84 @@ pub fn check(env: &mut Env) -> Result<RobotCheck, EnvError> {
         gripper,
         divergence,
     })
+}
+
+/// A push that achieves less than this share of its command is said to fall short.
+const SHORT: f32 = 0.9;
+/// How near (rad or m) beyond the controller's own margin a joint counts as at its limit.
+const AT_LIMIT: f32 = 0.01;
+/// A contact this close (m) or closer is touching.
+const TOUCH: f32 = 0.002;
+/// The arm's isotropy (smallest over largest singular value of the tool's position
+/// Jacobian) under which it is near a singularity.
+const SINGULAR: f32 = 0.05;
+
+/// Why the tool stopped where it is, as `tandem robot check` says it: the arm joints at a
+/// limit (the controller keeps them its margin inside), the robot's links that touch the
+/// scene, or a near-singular arm. (Self-collisions are not simulated, so they never stop a
+/// push.)
+fn what_limits(env: &Env) -> Option<String> {
+    let robot = env.robot();
+    let world = env.world();
+    let arm = env.arm();
+    let q = robot.joint_positions(world);
+    let margin = arm.params.limit_margin + AT_LIMIT;
+    let mut reasons = Vec::new();
+    let at_limit: Vec<String> = arm
+        .arm_joints
+        .iter()
+        .filter_map(|&k| {
+            let joint = &robot.joints()[k];
+            let [lo, hi] = joint.limits;
+            if q[k] <= lo + margin {
+                Some(format!("`{}` at its lower limit {lo:.2}", joint.name))
+            } else if q[k] >= hi - margin {
+                Some(format!("`{}` at its upper limit {hi:.2}", joint.name))
+            } else {
+                None
+            }
+        })
+        .collect();
+    if !at_limit.is_empty() {
+        reasons.push(format!("joint {}", at_limit.join(", joint ")));
+    }
+    let robot_colliders: std::collections::HashSet<_> = robot.colliders().collect();
+    let mut touching: Vec<String> = robot
+        .colliders()
+        .filter(|&c| {
+            world.colliders.iter().any(|(other, _)| {
+                !robot_colliders.contains(&other)
+                    && world.contact_gap(c, other).is_some_and(|gap| gap <= TOUCH)
+            })
+        })
+        .filter_map(|c| {
+            let body = world.colliders.get(c)?.parent()?;
+            robot.link_of_body(body).map(str::to_string)
+        })
+        .collect();
+    touching.dedup();
+    if !touching.is_empty() {
+        reasons.push(format!(
+            "link {} touching the scene",
+            touching
+                .iter()
+                .map(|l| format!("`{l}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if let Some((_, j)) =
+        robot.jacobian_at(world, arm.tcp_link, Pose::IDENTITY, &q, &arm.arm_joints)
+    {
+        let linear = j.fixed_rows::<3>(0).into_owned();
+        let eigen = (&linear * linear.transpose()).symmetric_eigenvalues();
+        let (lo, hi) = (eigen.min().max(0.0), eigen.max());
+        let isotropy = if hi > 0.0 { (lo / hi).sqrt() } else { 0.0 };
+        if isotropy < SINGULAR {
+            reasons.push(format!("near a singularity (isotropy {isotropy:.3})"));
+        }
+    }
+    (!reasons.is_empty()).then(|| reasons.join("; "))
 }
 
 fn hold(env: &mut Env, command: &TeleopCommand, steps: u32, divergence: &mut Option<String>) {

@@ -210,6 +210,19 @@ impl World {
             .is_some_and(|pair| pair.has_any_active_contact())
     }
 
+    /// The smallest gap (m, negative when they overlap) between two colliders' contact points
+    /// after the last step; `None` when the narrow phase holds none. (The contacts
+    /// [`Self::touching`] counts include ones predicted a little ahead, a centimetre or two
+    /// apart.)
+    pub fn contact_gap(&self, a: ColliderHandle, b: ColliderHandle) -> Option<f32> {
+        self.narrow_phase
+            .contact_pair(a, b)?
+            .manifolds()
+            .iter()
+            .flat_map(|m| m.points.iter().map(|p| p.dist))
+            .reduce(f32::min)
+    }
+
     /// Distance (m) from `point` to a collider's surface, 0 inside it; `None` for a collider
     /// that is not in the world.
     pub fn distance_to(&self, collider: ColliderHandle, point: Vector) -> Option<f32> {

@@ -25,8 +25,9 @@ enum RobotAction {
     Inspect {
         /// The URDF file.
         urdf: PathBuf,
-        /// A profile file, when it is not `NAME.tandem.toml` beside the URDF.
-        #[arg(long)]
+        /// A profile file, when it is not `NAME.tandem.toml` beside the URDF (also
+        /// `--robot-profile`, as `record` and `run` name it).
+        #[arg(long, visible_alias = "robot-profile")]
         profile: Option<PathBuf>,
         /// Write the profile to `NAME.tandem.toml` beside the URDF, to edit (an existing
         /// one is left alone).
@@ -38,8 +39,9 @@ enum RobotAction {
     Check {
         /// The URDF file.
         urdf: PathBuf,
-        /// A profile file, when it is not `NAME.tandem.toml` beside the URDF.
-        #[arg(long)]
+        /// A profile file, when it is not `NAME.tandem.toml` beside the URDF (also
+        /// `--robot-profile`, as `record` and `run` name it).
+        #[arg(long, visible_alias = "robot-profile")]
         profile: Option<PathBuf>,
     },
 }
@@ -135,12 +137,16 @@ fn check_robot(urdf: PathBuf, profile: Option<PathBuf>) -> anyhow::Result<()> {
             "m"
         };
         println!(
-            "  {:<12} {:>7.3} {unit:<3} {:>7.3} {unit:<3} {:>6.2}   {:>6.2}",
+            "  {:<12} {:>7.3} {unit:<3} {:>7.3} {unit:<3} {:>6.2}   {:>6.2}{}",
             axis.axis,
             axis.commanded,
             axis.achieved,
             axis.ratio(),
-            axis.straightness
+            axis.straightness,
+            axis.limited_by
+                .as_ref()
+                .map(|why| format!("   stopped by {why}"))
+                .unwrap_or_default()
         );
     }
     match report.gripper {

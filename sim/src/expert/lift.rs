@@ -49,6 +49,20 @@ fn down(yaw: f32) -> Rotation {
     Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
 }
 
+/// Whether the tool points down with the fingers across the cube's faces (`yaw`): within
+/// 0.05 rad, or, once the approach has lasted a second, within 0.12 rad of pointing down
+/// and 0.1 rad of the yaw (what an arm of five joints gets to: it cannot hold every
+/// orientation everywhere).
+fn aligned(tool: Rotation, yaw: f32, steps: u32) -> bool {
+    if (down(yaw) * tool.inverse()).to_scaled_axis().length() < 0.05 {
+        return true;
+    }
+    let tilt = (tool * Vector::Z).angle_between(-Vector::Z);
+    let quarter = std::f32::consts::FRAC_PI_2;
+    let yaw_error = (crate::robot::yaw_of(tool) - yaw).rem_euclid(quarter);
+    steps > 20 && tilt < 0.12 && yaw_error.min(quarter - yaw_error) < 0.1
+}
+
 /// The scripted `lift` expert.
 #[derive(Clone, Debug)]
 pub struct LiftExpert {
@@ -145,10 +159,7 @@ impl LiftExpert {
                 };
                 target = above(cube.translation.z + HOVER) + offset;
                 let close = (tcp.translation - target).length() < 0.012;
-                let aligned = (down(yaw) * tcp.rotation.inverse())
-                    .to_scaled_axis()
-                    .length()
-                    < 0.05;
+                let aligned = aligned(tcp.rotation, yaw, self.script.steps);
                 if close && aligned && self.script.steps > 3 {
                     self.grasp = Some((above(cube.translation.z) + offset, yaw));
                     self.script.set(Phase::Descend);

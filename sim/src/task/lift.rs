@@ -2,7 +2,8 @@
 //!
 //! Scene (world frame, z up): a table whose top is the plane z = 0 around the arm's base at the
 //! origin, spanning x ∈ [-0.25, 0.85], y ∈ [-0.4, 0.4]. The 5 cm cube starts at
-//! x ∈ [0.45, 0.60], y ∈ [-0.15, 0.15], yaw ∈ [-45°, 45°] (uniform, from the seed).
+//! x ∈ [0.45, 0.60], y ∈ [-0.15, 0.15], yaw ∈ [-45°, 45°] (uniform, from the seed); a robot
+//! whose reach does not cover that region gets a [`Layout`] of its own, nearer its base.
 //!
 //! Success: the cube's bottom is ≥ 10 cm above the table for 10 consecutive control steps.
 //! Failures: `missed_grasp` (gripper closed on nothing at the cube's height and lifted while
@@ -36,6 +37,30 @@ pub const CUBE_Y: [f32; 2] = [-0.15, 0.15];
 /// Cube start range of yaw about z (rad).
 pub const CUBE_YAW: [f32; 2] = [-std::f32::consts::FRAC_PI_4, std::f32::consts::FRAC_PI_4];
 
+/// Where the cube starts: the built-in arm's region, or one in an operator's robot's reach
+/// (its profile's `[lift]`, measured from its home posture when inferred).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Layout {
+    /// The cube's start range along x (m).
+    pub cube_x: [f32; 2],
+    /// The cube's start range along y (m).
+    pub cube_y: [f32; 2],
+    /// How far from the base (m) the tool was measured to reach pointing down at the cube's
+    /// height, nearest and farthest (for the record; absent in the built-in layout).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reach: Option<[f32; 2]>,
+}
+
+impl Layout {
+    /// The built-in arm's layout.
+    pub const BUILTIN: Layout = Layout {
+        cube_x: CUBE_X,
+        cube_y: CUBE_Y,
+        reach: None,
+    };
+}
+
 /// Colours of the table and the cube as the cameras see them.
 pub const TABLE_RGBA: [f32; 4] = [0.55, 0.42, 0.30, 1.0];
 /// Colour of the cube (RGBA in 0..1).
@@ -64,8 +89,13 @@ pub struct Lift {
 }
 
 impl Lift {
-    /// Builds the table and a cube at a random pose; the arm is bolted at the origin.
-    pub fn build(world: &mut World, rng: &mut impl rand::Rng) -> (Self, RootMount) {
+    /// Builds the table and a cube at a random pose in `layout`; the arm is bolted at the
+    /// origin.
+    pub fn build(
+        world: &mut World,
+        rng: &mut impl rand::Rng,
+        layout: &Layout,
+    ) -> (Self, RootMount) {
         let half = Vector::new(
             (TABLE_X[1] - TABLE_X[0]) / 2.0,
             (TABLE_Y[1] - TABLE_Y[0]) / 2.0,
@@ -82,8 +112,8 @@ impl Lift {
                 .friction(0.8)
                 .user_data(color_tag(TABLE_RGBA)),
         );
-        let x = uniform(rng, CUBE_X[0], CUBE_X[1]);
-        let y = uniform(rng, CUBE_Y[0], CUBE_Y[1]);
+        let x = uniform(rng, layout.cube_x[0], layout.cube_x[1]);
+        let y = uniform(rng, layout.cube_y[0], layout.cube_y[1]);
         let yaw = uniform(rng, CUBE_YAW[0], CUBE_YAW[1]);
         let cube = world.bodies.insert(
             RigidBodyBuilder::dynamic()
@@ -133,10 +163,11 @@ impl Lift {
     /// Whether every finger touches the cube.
     pub fn grasped(&self, world: &World, view: &RobotView) -> bool {
         !view.finger_colliders.is_empty()
-            && view
-                .finger_colliders
-                .iter()
-                .all(|&f| world.touching(f, self.cube_collider))
+            && view.finger_colliders.iter().all(|finger| {
+                finger
+                    .iter()
+                    .any(|&f| world.touching(f, self.cube_collider))
+            })
     }
 
     pub(super) fn evaluate(&mut self, world: &mut World, view: &RobotView) -> TaskStatus {

@@ -220,16 +220,22 @@ pub struct RobotView<'a> {
     pub gripper_width: f32,
     /// Commanded gripper opening (m), 0 without a gripper.
     pub gripper_target: f32,
-    /// Colliders of the fingers (for grasp detection).
-    pub finger_colliders: &'a [ColliderHandle],
+    /// Each finger's colliders (for grasp detection).
+    pub finger_colliders: &'a [Vec<ColliderHandle>],
 }
 
 impl Task {
-    /// Builds the task's scene into `world` from `rng`, and says where the robot goes.
-    pub fn build(kind: TaskKind, world: &mut World, rng: &mut impl rand::Rng) -> (Task, RootMount) {
+    /// Builds the task's scene into `world` from `rng` (the lift's cube in `lift_layout`),
+    /// and says where the robot goes.
+    pub fn build(
+        kind: TaskKind,
+        world: &mut World,
+        rng: &mut impl rand::Rng,
+        lift_layout: &lift::Layout,
+    ) -> (Task, RootMount) {
         match kind {
             TaskKind::Lift => {
-                let (task, mount) = lift::Lift::build(world, rng);
+                let (task, mount) = lift::Lift::build(world, rng, lift_layout);
                 (Task::Lift(task), mount)
             }
             TaskKind::Door => {

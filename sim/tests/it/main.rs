@@ -3,6 +3,7 @@
 
 mod common;
 mod determinism;
+mod example_robot_data;
 mod experts;
 mod grasp;
 mod ik;
