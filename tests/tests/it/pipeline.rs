@@ -141,13 +141,11 @@ fn steps_marked(dir: &Path) -> u32 {
 #[test]
 fn killed_mid_recording_the_episode_comes_back_from_its_part() {
     let dir = tempfile::tempdir().expect("tempdir");
+    // The child's name as the test harness knows it: its path below the test crate.
+    let module = module_path!().split_once("::").map_or("", |(_, m)| m);
+    let child_test = format!("{module}::child_records_until_killed");
     let mut child = Command::new(std::env::current_exe().expect("this test binary"))
-        .args([
-            "--exact",
-            "child_records_until_killed",
-            "--ignored",
-            "--nocapture",
-        ])
+        .args(["--exact", &child_test, "--ignored", "--nocapture"])
         .env(CHILD_DIR, dir.path())
         .spawn()
         .expect("start the child");
