@@ -13,6 +13,8 @@ use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
 const SPEED: f32 = 0.3;
+/// How long (s) an approach tries to line the fingers up with one pair of faces.
+const APPROACH_TRIES_S: f32 = 3.0;
 const GAIN: f32 = 5.0;
 const HOVER: f32 = 0.10;
 const LIFT: f32 = 0.16;
@@ -35,13 +37,50 @@ enum Phase {
 }
 
 /// The grasp yaw: the cube's yaw plus the multiple of 90° closest to the tool's yaw (the
-/// fingers across two faces, turning the tool as little as it can).
-fn grasp_yaw(tool: Rotation, cube: Rotation) -> f32 {
+/// fingers across two faces, turning the tool as little as it can), unless turning the tool
+/// that way would take the arm's last joint (the wrist's, which turns the tool's yaw when
+/// it points down) within [`WRIST_ROOM`] of a limit: then the nearest turn that does not.
+fn grasp_yaw(env: &Env, tool: Rotation, cube: Rotation) -> f32 {
     let tool_yaw = crate::robot::yaw_of(tool);
     let cube_yaw = crate::robot::yaw_of(cube);
     let quarter = std::f32::consts::FRAC_PI_2;
-    let k = ((tool_yaw - cube_yaw) / quarter).round();
-    cube_yaw + k * quarter
+    let nearest = ((tool_yaw - cube_yaw) / quarter).round();
+    let turn = |k: f32| {
+        let yaw = cube_yaw + k * quarter;
+        (
+            yaw,
+            (yaw - tool_yaw + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
+                - std::f32::consts::PI,
+        )
+    };
+    let fits = |turn: f32| {
+        wrist_after(env, turn)
+            .is_none_or(|(q, [lo, hi])| (lo + WRIST_ROOM..=hi - WRIST_ROOM).contains(&q))
+    };
+    [0.0, 1.0, -1.0, 2.0, -2.0]
+        .iter()
+        .map(|&dk| turn(nearest + dk))
+        .filter(|&(_, t)| fits(t))
+        .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+        .map_or(cube_yaw + nearest * quarter, |(yaw, _)| yaw)
+}
+
+/// Room (rad) the wrist keeps from its limits when the expert picks the yaw to grasp at.
+const WRIST_ROOM: f32 = 0.2;
+
+/// The arm's last joint's position after the tool turns `turn` (rad) about the vertical, and
+/// its limits; `None` without a revolute last joint.
+fn wrist_after(env: &Env, turn: f32) -> Option<(f32, [f32; 2])> {
+    let robot = env.robot();
+    let &last = env.arm().arm_joints.last()?;
+    let joint = &robot.joints()[last];
+    let description = &robot.description.joints[joint.description_index];
+    let crate::description::JointKind::Revolute { axis, .. } = description.kind else {
+        return None;
+    };
+    let axis = robot.link_pose(env.world(), description.child).rotation * axis;
+    let q = robot.joint_positions(env.world())[last];
+    Some((q + turn * axis.z, joint.limits))
 }
 
 /// The tool pointing down with this yaw.
@@ -71,6 +110,9 @@ pub struct LiftExpert {
     script: Script<Phase>,
     /// Grasp offset from the cube centre along the tool's x axis for the missed grasp (m).
     miss_offset: f32,
+    /// Quarter turns added to the grasp yaw: an approach that could not turn the fingers to
+    /// the faces in [`APPROACH_TRIES_S`] tries the next pair of faces.
+    turns: u32,
     /// Grasp point and yaw chosen at the start of the descent.
     grasp: Option<(Vector, f32)>,
 }
@@ -89,6 +131,7 @@ impl LiftExpert {
             noise,
             script: Script::new(phase, config.inject),
             miss_offset,
+            turns: 0,
             grasp: None,
         }
     }
@@ -115,7 +158,7 @@ impl LiftExpert {
             self.script.set(Phase::Lift);
         } else if over && !closed {
             let point = cube.translation;
-            self.grasp = Some((point, grasp_yaw(tcp.rotation, cube.rotation)));
+            self.grasp = Some((point, grasp_yaw(env, tcp.rotation, cube.rotation)));
             let at_grasp = (tcp.translation - (point + Vector::Z * 0.005)).length() < 0.006;
             self.script.set(if at_grasp {
                 Phase::Close
@@ -142,7 +185,8 @@ impl LiftExpert {
         let cube = task.cube_pose(env.world());
         let cube_height = cube.translation.z - CUBE_HALF;
         let tool_yaw = crate::robot::yaw_of(tcp.rotation);
-        let yaw = grasp_yaw(tcp.rotation, cube.rotation);
+        let yaw = grasp_yaw(env, tcp.rotation, cube.rotation)
+            + self.turns as f32 * std::f32::consts::FRAC_PI_2;
         let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
 
         let mut gripper = GripperCommand::Hold;
@@ -160,7 +204,13 @@ impl LiftExpert {
                 target = above(cube.translation.z + HOVER) + offset;
                 let close = (tcp.translation - target).length() < 0.012;
                 let aligned = aligned(tcp.rotation, yaw, self.script.steps);
-                if close && aligned && self.script.steps > 3 {
+                let tried = self.script.steps as f32 * env.control_period() > APPROACH_TRIES_S;
+                if tried && !(close && aligned) {
+                    // Not aligned in time (a wrist at its limit, an arm that cannot point
+                    // down there): the other pair of faces.
+                    self.turns = (self.turns + 1) % 4;
+                    self.script.set(Phase::Approach);
+                } else if close && aligned && self.script.steps > 3 {
                     self.grasp = Some((above(cube.translation.z) + offset, yaw));
                     self.script.set(Phase::Descend);
                 }

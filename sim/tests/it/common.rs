@@ -7,8 +7,9 @@
 #![allow(dead_code)]
 
 use tandem_command::{CommandFrame, TeleopCommand};
-use tandem_sim::env::{Env, EnvConfig};
+use tandem_sim::env::{Env, EnvConfig, RobotChoice};
 use tandem_sim::expert::{Expert, ExpertConfig};
+use tandem_sim::rollout::Ending;
 use tandem_sim::rollout::{EpisodeSummary, run_expert};
 use tandem_sim::task::{FailureReason, TaskKind};
 
@@ -36,6 +37,19 @@ pub fn run(
     )
     .expect("expert");
     run_expert(&mut env, &mut expert, |_| {})
+}
+
+/// Of `seeds`, those on which the scripted expert lifts the cube with the robot at `urdf`
+/// (its profile inferred, as `tandem record --urdf` drives it).
+pub fn seeds_lifted(urdf: &std::path::Path, seeds: std::ops::Range<u64>) -> Vec<u64> {
+    seeds
+        .filter(|&seed| {
+            let mut env = Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(urdf), seed)
+                .expect("the lift accepts the robot");
+            let mut expert = Expert::new(&env, ExpertConfig::default()).expect("expert");
+            run_expert(&mut env, &mut expert, |_| {}).ending == Ending::Success
+        })
+        .collect()
 }
 
 /// A twist command in `frame`.

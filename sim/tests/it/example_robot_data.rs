@@ -154,6 +154,16 @@ fn the_so_arms_single_jaw_is_found_and_opens_and_closes() {
 }
 
 #[test]
+fn the_expert_lifts_with_a_second_published_panda_on_18_of_20_seeds() {
+    let Some(robots) = robots_or_skip() else {
+        return;
+    };
+    let urdf = robots.join("panda_description/urdf/panda.urdf");
+    let lifted = crate::common::seeds_lifted(&urdf, 0..20);
+    assert!(lifted.len() >= 18, "lifted on seeds {lifted:?}");
+}
+
+#[test]
 fn a_hand_is_refused_for_want_of_a_gripper_with_its_tool_at_the_palm() {
     let Some(robots) = robots_or_skip() else {
         return;

@@ -34,6 +34,19 @@ fn pybullet_data() -> Option<PathBuf> {
     (output.status.success() && dir.is_dir()).then_some(dir)
 }
 
+/// `pybullet_data`'s folder, or `None` after saying the test skips (failing under CI).
+fn pybullet_data_or_skip() -> Option<PathBuf> {
+    let found = pybullet_data();
+    if found.is_none() {
+        assert!(
+            std::env::var_os("TANDEM_REQUIRE_PYTHON").is_none(),
+            "pybullet_data not found: pip install pybullet"
+        );
+        eprintln!("skipping: pybullet_data not found (pip install pybullet)");
+    }
+    found
+}
+
 /// The robot at `urdf` loaded as `tandem robot check` loads it, on the scene its base fits.
 fn checked(urdf: &Path) -> (LoadedRobot, RobotCheck) {
     let loaded = LoadedRobot::load(urdf, None).expect("loads");
@@ -57,12 +70,7 @@ fn ratio(report: &RobotCheck, axis: &str) -> f32 {
 
 #[test]
 fn published_robots_load_find_their_gripper_and_base_and_drive() {
-    let Some(data) = pybullet_data() else {
-        assert!(
-            std::env::var_os("TANDEM_REQUIRE_PYTHON").is_none(),
-            "pybullet_data not found: pip install pybullet"
-        );
-        eprintln!("skipping: pybullet_data not found (pip install pybullet)");
+    let Some(data) = pybullet_data_or_skip() else {
         return;
     };
 
@@ -116,4 +124,13 @@ fn published_robots_load_find_their_gripper_and_base_and_drive() {
     assert_eq!(husky.profile.profile.base, BaseKind::Mobile);
     assert!(ratio(&report, "base forward") > 0.7, "{report:#?}");
     assert!(ratio(&report, "base yaw") > 0.9, "{report:#?}");
+}
+
+#[test]
+fn the_expert_lifts_with_pybullets_panda_on_18_of_20_seeds() {
+    let Some(data) = pybullet_data_or_skip() else {
+        return;
+    };
+    let lifted = crate::common::seeds_lifted(&data.join("franka_panda/panda.urdf"), 0..20);
+    assert!(lifted.len() >= 18, "lifted on seeds {lifted:?}");
 }
