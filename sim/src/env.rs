@@ -109,7 +109,7 @@ pub enum EnvError {
     NoUrdfPath,
     /// The robot is too small for the task's object: its gripper opens less than the cube
     /// is wide, or its tool reaches too little of the table.
-    #[error("{}: too small for the {task} task: {why}", file.display())]
+    #[error("{}: cannot do the {task} task: {why}", file.display())]
     TooSmall {
         /// The URDF file.
         file: std::path::PathBuf,
@@ -231,7 +231,7 @@ fn check_lift_reach(
             file: urdf.to_path_buf(),
             task: TaskKind::Lift.name(),
             why: format!(
-                "pointing down at the cube's height its tool reaches only {near:.2}–{far:.2} m from its base, less than the {:.0} mm cube",
+                "from its home posture its tool, pointing down at the cube's height, reaches only {near:.2}–{far:.2} m from its base, less than the {:.0} mm cube (a [home] in its profile from which the tool can reach down to the table may do)",
                 cube * 1000.0
             ),
         }),

@@ -119,7 +119,7 @@ fn the_so_arms_single_jaw_is_found_and_opens_and_closes() {
             .expect("refused")
             .to_string();
         assert!(
-            refused.contains("too small for the lift task") && refused.contains("0.20–0.23 m"),
+            refused.contains("cannot do the lift task") && refused.contains("0.20–0.23 m"),
             "{refused}"
         );
         let report = check(&mut env).expect("checks");
