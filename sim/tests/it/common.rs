@@ -52,6 +52,31 @@ pub fn seeds_lifted(urdf: &std::path::Path, seeds: std::ops::Range<u64>) -> Vec<
         .collect()
 }
 
+/// A folder a Python package installs (robot makers' URDFs in a PyPI wheel): `var` if it is
+/// set, else what `python3 -c code` prints, if that is a folder; `None` after saying the
+/// test skips, which fails instead under CI (it sets `TANDEM_REQUIRE_PYTHON`). `package` is
+/// what `pip install` takes.
+pub fn python_folder_or_skip(var: &str, code: &str, package: &str) -> Option<std::path::PathBuf> {
+    let found = std::env::var_os(var)
+        .map(std::path::PathBuf::from)
+        .or_else(|| {
+            let output = std::process::Command::new("python3")
+                .args(["-c", code])
+                .output()
+                .ok()?;
+            let dir = std::path::PathBuf::from(String::from_utf8(output.stdout).ok()?.trim());
+            (output.status.success() && dir.is_dir()).then_some(dir)
+        });
+    if found.is_none() {
+        assert!(
+            std::env::var_os("TANDEM_REQUIRE_PYTHON").is_none(),
+            "{package} not found: pip install {package}"
+        );
+        eprintln!("skipping: {package} not found (pip install {package})");
+    }
+    found
+}
+
 /// A twist command in `frame`.
 pub fn twist(linear: [f32; 3], angular: [f32; 3], frame: CommandFrame) -> TeleopCommand {
     TeleopCommand {

@@ -16,34 +16,15 @@ use tandem_sim::env::{Env, EnvConfig, LoadedRobot, RobotChoice};
 use tandem_sim::robot_check::check;
 use tandem_sim::task::TaskKind;
 
-/// The wheel's robots folder: `EXAMPLE_ROBOT_DATA`, else where Python installs the wheel.
-fn robots() -> Option<PathBuf> {
-    if let Some(dir) = std::env::var_os("EXAMPLE_ROBOT_DATA") {
-        return Some(PathBuf::from(dir));
-    }
-    let output = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import os, sysconfig; print(os.path.join(sysconfig.get_paths()['purelib'], \
-             'cmeel.prefix', 'share', 'example-robot-data', 'robots'))",
-        ])
-        .output()
-        .ok()?;
-    let dir = PathBuf::from(String::from_utf8(output.stdout).ok()?.trim());
-    (output.status.success() && dir.is_dir()).then_some(dir)
-}
-
-/// The robots folder, or `None` after saying the test skips (failing under CI).
+/// The wheel's robots folder: `EXAMPLE_ROBOT_DATA`, else where Python installs the wheel;
+/// `None` after saying the test skips.
 fn robots_or_skip() -> Option<PathBuf> {
-    let found = robots();
-    if found.is_none() {
-        assert!(
-            std::env::var_os("TANDEM_REQUIRE_PYTHON").is_none(),
-            "example-robot-data not found: pip install example-robot-data"
-        );
-        eprintln!("skipping: example-robot-data not found (pip install example-robot-data)");
-    }
-    found
+    crate::common::python_folder_or_skip(
+        "EXAMPLE_ROBOT_DATA",
+        "import os, sysconfig; print(os.path.join(sysconfig.get_paths()['purelib'], \
+         'cmeel.prefix', 'share', 'example-robot-data', 'robots'))",
+        "example-robot-data",
+    )
 }
 
 /// The lift scene around the robot at `urdf`, as `tandem record --urdf` builds it.

@@ -17,34 +17,14 @@ use tandem_sim::profile::BaseKind;
 use tandem_sim::robot_check::{RobotCheck, check};
 use tandem_sim::task::TaskKind;
 
-/// `pybullet_data`'s folder: `PYBULLET_DATA`, else where Python finds the package.
-fn pybullet_data() -> Option<PathBuf> {
-    if let Some(dir) = std::env::var_os("PYBULLET_DATA") {
-        return Some(PathBuf::from(dir));
-    }
-    let output = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import pybullet_data; print(pybullet_data.getDataPath())",
-        ])
-        .output()
-        .ok()?;
-    let dir = String::from_utf8(output.stdout).ok()?;
-    let dir = PathBuf::from(dir.trim());
-    (output.status.success() && dir.is_dir()).then_some(dir)
-}
-
-/// `pybullet_data`'s folder, or `None` after saying the test skips (failing under CI).
+/// `pybullet_data`'s folder: `PYBULLET_DATA`, else where Python finds the package; `None`
+/// after saying the test skips.
 fn pybullet_data_or_skip() -> Option<PathBuf> {
-    let found = pybullet_data();
-    if found.is_none() {
-        assert!(
-            std::env::var_os("TANDEM_REQUIRE_PYTHON").is_none(),
-            "pybullet_data not found: pip install pybullet"
-        );
-        eprintln!("skipping: pybullet_data not found (pip install pybullet)");
-    }
-    found
+    crate::common::python_folder_or_skip(
+        "PYBULLET_DATA",
+        "import pybullet_data; print(pybullet_data.getDataPath())",
+        "pybullet",
+    )
 }
 
 /// The robot at `urdf` loaded as `tandem robot check` loads it, on the scene its base fits.
