@@ -171,6 +171,14 @@ pub struct LinkDescription {
     pub collisions: Vec<GeometryInstance>,
 }
 
+impl LinkDescription {
+    /// Whether the link is drawn but has no collision shapes (a gripper's jaws left out of a
+    /// URDF's collisions: see [`RobotDescription::collide_as_drawn`]).
+    pub fn drawn_only(&self) -> bool {
+        self.collisions.is_empty() && !self.visuals.is_empty()
+    }
+}
+
 /// Mass, centre of mass and inertia tensor of a link, in the link frame.
 #[derive(Clone, Copy, Debug)]
 pub struct Inertial {
@@ -459,7 +467,7 @@ impl RobotDescription {
         let mut changed = Vec::new();
         for &l in links {
             let link = &mut self.links[l];
-            if link.collisions.is_empty() && !link.visuals.is_empty() {
+            if link.drawn_only() {
                 link.collisions = link.visuals.clone();
                 changed.push(link.name.clone());
             }

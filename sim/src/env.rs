@@ -440,9 +440,7 @@ impl Env {
             .and_then(|g| description.joint_index(g))
             .map(|g| crate::profile::gripper_links(&description, g))
             .unwrap_or_default();
-        let bare = gripper
-            .iter()
-            .any(|&l| description.links[l].collisions.is_empty());
+        let bare = gripper.iter().any(|&l| description.links[l].drawn_only());
         if setup.tool_offset.is_none() && !bare {
             return (description, tcp_link);
         }

@@ -73,7 +73,7 @@ pub fn measure(d: &RobotDescription, driver: usize) -> Result<Jaw, String> {
             "gripper joint `{name}` is not a revolute joint with limits, so it swings no jaw"
         ));
     };
-    let (distal, fixed) = jaw_points(d, driver)?;
+    let (distal, fixed) = jaw_points(d, driver, axis)?;
     let place = |q: f32| joint.origin * Pose::from_rotation(Rotation::from_axis_angle(axis, q));
     // The gap at each driver position: the closest approach of the moving jaw's gripping part
     // to the fixed jaw.
@@ -130,9 +130,14 @@ pub fn measure(d: &RobotDescription, driver: usize) -> Result<Jaw, String> {
     Ok(Jaw { table, grasp })
 }
 
-/// The moving jaw's gripping part (in its own frame) and the fixed jaw's points (in the
-/// parent link's frame: the parent and what is bolted to it), or why there are none.
-fn jaw_points(d: &RobotDescription, driver: usize) -> Result<(Vec<Vector>, Vec<Vector>), String> {
+/// The moving jaw's gripping part (in its own frame, far from the hinge's `axis`) and the
+/// fixed jaw's points (in the parent link's frame: the parent and what is bolted to it), or
+/// why there are none.
+fn jaw_points(
+    d: &RobotDescription,
+    driver: usize,
+    axis: Vector,
+) -> Result<(Vec<Vector>, Vec<Vector>), String> {
     let joint = &d.joints[driver];
     let moving = link_points(&d.links[joint.child]);
     let mut fixed = link_points(&d.links[joint.parent]);
@@ -159,10 +164,6 @@ fn jaw_points(d: &RobotDescription, driver: usize) -> Result<(Vec<Vector>, Vec<V
     if fixed.is_empty() {
         return Err(no_geometry(joint.parent));
     }
-    let axis = match joint.kind {
-        JointKind::Revolute { axis, .. } => axis,
-        _ => Vector::Z,
-    };
     Ok((distal_points(&moving, axis), fixed))
 }
 

@@ -585,7 +585,7 @@ fn gripper_warnings(d: &RobotDescription, profile: &RobotProfile) -> Vec<String>
     };
     let bare: Vec<String> = gripper_links(d, driver)
         .into_iter()
-        .filter(|&l| d.links[l].collisions.is_empty() && !d.links[l].visuals.is_empty())
+        .filter(|&l| d.links[l].drawn_only())
         .map(|l| format!("`{}`", d.links[l].name))
         .collect();
     if bare.is_empty() {
@@ -937,10 +937,17 @@ fn pose_jacobian(
 /// How evenly the tool can move in every direction: the ratio of the smallest to the largest
 /// singular value of the tool position's Jacobian (finite differences); 0 at a singularity.
 fn isotropy(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> f32 {
-    let j = pose_jacobian(d, tcp, arm, q)
-        .fixed_rows::<3>(0)
-        .into_owned();
-    let eigen = (&j * j.transpose()).symmetric_eigenvalues();
+    isotropy_of(
+        &pose_jacobian(d, tcp, arm, q)
+            .fixed_rows::<3>(0)
+            .into_owned(),
+    )
+}
+
+/// The smallest over the largest singular value of a tool position's Jacobian (rows x, y, z;
+/// a column per joint): 1 when the tool moves as easily every way, 0 at a singularity.
+pub(crate) fn isotropy_of(linear: &nalgebra::Matrix3xX<f32>) -> f32 {
+    let eigen = (linear * linear.transpose()).symmetric_eigenvalues();
     let (lo, hi) = (eigen.min().max(0.0), eigen.max());
     if hi > 0.0 { (lo / hi).sqrt() } else { 0.0 }
 }

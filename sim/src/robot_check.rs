@@ -246,10 +246,7 @@ fn what_limits(env: &Env) -> Option<String> {
     if let Some((_, j)) =
         robot.jacobian_at(world, arm.tcp_link, Pose::IDENTITY, &q, &arm.arm_joints)
     {
-        let linear = j.fixed_rows::<3>(0).into_owned();
-        let eigen = (&linear * linear.transpose()).symmetric_eigenvalues();
-        let (lo, hi) = (eigen.min().max(0.0), eigen.max());
-        let isotropy = if hi > 0.0 { (lo / hi).sqrt() } else { 0.0 };
+        let isotropy = crate::profile::isotropy_of(&j.fixed_rows::<3>(0).into_owned());
         if isotropy < SINGULAR {
             reasons.push(format!("near a singularity (isotropy {isotropy:.3})"));
         }
