@@ -27,6 +27,7 @@ from read_episode import TASK_OBJECTS, read_episode  # noqa: E402
 from train_monitor import feature_names  # noqa: E402
 
 ACTION = ["vx", "vy", "vz", "wx", "wy", "wz", "gripper", "v", "w"]
+OFFSET_SCALE_M = 0.05  # tandem_policy::fit::OFFSET_SCALE_M
 TOOL_START = 8  # obs_state holds the tool's position 8 entries before its end (13 for a base)
 
 
@@ -117,6 +118,14 @@ def main():
     frame = frames.pop() if frames else "base"
     x_mean, x_std = x.mean(axis=0), x.std(axis=0)
     x_std[x_std < 1e-6] = 1.0
+    # The objects' offsets from the tool (the last columns) are read about zero in units of
+    # at most 5 cm, as `tandem policy fit` reads them: the expert's decisions near an object
+    # turn on millimetres, lost at the scale of the whole reach.
+    objects = TASK_OBJECTS.get(task, [])
+    if objects:
+        offsets = slice(x.shape[1] - 3 * len(objects), None)
+        x_mean[offsets] = 0.0
+        x_std[offsets] = np.minimum(x_std[offsets], OFFSET_SCALE_M)
     y_mean, y_std = y.mean(axis=0), y.std(axis=0)
     y_std[y_std < 1e-6] = 1.0
 
@@ -137,7 +146,6 @@ def main():
     os.makedirs(folder, exist_ok=True)
     with open(os.path.join(folder, f"{name}.onnx"), "wb") as f:
         f.write(onnx_model.SerializeToString())
-    objects = TASK_OBJECTS.get(task, [])
     obs_width = width - 3 * len(objects)
     names = feature_names(obs_width) + [f"{o}_{a}" for o in objects for a in ("dx", "dy", "dz")]
     manifest = {

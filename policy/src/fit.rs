@@ -273,6 +273,7 @@ pub fn fit(
         &objects,
     )
     .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
+    let features = with_fine_offsets(features);
     let picks = policy_inputs(&features);
     let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
     let (action_mean, action_std) = moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
@@ -345,6 +346,28 @@ pub fn fit(
         },
     };
     Ok(Fitted { manifest, mlp })
+}
+
+/// The largest scale (m) an object's offset from the tool is normalised by in a fitted
+/// policy ([`with_fine_offsets`]).
+pub const OFFSET_SCALE_M: f32 = 0.05;
+
+/// `features` with the objects' offsets from the tool read in units of at most
+/// [`OFFSET_SCALE_M`] about zero (the tool at the object), rather than standardised over the
+/// whole reach (a spread of ≈ 0.15 m on lift). The expert's decisions near an object turn on
+/// millimetres (on lift it descends until the tool is 1 cm above the cube's centre, then
+/// closes), which a small MLP fitted for 2,000 steps does not resolve at the reach's scale:
+/// it averages "descend" with "close" and stalls open just above the cube. Measured with
+/// `tandem bench dagger --tasks lift` (held-out success of behaviour cloning on demos alone):
+/// at the reach's scale 6–16 % with 10 demos and 0–20 % with 24–45; at 0.05 m 64–68 % with
+/// 10 and 92–98 % with 27–28.
+fn with_fine_offsets(mut features: FeatureSpec) -> FeatureSpec {
+    let offsets = features.width().saturating_sub(3 * features.objects.len());
+    for i in offsets..features.width() {
+        features.mean[i] = 0.0;
+        features.std[i] = features.std[i].min(OFFSET_SCALE_M);
+    }
+    features
 }
 
 /// The name of the gripper's measured opening among the state's features (`obs_names`).
@@ -543,6 +566,29 @@ mod tests {
         rows.push(row(moving, CommandFrame::Tool));
         let refused = one_frame(&mut rows).expect_err("two frames");
         assert!(refused.contains("tool, world"), "{refused}");
+    }
+
+    #[test]
+    fn the_objects_offsets_are_read_in_centimetres_about_the_tool_and_the_rest_as_fitted() {
+        let names = ["tcp_x", "gripper_width", "cube_dx", "cube_dy", "cube_dz"];
+        let features = FeatureSpec {
+            source: tandem_monitor::features::SOURCE_OBS_OBJECTS.into(),
+            names: names.map(String::from).to_vec(),
+            objects: vec!["cube".into()],
+            robot: "tandem_arm".into(),
+            task: "lift".into(),
+            mean: vec![0.4, 0.05, 0.1, -0.02, -0.2],
+            std: vec![0.2, 0.03, 0.15, 0.01, 0.12],
+        };
+        let fine = with_fine_offsets(features.clone());
+        assert_eq!(fine.mean[..2], features.mean[..2]);
+        assert_eq!(fine.std[..2], features.std[..2]);
+        assert_eq!(fine.mean[2..], [0.0; 3]);
+        // At most the fine scale; a spread already finer is kept.
+        assert_eq!(fine.std[2..], [OFFSET_SCALE_M, 0.01, OFFSET_SCALE_M]);
+        // The tool 1 cm above the grasp point reads 0.2 units from it, not 0.07.
+        let at = fine.normalise(&[0.4, 0.05, 0.0, 0.0, -0.01]);
+        assert!((at[4] + 0.2).abs() < 1e-6, "{at:?}");
     }
 
     #[test]

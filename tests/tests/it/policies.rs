@@ -4,7 +4,7 @@
 //! answers NaN, a wrong shape or an error, gives the documented events and the file reads;
 //! an ONNX policy drives, and one of the wrong width or for another task is refused naming
 //! the file; the dataset moves on to the next DAgger round between episodes, never during
-//! one.
+//! one; behaviour cloning on a few demos lifts on held-out seeds.
 
 #![expect(
     clippy::expect_used,
@@ -17,15 +17,17 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use tandem_episode::{EpisodeFile, EventKind, Step};
+use tandem_policy::fit::FitConfig;
 use tandem_policy::server::{Answer, PolicyServer};
 use tandem_policy::wire::{NdArray, Value, reply_value};
 use tandem_policy::{PolicyChoice, PolicyError};
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
-use tandem_session::headless::record_episode;
+use tandem_session::headless::{record_episode, run_episode};
 use tandem_session::runner::SessionRunner;
 use tandem_session::{SessionRequest, SessionState};
+use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 
 /// The action a test server answers to a state: a small twist that depends on the state's
@@ -484,4 +486,42 @@ fn the_next_round_is_recorded_in_the_dataset_and_its_episodes_and_waits_for_an_o
     // The round is the dataset's: a session opened on it later goes on recording round 1.
     let (dataset, _) = spec.open_dataset().expect("the dataset reopens");
     assert_eq!(dataset.round, 1);
+}
+
+/// Behaviour cloning on ten of the scripted expert's lift demos lifts the cube on most
+/// held-out seeds: the fitted policy reads the cube's offset from the tool at a scale where
+/// the last centimetre of the descent and the moment to close can be told apart. (At the
+/// scale of the whole reach the same fit lifted on 0 of these 10 seeds: it hovered open just
+/// above the cube, or pushed it off the table.)
+#[test]
+fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let demos = dir.path().join("demos");
+    let recording = spec(ProtocolKind::Demo, PolicyChoice::default(), &demos);
+    let (mut engine, _) = recording.engine(None, None).expect("the engine builds");
+    let (dataset, _) = recording.open_dataset().expect("the dataset opens");
+    for seed in 0..10 {
+        engine.reset(seed).expect("reset");
+        let recorded = record_episode(&mut engine, &dataset, &recording.write, |_, _| {})
+            .expect("the demo records");
+        assert_eq!(recorded.summary.ending, Ending::Success, "demo {seed}");
+    }
+    let policy = dir.path().join("bc.policy.json");
+    tandem_policy::fit::fit_folders(&[demos], &policy, &FitConfig::default(), |_| {})
+        .expect("the policy fits");
+
+    let held_out = spec(ProtocolKind::Demo, PolicyChoice::File(policy), dir.path());
+    let (mut engine, _) = held_out.engine(None, None).expect("the policy loads");
+    let mut endings = Vec::new();
+    for seed in 100_000..100_010 {
+        engine.reset(seed).expect("reset");
+        let summary = run_episode(&mut engine, None, |_, _| {}).expect("the policy drives");
+        endings.push(summary.ending);
+    }
+    let lifted = endings.iter().filter(|e| **e == Ending::Success).count();
+    // Measured 8 of 10 (`tandem eval` on 50 seeds from 100000: 64–68 %).
+    assert!(
+        lifted >= 5,
+        "lifted on {lifted} of 10 held-out seeds: {endings:?}"
+    );
 }
