@@ -9,6 +9,8 @@
 //! - [`headless`]: episodes run or recorded without a window;
 //! - [`dataset`]: the dataset folder episodes are recorded into, and each new episode's
 //!   `episode` record;
+//! - [`unassisted`]: what a learned policy alone would have done from a step of a recorded
+//!   episode (whether a help request was needed);
 //! - [`verify`]: the determinism check: an episode replayed from its seed and compared;
 //! - [`playback`]: a finished episode read for the window's replay (poses from `/tf`, spans,
 //!   markers, images on a thread).
@@ -21,6 +23,7 @@ pub mod rewind;
 pub mod runner;
 pub mod session;
 pub mod spec;
+pub mod unassisted;
 pub mod verify;
 
 pub use rewind::REWIND_HISTORY_S;

@@ -127,7 +127,7 @@ pub fn check_and_record(path: &Path) -> Result<ReplayCheck, ReplayError> {
 }
 
 /// The command a recorded step executed: its action in its frame, for this robot's gripper.
-fn command_of(step: &Step, env: &Env) -> Option<TeleopCommand> {
+pub(crate) fn command_of(step: &Step, env: &Env) -> Option<TeleopCommand> {
     let frame: CommandFrame = step.command_frame.parse().ok()?;
     let action = Action::from_slice(&step.action)?;
     Some(action.to_command(frame, env.gripper().map(|g| g.max_width)))

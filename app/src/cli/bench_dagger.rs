@@ -150,8 +150,16 @@ fn print_table(args: &BenchDaggerArgs, all: &[TaskFigures]) {
             .rounds
             .iter()
             .map(|r| {
+                let gated = if args.protocol == ProtocolKind::RobotGated && r.round > 0 {
+                    format!(
+                        ", {} help requests ({} not needed), {} missed",
+                        r.help_requests, r.unneeded_requests, r.missed
+                    )
+                } else {
+                    String::new()
+                };
                 format!(
-                    "round {}: {:.0}% ({} labelled, α {:.2})",
+                    "round {}: {:.0}% ({} labelled, α {:.2}{gated})",
                     r.round,
                     100.0 * r.success_rate,
                     r.labelled_steps_so_far,

@@ -4,7 +4,9 @@
 //! as the human, the data is aggregated and the policy fitted again. Each round's episodes,
 //! policy and evaluation on held-out seeds are kept under `DIR/round-K/`, with a summary
 //! table and JSON: success, the human-labelled steps so far, the intervention ratio α (the
-//! human's share of the round's steps) and the supervisor burden B = C · (L + I).
+//! human's share of the round's steps) and the supervisor burden B = C · (L + I); under
+//! robot-gated DAgger also the help requests, those not needed (the policy alone from the
+//! request would still have succeeded) and the failures the monitor did not ask before.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,6 +22,8 @@ use tandem_policy::fit::{FitConfig, fit};
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
+use tandem_session::unassisted::policy_alone_from;
+use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 
 use super::args::{parse_protocol, parse_task};
@@ -100,6 +104,13 @@ pub struct Round {
     pub asked: u64,
     /// Robot-gated: failures and takeovers the monitor did not ask before.
     pub missed: u64,
+    /// Robot-gated: help requests the robot made.
+    pub help_requests: u64,
+    /// Robot-gated: help requests after which the policy alone would still have succeeded
+    /// (the episode replayed to the request, then the policy driving without help,
+    /// [`tandem_session::unassisted`]): the monitor's false alarms on the policy's own
+    /// rollouts.
+    pub unneeded_requests: u64,
     /// Human-labelled steps the round's policy was fitted on (all rounds so far).
     pub labelled_steps_so_far: u64,
     /// The round's policy on the held-out seeds: its success rate.
@@ -177,7 +188,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         next_seed = seeds.end;
         let recorded = record(&spec, seeds, args.jobs as usize)?;
         folders.push(episodes_dir.clone());
-        let mut stats = RoundStats::of(&recorded)?;
+        let mut stats = RoundStats::of(&recorded, &spec)?;
         say(format!(
             "round {round}: recorded {} {} episodes ({} succeeded) in {:.1} s",
             recorded.len(),
@@ -294,12 +305,16 @@ struct RoundStats {
     takeovers: u64,
     asked: u64,
     missed: u64,
+    help_requests: u64,
+    unneeded: u64,
     labelled_so_far: u64,
     control_hz: u32,
 }
 
 impl RoundStats {
-    fn of(files: &[PathBuf]) -> anyhow::Result<Self> {
+    /// What `files`, recorded with `spec`, say; a help request is judged needed or not by
+    /// running `spec`'s policy alone from it.
+    fn of(files: &[PathBuf], spec: &SessionSpec) -> anyhow::Result<Self> {
         let mut stats = Self {
             control_hz: 20,
             ..Self::default()
@@ -322,7 +337,18 @@ impl RoundStats {
             let mut asked_at: Option<u32> = None;
             for event in &events {
                 match event.kind {
-                    EventKind::HelpRequest => asked_at = Some(event.step),
+                    EventKind::HelpRequest => {
+                        asked_at = Some(event.step);
+                        stats.help_requests += 1;
+                        let alone = policy_alone_from(spec, path, event.step).with_context(|| {
+                            format!(
+                                "running the policy alone from the help request at step {} of {}",
+                                event.step,
+                                path.display()
+                            )
+                        })?;
+                        stats.unneeded += u64::from(alone.ending == Ending::Success);
+                    }
                     EventKind::Takeover => {
                         stats.takeovers += 1;
                         if asked_at.take().is_some() {
@@ -357,6 +383,8 @@ impl RoundStats {
             supervisor_burden: self.takeovers as f64 * latency + self.human_steps as f64,
             asked: self.asked,
             missed: self.missed,
+            help_requests: self.help_requests,
+            unneeded_requests: self.unneeded,
             labelled_steps_so_far: self.labelled_so_far,
             success_rate: figures.success_rate,
             mean_steps: figures.mean_steps,
@@ -368,7 +396,7 @@ impl RoundStats {
 /// The rounds as a table.
 pub fn print_table(rounds: &[Round]) {
     println!(
-        "{:>5} {:>9} {:>10} {:>8} {:>8} {:>10} {:>9} {:>7} {:>7} {:>10} {:>8}",
+        "{:>5} {:>9} {:>10} {:>8} {:>8} {:>10} {:>9} {:>7} {:>7} {:>8} {:>10} {:>8}",
         "round",
         "episodes",
         "succeeded",
@@ -378,12 +406,13 @@ pub fn print_table(rounds: &[Round]) {
         "labelled",
         "asked",
         "missed",
+        "unneeded",
         "held-out",
         "length"
     );
     for r in rounds {
         println!(
-            "{:>5} {:>9} {:>10} {:>8} {:>8.3} {:>10.0} {:>9} {:>7} {:>7} {:>9.0}% {:>8.1}",
+            "{:>5} {:>9} {:>10} {:>8} {:>8.3} {:>10.0} {:>9} {:>7} {:>7} {:>8} {:>9.0}% {:>8.1}",
             r.round,
             r.episodes,
             r.successes_with_help,
@@ -393,6 +422,7 @@ pub fn print_table(rounds: &[Round]) {
             r.labelled_steps_so_far,
             r.asked,
             r.missed,
+            r.unneeded_requests,
             100.0 * r.success_rate,
             r.mean_steps
         );

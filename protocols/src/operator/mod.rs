@@ -5,6 +5,8 @@
 //! - [`expert`]: the task's scripted expert as the policy (with noise and injected failures);
 //! - [`human`]: a person at the devices, through the input hub;
 //! - [`position`]: position control of the tool for a person's device (anchor + offset);
+//! - [`prefix`]: recorded commands replayed for an episode's first steps, then another
+//!   operator driving (a recorded episode continued by other hands);
 //! - [`scripted`]: scripted humans for headless runs and tests: a VBT operator that fails,
 //!   recovers and succeeds pressing the phase button itself, and a corrector that takes over
 //!   from a failing policy;
@@ -13,6 +15,7 @@
 pub mod expert;
 pub mod human;
 pub mod position;
+pub mod prefix;
 pub mod scripted;
 
 use std::collections::BTreeMap;
@@ -28,6 +31,7 @@ use crate::protocol::{ProtocolKind, ProtocolStatus};
 
 pub use expert::ExpertOperator;
 pub use human::HumanOperator;
+pub use prefix::ReplayThen;
 pub use scripted::{ScriptedCorrector, ScriptedVbt};
 
 /// A button an operator pressed this step.

@@ -1,11 +1,17 @@
 //! The determinism check end to end: expert episodes of every protocol and both tasks replay
-//! from their seed to the recorded poses; a file whose actions were altered does not.
+//! from their seed to the recorded poses; a file whose actions were altered does not; an
+//! episode continued from one of its steps by a policy replays to it, then the policy drives.
 
 use tandem_episode::{EpisodeFile, LabelEdit, Listing, WriteConfig, relabel};
+use tandem_policy::PolicyChoice;
+use tandem_policy::fit::{FitConfig, fit_folders};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_protocols::recorder::{EpisodeRecorder, suggested_label};
+use tandem_session::SessionSpec;
 use tandem_session::dataset::Dataset;
+use tandem_session::unassisted::policy_alone_from;
 use tandem_session::verify::{POSITION_TOLERANCE_M, check_and_record, replay_check};
+use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 
 #[test]
@@ -151,4 +157,33 @@ fn an_operator_s_robot_replays_from_its_urdf_and_the_profile_recorded_with_it() 
         }
         other => panic!("{other:?}"),
     }
+}
+
+/// A recorded episode continued by other hands from one of its steps
+/// (`unassisted::policy_alone_from`, how `tandem dagger` tells a needed help request from one
+/// that was not): replayed through the step engine to its last step, it ends as recorded,
+/// at the same step, whatever the policy; from its first step, a policy that has learnt
+/// nothing drives it, and does not lift.
+#[test]
+fn a_recorded_episode_continued_from_a_step_replays_to_it_then_the_policy_drives() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let demos = dir.path().join("demos");
+    let recorded = tests::record(&demos, TaskKind::Lift, ProtocolKind::Demo, 0);
+    assert_eq!(recorded.summary.ending, Ending::Success);
+    let untrained = dir.path().join("untrained.policy.json");
+    let config = FitConfig {
+        steps: 5,
+        ..FitConfig::default()
+    };
+    fit_folders(&[demos], &untrained, &config, |_| {}).expect("fits");
+    let spec = SessionSpec {
+        policy: PolicyChoice::File(untrained),
+        ..tests::spec(TaskKind::Lift, ProtocolKind::RobotGated, 0)
+    };
+    let path = &recorded.file.path;
+    let replayed = policy_alone_from(&spec, path, recorded.summary.steps).expect("runs");
+    assert_eq!(replayed.ending, Ending::Success);
+    assert_eq!(replayed.steps, recorded.summary.steps);
+    let alone = policy_alone_from(&spec, path, 0).expect("runs");
+    assert_ne!(alone.ending, Ending::Success, "{alone:?}");
 }
