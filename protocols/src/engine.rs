@@ -253,9 +253,10 @@ impl Engine {
     }
 
     /// The step at which the episode times out: the task's limit, plus the steps held waiting
-    /// for help (which do not count).
+    /// for help (which do not count, up to the limit again: [`EpisodeTracker::excused`]).
     pub fn step_limit(&self) -> u32 {
-        self.env.max_steps().saturating_add(self.tracker.held)
+        let limit = self.env.max_steps();
+        limit.saturating_add(self.tracker.excused(limit))
     }
 
     /// Every failure the task detected in this episode, with its step.

@@ -51,7 +51,8 @@ pub struct EpisodeTracker {
     /// Every failure the task detected so far, with its step.
     pub failures: Vec<(u32, FailureReason)>,
     /// Steps the robot was held still waiting for help (robot-gated DAgger): they do not
-    /// count toward the step limit, so a late answer does not end the episode as a timeout.
+    /// count toward the step limit, so a late answer does not end the episode as a timeout,
+    /// up to as many as the limit itself ([`Self::excused`]).
     pub held: u32,
 }
 
@@ -74,11 +75,19 @@ impl EpisodeTracker {
             Some(Ending::Failure(f))
         } else if give_up {
             Some(self.ending_so_far())
-        } else if step.saturating_sub(self.held) >= max_steps {
+        } else if step.saturating_sub(self.excused(max_steps)) >= max_steps {
             Some(Ending::Timeout)
         } else {
             None
         }
+    }
+
+    /// The held steps that do not count toward a step limit of `max_steps`: all of them, up
+    /// to `max_steps`. A robot left waiting longer than its episode's own length times out,
+    /// so an episode nobody answers (a person gone, a scripted human that never takes over)
+    /// does not run, and grow its file, for ever.
+    pub fn excused(&self, max_steps: u32) -> u32 {
+        self.held.min(max_steps)
     }
 
     /// Counts a step the robot was held still waiting for help (see [`Self::held`]).

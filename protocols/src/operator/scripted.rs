@@ -126,6 +126,8 @@ pub struct ScriptedCorrector {
     astray: u32,
     /// Steps driven since it took over for a policy gone astray (`None`: it did not).
     correcting: Option<u32>,
+    /// Its command is the one executed (the protocol gave it control).
+    driving: bool,
 }
 
 impl ScriptedCorrector {
@@ -137,6 +139,7 @@ impl ScriptedCorrector {
             failures_seen: 0,
             astray: 0,
             correcting: None,
+            driving: false,
         })
     }
 
@@ -207,6 +210,20 @@ impl Operator for ScriptedCorrector {
         self.failures_seen = 0;
         self.astray = 0;
         self.correcting = None;
+        self.driving = false;
+    }
+
+    fn control_changed(&mut self, _env: &Env, in_control: bool) {
+        if self.driving && !in_control {
+            // The protocol handed control back (robot-gated's return rule) before it did: it
+            // lets go of the takeover, so the next failure, stray or help request is answered
+            // (holding on, it never pressed again, and a robot asking for help waited for
+            // ever).
+            self.wants_control = false;
+            self.correcting = None;
+            self.astray = 0;
+        }
+        self.driving = in_control;
     }
 }
 
@@ -253,5 +270,46 @@ fn opens(command: GripperCommand) -> Option<bool> {
         GripperCommand::Open => Some(true),
         GripperCommand::Close => Some(false),
         GripperCommand::Opening(fraction) => Some(fraction >= 0.5),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use tandem_sim::env::{Env, EnvConfig};
+    use tandem_sim::task::TaskKind;
+
+    use super::ScriptedCorrector;
+    use crate::operator::{Operator, OperatorContext, OperatorRequest};
+    use crate::protocol::{Driver, ProtocolStatus};
+
+    #[test]
+    fn a_corrector_handed_back_by_the_protocol_answers_the_next_help_request() {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
+        let mut corrector = ScriptedCorrector::new(&env).expect("a corrector");
+        let images = BTreeMap::new();
+        let asked = ProtocolStatus {
+            help_requested: true,
+            driver: Driver::Policy,
+            ..ProtocolStatus::default()
+        };
+        let mut ask = |corrector: &mut ScriptedCorrector| {
+            corrector
+                .act(&OperatorContext {
+                    env: &env,
+                    protocol: &asked,
+                    in_control: false,
+                    failures: &[],
+                    images: &images,
+                    last_command: Default::default(),
+                })
+                .requests
+        };
+        assert_eq!(ask(&mut corrector), vec![OperatorRequest::Takeover]);
+        corrector.control_changed(&env, true);
+        // The return rule gives control back to the policy; later the robot asks again.
+        corrector.control_changed(&env, false);
+        assert_eq!(ask(&mut corrector), vec![OperatorRequest::Takeover]);
     }
 }

@@ -285,12 +285,16 @@ mod tests {
     }
 
     #[test]
-    fn steps_held_waiting_for_help_do_not_count_toward_the_step_limit() {
+    fn steps_held_waiting_for_help_do_not_count_toward_the_step_limit_up_to_the_limit_again() {
         // The robot asks after its first step and waits: well past the limit it still waits.
-        let gated = Box::new(RobotGated::new(RobotGatedParams::default()));
-        let (limit, ended) = ends_at(gated, 460);
+        let gated = || Box::new(RobotGated::new(RobotGatedParams::default()));
+        let (limit, ended) = ends_at(gated(), 460);
         assert_eq!(limit, 400);
         assert_eq!(ended, None);
+        // Nobody ever answers: once it has waited as long as an episode lasts, it times out
+        // (the steps it moved, and the limit's worth it waited).
+        let (_, ended) = ends_at(gated(), 2000);
+        assert_eq!(ended, Some((2 * limit - 1, Ending::Timeout)));
         // The same still policy under HG-DAgger (no request, nothing held) times out.
         let hg = Box::new(HgDagger::new(TakeoverParams::default()));
         assert_eq!(ends_at(hg, 460).1, Some((limit - 1, Ending::Timeout)));
