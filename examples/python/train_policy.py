@@ -28,6 +28,7 @@ from train_monitor import feature_names  # noqa: E402
 
 ACTION = ["vx", "vy", "vz", "wx", "wy", "wz", "gripper", "v", "w"]
 OFFSET_SCALE_M = 0.05  # tandem_policy::fit::OFFSET_SCALE_M
+OFFSET_MAX_UNITS = 10.0  # tandem_policy::fit::OFFSET_MAX_UNITS
 TOOL_START = 8  # obs_state holds the tool's position 8 entries before its end (13 for a base)
 
 
@@ -118,14 +119,16 @@ def main():
     frame = frames.pop() if frames else "base"
     x_mean, x_std = x.mean(axis=0), x.std(axis=0)
     x_std[x_std < 1e-6] = 1.0
-    # The objects' offsets from the tool (the last columns) are read about zero in units of
-    # at most 5 cm, as `tandem policy fit` reads them: the expert's decisions near an object
-    # turn on millimetres, lost at the scale of the whole reach.
+    # The objects' offsets from the tool (the last columns) are read about zero in units as
+    # fine as 5 cm (the farthest reading at most 10), as `tandem policy fit` reads them: the
+    # expert's decisions near an object turn on millimetres, lost at the scale of the reach.
     objects = TASK_OBJECTS.get(task, [])
     if objects:
         offsets = slice(x.shape[1] - 3 * len(objects), None)
+        farthest = np.abs(x[:, offsets]).max(axis=0)
         x_mean[offsets] = 0.0
-        x_std[offsets] = np.minimum(x_std[offsets], OFFSET_SCALE_M)
+        x_std[offsets] = np.minimum(
+            x_std[offsets], np.maximum(OFFSET_SCALE_M, farthest / OFFSET_MAX_UNITS))
     y_mean, y_std = y.mean(axis=0), y.std(axis=0)
     y_std[y_std < 1e-6] = 1.0
 

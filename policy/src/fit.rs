@@ -273,7 +273,7 @@ pub fn fit(
         &objects,
     )
     .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
-    let features = with_fine_offsets(features);
+    let features = with_fine_offsets(features, all.iter().map(|r| r.state.as_slice()));
     let picks = policy_inputs(&features);
     let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
     let (action_mean, action_std) = moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
@@ -348,24 +348,42 @@ pub fn fit(
     Ok(Fitted { manifest, mlp })
 }
 
-/// The largest scale (m) an object's offset from the tool is normalised by in a fitted
+/// The finest scale (m) an object's offset from the tool is normalised by in a fitted
 /// policy ([`with_fine_offsets`]).
 pub const OFFSET_SCALE_M: f32 = 0.05;
 
-/// `features` with the objects' offsets from the tool read in units of at most
-/// [`OFFSET_SCALE_M`] about zero (the tool at the object), rather than standardised over the
-/// whole reach (a spread of ≈ 0.15 m on lift). The expert's decisions near an object turn on
-/// millimetres (on lift it descends until the tool is 1 cm above the cube's centre, then
-/// closes), which a small MLP fitted for 2,000 steps does not resolve at the reach's scale:
-/// it averages "descend" with "close" and stalls open just above the cube. Measured with
-/// `tandem bench dagger --tasks lift` (held-out success of behaviour cloning on demos alone):
-/// at the reach's scale 6–16 % with 10 demos and 0–20 % with 24–45; at 0.05 m 64–68 % with
-/// 10 and 92–98 % with 27–28.
-fn with_fine_offsets(mut features: FeatureSpec) -> FeatureSpec {
+/// The largest an object's offset from the tool reads in a fitted policy's inputs, in its
+/// units ([`with_fine_offsets`]): inputs of tens of units (a mobile base metres from the
+/// door at 5 cm per unit) leave the network's first layer to fit the far field and the task
+/// fails (`tandem bench dagger --tasks door`, held-out success: behaviour cloning on 45
+/// demos 54 % at the reach's scale, 0 % at 5 cm, 40 % with this cap; the loop after 4
+/// rounds 72 %, 4 %, 72 %).
+pub const OFFSET_MAX_UNITS: f32 = 10.0;
+
+/// `features` with the objects' offsets from the tool read about zero (the tool at the
+/// object) in units as fine as [`OFFSET_SCALE_M`], coarse enough that the farthest offset
+/// in the training `states` reads at most [`OFFSET_MAX_UNITS`], and never coarser than their
+/// spread, rather than standardised over the whole reach (a spread of ≈ 0.15 m on lift). The
+/// expert's decisions near an object turn on millimetres (on lift it descends until the
+/// tool is 1 cm above the cube's centre, then closes), which a small MLP fitted for 2,000
+/// steps does not resolve at the reach's scale: it averages "descend" with "close" and
+/// stalls open just above the cube. Measured with `tandem bench dagger --tasks lift`
+/// (held-out success of behaviour cloning on demos alone): at the reach's scale 6–16 % with
+/// 10 demos and 0–20 % with 24–45; at 5 cm 64–68 % with 10 and 92–98 % with 27–28.
+fn with_fine_offsets<'a>(
+    mut features: FeatureSpec,
+    states: impl Iterator<Item = &'a [f32]>,
+) -> FeatureSpec {
     let offsets = features.width().saturating_sub(3 * features.objects.len());
-    for i in offsets..features.width() {
+    let mut farthest = vec![0.0f32; features.width() - offsets];
+    for state in states {
+        for (far, v) in farthest.iter_mut().zip(state.iter().skip(offsets)) {
+            *far = far.max(v.abs());
+        }
+    }
+    for (i, far) in (offsets..features.width()).zip(farthest) {
         features.mean[i] = 0.0;
-        features.std[i] = features.std[i].min(OFFSET_SCALE_M);
+        features.std[i] = features.std[i].min(OFFSET_SCALE_M.max(far / OFFSET_MAX_UNITS));
     }
     features
 }
@@ -580,12 +598,21 @@ mod tests {
             mean: vec![0.4, 0.05, 0.1, -0.02, -0.2],
             std: vec![0.2, 0.03, 0.15, 0.01, 0.12],
         };
-        let fine = with_fine_offsets(features.clone());
+        // The tool 0.3 m from the cube at most, and once 2 m beside it along y.
+        let states = [[0.4, 0.05, 0.3, 0.0, -0.1], [0.4, 0.05, -0.1, 2.0, -0.2]];
+        let fine = with_fine_offsets(features.clone(), states.iter().map(|s| &s[..]));
         assert_eq!(fine.mean[..2], features.mean[..2]);
         assert_eq!(fine.std[..2], features.std[..2]);
         assert_eq!(fine.mean[2..], [0.0; 3]);
-        // At most the fine scale; a spread already finer is kept.
+        // 5 cm where the offsets stay within 10 units of it; coarser where 2 m would read
+        // 40; a spread already finer is kept.
         assert_eq!(fine.std[2..], [OFFSET_SCALE_M, 0.01, OFFSET_SCALE_M]);
+        let wide = FeatureSpec {
+            std: vec![0.2, 0.03, 0.15, 0.8, 0.12],
+            ..features
+        };
+        let fine = with_fine_offsets(wide, states.iter().map(|s| &s[..]));
+        assert!((fine.std[3] - 0.2).abs() < 1e-6, "{:?}", fine.std);
         // The tool 1 cm above the grasp point reads 0.2 units from it, not 0.07.
         let at = fine.normalise(&[0.4, 0.05, 0.0, 0.0, -0.01]);
         assert!((at[4] + 0.2).abs() < 1e-6, "{at:?}");
