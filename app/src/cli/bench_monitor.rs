@@ -8,6 +8,8 @@
 //! monitor's stored rule (calibrated at fit time for 10 % false alarms: the figure a user
 //! gets) and, as a ceiling only, at the best threshold of its held-out grid that keeps false
 //! alarms at or below 10 % (chosen on the held-out set: optimistic).
+//! Then the monitors on a learned policy's own failures (no injected failure): fitted on the
+//! episodes of two rounds of the DAgger loop, evaluated on its policy's rollouts alone.
 //! Then the speed figures: loading and deriving returns, fitting, loading a monitor file and
 //! inference per step.
 
@@ -32,6 +34,8 @@ use tandem_session::headless::record_episode;
 use tandem_sim::env::{Env, EnvConfig};
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
+
+use super::dagger::{DaggerArgs, run_loop};
 
 /// The most false alarms the target allows (DESIGN §7).
 const FALSE_ALARM_TARGET: f64 = 0.1;
@@ -138,11 +142,18 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         &held_out,
         task,
         ProtocolKind::DaggerLabel,
-        &failing,
+        PolicyChoice::Scripted(failing),
         seeds.clone(),
         None,
     )?;
-    collect(&held_out, task, ProtocolKind::Demo, &clean, seeds, None)?;
+    collect(
+        &held_out,
+        task,
+        ProtocolKind::Demo,
+        PolicyChoice::Scripted(clean),
+        seeds,
+        None,
+    )?;
     let test = read(&held_out, |_| true)?;
     let failures = test.iter().filter(|e| !e.outcome.success).count();
     println!(
@@ -167,7 +178,7 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
             &dir,
             task,
             set.protocol,
-            &expert,
+            PolicyChoice::Scripted(expert),
             TRAIN_SEED..u64::MAX,
             Some((bench.budget, set.successes_only)),
         )?;
@@ -184,12 +195,89 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let steps = combined.iter().map(|e| e.steps.len() as u64).sum();
     sets.push(bench_set(bench, name, &combined, steps, &dir, &test));
+    let learned = bench_learned(bench, task, &root)?;
     let speed = speed(bench, task, &root, &all_files, &test)?;
     Ok(json!({
         "task": task.name(),
         "held_out": { "rollouts": test.len(), "failing": failures },
         "training_sets": sets,
+        "learned_policy": learned,
         "speed": speed,
+    }))
+}
+
+/// Rounds of the DAgger loop whose policy's own rollouts [`bench_learned`] judges the
+/// monitors on.
+const LEARNED_ROUNDS: u32 = 2;
+
+/// The monitors on a learned policy's own failures, with no injected failure at all: the
+/// loop of `tandem dagger` (10 demos, [`LEARNED_ROUNDS`] HG-DAgger rounds of 10 episodes)
+/// gives the training set, and its last policy driving alone on twice the held-out seeds
+/// (its successes and its own failures) the test.
+fn bench_learned(
+    bench: &MonitorBench,
+    task: TaskKind,
+    root: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let out = root.join("learned");
+    let loop_args = DaggerArgs {
+        task,
+        rounds: LEARNED_ROUNDS,
+        demos: 10,
+        episodes_per_round: 10,
+        protocol: ProtocolKind::HgDagger,
+        out: out.join("loop"),
+        eval_episodes: 1,
+        eval_seed: DaggerArgs::HELD_OUT_SEED,
+        seed: TRAIN_SEED,
+        jobs: 2,
+        steps: tandem_policy::fit::FitConfig::default().steps,
+        weight_interventions: 1.0,
+        json: None,
+    };
+    let started = Instant::now();
+    let rounds = run_loop(&loop_args, false)?;
+    let policy = rounds
+        .last()
+        .context("the loop ran no round")?
+        .policy
+        .clone();
+    let mut train = Vec::new();
+    for round in 0..=LEARNED_ROUNDS {
+        let episodes = out
+            .join("loop")
+            .join(format!("round-{round}"))
+            .join("episodes");
+        train.extend(read(&episodes, |_| true)?);
+    }
+    eprintln!(
+        "  ran the DAgger loop ({LEARNED_ROUNDS} hg_dagger rounds, {} episodes) in {:.1} s",
+        train.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let held_out = out.join("held-out");
+    let seeds = HELD_OUT_SEED..HELD_OUT_SEED + 2 * bench.held_out;
+    collect(
+        &held_out,
+        task,
+        ProtocolKind::Demo,
+        PolicyChoice::File(policy),
+        seeds,
+        None,
+    )?;
+    let test = read(&held_out, |_| true)?;
+    let failures = test.iter().filter(|e| !e.outcome.success).count();
+    println!(
+        "  the loop's policy alone on {} held-out seeds: {failures} of its own failures, {} successes (no injected failure)",
+        test.len(),
+        test.len() - failures
+    );
+    let steps = train.iter().map(|e| e.steps.len() as u64).sum();
+    let set = bench_set(bench, "learned loop", &train, steps, &out, &test);
+    Ok(json!({
+        "rounds": LEARNED_ROUNDS,
+        "held_out": { "rollouts": test.len(), "failing": failures },
+        "training_set": set,
     }))
 }
 
@@ -239,7 +327,7 @@ fn collect(
     dir: &Path,
     task: TaskKind,
     protocol: ProtocolKind,
-    policy: &PolicyConfig,
+    policy: PolicyChoice,
     seeds: std::ops::Range<u64>,
     budget: Option<(u64, bool)>,
 ) -> anyhow::Result<u64> {
@@ -248,7 +336,7 @@ fn collect(
         seed,
         protocol,
         operator: OperatorChoice::Expert,
-        policy: PolicyChoice::Scripted(*policy),
+        policy: policy.clone(),
         dataset: dir.to_path_buf(),
         ..SessionSpec::default()
     };
