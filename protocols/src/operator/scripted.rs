@@ -294,7 +294,7 @@ mod tests {
             driver: Driver::Policy,
             ..ProtocolStatus::default()
         };
-        let mut ask = |corrector: &mut ScriptedCorrector| {
+        let ask = |corrector: &mut ScriptedCorrector| {
             corrector
                 .act(&OperatorContext {
                     env: &env,
