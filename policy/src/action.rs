@@ -14,27 +14,6 @@ use crate::PolicyError;
 /// The largest tool displacement per step VBT's displacement layout may ask for (m).
 pub const MAX_DISPLACEMENT_M: f32 = 0.05;
 
-/// `command` with its twist no faster than the controller moves the tool in one control
-/// period (its per-step translation and rotation limits), direction kept: what the
-/// controller executes of it anyway, so the episode records the motion that ran rather than
-/// a network's outputs of tens of m/s (seen from a behaviour-cloned policy far from its
-/// data), which a trainer would then learn from.
-fn within_controller(mut command: TeleopCommand, env: &Env) -> TeleopCommand {
-    let period = env.control_period();
-    let ik = &env.config().ik;
-    let clamp = |v: [f32; 3], most: f32| {
-        let length = v.iter().map(|x| x * x).sum::<f32>().sqrt();
-        if length > most {
-            v.map(|x| x * most / length)
-        } else {
-            v
-        }
-    };
-    command.linear = clamp(command.linear, ik.max_translation_per_step / period);
-    command.angular = clamp(command.angular, ik.max_rotation_per_step / period);
-    command
-}
-
 /// How a policy's action rows are laid out.
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr,
@@ -94,7 +73,7 @@ impl ActionLayout {
                 let command = Action::from_slice(row)
                     .map(|a| a.to_command(frame, max_width))
                     .unwrap_or_default();
-                (within_controller(command, env), false)
+                (command, false)
             }
             Self::Displacement => {
                 let mut d = [row[0], row[1], row[2]];
@@ -262,31 +241,6 @@ mod tests {
             step,
             rows: values.iter().map(|&v| vec![v]).collect(),
         }
-    }
-
-    #[test]
-    fn a_twist_faster_than_the_controller_moves_is_the_fastest_it_moves_in_that_direction() {
-        use tandem_sim::env::EnvConfig;
-        use tandem_sim::task::TaskKind;
-        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
-        let period = env.control_period();
-        let ik = env.config().ik;
-        let row = [0.3, 0.0, -20.0, 0.0, 0.0, 40.0, 0.08, 0.0, 0.0];
-        let (command, _) = ActionLayout::Twist.command(&row, CommandFrame::World, &env);
-        let most = ik.max_translation_per_step / period;
-        let length = command.linear.iter().map(|x| x * x).sum::<f32>().sqrt();
-        assert!(
-            (length - most).abs() < 1e-4,
-            "{:?} against {most}",
-            command.linear
-        );
-        assert!((command.linear[0] / command.linear[2] - 0.3 / -20.0).abs() < 1e-6);
-        assert!((command.angular[2] - ik.max_rotation_per_step / period).abs() < 1e-4);
-        // A twist within the limits is left as it is.
-        let slow = [0.1, -0.05, 0.02, 0.0, 0.3, 0.0, 0.08, 0.0, 0.0];
-        let (command, _) = ActionLayout::Twist.command(&slow, CommandFrame::World, &env);
-        assert_eq!(command.linear, [0.1, -0.05, 0.02]);
-        assert_eq!(command.angular, [0.0, 0.3, 0.0]);
     }
 
     #[test]
