@@ -154,8 +154,7 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         seeds,
         None,
     )?;
-    let test = read(&held_out, |_| true)?;
-    let failures = test.iter().filter(|e| !e.outcome.success).count();
+    let (test, failures) = held_out_rollouts(&held_out)?;
     println!(
         "  held out: {} rollouts, {failures} failing, {} successful",
         test.len(),
@@ -265,8 +264,7 @@ fn bench_learned(
         seeds,
         None,
     )?;
-    let test = read(&held_out, |_| true)?;
-    let failures = test.iter().filter(|e| !e.outcome.success).count();
+    let (test, failures) = held_out_rollouts(&held_out)?;
     println!(
         "  the loop's policy alone on {} held-out seeds: {failures} of its own failures, {} successes (no injected failure)",
         test.len(),
@@ -362,6 +360,13 @@ fn collect(
         started.elapsed().as_secs_f64()
     );
     Ok(kept)
+}
+
+/// The held-out rollouts in `dir`, and how many of them failed.
+fn held_out_rollouts(dir: &Path) -> anyhow::Result<(Vec<EpisodeData>, usize)> {
+    let test = read(dir, |_| true)?;
+    let failures = test.iter().filter(|e| !e.outcome.success).count();
+    Ok((test, failures))
 }
 
 /// The episodes of `dir` that `keep` keeps.
