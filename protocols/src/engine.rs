@@ -30,9 +30,10 @@ pub struct StepRecord {
     pub t: f64,
     /// The observation after the step (`Observation::to_vector` layout).
     pub obs_state: Vec<f32>,
-    /// The executed command.
+    /// The executed command: the driver's, its twist within what the controller moves in one
+    /// step ([`tandem_sim::env::Env::executable`]).
     pub command: TeleopCommand,
-    /// The executed action.
+    /// The executed action (`command` with the gripper's width target).
     pub action: Action,
     /// Who produced it.
     pub action_source: ActionSource,
@@ -519,7 +520,9 @@ impl Engine {
             held: Some("nobody drives".into()),
             ..OperatorAction::default()
         });
-        let command = executed.command;
+        // What the controller moves of it: a policy's proposal stays as it came, in
+        // `policy_action`.
+        let command = self.env.executable(&executed.command);
         let action_of = |env: &Env, command: &TeleopCommand| {
             let gripper = env
                 .gripper()

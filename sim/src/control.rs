@@ -151,6 +151,28 @@ impl ArmController {
         }
     }
 
+    /// What of `command` this controller moves the tool by in one period of `dt` seconds: its
+    /// twist shortened, direction kept, to the per-step translation and rotation limits
+    /// (a non-finite part is left for [`ArmController::apply`] to ignore). Executing either
+    /// moves the tool alike; the engine executes and records this one, so an episode holds the
+    /// motion that ran rather than, say, a network's outputs of tens of m/s.
+    pub fn executable(&self, command: &TeleopCommand, dt: f32) -> TeleopCommand {
+        let within = |v: [f32; 3], per_step: f32| {
+            let most = per_step / dt;
+            let length = Vector::from(v).length();
+            if length > most {
+                v.map(|x| x * (most / length))
+            } else {
+                v
+            }
+        };
+        TeleopCommand {
+            linear: within(command.linear, self.params.max_translation_per_step),
+            angular: within(command.angular, self.params.max_rotation_per_step),
+            ..*command
+        }
+    }
+
     /// Moves the desired pose by the commanded twist, clamped per step.
     fn move_desired(&mut self, world: &World, robot: &Robot, command: &TeleopCommand, dt: f32) {
         let frame_rotation = self.frame_rotation(world, robot, command.frame);

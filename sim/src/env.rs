@@ -732,6 +732,12 @@ impl Env {
         self.substeps as f32 * self.config.physics_dt
     }
 
+    /// What of `command` the arm's controller moves in one control period
+    /// ([`ArmController::executable`]).
+    pub fn executable(&self, command: &TeleopCommand) -> TeleopCommand {
+        self.arm.executable(command, self.control_period())
+    }
+
     /// Control steps taken since the reset.
     pub fn step_index(&self) -> u32 {
         self.step

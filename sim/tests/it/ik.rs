@@ -128,3 +128,38 @@ fn per_step_translation_clamp_limits_large_commands() {
         "desired pose moved {moved} m in one step"
     );
 }
+
+#[test]
+fn a_twist_faster_than_a_step_allows_executes_as_the_fastest_one_in_its_direction() {
+    let env = common::env(TaskKind::Lift, 3);
+    let period = env.control_period();
+    let ik = env.config().ik;
+    let fast = common::twist([0.3, 0.0, -20.0], [0.0, 0.0, 40.0], CommandFrame::World);
+    let executable = env.executable(&fast);
+    let linear = Vector::from(executable.linear);
+    let most = ik.max_translation_per_step / period;
+    assert!(
+        (linear.length() - most).abs() < 1e-4,
+        "{linear:?} against {most} m/s"
+    );
+    assert!(
+        (linear.x / linear.z - 0.3 / -20.0).abs() < 1e-6,
+        "{linear:?}"
+    );
+    assert!((executable.angular[2] - ik.max_rotation_per_step / period).abs() < 1e-4);
+    assert_eq!(executable.gripper, fast.gripper);
+
+    // Executing either moves the tool alike.
+    let mut raw = common::env(TaskKind::Lift, 3);
+    let mut shortened = common::env(TaskKind::Lift, 3);
+    for _ in 0..5 {
+        raw.step(&fast);
+        shortened.step(&executable);
+    }
+    let gap = (raw.tcp_pose().translation - shortened.tcp_pose().translation).length();
+    assert!(gap < 1e-4, "the tools are {gap} m apart");
+
+    // A twist within the limits is left as it is.
+    let slow = common::twist([0.1, -0.05, 0.02], [0.0, 0.3, 0.0], CommandFrame::Tool);
+    assert_eq!(env.executable(&slow), slow);
+}

@@ -288,6 +288,43 @@ fn nan_a_wrong_shape_and_a_server_error_are_refused_with_the_reason() {
 }
 
 #[test]
+fn a_policy_faster_than_the_controller_records_the_motion_that_ran_and_its_proposal_as_it_came() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let width = tests::lift_policy_width();
+    // Straight down at 20 m/s, spinning at 40 rad/s: what a network far from its data says.
+    let bias = [0.0, 0.0, -20.0, 0.0, 0.0, 40.0, 0.08, 0.0, 0.0];
+    let policy = tests::write_onnx_policy(dir.path(), "fast", &vec![0.0; width * 9], &bias);
+    let spec = spec(
+        ProtocolKind::Demo,
+        PolicyChoice::File(policy),
+        &dir.path().join("data"),
+    );
+    let (env, _) = spec.env().expect("lift builds");
+    let ik = env.config().ik;
+    let fastest = ik.max_translation_per_step / env.control_period();
+    let fastest_turn = ik.max_rotation_per_step / env.control_period();
+    let (steps, _, _) = record(&spec);
+    let driven: Vec<_> = steps.iter().filter(|s| !s.policy_late).collect();
+    assert!(!driven.is_empty(), "the policy never answered in time");
+    for step in driven {
+        let proposed = step.policy_action.as_ref().expect("proposed");
+        assert_eq!(&proposed[..6], &bias[..6], "step {}", step.step);
+        let a = &step.action;
+        let speed = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        assert!(
+            (speed - fastest).abs() < 1e-4 && a[2] < 0.0,
+            "step {}: executed {a:?}, the controller's fastest is {fastest} m/s",
+            step.step
+        );
+        assert!(
+            (a[5] - fastest_turn).abs() < 1e-4,
+            "step {}: {a:?}",
+            step.step
+        );
+    }
+}
+
+#[test]
 fn an_onnx_policy_drives_and_one_that_does_not_fit_is_refused_naming_the_file() {
     let dir = tempfile::tempdir().expect("tempdir");
     let width = tests::lift_policy_width();
