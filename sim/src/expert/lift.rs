@@ -165,9 +165,13 @@ impl LiftExpert {
             } else {
                 Phase::Descend
             });
-        } else if low || closed {
+        } else if low {
             self.script.set(Phase::Release);
         }
+        // Otherwise (high, the gripper open or closed on nothing) the approach: it opens the
+        // gripper on its way to the hover point. (Releasing first would hold the tool still
+        // up there until the cube settles: planned afresh every step, as a labeller does, it
+        // would never move.)
     }
 
     /// How far (m) the injected missed grasp lands from the cube's centre.

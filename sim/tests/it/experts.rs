@@ -8,9 +8,10 @@
 
 use crate::common;
 
+use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 use tandem_sim::expert::{Expert, ExpertConfig};
 use tandem_sim::rollout::Ending;
-use tandem_sim::task::{FailureReason, TaskKind};
+use tandem_sim::task::{FailureReason, Task, TaskKind};
 
 fn success_rate(task: TaskKind, seeds: u64) -> f64 {
     let successes = (0..seeds)
@@ -166,4 +167,36 @@ fn a_lift_expert_resumed_above_the_cube_descends_and_at_the_grasp_point_closes()
             "resumed where `{reached}` began"
         );
     }
+}
+
+#[test]
+fn a_lift_experts_labels_lead_a_policy_holding_its_gripper_closed_back_over_the_cube() {
+    // DAgger labelling's labeller is the expert resumed at every step. A policy that closed
+    // the gripper on nothing and rose, and keeps it closed, leaves these states; the labels'
+    // motion there must lead back over the cube (it once said "release here", holding the
+    // tool still until the gripper opened, which the policy never did).
+    let mut env = common::env(TaskKind::Lift, 7);
+    let closing_and_rising = TeleopCommand {
+        gripper: GripperCommand::Close,
+        ..common::twist([0.0, 0.0, 0.2], [0.0; 3], CommandFrame::World)
+    };
+    for _ in 0..20 {
+        env.step(&closing_and_rising);
+    }
+    for _ in 0..100 {
+        let mut labeller = Expert::resume(&env, ExpertConfig::default()).expect("resumed");
+        let label = labeller.act(&env).command;
+        env.step(&TeleopCommand {
+            gripper: GripperCommand::Close,
+            ..label
+        });
+    }
+    let Task::Lift(lift) = env.task() else {
+        panic!("a lift env runs lift");
+    };
+    let offset = env.tcp_pose().translation - lift.cube_pose(env.world()).translation;
+    assert!(
+        offset.truncate().length() < 0.02 && offset.z < 0.15,
+        "the labels left the tool {offset:?} from the cube"
+    );
 }
