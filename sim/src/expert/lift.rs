@@ -18,6 +18,21 @@ const APPROACH_TRIES_S: f32 = 3.0;
 const GAIN: f32 = 5.0;
 const HOVER: f32 = 0.10;
 const LIFT: f32 = 0.16;
+/// Where the tool closes: this far (m) above the cube's centre.
+const GRASP_ABOVE_CENTRE: f32 = 0.005;
+/// How far (m) below the grasp point the descent aims, so the tool arrives at speed and
+/// closes once it is down to the grasp height ([`at_grasp_height`]) instead of slowing to a
+/// crawl just above it. A policy cloned from a crawling descent stopped 1-1.5 cm short, open,
+/// until it timed out (most of a fitted policy's failures); `tandem bench dagger --tasks lift`
+/// after four HG-DAgger rounds, seeds 0 and 1000: 48 and 68 % aiming at the grasp point, 90
+/// and 86 % aiming below it.
+const DESCENT_AIM_BELOW: f32 = 0.02;
+
+/// Whether the tool is down to the grasp height of `point` (the cube's centre, or beside it
+/// for the missed grasp), where the fingers close.
+fn at_grasp_height(tcp: Vector, point: Vector) -> bool {
+    tcp.z < point.z + GRASP_ABOVE_CENTRE + 0.006
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Phase {
@@ -159,8 +174,7 @@ impl LiftExpert {
         } else if over && !closed {
             let point = cube.translation;
             self.grasp = Some((point, grasp_yaw(env, tcp.rotation, cube.rotation)));
-            let at_grasp = (tcp.translation - (point + Vector::Z * 0.005)).length() < 0.006;
-            self.script.set(if at_grasp {
+            self.script.set(if at_grasp_height(tcp.translation, point) {
                 Phase::Close
             } else {
                 Phase::Descend
@@ -221,9 +235,9 @@ impl LiftExpert {
             }
             Phase::Descend => {
                 let (point, grasp_yaw) = self.grasp.unwrap_or((above(cube.translation.z), yaw));
-                target = point + Vector::Z * 0.005;
+                target = point + Vector::Z * (GRASP_ABOVE_CENTRE - DESCENT_AIM_BELOW);
                 target_yaw = grasp_yaw;
-                if (tcp.translation - target).length() < 0.006 || self.script.steps > 40 {
+                if at_grasp_height(tcp.translation, point) || self.script.steps > 40 {
                     self.script.set(Phase::Close);
                 }
             }
@@ -231,7 +245,7 @@ impl LiftExpert {
                 gripper = GripperCommand::Close;
                 target = self
                     .grasp
-                    .map(|(p, _)| p + Vector::Z * 0.005)
+                    .map(|(p, _)| p + Vector::Z * GRASP_ABOVE_CENTRE)
                     .unwrap_or(target);
                 target_yaw = self.grasp.map(|(_, y)| y).unwrap_or(yaw);
                 if self.script.steps > 8 {
