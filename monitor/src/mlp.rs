@@ -447,6 +447,12 @@ impl Trainer {
         }
     }
 
+    /// Sets the learning rate of the steps that follow (a schedule decaying it as training
+    /// goes on ends nearer a minimum than a constant rate's last, noisy step).
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.optimiser.lr = lr;
+    }
+
     /// One AdamW step on a batch of `rows` rows (`xs` is `rows × inputs`); `weights`, if
     /// given, weighs each row's loss (normalised by their sum), e.g. to count a human's
     /// interventions W times. Returns the batch's loss before the step.

@@ -36,7 +36,8 @@ pub struct FitConfig {
     pub steps: usize,
     /// Rows per gradient step.
     pub batch: usize,
-    /// AdamW's learning rate.
+    /// AdamW's learning rate at the first step; it decays to 0 over the steps
+    /// ([`learning_rate_at`]).
     pub learning_rate: f64,
     /// Seed of the initialisation and the batches.
     pub seed: u64,
@@ -509,6 +510,17 @@ fn moments<'a>(rows: impl Iterator<Item = &'a [f32]>, width: usize) -> (Vec<f32>
 
 /// Trains `mlp` with AdamW on shuffled weighted batches for [`FitConfig::steps`] gradient
 /// steps, pass after pass over the rows; the last pass's mean loss.
+/// The learning rate of gradient step `step`: `config.learning_rate` decayed along a half
+/// cosine to 0 at the last step. A constant rate leaves the network wherever its last noisy
+/// steps took it, and the policies it gave differed by fit seed more than by their data.
+/// Measured on one aggregated HG-DAgger dataset of lift (50 episodes, 1,827 expert steps),
+/// `tandem eval` held-out success of five fit seeds: constant 82, 80, 82, 66, 54 % (mean 73);
+/// cosine 82, 76, 90, 94, 66 % (mean 82).
+fn learning_rate_at(config: &FitConfig, step: usize) -> f64 {
+    let share = step as f64 / config.steps.max(1) as f64;
+    config.learning_rate * 0.5 * (1.0 + (std::f64::consts::PI * share).cos())
+}
+
 fn train(
     mlp: &mut Mlp,
     xs: &[f32],
@@ -531,6 +543,7 @@ fn train(
         let mut total = 0.0;
         let mut batches = 0;
         for chunk in order.chunks(batch).take(config.steps - done) {
+            trainer.set_learning_rate(learning_rate_at(config, done + batches));
             bx.clear();
             by.clear();
             bw.clear();
@@ -557,6 +570,18 @@ fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_learning_rate_decays_from_the_configured_rate_to_zero_at_the_last_step() {
+        let config = FitConfig::default();
+        assert!((learning_rate_at(&config, 0) - config.learning_rate).abs() < 1e-12);
+        let halfway = learning_rate_at(&config, config.steps / 2);
+        assert!(
+            (halfway - config.learning_rate / 2.0).abs() < 1e-9,
+            "{halfway}"
+        );
+        assert!(learning_rate_at(&config, config.steps) < 1e-12);
+    }
 
     fn row(action: [f32; Action::LEN], frame: CommandFrame) -> Row {
         Row {
