@@ -508,8 +508,6 @@ fn moments<'a>(rows: impl Iterator<Item = &'a [f32]>, width: usize) -> (Vec<f32>
     (mean, std)
 }
 
-/// Trains `mlp` with AdamW on shuffled weighted batches for [`FitConfig::steps`] gradient
-/// steps, pass after pass over the rows; the last pass's mean loss.
 /// The learning rate of gradient step `step`: `config.learning_rate` decayed along a half
 /// cosine to 0 at the last step. A constant rate leaves the network wherever its last noisy
 /// steps took it, and the policies it gave differed by fit seed more than by their data.
@@ -521,6 +519,8 @@ fn learning_rate_at(config: &FitConfig, step: usize) -> f64 {
     config.learning_rate * 0.5 * (1.0 + (std::f64::consts::PI * share).cos())
 }
 
+/// Trains `mlp` with AdamW on shuffled weighted batches for [`FitConfig::steps`] gradient
+/// steps, pass after pass over the rows; the last pass's mean loss.
 fn train(
     mlp: &mut Mlp,
     xs: &[f32],
