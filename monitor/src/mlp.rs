@@ -33,6 +33,9 @@ pub enum MlpError {
         /// What is wrong with it.
         problem: String,
     },
+    /// An ensemble of no networks was asked for.
+    #[error("an ensemble holds at least one network")]
+    NoMembers,
     /// The shape asked for needs more weights than the file holds (a manifest's `history`
     /// or `hidden` out of all proportion): refused before anything is allocated.
     #[error("a network of widths {widths:?} needs more weights than the file's {held}")]
@@ -224,16 +227,19 @@ impl Mlp {
     /// The weights as a safetensors file's bytes, exactly as candle's `VarMap::save` writes
     /// them (same serializer, names, shapes and dtype).
     pub fn to_bytes(&self) -> Result<Vec<u8>, MlpError> {
-        let tensors = self.tensors();
-        let bytes: Vec<Vec<u8>> = tensors
-            .iter()
-            .map(|t| le_bytes(&self.params[t.range.clone()]))
-            .collect();
-        let mut views = Vec::with_capacity(tensors.len());
-        for (t, b) in tensors.iter().zip(&bytes) {
-            views.push((&t.name, TensorView::new(Dtype::F32, t.shape.clone(), b)?));
-        }
-        Ok(safetensors::serialize(views, None)?)
+        let tensors = self.tensor_bytes("");
+        serialize(&tensors)
+    }
+
+    /// The named tensors of the saved form, each name after `prefix`, with their values.
+    fn tensor_bytes(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<u8>)> {
+        self.tensors()
+            .into_iter()
+            .map(|t| {
+                let bytes = le_bytes(&self.params[t.range]);
+                (format!("{prefix}{}", t.name), t.shape, bytes)
+            })
+            .collect()
     }
 
     /// Saves the weights at `path` (safetensors), readable by [`Mlp::load`] and by candle.
@@ -254,22 +260,26 @@ impl Mlp {
         hidden: &[usize],
         outputs: usize,
     ) -> Result<Self, MlpError> {
-        let file = SafeTensors::deserialize(bytes)?;
-        let widths: Vec<usize> = [&[inputs][..], hidden, &[outputs]].concat();
-        let held = bytes.len() / 4;
-        let needed = widths.windows(2).try_fold(0usize, |sum, w| {
-            w[0].checked_mul(w[1])?.checked_add(w[1])?.checked_add(sum)
-        });
-        if needed.is_none_or(|n| n > held) {
-            return Err(MlpError::TooLarge { widths, held });
-        }
+        let Ensemble { mut members } = Ensemble::from_bytes(bytes, 1, inputs, hidden, outputs)?;
+        Ok(members.swap_remove(0))
+    }
+
+    /// A network of this shape with the tensors named `prefix` + its own names in `file`.
+    fn from_file(
+        file: &SafeTensors,
+        prefix: &str,
+        inputs: usize,
+        hidden: &[usize],
+        outputs: usize,
+    ) -> Result<Self, MlpError> {
         let mut mlp = Self::zeroed(inputs, hidden, outputs);
         for t in mlp.tensors() {
+            let name = format!("{prefix}{}", t.name);
             let bad = |problem: String| MlpError::BadTensor {
-                name: t.name.clone(),
+                name: name.clone(),
                 problem,
             };
-            let view = file.tensor(&t.name).map_err(|_| bad("is missing".into()))?;
+            let view = file.tensor(&name).map_err(|_| bad("is missing".into()))?;
             if view.dtype() != Dtype::F32 {
                 return Err(bad(format!("is {:?}, not F32", view.dtype())));
             }
@@ -306,6 +316,113 @@ impl Mlp {
             tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES).map_err(io)?;
         Self::from_bytes(&bytes, inputs, hidden, outputs)
     }
+}
+
+/// The prefix of member `k`'s tensor names in a file of `count` networks: none for a single
+/// network (the names candle's `VarMap` gives it), `member<k>.` in an ensemble.
+fn member_prefix(k: usize, count: usize) -> String {
+    if count == 1 {
+        String::new()
+    } else {
+        format!("member{k}.")
+    }
+}
+
+/// Several networks of one shape whose outputs are averaged: a fitted policy's seeds
+/// disagree more than its data does, and their mean is steadier than any one of them.
+#[derive(Clone, Debug)]
+pub struct Ensemble {
+    members: Vec<Mlp>,
+}
+
+impl Ensemble {
+    /// The ensemble of `members` (at least one, all of one shape).
+    ///
+    /// # Panics
+    /// If `members` is empty or their shapes differ.
+    pub fn new(members: Vec<Mlp>) -> Self {
+        assert!(!members.is_empty(), "an ensemble has at least one member");
+        assert!(
+            members
+                .iter()
+                .all(|m| m.layers.len() == members[0].layers.len()
+                    && m.params.len() == members[0].params.len()),
+            "an ensemble's members are of one shape"
+        );
+        Self { members }
+    }
+
+    /// Its networks.
+    pub fn members(&self) -> &[Mlp] {
+        &self.members
+    }
+
+    /// The members' mean raw outputs for one row.
+    ///
+    /// # Panics
+    /// If `x` is not `inputs` long.
+    pub fn forward_one(&self, x: &[f32]) -> Vec<f32> {
+        let mut sum = self.members[0].forward_one(x);
+        for member in &self.members[1..] {
+            for (s, v) in sum.iter_mut().zip(member.forward_one(x)) {
+                *s += v;
+            }
+        }
+        let n = self.members.len() as f32;
+        sum.iter_mut().for_each(|s| *s /= n);
+        sum
+    }
+
+    /// The networks as one safetensors file's bytes: member k's tensors named
+    /// `member<k>.layer<i>.weight` and `.bias`, a single network's as [`Mlp::to_bytes`]
+    /// names them. One file, so the ensemble is written (and hashed) whole.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, MlpError> {
+        let count = self.members.len();
+        let tensors: Vec<_> = (self.members.iter().enumerate())
+            .flat_map(|(k, m)| m.tensor_bytes(&member_prefix(k, count)))
+            .collect();
+        serialize(&tensors)
+    }
+
+    /// The `count` (≥ 1) networks of this shape in `bytes`, as [`Ensemble::to_bytes`] writes
+    /// them; refused as [`Mlp::from_bytes`] refuses, naming the tensor, and before anything
+    /// is allocated when the shape needs more weights than the file holds.
+    pub fn from_bytes(
+        bytes: &[u8],
+        count: usize,
+        inputs: usize,
+        hidden: &[usize],
+        outputs: usize,
+    ) -> Result<Self, MlpError> {
+        let file = SafeTensors::deserialize(bytes)?;
+        let widths: Vec<usize> = [&[inputs][..], hidden, &[outputs]].concat();
+        let held = bytes.len() / 4;
+        let needed = widths.windows(2).try_fold(0usize, |sum, w| {
+            w[0].checked_mul(w[1])?.checked_add(w[1])?.checked_add(sum)
+        });
+        if count == 0 {
+            return Err(MlpError::NoMembers);
+        }
+        if needed
+            .and_then(|n| n.checked_mul(count))
+            .is_none_or(|n| n > held)
+        {
+            return Err(MlpError::TooLarge { widths, held });
+        }
+        let members = (0..count)
+            .map(|k| Mlp::from_file(&file, &member_prefix(k, count), inputs, hidden, outputs))
+            .collect::<Result<_, _>>()?;
+        Ok(Self { members })
+    }
+}
+
+/// Named tensors (name, shape, little-endian f32 bytes) as a safetensors file's bytes.
+fn serialize(tensors: &[(String, Vec<usize>, Vec<u8>)]) -> Result<Vec<u8>, MlpError> {
+    let mut views = Vec::with_capacity(tensors.len());
+    for (name, shape, bytes) in tensors {
+        views.push((name, TensorView::new(Dtype::F32, shape.clone(), bytes)?));
+    }
+    Ok(safetensors::serialize(views, None)?)
 }
 
 /// The values as safetensors stores f32 (little-endian, as candle writes them on x86 and ARM).
@@ -785,6 +902,51 @@ mod tests {
     }
 
     type Raw = Vec<(String, Dtype, Vec<usize>, Vec<u8>)>;
+
+    #[test]
+    fn an_ensembles_file_holds_every_member_and_its_output_is_their_mean() {
+        let members: Vec<Mlp> = (0..3).map(|seed| Mlp::new(3, &[4], 2, seed)).collect();
+        let ensemble = Ensemble::new(members.clone());
+        let bytes = ensemble.to_bytes().expect("serialised");
+        let names: Vec<String> = SafeTensors::deserialize(&bytes)
+            .expect("a safetensors file")
+            .names()
+            .into_iter()
+            .map(String::from)
+            .collect();
+        assert!(
+            names.contains(&"member2.layer1.bias".to_string()),
+            "{names:?}"
+        );
+        let read = Ensemble::from_bytes(&bytes, 3, 3, &[4], 2).expect("read back");
+        let x = [0.3, -1.2, 0.7];
+        let mean: Vec<f32> = (0..2)
+            .map(|i| members.iter().map(|m| m.forward_one(&x)[i]).sum::<f32>() / 3.0)
+            .collect();
+        assert!(
+            close(&read.forward_one(&x), &mean),
+            "{:?}",
+            read.forward_one(&x)
+        );
+        assert!(!close(&read.forward_one(&x), &members[0].forward_one(&x)));
+        // One member is a plain network's file, named as candle names it.
+        let single = Ensemble::new(vec![members[0].clone()])
+            .to_bytes()
+            .expect("one");
+        assert_eq!(single, members[0].to_bytes().expect("plain"));
+        // A file of fewer members than asked for is refused, naming the tensor it lacks.
+        let refused = Ensemble::from_bytes(&single, 2, 3, &[4], 2).expect_err("one member");
+        assert!(
+            refused
+                .to_string()
+                .contains("member0.layer0.weight is missing"),
+            "{refused}"
+        );
+        assert!(matches!(
+            Ensemble::from_bytes(&bytes, 0, 3, &[4], 2),
+            Err(MlpError::NoMembers)
+        ));
+    }
 
     #[test]
     fn bad_files_are_refused_naming_the_tensor() {
