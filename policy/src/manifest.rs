@@ -40,8 +40,25 @@ pub enum PolicyModel {
         weights: String,
         /// Hidden layer widths.
         hidden: Vec<usize>,
+        /// Networks of this shape in the file, whose outputs are averaged (an ensemble, as
+        /// `tandem policy fit --members` fits; 1: one network, absent in the file).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        members: usize,
     },
 }
+
+/// The default of [`PolicyModel::Mlp`]'s `members`.
+fn one() -> usize {
+    1
+}
+
+/// Whether `members` is the default, left out of the file.
+fn is_one(members: &usize) -> bool {
+    *members == 1
+}
+
+/// The most networks an ensemble may hold.
+pub const MAX_MEMBERS: usize = 64;
 
 /// How a policy's outputs become actions.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -206,6 +223,13 @@ impl Manifest {
             return Err(bad(format!(
                 "its action mean and std must be {width} finite numbers each (the {} layout), or absent",
                 actions.layout.name()
+            )));
+        }
+        if let PolicyModel::Mlp { members, .. } = manifest.model
+            && !(1..=MAX_MEMBERS).contains(&members)
+        {
+            return Err(bad(format!(
+                "its mlp has {members} members (1 to {MAX_MEMBERS})"
             )));
         }
         if !(1..=500).contains(&manifest.control_hz) {

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use rmpv::Value;
 use tandem_command::CommandFrame;
-use tandem_monitor::mlp::Mlp;
+use tandem_monitor::mlp::Ensemble;
 use tandem_monitor::onnx::OnnxModel;
 use tandem_sim::env::Env;
 
@@ -53,7 +53,8 @@ pub trait PolicySource: Send {
 /// A policy file's model, loaded.
 enum Model {
     Onnx(Box<OnnxModel>),
-    Mlp(Mlp),
+    /// The built-in MLP, or several whose outputs are averaged.
+    Mlp(Ensemble),
 }
 
 /// A policy file (`NAME.policy.json` and its model) run in-process.
@@ -103,8 +104,10 @@ impl FilePolicy {
                 }
                 Model::Onnx(Box::new(model))
             }
-            PolicyModel::Mlp { hidden, .. } => Model::Mlp(
-                Mlp::from_bytes(&bytes, inputs, hidden, outputs)
+            PolicyModel::Mlp {
+                hidden, members, ..
+            } => Model::Mlp(
+                Ensemble::from_bytes(&bytes, *members, inputs, hidden, outputs)
                     .map_err(|e| bad(format!("weights that do not fit the manifest: {e}")))?,
             ),
         };
@@ -149,7 +152,7 @@ impl PolicySource for FilePolicy {
             Model::Onnx(_) => "onnx",
             Model::Mlp(_) => "mlp",
         };
-        BTreeMap::from([
+        let mut described = BTreeMap::from([
             ("name".to_string(), crate::stem(&self.path)),
             ("source".to_string(), kind.to_string()),
             ("file".to_string(), self.path.display().to_string()),
@@ -162,7 +165,13 @@ impl PolicySource for FilePolicy {
                 "replan_steps".to_string(),
                 self.plan.schedule.replan_steps.to_string(),
             ),
-        ])
+        ]);
+        if let Model::Mlp(ensemble) = &self.model
+            && ensemble.members().len() > 1
+        {
+            described.insert("members".into(), ensemble.members().len().to_string());
+        }
+        described
     }
 
     fn plan(&self) -> &Plan {
@@ -174,7 +183,7 @@ impl PolicySource for FilePolicy {
         let actions = &self.manifest.actions;
         let width = actions.layout.width();
         let values = match &self.model {
-            Model::Mlp(mlp) => mlp.forward_one(&features),
+            Model::Mlp(ensemble) => ensemble.forward_one(&features),
             Model::Onnx(model) => {
                 let outputs = model.run(&features).map_err(PolicyError::Malformed)?;
                 outputs

@@ -243,6 +243,7 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
         model: PolicyModel::Mlp {
             weights: "bench.safetensors".into(),
             hidden,
+            members: 1,
         },
         provenance: Provenance::default(),
     };
