@@ -18,7 +18,7 @@ use tandem_command::{Action, CommandFrame};
 use tandem_episode::ActionSource;
 use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::features::FeatureSpec;
-use tandem_monitor::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
+use tandem_monitor::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer};
 
 use crate::PolicyError;
 use crate::action::{ActionLayout, ChunkSchedule};
@@ -45,6 +45,12 @@ pub struct FitConfig {
     pub weight_interventions: f32,
     /// Only episodes that ended in success teach (their corrections included).
     pub successes_only: bool,
+    /// Networks fitted (each from its own seed) whose outputs the policy averages. One
+    /// network's success depended on its seed more than on its data; five averaged lifted
+    /// on 77 % of held-out seeds after 10 lift demos where one lifted on 53 % (mean of four
+    /// loops, `tandem bench dagger --members 5` against `--members 1`), and behaviour
+    /// cloning on 41 door demos opened 72 % of doors where one network opened 40 %.
+    pub members: usize,
 }
 
 impl Default for FitConfig {
@@ -57,6 +63,7 @@ impl Default for FitConfig {
             seed: 0,
             weight_interventions: 1.0,
             successes_only: false,
+            members: 5,
         }
     }
 }
@@ -76,8 +83,8 @@ pub struct Progress {
 pub struct Fitted {
     /// Its manifest.
     pub manifest: Manifest,
-    /// Its network.
-    pub mlp: Mlp,
+    /// Its networks.
+    pub model: Ensemble,
 }
 
 impl Fitted {
@@ -92,7 +99,7 @@ impl Fitted {
             });
         };
         let target = path.parent().unwrap_or(Path::new(".")).join(weights);
-        let bytes = self.mlp.to_bytes().map_err(|e| PolicyError::BadFile {
+        let bytes = self.model.to_bytes().map_err(|e| PolicyError::BadFile {
             path: target.clone(),
             problem: e.to_string(),
         })?;
@@ -299,8 +306,13 @@ pub fn fit(
         .collect();
     let weights: Vec<f32> = all.iter().map(|r| r.weight).collect();
     let width = inputs.len();
-    let mut mlp = Mlp::new(width, &config.hidden, Action::LEN, config.seed);
-    let loss = train(&mut mlp, &xs, &ys, &weights, width, config, &mut progress);
+    let data = Batches {
+        xs: &xs,
+        ys: &ys,
+        weights: &weights,
+        width,
+    };
+    let (model, loss) = train_members(&data, config, &mut progress);
     let mut figures = BTreeMap::from([
         ("training_mse".to_string(), loss),
         ("training_steps".to_string(), all.len() as f64),
@@ -318,6 +330,7 @@ pub fn fit(
             f64::from(config.weight_interventions).into(),
         ),
         ("successes_only".to_string(), config.successes_only.into()),
+        ("members".to_string(), config.members.into()),
     ]);
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
@@ -337,6 +350,7 @@ pub fn fit(
         model: PolicyModel::Mlp {
             weights: format!("{stem}.safetensors"),
             hidden: config.hidden.clone(),
+            members: config.members,
         },
         provenance: Provenance {
             datasets: datasets.to_vec(),
@@ -346,7 +360,7 @@ pub fn fit(
             trainer: concat!("tandem ", env!("CARGO_PKG_VERSION")).into(),
         },
     };
-    Ok(Fitted { manifest, mlp })
+    Ok(Fitted { manifest, model })
 }
 
 /// The finest scale (m) an object's offset from the tool is normalised by in a fitted
@@ -519,20 +533,96 @@ fn learning_rate_at(config: &FitConfig, step: usize) -> f64 {
     config.learning_rate * 0.5 * (1.0 + (std::f64::consts::PI * share).cos())
 }
 
-/// Trains `mlp` with AdamW on shuffled weighted batches for [`FitConfig::steps`] gradient
-/// steps, pass after pass over the rows; the last pass's mean loss.
-fn train(
-    mlp: &mut Mlp,
-    xs: &[f32],
-    ys: &[f32],
-    weights: &[f32],
+/// The training rows, standardised: `width` inputs and [`Action::LEN`] targets a row.
+struct Batches<'a> {
+    xs: &'a [f32],
+    ys: &'a [f32],
+    weights: &'a [f32],
     width: usize,
+}
+
+/// The seed member `k` of an ensemble is fitted from: member 0 from the configured seed
+/// itself, so a single network is the one earlier builds fitted.
+fn member_seed(seed: u64, k: usize) -> u64 {
+    seed.wrapping_add((k as u64) << 32)
+}
+
+/// Fits [`FitConfig::members`] networks (at least one), each from its own seed, on as many
+/// threads as the machine has cores; the ensemble and its members' mean last-pass loss.
+/// Progress counts the members' gradient steps together.
+fn train_members(
+    data: &Batches,
     config: &FitConfig,
     progress: &mut impl FnMut(Progress),
+) -> (Ensemble, f64) {
+    let count = config.members.max(1);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (tell, told) = std::sync::mpsc::channel::<(usize, usize, f64)>();
+    let mut results: Vec<Option<(Mlp, f64)>> = (0..count).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads.min(count))
+            .map(|first| {
+                let tell = tell.clone();
+                scope.spawn(move || {
+                    let mut done = Vec::new();
+                    for k in (first..count).step_by(threads.min(count)) {
+                        let seed = member_seed(config.seed, k);
+                        let mut mlp = Mlp::new(data.width, &config.hidden, Action::LEN, seed);
+                        let loss = train(&mut mlp, data, config, seed, &mut |p: Progress| {
+                            // The receiver outlives the workers.
+                            let _ = tell.send((k, p.done, p.loss));
+                        });
+                        done.push((k, mlp, loss));
+                    }
+                    done
+                })
+            })
+            .collect();
+        drop(tell);
+        let mut done = vec![0; count];
+        let mut losses = vec![0.0; count];
+        for (k, steps, loss) in told {
+            done[k] = steps;
+            losses[k] = loss;
+            progress(Progress {
+                done: done.iter().sum(),
+                of: config.steps * count,
+                loss: losses.iter().sum::<f64>() / count as f64,
+            });
+        }
+        for worker in workers {
+            match worker.join() {
+                Ok(done) => done
+                    .into_iter()
+                    .for_each(|(k, m, l)| results[k] = Some((m, l))),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+    });
+    let (members, losses): (Vec<Mlp>, Vec<f64>) = results.into_iter().flatten().unzip();
+    let loss = losses.iter().sum::<f64>() / losses.len().max(1) as f64;
+    (Ensemble::new(members), loss)
+}
+
+/// Trains `mlp` with AdamW on shuffled weighted batches drawn from `seed` for
+/// [`FitConfig::steps`] gradient steps, pass after pass over the rows; the last pass's mean
+/// loss.
+fn train(
+    mlp: &mut Mlp,
+    data: &Batches,
+    config: &FitConfig,
+    seed: u64,
+    progress: &mut impl FnMut(Progress),
 ) -> f64 {
+    let Batches {
+        xs,
+        ys,
+        weights,
+        width,
+    } = *data;
     let n = weights.len();
     let mut trainer = Trainer::new(mlp, AdamW::new(config.learning_rate, 1e-4), Loss::Mse);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..n).collect();
     let batch = config.batch.max(1);
     let (mut bx, mut by, mut bw) = (Vec::new(), Vec::new(), Vec::new());

@@ -44,6 +44,10 @@ pub struct BenchDaggerArgs {
     /// Gradient steps of each fit.
     #[arg(long, default_value_t = FitConfig::default().steps)]
     steps: usize,
+    /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
+    /// steadier than any one of them).
+    #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
+    members: u64,
     /// Where the episodes and policies go (`DIR/TASK/dagger`, `DIR/TASK/bc`); a temporary
     /// folder, removed afterwards, when not given.
     #[arg(long)]
@@ -93,6 +97,7 @@ pub fn run(args: BenchDaggerArgs) -> anyhow::Result<()> {
             jobs: args.jobs,
             steps: args.steps,
             weight_interventions: 1.0,
+            members: args.members,
             json: None,
         };
         eprintln!("{}: the loop", task.name());

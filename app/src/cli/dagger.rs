@@ -70,6 +70,10 @@ pub struct DaggerArgs {
     /// How much more a human's intervention step counts than a demonstration step.
     #[arg(long, default_value_t = 1.0)]
     pub weight_interventions: f32,
+    /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
+    /// steadier than any one of them).
+    #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub members: u64,
     /// Also write the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -205,6 +209,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         let config = FitConfig {
             steps: args.steps,
             weight_interventions: args.weight_interventions,
+            members: args.members as usize,
             seed: u64::from(round),
             ..FitConfig::default()
         };

@@ -41,6 +41,10 @@ enum PolicyAction {
         /// Learn only from episodes that succeeded.
         #[arg(long)]
         successes_only: bool,
+        /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
+        /// steadier than any one of them).
+        #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
+        members: u64,
         /// Seed of the initialisation and the batches (the fit is deterministic for it).
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -69,6 +73,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
             hidden,
             weight_interventions,
             successes_only,
+            members,
             seed,
         } => {
             let config = FitConfig {
@@ -77,6 +82,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
                 seed,
                 weight_interventions,
                 successes_only,
+                members: members as usize,
                 ..FitConfig::default()
             };
             fit_policy(&datasets, &out, &config)

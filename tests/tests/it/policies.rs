@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use tandem_episode::{EpisodeFile, EventKind, Step};
 use tandem_policy::fit::FitConfig;
 use tandem_policy::server::{Answer, PolicyServer};
+use tandem_policy::source::{FilePolicy, PolicySource};
 use tandem_policy::wire::{NdArray, Value, reply_value};
 use tandem_policy::{PolicyChoice, PolicyError};
 use tandem_protocols::operator::OperatorChoice;
@@ -561,4 +562,93 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
         lifted >= 5,
         "lifted on {lifted} of 10 held-out seeds: {endings:?}"
     );
+}
+
+/// `policy fit --members N` writes one policy file of N networks that loads and drives like
+/// any other: member k is the network a single fit from member k's seed gives (member 0 the
+/// one a plain fit from the same seed gives), and what the policy proposes is neither
+/// member's alone.
+#[test]
+fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let demos = dir.path().join("demos");
+    let recording = spec(ProtocolKind::Demo, PolicyChoice::default(), &demos);
+    let (mut engine, _) = recording.engine(None, None).expect("the engine builds");
+    let (dataset, _) = recording.open_dataset().expect("the dataset opens");
+    for seed in 0..2 {
+        engine.reset(seed).expect("reset");
+        record_episode(&mut engine, &dataset, &recording.write, |_, _| {})
+            .expect("the demo records");
+    }
+    let fit = |members: usize, name: &str| {
+        let config = FitConfig {
+            steps: 60,
+            members,
+            ..FitConfig::default()
+        };
+        let path = dir.path().join(format!("{name}.policy.json"));
+        let fitted = tandem_policy::fit::fit_folders(std::slice::from_ref(&demos), &path, &config, |_| {})
+            .expect("the policy fits");
+        (path, fitted)
+    };
+    let (single_path, single) = fit(1, "single");
+    let (ensemble_path, ensemble) = fit(3, "ensemble");
+    assert!(matches!(
+        ensemble.manifest.model,
+        tandem_policy::manifest::PolicyModel::Mlp { members: 3, .. }
+    ));
+    assert_eq!(ensemble.model.members().len(), 3);
+    let first = ensemble.model.members()[0].to_bytes().expect("bytes");
+    assert_eq!(first, single.model.members()[0].to_bytes().expect("bytes"));
+    let second = ensemble.model.members()[1].to_bytes().expect("bytes");
+    assert_ne!(first, second, "each member is fitted from its own seed");
+
+    // The policy file proposes the mean of its members' actions (the motion; the gripper is
+    // then snapped open or closed), not member 0's.
+    let episodes = tandem_monitor::data::load_folder(&demos, |_, _| {}).expect("the demos read");
+    let state = &episodes[0].states[0];
+    let obs_width = state.len() - 3 * episodes[0].objects.len();
+    let observation = tandem_policy::observation::Observation {
+        step: 0,
+        frames: vec![tandem_policy::observation::Frame {
+            state: state[..obs_width].to_vec(),
+            objects: state[obs_width..].to_vec(),
+            images: Vec::new(),
+        }],
+        history: 1,
+        cameras: Vec::new(),
+        prompt: String::new(),
+    };
+    let mut file = FilePolicy::load(&ensemble_path).expect("the ensemble loads");
+    let proposed = file.infer(&observation).expect("it proposes")[0].clone();
+    let input = file.manifest().model_input(&observation.features());
+    let motions: Vec<Vec<f32>> = (ensemble.model.members().iter())
+        .map(|member| {
+            let mut row = member.forward_one(&input);
+            file.manifest().actions.denormalise(&mut row);
+            row[..6].to_vec()
+        })
+        .collect();
+    for i in 0..6 {
+        let mean = motions.iter().map(|m| m[i]).sum::<f32>() / 3.0;
+        assert!(
+            (proposed[i] - mean).abs() < 1e-5,
+            "entry {i}: {} against the members' mean {mean}",
+            proposed[i]
+        );
+    }
+    assert_ne!(proposed[..6], motions[0][..], "not member 0's alone");
+
+    // It drives an episode, as the single network does.
+    for path in [&single_path, &ensemble_path] {
+        let held_out = spec(
+            ProtocolKind::Demo,
+            PolicyChoice::File(path.clone()),
+            &dir.path().join("eval"),
+        );
+        let (mut engine, _) = held_out.engine(None, None).expect("the policy loads");
+        engine.reset(100_000).expect("reset");
+        let summary = run_episode(&mut engine, None, |_, _| {}).expect("the policy drives");
+        assert!(summary.steps > 0, "{}", path.display());
+    }
 }
