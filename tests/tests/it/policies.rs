@@ -557,7 +557,8 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
         endings.push(summary.ending);
     }
     let lifted = endings.iter().filter(|e| **e == Ending::Success).count();
-    // Measured 8 of 10 (`tandem eval` on 50 seeds from 100000: 64–68 %).
+    // Measured with one network 8 of 10 (`tandem eval` on 50 seeds from 100000: 64–68 %);
+    // with the default ensemble of five, `tandem eval` gives 7 of these 10 and 78 % of 50.
     assert!(
         lifted >= 5,
         "lifted on {lifted} of 10 held-out seeds: {endings:?}"
