@@ -330,7 +330,7 @@ pub fn fit(
             f64::from(config.weight_interventions).into(),
         ),
         ("successes_only".to_string(), config.successes_only.into()),
-        ("members".to_string(), config.members.into()),
+        ("members".to_string(), model.members().len().into()),
     ]);
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
@@ -350,7 +350,7 @@ pub fn fit(
         model: PolicyModel::Mlp {
             weights: format!("{stem}.safetensors"),
             hidden: config.hidden.clone(),
-            members: config.members,
+            members: model.members().len(),
         },
         provenance: Provenance {
             datasets: datasets.to_vec(),

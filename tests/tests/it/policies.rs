@@ -526,6 +526,22 @@ fn the_next_round_is_recorded_in_the_dataset_and_its_episodes_and_waits_for_an_o
     assert_eq!(dataset.round, 1);
 }
 
+/// Records the scripted expert's lift demos of seeds `0..count` into `dir/demos`, each a
+/// success; the folder.
+fn record_demos(dir: &Path, count: u64) -> std::path::PathBuf {
+    let demos = dir.join("demos");
+    let recording = spec(ProtocolKind::Demo, PolicyChoice::default(), &demos);
+    let (mut engine, _) = recording.engine(None, None).expect("the engine builds");
+    let (dataset, _) = recording.open_dataset().expect("the dataset opens");
+    for seed in 0..count {
+        engine.reset(seed).expect("reset");
+        let recorded = record_episode(&mut engine, &dataset, &recording.write, |_, _| {})
+            .expect("the demo records");
+        assert_eq!(recorded.summary.ending, Ending::Success, "demo {seed}");
+    }
+    demos
+}
+
 /// Behaviour cloning on ten of the scripted expert's lift demos lifts the cube on most
 /// held-out seeds: the fitted policy reads the cube's offset from the tool at a scale where
 /// the last centimetre of the descent and the moment to close can be told apart. (At the
@@ -534,16 +550,7 @@ fn the_next_round_is_recorded_in_the_dataset_and_its_episodes_and_waits_for_an_o
 #[test]
 fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let demos = dir.path().join("demos");
-    let recording = spec(ProtocolKind::Demo, PolicyChoice::default(), &demos);
-    let (mut engine, _) = recording.engine(None, None).expect("the engine builds");
-    let (dataset, _) = recording.open_dataset().expect("the dataset opens");
-    for seed in 0..10 {
-        engine.reset(seed).expect("reset");
-        let recorded = record_episode(&mut engine, &dataset, &recording.write, |_, _| {})
-            .expect("the demo records");
-        assert_eq!(recorded.summary.ending, Ending::Success, "demo {seed}");
-    }
+    let demos = record_demos(dir.path(), 10);
     let policy = dir.path().join("bc.policy.json");
     tandem_policy::fit::fit_folders(&[demos], &policy, &FitConfig::default(), |_| {})
         .expect("the policy fits");
@@ -572,15 +579,7 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
 #[test]
 fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let demos = dir.path().join("demos");
-    let recording = spec(ProtocolKind::Demo, PolicyChoice::default(), &demos);
-    let (mut engine, _) = recording.engine(None, None).expect("the engine builds");
-    let (dataset, _) = recording.open_dataset().expect("the dataset opens");
-    for seed in 0..2 {
-        engine.reset(seed).expect("reset");
-        record_episode(&mut engine, &dataset, &recording.write, |_, _| {})
-            .expect("the demo records");
-    }
+    let demos = record_demos(dir.path(), 2);
     let fit = |members: usize, name: &str| {
         let config = FitConfig {
             steps: 60,
@@ -588,8 +587,9 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
             ..FitConfig::default()
         };
         let path = dir.path().join(format!("{name}.policy.json"));
-        let fitted = tandem_policy::fit::fit_folders(std::slice::from_ref(&demos), &path, &config, |_| {})
-            .expect("the policy fits");
+        let fitted =
+            tandem_policy::fit::fit_folders(std::slice::from_ref(&demos), &path, &config, |_| {})
+                .expect("the policy fits");
         (path, fitted)
     };
     let (single_path, single) = fit(1, "single");
