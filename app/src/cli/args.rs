@@ -114,6 +114,16 @@ pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
     })
 }
 
+/// How many networks a fitted policy averages (`--members`): 1 to the most a policy file
+/// holds ([`tandem_policy::manifest::MAX_MEMBERS`]).
+pub fn parse_members(text: &str) -> Result<usize, String> {
+    let most = tandem_policy::manifest::MAX_MEMBERS;
+    match text.parse::<usize>() {
+        Ok(n) if (1..=most).contains(&n) => Ok(n),
+        _ => Err(format!("members must be from 1 to {most}, got `{text}`")),
+    }
+}
+
 /// The largest noise a scripted policy takes (m/s, standard deviation): above the arm's
 /// fastest commanded motion, far below numbers that only make nonsense actions.
 const MAX_NOISE: f32 = 1.0;

@@ -11,7 +11,7 @@ use tandem_policy::fit::FitConfig;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_sim::task::TaskKind;
 
-use super::args::{parse_protocol, parse_task};
+use super::args::{parse_members, parse_protocol, parse_task};
 use super::dagger::{DaggerArgs, Round, run_loop};
 
 /// Options of `tandem bench dagger`.
@@ -46,8 +46,8 @@ pub struct BenchDaggerArgs {
     steps: usize,
     /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
     /// steadier than any one of them).
-    #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
-    members: u64,
+    #[arg(long, default_value_t = FitConfig::default().members, value_parser = parse_members)]
+    members: usize,
     /// Where the episodes and policies go (`DIR/TASK/dagger`, `DIR/TASK/bc`); a temporary
     /// folder, removed afterwards, when not given.
     #[arg(long)]

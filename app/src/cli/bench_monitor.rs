@@ -232,7 +232,7 @@ fn bench_learned(
         jobs: 2,
         steps: tandem_policy::fit::FitConfig::default().steps,
         weight_interventions: 1.0,
-        members: tandem_policy::fit::FitConfig::default().members as u64,
+        members: tandem_policy::fit::FitConfig::default().members,
         json: None,
     };
     let started = Instant::now();

@@ -26,7 +26,7 @@ use tandem_session::unassisted::policy_alone_from;
 use tandem_sim::rollout::Ending;
 use tandem_sim::task::TaskKind;
 
-use super::args::{parse_protocol, parse_task};
+use super::args::{parse_members, parse_protocol, parse_task};
 use super::eval::{Figures, rollouts};
 use super::record::CameraChoice;
 
@@ -72,8 +72,8 @@ pub struct DaggerArgs {
     pub weight_interventions: f32,
     /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
     /// steadier than any one of them).
-    #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
-    pub members: u64,
+    #[arg(long, default_value_t = FitConfig::default().members, value_parser = parse_members)]
+    pub members: usize,
     /// Also write the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -209,7 +209,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         let config = FitConfig {
             steps: args.steps,
             weight_interventions: args.weight_interventions,
-            members: args.members as usize,
+            members: args.members,
             seed: u64::from(round),
             ..FitConfig::default()
         };

@@ -9,6 +9,8 @@ use tandem_policy::fit::{FitConfig, FitStage, fit_folders};
 use tandem_policy::server::serve_file;
 use tandem_policy::source::{FilePolicy, PolicySource};
 
+use super::args::parse_members;
+
 /// Options of `tandem policy`.
 #[derive(Args, Debug)]
 pub struct PolicyArgs {
@@ -43,8 +45,8 @@ enum PolicyAction {
         successes_only: bool,
         /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
         /// steadier than any one of them).
-        #[arg(long, default_value_t = FitConfig::default().members as u64, value_parser = clap::value_parser!(u64).range(1..=64))]
-        members: u64,
+        #[arg(long, default_value_t = FitConfig::default().members, value_parser = parse_members)]
+        members: usize,
         /// Seed of the initialisation and the batches (the fit is deterministic for it).
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -82,7 +84,7 @@ pub fn run(args: PolicyArgs) -> anyhow::Result<()> {
                 seed,
                 weight_interventions,
                 successes_only,
-                members: members as usize,
+                members,
                 ..FitConfig::default()
             };
             fit_policy(&datasets, &out, &config)
