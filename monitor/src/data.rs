@@ -9,7 +9,7 @@ use tandem_episode::schema::topic;
 use tandem_sim::task::TaskKind;
 
 use crate::MonitorError;
-use crate::features::task_state;
+use crate::features::{ObjectPose, task_state};
 
 use tandem_episode::labels::{StepDriver, derive};
 use tandem_episode::{
@@ -40,8 +40,11 @@ pub struct EpisodeData {
     /// The task's objects found in `/tf` at every step (none for an unknown task, or a file
     /// without them).
     pub objects: Vec<String>,
-    /// Every step's [`task_state`] with those objects.
-    pub states: Vec<Vec<f32>>,
+    /// The task's yaw symmetry of each of those objects (`TaskKind::object_yaw_symmetry`):
+    /// what a model fitted now reads of them.
+    pub yaw_symmetry: Vec<u32>,
+    /// Every step's poses of those objects (none when there are none).
+    pub poses: Vec<Vec<ObjectPose>>,
 }
 
 impl EpisodeData {
@@ -62,7 +65,7 @@ impl EpisodeData {
             .iter()
             .find(|e| e.kind == EventKind::Failure && !e.message.starts_with("far miss"))
             .map(|e| e.step);
-        let (objects, states) = object_states(&file, &steps)?;
+        let objects = object_track(&file, steps.len())?;
         let takeovers = steps
             .iter()
             .enumerate()
@@ -78,27 +81,36 @@ impl EpisodeData {
             first_failure,
             takeovers,
             label_window: rule.pre_intervention_steps as usize,
-            objects,
-            states,
+            objects: objects.names,
+            yaw_symmetry: objects.yaw_symmetry,
+            poses: objects.poses,
         })
     }
 
-    /// Every step's input for a monitor that reads `objects` (see
-    /// [`crate::features::FeatureSpec`]):
-    /// `obs_state` alone when it reads none, else with this episode's objects; an error
-    /// naming the file when the episode does not have them.
-    pub fn states_for(&self, objects: &[String]) -> Result<Vec<&[f32]>, MonitorError> {
+    /// Every step's input for a model that reads `objects` with `yaw_symmetry` (see
+    /// [`crate::features::FeatureSpec`]): `obs_state` alone when it reads none, else with
+    /// this episode's objects; an error naming the file when the episode does not have them.
+    pub fn states_for(
+        &self,
+        objects: &[String],
+        yaw_symmetry: &[u32],
+    ) -> Result<Vec<Vec<f32>>, MonitorError> {
         if objects.is_empty() {
-            return Ok(self.steps.iter().map(|s| s.obs_state.as_slice()).collect());
+            return Ok(self.steps.iter().map(|s| s.obs_state.clone()).collect());
         }
         if objects != self.objects {
             return Err(MonitorError::NoData(format!(
-                "{}: the monitor reads the objects {objects:?} from /tf, the episode has {:?}",
+                "{}: the model reads the objects {objects:?} from /tf, the episode has {:?}",
                 self.path.display(),
                 self.objects
             )));
         }
-        Ok(self.states.iter().map(Vec::as_slice).collect())
+        Ok(self
+            .steps
+            .iter()
+            .zip(&self.poses)
+            .map(|(step, poses)| task_state(&step.obs_state, poses, yaw_symmetry))
+            .collect())
     }
 
     /// The stretches to learn outcomes from, in order: the whole episode with its label;
@@ -189,24 +201,30 @@ impl EpisodeData {
     }
 }
 
-/// The task's objects that `/tf` holds at every step, and every step's [`task_state`] with
-/// them (none, and `obs_state` alone, when the task is unknown or a frame is missing).
-fn object_states(
-    file: &EpisodeFile,
-    steps: &[Step],
-) -> Result<(Vec<String>, Vec<Vec<f32>>), ReadError> {
-    let plain = || steps.iter().map(|s| s.obs_state.clone()).collect();
+/// The task's objects as an episode's `/tf` holds them.
+#[derive(Default)]
+struct ObjectTrack {
+    names: Vec<String>,
+    yaw_symmetry: Vec<u32>,
+    /// Every step's poses of them.
+    poses: Vec<Vec<ObjectPose>>,
+}
+
+/// The task's objects that `/tf` holds at every step (none when the task is unknown or a
+/// frame is missing).
+fn object_track(file: &EpisodeFile, steps: usize) -> Result<ObjectTrack, ReadError> {
+    let none = ObjectTrack::default;
     let Ok(task) = file.info.task.parse::<TaskKind>() else {
-        return Ok((Vec::new(), plain()));
+        return Ok(none());
     };
     let names = task.object_names();
     let frames = file.protobuf_messages::<FrameTransforms>(topic::TF)?;
-    if frames.len() != steps.len() {
-        return Ok((Vec::new(), plain()));
+    if frames.len() != steps {
+        return Ok(none());
     }
-    let mut states = Vec::with_capacity(steps.len());
-    for (step, (_, frame)) in steps.iter().zip(&frames) {
-        let positions: Option<Vec<[f32; 3]>> = names
+    let mut poses = Vec::with_capacity(steps);
+    for (_, frame) in &frames {
+        let step: Option<Vec<ObjectPose>> = names
             .iter()
             .map(|name| {
                 let tf = frame
@@ -214,15 +232,23 @@ fn object_states(
                     .iter()
                     .find(|t| t.child_frame_id == *name)?;
                 let p = tf.translation.as_ref()?;
-                Some([p.x as f32, p.y as f32, p.z as f32])
+                let q = tf.rotation.as_ref()?;
+                Some(ObjectPose::new(
+                    [p.x, p.y, p.z].map(|v| v as f32),
+                    [q.x, q.y, q.z, q.w].map(|v| v as f32),
+                ))
             })
             .collect();
-        let Some(positions) = positions else {
-            return Ok((Vec::new(), plain()));
+        let Some(step) = step else {
+            return Ok(none());
         };
-        states.push(task_state(&step.obs_state, &positions));
+        poses.push(step);
     }
-    Ok((names.iter().map(|n| n.to_string()).collect(), states))
+    Ok(ObjectTrack {
+        names: names.iter().map(|n| n.to_string()).collect(),
+        yaw_symmetry: task.object_yaw_symmetry().to_vec(),
+        poses,
+    })
 }
 
 /// How long before a VBT episode's detected failure its steps are `failure` for the

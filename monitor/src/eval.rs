@@ -45,7 +45,7 @@ pub struct Trace {
 /// The monitor's outputs over an episode.
 pub fn trace(monitor: &MonitorFile, episode: &EpisodeData) -> Result<Trace, MonitorError> {
     let features = &monitor.manifest.features;
-    let states = episode.states_for(&features.objects)?;
+    let states = episode.states_for(&features.objects, &features.yaw_symmetry)?;
     let width = states.first().map(|s| s.len()).unwrap_or(0);
     monitor.check(&episode.info.robot, &episode.info.task, width)?;
     let outputs = states

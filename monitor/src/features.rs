@@ -7,7 +7,10 @@
 //! (`base_x`, `base_y`, `base_yaw`, `base_v`, `base_w`); then, unless the monitor reads the
 //! robot alone, where each of the task's objects is from the tool (`cube_dx`, `cube_dy`,
 //! `cube_dz`: the object's position minus the TCP's, m, world; the objects of `/tf` in a file,
-//! of the simulation live): what tells a grasp that will miss from one that will not. Each is
+//! of the simulation live): what tells a grasp that will miss from one that will not; and
+//! where the task says a heading matters (the cube's faces), which way the object faces from
+//! the tool (`cube_yaw_sin`, `cube_yaw_cos`: of four times the cube's heading less the
+//! tool's, the same whichever pair of faces the fingers meet). Each is
 //! standardised by the
 //! training set's mean and standard deviation (a constant feature keeps a standard deviation
 //! of 1). The specification is stored with the model, with the robot and task it was fitted
@@ -40,6 +43,11 @@ pub struct FeatureSpec {
     /// [`SOURCE_OBS`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub objects: Vec<String>,
+    /// For each of `objects`, how many times it looks the same in one turn about the
+    /// vertical when its heading from the tool's is read (`<object>_yaw_sin`, `_yaw_cos`
+    /// after its offsets; 0: not read). Empty (every file written before it): offsets only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub yaw_symmetry: Vec<u32>,
     /// The robot the model was fitted for (the `episode` record's `robot`).
     pub robot: String,
     /// The task it was fitted for.
@@ -53,9 +61,35 @@ pub struct FeatureSpec {
 /// The feature names of an `obs_state` of `width` entries (the episode format's layout).
 pub use tandem_episode::schema::obs_state_names as obs_names;
 
-/// Where each of the task's objects `names` is in `env` (world, m), or `None` if one is
-/// missing: what [`task_state`] reads live.
-pub fn object_positions(env: &Env, names: &[String]) -> Option<Vec<[f32; 3]>> {
+/// An object as the features read it: where it is and which way it faces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectPose {
+    /// Its position (world, m).
+    pub position: [f32; 3],
+    /// The heading of its x axis about the world's vertical (rad).
+    pub yaw: f32,
+}
+
+impl ObjectPose {
+    /// The pose at `position` turned by the unit quaternion `[x, y, z, w]` (a `/tf` frame's
+    /// or the simulation's).
+    pub fn new(position: [f32; 3], [x, y, z, w]: [f32; 4]) -> Self {
+        Self {
+            position,
+            yaw: heading([x, y, z, w]),
+        }
+    }
+}
+
+/// The heading about the world's vertical of the x axis of the unit quaternion
+/// `[x, y, z, w]` (rad).
+fn heading([x, y, z, w]: [f32; 4]) -> f32 {
+    (2.0 * (x * y + z * w)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// Where each of the task's objects `names` is in `env`, and which way it faces, or `None`
+/// if one is missing: what [`task_state`] reads live.
+pub fn object_poses(env: &Env, names: &[String]) -> Option<Vec<ObjectPose>> {
     if names.is_empty() {
         return Some(Vec::new());
     }
@@ -63,49 +97,69 @@ pub fn object_positions(env: &Env, names: &[String]) -> Option<Vec<[f32; 3]>> {
     names
         .iter()
         .map(|name| {
-            objects
-                .iter()
-                .find(|(n, _)| n == name)
-                .map(|(_, pose)| pose.translation.to_array())
+            objects.iter().find(|(n, _)| n == name).map(|(_, pose)| {
+                let r = pose.rotation;
+                ObjectPose::new(pose.translation.to_array(), [r.x, r.y, r.z, r.w])
+            })
         })
         .collect()
 }
 
-/// A monitor's input state: `obs_state`, then each object's position minus the tool's.
-pub fn task_state(obs_state: &[f32], objects: &[[f32; 3]]) -> Vec<f32> {
-    let mut state = Vec::with_capacity(obs_state.len() + 3 * objects.len());
+/// How many features an object adds to the state: its offset from the tool (3), then, when
+/// its yaw is read (a `symmetry` of at least 1), the sine and cosine of `symmetry` times its
+/// heading from the tool's (2).
+pub fn object_width(symmetry: Option<u32>) -> usize {
+    3 + if symmetry.unwrap_or(0) > 0 { 2 } else { 0 }
+}
+
+/// A monitor's or policy's input state: `obs_state`, then for each object its position
+/// minus the tool's and, where `yaw_symmetry` (one per object, or empty: none) reads it,
+/// the sine and cosine of its symmetry times its heading from the tool's (a cube reads the
+/// same whichever pair of faces the fingers meet).
+pub fn task_state(obs_state: &[f32], objects: &[ObjectPose], yaw_symmetry: &[u32]) -> Vec<f32> {
+    let mut state = Vec::with_capacity(obs_state.len() + 5 * objects.len());
     state.extend_from_slice(obs_state);
-    let tcp = tcp_position(obs_state);
-    for object in objects {
-        state.extend((0..3).map(|k| object[k] - tcp[k]));
+    let at = tool_index(obs_state);
+    let tcp = [0, 1, 2].map(|k| obs_state.get(at + k).copied().unwrap_or(0.0));
+    let tool_yaw = heading([3, 4, 5, 6].map(|k| obs_state.get(at + k).copied().unwrap_or(0.0)));
+    for (k, object) in objects.iter().enumerate() {
+        state.extend((0..3).map(|i| object.position[i] - tcp[i]));
+        if let Some(&n) = yaw_symmetry.get(k).filter(|&&n| n > 0) {
+            let turn = n as f32 * (object.yaw - tool_yaw);
+            state.extend([turn.sin(), turn.cos()]);
+        }
     }
     state
 }
 
-/// The TCP's position in an `obs_state` (after the joints' positions and velocities).
-fn tcp_position(obs_state: &[f32]) -> [f32; 3] {
+/// Where the tool's entries (TCP position, then quaternion) start in an `obs_state`: after
+/// the joints' positions and velocities.
+fn tool_index(obs_state: &[f32]) -> usize {
     let width = obs_state.len();
     let mobile = width >= TOOL_FEATURES + BASE_FEATURES && (width - TOOL_FEATURES) % 2 == 1;
-    let at = width.saturating_sub(TOOL_FEATURES + if mobile { BASE_FEATURES } else { 0 });
-    [0, 1, 2].map(|k| obs_state.get(at + k).copied().unwrap_or(0.0))
+    width.saturating_sub(TOOL_FEATURES + if mobile { BASE_FEATURES } else { 0 })
 }
 
 impl FeatureSpec {
-    /// The specification of `states` (every step's [`task_state`] with `objects`) recorded
-    /// with `robot` at `task`: names from the layout, mean and standard deviation over the
-    /// states.
+    /// The specification of `states` (every step's [`task_state`] with `objects` and
+    /// `yaw_symmetry`) recorded with `robot` at `task`: names from the layout, mean and
+    /// standard deviation over the states.
     pub fn fit<'a>(
         states: impl Iterator<Item = &'a [f32]> + Clone,
         robot: &str,
         task: &str,
         objects: &[String],
+        yaw_symmetry: &[u32],
     ) -> Result<Self, MonitorError> {
         let width = states
             .clone()
             .next()
             .map(<[f32]>::len)
             .ok_or(MonitorError::NoData("no step to fit features on".into()))?;
-        let obs_width = width.saturating_sub(3 * objects.len());
+        let object_widths: usize = (0..objects.len())
+            .map(|k| object_width(yaw_symmetry.get(k).copied()))
+            .sum();
+        let obs_width = width.saturating_sub(object_widths);
         if obs_width < TOOL_FEATURES {
             return Err(MonitorError::NoData(format!(
                 "obs_state has {obs_width} entries; fewer than the tool's {TOOL_FEATURES}"
@@ -139,8 +193,11 @@ impl FeatureSpec {
             })
             .collect();
         let mut names = obs_names(obs_width);
-        for object in objects {
+        for (k, object) in objects.iter().enumerate() {
             names.extend(["dx", "dy", "dz"].map(|axis| format!("{object}_{axis}")));
+            if object_width(yaw_symmetry.get(k).copied()) > 3 {
+                names.extend(["yaw_sin", "yaw_cos"].map(|part| format!("{object}_{part}")));
+            }
         }
         Ok(Self {
             source: if objects.is_empty() {
@@ -151,6 +208,11 @@ impl FeatureSpec {
             .into(),
             names,
             objects: objects.to_vec(),
+            yaw_symmetry: if yaw_symmetry.iter().any(|&n| n > 0) {
+                yaw_symmetry.to_vec()
+            } else {
+                Vec::new()
+            },
             robot: robot.into(),
             task: task.into(),
             mean,
@@ -170,6 +232,31 @@ impl FeatureSpec {
     /// Number of features.
     pub fn width(&self) -> usize {
         self.names.len()
+    }
+
+    /// Number of features the objects add after `obs_state`.
+    pub fn objects_width(&self) -> usize {
+        (0..self.objects.len())
+            .map(|k| object_width(self.yaw_symmetry.get(k).copied()))
+            .sum()
+    }
+
+    /// The input state of one step: `obs_state` with the objects at `poses` (in the order
+    /// of `objects`) as this specification reads them.
+    pub fn state(&self, obs_state: &[f32], poses: &[ObjectPose]) -> Vec<f32> {
+        task_state(obs_state, poses, &self.yaw_symmetry)
+    }
+
+    /// The indices of the objects' offsets from the tool (`<object>_dx`, `_dy`, `_dz`).
+    pub fn object_offsets(&self) -> Vec<usize> {
+        let start = self.width().saturating_sub(self.objects_width());
+        let mut at = start;
+        let mut offsets = Vec::new();
+        for k in 0..self.objects.len() {
+            offsets.extend(at..at + 3);
+            at += object_width(self.yaw_symmetry.get(k).copied());
+        }
+        offsets
     }
 
     /// Whether the model can read states of `robot` at `task`; the error names both.
@@ -211,7 +298,7 @@ impl FeatureSpec {
     /// tool) that the novelty monitor measures distance in: where the robot's tool is and how
     /// open, not how its joints got there.
     pub fn task_space(&self) -> Vec<usize> {
-        let offsets = self.width().saturating_sub(3 * self.objects.len());
+        let offsets = self.width().saturating_sub(self.objects_width());
         self.names
             .iter()
             .enumerate()
@@ -264,7 +351,8 @@ impl FeatureSpec {
             SOURCE_OBS_OBJECTS
         };
         self.source == source
-            && self.width() >= 3 * self.objects.len()
+            && (self.yaw_symmetry.is_empty() || self.yaw_symmetry.len() == self.objects.len())
+            && self.width() >= self.objects_width()
             && self.mean.len() == self.width()
             && self.std.len() == self.width()
             && self.mean.iter().all(|v| v.is_finite())
@@ -285,6 +373,7 @@ impl FeatureSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tandem_sim::Rotation;
 
     #[test]
     fn names_follow_the_layout_of_fixed_and_mobile_robots() {
@@ -302,17 +391,77 @@ mod tests {
     fn objects_follow_the_state_as_offsets_from_the_tool() {
         let mut obs = vec![0.0; 2 * 9 + 8];
         obs[18..21].copy_from_slice(&[0.5, 0.25, 1.0]);
-        let state = task_state(&obs, &[[1.0, 0.0, 1.5]]);
+        let cube = ObjectPose {
+            position: [1.0, 0.0, 1.5],
+            yaw: 0.0,
+        };
+        let state = task_state(&obs, &[cube], &[]);
         assert_eq!(state.len(), 29);
         assert_eq!(state[26..], [0.5, -0.25, 0.5]);
         let states = [state.clone(), state];
         let objects = ["cube".to_string()];
-        let spec = FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift", &objects)
-            .expect("fit");
+        let spec = FeatureSpec::fit(
+            states.iter().map(Vec::as_slice),
+            "arm7",
+            "lift",
+            &objects,
+            &[],
+        )
+        .expect("fit");
         assert_eq!(spec.names[26..], ["cube_dx", "cube_dy", "cube_dz"]);
         assert_eq!(spec.source, SOURCE_OBS_OBJECTS);
         assert!(spec.is_consistent());
         assert!(spec.task_space().ends_with(&[26, 27, 28]));
+        assert_eq!(spec.object_offsets(), [26, 27, 28]);
+    }
+
+    #[test]
+    fn a_cube_reads_the_same_from_whichever_pair_of_faces_the_tool_meets() {
+        let mut obs = vec![0.0; 2 * 9 + 8];
+        // The tool pointing down (half a turn about x), turned 10° about the vertical.
+        let tool = Rotation::from_rotation_z(10f32.to_radians())
+            * Rotation::from_rotation_x(std::f32::consts::PI);
+        obs[21..25].copy_from_slice(&[tool.x, tool.y, tool.z, tool.w]);
+        let cube = |degrees: f32| {
+            let r = Rotation::from_rotation_z(degrees.to_radians());
+            ObjectPose::new([0.5, 0.0, 0.0], [r.x, r.y, r.z, r.w])
+        };
+        let state = |degrees| task_state(&obs, &[cube(degrees)], &[4]);
+        assert_eq!(state(0.0).len(), 31);
+        // 30° from the tool's heading reads as a turn of 4 × 30° = 120°.
+        let [sin, cos] = [state(40.0)[29], state(40.0)[30]];
+        assert!((sin - 120f32.to_radians().sin()).abs() < 1e-4, "{sin}");
+        assert!((cos - 120f32.to_radians().cos()).abs() < 1e-4, "{cos}");
+        // A quarter turn more shows the same faces: the same features.
+        for (a, b) in state(40.0)[29..].iter().zip(&state(130.0)[29..]) {
+            assert!((a - b).abs() < 1e-4, "{a} against {b}");
+        }
+        // Lined up with the tool, the fingers are across two faces.
+        assert!((state(10.0)[30] - 1.0).abs() < 1e-5);
+        let states = [state(0.0), state(40.0)];
+        let objects = ["cube".to_string()];
+        let spec = FeatureSpec::fit(
+            states.iter().map(Vec::as_slice),
+            "arm7",
+            "lift",
+            &objects,
+            &[4],
+        )
+        .expect("fit");
+        assert_eq!(
+            spec.names[26..],
+            [
+                "cube_dx",
+                "cube_dy",
+                "cube_dz",
+                "cube_yaw_sin",
+                "cube_yaw_cos"
+            ]
+        );
+        assert_eq!(spec.objects_width(), 5);
+        assert_eq!(spec.object_offsets(), [26, 27, 28]);
+        assert!(spec.is_consistent());
+        assert_eq!(spec.state(&obs, &[cube(40.0)]), state(40.0));
     }
 
     #[test]
@@ -324,8 +473,8 @@ mod tests {
                 s
             })
             .collect();
-        let spec =
-            FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift", &[]).expect("fit");
+        let spec = FeatureSpec::fit(states.iter().map(Vec::as_slice), "arm7", "lift", &[], &[])
+            .expect("fit");
         assert!(spec.is_consistent());
         assert!((spec.mean[0] - 4.5).abs() < 1e-5);
         assert_eq!(spec.std[1], 1.0, "a constant feature keeps a std of 1");

@@ -155,23 +155,33 @@ pub fn fit(
             )));
         }
     }
-    let objects = if config.objects {
+    let (objects, yaw_symmetry) = if config.objects {
         if first.objects.is_empty() {
             return Err(MonitorError::NoData(format!(
                 "{}: its /tf does not hold the task's objects at every step; fit on the robot's state alone",
                 first.path.display()
             )));
         }
-        first.objects.clone()
+        // The objects' offsets only, not which way they face (as fitted policies read the
+        // cube): with the cube's heading the novelty monitor's distances turned on it, not on
+        // the few centimetres a failing grasp is off, and flagged 10 % of the held-out lift
+        // failures where it flags 80 % (`tandem bench monitor`, success-only novelty).
+        (first.objects.clone(), Vec::new())
     } else {
-        Vec::new()
+        (Vec::new(), Vec::new())
     };
     // Every episode's steps as the monitor reads them, normalised once the spec is known.
-    let states: Vec<Vec<&[f32]>> = episodes
+    let states: Vec<Vec<Vec<f32>>> = episodes
         .iter()
-        .map(|e| e.states_for(&objects))
+        .map(|e| e.states_for(&objects, &yaw_symmetry))
         .collect::<Result<_, _>>()?;
-    let spec = FeatureSpec::fit(states.iter().flatten().copied(), &robot, &task, &objects)?;
+    let spec = FeatureSpec::fit(
+        states.iter().flatten().map(Vec::as_slice),
+        &robot,
+        &task,
+        &objects,
+        &yaw_symmetry,
+    )?;
     let inputs: Vec<Vec<Vec<f32>>> = states
         .iter()
         .map(|steps| steps.iter().map(|s| spec.normalise(s)).collect())

@@ -265,7 +265,8 @@ mod tests {
             takeovers: Vec::new(),
             label_window: 2,
             objects: Vec::new(),
-            states: Vec::new(),
+            yaw_symmetry: Vec::new(),
+            poses: Vec::new(),
         }
     }
 

@@ -8,7 +8,7 @@ use tandem_protocols::monitor::{Monitor, MonitorMemory, MonitorStopped};
 use tandem_sim::env::Env;
 
 use crate::MonitorError;
-use crate::features::{object_positions, task_state};
+use crate::features::object_poses;
 use crate::file::MonitorFile;
 use crate::rules::{Outputs, Rule, RuleState, Verdict};
 
@@ -26,11 +26,12 @@ impl RuntimeMonitor {
     /// Runs `file` on `env`'s robot and task at its control rate; refused (naming the file
     /// and both sides) when it was fitted for another robot, task or state.
     pub fn new(file: MonitorFile, env: &Env) -> Result<Self, MonitorError> {
-        let objects = &file.manifest.features.objects;
+        let features = &file.manifest.features;
+        let objects = &features.objects;
         // The robot and task first: they say most about a wrong file.
-        let width = env.observation().to_vector().len() + 3 * objects.len();
+        let width = env.observation().to_vector().len() + features.objects_width();
         file.check(&env.description().name, env.task().kind().name(), width)?;
-        if object_positions(env, objects).is_none() {
+        if object_poses(env, objects).is_none() {
             return Err(MonitorError::Mismatch {
                 path: file.path.clone(),
                 problem: format!(
@@ -93,13 +94,13 @@ impl Monitor for RuntimeMonitor {
         if self.stopped {
             return Ok(None);
         }
-        let objects = &self.file.manifest.features.objects;
-        let assessed = if objects.is_empty() {
+        let features = &self.file.manifest.features;
+        let assessed = if features.objects.is_empty() {
             self.assess(&step.obs_state)
         } else {
             // `new` checked that the task has them.
-            let positions = object_positions(env, objects).unwrap_or_default();
-            let state = task_state(&step.obs_state, &positions);
+            let poses = object_poses(env, &features.objects).unwrap_or_default();
+            let state = features.state(&step.obs_state, &poses);
             self.assess(&state)
         };
         let (outputs, verdict) = match assessed {

@@ -125,8 +125,12 @@ struct Row {
     frame: CommandFrame,
 }
 
-/// The training rows of one episode.
-fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<Row> {
+/// The training rows of one episode, its states read with its objects and their yaw
+/// symmetry.
+fn rows(episode: &EpisodeData, config: &FitConfig) -> Result<Vec<Row>, PolicyError> {
+    let states = episode
+        .states_for(&episode.objects, &episode.yaw_symmetry)
+        .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
     let protocol = episode.info.protocol.as_str();
     // A learned policy's own steps (an evaluation recorded as a demo) are not an expert's.
     let learned = episode.info.policy.contains_key("source");
@@ -153,14 +157,14 @@ fn rows(episode: &EpisodeData, config: &FitConfig) -> Vec<Row> {
         }
         let frame = step.command_frame.parse().unwrap_or_default();
         rows.push(Row {
-            state: episode.states[i - 1].clone(),
+            state: states[i - 1].clone(),
             action,
             weight,
             intervention: step.intervention && matches!(protocol, "hg_dagger" | "robot_gated"),
             frame,
         });
     }
-    rows
+    Ok(rows)
 }
 
 /// What a fit learns from: the rows of episodes of one robot, task and set of objects.
@@ -168,6 +172,7 @@ struct Training {
     robot: String,
     task: String,
     objects: Vec<String>,
+    yaw_symmetry: Vec<u32>,
     control_hz: u32,
     rows: Vec<Row>,
 }
@@ -210,7 +215,7 @@ fn training_rows(episodes: &[EpisodeData], config: &FitConfig) -> Result<Trainin
                 episode.objects
             )));
         }
-        all.extend(rows(episode, config));
+        all.extend(rows(episode, config)?);
     }
     if all.is_empty() {
         return Err(refused(format!(
@@ -228,6 +233,7 @@ fn training_rows(episodes: &[EpisodeData], config: &FitConfig) -> Result<Trainin
         robot,
         task,
         objects,
+        yaw_symmetry: first.yaw_symmetry.clone(),
         control_hz: first.info.control_hz,
         rows: all,
     })
@@ -270,6 +276,7 @@ pub fn fit(
         robot,
         task,
         objects,
+        yaw_symmetry,
         control_hz,
         rows: all,
     } = training_rows(episodes, config)?;
@@ -279,6 +286,7 @@ pub fn fit(
         &robot,
         &task,
         &objects,
+        &yaw_symmetry,
     )
     .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
     let features = with_fine_offsets(features, all.iter().map(|r| r.state.as_slice()));
@@ -389,14 +397,14 @@ fn with_fine_offsets<'a>(
     mut features: FeatureSpec,
     states: impl Iterator<Item = &'a [f32]>,
 ) -> FeatureSpec {
-    let offsets = features.width().saturating_sub(3 * features.objects.len());
-    let mut farthest = vec![0.0f32; features.width() - offsets];
+    let offsets = features.object_offsets();
+    let mut farthest = vec![0.0f32; offsets.len()];
     for state in states {
-        for (far, v) in farthest.iter_mut().zip(state.iter().skip(offsets)) {
-            *far = far.max(v.abs());
+        for (far, &i) in farthest.iter_mut().zip(&offsets) {
+            *far = far.max(state.get(i).map_or(0.0, |v| v.abs()));
         }
     }
-    for (i, far) in (offsets..features.width()).zip(farthest) {
+    for (&i, far) in offsets.iter().zip(farthest) {
         features.mean[i] = 0.0;
         features.std[i] = features.std[i].min(OFFSET_SCALE_M.max(far / OFFSET_MAX_UNITS));
     }
@@ -703,33 +711,49 @@ mod tests {
 
     #[test]
     fn the_objects_offsets_are_read_in_centimetres_about_the_tool_and_the_rest_as_fitted() {
-        let names = ["tcp_x", "gripper_width", "cube_dx", "cube_dy", "cube_dz"];
+        let names = [
+            "tcp_x",
+            "gripper_width",
+            "cube_dx",
+            "cube_dy",
+            "cube_dz",
+            "cube_yaw_sin",
+            "cube_yaw_cos",
+        ];
         let features = FeatureSpec {
             source: tandem_monitor::features::SOURCE_OBS_OBJECTS.into(),
             names: names.map(String::from).to_vec(),
             objects: vec!["cube".into()],
+            yaw_symmetry: vec![4],
             robot: "tandem_arm".into(),
             task: "lift".into(),
-            mean: vec![0.4, 0.05, 0.1, -0.02, -0.2],
-            std: vec![0.2, 0.03, 0.15, 0.01, 0.12],
+            mean: vec![0.4, 0.05, 0.1, -0.02, -0.2, 0.1, 0.5],
+            std: vec![0.2, 0.03, 0.15, 0.01, 0.12, 0.6, 0.4],
         };
+        assert!(features.is_consistent());
         // The tool 0.3 m from the cube at most, and once 2 m beside it along y.
-        let states = [[0.4, 0.05, 0.3, 0.0, -0.1], [0.4, 0.05, -0.1, 2.0, -0.2]];
+        let states = [
+            [0.4, 0.05, 0.3, 0.0, -0.1, 0.5, 0.8],
+            [0.4, 0.05, -0.1, 2.0, -0.2, -0.3, 0.9],
+        ];
         let fine = with_fine_offsets(features.clone(), states.iter().map(|s| &s[..]));
         assert_eq!(fine.mean[..2], features.mean[..2]);
         assert_eq!(fine.std[..2], features.std[..2]);
-        assert_eq!(fine.mean[2..], [0.0; 3]);
+        assert_eq!(fine.mean[2..5], [0.0; 3]);
         // 5 cm where the offsets stay within 10 units of it; coarser where 2 m would read
         // 40; a spread already finer is kept.
-        assert_eq!(fine.std[2..], [OFFSET_SCALE_M, 0.01, OFFSET_SCALE_M]);
+        assert_eq!(fine.std[2..5], [OFFSET_SCALE_M, 0.01, OFFSET_SCALE_M]);
+        // Which way the cube faces is not an offset: standardised as fitted.
+        assert_eq!(fine.mean[5..], features.mean[5..]);
+        assert_eq!(fine.std[5..], features.std[5..]);
         let wide = FeatureSpec {
-            std: vec![0.2, 0.03, 0.15, 0.8, 0.12],
+            std: vec![0.2, 0.03, 0.15, 0.8, 0.12, 0.6, 0.4],
             ..features
         };
         let fine = with_fine_offsets(wide, states.iter().map(|s| &s[..]));
         assert!((fine.std[3] - 0.2).abs() < 1e-6, "{:?}", fine.std);
         // The tool 1 cm above the grasp point reads 0.2 units from it, not 0.07.
-        let at = fine.normalise(&[0.4, 0.05, 0.0, 0.0, -0.01]);
+        let at = fine.normalise(&[0.4, 0.05, 0.0, 0.0, -0.01, 0.1, 0.5]);
         assert!((at[4] + 0.2).abs() < 1e-6, "{at:?}");
     }
 

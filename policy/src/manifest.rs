@@ -281,6 +281,7 @@ impl Manifest {
     pub fn observation(&self) -> ObservationSpec {
         ObservationSpec {
             objects: self.features.objects.clone(),
+            yaw_symmetry: self.features.yaw_symmetry.clone(),
             cameras: Vec::new(),
             image_size: (0, 0),
             history: self.history,

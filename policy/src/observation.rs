@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use tandem_episode::{CameraFrame, ImageKind};
-use tandem_monitor::features::{object_positions, task_state};
+use tandem_monitor::features::{object_poses, task_state};
 use tandem_sim::env::Env;
 
 /// What a policy asks to be shown (from its manifest, or its server's metadata).
@@ -14,6 +14,9 @@ use tandem_sim::env::Env;
 pub struct ObservationSpec {
     /// The task's objects whose offsets from the tool it reads, in order.
     pub objects: Vec<String>,
+    /// Each object's yaw symmetry, where it reads which way the object faces from the tool
+    /// (`FeatureSpec::yaw_symmetry`; empty: offsets only).
+    pub yaw_symmetry: Vec<u32>,
     /// The cameras whose images it reads, in order.
     pub cameras: Vec<String>,
     /// The images' size (width, height) it reads them at.
@@ -38,7 +41,8 @@ pub struct Image {
 pub struct Frame {
     /// The step's `obs_state`.
     pub state: Vec<f32>,
-    /// Each object's position minus the tool's (m, world), three per object.
+    /// Each object's position minus the tool's (m, world), then the sine and cosine of its
+    /// heading from the tool's where the policy reads it (`ObservationSpec::yaw_symmetry`).
     pub objects: Vec<f32>,
     /// The cameras' images, in the spec's order.
     pub images: Vec<Image>,
@@ -103,7 +107,7 @@ impl Observer {
 
     /// Whether `env` has what the policy reads (its objects); `Err` names what is missing.
     pub fn check(&self, env: &Env) -> Result<(), String> {
-        if object_positions(env, &self.spec.objects).is_none() {
+        if object_poses(env, &self.spec.objects).is_none() {
             return Err(format!(
                 "it reads the objects {:?}, which the {} task does not have",
                 self.spec.objects,
@@ -122,8 +126,8 @@ impl Observer {
         images: &BTreeMap<String, CameraFrame>,
     ) -> Observation {
         let state = env.observation().to_vector();
-        let positions = object_positions(env, &self.spec.objects).unwrap_or_default();
-        let objects = task_state(&state, &positions)[state.len()..].to_vec();
+        let poses = object_poses(env, &self.spec.objects).unwrap_or_default();
+        let objects = task_state(&state, &poses, &self.spec.yaw_symmetry)[state.len()..].to_vec();
         let (width, height) = self.spec.image_size;
         let images = self
             .spec

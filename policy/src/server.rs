@@ -114,8 +114,8 @@ pub fn serve_file(
     use crate::source::PolicySource;
     let manifest = policy.manifest().clone();
     let features = &manifest.features;
-    let state_width = features.width() - 3 * features.objects.len();
-    let metadata = Value::Map(vec![
+    let state_width = features.width() - features.objects_width();
+    let mut metadata = vec![
         (
             Value::from("action_layout"),
             Value::from(manifest.actions.layout.name()),
@@ -142,7 +142,20 @@ pub fn serve_file(
         (Value::from("robot"), Value::from(features.robot.as_str())),
         (Value::from("task"), Value::from(features.task.as_str())),
         (Value::from("state_width"), Value::from(state_width as u64)),
-    ]);
+    ];
+    if !features.yaw_symmetry.is_empty() {
+        metadata.push((
+            Value::from("yaw_symmetry"),
+            Value::Array(
+                features
+                    .yaw_symmetry
+                    .iter()
+                    .map(|&n| Value::from(n))
+                    .collect(),
+            ),
+        ));
+    }
+    let metadata = Value::Map(metadata);
     let width = manifest.actions.layout.width();
     PolicyServer::start_at(address, metadata, move |value| {
         let started = std::time::Instant::now();

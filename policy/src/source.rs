@@ -134,8 +134,7 @@ impl FilePolicy {
     /// Refuses a policy fitted for another robot, task or state width than `env`'s, naming
     /// the file and both sides.
     pub fn check(&self, env: &Env) -> Result<(), PolicyError> {
-        let objects = self.manifest.features.objects.len();
-        let width = env.observation().to_vector().len() + 3 * objects;
+        let width = env.observation().to_vector().len() + self.manifest.features.objects_width();
         self.manifest
             .features
             .check(&env.description().name, env.task().kind().name(), width)
@@ -385,6 +384,26 @@ fn plan_of(metadata: &Value, env: &Env) -> Result<Plan, String> {
             .map(|n| n.to_string())
             .collect()
     });
+    // A server that does not say reads the objects' offsets only (three per object).
+    let yaw_symmetry: Vec<u32> = match get("yaw_symmetry").and_then(Value::as_array) {
+        Some(orders) => orders
+            .iter()
+            .map(|v| {
+                v.as_u64()
+                    .and_then(|n| u32::try_from(n).ok())
+                    .filter(|&n| n <= 64)
+            })
+            .collect::<Option<_>>()
+            .ok_or("`yaw_symmetry` is not a list of whole numbers 0 to 64")?,
+        None => Vec::new(),
+    };
+    if !yaw_symmetry.is_empty() && yaw_symmetry.len() != objects.len() {
+        return Err(format!(
+            "`yaw_symmetry` names {} objects, `objects` {}",
+            yaw_symmetry.len(),
+            objects.len()
+        ));
+    }
     let image_size = match get("image_size").and_then(Value::as_array) {
         Some(size) => match size.as_slice() {
             [w, h] => (
@@ -414,6 +433,7 @@ fn plan_of(metadata: &Value, env: &Env) -> Result<Plan, String> {
     Ok(Plan {
         observation: ObservationSpec {
             objects,
+            yaw_symmetry,
             cameras: names("cameras").unwrap_or_default(),
             image_size,
             history: history as usize,

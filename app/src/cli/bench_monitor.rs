@@ -469,12 +469,12 @@ fn speed(
         save(&manifest, &fitted.manifest, &fitted.weights)?;
         let started = Instant::now();
         let file = MonitorFile::load(&manifest)?;
-        let objects = file.manifest.features.objects.clone();
+        let features = file.manifest.features.clone();
         let mut monitor = RuntimeMonitor::new(file, &env)?;
         let load_ms = started.elapsed().as_secs_f64() * 1e3;
         let mut steps = Vec::new();
         for e in test {
-            steps.extend(e.states_for(&objects)?);
+            steps.extend(e.states_for(&features.objects, &features.yaw_symmetry)?);
         }
         let started = Instant::now();
         for state in &steps {

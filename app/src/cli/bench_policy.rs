@@ -198,7 +198,7 @@ fn observation(env: &Env, cameras: usize) -> Observation {
 
 /// What `policy` is shown of `env` (its state and the objects it reads).
 fn policy_observation(env: &Env, policy: &FilePolicy) -> Observation {
-    let objects = 3 * policy.manifest().features.objects.len();
+    let objects = policy.manifest().features.objects_width();
     Observation {
         frames: vec![Frame {
             state: env.observation().to_vector(),
@@ -214,13 +214,14 @@ fn policy_observation(env: &Env, policy: &FilePolicy) -> Observation {
 fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
     let state = env.observation().to_vector();
     let mut with_objects = state.clone();
-    with_objects.extend([0.0; 3]);
+    with_objects.extend([0.0; 5]);
     let objects = vec!["cube".to_string()];
     let features = FeatureSpec::fit(
         std::iter::once(with_objects.as_slice()),
         &env.description().name,
         "lift",
         &objects,
+        tandem_sim::task::TaskKind::Lift.object_yaw_symmetry(),
     )?;
     let hidden = vec![128, 128];
     let mlp = Mlp::new(features.width(), &hidden, 9, 0);

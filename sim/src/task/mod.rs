@@ -64,6 +64,20 @@ impl TaskKind {
         }
     }
 
+    /// How many times each of [`Self::object_names`] looks the same in one turn about the
+    /// vertical, where a learned model should read which way it faces from the tool (a
+    /// cube's four faces: the fingers must close across two of them, and a grasp the
+    /// policy could not line up missed); 0 where it should not: the door's and the lever's
+    /// headings follow their hinges, which their positions already show (reading both as a
+    /// cube's, four-fold, cut the fitted HG-DAgger policy's held-out door success after four
+    /// rounds, `tandem bench dagger --tasks door`, from 78 to 60 %).
+    pub fn object_yaw_symmetry(self) -> &'static [u32] {
+        match self {
+            TaskKind::Lift => &[4],
+            TaskKind::Door => &[0, 0],
+        }
+    }
+
     /// The failures the task detects (besides `timeout`, which every task has).
     pub fn failure_modes(self) -> &'static [FailureReason] {
         match self {

@@ -179,7 +179,9 @@ fn a_fitted_rule_is_calibrated_within_its_budget_and_a_held_robot_reads_as_its_p
     let speeds: Vec<usize> = (0..features.width())
         .filter(|&i| features.names[i].starts_with("qd"))
         .collect();
-    let states = episodes[0].states_for(&features.objects).expect("states");
+    let states = episodes[0]
+        .states_for(&features.objects, &features.yaw_symmetry)
+        .expect("states");
     let speed = |s: &[f32]| speeds.iter().map(|&i| s[i].abs()).sum::<f32>();
     let moving = states
         .iter()

@@ -544,9 +544,10 @@ fn record_demos(dir: &Path, count: u64) -> std::path::PathBuf {
 
 /// Behaviour cloning on ten of the scripted expert's lift demos lifts the cube on most
 /// held-out seeds: the fitted policy reads the cube's offset from the tool at a scale where
-/// the last centimetre of the descent and the moment to close can be told apart. (At the
-/// scale of the whole reach the same fit lifted on 0 of these 10 seeds: it hovered open just
-/// above the cube, or pushed it off the table.)
+/// the last centimetre of the descent and the moment to close can be told apart, and which
+/// way the cube faces from the tool, so it turns the fingers to its faces. (At the scale of
+/// the whole reach the same fit lifted on 0 of these 10 seeds: it hovered open just above
+/// the cube, or pushed it off the table.)
 #[test]
 fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -554,6 +555,13 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     let policy = dir.path().join("bc.policy.json");
     tandem_policy::fit::fit_folders(&[demos], &policy, &FitConfig::default(), |_| {})
         .expect("the policy fits");
+    let file = FilePolicy::load(&policy).expect("the policy loads");
+    let inputs = &file.manifest().inputs;
+    assert!(
+        inputs.ends_with(&["cube_yaw_sin".to_string(), "cube_yaw_cos".to_string()]),
+        "it reads which way the cube faces: {inputs:?}"
+    );
+    assert_eq!(file.manifest().features.yaw_symmetry, [4]);
 
     let held_out = spec(ProtocolKind::Demo, PolicyChoice::File(policy), dir.path());
     let (mut engine, _) = held_out.engine(None, None).expect("the policy loads");
@@ -565,9 +573,10 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     }
     let lifted = endings.iter().filter(|e| **e == Ending::Success).count();
     // Measured with one network 8 of 10 (`tandem eval` on 50 seeds from 100000: 64–68 %);
-    // with the default ensemble of five, `tandem eval` gives 7 of these 10 and 78 % of 50.
+    // with the default ensemble of five, `tandem eval` gives 7 of these 10 and 78 % of 50,
+    // and 9 of 10 and 84 % of 50 once it reads which way the cube faces.
     assert!(
-        lifted >= 5,
+        lifted >= 7,
         "lifted on {lifted} of 10 held-out seeds: {endings:?}"
     );
 }
@@ -607,8 +616,11 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
     // The policy file proposes the mean of its members' actions (the motion; the gripper is
     // then snapped open or closed), not member 0's.
     let episodes = tandem_monitor::data::load_folder(&demos, |_, _| {}).expect("the demos read");
-    let state = &episodes[0].states[0];
-    let obs_width = state.len() - 3 * episodes[0].objects.len();
+    let features = &ensemble.manifest.features;
+    let states = (episodes[0].states_for(&features.objects, &features.yaw_symmetry))
+        .expect("the demos hold the cube");
+    let state = &states[0];
+    let obs_width = state.len() - features.objects_width();
     let observation = tandem_policy::observation::Observation {
         step: 0,
         frames: vec![tandem_policy::observation::Frame {
@@ -639,6 +651,27 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
         );
     }
     assert_ne!(proposed[..6], motions[0][..], "not member 0's alone");
+
+    // Served by the app (`tandem policy serve`), it says that it reads which way the cube
+    // faces, and a client shown the same observation gets the same proposal.
+    let server = tandem_policy::server::serve_file(
+        "127.0.0.1:0",
+        FilePolicy::load(&ensemble_path).expect("the ensemble loads"),
+    )
+    .expect("the server starts");
+    let (env, _) = spec(ProtocolKind::Demo, PolicyChoice::default(), dir.path())
+        .env()
+        .expect("the env builds");
+    let mut client = tandem_policy::source::ServerPolicy::connect(&server.url(), &env)
+        .expect("the client connects");
+    assert_eq!(client.plan().observation.yaw_symmetry, [4]);
+    let served = client.infer(&observation).expect("the server answers")[0].clone();
+    for (a, b) in served.iter().zip(&proposed) {
+        assert!(
+            (a - b).abs() < 1e-5,
+            "served {served:?}, the file {proposed:?}"
+        );
+    }
 
     // It drives an episode, as the single network does.
     for path in [&single_path, &ensemble_path] {
