@@ -91,7 +91,13 @@ class TandemPolicy:
         self.y_mean = np.array(actions.get("mean") or [0.0] * 9, dtype=np.float32)
         self.y_std = np.array(actions.get("std") or [1.0] * 9, dtype=np.float32)
         self.horizon = actions["horizon"]
-        obs_width = len(features["names"]) - 3 * len(features.get("objects", []))
+        # Each object adds its offset from the tool (3), and the sine and cosine of its heading
+        # from the tool's where the policy reads it (a `yaw_symmetry` above 0).
+        symmetry = features.get("yaw_symmetry", [])
+        objects = features.get("objects", [])
+        objects_width = sum(3 + (2 if k < len(symmetry) and symmetry[k] > 0 else 0)
+                            for k in range(len(objects)))
+        obs_width = len(features["names"]) - objects_width
         self.metadata = {
             "action_layout": actions["layout"],
             "frame": actions.get("frame", "base"),
@@ -102,6 +108,8 @@ class TandemPolicy:
             "task": features["task"],
             "state_width": obs_width,
         }
+        if symmetry:
+            self.metadata["yaw_symmetry"] = symmetry
 
     def infer(self, obs):
         x = np.concatenate([obs["observation/state"], obs["observation/objects"]], axis=-1)

@@ -24,6 +24,14 @@ from mcap_protobuf.decoder import DecoderFactory
 
 # The objects each task's scene holds, as /tf names them (tandem_sim's TaskKind::object_names).
 TASK_OBJECTS = {"lift": ["cube"], "door": ["door", "lever"]}
+# How many times each of them looks the same in a turn about the vertical, where a fitted
+# policy reads which way it faces from the tool; 0: not read (TaskKind::object_yaw_symmetry).
+TASK_YAW_SYMMETRY = {"lift": [4], "door": [0, 0]}
+
+
+def heading(qx, qy, qz, qw):
+    """The heading about the world's vertical of a quaternion's x axis (rad)."""
+    return np.arctan2(2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 def read_episode(path, camera=None):
@@ -88,11 +96,13 @@ def read_episode(path, camera=None):
         # and policies' `obs_state+objects` features read.
         names = TASK_OBJECTS.get(episode["task"], [])
         objects = {name: [] for name in names}
+        headings = {name: [] for name in names}
         for _, _, _, frame in reader.iter_decoded_messages(topics=["/tf"]):
             for tf in frame.transforms:
                 if tf.child_frame_id in objects:
-                    p = tf.translation
+                    p, q = tf.translation, tf.rotation
                     objects[tf.child_frame_id].append((p.x, p.y, p.z))
+                    headings[tf.child_frame_id].append(heading(q.x, q.y, q.z, q.w))
 
     def actions(key):
         """A step field that is absent on some steps, as rows of NaN there."""
@@ -128,6 +138,7 @@ def read_episode(path, camera=None):
         "image_log_time_ns": np.array(image_times, dtype=np.int64),
         "urdf": urdf[0] if urdf else None,
         "objects": {n: np.array(v, dtype=np.float32).reshape(-1, 3) for n, v in objects.items()},
+        "object_headings": {n: np.array(v, dtype=np.float32) for n, v in headings.items()},
         "policy_latency_ms": np.array(
             [s.get("policy_latency_ms", np.nan) for s in steps], dtype=np.float32
         ),

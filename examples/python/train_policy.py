@@ -5,7 +5,8 @@ It reads the MCAP episodes with PyPI packages only (through read_episode.py), ke
 an expert drove (plain demos' executed actions; VBT's recover and succeed phases; the human's
 corrections in the DAgger protocols; DAgger labelling's human labels; never a policy-driven
 step as its own label), builds each step's input as the app does (the `obs_state` the
-policy saw, i.e. the previous step's, and the task's objects from the tool, from /tf),
+policy saw, i.e. the previous step's, and the task's objects from the tool, from /tf, with
+which way the cube faces from it),
 standardises inputs and actions, fits a scikit-learn MLPRegressor, exports it to ONNX
 (skl2onnx: input `features` float32 [batch, n], output `actions` [batch, 9]) and writes
 NAME.policy.json beside NAME.onnx:
@@ -23,7 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from read_episode import TASK_OBJECTS, read_episode  # noqa: E402
+from read_episode import TASK_OBJECTS, TASK_YAW_SYMMETRY, heading, read_episode  # noqa: E402
 from train_monitor import feature_names  # noqa: E402
 
 ACTION = ["vx", "vy", "vz", "wx", "wy", "wz", "gripper", "v", "w"]
@@ -39,22 +40,45 @@ def tcp(obs, mobile):
     return obs[:, at : at + 3]
 
 
+def previous(rows):
+    """Each step's value before the step (the first step's own stands in for the reset's)."""
+    return np.concatenate([rows[:1], rows[:-1]])
+
+
 def inputs(episode):
     """Each step's input as the policy saw it: the state before the step (the reset state
-    for step 0 is unknown to the file; the first step's own state stands in) and the
-    objects' offsets from the tool."""
+    for step 0 is unknown to the file; the first step's own state stands in), the objects'
+    offsets from the tool and, where the task reads it, the sine and cosine of an object's
+    symmetry times its heading less the tool's (the app's `cube_yaw_sin`, `cube_yaw_cos`)."""
     obs = episode["obs_state"]
-    before = np.concatenate([obs[:1], obs[:-1]])
+    before = previous(obs)
     width = obs.shape[1]
     mobile = width >= 13 and (width - 8) % 2 == 1
-    offsets = []
-    for name in TASK_OBJECTS.get(episode["episode"]["task"], []):
+    at = width - (5 if mobile else 0) - TOOL_START
+    tool_heading = heading(*(before[:, at + 3 + k] for k in range(4)))
+    task = episode["episode"]["task"]
+    columns = []
+    for name, symmetry in zip(TASK_OBJECTS.get(task, []), TASK_YAW_SYMMETRY.get(task, [])):
         positions = episode["objects"][name]
         if len(positions) != len(obs):
             return None
-        before_positions = np.concatenate([positions[:1], positions[:-1]])
-        offsets.append(before_positions - tcp(before, mobile))
-    return np.concatenate([before] + offsets, axis=1)
+        columns.append(previous(positions) - tcp(before, mobile))
+        if symmetry > 0:
+            turn = symmetry * (previous(episode["object_headings"][name]) - tool_heading)
+            columns.append(np.stack([np.sin(turn), np.cos(turn)], axis=1))
+    return np.concatenate([before] + columns, axis=1)
+
+
+def object_columns(objects, symmetry):
+    """The names of the objects' columns, and which of them are offsets from the tool."""
+    names, offsets = [], []
+    for name, n in zip(objects, symmetry):
+        names += [f"{name}_{axis}" for axis in ("dx", "dy", "dz")]
+        offsets += [True] * 3
+        if n > 0:
+            names += [f"{name}_yaw_sin", f"{name}_yaw_cos"]
+            offsets += [False] * 2
+    return names, np.array(offsets, dtype=bool)
 
 
 def expert_rows(episode):
@@ -123,8 +147,11 @@ def main():
     # fine as 5 cm (the farthest reading at most 10), as `tandem policy fit` reads them: the
     # expert's decisions near an object turn on millimetres, lost at the scale of the reach.
     objects = TASK_OBJECTS.get(task, [])
+    symmetry = TASK_YAW_SYMMETRY.get(task, [])
+    object_names, is_offset = object_columns(objects, symmetry)
+    obs_width = x.shape[1] - len(object_names)
     if objects:
-        offsets = slice(x.shape[1] - 3 * len(objects), None)
+        offsets = np.concatenate([np.zeros(obs_width, dtype=bool), is_offset])
         farthest = np.abs(x[:, offsets]).max(axis=0)
         x_mean[offsets] = 0.0
         x_std[offsets] = np.minimum(
@@ -149,14 +176,14 @@ def main():
     os.makedirs(folder, exist_ok=True)
     with open(os.path.join(folder, f"{name}.onnx"), "wb") as f:
         f.write(onnx_model.SerializeToString())
-    obs_width = width - 3 * len(objects)
-    names = feature_names(obs_width) + [f"{o}_{a}" for o in objects for a in ("dx", "dy", "dz")]
+    names = feature_names(obs_width) + object_names
     manifest = {
         "format_version": 1,
         "features": {
             "source": "obs_state+objects" if objects else "obs_state",
             "names": names,
             "objects": objects,
+            **({"yaw_symmetry": symmetry} if any(n > 0 for n in symmetry) else {}),
             "robot": robot,
             "task": task,
             "mean": [float(v) for v in x_mean],

@@ -36,7 +36,9 @@ def main():
             sys.exit(f"the metadata {metadata} has no `{key}`")
     rng = np.random.default_rng(0)
     width = metadata["state_width"]
-    objects = 3 * len(metadata["objects"])
+    symmetry = metadata.get("yaw_symmetry", [])
+    objects = sum(3 + (2 if k < len(symmetry) and symmetry[k] > 0 else 0)
+                  for k in range(len(metadata["objects"])))
     for _ in range(20):
         obs = {
             "observation/state": rng.normal(size=width).astype(np.float32),
