@@ -53,6 +53,26 @@ pub struct FitConfig {
     pub members: usize,
 }
 
+/// Networks each round of a DAgger loop fits (`tandem dagger`, `bench dagger`, the window's
+/// **Fit policy**): one, where a fit of demos alone takes [`FitConfig::default`]'s five. A
+/// loop of ensembles strays less often and in fewer ways, so its corrections cover fewer of
+/// the states a policy strays into and teach less: on lift (`tandem bench dagger --tasks
+/// lift`, seeds 0, 1000, 2000, 3000) four HG-DAgger rounds of one network lifted on 92, 98,
+/// 98 and 92 % of the held-out seeds, of five on 92, 70, 72 and 76 %; five networks fitted
+/// on the one-network loop's data 88–94 %, one network on the five-network loop's data (seed
+/// 1000) 56 %.
+pub const LOOP_MEMBERS: usize = 1;
+
+impl FitConfig {
+    /// The settings of a DAgger loop's fits: the defaults with [`LOOP_MEMBERS`] networks.
+    pub fn for_loop() -> Self {
+        Self {
+            members: LOOP_MEMBERS,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for FitConfig {
     fn default() -> Self {
         Self {

@@ -44,9 +44,10 @@ pub struct BenchDaggerArgs {
     /// Gradient steps of each fit.
     #[arg(long, default_value_t = FitConfig::default().steps)]
     steps: usize,
-    /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
-    /// steadier than any one of them).
-    #[arg(long, default_value_t = FitConfig::default().members, value_parser = parse_members)]
+    /// Networks each round fits from as many seeds, whose actions the policy averages: one
+    /// by default (a loop of ensembles strays in fewer ways, and its corrections teach less;
+    /// `tandem policy fit` on demos alone fits five).
+    #[arg(long, default_value_t = tandem_policy::fit::LOOP_MEMBERS, value_parser = parse_members)]
     members: usize,
     /// Where the episodes and policies go (`DIR/TASK/dagger`, `DIR/TASK/bc`); a temporary
     /// folder, removed afterwards, when not given.

@@ -232,7 +232,7 @@ fn bench_learned(
         jobs: 2,
         steps: tandem_policy::fit::FitConfig::default().steps,
         weight_interventions: 1.0,
-        members: tandem_policy::fit::FitConfig::default().members,
+        members: tandem_policy::fit::LOOP_MEMBERS,
         json: None,
     };
     let started = Instant::now();

@@ -70,9 +70,10 @@ pub struct DaggerArgs {
     /// How much more a human's intervention step counts than a demonstration step.
     #[arg(long, default_value_t = 1.0)]
     pub weight_interventions: f32,
-    /// Networks fitted from as many seeds, whose actions the policy averages (an ensemble:
-    /// steadier than any one of them).
-    #[arg(long, default_value_t = FitConfig::default().members, value_parser = parse_members)]
+    /// Networks each round fits from as many seeds, whose actions the policy averages: one
+    /// by default (a loop of ensembles strays in fewer ways, and its corrections teach less;
+    /// `tandem policy fit` on demos alone fits five).
+    #[arg(long, default_value_t = tandem_policy::fit::LOOP_MEMBERS, value_parser = parse_members)]
     pub members: usize,
     /// Also write the summary as JSON here.
     #[arg(long)]

@@ -58,7 +58,7 @@ impl PolicyFit {
             Arc::clone(&stage),
         );
         let job = Job::spawn("fitting a policy", move || {
-            let fitted = fit_folders(&[folder], &out, &FitConfig::default(), |now| {
+            let fitted = fit_folders(&[folder], &out, &FitConfig::for_loop(), |now| {
                 *shared.lock().unwrap_or_else(PoisonError::into_inner) = Some(now);
             })
             .map_err(|e| format!("fitting a policy: {e}"))?;

@@ -485,6 +485,14 @@ fn the_dagger_loop_writes_rounds_whose_policies_load_and_fit_refuses_what_teache
         assert!(folder.join("round.json").is_file(), "{round}");
         assert!(folder.join("policy.policy.json").is_file(), "{round}");
         assert!(!episodes_in(&folder.join("episodes")).is_empty(), "{round}");
+        // A loop fits one network a round (an ensemble's corrections taught less).
+        let text = std::fs::read_to_string(folder.join("policy.policy.json")).expect("policy");
+        let manifest: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+        assert!(manifest["model"]["mlp"]["weights"].is_string(), "{text}");
+        assert!(
+            manifest["model"]["mlp"]["members"].is_null(),
+            "one network: {text}"
+        );
     }
 
     // A round folder is not a dataset folder: the refusal points at its episodes.
