@@ -375,6 +375,13 @@ mod tests {
     use super::*;
     use tandem_sim::Rotation;
 
+    /// The specification of built-in-arm lift `states` with the cube read at `yaw_symmetry`.
+    fn fit_cube(states: &[Vec<f32>], yaw_symmetry: &[u32]) -> FeatureSpec {
+        let objects = ["cube".to_string()];
+        let states = states.iter().map(Vec::as_slice);
+        FeatureSpec::fit(states, "arm7", "lift", &objects, yaw_symmetry).expect("fit")
+    }
+
     #[test]
     fn names_follow_the_layout_of_fixed_and_mobile_robots() {
         let arm = obs_names(2 * 9 + 8);
@@ -398,16 +405,7 @@ mod tests {
         let state = task_state(&obs, &[cube], &[]);
         assert_eq!(state.len(), 29);
         assert_eq!(state[26..], [0.5, -0.25, 0.5]);
-        let states = [state.clone(), state];
-        let objects = ["cube".to_string()];
-        let spec = FeatureSpec::fit(
-            states.iter().map(Vec::as_slice),
-            "arm7",
-            "lift",
-            &objects,
-            &[],
-        )
-        .expect("fit");
+        let spec = fit_cube(&[state.clone(), state], &[]);
         assert_eq!(spec.names[26..], ["cube_dx", "cube_dy", "cube_dz"]);
         assert_eq!(spec.source, SOURCE_OBS_OBJECTS);
         assert!(spec.is_consistent());
@@ -438,16 +436,7 @@ mod tests {
         }
         // Lined up with the tool, the fingers are across two faces.
         assert!((state(10.0)[30] - 1.0).abs() < 1e-5);
-        let states = [state(0.0), state(40.0)];
-        let objects = ["cube".to_string()];
-        let spec = FeatureSpec::fit(
-            states.iter().map(Vec::as_slice),
-            "arm7",
-            "lift",
-            &objects,
-            &[4],
-        )
-        .expect("fit");
+        let spec = fit_cube(&[state(0.0), state(40.0)], &[4]);
         assert_eq!(
             spec.names[26..],
             [
