@@ -26,6 +26,10 @@ const TOOL_FEATURES: usize = 8;
 /// Entries a mobile base adds at the end.
 const BASE_FEATURES: usize = 5;
 
+/// The largest yaw symmetry a specification may name (a shape that looks the same every
+/// 360° / 64 is round enough for its heading not to matter).
+pub const MAX_YAW_SYMMETRY: u32 = 64;
+
 /// `source` of a monitor that reads the robot's state alone.
 pub const SOURCE_OBS: &str = "obs_state";
 /// `source` of a monitor that also reads where the task's objects are from the tool.
@@ -108,7 +112,7 @@ pub fn object_poses(env: &Env, names: &[String]) -> Option<Vec<ObjectPose>> {
 /// How many features an object adds to the state: its offset from the tool (3), then, when
 /// its yaw is read (a `symmetry` of at least 1), the sine and cosine of `symmetry` times its
 /// heading from the tool's (2).
-pub fn object_width(symmetry: Option<u32>) -> usize {
+fn object_width(symmetry: Option<u32>) -> usize {
     3 + if symmetry.unwrap_or(0) > 0 { 2 } else { 0 }
 }
 
@@ -352,6 +356,7 @@ impl FeatureSpec {
         };
         self.source == source
             && (self.yaw_symmetry.is_empty() || self.yaw_symmetry.len() == self.objects.len())
+            && self.yaw_symmetry.iter().all(|&n| n <= MAX_YAW_SYMMETRY)
             && self.width() >= self.objects_width()
             && self.mean.len() == self.width()
             && self.std.len() == self.width()
@@ -451,6 +456,15 @@ mod tests {
         assert_eq!(spec.object_offsets(), [26, 27, 28]);
         assert!(spec.is_consistent());
         assert_eq!(spec.state(&obs, &[cube(40.0)]), state(40.0));
+        // A file naming a symmetry for another number of objects, or an absurd one, is
+        // refused.
+        for wrong in [vec![4, 4], vec![MAX_YAW_SYMMETRY + 1]] {
+            let spec = FeatureSpec {
+                yaw_symmetry: wrong.clone(),
+                ..spec.clone()
+            };
+            assert!(!spec.is_consistent(), "{wrong:?}");
+        }
     }
 
     #[test]

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use rmpv::Value;
 use tandem_command::CommandFrame;
+use tandem_monitor::features::MAX_YAW_SYMMETRY;
 use tandem_monitor::mlp::Ensemble;
 use tandem_monitor::onnx::OnnxModel;
 use tandem_sim::env::Env;
@@ -391,10 +392,12 @@ fn plan_of(metadata: &Value, env: &Env) -> Result<Plan, String> {
             .map(|v| {
                 v.as_u64()
                     .and_then(|n| u32::try_from(n).ok())
-                    .filter(|&n| n <= 64)
+                    .filter(|&n| n <= MAX_YAW_SYMMETRY)
             })
             .collect::<Option<_>>()
-            .ok_or("`yaw_symmetry` is not a list of whole numbers 0 to 64")?,
+            .ok_or(format!(
+                "`yaw_symmetry` is not a list of whole numbers 0 to {MAX_YAW_SYMMETRY}"
+            ))?,
         None => Vec::new(),
     };
     if !yaw_symmetry.is_empty() && yaw_symmetry.len() != objects.len() {
