@@ -41,7 +41,7 @@ pub struct EpisodeData {
     /// without them).
     pub objects: Vec<String>,
     /// The task's yaw symmetry of each of those objects (`TaskKind::object_yaw_symmetry`):
-    /// what a model fitted now reads of them.
+    /// what a policy fitted now reads of their headings (monitors read their offsets only).
     pub yaw_symmetry: Vec<u32>,
     /// Every step's poses of those objects (none when there are none).
     pub poses: Vec<Vec<ObjectPose>>,

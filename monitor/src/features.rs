@@ -109,11 +109,17 @@ pub fn object_poses(env: &Env, names: &[String]) -> Option<Vec<ObjectPose>> {
         .collect()
 }
 
-/// How many features an object adds to the state: its offset from the tool (3), then, when
-/// its yaw is read (a `symmetry` of at least 1), the sine and cosine of `symmetry` times its
-/// heading from the tool's (2).
-fn object_width(symmetry: Option<u32>) -> usize {
-    3 + if symmetry.unwrap_or(0) > 0 { 2 } else { 0 }
+/// How many features each of `objects` objects adds to the state: its offset from the tool
+/// (3), then, when `yaw_symmetry` reads its heading (an entry of at least 1), the sine and
+/// cosine of that many times its heading from the tool's (2).
+fn object_widths(objects: usize, yaw_symmetry: &[u32]) -> impl Iterator<Item = usize> + '_ {
+    (0..objects).map(|k| {
+        3 + if yaw_symmetry.get(k).is_some_and(|&n| n > 0) {
+            2
+        } else {
+            0
+        }
+    })
 }
 
 /// A monitor's or policy's input state: `obs_state`, then for each object its position
@@ -160,10 +166,7 @@ impl FeatureSpec {
             .next()
             .map(<[f32]>::len)
             .ok_or(MonitorError::NoData("no step to fit features on".into()))?;
-        let object_widths: usize = (0..objects.len())
-            .map(|k| object_width(yaw_symmetry.get(k).copied()))
-            .sum();
-        let obs_width = width.saturating_sub(object_widths);
+        let obs_width = width.saturating_sub(object_widths(objects.len(), yaw_symmetry).sum());
         if obs_width < TOOL_FEATURES {
             return Err(MonitorError::NoData(format!(
                 "obs_state has {obs_width} entries; fewer than the tool's {TOOL_FEATURES}"
@@ -197,9 +200,12 @@ impl FeatureSpec {
             })
             .collect();
         let mut names = obs_names(obs_width);
-        for (k, object) in objects.iter().enumerate() {
+        for (object, width) in objects
+            .iter()
+            .zip(object_widths(objects.len(), yaw_symmetry))
+        {
             names.extend(["dx", "dy", "dz"].map(|axis| format!("{object}_{axis}")));
-            if object_width(yaw_symmetry.get(k).copied()) > 3 {
+            if width > 3 {
                 names.extend(["yaw_sin", "yaw_cos"].map(|part| format!("{object}_{part}")));
             }
         }
@@ -240,9 +246,7 @@ impl FeatureSpec {
 
     /// Number of features the objects add after `obs_state`.
     pub fn objects_width(&self) -> usize {
-        (0..self.objects.len())
-            .map(|k| object_width(self.yaw_symmetry.get(k).copied()))
-            .sum()
+        object_widths(self.objects.len(), &self.yaw_symmetry).sum()
     }
 
     /// The input state of one step: `obs_state` with the objects at `poses` (in the order
@@ -253,12 +257,11 @@ impl FeatureSpec {
 
     /// The indices of the objects' offsets from the tool (`<object>_dx`, `_dy`, `_dz`).
     pub fn object_offsets(&self) -> Vec<usize> {
-        let start = self.width().saturating_sub(self.objects_width());
-        let mut at = start;
+        let mut at = self.width().saturating_sub(self.objects_width());
         let mut offsets = Vec::new();
-        for k in 0..self.objects.len() {
+        for width in object_widths(self.objects.len(), &self.yaw_symmetry) {
             offsets.extend(at..at + 3);
-            at += object_width(self.yaw_symmetry.get(k).copied());
+            at += width;
         }
         offsets
     }

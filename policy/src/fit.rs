@@ -148,7 +148,7 @@ struct Row {
 /// The training rows of one episode, its states read with its objects and their yaw
 /// symmetry.
 fn rows(episode: &EpisodeData, config: &FitConfig) -> Result<Vec<Row>, PolicyError> {
-    let states = episode
+    let mut states = episode
         .states_for(&episode.objects, &episode.yaw_symmetry)
         .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
     let protocol = episode.info.protocol.as_str();
@@ -177,7 +177,8 @@ fn rows(episode: &EpisodeData, config: &FitConfig) -> Result<Vec<Row>, PolicyErr
         }
         let frame = step.command_frame.parse().unwrap_or_default();
         rows.push(Row {
-            state: states[i - 1].clone(),
+            // Each state is the input of one row only (the next step's).
+            state: std::mem::take(&mut states[i - 1]),
             action,
             weight,
             intervention: step.intervention && matches!(protocol, "hg_dagger" | "robot_gated"),

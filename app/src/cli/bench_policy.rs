@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Args;
 use indicatif::ProgressBar;
-use tandem_monitor::features::FeatureSpec;
+use tandem_monitor::features::{FeatureSpec, ObjectPose, task_state};
 use tandem_monitor::mlp::Mlp;
 use tandem_policy::PolicyChoice;
 use tandem_policy::action::{ActionLayout, ChunkSchedule};
@@ -213,15 +213,16 @@ fn policy_observation(env: &Env, policy: &FilePolicy) -> Observation {
 /// not what it does), written into `dir`.
 fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
     let state = env.observation().to_vector();
-    let mut with_objects = state.clone();
-    with_objects.extend([0.0; 5]);
+    let symmetry = tandem_sim::task::TaskKind::Lift.object_yaw_symmetry();
+    let cube = ObjectPose::new([0.5, 0.0, 0.025], [0.0, 0.0, 0.0, 1.0]);
+    let with_objects = task_state(&state, &[cube], symmetry);
     let objects = vec!["cube".to_string()];
     let features = FeatureSpec::fit(
         std::iter::once(with_objects.as_slice()),
         &env.description().name,
         "lift",
         &objects,
-        tandem_sim::task::TaskKind::Lift.object_yaw_symmetry(),
+        symmetry,
     )?;
     let hidden = vec![128, 128];
     let mlp = Mlp::new(features.width(), &hidden, 9, 0);
