@@ -20,10 +20,13 @@ use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::features::FeatureSpec;
 use tandem_monitor::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer};
 
+use crate::networks::Networks;
+
 use crate::PolicyError;
 use crate::action::{ActionLayout, ChunkSchedule};
 use crate::manifest::{
-    ActionSpec, FORMAT_VERSION, MANIFEST_EXTENSION, Manifest, PolicyModel, Provenance,
+    ActionSpec, FORMAT_VERSION, GRIPPER_WIDTH, MANIFEST_EXTENSION, Manifest, PolicyModel,
+    Provenance,
 };
 
 /// How to fit a policy.
@@ -104,7 +107,7 @@ pub struct Fitted {
     /// Its manifest.
     pub manifest: Manifest,
     /// Its networks.
-    pub model: Ensemble,
+    pub model: Networks,
 }
 
 impl Fitted {
@@ -310,10 +313,17 @@ pub fn fit(
         &yaw_symmetry,
     )
     .map_err(|e| PolicyError::Unsuitable(e.to_string()))?;
-    let features = with_fine_offsets(features, all.iter().map(|r| r.state.as_slice()));
+    let features = with_coarse_orientation(with_fine_offsets(
+        features,
+        all.iter().map(|r| r.state.as_slice()),
+    ));
     let picks = policy_inputs(&features);
     let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
-    let (action_mean, action_std) = moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
+    let (action_mean, mut action_std) =
+        moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
+    for (i, std) in action_std.iter_mut().enumerate() {
+        *std = std.max(finest_action_scale(i));
+    }
     let xs: Vec<f32> = all
         .iter()
         .flat_map(|r| {
@@ -341,7 +351,8 @@ pub fn fit(
         weights: &weights,
         width,
     };
-    let (model, loss) = train_members(&data, config, &mut progress);
+    let blind = inputs.iter().position(|n| n == GRIPPER_WIDTH);
+    let (model, loss) = train_members(&data, blind, config, &mut progress);
     let mut figures = BTreeMap::from([
         ("training_mse".to_string(), loss),
         ("training_steps".to_string(), all.len() as f64),
@@ -359,7 +370,7 @@ pub fn fit(
             f64::from(config.weight_interventions).into(),
         ),
         ("successes_only".to_string(), config.successes_only.into()),
-        ("members".to_string(), model.members().len().into()),
+        ("members".to_string(), model.motion().members().len().into()),
     ]);
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
@@ -379,7 +390,8 @@ pub fn fit(
         model: PolicyModel::Mlp {
             weights: format!("{stem}.safetensors"),
             hidden: config.hidden.clone(),
-            members: model.members().len(),
+            members: model.motion().members().len(),
+            gripper_network: model.gripper().is_some(),
         },
         provenance: Provenance {
             datasets: datasets.to_vec(),
@@ -432,19 +444,51 @@ fn with_fine_offsets<'a>(
     features
 }
 
-/// The name of the gripper's measured opening among the state's features (`obs_names`).
-const GRIPPER_WIDTH: &str = "gripper_width";
+/// The finest scale a fitted policy reads the tool's orientation (its quaternion's
+/// components) in ([`with_coarse_orientation`]).
+pub const ORIENTATION_SCALE: f32 = 0.05;
 
-/// The features a fitted policy reads: where the tool is and where the objects are from it,
-/// what the expert's commands depend on. Not the joints' angles and speeds (they let a few
-/// demos be memorised), nor the gripper's measured opening: with it the policy copies the
-/// gripper's state ("open, so keep it open") and never starts to close, the copycat problem
-/// of behaviour cloning (on lift, 10 demos: 50 % held-out with it; the rounds after stay
-/// below 50 % with it and reach 86–90 % without).
+/// The finest scales (m/s, rad/s) a fitted policy's twist is standardised by.
+pub const TWIST_SCALE: [f32; 2] = [0.02, 0.1];
+
+/// `features` with the tool's quaternion components read in units no finer than
+/// [`ORIENTATION_SCALE`]. The lift expert holds the tool pointing down, so its demos spread
+/// the quaternion's z and w by under 0.001: standardised by that, a tilt of a degree read as
+/// tens of units and the policy's commands ran to the twist's limits (1 m/s, where no demo
+/// exceeds 0.3). With this floor and [`TWIST_SCALE`], `tandem bench dagger --tasks lift`:
+/// behaviour cloning on 10 demos 90 % held out (seeds 0 and 1000; 66 and 72 % without), four
+/// HG-DAgger rounds 90 and 98 % (88 and 92 % without), DAgger labelling 86 and 98 % (100 and
+/// 98 % without).
+fn with_coarse_orientation(mut features: FeatureSpec) -> FeatureSpec {
+    for (name, std) in features.names.iter().zip(features.std.iter_mut()) {
+        if name.starts_with("tcp_q") {
+            *std = std.max(ORIENTATION_SCALE);
+        }
+    }
+    features
+}
+
+/// The finest scale action entry `i` is standardised by: [`TWIST_SCALE`] for the twist
+/// (demos that barely turn the tool spread its tilt rates by a few mrad/s, and a correction's
+/// turn then read as hundreds of units, swamping the loss), none for the rest.
+fn finest_action_scale(i: usize) -> f32 {
+    match i {
+        0..3 => TWIST_SCALE[0],
+        3..6 => TWIST_SCALE[1],
+        _ => 0.0,
+    }
+}
+
+/// The features a fitted policy reads: where the tool is, how open the gripper is and where
+/// the objects are from it, what the expert's commands depend on. Not the joints' angles and
+/// speeds (they let a few demos be memorised). The gripper's opening is read by the motion
+/// networks only ([`crate::networks`]): just above the cube the expert descends open and
+/// lifts closed, and DAgger labelling's policies, blind to it, stalled there (lift, seed 0,
+/// held-out success after 4 rounds: 28 % blind, 100 % with it); a gripper command that reads
+/// it copies the gripper's state ("open, so keep it open") and never closes (HG-DAgger 84 %
+/// after round 0, 48 % after round 4 with one network reading it everywhere).
 fn policy_inputs(features: &FeatureSpec) -> Vec<usize> {
-    let mut picks = features.task_space();
-    picks.retain(|&i| features.names[i] != GRIPPER_WIDTH);
-    picks
+    features.task_space()
 }
 
 /// What [`fit_folders`] is doing, for a progress bar.
@@ -576,15 +620,25 @@ fn member_seed(seed: u64, k: usize) -> u64 {
     seed.wrapping_add((k as u64) << 32)
 }
 
-/// Fits [`FitConfig::members`] networks (at least one), each from its own seed, on as many
-/// threads as the machine has cores; the ensemble and its members' mean last-pass loss.
-/// Progress counts the members' gradient steps together.
+/// Fits [`FitConfig::members`] motion networks (at least one), each from its own seed, and,
+/// with the input index `blind` (the gripper's opening), a gripper network from the next
+/// seed on the same rows with that input held at its mean, on as many threads as the machine
+/// has cores; the networks and the motion networks' mean last-pass loss. Progress counts all
+/// their gradient steps together.
 fn train_members(
     data: &Batches,
+    blind: Option<usize>,
     config: &FitConfig,
     progress: &mut impl FnMut(Progress),
-) -> (Ensemble, f64) {
-    let count = config.members.max(1);
+) -> (Networks, f64) {
+    let members = config.members.max(1);
+    let count = members + usize::from(blind.is_some());
+    let blinded: Option<Vec<f32>> = blind.map(|col| {
+        (data.xs.iter().enumerate())
+            .map(|(i, &v)| if i % data.width == col { 0.0 } else { v })
+            .collect()
+    });
+    let blinded = blinded.as_ref().map(|xs| Batches { xs, ..*data });
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let (tell, told) = std::sync::mpsc::channel::<(usize, usize, f64)>();
     let mut results: Vec<Option<(Mlp, f64)>> = (0..count).map(|_| None).collect();
@@ -592,12 +646,18 @@ fn train_members(
         let workers: Vec<_> = (0..threads.min(count))
             .map(|first| {
                 let tell = tell.clone();
+                let blinded = blinded.as_ref();
                 scope.spawn(move || {
                     let mut done = Vec::new();
                     for k in (first..count).step_by(threads.min(count)) {
                         let seed = member_seed(config.seed, k);
-                        let mut mlp = Mlp::new(data.width, &config.hidden, Action::LEN, seed);
-                        let loss = train(&mut mlp, data, config, seed, &mut |p: Progress| {
+                        let rows = if k < members {
+                            data
+                        } else {
+                            blinded.unwrap_or(data)
+                        };
+                        let mut mlp = Mlp::new(rows.width, &config.hidden, Action::LEN, seed);
+                        let loss = train(&mut mlp, rows, config, seed, &mut |p: Progress| {
                             // The receiver outlives the workers.
                             let _ = tell.send((k, p.done, p.loss));
                         });
@@ -616,7 +676,7 @@ fn train_members(
             progress(Progress {
                 done: done.iter().sum(),
                 of: config.steps * count,
-                loss: losses.iter().sum::<f64>() / count as f64,
+                loss: losses[..members].iter().sum::<f64>() / members as f64,
             });
         }
         for worker in workers {
@@ -628,9 +688,10 @@ fn train_members(
             }
         }
     });
-    let (members, losses): (Vec<Mlp>, Vec<f64>) = results.into_iter().flatten().unzip();
-    let loss = losses.iter().sum::<f64>() / losses.len().max(1) as f64;
-    (Ensemble::new(members), loss)
+    let (mut networks, losses): (Vec<Mlp>, Vec<f64>) = results.into_iter().flatten().unzip();
+    let loss = losses[..members].iter().sum::<f64>() / members as f64;
+    let gripper = blind.and_then(|col| Some((networks.pop()?, col)));
+    (Networks::new(Ensemble::new(networks), gripper), loss)
 }
 
 /// Trains `mlp` with AdamW on shuffled weighted batches drawn from `seed` for

@@ -5,6 +5,8 @@
 //!   tool, the cameras' images, the instruction, a history);
 //! - [`action`]: how its action rows are laid out and its chunks scheduled;
 //! - [`manifest`]: the policy file, `NAME.policy.json` beside its model;
+//! - [`networks`]: the built-in MLP policy's networks (motion, and a gripper network blind
+//!   to the gripper's state);
 //! - [`fit`]: behaviour cloning of the built-in MLP from recorded episodes;
 //! - [`source`]: where the actions come from: a policy file run in-process (ONNX with rten,
 //!   or the built-in MLP), or a policy server;
@@ -17,6 +19,7 @@ pub mod action;
 pub mod client;
 pub mod fit;
 pub mod manifest;
+pub mod networks;
 pub mod observation;
 pub mod operator;
 pub mod server;

@@ -44,6 +44,12 @@ pub enum PolicyModel {
         /// `tandem policy fit --members` fits; 1: one network, absent in the file).
         #[serde(default = "one", skip_serializing_if = "is_one")]
         members: usize,
+        /// The file holds one more network, after the members, that gives the gripper's
+        /// entry alone, reading the input `gripper_width` at its mean (0, normalised): the
+        /// motion reads whether the fingers are closed, the gripper's command does not copy
+        /// their state ([`crate::networks`]). Absent in the file: false.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        gripper_network: bool,
     },
 }
 
@@ -59,6 +65,10 @@ fn is_one(members: &usize) -> bool {
 
 /// The most networks an ensemble may hold.
 pub const MAX_MEMBERS: usize = 64;
+
+/// The name of the gripper's measured opening among the state's features, the input a
+/// gripper network reads at its mean.
+pub const GRIPPER_WIDTH: &str = "gripper_width";
 
 /// How a policy's outputs become actions.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -232,6 +242,23 @@ impl Manifest {
                 "its mlp has {members} members (1 to {MAX_MEMBERS})"
             )));
         }
+        if let PolicyModel::Mlp {
+            gripper_network: true,
+            ..
+        } = manifest.model
+        {
+            if manifest.actions.layout != ActionLayout::Twist {
+                return Err(bad(format!(
+                    "its gripper network is for the twist layout, not {}",
+                    manifest.actions.layout.name()
+                )));
+            }
+            if manifest.gripper_blind_to().is_none() {
+                return Err(bad(format!(
+                    "it has a gripper network but `{GRIPPER_WIDTH}` is not among its inputs"
+                )));
+            }
+        }
         if !(1..=500).contains(&manifest.control_hz) {
             return Err(bad(format!(
                 "control_hz {} (1 to 500)",
@@ -274,6 +301,18 @@ impl Manifest {
         match &self.model {
             PolicyModel::Onnx { file } => dir.join(file),
             PolicyModel::Mlp { weights, .. } => dir.join(weights),
+        }
+    }
+
+    /// Where among the model's inputs the gripper network reads the gripper's measured
+    /// opening at its mean: `None` without a gripper network (or without that input).
+    pub fn gripper_blind_to(&self) -> Option<usize> {
+        match self.model {
+            PolicyModel::Mlp {
+                gripper_network: true,
+                ..
+            } => self.inputs.iter().position(|n| n == GRIPPER_WIDTH),
+            _ => None,
         }
     }
 

@@ -7,10 +7,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use crate::networks::Networks;
 use rmpv::Value;
 use tandem_command::CommandFrame;
 use tandem_monitor::features::MAX_YAW_SYMMETRY;
-use tandem_monitor::mlp::Ensemble;
 use tandem_monitor::onnx::OnnxModel;
 use tandem_sim::env::Env;
 
@@ -54,8 +54,8 @@ pub trait PolicySource: Send {
 /// A policy file's model, loaded.
 enum Model {
     Onnx(Box<OnnxModel>),
-    /// The built-in MLP, or several whose outputs are averaged.
-    Mlp(Ensemble),
+    /// The built-in MLP's networks.
+    Mlp(Networks),
 }
 
 /// A policy file (`NAME.policy.json` and its model) run in-process.
@@ -108,8 +108,15 @@ impl FilePolicy {
             PolicyModel::Mlp {
                 hidden, members, ..
             } => Model::Mlp(
-                Ensemble::from_bytes(&bytes, *members, inputs, hidden, outputs)
-                    .map_err(|e| bad(format!("weights that do not fit the manifest: {e}")))?,
+                Networks::from_bytes(
+                    &bytes,
+                    *members,
+                    manifest.gripper_blind_to(),
+                    inputs,
+                    hidden,
+                    outputs,
+                )
+                .map_err(|e| bad(format!("weights that do not fit the manifest: {e}")))?,
             ),
         };
         let plan = Plan {
@@ -166,10 +173,14 @@ impl PolicySource for FilePolicy {
                 self.plan.schedule.replan_steps.to_string(),
             ),
         ]);
-        if let Model::Mlp(ensemble) = &self.model
-            && ensemble.members().len() > 1
-        {
-            described.insert("members".into(), ensemble.members().len().to_string());
+        if let Model::Mlp(networks) = &self.model {
+            let members = networks.motion().members().len();
+            if members > 1 {
+                described.insert("members".into(), members.to_string());
+            }
+            if networks.gripper().is_some() {
+                described.insert("gripper_network".into(), "true".into());
+            }
         }
         described
     }
@@ -183,7 +194,7 @@ impl PolicySource for FilePolicy {
         let actions = &self.manifest.actions;
         let width = actions.layout.width();
         let values = match &self.model {
-            Model::Mlp(ensemble) => ensemble.forward_one(&features),
+            Model::Mlp(networks) => networks.forward_one(&features),
             Model::Onnx(model) => {
                 let outputs = model.run(&features).map_err(PolicyError::Malformed)?;
                 outputs

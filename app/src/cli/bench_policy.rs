@@ -10,11 +10,14 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::ProgressBar;
 use tandem_monitor::features::{FeatureSpec, ObjectPose, task_state};
-use tandem_monitor::mlp::Mlp;
+use tandem_monitor::mlp::{Ensemble, Mlp};
 use tandem_policy::PolicyChoice;
 use tandem_policy::action::{ActionLayout, ChunkSchedule};
 use tandem_policy::client::PolicyClient;
-use tandem_policy::manifest::{ActionSpec, FORMAT_VERSION, Manifest, PolicyModel, Provenance};
+use tandem_policy::manifest::{
+    ActionSpec, FORMAT_VERSION, GRIPPER_WIDTH, Manifest, PolicyModel, Provenance,
+};
+use tandem_policy::networks::Networks;
 use tandem_policy::observation::{Frame, Image, Observation};
 use tandem_policy::server::{Answer, PolicyServer};
 use tandem_policy::source::{FilePolicy, PolicySource};
@@ -225,12 +228,18 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
         symmetry,
     )?;
     let hidden = vec![128, 128];
-    let mlp = Mlp::new(features.width(), &hidden, 9, 0);
-    mlp.save(&dir.join("bench.safetensors"))?;
+    // As `tandem policy fit` fits them: a motion network and a gripper network.
+    let inputs = features.names.clone();
+    let blind = inputs.iter().position(|n| n == GRIPPER_WIDTH);
+    let networks = Networks::new(
+        Ensemble::new(vec![Mlp::new(features.width(), &hidden, 9, 0)]),
+        blind.map(|b| (Mlp::new(features.width(), &hidden, 9, 1), b)),
+    );
+    std::fs::write(dir.join("bench.safetensors"), networks.to_bytes()?)?;
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         features,
-        inputs: Vec::new(),
+        inputs,
         history: 1,
         actions: ActionSpec {
             layout: ActionLayout::Twist,
@@ -246,6 +255,7 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
             weights: "bench.safetensors".into(),
             hidden,
             members: 1,
+            gripper_network: blind.is_some(),
         },
         provenance: Provenance::default(),
     };

@@ -586,7 +586,7 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
 /// one a plain fit from the same seed gives), and what the policy proposes is neither
 /// member's alone.
 #[test]
-fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
+fn an_ensemble_policy_is_one_file_of_its_members_and_a_gripper_network_blind_to_the_fingers() {
     let dir = tempfile::tempdir().expect("tempdir");
     let demos = record_demos(dir.path(), 2);
     let fit = |members: usize, name: &str| {
@@ -605,12 +605,25 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
     let (ensemble_path, ensemble) = fit(3, "ensemble");
     assert!(matches!(
         ensemble.manifest.model,
-        tandem_policy::manifest::PolicyModel::Mlp { members: 3, .. }
+        tandem_policy::manifest::PolicyModel::Mlp {
+            members: 3,
+            gripper_network: true,
+            ..
+        }
     ));
-    assert_eq!(ensemble.model.members().len(), 3);
-    let first = ensemble.model.members()[0].to_bytes().expect("bytes");
-    assert_eq!(first, single.model.members()[0].to_bytes().expect("bytes"));
-    let second = ensemble.model.members()[1].to_bytes().expect("bytes");
+    assert_eq!(ensemble.model.motion().members().len(), 3);
+    let first = ensemble.model.motion().members()[0]
+        .to_bytes()
+        .expect("bytes");
+    assert_eq!(
+        first,
+        single.model.motion().members()[0]
+            .to_bytes()
+            .expect("bytes")
+    );
+    let second = ensemble.model.motion().members()[1]
+        .to_bytes()
+        .expect("bytes");
     assert_ne!(first, second, "each member is fitted from its own seed");
 
     // The policy file proposes the mean of its members' actions (the motion; the gripper is
@@ -635,7 +648,7 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
     let mut file = FilePolicy::load(&ensemble_path).expect("the ensemble loads");
     let proposed = file.infer(&observation).expect("it proposes")[0].clone();
     let input = file.manifest().model_input(&observation.features());
-    let motions: Vec<Vec<f32>> = (ensemble.model.members().iter())
+    let motions: Vec<Vec<f32>> = (ensemble.model.motion().members().iter())
         .map(|member| {
             let mut row = member.forward_one(&input);
             file.manifest().actions.denormalise(&mut row);
@@ -651,6 +664,29 @@ fn an_ensemble_policy_is_one_file_of_its_members_that_loads_and_drives() {
         );
     }
     assert_ne!(proposed[..6], motions[0][..], "not member 0's alone");
+
+    // The motion reads whether the fingers are closed; the gripper's command, from the
+    // gripper network, does not copy their state.
+    let width_at = (features.names.iter())
+        .position(|n| n == "gripper_width")
+        .expect("the state holds the gripper's opening");
+    assert!(
+        file.manifest().inputs.iter().any(|n| n == "gripper_width"),
+        "{:?}",
+        file.manifest().inputs
+    );
+    let mut closed = observation.clone();
+    closed.frames[0].state[width_at] = 0.3 * state[width_at];
+    let proposed_closed = file.infer(&closed).expect("it proposes")[0].clone();
+    assert_ne!(
+        proposed_closed[..6],
+        proposed[..6],
+        "the motion reads the opening"
+    );
+    assert_eq!(
+        proposed_closed[6], proposed[6],
+        "the gripper's command does not"
+    );
 
     // Served by the app (`tandem policy serve`), it says that it reads which way the cube
     // faces, and a client shown the same observation gets the same proposal.
