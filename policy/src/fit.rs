@@ -317,7 +317,10 @@ pub fn fit(
         features,
         all.iter().map(|r| r.state.as_slice()),
     ));
-    let picks = policy_inputs(&features);
+    let works_gripper = all
+        .iter()
+        .any(|r| r.action[Action::GRIPPER] != all[0].action[Action::GRIPPER]);
+    let picks = policy_inputs(&features, works_gripper);
     let inputs: Vec<String> = picks.iter().map(|&i| features.names[i].clone()).collect();
     let (action_mean, mut action_std) =
         moments(all.iter().map(|r| r.action.as_slice()), Action::LEN);
@@ -486,9 +489,14 @@ fn finest_action_scale(i: usize) -> f32 {
 /// lifts closed, and DAgger labelling's policies, blind to it, stalled there (lift, seed 0,
 /// held-out success after 4 rounds: 28 % blind, 100 % with it); a gripper command that reads
 /// it copies the gripper's state ("open, so keep it open") and never closes (HG-DAgger 84 %
-/// after round 0, 48 % after round 4 with one network reading it everywhere).
-fn policy_inputs(features: &FeatureSpec) -> Vec<usize> {
-    features.task_space()
+/// after round 0, 48 % after round 4 with one network reading it everywhere). Only where
+/// the rows open and close the gripper (`works_gripper`): on door it is held closed, its
+/// opening is contact noise of a few millimetres, and reading it took behaviour cloning on
+/// 45 door demos from 40 to 2 % held out.
+fn policy_inputs(features: &FeatureSpec, works_gripper: bool) -> Vec<usize> {
+    let mut picks = features.task_space();
+    picks.retain(|&i| works_gripper || features.names[i] != GRIPPER_WIDTH);
+    picks
 }
 
 /// What [`fit_folders`] is doing, for a progress bar.

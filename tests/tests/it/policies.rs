@@ -612,18 +612,13 @@ fn an_ensemble_policy_is_one_file_of_its_members_and_a_gripper_network_blind_to_
         }
     ));
     assert_eq!(ensemble.model.motion().members().len(), 3);
-    let first = ensemble.model.motion().members()[0]
-        .to_bytes()
-        .expect("bytes");
-    assert_eq!(
-        first,
-        single.model.motion().members()[0]
+    let bytes = |fitted: &tandem_policy::fit::Fitted, k: usize| {
+        fitted.model.motion().members()[k]
             .to_bytes()
             .expect("bytes")
-    );
-    let second = ensemble.model.motion().members()[1]
-        .to_bytes()
-        .expect("bytes");
+    };
+    let (first, second) = (bytes(&ensemble, 0), bytes(&ensemble, 1));
+    assert_eq!(first, bytes(&single, 0));
     assert_ne!(first, second, "each member is fitted from its own seed");
 
     // The policy file proposes the mean of its members' actions (the motion; the gripper is
