@@ -659,11 +659,8 @@ fn train_members(
                     let mut done = Vec::new();
                     for k in (first..count).step_by(threads.min(count)) {
                         let seed = member_seed(config.seed, k);
-                        let rows = if k < members {
-                            data
-                        } else {
-                            blinded.unwrap_or(data)
-                        };
+                        // The network after the members is the gripper's.
+                        let rows = blinded.filter(|_| k >= members).unwrap_or(data);
                         let mut mlp = Mlp::new(rows.width, &config.hidden, Action::LEN, seed);
                         let loss = train(&mut mlp, rows, config, seed, &mut |p: Progress| {
                             // The receiver outlives the workers.

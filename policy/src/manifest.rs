@@ -40,8 +40,9 @@ pub enum PolicyModel {
         weights: String,
         /// Hidden layer widths.
         hidden: Vec<usize>,
-        /// Networks of this shape in the file, whose outputs are averaged (an ensemble, as
-        /// `tandem policy fit --members` fits; 1: one network, absent in the file).
+        /// Networks of this shape whose outputs are averaged (an ensemble, as `tandem policy
+        /// fit --members` fits; 1: one network, absent in the file); the file holds one more
+        /// with `gripper_network`.
         #[serde(default = "one", skip_serializing_if = "is_one")]
         members: usize,
         /// The file holds one more network, after the members, that gives the gripper's
@@ -253,6 +254,12 @@ impl Manifest {
                     manifest.actions.layout.name()
                 )));
             }
+            if manifest.history != 1 || manifest.actions.horizon != 1 {
+                return Err(bad(format!(
+                    "its gripper network reads one step and gives one action (history {}, horizon {})",
+                    manifest.history, manifest.actions.horizon
+                )));
+            }
             if manifest.gripper_blind_to().is_none() {
                 return Err(bad(format!(
                     "it has a gripper network but `{GRIPPER_WIDTH}` is not among its inputs"
@@ -308,6 +315,12 @@ impl Manifest {
     /// opening at its mean: `None` without a gripper network (or without that input).
     pub fn gripper_blind_to(&self) -> Option<usize> {
         match self.model {
+            PolicyModel::Mlp {
+                gripper_network: true,
+                ..
+            } if self.inputs.is_empty() => {
+                self.features.names.iter().position(|n| n == GRIPPER_WIDTH)
+            }
             PolicyModel::Mlp {
                 gripper_network: true,
                 ..

@@ -74,6 +74,9 @@ impl Networks {
         hidden: &[usize],
         outputs: usize,
     ) -> Result<Self, MlpError> {
+        if members == 0 {
+            return Err(MlpError::NoMembers);
+        }
         let count = members + usize::from(gripper_blind_to.is_some());
         let all = Ensemble::from_bytes(bytes, count, inputs, hidden, outputs)?;
         let mut all = all.members().to_vec();
@@ -82,5 +85,48 @@ impl Networks {
             motion: Ensemble::new(all),
             gripper,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gripper_entry_comes_from_the_gripper_network_blind_to_its_input_and_the_file_round_trips()
+     {
+        let (inputs, hidden) = (4, [8]);
+        let motion = Ensemble::new(vec![
+            Mlp::new(inputs, &hidden, Action::LEN, 0),
+            Mlp::new(inputs, &hidden, Action::LEN, 1),
+        ]);
+        let gripper = Mlp::new(inputs, &hidden, Action::LEN, 2);
+        let networks = Networks::new(motion.clone(), Some((gripper.clone(), 3)));
+        let x = [0.3, -1.0, 0.5, 2.0];
+        let row = networks.forward_one(&x);
+        let mean = motion.forward_one(&x);
+        for i in (0..Action::LEN).filter(|&i| i != Action::GRIPPER) {
+            assert!((row[i] - mean[i]).abs() < 1e-6, "entry {i}");
+        }
+        let blind = gripper.forward_one(&[0.3, -1.0, 0.5, 0.0])[Action::GRIPPER];
+        assert!((row[Action::GRIPPER] - blind).abs() < 1e-6);
+        assert!(
+            (mean[Action::GRIPPER] - blind).abs() > 1e-6,
+            "not the motion's"
+        );
+        // Whatever the gripper's opening reads, the gripper's entry does not move.
+        let opened = networks.forward_one(&[0.3, -1.0, 0.5, -3.0]);
+        assert!((opened[Action::GRIPPER] - blind).abs() < 1e-6);
+
+        let bytes = networks.to_bytes().expect("bytes");
+        let read = Networks::from_bytes(&bytes, 2, Some(3), inputs, &hidden, Action::LEN)
+            .expect("it reads back");
+        assert_eq!(read.forward_one(&x), row);
+        assert!(matches!(
+            Networks::from_bytes(&bytes, 0, Some(3), inputs, &hidden, Action::LEN),
+            Err(MlpError::NoMembers)
+        ));
+        // Read as three motion networks, the file holds too few.
+        assert!(Networks::from_bytes(&bytes, 3, Some(3), inputs, &hidden, Action::LEN).is_err());
     }
 }

@@ -194,7 +194,16 @@ impl PolicySource for FilePolicy {
         let actions = &self.manifest.actions;
         let width = actions.layout.width();
         let values = match &self.model {
-            Model::Mlp(networks) => networks.forward_one(&features),
+            Model::Mlp(networks) => {
+                let inputs = networks.motion().members()[0].inputs();
+                if features.len() != inputs {
+                    return Err(PolicyError::Malformed(format!(
+                        "{} model inputs from the observation; the networks read {inputs}",
+                        features.len()
+                    )));
+                }
+                networks.forward_one(&features)
+            }
             Model::Onnx(model) => {
                 let outputs = model.run(&features).map_err(PolicyError::Malformed)?;
                 outputs

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Args;
 use indicatif::ProgressBar;
+use tandem_command::Action;
 use tandem_monitor::features::{FeatureSpec, ObjectPose, task_state};
 use tandem_monitor::mlp::{Ensemble, Mlp};
 use tandem_policy::PolicyChoice;
@@ -232,8 +233,8 @@ fn write_mlp_policy(env: &Env, dir: &std::path::Path) -> anyhow::Result<std::pat
     let inputs = features.names.clone();
     let blind = inputs.iter().position(|n| n == GRIPPER_WIDTH);
     let networks = Networks::new(
-        Ensemble::new(vec![Mlp::new(features.width(), &hidden, 9, 0)]),
-        blind.map(|b| (Mlp::new(features.width(), &hidden, 9, 1), b)),
+        Ensemble::new(vec![Mlp::new(features.width(), &hidden, Action::LEN, 0)]),
+        blind.map(|b| (Mlp::new(features.width(), &hidden, Action::LEN, 1), b)),
     );
     std::fs::write(dir.join("bench.safetensors"), networks.to_bytes()?)?;
     let manifest = Manifest {

@@ -581,10 +581,11 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     );
 }
 
-/// `policy fit --members N` writes one policy file of N networks that loads and drives like
-/// any other: member k is the network a single fit from member k's seed gives (member 0 the
-/// one a plain fit from the same seed gives), and what the policy proposes is neither
-/// member's alone.
+/// `policy fit --members N` writes one policy file of N networks and a gripper network that
+/// loads and drives like any other: member k is the network a single fit from member k's
+/// seed gives (member 0 the one a plain fit from the same seed gives), what the policy
+/// proposes is neither member's alone, and its gripper command does not read the gripper's
+/// opening while its motion does.
 #[test]
 fn an_ensemble_policy_is_one_file_of_its_members_and_a_gripper_network_blind_to_the_fingers() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -716,4 +717,41 @@ fn an_ensemble_policy_is_one_file_of_its_members_and_a_gripper_network_blind_to_
         let summary = run_episode(&mut engine, None, |_, _| {}).expect("the policy drives");
         assert!(summary.steps > 0, "{}", path.display());
     }
+}
+
+/// A policy file whose gripper network does not fit its manifest (no `gripper_width` input,
+/// a chunk of actions, weights of too few networks) is refused, naming the file and why.
+#[test]
+fn a_gripper_network_that_does_not_fit_its_manifest_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let demos = record_demos(dir.path(), 1);
+    let config = FitConfig {
+        steps: 20,
+        ..FitConfig::for_loop()
+    };
+    let path = dir.path().join("p.policy.json");
+    tandem_policy::fit::fit_folders(&[demos], &path, &config, |_| {}).expect("the policy fits");
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    assert_eq!(original["model"]["mlp"]["gripper_network"], true);
+    let refusal = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut manifest = original.clone();
+        edit(&mut manifest);
+        std::fs::write(&path, manifest.to_string()).expect("write");
+        FilePolicy::load(&path).err().expect("refused").to_string()
+    };
+    let error = refusal(&|m| {
+        let inputs = m["inputs"].as_array_mut().expect("inputs");
+        inputs.retain(|n| n != "gripper_width");
+    });
+    assert!(
+        error.contains("`gripper_width` is not among its inputs"),
+        "{error}"
+    );
+    let error = refusal(&|m| m["actions"]["horizon"] = 2.into());
+    assert!(error.contains("p.policy.json"), "{error}");
+    assert!(error.contains("gripper network reads one step"), "{error}");
+    let error = refusal(&|m| m["model"]["mlp"]["members"] = 2.into());
+    assert!(error.contains("p.safetensors"), "{error}");
+    assert!(error.contains("weights that do not fit"), "{error}");
 }
