@@ -574,9 +574,10 @@ fn behaviour_cloning_on_ten_lift_demos_lifts_on_most_held_out_seeds() {
     let lifted = endings.iter().filter(|e| **e == Ending::Success).count();
     // Measured with one network 8 of 10 (`tandem eval` on 50 seeds from 100000: 64–68 %);
     // with the default ensemble of five, `tandem eval` gives 7 of these 10 and 78 % of 50,
-    // and 9 of 10 and 84 % of 50 once it reads which way the cube faces.
+    // 9 of 10 and 84 % of 50 once it reads which way the cube faces, and 10 of 10 and 96 %
+    // of 50 with the gripper network and the orientation's coarser scale.
     assert!(
-        lifted >= 7,
+        lifted >= 9,
         "lifted on {lifted} of 10 held-out seeds: {endings:?}"
     );
 }
