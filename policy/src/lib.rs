@@ -31,7 +31,7 @@ use std::path::{Path, PathBuf};
 use tandem_protocols::operator::PolicyConfig;
 use tandem_sim::env::Env;
 
-pub use operator::{LearnedPolicy, PolicyTiming};
+pub use operator::{LearnedPolicy, PolicyPace, PolicyTiming};
 
 /// Why a policy cannot be loaded, reached or run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -119,11 +119,11 @@ impl PolicyChoice {
         }
     }
 
-    /// Starts the learned policy on `env` (`None` for the scripted expert, which the
-    /// protocols' operators make themselves), checked against `env`'s robot and task.
-    pub fn start(&self, env: &Env) -> Result<Option<LearnedPolicy>, PolicyError> {
+    /// Starts the learned policy on `env` at `pace` (`None` for the scripted expert, which
+    /// the protocols' operators make themselves), checked against `env`'s robot and task.
+    pub fn start(&self, env: &Env, pace: PolicyPace) -> Result<Option<LearnedPolicy>, PolicyError> {
         let period = std::time::Duration::from_secs_f32(env.control_period());
-        let timing = PolicyTiming::for_period(period);
+        let timing = PolicyTiming::at(pace, period);
         let source: Box<dyn source::PolicySource> = match self {
             Self::Scripted(_) => return Ok(None),
             Self::File(path) => {

@@ -40,9 +40,44 @@ impl PolicyTiming {
     pub fn for_period(period: Duration) -> Self {
         Self {
             wait: period / 2,
-            lost_after: Duration::from_secs(2),
+            lost_after: LOST_AFTER,
         }
     }
+
+    /// Every step waits for its answer until the policy counts as lost: a run faster than
+    /// real time, whose simulated clock stands still while it waits.
+    pub fn unpaced() -> Self {
+        Self {
+            wait: LOST_AFTER,
+            lost_after: LOST_AFTER,
+        }
+    }
+
+    /// The timing of a run at `pace` with control `period`.
+    pub fn at(pace: PolicyPace, period: Duration) -> Self {
+        match pace {
+            PolicyPace::RealTime => Self::for_period(period),
+            PolicyPace::Unpaced => Self::unpaced(),
+        }
+    }
+}
+
+/// How long a request may go unanswered before the policy counts as lost.
+const LOST_AFTER: Duration = Duration::from_secs(2);
+
+/// Whether a run keeps to real time while it waits for the policy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PolicyPace {
+    /// A live session (the window, a paced `record`): a step waits for the policy at most
+    /// half the control period, then the robot holds and the step is marked late, as a
+    /// deployed robot would.
+    #[default]
+    RealTime,
+    /// A headless run as fast as the machine goes (`eval`, `dagger`, the benches): every
+    /// step waits for its answer, so the episodes are the same on a loaded machine. (Waiting
+    /// half a period of wall time meant nothing there, and one late step in thousands, under
+    /// load, changed the rest of a DAgger loop.)
+    Unpaced,
 }
 
 /// An observation sent to the policy's thread.

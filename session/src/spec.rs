@@ -18,7 +18,7 @@ use tandem_monitor::calibrate::Calibration;
 use tandem_monitor::file::{MonitorFile, MonitorKind};
 use tandem_monitor::rules::Rule;
 use tandem_monitor::runtime::RuntimeMonitor;
-use tandem_policy::{PolicyChoice, PolicyError};
+use tandem_policy::{PolicyChoice, PolicyError, PolicyPace};
 use tandem_protocols::camera_feed::CameraFeed;
 use tandem_protocols::engine::Engine;
 use tandem_protocols::monitor::{Monitor, NoMonitor};
@@ -52,6 +52,9 @@ pub struct SessionSpec {
     pub dataset: PathBuf,
     /// How episode files are written.
     pub write: WriteConfig,
+    /// Whether a learned policy is waited for in real time (live) or for every answer
+    /// (headless runs faster than real time).
+    pub policy_pace: PolicyPace,
 }
 
 impl Default for SessionSpec {
@@ -66,6 +69,7 @@ impl Default for SessionSpec {
             monitor: None,
             dataset: PathBuf::from("datasets/demo"),
             write: WriteConfig::default(),
+            policy_pace: PolicyPace::RealTime,
         }
     }
 }
@@ -161,7 +165,7 @@ impl SessionSpec {
                     protocol: self.protocol.name(),
                 });
             }
-            if let Some(policy) = self.policy.start(env)? {
+            if let Some(policy) = self.policy.start(env, self.policy_pace)? {
                 operators.policy = Some(Box::new(policy));
             }
         }

@@ -26,7 +26,7 @@ use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
 use tandem_monitor::fit::{FitConfig, fit};
 use tandem_monitor::returns::{ReturnSpec, returns};
 use tandem_monitor::runtime::RuntimeMonitor;
-use tandem_policy::PolicyChoice;
+use tandem_policy::{PolicyChoice, PolicyPace};
 use tandem_protocols::operator::{DAGGER_POLICY_NOISE, OperatorChoice, PolicyConfig};
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
@@ -337,6 +337,7 @@ fn collect(
         operator: OperatorChoice::Expert,
         policy: policy.clone(),
         dataset: dir.to_path_buf(),
+        policy_pace: PolicyPace::Unpaced,
         ..SessionSpec::default()
     };
     let (dataset, _) = spec(seeds.start).open_dataset()?;

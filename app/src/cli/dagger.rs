@@ -17,8 +17,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tandem_episode::{DatasetDescription, EpisodeFile, EventKind};
 use tandem_monitor::file::{MonitorKind, save};
 use tandem_monitor::fit::{FitConfig as MonitorFitConfig, fit as fit_monitor};
-use tandem_policy::PolicyChoice;
 use tandem_policy::fit::{FitConfig, fit};
+use tandem_policy::{PolicyChoice, PolicyPace};
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
@@ -177,6 +177,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
                 .filter(|_| protocol == ProtocolKind::RobotGated),
             dataset: episodes_dir.clone(),
             seed: next_seed,
+            policy_pace: PolicyPace::Unpaced,
             ..SessionSpec::default()
         };
         std::fs::create_dir_all(&episodes_dir)
@@ -258,6 +259,7 @@ pub fn evaluate(args: &DaggerArgs, policy: &Path) -> anyhow::Result<Figures> {
         protocol: ProtocolKind::Demo,
         operator: OperatorChoice::Expert,
         policy: PolicyChoice::File(policy.to_path_buf()),
+        policy_pace: PolicyPace::Unpaced,
         ..SessionSpec::default()
     };
     let bar = ProgressBar::new(args.eval_episodes);

@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use tandem_policy::PolicyChoice;
+use tandem_policy::{PolicyChoice, PolicyPace};
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
 use tandem_session::SessionSpec;
@@ -121,6 +121,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         operator: OperatorChoice::Expert,
         policy: PolicyChoice::named(&args.policy),
         dataset: args.out.clone().unwrap_or_default(),
+        policy_pace: PolicyPace::Unpaced,
         ..SessionSpec::default()
     };
     // Built once here: a policy that does not fit is refused before any job starts.

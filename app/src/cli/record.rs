@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use tandem_episode::{ChunkCompression, LabelRule, WriteConfig};
+use tandem_policy::PolicyPace;
 use tandem_protocols::camera_feed::{CameraFeed, TestPatternFeed};
 use tandem_session::headless::{Next, RecordedEpisode, record_episode};
 
@@ -101,6 +102,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         },
         ..WriteConfig::default()
     };
+    if args.speed == 0.0 {
+        spec.policy_pace = PolicyPace::Unpaced;
+    }
     // The robot, the policy and the monitor first: one that cannot do the task leaves the
     // dataset untouched.
     let (first, notices) = spec.engine(None, None)?;

@@ -169,6 +169,7 @@ impl GuiArgs {
                 video: self.video.codec(),
                 ..tandem_episode::WriteConfig::default()
             },
+            policy_pace: tandem_policy::PolicyPace::RealTime,
         }
     }
 }

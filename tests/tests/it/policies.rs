@@ -143,6 +143,51 @@ fn a_served_policy_drives_hg_dagger_and_its_answers_are_the_recorded_policy_acti
     );
 }
 
+/// Headless and unpaced (`tandem eval`, `dagger`, the benches), every step waits for its
+/// answer: a server slower than half the control period leaves no step late, and each
+/// executed step is what it answered to the state before it, so a loaded machine changes
+/// no episode.
+#[test]
+fn an_unpaced_run_waits_for_every_answer_of_a_slow_server() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let server = server(|_, observation| {
+        std::thread::sleep(Duration::from_millis(40));
+        Some(Answer::Reply(reply_to(observation)))
+    });
+    let spec = SessionSpec {
+        policy_pace: tandem_policy::PolicyPace::Unpaced,
+        ..spec(
+            ProtocolKind::Demo,
+            PolicyChoice::Server(server.url()),
+            dir.path(),
+        )
+    };
+    let (mut engine, _) = spec.engine(None, None).expect("the engine builds");
+    let (dataset, _) = spec.open_dataset().expect("the dataset opens");
+    let recorded = record_episode(&mut engine, &dataset, &spec.write, |_, record| {
+        if record.step >= 30 {
+            tandem_session::headless::Next::Stop
+        } else {
+            tandem_session::headless::Next::Continue
+        }
+    })
+    .expect("the episode records");
+    let steps = EpisodeFile::open(&recorded.file.path)
+        .expect("the file reads")
+        .steps()
+        .expect("its steps read");
+    assert!(steps.len() > 30, "{} steps", steps.len());
+    for pair in steps.windows(2) {
+        let (before, step) = (&pair[0], &pair[1]);
+        assert!(!step.policy_late, "step {} late", step.step);
+        assert!(step.policy_latency_ms.is_some_and(|ms| ms >= 40.0));
+        let proposed = step.policy_action.as_ref().expect("proposed");
+        for (got, want) in proposed.iter().zip(answer_to(&before.obs_state)) {
+            assert!((got - want).abs() < 1e-5, "step {}", step.step);
+        }
+    }
+}
+
 #[test]
 fn a_slow_server_is_never_waited_on_late_steps_hold_still_and_are_marked() {
     let dir = tempfile::tempdir().expect("tempdir");
