@@ -32,19 +32,26 @@ pub const FOLDS: usize = 4;
 /// with 0.1 (ν = 1.5 s) on 0 %, flagging all the failures a second ahead.
 const RECALL_TOLERANCE: f64 = 0.1;
 
-/// Episodes of each outcome calibration needs (one per part at the fewest parts, two).
-const MIN_PER_OUTCOME: usize = 2;
+/// Episodes of each outcome calibration needs (one per part at the fewest parts, two), or
+/// stretches of each outcome among rollouts held aside for it.
+pub const MIN_PER_OUTCOME: usize = 2;
 
 /// What calibration found, recorded in the manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum Calibration {
-    /// The stored rule was chosen on the cross-fitted validation stretches.
+    /// The stored rule was chosen on the cross-fitted validation stretches, or on the
+    /// stretches of rollouts held aside for it (`rollouts`).
     Calibrated {
         /// The most false alarms asked for (a share of successful stretches).
         false_alarm_budget: f64,
-        /// Parts the episodes were cross-fitted in.
+        /// Parts the episodes were cross-fitted in (0 when calibrated on `rollouts`).
         folds: usize,
+        /// Where the rollouts it was calibrated on are (a folder), not the training
+        /// episodes cross-fitted: deployment-like rollouts, as the training set's corrected
+        /// episodes are not (`monitor fit --calibrate-on`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        rollouts: Option<String>,
         /// Failed validation stretches.
         failures: usize,
         /// Successful validation stretches.
@@ -97,6 +104,7 @@ impl Calibration {
             Self::Calibrated {
                 false_alarm_budget,
                 folds,
+                rollouts,
                 failures,
                 successes,
                 recall_1s_ahead,
@@ -104,8 +112,12 @@ impl Calibration {
                 median_lead_s,
                 ..
             } => format!(
-                "calibrated for ≤ {:.0} % false alarms on {failures} failed + {successes} successful stretches ({folds}-fold): {:.0} % flagged ≥ 1 s ahead, {:.0} % false alarms, median lead {}",
+                "calibrated for ≤ {:.0} % false alarms on {failures} failed + {successes} successful stretches ({}): {:.0} % flagged ≥ 1 s ahead, {:.0} % false alarms, median lead {}",
                 100.0 * false_alarm_budget,
+                rollouts.as_ref().map_or_else(
+                    || format!("{folds}-fold"),
+                    |dir| format!("rollouts in {dir}")
+                ),
                 100.0 * recall_1s_ahead,
                 100.0 * false_alarm_rate,
                 median_lead_s.map_or("-".into(), |s| format!("{s:.2} s"))
@@ -319,6 +331,7 @@ mod tests {
         let calibration = Calibration::Calibrated {
             false_alarm_budget: 0.1,
             folds: 2,
+            rollouts: None,
             failures: 2,
             successes: 2,
             rules_tried: rules.len(),

@@ -19,9 +19,11 @@ use rand::{Rng, SeedableRng};
 use tandem_episode::StepClass;
 
 use crate::MonitorError;
-use crate::calibrate::{Calibration, DEFAULT_FALSE_ALARMS, assign_folds, candidates, choose};
+use crate::calibrate::{
+    Calibration, DEFAULT_FALSE_ALARMS, MIN_PER_OUTCOME, assign_folds, candidates, choose,
+};
 use crate::data::EpisodeData;
-use crate::eval::segment_traces;
+use crate::eval::{Trace, segment_traces};
 use crate::features::FeatureSpec;
 use crate::file::{
     FORMAT_VERSION, Manifest, ModelFile, MonitorFile, MonitorKind, Provenance, Weights,
@@ -288,24 +290,79 @@ fn calibrate(
             traces.extend(segment_traces(&monitor, &episodes[i])?);
         }
     }
+    Ok(choose_rule(manifest, &traces, budget, folds, None))
+}
+
+/// Sweeps the kind's rules over `traces` and stores in `manifest` the one that flags the
+/// most failed stretches a second ahead within the false-alarm `budget`; what it found.
+fn choose_rule(
+    manifest: &mut Manifest,
+    traces: &[Trace],
+    budget: f64,
+    folds: usize,
+    rollouts: Option<String>,
+) -> Calibration {
     let rules = candidates(manifest.kind, &manifest.rule);
-    let Some(chosen) = choose(&rules, &traces, budget) else {
-        return Ok(Calibration::Uncalibrated {
+    let Some(chosen) = choose(&rules, traces, budget) else {
+        return Calibration::Uncalibrated {
             reason: "no rule to sweep".into(),
-        });
+        };
     };
     manifest.rule = chosen.rule.clone();
     let failures = traces.iter().filter(|t| !t.success).count();
-    Ok(Calibration::Calibrated {
+    Calibration::Calibrated {
         false_alarm_budget: budget,
         folds,
+        rollouts,
         failures,
         successes: traces.len() - failures,
         rules_tried: rules.len(),
         recall_1s_ahead: chosen.recall_1s_ahead,
         false_alarm_rate: chosen.false_alarm_rate,
         median_lead_s: chosen.median_lead_s,
-    })
+    }
+}
+
+/// Calibrates `fitted`'s rule for a false-alarm `budget` on `rollouts` held aside for it
+/// (from the folder `source`) instead of the training episodes: deployment-like rollouts,
+/// the policy driving as it will be monitored. A training set of corrected episodes is
+/// cleaner than a policy's own rollouts, and a rule chosen on it alarmed on 58 % of a
+/// learned policy's successes on lift and on every one on door (`tandem bench monitor`).
+/// Without [`MIN_PER_OUTCOME`] failed and successful stretches among the rollouts the rule
+/// is left as it was and the calibration says why.
+pub fn calibrate_on(
+    fitted: &mut Fitted,
+    rollouts: &[EpisodeData],
+    budget: f64,
+    source: &str,
+) -> Result<(), MonitorError> {
+    let Some(monitor) = MonitorFile::in_memory(fitted.manifest.clone(), &fitted.weights) else {
+        return Err(MonitorError::NoData(
+            "the fitted monitor has no model".into(),
+        ));
+    };
+    let mut traces = Vec::new();
+    for episode in rollouts {
+        traces.extend(segment_traces(&monitor, episode)?);
+    }
+    let failures = traces.iter().filter(|t| !t.success).count();
+    let successes = traces.len() - failures;
+    fitted.manifest.calibration = Some(if failures.min(successes) < MIN_PER_OUTCOME {
+        Calibration::Uncalibrated {
+            reason: format!(
+                "the rollouts in {source} hold {failures} failed and {successes} successful stretches; calibrating needs {MIN_PER_OUTCOME} of each"
+            ),
+        }
+    } else {
+        choose_rule(
+            &mut fitted.manifest,
+            &traces,
+            budget,
+            0,
+            Some(source.to_string()),
+        )
+    });
+    Ok(())
 }
 
 /// What fitting one kind of model gives: its place in the manifest, its weights and the

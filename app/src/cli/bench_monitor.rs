@@ -19,11 +19,11 @@ use std::time::Instant;
 use anyhow::Context;
 use serde_json::json;
 use tandem_episode::WriteConfig;
-use tandem_monitor::calibrate::Calibration;
+use tandem_monitor::calibrate::{Calibration, DEFAULT_FALSE_ALARMS};
 use tandem_monitor::data::{EpisodeData, episode_files, load};
 use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate};
 use tandem_monitor::file::{MonitorFile, MonitorKind, save, stem};
-use tandem_monitor::fit::{FitConfig, fit};
+use tandem_monitor::fit::{FitConfig, calibrate_on, fit};
 use tandem_monitor::returns::{ReturnSpec, returns};
 use tandem_monitor::runtime::RuntimeMonitor;
 use tandem_policy::{PolicyChoice, PolicyPace};
@@ -42,6 +42,10 @@ const FALSE_ALARM_TARGET: f64 = 0.1;
 /// First seed of the training sets and of the held-out rollouts.
 const TRAIN_SEED: u64 = 10_000;
 const HELD_OUT_SEED: u64 = 50_000;
+
+/// The first seed of the rollouts `bench monitor` calibrates rules on (apart from the
+/// held-out ones).
+const CALIBRATION_SEED: u64 = 60_000;
 
 /// What `tandem bench monitor` runs.
 pub struct MonitorBench<'a> {
@@ -183,7 +187,7 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
         )?;
         let train = read(&dir, |e| !set.successes_only || e.outcome.success)?;
         all_files.extend(train.iter().map(|e| e.path.clone()));
-        sets.push(bench_set(bench, set.name, &train, steps, &dir, &test));
+        sets.push(bench_set(bench, set.name, &train, steps, &dir, &test, None));
         if COMBINED.contains(&set.name) {
             combined.extend(train);
         }
@@ -193,7 +197,29 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
     let dir = root.join(name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let steps = combined.iter().map(|e| e.steps.len() as u64).sum();
-    sets.push(bench_set(bench, name, &combined, steps, &dir, &test));
+    sets.push(bench_set(bench, name, &combined, steps, &dir, &test, None));
+    // The same, its rule calibrated on rollouts like the held-out ones (other seeds).
+    let calibration = root.join("calibration");
+    let seeds = CALIBRATION_SEED..CALIBRATION_SEED + bench.held_out;
+    for (protocol, policy) in [
+        (ProtocolKind::DaggerLabel, failing),
+        (ProtocolKind::Demo, clean),
+    ] {
+        let policy = PolicyChoice::Scripted(policy);
+        collect(&calibration, task, protocol, policy, seeds.clone(), None)?;
+    }
+    let rollouts = read(&calibration, |_| true)?;
+    let dir = root.join("vbt+hg-dagger-calibrated");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    sets.push(bench_set(
+        bench,
+        "vbt+hg ·roll",
+        &combined,
+        steps,
+        &dir,
+        &test,
+        Some(&rollouts),
+    ));
     let learned = bench_learned(bench, task, &root)?;
     let speed = speed(bench, task, &root, &all_files, &test)?;
     Ok(json!({
@@ -261,7 +287,7 @@ fn bench_learned(
         &held_out,
         task,
         ProtocolKind::Demo,
-        PolicyChoice::File(policy),
+        PolicyChoice::File(policy.clone()),
         seeds,
         None,
     )?;
@@ -272,11 +298,36 @@ fn bench_learned(
         test.len() - failures
     );
     let steps = train.iter().map(|e| e.steps.len() as u64).sum();
-    let set = bench_set(bench, "learned loop", &train, steps, &out, &test);
+    let set = bench_set(bench, "learned loop", &train, steps, &out, &test, None);
+    // The same monitors, their rules calibrated on the policy's own rollouts (other seeds).
+    let calibration = out.join("calibration");
+    let seeds = CALIBRATION_SEED..CALIBRATION_SEED + 2 * bench.held_out;
+    collect(
+        &calibration,
+        task,
+        ProtocolKind::Demo,
+        PolicyChoice::File(policy),
+        seeds,
+        None,
+    )?;
+    let rollouts = read(&calibration, |_| true)?;
+    let calibrated_dir = out.join("calibrated");
+    std::fs::create_dir_all(&calibrated_dir)
+        .with_context(|| format!("creating {}", calibrated_dir.display()))?;
+    let calibrated = bench_set(
+        bench,
+        "loop ·roll",
+        &train,
+        steps,
+        &calibrated_dir,
+        &test,
+        Some(&rollouts),
+    );
     Ok(json!({
         "rounds": LEARNED_ROUNDS,
         "held_out": { "rollouts": test.len(), "failing": failures },
         "training_set": set,
+        "calibrated_on_rollouts": calibrated,
     }))
 }
 
@@ -289,11 +340,12 @@ fn bench_set(
     steps: u64,
     dir: &Path,
     test: &[EpisodeData],
+    calibration: Option<&[EpisodeData]>,
 ) -> serde_json::Value {
     let mut monitors = Vec::new();
     for kind in KINDS {
         let label = format!("  {name:<13} {:<8}", <&str>::from(kind));
-        let figures = match fit_and_evaluate(train, &bench.config(kind), dir, test) {
+        let figures = match fit_and_evaluate(train, &bench.config(kind), dir, test, calibration) {
             Ok((e, calibration)) => {
                 let best = best_within_target(&e);
                 println!("{label} {} │ {}", row(Some(&e.at_rule)), row(best));
@@ -379,16 +431,29 @@ fn read(dir: &Path, keep: impl Fn(&EpisodeData) -> bool) -> anyhow::Result<Vec<E
     Ok(episodes)
 }
 
-/// Fits, saves and loads a monitor as `monitor fit` does, and evaluates it on `test`; with how
-/// its rule was calibrated.
+/// Fits, saves and loads a monitor as `monitor fit` does (`--calibrate-on` with
+/// `calibration`'s rollouts), and evaluates it on `test`; with how its rule was calibrated.
 fn fit_and_evaluate(
     train: &[EpisodeData],
     config: &FitConfig,
     dir: &Path,
     test: &[EpisodeData],
+    calibration: Option<&[EpisodeData]>,
 ) -> anyhow::Result<(Evaluation, Option<Calibration>)> {
     let manifest = manifest_path(dir, config.kind);
-    let fitted = fit(train, config, &stem(&manifest), "bench", |_| {})?;
+    let fitted = match calibration {
+        Some(rollouts) => {
+            let budget = config.false_alarms.unwrap_or(DEFAULT_FALSE_ALARMS);
+            let config = FitConfig {
+                false_alarms: None,
+                ..config.clone()
+            };
+            let mut fitted = fit(train, &config, &stem(&manifest), "bench", |_| {})?;
+            calibrate_on(&mut fitted, rollouts, budget, "calibration")?;
+            fitted
+        }
+        None => fit(train, config, &stem(&manifest), "bench", |_| {})?,
+    };
     save(&manifest, &fitted.manifest, &fitted.weights)?;
     let monitor = MonitorFile::load(&manifest)?;
     Ok((evaluate(&monitor, test)?, monitor.manifest.calibration))

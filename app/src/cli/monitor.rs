@@ -11,7 +11,7 @@ use tandem_monitor::calibrate::DEFAULT_FALSE_ALARMS;
 use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::eval::{Evaluation, RuleFigures, evaluate_folder, thrifty_for_budget};
 use tandem_monitor::file::{MANIFEST_EXTENSION, Manifest, MonitorFile, MonitorKind, save, stem};
-use tandem_monitor::fit::{FitConfig, Progress, fit};
+use tandem_monitor::fit::{FitConfig, Progress, calibrate_on as calibrate_on_rollouts, fit};
 use tandem_monitor::returns::{Distance, ReturnSpec};
 use tandem_protocols::protocol::robot_gated::RobotGatedParams;
 
@@ -64,6 +64,12 @@ enum MonitorAction {
         /// β = 0.6) instead of calibrating them.
         #[arg(long)]
         seed_thresholds: bool,
+        /// Calibrate the rule on the rollouts in this dataset folder instead of the training
+        /// episodes: the policy driving as it will be monitored (e.g. `tandem eval --out`),
+        /// with both outcomes among them. Corrected episodes are cleaner than a policy's
+        /// own rollouts, and a rule chosen on them can alarm on most of its successes.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["seed_thresholds", "budget"])]
+        calibrate_on: Option<PathBuf>,
     },
     /// Evaluate a monitor over a dataset folder: confusion matrices over a threshold grid,
     /// lead times, IOU / DCI against the human's labels, ROHE.
@@ -138,14 +144,18 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             budget,
             false_alarms,
             seed_thresholds,
+            calibrate_on,
         } => {
             let episodes = load_dataset(&dataset)?;
+            // Read first: a folder that cannot be read costs no fit.
+            let rollouts = calibrate_on.as_deref().map(load_dataset).transpose()?;
             let mut config = FitConfig::new(kind);
             config.returns = ReturnSpec { gamma, distance };
             config.epochs = epochs;
             config.seed = seed;
             config.objects = !robot_only;
-            config.false_alarms = (!seed_thresholds && budget.is_none()).then_some(false_alarms);
+            config.false_alarms = (!seed_thresholds && budget.is_none() && rollouts.is_none())
+                .then_some(false_alarms);
             anyhow::ensure!(
                 out.to_string_lossy()
                     .ends_with(&format!(".{MANIFEST_EXTENSION}")),
@@ -175,6 +185,15 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                 },
             )?;
             bar.finish_and_clear();
+            let mut fitted = fitted;
+            if let (Some(rollouts), Some(dir)) = (&rollouts, &calibrate_on) {
+                calibrate_on_rollouts(
+                    &mut fitted,
+                    rollouts,
+                    false_alarms,
+                    &dir.display().to_string(),
+                )?;
+            }
             let fitting = started.elapsed();
             save(&out, &fitted.manifest, &fitted.weights)?;
             let mut manifest = fitted.manifest;

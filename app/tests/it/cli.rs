@@ -441,6 +441,79 @@ fn a_monitor_fitted_for_a_budget_loads_and_evaluates() {
     );
 }
 
+/// `monitor fit --calibrate-on DIR` chooses the rule on DIR's rollouts (the policy as it will
+/// be monitored), within the budget there, and says so; a folder of one outcome keeps the
+/// rule, with the warning and the reason.
+#[cfg(unix)]
+#[test]
+fn a_monitor_calibrated_on_rollouts_meets_its_budget_there_and_one_outcome_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (train, rollouts, clean) = (
+        dir.path().join("train"),
+        dir.path().join("rollouts"),
+        dir.path().join("clean"),
+    );
+    for (folder, seed, protocols) in [
+        (&train, "0", &["demo", "dagger-label"][..]),
+        (&rollouts, "300", &["demo", "dagger-label"][..]),
+        (&clean, "600", &["demo"][..]),
+    ] {
+        for protocol in protocols {
+            let (ok, _, stderr) = run(&[
+                "record",
+                "--protocol",
+                protocol,
+                "--episodes",
+                "3",
+                "--seed",
+                seed,
+                "--cameras",
+                "none",
+                "--out",
+                &folder.display().to_string(),
+            ]);
+            assert!(ok, "{stderr}");
+        }
+    }
+    let manifest = dir.path().join("v.monitor.json");
+    let fit_on = |calibration: &Path| {
+        run(&[
+            "monitor",
+            "fit",
+            &train.display().to_string(),
+            "--kind",
+            "value",
+            "--calibrate-on",
+            &calibration.display().to_string(),
+            "-o",
+            &manifest.display().to_string(),
+        ])
+    };
+    let (ok, shown, stderr) = fit_on(&rollouts);
+    assert!(
+        ok && shown.contains(&format!("(rollouts in {})", rollouts.display()))
+            && shown.contains(
+                "calibrated for ≤ 10 % false alarms on 3 failed + 3 successful stretches"
+            ),
+        "{shown}{stderr}"
+    );
+    let stored: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).expect("read")).expect("json");
+    let calibration = &stored["calibration"];
+    assert_eq!(calibration["folds"], 0, "{calibration}");
+    let rate = calibration["false_alarm_rate"].as_f64().expect("a rate");
+    assert!(
+        rate <= 0.1 && !stderr.contains("warning"),
+        "{calibration} {stderr}"
+    );
+    let (ok, shown, stderr) = fit_on(&clean);
+    assert!(
+        ok && stderr.contains("warning: the rule is not calibrated")
+            && stderr.contains("hold 0 failed and 3 successful stretches"),
+        "{shown}{stderr}"
+    );
+}
+
 /// The DAgger loop headless, and the behaviour cloning trainer a user points at its rounds:
 /// every round's folder holds its episodes and a policy that `eval` drives; a fit is the
 /// same from the same seed; rollouts nobody corrected teach nothing; a lift policy is
