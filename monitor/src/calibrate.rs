@@ -2,7 +2,9 @@
 //! works at its defaults instead of the seeds' thresholds (which were set for other robots,
 //! rates and returns).
 //!
-//! The episodes are cross-fitted: split into [`FOLDS`] parts by episode (the episodes with a
+//! By default the episodes are cross-fitted (with rollouts held aside for it, as
+//! `monitor fit --calibrate-on` gives, [`crate::fit::calibrate_on`] sweeps their stretches
+//! instead): split into [`FOLDS`] parts by episode (the episodes with a
 //! failed stretch and those with a successful one spread over every part), a model is fitted
 //! on all parts but one and run on that one, so every episode's outputs come from a model
 //! that never saw it. The outputs are cut into the episodes' stretches

@@ -10,7 +10,8 @@
 //!   novelty alone.
 //!
 //! Each kind's rule is then calibrated on cross-fitted validation stretches for a false-alarm
-//! budget ([`crate::calibrate`]); the seed's thresholds stay only when it cannot be.
+//! budget ([`crate::calibrate`]), or on rollouts held aside for it ([`calibrate_on`]); the
+//! seed's thresholds stay only when it cannot be.
 
 use std::collections::BTreeMap;
 
@@ -329,13 +330,29 @@ fn choose_rule(
 /// cleaner than a policy's own rollouts, and a rule chosen on it alarmed on 58 % of a
 /// learned policy's successes on lift and on every one on door (`tandem bench monitor`).
 /// Without [`MIN_PER_OUTCOME`] failed and successful stretches among the rollouts the rule
-/// is left as it was and the calibration says why.
+/// is left as it was and the calibration says why. `fitted` is a fit left uncalibrated
+/// ([`FitConfig::false_alarms`] `None`): the rules swept keep its kind's default settings.
+/// A rollout of another robot or task is refused, naming it.
 pub fn calibrate_on(
     fitted: &mut Fitted,
     rollouts: &[EpisodeData],
     budget: f64,
     source: &str,
 ) -> Result<(), MonitorError> {
+    let features = &fitted.manifest.features;
+    if let Some(other) = rollouts
+        .iter()
+        .find(|e| e.info.robot != features.robot || e.info.task != features.task)
+    {
+        return Err(MonitorError::NoData(format!(
+            "{} (calibrating on {source}) is {} at {}; the monitor is fitted for {} at {}",
+            other.path.display(),
+            other.info.robot,
+            other.info.task,
+            features.robot,
+            features.task
+        )));
+    }
     let Some(monitor) = MonitorFile::in_memory(fitted.manifest.clone(), &fitted.weights) else {
         return Err(MonitorError::NoData(
             "the fitted monitor has no model".into(),

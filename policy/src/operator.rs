@@ -1,7 +1,8 @@
 //! A learned policy as an operator of the step engine, so every protocol runs it: its
 //! source runs on a thread of its own and the control loop never waits on it for longer
 //! than a step's budget ([`PolicyTiming::wait`]: half the control period live, until the
-//! policy counts as lost in a headless run, [`PolicyPace`]). Each step it is shown the observation; it executes the row of the
+//! policy counts as lost in a headless run, [`PolicyPace`]).
+//! Each step it is shown the observation; it executes the row of the
 //! newest chunk (or the temporal ensemble) covering the step, or holds the robot still
 //! (zero twist, gripper held) and marks the step late. A request unanswered for longer than
 //! [`PolicyTiming::lost_after`] is a `policy_lost` event (the robot holds until the source

@@ -9,7 +9,9 @@
 //! gets) and, as a ceiling only, at the best threshold of its held-out grid that keeps false
 //! alarms at or below 10 % (chosen on the held-out set: optimistic).
 //! Then the monitors on a learned policy's own failures (no injected failure): fitted on the
-//! episodes of two rounds of the DAgger loop, evaluated on its policy's rollouts alone.
+//! episodes of two rounds of the DAgger loop, evaluated on its policy's rollouts alone. The
+//! `·roll` rows fit the VBT + HG-DAgger set and the loop's set again with the rule calibrated
+//! on rollouts like the held-out ones, on seeds of their own (`monitor fit --calibrate-on`).
 //! Then the speed figures: loading and deriving returns, fitting, loading a monitor file and
 //! inference per step.
 
@@ -43,9 +45,13 @@ const FALSE_ALARM_TARGET: f64 = 0.1;
 const TRAIN_SEED: u64 = 10_000;
 const HELD_OUT_SEED: u64 = 50_000;
 
-/// The first seed of the rollouts `bench monitor` calibrates rules on (apart from the
-/// held-out ones).
-const CALIBRATION_SEED: u64 = 60_000;
+/// `count` seeds for the rollouts `bench monitor` calibrates rules on: from 60000, or after
+/// every held-out seed (at most twice `held_out` from [`HELD_OUT_SEED`]) if those reach it,
+/// so none is both.
+fn calibration_seeds(bench: &MonitorBench, count: u64) -> std::ops::Range<u64> {
+    let first = (HELD_OUT_SEED + 2 * bench.held_out).max(60_000);
+    first..first + count
+}
 
 /// What `tandem bench monitor` runs.
 pub struct MonitorBench<'a> {
@@ -200,7 +206,7 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
     sets.push(bench_set(bench, name, &combined, steps, &dir, &test, None));
     // The same, its rule calibrated on rollouts like the held-out ones (other seeds).
     let calibration = root.join("calibration");
-    let seeds = CALIBRATION_SEED..CALIBRATION_SEED + bench.held_out;
+    let seeds = calibration_seeds(bench, bench.held_out);
     for (protocol, policy) in [
         (ProtocolKind::DaggerLabel, failing),
         (ProtocolKind::Demo, clean),
@@ -301,7 +307,7 @@ fn bench_learned(
     let set = bench_set(bench, "learned loop", &train, steps, &out, &test, None);
     // The same monitors, their rules calibrated on the policy's own rollouts (other seeds).
     let calibration = out.join("calibration");
-    let seeds = CALIBRATION_SEED..CALIBRATION_SEED + 2 * bench.held_out;
+    let seeds = calibration_seeds(bench, 2 * bench.held_out);
     collect(
         &calibration,
         task,
@@ -449,7 +455,11 @@ fn fit_and_evaluate(
                 ..config.clone()
             };
             let mut fitted = fit(train, &config, &stem(&manifest), "bench", |_| {})?;
-            calibrate_on(&mut fitted, rollouts, budget, "calibration")?;
+            let source = rollouts
+                .first()
+                .and_then(|e| e.path.parent())
+                .map_or_else(|| "calibration".into(), |d| d.display().to_string());
+            calibrate_on(&mut fitted, rollouts, budget, &source)?;
             fitted
         }
         None => fit(train, config, &stem(&manifest), "bench", |_| {})?,

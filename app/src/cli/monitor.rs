@@ -57,7 +57,8 @@ enum MonitorAction {
         #[arg(long, value_parser = parse_budget)]
         budget: Option<f64>,
         /// Calibrate the rule for at most this share of false alarms on successful
-        /// stretches, on cross-fitted validation parts of the episodes.
+        /// stretches, on cross-fitted validation parts of the episodes (or on the rollouts
+        /// of `--calibrate-on`).
         #[arg(long, default_value_t = DEFAULT_FALSE_ALARMS, value_parser = parse_false_alarms, conflicts_with = "seed_thresholds")]
         false_alarms: f64,
         /// Keep the seed's default thresholds (BCVA ε = −0.15 for 2 s; Sirius K = 5 of 10,
@@ -147,8 +148,13 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             calibrate_on,
         } => {
             let episodes = load_dataset(&dataset)?;
-            // Read first: a folder that cannot be read costs no fit.
+            // Read and checked first: a folder that cannot calibrate costs no fit.
             let rollouts = calibrate_on.as_deref().map(load_dataset).transpose()?;
+            if let (Some(rollouts), Some(dir), Some(first)) =
+                (&rollouts, &calibrate_on, episodes.first())
+            {
+                check_rollouts(rollouts, &episodes, first, dir)?;
+            }
             let mut config = FitConfig::new(kind);
             config.returns = ReturnSpec { gamma, distance };
             config.epochs = epochs;
@@ -283,6 +289,45 @@ fn print_calibration(manifest: &Manifest) {
         }
         None => println!("  the rule was given, not calibrated"),
     }
+}
+
+/// Refuses calibration rollouts (`dir`) of another robot or task than the training set's
+/// `first` episode, or that are training episodes too (the rule would be chosen on what the
+/// model learnt from), naming the file.
+fn check_rollouts(
+    rollouts: &[EpisodeData],
+    episodes: &[EpisodeData],
+    first: &EpisodeData,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    let (robot, task) = (&first.info.robot, &first.info.task);
+    if let Some(other) = rollouts
+        .iter()
+        .find(|e| &e.info.robot != robot || &e.info.task != task)
+    {
+        anyhow::bail!(
+            "{} (in --calibrate-on {}) is {} at {}; the training episodes are {robot} at {task}",
+            other.path.display(),
+            dir.display(),
+            other.info.robot,
+            other.info.task
+        );
+    }
+    let training: std::collections::BTreeSet<&str> = episodes
+        .iter()
+        .map(|e| e.info.episode_id.as_str())
+        .collect();
+    if let Some(shared) = rollouts
+        .iter()
+        .find(|e| training.contains(e.info.episode_id.as_str()))
+    {
+        anyhow::bail!(
+            "{} (in --calibrate-on {}) is also a training episode: calibrate on rollouts the monitor does not learn from",
+            shared.path.display(),
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 /// Every episode of a dataset folder, with a progress bar.

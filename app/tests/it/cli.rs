@@ -512,6 +512,12 @@ fn a_monitor_calibrated_on_rollouts_meets_its_budget_there_and_one_outcome_is_re
             && stderr.contains("hold 0 failed and 3 successful stretches"),
         "{shown}{stderr}"
     );
+    // The training episodes themselves are no held-aside rollouts.
+    let (ok, _, stderr) = fit_on(&train);
+    assert!(
+        !ok && stderr.contains("is also a training episode"),
+        "{stderr}"
+    );
 }
 
 /// The DAgger loop headless, and the behaviour cloning trainer a user points at its rounds:
