@@ -137,32 +137,10 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
     let root = bench.dir.join(task.name());
     println!("\n{}", task.name());
     let held_out = root.join("held-out");
-    let failing = PolicyConfig {
-        noise: None,
-        inject: None,
-    };
-    let clean = PolicyConfig {
-        noise: Some(DAGGER_POLICY_NOISE),
-        inject: None,
-    };
-    // The failing policy under labelling (which never corrects it), and the same noise in a
-    // plain rollout without the injected failure.
-    let seeds = HELD_OUT_SEED..HELD_OUT_SEED + bench.held_out;
-    collect(
+    collect_injected(
         &held_out,
         task,
-        ProtocolKind::DaggerLabel,
-        PolicyChoice::Scripted(failing),
-        seeds.clone(),
-        None,
-    )?;
-    collect(
-        &held_out,
-        task,
-        ProtocolKind::Demo,
-        PolicyChoice::Scripted(clean),
-        seeds,
-        None,
+        HELD_OUT_SEED..HELD_OUT_SEED + bench.held_out,
     )?;
     let (test, failures) = held_out_rollouts(&held_out)?;
     println!(
@@ -206,14 +184,7 @@ fn bench_task(bench: &MonitorBench, task: TaskKind) -> anyhow::Result<serde_json
     sets.push(bench_set(bench, name, &combined, steps, &dir, &test, None));
     // The same, its rule calibrated on rollouts like the held-out ones (other seeds).
     let calibration = root.join("calibration");
-    let seeds = calibration_seeds(bench, bench.held_out);
-    for (protocol, policy) in [
-        (ProtocolKind::DaggerLabel, failing),
-        (ProtocolKind::Demo, clean),
-    ] {
-        let policy = PolicyChoice::Scripted(policy);
-        collect(&calibration, task, protocol, policy, seeds.clone(), None)?;
-    }
+    collect_injected(&calibration, task, calibration_seeds(bench, bench.held_out))?;
     let rollouts = read(&calibration, |_| true)?;
     let dir = root.join("vbt+hg-dagger-calibrated");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -375,6 +346,28 @@ fn bench_set(
         "steps": steps,
         "monitors": monitors,
     })
+}
+
+/// Records the rollouts the injected rows are judged (and calibrated) on into `dir`, one of
+/// each per seed: the failing policy under labelling (which never corrects it), and the same
+/// noise in a plain rollout without the injected failure.
+fn collect_injected(dir: &Path, task: TaskKind, seeds: std::ops::Range<u64>) -> anyhow::Result<()> {
+    let failing = PolicyConfig {
+        noise: None,
+        inject: None,
+    };
+    let clean = PolicyConfig {
+        noise: Some(DAGGER_POLICY_NOISE),
+        inject: None,
+    };
+    for (protocol, policy) in [
+        (ProtocolKind::DaggerLabel, failing),
+        (ProtocolKind::Demo, clean),
+    ] {
+        let policy = PolicyChoice::Scripted(policy);
+        collect(dir, task, protocol, policy, seeds.clone(), None)?;
+    }
+    Ok(())
 }
 
 /// Records episodes of `protocol` from the seeds in order into `dir`: all of them, or, with

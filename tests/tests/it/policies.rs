@@ -80,6 +80,14 @@ fn server(fault: impl Fn(usize, &Value) -> Option<Answer> + Send + 'static) -> P
     .expect("the server starts")
 }
 
+/// A server of [`answer_to`] that takes `delay` over every answer.
+fn slow_server(delay: Duration) -> PolicyServer {
+    server(move |_, observation| {
+        std::thread::sleep(delay);
+        Some(Answer::Reply(reply_to(observation)))
+    })
+}
+
 fn spec(protocol: ProtocolKind, policy: PolicyChoice, dir: &Path) -> SessionSpec {
     SessionSpec {
         task: TaskKind::Lift,
@@ -150,10 +158,7 @@ fn a_served_policy_drives_hg_dagger_and_its_answers_are_the_recorded_policy_acti
 #[test]
 fn an_unpaced_run_waits_for_every_answer_of_a_slow_server() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let server = server(|_, observation| {
-        std::thread::sleep(Duration::from_millis(40));
-        Some(Answer::Reply(reply_to(observation)))
-    });
+    let server = slow_server(Duration::from_millis(40));
     let spec = SessionSpec {
         policy_pace: tandem_policy::PolicyPace::Unpaced,
         ..spec(
@@ -191,10 +196,7 @@ fn an_unpaced_run_waits_for_every_answer_of_a_slow_server() {
 #[test]
 fn a_slow_server_is_never_waited_on_late_steps_hold_still_and_are_marked() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let server = server(|_, observation| {
-        std::thread::sleep(Duration::from_millis(300));
-        Some(Answer::Reply(reply_to(observation)))
-    });
+    let server = slow_server(Duration::from_millis(300));
     let spec = spec(
         ProtocolKind::HgDagger,
         PolicyChoice::Server(server.url()),
