@@ -28,6 +28,7 @@ use super::close_prompt::ClosePrompt;
 use super::evaluation_panel::EvaluationPanel;
 use super::frame_stats::FrameStats;
 use super::keys::{is_key_name, key_name};
+use super::monitor_fit::MonitorFit;
 use super::monitor_panel::MonitorPanel;
 use super::policy_fit::PolicyFit;
 use super::replay::{ReplayAction, ReplayPanel};
@@ -56,6 +57,8 @@ pub struct TandemApp {
     configuring: Option<Job<Result<(), ConfigureError>>>,
     evaluation: EvaluationPanel,
     policy_fit: PolicyFit,
+    /// "Fit monitor" in the bar.
+    monitor_fit: MonitorFit,
     browser: EpisodeBrowser,
     /// An episode being replayed (the live session runs on behind it, undriven).
     replay: Option<ReplayPanel>,
@@ -149,6 +152,7 @@ impl TandemApp {
             configuring: None,
             evaluation: EvaluationPanel::default(),
             policy_fit: PolicyFit::default(),
+            monitor_fit: MonitorFit::default(),
             browser,
             replay: None,
             replay_opening: None,
@@ -266,6 +270,7 @@ impl TandemApp {
         }
         self.take_configured();
         self.take_fitted_policy();
+        self.take_fitted_monitor();
         if !self.runner.is_running() {
             self.notices
                 .error("the session thread stopped; see the log".into());
@@ -440,14 +445,43 @@ impl TandemApp {
         ));
     }
 
+    /// A monitor fitted from the bar, once no episode is open: it is previewed (and asks for
+    /// help under robot-gated DAgger), and how its rule was calibrated is said, with a
+    /// warning when it could not be.
+    fn take_fitted_monitor(&mut self) {
+        if self.view.has_episode_open() {
+            return;
+        }
+        let fitted = match self.monitor_fit.poll() {
+            None => return,
+            Some(Ok(fitted)) => fitted,
+            Some(Err(e)) => {
+                self.notices.error(e);
+                return;
+            }
+        };
+        let calibration = fitted.calibration.as_ref();
+        self.notices.info(format!(
+            "fitted {} on {} episodes; {}",
+            fitted.path.display(),
+            fitted.episodes,
+            calibration.map_or_else(|| "its rule was given".to_string(), |c| c.summary())
+        ));
+        if let Some(warning) = calibration.and_then(|c| c.warning()) {
+            self.notices.error(warning);
+        }
+        self.configure(Some(Some(fitted.path)));
+    }
+
     /// The chooser's bar at the top, and what it asks for; `locked` while an episode is open.
     /// Returns the window's area below it, where the floating windows stay (they never cover
     /// the bar's buttons).
     fn top_bar(&mut self, ui: &mut egui::Ui, frame: egui::Frame, locked: bool) -> egui::Rect {
-        let (chooser, view, fit) = (&mut self.chooser, &self.view, &self.policy_fit);
+        let (chooser, view) = (&mut self.chooser, &self.view);
+        let (fit, monitor_fit) = (&self.policy_fit, &self.monitor_fit);
         let bar = egui::Panel::top("chooser")
             .frame(frame)
-            .show(ui, |ui| chooser.show(ui, view, locked, fit));
+            .show(ui, |ui| chooser.show(ui, view, locked, fit, monitor_fit));
         self.act_on(bar.inner);
         ui.ctx().content_rect().with_min_y(bar.response.rect.max.y)
     }
@@ -483,6 +517,10 @@ impl TandemApp {
                 }
             }
             ChooserAction::FitPolicy => self.policy_fit.start(&self.view.dataset, self.view.round),
+            ChooserAction::FitMonitor(kind) => {
+                self.monitor_fit
+                    .start(&self.view.dataset, kind, self.view.round)
+            }
             ChooserAction::ToggleHelp => self.help_open = !self.help_open,
             ChooserAction::ToggleBrowser => self.browser.toggle(),
         }

@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use egui_file::FileDialog;
 use strum::IntoEnumIterator;
 use tandem_episode::{VideoCodec, WriteConfig};
+use tandem_monitor::calibrate::DEFAULT_FALSE_ALARMS;
+use tandem_monitor::file::MonitorKind;
 use tandem_policy::PolicyChoice;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::ProtocolKind;
@@ -17,6 +19,7 @@ use tandem_sim::assets::assets_dir;
 use tandem_sim::env::RobotChoice;
 use tandem_sim::task::TaskKind;
 
+use super::monitor_fit::{self, MonitorFit};
 use super::policy_fit::PolicyFit;
 
 /// What the bar asks the app to do this frame.
@@ -35,6 +38,8 @@ pub enum ChooserAction {
     UnloadMonitor,
     /// Evaluate the loaded monitor over a dataset folder.
     EvaluateMonitor,
+    /// Fit a monitor of this kind on the dataset's episodes and preview it.
+    FitMonitor(MonitorKind),
     /// Fit a policy on the dataset's episodes, deploy it and open the next round.
     FitPolicy,
     /// Show or hide the key map.
@@ -188,6 +193,7 @@ impl Chooser {
         view: &SessionView,
         locked: bool,
         fit: &PolicyFit,
+        monitor_fit: &MonitorFit,
     ) -> ChooserAction {
         let mut action = ChooserAction::None;
         // Two rows whose contents do not depend on the session's state before the controls
@@ -206,7 +212,7 @@ impl Chooser {
         ui.horizontal_wrapped(|ui| {
             ui.add_enabled_ui(!locked, |ui| self.drivers(ui, &mut action));
             ui.separator();
-            monitor_buttons(ui, view, locked, &mut action);
+            monitor_buttons(ui, view, locked, monitor_fit, &mut action);
             ui.separator();
             ui.add_enabled_ui(!locked, |ui| {
                 self.policy_controls(ui, view, fit, &mut action)
@@ -465,11 +471,12 @@ fn session_buttons(ui: &mut egui::Ui, view: &SessionView, action: &mut ChooserAc
     }
 }
 
-/// Load, unload and evaluate the runtime monitor (locked while an episode is open).
+/// Load, fit, unload and evaluate the runtime monitor (locked while an episode is open).
 fn monitor_buttons(
     ui: &mut egui::Ui,
     view: &SessionView,
     locked: bool,
+    fit: &MonitorFit,
     action: &mut ChooserAction,
 ) {
     // Buttons straight in the wrapping row (a group in a child Ui would not wrap to
@@ -483,6 +490,27 @@ fn monitor_buttons(
         .clicked()
     {
         *action = ChooserAction::LoadMonitor;
+    }
+    if fit.is_running() {
+        fit.show_progress(ui);
+    } else {
+        ui.add_enabled_ui(!locked, |ui| {
+            ui.menu_button("Fit monitor", |ui| {
+                for (kind, what) in monitor_fit::KINDS {
+                    let name: &str = kind.into();
+                    if ui.button(name).on_hover_text(what).clicked() {
+                        *action = ChooserAction::FitMonitor(kind);
+                        ui.close();
+                    }
+                }
+            })
+            .response
+            .on_hover_text(format!(
+                "fit a runtime monitor on the dataset's episodes, its rule calibrated for at \
+                 most {:.0} % false alarms, and preview it",
+                100.0 * DEFAULT_FALSE_ALARMS
+            ));
+        });
     }
     if let Some(name) = &view.monitor
         && ui

@@ -4,11 +4,10 @@
 //! the app then deploys it and opens the next round.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::time::Instant;
 
-use tandem_job::Job;
 use tandem_policy::fit::{FitConfig, FitStage, fit_folders};
+
+use super::fit_job::FitJob;
 
 /// A fit that finished: the policy file written, and its training figures.
 #[derive(Debug)]
@@ -21,17 +20,10 @@ pub struct FittedPolicy {
     pub episodes: usize,
 }
 
-/// A fit running on its own thread.
-struct Running {
-    started: Instant,
-    stage: Arc<Mutex<Option<FitStage>>>,
-    job: Job<Result<FittedPolicy, String>>,
-}
-
 /// The bar's fit: idle, or running with its progress.
 #[derive(Default)]
 pub struct PolicyFit {
-    running: Option<Running>,
+    job: FitJob<FitStage, FittedPolicy>,
 }
 
 impl PolicyFit {
@@ -42,26 +34,16 @@ impl PolicyFit {
 
     /// Whether a fit is running.
     pub fn is_running(&self) -> bool {
-        self.running.is_some()
+        self.job.is_running()
     }
 
     /// Starts fitting on the episodes of `dataset` (its subfolders are not read), writing
     /// [`Self::output`]; a fit already running is left to finish.
     pub fn start(&mut self, dataset: &Path, round: u32) {
-        if self.running.is_some() {
-            return;
-        }
-        let stage = Arc::new(Mutex::new(None));
-        let (folder, out, shared) = (
-            dataset.to_path_buf(),
-            Self::output(dataset, round),
-            Arc::clone(&stage),
-        );
-        let job = Job::spawn("fitting a policy", move || {
-            let fitted = fit_folders(&[folder], &out, &FitConfig::for_loop(), |now| {
-                *shared.lock().unwrap_or_else(PoisonError::into_inner) = Some(now);
-            })
-            .map_err(|e| format!("fitting a policy: {e}"))?;
+        let (folder, out) = (dataset.to_path_buf(), Self::output(dataset, round));
+        self.job.start("fitting a policy", move |report| {
+            let fitted = fit_folders(&[folder], &out, &FitConfig::for_loop(), report)
+                .map_err(|e| format!("fitting a policy: {e}"))?;
             let figure = |name: &str| fitted.manifest.provenance.figures.get(name).copied();
             Ok(FittedPolicy {
                 path: out,
@@ -69,26 +51,18 @@ impl PolicyFit {
                 episodes: fitted.manifest.provenance.episodes,
             })
         });
-        self.running = Some(Running {
-            started: Instant::now(),
-            stage,
-            job,
-        });
     }
 
     /// The fit's outcome once it has finished (once), else `None`.
     pub fn poll(&mut self) -> Option<Result<FittedPolicy, String>> {
-        let outcome = self.running.as_mut()?.job.poll()?;
-        self.running = None;
-        Some(outcome.unwrap_or_else(|lost| Err(lost.to_string())))
+        self.job.poll()
     }
 
     /// A spinner and how far the running fit got, in the bar.
     pub fn show_progress(&self, ui: &mut egui::Ui) {
-        let Some(running) = &self.running else {
+        let Some((stage, elapsed)) = self.job.progress() else {
             return;
         };
-        let stage = *running.stage.lock().unwrap_or_else(PoisonError::into_inner);
         ui.spinner();
         ui.label(match stage {
             None => "fitting: starting".to_string(),
@@ -103,7 +77,7 @@ impl PolicyFit {
         })
         .on_hover_text(format!(
             "behaviour cloning on the dataset's episodes, {:.0} s so far",
-            running.started.elapsed().as_secs_f64()
+            elapsed.as_secs_f64()
         ));
     }
 }

@@ -1311,6 +1311,102 @@ fn fit_policy_fits_on_the_dataset_off_the_ui_thread_deploys_it_and_opens_the_nex
     assert_eq!(file.info.protocol, "hg_dagger");
 }
 
+/// "Fit monitor" → `kind` on a dataset of `protocols`' episodes (two seeds each): waits until
+/// the fitted monitor runs, and returns its file's path and the harness.
+fn fit_monitor_from_the_bar(
+    protocols: &[ProtocolKind],
+    kind: &str,
+) -> (
+    tempfile::TempDir,
+    std::path::PathBuf,
+    Harness<'static, TandemApp>,
+) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let dataset = dir.path().join("dataset");
+    for seed in 0..2 {
+        for &protocol in protocols {
+            tests::record(&dataset, TaskKind::Lift, protocol, seed);
+        }
+    }
+    let mut harness = harness(GuiArgs {
+        no_cameras: true,
+        ..args(dir.path())
+    });
+    harness.step();
+    assert!(harness.state().view().monitor.is_none());
+    harness.get_by_label("Fit monitor").click();
+    // The menu is laid out on its first frame and shown from the next.
+    harness.step();
+    harness.step();
+    harness.get_by_label(kind).click();
+    // The fit runs on its own thread: the bar shows its progress, the session goes on.
+    harness.step();
+    harness.step();
+    harness.get_by_label_contains("monitor:");
+    let fitted = dataset.join(format!("monitor-{kind}-round-0.monitor.json"));
+    wait_until(&mut harness, 90.0, "the fitted monitor to run", |app| {
+        let view = app.view();
+        view.monitor_file.as_ref().is_some_and(|m| m.path == fitted)
+            && !view.monitor_samples.is_empty()
+    });
+    harness.step();
+    (dir, fitted, harness)
+}
+
+#[test]
+fn fit_monitor_fits_a_calibrated_monitor_on_the_dataset_off_the_ui_thread_and_previews_it() {
+    let (_dir, fitted, harness) =
+        fit_monitor_from_the_bar(&[ProtocolKind::Demo, ProtocolKind::DaggerLabel], "value");
+    assert!(
+        fitted.is_file(),
+        "the monitor is written beside the episodes"
+    );
+    let file = harness
+        .state()
+        .view()
+        .monitor_file
+        .clone()
+        .expect("the monitor's file");
+    let calibration = file.calibration.expect("a calibration record");
+    assert!(calibration.warning().is_none(), "{}", calibration.summary());
+    assert!(
+        harness.state().notices().any(|n| !n.error
+            && n.text.contains("fitted")
+            && n.text.contains(&calibration.summary())),
+        "the fit and its calibration are said"
+    );
+    // The chart draws the calibrated threshold; the bar offers the fit again.
+    let (name, at) = file.rule.chart_threshold(file.kind);
+    harness.get_by_label(&format!(
+        "dashed: {name} = {at:.2} · {}",
+        calibration.summary()
+    ));
+    harness.get_by_label("Fit monitor");
+}
+
+#[test]
+fn fit_monitor_on_successes_alone_warns_and_keeps_the_seeds_thresholds() {
+    let (_dir, _fitted, harness) = fit_monitor_from_the_bar(&[ProtocolKind::Demo], "value");
+    let file = harness
+        .state()
+        .view()
+        .monitor_file
+        .clone()
+        .expect("the monitor's file");
+    let warning = file
+        .calibration
+        .as_ref()
+        .and_then(|c| c.warning())
+        .expect("an uncalibrated rule warns");
+    assert!(
+        harness
+            .state()
+            .notices()
+            .any(|n| n.error && n.text == warning),
+        "the window says the rule is not calibrated"
+    );
+}
+
 /// The window at `size` (logical points) on `dir`'s dataset, the expert driving.
 fn sized_harness(dir: &std::path::Path, size: egui::Vec2) -> Harness<'static, TandemApp> {
     let args = GuiArgs {
