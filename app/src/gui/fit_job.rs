@@ -3,7 +3,7 @@
 //! is trained on the dataset.
 
 use std::sync::{Arc, Mutex, PoisonError};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use tandem_job::Job;
 
@@ -61,11 +61,22 @@ impl<S: Copy + Send + 'static, T: Send + 'static> FitJob<S, T> {
         Some(outcome.unwrap_or_else(|lost| Err(lost.to_string())))
     }
 
-    /// The running fit's last stage (`None` before its first report) and how long it has
-    /// run; `None` when idle.
-    pub fn progress(&self) -> Option<(Option<S>, Duration)> {
-        let running = self.running.as_ref()?;
+    /// A spinner and `describe` of the running fit's last stage (`None` before its first
+    /// report), hovered by `what` it is doing and how long it has run; nothing when idle.
+    pub fn show_progress(
+        &self,
+        ui: &mut egui::Ui,
+        describe: impl FnOnce(Option<S>) -> String,
+        what: &str,
+    ) {
+        let Some(running) = &self.running else {
+            return;
+        };
         let stage = *running.stage.lock().unwrap_or_else(PoisonError::into_inner);
-        Some((stage, running.started.elapsed()))
+        ui.spinner();
+        ui.label(describe(stage)).on_hover_text(format!(
+            "{what}, {:.0} s so far",
+            running.started.elapsed().as_secs_f64()
+        ));
     }
 }

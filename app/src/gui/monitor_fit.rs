@@ -108,24 +108,22 @@ impl MonitorFit {
 
     /// A spinner and how far the running fit got, in the bar.
     pub fn show_progress(&self, ui: &mut egui::Ui) {
-        let Some((stage, elapsed)) = self.job.progress() else {
-            return;
-        };
-        ui.spinner();
-        ui.label(match stage {
-            None => "monitor: starting".to_string(),
-            Some(MonitorFitStage::Reading { done, of }) => format!("monitor: reading {done}/{of}"),
-            Some(MonitorFitStage::Fitting(Progress::Epoch { done, of, loss })) => {
-                format!("monitor: {}% · loss {loss:.3}", done * 100 / of.max(1))
-            }
-            Some(MonitorFitStage::Fitting(Progress::Index)) => "monitor: indexing".to_string(),
-            Some(MonitorFitStage::Fitting(Progress::Calibrating { fold, of })) => {
-                format!("monitor: calibrating {fold}/{of}")
-            }
-        })
-        .on_hover_text(format!(
-            "fitting a runtime monitor on the dataset's episodes and calibrating its rule, {:.0} s so far",
-            elapsed.as_secs_f64()
-        ));
+        self.job.show_progress(
+            ui,
+            |stage| match stage {
+                None => "monitor: starting".to_string(),
+                Some(MonitorFitStage::Reading { done, of }) => {
+                    format!("monitor: reading {done}/{of}")
+                }
+                Some(MonitorFitStage::Fitting(Progress::Epoch { done, of, loss })) => {
+                    format!("monitor: {}% · loss {loss:.3}", done * 100 / of.max(1))
+                }
+                Some(MonitorFitStage::Fitting(Progress::Index)) => "monitor: indexing".to_string(),
+                Some(MonitorFitStage::Fitting(Progress::Calibrating { fold, of })) => {
+                    format!("monitor: calibrating {fold}/{of}")
+                }
+            },
+            "fitting a runtime monitor on the dataset's episodes and calibrating its rule",
+        );
     }
 }

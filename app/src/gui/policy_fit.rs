@@ -60,24 +60,20 @@ impl PolicyFit {
 
     /// A spinner and how far the running fit got, in the bar.
     pub fn show_progress(&self, ui: &mut egui::Ui) {
-        let Some((stage, elapsed)) = self.job.progress() else {
-            return;
-        };
-        ui.spinner();
-        ui.label(match stage {
-            None => "fitting: starting".to_string(),
-            Some(FitStage::Reading { done, of }) => format!("fitting: reading {done}/{of}"),
-            Some(FitStage::Fitting(p)) => {
-                format!(
-                    "fitting: {}% · loss {:.3}",
-                    p.done * 100 / p.of.max(1),
-                    p.loss
-                )
-            }
-        })
-        .on_hover_text(format!(
-            "behaviour cloning on the dataset's episodes, {:.0} s so far",
-            elapsed.as_secs_f64()
-        ));
+        self.job.show_progress(
+            ui,
+            |stage| match stage {
+                None => "fitting: starting".to_string(),
+                Some(FitStage::Reading { done, of }) => format!("fitting: reading {done}/{of}"),
+                Some(FitStage::Fitting(p)) => {
+                    format!(
+                        "fitting: {}% · loss {:.3}",
+                        p.done * 100 / p.of.max(1),
+                        p.loss
+                    )
+                }
+            },
+            "behaviour cloning on the dataset's episodes",
+        );
     }
 }

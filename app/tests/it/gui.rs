@@ -21,6 +21,7 @@ use tandem_episode::schema::topic;
 use tandem_protocols::operator::OperatorChoice;
 use tandem_protocols::protocol::{Driver, ProtocolKind};
 use tandem_session::SessionState;
+use tandem_session::spec::MonitorInfo;
 use tandem_sim::task::TaskKind;
 
 fn args(dir: &std::path::Path) -> GuiArgs {
@@ -743,12 +744,7 @@ fn the_chart_draws_the_calibrated_threshold_and_says_how_it_was_chosen() {
         !app.view().monitor_samples.is_empty()
     });
     harness.step();
-    let file = harness
-        .state()
-        .view()
-        .monitor_file
-        .clone()
-        .expect("the monitor's file");
+    let file = running_monitor(&harness);
     let calibration = file.calibration.expect("a calibration record").summary();
     assert!(
         calibration
@@ -1311,6 +1307,12 @@ fn fit_policy_fits_on_the_dataset_off_the_ui_thread_deploys_it_and_opens_the_nex
     assert_eq!(file.info.protocol, "hg_dagger");
 }
 
+/// What the window says of the monitor it runs.
+fn running_monitor(harness: &Harness<'static, TandemApp>) -> MonitorInfo {
+    let view = harness.state().view();
+    view.monitor_file.clone().expect("the monitor's file")
+}
+
 /// "Fit monitor" → `kind` on a dataset of `protocols`' episodes (two seeds each): waits until
 /// the fitted monitor runs, and returns its file's path and the harness.
 fn fit_monitor_from_the_bar(
@@ -1361,12 +1363,7 @@ fn fit_monitor_fits_a_calibrated_monitor_on_the_dataset_off_the_ui_thread_and_pr
         fitted.is_file(),
         "the monitor is written beside the episodes"
     );
-    let file = harness
-        .state()
-        .view()
-        .monitor_file
-        .clone()
-        .expect("the monitor's file");
+    let file = running_monitor(&harness);
     let calibration = file.calibration.expect("a calibration record");
     assert!(calibration.warning().is_none(), "{}", calibration.summary());
     assert!(
@@ -1387,12 +1384,7 @@ fn fit_monitor_fits_a_calibrated_monitor_on_the_dataset_off_the_ui_thread_and_pr
 #[test]
 fn fit_monitor_on_successes_alone_warns_and_keeps_the_seeds_thresholds() {
     let (_dir, _fitted, harness) = fit_monitor_from_the_bar(&[ProtocolKind::Demo], "value");
-    let file = harness
-        .state()
-        .view()
-        .monitor_file
-        .clone()
-        .expect("the monitor's file");
+    let file = running_monitor(&harness);
     let warning = file
         .calibration
         .as_ref()
