@@ -170,6 +170,10 @@ pub enum EventKind {
     /// NaN or infinity) and says nothing for the rest of the episode: no `/monitor` sample
     /// follows, so no alarm can come from it.
     MonitorStopped,
+    /// The episode ran out of steps with a scripted driver short of the task: the message
+    /// says the sub-task it was in, how far it still was from where it was heading, and what
+    /// held the arm back.
+    Stalled,
 }
 
 impl EventKind {
@@ -189,6 +193,7 @@ impl EventKind {
             Self::PolicyBack => "policy back",
             Self::PolicyError => "policy answer refused",
             Self::MonitorStopped => "monitor stopped",
+            Self::Stalled => "stalled",
         }
     }
 }

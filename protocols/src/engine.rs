@@ -431,6 +431,17 @@ impl Engine {
         (policy, human)
     }
 
+    /// Why the operator that drove the last step (`source`) had not finished the task, if it
+    /// can say.
+    fn stall_reason(&self, source: ActionSource) -> Option<String> {
+        let operator = match source {
+            ActionSource::Policy => self.policy.as_ref(),
+            ActionSource::Human => self.human.as_ref(),
+            ActionSource::Idle => None,
+        }?;
+        operator.stall_reason(&self.env)
+    }
+
     /// The camera images that came out during step `step` (at time `t`); a feed that fails is
     /// switched off, its error in `out`.
     fn capture(&mut self, step: u32, t: f64, out: &mut EngineStep) -> Vec<CameraFrame> {
@@ -558,6 +569,11 @@ impl Engine {
         let frames = self.capture(step, t, &mut out);
         let mut events = arbitration.events;
         events.extend(judgement.events);
+        if judgement.ending == Some(Ending::Timeout)
+            && let Some(reason) = self.stall_reason(source)
+        {
+            events.push((EventKind::Stalled, reason));
+        }
         let report = policy.as_mut().and_then(|p| {
             events.append(&mut p.events);
             p.policy.clone()

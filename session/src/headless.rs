@@ -59,6 +59,9 @@ pub struct RunSummary {
     pub failures: Vec<(u32, FailureReason)>,
     /// `obs_state` of the last step, for consumers to check against.
     pub final_obs_state: Vec<f32>,
+    /// Where a scripted driver stalled, when the episode timed out under one (the message
+    /// of its `stalled` event).
+    pub stalled: Option<String>,
     /// The monitor stopped during the episode (recorded as an event; the episode ran on
     /// without it). A headless command reports it and exits non-zero.
     pub monitor_stopped: Option<MonitorStopped>,
@@ -109,6 +112,11 @@ pub fn run_episode<N: Into<Next>>(
             stopped,
             steps: record.step + 1,
             failures: engine.failures().to_vec(),
+            stalled: record
+                .events
+                .iter()
+                .find(|(kind, _)| *kind == EventKind::Stalled)
+                .map(|(_, message)| message.clone()),
             final_obs_state: record.obs_state,
             monitor_stopped,
         });

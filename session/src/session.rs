@@ -526,6 +526,11 @@ impl Session {
             }
             let hz = self.engine.env().config().control_hz;
             self.history.remember(self.engine.moment(), hz);
+            for (kind, message) in &record.events {
+                if *kind == EventKind::Stalled {
+                    self.notice(true, format!("timeout: {message}"));
+                }
+            }
             if let Some(ending) = record.ending {
                 match self.stage {
                     Stage::Recording { .. } => {

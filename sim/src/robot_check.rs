@@ -193,7 +193,7 @@ const SINGULAR: f32 = 0.05;
 /// limit (the controller keeps them its margin inside), the robot's links that touch the
 /// scene, or a near-singular arm. (Self-collisions are not simulated, so they never stop a
 /// push.)
-fn what_limits(env: &Env) -> Option<String> {
+pub(crate) fn what_limits(env: &Env) -> Option<String> {
     let robot = env.robot();
     let world = env.world();
     let arm = env.arm();

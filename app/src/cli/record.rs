@@ -130,7 +130,12 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                 u64::from(episode.file.outcome.success),
                 std::sync::atomic::Ordering::Relaxed,
             ) + u64::from(episode.file.outcome.success);
-            bar.suspend(|| println!("{}", line(&episode)));
+            bar.suspend(|| {
+                println!("{}", line(&episode));
+                if let Some(stalled) = &episode.summary.stalled {
+                    println!("  stalled: {stalled}");
+                }
+            });
             if let Some(stopped) = &episode.summary.monitor_stopped {
                 anyhow::bail!(
                     "{stopped}; {} is kept (a monitor_stopped event marks where), and no more episodes are recorded with it",
@@ -259,6 +264,7 @@ fn report_entry(
         "total_reward": outcome.total_reward,
         "checks": outcome.checks,
         "final_obs_state": episode.summary.final_obs_state,
+        "stalled": episode.summary.stalled,
         "cameras": cameras,
         "images_per_camera": episode.images,
     })

@@ -107,7 +107,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let outcome = match summary.ending {
         Ending::Success => "success".to_string(),
         Ending::Failure(f) => format!("failure ({})", f.name()),
-        Ending::Timeout => "timeout".to_string(),
+        Ending::Timeout => match &summary.stalled {
+            Some(stalled) => format!("timeout ({stalled})"),
+            None => "timeout".to_string(),
+        },
     };
     let detected: Vec<String> = summary
         .failures

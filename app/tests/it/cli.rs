@@ -919,3 +919,40 @@ fn a_signal_while_recording_keeps_the_episode_as_abort_and_records_no_more() {
         );
     }
 }
+
+#[test]
+fn an_episode_the_expert_times_out_says_where_it_stalled_in_the_file_and_on_the_terminal() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("data");
+    let (ok, shown, stderr) = run(&[
+        "record",
+        "--inject",
+        "timeout",
+        "--episodes",
+        "1",
+        "--cameras",
+        "none",
+        "--out",
+        &data.display().to_string(),
+    ]);
+    assert!(ok, "{shown}{stderr}");
+    assert!(
+        shown.contains("timeout")
+            && shown.contains("\n  stalled: the scripted expert was told to time out"),
+        "{shown}"
+    );
+    let kept = episodes_in(&data);
+    let file = tandem_episode::EpisodeFile::open(&kept[0]).expect("the episode reads");
+    let events = file.events().expect("events");
+    let stalled: Vec<_> = events
+        .iter()
+        .filter(|e| e.kind == tandem_episode::EventKind::Stalled)
+        .collect();
+    assert_eq!(stalled.len(), 1, "{events:?}");
+    assert_eq!(
+        stalled[0].step + 1,
+        file.outcome.num_steps,
+        "at the last step"
+    );
+    assert!(stalled[0].message.contains("`hover`"), "{:?}", stalled[0]);
+}

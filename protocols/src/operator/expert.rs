@@ -45,6 +45,10 @@ impl Operator for ExpertOperator {
         }
     }
 
+    fn stall_reason(&self, env: &Env) -> Option<String> {
+        Some(self.expert.stall_reason(env))
+    }
+
     fn reset(&mut self, env: &Env) {
         self.corrected = false;
         let config = ExpertConfig {

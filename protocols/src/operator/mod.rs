@@ -143,6 +143,13 @@ pub trait Operator: Send {
     /// given control back after a correction plans again from the state it is handed.
     fn control_changed(&mut self, _env: &Env, _in_control: bool) {}
 
+    /// Why it has not finished the task, when the episode runs out of steps while it drives:
+    /// a scripted operator says where it stalled ([`tandem_sim::expert::Expert::stall_reason`]);
+    /// a person or a learned policy has nothing to say.
+    fn stall_reason(&self, _env: &Env) -> Option<String> {
+        None
+    }
+
     /// Buttons pressed while the robot is not being stepped (an episode over, or in
     /// review); an operator without buttons has none.
     fn requests(&mut self) -> Vec<OperatorRequest> {

@@ -85,6 +85,10 @@ impl Operator for ScriptedVbt {
         }
     }
 
+    fn stall_reason(&self, env: &Env) -> Option<String> {
+        Some(self.expert.stall_reason(env))
+    }
+
     fn reset(&mut self, env: &Env) {
         if let Ok(expert) = Expert::new(env, Self::config(env)) {
             self.expert = expert;
@@ -200,6 +204,10 @@ impl Operator for ScriptedCorrector {
             device: "scripted corrector".into(),
             ..OperatorAction::default()
         }
+    }
+
+    fn stall_reason(&self, env: &Env) -> Option<String> {
+        Some(self.expert.stall_reason(env))
     }
 
     fn reset(&mut self, env: &Env) {

@@ -488,3 +488,46 @@ fn closing_finishes_an_open_take_as_abort_and_waits_for_the_checks() {
         assert_eq!(checked, 2, "{said:?}");
     }
 }
+
+#[test]
+fn a_take_the_expert_times_out_says_where_it_stalled_and_a_person_s_says_nothing_more() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let env = env(0);
+    let config = ExpertConfig {
+        inject: Some(tandem_sim::task::FailureReason::Timeout),
+        ..ExpertConfig::default()
+    };
+    let operators = Operators {
+        policy: Some(Box::new(ExpertOperator::new(&env, config).expect("expert"))),
+        human: None,
+    };
+    let engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+    let (dataset, _) = Dataset::open(&dir.path().join("data"), "lift", "demo").expect("dataset");
+    let mut session = Session::new(engine, dataset, WriteConfig::default());
+    let limit = session.env().max_steps();
+    session.handle(SessionRequest::StartRecording);
+    step_until(&mut session, limit + 5, |s| {
+        matches!(s.state(), SessionState::Review { .. })
+    });
+    let notices = session.take_notices();
+    assert!(
+        notices.iter().any(|n| n.error
+            && n.text
+                .starts_with("timeout: the scripted expert was told to time out")),
+        "{notices:?}"
+    );
+
+    // A person's practice that runs out says only that the scene was reset.
+    let mut session = self::session(dir.path(), 3);
+    session.set_operators(human(IDLE));
+    for _ in 0..limit {
+        session.step();
+    }
+    let notices = session.take_notices();
+    assert!(
+        notices
+            .iter()
+            .all(|n| !n.text.contains("stalled") && !n.error),
+        "{notices:?}"
+    );
+}

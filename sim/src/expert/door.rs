@@ -7,7 +7,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
+use super::{Aim, ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::env::Env;
 use crate::task::FailureReason;
 use crate::task::door::{Door, LATCH_RELEASE, OPENING_HALF};
@@ -45,6 +45,8 @@ pub struct DoorExpert {
     home_in_base: Pose,
     /// Tool pose relative to the base held while driving through.
     tool_in_base: Option<Pose>,
+    /// The tool pose and base position steered towards at the last step.
+    heading: Option<(Pose, Option<[f32; 2]>)>,
 }
 
 impl DoorExpert {
@@ -56,6 +58,7 @@ impl DoorExpert {
             script: Script::new(Phase::Drive, config.inject),
             home_in_base: base.inverse() * env.tcp_pose(),
             tool_in_base: None,
+            heading: None,
         }
     }
 
@@ -104,11 +107,13 @@ impl DoorExpert {
         let mut tool_target = home.translation;
         let mut tool_rotation = home.rotation;
         let mut drive = [0.0, 0.0];
+        let mut base_target = None;
         let lever_y = tip.y + 0.02;
 
         match self.script.phase {
             Phase::Drive => {
                 drive = go_to(bx, by, byaw, STANCE_X, lever_y);
+                base_target = Some([STANCE_X, lever_y]);
                 if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03
                 {
                     self.script
@@ -239,6 +244,7 @@ impl DoorExpert {
                 };
             }
         }
+        self.heading = Some((Pose::from_parts(tool_target, tool_rotation), base_target));
         let linear = self
             .noise
             .perturb(towards(tcp.translation, tool_target, 5.0, 0.3));
@@ -255,6 +261,21 @@ impl DoorExpert {
             terminate: false,
             phase: self.phase_name(),
         }
+    }
+
+    /// Where it was heading at its last step.
+    pub(super) fn aim(&self) -> Aim {
+        Aim {
+            phase: self.phase_name(),
+            attempt: self.script.attempt,
+            tool: self.heading.map(|(tool, _)| tool),
+            base: self.heading.and_then(|(_, base)| base),
+        }
+    }
+
+    /// Waiting in front of the door is the injected `timeout`, not a stall.
+    pub(super) fn waits_on_purpose(&self) -> bool {
+        self.script.phase == Phase::Wait
     }
 
     fn phase_name(&self) -> &'static str {

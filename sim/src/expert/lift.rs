@@ -6,7 +6,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
+use super::{Aim, ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::env::Env;
 use crate::task::FailureReason;
 use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
@@ -130,6 +130,8 @@ pub struct LiftExpert {
     turns: u32,
     /// Grasp point and yaw chosen at the start of the descent.
     grasp: Option<(Vector, f32)>,
+    /// The tool pose steered towards at the last step.
+    heading: Option<Pose>,
 }
 
 impl LiftExpert {
@@ -148,6 +150,7 @@ impl LiftExpert {
             miss_offset,
             turns: 0,
             grasp: None,
+            heading: None,
         }
     }
 
@@ -334,6 +337,7 @@ impl LiftExpert {
             // Holding the cube high: the success predicate will fire; stay still.
             target = tcp.translation;
         }
+        self.heading = Some(Pose::from_parts(target, down(target_yaw)));
         let linear = self
             .noise
             .perturb(towards(tcp.translation, target, GAIN, SPEED));
@@ -350,6 +354,21 @@ impl LiftExpert {
             terminate: false,
             phase: self.phase_name(),
         }
+    }
+
+    /// Where it was heading at its last step.
+    pub(super) fn aim(&self) -> Aim {
+        Aim {
+            phase: self.phase_name(),
+            attempt: self.script.attempt,
+            tool: self.heading,
+            base: None,
+        }
+    }
+
+    /// Hovering without grasping is the injected `timeout`, not a stall.
+    pub(super) fn hovers_on_purpose(&self) -> bool {
+        self.script.phase == Phase::Dither
     }
 
     /// The current attempt failed: open and back off, then try again (or stop, without

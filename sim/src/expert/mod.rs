@@ -111,6 +111,57 @@ impl Expert {
         Ok(expert)
     }
 
+    /// Why the expert has not finished the task, in a sentence, when its episode runs out
+    /// of steps: the sub-task it was in, how far the tool (and a mobile base) still was from
+    /// where it was heading, and what held the arm back (a joint at its limit, a link
+    /// touching the scene, a singularity), as `tandem robot check` names them.
+    pub fn stall_reason(&self, env: &Env) -> String {
+        let (aim, injected_timeout) = match self {
+            Expert::Lift(expert) => (expert.aim(), expert.hovers_on_purpose()),
+            Expert::Door(expert) => (expert.aim(), expert.waits_on_purpose()),
+        };
+        if injected_timeout {
+            return format!(
+                "the scripted expert was told to time out (`{}`, the injected `timeout`)",
+                aim.phase
+            );
+        }
+        let mut parts = Vec::new();
+        if let Some(tool) = aim.tool {
+            let tcp = env.tcp_pose();
+            let distance = (tool.translation - tcp.translation).length();
+            let turn = tool.rotation.angle_between(tcp.rotation);
+            parts.push(format!(
+                "its tool was {:.1} cm from where it was heading and {turn:.2} rad from the orientation it wanted",
+                distance * 100.0
+            ));
+        }
+        if let (Some([x, y]), Some([bx, by, _])) = (aim.base, env.robot().base_pose_2d(env.world()))
+        {
+            parts.push(format!(
+                "its base was {:.1} cm from where it was driving",
+                (x - bx).hypot(y - by) * 100.0
+            ));
+        }
+        let attempt = match aim.attempt {
+            0 => String::new(),
+            n => format!(", attempt {}", n + 1),
+        };
+        let held = crate::robot_check::what_limits(env).map_or_else(
+            || "no joint was at a limit, no link touched the scene and the arm was not near a singularity".to_string(),
+            |why| format!("held back by {why}"),
+        );
+        format!(
+            "the scripted expert was still at `{}`{attempt}: {}; {held}",
+            aim.phase,
+            if parts.is_empty() {
+                "it had no target".to_string()
+            } else {
+                parts.join(", ")
+            }
+        )
+    }
+
     /// The next command.
     pub fn act(&mut self, env: &Env) -> ExpertAction {
         match (self, env.task()) {
@@ -123,6 +174,19 @@ impl Expert {
             },
         }
     }
+}
+
+/// Where an expert was heading at its last step, for [`Expert::stall_reason`].
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Aim {
+    /// The sub-task.
+    pub phase: &'static str,
+    /// Failed attempts before this one.
+    pub attempt: u32,
+    /// The tool pose it steered towards.
+    pub tool: Option<Pose>,
+    /// The base position (x, y) it drove towards, when it drove the base.
+    pub base: Option<[f32; 2]>,
 }
 
 /// Seeded Gaussian noise for the linear command, and other seeded draws.

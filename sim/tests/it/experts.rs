@@ -200,3 +200,55 @@ fn a_lift_experts_labels_lead_a_policy_holding_its_gripper_closed_back_over_the_
         "the labels left the tool {offset:?} from the cube"
     );
 }
+
+#[test]
+fn an_expert_that_cannot_reach_the_cube_says_where_it_stalled_and_what_held_it() {
+    // The cube at the table's far corner, beyond the arm's reach pointing down: the expert
+    // never gets over it, and at the timeout says so with the figures.
+    let mut env = common::env(TaskKind::Lift, 0);
+    let Task::Lift(lift) = env.task() else {
+        panic!("a lift env runs lift");
+    };
+    let cube = lift.cube;
+    let corner = tandem_sim::Vector::new(0.83, 0.38, tandem_sim::task::lift::CUBE_HALF);
+    env.world_mut()
+        .bodies
+        .get_mut(cube)
+        .expect("the cube")
+        .set_translation(corner, true);
+    let mut expert = Expert::new(&env, ExpertConfig::default()).expect("expert");
+    let summary = tandem_sim::rollout::run_expert(&mut env, &mut expert, |_| {});
+    assert_eq!(summary.ending, Ending::Timeout);
+    let why = expert.stall_reason(&env);
+    assert!(
+        why.starts_with("the scripted expert was still at `approach`"),
+        "{why}"
+    );
+    let heading = env.tcp_pose().translation - (corner + tandem_sim::Vector::Z * 0.10);
+    let said = format!(
+        "its tool was {:.1} cm from where it was heading",
+        heading.length() * 100.0
+    );
+    assert!(why.contains(&said), "{why} (expected {said})");
+    let turn = expert_aim_turn(&why);
+    assert!((0.0..=std::f32::consts::PI).contains(&turn), "{why}");
+
+    // An injected timeout is no stall: the expert says it was told to.
+    let mut env = common::env(TaskKind::Lift, 0);
+    let config = ExpertConfig {
+        inject: Some(FailureReason::Timeout),
+        ..ExpertConfig::default()
+    };
+    let mut expert = Expert::new(&env, config).expect("expert");
+    tandem_sim::rollout::run_expert(&mut env, &mut expert, |_| {});
+    assert!(expert.stall_reason(&env).contains("told to time out"));
+}
+
+/// The "N rad from the orientation it wanted" figure of a stall reason.
+fn expert_aim_turn(why: &str) -> f32 {
+    why.split(" rad from the orientation")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no turn in {why}"))
+}
