@@ -100,6 +100,8 @@ pub fn run(args: BenchDaggerArgs) -> anyhow::Result<()> {
             weight_interventions: 1.0,
             members: args.members,
             json: None,
+            calibration_episodes: DaggerArgs::CALIBRATION_EPISODES,
+            calibration_seed: DaggerArgs::CALIBRATION_SEED,
         };
         eprintln!("{}: the loop", task.name());
         let rounds = run_loop(&loop_args, true)?;

@@ -237,6 +237,8 @@ fn bench_learned(
         weight_interventions: 1.0,
         members: tandem_policy::fit::LOOP_MEMBERS,
         json: None,
+        calibration_episodes: DaggerArgs::CALIBRATION_EPISODES,
+        calibration_seed: DaggerArgs::CALIBRATION_SEED,
     };
     let started = Instant::now();
     let rounds = run_loop(&loop_args, false)?;

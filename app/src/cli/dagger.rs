@@ -7,6 +7,8 @@
 //! human's share of the round's steps) and the supervisor burden B = C · (L + I); under
 //! robot-gated DAgger also the help requests, those not needed (the policy alone from the
 //! request would still have succeeded) and the failures the monitor did not ask before.
+//! The robot-gated rounds' monitor chooses its rule on rollouts of the policy it will watch
+//! ([`fit_round_monitor`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -15,8 +17,9 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use tandem_episode::{DatasetDescription, EpisodeFile, EventKind};
+use tandem_monitor::calibrate::Calibration;
 use tandem_monitor::file::{MonitorKind, save};
-use tandem_monitor::fit::{FitConfig as MonitorFitConfig, fit as fit_monitor};
+use tandem_monitor::fit::{FitConfig as MonitorFitConfig, calibrate_on, fit as fit_monitor};
 use tandem_policy::fit::{FitConfig, fit};
 use tandem_policy::{PolicyChoice, PolicyPace};
 use tandem_protocols::operator::OperatorChoice;
@@ -78,11 +81,47 @@ pub struct DaggerArgs {
     /// Also write the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Robot-gated: rollouts of each round's policy alone, on seeds of their own, that the
+    /// next round's monitor chooses its ask-for-help rule on (`monitor fit --calibrate-on`);
+    /// 0 calibrates it on the training episodes, cross-fitted, instead.
+    #[arg(long, default_value_t = Self::CALIBRATION_EPISODES)]
+    pub calibration_episodes: u64,
+    /// Robot-gated: seed of the first calibration rollout (apart from the training and the
+    /// held-out seeds).
+    #[arg(long, default_value_t = Self::CALIBRATION_SEED)]
+    pub calibration_seed: u64,
 }
 
 impl DaggerArgs {
     /// The first held-out seed by default: far from the training seeds of any loop.
     pub const HELD_OUT_SEED: u64 = 100_000;
+    /// Calibration rollouts per round by default: on lift, 40 of the loop's policy alone
+    /// hold a dozen of its own failures, enough for a 10 % false-alarm budget
+    /// (`tandem bench monitor`'s `loop ·roll` row).
+    pub const CALIBRATION_EPISODES: u64 = 40;
+    /// The first calibration seed by default: between the training and the held-out seeds.
+    pub const CALIBRATION_SEED: u64 = 60_000;
+
+    /// The calibration rollouts' seeds, refused where they meet the training or the
+    /// held-out seeds (a rule chosen on the episodes it is judged on would flatter it).
+    fn calibration_seeds(&self) -> anyhow::Result<std::ops::Range<u64>> {
+        let calibration = super::jobs::seeds(self.calibration_seed, self.calibration_episodes)?;
+        let training_end = self
+            .seed
+            .saturating_add(self.demos)
+            .saturating_add(u64::from(self.rounds).saturating_mul(self.episodes_per_round));
+        let held_out_end = self.eval_seed.saturating_add(self.eval_episodes);
+        let meets = |start: u64, end: u64| calibration.start < end && start < calibration.end;
+        anyhow::ensure!(
+            !meets(self.seed, training_end) && !meets(self.eval_seed, held_out_end),
+            "the calibration seeds {}..{} meet the training seeds {}..{training_end} or the held-out seeds {}..{held_out_end}: choose another --calibration-seed",
+            calibration.start,
+            calibration.end,
+            self.seed,
+            self.eval_seed,
+        );
+        Ok(calibration)
+    }
 }
 
 /// What one round gave.
@@ -148,6 +187,9 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
             eprintln!("{text}");
         }
     };
+    if args.protocol == ProtocolKind::RobotGated && args.calibration_episodes > 0 {
+        args.calibration_seeds()?;
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut folders = Vec::new();
@@ -228,10 +270,11 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
             .unwrap_or(0.0) as u64;
         policy = Some(path.clone());
         if args.protocol == ProtocolKind::RobotGated {
-            let config = MonitorFitConfig::new(MonitorKind::Value);
-            let fitted = fit_monitor(&episodes, &config, "monitor", &names.join(","), |_| {})?;
             let manifest = dir.join("monitor.monitor.json");
-            save(&manifest, &fitted.manifest, &fitted.weights)?;
+            let how = fit_round_monitor(args, &episodes, &names, &path, &dir, &manifest)?;
+            say(format!(
+                "round {round}: fitted the next round's monitor, {how}"
+            ));
             monitor = Some(manifest);
         }
 
@@ -250,6 +293,70 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         rounds.push(row);
     }
     Ok(rounds)
+}
+
+/// Robot-gated: the value monitor the next round asks for help with, fitted on the rounds so
+/// far (`episodes`, from the folders `names`) and written to `manifest`. Its rule is chosen
+/// on rollouts of the round's `policy` alone, recorded into `DIR/calibration/`: the policy
+/// it will watch, not the corrected training episodes, which are cleaner than its own
+/// rollouts (a rule cross-fitted on them alarmed on 58 % of the lift loop's successes,
+/// `tandem bench monitor`). Rollouts holding too few of the policy's failures to choose on
+/// (a policy that rarely fails), or `--calibration-episodes 0`, leave it cross-fitted, said
+/// on the terminal. Returns what was done, for the log.
+fn fit_round_monitor(
+    args: &DaggerArgs,
+    episodes: &[tandem_monitor::data::EpisodeData],
+    names: &[String],
+    policy: &Path,
+    dir: &Path,
+    manifest: &Path,
+) -> anyhow::Result<String> {
+    let cross_fitted = |config: &MonitorFitConfig| -> anyhow::Result<()> {
+        let fitted = fit_monitor(episodes, config, "monitor", &names.join(","), |_| {})?;
+        Ok(save(manifest, &fitted.manifest, &fitted.weights)?)
+    };
+    let config = MonitorFitConfig::new(MonitorKind::Value);
+    if args.calibration_episodes == 0 {
+        cross_fitted(&config)?;
+        return Ok("its rule cross-fitted on the training episodes".into());
+    }
+    let folder = dir.join("calibration");
+    let spec = SessionSpec {
+        task: args.task,
+        protocol: ProtocolKind::Demo,
+        operator: OperatorChoice::Expert,
+        policy: PolicyChoice::File(policy.to_path_buf()),
+        dataset: folder.clone(),
+        policy_pace: PolicyPace::Unpaced,
+        ..SessionSpec::default()
+    };
+    std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
+    record(&spec, args.calibration_seeds()?, args.jobs as usize)?;
+    let rollouts = super::monitor::load_dataset(&folder)?;
+    let budget = config
+        .false_alarms
+        .unwrap_or(tandem_monitor::calibrate::DEFAULT_FALSE_ALARMS);
+    let mut uncalibrated = config.clone();
+    uncalibrated.false_alarms = None;
+    let mut fitted = fit_monitor(episodes, &uncalibrated, "monitor", &names.join(","), |_| {})?;
+    calibrate_on(
+        &mut fitted,
+        &rollouts,
+        budget,
+        &folder.display().to_string(),
+    )?;
+    if let Some(Calibration::Uncalibrated { reason }) = &fitted.manifest.calibration {
+        cross_fitted(&config)?;
+        return Ok(format!(
+            "{reason}: its rule cross-fitted on the training episodes instead"
+        ));
+    }
+    save(manifest, &fitted.manifest, &fitted.weights)?;
+    Ok(format!(
+        "its rule chosen on {} rollouts of the round's policy in {}",
+        rollouts.len(),
+        folder.display()
+    ))
 }
 
 /// `policy` driving alone on the loop's held-out seeds.

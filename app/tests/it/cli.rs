@@ -627,6 +627,80 @@ fn the_dagger_loop_writes_rounds_whose_policies_load_and_fit_refuses_what_teache
 }
 
 #[test]
+fn a_robot_gated_loop_calibrates_the_next_rounds_monitor_on_the_rounds_policy_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("loop");
+    let o = out.display().to_string();
+    let args = |calibration_seed: &str| {
+        vec![
+            "dagger",
+            "--protocol",
+            "robot-gated",
+            "--rounds",
+            "1",
+            "--demos",
+            "3",
+            "--episodes-per-round",
+            "1",
+            "--eval-episodes",
+            "1",
+            "--steps",
+            "100",
+            "--calibration-episodes",
+            "6",
+            "--calibration-seed",
+            calibration_seed,
+            "--out",
+            &o,
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>()
+    };
+    let (ok, _, stderr) = run(&args("60000").iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{stderr}");
+    for round in ["round-0", "round-1"] {
+        // The round's policy alone on six seeds of their own, none of them trained or held
+        // out on.
+        let folder = out.join(round).join("calibration");
+        let rollouts = episodes_in(&folder);
+        let mut seeds: Vec<u64> = rollouts
+            .iter()
+            .map(|p| {
+                let file = tandem_episode::EpisodeFile::open(p).expect("a rollout reads");
+                assert_eq!(file.info.protocol, "demo", "{}", p.display());
+                file.info.seed
+            })
+            .collect();
+        seeds.sort_unstable();
+        assert_eq!(seeds, (60000..60006).collect::<Vec<_>>(), "{round}");
+        // The monitor says how its rule was chosen: on those rollouts, or, when they hold
+        // too few failures or successes, cross-fitted with the reason on the terminal.
+        let text = std::fs::read_to_string(out.join(round).join("monitor.monitor.json"))
+            .expect("the round's monitor");
+        let manifest: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+        let calibration = &manifest["calibration"];
+        let on_rollouts = calibration["rollouts"]
+            .as_str()
+            .is_some_and(|r| r.ends_with(&format!("{round}/calibration")));
+        assert!(
+            on_rollouts || stderr.contains(&format!("{round}/calibration hold")),
+            "{round}: {calibration} / {stderr}"
+        );
+    }
+
+    // Calibration seeds among the held-out ones would flatter the rule: refused.
+    let (ok, _, stderr) = run(&args("100000")
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    assert!(
+        !ok && stderr.contains("meet the training seeds") && stderr.contains("--calibration-seed"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn bench_dagger_sets_the_rounds_against_behaviour_cloning_on_as_many_labelled_steps() {
     let dir = tempfile::tempdir().expect("tempdir");
     let json = dir.path().join("bench.json");
