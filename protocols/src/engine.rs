@@ -569,7 +569,9 @@ impl Engine {
         let frames = self.capture(step, t, &mut out);
         let mut events = arbitration.events;
         events.extend(judgement.events);
+        // The step limit, not a driver that gave up (it said why by its failure or phase).
         if judgement.ending == Some(Ending::Timeout)
+            && !executed.give_up
             && let Some(reason) = self.stall_reason(source)
         {
             events.push((EventKind::Stalled, reason));

@@ -528,7 +528,8 @@ impl Session {
             self.history.remember(self.engine.moment(), hz);
             for (kind, message) in &record.events {
                 if *kind == EventKind::Stalled {
-                    self.notice(true, format!("timeout: {message}"));
+                    // An outcome, not a fault of the app (an injected timeout is asked for).
+                    self.notice(false, format!("timeout: {message}"));
                 }
             }
             if let Some(ending) = record.ending {

@@ -271,7 +271,8 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         policy = Some(path.clone());
         if args.protocol == ProtocolKind::RobotGated {
             let manifest = dir.join("monitor.monitor.json");
-            let how = fit_round_monitor(args, &episodes, &names, &path, &dir, &manifest)?;
+            let watched = (round < args.rounds).then_some(path.as_path());
+            let how = fit_round_monitor(args, &episodes, &names, watched, round, &manifest)?;
             say(format!(
                 "round {round}: fitted the next round's monitor, {how}"
             ));
@@ -297,18 +298,19 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
 
 /// Robot-gated: the value monitor the next round asks for help with, fitted on the rounds so
 /// far (`episodes`, from the folders `names`) and written to `manifest`. Its rule is chosen
-/// on rollouts of the round's `policy` alone, recorded into `DIR/calibration/`: the policy
+/// on rollouts of round `round`'s `policy` alone, recorded into `round-K/calibration/`: the policy
 /// it will watch, not the corrected training episodes, which are cleaner than its own
 /// rollouts (a rule cross-fitted on them alarmed on 58 % of the lift loop's successes,
-/// `tandem bench monitor`). Rollouts holding too few of the policy's failures to choose on
-/// (a policy that rarely fails), or `--calibration-episodes 0`, leave it cross-fitted, said
-/// on the terminal. Returns what was done, for the log.
+/// `tandem bench monitor`). Rollouts holding fewer than two failed or two successful
+/// stretches (a policy that rarely fails), `--calibration-episodes 0`, or the last round
+/// (`policy` `None`: no round deploys its monitor) leave it cross-fitted. Returns what was
+/// done, for the log.
 fn fit_round_monitor(
     args: &DaggerArgs,
     episodes: &[tandem_monitor::data::EpisodeData],
     names: &[String],
-    policy: &Path,
-    dir: &Path,
+    policy: Option<&Path>,
+    round: u32,
     manifest: &Path,
 ) -> anyhow::Result<String> {
     let cross_fitted = |config: &MonitorFitConfig| -> anyhow::Result<()> {
@@ -316,11 +318,11 @@ fn fit_round_monitor(
         Ok(save(manifest, &fitted.manifest, &fitted.weights)?)
     };
     let config = MonitorFitConfig::new(MonitorKind::Value);
-    if args.calibration_episodes == 0 {
+    let Some(policy) = policy.filter(|_| args.calibration_episodes > 0) else {
         cross_fitted(&config)?;
         return Ok("its rule cross-fitted on the training episodes".into());
-    }
-    let folder = dir.join("calibration");
+    };
+    let folder = args.out.join(format!("round-{round}")).join("calibration");
     let spec = SessionSpec {
         task: args.task,
         protocol: ProtocolKind::Demo,
@@ -331,8 +333,18 @@ fn fit_round_monitor(
         ..SessionSpec::default()
     };
     std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
-    record(&spec, args.calibration_seeds()?, args.jobs as usize)?;
-    let rollouts = super::monitor::load_dataset(&folder)?;
+    DatasetDescription {
+        name: format!("round-{round} calibration"),
+        task: args.task.name().into(),
+        protocol: ProtocolKind::Demo.name().into(),
+        round,
+        notes: "tandem dagger: the round's policy alone, for its monitor's rule".into(),
+    }
+    .write(&folder)?;
+    // The files of this round's policy only (a folder reused from an earlier run may hold
+    // another policy's).
+    let files = record(&spec, args.calibration_seeds()?, args.jobs as usize)?;
+    let rollouts = tandem_monitor::data::load(&files, |_| {})?;
     let budget = config
         .false_alarms
         .unwrap_or(tandem_monitor::calibrate::DEFAULT_FALSE_ALARMS);
@@ -352,8 +364,16 @@ fn fit_round_monitor(
         ));
     }
     save(manifest, &fitted.manifest, &fitted.weights)?;
+    let silent = match &fitted.manifest.calibration {
+        Some(Calibration::Calibrated {
+            recall_1s_ahead, ..
+        }) if *recall_1s_ahead == 0.0 => {
+            "; within the false-alarm budget it flags none of the policy's failures there, so the robot will not ask for help"
+        }
+        _ => "",
+    };
     Ok(format!(
-        "its rule chosen on {} rollouts of the round's policy in {}",
+        "its rule chosen on {} rollouts of the round's policy in {}{silent}",
         rollouts.len(),
         folder.display()
     ))

@@ -659,45 +659,48 @@ fn a_robot_gated_loop_calibrates_the_next_rounds_monitor_on_the_rounds_policy_al
     };
     let (ok, _, stderr) = run(&args("60000").iter().map(String::as_str).collect::<Vec<_>>());
     assert!(ok, "{stderr}");
-    for round in ["round-0", "round-1"] {
-        // The round's policy alone on six seeds of their own, none of them trained or held
-        // out on.
-        let folder = out.join(round).join("calibration");
-        let rollouts = episodes_in(&folder);
-        let mut seeds: Vec<u64> = rollouts
-            .iter()
-            .map(|p| {
-                let file = tandem_episode::EpisodeFile::open(p).expect("a rollout reads");
-                assert_eq!(file.info.protocol, "demo", "{}", p.display());
-                file.info.seed
-            })
-            .collect();
-        seeds.sort_unstable();
-        assert_eq!(seeds, (60000..60006).collect::<Vec<_>>(), "{round}");
-        // The monitor says how its rule was chosen: on those rollouts, or, when they hold
-        // too few failures or successes, cross-fitted with the reason on the terminal.
-        let text = std::fs::read_to_string(out.join(round).join("monitor.monitor.json"))
-            .expect("the round's monitor");
-        let manifest: serde_json::Value = serde_json::from_str(&text).expect("JSON");
-        let calibration = &manifest["calibration"];
-        let on_rollouts = calibration["rollouts"]
-            .as_str()
-            .is_some_and(|r| r.ends_with(&format!("{round}/calibration")));
+    // The last round's monitor watches no round: no rollouts for it.
+    assert!(!out.join("round-1").join("calibration").exists());
+    assert!(out.join("round-1").join("monitor.monitor.json").is_file());
+    let round = "round-0";
+    // The round's policy alone on six seeds of their own, none of them trained or held
+    // out on.
+    let folder = out.join(round).join("calibration");
+    let rollouts = episodes_in(&folder);
+    let mut seeds: Vec<u64> = rollouts
+        .iter()
+        .map(|p| {
+            let file = tandem_episode::EpisodeFile::open(p).expect("a rollout reads");
+            assert_eq!(file.info.protocol, "demo", "{}", p.display());
+            file.info.seed
+        })
+        .collect();
+    seeds.sort_unstable();
+    assert_eq!(seeds, (60000..60006).collect::<Vec<_>>(), "{round}");
+    // The monitor says how its rule was chosen: on those rollouts, or, when they hold
+    // too few failures or successes, cross-fitted with the reason on the terminal.
+    let text = std::fs::read_to_string(out.join(round).join("monitor.monitor.json"))
+        .expect("the round's monitor");
+    let manifest: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    let calibration = &manifest["calibration"];
+    let on_rollouts = calibration["rollouts"]
+        .as_str()
+        .is_some_and(|r| r.ends_with(&format!("{round}/calibration")));
+    assert!(
+        on_rollouts || stderr.contains(&format!("{round}/calibration hold")),
+        "{round}: {calibration} / {stderr}"
+    );
+
+    // Calibration seeds among the held-out or the training ones would flatter the rule:
+    // refused before anything runs.
+    for seed in ["100000", "2"] {
+        let (ok, _, stderr) = run(&args(seed).iter().map(String::as_str).collect::<Vec<_>>());
         assert!(
-            on_rollouts || stderr.contains(&format!("{round}/calibration hold")),
-            "{round}: {calibration} / {stderr}"
+            !ok && stderr.contains("meet the training seeds")
+                && stderr.contains("--calibration-seed"),
+            "{seed}: {stderr}"
         );
     }
-
-    // Calibration seeds among the held-out ones would flatter the rule: refused.
-    let (ok, _, stderr) = run(&args("100000")
-        .iter()
-        .map(String::as_str)
-        .collect::<Vec<_>>());
-    assert!(
-        !ok && stderr.contains("meet the training seeds") && stderr.contains("--calibration-seed"),
-        "{stderr}"
-    );
 }
 
 #[test]

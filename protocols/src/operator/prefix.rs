@@ -59,6 +59,12 @@ impl Operator for ReplayThen {
         self.then.control_changed(env, in_control);
     }
 
+    fn stall_reason(&self, env: &Env) -> Option<String> {
+        (self.next > self.commands.len())
+            .then(|| self.then.stall_reason(env))
+            .flatten()
+    }
+
     fn describe(&self) -> BTreeMap<String, String> {
         self.then.describe()
     }

@@ -511,7 +511,7 @@ fn a_take_the_expert_times_out_says_where_it_stalled_and_a_person_s_says_nothing
     });
     let notices = session.take_notices();
     assert!(
-        notices.iter().any(|n| n.error
+        notices.iter().any(|n| !n.error
             && n.text
                 .starts_with("timeout: the scripted expert was told to time out")),
         "{notices:?}"
@@ -525,9 +525,50 @@ fn a_take_the_expert_times_out_says_where_it_stalled_and_a_person_s_says_nothing
     }
     let notices = session.take_notices();
     assert!(
-        notices
-            .iter()
-            .all(|n| !n.text.contains("stalled") && !n.error),
+        notices.iter().any(|n| n.text.contains("practice ran its"))
+            && notices.iter().all(|n| !n.text.starts_with("timeout:")),
         "{notices:?}"
+    );
+}
+
+#[test]
+fn an_expert_that_cannot_reach_the_cube_stalls_into_the_last_steps_event() {
+    // The cube beyond the arm's reach: the engine's last step carries where the expert
+    // stalled, measured, not a canned sentence.
+    let mut env = env(0);
+    let tandem_sim::task::Task::Lift(lift) = env.task() else {
+        panic!("a lift env runs lift");
+    };
+    let cube = lift.cube;
+    let corner = tandem_sim::Vector::new(0.83, 0.38, tandem_sim::task::lift::CUBE_HALF);
+    env.world_mut()
+        .bodies
+        .get_mut(cube)
+        .expect("the cube")
+        .set_translation(corner, true);
+    let operators = Operators {
+        policy: Some(Box::new(
+            ExpertOperator::new(&env, ExpertConfig::default()).expect("expert"),
+        )),
+        human: None,
+    };
+    let mut engine = Engine::new(env, ProtocolKind::Demo.build(), operators);
+    let last = loop {
+        let record = engine.step(None).record.expect("a step");
+        if record.done() {
+            break record;
+        }
+    };
+    let stalled: Vec<&String> = last
+        .events
+        .iter()
+        .filter(|(kind, _)| *kind == EventKind::Stalled)
+        .map(|(_, message)| message)
+        .collect();
+    assert_eq!(stalled.len(), 1, "{:?}", last.events);
+    assert!(
+        stalled[0].starts_with("the scripted expert was still at `approach`: its tool was"),
+        "{}",
+        stalled[0]
     );
 }

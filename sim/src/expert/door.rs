@@ -45,8 +45,8 @@ pub struct DoorExpert {
     home_in_base: Pose,
     /// Tool pose relative to the base held while driving through.
     tool_in_base: Option<Pose>,
-    /// The tool pose and base position steered towards at the last step.
-    heading: Option<(Pose, Option<[f32; 2]>)>,
+    /// The sub-task of the last step and the tool pose and base position it steered towards.
+    heading: Option<Aim>,
 }
 
 impl DoorExpert {
@@ -108,6 +108,8 @@ impl DoorExpert {
         let mut tool_rotation = home.rotation;
         let mut drive = [0.0, 0.0];
         let mut base_target = None;
+        // What this step heads for is the sub-task it starts in (the match may move on).
+        let (heading_phase, heading_attempt) = (self.phase_name(), self.script.attempt);
         let lever_y = tip.y + 0.02;
 
         match self.script.phase {
@@ -244,7 +246,12 @@ impl DoorExpert {
                 };
             }
         }
-        self.heading = Some((Pose::from_parts(tool_target, tool_rotation), base_target));
+        self.heading = Some(Aim {
+            phase: heading_phase,
+            attempt: heading_attempt,
+            tool: Some(Pose::from_parts(tool_target, tool_rotation)),
+            base: base_target,
+        });
         let linear = self
             .noise
             .perturb(towards(tcp.translation, tool_target, 5.0, 0.3));
@@ -265,16 +272,16 @@ impl DoorExpert {
 
     /// Where it was heading at its last step.
     pub(super) fn aim(&self) -> Aim {
-        Aim {
+        self.heading.unwrap_or(Aim {
             phase: self.phase_name(),
             attempt: self.script.attempt,
-            tool: self.heading.map(|(tool, _)| tool),
-            base: self.heading.and_then(|(_, base)| base),
-        }
+            tool: None,
+            base: None,
+        })
     }
 
     /// Waiting in front of the door is the injected `timeout`, not a stall.
-    pub(super) fn waits_on_purpose(&self) -> bool {
+    pub(super) fn times_out_on_purpose(&self) -> bool {
         self.script.phase == Phase::Wait
     }
 

@@ -130,8 +130,8 @@ pub struct LiftExpert {
     turns: u32,
     /// Grasp point and yaw chosen at the start of the descent.
     grasp: Option<(Vector, f32)>,
-    /// The tool pose steered towards at the last step.
-    heading: Option<Pose>,
+    /// The sub-task of the last step and the tool pose it steered towards.
+    heading: Option<Aim>,
 }
 
 impl LiftExpert {
@@ -210,6 +210,8 @@ impl LiftExpert {
             + self.turns as f32 * std::f32::consts::FRAC_PI_2;
         let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
 
+        // What this step heads for is the sub-task it starts in (the match may move on).
+        let (heading_phase, heading_attempt) = (self.phase_name(), self.script.attempt);
         let mut gripper = GripperCommand::Hold;
         let mut target = tcp.translation;
         let mut target_yaw = yaw;
@@ -337,7 +339,12 @@ impl LiftExpert {
             // Holding the cube high: the success predicate will fire; stay still.
             target = tcp.translation;
         }
-        self.heading = Some(Pose::from_parts(target, down(target_yaw)));
+        self.heading = Some(Aim {
+            phase: heading_phase,
+            attempt: heading_attempt,
+            tool: Some(Pose::from_parts(target, down(target_yaw))),
+            base: None,
+        });
         let linear = self
             .noise
             .perturb(towards(tcp.translation, target, GAIN, SPEED));
@@ -358,16 +365,16 @@ impl LiftExpert {
 
     /// Where it was heading at its last step.
     pub(super) fn aim(&self) -> Aim {
-        Aim {
+        self.heading.unwrap_or(Aim {
             phase: self.phase_name(),
             attempt: self.script.attempt,
-            tool: self.heading,
+            tool: None,
             base: None,
-        }
+        })
     }
 
     /// Hovering without grasping is the injected `timeout`, not a stall.
-    pub(super) fn hovers_on_purpose(&self) -> bool {
+    pub(super) fn times_out_on_purpose(&self) -> bool {
         self.script.phase == Phase::Dither
     }
 

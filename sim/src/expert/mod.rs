@@ -117,8 +117,8 @@ impl Expert {
     /// touching the scene, a singularity), as `tandem robot check` names them.
     pub fn stall_reason(&self, env: &Env) -> String {
         let (aim, injected_timeout) = match self {
-            Expert::Lift(expert) => (expert.aim(), expert.hovers_on_purpose()),
-            Expert::Door(expert) => (expert.aim(), expert.waits_on_purpose()),
+            Expert::Lift(expert) => (expert.aim(), expert.times_out_on_purpose()),
+            Expert::Door(expert) => (expert.aim(), expert.times_out_on_purpose()),
         };
         if injected_timeout {
             return format!(

@@ -230,8 +230,10 @@ fn an_expert_that_cannot_reach_the_cube_says_where_it_stalled_and_what_held_it()
         heading.length() * 100.0
     );
     assert!(why.contains(&said), "{why} (expected {said})");
-    let turn = expert_aim_turn(&why);
-    assert!((0.0..=std::f32::consts::PI).contains(&turn), "{why}");
+    assert!(
+        why.contains("held back by") || why.contains("no joint was at a limit"),
+        "{why}"
+    );
 
     // An injected timeout is no stall: the expert says it was told to.
     let mut env = common::env(TaskKind::Lift, 0);
@@ -242,13 +244,4 @@ fn an_expert_that_cannot_reach_the_cube_says_where_it_stalled_and_what_held_it()
     let mut expert = Expert::new(&env, config).expect("expert");
     tandem_sim::rollout::run_expert(&mut env, &mut expert, |_| {});
     assert!(expert.stall_reason(&env).contains("told to time out"));
-}
-
-/// The "N rad from the orientation it wanted" figure of a stall reason.
-fn expert_aim_turn(why: &str) -> f32 {
-    why.split(" rad from the orientation")
-        .next()
-        .and_then(|head| head.rsplit(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no turn in {why}"))
 }
