@@ -272,12 +272,8 @@ impl DoorExpert {
 
     /// Where it was heading at its last step.
     pub(super) fn aim(&self) -> Aim {
-        self.heading.unwrap_or(Aim {
-            phase: self.phase_name(),
-            attempt: self.script.attempt,
-            tool: None,
-            base: None,
-        })
+        self.heading
+            .unwrap_or_else(|| Aim::nowhere(self.phase_name(), self.script.attempt))
     }
 
     /// Waiting in front of the door is the injected `timeout`, not a stall.

@@ -365,12 +365,8 @@ impl LiftExpert {
 
     /// Where it was heading at its last step.
     pub(super) fn aim(&self) -> Aim {
-        self.heading.unwrap_or(Aim {
-            phase: self.phase_name(),
-            attempt: self.script.attempt,
-            tool: None,
-            base: None,
-        })
+        self.heading
+            .unwrap_or_else(|| Aim::nowhere(self.phase_name(), self.script.attempt))
     }
 
     /// Hovering without grasping is the injected `timeout`, not a stall.

@@ -189,6 +189,18 @@ pub(crate) struct Aim {
     pub base: Option<[f32; 2]>,
 }
 
+impl Aim {
+    /// An expert in `phase` that has not stepped yet, so heads nowhere.
+    fn nowhere(phase: &'static str, attempt: u32) -> Self {
+        Self {
+            phase,
+            attempt,
+            tool: None,
+            base: None,
+        }
+    }
+}
+
 /// Seeded Gaussian noise for the linear command, and other seeded draws.
 #[derive(Clone, Debug)]
 pub struct NoiseSource {
