@@ -414,16 +414,9 @@ impl TandemApp {
     /// A policy fitted from the bar, once no episode is open: the dataset moves on to its
     /// next round and the policy drives it (under HG-DAgger if the protocol ran none).
     fn take_fitted_policy(&mut self) {
-        if self.view.has_episode_open() {
+        let Some(fitted) = finished_fit(&self.view, || self.policy_fit.poll(), &mut self.notices)
+        else {
             return;
-        }
-        let fitted = match self.policy_fit.poll() {
-            None => return,
-            Some(Ok(fitted)) => fitted,
-            Some(Err(e)) => {
-                self.notices.error(e);
-                return;
-            }
         };
         self.runner.request(SessionRequest::NextRound);
         self.chooser.policy_text = fitted.path.display().to_string();
@@ -449,16 +442,9 @@ impl TandemApp {
     /// help under robot-gated DAgger), and how its rule was calibrated is said, with a
     /// warning when it could not be.
     fn take_fitted_monitor(&mut self) {
-        if self.view.has_episode_open() {
+        let Some(fitted) = finished_fit(&self.view, || self.monitor_fit.poll(), &mut self.notices)
+        else {
             return;
-        }
-        let fitted = match self.monitor_fit.poll() {
-            None => return,
-            Some(Ok(fitted)) => fitted,
-            Some(Err(e)) => {
-                self.notices.error(e);
-                return;
-            }
         };
         let calibration = fitted.calibration.as_ref();
         self.notices.info(format!(
@@ -758,6 +744,26 @@ impl eframe::App for TandemApp {
         }
         self.finish_frame(&ctx);
         ctx.request_repaint();
+    }
+}
+
+/// A fit's result to act on, taken only between episodes (`poll` is the fit's, called once no
+/// episode is open, so a result waits in its job until then); a fit that failed is said in
+/// an error notice.
+fn finished_fit<T>(
+    view: &SessionView,
+    poll: impl FnOnce() -> Option<Result<T, String>>,
+    notices: &mut Toasts,
+) -> Option<T> {
+    if view.has_episode_open() {
+        return None;
+    }
+    match poll()? {
+        Ok(fitted) => Some(fitted),
+        Err(e) => {
+            notices.error(e);
+            None
+        }
     }
 }
 
