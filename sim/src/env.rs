@@ -213,26 +213,31 @@ impl LoadedRobot {
         if task == TaskKind::Lift
             && let Some(layout) = &self.profile.profile.lift
         {
-            check_lift_reach(&self.description.source, layout)?;
+            check_lift_reach(&self.description, &self.profile.profile, layout)?;
         }
         Ok(())
     }
 }
 
 /// Refuses a lift layout whose measured reach across the table is shorter than the cube,
-/// with the figures.
+/// with the figures, and what the arm's kinematics say of why.
 fn check_lift_reach(
-    urdf: &std::path::Path,
+    description: &RobotDescription,
+    profile: &crate::profile::RobotProfile,
     layout: &crate::task::lift::Layout,
 ) -> Result<(), EnvError> {
     let cube = 2.0 * crate::task::lift::CUBE_HALF;
     match layout.reach {
         Some([near, far]) if far - near < cube => Err(EnvError::TooSmall {
-            file: urdf.to_path_buf(),
+            file: description.source.clone(),
             task: TaskKind::Lift.name(),
             why: format!(
-                "from its home posture its tool, pointing down at the cube's height, reaches only {near:.2}–{far:.2} m from its base, less than the {:.0} mm cube (a [home] in its profile from which the tool can reach down to the table may do)",
-                cube * 1000.0
+                "from its home posture its tool reaches the table only {near:.2}–{far:.2} m from its base, less than the {:.0} mm cube; {}",
+                cube * 1000.0,
+                crate::profile::lift_kinematics(description, profile).unwrap_or_else(|| {
+                    "a [home] in its profile from which the tool can reach down to the table may do"
+                        .to_string()
+                })
             ),
         }),
         _ => Ok(()),

@@ -777,14 +777,30 @@ fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q:
         -Vector::Z,
     ]
     .iter()
-    .map(|&dir| jog(d, tcp, arm, bounds, q, dir, ROOM_M).0)
+    .map(|&dir| jog(d, tcp, arm, bounds, q, dir, ROOM_M, Orientation::Held).0)
     .fold(f32::INFINITY, f32::min)
 }
 
+/// What a [`jog`] does with the tool's orientation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Orientation {
+    /// Holds it, as the teleop controller does.
+    Held,
+    /// Turns it towards pointing down, its yaw kept, as the lift expert does.
+    TurnedDown,
+}
+
+/// How far (rad) a [`jog`] step turns the tool towards pointing down.
+const TURN_PER_STEP: f32 = 0.1;
+
 /// Jogs the tool from `q` along `dir` (a unit vector) by up to `distance` (m), its orientation
-/// held as the teleop controller holds it: damped least-squares steps within the joint
-/// limits, stopped when the motion leaves its line or the tool would go below the base.
-/// How far it went, and the posture it ended in.
+/// as `orientation` says: damped least-squares steps within the joint limits, stopped when
+/// the motion leaves its line or the tool would go below the base. How far it went, and the
+/// posture it ended in.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the robot, its posture and the motion: grouping them would only name the call's arguments twice"
+)]
 fn jog(
     d: &RobotDescription,
     tcp: usize,
@@ -793,6 +809,7 @@ fn jog(
     q: &[f32],
     dir: Vector,
     distance: f32,
+    orientation: Orientation,
 ) -> (f32, Vec<f32>) {
     const STEP: f32 = 0.015;
     let start = tool_pose(d, tcp, arm, q).translation;
@@ -803,26 +820,9 @@ fn jog(
     let steps = (distance / STEP - 1e-3).ceil().max(0.0) as usize;
     for k in 1..=steps {
         let step = (distance - (k - 1) as f32 * STEP).min(STEP);
-        let j = pose_jacobian(d, tcp, arm, &qk);
-        let twist = nalgebra::Vector6::new(dir.x, dir.y, dir.z, 0.0, 0.0, 0.0) * step;
-        let dq = if arm.len() < 6 {
-            // As the controller drives an arm this short: position first.
-            let j = nalgebra::DMatrix::from_fn(6, arm.len(), |r, c| j[(r, c)]);
-            let Some(dq) = crate::control::position_first(&j, &twist, &IkParams::default()) else {
-                break;
-            };
-            dq
-        } else {
-            let jjt = &j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
-            let Some(inverse) = jjt.try_inverse() else {
-                break;
-            };
-            j.transpose() * inverse * twist
+        let Some(next) = jog_step(d, tcp, arm, bounds, &qk, dir * step, orientation) else {
+            break;
         };
-        let mut next = qk.clone();
-        for (k, v) in next.iter_mut().enumerate() {
-            *v = (*v + dq[k]).clamp(bounds[k][0], bounds[k][1]);
-        }
         let p = tool_pose(d, tcp, arm, &next).translation;
         let along = (p - start).dot(dir);
         let off_line = ((p - start) - dir * along).length();
@@ -833,6 +833,44 @@ fn jog(
         qk = next;
     }
     (moved, qk)
+}
+
+/// One least-squares step of [`jog`] from `q`: the tool moved by `linear` (m), its orientation
+/// as `orientation` says, the joints kept within `bounds`. `None` where the solve fails.
+fn jog_step(
+    d: &RobotDescription,
+    tcp: usize,
+    arm: &[usize],
+    bounds: &[[f32; 2]],
+    q: &[f32],
+    linear: Vector,
+    orientation: Orientation,
+) -> Option<Vec<f32>> {
+    let j = pose_jacobian(d, tcp, arm, q);
+    let turn = match orientation {
+        Orientation::Held => Vector::ZERO,
+        Orientation::TurnedDown => {
+            let tool = tool_pose(d, tcp, arm, q).rotation;
+            (crate::robot::pointing_down(crate::robot::yaw_of(tool)) * tool.inverse())
+                .to_scaled_axis()
+                .clamp_length_max(TURN_PER_STEP)
+        }
+    };
+    let twist = nalgebra::Vector6::new(linear.x, linear.y, linear.z, turn.x, turn.y, turn.z);
+    let dq = if arm.len() < 6 {
+        // As the controller drives an arm this short: position first.
+        let j = nalgebra::DMatrix::from_fn(6, arm.len(), |r, c| j[(r, c)]);
+        crate::control::position_first(&j, &twist, &IkParams::default())?
+    } else {
+        let jjt = &j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
+        j.transpose() * jjt.try_inverse()? * twist
+    };
+    Some(
+        q.iter()
+            .enumerate()
+            .map(|(k, v)| (v + dq[k]).clamp(bounds[k][0], bounds[k][1]))
+            .collect(),
+    )
 }
 
 /// Heights (m above the table) the lift's tool works at: the grasp, and the hover above it.
@@ -857,15 +895,24 @@ fn lift_layout(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Op
     let (mut lo, mut hi) = (0.0f32, f32::INFINITY);
     for z in LIFT_HEIGHTS {
         let dz = z - home.z;
-        let (went, at) = jog(d, tcp, arm, &bounds, q, Vector::Z * dz.signum(), dz.abs());
+        let (went, at) = jog(
+            d,
+            tcp,
+            arm,
+            &bounds,
+            q,
+            Vector::Z * dz.signum(),
+            dz.abs(),
+            Orientation::Held,
+        );
         let r = radius(&at);
         if went < dz.abs() - 0.015 {
             // The tool cannot get down to the table in front of the base at all.
             (lo, hi) = (r, r);
             break;
         }
-        let out = jog(d, tcp, arm, &bounds, &at, heading, 1.5).0;
-        let back = jog(d, tcp, arm, &bounds, &at, -heading, r).0;
+        let out = jog(d, tcp, arm, &bounds, &at, heading, 1.5, Orientation::Held).0;
+        let back = jog(d, tcp, arm, &bounds, &at, -heading, r, Orientation::Held).0;
         lo = lo.max(r - back);
         hi = hi.min(r + out);
     }
@@ -910,6 +957,142 @@ fn lift_layout(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Op
         cube_y: [round(centre.y - hy), round(centre.y + hy)],
         reach: Some([round(lo), round(hi.max(lo))]),
     })
+}
+
+/// What the kinematics of `d` under `profile` say about why the lift refused it (its
+/// measured reach across the table shorter than the cube): how high its tool gets pointing
+/// down from its home posture, against the heights the lift works at, and what may help.
+/// `None` for a robot without arm joints or a tool link.
+pub(crate) fn lift_kinematics(d: &RobotDescription, profile: &RobotProfile) -> Option<String> {
+    let tcp = d.link_index(&profile.tcp_link)?;
+    let (tooled, tool) = match &profile.tool_offset {
+        Some(offset) => {
+            let (tooled, tool) = d.with_tool_frame(tcp, offset.pose());
+            (std::borrow::Cow::Owned(tooled), tool)
+        }
+        None => (std::borrow::Cow::Borrowed(d), tcp),
+    };
+    let arm = arm_joints(&tooled, tool);
+    if arm.is_empty() {
+        return None;
+    }
+    let q: Vec<f32> = arm
+        .iter()
+        .map(|&j| {
+            profile
+                .home
+                .get(&tooled.joints[j].name)
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let hover = LIFT_HEIGHTS[1];
+    Some(match highest_pointing_down(&tooled, tool, &arm, &q) {
+        None => format!(
+            "turned to point down from its home posture, the tool does not get down to the cube's height ({:.3} m above the table): a [home] in its profile from which it can may do",
+            LIFT_HEIGHTS[0]
+        ),
+        Some((highest, at_limit)) if highest < hover => format!(
+            "raised pointing down from the cube's height, the tool tilts more than {POINTING_DOWN_TILT} rad from {highest:.3} m above the table up, below the {hover:.3} m the lift hovers at and the {:.3} m it lifts the cube's centre to{}",
+            crate::task::lift::SUCCESS_HEIGHT + CUBE_HALF,
+            if at_limit.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ", with {} (no home posture changes that)",
+                    at_limit.join(", ")
+                )
+            }
+        ),
+        Some((highest, _)) => format!(
+            "raised pointing down from the cube's height, the tool gets {highest:.3} m above the table, but not across {:.0} mm of it: a [home] in its profile nearer the table's middle may do",
+            2000.0 * CUBE_HALF
+        ),
+    })
+}
+
+/// How far (rad) from pointing down the tool may tilt and still count as pointing down: what
+/// the lift expert accepts at its hover point once it has tried for a second.
+const POINTING_DOWN_TILT: f32 = 0.12;
+
+/// How high above the table (m) the tool gets pointing down in front of the base: lowered
+/// from home `q` to the grasp height turning down, then raised as far as it stays within
+/// [`POINTING_DOWN_TILT`] of pointing down; with the joints at a limit where it stopped.
+/// `None` when it cannot point down at the grasp height. This is what tells a user why an arm that reaches the table cannot do the lift
+/// (an SO-100's wrist stops its tool pointing down 11 cm up, below the hover).
+fn highest_pointing_down(
+    d: &RobotDescription,
+    tcp: usize,
+    arm: &[usize],
+    q: &[f32],
+) -> Option<(f32, Vec<String>)> {
+    let bounds: Vec<[f32; 2]> = arm
+        .iter()
+        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
+        .collect();
+    let tilt =
+        |q: &[f32]| (tool_pose(d, tcp, arm, q).rotation * Vector::Z).angle_between(-Vector::Z);
+    let dz = LIFT_HEIGHTS[0] - tool_pose(d, tcp, arm, q).translation.z;
+    let (_, mut at) = jog(
+        d,
+        tcp,
+        arm,
+        &bounds,
+        q,
+        Vector::Z * dz.signum(),
+        dz.abs(),
+        Orientation::TurnedDown,
+    );
+    // Turning down can take a few steps more than the descent.
+    for _ in 0..20 {
+        at = jog_step(
+            d,
+            tcp,
+            arm,
+            &bounds,
+            &at,
+            Vector::ZERO,
+            Orientation::TurnedDown,
+        )?;
+    }
+    let at_grasp = tool_pose(d, tcp, arm, &at).translation.z < LIFT_HEIGHTS[0] + 0.015;
+    if !at_grasp || tilt(&at) > POINTING_DOWN_TILT {
+        return None;
+    }
+    let mut highest = tool_pose(d, tcp, arm, &at).translation.z;
+    loop {
+        let (went, next) = jog(
+            d,
+            tcp,
+            arm,
+            &bounds,
+            &at,
+            Vector::Z,
+            0.005,
+            Orientation::TurnedDown,
+        );
+        if went <= 0.0 || tilt(&next) > POINTING_DOWN_TILT {
+            // The joints that stopped it: at a limit there.
+            let at_limit = arm
+                .iter()
+                .zip(&next)
+                .zip(&bounds)
+                .filter_map(|((&j, &v), &[lo, hi])| {
+                    let name = &d.joints[j].name;
+                    if v <= lo + 1e-3 {
+                        Some(format!("joint `{name}` at its lower limit {lo:.2}"))
+                    } else if v >= hi - 1e-3 {
+                        Some(format!("joint `{name}` at its upper limit {hi:.2}"))
+                    } else {
+                        None
+                    }
+                })
+                .collect();
+            return Some((highest, at_limit));
+        }
+        highest = tool_pose(d, tcp, arm, &next).translation.z;
+        at = next;
+    }
 }
 
 /// The tool pose's Jacobian at `q` by finite differences: rows 0-2 its position, rows 3-5

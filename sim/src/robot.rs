@@ -616,6 +616,12 @@ pub fn yaw_of(rotation: Rotation) -> f32 {
     x.y.atan2(x.x)
 }
 
+/// The tool pointing down (its z axis along −z) with its x axis at `yaw` about the vertical:
+/// how the lift expert holds it, and how a profile's reach is measured.
+pub fn pointing_down(yaw: f32) -> Rotation {
+    Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
+}
+
 /// A rapier shape for a URDF geometry, and the rotation that puts rapier's y-axis shapes on
 /// URDF's z axis. Meshes collide as their convex hull (rapier's triangle meshes do not work
 /// well on moving bodies).

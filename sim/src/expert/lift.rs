@@ -8,6 +8,7 @@ use rapier3d::prelude::*;
 
 use super::{Aim, ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::env::Env;
+use crate::robot::pointing_down as down;
 use crate::task::FailureReason;
 use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
@@ -96,11 +97,6 @@ fn wrist_after(env: &Env, turn: f32) -> Option<(f32, [f32; 2])> {
     let axis = robot.link_pose(env.world(), description.child).rotation * axis;
     let q = robot.joint_positions(env.world())[last];
     Some((q + turn * axis.z, joint.limits))
-}
-
-/// The tool pointing down with this yaw.
-fn down(yaw: f32) -> Rotation {
-    Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
 }
 
 /// Whether the tool points down with the fingers across the cube's faces (`yaw`): within
