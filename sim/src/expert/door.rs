@@ -13,8 +13,13 @@ use crate::task::FailureReason;
 use crate::task::door::{Door, LATCH_RELEASE, OPENING_HALF};
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
 
-/// Where the base stops in front of the door (x of its centre).
+/// Where the built-in mobile arm's base stops in front of the door (x of its centre).
 const STANCE_X: f32 = -0.65;
+/// Where the built-in mobile arm's shoulder (its first arm joint) sits ahead of its base's
+/// centre (m, along the base's x).
+pub const BUILTIN_SHOULDER_AHEAD: f32 = 0.12;
+/// The built-in mobile arm's length (m): its joints' offsets from the shoulder to the tool.
+pub const BUILTIN_ARM_LENGTH: f32 = 1.0897;
 /// The lateral line the base drives through on; the unsafe one hugs the post.
 const THROUGH_Y: f32 = 0.18;
 const UNSAFE_Y: f32 = OPENING_HALF - 0.1;
@@ -43,6 +48,8 @@ pub struct DoorExpert {
     script: Script<Phase>,
     /// Tool pose relative to the base at the home posture, to return to.
     home_in_base: Pose,
+    /// Where the base stops in front of the door (x of its centre): see [`stance_x`].
+    stance_x: f32,
     /// Tool pose relative to the base held while driving through.
     tool_in_base: Option<Pose>,
     /// The sub-task of the last step and the tool pose and base position it steered towards.
@@ -57,6 +64,7 @@ impl DoorExpert {
             noise,
             script: Script::new(Phase::Drive, config.inject),
             home_in_base: base.inverse() * env.tcp_pose(),
+            stance_x: stance_x(env),
             tool_in_base: None,
             heading: None,
         }
@@ -114,9 +122,11 @@ impl DoorExpert {
 
         match self.script.phase {
             Phase::Drive => {
-                drive = go_to(bx, by, byaw, STANCE_X, lever_y);
-                base_target = Some([STANCE_X, lever_y]);
-                if (bx - STANCE_X).abs() < 0.02 && (by - lever_y).abs() < 0.03 && byaw.abs() < 0.03
+                drive = go_to(bx, by, byaw, self.stance_x, lever_y);
+                base_target = Some([self.stance_x, lever_y]);
+                if (bx - self.stance_x).abs() < 0.02
+                    && (by - lever_y).abs() < 0.03
+                    && byaw.abs() < 0.03
                 {
                     self.script
                         .set(if self.config.inject == Some(FailureReason::Timeout) {
@@ -299,6 +309,43 @@ impl DoorExpert {
 /// The base's pose in the world (identity for fixed robots).
 fn base_pose(env: &Env) -> Pose {
     env.robot().link_pose(env.world(), 0)
+}
+
+/// Where the base stops in front of the door (x of its centre) for the robot `env` drives:
+/// [`STANCE_X`] for the built-in mobile arm; for an operator's robot, the stance that puts
+/// its shoulder as far from the door, for its arm's length, as the built-in arm's (an arm
+/// mounted further back on its base, or a shorter one, stops the base nearer the door, so
+/// the lever is in reach).
+pub fn stance_x(env: &Env) -> f32 {
+    if env.profile().is_none() {
+        return STANCE_X;
+    }
+    let (ahead, length) = shoulder_and_length(env);
+    let builtin_shoulder_from_door = -(STANCE_X + BUILTIN_SHOULDER_AHEAD);
+    -builtin_shoulder_from_door * length / BUILTIN_ARM_LENGTH - ahead
+}
+
+/// Where the arm's shoulder (its first arm joint) sits ahead of the base's centre (m, along
+/// the base's x), and the arm's length: the joints' offsets from there to the tool, summed.
+pub fn shoulder_and_length(env: &Env) -> (f32, f32) {
+    let robot = env.robot();
+    let d = &robot.description;
+    let arm = &env.arm().arm_joints;
+    let Some(first) = arm.first().map(|&k| robot.joints()[k].description_index) else {
+        return (0.0, 0.0);
+    };
+    // In the root's (the base's) frame, from the description: the mount is fixed.
+    let shoulder = d.link_pose_at(d.joints[first].parent, |_| 0.0) * d.joints[first].origin;
+    let ahead = shoulder.translation.x;
+    let chain = d.chain_to(env.arm().tcp_link);
+    let length = chain
+        .iter()
+        .filter_map(|&l| l.checked_sub(1))
+        .skip_while(|&j| j != first)
+        .skip(1)
+        .map(|j| d.joints[j].origin.translation.length())
+        .sum();
+    (ahead, length)
 }
 
 /// Unicycle go-to-point: turn towards the goal, drive, then face +x.

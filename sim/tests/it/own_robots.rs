@@ -626,6 +626,61 @@ fn mesh_visuals_draw_in_their_files_colours_unless_the_urdf_names_one() {
 }
 
 #[test]
+fn the_door_stance_of_an_arm_mounted_further_back_puts_the_lever_in_reach() {
+    use tandem_sim::expert::door::{
+        BUILTIN_ARM_LENGTH, BUILTIN_SHOULDER_AHEAD, shoulder_and_length, stance_x,
+    };
+    use tandem_sim::expert::{Expert, ExpertConfig};
+    use tandem_sim::rollout::{Ending, run_expert};
+    // The built-in mobile arm's shoulder and length are what the stance's constants say.
+    let builtin = Env::new(EnvConfig::new(TaskKind::Door, 0)).expect("the built-in door");
+    let (ahead, length) = shoulder_and_length(&builtin);
+    assert!(
+        (ahead - BUILTIN_SHOULDER_AHEAD).abs() < 1e-4 && (length - BUILTIN_ARM_LENGTH).abs() < 1e-4,
+        "the built-in arm's shoulder is {ahead} m ahead of its base, its length {length} m"
+    );
+    // The same robot with its arm mounted 22 cm further back on its base: the base stops nearer
+    // the door (at the built-in's stance, its tool stalled 8-13 cm short of the lever on six
+    // seeds of six).
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text =
+        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
+    let mount = r#"<origin xyz="0.12 0 0.3" rpy="0 0 0"/></joint>"#;
+    assert!(
+        text.contains(mount),
+        "the arm's mount moved in the built-in URDF"
+    );
+    let path = write(
+        dir.path(),
+        "set_back.urdf",
+        &text.replace(mount, r#"<origin xyz="-0.10 0 0.3" rpy="0 0 0"/></joint>"#),
+    );
+    let mut profile = LoadedRobot::load(&path, None)
+        .expect("loads")
+        .profile
+        .profile;
+    profile.base = BaseKind::Mobile;
+    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
+    let mut env =
+        Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
+    let stance = stance_x(&env);
+    assert!(
+        (stance - (stance_x(&builtin) + 0.22)).abs() < 1e-4,
+        "stance {stance} m, the built-in's {}",
+        stance_x(&builtin)
+    );
+    // 7 of seeds 0-9 (45 of 0-49) open the door; none did from the built-in's stance.
+    let opened: Vec<u64> = (0..10)
+        .filter(|&seed| {
+            env.reset(seed).expect("reset");
+            let mut expert = Expert::new(&env, ExpertConfig::default()).expect("expert");
+            run_expert(&mut env, &mut expert, |_| {}).ending == Ending::Success
+        })
+        .collect();
+    assert!(opened.len() >= 6, "opened on seeds {opened:?}");
+}
+
+#[test]
 fn an_operator_s_mobile_manipulator_with_its_profile_drives_the_door_task() {
     use tandem_sim::expert::{Expert, ExpertConfig};
     use tandem_sim::rollout::{Ending, run_expert};
