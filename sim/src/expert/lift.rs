@@ -59,26 +59,51 @@ enum Phase {
 fn grasp_yaw(env: &Env, tool: Rotation, cube: Rotation) -> f32 {
     let tool_yaw = crate::robot::yaw_of(tool);
     let cube_yaw = crate::robot::yaw_of(cube);
+    let nearest = ((tool_yaw - cube_yaw) / std::f32::consts::FRAC_PI_2).round();
+    least_turn(
+        env,
+        tool_yaw,
+        cube_yaw,
+        [0.0, 1.0, -1.0, 2.0, -2.0].map(|dk| nearest + dk),
+    )
+}
+
+/// The yaw across the other pair of the cube's faces from `yaw` (a grasp yaw), turning the
+/// tool least with the wrist clear of its limits: for an approach that could not line up
+/// with the first pair.
+fn other_faces_yaw(env: &Env, tool: Rotation, cube: Rotation, yaw: f32) -> f32 {
+    let cube_yaw = crate::robot::yaw_of(cube);
+    let k = ((yaw - cube_yaw) / std::f32::consts::FRAC_PI_2).round();
+    least_turn(
+        env,
+        crate::robot::yaw_of(tool),
+        cube_yaw,
+        [1.0, -1.0, 3.0, -3.0].map(|dk| k + dk),
+    )
+}
+
+/// Of the yaws `cube_yaw + k·90°` for each `k` of `ks`, the one the tool (at `tool_yaw`)
+/// turns to least whose turn keeps the wrist [`WRIST_ROOM`] from its limits; the first when
+/// none does.
+fn least_turn<const N: usize>(env: &Env, tool_yaw: f32, cube_yaw: f32, ks: [f32; N]) -> f32 {
     let quarter = std::f32::consts::FRAC_PI_2;
-    let nearest = ((tool_yaw - cube_yaw) / quarter).round();
-    let turn = |k: f32| {
-        let yaw = cube_yaw + k * quarter;
-        (
-            yaw,
-            (yaw - tool_yaw + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
-                - std::f32::consts::PI,
-        )
-    };
     let fits = |turn: f32| {
         wrist_after(env, turn)
             .is_none_or(|(q, [lo, hi])| (lo + WRIST_ROOM..=hi - WRIST_ROOM).contains(&q))
     };
-    [0.0, 1.0, -1.0, 2.0, -2.0]
-        .iter()
-        .map(|&dk| turn(nearest + dk))
-        .filter(|&(_, t)| fits(t))
+    ks.iter()
+        .map(|&k| {
+            let yaw = cube_yaw + k * quarter;
+            (yaw, wrap_angle(yaw - tool_yaw))
+        })
+        .filter(|&(_, turn)| fits(turn))
         .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
-        .map_or(cube_yaw + nearest * quarter, |(yaw, _)| yaw)
+        .map_or(cube_yaw + ks[0] * quarter, |(yaw, _)| yaw)
+}
+
+/// `angle` wrapped into [-π, π).
+fn wrap_angle(angle: f32) -> f32 {
+    (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI
 }
 
 /// Room (rad) the wrist keeps from its limits when the expert picks the yaw to grasp at.
@@ -121,9 +146,10 @@ pub struct LiftExpert {
     script: Script<Phase>,
     /// Grasp offset from the cube centre along the tool's x axis for the missed grasp (m).
     miss_offset: f32,
-    /// Quarter turns added to the grasp yaw: an approach that could not turn the fingers to
-    /// the faces in [`APPROACH_TRIES_S`] tries the next pair of faces.
-    turns: u32,
+    /// The grasp yaw relative to the cube's once an approach could not turn the fingers to
+    /// the faces in [`APPROACH_TRIES_S`] and tries the next pair: fixed from then on (added to
+    /// the nearest pair's yaw instead, it moved with the tool and the tool spun after it).
+    faces: Option<f32>,
     /// Grasp point and yaw chosen at the start of the descent.
     grasp: Option<(Vector, f32)>,
     /// The sub-task of the last step and the tool pose it steered towards.
@@ -144,7 +170,7 @@ impl LiftExpert {
             noise,
             script: Script::new(phase, config.inject),
             miss_offset,
-            turns: 0,
+            faces: None,
             grasp: None,
             heading: None,
         }
@@ -202,8 +228,11 @@ impl LiftExpert {
         let cube = task.cube_pose(env.world());
         let cube_height = cube.translation.z - CUBE_HALF;
         let tool_yaw = crate::robot::yaw_of(tcp.rotation);
-        let yaw = grasp_yaw(env, tcp.rotation, cube.rotation)
-            + self.turns as f32 * std::f32::consts::FRAC_PI_2;
+        let cube_yaw = crate::robot::yaw_of(cube.rotation);
+        let yaw = match self.faces {
+            Some(relative) => cube_yaw + relative,
+            None => grasp_yaw(env, tcp.rotation, cube.rotation),
+        };
         let above = |z: f32| Vector::new(cube.translation.x, cube.translation.y, z);
 
         // What this step heads for is the sub-task it starts in (the match may move on).
@@ -227,10 +256,21 @@ impl LiftExpert {
                 if tried && !(close && aligned) {
                     // Not aligned in time (a wrist at its limit, an arm that cannot point
                     // down there): the other pair of faces.
-                    self.turns = (self.turns + 1) % 4;
+                    self.faces = Some(wrap_angle(
+                        other_faces_yaw(env, tcp.rotation, cube.rotation, yaw) - cube_yaw,
+                    ));
                     self.script.set(Phase::Approach);
                 } else if close && aligned && self.script.steps > 3 {
-                    self.grasp = Some((above(cube.translation.z) + offset, yaw));
+                    // Lined up, perhaps with the pair of faces not aimed at (after a second
+                    // `aligned` takes either pair): the descent keeps the pair the fingers are
+                    // across rather than turning them on the way down.
+                    let aimed = wrap_angle(tool_yaw - yaw).abs() < 0.1;
+                    let quarter = std::f32::consts::FRAC_PI_2;
+                    let across = cube_yaw + ((tool_yaw - cube_yaw) / quarter).round() * quarter;
+                    self.grasp = Some((
+                        above(cube.translation.z) + offset,
+                        if aimed { yaw } else { across },
+                    ));
                     self.script.set(Phase::Descend);
                 }
             }

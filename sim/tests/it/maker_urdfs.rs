@@ -113,4 +113,7 @@ fn the_expert_lifts_with_pybullets_panda_on_18_of_20_seeds() {
     };
     let lifted = crate::common::seeds_lifted(&data.join("franka_panda/panda.urdf"), 0..20);
     assert!(lifted.len() >= 18, "lifted on seeds {lifted:?}");
+    // Seed 4's approach cannot line up with the first pair of faces in time: it turns to the
+    // other pair, whose yaw stays put (it timed out when that yaw moved with the tool's).
+    assert!(lifted.contains(&4), "lifted on seeds {lifted:?}");
 }
