@@ -786,7 +786,8 @@ fn room(d: &RobotDescription, tcp: usize, arm: &[usize], bounds: &[[f32; 2]], q:
 enum Orientation {
     /// Holds it, as the teleop controller does.
     Held,
-    /// Turns it towards pointing down, its yaw kept, as the lift expert does.
+    /// Turns it towards pointing down about the vertical it has (its yaw kept), as the lift
+    /// expert turns the tool down.
     TurnedDown,
 }
 
@@ -989,19 +990,15 @@ pub(crate) fn lift_kinematics(d: &RobotDescription, profile: &RobotProfile) -> O
     let hover = LIFT_HEIGHTS[1];
     Some(match highest_pointing_down(&tooled, tool, &arm, &q) {
         None => format!(
-            "turned to point down from its home posture, the tool does not get down to the cube's height ({:.3} m above the table): a [home] in its profile from which it can may do",
+            "turned to point down from its home posture, the tool does not get down to the cube's height ({:.3} m above the table): a [home] in its profile from which it can point down there may do",
             LIFT_HEIGHTS[0]
         ),
-        Some((highest, at_limit)) if highest < hover => format!(
-            "raised pointing down from the cube's height, the tool tilts more than {POINTING_DOWN_TILT} rad from {highest:.3} m above the table up, below the {hover:.3} m the lift hovers at and the {:.3} m it lifts the cube's centre to{}",
-            crate::task::lift::SUCCESS_HEIGHT + CUBE_HALF,
-            if at_limit.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    ", with {} (no home posture changes that)",
-                    at_limit.join(", ")
-                )
+        Some((highest, stop)) if highest < hover => format!(
+            "raised pointing down from the cube's height from this home posture, the tool {} {highest:.3} m above the table, below the {hover:.3} m the lift hovers at",
+            match stop {
+                RiseStop::Tilted =>
+                    format!("tilts more than {POINTING_DOWN_TILT} rad from pointing down above"),
+                RiseStop::CannotRise => "rises no higher than".to_string(),
             }
         ),
         Some((highest, _)) => format!(
@@ -1013,19 +1010,32 @@ pub(crate) fn lift_kinematics(d: &RobotDescription, profile: &RobotProfile) -> O
 
 /// How far (rad) from pointing down the tool may tilt and still count as pointing down: what
 /// the lift expert accepts at its hover point once it has tried for a second.
-const POINTING_DOWN_TILT: f32 = 0.12;
+const POINTING_DOWN_TILT: f32 = crate::expert::lift::ALIGNED_TILT;
 
-/// How high above the table (m) the tool gets pointing down in front of the base: lowered
-/// from home `q` to the grasp height turning down, then raised as far as it stays within
-/// [`POINTING_DOWN_TILT`] of pointing down; with the joints at a limit where it stopped.
-/// `None` when it cannot point down at the grasp height. This is what tells a user why an arm that reaches the table cannot do the lift
-/// (an SO-100's wrist stops its tool pointing down 11 cm up, below the hover).
+/// What ended a [`highest_pointing_down`] rise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RiseStop {
+    /// The tool tilted more than [`POINTING_DOWN_TILT`] from pointing down.
+    Tilted,
+    /// The tool could not rise further (the reach, a joint limit or a failed solve).
+    CannotRise,
+}
+
+/// How high above the table (m) the tool gets pointing down in front of the base, and what
+/// stopped it: lowered from home `q` to the grasp height turning down, then raised as far as
+/// it stays within [`POINTING_DOWN_TILT`] of pointing down. `None` when it does not get
+/// down to the grasp height pointing down. This tells a user why an arm that reaches the
+/// table cannot do the lift (an SO-100's tool tilts away 9.6 cm up, below the hover).
 fn highest_pointing_down(
     d: &RobotDescription,
     tcp: usize,
     arm: &[usize],
     q: &[f32],
-) -> Option<(f32, Vec<String>)> {
+) -> Option<(f32, RiseStop)> {
+    /// Rises of [`RISE_STEP`] tried at most (2 m).
+    const RISES: usize = 400;
+    /// How far (m) each rise goes.
+    const RISE_STEP: f32 = 0.005;
     let bounds: Vec<[f32; 2]> = arm
         .iter()
         .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
@@ -1045,7 +1055,7 @@ fn highest_pointing_down(
     );
     // Turning down can take a few steps more than the descent.
     for _ in 0..20 {
-        at = jog_step(
+        match jog_step(
             d,
             tcp,
             arm,
@@ -1053,14 +1063,17 @@ fn highest_pointing_down(
             &at,
             Vector::ZERO,
             Orientation::TurnedDown,
-        )?;
+        ) {
+            Some(next) => at = next,
+            None => break,
+        }
     }
     let at_grasp = tool_pose(d, tcp, arm, &at).translation.z < LIFT_HEIGHTS[0] + 0.015;
     if !at_grasp || tilt(&at) > POINTING_DOWN_TILT {
         return None;
     }
     let mut highest = tool_pose(d, tcp, arm, &at).translation.z;
-    loop {
+    for _ in 0..RISES {
         let (went, next) = jog(
             d,
             tcp,
@@ -1068,31 +1081,19 @@ fn highest_pointing_down(
             &bounds,
             &at,
             Vector::Z,
-            0.005,
+            RISE_STEP,
             Orientation::TurnedDown,
         );
-        if went <= 0.0 || tilt(&next) > POINTING_DOWN_TILT {
-            // The joints that stopped it: at a limit there.
-            let at_limit = arm
-                .iter()
-                .zip(&next)
-                .zip(&bounds)
-                .filter_map(|((&j, &v), &[lo, hi])| {
-                    let name = &d.joints[j].name;
-                    if v <= lo + 1e-3 {
-                        Some(format!("joint `{name}` at its lower limit {lo:.2}"))
-                    } else if v >= hi - 1e-3 {
-                        Some(format!("joint `{name}` at its upper limit {hi:.2}"))
-                    } else {
-                        None
-                    }
-                })
-                .collect();
-            return Some((highest, at_limit));
+        if went < 1e-4 {
+            return Some((highest, RiseStop::CannotRise));
+        }
+        if tilt(&next) > POINTING_DOWN_TILT {
+            return Some((highest, RiseStop::Tilted));
         }
         highest = tool_pose(d, tcp, arm, &next).translation.z;
         at = next;
     }
+    Some((highest, RiseStop::CannotRise))
 }
 
 /// The tool pose's Jacobian at `q` by finite differences: rows 0-2 its position, rows 3-5

@@ -617,7 +617,8 @@ pub fn yaw_of(rotation: Rotation) -> f32 {
 }
 
 /// The tool pointing down (its z axis along −z) with its x axis at `yaw` about the vertical:
-/// how the lift expert holds it, and how a profile's reach is measured.
+/// how the lift expert holds it, and what a profile's pointing-down height is measured
+/// against.
 pub fn pointing_down(yaw: f32) -> Rotation {
     Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(std::f32::consts::PI)
 }

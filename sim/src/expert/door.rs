@@ -316,13 +316,40 @@ fn base_pose(env: &Env) -> Pose {
 /// its shoulder as far from the door, for its arm's length, as the built-in arm's (an arm
 /// mounted further back on its base, or a shorter one, stops the base nearer the door, so
 /// the lever is in reach).
+///
+/// The base's front stays [`BASE_CLEARANCE`] behind the wall, whatever the arm: a short arm
+/// does not drive its base into the lever.
 pub fn stance_x(env: &Env) -> f32 {
     if env.profile().is_none() {
         return STANCE_X;
     }
     let (ahead, length) = shoulder_and_length(env);
+    if length <= 0.0 {
+        return STANCE_X;
+    }
     let builtin_shoulder_from_door = -(STANCE_X + BUILTIN_SHOULDER_AHEAD);
-    -builtin_shoulder_from_door * length / BUILTIN_ARM_LENGTH - ahead
+    let stance = -builtin_shoulder_from_door * length / BUILTIN_ARM_LENGTH - ahead;
+    stance.min(-BASE_CLEARANCE - base_front(env))
+}
+
+/// How far (m) the base's front stays behind the wall's plane (x = 0) at the stance: the lever
+/// and the frame stand out of it.
+pub const BASE_CLEARANCE: f32 = 0.15;
+
+/// How far (m) the base's colliders reach ahead of its centre, along its x.
+fn base_front(env: &Env) -> f32 {
+    let base = base_pose(env);
+    env.robot()
+        .link_colliders(0)
+        .iter()
+        .filter_map(|&h| env.world().colliders.get(h))
+        .map(|c| {
+            c.shape()
+                .compute_aabb(&(base.inverse() * *c.position()))
+                .maxs
+                .x
+        })
+        .fold(0.0, f32::max)
 }
 
 /// Where the arm's shoulder (its first arm joint) sits ahead of the base's centre (m, along

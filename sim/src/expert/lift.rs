@@ -8,7 +8,7 @@ use rapier3d::prelude::*;
 
 use super::{Aim, ExpertAction, ExpertConfig, NoiseSource, Script, towards, turn_towards};
 use crate::env::Env;
-use crate::robot::pointing_down as down;
+use crate::robot::pointing_down;
 use crate::task::FailureReason;
 use crate::task::lift::{CUBE_HALF, Lift, TABLE_Y};
 use tandem_command::{CommandFrame, GripperCommand, TeleopCommand};
@@ -59,7 +59,7 @@ enum Phase {
 fn grasp_yaw(env: &Env, tool: Rotation, cube: Rotation) -> f32 {
     let tool_yaw = crate::robot::yaw_of(tool);
     let cube_yaw = crate::robot::yaw_of(cube);
-    let nearest = ((tool_yaw - cube_yaw) / std::f32::consts::FRAC_PI_2).round();
+    let nearest = quarter_turns(tool_yaw - cube_yaw);
     least_turn(
         env,
         tool_yaw,
@@ -73,12 +73,12 @@ fn grasp_yaw(env: &Env, tool: Rotation, cube: Rotation) -> f32 {
 /// with the first pair.
 fn other_faces_yaw(env: &Env, tool: Rotation, cube: Rotation, yaw: f32) -> f32 {
     let cube_yaw = crate::robot::yaw_of(cube);
-    let k = ((yaw - cube_yaw) / std::f32::consts::FRAC_PI_2).round();
+    let k = quarter_turns(yaw - cube_yaw);
     least_turn(
         env,
         crate::robot::yaw_of(tool),
         cube_yaw,
-        [1.0, -1.0, 3.0, -3.0].map(|dk| k + dk),
+        [1.0, -1.0].map(|dk| k + dk),
     )
 }
 
@@ -99,6 +99,11 @@ fn least_turn<const N: usize>(env: &Env, tool_yaw: f32, cube_yaw: f32, ks: [f32;
         .filter(|&(_, turn)| fits(turn))
         .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
         .map_or(cube_yaw + ks[0] * quarter, |(yaw, _)| yaw)
+}
+
+/// The whole number of quarter turns nearest `angle` (rad).
+fn quarter_turns(angle: f32) -> f32 {
+    (angle / std::f32::consts::FRAC_PI_2).round()
 }
 
 /// `angle` wrapped into [-π, π).
@@ -124,18 +129,26 @@ fn wrist_after(env: &Env, turn: f32) -> Option<(f32, [f32; 2])> {
     Some((q + turn * axis.z, joint.limits))
 }
 
+/// How far (rad) the tool may tilt from pointing down and still be lined up over the cube
+/// (once the approach has lasted a second; a profile's pointing-down height uses it too).
+pub(crate) const ALIGNED_TILT: f32 = 0.12;
+
 /// Whether the tool points down with the fingers across the cube's faces (`yaw`): within
-/// 0.05 rad, or, once the approach has lasted a second, within 0.12 rad of pointing down
+/// 0.05 rad, or, once the approach has lasted a second, within [`ALIGNED_TILT`] of pointing down
 /// and 0.1 rad of the yaw (what an arm of five joints gets to: it cannot hold every
 /// orientation everywhere).
 fn aligned(tool: Rotation, yaw: f32, steps: u32) -> bool {
-    if (down(yaw) * tool.inverse()).to_scaled_axis().length() < 0.05 {
+    if (pointing_down(yaw) * tool.inverse())
+        .to_scaled_axis()
+        .length()
+        < 0.05
+    {
         return true;
     }
     let tilt = (tool * Vector::Z).angle_between(-Vector::Z);
     let quarter = std::f32::consts::FRAC_PI_2;
     let yaw_error = (crate::robot::yaw_of(tool) - yaw).rem_euclid(quarter);
-    steps > 20 && tilt < 0.12 && yaw_error.min(quarter - yaw_error) < 0.1
+    steps > 20 && tilt < ALIGNED_TILT && yaw_error.min(quarter - yaw_error) < 0.1
 }
 
 /// The scripted `lift` expert.
@@ -264,9 +277,11 @@ impl LiftExpert {
                     // Lined up, perhaps with the pair of faces not aimed at (after a second
                     // `aligned` takes either pair): the descent keeps the pair the fingers are
                     // across rather than turning them on the way down.
-                    let aimed = wrap_angle(tool_yaw - yaw).abs() < 0.1;
-                    let quarter = std::f32::consts::FRAC_PI_2;
-                    let across = cube_yaw + ((tool_yaw - cube_yaw) / quarter).round() * quarter;
+                    // (An injected missed grasp keeps its aim: its offset is along that yaw.)
+                    let aimed = wrap_angle(tool_yaw - yaw).abs() < 0.1
+                        || self.script.injecting(FailureReason::MissedGrasp);
+                    let across =
+                        cube_yaw + quarter_turns(tool_yaw - cube_yaw) * std::f32::consts::FRAC_PI_2;
                     self.grasp = Some((
                         above(cube.translation.z) + offset,
                         if aimed { yaw } else { across },
@@ -378,13 +393,13 @@ impl LiftExpert {
         self.heading = Some(Aim {
             phase: heading_phase,
             attempt: heading_attempt,
-            tool: Some(Pose::from_parts(target, down(target_yaw))),
+            tool: Some(Pose::from_parts(target, pointing_down(target_yaw))),
             base: None,
         });
         let linear = self
             .noise
             .perturb(towards(tcp.translation, target, GAIN, SPEED));
-        let angular = turn_towards(tcp.rotation, down(target_yaw), 4.0, 1.5);
+        let angular = turn_towards(tcp.rotation, pointing_down(target_yaw), 4.0, 1.5);
         let command = TeleopCommand {
             linear: linear.to_array(),
             angular: angular.to_array(),

@@ -139,26 +139,24 @@ fn the_lift_refuses_the_so_arms_saying_how_high_their_tools_point_down() {
     let Some(robots) = robots_or_skip() else {
         return;
     };
-    for name in ["so100", "so101"] {
+    // How high each tool rises pointing down from the cube's height (m above the table),
+    // measured from its inferred home: below the lift's 13.5 cm hover.
+    for (name, measured) in [("so100", 0.096), ("so101", 0.094)] {
         let urdf = robots.join(format!("so_arm_description/urdf/{name}.urdf"));
         let refused = Env::for_choice(TaskKind::Lift, &RobotChoice::urdf(&urdf), 0)
             .err()
             .expect("refused")
             .to_string();
-        // The height the tool stops pointing down at, which the refusal names: below the
-        // lift's 13.5 cm hover, above the 3.5 cm the tool grasps at (the wrist's limit keeps
-        // these arms from pointing down higher up, whatever their home posture).
         let height: f32 = refused
-            .split(" rad from ")
+            .split("rises no higher than ")
             .nth(1)
             .and_then(|rest| rest.split(' ').next())
             .and_then(|v| v.parse().ok())
             .unwrap_or_else(|| panic!("{name}: no height in {refused}"));
         assert!(
             refused.contains("cannot do the lift task")
-                && refused.contains("tilts more than")
-                && refused.contains("0.135 m the lift hovers at")
-                && (0.035..0.135).contains(&height),
+                && refused.contains("below the 0.135 m the lift hovers at")
+                && (height - measured).abs() < 0.005,
             "{name}: {refused}"
         );
     }
