@@ -681,6 +681,55 @@ fn the_door_stance_of_an_arm_mounted_further_back_puts_the_lever_in_reach() {
 }
 
 #[test]
+fn the_door_stance_of_a_short_arm_keeps_its_base_behind_the_wall() {
+    use tandem_sim::expert::door::{
+        BASE_CLEARANCE, BUILTIN_ARM_LENGTH, BUILTIN_SHOULDER_AHEAD, shoulder_and_length, stance_x,
+    };
+    let builtin = Env::new(EnvConfig::new(TaskKind::Door, 0)).expect("the built-in door");
+    // The built-in mobile arm's URDF with its shoulder, upper arm and forearm shortened to
+    // 5 cm each: for an arm that short, the shoulder's distance from the door would put the
+    // base's front (25 cm ahead of its centre) nearer the wall than BASE_CLEARANCE; the
+    // stance keeps it that far behind instead.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut text =
+        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
+    for (long, short) in [
+        (r#"<origin xyz="0 0 0.333""#, r#"<origin xyz="0 0 0.05""#),
+        (r#"<origin xyz="0 -0.316 0""#, r#"<origin xyz="0 -0.05 0""#),
+        (
+            r#"<origin xyz="-0.0825 0.384 0""#,
+            r#"<origin xyz="-0.0825 0.05 0""#,
+        ),
+    ] {
+        assert!(
+            text.contains(long),
+            "the built-in URDF no longer has {long}"
+        );
+        text = text.replacen(long, short, 1);
+    }
+    let path = write(dir.path(), "short_arm.urdf", &text);
+    let mut profile = LoadedRobot::load(&path, None)
+        .expect("loads")
+        .profile
+        .profile;
+    profile.base = BaseKind::Mobile;
+    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
+    let env = Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
+    let (ahead, length) = shoulder_and_length(&env);
+    let builtin_shoulder_from_door = -(stance_x(&builtin) + BUILTIN_SHOULDER_AHEAD);
+    let unclamped = -builtin_shoulder_from_door * length / BUILTIN_ARM_LENGTH - ahead;
+    assert!(
+        unclamped + 0.25 > -BASE_CLEARANCE,
+        "an arm of {length} m is not short enough to need the clamp: {unclamped} m"
+    );
+    let stance = stance_x(&env);
+    assert!(
+        (stance - (-BASE_CLEARANCE - 0.25)).abs() < 1e-3,
+        "stance {stance} m for a base 0.25 m long ahead of its centre"
+    );
+}
+
+#[test]
 fn an_operator_s_mobile_manipulator_with_its_profile_drives_the_door_task() {
     use tandem_sim::expert::{Expert, ExpertConfig};
     use tandem_sim::rollout::{Ending, run_expert};
