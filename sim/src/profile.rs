@@ -406,13 +406,7 @@ pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
     };
     let arm = arm_joints(d, tcp);
     // The home posture is scored on the tool point itself.
-    let (tooled, tool) = match tool_offset {
-        Some(offset) => {
-            let (tooled, tool) = d.with_tool_frame(tcp, offset);
-            (std::borrow::Cow::Owned(tooled), tool)
-        }
-        None => (std::borrow::Cow::Borrowed(d), tcp),
-    };
+    let (tooled, tool) = with_tool(d, tcp, tool_offset);
     let home = if arm.is_empty() {
         notes.push("home: no arm joints between the root and the tool".to_string());
         BTreeMap::new()
@@ -425,13 +419,7 @@ pub fn infer(d: &RobotDescription) -> (RobotProfile, Vec<String>) {
             .collect()
     };
     let lift = (base == BaseKind::Fixed && !arm.is_empty())
-        .then(|| {
-            let q: Vec<f32> = arm
-                .iter()
-                .map(|&j| home.get(&d.joints[j].name).copied().unwrap_or(0.0))
-                .collect();
-            lift_layout(&tooled, tool, &arm, &q)
-        })
+        .then(|| lift_layout(&tooled, tool, &arm, &home_posture(d, &arm, &home)))
         .flatten();
     if let Some(layout) = &lift {
         notes.push(format!(
@@ -670,6 +658,37 @@ fn infer_tcp(
     (far_end, false)
 }
 
+/// The description with the tool point `offset` from link `tcp` as a link of its own (the
+/// profile's tool point), and that link; `d` itself without an offset.
+fn with_tool(
+    d: &RobotDescription,
+    tcp: usize,
+    offset: Option<Pose>,
+) -> (std::borrow::Cow<'_, RobotDescription>, usize) {
+    match offset {
+        Some(offset) => {
+            let (tooled, tool) = d.with_tool_frame(tcp, offset);
+            (std::borrow::Cow::Owned(tooled), tool)
+        }
+        None => (std::borrow::Cow::Borrowed(d), tcp),
+    }
+}
+
+/// The arm joints' positions in a home posture (joint name → position; a joint not named
+/// at zero).
+fn home_posture(d: &RobotDescription, arm: &[usize], home: &BTreeMap<String, f32>) -> Vec<f32> {
+    arm.iter()
+        .map(|&j| home.get(&d.joints[j].name).copied().unwrap_or(0.0))
+        .collect()
+}
+
+/// The arm joints' limits, in order (a joint without limits held at zero).
+fn arm_bounds(d: &RobotDescription, arm: &[usize]) -> Vec<[f32; 2]> {
+    arm.iter()
+        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
+        .collect()
+}
+
 /// The movable, non-mimic joints from the root to `tcp`, in order.
 fn arm_joints(d: &RobotDescription, tcp: usize) -> Vec<usize> {
     d.chain_to(tcp)
@@ -692,10 +711,7 @@ fn tool_pose(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Pose
 /// few, the one with the most room to jog the tool in its worst direction (a "ready"
 /// posture).
 fn infer_home(d: &RobotDescription, tcp: usize, arm: &[usize]) -> (Vec<f32>, String) {
-    let bounds: Vec<[f32; 2]> = arm
-        .iter()
-        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
-        .collect();
+    let bounds = arm_bounds(d, arm);
     let reach: f32 = d
         .chain_to(tcp)
         .iter()
@@ -886,10 +902,7 @@ const REACH_MARGIN: f32 = 0.03;
 /// twice as wide, every corner inside the reach. `None` when the built-in region is in
 /// reach.
 fn lift_layout(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Option<Layout> {
-    let bounds: Vec<[f32; 2]> = arm
-        .iter()
-        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
-        .collect();
+    let bounds = arm_bounds(d, arm);
     let home = tool_pose(d, tcp, arm, q).translation;
     let heading = Vector::new(home.x, home.y, 0.0).normalize_or(Vector::X);
     let radius = |q: &[f32]| tool_pose(d, tcp, arm, q).translation.dot(heading);
@@ -966,27 +979,12 @@ fn lift_layout(d: &RobotDescription, tcp: usize, arm: &[usize], q: &[f32]) -> Op
 /// `None` for a robot without arm joints or a tool link.
 pub(crate) fn lift_kinematics(d: &RobotDescription, profile: &RobotProfile) -> Option<String> {
     let tcp = d.link_index(&profile.tcp_link)?;
-    let (tooled, tool) = match &profile.tool_offset {
-        Some(offset) => {
-            let (tooled, tool) = d.with_tool_frame(tcp, offset.pose());
-            (std::borrow::Cow::Owned(tooled), tool)
-        }
-        None => (std::borrow::Cow::Borrowed(d), tcp),
-    };
+    let (tooled, tool) = with_tool(d, tcp, profile.tool_offset.as_ref().map(ToolOffset::pose));
     let arm = arm_joints(&tooled, tool);
     if arm.is_empty() {
         return None;
     }
-    let q: Vec<f32> = arm
-        .iter()
-        .map(|&j| {
-            profile
-                .home
-                .get(&tooled.joints[j].name)
-                .copied()
-                .unwrap_or(0.0)
-        })
-        .collect();
+    let q = home_posture(&tooled, &arm, &profile.home);
     let hover = LIFT_HEIGHTS[1];
     Some(match highest_pointing_down(&tooled, tool, &arm, &q) {
         None => format!(
@@ -1036,10 +1034,7 @@ fn highest_pointing_down(
     const RISES: usize = 400;
     /// How far (m) each rise goes.
     const RISE_STEP: f32 = 0.005;
-    let bounds: Vec<[f32; 2]> = arm
-        .iter()
-        .map(|&j| limits(&d.joints[j].kind).unwrap_or([0.0, 0.0]))
-        .collect();
+    let bounds = arm_bounds(d, arm);
     let tilt =
         |q: &[f32]| (tool_pose(d, tcp, arm, q).rotation * Vector::Z).angle_between(-Vector::Z);
     let dz = LIFT_HEIGHTS[0] - tool_pose(d, tcp, arm, q).translation.z;

@@ -625,6 +625,29 @@ fn mesh_visuals_draw_in_their_files_colours_unless_the_urdf_names_one() {
     assert_eq!(colours("painted"), vec![[0.0, 1.0, 0.0, 1.0]; 2]);
 }
 
+/// The built-in mobile arm's URDF with each `(from, to)` edit made once (each `from` must be
+/// there), written to `dir/name` with a profile beside it that says its base drives: an
+/// operator's mobile manipulator built differently.
+fn mobile_arm_edited(dir: &Path, name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text =
+        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
+    for (from, to) in edits {
+        assert!(
+            text.contains(from),
+            "the built-in URDF no longer has {from}"
+        );
+        text = text.replacen(from, to, 1);
+    }
+    let path = write(dir, name, &text);
+    let mut profile = LoadedRobot::load(&path, None)
+        .expect("loads")
+        .profile
+        .profile;
+    profile.base = BaseKind::Mobile;
+    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
+    path
+}
+
 #[test]
 fn the_door_stance_of_an_arm_mounted_further_back_puts_the_lever_in_reach() {
     use tandem_sim::expert::door::{
@@ -643,24 +666,14 @@ fn the_door_stance_of_an_arm_mounted_further_back_puts_the_lever_in_reach() {
     // the door (at the built-in's stance, its tool stalled 8-13 cm short of the lever on six
     // seeds of six).
     let dir = tempfile::tempdir().expect("tempdir");
-    let text =
-        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
-    let mount = r#"<origin xyz="0.12 0 0.3" rpy="0 0 0"/></joint>"#;
-    assert!(
-        text.contains(mount),
-        "the arm's mount moved in the built-in URDF"
-    );
-    let path = write(
+    let path = mobile_arm_edited(
         dir.path(),
         "set_back.urdf",
-        &text.replace(mount, r#"<origin xyz="-0.10 0 0.3" rpy="0 0 0"/></joint>"#),
+        &[(
+            r#"<origin xyz="0.12 0 0.3" rpy="0 0 0"/></joint>"#,
+            r#"<origin xyz="-0.10 0 0.3" rpy="0 0 0"/></joint>"#,
+        )],
     );
-    let mut profile = LoadedRobot::load(&path, None)
-        .expect("loads")
-        .profile
-        .profile;
-    profile.base = BaseKind::Mobile;
-    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
     let mut env =
         Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
     let stance = stance_x(&env);
@@ -691,29 +704,18 @@ fn the_door_stance_of_a_short_arm_keeps_its_base_behind_the_wall() {
     // base's front (25 cm ahead of its centre) nearer the wall than BASE_CLEARANCE; the
     // stance keeps it that far behind instead.
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut text =
-        std::fs::read_to_string(BuiltinRobot::MobileArm.urdf_path()).expect("the robot's URDF");
-    for (long, short) in [
-        (r#"<origin xyz="0 0 0.333""#, r#"<origin xyz="0 0 0.05""#),
-        (r#"<origin xyz="0 -0.316 0""#, r#"<origin xyz="0 -0.05 0""#),
-        (
-            r#"<origin xyz="-0.0825 0.384 0""#,
-            r#"<origin xyz="-0.0825 0.05 0""#,
-        ),
-    ] {
-        assert!(
-            text.contains(long),
-            "the built-in URDF no longer has {long}"
-        );
-        text = text.replacen(long, short, 1);
-    }
-    let path = write(dir.path(), "short_arm.urdf", &text);
-    let mut profile = LoadedRobot::load(&path, None)
-        .expect("loads")
-        .profile
-        .profile;
-    profile.base = BaseKind::Mobile;
-    std::fs::write(profile_path_for(&path), profile.to_toml()).expect("write the profile");
+    let path = mobile_arm_edited(
+        dir.path(),
+        "short_arm.urdf",
+        &[
+            (r#"<origin xyz="0 0 0.333""#, r#"<origin xyz="0 0 0.05""#),
+            (r#"<origin xyz="0 -0.316 0""#, r#"<origin xyz="0 -0.05 0""#),
+            (
+                r#"<origin xyz="-0.0825 0.384 0""#,
+                r#"<origin xyz="-0.0825 0.05 0""#,
+            ),
+        ],
+    );
     let env = Env::for_choice(TaskKind::Door, &RobotChoice::urdf(&path), 0).expect("drives door");
     let (ahead, length) = shoulder_and_length(&env);
     let builtin_shoulder_from_door = -(stance_x(&builtin) + BUILTIN_SHOULDER_AHEAD);
