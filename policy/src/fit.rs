@@ -19,6 +19,7 @@ use tandem_episode::ActionSource;
 use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::features::FeatureSpec;
 use tandem_monitor::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer};
+use tandem_sim::task::TaskKind;
 
 use crate::networks::Networks;
 
@@ -56,21 +57,34 @@ pub struct FitConfig {
     pub members: usize,
 }
 
-/// Networks each round of a DAgger loop fits (`tandem dagger`, `bench dagger`, the window's
-/// **Fit policy**): one, where a fit of demos alone takes [`FitConfig::default`]'s five. A
-/// loop of ensembles strays less often and in fewer ways, so its corrections cover fewer of
-/// the states a policy strays into and teach less: on lift (`tandem bench dagger --tasks
-/// lift`, seeds 0, 1000, 2000, 3000) four HG-DAgger rounds of one network lifted on 92, 98,
-/// 98 and 92 % of the held-out seeds, of five on 92, 70, 72 and 76 %; five networks fitted
-/// on the one-network loop's data 88–94 %, one network on the five-network loop's data (seed
-/// 1000) 56 %.
-pub const LOOP_MEMBERS: usize = 1;
+/// Networks each round of a DAgger loop on `task` fits (`tandem dagger`, `bench dagger`,
+/// the window's **Fit policy**, bench monitor's loop), where a fit of demos alone takes
+/// [`FitConfig::default`]'s five. Measured with `tandem bench dagger --tasks T --seed S
+/// --members M` (S = 0, 1000, 2000, 3000; four HG-DAgger rounds; held-out success on 50
+/// seeds; behaviour cloning on as many labelled steps fits as many networks):
+///
+/// - lift: one. One network lifted on 90, 98, 92 and 80 % (behaviour cloning 98, 86, 90,
+///   100 %), five on 94, 82, 100 and 98 % (98, 94, 94, 96 %): no better, five times the fit.
+///   Before the policies read the gripper's opening five did worse (92, 70, 72, 76 %
+///   against 92, 98, 98, 92 %): a loop of ensembles strayed in fewer ways and its
+///   corrections taught less.
+/// - door: five. One network's success swung with its seed more than with its data (seed
+///   2000, rounds 0 → 4: 8, 58, 22, 50, 34 %): after four rounds one network opened 70, 46,
+///   34 and 74 % of the doors (behaviour cloning 40, 66, 44, 36 %), five 78, 86, 78 and
+///   70 % (72, 70, 88, 60 %).
+pub fn loop_members(task: TaskKind) -> usize {
+    match task {
+        TaskKind::Lift => 1,
+        TaskKind::Door => 5,
+    }
+}
 
 impl FitConfig {
-    /// The settings of a DAgger loop's fits: the defaults with [`LOOP_MEMBERS`] networks.
-    pub fn for_loop() -> Self {
+    /// The settings of a DAgger loop's fits on `task`: the defaults with
+    /// [`loop_members`] networks.
+    pub fn for_loop(task: TaskKind) -> Self {
         Self {
-            members: LOOP_MEMBERS,
+            members: loop_members(task),
             ..Self::default()
         }
     }

@@ -44,11 +44,12 @@ pub struct BenchDaggerArgs {
     /// Gradient steps of each fit.
     #[arg(long, default_value_t = FitConfig::default().steps)]
     steps: usize,
-    /// Networks each round fits from as many seeds, whose actions the policy averages: one
-    /// by default (a loop of ensembles strays in fewer ways, and its corrections teach less;
-    /// `tandem policy fit` on demos alone fits five).
-    #[arg(long, default_value_t = tandem_policy::fit::LOOP_MEMBERS, value_parser = parse_members)]
-    members: usize,
+    /// Networks each round fits from as many seeds, whose actions the policy averages
+    /// (default: the task's, one on lift, five on door: a lift loop of ensembles strays in
+    /// fewer ways and its corrections teach less, one network's door success swings with its
+    /// seed; `tandem policy fit` on demos alone fits five).
+    #[arg(long, value_parser = parse_members)]
+    members: Option<usize>,
     /// Where the episodes and policies go (`DIR/TASK/dagger`, `DIR/TASK/bc`); a temporary
     /// folder, removed afterwards, when not given.
     #[arg(long)]
@@ -62,6 +63,8 @@ pub struct BenchDaggerArgs {
 #[derive(Debug, serde::Serialize)]
 struct TaskFigures {
     task: String,
+    /// Networks every fit of the task fitted (the loop's and behaviour cloning's).
+    members: usize,
     /// The loop's rounds.
     rounds: Vec<Round>,
     /// Plain demos behaviour cloning was given: as many labelled steps as the last round's.
@@ -104,6 +107,7 @@ pub fn run(args: BenchDaggerArgs) -> anyhow::Result<()> {
             calibration_seed: DaggerArgs::CALIBRATION_SEED,
         };
         eprintln!("{}: the loop", task.name());
+        let members = loop_args.members();
         let rounds = run_loop(&loop_args, true)?;
         let (Some(first), Some(last)) = (rounds.first(), rounds.last()) else {
             anyhow::bail!("{}: the loop ran no round", task.name());
@@ -130,6 +134,7 @@ pub fn run(args: BenchDaggerArgs) -> anyhow::Result<()> {
         let bc = bc.first().context("behaviour cloning ran no round")?;
         all.push(TaskFigures {
             task: task.name().to_string(),
+            members,
             bc_demos,
             bc_labelled_steps: bc.labelled_steps_so_far,
             bc_success_rate: bc.success_rate,
@@ -175,7 +180,12 @@ fn print_table(args: &BenchDaggerArgs, all: &[TaskFigures]) {
                 )
             })
             .collect();
-        println!("{}", task.task);
+        println!(
+            "{} ({} network{} a fit)",
+            task.task,
+            task.members,
+            if task.members == 1 { "" } else { "s" }
+        );
         println!("  dagger  {}", per_round.join(" · "));
         println!(
             "  bc      {} demos ({} labelled): {:.0}%",

@@ -235,7 +235,7 @@ fn bench_learned(
         jobs: 2,
         steps: tandem_policy::fit::FitConfig::default().steps,
         weight_interventions: 1.0,
-        members: tandem_policy::fit::LOOP_MEMBERS,
+        members: None,
         json: None,
         calibration_episodes: DaggerArgs::CALIBRATION_EPISODES,
         calibration_seed: DaggerArgs::CALIBRATION_SEED,

@@ -73,11 +73,12 @@ pub struct DaggerArgs {
     /// How much more a human's intervention step counts than a demonstration step.
     #[arg(long, default_value_t = 1.0)]
     pub weight_interventions: f32,
-    /// Networks each round fits from as many seeds, whose actions the policy averages: one
-    /// by default (a loop of ensembles strays in fewer ways, and its corrections teach less;
-    /// `tandem policy fit` on demos alone fits five).
-    #[arg(long, default_value_t = tandem_policy::fit::LOOP_MEMBERS, value_parser = parse_members)]
-    pub members: usize,
+    /// Networks each round fits from as many seeds, whose actions the policy averages
+    /// (default: the task's, one on lift, five on door: a lift loop of ensembles strays in
+    /// fewer ways and its corrections teach less, one network's door success swings with its
+    /// seed; `tandem policy fit` on demos alone fits five).
+    #[arg(long, value_parser = parse_members)]
+    pub members: Option<usize>,
     /// Also write the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -101,6 +102,13 @@ impl DaggerArgs {
     pub const CALIBRATION_EPISODES: u64 = 40;
     /// The first calibration seed by default: between the training and the held-out seeds.
     pub const CALIBRATION_SEED: u64 = 60_000;
+
+    /// Networks each round fits: `--members`, or the task's
+    /// ([`tandem_policy::fit::loop_members`]).
+    pub fn members(&self) -> usize {
+        self.members
+            .unwrap_or_else(|| tandem_policy::fit::loop_members(self.task))
+    }
 
     /// The calibration rollouts' seeds, refused where they meet the training or the
     /// held-out seeds (a rule chosen on the episodes it is judged on would flatter it).
@@ -253,7 +261,7 @@ pub fn run_loop(args: &DaggerArgs, verbose: bool) -> anyhow::Result<Vec<Round>> 
         let config = FitConfig {
             steps: args.steps,
             weight_interventions: args.weight_interventions,
-            members: args.members,
+            members: args.members(),
             seed: u64::from(round),
             ..FitConfig::default()
         };
@@ -561,5 +569,37 @@ pub fn print_table(rounds: &[Round]) {
             100.0 * r.success_rate,
             r.mean_steps
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::DaggerArgs;
+
+    /// `tandem dagger`'s options alone.
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: DaggerArgs,
+    }
+
+    fn members(line: &[&str]) -> usize {
+        let argv = ["dagger", "--out", "runs"].iter().chain(line);
+        Cli::try_parse_from(argv)
+            .expect("the options parse")
+            .args
+            .members()
+    }
+
+    /// Without `--members` a loop fits the task's networks a round: one on lift, five on
+    /// door; `--members` overrides either.
+    #[test]
+    fn a_loop_fits_the_tasks_networks_unless_told_how_many() {
+        assert_eq!(members(&["--task", "lift"]), 1);
+        assert_eq!(members(&["--task", "door"]), 5);
+        assert_eq!(members(&["--task", "door", "--members", "2"]), 2);
+        assert_eq!(members(&["--task", "lift", "--members", "3"]), 3);
     }
 }

@@ -502,7 +502,10 @@ impl TandemApp {
                     self.evaluation.open_dialog(&monitor.path, &folder);
                 }
             }
-            ChooserAction::FitPolicy => self.policy_fit.start(&self.view.dataset, self.view.round),
+            ChooserAction::FitPolicy => {
+                self.policy_fit
+                    .start(&self.view.dataset, self.view.round, self.view.task);
+            }
             ChooserAction::FitMonitor(kind) => {
                 self.monitor_fit
                     .start(&self.view.dataset, kind, self.view.round)

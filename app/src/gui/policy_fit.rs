@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use tandem_policy::fit::{FitConfig, FitStage, fit_folders};
+use tandem_sim::task::TaskKind;
 
 use super::fit_job::FitJob;
 
@@ -37,12 +38,13 @@ impl PolicyFit {
         self.job.is_running()
     }
 
-    /// Starts fitting on the episodes of `dataset` (its subfolders are not read), writing
-    /// [`Self::output`]; a fit already running is left to finish.
-    pub fn start(&mut self, dataset: &Path, round: u32) {
+    /// Starts fitting on the episodes of `dataset` (its subfolders are not read) with the
+    /// loop's networks for `task` ([`FitConfig::for_loop`]), writing [`Self::output`]; a fit
+    /// already running is left to finish.
+    pub fn start(&mut self, dataset: &Path, round: u32, task: TaskKind) {
         let (folder, out) = (dataset.to_path_buf(), Self::output(dataset, round));
         self.job.start("fitting a policy", move |report| {
-            let fitted = fit_folders(&[folder], &out, &FitConfig::for_loop(), report)
+            let fitted = fit_folders(&[folder], &out, &FitConfig::for_loop(task), report)
                 .map_err(|e| format!("fitting a policy: {e}"))?;
             let figure = |name: &str| fitted.manifest.provenance.figures.get(name).copied();
             Ok(FittedPolicy {

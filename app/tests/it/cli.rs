@@ -564,7 +564,7 @@ fn the_dagger_loop_writes_rounds_whose_policies_load_and_fit_refuses_what_teache
         assert!(folder.join("round.json").is_file(), "{round}");
         assert!(folder.join("policy.policy.json").is_file(), "{round}");
         assert!(!episodes_in(&folder.join("episodes")).is_empty(), "{round}");
-        // A loop fits one network a round (an ensemble's corrections taught less).
+        // A lift loop fits one network a round (`loop_members`).
         let text = std::fs::read_to_string(folder.join("policy.policy.json")).expect("policy");
         let manifest: serde_json::Value = serde_json::from_str(&text).expect("JSON");
         assert!(manifest["model"]["mlp"]["weights"].is_string(), "{text}");
@@ -735,6 +735,9 @@ fn bench_dagger_sets_the_rounds_against_behaviour_cloning_on_as_many_labelled_st
     let text = std::fs::read_to_string(&json).expect("the figures");
     let figures: Vec<serde_json::Value> = serde_json::from_str(&text).expect("JSON");
     let lift = &figures[0];
+    // Lift's fits are one network each, the loop's and behaviour cloning's alike.
+    assert_eq!(lift["members"], 1, "{text}");
+    assert!(shown.contains("lift (1 network a fit)"), "{shown}");
     let rounds = lift["rounds"].as_array().expect("rounds");
     assert_eq!(rounds.len(), 2);
     let last = rounds[1]["labelled_steps_so_far"]

@@ -775,7 +775,7 @@ fn a_gripper_network_that_does_not_fit_its_manifest_is_refused_naming_the_file()
     let demos = record_demos(dir.path(), 1);
     let config = FitConfig {
         steps: 20,
-        ..FitConfig::for_loop()
+        ..FitConfig::for_loop(TaskKind::Lift)
     };
     let path = dir.path().join("p.policy.json");
     tandem_policy::fit::fit_folders(&[demos], &path, &config, |_| {}).expect("the policy fits");
