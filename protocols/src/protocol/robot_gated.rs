@@ -6,7 +6,13 @@
 //! monitor's own return condition (its δ_r and β_r, `MonitorSample::may_return`), otherwise
 //! the monitor no longer alarms and the actions agree (`‖a_r − a_h‖² < return_agreement`).
 //!
-//! Without a monitor the robot never asks; the human may still take over at any time.
+//! Without a monitor the robot never asks; the human may still take over at any time, and a
+//! takeover nobody asked for is the human's until they hand back, as under HG-DAgger: the
+//! return rule answers the robot's requests only. (Applied to every takeover it handed
+//! control back in the middle of a correction, as soon as the policy agreed with the
+//! corrector for half a second; the policy strayed again, and `tandem bench dagger --tasks
+//! door --protocol robot-gated` fell from 76 % after the demos to 0 % after four rounds,
+//! where it now reaches 80 %.)
 //! `/monitor` is written on every step the monitor ran. Reward as for demos.
 
 use std::collections::BTreeMap;
@@ -55,6 +61,9 @@ pub struct RobotGated {
     last: Option<MonitorSample>,
     /// Steps the return rule has held.
     agreeing: u32,
+    /// The human's takeover answers a help request (only then may the return rule hand
+    /// control back).
+    answering: bool,
     step: u32,
     status: ProtocolStatus,
 }
@@ -68,6 +77,7 @@ impl RobotGated {
             asking: None,
             last: None,
             agreeing: 0,
+            answering: false,
             step: 0,
             status: ProtocolStatus::default(),
         }
@@ -107,13 +117,16 @@ impl Protocol for RobotGated {
         if let Some(event) = switch {
             if event.0 == EventKind::Takeover {
                 self.status.interventions += 1;
+                self.answering = self.asking.is_some();
                 self.asking = None;
             }
             self.status.switched_at = Some(self.step);
             events.push(event);
         }
-        // The return rule: no alarm any more and the actions agree, for a while.
+        // The return rule, for help the robot asked for: no alarm any more and the actions
+        // agree, for a while.
         if self.gate.human.is_some()
+            && self.answering
             && let (Some(policy), Some(human)) = (proposals.policy, proposals.human)
         {
             let disagreement: f32 = policy
@@ -217,13 +230,15 @@ mod tests {
     use tandem_sim::rollout::Ending;
     use tandem_sim::task::TaskKind;
 
+    use tandem_episode::{ActionSource, EventKind};
+
     use super::{RobotGated, RobotGatedParams};
     use crate::engine::{Engine, StepRecord};
     use crate::monitor::Monitor;
-    use crate::operator::{Operator, OperatorAction, OperatorContext, Operators};
-    use crate::protocol::Protocol;
+    use crate::operator::{Operator, OperatorAction, OperatorContext, OperatorRequest, Operators};
     use crate::protocol::hg_dagger::HgDagger;
     use crate::protocol::takeover::TakeoverParams;
+    use crate::protocol::{Proposals, Protocol};
 
     /// A policy, or a human who never answers: always proposes to hold still.
     struct Still;
@@ -298,5 +313,69 @@ mod tests {
         // The same still policy under HG-DAgger (no request, nothing held) times out.
         let hg = Box::new(HgDagger::new(TakeoverParams::default()));
         assert_eq!(ends_at(hg, 460).1, Some((limit - 1, Ending::Timeout)));
+    }
+
+    /// Who drives each of 40 steps in which the human holds control with the policy's very
+    /// command and the monitor is calm, after the human took over at step 0, with the
+    /// monitor alarming (the robot asked) at that step or not; and the hand-backs.
+    fn after_takeover(asked: bool) -> (Vec<ActionSource>, Vec<EventKind>) {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
+        let sample = |step: u32, alarm: bool| MonitorSample {
+            step,
+            t: 0.0,
+            value: Some(if alarm { -1.0 } else { 1.0 }),
+            failure_probability: None,
+            novelty: None,
+            alarm,
+            count: None,
+            needed: None,
+            may_return: None,
+        };
+        let policy = OperatorAction::default();
+        let holding = OperatorAction {
+            takeover_held: true,
+            hands_on: true,
+            ..OperatorAction::default()
+        };
+        let pressing = OperatorAction {
+            requests: vec![OperatorRequest::Takeover],
+            ..holding.clone()
+        };
+        let mut gated = RobotGated::new(RobotGatedParams::default());
+        gated.reset(&env);
+        let (mut sources, mut hand_backs) = (Vec::new(), Vec::new());
+        for step in 0..40 {
+            gated.monitored(&sample(step, asked && step == 0));
+            let human = if step == 0 { &pressing } else { &holding };
+            let arbitration = gated.arbitrate(
+                &Proposals {
+                    policy: Some(&policy),
+                    human: Some(human),
+                },
+                &env,
+            );
+            sources.push(arbitration.source);
+            hand_backs.extend(
+                (arbitration.events.into_iter())
+                    .map(|(kind, _)| kind)
+                    .filter(|kind| *kind == EventKind::HandBack),
+            );
+        }
+        (sources, hand_backs)
+    }
+
+    #[test]
+    fn the_return_rule_hands_back_the_help_the_robot_asked_for_and_no_other_takeover() {
+        // Asked: the rule hands control back once the actions have agreed, the monitor calm,
+        // for its return steps.
+        let (sources, hand_backs) = after_takeover(true);
+        let steps = RobotGatedParams::default().return_steps as usize;
+        assert_eq!(hand_backs, [EventKind::HandBack]);
+        assert!(sources[..steps].iter().all(|s| *s == ActionSource::Human));
+        assert_eq!(sources.last(), Some(&ActionSource::Policy));
+        // Not asked: the takeover is the human's until they hand back.
+        let (sources, hand_backs) = after_takeover(false);
+        assert!(hand_backs.is_empty(), "{hand_backs:?}");
+        assert!(sources.iter().all(|s| *s == ActionSource::Human));
     }
 }
