@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::MonitorError;
 use crate::calibrate::Calibration;
 use crate::features::FeatureSpec;
-use crate::mlp::Mlp;
+use crate::mlp::{Ensemble, MAX_MEMBERS};
 use crate::model::{KNN_DIMS, Knn, load_points, save_points};
 use crate::onnx::Onnx;
 use crate::rules::{Outputs, Rule};
@@ -67,6 +67,10 @@ pub enum ModelFile {
         /// monitors leave out the velocities ([`FeatureSpec::without_velocities`]).
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         inputs: Vec<String>,
+        /// Networks of this shape in the weights file whose raw outputs the monitor averages
+        /// (1 to [`MAX_MEMBERS`]; absent: one, as every file written before).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        members: usize,
     },
     /// Built-in nearest neighbours (the known-good points in safetensors, tensor `points`).
     Knn {
@@ -132,10 +136,21 @@ pub struct Manifest {
     pub provenance: Provenance,
 }
 
+/// The default of [`ModelFile::Mlp`]'s `members`.
+fn one() -> usize {
+    1
+}
+
+/// Whether `members` is the default, left out of the file.
+fn is_one(members: &usize) -> bool {
+    *members == 1
+}
+
 /// A loaded model.
 pub enum Model {
-    /// A built-in MLP and the features it reads (indices, in order).
-    Mlp(Mlp, Vec<usize>),
+    /// A built-in MLP (an ensemble of one or more) and the features it reads (indices, in
+    /// order).
+    Mlp(Ensemble, Vec<usize>),
     /// Built-in nearest neighbours.
     Knn(Knn),
     /// An ONNX model.
@@ -221,7 +236,13 @@ impl MonitorFile {
                 weights,
                 hidden,
                 inputs,
+                members,
             } => {
+                if !(1..=MAX_MEMBERS).contains(members) {
+                    return Err(bad(format!(
+                        "its mlp has {members} members (1 to {MAX_MEMBERS})"
+                    )));
+                }
                 let inputs = manifest.features.indices_of(inputs).map_err(bad)?;
                 let outputs = match manifest.kind {
                     MonitorKind::Value => 1,
@@ -236,12 +257,13 @@ impl MonitorFile {
                 check_weights(&file, manifest.weights_sha256.as_deref()).map_err(bad)?;
                 let reads = inputs.len();
                 Model::Mlp(
-                    Mlp::load(&file, reads * manifest.history, hidden, outputs).map_err(|e| {
-                        bad(format!(
-                            "{}: weights that do not fit {reads} features: {e}",
-                            file.display()
-                        ))
-                    })?,
+                    Ensemble::load(&file, *members, reads * manifest.history, hidden, outputs)
+                        .map_err(|e| {
+                            bad(format!(
+                                "{}: weights that do not fit {reads} features: {e}",
+                                file.display()
+                            ))
+                        })?,
                     inputs,
                 )
             }
@@ -279,8 +301,8 @@ impl MonitorFile {
     /// runs its folds' models so); `None` for weights kept elsewhere or an empty index.
     pub fn in_memory(manifest: Manifest, weights: &Weights) -> Option<Self> {
         let model = match (weights, &manifest.model) {
-            (Weights::Mlp(mlp), ModelFile::Mlp { inputs, .. }) => {
-                Model::Mlp(mlp.clone(), manifest.features.indices_of(inputs).ok()?)
+            (Weights::Mlp(networks), ModelFile::Mlp { inputs, .. }) => {
+                Model::Mlp(networks.clone(), manifest.features.indices_of(inputs).ok()?)
             }
             (Weights::Knn(points), ModelFile::Knn { dims, .. }) => {
                 Model::Knn(Knn::new(points.clone(), dims.clone())?)
@@ -381,9 +403,9 @@ pub fn save(path: &Path, manifest: &Manifest, weights: &Weights) -> Result<(), M
     // save cut short between the two leaves a pair that is refused, never one that runs.
     let mut manifest = manifest.clone();
     let written = match (&manifest.model, weights) {
-        (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(mlp)) => {
+        (ModelFile::Mlp { weights: file, .. }, Weights::Mlp(networks)) => {
             let target = dir.join(file);
-            mlp.save(&target).map_err(|e| io(&target, &e))?;
+            networks.save(&target).map_err(|e| io(&target, &e))?;
             Some(target)
         }
         (ModelFile::Knn { points: file, .. }, Weights::Knn(points)) => {
@@ -448,8 +470,8 @@ impl Manifest {
 
 /// The weights a fitted monitor saves.
 pub enum Weights {
-    /// An MLP.
-    Mlp(Mlp),
+    /// An MLP, or an ensemble of them.
+    Mlp(Ensemble),
     /// Nearest neighbours' points.
     Knn(Vec<[f32; KNN_DIMS]>),
     /// Weights kept elsewhere (an ONNX file written by another trainer).

@@ -29,7 +29,7 @@ use crate::features::FeatureSpec;
 use crate::file::{
     FORMAT_VERSION, Manifest, ModelFile, MonitorFile, MonitorKind, Provenance, Weights,
 };
-use crate::mlp::{AdamW, Loss, Mlp, Targets, Trainer};
+use crate::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer, member_seed};
 use crate::model::{KNN_DIMS, Knn, knn_point};
 use crate::returns::{ReturnSpec, returns};
 use crate::rules::{Rule, quantile};
@@ -59,7 +59,21 @@ pub struct FitConfig {
     /// Read where the task's objects are from the tool besides the robot's state (the
     /// default); `false`: the robot's state alone.
     pub objects: bool,
+    /// Networks a value or failure monitor fits, each from its own seed
+    /// ([`crate::mlp::member_seed`]), whose raw outputs it averages ([`MLP_MEMBERS`] by
+    /// default).
+    pub members: usize,
 }
+
+/// Networks a value or failure monitor fits by default: one. One value network's held-out
+/// figures turn on its seed more than on its data: fitted on the same 53 door VBT + HG-DAgger
+/// episodes from seeds 0–5, the best rule within 10 % false alarms flagged 95, 20, 35, 40,
+/// 75 and 50 % of 20 held-out failures a second ahead (mean 52 %); five networks averaged
+/// (`--members 5`, seeds 0 and 1) 70 and 95 %. But five take 2.3 times as long to fit (6.8
+/// against 2.9 s for those episodes, above the 5 s per 100 episodes a fit may take), and
+/// the rule calibrated on the training episodes still alarmed on 100 % of the held-out
+/// successes with seed 0, so one stays the default.
+pub const MLP_MEMBERS: usize = 1;
 
 impl FitConfig {
     /// Defaults for `kind`.
@@ -75,6 +89,7 @@ impl FitConfig {
             rule: None,
             false_alarms: Some(DEFAULT_FALSE_ALARMS),
             objects: true,
+            members: MLP_MEMBERS,
         }
     }
 }
@@ -461,10 +476,13 @@ impl<'a> Training<'a> {
             "distance_stats".into(),
             serde_json::to_value(stats).unwrap_or_default(),
         );
-        let mut mlp = Mlp::new(self.mlp_inputs.len(), &config.hidden, 1, config.seed);
-        let loss = train(&mut mlp, &xs, Target::Value(&ys), config, progress)?;
+        let (networks, loss) = train_members(1, &xs, Target::Value(&ys), config, progress)?;
         self.figures.insert("training_mse".into(), loss);
-        Ok((self.mlp_file(), Weights::Mlp(mlp), Rule::bcva_default()))
+        Ok((
+            self.mlp_file(),
+            Weights::Mlp(networks),
+            Rule::bcva_default(),
+        ))
     }
 
     /// The three-class failure MLP, on the episodes' step classes, under Sirius's rule.
@@ -492,12 +510,11 @@ impl<'a> Training<'a> {
                 "no step is labelled failure: record correction protocols (hg-dagger, dagger-label), VBT episodes or failed episodes to fit a failure classifier".into(),
             ));
         }
-        let mut mlp = Mlp::new(self.mlp_inputs.len(), &config.hidden, 3, config.seed);
-        let loss = train(&mut mlp, &xs, Target::Class(&ys), config, progress)?;
+        let (networks, loss) = train_members(3, &xs, Target::Class(&ys), config, progress)?;
         self.figures.insert("training_cross_entropy".into(), loss);
         Ok((
             self.mlp_file(),
-            Weights::Mlp(mlp),
+            Weights::Mlp(networks),
             Rule::sirius_default(None),
         ))
     }
@@ -575,6 +592,7 @@ impl<'a> Training<'a> {
             weights: format!("{}.safetensors", self.stem),
             hidden: self.config.hidden.clone(),
             inputs: self.mlp_names.clone(),
+            members: self.config.members.max(1),
         }
     }
 }
@@ -588,9 +606,82 @@ pub fn class_index(class: StepClass) -> u32 {
     }
 }
 
+#[derive(Clone, Copy)]
 enum Target<'a> {
     Value(&'a [f32]),
     Class(&'a [u32]),
+}
+
+/// Fits `config.members` networks of `outputs` outputs (at least one) on the rows `xs`,
+/// member `k` from [`member_seed`]`(config.seed, k)`, on as many threads as there are cores;
+/// the ensemble and its members' mean last-epoch loss. Progress counts every member's
+/// epochs.
+fn train_members(
+    outputs: usize,
+    xs: &[Vec<f32>],
+    target: Target,
+    config: &FitConfig,
+    progress: &mut impl FnMut(Progress),
+) -> Result<(Ensemble, f64), MonitorError> {
+    let count = config.members.max(1);
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(count);
+    let (tell, told) = std::sync::mpsc::channel::<(usize, usize, f64)>();
+    let mut results: Vec<Option<Result<(Mlp, f64), MonitorError>>> =
+        (0..count).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|first| {
+                let tell = tell.clone();
+                scope.spawn(move || {
+                    (first..count)
+                        .step_by(threads)
+                        .map(|k| {
+                            let seed = member_seed(config.seed, k);
+                            let mut mlp = Mlp::new(xs[0].len(), &config.hidden, outputs, seed);
+                            let member = FitConfig {
+                                seed,
+                                ..config.clone()
+                            };
+                            let fitted = train(&mut mlp, xs, target, &member, &mut |p| {
+                                if let Progress::Epoch { done, loss, .. } = p {
+                                    // The receiver outlives the workers.
+                                    let _ = tell.send((k, done, loss));
+                                }
+                            });
+                            (k, fitted.map(|loss| (mlp, loss)))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        drop(tell);
+        let (mut done, mut losses) = (vec![0; count], vec![0.0; count]);
+        for (k, epochs, loss) in told {
+            done[k] = epochs;
+            losses[k] = loss;
+            progress(Progress::Epoch {
+                done: done.iter().sum(),
+                of: config.epochs * count,
+                loss: losses.iter().sum::<f64>() / count as f64,
+            });
+        }
+        for worker in workers {
+            match worker.join() {
+                Ok(fitted) => fitted.into_iter().for_each(|(k, r)| results[k] = Some(r)),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+    });
+    let (members, losses): (Vec<Mlp>, Vec<f64>) = results
+        .into_iter()
+        .flatten()
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .unzip();
+    let loss = losses.iter().sum::<f64>() / losses.len().max(1) as f64;
+    Ok((Ensemble::new(members), loss))
 }
 
 /// Trains `mlp` with AdamW on shuffled batches (class-balanced ones for a classifier);

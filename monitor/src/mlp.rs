@@ -328,14 +328,56 @@ fn member_prefix(k: usize, count: usize) -> String {
     }
 }
 
-/// Several networks of one shape whose outputs are averaged: a fitted policy's seeds
-/// disagree more than its data does, and their mean is steadier than any one of them.
+/// The most networks an ensemble file may hold (a policy's or a monitor's manifest naming
+/// more is refused).
+pub const MAX_MEMBERS: usize = 64;
+
+/// The seed member `k` of an ensemble is fitted from: member 0 from the configured seed
+/// itself, so a single network is the one earlier builds fitted.
+pub fn member_seed(seed: u64, k: usize) -> u64 {
+    seed.wrapping_add((k as u64) << 32)
+}
+
+/// Several networks of one shape whose outputs are averaged: a fitted policy's (or
+/// monitor's) seeds disagree more than its data does, and their mean is steadier than any
+/// one of them.
 #[derive(Clone, Debug)]
 pub struct Ensemble {
     members: Vec<Mlp>,
 }
 
 impl Ensemble {
+    /// The inputs each member takes.
+    pub fn inputs(&self) -> usize {
+        self.members[0].inputs()
+    }
+
+    /// Writes the networks to `path` ([`Ensemble::to_bytes`]), replacing it whole.
+    pub fn save(&self, path: &Path) -> Result<(), MlpError> {
+        let io = |source| MlpError::Io {
+            path: path.into(),
+            source,
+        };
+        tandem_sim::files::write_atomically(path, &self.to_bytes()?).map_err(io)
+    }
+
+    /// The `count` networks of this shape in the file at `path` ([`Ensemble::from_bytes`]).
+    pub fn load(
+        path: &Path,
+        count: usize,
+        inputs: usize,
+        hidden: &[usize],
+        outputs: usize,
+    ) -> Result<Self, MlpError> {
+        let io = |source| MlpError::Io {
+            path: path.into(),
+            source,
+        };
+        let bytes =
+            tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES).map_err(io)?;
+        Self::from_bytes(&bytes, count, inputs, hidden, outputs)
+    }
+
     /// The ensemble of `members` (at least one, all of one shape).
     ///
     /// # Panics

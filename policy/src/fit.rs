@@ -18,7 +18,7 @@ use tandem_command::{Action, CommandFrame};
 use tandem_episode::ActionSource;
 use tandem_monitor::data::{EpisodeData, load_folder};
 use tandem_monitor::features::FeatureSpec;
-use tandem_monitor::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer};
+use tandem_monitor::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer, member_seed};
 use tandem_sim::task::TaskKind;
 
 use crate::networks::Networks;
@@ -634,12 +634,6 @@ struct Batches<'a> {
     ys: &'a [f32],
     weights: &'a [f32],
     width: usize,
-}
-
-/// The seed member `k` of an ensemble is fitted from: member 0 from the configured seed
-/// itself, so a single network is the one earlier builds fitted.
-fn member_seed(seed: u64, k: usize) -> u64 {
-    seed.wrapping_add((k as u64) << 32)
 }
 
 /// Fits [`FitConfig::members`] motion networks (at least one), each from its own seed, and,

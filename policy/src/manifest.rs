@@ -65,7 +65,7 @@ fn is_one(members: &usize) -> bool {
 }
 
 /// The most networks an ensemble may hold.
-pub const MAX_MEMBERS: usize = 64;
+pub use tandem_monitor::mlp::MAX_MEMBERS;
 
 /// The name of the gripper's measured opening among the state's features, the input a
 /// gripper network reads at its mean.

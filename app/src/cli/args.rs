@@ -114,10 +114,10 @@ pub fn parse_failure(name: &str) -> Result<FailureReason, String> {
     })
 }
 
-/// How many networks a fitted policy averages (`--members`): 1 to the most a policy file
-/// holds ([`tandem_policy::manifest::MAX_MEMBERS`]).
+/// How many networks a fitted policy or monitor averages (`--members`): 1 to the most an
+/// ensemble file holds ([`tandem_monitor::mlp::MAX_MEMBERS`]).
 pub fn parse_members(text: &str) -> Result<usize, String> {
-    let most = tandem_policy::manifest::MAX_MEMBERS;
+    let most = tandem_monitor::mlp::MAX_MEMBERS;
     match text.parse::<usize>() {
         Ok(n) if (1..=most).contains(&n) => Ok(n),
         _ => Err(format!("members must be from 1 to {most}, got `{text}`")),

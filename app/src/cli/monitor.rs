@@ -47,6 +47,11 @@ enum MonitorAction {
         /// Seed of the initialisation and the batches.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Networks a value or failure monitor fits, each from its own seed, whose outputs
+        /// it averages: one network's held-out figures turn on its seed, five are steadier
+        /// and take about 2.3 times as long to fit.
+        #[arg(long, default_value_t = tandem_monitor::fit::MLP_MEMBERS, value_parser = super::args::parse_members)]
+        members: usize,
         /// Read the robot's state alone, not also where the task's objects are from the tool
         /// (the objects' `/tf` frames).
         #[arg(long)]
@@ -141,6 +146,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             distance,
             epochs,
             seed,
+            members,
             robot_only,
             budget,
             false_alarms,
@@ -159,6 +165,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             config.returns = ReturnSpec { gamma, distance };
             config.epochs = epochs;
             config.seed = seed;
+            config.members = members;
             config.objects = !robot_only;
             config.false_alarms = (!seed_thresholds && budget.is_none() && rollouts.is_none())
                 .then_some(false_alarms);
@@ -180,7 +187,8 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
                 &stem(&out),
                 &dataset.display().to_string(),
                 |p| match p {
-                    Progress::Epoch { done, loss, .. } => {
+                    Progress::Epoch { done, of, loss } => {
+                        bar.set_length(of as u64);
                         bar.set_position(done as u64);
                         bar.set_message(format!("loss {loss:.4}"));
                     }

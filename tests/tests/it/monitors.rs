@@ -699,3 +699,73 @@ fn a_mutated_manifest_is_refused_naming_it_or_loads_and_runs() {
         panic!("{failure}");
     }
 }
+
+/// `monitor fit --members N`: a value monitor of N networks is one manifest and one weights
+/// file, member k fitted as a single network from its own seed would be, and its value is
+/// theirs averaged (before the squashing `tanh`); a manifest naming another number of
+/// networks than its file holds, or none, or more than an ensemble may, is refused naming it.
+#[test]
+fn a_value_monitor_of_several_networks_averages_them_and_a_wrong_count_is_refused() {
+    let train = tempfile::tempdir().expect("tempdir");
+    let models = tempfile::tempdir().expect("tempdir");
+    collect(train.path(), &[ProtocolKind::Demo], 710, 2);
+    let episodes = load(&episode_files(train.path()).expect("ls"), |_| {}).expect("load");
+    let fitted = |members: usize, seed: u64, name: &str| {
+        let manifest = models.path().join(format!("{name}.monitor.json"));
+        let config = FitConfig {
+            members,
+            seed,
+            epochs: 5,
+            ..FitConfig::new(MonitorKind::Value)
+        };
+        let f = fit(&episodes, &config, &stem(&manifest), "train", |_| {}).expect("fit");
+        save(&manifest, &f.manifest, &f.weights).expect("save");
+        manifest
+    };
+    let ensemble = fitted(3, 0, "ensemble");
+    let text = std::fs::read_to_string(&ensemble).expect("read");
+    assert!(text.contains("\"members\": 3"), "{text}");
+    let singles: Vec<MonitorFile> = (0..3)
+        .map(|k| {
+            let path = fitted(
+                1,
+                tandem_monitor::mlp::member_seed(0, k),
+                &format!("single{k}"),
+            );
+            let text = std::fs::read_to_string(&path).expect("read");
+            assert!(
+                !text.contains("\"members\""),
+                "one network is the old file: {text}"
+            );
+            MonitorFile::load(&path).expect("a single network loads")
+        })
+        .collect();
+    let ensemble = MonitorFile::load(&ensemble).expect("the ensemble loads");
+    let width = ensemble.manifest.features.width();
+    for state in [vec![0.0; width], vec![0.7; width], vec![-1.3; width]] {
+        let value = |m: &MonitorFile| m.outputs(&state).expect("outputs").value.expect("V");
+        let raw: Vec<f64> = singles.iter().map(|m| value(m).atanh()).collect();
+        let mean = (raw.iter().sum::<f64>() / 3.0).tanh();
+        assert!(
+            (value(&ensemble) - mean).abs() < 1e-4,
+            "V {} against the members' {raw:?} averaged: {mean}",
+            value(&ensemble)
+        );
+        assert!(raw.iter().any(|r| (r - raw[0]).abs() > 1e-3), "{raw:?}");
+    }
+
+    for (name, members, problem) in [
+        ("none", "0", "its mlp has 0 members (1 to 64)"),
+        ("too-many", "65", "its mlp has 65 members (1 to 64)"),
+        ("fewer-held", "4", "ensemble.safetensors"),
+    ] {
+        let path = models.path().join(format!("{name}.monitor.json"));
+        let broken = text.replace("\"members\": 3", &format!("\"members\": {members}"));
+        std::fs::write(&path, broken).expect("write");
+        let error = MonitorFile::load(&path).err().expect("refused").to_string();
+        assert!(
+            error.contains(&format!("{name}.monitor.json")) && error.contains(problem),
+            "{name}: {error}"
+        );
+    }
+}
