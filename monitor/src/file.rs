@@ -57,7 +57,8 @@ pub enum MonitorKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelFile {
-    /// A built-in MLP (weights in safetensors, names `layer<i>.weight` / `.bias`).
+    /// A built-in MLP (weights in safetensors, names `layer<i>.weight` / `.bias`, prefixed
+    /// `member<k>.` when `members` is above one).
     Mlp {
         /// The weights file, beside the manifest.
         weights: String,
@@ -68,7 +69,8 @@ pub enum ModelFile {
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         inputs: Vec<String>,
         /// Networks of this shape in the weights file whose raw outputs the monitor averages
-        /// (1 to [`MAX_MEMBERS`]; absent: one, as every file written before).
+        /// (1 to [`MAX_MEMBERS`]; absent: one, as every file written before; a file holding
+        /// more has the first `members` read).
         #[serde(default = "one", skip_serializing_if = "is_one")]
         members: usize,
     },
@@ -260,7 +262,7 @@ impl MonitorFile {
                     Ensemble::load(&file, *members, reads * manifest.history, hidden, outputs)
                         .map_err(|e| {
                             bad(format!(
-                                "{}: weights that do not fit {reads} features: {e}",
+                                "{}: weights that do not fit {members} network(s) of {reads} features: {e}",
                                 file.display()
                             ))
                         })?,

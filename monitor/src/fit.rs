@@ -29,7 +29,7 @@ use crate::features::FeatureSpec;
 use crate::file::{
     FORMAT_VERSION, Manifest, ModelFile, MonitorFile, MonitorKind, Provenance, Weights,
 };
-use crate::mlp::{AdamW, Ensemble, Loss, Mlp, Targets, Trainer, member_seed};
+use crate::mlp::{AdamW, Ensemble, Loss, MAX_MEMBERS, Mlp, Targets, Trainer, member_seed};
 use crate::model::{KNN_DIMS, Knn, knn_point};
 use crate::returns::{ReturnSpec, returns};
 use crate::rules::{Rule, quantile};
@@ -97,11 +97,12 @@ impl FitConfig {
 /// How far fitting has got, for a progress bar.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Progress {
-    /// Epoch `done` of `of`, with the last batch's loss.
+    /// Epoch `done` of `of`, with the last batch's loss; an ensemble's epochs are counted
+    /// over all its networks.
     Epoch {
-        /// Epochs finished.
+        /// Epochs finished (summed over the networks).
         done: usize,
-        /// Epochs in all.
+        /// Epochs in all (times the networks).
         of: usize,
         /// The training loss.
         loss: f64,
@@ -146,6 +147,12 @@ pub fn fit(
     dataset: &str,
     mut progress: impl FnMut(Progress),
 ) -> Result<Fitted, MonitorError> {
+    if config.kind == MonitorKind::Novelty && config.members > 1 {
+        return Err(MonitorError::Training(format!(
+            "{} networks asked for a novelty monitor, which is nearest neighbours, not networks to average",
+            config.members
+        )));
+    }
     let first = episodes
         .first()
         .ok_or_else(|| MonitorError::NoData("no episodes to fit on".into()))?;
@@ -624,6 +631,11 @@ fn train_members(
     progress: &mut impl FnMut(Progress),
 ) -> Result<(Ensemble, f64), MonitorError> {
     let count = config.members.max(1);
+    if count > MAX_MEMBERS {
+        return Err(MonitorError::Training(format!(
+            "{count} networks asked for; a monitor holds at most {MAX_MEMBERS}"
+        )));
+    }
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(count);
@@ -657,14 +669,16 @@ fn train_members(
             })
             .collect();
         drop(tell);
-        let (mut done, mut losses) = (vec![0; count], vec![0.0; count]);
+        let (mut done, mut losses) = (vec![0; count], vec![None; count]);
         for (k, epochs, loss) in told {
             done[k] = epochs;
-            losses[k] = loss;
+            losses[k] = Some(loss);
+            // The mean over the members that have reported (one not started has no loss).
+            let reported: Vec<f64> = losses.iter().flatten().copied().collect();
             progress(Progress::Epoch {
                 done: done.iter().sum(),
                 of: config.epochs * count,
-                loss: losses.iter().sum::<f64>() / count as f64,
+                loss: reported.iter().sum::<f64>() / reported.len().max(1) as f64,
             });
         }
         for worker in workers {

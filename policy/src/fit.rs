@@ -64,7 +64,7 @@ pub struct FitConfig {
 /// seeds; behaviour cloning on as many labelled steps fits as many networks):
 ///
 /// - lift: one. One network lifted on 90, 98, 92 and 80 % (behaviour cloning 98, 86, 90,
-///   100 %), five on 94, 82, 100 and 98 % (98, 94, 94, 96 %): no better, five times the fit.
+///   100 %), five on 94, 82, 100 and 98 % (98, 94, 94, 96 %): no better, for five times the compute.
 ///   Before the policies read the gripper's opening five did worse (92, 70, 72, 76 %
 ///   against 92, 98, 98, 92 %): a loop of ensembles strayed in fewer ways and its
 ///   corrections taught less.

@@ -177,8 +177,10 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             );
             let bar = ProgressBar::new(config.epochs as u64);
             bar.set_style(
-                ProgressStyle::with_template("fitting {bar:30} {pos}/{len} epochs · {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                ProgressStyle::with_template(
+                    "fitting {bar:30} {pos}/{len} epochs (of every network) · {msg}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
             let started = Instant::now();
             let fitted = fit(

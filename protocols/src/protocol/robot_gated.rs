@@ -121,6 +121,8 @@ impl Protocol for RobotGated {
                 self.asking = None;
             }
             self.status.switched_at = Some(self.step);
+            // The rule counts agreement within one takeover only.
+            self.agreeing = 0;
             events.push(event);
         }
         // The return rule, for help the robot asked for: no alarm any more and the actions

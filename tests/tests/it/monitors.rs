@@ -768,4 +768,14 @@ fn a_value_monitor_of_several_networks_averages_them_and_a_wrong_count_is_refuse
             "{name}: {error}"
         );
     }
+    // Nearest neighbours have no networks to average.
+    let novelty = FitConfig {
+        members: 2,
+        ..FitConfig::new(MonitorKind::Novelty)
+    };
+    let error = fit(&episodes, &novelty, "novelty", "train", |_| {})
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(error.contains("nearest neighbours"), "{error}");
 }
