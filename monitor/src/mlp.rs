@@ -242,15 +242,6 @@ impl Mlp {
             .collect()
     }
 
-    /// Saves the weights at `path` (safetensors), readable by [`Mlp::load`] and by candle.
-    pub fn save(&self, path: &Path) -> Result<(), MlpError> {
-        let io = |source| MlpError::Io {
-            path: path.into(),
-            source,
-        };
-        tandem_sim::files::write_atomically(path, &self.to_bytes()?).map_err(io)
-    }
-
     /// A network of this shape with the weights in `bytes` (safetensors); refuses a missing
     /// tensor, a wrong shape or dtype, or a non-finite value, naming the tensor. Tensors the
     /// network does not have are ignored, as candle's `VarMap::load` does.
@@ -299,22 +290,6 @@ impl Mlp {
             }
         }
         Ok(mlp)
-    }
-
-    /// A network of this shape with the weights saved at `path`, as [`Mlp::from_bytes`].
-    pub fn load(
-        path: &Path,
-        inputs: usize,
-        hidden: &[usize],
-        outputs: usize,
-    ) -> Result<Self, MlpError> {
-        let io = |source| MlpError::Io {
-            path: path.into(),
-            source,
-        };
-        let bytes =
-            tandem_sim::files::read_bytes(path, tandem_sim::files::MAX_MODEL_BYTES).map_err(io)?;
-        Self::from_bytes(&bytes, inputs, hidden, outputs)
     }
 }
 
@@ -922,8 +897,11 @@ mod tests {
     fn save_then_load_gives_the_same_outputs() {
         let mlp = Mlp::new(23, &[64, 64], 1, 9);
         let path = std::env::temp_dir().join(format!("mlp-{}.safetensors", std::process::id()));
-        mlp.save(&path).unwrap();
-        let back = Mlp::load(&path, 23, &[64, 64], 1).unwrap();
+        Ensemble::new(vec![mlp.clone()]).save(&path).unwrap();
+        let back = Ensemble::load(&path, 1, 23, &[64, 64], 1)
+            .unwrap()
+            .members()[0]
+            .clone();
         std::fs::remove_file(&path).unwrap();
         let xs = random(3 * 23, 10);
         assert_eq!(back.params, mlp.params);
@@ -1040,7 +1018,7 @@ mod tests {
                 Err(MlpError::Format(_))
             ));
         }
-        let absent = Mlp::load(Path::new("/nonexistent/x.safetensors"), 3, &[4], 2);
+        let absent = Ensemble::load(Path::new("/nonexistent/x.safetensors"), 1, 3, &[4], 2);
         let absent = absent.unwrap_err().to_string();
         assert!(
             absent.starts_with("/nonexistent/x.safetensors: "),
