@@ -380,4 +380,68 @@ mod tests {
         assert!(hand_backs.is_empty(), "{hand_backs:?}");
         assert!(sources.iter().all(|s| *s == ActionSource::Human));
     }
+
+    /// After the human handed back help by the button partway through the return rule's
+    /// count, the next help they give starts the count again: the rule hands it back only
+    /// after its full return steps of agreement, not after what was left of the last count.
+    #[test]
+    fn the_return_rule_counts_afresh_for_each_help_given() {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
+        let sample = |step: u32, alarm: bool| MonitorSample {
+            step,
+            t: 0.0,
+            value: Some(if alarm { -1.0 } else { 1.0 }),
+            failure_probability: None,
+            novelty: None,
+            alarm,
+            count: None,
+            needed: None,
+            may_return: None,
+        };
+        let policy = OperatorAction::default();
+        let holding = OperatorAction {
+            takeover_held: true,
+            hands_on: true,
+            ..OperatorAction::default()
+        };
+        let pressing = OperatorAction {
+            requests: vec![OperatorRequest::Takeover],
+            ..holding.clone()
+        };
+        let letting_go = OperatorAction {
+            requests: vec![OperatorRequest::Takeover],
+            ..OperatorAction::default()
+        };
+        let steps = RobotGatedParams::default().return_steps;
+        let mut gated = RobotGated::new(RobotGatedParams::default());
+        gated.reset(&env);
+        // The robot asks at step 0 and is helped at once; the human lets go after
+        // `steps - 2` steps of agreement; the robot asks again at `steps`, and is helped
+        // from the step after, its monitor calm by then.
+        let (first_help, second_help) = (0, steps + 1);
+        let mut rule_hand_backs = Vec::new();
+        for step in 0..3 * steps {
+            gated.monitored(&sample(step, step == 0 || step == steps));
+            let human = match step {
+                s if s == first_help || s == second_help => &pressing,
+                s if s == steps - 1 => &letting_go,
+                s if s < steps - 1 || s > second_help => &holding,
+                _ => &policy,
+            };
+            let arbitration = gated.arbitrate(
+                &Proposals {
+                    policy: Some(&policy),
+                    human: Some(human),
+                },
+                &env,
+            );
+            for (kind, why) in arbitration.events {
+                if kind == EventKind::HandBack && why.contains("agree") {
+                    rule_hand_backs.push(step);
+                }
+            }
+        }
+        // The second help is handed back after its own `steps` steps of agreement.
+        assert_eq!(rule_hand_backs, [second_help + steps - 1]);
+    }
 }
