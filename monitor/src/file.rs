@@ -71,7 +71,10 @@ pub enum ModelFile {
         /// Networks of this shape in the weights file whose raw outputs the monitor averages
         /// (1 to [`MAX_MEMBERS`]; absent: one, as every file written before; a file holding
         /// more has the first `members` read).
-        #[serde(default = "one", skip_serializing_if = "is_one")]
+        #[serde(
+            default = "crate::mlp::one_member",
+            skip_serializing_if = "crate::mlp::is_one_member"
+        )]
         members: usize,
     },
     /// Built-in nearest neighbours (the known-good points in safetensors, tensor `points`).
@@ -136,16 +139,6 @@ pub struct Manifest {
     pub calibration: Option<Calibration>,
     /// Where it came from.
     pub provenance: Provenance,
-}
-
-/// The default of [`ModelFile::Mlp`]'s `members`.
-fn one() -> usize {
-    1
-}
-
-/// Whether `members` is the default, left out of the file.
-fn is_one(members: &usize) -> bool {
-    *members == 1
 }
 
 /// A loaded model.

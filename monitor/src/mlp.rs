@@ -307,6 +307,17 @@ fn member_prefix(k: usize, count: usize) -> String {
 /// more is refused).
 pub const MAX_MEMBERS: usize = 64;
 
+/// A manifest's number of networks when it names none (every file written before
+/// ensembles): one.
+pub fn one_member() -> usize {
+    1
+}
+
+/// Whether a manifest's number of networks is the default one, left out of the file.
+pub fn is_one_member(members: &usize) -> bool {
+    *members == 1
+}
+
 /// The seed member `k` of an ensemble is fitted from: member 0 from the configured seed
 /// itself, so a single network is the one earlier builds fitted.
 pub fn member_seed(seed: u64, k: usize) -> u64 {

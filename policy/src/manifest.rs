@@ -43,7 +43,10 @@ pub enum PolicyModel {
         /// Networks of this shape whose outputs are averaged (an ensemble, as `tandem policy
         /// fit --members` fits; 1: one network, absent in the file); the file holds one more
         /// with `gripper_network`.
-        #[serde(default = "one", skip_serializing_if = "is_one")]
+        #[serde(
+            default = "tandem_monitor::mlp::one_member",
+            skip_serializing_if = "tandem_monitor::mlp::is_one_member"
+        )]
         members: usize,
         /// The file holds one more network, after the members, that gives the gripper's
         /// entry alone, reading the input `gripper_width` at its mean (0, normalised): the
@@ -52,16 +55,6 @@ pub enum PolicyModel {
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         gripper_network: bool,
     },
-}
-
-/// The default of [`PolicyModel::Mlp`]'s `members`.
-fn one() -> usize {
-    1
-}
-
-/// Whether `members` is the default, left out of the file.
-fn is_one(members: &usize) -> bool {
-    *members == 1
 }
 
 /// The most networks an ensemble may hold.

@@ -317,12 +317,9 @@ mod tests {
         assert_eq!(ends_at(hg, 460).1, Some((limit - 1, Ending::Timeout)));
     }
 
-    /// Who drives each of 40 steps in which the human holds control with the policy's very
-    /// command and the monitor is calm, after the human took over at step 0, with the
-    /// monitor alarming (the robot asked) at that step or not; and the hand-backs.
-    fn after_takeover(asked: bool) -> (Vec<ActionSource>, Vec<EventKind>) {
-        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
-        let sample = |step: u32, alarm: bool| MonitorSample {
+    /// The monitor's sample at `step`: alarming (V = −1) or calm (V = 1).
+    fn sample(step: u32, alarm: bool) -> MonitorSample {
+        MonitorSample {
             step,
             t: 0.0,
             value: Some(if alarm { -1.0 } else { 1.0 }),
@@ -332,17 +329,45 @@ mod tests {
             count: None,
             needed: None,
             may_return: None,
-        };
-        let policy = OperatorAction::default();
-        let holding = OperatorAction {
-            takeover_held: true,
-            hands_on: true,
-            ..OperatorAction::default()
-        };
-        let pressing = OperatorAction {
-            requests: vec![OperatorRequest::Takeover],
-            ..holding.clone()
-        };
+        }
+    }
+
+    /// The proposals of the return-rule tests: the policy's (holding still), and the human's
+    /// the same command with control held, or with the takeover button pressed as well.
+    struct Hands {
+        policy: OperatorAction,
+        holding: OperatorAction,
+        pressing: OperatorAction,
+    }
+
+    impl Hands {
+        fn new() -> Self {
+            let holding = OperatorAction {
+                takeover_held: true,
+                hands_on: true,
+                ..OperatorAction::default()
+            };
+            Self {
+                policy: OperatorAction::default(),
+                pressing: OperatorAction {
+                    requests: vec![OperatorRequest::Takeover],
+                    ..holding.clone()
+                },
+                holding,
+            }
+        }
+    }
+
+    /// Who drives each of 40 steps in which the human holds control with the policy's very
+    /// command and the monitor is calm, after the human took over at step 0, with the
+    /// monitor alarming (the robot asked) at that step or not; and the hand-backs.
+    fn after_takeover(asked: bool) -> (Vec<ActionSource>, Vec<EventKind>) {
+        let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
+        let Hands {
+            policy,
+            holding,
+            pressing,
+        } = Hands::new();
         let mut gated = RobotGated::new(RobotGatedParams::default());
         gated.reset(&env);
         let (mut sources, mut hand_backs) = (Vec::new(), Vec::new());
@@ -387,27 +412,11 @@ mod tests {
     #[test]
     fn the_return_rule_counts_afresh_for_each_help_given() {
         let env = Env::new(EnvConfig::new(TaskKind::Lift, 0)).expect("lift builds");
-        let sample = |step: u32, alarm: bool| MonitorSample {
-            step,
-            t: 0.0,
-            value: Some(if alarm { -1.0 } else { 1.0 }),
-            failure_probability: None,
-            novelty: None,
-            alarm,
-            count: None,
-            needed: None,
-            may_return: None,
-        };
-        let policy = OperatorAction::default();
-        let holding = OperatorAction {
-            takeover_held: true,
-            hands_on: true,
-            ..OperatorAction::default()
-        };
-        let pressing = OperatorAction {
-            requests: vec![OperatorRequest::Takeover],
-            ..holding.clone()
-        };
+        let Hands {
+            policy,
+            holding,
+            pressing,
+        } = Hands::new();
         let letting_go = OperatorAction {
             requests: vec![OperatorRequest::Takeover],
             ..OperatorAction::default()
